@@ -1,0 +1,209 @@
+//! Site configuration, as shared/spec/API.md ("Site config") writes it.
+//!
+//! Field names and defaults are the contract; `validate` checks the rules
+//! (contiguous layers, positive sizes, angle ranges) that serde cannot.
+
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+/// A whole site: the caisson, its soil and its chambers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SiteConfig {
+    pub name: String,
+    pub caisson: Caisson,
+    pub soil: Soil,
+    #[serde(default)]
+    pub coefficients: Coefficients,
+    pub chambers: Vec<Chamber>,
+    #[serde(default)]
+    pub alerts: AlertLimits,
+    #[serde(default = "default_shift_hours")]
+    pub shift_hours: f64,
+    #[serde(default = "default_plan_lookback_h")]
+    pub plan_lookback_h: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Caisson {
+    /// `G`, including any added ballast (kN).
+    pub weight_kn: f64,
+    /// `H` (m).
+    pub height_m: f64,
+    /// `d1` (m).
+    pub outer_diameter_m: f64,
+    /// `d2` (m).
+    pub inner_diameter_m: f64,
+    /// `b`, the blade tread (m).
+    pub blade_width_m: f64,
+    /// `η` (degrees).
+    pub blade_angle_deg: f64,
+    pub design_depth_m: f64,
+    /// `U1`; π·d1 when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub outer_perimeter_m: Option<f64>,
+    /// `A_wall`; π(d1² − d2²)/4 when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wall_plan_area_m2: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Excavation {
+    #[default]
+    Drained,
+    Undrained,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Soil {
+    pub layers: Vec<Layer>,
+    /// `δ` (degrees).
+    pub wall_friction_angle_deg: f64,
+    /// `z_r` (m).
+    #[serde(default = "default_ramp")]
+    pub friction_ramp_depth_m: f64,
+    /// `e0` (m).
+    #[serde(default)]
+    pub initial_inner_soil_depth_m: f64,
+    /// `z_out` (m).
+    #[serde(default)]
+    pub outer_soil_depth_m: f64,
+    #[serde(default)]
+    pub excavation: Excavation,
+    /// `z_w` (m).
+    #[serde(default)]
+    pub groundwater_depth_m: f64,
+    /// `γ_w` (kN/m³).
+    #[serde(default = "default_water")]
+    pub water_unit_weight_kn_m3: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Layer {
+    pub id: String,
+    #[serde(default)]
+    pub name: String,
+    pub top_m: f64,
+    /// `None` only for the last, unbounded layer.
+    pub bottom_m: Option<f64>,
+    pub unit_weight_kn_m3: f64,
+    pub friction_angle_deg: f64,
+    pub cohesion_kpa: f64,
+    pub skin_friction_kpa: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Coefficients {
+    #[serde(default = "one")]
+    pub k_m: f64,
+    #[serde(default = "one")]
+    pub k_mp: f64,
+    #[serde(default = "default_gravity")]
+    pub gravity_m_s2: f64,
+    /// `λt` (1/s).
+    #[serde(default = "default_sinking_damping")]
+    pub sinking_damping_per_s: f64,
+    /// `λr` (1/s).
+    #[serde(default = "default_tilt_damping")]
+    pub tilt_damping_per_s: f64,
+    /// Back-analysis factor on `K_m·K_mp` (1 until a calibration sets it).
+    #[serde(default = "one")]
+    pub blade_factor: f64,
+    /// Back-analysis factor on every layer's skin friction (1 until calibrated).
+    #[serde(default = "one")]
+    pub friction_factor: f64,
+}
+
+impl Default for Coefficients {
+    fn default() -> Self {
+        Self {
+            k_m: 1.0,
+            k_mp: 1.0,
+            gravity_m_s2: default_gravity(),
+            sinking_damping_per_s: default_sinking_damping(),
+            tilt_damping_per_s: default_tilt_damping(),
+            blade_factor: 1.0,
+            friction_factor: 1.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Chamber {
+    pub id: String,
+    /// `A_i` (m²).
+    pub plan_area_m2: f64,
+    /// `U_i`, the outer-wall blade bordering the chamber; 0 for an interior one (m).
+    pub blade_length_m: f64,
+    /// Plan centroid of the blade segment, east (m).
+    pub x_m: f64,
+    /// Plan centroid of the blade segment, north (m).
+    pub y_m: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct AlertLimits {
+    #[serde(default = "default_ks_high")]
+    pub ks_high: f64,
+    #[serde(default = "default_sudden_m")]
+    pub sudden_sinking_m: f64,
+    #[serde(default = "default_sudden_window")]
+    pub sudden_sinking_window_min: f64,
+    #[serde(default = "default_level_diff")]
+    pub max_level_diff_m: f64,
+}
+
+impl Default for AlertLimits {
+    fn default() -> Self {
+        Self {
+            ks_high: default_ks_high(),
+            sudden_sinking_m: default_sudden_m(),
+            sudden_sinking_window_min: default_sudden_window(),
+            max_level_diff_m: default_level_diff(),
+        }
+    }
+}
+
+fn one() -> f64 {
+    1.0
+}
+fn default_shift_hours() -> f64 {
+    12.0
+}
+fn default_plan_lookback_h() -> f64 {
+    12.0
+}
+fn default_ramp() -> f64 {
+    5.0
+}
+fn default_water() -> f64 {
+    10.0
+}
+fn default_gravity() -> f64 {
+    9.81
+}
+fn default_sinking_damping() -> f64 {
+    0.2
+}
+fn default_tilt_damping() -> f64 {
+    0.5
+}
+fn default_ks_high() -> f64 {
+    1.25
+}
+fn default_sudden_m() -> f64 {
+    0.10
+}
+fn default_sudden_window() -> f64 {
+    10.0
+}
+fn default_level_diff() -> f64 {
+    0.10
+}

@@ -1,0 +1,14 @@
+//! The caisson sinking model of MODEL.md: pure computation, no I/O.
+
+pub mod config;
+pub mod request;
+pub mod resistance;
+pub mod simulate;
+pub mod soil;
+pub mod validate;
+
+pub use config::SiteConfig;
+pub use request::{Plan, PlanStep, SimulationRequest, SimulationResponse, State};
+pub use resistance::{Forces, Model, Pose};
+pub use simulate::simulate;
+pub use validate::ValidationError;

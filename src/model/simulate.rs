@@ -1,0 +1,618 @@
+//! Motion over an excavation plan (MODEL.md sections 4 and 5).
+//!
+//! The caisson is in one of three regimes, and each is solved the cheapest exact way:
+//! - **stuck**: the state is frozen, so no time is integrated; `D − R` only rises as
+//!   soil is removed, and breakaway is located by bisection on the plan.
+//! - **sliding** (transients after breakaway, falls): classical RK4 on eq. 17 and
+//!   eqs. 20–21, with the blade layers held fixed inside a step; layer crossings
+//!   and the stick instant (`v` falling to 0) are located by bisection on the step.
+//! - **creep**: once the transient has died out the motion stays within micrometres
+//!   of the quasi-static balance `D − R = m·λt·v` (and its tilt analogue), a smooth
+//!   slow manifold. It is followed by Newton solves at the output instants only,
+//!   which is what makes a 35-day replay cost milliseconds instead of millions of
+//!   RK4 steps. Any layer crossing or plan step hands back to RK4.
+
+use nalgebra::{Matrix3, SVector, Vector3};
+
+use super::config::{AlertLimits, SiteConfig};
+use super::request::{
+    Plan, SimulationRequest, SimulationResponse, Slip, TrajectoryPoint, Warning, WarningKind,
+};
+use super::resistance::{Forces, Model, Pose};
+use super::validate::{ValidationError, validate_request, volumes_in_order};
+
+type Vec6 = SVector<f64, 6>;
+
+/// `D − R` must exceed this share of `D` to break a stuck caisson away: a caisson
+/// resting exactly at `K_s = 1` must not chatter on rounding noise.
+const BREAKAWAY_SHARE: f64 = 1e-10;
+/// Step as a share of the fastest natural period (rad); RK4 is accurate to ~1e-6 here.
+const STEP_PER_RADIAN: f64 = 0.25;
+const MAX_STEP_S: f64 = 2.0;
+/// Events (stick, layer crossing, breakaway) are located to this (s).
+const EVENT_TOLERANCE_S: f64 = 1e-7;
+/// Creep may take over once the transient that is left is this small.
+const SETTLED_TILT_RAD: f64 = 1e-7;
+const SETTLED_DEPTH_M: f64 = 1e-6;
+/// Steps between checks of whether a slide has settled into creep.
+const SETTLE_CHECK_EVERY: u32 = 8;
+
+/// Run a simulation request; validation errors name the field at fault.
+pub fn simulate(req: &SimulationRequest) -> Result<SimulationResponse, ValidationError> {
+    validate_request(req)?;
+    let model = Model::new(&req.site);
+    let volumes = volumes_in_order(&req.site, &req.state.excavated_m3);
+    let pose = Pose {
+        h: req.state.depth_m,
+        theta_n: req.state.tilt_ns_deg.to_radians(),
+        theta_e: req.state.tilt_ew_deg.to_radians(),
+    };
+    let mut run = Simulation::new(&model, pose, &volumes);
+    run.run(
+        &dig_steps(&req.site, &req.plan),
+        req.output_interval_min * 60.0,
+    );
+    Ok(run.response(&req.site.alerts))
+}
+
+/// One plan step with its rates in the site's chamber order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DigStep {
+    pub seconds: f64,
+    pub rates_m3_per_h: Vec<f64>,
+}
+
+pub fn dig_steps(site: &SiteConfig, plan: &Plan) -> Vec<DigStep> {
+    plan.steps
+        .iter()
+        .map(|s| DigStep {
+            seconds: s.hours * 3600.0,
+            rates_m3_per_h: volumes_in_order(site, &s.rates_m3_per_h),
+        })
+        .collect()
+}
+
+/// `Δ, 2Δ, …` below the horizon, then the horizon itself.
+fn sample_times(horizon: f64, interval: f64) -> Vec<f64> {
+    let mut out: Vec<f64> = (1..)
+        .map(|k| k as f64 * interval)
+        .take_while(|t| *t < horizon - 1e-6)
+        .collect();
+    out.push(horizon);
+    out
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Regime {
+    Stuck,
+    Sliding,
+    Creep,
+}
+
+/// The quasi-static balance at one instant: pose and the rates it moves at.
+#[derive(Debug, Clone, Copy)]
+struct Balance {
+    pose: Pose,
+    rates: Vector3<f64>,
+    forces: Forces,
+}
+
+/// Soil surfaces moving linearly through one plan step.
+struct Digging {
+    t0: f64,
+    e0: Vec<f64>,
+    rate: Vec<f64>,
+}
+
+impl Digging {
+    fn surfaces_at(&self, t: f64, out: &mut [f64]) {
+        let dt = t - self.t0;
+        for ((o, e), r) in out.iter_mut().zip(&self.e0).zip(&self.rate) {
+            *o = e + r * dt;
+        }
+    }
+}
+
+pub struct Simulation<'a> {
+    model: &'a Model,
+    t: f64,
+    /// `(h, θn, θe, v, ωn, ωe)`.
+    y: Vec6,
+    regime: Regime,
+    dig: Digging,
+    /// Scratch: soil surfaces at the instant being evaluated.
+    e: Vec<f64>,
+    /// Blade layer per chamber, fixed within a step.
+    layers: Vec<usize>,
+    scratch_layers: Vec<usize>,
+    step: f64,
+    steps_since_check: u32,
+    slip_start: Option<(f64, f64)>,
+    pub trajectory: Vec<TrajectoryPoint>,
+    pub slips: Vec<Slip>,
+    /// `(t, h)` wherever the depth was resolved, for the sudden-sinking window.
+    track: Vec<(f64, f64)>,
+}
+
+fn pose_of(y: &Vec6) -> Pose {
+    Pose {
+        h: y[0],
+        theta_n: y[1],
+        theta_e: y[2],
+    }
+}
+
+impl<'a> Simulation<'a> {
+    pub fn new(model: &'a Model, pose: Pose, volumes: &[f64]) -> Self {
+        let e = model.soil_surfaces(volumes);
+        let n = e.len();
+        let mut layers = Vec::with_capacity(n);
+        model.blade_layers(&pose, &mut layers);
+        Self {
+            model,
+            t: 0.0,
+            y: Vec6::new(pose.h, pose.theta_n, pose.theta_e, 0.0, 0.0, 0.0),
+            regime: Regime::Stuck,
+            dig: Digging {
+                t0: 0.0,
+                e0: e.clone(),
+                rate: vec![0.0; n],
+            },
+            e,
+            layers,
+            scratch_layers: Vec::with_capacity(n),
+            step: MAX_STEP_S,
+            steps_since_check: 0,
+            slip_start: None,
+            trajectory: Vec::new(),
+            slips: Vec::new(),
+            track: Vec::new(),
+        }
+    }
+
+    /// Follow the plan's steps, sampling every `interval` seconds and at the horizon
+    /// (MODEL.md section 5).
+    pub fn run(&mut self, steps: &[DigStep], interval: f64) {
+        let horizon: f64 = steps.iter().map(|s| s.seconds).sum();
+        self.track.push((0.0, self.y[0]));
+        // A state given as input starts at rest: sliding if D − R > 0.
+        let f = self.forces_now();
+        if self.breaks_away(&f) {
+            self.start_slide();
+        }
+        self.sample();
+        let samples = sample_times(horizon, interval);
+        let mut next = 0;
+        let mut start = 0.0;
+        for (k, step) in steps.iter().enumerate() {
+            let end = if k + 1 == steps.len() {
+                horizon
+            } else {
+                start + step.seconds
+            };
+            self.begin_step(step, start);
+            while next < samples.len() && samples[next] <= end + 1e-6 {
+                self.advance_to(samples[next].min(end));
+                self.sample();
+                next += 1;
+            }
+            self.advance_to(end);
+            start = end;
+        }
+        if let Some((t0, h0)) = self.slip_start.take() {
+            self.slips.push(Slip {
+                start_h: t0 / 3600.0,
+                end_h: self.t / 3600.0,
+                gain_m: self.y[0] - h0,
+            });
+        }
+    }
+
+    fn begin_step(&mut self, step: &DigStep, t0: f64) {
+        let mut e0 = vec![0.0; self.e.len()];
+        self.dig.surfaces_at(t0, &mut e0);
+        let rate = step
+            .rates_m3_per_h
+            .iter()
+            .zip(&self.model.chambers)
+            .map(|(r, c)| r / 3600.0 / c.area)
+            .collect();
+        self.dig = Digging { t0, e0, rate };
+        // New rates disturb creep: let RK4 carry the (tiny) transient.
+        if self.regime == Regime::Creep {
+            self.regime = Regime::Sliding;
+            self.choose_step();
+        }
+    }
+
+    fn forces_now(&mut self) -> Forces {
+        self.forces(self.t, &pose_of(&self.y))
+    }
+
+    fn forces(&mut self, t: f64, pose: &Pose) -> Forces {
+        self.dig.surfaces_at(t, &mut self.e);
+        self.model
+            .forces(pose, &self.e, &self.dig.rate, &self.layers)
+    }
+
+    fn breaks_away(&self, f: &Forces) -> bool {
+        f.excess() > BREAKAWAY_SHARE * f.driving.abs()
+    }
+
+    fn start_slide(&mut self) {
+        self.regime = Regime::Sliding;
+        self.slip_start = Some((self.t, self.y[0]));
+        self.model.blade_layers(&pose_of(&self.y), &mut self.layers);
+        self.choose_step();
+    }
+
+    fn stick(&mut self) {
+        self.regime = Regime::Stuck;
+        for i in 3..6 {
+            self.y[i] = 0.0;
+        }
+        if let Some((t0, h0)) = self.slip_start.take() {
+            self.slips.push(Slip {
+                start_h: t0 / 3600.0,
+                end_h: self.t / 3600.0,
+                gain_m: self.y[0] - h0,
+            });
+        }
+    }
+
+    fn sample(&mut self) {
+        let pose = pose_of(&self.y);
+        self.model.blade_layers(&pose, &mut self.scratch_layers);
+        self.dig.surfaces_at(self.t, &mut self.e);
+        let f = self
+            .model
+            .forces(&pose, &self.e, &self.dig.rate, &self.scratch_layers);
+        self.trajectory.push(TrajectoryPoint {
+            t_h: self.t / 3600.0,
+            depth_m: pose.h,
+            tilt_ns_deg: pose.theta_n.to_degrees(),
+            tilt_ew_deg: pose.theta_e.to_degrees(),
+            ks: f.sinking_coefficient(),
+            excavated_m3: self.model.total_volume(&self.e),
+        });
+    }
+
+    fn advance_to(&mut self, stop: f64) {
+        while self.t < stop {
+            match self.regime {
+                Regime::Stuck => self.stay_stuck(stop),
+                Regime::Sliding => self.slide(stop),
+                Regime::Creep => self.creep(stop),
+            }
+        }
+        self.track.push((self.t, self.y[0]));
+    }
+
+    /// Frozen until `D − R` turns positive; it only rises as soil is removed, so the
+    /// first instant is found by bisection.
+    fn stay_stuck(&mut self, stop: f64) {
+        let pose = pose_of(&self.y);
+        self.model.blade_layers(&pose, &mut self.layers);
+        let f = self.forces(stop, &pose);
+        if !self.breaks_away(&f) {
+            self.t = stop;
+            return;
+        }
+        let (mut lo, mut hi) = (self.t, stop);
+        while hi - lo > EVENT_TOLERANCE_S {
+            let mid = 0.5 * (lo + hi);
+            let f = self.forces(mid, &pose);
+            if self.breaks_away(&f) {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        self.t = hi;
+        self.track.push((self.t, self.y[0]));
+        self.start_slide();
+    }
+
+    fn derivative(&mut self, t: f64, y: &Vec6) -> Vec6 {
+        let m = self.model;
+        let f = self.forces(t, &pose_of(y));
+        let k_theta = m.tilt_stiffness(f.driving);
+        Vec6::new(
+            y[3],
+            y[4],
+            y[5],
+            f.excess() / m.mass - m.sinking_damping * y[3],
+            (-f.moment_n - k_theta * y[1]) / m.inertia - m.tilt_damping * y[4],
+            (-f.moment_e - k_theta * y[2]) / m.inertia - m.tilt_damping * y[5],
+        )
+    }
+
+    /// One classical RK4 step (the paper's method).
+    fn rk4(&mut self, dt: f64) -> Vec6 {
+        let (t, y) = (self.t, self.y);
+        let k1 = self.derivative(t, &y);
+        let k2 = self.derivative(t + 0.5 * dt, &(y + k1 * (0.5 * dt)));
+        let k3 = self.derivative(t + 0.5 * dt, &(y + k2 * (0.5 * dt)));
+        let k4 = self.derivative(t + dt, &(y + k3 * dt));
+        y + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (dt / 6.0)
+    }
+
+    /// The step from the fastest natural frequency of translation and tilt.
+    fn choose_step(&mut self) {
+        let m = self.model;
+        let f = self.forces_now();
+        let k_theta = m.tilt_stiffness(f.driving);
+        let w_h = ((f.dr[0] - f.d_driving_dh).max(0.0) / m.mass).sqrt();
+        let w_t = ((f.dmn[1].max(f.dme[2]) + k_theta).max(0.0) / m.inertia).sqrt();
+        let w = w_h.max(w_t).max(m.sinking_damping).max(m.tilt_damping);
+        self.step = if w > 0.0 {
+            (STEP_PER_RADIAN / w).min(MAX_STEP_S)
+        } else {
+            MAX_STEP_S
+        };
+        self.steps_since_check = 0;
+    }
+
+    /// True when the step ended in an event: the blade of a chamber left the layer it
+    /// started in, or the caisson stopped.
+    fn event_in(&mut self, y: &Vec6) -> bool {
+        if y[3] <= 0.0 {
+            return true;
+        }
+        let pose = pose_of(y);
+        self.model.blade_layers(&pose, &mut self.scratch_layers);
+        self.scratch_layers != self.layers
+    }
+
+    fn slide(&mut self, stop: f64) {
+        let dt = self.step.min(stop - self.t);
+        let y1 = self.rk4(dt);
+        if !self.event_in(&y1) {
+            self.t = if dt == stop - self.t {
+                stop
+            } else {
+                self.t + dt
+            };
+            self.y = y1;
+            self.track.push((self.t, self.y[0]));
+            self.steps_since_check += 1;
+            if self.steps_since_check >= SETTLE_CHECK_EVERY {
+                self.steps_since_check = 0;
+                self.try_settle();
+            }
+            return;
+        }
+        // Locate the event: the shortest step that reaches it.
+        let (mut lo, mut hi) = (0.0, dt);
+        let mut y_hi = y1;
+        while hi - lo > EVENT_TOLERANCE_S {
+            let mid = 0.5 * (lo + hi);
+            let ym = self.rk4(mid);
+            if self.event_in(&ym) {
+                hi = mid;
+                y_hi = ym;
+            } else {
+                lo = mid;
+            }
+        }
+        self.t += hi;
+        self.y = y_hi;
+        self.track.push((self.t, self.y[0]));
+        if self.y[3] <= 0.0 {
+            // v fell to 0 while D − R ≤ 0: the soil holds it again.
+            self.stick();
+        } else {
+            self.model.blade_layers(&pose_of(&self.y), &mut self.layers);
+            self.choose_step();
+        }
+    }
+
+    /// Newton solve of the quasi-static balance at `t` from `guess`, with the blade
+    /// layers held fixed:
+    /// `D − R − m·λt·v = 0`, `−Σ R_ji·y_i − k_θ·θn − I·λr·ωn = 0` (and east), where the
+    /// rates are those at which the balance itself moves as soil is removed.
+    fn balance(&mut self, t: f64, guess: Pose) -> Option<Balance> {
+        let m = self.model;
+        let mut pose = guess;
+        for _ in 0..30 {
+            let f = self.forces(t, &pose);
+            let k_theta = m.tilt_stiffness(f.driving);
+            let dk = 0.5 * m.height * f.d_driving_dh;
+            let jac = Matrix3::new(
+                f.d_driving_dh - f.dr[0],
+                -f.dr[1],
+                -f.dr[2],
+                -f.dmn[0] - dk * pose.theta_n,
+                -f.dmn[1] - k_theta,
+                -f.dmn[2],
+                -f.dme[0] - dk * pose.theta_e,
+                -f.dme[1],
+                -f.dme[2] - k_theta,
+            );
+            let lu = jac.lu();
+            let rates = lu.solve(&Vector3::new(f.dr_dt, f.dmn_dt, f.dme_dt))?;
+            let residual = Vector3::new(
+                f.excess() - m.mass * m.sinking_damping * rates[0],
+                -f.moment_n - k_theta * pose.theta_n - m.inertia * m.tilt_damping * rates[1],
+                -f.moment_e - k_theta * pose.theta_e - m.inertia * m.tilt_damping * rates[2],
+            );
+            let delta = lu.solve(&(-residual))?;
+            pose.h += delta[0];
+            pose.theta_n += delta[1];
+            pose.theta_e += delta[2];
+            if !(pose.h.is_finite() && pose.theta_n.is_finite() && pose.theta_e.is_finite()) {
+                return None;
+            }
+            if delta[0].abs() < 1e-10 && delta[1].abs() < 1e-13 && delta[2].abs() < 1e-13 {
+                let forces = self.forces(t, &pose);
+                return Some(Balance {
+                    pose,
+                    rates,
+                    forces,
+                });
+            }
+        }
+        None
+    }
+
+    /// Hand over to creep when what is left of the transient cannot stop the
+    /// caisson again and is far below the output tolerances.
+    fn try_settle(&mut self) {
+        let Some(b) = self.balance(self.t, pose_of(&self.y)) else {
+            return;
+        };
+        let m = self.model;
+        let v_eq = b.rates[0];
+        if v_eq <= 0.0 {
+            return;
+        }
+        let w_h2 = (b.forces.dr[0] - b.forces.d_driving_dh).max(0.0) / m.mass;
+        let dh = self.y[0] - b.pose.h;
+        let dv = self.y[3] - v_eq;
+        let amplitude_v = (dv * dv + w_h2 * dh * dh).sqrt();
+        let settled = amplitude_v < 0.5 * v_eq
+            && dh.abs() < SETTLED_DEPTH_M
+            && (self.y[1] - b.pose.theta_n).abs() < SETTLED_TILT_RAD
+            && (self.y[2] - b.pose.theta_e).abs() < SETTLED_TILT_RAD
+            && (self.y[4] - b.rates[1]).abs() * self.step < SETTLED_TILT_RAD
+            && (self.y[5] - b.rates[2]).abs() * self.step < SETTLED_TILT_RAD;
+        if settled {
+            self.regime = Regime::Creep;
+            self.set_balance(&b);
+        }
+    }
+
+    fn set_balance(&mut self, b: &Balance) {
+        self.y = Vec6::new(
+            b.pose.h,
+            b.pose.theta_n,
+            b.pose.theta_e,
+            b.rates[0],
+            b.rates[1],
+            b.rates[2],
+        );
+    }
+
+    fn layers_hold(&mut self, pose: &Pose) -> bool {
+        self.model.blade_layers(pose, &mut self.scratch_layers);
+        self.scratch_layers == self.layers
+    }
+
+    /// Follow the slow manifold to `stop`; a blade reaching another layer hands
+    /// back to RK4 just before the crossing.
+    fn creep(&mut self, stop: f64) {
+        let start = pose_of(&self.y);
+        let predict = |dt: f64, y: &Vec6| Pose {
+            h: y[0] + y[3] * dt,
+            theta_n: y[1] + y[4] * dt,
+            theta_e: y[2] + y[5] * dt,
+        };
+        let target = self.balance(stop, predict(stop - self.t, &self.y));
+        if let Some(b) = target
+            && b.rates[0] > 0.0
+            && self.layers_hold(&b.pose)
+        {
+            self.t = stop;
+            self.set_balance(&b);
+            return;
+        }
+        // Something changes before `stop`: find the last instant creep still holds.
+        let (t0, y0) = (self.t, self.y);
+        let (mut lo, mut hi) = (t0, stop);
+        let mut last = None;
+        while hi - lo > 1e-3 {
+            let mid = 0.5 * (lo + hi);
+            match self.balance(mid, predict(mid - t0, &y0)) {
+                Some(b) if b.rates[0] > 0.0 && self.layers_hold(&b.pose) => {
+                    lo = mid;
+                    last = Some(b);
+                }
+                _ => hi = mid,
+            }
+        }
+        if let Some(b) = last {
+            self.t = lo;
+            self.set_balance(&b);
+        } else {
+            self.y = Vec6::new(start.h, start.theta_n, start.theta_e, y0[3], y0[4], y0[5]);
+        }
+        self.track.push((self.t, self.y[0]));
+        self.regime = Regime::Sliding;
+        self.choose_step();
+    }
+
+    /// The response: samples, slips, and warnings (MODEL.md section 5).
+    pub fn response(self, alerts: &AlertLimits) -> SimulationResponse {
+        let mut warnings = Vec::new();
+        let mut high = false;
+        for p in &self.trajectory {
+            if p.ks >= alerts.ks_high && !high {
+                warnings.push(Warning {
+                    kind: WarningKind::KsHigh,
+                    t_h: p.t_h,
+                    value: p.ks,
+                    message: format!(
+                        "K_s reaches {:.3} (limit {:.2}) at {:.2} h",
+                        p.ks, alerts.ks_high, p.t_h
+                    ),
+                });
+            }
+            high = p.ks >= alerts.ks_high;
+        }
+        warnings.extend(sudden_sinkings(
+            &self.track,
+            alerts.sudden_sinking_window_min * 60.0,
+            alerts.sudden_sinking_m,
+        ));
+        warnings.sort_by(|a, b| a.t_h.total_cmp(&b.t_h));
+        let final_point = *self.trajectory.last().expect("t = 0 is always sampled");
+        SimulationResponse {
+            trajectory: self.trajectory,
+            final_point,
+            slips: self.slips,
+            warnings,
+        }
+    }
+}
+
+/// One warning per episode in which the depth gained within a window of `window`
+/// seconds reaches `limit`. `track` is ordered in time and never loses depth.
+fn sudden_sinkings(track: &[(f64, f64)], window: f64, limit: f64) -> Vec<Warning> {
+    let mut out = Vec::new();
+    let mut i = 0;
+    let mut active = false;
+    for j in 0..track.len() {
+        let (tj, hj) = track[j];
+        while i + 1 < j && track[i + 1].0 <= tj - window {
+            i += 1;
+        }
+        // Depth at tj − window, interpolated (the track is piecewise linear in between).
+        let from = tj - window;
+        let (ta, ha) = track[i];
+        let h_from = if from <= ta || i + 1 > j {
+            ha
+        } else {
+            let (tb, hb) = track[i + 1];
+            if tb > ta {
+                ha + (hb - ha) * ((from - ta) / (tb - ta)).clamp(0.0, 1.0)
+            } else {
+                hb
+            }
+        };
+        let gain = hj - h_from;
+        if gain >= limit && !active {
+            out.push(Warning {
+                kind: WarningKind::SuddenSinking,
+                t_h: tj / 3600.0,
+                value: gain,
+                message: format!(
+                    "sudden sinking: {gain:.2} m within {:.0} min, at {:.2} h",
+                    window / 60.0,
+                    tj / 3600.0
+                ),
+            });
+        }
+        active = gain >= limit;
+    }
+    out
+}

@@ -1,0 +1,337 @@
+//! Rules a site config, a state and a plan must keep before the model runs on them.
+//!
+//! Every error names the offending field by its JSON path (`soil.layers[2].top_m`),
+//! so a tablet or a script can point at it.
+
+use std::collections::{BTreeMap, HashSet};
+
+use super::config::SiteConfig;
+use super::request::{Plan, SimulationRequest, State};
+
+/// Longest simulation horizon accepted (60 days), so one request cannot hog a core.
+pub const MAX_HORIZON_H: f64 = 1440.0;
+/// Most output samples one simulation may return.
+pub const MAX_SAMPLES: f64 = 200_000.0;
+/// Largest tilt accepted in a state (degrees): beyond this the small-angle model is meaningless.
+pub const MAX_TILT_DEG: f64 = 10.0;
+/// Deepest state accepted (m).
+pub const MAX_DEPTH_M: f64 = 200.0;
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field}: {message}")]
+pub struct ValidationError {
+    pub field: String,
+    pub message: String,
+}
+
+impl ValidationError {
+    pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
+        Self {
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+
+    /// The same error under a parent field (`site` + `caisson.weight_kn`).
+    pub fn within(self, parent: &str) -> Self {
+        Self {
+            field: format!("{parent}.{}", self.field),
+            message: self.message,
+        }
+    }
+}
+
+type Result = std::result::Result<(), ValidationError>;
+
+fn finite(field: &str, v: f64) -> Result {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(ValidationError::new(field, "must be a finite number"))
+    }
+}
+
+fn positive(field: &str, v: f64) -> Result {
+    finite(field, v)?;
+    if v > 0.0 {
+        Ok(())
+    } else {
+        Err(ValidationError::new(
+            field,
+            format!("must be > 0 (got {v})"),
+        ))
+    }
+}
+
+fn non_negative(field: &str, v: f64) -> Result {
+    finite(field, v)?;
+    if v >= 0.0 {
+        Ok(())
+    } else {
+        Err(ValidationError::new(
+            field,
+            format!("must be ≥ 0 (got {v})"),
+        ))
+    }
+}
+
+fn within(field: &str, v: f64, lo: f64, hi: f64) -> Result {
+    finite(field, v)?;
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(ValidationError::new(
+            field,
+            format!("must be within {lo} to {hi} (got {v})"),
+        ))
+    }
+}
+
+pub fn validate_site(site: &SiteConfig) -> Result {
+    if site.name.trim().is_empty() {
+        return Err(ValidationError::new("name", "must not be empty"));
+    }
+    let c = &site.caisson;
+    positive("caisson.weight_kn", c.weight_kn)?;
+    positive("caisson.height_m", c.height_m)?;
+    positive("caisson.outer_diameter_m", c.outer_diameter_m)?;
+    positive("caisson.inner_diameter_m", c.inner_diameter_m)?;
+    if c.inner_diameter_m >= c.outer_diameter_m {
+        return Err(ValidationError::new(
+            "caisson.inner_diameter_m",
+            "must be below caisson.outer_diameter_m",
+        ));
+    }
+    positive("caisson.blade_width_m", c.blade_width_m)?;
+    if !(c.blade_angle_deg.is_finite() && c.blade_angle_deg > 0.0 && c.blade_angle_deg < 90.0) {
+        return Err(ValidationError::new(
+            "caisson.blade_angle_deg",
+            "must be between 0 and 90 degrees, exclusive",
+        ));
+    }
+    within("caisson.design_depth_m", c.design_depth_m, 0.0, MAX_DEPTH_M)?;
+    if let Some(u) = c.outer_perimeter_m {
+        positive("caisson.outer_perimeter_m", u)?;
+    }
+    if let Some(a) = c.wall_plan_area_m2 {
+        positive("caisson.wall_plan_area_m2", a)?;
+    }
+
+    let s = &site.soil;
+    if s.layers.is_empty() {
+        return Err(ValidationError::new(
+            "soil.layers",
+            "needs at least one layer",
+        ));
+    }
+    let mut ids = HashSet::new();
+    let last = s.layers.len() - 1;
+    for (i, l) in s.layers.iter().enumerate() {
+        let f = |name: &str| format!("soil.layers[{i}].{name}");
+        if !ids.insert(l.id.as_str()) {
+            return Err(ValidationError::new(
+                f("id"),
+                format!("duplicate layer id {:?}", l.id),
+            ));
+        }
+        finite(&f("top_m"), l.top_m)?;
+        let expected_top = if i == 0 {
+            0.0
+        } else {
+            s.layers[i - 1].bottom_m.unwrap_or(f64::NAN)
+        };
+        if l.top_m != expected_top {
+            let msg = if i == 0 {
+                "the first layer must start at 0".to_string()
+            } else {
+                format!(
+                    "must equal the previous layer's bottom_m ({expected_top}): layers must be contiguous"
+                )
+            };
+            return Err(ValidationError::new(f("top_m"), msg));
+        }
+        match l.bottom_m {
+            None if i != last => {
+                return Err(ValidationError::new(
+                    f("bottom_m"),
+                    "only the last layer may be unbounded (null)",
+                ));
+            }
+            Some(b) => {
+                finite(&f("bottom_m"), b)?;
+                if b <= l.top_m {
+                    return Err(ValidationError::new(f("bottom_m"), "must be below top_m"));
+                }
+            }
+            None => {}
+        }
+        positive(&f("unit_weight_kn_m3"), l.unit_weight_kn_m3)?;
+        // tan(1.4 φ) in N_γ needs 1.4 φ < 90°; 50° keeps every factor well inside its domain.
+        within(&f("friction_angle_deg"), l.friction_angle_deg, 0.0, 50.0)?;
+        non_negative(&f("cohesion_kpa"), l.cohesion_kpa)?;
+        non_negative(&f("skin_friction_kpa"), l.skin_friction_kpa)?;
+    }
+    within(
+        "soil.wall_friction_angle_deg",
+        s.wall_friction_angle_deg,
+        0.0,
+        50.0,
+    )?;
+    non_negative("soil.friction_ramp_depth_m", s.friction_ramp_depth_m)?;
+    within(
+        "soil.initial_inner_soil_depth_m",
+        s.initial_inner_soil_depth_m,
+        0.0,
+        MAX_DEPTH_M,
+    )?;
+    within(
+        "soil.outer_soil_depth_m",
+        s.outer_soil_depth_m,
+        0.0,
+        MAX_DEPTH_M,
+    )?;
+    within(
+        "soil.groundwater_depth_m",
+        s.groundwater_depth_m,
+        0.0,
+        MAX_DEPTH_M,
+    )?;
+    positive("soil.water_unit_weight_kn_m3", s.water_unit_weight_kn_m3)?;
+
+    let k = &site.coefficients;
+    positive("coefficients.k_m", k.k_m)?;
+    positive("coefficients.k_mp", k.k_mp)?;
+    positive("coefficients.gravity_m_s2", k.gravity_m_s2)?;
+    non_negative(
+        "coefficients.sinking_damping_per_s",
+        k.sinking_damping_per_s,
+    )?;
+    non_negative("coefficients.tilt_damping_per_s", k.tilt_damping_per_s)?;
+    positive("coefficients.blade_factor", k.blade_factor)?;
+    positive("coefficients.friction_factor", k.friction_factor)?;
+
+    if site.chambers.is_empty() {
+        return Err(ValidationError::new(
+            "chambers",
+            "needs at least one chamber",
+        ));
+    }
+    let mut ids = HashSet::new();
+    for (i, ch) in site.chambers.iter().enumerate() {
+        let f = |name: &str| format!("chambers[{i}].{name}");
+        if ch.id.trim().is_empty() {
+            return Err(ValidationError::new(f("id"), "must not be empty"));
+        }
+        if !ids.insert(ch.id.as_str()) {
+            return Err(ValidationError::new(
+                f("id"),
+                format!("duplicate chamber id {:?}", ch.id),
+            ));
+        }
+        positive(&f("plan_area_m2"), ch.plan_area_m2)?;
+        non_negative(&f("blade_length_m"), ch.blade_length_m)?;
+        let r = c.outer_diameter_m;
+        within(&f("x_m"), ch.x_m, -r, r)?;
+        within(&f("y_m"), ch.y_m, -r, r)?;
+    }
+    if !site.chambers.iter().any(|ch| ch.blade_length_m > 0.0) {
+        return Err(ValidationError::new(
+            "chambers",
+            "at least one chamber needs blade_length_m > 0",
+        ));
+    }
+
+    let a = &site.alerts;
+    positive("alerts.ks_high", a.ks_high)?;
+    positive("alerts.sudden_sinking_m", a.sudden_sinking_m)?;
+    positive(
+        "alerts.sudden_sinking_window_min",
+        a.sudden_sinking_window_min,
+    )?;
+    positive("alerts.max_level_diff_m", a.max_level_diff_m)?;
+    positive("shift_hours", site.shift_hours)?;
+    if site.shift_hours > MAX_HORIZON_H {
+        return Err(ValidationError::new(
+            "shift_hours",
+            format!("must be at most {MAX_HORIZON_H} h"),
+        ));
+    }
+    positive("plan_lookback_h", site.plan_lookback_h)?;
+    within("plan_lookback_h", site.plan_lookback_h, 0.0, MAX_HORIZON_H)
+}
+
+fn known_chambers<'a>(
+    site: &SiteConfig,
+    field: &str,
+    map: impl IntoIterator<Item = (&'a String, &'a f64)>,
+) -> Result {
+    for (id, v) in map {
+        let f = format!("{field}.{id}");
+        if !site.chambers.iter().any(|c| &c.id == id) {
+            return Err(ValidationError::new(f, format!("unknown chamber {id:?}")));
+        }
+        non_negative(&f, *v)?;
+    }
+    Ok(())
+}
+
+pub fn validate_state(site: &SiteConfig, state: &State) -> Result {
+    within("depth_m", state.depth_m, 0.0, MAX_DEPTH_M)?;
+    within(
+        "tilt_ns_deg",
+        state.tilt_ns_deg,
+        -MAX_TILT_DEG,
+        MAX_TILT_DEG,
+    )?;
+    within(
+        "tilt_ew_deg",
+        state.tilt_ew_deg,
+        -MAX_TILT_DEG,
+        MAX_TILT_DEG,
+    )?;
+    known_chambers(site, "excavated_m3", &state.excavated_m3)
+}
+
+pub fn validate_plan(site: &SiteConfig, plan: &Plan) -> Result {
+    if plan.steps.is_empty() {
+        return Err(ValidationError::new("steps", "needs at least one step"));
+    }
+    for (i, step) in plan.steps.iter().enumerate() {
+        positive(&format!("steps[{i}].hours"), step.hours)?;
+        known_chambers(
+            site,
+            &format!("steps[{i}].rates_m3_per_h"),
+            &step.rates_m3_per_h,
+        )?;
+    }
+    let horizon = plan.horizon_h();
+    if horizon > MAX_HORIZON_H {
+        return Err(ValidationError::new(
+            "steps",
+            format!("the plan lasts {horizon} h; at most {MAX_HORIZON_H} h (60 days) is simulated"),
+        ));
+    }
+    Ok(())
+}
+
+pub fn validate_request(req: &SimulationRequest) -> Result {
+    validate_site(&req.site).map_err(|e| e.within("site"))?;
+    validate_state(&req.site, &req.state).map_err(|e| e.within("state"))?;
+    validate_plan(&req.site, &req.plan).map_err(|e| e.within("plan"))?;
+    positive("output_interval_min", req.output_interval_min)?;
+    if req.plan.horizon_h() * 60.0 / req.output_interval_min > MAX_SAMPLES {
+        return Err(ValidationError::new(
+            "output_interval_min",
+            format!("too small for the plan's horizon: at most {MAX_SAMPLES} samples are returned"),
+        ));
+    }
+    Ok(())
+}
+
+/// Per-chamber volumes in the site's chamber order, missing ones as 0.
+pub fn volumes_in_order(site: &SiteConfig, map: &BTreeMap<String, f64>) -> Vec<f64> {
+    site.chambers
+        .iter()
+        .map(|c| map.get(&c.id).copied().unwrap_or(0.0))
+        .collect()
+}
