@@ -1,5 +1,6 @@
 //! The caisson sinking model of MODEL.md: pure computation, no I/O.
 
+pub mod assess;
 pub mod config;
 pub mod request;
 pub mod resistance;
@@ -7,6 +8,7 @@ pub mod simulate;
 pub mod soil;
 pub mod validate;
 
+pub use assess::{Assessment, Phase, assess};
 pub use config::SiteConfig;
 pub use request::{Plan, PlanStep, SimulationRequest, SimulationResponse, State};
 pub use resistance::{Forces, Model, Pose};
