@@ -66,6 +66,7 @@ pub struct SimulationResponse {
     #[serde(rename = "final")]
     pub final_point: TrajectoryPoint,
     pub slips: Vec<Slip>,
+    #[serde(default)]
     pub warnings: Vec<Warning>,
 }
 

@@ -82,6 +82,23 @@ fn sample_times(horizon: f64, interval: f64) -> Vec<f64> {
     out
 }
 
+/// Where the caisson rests once digging stops at `volumes`: `K_s = 1` with the tilt
+/// moments balanced (the end point of creep at vanishing rates). `None` when no
+/// such balance exists near `guess`, e.g. when it would sit on a layer boundary.
+pub fn static_balance(model: &Model, volumes: &[f64], guess: Pose) -> Option<Pose> {
+    let mut run = Simulation::new(model, guess, volumes);
+    let mut pose = guess;
+    for _ in 0..model.soil.layers.len() + 2 {
+        model.blade_layers(&pose, &mut run.layers);
+        let b = run.balance(0.0, pose)?;
+        if run.layers_hold(&b.pose) {
+            return Some(b.pose);
+        }
+        pose = b.pose;
+    }
+    None
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Regime {
     Stuck,
@@ -126,6 +143,9 @@ pub struct Simulation<'a> {
     layers: Vec<usize>,
     scratch_layers: Vec<usize>,
     step: f64,
+    step_per_radian: f64,
+    /// Off for a reference solution: RK4 all the way, no creep shortcut.
+    creep_allowed: bool,
     steps_since_check: u32,
     slip_start: Option<(f64, f64)>,
     pub trajectory: Vec<TrajectoryPoint>,
@@ -162,12 +182,21 @@ impl<'a> Simulation<'a> {
             layers,
             scratch_layers: Vec::with_capacity(n),
             step: MAX_STEP_S,
+            step_per_radian: STEP_PER_RADIAN,
+            creep_allowed: true,
             steps_since_check: 0,
             slip_start: None,
             trajectory: Vec::new(),
             slips: Vec::new(),
             track: Vec::new(),
         }
+    }
+
+    /// Solve by small RK4 steps only, as a slow reference for the fast path.
+    pub fn reference(mut self) -> Self {
+        self.creep_allowed = false;
+        self.step_per_radian = STEP_PER_RADIAN / 5.0;
+        self
     }
 
     /// Follow the plan's steps, sampling every `interval` seconds and at the horizon
@@ -346,7 +375,7 @@ impl<'a> Simulation<'a> {
         let w_t = ((f.dmn[1].max(f.dme[2]) + k_theta).max(0.0) / m.inertia).sqrt();
         let w = w_h.max(w_t).max(m.sinking_damping).max(m.tilt_damping);
         self.step = if w > 0.0 {
-            (STEP_PER_RADIAN / w).min(MAX_STEP_S)
+            (self.step_per_radian / w).min(MAX_STEP_S)
         } else {
             MAX_STEP_S
         };
@@ -376,7 +405,7 @@ impl<'a> Simulation<'a> {
             self.y = y1;
             self.track.push((self.t, self.y[0]));
             self.steps_since_check += 1;
-            if self.steps_since_check >= SETTLE_CHECK_EVERY {
+            if self.creep_allowed && self.steps_since_check >= SETTLE_CHECK_EVERY {
                 self.steps_since_check = 0;
                 self.try_settle();
             }
@@ -576,43 +605,45 @@ impl<'a> Simulation<'a> {
 }
 
 /// One warning per episode in which the depth gained within a window of `window`
-/// seconds reaches `limit`. `track` is ordered in time and never loses depth.
+/// seconds reaches `limit`, stamped when it first does, valued at the episode's
+/// largest gain. `track` is ordered in time and never loses depth.
 fn sudden_sinkings(track: &[(f64, f64)], window: f64, limit: f64) -> Vec<Warning> {
-    let mut out = Vec::new();
+    let mut episodes: Vec<(f64, f64)> = Vec::new();
     let mut i = 0;
     let mut active = false;
-    for j in 0..track.len() {
-        let (tj, hj) = track[j];
-        while i + 1 < j && track[i + 1].0 <= tj - window {
+    for &(tj, hj) in track {
+        let from = tj - window;
+        while i + 2 < track.len() && track[i + 1].0 <= from {
             i += 1;
         }
         // Depth at tj − window, interpolated (the track is piecewise linear in between).
-        let from = tj - window;
         let (ta, ha) = track[i];
-        let h_from = if from <= ta || i + 1 > j {
+        let (tb, hb) = track.get(i + 1).copied().unwrap_or(track[i]);
+        let h_from = if from <= ta || tb <= ta {
             ha
         } else {
-            let (tb, hb) = track[i + 1];
-            if tb > ta {
-                ha + (hb - ha) * ((from - ta) / (tb - ta)).clamp(0.0, 1.0)
-            } else {
-                hb
-            }
+            ha + (hb - ha) * ((from - ta) / (tb - ta)).min(1.0)
         };
         let gain = hj - h_from;
-        if gain >= limit && !active {
-            out.push(Warning {
-                kind: WarningKind::SuddenSinking,
-                t_h: tj / 3600.0,
-                value: gain,
-                message: format!(
-                    "sudden sinking: {gain:.2} m within {:.0} min, at {:.2} h",
-                    window / 60.0,
-                    tj / 3600.0
-                ),
-            });
+        if gain >= limit {
+            match episodes.last_mut() {
+                Some(e) if active => e.1 = e.1.max(gain),
+                _ => episodes.push((tj, gain)),
+            }
         }
         active = gain >= limit;
     }
-    out
+    episodes
+        .into_iter()
+        .map(|(t, gain)| Warning {
+            kind: WarningKind::SuddenSinking,
+            t_h: t / 3600.0,
+            value: gain,
+            message: format!(
+                "sudden sinking: {gain:.2} m within {:.0} min from {:.2} h",
+                window / 60.0,
+                t / 3600.0
+            ),
+        })
+        .collect()
 }
