@@ -1,1 +1,60 @@
-fn main() {}
+//! The model's cost on the SB case: one 12-hour shift (the prediction after every
+//! reading) and the 35-day replay; and the plain small-step RK4 reference on the same
+//! shift, to show what the creep shortcut saves.
+
+use caisson_watch::model::validate::volumes_in_order;
+use caisson_watch::model::{Model, Pose, Simulation, SimulationRequest, dig_steps, simulate};
+use criterion::{Criterion, criterion_group, criterion_main};
+use serde_json::Value;
+use std::hint::black_box;
+
+fn shift_request() -> SimulationRequest {
+    let worked: Value =
+        serde_json::from_str(include_str!("../cases/sb-worked-values.json")).unwrap();
+    serde_json::from_value(worked["simulation"]["request"].clone()).unwrap()
+}
+
+fn replay_request() -> SimulationRequest {
+    let case: Value = serde_json::from_str(include_str!("../cases/sb-pump-station.json")).unwrap();
+    SimulationRequest {
+        site: serde_json::from_value(case["site"].clone()).unwrap(),
+        state: serde_json::from_value(case["start_state"].clone()).unwrap(),
+        plan: serde_json::from_value(case["replay_plan"].clone()).unwrap(),
+        output_interval_min: 10.0,
+    }
+}
+
+fn bench(c: &mut Criterion) {
+    let shift = shift_request();
+    c.bench_function("sb_12h_shift", |b| {
+        b.iter(|| simulate(black_box(&shift)).unwrap())
+    });
+    let replay = replay_request();
+    c.bench_function("sb_35_day_replay", |b| {
+        b.iter(|| simulate(black_box(&replay)).unwrap())
+    });
+
+    let mut group = c.benchmark_group("reference");
+    group.sample_size(10);
+    group.bench_function("sb_12h_shift_small_step_rk4", |b| {
+        b.iter(|| {
+            let model = Model::new(&shift.site);
+            let volumes = volumes_in_order(&shift.site, &shift.state.excavated_m3);
+            let pose = Pose {
+                h: shift.state.depth_m,
+                theta_n: shift.state.tilt_ns_deg.to_radians(),
+                theta_e: shift.state.tilt_ew_deg.to_radians(),
+            };
+            let mut sim = Simulation::new(&model, pose, &volumes).reference();
+            sim.run(
+                &dig_steps(&shift.site, &shift.plan),
+                shift.output_interval_min * 60.0,
+            );
+            sim.response(&shift.site.alerts)
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

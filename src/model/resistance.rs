@@ -233,16 +233,15 @@ impl Model {
                 ..Default::default()
             };
         }
-        let surcharge = self.soil.overburden(e_i, h_i) + bf.k1 * p * p;
-        let g_blade = self.soil.layer_at(h_i).gamma;
-        let g_surface = self.soil.layer_at(e_i).gamma;
-        let (fr, dfa, dfb) = self.soil.friction(e_i, h_i);
+        let (top, tip) = (self.soil.point(e_i), self.soil.point(h_i));
+        let surcharge = top.overburden_to(&tip) + bf.k1 * p * p;
+        let (fr, dfa, dfb) = self.soil.friction_between(&top, &tip);
         ChamberResistance {
             blade: scale * (base + bf.n_q * surcharge),
             plug_friction: c.blade * fr,
-            d_blade_dh: scale * bf.n_q * (g_blade + 2.0 * bf.k1 * p),
+            d_blade_dh: scale * bf.n_q * (tip.gamma + 2.0 * bf.k1 * p),
             d_plug_dh: c.blade * dfb,
-            d_blade_de: -scale * bf.n_q * (g_surface + 2.0 * bf.k1 * p),
+            d_blade_de: -scale * bf.n_q * (top.gamma + 2.0 * bf.k1 * p),
             d_plug_de: c.blade * dfa,
         }
     }

@@ -32,8 +32,8 @@ const MAX_STEP_S: f64 = 2.0;
 /// Events (stick, layer crossing, breakaway) are located to this (s).
 const EVENT_TOLERANCE_S: f64 = 1e-7;
 /// Creep may take over once the transient that is left is this small.
-const SETTLED_TILT_RAD: f64 = 1e-7;
-const SETTLED_DEPTH_M: f64 = 1e-6;
+const SETTLED_TILT_RAD: f64 = 1e-6;
+const SETTLED_DEPTH_M: f64 = 1e-5;
 /// Steps between checks of whether a slide has settled into creep.
 const SETTLE_CHECK_EVERY: u32 = 8;
 

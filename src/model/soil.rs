@@ -116,52 +116,72 @@ impl SoilProfile {
         &self.layers[self.layer_index(z)]
     }
 
-    /// `(∫_0^z γ, ∫_0^z f, ∫_0^z f·z)`.
+    /// The soil at depth `z`, with the cumulative integrals down to it.
     #[inline]
-    fn cumulative(&self, z: f64) -> (f64, f64, f64) {
+    pub fn point(&self, z: f64) -> SoilPoint {
         let l = self.layer_at(z);
         let d = z - l.top;
-        (
-            l.cum_gamma + l.gamma * d,
-            l.cum_f + l.friction * d,
-            l.cum_fz + l.friction * (z * z - l.top * l.top) / 2.0,
-        )
+        SoilPoint {
+            z,
+            gamma: l.gamma,
+            friction: l.friction,
+            cum_gamma: l.cum_gamma + l.gamma * d,
+            cum_f: l.cum_f + l.friction * d,
+            cum_fz: l.cum_fz + l.friction * (z * z - l.top * l.top) / 2.0,
+        }
     }
 
     /// Overburden `S(a, b) = ∫_a^b γ(z) dz`.
     #[inline]
     pub fn overburden(&self, a: f64, b: f64) -> f64 {
-        self.cumulative(b).0 - self.cumulative(a).0
+        self.point(b).cum_gamma - self.point(a).cum_gamma
+    }
+
+    /// Skin-friction integral `F(a, b)`; see [`SoilProfile::friction_between`].
+    #[inline]
+    pub fn friction(&self, a: f64, b: f64) -> (f64, f64, f64) {
+        self.friction_between(&self.point(a), &self.point(b))
     }
 
     /// Skin-friction integral `F(a, b) = ∫_a^b f(z)·min((z − a)/z_r, 1) dz` for a
     /// contact starting at `a` (eqs. 12–13, layered), with its derivatives
     /// `(F, ∂F/∂a, ∂F/∂b)`. 0 when `b ≤ a`.
     #[inline]
-    pub fn friction(&self, a: f64, b: f64) -> (f64, f64, f64) {
-        if b <= a {
+    pub fn friction_between(&self, a: &SoilPoint, b: &SoilPoint) -> (f64, f64, f64) {
+        if b.z <= a.z {
             return (0.0, 0.0, 0.0);
         }
-        let (_, fa, fza) = self.cumulative(a);
-        let (_, fb, _) = self.cumulative(b);
         if self.ramp <= 0.0 {
-            return (
-                fb - fa,
-                -self.layer_at(a).friction,
-                self.layer_at(b).friction,
-            );
+            return (b.cum_f - a.cum_f, -a.friction, b.friction);
         }
-        let c = b.min(a + self.ramp);
-        let (_, fc, fzc) = if c == b {
-            self.cumulative(b)
-        } else {
-            self.cumulative(c)
-        };
-        let ramp_part = ((fzc - fza) - a * (fc - fa)) / self.ramp;
-        let value = ramp_part + (fb - fc);
-        let d_a = -(fc - fa) / self.ramp;
-        let d_b = self.layer_at(b).friction * ((b - a) / self.ramp).min(1.0);
+        let c_z = a.z + self.ramp;
+        let c = if c_z >= b.z { *b } else { self.point(c_z) };
+        let ramp_part = ((c.cum_fz - a.cum_fz) - a.z * (c.cum_f - a.cum_f)) / self.ramp;
+        let value = ramp_part + (b.cum_f - c.cum_f);
+        let d_a = -(c.cum_f - a.cum_f) / self.ramp;
+        let d_b = b.friction * ((b.z - a.z) / self.ramp).min(1.0);
         (value, d_a, d_b)
+    }
+}
+
+/// Soil properties at one depth and the integrals from the surface down to it:
+/// computed once, shared by every integral that starts or ends there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SoilPoint {
+    pub z: f64,
+    pub gamma: f64,
+    pub friction: f64,
+    /// `∫_0^z γ`, `∫_0^z f`, `∫_0^z f·z`.
+    cum_gamma: f64,
+    cum_f: f64,
+    cum_fz: f64,
+}
+
+impl SoilPoint {
+    /// `S(a, b)` between two points.
+    #[inline]
+    pub fn overburden_to(&self, b: &SoilPoint) -> f64 {
+        b.cum_gamma - self.cum_gamma
     }
 }
 
