@@ -158,6 +158,9 @@ pub struct AlertLimits {
     pub sudden_sinking_window_min: f64,
     #[serde(default = "default_level_diff")]
     pub max_level_diff_m: f64,
+    /// A site with no reading for longer than this raises a `stale` alert (h).
+    #[serde(default = "default_stale_after")]
+    pub stale_after_h: f64,
 }
 
 impl Default for AlertLimits {
@@ -167,6 +170,7 @@ impl Default for AlertLimits {
             sudden_sinking_m: default_sudden_m(),
             sudden_sinking_window_min: default_sudden_window(),
             max_level_diff_m: default_level_diff(),
+            stale_after_h: default_stale_after(),
         }
     }
 }
@@ -206,4 +210,7 @@ fn default_sudden_window() -> f64 {
 }
 fn default_level_diff() -> f64 {
     0.10
+}
+fn default_stale_after() -> f64 {
+    4.0
 }

@@ -249,6 +249,7 @@ pub fn validate_site(site: &SiteConfig) -> Result {
         a.sudden_sinking_window_min,
     )?;
     positive("alerts.max_level_diff_m", a.max_level_diff_m)?;
+    positive("alerts.stale_after_h", a.stale_after_h)?;
     positive("shift_hours", site.shift_hours)?;
     if site.shift_hours > MAX_HORIZON_H {
         return Err(ValidationError::new(
