@@ -1,2 +1,11 @@
+pub mod app;
+pub mod auth;
+pub mod config;
+pub mod db;
+pub mod error;
+pub mod extract;
 pub mod json;
 pub mod model;
+pub mod predict;
+pub mod routes;
+pub mod seed;

@@ -2,19 +2,26 @@ use std::io::Read;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use caisson_watch::{json, model};
+use caisson_watch::config::{Config, LogFormat};
+use caisson_watch::{app, json, model};
 use clap::{Parser, Subcommand};
+use tracing_subscriber::EnvFilter;
 
 /// Site monitoring for the sinking of large open concrete caissons.
+/// Without a command it serves, taking `serve`'s options.
 #[derive(Parser)]
-#[command(version, about)]
+#[command(version, about, args_conflicts_with_subcommands = true)]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
+    #[command(flatten)]
+    serve: Config,
 }
 
 #[derive(Subcommand)]
 enum Command {
+    /// Serve the HTTP API on an embedded SQLite database.
+    Serve(Config),
     /// Read a simulation request (FILE, or standard input) and print the response.
     Simulate { file: Option<PathBuf> },
 }
@@ -23,7 +30,31 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Some(Command::Simulate { file }) => simulate(file),
-        None => ExitCode::SUCCESS,
+        Some(Command::Serve(config)) => serve(config),
+        None => serve(cli.serve),
+    }
+}
+
+fn serve(config: Config) -> ExitCode {
+    let filter =
+        EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,sqlx=warn"));
+    let logs = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    match config.log_format {
+        LogFormat::Text => logs.init(),
+        LogFormat::Json => logs.json().init(),
+    }
+    let result = tokio::runtime::Runtime::new()
+        .map_err(anyhow::Error::from)
+        .and_then(|rt| rt.block_on(app::run(config)));
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            eprintln!("caisson-watch serve: {e:#}");
+            ExitCode::FAILURE
+        }
     }
 }
 

@@ -1,0 +1,176 @@
+//! The HTTP service: state, router, server, and the `serve` command that ties them.
+
+use std::future::Future;
+use std::sync::Arc;
+use std::time::Duration;
+
+use axum::extract::DefaultBodyLimit;
+use axum::http::StatusCode;
+use axum::routing::get;
+use axum::{Json, Router, middleware};
+use sqlx::SqlitePool;
+use tokio::net::TcpListener;
+use tower_http::timeout::TimeoutLayer;
+use tower_http::trace::{DefaultMakeSpan, DefaultOnResponse, TraceLayer};
+use tracing::Level;
+use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+use utoipa::{Modify, OpenApi};
+use utoipa_axum::router::OpenApiRouter;
+
+use crate::auth::{self, TokenHash};
+use crate::config::Config;
+use crate::error::json_error_bodies;
+use crate::routes::{health, prediction, readings, simulate, sites, tokens};
+use crate::{db, seed};
+
+#[derive(Clone)]
+pub struct AppState {
+    pub db: SqlitePool,
+    /// Of `CAISSON_WATCH_ADMIN_TOKEN`, which is never stored.
+    pub admin_token_hash: Option<TokenHash>,
+    pub body_limit_bytes: usize,
+    pub request_timeout: Duration,
+}
+
+impl AppState {
+    pub fn new(db: SqlitePool, config: &Config) -> Self {
+        Self {
+            db,
+            admin_token_hash: config.admin_token.as_deref().map(auth::hash),
+            body_limit_bytes: config.body_limit_bytes,
+            request_timeout: config.request_timeout(),
+        }
+    }
+}
+
+#[derive(OpenApi)]
+#[openapi(
+    info(title = "caisson-watch", description = "Site monitoring for the sinking of large open concrete caissons. \
+        Every route needs `Authorization: Bearer <token>` except health and this document."),
+    modifiers(&BearerAuth),
+    security(("bearer" = []))
+)]
+struct ApiDoc;
+
+struct BearerAuth;
+
+impl Modify for BearerAuth {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        openapi
+            .components
+            .get_or_insert_default()
+            .add_security_scheme(
+                "bearer",
+                SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).build()),
+            );
+    }
+}
+
+/// Every resource's routes under `/api/v1`, with the OpenAPI document they make.
+fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
+    OpenApiRouter::with_openapi(ApiDoc::openapi())
+        .nest(
+            "/api/v1",
+            OpenApiRouter::new()
+                .merge(health::router())
+                .merge(sites::router())
+                .merge(readings::router())
+                .merge(prediction::router())
+                .merge(simulate::router())
+                .merge(tokens::router()),
+        )
+        .split_for_parts()
+}
+
+pub fn build_app(state: AppState) -> Router {
+    let (router, doc) = api();
+    let doc = Arc::new(doc);
+    router
+        .route(
+            "/api/v1/openapi.json",
+            get(move || {
+                let doc = doc.clone();
+                async move { Json(doc) }
+            }),
+        )
+        .layer(DefaultBodyLimit::max(state.body_limit_bytes))
+        // Outermost last: traced, then given the JSON error shape, then timed.
+        .layer(TimeoutLayer::with_status_code(
+            StatusCode::SERVICE_UNAVAILABLE,
+            state.request_timeout,
+        ))
+        .layer(middleware::map_response(json_error_bodies))
+        .layer(
+            TraceLayer::new_for_http()
+                .make_span_with(DefaultMakeSpan::new().level(Level::INFO))
+                .on_response(DefaultOnResponse::new().level(Level::INFO)),
+        )
+        .with_state(state)
+}
+
+/// Serves `app` on `listener` until `shutdown` completes, then finishes the
+/// requests in flight.
+pub async fn serve(
+    listener: TcpListener,
+    app: Router,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
+    axum::serve(listener, app)
+        .with_graceful_shutdown(shutdown)
+        .await
+}
+
+/// Opens the database, seeding it on first start; answers the state and, after a
+/// seed, the new admin token.
+pub async fn prepare(config: &Config) -> anyhow::Result<(AppState, Option<String>)> {
+    let db = db::connect(&config.db).await?;
+    let token = seed::first_start(&db).await?;
+    Ok((AppState::new(db, config), token))
+}
+
+/// `caisson-watch serve`: runs until SIGTERM or Ctrl-C.
+pub async fn run(config: Config) -> anyhow::Result<()> {
+    let (state, token) = prepare(&config).await?;
+    let db = state.db.clone();
+    let listener = TcpListener::bind(&config.addr).await?;
+    let addr = listener.local_addr()?;
+    tracing::info!(%addr, db = %config.db, "listening");
+    if let Some(token) = token {
+        // The one time this token is shown: stdout, not the logs.
+        println!("caisson-watch: demo site seeded; log in at http://{addr}/#token={token}");
+    }
+    serve(listener, build_app(state), shutdown_signal()).await?;
+    // Closing checkpoints the WAL into the database file.
+    db.close().await;
+    tracing::info!("stopped");
+    Ok(())
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        if let Err(e) = tokio::signal::ctrl_c().await {
+            tracing::error!(error = %e, "cannot listen for Ctrl-C");
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    let terminate = async {
+        use tokio::signal::unix::{SignalKind, signal};
+        match signal(SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(e) => {
+                tracing::error!(error = %e, "cannot listen for SIGTERM");
+                std::future::pending::<()>().await;
+            }
+        }
+    };
+    #[cfg(not(unix))]
+    let terminate = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => {},
+        () = terminate => {},
+    }
+    tracing::info!("shutting down");
+}

@@ -1,0 +1,54 @@
+//! How `caisson-watch serve` is configured: flags, each with an environment variable.
+
+use std::time::Duration;
+
+pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
+pub const DEFAULT_DB: &str = "caisson-watch.db";
+const DEFAULT_BODY_LIMIT_BYTES: usize = 1 << 20;
+const DEFAULT_REQUEST_TIMEOUT_S: u64 = 30;
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct Config {
+    /// Address to listen on (port 0 picks a free one).
+    #[arg(long, env = "CAISSON_WATCH_ADDR", default_value = DEFAULT_ADDR)]
+    pub addr: String,
+    /// SQLite file (created and migrated when absent), or a `sqlite:` URL.
+    #[arg(long, env = "CAISSON_WATCH_DB", default_value = DEFAULT_DB)]
+    pub db: String,
+    /// A token accepted as admin besides the stored ones, for automation.
+    #[arg(long, env = "CAISSON_WATCH_ADMIN_TOKEN", hide_env_values = true)]
+    pub admin_token: Option<String>,
+    /// Largest request body accepted (bytes).
+    #[arg(long, env = "CAISSON_WATCH_BODY_LIMIT_BYTES", default_value_t = DEFAULT_BODY_LIMIT_BYTES)]
+    pub body_limit_bytes: usize,
+    /// A request still unanswered after this many seconds gets a 503.
+    #[arg(long, env = "CAISSON_WATCH_REQUEST_TIMEOUT_S", default_value_t = DEFAULT_REQUEST_TIMEOUT_S)]
+    pub request_timeout_s: u64,
+    /// Log lines as human-readable text or as JSON objects.
+    #[arg(long, env = "CAISSON_WATCH_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
+    pub log_format: LogFormat,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LogFormat {
+    Text,
+    Json,
+}
+
+impl Config {
+    /// The defaults of every flag, with the database at `db`.
+    pub fn with_db(db: impl Into<String>) -> Self {
+        Self {
+            addr: DEFAULT_ADDR.into(),
+            db: db.into(),
+            admin_token: None,
+            body_limit_bytes: DEFAULT_BODY_LIMIT_BYTES,
+            request_timeout_s: DEFAULT_REQUEST_TIMEOUT_S,
+            log_format: LogFormat::Text,
+        }
+    }
+
+    pub fn request_timeout(&self) -> Duration {
+        Duration::from_secs(self.request_timeout_s)
+    }
+}

@@ -1,0 +1,206 @@
+//! The stored prediction of a site: the model run from its latest reading, once per
+//! reading (or plan, or config change), and served as stored to every poll.
+
+use chrono::{DateTime, FixedOffset, TimeDelta};
+use serde::{Deserialize, Serialize};
+use sqlx::SqliteConnection;
+use utoipa::ToSchema;
+
+use crate::db;
+use crate::error::AppError;
+use crate::model::request::{Warning, default_interval};
+use crate::model::{
+    Assessment, Plan, PlanStep, SimulationRequest, SimulationResponse, SiteConfig, State, assess,
+    simulate,
+};
+use crate::routes::readings;
+use crate::routes::sites::Site;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum PlanSource {
+    /// Each chamber's mean rate over the site's `plan_lookback_h`, for `shift_hours`.
+    Default,
+    /// Set by `PUT .../plan`, until the next reading.
+    Override,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Prediction {
+    /// The latest reading by `taken_at`, which the state is taken from.
+    pub reading_id: i64,
+    /// The site config revision the model ran with.
+    pub site_revision: i64,
+    pub computed_at: DateTime<FixedOffset>,
+    pub plan_source: PlanSource,
+    pub state: State,
+    pub plan: Plan,
+    pub simulation: SimulationResponse,
+    pub current: Assessment,
+    /// The simulation's warnings, repeated here for dashboards.
+    pub warnings: Vec<Warning>,
+}
+
+/// API.md's default plan: `shift_hours` at each chamber's mean rate between the
+/// earliest reading in the lookback window (`earlier`, `span_h` before) and the latest.
+pub fn default_plan(site: &SiteConfig, span_h: f64, earlier: &State, latest: &State) -> Plan {
+    let volume = |s: &State, id: &str| s.excavated_m3.get(id).copied().unwrap_or(0.0);
+    Plan {
+        steps: vec![PlanStep {
+            hours: site.shift_hours,
+            rates_m3_per_h: site
+                .chambers
+                .iter()
+                .map(|c| {
+                    let rate = if span_h > 0.0 {
+                        (volume(latest, &c.id) - volume(earlier, &c.id)) / span_h
+                    } else {
+                        0.0
+                    };
+                    (c.id.clone(), rate)
+                })
+                .collect(),
+        }],
+    }
+}
+
+/// Runs the model from the site's latest reading with `plan` (the default plan when
+/// `None`) and stores the result as the site's prediction; `None` without readings.
+pub async fn refresh(
+    conn: &mut SqliteConnection,
+    site: &Site,
+    plan: Option<Plan>,
+) -> Result<Option<Prediction>, AppError> {
+    let Some(latest) = readings::latest(conn, &site.id).await? else {
+        return Ok(None);
+    };
+    let state = readings::state_at(conn, site, &latest).await?;
+    let (plan, plan_source) = match plan {
+        Some(plan) => (plan, PlanSource::Override),
+        None => {
+            let lookback = TimeDelta::milliseconds((site.config.plan_lookback_h * 3.6e6) as i64);
+            let first = readings::first_since(conn, &site.id, latest.taken_at - lookback)
+                .await?
+                .unwrap_or_else(|| latest.clone());
+            let earlier = readings::state_at(conn, site, &first).await?;
+            let span_h = (latest.taken_at - first.taken_at).as_seconds_f64() / 3600.0;
+            (
+                default_plan(&site.config, span_h, &earlier, &state),
+                PlanSource::Default,
+            )
+        }
+    };
+    let request = SimulationRequest {
+        site: site.config.clone(),
+        state,
+        plan,
+        output_interval_min: default_interval(),
+    };
+    let (request, simulation, current) = run_model(request).await?;
+    let prediction = Prediction {
+        reading_id: latest.id,
+        site_revision: site.revision,
+        computed_at: db::now(),
+        plan_source,
+        state: request.state,
+        plan: request.plan,
+        warnings: simulation.warnings.clone(),
+        simulation,
+        current,
+    };
+    sqlx::query(
+        "INSERT INTO predictions (site_id, reading_id, site_revision, body, computed_at)
+         VALUES (?, ?, ?, ?, ?)
+         ON CONFLICT (site_id) DO UPDATE SET reading_id = excluded.reading_id,
+             site_revision = excluded.site_revision, body = excluded.body,
+             computed_at = excluded.computed_at",
+    )
+    .bind(&site.id)
+    .bind(prediction.reading_id)
+    .bind(prediction.site_revision)
+    .bind(serde_json::to_string(&prediction)?)
+    .bind(db::time_text(&prediction.computed_at))
+    .execute(conn)
+    .await?;
+    Ok(Some(prediction))
+}
+
+/// The model is CPU work (about a millisecond): it runs off the async threads.
+async fn run_model(
+    request: SimulationRequest,
+) -> Result<(SimulationRequest, SimulationResponse, Assessment), AppError> {
+    tokio::task::spawn_blocking(move || {
+        let simulation = simulate(&request)?;
+        let current = assess(&request.site, &request.state);
+        Ok((request, simulation, current))
+    })
+    .await?
+}
+
+/// The stored prediction as the JSON text it was stored as.
+pub async fn stored_json(
+    conn: &mut SqliteConnection,
+    site_id: &str,
+) -> Result<Option<String>, AppError> {
+    Ok(
+        sqlx::query_scalar("SELECT body FROM predictions WHERE site_id = ?")
+            .bind(site_id)
+            .fetch_optional(conn)
+            .await?,
+    )
+}
+
+pub async fn stored(
+    conn: &mut SqliteConnection,
+    site_id: &str,
+) -> Result<Option<Prediction>, AppError> {
+    match stored_json(conn, site_id).await? {
+        Some(body) => Ok(Some(serde_json::from_str(&body)?)),
+        None => Ok(None),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn site() -> SiteConfig {
+        let case: serde_json::Value =
+            serde_json::from_str(include_str!("../cases/sb-pump-station.json")).unwrap();
+        serde_json::from_value(case["site"].clone()).unwrap()
+    }
+
+    fn state(volumes: &[(&str, f64)]) -> State {
+        State {
+            depth_m: 5.0,
+            tilt_ns_deg: 0.0,
+            tilt_ew_deg: 0.0,
+            excavated_m3: volumes.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
+        }
+    }
+
+    #[test]
+    fn the_default_plan_digs_each_chamber_at_its_mean_rate_for_one_shift() {
+        let site = site();
+        let plan = default_plan(
+            &site,
+            4.0,
+            &state(&[("C1", 10.0)]),
+            &state(&[("C1", 18.0), ("C2", 2.0)]),
+        );
+        assert_eq!(plan.steps.len(), 1);
+        assert_eq!(plan.steps[0].hours, site.shift_hours);
+        let rates = &plan.steps[0].rates_m3_per_h;
+        assert_eq!(rates["C1"], 2.0);
+        assert_eq!(rates["C2"], 0.5);
+        assert_eq!(rates["C3"], 0.0);
+        assert_eq!(rates.len(), site.chambers.len());
+    }
+
+    #[test]
+    fn a_single_reading_plans_no_digging() {
+        let s = state(&[("C1", 10.0)]);
+        let plan = default_plan(&site(), 0.0, &s, &s);
+        assert!(plan.steps[0].rates_m3_per_h.values().all(|r| *r == 0.0));
+    }
+}

@@ -1,0 +1,608 @@
+//! Survey readings: validated, stored in `taken_at` order, idempotent by `client_id`.
+//!
+//! Only the chambers a reading was posted with are stored. Since a chamber's volume
+//! never falls with `taken_at` (a rule checked on the way in), its value at any
+//! reading is the largest posted up to that reading, which is how a chamber left
+//! out "keeps its previous value", also when an earlier reading arrives late.
+
+use std::collections::{BTreeMap, HashSet};
+
+use axum::Json;
+use axum::extract::{Path, Query, State};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use chrono::{DateTime, FixedOffset, TimeDelta};
+use serde::{Deserialize, Serialize};
+use sqlx::SqliteConnection;
+use utoipa::{IntoParams, ToSchema};
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+use crate::app::AppState;
+use crate::auth::{Authorized, Engineer, Viewer};
+use crate::db;
+use crate::error::{AppError, ErrorBody};
+use crate::extract::JsonBody;
+use crate::model::validate::validate_state;
+use crate::model::{SiteConfig, ValidationError};
+use crate::predict::{self, Prediction};
+use crate::routes::sites::{self, Site};
+
+/// How far ahead of the server's clock a `taken_at` may be (a tablet's clock drifts).
+pub const MAX_AHEAD: TimeDelta = TimeDelta::minutes(10);
+const MAX_CLIENT_ID_CHARS: usize = 128;
+const MAX_NOTE_CHARS: usize = 4000;
+
+pub fn router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
+        .routes(routes!(post_reading, list_readings))
+        .routes(routes!(get_reading))
+}
+
+/// A reading as a tablet posts it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NewReading {
+    /// When it was measured, RFC 3339 with offset; at most 10 minutes ahead of the server.
+    pub taken_at: DateTime<FixedOffset>,
+    /// Blade-tip depth at the plan centre, 0 to 200 m.
+    pub depth_m: f64,
+    /// Positive when the north side is deeper, within ±10°.
+    pub tilt_ns_deg: f64,
+    /// Positive when the east side is deeper, within ±10°.
+    pub tilt_ew_deg: f64,
+    /// Cumulative volume per chamber; a chamber left out keeps its previous value.
+    #[serde(default)]
+    pub chambers: Vec<ChamberVolume>,
+    /// Chosen by the client (a UUID); posting it again stores nothing new.
+    #[serde(default)]
+    pub client_id: Option<String>,
+    #[serde(default)]
+    pub note: Option<String>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ChamberVolume {
+    pub id: String,
+    /// Cumulative volume removed since the start of sinking (m³); never below
+    /// the chamber's value at an earlier `taken_at`.
+    pub excavated_m3: f64,
+}
+
+/// A stored reading: every field it was posted with, plus `id`, `received_at` and
+/// the site config revision it was checked against.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Reading {
+    /// Integer, increasing in order of arrival (not of `taken_at`).
+    pub id: i64,
+    pub taken_at: DateTime<FixedOffset>,
+    pub depth_m: f64,
+    pub tilt_ns_deg: f64,
+    pub tilt_ew_deg: f64,
+    pub chambers: Vec<ChamberVolume>,
+    pub client_id: Option<String>,
+    pub note: Option<String>,
+    pub received_at: DateTime<FixedOffset>,
+    pub site_revision: i64,
+}
+
+/// The answer to a posted reading.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Recorded {
+    pub reading: Reading,
+    /// The site's prediction after it (for a retried post: the one stored now).
+    pub prediction: Prediction,
+}
+
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct Page {
+    /// At most this many readings (all when absent).
+    pub limit: Option<u32>,
+    /// Only readings after the one with this id, in `taken_at` order.
+    pub after: Option<i64>,
+}
+
+/// Checks what needs no database: ranges, known chambers, the clock.
+fn validate(
+    site: &SiteConfig,
+    r: &NewReading,
+    now: DateTime<FixedOffset>,
+) -> Result<(), ValidationError> {
+    if r.taken_at > now + MAX_AHEAD {
+        return Err(ValidationError::new(
+            "taken_at",
+            format!(
+                "is more than 10 minutes ahead of the server's clock ({})",
+                db::time_text(&now)
+            ),
+        ));
+    }
+    // Depth and tilts carry the same names and limits as a simulation state.
+    validate_state(
+        site,
+        &crate::model::State {
+            depth_m: r.depth_m,
+            tilt_ns_deg: r.tilt_ns_deg,
+            tilt_ew_deg: r.tilt_ew_deg,
+            excavated_m3: BTreeMap::new(),
+        },
+    )?;
+    let mut seen = HashSet::new();
+    for (i, c) in r.chambers.iter().enumerate() {
+        if !site.chambers.iter().any(|known| known.id == c.id) {
+            let known: Vec<&str> = site.chambers.iter().map(|k| k.id.as_str()).collect();
+            return Err(ValidationError::new(
+                format!("chambers[{i}].id"),
+                format!(
+                    "unknown chamber {:?}; this site has {}",
+                    c.id,
+                    known.join(", ")
+                ),
+            ));
+        }
+        if !seen.insert(c.id.as_str()) {
+            return Err(ValidationError::new(
+                format!("chambers[{i}].id"),
+                format!("chamber {:?} is given twice", c.id),
+            ));
+        }
+        let field = format!("chambers[{i}].excavated_m3");
+        if !c.excavated_m3.is_finite() {
+            return Err(ValidationError::new(field, "must be a finite number"));
+        }
+        if c.excavated_m3 < 0.0 {
+            return Err(ValidationError::new(
+                field,
+                format!("must be ≥ 0 (got {})", c.excavated_m3),
+            ));
+        }
+    }
+    if let Some(id) = &r.client_id
+        && (id.trim().is_empty() || id.chars().count() > MAX_CLIENT_ID_CHARS)
+    {
+        return Err(ValidationError::new(
+            "client_id",
+            format!("must be 1 to {MAX_CLIENT_ID_CHARS} characters"),
+        ));
+    }
+    if r.note
+        .as_ref()
+        .is_some_and(|n| n.chars().count() > MAX_NOTE_CHARS)
+    {
+        return Err(ValidationError::new(
+            "note",
+            format!("must be at most {MAX_NOTE_CHARS} characters"),
+        ));
+    }
+    Ok(())
+}
+
+/// Volumes never fall with `taken_at`: a late reading must fit between its
+/// neighbours, chamber by chamber.
+async fn check_volume_order(
+    conn: &mut SqliteConnection,
+    site_id: &str,
+    r: &NewReading,
+) -> Result<(), AppError> {
+    let t = r.taken_at.timestamp_micros();
+    for (i, c) in r.chambers.iter().enumerate() {
+        let field = format!("chambers[{i}].excavated_m3");
+        let before: Option<(f64, String)> = sqlx::query_as(
+            "SELECT v.excavated_m3, r.taken_at FROM reading_volumes v
+             JOIN readings r ON r.id = v.reading_id
+             WHERE r.site_id = ? AND v.chamber_id = ? AND r.taken_at_us <= ?
+             ORDER BY v.excavated_m3 DESC LIMIT 1",
+        )
+        .bind(site_id)
+        .bind(&c.id)
+        .bind(t)
+        .fetch_optional(&mut *conn)
+        .await?;
+        if let Some((v, at)) = before
+            && c.excavated_m3 < v
+        {
+            return Err(AppError::invalid(
+                field,
+                format!(
+                    "{} m³ is below {}'s {v} m³ at {at}: volumes never fall, a correction is a new reading",
+                    c.excavated_m3, c.id
+                ),
+            ));
+        }
+        let after: Option<(f64, String)> = sqlx::query_as(
+            "SELECT v.excavated_m3, r.taken_at FROM reading_volumes v
+             JOIN readings r ON r.id = v.reading_id
+             WHERE r.site_id = ? AND v.chamber_id = ? AND r.taken_at_us > ?
+             ORDER BY v.excavated_m3 ASC LIMIT 1",
+        )
+        .bind(site_id)
+        .bind(&c.id)
+        .bind(t)
+        .fetch_optional(&mut *conn)
+        .await?;
+        if let Some((v, at)) = after
+            && c.excavated_m3 > v
+        {
+            return Err(AppError::invalid(
+                field,
+                format!(
+                    "{} m³ is above {}'s {v} m³ at the later reading of {at}",
+                    c.excavated_m3, c.id
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Validates and stores a reading inside the caller's transaction, which may add
+/// its own rows (prediction, alerts) before committing.
+pub async fn record(
+    conn: &mut SqliteConnection,
+    site: &Site,
+    r: &NewReading,
+) -> Result<Reading, AppError> {
+    let now = db::now();
+    validate(&site.config, r, now)?;
+    check_volume_order(conn, &site.id, r).await?;
+    let id: i64 = sqlx::query_scalar(
+        "INSERT INTO readings (site_id, site_revision, client_id, taken_at, taken_at_us,
+                               received_at, depth_m, tilt_ns_deg, tilt_ew_deg, note)
+         VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
+    )
+    .bind(&site.id)
+    .bind(site.revision)
+    .bind(&r.client_id)
+    .bind(db::time_text(&r.taken_at))
+    .bind(r.taken_at.timestamp_micros())
+    .bind(db::time_text(&now))
+    .bind(r.depth_m)
+    .bind(r.tilt_ns_deg)
+    .bind(r.tilt_ew_deg)
+    .bind(&r.note)
+    .fetch_one(&mut *conn)
+    .await?;
+    for (position, c) in r.chambers.iter().enumerate() {
+        sqlx::query(
+            "INSERT INTO reading_volumes (reading_id, position, chamber_id, excavated_m3)
+             VALUES (?, ?, ?, ?)",
+        )
+        .bind(id)
+        .bind(position as i64)
+        .bind(&c.id)
+        .bind(c.excavated_m3)
+        .execute(&mut *conn)
+        .await?;
+    }
+    one(conn, &site.id, Filter::id(id)).await
+}
+
+/// Which of a site's readings to fetch; all of them, in `taken_at` order, by default.
+#[derive(Default)]
+struct Filter<'a> {
+    id: Option<i64>,
+    client_id: Option<&'a str>,
+    after: Option<i64>,
+    limit: Option<u32>,
+}
+
+impl Filter<'_> {
+    fn id(id: i64) -> Self {
+        Self {
+            id: Some(id),
+            ..Self::default()
+        }
+    }
+}
+
+#[derive(sqlx::FromRow)]
+struct ReadingRow {
+    id: i64,
+    site_revision: i64,
+    client_id: Option<String>,
+    taken_at: String,
+    received_at: String,
+    depth_m: f64,
+    tilt_ns_deg: f64,
+    tilt_ew_deg: f64,
+    note: Option<String>,
+    chamber_id: Option<String>,
+    excavated_m3: Option<f64>,
+}
+
+async fn fetch(
+    conn: &mut SqliteConnection,
+    site_id: &str,
+    filter: Filter<'_>,
+) -> Result<Vec<Reading>, AppError> {
+    let rows: Vec<ReadingRow> = sqlx::query_as(
+        "SELECT r.id, r.site_revision, r.client_id, r.taken_at, r.received_at, r.depth_m,
+                r.tilt_ns_deg, r.tilt_ew_deg, r.note, v.chamber_id, v.excavated_m3
+         FROM (SELECT * FROM readings
+               WHERE site_id = ?1
+                 AND (?2 IS NULL OR id = ?2)
+                 AND (?3 IS NULL OR client_id = ?3)
+                 AND (?4 IS NULL OR (taken_at_us, id) > (SELECT taken_at_us, id FROM readings WHERE id = ?4))
+               ORDER BY taken_at_us, id
+               LIMIT ?5) r
+         LEFT JOIN reading_volumes v ON v.reading_id = r.id
+         ORDER BY r.taken_at_us, r.id, v.position",
+    )
+    .bind(site_id)
+    .bind(filter.id)
+    .bind(filter.client_id)
+    .bind(filter.after)
+    // SQLite reads a negative LIMIT as none.
+    .bind(filter.limit.map_or(-1, i64::from))
+    .fetch_all(conn)
+    .await?;
+    let mut out: Vec<Reading> = Vec::new();
+    for row in rows {
+        if out.last().is_none_or(|r| r.id != row.id) {
+            out.push(Reading {
+                id: row.id,
+                taken_at: db::parse_time(&row.taken_at)?,
+                depth_m: row.depth_m,
+                tilt_ns_deg: row.tilt_ns_deg,
+                tilt_ew_deg: row.tilt_ew_deg,
+                chambers: Vec::new(),
+                client_id: row.client_id,
+                note: row.note,
+                received_at: db::parse_time(&row.received_at)?,
+                site_revision: row.site_revision,
+            });
+        }
+        if let (Some(id), Some(excavated_m3), Some(reading)) =
+            (row.chamber_id, row.excavated_m3, out.last_mut())
+        {
+            reading.chambers.push(ChamberVolume { id, excavated_m3 });
+        }
+    }
+    Ok(out)
+}
+
+async fn one(
+    conn: &mut SqliteConnection,
+    site_id: &str,
+    filter: Filter<'_>,
+) -> Result<Reading, AppError> {
+    fetch(conn, site_id, filter)
+        .await?
+        .pop()
+        .ok_or_else(|| AppError::not_found("reading"))
+}
+
+/// The latest reading by `taken_at` (the last to arrive among equal ones).
+pub async fn latest(
+    conn: &mut SqliteConnection,
+    site_id: &str,
+) -> Result<Option<Reading>, AppError> {
+    let id: Option<i64> = sqlx::query_scalar(
+        "SELECT id FROM readings WHERE site_id = ? ORDER BY taken_at_us DESC, id DESC LIMIT 1",
+    )
+    .bind(site_id)
+    .fetch_optional(&mut *conn)
+    .await?;
+    match id {
+        Some(id) => Ok(Some(one(conn, site_id, Filter::id(id)).await?)),
+        None => Ok(None),
+    }
+}
+
+/// The first reading taken at or after `since`.
+pub async fn first_since(
+    conn: &mut SqliteConnection,
+    site_id: &str,
+    since: DateTime<FixedOffset>,
+) -> Result<Option<Reading>, AppError> {
+    let id: Option<i64> = sqlx::query_scalar(
+        "SELECT id FROM readings WHERE site_id = ? AND taken_at_us >= ?
+         ORDER BY taken_at_us, id LIMIT 1",
+    )
+    .bind(site_id)
+    .bind(since.timestamp_micros())
+    .fetch_optional(&mut *conn)
+    .await?;
+    match id {
+        Some(id) => Ok(Some(one(conn, site_id, Filter::id(id)).await?)),
+        None => Ok(None),
+    }
+}
+
+/// The caisson's state at a reading: its depth and tilts, and every chamber of the
+/// current config at its latest volume up to then (0 when never posted).
+pub async fn state_at(
+    conn: &mut SqliteConnection,
+    site: &Site,
+    reading: &Reading,
+) -> Result<crate::model::State, AppError> {
+    let t = reading.taken_at.timestamp_micros();
+    let rows: Vec<(String, f64)> = sqlx::query_as(
+        "SELECT v.chamber_id, MAX(v.excavated_m3) FROM reading_volumes v
+         JOIN readings r ON r.id = v.reading_id
+         WHERE r.site_id = ? AND (r.taken_at_us < ? OR (r.taken_at_us = ? AND r.id <= ?))
+         GROUP BY v.chamber_id",
+    )
+    .bind(&site.id)
+    .bind(t)
+    .bind(t)
+    .bind(reading.id)
+    .fetch_all(conn)
+    .await?;
+    let posted: BTreeMap<String, f64> = rows.into_iter().collect();
+    Ok(crate::model::State {
+        depth_m: reading.depth_m,
+        tilt_ns_deg: reading.tilt_ns_deg,
+        tilt_ew_deg: reading.tilt_ew_deg,
+        excavated_m3: site
+            .config
+            .chambers
+            .iter()
+            .map(|c| (c.id.clone(), posted.get(&c.id).copied().unwrap_or(0.0)))
+            .collect(),
+    })
+}
+
+/// Stores the reading and the prediction it leads to, in one transaction: a 201
+/// means both are on disk; a retried `client_id` answers 200 with what is stored.
+#[utoipa::path(post, path = "/sites/{site}/readings", tag = "readings",
+    params(("site" = String, Path, description = "Site id")),
+    request_body = NewReading,
+    responses(
+        (status = 201, description = "Stored, with the new prediction", body = Recorded),
+        (status = 200, description = "This client_id was stored before: nothing new is stored", body = Recorded),
+        (status = 400, description = "Malformed JSON", body = ErrorBody),
+        (status = 404, body = ErrorBody),
+        (status = 422, description = "A rule is broken; `field` names it", body = ErrorBody),
+    ))]
+async fn post_reading(
+    State(app): State<AppState>,
+    _: Authorized<Engineer>,
+    Path(site): Path<String>,
+    JsonBody(input): JsonBody<NewReading>,
+) -> Result<(StatusCode, Json<Recorded>), AppError> {
+    let mut tx = db::begin_write(&app.db).await?;
+    let site = sites::load(&mut tx, &site).await?;
+    if let Some(client_id) = input.client_id.as_deref() {
+        let filter = Filter {
+            client_id: Some(client_id),
+            ..Filter::default()
+        };
+        if let Some(reading) = fetch(&mut tx, &site.id, filter).await?.pop() {
+            let prediction = predict::stored(&mut tx, &site.id).await?.ok_or_else(|| {
+                AppError::Internal(anyhow::anyhow!("a reading without a prediction"))
+            })?;
+            return Ok((
+                StatusCode::OK,
+                Json(Recorded {
+                    reading,
+                    prediction,
+                }),
+            ));
+        }
+    }
+    let reading = record(&mut tx, &site, &input).await?;
+    let prediction = predict::refresh(&mut tx, &site, None)
+        .await?
+        .ok_or_else(|| AppError::Internal(anyhow::anyhow!("no prediction after a reading")))?;
+    tx.commit().await?;
+    tracing::info!(site = %site.id, reading = reading.id, ks = prediction.current.ks, "reading stored");
+    Ok((
+        StatusCode::CREATED,
+        Json(Recorded {
+            reading,
+            prediction,
+        }),
+    ))
+}
+
+/// All readings, oldest first by `taken_at`, as JSON or, for `Accept: text/csv`,
+/// as CSV with one `<chamber>_excavated_m3` column per chamber (empty where a
+/// reading left the chamber out).
+#[utoipa::path(get, path = "/sites/{site}/readings", tag = "readings",
+    params(("site" = String, Path, description = "Site id"), Page),
+    responses(
+        (status = 200, content(
+            (Vec<Reading> = "application/json"),
+            (String = "text/csv"))),
+        (status = 404, body = ErrorBody),
+        (status = 422, description = "`after` names no reading of this site", body = ErrorBody),
+    ))]
+async fn list_readings(
+    State(app): State<AppState>,
+    _: Authorized<Viewer>,
+    Path(site): Path<String>,
+    Query(page): Query<Page>,
+    headers: HeaderMap,
+) -> Result<Response, AppError> {
+    let mut conn = app.db.acquire().await?;
+    let site = sites::load(&mut conn, &site).await?;
+    if let Some(after) = page.after
+        && fetch(&mut conn, &site.id, Filter::id(after))
+            .await?
+            .is_empty()
+    {
+        return Err(AppError::invalid(
+            "after",
+            format!("no reading {after} on this site"),
+        ));
+    }
+    let filter = Filter {
+        after: page.after,
+        limit: page.limit,
+        ..Filter::default()
+    };
+    let readings = fetch(&mut conn, &site.id, filter).await?;
+    let wants_csv = headers
+        .get(header::ACCEPT)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.contains("text/csv"));
+    if wants_csv {
+        let body = to_csv(&site.config, &readings)?;
+        Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], body).into_response())
+    } else {
+        Ok(Json(readings).into_response())
+    }
+}
+
+fn to_csv(site: &SiteConfig, readings: &[Reading]) -> Result<Vec<u8>, AppError> {
+    // The config's chambers in its order, then any that only older revisions had.
+    let mut chambers: Vec<&str> = site.chambers.iter().map(|c| c.id.as_str()).collect();
+    let mut older: Vec<&str> = readings
+        .iter()
+        .flat_map(|r| r.chambers.iter().map(|c| c.id.as_str()))
+        .filter(|id| !chambers.contains(id))
+        .collect();
+    older.sort_unstable();
+    older.dedup();
+    chambers.extend(older);
+
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let mut header: Vec<String> = ["id", "taken_at", "depth_m", "tilt_ns_deg", "tilt_ew_deg"]
+        .map(String::from)
+        .to_vec();
+    header.extend(chambers.iter().map(|c| format!("{c}_excavated_m3")));
+    header.extend(["client_id", "note", "received_at", "site_revision"].map(String::from));
+    w.write_record(&header).map_err(anyhow::Error::from)?;
+    for r in readings {
+        let mut row = vec![
+            r.id.to_string(),
+            db::time_text(&r.taken_at),
+            r.depth_m.to_string(),
+            r.tilt_ns_deg.to_string(),
+            r.tilt_ew_deg.to_string(),
+        ];
+        row.extend(chambers.iter().map(|id| {
+            r.chambers
+                .iter()
+                .find(|c| c.id == *id)
+                .map(|c| c.excavated_m3.to_string())
+                .unwrap_or_default()
+        }));
+        row.extend([
+            r.client_id.clone().unwrap_or_default(),
+            r.note.clone().unwrap_or_default(),
+            db::time_text(&r.received_at),
+            r.site_revision.to_string(),
+        ]);
+        w.write_record(&row).map_err(anyhow::Error::from)?;
+    }
+    w.into_inner()
+        .map_err(|e| AppError::Internal(anyhow::anyhow!("{e}")))
+}
+
+#[utoipa::path(get, path = "/sites/{site}/readings/{id}", tag = "readings",
+    params(("site" = String, Path, description = "Site id"),
+           ("id" = i64, Path, description = "Reading id")),
+    responses((status = 200, body = Reading), (status = 404, body = ErrorBody)))]
+async fn get_reading(
+    State(app): State<AppState>,
+    _: Authorized<Viewer>,
+    Path((site, id)): Path<(String, i64)>,
+) -> Result<Json<Reading>, AppError> {
+    let mut conn = app.db.acquire().await?;
+    let site = sites::load(&mut conn, &site).await?;
+    Ok(Json(one(&mut conn, &site.id, Filter::id(id)).await?))
+}
