@@ -1,0 +1,233 @@
+//! `TestApp`: the real service on port 0, on a fresh SQLite file in a temp dir,
+//! with typed request helpers. No mocks.
+
+#![allow(dead_code)] // each test binary uses its own share of the helpers
+
+use std::net::SocketAddr;
+
+use caisson_watch::app;
+use caisson_watch::auth::Role;
+use caisson_watch::config::Config;
+use caisson_watch::error::{ErrorBody, ErrorDetail};
+use caisson_watch::model::SiteConfig;
+use caisson_watch::routes::readings::{ChamberVolume, NewReading, Reading, Recorded};
+use caisson_watch::routes::sites::Site;
+use caisson_watch::routes::tokens::CreatedToken;
+use chrono::{DateTime, FixedOffset, TimeDelta, Timelike, Utc};
+use reqwest::{Method, StatusCode};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+use tempfile::TempDir;
+use tokio::sync::oneshot;
+use tokio::task::JoinHandle;
+
+/// Accepted as admin through `CAISSON_WATCH_ADMIN_TOKEN`'s setting.
+pub const ADMIN: &str = "test-admin-token";
+pub const SITE: &str = "test-site";
+
+pub struct TestApp {
+    pub addr: SocketAddr,
+    pub dir: TempDir,
+    pub config: Config,
+    client: reqwest::Client,
+    stop: oneshot::Sender<()>,
+    server: JoinHandle<std::io::Result<()>>,
+    db: sqlx::SqlitePool,
+}
+
+/// An answer, kept whole so a failed assertion can show it.
+pub struct Reply {
+    pub status: StatusCode,
+    pub headers: reqwest::header::HeaderMap,
+    pub body: String,
+}
+
+impl Reply {
+    /// The body as `T`, after checking the status.
+    #[track_caller]
+    pub fn expect<T: DeserializeOwned>(&self, status: StatusCode) -> T {
+        assert_eq!(self.status, status, "body: {}", self.body);
+        serde_json::from_str(&self.body).unwrap_or_else(|e| panic!("{e} in body {}", self.body))
+    }
+
+    /// The error of the API.md shape, after checking the status.
+    #[track_caller]
+    pub fn error(&self, status: StatusCode) -> ErrorDetail {
+        assert_eq!(
+            self.headers["content-type"], "application/json",
+            "body: {}",
+            self.body
+        );
+        self.expect::<ErrorBody>(status).error
+    }
+}
+
+impl TestApp {
+    pub async fn start() -> Self {
+        Self::start_in(tempfile::tempdir().unwrap()).await
+    }
+
+    async fn start_in(dir: TempDir) -> Self {
+        let mut config = Config::with_db(dir.path().join("caisson-watch.db").to_str().unwrap());
+        config.admin_token = Some(ADMIN.into());
+        let (state, _) = app::prepare(&config).await.unwrap();
+        let db = state.db.clone();
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let (stop, stopped) = oneshot::channel::<()>();
+        let server = tokio::spawn(app::serve(listener, app::build_app(state), async {
+            stopped.await.ok();
+        }));
+        Self {
+            addr,
+            dir,
+            config,
+            client: reqwest::Client::new(),
+            stop,
+            server,
+            db,
+        }
+    }
+
+    /// Stops the server gracefully and starts a new one on the same database file.
+    pub async fn restart(self) -> Self {
+        self.stop.send(()).unwrap();
+        self.server.await.unwrap().unwrap();
+        self.db.close().await;
+        Self::start_in(self.dir).await
+    }
+
+    pub fn url(&self, path: &str) -> String {
+        format!("http://{}{path}", self.addr)
+    }
+
+    pub async fn send(
+        &self,
+        method: Method,
+        path: &str,
+        token: Option<&str>,
+        body: Option<String>,
+        accept: Option<&str>,
+    ) -> Reply {
+        let mut req = self.client.request(method, self.url(path));
+        if let Some(token) = token {
+            req = req.bearer_auth(token);
+        }
+        if let Some(body) = body {
+            req = req.header("content-type", "application/json").body(body);
+        }
+        if let Some(accept) = accept {
+            req = req.header("accept", accept);
+        }
+        let res = req.send().await.unwrap();
+        Reply {
+            status: res.status(),
+            headers: res.headers().clone(),
+            body: res.text().await.unwrap(),
+        }
+    }
+
+    pub async fn get(&self, token: &str, path: &str) -> Reply {
+        self.send(Method::GET, path, Some(token), None, None).await
+    }
+
+    pub async fn post(&self, token: &str, path: &str, body: &impl Serialize) -> Reply {
+        let body = serde_json::to_string(body).unwrap();
+        self.send(Method::POST, path, Some(token), Some(body), None)
+            .await
+    }
+
+    pub async fn put(&self, token: &str, path: &str, body: &impl Serialize) -> Reply {
+        let body = serde_json::to_string(body).unwrap();
+        self.send(Method::PUT, path, Some(token), Some(body), None)
+            .await
+    }
+
+    /// A body sent as written, for malformed or hand-made JSON.
+    pub async fn post_raw(&self, token: &str, path: &str, body: &str) -> Reply {
+        self.send(Method::POST, path, Some(token), Some(body.into()), None)
+            .await
+    }
+
+    pub async fn token(&self, role: Role) -> String {
+        let body = serde_json::json!({"name": format!("a {role}"), "role": role});
+        self.post(ADMIN, "/api/v1/tokens", &body)
+            .await
+            .expect::<CreatedToken>(StatusCode::CREATED)
+            .token
+    }
+
+    /// The SB case's site, as `SITE`.
+    pub async fn create_site(&self) -> Site {
+        self.post(ADMIN, &format!("/api/v1/sites?id={SITE}"), &site_config())
+            .await
+            .expect(StatusCode::CREATED)
+    }
+
+    pub async fn post_reading(&self, token: &str, reading: &NewReading) -> Reply {
+        self.post(token, &format!("/api/v1/sites/{SITE}/readings"), reading)
+            .await
+    }
+
+    /// Posts as admin and expects it stored.
+    pub async fn record(&self, reading: &NewReading) -> Recorded {
+        self.post_reading(ADMIN, reading)
+            .await
+            .expect(StatusCode::CREATED)
+    }
+
+    pub async fn readings(&self) -> Vec<Reading> {
+        self.get(ADMIN, &format!("/api/v1/sites/{SITE}/readings"))
+            .await
+            .expect(StatusCode::OK)
+    }
+
+    pub async fn prediction(&self) -> Reply {
+        self.get(ADMIN, &format!("/api/v1/sites/{SITE}/prediction"))
+            .await
+    }
+}
+
+pub fn sb_case() -> serde_json::Value {
+    serde_json::from_str(include_str!("../../cases/sb-pump-station.json")).unwrap()
+}
+
+pub fn site_config() -> SiteConfig {
+    serde_json::from_value(sb_case()["site"].clone()).unwrap()
+}
+
+/// `hours` before now, to the second, in the site's time zone (+08:00).
+pub fn hours_ago(hours: f64) -> DateTime<FixedOffset> {
+    let shanghai = FixedOffset::east_opt(8 * 3600).unwrap();
+    let t = Utc::now().with_timezone(&shanghai) - TimeDelta::seconds((hours * 3600.0) as i64);
+    t.with_nanosecond(0).unwrap()
+}
+
+/// A reading with no chambers; add them with `chambers: all_chambers(..)`.
+pub fn reading(taken_at: DateTime<FixedOffset>, depth_m: f64) -> NewReading {
+    NewReading {
+        taken_at,
+        depth_m,
+        tilt_ns_deg: 0.01,
+        tilt_ew_deg: -0.02,
+        chambers: Vec::new(),
+        client_id: None,
+        note: None,
+    }
+}
+
+pub fn chamber(id: &str, excavated_m3: f64) -> ChamberVolume {
+    ChamberVolume {
+        id: id.into(),
+        excavated_m3,
+    }
+}
+
+/// Every chamber of the SB case at `excavated_m3`.
+pub fn all_chambers(excavated_m3: f64) -> Vec<ChamberVolume> {
+    site_config()
+        .chambers
+        .iter()
+        .map(|c| chamber(&c.id, excavated_m3))
+        .collect()
+}
