@@ -1,0 +1,198 @@
+//! Tokens and roles: who may do what, and what each refusal looks like.
+
+mod common;
+
+use caisson_watch::auth::{Role, hash};
+use caisson_watch::model::{Plan, PlanStep};
+use caisson_watch::routes::readings::{NewReading, Recorded};
+use caisson_watch::routes::tokens::CreatedToken;
+use common::*;
+use reqwest::{Method, StatusCode};
+use serde_json::{Value, json};
+
+fn a_reading() -> NewReading {
+    NewReading {
+        chambers: all_chambers(10.0),
+        ..reading(hours_ago(1.0), 4.0)
+    }
+}
+
+fn a_plan() -> Plan {
+    Plan {
+        steps: vec![PlanStep {
+            hours: 6.0,
+            rates_m3_per_h: [("C1".to_string(), 1.0)].into(),
+        }],
+    }
+}
+
+#[tokio::test]
+async fn a_request_without_a_token_is_refused_with_401() {
+    let app = TestApp::start().await;
+    for path in [
+        "/api/v1/sites",
+        "/api/v1/tokens",
+        "/api/v1/sites/sb-pump-station/prediction",
+    ] {
+        let reply = app.send(Method::GET, path, None, None, None).await;
+        assert_eq!(reply.error(StatusCode::UNAUTHORIZED).code, "unauthorized");
+        assert_eq!(reply.headers["www-authenticate"], "Bearer");
+    }
+}
+
+#[tokio::test]
+async fn a_wrong_or_revoked_token_is_refused_with_401() {
+    let app = TestApp::start().await;
+    app.get("not-a-token", "/api/v1/sites")
+        .await
+        .error(StatusCode::UNAUTHORIZED);
+    let created: CreatedToken = app
+        .post(
+            ADMIN,
+            "/api/v1/tokens",
+            &json!({"name": "tablet 1", "role": "engineer"}),
+        )
+        .await
+        .expect(StatusCode::CREATED);
+    app.get(&created.token, "/api/v1/sites")
+        .await
+        .expect::<Value>(StatusCode::OK);
+    // The right id with a wrong secret.
+    let forged = format!("cw_{}_{}", created.id, "A".repeat(43));
+    app.get(&forged, "/api/v1/sites")
+        .await
+        .error(StatusCode::UNAUTHORIZED);
+
+    let revoked = app
+        .send(
+            Method::DELETE,
+            &format!("/api/v1/tokens/{}", created.id),
+            Some(ADMIN),
+            None,
+            None,
+        )
+        .await;
+    assert_eq!(revoked.status, StatusCode::NO_CONTENT);
+    app.get(&created.token, "/api/v1/sites")
+        .await
+        .error(StatusCode::UNAUTHORIZED);
+}
+
+#[tokio::test]
+async fn a_viewer_may_read_but_cannot_post_a_reading_or_a_plan() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    app.record(&a_reading()).await;
+    let viewer = app.token(Role::Viewer).await;
+    for path in [
+        "/api/v1/sites".to_string(),
+        format!("/api/v1/sites/{SITE}"),
+        format!("/api/v1/sites/{SITE}/readings"),
+        format!("/api/v1/sites/{SITE}/prediction"),
+    ] {
+        app.get(&viewer, &path)
+            .await
+            .expect::<Value>(StatusCode::OK);
+    }
+    let later = NewReading {
+        chambers: all_chambers(11.0),
+        ..reading(hours_ago(0.5), 4.1)
+    };
+    let refused = app
+        .post_reading(&viewer, &later)
+        .await
+        .error(StatusCode::FORBIDDEN);
+    assert_eq!(refused.code, "forbidden");
+    assert!(refused.message.contains("engineer"), "{}", refused.message);
+    app.put(&viewer, &format!("/api/v1/sites/{SITE}/plan"), &a_plan())
+        .await
+        .error(StatusCode::FORBIDDEN);
+    // Refused before the body is read: even a broken body gets the 403.
+    app.post_raw(&viewer, &format!("/api/v1/sites/{SITE}/readings"), "{")
+        .await
+        .error(StatusCode::FORBIDDEN);
+    assert_eq!(app.readings().await.len(), 1);
+}
+
+#[tokio::test]
+async fn an_engineer_may_post_readings_and_plans_but_cannot_manage_sites_or_tokens() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    let engineer = app.token(Role::Engineer).await;
+    app.post_reading(&engineer, &a_reading())
+        .await
+        .expect::<Recorded>(StatusCode::CREATED);
+    app.put(&engineer, &format!("/api/v1/sites/{SITE}/plan"), &a_plan())
+        .await
+        .expect::<Value>(StatusCode::OK);
+
+    let mut config = site_config();
+    config.name = "Another caisson".into();
+    for reply in [
+        app.post(&engineer, "/api/v1/sites", &config).await,
+        app.put(&engineer, &format!("/api/v1/sites/{SITE}"), &config)
+            .await,
+        app.post(
+            &engineer,
+            "/api/v1/tokens",
+            &json!({"name": "me", "role": "admin"}),
+        )
+        .await,
+        app.get(&engineer, "/api/v1/tokens").await,
+    ] {
+        let refused = reply.error(StatusCode::FORBIDDEN);
+        assert!(refused.message.contains("admin"), "{}", refused.message);
+    }
+    let sites: Vec<Value> = app.get(ADMIN, "/api/v1/sites").await.expect(StatusCode::OK);
+    assert_eq!(sites.len(), 2, "the demo and the test site only");
+}
+
+#[tokio::test]
+async fn tokens_are_stored_only_as_hashes_and_shown_only_when_created() {
+    let app = TestApp::start().await;
+    let created: CreatedToken = app
+        .post(
+            ADMIN,
+            "/api/v1/tokens",
+            &json!({"name": "dashboard", "role": "viewer"}),
+        )
+        .await
+        .expect(StatusCode::CREATED);
+    let listed = app.get(ADMIN, "/api/v1/tokens").await;
+    assert!(!listed.body.contains(&created.token));
+    assert!(listed.body.contains(&created.id));
+
+    let db = sqlx::SqlitePool::connect(&format!("sqlite:{}", app.config.db))
+        .await
+        .unwrap();
+    let rows: Vec<(String, Vec<u8>)> = sqlx::query_as("SELECT id, hash FROM tokens")
+        .fetch_all(&db)
+        .await
+        .unwrap();
+    let (_, stored) = rows.iter().find(|(id, _)| *id == created.id).unwrap();
+    assert_eq!(stored.as_slice(), hash(&created.token));
+    let file = std::fs::read(&app.config.db).unwrap();
+    let wal = std::fs::read(format!("{}-wal", app.config.db)).unwrap_or_default();
+    for bytes in [file, wal] {
+        assert!(
+            !bytes
+                .windows(created.token.len())
+                .any(|w| w == created.token.as_bytes()),
+            "the token itself is on disk"
+        );
+    }
+}
+
+#[tokio::test]
+async fn an_unknown_role_is_a_422_naming_the_field() {
+    let app = TestApp::start().await;
+    let refused = app
+        .post(
+            ADMIN,
+            "/api/v1/tokens",
+            &json!({"name": "x", "role": "superuser"}),
+        )
+        .await
+        .error(StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(refused.field.as_deref(), Some("role"));
+}
