@@ -36,7 +36,12 @@ impl AppState {
     pub fn new(db: SqlitePool, config: &Config) -> Self {
         Self {
             db,
-            admin_token_hash: config.admin_token.as_deref().map(auth::hash),
+            // An empty value (an unset variable in a compose file) grants nothing.
+            admin_token_hash: config
+                .admin_token
+                .as_deref()
+                .filter(|t| !t.is_empty())
+                .map(auth::hash),
             body_limit_bytes: config.body_limit_bytes,
             request_timeout: config.request_timeout(),
         }

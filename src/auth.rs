@@ -146,6 +146,7 @@ impl<R: Needs> FromRequestParts<AppState> for Authorized<R> {
             .and_then(|v| v.to_str().ok())
             .and_then(|v| v.strip_prefix("Bearer "))
             .map(str::trim)
+            .filter(|t| !t.is_empty())
             .ok_or(AppError::Unauthorized)?;
         let role = role_of(state, token).await?.ok_or(AppError::Unauthorized)?;
         if role < R::ROLE {

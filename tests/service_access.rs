@@ -43,9 +43,11 @@ async fn a_request_without_a_token_is_refused_with_401() {
 #[tokio::test]
 async fn a_wrong_or_revoked_token_is_refused_with_401() {
     let app = TestApp::start().await;
-    app.get("not-a-token", "/api/v1/sites")
-        .await
-        .error(StatusCode::UNAUTHORIZED);
+    for wrong in ["not-a-token", "", "cw_", "cw_nosuchid_secret"] {
+        app.get(wrong, "/api/v1/sites")
+            .await
+            .error(StatusCode::UNAUTHORIZED);
+    }
     let created: CreatedToken = app
         .post(
             ADMIN,

@@ -1,0 +1,85 @@
+//! The binary started as `cargo run --release` starts it: no command, defaults,
+//! in a fresh directory. It seeds the demo, prints the login URL, and stops on SIGTERM.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+
+use serde_json::Value;
+
+const BIN: &str = env!("CARGO_BIN_EXE_caisson-watch");
+
+#[test]
+fn serve_is_the_default_on_127_0_0_1_8080_with_a_local_database_file() {
+    let out = Command::new(BIN)
+        .args(["serve", "--help"])
+        .output()
+        .unwrap();
+    let help = String::from_utf8(out.stdout).unwrap();
+    for expected in [
+        "[default: 127.0.0.1:8080]",
+        "[env: CAISSON_WATCH_ADDR=",
+        "[default: caisson-watch.db]",
+        "[env: CAISSON_WATCH_DB=",
+        "CAISSON_WATCH_ADMIN_TOKEN",
+    ] {
+        assert!(help.contains(expected), "{expected} in\n{help}");
+    }
+    let out = Command::new(BIN).arg("--help").output().unwrap();
+    let help = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        help.contains("--addr"),
+        "the top level takes serve's options:\n{help}"
+    );
+}
+
+#[tokio::test]
+async fn the_binary_without_a_command_serves_the_demo_and_prints_the_login_url() {
+    let dir = tempfile::tempdir().unwrap();
+    // Port 0 instead of 8080, so the test never collides with a running service.
+    let mut child = Command::new(BIN)
+        .current_dir(dir.path())
+        .env("CAISSON_WATCH_ADDR", "127.0.0.1:0")
+        .env_remove("CAISSON_WATCH_DB")
+        .env_remove("CAISSON_WATCH_ADMIN_TOKEN")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    stdout.read_line(&mut line).unwrap();
+    let url = line
+        .split_whitespace()
+        .find(|w| w.starts_with("http://"))
+        .unwrap_or_else(|| panic!("no login URL in {line:?}"));
+    let (base, token) = url.split_once("/#token=").unwrap();
+    assert!(base.starts_with("http://127.0.0.1:"), "{url}");
+    assert!(dir.path().join("caisson-watch.db").exists());
+
+    let client = reqwest::Client::new();
+    let get = |path: &str| {
+        client
+            .get(format!("{base}{path}"))
+            .bearer_auth(token)
+            .send()
+    };
+    let health = get("/api/v1/health").await.unwrap();
+    assert_eq!(health.status(), 200);
+    let sites: Value = get("/api/v1/sites").await.unwrap().json().await.unwrap();
+    assert_eq!(sites[0]["id"], "sb-pump-station");
+    let prediction = get("/api/v1/sites/sb-pump-station/prediction")
+        .await
+        .unwrap();
+    assert_eq!(prediction.status(), 200);
+
+    let term = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(term.success());
+    let status = child.wait().unwrap();
+    assert!(status.success(), "a graceful stop exits 0: {status}");
+    let mut logs = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut logs).unwrap();
+    assert!(logs.contains("stopped"), "{logs}");
+}
