@@ -175,7 +175,7 @@ pub async fn json_error_bodies(response: Response) -> Response {
     if !(status.is_client_error() || status.is_server_error()) || is_json {
         return response;
     }
-    // These bodies are one short line; a longer one is cut rather than buffered.
+    // These bodies are one short line; past 4 KiB the status's reason stands in.
     let text = axum::body::to_bytes(response.into_body(), 4096)
         .await
         .map(|b| String::from_utf8_lossy(&b).trim().to_string())

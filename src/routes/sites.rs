@@ -237,14 +237,15 @@ async fn get_site(
 }
 
 /// Replaces the config with a new revision and recomputes the stored prediction
-/// with it (from the latest reading, with the default plan).
+/// with it (from the latest reading, with the default plan; chambers the new
+/// config lacks are left out of the state).
 #[utoipa::path(put, path = "/sites/{site}", tag = "sites",
     params(("site" = String, Path, description = "Site id")),
     request_body = SiteConfig,
     responses(
         (status = 200, description = "The site at its new revision", body = Site),
         (status = 404, body = ErrorBody),
-        (status = 422, description = "A rule of the config is broken, or the latest reading does not fit it", body = ErrorBody),
+        (status = 422, description = "A rule of the config is broken", body = ErrorBody),
     ))]
 async fn update_site(
     State(app): State<AppState>,
