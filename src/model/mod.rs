@@ -1,6 +1,7 @@
 //! The caisson sinking model of MODEL.md: pure computation, no I/O.
 
 pub mod assess;
+pub mod calibrate;
 pub mod config;
 pub mod request;
 pub mod resistance;
