@@ -291,6 +291,8 @@ proptest! {
         }
     }
 
+    /// Within one layer: a blade that reaches a stronger layer first is held there
+    /// while the other side goes on sinking, which rightly tilts it the other way.
     #[test]
     fn digging_the_north_side_faster_tilts_the_caisson_north(
         h in 5.0f64..15.0, ks in 0.97f64..1.0, rate in 1.0f64..3.0, extra in 0.3f64..2.0,
@@ -298,6 +300,10 @@ proptest! {
         let site = sb_site();
         let resp = run(sb_state_at_ks(&site, h, ks, 0.0), rates(&site, rate + extra, rate), 12.0);
         prop_assume!(resp.final_point.depth_m > h + 0.01);
+        let reach = site.caisson.outer_diameter_m / 2.0 * resp.final_point.tilt_ns_deg.to_radians().abs();
+        prop_assume!(!site.soil.layers.iter().any(|l| {
+            l.top_m > h - reach && l.top_m < resp.final_point.depth_m + reach
+        }));
         prop_assert!(resp.final_point.tilt_ns_deg > 0.0, "{:?}", resp.final_point);
         prop_assert!(resp.final_point.tilt_ew_deg.abs() < 1e-6 * resp.final_point.tilt_ns_deg.abs().max(1e-3));
     }
