@@ -3,6 +3,8 @@
 
 #![allow(dead_code)] // each test binary uses its own share of the helpers
 
+pub mod binary;
+
 use std::net::SocketAddr;
 
 use caisson_watch::app;

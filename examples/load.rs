@@ -1,0 +1,529 @@
+//! The load benchmark of issue 7, against the real server on loopback.
+//!
+//!     cargo run --release --example load -- --help
+//!
+//! Starts `target/release/caisson-watch` on a fresh database in a temp dir (or uses
+//! `--url`), creates `--sites` copies of the SB case's site, then for `--duration-s`
+//! runs `--posters` tasks posting valid, increasing readings (every one re-runs the
+//! prediction) at `--post-rate` readings/s in all, and `--pollers` tasks getting
+//! predictions at `--poll-rate` requests/s in all, like dashboards. Latency is
+//! measured from when a request was due, so a stalled server cannot hide behind
+//! requests that were never sent. At the end it checks that every reading answered
+//! 201 is stored, and prints throughput, latency percentiles, errors and the
+//! server's peak RSS. `--check` exits 1 when a target of issue 7 is missed.
+
+#[path = "../tests/common/binary.rs"]
+mod binary;
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use chrono::{FixedOffset, TimeDelta, Utc};
+use clap::Parser;
+use hdrhistogram::Histogram;
+use serde_json::{Value, json};
+use tokio::sync::Mutex;
+
+use binary::{Memory, Server};
+
+const ADMIN: &str = "load-admin-token";
+/// Readings of one site are this far apart in `taken_at`.
+const READING_STEP_S: i64 = 2;
+
+#[derive(Parser, Debug, Clone)]
+#[command(about = "Load benchmark of caisson-watch on loopback (issue 7)")]
+struct Args {
+    /// A running server to load instead of starting one (its admin token: --admin-token).
+    #[arg(long)]
+    url: Option<String>,
+    /// Admin token of the server given by --url.
+    #[arg(long, env = "CAISSON_WATCH_ADMIN_TOKEN", hide_env_values = true)]
+    admin_token: Option<String>,
+    /// PID of the server given by --url, to report its memory.
+    #[arg(long)]
+    pid: Option<u32>,
+    /// The binary to start (default: caisson-watch beside this example's directory).
+    #[arg(long)]
+    bin: Option<PathBuf>,
+    #[arg(long, default_value_t = 16)]
+    sites: usize,
+    /// Posting tasks, spread over the sites.
+    #[arg(long, default_value_t = 32)]
+    posters: usize,
+    /// Readings per second offered in all; 0 posts as fast as the answers come.
+    #[arg(long, default_value_t = 320.0)]
+    post_rate: f64,
+    /// Polling tasks (dashboards), spread over the sites.
+    #[arg(long, default_value_t = 64)]
+    pollers: usize,
+    /// Prediction GETs per second offered in all; 0 polls as fast as the answers come.
+    #[arg(long, default_value_t = 5000.0)]
+    poll_rate: f64,
+    /// How long the load runs.
+    #[arg(long, default_value_t = 20.0)]
+    duration_s: f64,
+    /// Stop posting after this many readings in all, whatever the time.
+    #[arg(long, default_value_t = 100_000)]
+    max_readings: u64,
+    /// Exit 1 when a target is missed (≥ 300 readings/s with p99 < 100 ms, the
+    /// offered poll rate reached, no errors, RSS < 100 MB).
+    #[arg(long)]
+    check: bool,
+}
+
+#[derive(Default)]
+struct Stats {
+    latency_us: Option<Histogram<u64>>,
+    ok: u64,
+    errors: BTreeMap<String, u64>,
+    bytes: u64,
+}
+
+impl Stats {
+    fn new() -> Self {
+        Self {
+            latency_us: Some(Histogram::new_with_bounds(1, 120_000_000, 3).unwrap()),
+            ..Self::default()
+        }
+    }
+
+    fn record(&mut self, due: Instant) {
+        let us = due.elapsed().as_micros().max(1) as u64;
+        self.latency_us.as_mut().unwrap().saturating_record(us);
+    }
+
+    fn error(&mut self, what: String) {
+        *self.errors.entry(what).or_default() += 1;
+    }
+
+    fn merge(&mut self, other: Stats) {
+        self.latency_us
+            .as_mut()
+            .unwrap()
+            .add(other.latency_us.unwrap())
+            .unwrap();
+        self.ok += other.ok;
+        self.bytes += other.bytes;
+        for (k, n) in other.errors {
+            *self.errors.entry(k).or_default() += n;
+        }
+    }
+
+    fn ms(&self, q: f64) -> f64 {
+        self.latency_us.as_ref().unwrap().value_at_quantile(q) as f64 / 1000.0
+    }
+
+    fn max_ms(&self) -> f64 {
+        self.latency_us.as_ref().unwrap().max() as f64 / 1000.0
+    }
+
+    fn error_count(&self) -> u64 {
+        self.errors.values().sum()
+    }
+}
+
+struct Target {
+    base: String,
+    admin: String,
+    server: Option<Server>,
+    pid: Option<u32>,
+    _dir: Option<tempfile::TempDir>,
+}
+
+fn start(args: &Args) -> Target {
+    if let Some(url) = &args.url {
+        return Target {
+            base: url.trim_end_matches('/').to_string(),
+            admin: args
+                .admin_token
+                .clone()
+                .expect("--url needs --admin-token or CAISSON_WATCH_ADMIN_TOKEN"),
+            server: None,
+            pid: args.pid,
+            _dir: None,
+        };
+    }
+    let bin = args.bin.clone().unwrap_or_else(|| {
+        let exe = std::env::current_exe().unwrap();
+        exe.parent()
+            .and_then(|examples| examples.parent())
+            .unwrap()
+            .join("caisson-watch")
+    });
+    assert!(
+        bin.exists(),
+        "{} is not built: run `cargo build --release` first",
+        bin.display()
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(
+        &bin,
+        &dir.path().join("load.db"),
+        "127.0.0.1:0",
+        ADMIN,
+    );
+    Target {
+        base: format!("http://{}", server.addr),
+        admin: ADMIN.into(),
+        pid: Some(server.pid()),
+        server: Some(server),
+        _dir: Some(dir),
+    }
+}
+
+fn site_config() -> Value {
+    let case: Value =
+        serde_json::from_str(include_str!("../cases/sb-pump-station.json")).unwrap();
+    case["site"].clone()
+}
+
+/// The `k`-th reading of a site: depth creeping, every chamber's volume growing.
+fn reading(start: chrono::DateTime<FixedOffset>, chambers: &[String], k: u64, run: &str) -> Value {
+    let taken_at = start + TimeDelta::seconds(READING_STEP_S * k as i64);
+    let depth = 3.0 + 1e-4 * k as f64;
+    json!({
+        "taken_at": taken_at.to_rfc3339(),
+        "depth_m": depth,
+        "tilt_ns_deg": 0.01,
+        "tilt_ew_deg": -0.02,
+        "chambers": chambers.iter().map(|id| json!({"id": id, "excavated_m3": 0.05 * k as f64})).collect::<Vec<_>>(),
+        "client_id": format!("{run}-{k}"),
+        "note": "load",
+    })
+}
+
+struct SiteLoad {
+    id: String,
+    next: AtomicU64,
+    acked: Mutex<Vec<String>>,
+}
+
+/// Sends at `rate` per second (0: back to back) until `stop`, each request due at
+/// its tick; `send` answers the request's outcome into the stats.
+async fn paced<F, Fut>(rate: f64, stop: Arc<AtomicBool>, deadline: Instant, mut send: F) -> Stats
+where
+    F: FnMut(Instant) -> Fut,
+    Fut: std::future::Future<Output = Option<Result<usize, String>>>,
+{
+    let mut stats = Stats::new();
+    let mut ticks = (rate > 0.0).then(|| {
+        let mut i = tokio::time::interval(Duration::from_secs_f64(1.0 / rate));
+        i.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
+        i
+    });
+    while !stop.load(Ordering::Relaxed) && Instant::now() < deadline {
+        let due = match &mut ticks {
+            Some(t) => t.tick().await.into_std(),
+            None => Instant::now(),
+        };
+        if Instant::now() >= deadline {
+            break;
+        }
+        match send(due).await {
+            None => break,
+            Some(Ok(bytes)) => {
+                stats.record(due);
+                stats.ok += 1;
+                stats.bytes += bytes as u64;
+            }
+            Some(Err(e)) => stats.error(e),
+        }
+    }
+    stats
+}
+
+#[tokio::main]
+async fn main() {
+    let args = Args::parse();
+    let target = start(&args);
+    let client = reqwest::Client::builder()
+        .pool_max_idle_per_host(args.posters + args.pollers)
+        .timeout(Duration::from_secs(30))
+        .build()
+        .unwrap();
+    let base = target.base.clone();
+
+    // Setup: tokens, sites, one reading each so every site has a prediction.
+    let token = |role: &str| {
+        let client = client.clone();
+        let (base, admin, role) = (base.clone(), target.admin.clone(), role.to_string());
+        async move {
+            let r: Value = client
+                .post(format!("{base}/api/v1/tokens"))
+                .bearer_auth(admin)
+                .json(&json!({"name": format!("load {role}"), "role": role}))
+                .send()
+                .await
+                .expect("the server answers")
+                .error_for_status()
+                .expect("a token is issued")
+                .json()
+                .await
+                .unwrap();
+            r["token"].as_str().unwrap().to_string()
+        }
+    };
+    let engineer = token("engineer").await;
+    let viewer = token("viewer").await;
+    let run = uuid::Uuid::new_v4().simple().to_string()[..8].to_string();
+    let config = site_config();
+    let chambers: Arc<Vec<String>> = Arc::new(
+        config["chambers"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c["id"].as_str().unwrap().to_string())
+            .collect(),
+    );
+    let per_site = args.max_readings / args.sites as u64 + 2;
+    let start_at = Utc::now().with_timezone(&FixedOffset::east_opt(8 * 3600).unwrap())
+        - TimeDelta::seconds(READING_STEP_S * per_site as i64);
+    let mut sites = Vec::new();
+    for i in 0..args.sites {
+        let id = format!("load-{run}-{i:02}");
+        client
+            .post(format!("{base}/api/v1/sites?id={id}"))
+            .bearer_auth(&target.admin)
+            .json(&config)
+            .send()
+            .await
+            .unwrap()
+            .error_for_status()
+            .expect("a site is created");
+        let first = reading(start_at, &chambers, 0, &format!("{id}"));
+        client
+            .post(format!("{base}/api/v1/sites/{id}/readings"))
+            .bearer_auth(&engineer)
+            .json(&first)
+            .send()
+            .await
+            .unwrap()
+            .error_for_status()
+            .expect("the first reading is stored");
+        sites.push(Arc::new(SiteLoad {
+            id,
+            next: AtomicU64::new(1),
+            acked: Mutex::new(Vec::new()),
+        }));
+    }
+    let memory_before = target.pid.and_then(Memory::of);
+
+    println!(
+        "caisson-watch load: {} sites, {} posters at {} readings/s, {} pollers at {} polls/s, {:.0} s, on {}",
+        args.sites,
+        args.posters,
+        rate_text(args.post_rate),
+        args.pollers,
+        rate_text(args.poll_rate),
+        args.duration_s,
+        base
+    );
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let posted = Arc::new(AtomicU64::new(0));
+    let began = Instant::now();
+    let deadline = began + Duration::from_secs_f64(args.duration_s);
+    let mut posters = Vec::new();
+    for p in 0..args.posters {
+        let site = sites[p % sites.len()].clone();
+        let (client, base, token, chambers) =
+            (client.clone(), base.clone(), engineer.clone(), chambers.clone());
+        let (stop, posted, max) = (stop.clone(), posted.clone(), args.max_readings);
+        let rate = args.post_rate / args.posters as f64;
+        posters.push(tokio::spawn(async move {
+            let url = format!("{base}/api/v1/sites/{}/readings", site.id);
+            paced(rate, stop, deadline, move |_| {
+                let (client, url, token, site, chambers, posted) = (
+                    client.clone(),
+                    url.clone(),
+                    token.clone(),
+                    site.clone(),
+                    chambers.clone(),
+                    posted.clone(),
+                );
+                async move {
+                    if posted.fetch_add(1, Ordering::Relaxed) >= max {
+                        return None;
+                    }
+                    let k = site.next.fetch_add(1, Ordering::Relaxed);
+                    let body = reading(start_at, &chambers, k, &site.id);
+                    let client_id = body["client_id"].as_str().unwrap().to_string();
+                    Some(match client.post(&url).bearer_auth(&token).json(&body).send().await {
+                        Ok(r) if r.status() == 201 => match r.bytes().await {
+                            Ok(b) => {
+                                site.acked.lock().await.push(client_id);
+                                Ok(b.len())
+                            }
+                            Err(e) => Err(format!("body: {e}")),
+                        },
+                        Ok(r) => Err(format!("HTTP {}", r.status().as_u16())),
+                        Err(e) => Err(format!("transport: {e}")),
+                    })
+                }
+            })
+            .await
+        }));
+    }
+    let mut pollers = Vec::new();
+    for p in 0..args.pollers {
+        let site = sites[p % sites.len()].clone();
+        let (client, token, stop) = (client.clone(), viewer.clone(), stop.clone());
+        let url = format!("{base}/api/v1/sites/{}/prediction", site.id);
+        let rate = args.poll_rate / args.pollers as f64;
+        pollers.push(tokio::spawn(async move {
+            paced(rate, stop, deadline, move |_| {
+                let (client, url, token) = (client.clone(), url.clone(), token.clone());
+                async move {
+                    Some(match client.get(&url).bearer_auth(&token).send().await {
+                        Ok(r) if r.status() == 200 => r
+                            .bytes()
+                            .await
+                            .map(|b| b.len())
+                            .map_err(|e| format!("body: {e}")),
+                        Ok(r) => Err(format!("HTTP {}", r.status().as_u16())),
+                        Err(e) => Err(format!("transport: {e}")),
+                    })
+                }
+            })
+            .await
+        }));
+    }
+    // Samples the server's memory while the load runs.
+    let sampler = {
+        let (pid, stop) = (target.pid, stop.clone());
+        tokio::spawn(async move {
+            let mut peak = 0;
+            while !stop.load(Ordering::Relaxed) {
+                if let Some(m) = pid.and_then(Memory::of) {
+                    peak = peak.max(m.now_kib);
+                }
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+            peak
+        })
+    };
+
+    let mut posts = Stats::new();
+    for p in posters {
+        posts.merge(p.await.unwrap());
+    }
+    let mut polls = Stats::new();
+    for p in pollers {
+        polls.merge(p.await.unwrap());
+    }
+    let elapsed = began.elapsed().as_secs_f64();
+    stop.store(true, Ordering::Relaxed);
+    let sampled_peak_kib = sampler.await.unwrap();
+    let memory = target.pid.and_then(Memory::of);
+
+    // Every reading that got a 201 must be stored.
+    let mut missing = 0;
+    let mut acked_total = 0;
+    for site in &sites {
+        let stored: Vec<Value> = client
+            .get(format!("{base}/api/v1/sites/{}/readings", site.id))
+            .bearer_auth(&engineer)
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        let stored: std::collections::HashSet<&str> = stored
+            .iter()
+            .filter_map(|r| r["client_id"].as_str())
+            .collect();
+        let acked = site.acked.lock().await;
+        acked_total += acked.len();
+        missing += acked.iter().filter(|id| !stored.contains(id.as_str())).count();
+    }
+
+    let post_rate = posts.ok as f64 / elapsed;
+    let poll_rate = polls.ok as f64 / elapsed;
+    println!(
+        "posts: {} acknowledged in {elapsed:.1} s = {post_rate:.1} readings/s; latency ms p50 {:.2} p95 {:.2} p99 {:.2} max {:.2}; errors {} {:?}",
+        posts.ok,
+        posts.ms(0.50),
+        posts.ms(0.95),
+        posts.ms(0.99),
+        posts.max_ms(),
+        posts.error_count(),
+        posts.errors
+    );
+    println!(
+        "polls: {} answered = {poll_rate:.1} polls/s; latency ms p50 {:.2} p95 {:.2} p99 {:.2} max {:.2}; {:.1} KiB each; errors {} {:?}",
+        polls.ok,
+        polls.ms(0.50),
+        polls.ms(0.95),
+        polls.ms(0.99),
+        polls.max_ms(),
+        polls.bytes as f64 / polls.ok.max(1) as f64 / 1024.0,
+        polls.error_count(),
+        polls.errors
+    );
+    match (memory_before, memory) {
+        (Some(before), Some(after)) => println!(
+            "server RSS: {:.1} MB before the load, peak {:.1} MB (VmHWM; {:.1} MB sampled during the load), {:.1} MB at the end",
+            mb(before.now_kib),
+            mb(after.peak_kib),
+            mb(sampled_peak_kib),
+            mb(after.now_kib)
+        ),
+        _ => println!("server RSS: unknown (give --pid with --url)"),
+    }
+    println!(
+        "durability: {} of {acked_total} acknowledged readings stored, {missing} missing",
+        acked_total - missing
+    );
+
+    let mut missed = Vec::new();
+    if post_rate < 300.0 {
+        missed.push(format!("{post_rate:.1} readings/s < 300"));
+    }
+    if posts.ms(0.99) >= 100.0 {
+        missed.push(format!("post p99 {:.1} ms ≥ 100", posts.ms(0.99)));
+    }
+    if args.poll_rate > 0.0 && poll_rate < 0.97 * args.poll_rate {
+        missed.push(format!("{poll_rate:.0} polls/s < {}", args.poll_rate));
+    }
+    if posts.error_count() + polls.error_count() > 0 {
+        missed.push("errors".into());
+    }
+    if missing > 0 {
+        missed.push(format!("{missing} acknowledged readings missing"));
+    }
+    if let Some(m) = memory
+        && mb(m.peak_kib) >= 100.0
+    {
+        missed.push(format!("RSS peak {:.1} MB ≥ 100", mb(m.peak_kib)));
+    }
+    if missed.is_empty() {
+        println!("targets: all met");
+    } else {
+        println!("targets missed: {}", missed.join("; "));
+    }
+    if let Some(mut server) = target.server {
+        let status = server.stop();
+        if !status.success() {
+            eprintln!("the server exited with {status}:\n{}", server.log_text());
+        }
+    }
+    if args.check && !missed.is_empty() {
+        std::process::exit(1);
+    }
+}
+
+fn rate_text(rate: f64) -> String {
+    if rate > 0.0 {
+        format!("{rate}")
+    } else {
+        "full speed".into()
+    }
+}
+
+fn mb(kib: u64) -> f64 {
+    kib as f64 * 1024.0 / 1e6
+}
