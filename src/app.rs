@@ -20,7 +20,7 @@ use utoipa_axum::router::OpenApiRouter;
 use crate::auth::{self, TokenHash};
 use crate::config::Config;
 use crate::error::json_error_bodies;
-use crate::routes::{health, prediction, readings, simulate, sites, tokens};
+use crate::routes::{calibrate, health, prediction, readings, simulate, sites, tokens};
 use crate::{db, seed};
 
 #[derive(Clone)]
@@ -82,7 +82,8 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
                 .merge(readings::router())
                 .merge(prediction::router())
                 .merge(simulate::router())
-                .merge(tokens::router()),
+                .merge(tokens::router())
+                .merge(calibrate::router()),
         )
         .split_for_parts()
 }

@@ -22,6 +22,9 @@ pub struct SiteConfig {
     pub shift_hours: f64,
     #[serde(default = "default_plan_lookback_h")]
     pub plan_lookback_h: f64,
+    /// Re-fit `blade_factor` and `friction_factor` after every this many readings.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recalibrate_every_readings: Option<u32>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]

@@ -257,6 +257,12 @@ pub fn validate_site(site: &SiteConfig) -> Result {
             format!("must be at most {MAX_HORIZON_H} h"),
         ));
     }
+    if site.recalibrate_every_readings == Some(0) {
+        return Err(ValidationError::new(
+            "recalibrate_every_readings",
+            "must be at least 1 (leave it out to calibrate only on request)",
+        ));
+    }
     positive("plan_lookback_h", site.plan_lookback_h)?;
     within("plan_lookback_h", site.plan_lookback_h, 0.0, MAX_HORIZON_H)
 }

@@ -1,5 +1,6 @@
 //! One router per resource, merged in `app::build_app`.
 
+pub mod calibrate;
 pub mod health;
 pub mod prediction;
 pub mod readings;

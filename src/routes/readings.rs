@@ -26,6 +26,7 @@ use crate::extract::JsonBody;
 use crate::model::validate::validate_state;
 use crate::model::{SiteConfig, ValidationError};
 use crate::predict::{self, Prediction};
+use crate::routes::calibrate;
 use crate::routes::sites::{self, Site};
 
 /// How far ahead of the server's clock a `taken_at` may be (a tablet's clock drifts).
@@ -445,6 +446,37 @@ pub async fn state_at(
     })
 }
 
+/// Every reading in `taken_at` order with the caisson's state at it (each chamber at
+/// its latest posted volume up to then), in one query.
+pub async fn history(
+    conn: &mut SqliteConnection,
+    site: &Site,
+) -> Result<Vec<(Reading, crate::model::State)>, AppError> {
+    let mut latest: BTreeMap<String, f64> = BTreeMap::new();
+    Ok(fetch(conn, &site.id, Filter::default())
+        .await?
+        .into_iter()
+        .map(|reading| {
+            for c in &reading.chambers {
+                let v = latest.entry(c.id.clone()).or_insert(0.0);
+                *v = v.max(c.excavated_m3);
+            }
+            let state = crate::model::State {
+                depth_m: reading.depth_m,
+                tilt_ns_deg: reading.tilt_ns_deg,
+                tilt_ew_deg: reading.tilt_ew_deg,
+                excavated_m3: site
+                    .config
+                    .chambers
+                    .iter()
+                    .map(|c| (c.id.clone(), latest.get(&c.id).copied().unwrap_or(0.0)))
+                    .collect(),
+            };
+            (reading, state)
+        })
+        .collect())
+}
+
 /// Stores the reading and the prediction it leads to, in one transaction: a 201
 /// means both are on disk; a retried `client_id` answers 200 with what is stored.
 #[utoipa::path(post, path = "/sites/{site}/readings", tag = "readings",
@@ -484,6 +516,7 @@ async fn post_reading(
         }
     }
     let reading = record(&mut tx, &site, &input).await?;
+    let site = calibrate::when_due(&mut tx, site).await?;
     let prediction = predict::refresh(&mut tx, &site, None)
         .await?
         .ok_or_else(|| AppError::Internal(anyhow::anyhow!("no prediction after a reading")))?;

@@ -255,21 +255,30 @@ async fn update_site(
 ) -> Result<Json<Site>, AppError> {
     validate_site(&config)?;
     let mut tx = db::begin_write(&app.db).await?;
-    let old = load(&mut tx, &site).await?;
+    let updated = revise(&mut tx, &site, &config).await?;
+    predict::refresh(&mut tx, &updated, None).await?;
+    tx.commit().await?;
+    tracing::info!(site = %site, revision = updated.revision, "site config changed");
+    Ok(Json(updated))
+}
+
+/// Makes `config` (validated) the site's new current revision.
+pub async fn revise(
+    conn: &mut SqliteConnection,
+    site: &str,
+    config: &SiteConfig,
+) -> Result<Site, AppError> {
+    let old = load(conn, site).await?;
     let revision = old.revision + 1;
     let now = db::time_text(&db::now());
-    insert_revision(&mut tx, &site, revision, &config, &now).await?;
+    insert_revision(conn, site, revision, config, &now).await?;
     sqlx::query("UPDATE sites SET revision = ?, updated_at = ? WHERE id = ?")
         .bind(revision)
         .bind(&now)
-        .bind(&site)
-        .execute(&mut *tx)
+        .bind(site)
+        .execute(&mut *conn)
         .await?;
-    let updated = load(&mut tx, &site).await?;
-    predict::refresh(&mut tx, &updated, None).await?;
-    tx.commit().await?;
-    tracing::info!(site = %site, revision, "site config changed");
-    Ok(Json(updated))
+    load(conn, site).await
 }
 
 #[utoipa::path(get, path = "/sites/{site}/revisions", tag = "sites",

@@ -1,0 +1,143 @@
+//! Back-analysis through the API: fit, store, predict with the fitted factors.
+
+mod common;
+
+use caisson_watch::auth::Role;
+use caisson_watch::model::{SimulationRequest, SiteConfig, simulate};
+use caisson_watch::predict::Prediction;
+use caisson_watch::routes::calibrate::CalibrationResult;
+use caisson_watch::routes::readings::NewReading;
+use caisson_watch::routes::sites::Site;
+use common::*;
+use reqwest::StatusCode;
+
+const CALIBRATE: &str = "/api/v1/sites/test-site/calibrate";
+
+/// Readings every 12 h over `days` of the SB replay, made by the model on a site
+/// whose soil is `blade`/`friction` times what the config says.
+fn history(blade: f64, friction: f64, days: usize) -> Vec<NewReading> {
+    let case = sb_case();
+    let mut truth: SiteConfig = site_config();
+    truth.coefficients.blade_factor = blade;
+    truth.coefficients.friction_factor = friction;
+    let resp = simulate(&SimulationRequest {
+        site: truth.clone(),
+        state: serde_json::from_value(case["start_state"].clone()).unwrap(),
+        plan: serde_json::from_value(case["replay_plan"].clone()).unwrap(),
+        output_interval_min: 12.0 * 60.0,
+    })
+    .unwrap();
+    let per_chamber = |total: f64| total / truth.chambers.len() as f64;
+    resp.trajectory
+        .iter()
+        .take(days * 2 + 1)
+        .map(|p| NewReading {
+            tilt_ns_deg: 0.0,
+            tilt_ew_deg: 0.0,
+            chambers: all_chambers(per_chamber(p.excavated_m3)),
+            ..reading(hours_ago(days as f64 * 24.0 + 1.0 - p.t_h), p.depth_m)
+        })
+        .collect()
+}
+
+async fn post_all(app: &TestApp, readings: &[NewReading]) {
+    for r in readings {
+        app.record(r).await;
+    }
+}
+
+#[tokio::test]
+async fn calibration_recovers_the_soil_factors_and_the_prediction_uses_them() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    post_all(&app, &history(1.3, 0.8, 20)).await;
+    let engineer = app.token(Role::Engineer).await;
+
+    let fit: CalibrationResult = app
+        .post(&engineer, CALIBRATE, &serde_json::json!({}))
+        .await
+        .expect(StatusCode::OK);
+    assert!((fit.blade_factor / 1.3 - 1.0).abs() < 0.03, "{fit:?}");
+    assert!((fit.friction_factor / 0.8 - 1.0).abs() < 0.03, "{fit:?}");
+    assert!(
+        fit.rms_after_m < 0.01 && fit.rms_after_m < fit.rms_before_m,
+        "{fit:?}"
+    );
+    assert!(fit.readings_used >= 35, "{fit:?}");
+    assert_eq!(fit.site_revision, 2);
+
+    let site: Site = app
+        .get(&engineer, "/api/v1/sites/test-site")
+        .await
+        .expect(StatusCode::OK);
+    assert_eq!(site.revision, 2);
+    assert_eq!(site.config.coefficients.blade_factor, fit.blade_factor);
+    assert_eq!(
+        site.config.coefficients.friction_factor,
+        fit.friction_factor
+    );
+    let prediction: Prediction = app.prediction().await.expect(StatusCode::OK);
+    assert_eq!(prediction.site_revision, 2);
+
+    // Later readings are checked and predicted with the fitted revision.
+    let next = app
+        .record(&NewReading {
+            client_id: Some("after-calibration".into()),
+            chambers: all_chambers(1000.0),
+            ..reading(hours_ago(0.1), 11.0)
+        })
+        .await;
+    assert_eq!(next.prediction.site_revision, 2);
+}
+
+#[tokio::test]
+async fn a_viewer_cannot_calibrate() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    post_all(&app, &history(1.0, 1.0, 3)).await;
+    let viewer = app.token(Role::Viewer).await;
+    let reply = app.post(&viewer, CALIBRATE, &serde_json::json!({})).await;
+    assert_eq!(reply.error(StatusCode::FORBIDDEN).code, "forbidden");
+}
+
+#[tokio::test]
+async fn three_readings_are_too_few_and_nothing_changes() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    post_all(&app, &history(1.0, 1.0, 1)).await;
+    let reply = app.post(ADMIN, CALIBRATE, &serde_json::json!({})).await;
+    let err = reply.error(StatusCode::UNPROCESSABLE_ENTITY);
+    assert!(err.message.contains("at least"), "{}", err.message);
+    let site: Site = app
+        .get(ADMIN, "/api/v1/sites/test-site")
+        .await
+        .expect(StatusCode::OK);
+    assert_eq!(site.revision, 1);
+}
+
+#[tokio::test]
+async fn a_site_can_ask_to_recalibrate_every_n_readings() {
+    let app = TestApp::start().await;
+    let mut config = site_config();
+    config.recalibrate_every_readings = Some(10);
+    app.post(ADMIN, "/api/v1/sites?id=test-site", &config)
+        .await
+        .expect::<Site>(StatusCode::CREATED);
+    let readings = history(1.3, 0.8, 10);
+    post_all(&app, &readings[..9]).await;
+    let site: Site = app
+        .get(ADMIN, "/api/v1/sites/test-site")
+        .await
+        .expect(StatusCode::OK);
+    assert_eq!(site.revision, 1, "not yet: nine readings");
+    let tenth = app.record(&readings[9]).await;
+    assert_eq!(
+        tenth.prediction.site_revision, 2,
+        "the tenth reading re-fits"
+    );
+    let site: Site = app
+        .get(ADMIN, "/api/v1/sites/test-site")
+        .await
+        .expect(StatusCode::OK);
+    assert_ne!(site.config.coefficients.blade_factor, 1.0);
+}
