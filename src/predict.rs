@@ -8,6 +8,7 @@ use utoipa::ToSchema;
 
 use crate::db;
 use crate::error::AppError;
+use crate::model::advice::{Advice, advise_shift};
 use crate::model::request::{Warning, default_interval};
 use crate::model::{
     Assessment, Plan, PlanStep, SimulationRequest, SimulationResponse, SiteConfig, State, assess,
@@ -37,6 +38,9 @@ pub struct Prediction {
     pub plan: Plan,
     pub simulation: SimulationResponse,
     pub current: Assessment,
+    /// What to dig over the next shift to sink at the planned rate, levelling the
+    /// caisson; absent when no digging can hold it at that depth.
+    pub advice: Option<Advice>,
     /// The simulation's warnings, repeated here for dashboards.
     pub warnings: Vec<Warning>,
 }
@@ -96,7 +100,7 @@ pub async fn refresh(
         plan,
         output_interval_min: default_interval(),
     };
-    let (request, simulation, current) = run_model(request).await?;
+    let (request, simulation, current, advice) = run_model(request).await?;
     let prediction = Prediction {
         reading_id: latest.id,
         site_revision: site.revision,
@@ -107,6 +111,7 @@ pub async fn refresh(
         warnings: simulation.warnings.clone(),
         simulation,
         current,
+        advice,
     };
     sqlx::query(
         "INSERT INTO predictions (site_id, reading_id, site_revision, body, computed_at)
@@ -128,11 +133,20 @@ pub async fn refresh(
 /// The model is CPU work (about a millisecond): it runs off the async threads.
 async fn run_model(
     request: SimulationRequest,
-) -> Result<(SimulationRequest, SimulationResponse, Assessment), AppError> {
+) -> Result<
+    (
+        SimulationRequest,
+        SimulationResponse,
+        Assessment,
+        Option<Advice>,
+    ),
+    AppError,
+> {
     tokio::task::spawn_blocking(move || {
         let simulation = simulate(&request)?;
         let current = assess(&request.site, &request.state);
-        Ok((request, simulation, current))
+        let advice = advise_shift(&request.site, &request.state);
+        Ok((request, simulation, current, advice))
     })
     .await?
 }

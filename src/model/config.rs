@@ -22,6 +22,10 @@ pub struct SiteConfig {
     pub shift_hours: f64,
     #[serde(default = "default_plan_lookback_h")]
     pub plan_lookback_h: f64,
+    /// Planned sinking rate (m/day): each shift's excavation advice aims this far
+    /// deeper, up to the design depth.
+    #[serde(default = "default_planned_rate")]
+    pub planned_rate_m_per_day: f64,
     /// Re-fit `blade_factor` and `friction_factor` after every this many readings.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub recalibrate_every_readings: Option<u32>,
@@ -186,6 +190,10 @@ fn default_shift_hours() -> f64 {
 }
 fn default_plan_lookback_h() -> f64 {
     12.0
+}
+fn default_planned_rate() -> f64 {
+    // The SB caisson's 13.9 m in 35 days.
+    0.4
 }
 fn default_ramp() -> f64 {
     5.0

@@ -1,5 +1,6 @@
 //! The caisson sinking model of MODEL.md: pure computation, no I/O.
 
+pub mod advice;
 pub mod assess;
 pub mod calibrate;
 pub mod config;

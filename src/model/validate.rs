@@ -257,6 +257,12 @@ pub fn validate_site(site: &SiteConfig) -> Result {
             format!("must be at most {MAX_HORIZON_H} h"),
         ));
     }
+    within(
+        "planned_rate_m_per_day",
+        site.planned_rate_m_per_day,
+        0.0,
+        20.0,
+    )?;
     if site.recalibrate_every_readings == Some(0) {
         return Err(ValidationError::new(
             "recalibrate_every_readings",

@@ -1,8 +1,10 @@
-//! Back-analysis through the API: fit, store, predict with the fitted factors.
+//! Back-analysis through the API: fit, store, predict with the fitted factors; and
+//! the excavation advice every prediction carries.
 
 mod common;
 
 use caisson_watch::auth::Role;
+use caisson_watch::model::advice::advise_shift;
 use caisson_watch::model::{SimulationRequest, SiteConfig, simulate};
 use caisson_watch::predict::Prediction;
 use caisson_watch::routes::calibrate::CalibrationResult;
@@ -140,4 +142,25 @@ async fn a_site_can_ask_to_recalibrate_every_n_readings() {
         .await
         .expect(StatusCode::OK);
     assert_ne!(site.config.coefficients.blade_factor, 1.0);
+}
+
+#[tokio::test]
+async fn every_prediction_carries_the_advice_for_the_next_shift() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    let readings = history(1.0, 1.0, 12);
+    post_all(&app, &readings).await;
+    let prediction: Prediction = app.prediction().await.expect(StatusCode::OK);
+    let advice = prediction
+        .advice
+        .clone()
+        .expect("advice while creeping at 10 m");
+    assert_eq!(
+        Some(advice.clone()),
+        advise_shift(&site_config(), &prediction.state)
+    );
+    let planned = 0.4 * 12.0 / 24.0;
+    assert!((advice.target_depth_m - prediction.state.depth_m - planned).abs() < 1e-9);
+    assert!(advice.on_target, "{advice:?}");
+    assert!(advice.dig_m3.values().all(|v| *v > 0.0), "{advice:?}");
 }
