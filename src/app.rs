@@ -10,6 +10,9 @@ use axum::routing::get;
 use axum::{Json, Router, middleware};
 use sqlx::SqlitePool;
 use tokio::net::TcpListener;
+use tokio::sync::Notify;
+use tokio::task::JoinSet;
+use tokio_util::sync::CancellationToken;
 use tower_http::timeout::TimeoutLayer;
 use tower_http::trace::{DefaultMakeSpan, DefaultOnResponse, TraceLayer};
 use tracing::Level;
@@ -18,9 +21,11 @@ use utoipa::{Modify, OpenApi};
 use utoipa_axum::router::OpenApiRouter;
 
 use crate::auth::{self, TokenHash};
-use crate::config::Config;
+use crate::alerts::{self, stale};
+use crate::config::{AlertSettings, Config};
 use crate::error::json_error_bodies;
 use crate::routes::{health, prediction, readings, simulate, sites, tokens};
+use crate::webhooks::{self, worker::Worker};
 use crate::{db, seed};
 
 #[derive(Clone)]
@@ -30,6 +35,8 @@ pub struct AppState {
     pub admin_token_hash: Option<TokenHash>,
     pub body_limit_bytes: usize,
     pub request_timeout: Duration,
+    /// Wakes the webhook worker after a commit that queued alert events.
+    pub outbox: Arc<Notify>,
 }
 
 impl AppState {
@@ -39,6 +46,7 @@ impl AppState {
             admin_token_hash: config.admin_token.as_deref().map(auth::hash),
             body_limit_bytes: config.body_limit_bytes,
             request_timeout: config.request_timeout(),
+            outbox: Arc::new(Notify::new()),
         }
     }
 }
@@ -77,7 +85,9 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
                 .merge(readings::router())
                 .merge(prediction::router())
                 .merge(simulate::router())
-                .merge(tokens::router()),
+                .merge(tokens::router())
+                .merge(alerts::routes::router())
+                .merge(webhooks::routes::router()),
         )
         .split_for_parts()
 }
@@ -128,6 +138,25 @@ pub async fn prepare(config: &Config) -> anyhow::Result<(AppState, Option<String
     Ok((AppState::new(db, config), token))
 }
 
+/// The tasks beside the server, until `cancel`: the webhook delivery worker and
+/// the timer that raises `stale`.
+pub fn start_background(
+    state: &AppState,
+    settings: &AlertSettings,
+    cancel: &CancellationToken,
+) -> anyhow::Result<JoinSet<()>> {
+    let mut tasks = JoinSet::new();
+    let worker = Worker::new(state.db.clone(), settings)?;
+    tasks.spawn(worker.run(state.outbox.clone(), cancel.clone()));
+    tasks.spawn(stale::watch(
+        state.db.clone(),
+        settings.stale_check(),
+        state.outbox.clone(),
+        cancel.clone(),
+    ));
+    Ok(tasks)
+}
+
 /// `caisson-watch serve`: runs until SIGTERM or Ctrl-C.
 pub async fn run(config: Config) -> anyhow::Result<()> {
     let (state, token) = prepare(&config).await?;
@@ -139,7 +168,11 @@ pub async fn run(config: Config) -> anyhow::Result<()> {
         // The one time this token is shown: stdout, not the logs.
         println!("caisson-watch: demo site seeded; log in at http://{addr}/#token={token}");
     }
+    let cancel = CancellationToken::new();
+    let background = start_background(&state, &config.alerts, &cancel)?;
     serve(listener, build_app(state), shutdown_signal()).await?;
+    cancel.cancel();
+    background.join_all().await;
     // Closing checkpoints the WAL into the database file.
     db.close().await;
     tracing::info!("stopped");

@@ -2,10 +2,14 @@
 
 use std::time::Duration;
 
+use crate::webhooks::schedule::DEFAULT_RETRY_S;
+
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
 pub const DEFAULT_DB: &str = "caisson-watch.db";
 const DEFAULT_BODY_LIMIT_BYTES: usize = 1 << 20;
 const DEFAULT_REQUEST_TIMEOUT_S: u64 = 30;
+const DEFAULT_WEBHOOK_TIMEOUT_S: f64 = 10.0;
+const DEFAULT_STALE_CHECK_S: f64 = 60.0;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct Config {
@@ -27,6 +31,56 @@ pub struct Config {
     /// Log lines as human-readable text or as JSON objects.
     #[arg(long, env = "CAISSON_WATCH_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     pub log_format: LogFormat,
+    #[command(flatten)]
+    pub alerts: AlertSettings,
+}
+
+/// How alert webhooks are delivered and how often silence is checked.
+#[derive(Debug, Clone, clap::Args)]
+pub struct AlertSettings {
+    /// Seconds to wait before each retry of a failed webhook delivery, comma-separated;
+    /// each is jittered by ±20 %, and the delivery has failed after the last retry.
+    #[arg(long = "webhook-retry-s", env = "CAISSON_WATCH_WEBHOOK_RETRY_S",
+          value_delimiter = ',', value_parser = positive_seconds,
+          default_values_t = DEFAULT_RETRY_S)]
+    pub webhook_retry_s: Vec<f64>,
+    /// A webhook receiver that has not answered within this many seconds has failed that try.
+    #[arg(long, env = "CAISSON_WATCH_WEBHOOK_TIMEOUT_S", value_parser = positive_seconds,
+          default_value_t = DEFAULT_WEBHOOK_TIMEOUT_S)]
+    pub webhook_timeout_s: f64,
+    /// How often (s) every site is checked for a latest reading older than its
+    /// `alerts.stale_after_h`.
+    #[arg(long, env = "CAISSON_WATCH_STALE_CHECK_S", value_parser = positive_seconds,
+          default_value_t = DEFAULT_STALE_CHECK_S)]
+    pub stale_check_s: f64,
+}
+
+impl Default for AlertSettings {
+    fn default() -> Self {
+        Self {
+            webhook_retry_s: DEFAULT_RETRY_S.to_vec(),
+            webhook_timeout_s: DEFAULT_WEBHOOK_TIMEOUT_S,
+            stale_check_s: DEFAULT_STALE_CHECK_S,
+        }
+    }
+}
+
+impl AlertSettings {
+    pub fn webhook_timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.webhook_timeout_s)
+    }
+
+    pub fn stale_check(&self) -> Duration {
+        Duration::from_secs_f64(self.stale_check_s)
+    }
+}
+
+/// Seconds that a `Duration` can hold and a timer can wait.
+fn positive_seconds(text: &str) -> Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(s) if s > 0.0 && s < 1e9 => Ok(s),
+        _ => Err(format!("{text:?} is not a positive number of seconds")),
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -45,6 +99,7 @@ impl Config {
             body_limit_bytes: DEFAULT_BODY_LIMIT_BYTES,
             request_timeout_s: DEFAULT_REQUEST_TIMEOUT_S,
             log_format: LogFormat::Text,
+            alerts: AlertSettings::default(),
         }
     }
 

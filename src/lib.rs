@@ -1,3 +1,4 @@
+pub mod alerts;
 pub mod app;
 pub mod auth;
 pub mod config;
@@ -9,3 +10,4 @@ pub mod model;
 pub mod predict;
 pub mod routes;
 pub mod seed;
+pub mod webhooks;

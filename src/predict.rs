@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 use sqlx::SqliteConnection;
 use utoipa::ToSchema;
 
+use crate::alerts;
 use crate::db;
 use crate::error::AppError;
 use crate::model::request::{Warning, default_interval};
@@ -120,8 +121,10 @@ pub async fn refresh(
     .bind(prediction.site_revision)
     .bind(serde_json::to_string(&prediction)?)
     .bind(db::time_text(&prediction.computed_at))
-    .execute(conn)
+    .execute(&mut *conn)
     .await?;
+    // The alert states follow the stored prediction, in the same transaction.
+    alerts::store::after_prediction(conn, site, &prediction).await?;
     Ok(Some(prediction))
 }
 

@@ -488,6 +488,7 @@ async fn post_reading(
         .await?
         .ok_or_else(|| AppError::Internal(anyhow::anyhow!("no prediction after a reading")))?;
     tx.commit().await?;
+    app.outbox.notify_one();
     tracing::info!(site = %site.id, reading = reading.id, ks = prediction.current.ks, "reading stored");
     Ok((
         StatusCode::CREATED,

@@ -1,0 +1,149 @@
+//! A webhook receiver: an axum server on its own port that verifies each
+//! Standard Webhooks signature with the secret it was given, answers as told, and
+//! keeps what it got.
+
+use std::collections::VecDeque;
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use axum::Router;
+use axum::body::Bytes;
+use axum::extract::State;
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use axum::routing::post;
+use serde_json::Value;
+use standardwebhooks::Webhook;
+use tokio_util::sync::CancellationToken;
+
+use super::eventually;
+
+/// How to answer one request; once the script is used up, with 204.
+#[derive(Debug, Clone, Copy)]
+pub enum Reply {
+    Status(u16),
+    /// This status with `Retry-After: <seconds>`.
+    RetryAfter(u16, u64),
+}
+
+#[derive(Debug, Clone)]
+pub struct Received {
+    pub webhook_id: String,
+    pub timestamp: i64,
+    pub body: Value,
+    pub at: Instant,
+    /// What this receiver answered.
+    pub answered: u16,
+}
+
+#[derive(Default)]
+struct Inner {
+    script: VecDeque<Reply>,
+    received: Vec<Received>,
+    badly_signed: usize,
+}
+
+pub struct Receiver {
+    pub addr: SocketAddr,
+    inner: Arc<Mutex<Inner>>,
+    stop: CancellationToken,
+}
+
+impl Receiver {
+    pub async fn start(secret: &str) -> Self {
+        Self::start_on("127.0.0.1:0".parse().unwrap(), secret).await
+    }
+
+    pub async fn start_on(addr: SocketAddr, secret: &str) -> Self {
+        let inner = Arc::new(Mutex::new(Inner::default()));
+        let verifier = Arc::new(Webhook::from_bytes(secret.as_bytes().to_vec()).unwrap());
+        let app = Router::new()
+            .route("/hook", post(receive))
+            .with_state((inner.clone(), verifier));
+        let listener = tokio::net::TcpListener::bind(addr).await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let stop = CancellationToken::new();
+        let stopped = stop.clone();
+        tokio::spawn(async move {
+            axum::serve(listener, app)
+                .with_graceful_shutdown(async move { stopped.cancelled().await })
+                .await
+                .unwrap();
+        });
+        Self { addr, inner, stop }
+    }
+
+    pub fn url(&self) -> String {
+        format!("http://{}/hook", self.addr)
+    }
+
+    /// Answers the next requests so, in order.
+    pub fn script(&self, replies: impl IntoIterator<Item = Reply>) {
+        self.inner.lock().unwrap().script.extend(replies);
+    }
+
+    /// Everything it got, verified, in order of arrival.
+    pub fn received(&self) -> Vec<Received> {
+        let inner = self.inner.lock().unwrap();
+        assert_eq!(inner.badly_signed, 0, "a request with a bad signature came");
+        inner.received.clone()
+    }
+
+    /// The bodies it accepted (answered 2xx), in order of arrival.
+    pub fn accepted(&self) -> Vec<Value> {
+        self.received()
+            .into_iter()
+            .filter(|r| (200..300).contains(&r.answered))
+            .map(|r| r.body)
+            .collect()
+    }
+
+    /// Waits until it has accepted `n` events and answers them.
+    pub async fn accepted_at_least(&self, n: usize, within: Duration) -> Vec<Value> {
+        eventually(within, &format!("{n} webhooks accepted"), || async {
+            let accepted = self.accepted();
+            (accepted.len() >= n).then_some(accepted)
+        })
+        .await
+    }
+}
+
+impl Drop for Receiver {
+    fn drop(&mut self) {
+        self.stop.cancel();
+    }
+}
+
+async fn receive(
+    State((inner, verifier)): State<(Arc<Mutex<Inner>>, Arc<Webhook>)>,
+    headers: HeaderMap,
+    body: Bytes,
+) -> Response {
+    let mut inner = inner.lock().unwrap();
+    // The crate's check: signature, and a timestamp within five minutes of now.
+    if verifier.verify(&body, &headers).is_err() {
+        inner.badly_signed += 1;
+        return StatusCode::UNAUTHORIZED.into_response();
+    }
+    let text = |name: &str| headers[name].to_str().unwrap().to_string();
+    let reply = inner.script.pop_front().unwrap_or(Reply::Status(204));
+    let (status, retry_after) = match reply {
+        Reply::Status(code) => (code, None),
+        Reply::RetryAfter(code, seconds) => (code, Some(seconds)),
+    };
+    inner.received.push(Received {
+        webhook_id: text("webhook-id"),
+        timestamp: text("webhook-timestamp").parse().unwrap(),
+        body: serde_json::from_slice(&body).unwrap(),
+        at: Instant::now(),
+        answered: status,
+    });
+    let mut response = StatusCode::from_u16(status).unwrap().into_response();
+    if let Some(seconds) = retry_after {
+        response
+            .headers_mut()
+            .insert(header::RETRY_AFTER, HeaderValue::from(seconds));
+    }
+    response
+}
