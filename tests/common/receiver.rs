@@ -25,6 +25,8 @@ pub enum Reply {
     Status(u16),
     /// This status with `Retry-After: <seconds>`.
     RetryAfter(u16, u64),
+    /// 204, but only after this long.
+    Slow(Duration),
 }
 
 #[derive(Debug, Clone)]
@@ -32,6 +34,7 @@ pub struct Received {
     pub webhook_id: String,
     pub timestamp: i64,
     pub body: Value,
+    /// When it arrived.
     pub at: Instant,
     /// What this receiver answered.
     pub answered: u16,
@@ -120,23 +123,30 @@ async fn receive(
     headers: HeaderMap,
     body: Bytes,
 ) -> Response {
-    let mut inner = inner.lock().unwrap();
-    // The crate's check: signature, and a timestamp within five minutes of now.
-    if verifier.verify(&body, &headers).is_err() {
-        inner.badly_signed += 1;
-        return StatusCode::UNAUTHORIZED.into_response();
-    }
-    let text = |name: &str| headers[name].to_str().unwrap().to_string();
-    let reply = inner.script.pop_front().unwrap_or(Reply::Status(204));
+    let arrived = Instant::now();
+    let reply = {
+        let mut inner = inner.lock().unwrap();
+        // The crate's check: signature, and a timestamp within five minutes of now.
+        if verifier.verify(&body, &headers).is_err() {
+            inner.badly_signed += 1;
+            return StatusCode::UNAUTHORIZED.into_response();
+        }
+        inner.script.pop_front().unwrap_or(Reply::Status(204))
+    };
     let (status, retry_after) = match reply {
         Reply::Status(code) => (code, None),
         Reply::RetryAfter(code, seconds) => (code, Some(seconds)),
+        Reply::Slow(wait) => {
+            tokio::time::sleep(wait).await;
+            (204, None)
+        }
     };
-    inner.received.push(Received {
+    let text = |name: &str| headers[name].to_str().unwrap().to_string();
+    inner.lock().unwrap().received.push(Received {
         webhook_id: text("webhook-id"),
         timestamp: text("webhook-timestamp").parse().unwrap(),
         body: serde_json::from_slice(&body).unwrap(),
-        at: Instant::now(),
+        at: arrived,
         answered: status,
     });
     let mut response = StatusCode::from_u16(status).unwrap().into_response();
