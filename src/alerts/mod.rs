@@ -92,7 +92,7 @@ pub struct Measure {
     pub limit: f64,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, ToSchema)]
 pub enum Change {
     #[serde(rename = "alert.raised")]
     Raised,
