@@ -20,8 +20,8 @@ use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::{Modify, OpenApi};
 use utoipa_axum::router::OpenApiRouter;
 
-use crate::auth::{self, TokenHash};
 use crate::alerts::{self, stale};
+use crate::auth::{self, TokenHash};
 use crate::config::{AlertSettings, Config};
 use crate::error::json_error_bodies;
 use crate::routes::{health, prediction, readings, simulate, sites, tokens};

@@ -123,7 +123,10 @@ async fn ks_hovering_at_the_limit_raises_once_and_clears_only_below_the_hysteres
         (5.25, &below),
     ] {
         let ks = post(&app, &survey(depth, 100.0, 0.0)).await;
-        assert!(expect.contains(&ks), "K_s {ks} at {depth} m, not in {expect:?}");
+        assert!(
+            expect.contains(&ks),
+            "K_s {ks} at {depth} m, not in {expect:?}"
+        );
     }
     assert_eq!(queued(&app).await, [RAISED_KS, CLEARED_KS]);
     let got = accepted(&receiver, 2).await;
@@ -295,7 +298,10 @@ async fn a_webhook_gets_only_the_kinds_it_asked_for() {
     post(&app, &survey(3.0, 0.0, 0.2)).await;
     let mut all = events(&accepted(&everything, 2).await);
     all.sort();
-    assert_eq!(all, [(Change::Raised, AlertKind::SuddenSinking), RAISED_TILT]);
+    assert_eq!(
+        all,
+        [(Change::Raised, AlertKind::SuddenSinking), RAISED_TILT]
+    );
     assert_eq!(events(&accepted(&tilt_only, 1).await), [RAISED_TILT]);
     assert_eq!(deliveries(&app).await.len(), 3);
 }
@@ -305,13 +311,31 @@ async fn webhook_urls_must_be_http_or_https_without_credentials() {
     let app = TestApp::start().await;
     app.create_site().await;
     for (body, field) in [
-        (json!({"url": "ftp://example.com/hook", "secret": "s"}), "url"),
-        (json!({"url": "https://user:pw@example.com/hook", "secret": "s"}), "url"),
-        (json!({"url": "https://token@example.com/hook", "secret": "s"}), "url"),
+        (
+            json!({"url": "ftp://example.com/hook", "secret": "s"}),
+            "url",
+        ),
+        (
+            json!({"url": "https://user:pw@example.com/hook", "secret": "s"}),
+            "url",
+        ),
+        (
+            json!({"url": "https://token@example.com/hook", "secret": "s"}),
+            "url",
+        ),
         (json!({"url": "example.com/hook", "secret": "s"}), "url"),
-        (json!({"url": "https://example.com/hook", "secret": ""}), "secret"),
-        (json!({"url": "https://example.com/hook", "secret": "s", "kinds": []}), "kinds"),
-        (json!({"url": "https://example.com/hook", "secret": "s", "kinds": ["spin"]}), "kinds[0]"),
+        (
+            json!({"url": "https://example.com/hook", "secret": ""}),
+            "secret",
+        ),
+        (
+            json!({"url": "https://example.com/hook", "secret": "s", "kinds": []}),
+            "kinds",
+        ),
+        (
+            json!({"url": "https://example.com/hook", "secret": "s", "kinds": ["spin"]}),
+            "kinds[0]",
+        ),
     ] {
         let error = app
             .post(ADMIN, &webhooks_path(), &body)
@@ -355,17 +379,27 @@ async fn webhooks_are_for_admins_and_alerts_and_deliveries_for_every_role() {
 async fn a_deleted_webhook_is_no_longer_listed_nor_sent_to() {
     let app = TestApp::start_with(fast_retries(&[30.0])).await;
     let receiver = site_and_receiver(&app, |_| {}).await;
-    let listed: Vec<Webhook> = app.get(ADMIN, &webhooks_path()).await.expect(StatusCode::OK);
+    let listed: Vec<Webhook> = app
+        .get(ADMIN, &webhooks_path())
+        .await
+        .expect(StatusCode::OK);
     let path = format!("{}/{}", webhooks_path(), listed[0].id);
     // Fails once, so that the delivery is still pending when the webhook goes.
     receiver.script([Reply::Status(500)]);
     post(&app, &survey(5.0, 0.0, 0.2)).await;
     newest_delivery_once(&app, |d| !d.attempts.is_empty()).await;
-    let deleted = app.send(Method::DELETE, &path, Some(ADMIN), None, None).await;
+    let deleted = app
+        .send(Method::DELETE, &path, Some(ADMIN), None, None)
+        .await;
     assert_eq!(deleted.status, StatusCode::NO_CONTENT);
-    let again = app.send(Method::DELETE, &path, Some(ADMIN), None, None).await;
+    let again = app
+        .send(Method::DELETE, &path, Some(ADMIN), None, None)
+        .await;
     assert_eq!(again.error(StatusCode::NOT_FOUND).code, "not_found");
-    let listed: Vec<Webhook> = app.get(ADMIN, &webhooks_path()).await.expect(StatusCode::OK);
+    let listed: Vec<Webhook> = app
+        .get(ADMIN, &webhooks_path())
+        .await
+        .expect(StatusCode::OK);
     assert!(listed.is_empty());
     assert_eq!(deliveries(&app).await[0].status, DeliveryStatus::Cancelled);
     post(&app, &survey(5.0, 0.0, 0.0)).await;
@@ -385,6 +419,9 @@ async fn the_openapi_document_describes_alerts_webhooks_and_deliveries() {
         "/api/v1/sites/{site}/webhooks/{id}",
         "/api/v1/sites/{site}/deliveries",
     ] {
-        assert!(doc["paths"][path].is_object(), "{path} is not in the document");
+        assert!(
+            doc["paths"][path].is_object(),
+            "{path} is not in the document"
+        );
     }
 }

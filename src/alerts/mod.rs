@@ -19,7 +19,9 @@ use crate::model::request::{TrajectoryPoint, Warning, WarningKind};
 /// limit does not raise and clear on every reading.
 pub const KS_HYSTERESIS: f64 = 0.02;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, ToSchema)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, ToSchema,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum AlertKind {
     /// `K_s` at the reading or anywhere in the predicted shift reaches `alerts.ks_high`.
@@ -134,12 +136,12 @@ impl Transition {
             (Change::Raised, AlertKind::KsHigh) => {
                 format!("K_s reaches {value:.3} (limit {limit:.2}): the caisson may drop")
             }
-            (Change::Raised, AlertKind::SuddenSinking) => format!(
-                "a sudden sinking of {value:.2} m is predicted (limit {limit:.2} m)"
-            ),
-            (Change::Raised, AlertKind::Tilt) => format!(
-                "level difference across the diameter {value:.3} m (limit {limit:.2} m)"
-            ),
+            (Change::Raised, AlertKind::SuddenSinking) => {
+                format!("a sudden sinking of {value:.2} m is predicted (limit {limit:.2} m)")
+            }
+            (Change::Raised, AlertKind::Tilt) => {
+                format!("level difference across the diameter {value:.3} m (limit {limit:.2} m)")
+            }
             (Change::Raised, AlertKind::Stale) => {
                 format!("no reading for {value:.1} h (limit {limit:.1} h)")
             }
@@ -323,7 +325,11 @@ mod tests {
 
     #[test]
     fn ks_is_the_largest_of_the_reading_and_the_predicted_shift() {
-        let trajectory = [point(0.0, 5.0, 1.0), point(6.0, 5.2, 1.3), point(12.0, 5.3, 1.1)];
+        let trajectory = [
+            point(0.0, 5.0, 1.0),
+            point(6.0, 5.2, 1.3),
+            point(12.0, 5.3, 1.1),
+        ];
         let [ks, ..] = prediction_measures(
             &AlertLimits::default(),
             &assessment(1.0, 0.0, 0.0),

@@ -80,7 +80,18 @@ macro_rules! select_alerts {
 }
 
 fn alert_from_row(
-    (id, kind, limit, raised_at, raised_value, raised_reading_id, message, cleared_at, cleared_value, cleared_reading_id): AlertRow,
+    (
+        id,
+        kind,
+        limit,
+        raised_at,
+        raised_value,
+        raised_reading_id,
+        message,
+        cleared_at,
+        cleared_value,
+        cleared_reading_id,
+    ): AlertRow,
 ) -> Result<Alert, AppError> {
     Ok(Alert {
         id,
@@ -110,10 +121,13 @@ async fn list_alerts(
     let mut conn = app.db.acquire().await?;
     let site = sites::load(&mut conn, &site).await?;
     let rows: Vec<AlertRow> = sqlx::query_as(select_alerts!("cleared_at IS NULL ORDER BY id"))
-    .bind(&site.id)
-    .fetch_all(&mut *conn)
-    .await?;
-    let open = rows.into_iter().map(alert_from_row).collect::<Result<_, _>>()?;
+        .bind(&site.id)
+        .fetch_all(&mut *conn)
+        .await?;
+    let open = rows
+        .into_iter()
+        .map(alert_from_row)
+        .collect::<Result<_, _>>()?;
     let rows: Vec<AlertRow> = sqlx::query_as(select_alerts!(
         "cleared_at IS NOT NULL ORDER BY id DESC LIMIT ?"
     ))
@@ -121,6 +135,9 @@ async fn list_alerts(
     .bind(params.limit.unwrap_or(DEFAULT_RECENT).min(MAX_RECENT))
     .fetch_all(&mut *conn)
     .await?;
-    let recent = rows.into_iter().map(alert_from_row).collect::<Result<_, _>>()?;
+    let recent = rows
+        .into_iter()
+        .map(alert_from_row)
+        .collect::<Result<_, _>>()?;
     Ok(Json(Alerts { open, recent }))
 }

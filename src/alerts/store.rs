@@ -8,7 +8,9 @@ use serde::{Deserialize, Serialize};
 use sqlx::SqliteConnection;
 use utoipa::ToSchema;
 
-use super::{AlertKind, Change, Measure, Transition, prediction_measures, stale_measure, transitions};
+use super::{
+    AlertKind, Change, Measure, Transition, prediction_measures, stale_measure, transitions,
+};
 use crate::db;
 use crate::error::AppError;
 use crate::predict::Prediction;

@@ -38,9 +38,14 @@ impl std::str::FromStr for DeliveryStatus {
     type Err = anyhow::Error;
 
     fn from_str(s: &str) -> anyhow::Result<Self> {
-        [Self::Pending, Self::Delivered, Self::Failed, Self::Cancelled]
-            .into_iter()
-            .find(|k| k.as_str() == s)
-            .ok_or_else(|| anyhow::anyhow!("unknown delivery status {s:?}"))
+        [
+            Self::Pending,
+            Self::Delivered,
+            Self::Failed,
+            Self::Cancelled,
+        ]
+        .into_iter()
+        .find(|k| k.as_str() == s)
+        .ok_or_else(|| anyhow::anyhow!("unknown delivery status {s:?}"))
     }
 }

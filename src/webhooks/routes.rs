@@ -145,7 +145,13 @@ async fn create_webhook(
     .bind(&webhook.site)
     .bind(&webhook.url)
     .bind(&input.secret)
-    .bind(webhook.kinds.as_ref().map(serde_json::to_string).transpose()?)
+    .bind(
+        webhook
+            .kinds
+            .as_ref()
+            .map(serde_json::to_string)
+            .transpose()?,
+    )
     .bind(db::time_text(&webhook.created_at))
     .execute(&mut *tx)
     .await?;
@@ -298,7 +304,12 @@ async fn list_deliveries(
          ORDER BY d.id DESC, a.attempt",
     )
     .bind(&site.id)
-    .bind(params.limit.unwrap_or(DEFAULT_DELIVERIES).min(MAX_DELIVERIES))
+    .bind(
+        params
+            .limit
+            .unwrap_or(DEFAULT_DELIVERIES)
+            .min(MAX_DELIVERIES),
+    )
     .fetch_all(&mut *conn)
     .await?;
     let mut out: Vec<Delivery> = Vec::new();

@@ -24,7 +24,10 @@ impl Schedule {
     /// `waits_s` are positive and finite (as the config's parser makes sure).
     pub fn new(waits_s: &[f64]) -> Self {
         Self {
-            waits: waits_s.iter().map(|s| Duration::from_secs_f64(*s)).collect(),
+            waits: waits_s
+                .iter()
+                .map(|s| Duration::from_secs_f64(*s))
+                .collect(),
         }
     }
 
@@ -89,7 +92,10 @@ mod tests {
         let now = DateTime::parse_from_rfc3339("2026-12-01T08:00:00Z")
             .unwrap()
             .to_utc();
-        assert_eq!(parse_retry_after(" 120 ", now), Some(Duration::from_secs(120)));
+        assert_eq!(
+            parse_retry_after(" 120 ", now),
+            Some(Duration::from_secs(120))
+        );
         assert_eq!(
             parse_retry_after("Tue, 01 Dec 2026 08:01:30 GMT", now),
             Some(Duration::from_secs(90))

@@ -24,7 +24,12 @@ mod tests {
     #[test]
     fn a_whsec_prefix_is_part_of_the_key_and_is_not_base64_decoded() {
         assert_eq!(
-            sign("whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw", "evt_1", 1_767_225_600, BODY),
+            sign(
+                "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw",
+                "evt_1",
+                1_767_225_600,
+                BODY
+            ),
             "v1,Q4pYZmjOUWGZpqPP3w99/gtfmZMXOCWjmcpoknZqGKU="
         );
     }

@@ -168,7 +168,10 @@ impl Worker {
             .client
             .post(&p.url)
             .header(CONTENT_TYPE, "application/json")
-            .header(USER_AGENT, concat!("caisson-watch/", env!("CARGO_PKG_VERSION")))
+            .header(
+                USER_AGENT,
+                concat!("caisson-watch/", env!("CARGO_PKG_VERSION")),
+            )
             .header("webhook-id", &p.event_id)
             .header("webhook-timestamp", timestamp.to_string())
             .header("webhook-signature", signature)
