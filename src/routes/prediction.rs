@@ -69,5 +69,6 @@ async fn put_plan(
         .await?
         .ok_or_else(|| AppError::Conflict("no reading to predict from yet".into()))?;
     tx.commit().await?;
+    app.outbox.notify_one();
     Ok(Json(prediction))
 }

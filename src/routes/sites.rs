@@ -268,6 +268,7 @@ async fn update_site(
     let updated = load(&mut tx, &site).await?;
     predict::refresh(&mut tx, &updated, None).await?;
     tx.commit().await?;
+    app.outbox.notify_one();
     tracing::info!(site = %site, revision, "site config changed");
     Ok(Json(updated))
 }
