@@ -179,7 +179,6 @@ pub fn prediction_measures(
     current: &Assessment,
     trajectory: &[TrajectoryPoint],
     warnings: &[Warning],
-    sudden_window_h: f64,
 ) -> [Measure; 3] {
     let ks = trajectory.iter().map(|p| p.ks).fold(current.ks, f64::max);
     // The model finds sudden sinkings on its fine track; the samples only value a
@@ -188,7 +187,10 @@ pub fn prediction_measures(
         .iter()
         .filter(|w| w.kind == WarningKind::SuddenSinking)
         .map(|w| w.value)
-        .fold(largest_gain_within(trajectory, sudden_window_h), f64::max);
+        .fold(
+            largest_gain_within(trajectory, limits.sudden_sinking_window_min / 60.0),
+            f64::max,
+        );
     // The edges' heights make a plane, whose steepest diameter is the hypotenuse.
     let level_diff = current.level_diff_ns_m.hypot(current.level_diff_ew_m);
     [
@@ -335,7 +337,6 @@ mod tests {
             &assessment(1.0, 0.0, 0.0),
             &trajectory,
             &[],
-            1.0 / 6.0,
         );
         assert_eq!(ks.value, 1.3);
     }
@@ -347,7 +348,6 @@ mod tests {
             &assessment(1.0, 0.06, -0.08),
             &[point(0.0, 5.0, 1.0)],
             &[],
-            1.0 / 6.0,
         );
         assert!((tilt.value - 0.10).abs() < 1e-12);
         assert_eq!(tilt.limit, 0.10);
@@ -355,6 +355,7 @@ mod tests {
 
     #[test]
     fn sudden_sinking_takes_the_models_warning_and_else_the_samples() {
+        // The default window, 10 min.
         let window_h = 1.0 / 6.0;
         let trajectory = [
             point(0.0, 5.0, 1.0),
@@ -363,7 +364,7 @@ mod tests {
         ];
         let a = assessment(1.0, 0.0, 0.0);
         let limits = AlertLimits::default();
-        let [_, quiet, _] = prediction_measures(&limits, &a, &trajectory, &[], window_h);
+        let [_, quiet, _] = prediction_measures(&limits, &a, &trajectory, &[]);
         assert!((quiet.value - 0.04).abs() < 1e-12, "{quiet:?}");
         let warning = Warning {
             kind: WarningKind::SuddenSinking,
@@ -371,7 +372,7 @@ mod tests {
             message: String::new(),
             value: 0.12,
         };
-        let [_, sudden, _] = prediction_measures(&limits, &a, &trajectory, &[warning], window_h);
+        let [_, sudden, _] = prediction_measures(&limits, &a, &trajectory, &[warning]);
         assert_eq!(sudden.value, 0.12);
         assert_eq!(changes(&[], sudden), [Change::Raised]);
     }

@@ -70,7 +70,6 @@ pub async fn after_prediction(
         &prediction.current,
         &prediction.simulation.trajectory,
         &prediction.simulation.warnings,
-        limits.sudden_sinking_window_min / 60.0,
     );
     let now = db::now();
     let mut measures = vec![ks, sudden, tilt];
