@@ -24,7 +24,7 @@ use crate::alerts::{self, stale};
 use crate::auth::{self, TokenHash};
 use crate::config::{AlertSettings, Config};
 use crate::error::json_error_bodies;
-use crate::routes::{health, prediction, readings, simulate, sites, tokens};
+use crate::routes::{calibrate, health, prediction, readings, simulate, sites, tokens};
 use crate::webhooks::{self, worker::Worker};
 use crate::{db, seed};
 
@@ -91,6 +91,7 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
                 .merge(prediction::router())
                 .merge(simulate::router())
                 .merge(tokens::router())
+                .merge(calibrate::router())
                 .merge(alerts::routes::router())
                 .merge(webhooks::routes::router()),
         )
