@@ -59,6 +59,7 @@ async fn calibrate_site(
     let (site, result) = recalibrate(&mut tx, site).await?;
     predict::refresh(&mut tx, &site, None).await?;
     tx.commit().await?;
+    app.outbox.notify_one();
     tracing::info!(site = %site.id, blade = result.blade_factor, friction = result.friction_factor,
         rms_m = result.rms_after_m, "calibrated");
     Ok(Json(result))

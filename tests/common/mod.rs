@@ -1,9 +1,13 @@
 //! `TestApp`: the real service on port 0, on a fresh SQLite file in a temp dir,
-//! with typed request helpers. No mocks.
+//! with typed request helpers, and the webhook worker and stale timer running as
+//! under `serve`. No mocks.
 
 #![allow(dead_code)] // each test binary uses its own share of the helpers
 
+pub mod receiver;
+
 use std::net::SocketAddr;
+use std::time::{Duration, Instant};
 
 use caisson_watch::app;
 use caisson_watch::auth::Role;
@@ -18,8 +22,8 @@ use reqwest::{Method, StatusCode};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 use tempfile::TempDir;
-use tokio::sync::oneshot;
-use tokio::task::JoinHandle;
+use tokio::task::{JoinHandle, JoinSet};
+use tokio_util::sync::CancellationToken;
 
 /// Accepted as admin through `CAISSON_WATCH_ADMIN_TOKEN`'s setting.
 pub const ADMIN: &str = "test-admin-token";
@@ -30,8 +34,9 @@ pub struct TestApp {
     pub dir: TempDir,
     pub config: Config,
     client: reqwest::Client,
-    stop: oneshot::Sender<()>,
+    stop: CancellationToken,
     server: JoinHandle<std::io::Result<()>>,
+    background: JoinSet<()>,
     db: sqlx::SqlitePool,
 }
 
@@ -64,19 +69,28 @@ impl Reply {
 
 impl TestApp {
     pub async fn start() -> Self {
-        Self::start_in(tempfile::tempdir().unwrap()).await
+        Self::start_with(|_| {}).await
     }
 
-    async fn start_in(dir: TempDir) -> Self {
+    /// Starts with the defaults changed by `configure` (say, a fast retry schedule).
+    pub async fn start_with(configure: impl FnOnce(&mut Config)) -> Self {
+        let dir = tempfile::tempdir().unwrap();
         let mut config = Config::with_db(dir.path().join("caisson-watch.db").to_str().unwrap());
         config.admin_token = Some(ADMIN.into());
+        configure(&mut config);
+        Self::start_in(dir, config).await
+    }
+
+    async fn start_in(dir: TempDir, config: Config) -> Self {
         let (state, _) = app::prepare(&config).await.unwrap();
         let db = state.db.clone();
+        let stop = CancellationToken::new();
+        let background = app::start_background(&state, &config.alerts, &stop).unwrap();
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
-        let (stop, stopped) = oneshot::channel::<()>();
-        let server = tokio::spawn(app::serve(listener, app::build_app(state), async {
-            stopped.await.ok();
+        let stopped = stop.clone();
+        let server = tokio::spawn(app::serve(listener, app::build_app(state), async move {
+            stopped.cancelled().await;
         }));
         Self {
             addr,
@@ -85,16 +99,19 @@ impl TestApp {
             client: reqwest::Client::new(),
             stop,
             server,
+            background,
             db,
         }
     }
 
-    /// Stops the server gracefully and starts a new one on the same database file.
+    /// Stops the server and its tasks gracefully and starts a new one on the same
+    /// database file.
     pub async fn restart(self) -> Self {
-        self.stop.send(()).unwrap();
+        self.stop.cancel();
         self.server.await.unwrap().unwrap();
+        self.background.join_all().await;
         self.db.close().await;
-        Self::start_in(self.dir).await
+        Self::start_in(self.dir, self.config).await
     }
 
     pub fn url(&self, path: &str) -> String {
@@ -159,7 +176,12 @@ impl TestApp {
 
     /// The SB case's site, as `SITE`.
     pub async fn create_site(&self) -> Site {
-        self.post(ADMIN, &format!("/api/v1/sites?id={SITE}"), &site_config())
+        self.create_site_with(&site_config()).await
+    }
+
+    /// `config` as `SITE`.
+    pub async fn create_site_with(&self, config: &SiteConfig) -> Site {
+        self.post(ADMIN, &format!("/api/v1/sites?id={SITE}"), config)
             .await
             .expect(StatusCode::CREATED)
     }
@@ -230,4 +252,20 @@ pub fn all_chambers(excavated_m3: f64) -> Vec<ChamberVolume> {
         .iter()
         .map(|c| chamber(&c.id, excavated_m3))
         .collect()
+}
+
+/// Polls `check` until it answers `Some`, failing the test after `within`.
+pub async fn eventually<T, F, Fut>(within: Duration, what: &str, mut check: F) -> T
+where
+    F: FnMut() -> Fut,
+    Fut: Future<Output = Option<T>>,
+{
+    let deadline = Instant::now() + within;
+    loop {
+        if let Some(value) = check().await {
+            return value;
+        }
+        assert!(Instant::now() < deadline, "not within {within:?}: {what}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
 }
