@@ -20,13 +20,25 @@ pub fn parse<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, JsonError> {
         if inner.is_syntax() || inner.is_eof() {
             JsonError::Syntax(inner.to_string())
         } else {
+            let message = strip_position(&inner.to_string());
+            let parent = if path == "." { String::new() } else { path };
             JsonError::Data {
-                field: if path == "." { String::new() } else { path },
-                message: strip_position(&inner.to_string()),
+                field: match named_field(&message) {
+                    Some(name) if parent.is_empty() => name.to_string(),
+                    Some(name) => format!("{parent}.{name}"),
+                    None => parent,
+                },
+                message,
             }
         }
     })?;
     Ok(value)
+}
+
+/// A missing field is reported at its parent's path; the field itself is only in
+/// serde's message ("missing field `taken_at`"). (An unknown one is in the path.)
+fn named_field(message: &str) -> Option<&str> {
+    message.strip_prefix("missing field `")?.split('`').next()
 }
 
 /// serde_json appends " at line 1 column 42", which means nothing to a tablet user.
@@ -47,11 +59,19 @@ mod tests {
         let body = br#"{"site": {"name": "x", "caisson": {}}, "state": {}, "plan": {"steps": []}}"#;
         match parse::<SimulationRequest>(body) {
             Err(JsonError::Data { field, message }) => {
-                assert_eq!(field, "site.caisson");
+                assert_eq!(field, "site.caisson.weight_kn");
                 assert!(message.contains("weight_kn"), "{message}");
             }
             other => panic!("expected a data error, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn a_missing_or_unknown_top_level_field_is_named() {
+        let missing = parse::<crate::model::Plan>(b"{}");
+        assert!(matches!(missing, Err(JsonError::Data { field, .. }) if field == "steps"));
+        let unknown = parse::<crate::model::Plan>(br#"{"steps": [], "stpes": 1}"#);
+        assert!(matches!(unknown, Err(JsonError::Data { field, .. }) if field == "stpes"));
     }
 
     #[test]

@@ -81,7 +81,7 @@ async fn a_reading_without_taken_at_is_refused() {
         &app,
         &body.to_string(),
         StatusCode::UNPROCESSABLE_ENTITY,
-        None,
+        Some("taken_at"),
     )
     .await;
     assert!(message.contains("taken_at"), "{message}");
