@@ -40,12 +40,7 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             let model = Model::new(&shift.site);
             let volumes = volumes_in_order(&shift.site, &shift.state.excavated_m3);
-            let pose = Pose {
-                h: shift.state.depth_m,
-                theta_n: shift.state.tilt_ns_deg.to_radians(),
-                theta_e: shift.state.tilt_ew_deg.to_radians(),
-            };
-            let mut sim = Simulation::new(&model, pose, &volumes).reference();
+            let mut sim = Simulation::new(&model, Pose::of(&shift.state), &volumes).reference();
             sim.run(
                 &dig_steps(&shift.site, &shift.plan),
                 shift.output_interval_min * 60.0,

@@ -1,48 +1,11 @@
 //! Excavation advice, simulated: does it do what it promises?
 
+mod common;
+
 use caisson_watch::model::advice::advise;
-use caisson_watch::model::validate::volumes_in_order;
-use caisson_watch::model::{Model, Pose, SimulationRequest, SiteConfig, State, simulate};
+use caisson_watch::model::{SimulationRequest, SiteConfig, State, simulate};
+use common::{site_config, state_at_ks};
 use serde_json::Value;
-
-fn sb_site() -> SiteConfig {
-    let case: Value = serde_json::from_str(include_str!("../cases/sb-pump-station.json")).unwrap();
-    serde_json::from_value(case["site"].clone()).unwrap()
-}
-
-/// A state at `h` with an even plug sized so that `K_s` is `ks`, tilted `tilt_ns`.
-fn state_at_ks(site: &SiteConfig, h: f64, ks: f64, tilt_ns: f64) -> State {
-    let model = Model::new(site);
-    let state = |plug: f64| State {
-        depth_m: h,
-        tilt_ns_deg: tilt_ns,
-        tilt_ew_deg: 0.0,
-        excavated_m3: site
-            .chambers
-            .iter()
-            .map(|c| {
-                let e = h - plug - site.soil.initial_inner_soil_depth_m;
-                (c.id.clone(), e * c.plan_area_m2)
-            })
-            .collect(),
-    };
-    let ks_of = |plug: f64| {
-        let s = state(plug);
-        let e = model.soil_surfaces(&volumes_in_order(site, &s.excavated_m3));
-        let pose = Pose {
-            h,
-            theta_n: tilt_ns.to_radians(),
-            theta_e: 0.0,
-        };
-        model.forces_at(&pose, &e).sinking_coefficient()
-    };
-    let (mut lo, mut hi) = (0.0, h - 2.0);
-    for _ in 0..60 {
-        let mid = 0.5 * (lo + hi);
-        if ks_of(mid) > ks { lo = mid } else { hi = mid }
-    }
-    state(hi)
-}
 
 /// The worked 12-hour shift: the north half dug faster leaves the caisson tilted
 /// 0.11° north (10 cm across the diameter), creeping.
@@ -98,7 +61,7 @@ fn the_advice_reaches_the_target_and_levels_a_tilted_caisson() {
 
 #[test]
 fn a_level_caisson_is_dug_evenly() {
-    let site = sb_site();
+    let site = site_config();
     let state = state_at_ks(&site, 12.0, 0.99, 0.0);
     let advice = advise(&site, &state, 12.3, 12.0).expect("advice");
     let first = advice.dig_m3["C1"];
@@ -112,7 +75,7 @@ fn a_level_caisson_is_dug_evenly() {
 
 #[test]
 fn no_digging_holds_the_caisson_in_the_soft_clay_just_below_6_7_m() {
-    let site = sb_site();
+    let site = site_config();
     // The soft clay cannot carry it at 6.8 m with the plug it has at 6.5 m: soil
     // would have to go back, so there is no advice, only the warning the
     // prediction gives when it crosses.

@@ -1,6 +1,8 @@
 //! The model against the independent worked values of the SB case, and the
 //! properties a sign or stick-rule slip would break.
 
+mod common;
+
 use std::collections::BTreeMap;
 
 use caisson_watch::model::request::TrajectoryPoint;
@@ -9,6 +11,7 @@ use caisson_watch::model::{
     Model, Plan, PlanStep, Pose, Simulation, SimulationRequest, SimulationResponse, SiteConfig,
     State, dig_steps, simulate, static_balance,
 };
+use common::{sb_case, site_config, state_at_ks};
 use proptest::prelude::*;
 use serde_json::Value;
 
@@ -21,22 +24,6 @@ fn worked() -> Value {
     serde_json::from_str(include_str!("../cases/sb-worked-values.json")).unwrap()
 }
 
-fn sb_case() -> Value {
-    serde_json::from_str(include_str!("../cases/sb-pump-station.json")).unwrap()
-}
-
-fn sb_site() -> SiteConfig {
-    serde_json::from_value(sb_case()["site"].clone()).unwrap()
-}
-
-fn pose_of(state: &State) -> Pose {
-    Pose {
-        h: state.depth_m,
-        theta_n: state.tilt_ns_deg.to_radians(),
-        theta_e: state.tilt_ew_deg.to_radians(),
-    }
-}
-
 /// Within the rounding of a printed value (half a unit of its last decimal).
 fn close(actual: f64, expected: f64, half_unit: f64) -> bool {
     (actual - expected).abs() <= half_unit * 1.0001
@@ -44,14 +31,14 @@ fn close(actual: f64, expected: f64, half_unit: f64) -> bool {
 
 #[test]
 fn resistances_match_the_worked_values_chamber_by_chamber() {
-    let site = sb_site();
+    let site = site_config();
     let model = Model::new(&site);
     let checks = worked()["checks"].as_array().unwrap().clone();
     assert_eq!(checks.len(), 5);
     for check in checks {
         let state: State = serde_json::from_value(check["state"].clone()).unwrap();
         let expect = &check["expect"];
-        let pose = pose_of(&state);
+        let pose = Pose::of(&state);
         let e = model.soil_surfaces(&volumes_in_order(&site, &state.excavated_m3));
         let f = model.forces_at(&pose, &e);
         let at = format!("at depth {}", state.depth_m);
@@ -127,7 +114,7 @@ fn the_12_hour_shift_matches_the_worked_simulation_at_every_sample() {
 fn replay_request() -> SimulationRequest {
     let case = sb_case();
     SimulationRequest {
-        site: sb_site(),
+        site: site_config(),
         state: serde_json::from_value(case["start_state"].clone()).unwrap(),
         plan: serde_json::from_value(case["replay_plan"].clone()).unwrap(),
         output_interval_min: 10.0,
@@ -179,38 +166,6 @@ fn falling_into_the_soft_clay_at_6_7_m_is_warned_as_sudden_sinking() {
 
 // ---- properties ----------------------------------------------------------------
 
-/// A state of the SB caisson at depth `h` with a plug of `plug` m in every chamber.
-fn sb_state(site: &SiteConfig, h: f64, plug: f64, tilt_ns: f64) -> State {
-    let e0 = site.soil.initial_inner_soil_depth_m;
-    State {
-        depth_m: h,
-        tilt_ns_deg: tilt_ns,
-        tilt_ew_deg: 0.0,
-        excavated_m3: site
-            .chambers
-            .iter()
-            .map(|c| (c.id.clone(), ((h - plug - e0) * c.plan_area_m2).max(0.0)))
-            .collect(),
-    }
-}
-
-/// A state at depth `h` whose even plug gives `K_s = ks` (bisection: `K_s` falls as
-/// the plug grows).
-fn sb_state_at_ks(site: &SiteConfig, h: f64, ks: f64, tilt_ns: f64) -> State {
-    let model = Model::new(site);
-    let ks_of = |plug: f64| {
-        let state = sb_state(site, h, plug, tilt_ns);
-        let e = model.soil_surfaces(&volumes_in_order(site, &state.excavated_m3));
-        model.forces_at(&pose_of(&state), &e).sinking_coefficient()
-    };
-    let (mut lo, mut hi) = (0.0, h - site.soil.initial_inner_soil_depth_m);
-    for _ in 0..60 {
-        let mid = 0.5 * (lo + hi);
-        if ks_of(mid) > ks { lo = mid } else { hi = mid }
-    }
-    sb_state(site, h, hi, tilt_ns)
-}
-
 /// Rates `north` in chambers with y > 0 and `south` in the others (m³/h).
 fn rates(site: &SiteConfig, north: f64, south: f64) -> BTreeMap<String, f64> {
     site.chambers
@@ -221,7 +176,7 @@ fn rates(site: &SiteConfig, north: f64, south: f64) -> BTreeMap<String, f64> {
 
 fn run(state: State, rates: BTreeMap<String, f64>, hours: f64) -> SimulationResponse {
     simulate(&SimulationRequest {
-        site: sb_site(),
+        site: site_config(),
         state,
         plan: Plan {
             steps: vec![PlanStep {
@@ -242,8 +197,8 @@ proptest! {
     fn more_excavation_never_leaves_the_caisson_shallower(
         h in 4.0f64..15.0, ks in 0.95f64..1.05, rate in 0.0f64..4.0, extra in 0.1f64..3.0,
     ) {
-        let site = sb_site();
-        let state = sb_state_at_ks(&site, h, ks, 0.0);
+        let site = site_config();
+        let state = state_at_ks(&site, h, ks, 0.0);
         let less = run(state.clone(), rates(&site, rate, rate), 12.0);
         let more = run(state, rates(&site, rate + extra, rate + extra), 12.0);
         prop_assert!(more.final_point.depth_m >= less.final_point.depth_m - 1e-9,
@@ -254,8 +209,8 @@ proptest! {
     fn symmetric_chambers_dug_evenly_keep_both_tilts_at_zero(
         h in 4.0f64..15.0, ks in 0.95f64..1.05, rate in 0.0f64..4.0,
     ) {
-        let site = sb_site();
-        let resp = run(sb_state_at_ks(&site, h, ks, 0.0), rates(&site, rate, rate), 12.0);
+        let site = site_config();
+        let resp = run(state_at_ks(&site, h, ks, 0.0), rates(&site, rate, rate), 12.0);
         for p in &resp.trajectory {
             prop_assert!(p.tilt_ns_deg.abs() < 1e-9 && p.tilt_ew_deg.abs() < 1e-9, "{p:?}");
         }
@@ -266,8 +221,8 @@ proptest! {
         h in 4.0f64..15.0, ks in 0.9f64..1.3, north in 0.0f64..4.0, south in 0.0f64..4.0,
         tilt in -0.05f64..0.05,
     ) {
-        let site = sb_site();
-        let resp = run(sb_state_at_ks(&site, h, ks, tilt), rates(&site, north, south), 12.0);
+        let site = site_config();
+        let resp = run(state_at_ks(&site, h, ks, tilt), rates(&site, north, south), 12.0);
         for w in resp.trajectory.windows(2) {
             prop_assert!(w[1].depth_m >= w[0].depth_m, "{:?} then {:?}", w[0], w[1]);
         }
@@ -277,16 +232,21 @@ proptest! {
     fn a_stuck_caisson_stays_put_while_ks_is_at_most_one(
         h in 4.0f64..15.0, ks in 0.9f64..0.999, rate in 0.0f64..2.0, tilt in -0.05f64..0.05,
     ) {
-        let site = sb_site();
-        let resp = run(sb_state_at_ks(&site, h, ks, tilt), rates(&site, rate, rate), 6.0);
+        let site = site_config();
+        let resp = run(state_at_ks(&site, h, ks, tilt), rates(&site, rate, rate), 6.0);
         let start = resp.trajectory[0];
         prop_assume!(start.ks < 1.0);
-        for p in resp.trajectory.iter().take_while(|p| p.ks <= 1.0) {
+        // Frozen up to the first breakaway, and K_s never above 1 before it
+        // (a breakaway may come between samples, and a fall end below K_s = 1).
+        let breakaway = resp.slips.first().map_or(f64::INFINITY, |s| s.start_h);
+        for p in resp.trajectory.iter().take_while(|p| p.t_h < breakaway) {
             prop_assert_eq!(p.depth_m, start.depth_m);
             prop_assert_eq!(p.tilt_ns_deg, start.tilt_ns_deg);
             prop_assert_eq!(p.tilt_ew_deg, start.tilt_ew_deg);
+            prop_assert!(p.ks <= 1.0 + 1e-9, "{p:?} before the breakaway at {breakaway} h");
         }
-        if resp.final_point.ks <= 1.0 {
+        // Excavation only lowers R: a caisson still held at the end never moved.
+        if resp.final_point.ks <= 1.0 && resp.final_point.depth_m == start.depth_m {
             prop_assert!(resp.slips.is_empty(), "{:?}", resp.slips);
         }
     }
@@ -297,8 +257,8 @@ proptest! {
     fn digging_the_north_side_faster_tilts_the_caisson_north(
         h in 5.0f64..15.0, ks in 0.97f64..1.0, rate in 1.0f64..3.0, extra in 0.3f64..2.0,
     ) {
-        let site = sb_site();
-        let resp = run(sb_state_at_ks(&site, h, ks, 0.0), rates(&site, rate + extra, rate), 12.0);
+        let site = site_config();
+        let resp = run(state_at_ks(&site, h, ks, 0.0), rates(&site, rate + extra, rate), 12.0);
         prop_assume!(resp.final_point.depth_m > h + 0.01);
         let reach = site.caisson.outer_diameter_m / 2.0 * resp.final_point.tilt_ns_deg.to_radians().abs();
         prop_assume!(!site.soil.layers.iter().any(|l| {
@@ -314,7 +274,7 @@ proptest! {
 fn reference(req: &SimulationRequest) -> SimulationResponse {
     let model = Model::new(&req.site);
     let volumes = volumes_in_order(&req.site, &req.state.excavated_m3);
-    let mut sim = Simulation::new(&model, pose_of(&req.state), &volumes).reference();
+    let mut sim = Simulation::new(&model, Pose::of(&req.state), &volumes).reference();
     sim.run(
         &dig_steps(&req.site, &req.plan),
         req.output_interval_min * 60.0,
@@ -360,7 +320,7 @@ fn assert_same_trajectory(req: &SimulationRequest) {
 
 fn request(state: State, steps: Vec<PlanStep>) -> SimulationRequest {
     SimulationRequest {
-        site: sb_site(),
+        site: site_config(),
         state,
         plan: Plan { steps },
         output_interval_min: 10.0,
@@ -369,8 +329,8 @@ fn request(state: State, steps: Vec<PlanStep>) -> SimulationRequest {
 
 #[test]
 fn creep_matches_small_step_rk4_through_uneven_digging_and_a_pause() {
-    let site = sb_site();
-    let mut state = sb_state_at_ks(&site, 10.0, 0.995, 0.0);
+    let site = site_config();
+    let mut state = state_at_ks(&site, 10.0, 0.995, 0.0);
     state.tilt_ew_deg = 0.01;
     let steps = vec![
         PlanStep {
@@ -391,9 +351,9 @@ fn creep_matches_small_step_rk4_through_uneven_digging_and_a_pause() {
 
 #[test]
 fn a_fall_into_soft_clay_matches_small_step_rk4() {
-    let site = sb_site();
+    let site = site_config();
     // Just above the 6.7 m boundary, tilted, digging: it creeps, crosses, falls.
-    let state = sb_state_at_ks(&site, 6.67, 0.998, 0.02);
+    let state = state_at_ks(&site, 6.67, 0.998, 0.02);
     let steps = vec![PlanStep {
         hours: 2.0,
         rates_m3_per_h: rates(&site, 3.0, 2.0),

@@ -66,11 +66,7 @@ pub fn advise(site: &SiteConfig, state: &State, target_depth_m: f64, hours: f64)
     let model = Model::new(site);
     let volumes = volumes_in_order(site, &state.excavated_m3);
     let e = model.soil_surfaces(&volumes);
-    let now = Pose {
-        h: state.depth_m,
-        theta_n: state.tilt_ns_deg.to_radians(),
-        theta_e: state.tilt_ew_deg.to_radians(),
-    };
+    let now = Pose::of(state);
     let radius = site.caisson.outer_diameter_m / 2.0;
     // Full correction first; keep more of the tilt only if soil would have to go back.
     let (mut lowering, mut correction) = (

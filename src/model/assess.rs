@@ -56,11 +56,7 @@ pub struct Assessment {
 /// `site` and `state` must be validated.
 pub fn assess(site: &SiteConfig, state: &State) -> Assessment {
     let model = Model::new(site);
-    let pose = Pose {
-        h: state.depth_m,
-        theta_n: state.tilt_ns_deg.to_radians(),
-        theta_e: state.tilt_ew_deg.to_radians(),
-    };
+    let pose = Pose::of(state);
     let e = model.soil_surfaces(&volumes_in_order(site, &state.excavated_m3));
     let f = model.forces_at(&pose, &e);
     let stuck = f.excess() <= 0.0;

@@ -27,6 +27,15 @@ pub struct Pose {
 }
 
 impl Pose {
+    /// The pose of a state (tilts in degrees there, radians here).
+    pub fn of(state: &super::request::State) -> Self {
+        Self {
+            h: state.depth_m,
+            theta_n: state.tilt_ns_deg.to_radians(),
+            theta_e: state.tilt_ew_deg.to_radians(),
+        }
+    }
+
     /// Local blade depth `h_i = h + y_i·θn + x_i·θe` (small angles).
     #[inline]
     pub fn local_depth(&self, c: &ChamberGeom) -> f64 {

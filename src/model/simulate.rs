@@ -42,12 +42,7 @@ pub fn simulate(req: &SimulationRequest) -> Result<SimulationResponse, Validatio
     validate_request(req)?;
     let model = Model::new(&req.site);
     let volumes = volumes_in_order(&req.site, &req.state.excavated_m3);
-    let pose = Pose {
-        h: req.state.depth_m,
-        theta_n: req.state.tilt_ns_deg.to_radians(),
-        theta_e: req.state.tilt_ew_deg.to_radians(),
-    };
-    let mut run = Simulation::new(&model, pose, &volumes);
+    let mut run = Simulation::new(&model, Pose::of(&req.state), &volumes);
     run.run(
         &dig_steps(&req.site, &req.plan),
         req.output_interval_min * 60.0,

@@ -13,7 +13,8 @@ use caisson_watch::app;
 use caisson_watch::auth::Role;
 use caisson_watch::config::Config;
 use caisson_watch::error::{ErrorBody, ErrorDetail};
-use caisson_watch::model::SiteConfig;
+use caisson_watch::model::validate::volumes_in_order;
+use caisson_watch::model::{Model, Pose, SiteConfig, State};
 use caisson_watch::routes::readings::{ChamberVolume, NewReading, Reading, Recorded};
 use caisson_watch::routes::sites::Site;
 use caisson_watch::routes::tokens::CreatedToken;
@@ -268,4 +269,36 @@ where
         assert!(Instant::now() < deadline, "not within {within:?}: {what}");
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
+}
+
+/// The SB caisson at depth `h` with a plug of `plug` m in every chamber.
+pub fn plug_state(site: &SiteConfig, h: f64, plug: f64, tilt_ns_deg: f64) -> State {
+    let e0 = site.soil.initial_inner_soil_depth_m;
+    State {
+        depth_m: h,
+        tilt_ns_deg,
+        tilt_ew_deg: 0.0,
+        excavated_m3: site
+            .chambers
+            .iter()
+            .map(|c| (c.id.clone(), ((h - plug - e0) * c.plan_area_m2).max(0.0)))
+            .collect(),
+    }
+}
+
+/// A state at depth `h` whose even plug gives `K_s = ks` (bisection: `K_s` falls
+/// as the plug grows).
+pub fn state_at_ks(site: &SiteConfig, h: f64, ks: f64, tilt_ns_deg: f64) -> State {
+    let model = Model::new(site);
+    let ks_of = |plug: f64| {
+        let state = plug_state(site, h, plug, tilt_ns_deg);
+        let e = model.soil_surfaces(&volumes_in_order(site, &state.excavated_m3));
+        model.forces_at(&Pose::of(&state), &e).sinking_coefficient()
+    };
+    let (mut lo, mut hi) = (0.0, h - site.soil.initial_inner_soil_depth_m);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if ks_of(mid) > ks { lo = mid } else { hi = mid }
+    }
+    plug_state(site, h, hi, tilt_ns_deg)
 }
