@@ -16,10 +16,11 @@ use serde_json::Value;
 
 /// Two readings six hours apart; the second leaves C16 out.
 async fn two_readings(app: &TestApp) -> (Recorded, Recorded) {
+    let morning = hours_ago(7.0);
     let first = app
         .record(&NewReading {
             chambers: all_chambers(100.0),
-            ..reading(hours_ago(7.0), 5.0)
+            ..reading(morning, 5.0)
         })
         .await;
     let mut chambers = all_chambers(112.0);
@@ -27,7 +28,7 @@ async fn two_readings(app: &TestApp) -> (Recorded, Recorded) {
     let second = app
         .record(&NewReading {
             chambers,
-            ..reading(hours_ago(1.0), 5.3)
+            ..reading(morning + chrono::TimeDelta::hours(6), 5.3)
         })
         .await;
     (first, second)
@@ -85,11 +86,13 @@ async fn the_whole_flow_from_site_to_prediction_matches_a_direct_simulation() {
     let engineer = app.token(Role::Engineer).await;
     let viewer = app.token(Role::Viewer).await;
 
+    // Exactly 6 h apart, whatever second the clock turns between the posts.
+    let morning = hours_ago(7.0);
     let posted = NewReading {
         chambers: all_chambers(100.0),
         client_id: Some("6f1c3a52-4d0e-4a57-9d1e-8a4f2b7c9e01".into()),
         note: Some("after the morning shift".into()),
-        ..reading(hours_ago(7.0), 5.0)
+        ..reading(morning, 5.0)
     };
     let first: Recorded = app
         .post_reading(&engineer, &posted)
@@ -116,7 +119,7 @@ async fn the_whole_flow_from_site_to_prediction_matches_a_direct_simulation() {
             &engineer,
             &NewReading {
                 chambers,
-                ..reading(hours_ago(1.0), 5.3)
+                ..reading(morning + chrono::TimeDelta::hours(6), 5.3)
             },
         )
         .await
