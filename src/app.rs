@@ -1,6 +1,7 @@
 //! The HTTP service: state, router, server, and the `serve` command that ties them.
 
 use std::future::Future;
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -20,8 +21,8 @@ use utoipa_axum::router::OpenApiRouter;
 use crate::auth::{self, TokenHash};
 use crate::config::Config;
 use crate::error::json_error_bodies;
-use crate::routes::{health, prediction, readings, simulate, sites, tokens};
-use crate::{db, seed};
+use crate::routes::{charts, health, prediction, readings, simulate, sites, tokens};
+use crate::{db, seed, web};
 
 #[derive(Clone)]
 pub struct AppState {
@@ -30,6 +31,7 @@ pub struct AppState {
     pub admin_token_hash: Option<TokenHash>,
     pub body_limit_bytes: usize,
     pub request_timeout: Duration,
+    pub static_dir: PathBuf,
 }
 
 impl AppState {
@@ -39,6 +41,7 @@ impl AppState {
             admin_token_hash: config.admin_token.as_deref().map(auth::hash),
             body_limit_bytes: config.body_limit_bytes,
             request_timeout: config.request_timeout(),
+            static_dir: config.static_dir.clone(),
         }
     }
 }
@@ -76,6 +79,7 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
                 .merge(sites::router())
                 .merge(readings::router())
                 .merge(prediction::router())
+                .merge(charts::router())
                 .merge(simulate::router())
                 .merge(tokens::router()),
         )
@@ -86,6 +90,7 @@ pub fn build_app(state: AppState) -> Router {
     let (router, doc) = api();
     let doc = Arc::new(doc);
     router
+        .merge(web::router(&state.static_dir))
         .route(
             "/api/v1/openapi.json",
             get(move || {

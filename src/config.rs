@@ -1,11 +1,15 @@
 //! How `caisson-watch serve` is configured: flags, each with an environment variable.
 
+use std::path::PathBuf;
 use std::time::Duration;
 
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
 pub const DEFAULT_DB: &str = "caisson-watch.db";
 const DEFAULT_BODY_LIMIT_BYTES: usize = 1 << 20;
 const DEFAULT_REQUEST_TIMEOUT_S: u64 = 30;
+/// The page's files where this crate was built; an installed binary (the Docker
+/// image) points `--static-dir` at its own copy.
+pub const DEFAULT_STATIC_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/static");
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct Config {
@@ -27,6 +31,9 @@ pub struct Config {
     /// Log lines as human-readable text or as JSON objects.
     #[arg(long, env = "CAISSON_WATCH_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     pub log_format: LogFormat,
+    /// Folder of the web page's files (HTML, CSS, JS).
+    #[arg(long, env = "CAISSON_WATCH_STATIC_DIR", default_value = DEFAULT_STATIC_DIR)]
+    pub static_dir: PathBuf,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -45,6 +52,7 @@ impl Config {
             body_limit_bytes: DEFAULT_BODY_LIMIT_BYTES,
             request_timeout_s: DEFAULT_REQUEST_TIMEOUT_S,
             log_format: LogFormat::Text,
+            static_dir: DEFAULT_STATIC_DIR.into(),
         }
     }
 

@@ -9,3 +9,4 @@ pub mod model;
 pub mod predict;
 pub mod routes;
 pub mod seed;
+pub mod web;

@@ -18,7 +18,8 @@ fn simulate_stdin(input: &[u8]) -> Output {
 }
 
 fn worked_request() -> Value {
-    let worked: Value = serde_json::from_str(include_str!("../cases/sb-worked-values.json")).unwrap();
+    let worked: Value =
+        serde_json::from_str(include_str!("../cases/sb-worked-values.json")).unwrap();
     worked["simulation"]["request"].clone()
 }
 
@@ -40,7 +41,11 @@ fn simulate_reads_a_file_and_prints_the_response() {
         .arg(&path)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let resp: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(resp["trajectory"].as_array().unwrap().len(), 25);
     let depth = resp["final"]["depth_m"].as_f64().unwrap();
@@ -67,9 +72,15 @@ fn a_gap_between_layers_is_named_on_one_line_with_exit_2() {
 #[test]
 fn a_missing_field_is_named_by_its_path() {
     let mut req = worked_request();
-    req["site"]["caisson"].as_object_mut().unwrap().remove("weight_kn");
+    req["site"]["caisson"]
+        .as_object_mut()
+        .unwrap()
+        .remove("weight_kn");
     let err = one_line_error(&simulate_stdin(req.to_string().as_bytes()));
-    assert!(err.contains("site.caisson") && err.contains("weight_kn"), "{err}");
+    assert!(
+        err.contains("site.caisson") && err.contains("weight_kn"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -82,7 +93,13 @@ fn an_unknown_chamber_in_the_plan_is_refused() {
 
 #[test]
 fn malformed_json_and_empty_input_are_refused_without_a_panic() {
-    for input in [&b"{\"site\": "[..], b"", b"\xff\xfe", b"[1, 2, 3]", b"{\"site\": 1e999}"] {
+    for input in [
+        &b"{\"site\": "[..],
+        b"",
+        b"\xff\xfe",
+        b"[1, 2, 3]",
+        b"{\"site\": 1e999}",
+    ] {
         let err = one_line_error(&simulate_stdin(input));
         assert!(!err.contains("panicked"), "{err}");
     }

@@ -1,5 +1,6 @@
 //! One router per resource, merged in `app::build_app`.
 
+pub mod charts;
 pub mod health;
 pub mod prediction;
 pub mod readings;

@@ -374,6 +374,11 @@ async fn one(
         .ok_or_else(|| AppError::not_found("reading"))
 }
 
+/// Every reading of the site, oldest first by `taken_at`.
+pub async fn all(conn: &mut SqliteConnection, site_id: &str) -> Result<Vec<Reading>, AppError> {
+    fetch(conn, site_id, Filter::default()).await
+}
+
 /// The latest reading by `taken_at` (the last to arrive among equal ones).
 pub async fn latest(
     conn: &mut SqliteConnection,

@@ -1,0 +1,140 @@
+// From what an engineer types on site to the reading API.md takes, and back.
+
+// The service's own limits (readings.rs, model validation), checked here first
+// so a mistake is shown next to its field before anything is sent.
+const MAX_DEPTH_M = 200;
+const MAX_TILT_DEG = 10;
+const MAX_NOTE_CHARS = 4000;
+
+/** A number as typed on a tablet (a decimal comma too); null when empty, NaN when not a number. */
+export function parseNumber(text) {
+  const t = String(text ?? '').trim().replace(',', '.');
+  if (t === '') return null;
+  return /^[-+]?(\d+\.?\d*|\.\d+)$/.test(t) ? Number(t) : NaN;
+}
+
+/**
+ * A level difference across the diameter (mm, positive when the first-named side
+ * is deeper) as the tilt angle API.md means (positive when north, or east, is
+ * deeper): the model's own `level difference = D·tan θ`, inverted.
+ */
+export function tiltDeg(levelDiffMm, diameterM) {
+  return (Math.atan(levelDiffMm / 1000 / diameterM) * 180) / Math.PI;
+}
+
+/** Each chamber's cumulative volume the next reading adds to. */
+export function cumulativeBase(site, prediction, waiting) {
+  const base = {};
+  for (const c of site.config.chambers) {
+    base[c.id] = prediction?.state?.excavated_m3?.[c.id] ?? 0;
+    // Readings still waiting to be sent count too: volumes only ever grow.
+    for (const item of waiting) {
+      const posted = item.reading.chambers.find((p) => p.id === c.id);
+      if (posted) base[c.id] = Math.max(base[c.id], posted.excavated_m3);
+    }
+  }
+  return base;
+}
+
+/**
+ * The reading for the form's `fields` ({depth_m, level_ns_mm, level_ew_mm, note,
+ * and one entry per chamber id: this shift's volume}), or the errors by field name.
+ */
+export function buildReading(site, fields, base, now = new Date()) {
+  const errors = {};
+  const diameter = site.config.caisson.outer_diameter_m;
+  const depth = parseNumber(fields.depth_m);
+  if (depth === null) errors.depth_m = 'Depth: enter the depth of the blade tip in metres.';
+  else if (!(depth >= 0 && depth <= MAX_DEPTH_M))
+    errors.depth_m = `Depth: enter a number from 0 to ${MAX_DEPTH_M} m.`;
+  const tilt = (name, label) => {
+    const mm = parseNumber(fields[name]);
+    if (mm === null) {
+      errors[name] = `${label}: enter the level difference in mm (0 when level).`;
+      return NaN;
+    }
+    const deg = tiltDeg(mm, diameter);
+    if (!(Math.abs(deg) <= MAX_TILT_DEG)) {
+      const maxMm = Math.floor(diameter * Math.tan((MAX_TILT_DEG * Math.PI) / 180) * 1000);
+      errors[name] = `${label}: enter a number of mm between −${maxMm} and ${maxMm}.`;
+    }
+    return deg;
+  };
+  const tiltNs = tilt('level_ns_mm', 'Level difference N − S');
+  const tiltEw = tilt('level_ew_mm', 'Level difference E − W');
+  const chambers = [];
+  for (const c of site.config.chambers) {
+    const dug = parseNumber(fields[c.id]);
+    if (dug === null) continue; // left out: the chamber keeps its value
+    if (!(dug >= 0)) {
+      errors[c.id] = `${c.id}: enter the volume dug this shift (0 or more m³).`;
+      continue;
+    }
+    // Rounded to a micro-m³ so 412.3 + 20.1 is stored as 432.4.
+    chambers.push({ id: c.id, excavated_m3: Math.round((base[c.id] + dug) * 1e6) / 1e6 });
+  }
+  const note = String(fields.note ?? '').trim();
+  if (note.length > MAX_NOTE_CHARS) errors.note = `Note: at most ${MAX_NOTE_CHARS} characters.`;
+  if (Object.keys(errors).length) return { errors };
+  const reading = {
+    taken_at: rfc3339(now),
+    depth_m: depth,
+    tilt_ns_deg: tiltNs,
+    tilt_ew_deg: tiltEw,
+    chambers,
+    client_id: uuid(),
+  };
+  if (note) reading.note = note;
+  return { reading };
+}
+
+/** The form field a server's 422 `field` is about, if any. */
+export function formField(apiField, reading) {
+  const names = { depth_m: 'depth_m', tilt_ns_deg: 'level_ns_mm', tilt_ew_deg: 'level_ew_mm', note: 'note' };
+  if (names[apiField]) return names[apiField];
+  const m = /^chambers\[(\d+)\]/.exec(apiField ?? '');
+  return m ? reading.chambers[Number(m[1])]?.id : undefined;
+}
+
+/** The tablet's local time with its offset, as a surveyor would read the clock. */
+export function rfc3339(d) {
+  const offset = -d.getTimezoneOffset();
+  const pad = (n) => String(Math.floor(Math.abs(n))).padStart(2, '0');
+  const local = new Date(d.getTime() + offset * 60000).toISOString().slice(0, 19);
+  return `${local}${offset >= 0 ? '+' : '-'}${pad(offset / 60)}:${pad(offset % 60)}`;
+}
+
+// crypto.randomUUID exists only in secure contexts, and a site tablet often
+// reaches the service over plain http on the site network.
+function uuid() {
+  const b = crypto.getRandomValues(new Uint8Array(16));
+  b[6] = (b[6] & 0x0f) | 0x40;
+  b[8] = (b[8] & 0x3f) | 0x80;
+  const h = [...b].map((x) => x.toString(16).padStart(2, '0')).join('');
+  return `${h.slice(0, 8)}-${h.slice(8, 12)}-${h.slice(12, 16)}-${h.slice(16, 20)}-${h.slice(20)}`;
+}
+
+/** Readings saved on this tablet and not yet accepted by the server, oldest first. */
+export class Outbox {
+  constructor(site) {
+    this.key = `caisson-watch.outbox.${site}`;
+  }
+
+  items() {
+    try {
+      return JSON.parse(localStorage.getItem(this.key)) ?? [];
+    } catch {
+      return [];
+    }
+  }
+
+  /** `item`: {reading, fields}; the fields give a refused reading back to the form. */
+  add(item) {
+    localStorage.setItem(this.key, JSON.stringify([...this.items(), item]));
+  }
+
+  remove(clientId) {
+    const rest = this.items().filter((i) => i.reading.client_id !== clientId);
+    localStorage.setItem(this.key, JSON.stringify(rest));
+  }
+}

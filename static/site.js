@@ -1,0 +1,334 @@
+// The site page: the latest reading, the predicted shift, open alerts, charts,
+// and the reading form with its outbox for readings made while offline.
+
+import {
+  age, alertText, api, ApiError, escape, explain, fixed, ksLevel, Offline, openAlerts,
+  showSignIn, token, wireSignOut,
+} from './common.js';
+import { buildReading, cumulativeBase, formField, Outbox } from './reading.js';
+
+const POLL_MS = 15000;
+// While readings wait, the outbox is retried this often (and when the browser
+// says it is back online).
+const RETRY_MS = 5000;
+
+const siteId = decodeURIComponent(location.pathname.split('/')[2] ?? '');
+const sitePath = `/sites/${encodeURIComponent(siteId)}`;
+const outbox = new Outbox(siteId);
+const $ = (id) => document.getElementById(id);
+
+// What is shown now; `refresh` fetches only what changed.
+let site = null;
+let prediction = null;
+let reading = null;
+
+function status(text) {
+  $('page-status').textContent = text;
+  $('page-status').hidden = !text;
+}
+
+function setOnline(online) {
+  $('connection').hidden = online;
+}
+
+function renderOutbox() {
+  const n = outbox.items().length;
+  const pill = $('outbox-count');
+  pill.hidden = n === 0;
+  pill.textContent = `Waiting to send: ${n}`;
+  if (site) renderTotals();
+}
+
+// --- The latest reading and the prediction ---------------------------------
+
+function card(title, valueId, subId) {
+  return `<div class="card"><h3>${title}</h3>
+    <p class="big" id="${valueId}"></p><p class="sub" id="${subId}"></p></div>`;
+}
+
+function buildCards() {
+  $('now').innerHTML = [
+    card('Depth', 'current-depth', 'current-phase'),
+    card('K<sub>s</sub> now', 'current-ks', 'current-ks-words'),
+    `<div class="card predicted"><h3 id="predicted-title">End of shift</h3>
+      <p class="big" id="predicted-depth"></p>
+      <p class="mid">K<sub>s</sub> <span id="predicted-ks"></span></p>
+      <p class="sub" id="predicted-plan"></p></div>`,
+    `<div class="card"><h3>Level difference</h3>
+      <p class="mid" id="level-ns"></p><p class="mid" id="level-ew"></p>
+      <p class="sub">across the ${fixed(site.config.caisson.outer_diameter_m, 1)} m diameter</p></div>`,
+    `<div class="card"><h3>Latest reading</h3>
+      <p class="mid" id="reading-age"></p><p class="sub" id="reading-when"></p></div>`,
+  ].join('');
+}
+
+/** "12 mm, N deeper" for a level difference (m) positive when `deeper` is. */
+function levelText(diffM, deeper, other) {
+  const mm = Math.round(diffM * 1000);
+  return mm === 0 ? '0 mm' : `${Math.abs(mm)} mm, ${mm > 0 ? deeper : other} deeper`;
+}
+
+function freeingVolume(m3) {
+  return m3 < 1 ? 'under 1 m³' : `about ${fixed(m3, 0)} m³`;
+}
+
+function renderNow() {
+  if (!$('current-depth')) buildCards();
+  const limits = site.config.alerts;
+  const set = (id, text, level) => {
+    $(id).textContent = text;
+    if (level !== undefined) $(id).dataset.level = level;
+  };
+  if (!prediction) {
+    set('current-depth', '–');
+    set('reading-age', 'no reading yet');
+    return;
+  }
+  const now = prediction.current;
+  set('current-depth', `${fixed(prediction.state.depth_m, 2)} m`);
+  set('current-phase', `${now.phase} sinking`);
+  const ks = ksLevel(now.ks, limits.ks_high);
+  set('current-ks', fixed(now.ks, 3), ks.level);
+  const toFree = now.excavation_to_breakaway_m3;
+  const toFreeWords = toFree
+    ? `: ${freeingVolume(Object.values(toFree).reduce((a, b) => a + b, 0))} more digging frees it` : '';
+  set('current-ks-words', now.stuck ? `held by the soil${toFreeWords}` : ks.words);
+  const tiltLevel = (d) => (Math.abs(d) > limits.max_level_diff_m ? 'bad' : '');
+  set('level-ns', `N−S ${levelText(now.level_diff_ns_m, 'N', 'S')}`, tiltLevel(now.level_diff_ns_m));
+  set('level-ew', `E−W ${levelText(now.level_diff_ew_m, 'E', 'W')}`, tiltLevel(now.level_diff_ew_m));
+  renderAge();
+  const end = prediction.simulation.final;
+  const hours = prediction.plan.steps.reduce((sum, s) => sum + s.hours, 0);
+  set('predicted-title', `End of shift (+${fixed(hours, 0)} h)`);
+  set('predicted-depth', `${fixed(end.depth_m, 2)} m`);
+  $('predicted-depth').dataset.readingId = prediction.reading_id;
+  set('predicted-ks', fixed(end.ks, 3), ksLevel(end.ks, limits.ks_high).level);
+  const warnings = prediction.warnings.map((w) => `in ${fixed(w.t_h, 1)} h: ${w.message}`);
+  set('predicted-plan', warnings.length ? warnings.join(' · ')
+    : prediction.plan_source === 'override' ? 'with the plan set for this shift'
+      : `digging at the rate of the last ${site.config.plan_lookback_h} h`);
+}
+
+function renderAge() {
+  if (!reading || !$('reading-age')) return;
+  const staleMs = site.config.alerts.stale_after_h * 3600e3;
+  const stale = Date.now() - Date.parse(reading.taken_at) > staleMs;
+  $('reading-age').textContent = age(reading.taken_at);
+  $('reading-age').dataset.level = stale ? 'caution' : '';
+  const when = new Date(reading.taken_at).toLocaleString([], { dateStyle: 'medium', timeStyle: 'short' });
+  $('reading-when').textContent = reading.note ? `${when} · ${reading.note}` : when;
+}
+
+function renderAlerts(alerts) {
+  $('alerts').innerHTML = alerts.length
+    ? `<ul>${alerts.map((a) => `<li>${escape(alertText(a))}</li>`).join('')}</ul>` : '';
+  $('alerts').hidden = alerts.length === 0;
+}
+
+// The time charts' span: the last few days show the shift; all shows the sinking.
+let chartHours = '72';
+
+async function loadCharts() {
+  await Promise.all([...document.querySelectorAll('#charts figure')].map(async (fig) => {
+    const query = 'timed' in fig.dataset && chartHours ? `?hours=${chartHours}` : '';
+    try {
+      // Drawn by the service; inlined so the text scales with the page.
+      fig.innerHTML = await api(`${sitePath}/charts/${fig.dataset.chart}${query}`, { accept: 'image/svg+xml' });
+    } catch (e) {
+      if (!(e instanceof Offline)) fig.textContent = `Chart unavailable: ${explain(e)}`;
+    }
+  }));
+}
+
+// --- Polling -----------------------------------------------------------------
+
+async function refresh() {
+  try {
+    if (!site) await loadSite();
+    const next = await api(`${sitePath}/prediction`).catch((e) => {
+      if (e instanceof ApiError && e.status === 404) return null; // no reading yet
+      throw e;
+    });
+    if (next && next.site_revision !== site.revision) await loadSite();
+    const changed = next?.reading_id !== prediction?.reading_id || next?.computed_at !== prediction?.computed_at;
+    if (next && next.reading_id !== reading?.id) reading = await api(`${sitePath}/readings/${next.reading_id}`);
+    prediction = next;
+    renderNow();
+    renderTotals();
+    if (changed) loadCharts();
+    renderAlerts(await openAlerts(siteId));
+    status('');
+    setOnline(true);
+  } catch (e) {
+    setOnline(!(e instanceof Offline));
+    if (e instanceof ApiError && e.status === 401) showSignIn(explain(e));
+    status(explain(e));
+  }
+}
+
+async function loadSite() {
+  const chambersBefore = site?.config.chambers.map((c) => c.id).join();
+  site = await api(sitePath);
+  document.title = `${site.config.name}: caisson-watch`;
+  $('site-name').textContent = site.config.name;
+  buildCards();
+  // A new config revision keeps what is being typed unless the chambers changed.
+  if (site.config.chambers.map((c) => c.id).join() !== chambersBefore) buildForm();
+}
+
+// --- The reading form ----------------------------------------------------------
+
+function field(name, label, hint, extra = '') {
+  return `<div class="field" data-field="${escape(name)}">
+    <label for="f-${escape(name)}">${label}</label>
+    ${hint ? `<small>${hint}</small>` : ''}
+    <div class="input-row"><input id="f-${escape(name)}" name="${escape(name)}" inputmode="decimal"
+      autocomplete="off" enterkeyhint="next">${extra}</div>
+    <p class="error" id="f-${escape(name)}-error"></p></div>`;
+}
+
+// Tablets' decimal keypads often have no minus key: a button flips the sign.
+const SIGN_BUTTON = '<button type="button" class="flip" aria-label="change sign">±</button>';
+
+function buildForm() {
+  const chambers = site.config.chambers.map((c) => `<div class="field chamber" data-field="${escape(c.id)}">
+      <label for="f-${escape(c.id)}">${escape(c.id)}</label>
+      <input id="f-${escape(c.id)}" name="${escape(c.id)}" inputmode="decimal" autocomplete="off">
+      <small class="total" id="f-${escape(c.id)}-total"></small>
+      <p class="error" id="f-${escape(c.id)}-error"></p></div>`).join('');
+  $('form-slot').innerHTML = `<form id="reading-form" novalidate>
+    ${field('depth_m', 'Depth of the blade tip (m)', '')}
+    ${field('level_ns_mm', 'Level difference N − S (mm)', 'positive when the north side is deeper', SIGN_BUTTON)}
+    ${field('level_ew_mm', 'Level difference E − W (mm)', 'positive when the east side is deeper', SIGN_BUTTON)}
+    <fieldset><legend>Dug this shift, per chamber (m³)</legend>
+      <small>Added to each chamber's total so far; leave a chamber empty if it was not dug.</small>
+      <div class="chambers">${chambers}</div></fieldset>
+    <div class="field" data-field="note"><label for="f-note">Note</label>
+      <textarea id="f-note" name="note" rows="2"></textarea><p class="error" id="f-note-error"></p></div>
+    <button type="submit" class="primary">Save reading</button>
+    <p id="form-status" role="status"></p>
+  </form>`;
+  const form = $('reading-form');
+  form.addEventListener('submit', (ev) => {
+    ev.preventDefault();
+    submit(form);
+  });
+  for (const button of form.querySelectorAll('.flip')) {
+    button.addEventListener('click', () => {
+      const input = button.previousElementSibling;
+      const v = input.value.trim();
+      input.value = v.startsWith('-') ? v.slice(1) : v ? `-${v}` : '-';
+      input.focus();
+    });
+  }
+}
+
+function renderTotals() {
+  if (!$('reading-form')) return;
+  const base = cumulativeBase(site, prediction, outbox.items());
+  for (const c of site.config.chambers) $(`f-${c.id}-total`).textContent = `total ${fixed(base[c.id], 1)}`;
+}
+
+function showErrors(errors) {
+  for (const el of document.querySelectorAll('#reading-form .field')) {
+    const message = errors[el.dataset.field] ?? '';
+    el.classList.toggle('invalid', Boolean(message));
+    el.querySelector('.error').textContent = message;
+  }
+  const first = Object.keys(errors)[0];
+  if (first) $(`f-${first}`)?.focus();
+}
+
+function formStatus(text, level = '') {
+  $('form-status').textContent = text;
+  $('form-status').dataset.level = level;
+}
+
+function submit(form) {
+  const fields = Object.fromEntries(new FormData(form));
+  const base = cumulativeBase(site, prediction, outbox.items());
+  const { reading: built, errors } = buildReading(site, fields, base);
+  showErrors(errors ?? {});
+  if (errors) {
+    formStatus('Not saved: check the fields marked in red.', 'bad');
+    return;
+  }
+  // Kept on the tablet before anything is sent: a dropped connection loses nothing.
+  outbox.add({ reading: built, fields });
+  form.reset();
+  formStatus('Saved on this tablet; sending…');
+  renderOutbox();
+  flush();
+}
+
+let flushing = false;
+
+async function flush() {
+  if (flushing) return;
+  flushing = true;
+  let sent = 0;
+  try {
+    for (const item of outbox.items()) {
+      try {
+        await api(`${sitePath}/readings`, { method: 'POST', body: item.reading });
+        outbox.remove(item.reading.client_id);
+        sent += 1;
+      } catch (e) {
+        // Kept for later: no answer, a server fault, or a token that may not post yet.
+        if (e instanceof Offline || !(e instanceof ApiError) || e.status >= 500 || [401, 403, 408, 429].includes(e.status)) {
+          setOnline(!(e instanceof Offline));
+          formStatus(`Not sent yet: ${explain(e)} It stays on this tablet.`, 'caution');
+          if (e.status === 401) showSignIn(explain(e));
+          break;
+        }
+        // Refused for good: out of the outbox, so it holds up no other, and back
+        // into the form with the server's reason next to the field.
+        outbox.remove(item.reading.client_id);
+        restore(item, e);
+      }
+    }
+  } finally {
+    flushing = false;
+    renderOutbox();
+  }
+  if (sent) {
+    formStatus(`Sent ${sent === 1 ? 'the reading' : `${sent} readings`}.`, 'good');
+    setOnline(true);
+    await refresh();
+  }
+}
+
+function restore(item, e) {
+  const form = $('reading-form');
+  for (const [name, value] of Object.entries(item.fields)) {
+    if (form.elements[name]) form.elements[name].value = value;
+  }
+  const name = formField(e.field, item.reading);
+  if (name) showErrors({ [name]: `${$(`f-${name}`).labels[0].textContent}: ${e.message}` });
+  formStatus(`Not saved, the server refused it: ${e.message}`, 'bad');
+}
+
+// --- Start -----------------------------------------------------------------------
+
+if (!token()) {
+  showSignIn('Open the login link you were given, or paste your access token.');
+  status('');
+} else {
+  wireSignOut(() => {
+    const n = outbox.items().length;
+    return n === 0 || confirm(`${n} reading(s) are waiting to be sent. They stay on this tablet and are sent after the next sign-in. Sign out?`);
+  });
+  renderOutbox();
+  for (const button of document.querySelectorAll('.chart-range button')) {
+    button.addEventListener('click', () => {
+      chartHours = button.dataset.hours;
+      for (const b of document.querySelectorAll('.chart-range button')) b.setAttribute('aria-pressed', String(b === button));
+      loadCharts();
+    });
+  }
+  refresh().then(flush);
+  setInterval(refresh, POLL_MS);
+  setInterval(() => outbox.items().length && flush(), RETRY_MS);
+  setInterval(renderAge, 30000);
+  addEventListener('online', flush);
+}
