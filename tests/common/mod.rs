@@ -64,15 +64,15 @@ impl Reply {
 
 impl TestApp {
     pub async fn start() -> Self {
-        Self::start_in(tempfile::tempdir().unwrap()).await
+        Self::start_in(tempfile::tempdir().unwrap(), "127.0.0.1:0").await
     }
 
-    async fn start_in(dir: TempDir) -> Self {
+    async fn start_in(dir: TempDir, addr: impl tokio::net::ToSocketAddrs) -> Self {
         let mut config = Config::with_db(dir.path().join("caisson-watch.db").to_str().unwrap());
         config.admin_token = Some(ADMIN.into());
         let (state, _) = app::prepare(&config).await.unwrap();
         let db = state.db.clone();
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let listener = tokio::net::TcpListener::bind(addr).await.unwrap();
         let addr = listener.local_addr().unwrap();
         let (stop, stopped) = oneshot::channel::<()>();
         let server = tokio::spawn(app::serve(listener, app::build_app(state), async {
@@ -89,12 +89,22 @@ impl TestApp {
         }
     }
 
-    /// Stops the server gracefully and starts a new one on the same database file.
+    /// Stops the server gracefully and starts a new one on the same database file
+    /// and address.
     pub async fn restart(self) -> Self {
+        self.stop().await.start_again().await
+    }
+
+    /// Stops the server gracefully; its database file and address are kept, as
+    /// for a server that went down while a browser still shows its page.
+    pub async fn stop(self) -> Stopped {
         self.stop.send(()).unwrap();
         self.server.await.unwrap().unwrap();
         self.db.close().await;
-        Self::start_in(self.dir).await
+        Stopped {
+            dir: self.dir,
+            addr: self.addr,
+        }
     }
 
     pub fn url(&self, path: &str) -> String {
@@ -185,6 +195,17 @@ impl TestApp {
     pub async fn prediction(&self) -> Reply {
         self.get(ADMIN, &format!("/api/v1/sites/{SITE}/prediction"))
             .await
+    }
+}
+
+pub struct Stopped {
+    dir: TempDir,
+    addr: SocketAddr,
+}
+
+impl Stopped {
+    pub async fn start_again(self) -> TestApp {
+        TestApp::start_in(self.dir, self.addr).await
     }
 }
 
