@@ -24,7 +24,7 @@ function item({ site, prediction, reading, alerts }) {
   const ks = prediction && ksLevel(prediction.current.ks, site.config.alerts.ks_high);
   const values = prediction
     ? `<span class="value">${fixed(prediction.state.depth_m, 2)} m</span>
-       <span class="value" data-level="${ks.level}">K<sub>s</sub> ${fixed(prediction.current.ks, 2)}</span>
+       <span class="value" data-level="${ks.level}">K<sub>s</sub> ${fixed(prediction.current.ks, 3)}</span>
        <span class="when">${escape(age(reading.taken_at))}</span>`
     : '<span class="when">no reading yet</span>';
   const alertList = alerts.map((a) => `<li>${escape(alertText(a))}</li>`).join('');
