@@ -73,7 +73,6 @@ function freeingVolume(m3) {
 }
 
 function renderNow() {
-  if (!$('current-depth')) buildCards();
   const limits = site.config.alerts;
   const set = (id, text, level) => {
     $(id).textContent = text;
