@@ -1,3 +1,4 @@
+pub mod alerts;
 pub mod app;
 pub mod auth;
 pub mod config;
@@ -10,3 +11,4 @@ pub mod predict;
 pub mod routes;
 pub mod seed;
 pub mod web;
+pub mod webhooks;

@@ -91,26 +91,15 @@ export function explain(e) {
   return e.message;
 }
 
-const ALERT_KINDS = { ks_high: 'K_s high', sudden_sinking: 'Sudden sinking', tilt: 'Tilt' };
+const ALERT_KINDS = { ks_high: 'K_s high', sudden_sinking: 'Sudden sinking', tilt: 'Tilt', stale: 'No reading' };
 
-/** The site's open alerts; none while the service has no alerts endpoint (404). */
+/** The site's open alerts, newest first. */
 export async function openAlerts(site) {
-  try {
-    const answer = await api(`/sites/${encodeURIComponent(site)}/alerts`);
-    const list = Array.isArray(answer) ? answer : (answer.alerts ?? []);
-    return list.filter((a) => !a.cleared_at && a.state !== 'cleared' && a.open !== false);
-  } catch (e) {
-    if (e instanceof ApiError && e.status === 404) return [];
-    throw e;
-  }
+  return (await api(`/sites/${encodeURIComponent(site)}/alerts`)).open;
 }
 
 export function alertText(a) {
-  const kind = ALERT_KINDS[a.kind] ?? a.kind;
-  if (a.message) return `${kind}: ${a.message}`;
-  const value = Number.isFinite(a.value) ? ` ${fixed(a.value, 3)}` : '';
-  const limit = Number.isFinite(a.limit) ? ` (limit ${a.limit})` : '';
-  return `${kind}${value}${limit}`;
+  return `${ALERT_KINDS[a.kind] ?? a.kind}: ${a.message}`;
 }
 
 export function fixed(v, digits) {
