@@ -1,6 +1,7 @@
 //! The HTTP service: state, router, server, and the `serve` command that ties them.
 
 use std::future::Future;
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -24,9 +25,9 @@ use crate::alerts::{self, stale};
 use crate::auth::{self, TokenHash};
 use crate::config::{AlertSettings, Config};
 use crate::error::json_error_bodies;
-use crate::routes::{calibrate, health, prediction, readings, simulate, sites, tokens};
+use crate::routes::{calibrate, charts, health, prediction, readings, simulate, sites, tokens};
 use crate::webhooks::{self, worker::Worker};
-use crate::{db, seed};
+use crate::{db, seed, web};
 
 #[derive(Clone)]
 pub struct AppState {
@@ -35,6 +36,7 @@ pub struct AppState {
     pub admin_token_hash: Option<TokenHash>,
     pub body_limit_bytes: usize,
     pub request_timeout: Duration,
+    pub static_dir: PathBuf,
     /// Wakes the webhook worker after a commit that queued alert events.
     pub outbox: Arc<Notify>,
 }
@@ -51,6 +53,7 @@ impl AppState {
                 .map(auth::hash),
             body_limit_bytes: config.body_limit_bytes,
             request_timeout: config.request_timeout(),
+            static_dir: config.static_dir.clone(),
             outbox: Arc::new(Notify::new()),
         }
     }
@@ -89,6 +92,7 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
                 .merge(sites::router())
                 .merge(readings::router())
                 .merge(prediction::router())
+                .merge(charts::router())
                 .merge(simulate::router())
                 .merge(tokens::router())
                 .merge(calibrate::router())
@@ -102,6 +106,7 @@ pub fn build_app(state: AppState) -> Router {
     let (router, doc) = api();
     let doc = Arc::new(doc);
     router
+        .merge(web::router(&state.static_dir))
         .route(
             "/api/v1/openapi.json",
             get(move || {

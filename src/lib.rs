@@ -10,4 +10,5 @@ pub mod model;
 pub mod predict;
 pub mod routes;
 pub mod seed;
+pub mod web;
 pub mod webhooks;

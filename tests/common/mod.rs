@@ -78,6 +78,7 @@ impl TestApp {
         let dir = tempfile::tempdir().unwrap();
         let mut config = Config::with_db(dir.path().join("caisson-watch.db").to_str().unwrap());
         config.admin_token = Some(ADMIN.into());
+        config.addr = "127.0.0.1:0".into();
         configure(&mut config);
         Self::start_in(dir, config).await
     }
@@ -87,7 +88,7 @@ impl TestApp {
         let db = state.db.clone();
         let stop = CancellationToken::new();
         let background = app::start_background(&state, &config.alerts, &stop).unwrap();
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let listener = tokio::net::TcpListener::bind(&config.addr).await.unwrap();
         let addr = listener.local_addr().unwrap();
         let stopped = stop.clone();
         let server = tokio::spawn(app::serve(listener, app::build_app(state), async move {
@@ -106,13 +107,24 @@ impl TestApp {
     }
 
     /// Stops the server and its tasks gracefully and starts a new one on the same
-    /// database file.
+    /// database file and address.
     pub async fn restart(self) -> Self {
+        self.stop().await.start_again().await
+    }
+
+    /// Stops the server and its tasks gracefully; its database file and address
+    /// are kept, as for a server that went down while a browser shows its page.
+    pub async fn stop(self) -> Stopped {
         self.stop.cancel();
         self.server.await.unwrap().unwrap();
         self.background.join_all().await;
         self.db.close().await;
-        Self::start_in(self.dir, self.config).await
+        let mut config = self.config;
+        config.addr = self.addr.to_string();
+        Stopped {
+            dir: self.dir,
+            config,
+        }
     }
 
     pub fn url(&self, path: &str) -> String {
@@ -208,6 +220,17 @@ impl TestApp {
     pub async fn prediction(&self) -> Reply {
         self.get(ADMIN, &format!("/api/v1/sites/{SITE}/prediction"))
             .await
+    }
+}
+
+pub struct Stopped {
+    dir: TempDir,
+    config: Config,
+}
+
+impl Stopped {
+    pub async fn start_again(self) -> TestApp {
+        TestApp::start_in(self.dir, self.config).await
     }
 }
 
