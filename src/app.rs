@@ -1,6 +1,7 @@
 //! The HTTP service: state, router, server, and the `serve` command that ties them.
 
 use std::future::Future;
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -10,6 +11,9 @@ use axum::routing::get;
 use axum::{Json, Router, middleware};
 use sqlx::SqlitePool;
 use tokio::net::TcpListener;
+use tokio::sync::Notify;
+use tokio::task::JoinSet;
+use tokio_util::sync::CancellationToken;
 use tower_http::timeout::TimeoutLayer;
 use tower_http::trace::{DefaultMakeSpan, DefaultOnResponse, TraceLayer};
 use tracing::Level;
@@ -17,11 +21,13 @@ use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::{Modify, OpenApi};
 use utoipa_axum::router::OpenApiRouter;
 
+use crate::alerts::{self, stale};
 use crate::auth::{self, TokenHash};
-use crate::config::Config;
+use crate::config::{AlertSettings, Config};
 use crate::error::json_error_bodies;
-use crate::routes::{health, prediction, readings, simulate, sites, tokens};
-use crate::{db, seed};
+use crate::routes::{calibrate, charts, health, prediction, readings, simulate, sites, tokens};
+use crate::webhooks::{self, worker::Worker};
+use crate::{db, seed, web};
 
 #[derive(Clone)]
 pub struct AppState {
@@ -30,6 +36,9 @@ pub struct AppState {
     pub admin_token_hash: Option<TokenHash>,
     pub body_limit_bytes: usize,
     pub request_timeout: Duration,
+    pub static_dir: PathBuf,
+    /// Wakes the webhook worker after a commit that queued alert events.
+    pub outbox: Arc<Notify>,
 }
 
 impl AppState {
@@ -44,6 +53,8 @@ impl AppState {
                 .map(auth::hash),
             body_limit_bytes: config.body_limit_bytes,
             request_timeout: config.request_timeout(),
+            static_dir: config.static_dir.clone(),
+            outbox: Arc::new(Notify::new()),
         }
     }
 }
@@ -81,8 +92,12 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
                 .merge(sites::router())
                 .merge(readings::router())
                 .merge(prediction::router())
+                .merge(charts::router())
                 .merge(simulate::router())
-                .merge(tokens::router()),
+                .merge(tokens::router())
+                .merge(calibrate::router())
+                .merge(alerts::routes::router())
+                .merge(webhooks::routes::router()),
         )
         .split_for_parts()
 }
@@ -91,6 +106,7 @@ pub fn build_app(state: AppState) -> Router {
     let (router, doc) = api();
     let doc = Arc::new(doc);
     router
+        .merge(web::router(&state.static_dir))
         .route(
             "/api/v1/openapi.json",
             get(move || {
@@ -133,6 +149,25 @@ pub async fn prepare(config: &Config) -> anyhow::Result<(AppState, Option<String
     Ok((AppState::new(db, config), token))
 }
 
+/// The tasks beside the server, until `cancel`: the webhook delivery worker and
+/// the timer that raises `stale`.
+pub fn start_background(
+    state: &AppState,
+    settings: &AlertSettings,
+    cancel: &CancellationToken,
+) -> anyhow::Result<JoinSet<()>> {
+    let mut tasks = JoinSet::new();
+    let worker = Worker::new(state.db.clone(), settings)?;
+    tasks.spawn(worker.run(state.outbox.clone(), cancel.clone()));
+    tasks.spawn(stale::watch(
+        state.db.clone(),
+        settings.stale_check(),
+        state.outbox.clone(),
+        cancel.clone(),
+    ));
+    Ok(tasks)
+}
+
 /// `caisson-watch serve`: runs until SIGTERM or Ctrl-C.
 pub async fn run(config: Config) -> anyhow::Result<()> {
     let (state, token) = prepare(&config).await?;
@@ -144,7 +179,11 @@ pub async fn run(config: Config) -> anyhow::Result<()> {
         // The one time this token is shown: stdout, not the logs.
         println!("caisson-watch: demo site seeded; log in at http://{addr}/#token={token}");
     }
+    let cancel = CancellationToken::new();
+    let background = start_background(&state, &config.alerts, &cancel)?;
     serve(listener, build_app(state), shutdown_signal()).await?;
+    cancel.cancel();
+    background.join_all().await;
     // Closing checkpoints the WAL into the database file.
     db.close().await;
     tracing::info!("stopped");

@@ -1,17 +1,21 @@
 //! `TestApp`: the real service on port 0, on a fresh SQLite file in a temp dir,
-//! with typed request helpers. No mocks.
+//! with typed request helpers, and the webhook worker and stale timer running as
+//! under `serve`. No mocks.
 
 #![allow(dead_code)] // each test binary uses its own share of the helpers
 
 pub mod binary;
+pub mod receiver;
 
 use std::net::SocketAddr;
+use std::time::{Duration, Instant};
 
 use caisson_watch::app;
 use caisson_watch::auth::Role;
 use caisson_watch::config::Config;
 use caisson_watch::error::{ErrorBody, ErrorDetail};
-use caisson_watch::model::SiteConfig;
+use caisson_watch::model::validate::volumes_in_order;
+use caisson_watch::model::{Model, Pose, SiteConfig, State};
 use caisson_watch::routes::readings::{ChamberVolume, NewReading, Reading, Recorded};
 use caisson_watch::routes::sites::Site;
 use caisson_watch::routes::tokens::CreatedToken;
@@ -20,8 +24,8 @@ use reqwest::{Method, StatusCode};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 use tempfile::TempDir;
-use tokio::sync::oneshot;
-use tokio::task::JoinHandle;
+use tokio::task::{JoinHandle, JoinSet};
+use tokio_util::sync::CancellationToken;
 
 /// Accepted as admin through `CAISSON_WATCH_ADMIN_TOKEN`'s setting.
 pub const ADMIN: &str = "test-admin-token";
@@ -32,8 +36,9 @@ pub struct TestApp {
     pub dir: TempDir,
     pub config: Config,
     client: reqwest::Client,
-    stop: oneshot::Sender<()>,
+    stop: CancellationToken,
     server: JoinHandle<std::io::Result<()>>,
+    background: JoinSet<()>,
     db: sqlx::SqlitePool,
 }
 
@@ -66,19 +71,29 @@ impl Reply {
 
 impl TestApp {
     pub async fn start() -> Self {
-        Self::start_in(tempfile::tempdir().unwrap()).await
+        Self::start_with(|_| {}).await
     }
 
-    async fn start_in(dir: TempDir) -> Self {
+    /// Starts with the defaults changed by `configure` (say, a fast retry schedule).
+    pub async fn start_with(configure: impl FnOnce(&mut Config)) -> Self {
+        let dir = tempfile::tempdir().unwrap();
         let mut config = Config::with_db(dir.path().join("caisson-watch.db").to_str().unwrap());
         config.admin_token = Some(ADMIN.into());
+        config.addr = "127.0.0.1:0".into();
+        configure(&mut config);
+        Self::start_in(dir, config).await
+    }
+
+    async fn start_in(dir: TempDir, config: Config) -> Self {
         let (state, _) = app::prepare(&config).await.unwrap();
         let db = state.db.clone();
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let stop = CancellationToken::new();
+        let background = app::start_background(&state, &config.alerts, &stop).unwrap();
+        let listener = tokio::net::TcpListener::bind(&config.addr).await.unwrap();
         let addr = listener.local_addr().unwrap();
-        let (stop, stopped) = oneshot::channel::<()>();
-        let server = tokio::spawn(app::serve(listener, app::build_app(state), async {
-            stopped.await.ok();
+        let stopped = stop.clone();
+        let server = tokio::spawn(app::serve(listener, app::build_app(state), async move {
+            stopped.cancelled().await;
         }));
         Self {
             addr,
@@ -87,16 +102,30 @@ impl TestApp {
             client: reqwest::Client::new(),
             stop,
             server,
+            background,
             db,
         }
     }
 
-    /// Stops the server gracefully and starts a new one on the same database file.
+    /// Stops the server and its tasks gracefully and starts a new one on the same
+    /// database file and address.
     pub async fn restart(self) -> Self {
-        self.stop.send(()).unwrap();
+        self.stop().await.start_again().await
+    }
+
+    /// Stops the server and its tasks gracefully; its database file and address
+    /// are kept, as for a server that went down while a browser shows its page.
+    pub async fn stop(self) -> Stopped {
+        self.stop.cancel();
         self.server.await.unwrap().unwrap();
+        self.background.join_all().await;
         self.db.close().await;
-        Self::start_in(self.dir).await
+        let mut config = self.config;
+        config.addr = self.addr.to_string();
+        Stopped {
+            dir: self.dir,
+            config,
+        }
     }
 
     pub fn url(&self, path: &str) -> String {
@@ -161,7 +190,12 @@ impl TestApp {
 
     /// The SB case's site, as `SITE`.
     pub async fn create_site(&self) -> Site {
-        self.post(ADMIN, &format!("/api/v1/sites?id={SITE}"), &site_config())
+        self.create_site_with(&site_config()).await
+    }
+
+    /// `config` as `SITE`.
+    pub async fn create_site_with(&self, config: &SiteConfig) -> Site {
+        self.post(ADMIN, &format!("/api/v1/sites?id={SITE}"), config)
             .await
             .expect(StatusCode::CREATED)
     }
@@ -187,6 +221,17 @@ impl TestApp {
     pub async fn prediction(&self) -> Reply {
         self.get(ADMIN, &format!("/api/v1/sites/{SITE}/prediction"))
             .await
+    }
+}
+
+pub struct Stopped {
+    dir: TempDir,
+    config: Config,
+}
+
+impl Stopped {
+    pub async fn start_again(self) -> TestApp {
+        TestApp::start_in(self.dir, self.config).await
     }
 }
 
@@ -232,4 +277,52 @@ pub fn all_chambers(excavated_m3: f64) -> Vec<ChamberVolume> {
         .iter()
         .map(|c| chamber(&c.id, excavated_m3))
         .collect()
+}
+
+/// Polls `check` until it answers `Some`, failing the test after `within`.
+pub async fn eventually<T, F, Fut>(within: Duration, what: &str, mut check: F) -> T
+where
+    F: FnMut() -> Fut,
+    Fut: Future<Output = Option<T>>,
+{
+    let deadline = Instant::now() + within;
+    loop {
+        if let Some(value) = check().await {
+            return value;
+        }
+        assert!(Instant::now() < deadline, "not within {within:?}: {what}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// The SB caisson at depth `h` with a plug of `plug` m in every chamber.
+pub fn plug_state(site: &SiteConfig, h: f64, plug: f64, tilt_ns_deg: f64) -> State {
+    let e0 = site.soil.initial_inner_soil_depth_m;
+    State {
+        depth_m: h,
+        tilt_ns_deg,
+        tilt_ew_deg: 0.0,
+        excavated_m3: site
+            .chambers
+            .iter()
+            .map(|c| (c.id.clone(), ((h - plug - e0) * c.plan_area_m2).max(0.0)))
+            .collect(),
+    }
+}
+
+/// A state at depth `h` whose even plug gives `K_s = ks` (bisection: `K_s` falls
+/// as the plug grows).
+pub fn state_at_ks(site: &SiteConfig, h: f64, ks: f64, tilt_ns_deg: f64) -> State {
+    let model = Model::new(site);
+    let ks_of = |plug: f64| {
+        let state = plug_state(site, h, plug, tilt_ns_deg);
+        let e = model.soil_surfaces(&volumes_in_order(site, &state.excavated_m3));
+        model.forces_at(&Pose::of(&state), &e).sinking_coefficient()
+    };
+    let (mut lo, mut hi) = (0.0, h - site.soil.initial_inner_soil_depth_m);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if ks_of(mid) > ks { lo = mid } else { hi = mid }
+    }
+    plug_state(site, h, hi, tilt_ns_deg)
 }
