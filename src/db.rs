@@ -1,12 +1,17 @@
 //! The embedded SQLite database: opened, tuned and migrated at start.
 
+use std::collections::HashMap;
+use std::ops::{Deref, DerefMut};
+use std::path::PathBuf;
 use std::str::FromStr;
+use std::sync::{Arc, LazyLock, Mutex};
 use std::time::Duration;
 
 use anyhow::Context;
 use chrono::{DateTime, FixedOffset, SecondsFormat, Utc};
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
-use sqlx::{Sqlite, SqlitePool, Transaction};
+use sqlx::{Sqlite, SqliteConnection, SqlitePool, Transaction};
+use tokio::sync::OwnedMutexGuard;
 
 use crate::error::AppError;
 
@@ -38,9 +43,62 @@ pub async fn connect(db: &str) -> anyhow::Result<SqlitePool> {
 }
 
 /// A write transaction that takes the write lock at once, so two concurrent writers
-/// queue on the busy timeout instead of failing when a read lock would upgrade.
-pub async fn begin_write(pool: &SqlitePool) -> sqlx::Result<Transaction<'static, Sqlite>> {
-    pool.begin_with("BEGIN IMMEDIATE").await
+/// queue instead of failing when a read lock would upgrade.
+///
+/// Writers queue on an async lock of the database, in order and holding no
+/// connection, before `BEGIN IMMEDIATE`. Left to SQLite's busy handler, each would
+/// hold a pooled connection while it slept and retried (up to 100 ms a nap), so a
+/// burst of readings took every connection from the dashboards and answered in
+/// seconds.
+pub async fn begin_write(pool: &SqlitePool) -> sqlx::Result<WriteTx> {
+    let turn = write_lock(pool).lock_owned().await;
+    let tx = pool.begin_with("BEGIN IMMEDIATE").await?;
+    Ok(WriteTx { tx, _turn: turn })
+}
+
+/// One lock per database file, shared by every pool on it in this process.
+fn write_lock(pool: &SqlitePool) -> Arc<tokio::sync::Mutex<()>> {
+    static LOCKS: LazyLock<Mutex<HashMap<PathBuf, Arc<tokio::sync::Mutex<()>>>>> =
+        LazyLock::new(Mutex::default);
+    let file = pool.connect_options().get_filename().to_path_buf();
+    LOCKS
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+        .entry(file)
+        .or_default()
+        .clone()
+}
+
+/// A write transaction holding its database's turn until it commits or is dropped
+/// (which rolls it back). Used as the connection it derefs to.
+pub struct WriteTx {
+    // Declared first, so it is dropped (and rolled back) before the turn passes on.
+    tx: Transaction<'static, Sqlite>,
+    _turn: OwnedMutexGuard<()>,
+}
+
+impl WriteTx {
+    pub async fn commit(self) -> sqlx::Result<()> {
+        self.tx.commit().await
+    }
+
+    pub async fn rollback(self) -> sqlx::Result<()> {
+        self.tx.rollback().await
+    }
+}
+
+impl Deref for WriteTx {
+    type Target = SqliteConnection;
+
+    fn deref(&self) -> &SqliteConnection {
+        &self.tx
+    }
+}
+
+impl DerefMut for WriteTx {
+    fn deref_mut(&mut self) -> &mut SqliteConnection {
+        &mut self.tx
+    }
 }
 
 /// Now, as stored and served: RFC 3339 with an explicit `+00:00` offset.

@@ -181,29 +181,47 @@ fn validate(
 }
 
 /// Volumes never fall with `taken_at`: a late reading must fit between its
-/// neighbours, chamber by chamber.
+/// neighbours, chamber by chamber. Since the rule has always held, a chamber's
+/// largest volume up to a time is the one of its latest reading then, and its
+/// smallest after is the one of its next: one index step each.
 async fn check_volume_order(
     conn: &mut SqliteConnection,
     site_id: &str,
     r: &NewReading,
 ) -> Result<(), AppError> {
-    let t = r.taken_at.timestamp_micros();
-    for (i, c) in r.chambers.iter().enumerate() {
-        let field = format!("chambers[{i}].excavated_m3");
-        let before: Option<(f64, String)> = sqlx::query_as(
-            "SELECT v.excavated_m3, r.taken_at FROM reading_volumes v
-             JOIN readings r ON r.id = v.reading_id
-             WHERE r.site_id = ? AND v.chamber_id = ? AND r.taken_at_us <= ?
-             ORDER BY v.excavated_m3 DESC LIMIT 1",
+    if r.chambers.is_empty() {
+        return Ok(());
+    }
+    let ids: Vec<&str> = r.chambers.iter().map(|c| c.id.as_str()).collect();
+    let neighbours: Vec<(i64, Option<f64>, Option<i64>, Option<f64>, Option<i64>)> =
+        sqlx::query_as(
+            "SELECT c.key,
+                (SELECT v.excavated_m3 FROM reading_volumes v
+                 WHERE v.site_id = ?1 AND v.chamber_id = c.value AND v.taken_at_us <= ?2
+                 ORDER BY v.taken_at_us DESC, v.reading_id DESC LIMIT 1),
+                (SELECT v.reading_id FROM reading_volumes v
+                 WHERE v.site_id = ?1 AND v.chamber_id = c.value AND v.taken_at_us <= ?2
+                 ORDER BY v.taken_at_us DESC, v.reading_id DESC LIMIT 1),
+                (SELECT v.excavated_m3 FROM reading_volumes v
+                 WHERE v.site_id = ?1 AND v.chamber_id = c.value AND v.taken_at_us > ?2
+                 ORDER BY v.taken_at_us, v.reading_id LIMIT 1),
+                (SELECT v.reading_id FROM reading_volumes v
+                 WHERE v.site_id = ?1 AND v.chamber_id = c.value AND v.taken_at_us > ?2
+                 ORDER BY v.taken_at_us, v.reading_id LIMIT 1)
+             FROM json_each(?3) c ORDER BY c.key",
         )
         .bind(site_id)
-        .bind(&c.id)
-        .bind(t)
-        .fetch_optional(&mut *conn)
+        .bind(r.taken_at.timestamp_micros())
+        .bind(serde_json::to_string(&ids)?)
+        .fetch_all(&mut *conn)
         .await?;
-        if let Some((v, at)) = before
+    for (i, before, before_id, after, after_id) in neighbours {
+        let c = &r.chambers[i as usize];
+        let field = format!("chambers[{i}].excavated_m3");
+        if let (Some(v), Some(id)) = (before, before_id)
             && c.excavated_m3 < v
         {
+            let at = taken_at_text(conn, id).await?;
             return Err(AppError::invalid(
                 field,
                 format!(
@@ -212,20 +230,10 @@ async fn check_volume_order(
                 ),
             ));
         }
-        let after: Option<(f64, String)> = sqlx::query_as(
-            "SELECT v.excavated_m3, r.taken_at FROM reading_volumes v
-             JOIN readings r ON r.id = v.reading_id
-             WHERE r.site_id = ? AND v.chamber_id = ? AND r.taken_at_us > ?
-             ORDER BY v.excavated_m3 ASC LIMIT 1",
-        )
-        .bind(site_id)
-        .bind(&c.id)
-        .bind(t)
-        .fetch_optional(&mut *conn)
-        .await?;
-        if let Some((v, at)) = after
+        if let (Some(v), Some(id)) = (after, after_id)
             && c.excavated_m3 > v
         {
+            let at = taken_at_text(conn, id).await?;
             return Err(AppError::invalid(
                 field,
                 format!(
@@ -237,6 +245,18 @@ async fn check_volume_order(
     }
     Ok(())
 }
+
+async fn taken_at_text(conn: &mut SqliteConnection, reading_id: i64) -> Result<String, AppError> {
+    Ok(
+        sqlx::query_scalar("SELECT taken_at FROM readings WHERE id = ?")
+            .bind(reading_id)
+            .fetch_one(conn)
+            .await?,
+    )
+}
+
+/// Rows of `reading_volumes` per INSERT, well within SQLite's 32766 parameters.
+const VOLUMES_PER_INSERT: usize = 500;
 
 /// Validates and stores a reading inside the caller's transaction, which may add
 /// its own rows (prediction, alerts) before committing.
@@ -265,17 +285,20 @@ pub async fn record(
     .bind(&r.note)
     .fetch_one(&mut *conn)
     .await?;
-    for (position, c) in r.chambers.iter().enumerate() {
-        sqlx::query(
-            "INSERT INTO reading_volumes (reading_id, position, chamber_id, excavated_m3)
-             VALUES (?, ?, ?, ?)",
-        )
-        .bind(id)
-        .bind(position as i64)
-        .bind(&c.id)
-        .bind(c.excavated_m3)
-        .execute(&mut *conn)
-        .await?;
+    for (chunk_index, chunk) in r.chambers.chunks(VOLUMES_PER_INSERT).enumerate() {
+        let mut insert = sqlx::QueryBuilder::<sqlx::Sqlite>::new(
+            "INSERT INTO reading_volumes
+                 (reading_id, position, chamber_id, excavated_m3, site_id, taken_at_us) ",
+        );
+        insert.push_values(chunk.iter().enumerate(), |mut row, (i, c)| {
+            row.push_bind(id)
+                .push_bind((chunk_index * VOLUMES_PER_INSERT + i) as i64)
+                .push_bind(&c.id)
+                .push_bind(c.excavated_m3)
+                .push_bind(&site.id)
+                .push_bind(r.taken_at.timestamp_micros());
+        });
+        insert.build().execute(&mut *conn).await?;
     }
     one(conn, &site.id, Filter::id(id)).await
 }
@@ -318,19 +341,32 @@ async fn fetch(
     site_id: &str,
     filter: Filter<'_>,
 ) -> Result<Vec<Reading>, AppError> {
-    let rows: Vec<ReadingRow> = sqlx::query_as(
+    // Only the conditions this filter has, so SQLite plans an index lookup for an
+    // id or a client_id: a `?2 IS NULL OR id = ?2` cannot use an index, and read
+    // every reading of the site for each one fetched.
+    let mut sql = String::from(
         "SELECT r.id, r.site_revision, r.client_id, r.taken_at, r.received_at, r.depth_m,
                 r.tilt_ns_deg, r.tilt_ew_deg, r.note, v.chamber_id, v.excavated_m3
-         FROM (SELECT * FROM readings
-               WHERE site_id = ?1
-                 AND (?2 IS NULL OR id = ?2)
-                 AND (?3 IS NULL OR client_id = ?3)
-                 AND (?4 IS NULL OR (taken_at_us, id) > (SELECT taken_at_us, id FROM readings WHERE id = ?4))
-               ORDER BY taken_at_us, id
-               LIMIT ?5) r
+         FROM (SELECT * FROM readings WHERE site_id = ?1",
+    );
+    if filter.id.is_some() {
+        sql.push_str(" AND id = ?2");
+    }
+    if filter.client_id.is_some() {
+        sql.push_str(" AND client_id = ?3");
+    }
+    if filter.after.is_some() {
+        sql.push_str(
+            " AND (taken_at_us, id) > (SELECT taken_at_us, id FROM readings WHERE id = ?4)",
+        );
+    }
+    sql.push_str(
+        " ORDER BY taken_at_us, id LIMIT ?5) r
          LEFT JOIN reading_volumes v ON v.reading_id = r.id
          ORDER BY r.taken_at_us, r.id, v.position",
-    )
+    );
+    // Made of the literals above only.
+    let rows: Vec<ReadingRow> = sqlx::query_as(sqlx::AssertSqlSafe(sql))
     .bind(site_id)
     .bind(filter.id)
     .bind(filter.client_id)
@@ -424,19 +460,23 @@ pub async fn state_at(
     site: &Site,
     reading: &Reading,
 ) -> Result<crate::model::State, AppError> {
-    let t = reading.taken_at.timestamp_micros();
-    let rows: Vec<(String, f64)> = sqlx::query_as(
-        "SELECT v.chamber_id, MAX(v.excavated_m3) FROM reading_volumes v
-         JOIN readings r ON r.id = v.reading_id
-         WHERE r.site_id = ? AND (r.taken_at_us < ? OR (r.taken_at_us = ? AND r.id <= ?))
-         GROUP BY v.chamber_id",
+    let chambers: Vec<&str> = site.config.chambers.iter().map(|c| c.id.as_str()).collect();
+    // The latest volume up to this reading is the largest (volumes never fall).
+    let rows: Vec<(String, Option<f64>)> = sqlx::query_as(
+        "SELECT c.value,
+            (SELECT v.excavated_m3 FROM reading_volumes v
+             WHERE v.site_id = ?1 AND v.chamber_id = c.value
+               AND (v.taken_at_us, v.reading_id) <= (?2, ?3)
+             ORDER BY v.taken_at_us DESC, v.reading_id DESC LIMIT 1)
+         FROM json_each(?4) c",
     )
     .bind(&site.id)
-    .bind(t)
-    .bind(t)
+    .bind(reading.taken_at.timestamp_micros())
     .bind(reading.id)
+    .bind(serde_json::to_string(&chambers)?)
     .fetch_all(conn)
     .await?;
+    let rows = rows.into_iter().filter_map(|(id, v)| Some((id, v?)));
     let posted: BTreeMap<String, f64> = rows.into_iter().collect();
     Ok(crate::model::State {
         depth_m: reading.depth_m,
