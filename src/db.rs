@@ -69,6 +69,25 @@ fn write_lock(pool: &SqlitePool) -> Arc<tokio::sync::Mutex<()>> {
         .clone()
 }
 
+/// A site's turn: whatever changes a site (its readings, config, plan) holds it
+/// from reading what it needs to committing, so the model can run on what was read
+/// without the database's write lock, which every site's writers wait for.
+pub async fn site_turn(pool: &SqlitePool, site_id: &str) -> OwnedMutexGuard<()> {
+    static TURNS: LazyLock<Mutex<HashMap<(PathBuf, String), Arc<tokio::sync::Mutex<()>>>>> =
+        LazyLock::new(Mutex::default);
+    let key = (
+        pool.connect_options().get_filename().to_path_buf(),
+        site_id.to_string(),
+    );
+    let turn = TURNS
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+        .entry(key)
+        .or_default()
+        .clone();
+    turn.lock_owned().await
+}
+
 /// A write transaction holding its database's turn until it commits or is dropped
 /// (which rolls it back). Used as the connection it derefs to.
 pub struct WriteTx {

@@ -15,7 +15,7 @@ use crate::model::{
     Assessment, Plan, PlanStep, SimulationRequest, SimulationResponse, SiteConfig, State, assess,
     simulate,
 };
-use crate::routes::readings;
+use crate::routes::readings::{self, Reading};
 use crate::routes::sites::Site;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
@@ -76,18 +76,53 @@ pub async fn refresh(
     site: &Site,
     plan: Option<Plan>,
 ) -> Result<Option<Prediction>, AppError> {
-    let Some(latest) = readings::latest(conn, &site.id).await? else {
+    let Some(inputs) = inputs(conn, site, plan, None).await? else {
         return Ok(None);
     };
-    let state = readings::state_at(conn, site, &latest).await?;
+    let prediction = compute(site, inputs).await?;
+    store(conn, site, &prediction).await?;
+    Ok(Some(prediction))
+}
+
+/// What the model runs on for a prediction.
+pub struct Inputs {
+    /// The latest reading's id (`readings::PENDING_ID` for the pending one).
+    reading_id: i64,
+    plan_source: PlanSource,
+    request: SimulationRequest,
+}
+
+/// The model's inputs from the site's latest reading, counting `pending` (a reading
+/// checked but not stored yet) as stored; `None` without readings.
+pub async fn inputs(
+    conn: &mut SqliteConnection,
+    site: &Site,
+    plan: Option<Plan>,
+    pending: Option<&Reading>,
+) -> Result<Option<Inputs>, AppError> {
+    let stored = readings::latest(conn, &site.id).await?;
+    let Some(latest) = [stored.as_ref(), pending]
+        .into_iter()
+        .flatten()
+        .max_by_key(|r| readings::order_key(r))
+        .cloned()
+    else {
+        return Ok(None);
+    };
+    let state = readings::state_at(conn, site, &latest, pending).await?;
     let (plan, plan_source) = match plan {
         Some(plan) => (plan, PlanSource::Override),
         None => {
             let lookback = TimeDelta::milliseconds((site.config.plan_lookback_h * 3.6e6) as i64);
-            let first = readings::first_since(conn, &site.id, latest.taken_at - lookback)
-                .await?
+            let since = latest.taken_at - lookback;
+            let stored_first = readings::first_since(conn, &site.id, since).await?;
+            let first = [stored_first.as_ref(), pending.filter(|p| p.taken_at >= since)]
+                .into_iter()
+                .flatten()
+                .min_by_key(|r| readings::order_key(r))
+                .cloned()
                 .unwrap_or_else(|| latest.clone());
-            let earlier = readings::state_at(conn, site, &first).await?;
+            let earlier = readings::state_at(conn, site, &first, pending).await?;
             let span_h = (latest.taken_at - first.taken_at).as_seconds_f64() / 3600.0;
             (
                 default_plan(&site.config, span_h, &earlier, &state),
@@ -95,25 +130,41 @@ pub async fn refresh(
             )
         }
     };
-    let request = SimulationRequest {
-        site: site.config.clone(),
-        state,
-        plan,
-        output_interval_min: default_interval(),
-    };
-    let (request, simulation, current, advice) = run_model(request).await?;
-    let prediction = Prediction {
+    Ok(Some(Inputs {
         reading_id: latest.id,
+        plan_source,
+        request: SimulationRequest {
+            site: site.config.clone(),
+            state,
+            plan,
+            output_interval_min: default_interval(),
+        },
+    }))
+}
+
+/// Runs the model on `inputs`: CPU work that needs no connection.
+pub async fn compute(site: &Site, inputs: Inputs) -> Result<Prediction, AppError> {
+    let (request, simulation, current, advice) = run_model(inputs.request).await?;
+    Ok(Prediction {
+        reading_id: inputs.reading_id,
         site_revision: site.revision,
         computed_at: db::now(),
-        plan_source,
+        plan_source: inputs.plan_source,
         state: request.state,
         plan: request.plan,
         warnings: simulation.warnings.clone(),
         simulation,
         current,
         advice,
-    };
+    })
+}
+
+/// Stores `prediction` as the site's, and the alert states that follow from it.
+pub async fn store(
+    conn: &mut SqliteConnection,
+    site: &Site,
+    prediction: &Prediction,
+) -> Result<(), AppError> {
     sqlx::query(
         "INSERT INTO predictions (site_id, reading_id, site_revision, body, computed_at)
          VALUES (?, ?, ?, ?, ?)
@@ -124,13 +175,13 @@ pub async fn refresh(
     .bind(&site.id)
     .bind(prediction.reading_id)
     .bind(prediction.site_revision)
-    .bind(serde_json::to_string(&prediction)?)
+    .bind(serde_json::to_string(prediction)?)
     .bind(db::time_text(&prediction.computed_at))
     .execute(&mut *conn)
     .await?;
     // The alert states follow the stored prediction, in the same transaction.
-    alerts::store::after_prediction(conn, site, &prediction).await?;
-    Ok(Some(prediction))
+    alerts::store::after_prediction(conn, site, prediction).await?;
+    Ok(())
 }
 
 /// The model is CPU work (about a millisecond): it runs off the async threads.

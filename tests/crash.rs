@@ -11,7 +11,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use common::binary::Server;
-use common::{hours_ago, site_config};
+use common::{all_chambers, hours_ago, site_config};
 use serde_json::{Value, json};
 use tokio::sync::Mutex;
 
@@ -28,7 +28,7 @@ fn reading(k: u64, site: &str) -> Value {
         "depth_m": 3.0 + 1e-3 * k as f64,
         "tilt_ns_deg": 0.0,
         "tilt_ew_deg": 0.0,
-        "chambers": [{"id": "C1", "excavated_m3": k as f64}, {"id": "C2", "excavated_m3": k as f64}],
+        "chambers": all_chambers(k as f64),
         "client_id": format!("{site}-{k}"),
     })
 }

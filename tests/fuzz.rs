@@ -18,7 +18,7 @@ use caisson_watch::json;
 use caisson_watch::model::validate::validate_site;
 use caisson_watch::model::{Plan, SimulationRequest, SiteConfig, simulate};
 use caisson_watch::routes::readings::NewReading;
-use common::{ADMIN, SITE, TestApp, hours_ago, sb_case};
+use common::{ADMIN, SITE, TestApp, all_chambers, hours_ago, sb_case};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, TestRunner};
 use reqwest::StatusCode;
@@ -174,13 +174,19 @@ fn apply(doc: &mut Value, mutations: &[Mutation]) {
             }
             Mutation::Truncate(n, len) => {
                 let all = arrays(doc);
-                if let Some(Value::Array(a)) = doc.pointer_mut(&all[n % all.len().max(1)]) {
+                if all.is_empty() {
+                    continue;
+                }
+                if let Some(Value::Array(a)) = doc.pointer_mut(&all[n % all.len()]) {
                     a.truncate(*len);
                 }
             }
             Mutation::Swell(n, len) => {
                 let all = arrays(doc);
-                if let Some(Value::Array(a)) = doc.pointer_mut(&all[n % all.len().max(1)])
+                if all.is_empty() {
+                    continue;
+                }
+                if let Some(Value::Array(a)) = doc.pointer_mut(&all[n % all.len()])
                     && !a.is_empty()
                 {
                     let original = a.clone();
@@ -312,8 +318,9 @@ fn sb_reading(k: usize) -> Value {
         "depth_m": 3.0 + 0.01 * k as f64,
         "tilt_ns_deg": 0.01,
         "tilt_ew_deg": -0.02,
-        "chambers": [{"id": "C1", "excavated_m3": 10.0 * k as f64},
-                     {"id": "C2", "excavated_m3": 10.0 * k as f64}],
+        // Every chamber dug alike, as on site (a lopsided dig makes the shift
+        // advice search long: seconds in a debug build).
+        "chambers": all_chambers(2.0 * k as f64),
         "client_id": format!("fuzz-{k}"),
         "note": "fuzz",
     })

@@ -266,8 +266,28 @@ pub async fn record(
     r: &NewReading,
 ) -> Result<Reading, AppError> {
     let now = db::now();
+    check(conn, site, r, now).await?;
+    insert(conn, site, r, now).await
+}
+
+/// The rules of a reading, those of the database included.
+async fn check(
+    conn: &mut SqliteConnection,
+    site: &Site,
+    r: &NewReading,
+    now: DateTime<FixedOffset>,
+) -> Result<(), AppError> {
     validate(&site.config, r, now)?;
-    check_volume_order(conn, &site.id, r).await?;
+    check_volume_order(conn, &site.id, r).await
+}
+
+/// Stores a reading already checked, received at `now`.
+async fn insert(
+    conn: &mut SqliteConnection,
+    site: &Site,
+    r: &NewReading,
+    now: DateTime<FixedOffset>,
+) -> Result<Reading, AppError> {
     let id: i64 = sqlx::query_scalar(
         "INSERT INTO readings (site_id, site_revision, client_id, taken_at, taken_at_us,
                                received_at, depth_m, tilt_ns_deg, tilt_ew_deg, note)
@@ -453,12 +473,39 @@ pub async fn first_since(
     }
 }
 
+/// The id a reading checked but not stored yet goes by: it will be stored after
+/// every stored one, so it comes last among readings of the same `taken_at`.
+pub const PENDING_ID: i64 = i64::MAX;
+
+/// A reading checked but not stored yet, as it will be once stored (but its id).
+pub fn pending(site: &Site, r: &NewReading, now: DateTime<FixedOffset>) -> Reading {
+    Reading {
+        id: PENDING_ID,
+        taken_at: r.taken_at,
+        depth_m: r.depth_m,
+        tilt_ns_deg: r.tilt_ns_deg,
+        tilt_ew_deg: r.tilt_ew_deg,
+        chambers: r.chambers.clone(),
+        client_id: r.client_id.clone(),
+        note: r.note.clone(),
+        received_at: now,
+        site_revision: site.revision,
+    }
+}
+
+/// Readings in the order of the site's history: `taken_at`, then arrival.
+pub fn order_key(r: &Reading) -> (i64, i64) {
+    (r.taken_at.timestamp_micros(), r.id)
+}
+
 /// The caisson's state at a reading: its depth and tilts, and every chamber of the
-/// current config at its latest volume up to then (0 when never posted).
+/// current config at its latest volume up to then (0 when never posted), counting
+/// the `pending` reading as stored.
 pub async fn state_at(
     conn: &mut SqliteConnection,
     site: &Site,
     reading: &Reading,
+    pending: Option<&Reading>,
 ) -> Result<crate::model::State, AppError> {
     let chambers: Vec<&str> = site.config.chambers.iter().map(|c| c.id.as_str()).collect();
     // The latest volume up to this reading is the largest (volumes never fall).
@@ -477,7 +524,13 @@ pub async fn state_at(
     .fetch_all(conn)
     .await?;
     let rows = rows.into_iter().filter_map(|(id, v)| Some((id, v?)));
-    let posted: BTreeMap<String, f64> = rows.into_iter().collect();
+    let mut posted: BTreeMap<String, f64> = rows.into_iter().collect();
+    if let Some(p) = pending.filter(|p| order_key(p) <= order_key(reading)) {
+        for c in &p.chambers {
+            let v = posted.entry(c.id.clone()).or_insert(c.excavated_m3);
+            *v = v.max(c.excavated_m3);
+        }
+    }
     Ok(crate::model::State {
         depth_m: reading.depth_m,
         tilt_ns_deg: reading.tilt_ns_deg,
@@ -540,15 +593,16 @@ async fn post_reading(
     Path(site): Path<String>,
     JsonBody(input): JsonBody<NewReading>,
 ) -> Result<(StatusCode, Json<Recorded>), AppError> {
-    let mut tx = db::begin_write(&app.db).await?;
-    let site = sites::load(&mut tx, &site).await?;
+    let _turn = sites::turn(&app.db, &site).await?;
+    let mut conn = app.db.acquire().await?;
+    let site = sites::load(&mut conn, &site).await?;
     if let Some(client_id) = input.client_id.as_deref() {
         let filter = Filter {
             client_id: Some(client_id),
             ..Filter::default()
         };
-        if let Some(reading) = fetch(&mut tx, &site.id, filter).await?.pop() {
-            let prediction = predict::stored(&mut tx, &site.id).await?.ok_or_else(|| {
+        if let Some(reading) = fetch(&mut conn, &site.id, filter).await?.pop() {
+            let prediction = predict::stored(&mut conn, &site.id).await?.ok_or_else(|| {
                 AppError::Internal(anyhow::anyhow!("a reading without a prediction"))
             })?;
             return Ok((
@@ -560,12 +614,37 @@ async fn post_reading(
             ));
         }
     }
-    let reading = record(&mut tx, &site, &input).await?;
-    let site = calibrate::when_due(&mut tx, site).await?;
-    let prediction = predict::refresh(&mut tx, &site, None)
-        .await?
-        .ok_or_else(|| AppError::Internal(anyhow::anyhow!("no prediction after a reading")))?;
-    tx.commit().await?;
+    let now = db::now();
+    check(&mut conn, &site, &input, now).await?;
+    let (reading, prediction) = if site.config.recalibrate_every_readings.is_some() {
+        // A re-fit reads every reading: all of it in the write transaction.
+        drop(conn);
+        let mut tx = db::begin_write(&app.db).await?;
+        let reading = insert(&mut tx, &site, &input, now).await?;
+        let fitted = calibrate::when_due(&mut tx, site.clone()).await?;
+        let prediction = predict::refresh(&mut tx, &fitted, None)
+            .await?
+            .ok_or_else(|| AppError::Internal(anyhow::anyhow!("no prediction after a reading")))?;
+        tx.commit().await?;
+        (reading, prediction)
+    } else {
+        // The model runs on the site as read, with the reading counted in; the
+        // site's turn keeps both as they are until the commit.
+        let pending = pending(&site, &input, now);
+        let inputs = predict::inputs(&mut conn, &site, None, Some(&pending))
+            .await?
+            .ok_or_else(|| AppError::Internal(anyhow::anyhow!("no inputs with a reading")))?;
+        drop(conn);
+        let mut prediction = predict::compute(&site, inputs).await?;
+        let mut tx = db::begin_write(&app.db).await?;
+        let reading = insert(&mut tx, &site, &input, now).await?;
+        if prediction.reading_id == PENDING_ID {
+            prediction.reading_id = reading.id;
+        }
+        predict::store(&mut tx, &site, &prediction).await?;
+        tx.commit().await?;
+        (reading, prediction)
+    };
     app.outbox.notify_one();
     tracing::info!(site = %site.id, reading = reading.id, ks = prediction.current.ks, "reading stored");
     Ok((
