@@ -159,12 +159,7 @@ fn start(args: &Args) -> Target {
         bin.display()
     );
     let dir = tempfile::tempdir().unwrap();
-    let server = Server::start(
-        &bin,
-        &dir.path().join("load.db"),
-        "127.0.0.1:0",
-        ADMIN,
-    );
+    let server = Server::start(&bin, &dir.path().join("load.db"), "127.0.0.1:0", ADMIN);
     Target {
         base: format!("http://{}", server.addr),
         admin: ADMIN.into(),
@@ -175,8 +170,7 @@ fn start(args: &Args) -> Target {
 }
 
 fn site_config() -> Value {
-    let case: Value =
-        serde_json::from_str(include_str!("../cases/sb-pump-station.json")).unwrap();
+    let case: Value = serde_json::from_str(include_str!("../cases/sb-pump-station.json")).unwrap();
     case["site"].clone()
 }
 
@@ -293,7 +287,7 @@ async fn main() {
             .unwrap()
             .error_for_status()
             .expect("a site is created");
-        let first = reading(start_at, &chambers, 0, &format!("{id}"));
+        let first = reading(start_at, &chambers, 0, &id);
         client
             .post(format!("{base}/api/v1/sites/{id}/readings"))
             .bearer_auth(&engineer)
@@ -329,8 +323,12 @@ async fn main() {
     let mut posters = Vec::new();
     for p in 0..args.posters {
         let site = sites[p % sites.len()].clone();
-        let (client, base, token, chambers) =
-            (client.clone(), base.clone(), engineer.clone(), chambers.clone());
+        let (client, base, token, chambers) = (
+            client.clone(),
+            base.clone(),
+            engineer.clone(),
+            chambers.clone(),
+        );
         let (stop, posted, max) = (stop.clone(), posted.clone(), args.max_readings);
         let rate = args.post_rate / args.posters as f64;
         posters.push(tokio::spawn(async move {
@@ -351,17 +349,25 @@ async fn main() {
                     let k = site.next.fetch_add(1, Ordering::Relaxed);
                     let body = reading(start_at, &chambers, k, &site.id);
                     let client_id = body["client_id"].as_str().unwrap().to_string();
-                    Some(match client.post(&url).bearer_auth(&token).json(&body).send().await {
-                        Ok(r) if r.status() == 201 => match r.bytes().await {
-                            Ok(b) => {
-                                site.acked.lock().await.push(client_id);
-                                Ok(b.len())
-                            }
-                            Err(e) => Err(format!("body: {e}")),
+                    Some(
+                        match client
+                            .post(&url)
+                            .bearer_auth(&token)
+                            .json(&body)
+                            .send()
+                            .await
+                        {
+                            Ok(r) if r.status() == 201 => match r.bytes().await {
+                                Ok(b) => {
+                                    site.acked.lock().await.push(client_id);
+                                    Ok(b.len())
+                                }
+                                Err(e) => Err(format!("body: {e}")),
+                            },
+                            Ok(r) => Err(format!("HTTP {}", r.status().as_u16())),
+                            Err(e) => Err(format!("transport: {e}")),
                         },
-                        Ok(r) => Err(format!("HTTP {}", r.status().as_u16())),
-                        Err(e) => Err(format!("transport: {e}")),
-                    })
+                    )
                 }
             })
             .await
@@ -438,7 +444,10 @@ async fn main() {
             .collect();
         let acked = site.acked.lock().await;
         acked_total += acked.len();
-        missing += acked.iter().filter(|id| !stored.contains(id.as_str())).count();
+        missing += acked
+            .iter()
+            .filter(|id| !stored.contains(id.as_str()))
+            .count();
     }
 
     let post_rate = posts.ok as f64 / elapsed;

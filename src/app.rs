@@ -27,7 +27,7 @@ use crate::config::{AlertSettings, Config};
 use crate::error::json_error_bodies;
 use crate::routes::{calibrate, charts, health, prediction, readings, simulate, sites, tokens};
 use crate::webhooks::{self, worker::Worker};
-use crate::{db, seed, web};
+use crate::{cache, db, seed, web};
 
 #[derive(Clone)]
 pub struct AppState {
@@ -39,6 +39,10 @@ pub struct AppState {
     pub static_dir: PathBuf,
     /// Wakes the webhook worker after a commit that queued alert events.
     pub outbox: Arc<Notify>,
+    /// Stored predictions as polled; a writer calls `changed` after its commit.
+    pub predictions: Arc<cache::Predictions>,
+    /// Roles of stored tokens; cleared when one is revoked.
+    pub tokens: Arc<cache::Tokens>,
 }
 
 impl AppState {
@@ -55,6 +59,8 @@ impl AppState {
             request_timeout: config.request_timeout(),
             static_dir: config.static_dir.clone(),
             outbox: Arc::new(Notify::new()),
+            predictions: Arc::default(),
+            tokens: Arc::default(),
         }
     }
 }

@@ -18,6 +18,7 @@ use subtle::ConstantTimeEq;
 use utoipa::ToSchema;
 
 use crate::app::AppState;
+use crate::cache::Lookup;
 use crate::db;
 use crate::error::AppError;
 
@@ -98,6 +99,10 @@ async fn role_of(state: &AppState, token: &str) -> Result<Option<Role>, AppError
     {
         return Ok(Some(Role::Admin));
     }
+    let seen = match state.tokens.get(&presented) {
+        Lookup::Hit(role) => return Ok(Some(role)),
+        Lookup::Miss(seen) => seen,
+    };
     let Some((id, _)) = token.strip_prefix("cw_").and_then(|t| t.split_once('_')) else {
         return Ok(None);
     };
@@ -106,13 +111,17 @@ async fn role_of(state: &AppState, token: &str) -> Result<Option<Role>, AppError
             .bind(id)
             .fetch_optional(&state.db)
             .await?;
-    Ok(row.and_then(|(role, stored)| {
+    let role = row.and_then(|(role, stored)| {
         if bool::from(stored.ct_eq(presented.as_slice())) {
             role.parse().ok()
         } else {
             None
         }
-    }))
+    });
+    if let Some(role) = role {
+        state.tokens.fill(presented, role, seen);
+    }
+    Ok(role)
 }
 
 /// The least role a route needs, as a type: `Authorized<Engineer>`.

@@ -56,10 +56,12 @@ pub async fn begin_write(pool: &SqlitePool) -> sqlx::Result<WriteTx> {
     Ok(WriteTx { tx, _turn: turn })
 }
 
+/// An async lock shared by everything that takes it.
+type Turn = Arc<tokio::sync::Mutex<()>>;
+
 /// One lock per database file, shared by every pool on it in this process.
-fn write_lock(pool: &SqlitePool) -> Arc<tokio::sync::Mutex<()>> {
-    static LOCKS: LazyLock<Mutex<HashMap<PathBuf, Arc<tokio::sync::Mutex<()>>>>> =
-        LazyLock::new(Mutex::default);
+fn write_lock(pool: &SqlitePool) -> Turn {
+    static LOCKS: LazyLock<Mutex<HashMap<PathBuf, Turn>>> = LazyLock::new(Mutex::default);
     let file = pool.connect_options().get_filename().to_path_buf();
     LOCKS
         .lock()
@@ -73,8 +75,7 @@ fn write_lock(pool: &SqlitePool) -> Arc<tokio::sync::Mutex<()>> {
 /// from reading what it needs to committing, so the model can run on what was read
 /// without the database's write lock, which every site's writers wait for.
 pub async fn site_turn(pool: &SqlitePool, site_id: &str) -> OwnedMutexGuard<()> {
-    static TURNS: LazyLock<Mutex<HashMap<(PathBuf, String), Arc<tokio::sync::Mutex<()>>>>> =
-        LazyLock::new(Mutex::default);
+    static TURNS: LazyLock<Mutex<HashMap<(PathBuf, String), Turn>>> = LazyLock::new(Mutex::default);
     let key = (
         pool.connect_options().get_filename().to_path_buf(),
         site_id.to_string(),

@@ -1,6 +1,7 @@
 pub mod alerts;
 pub mod app;
 pub mod auth;
+pub mod cache;
 pub mod config;
 pub mod db;
 pub mod error;

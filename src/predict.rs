@@ -116,12 +116,15 @@ pub async fn inputs(
             let lookback = TimeDelta::milliseconds((site.config.plan_lookback_h * 3.6e6) as i64);
             let since = latest.taken_at - lookback;
             let stored_first = readings::first_since(conn, &site.id, since).await?;
-            let first = [stored_first.as_ref(), pending.filter(|p| p.taken_at >= since)]
-                .into_iter()
-                .flatten()
-                .min_by_key(|r| readings::order_key(r))
-                .cloned()
-                .unwrap_or_else(|| latest.clone());
+            let first = [
+                stored_first.as_ref(),
+                pending.filter(|p| p.taken_at >= since),
+            ]
+            .into_iter()
+            .flatten()
+            .min_by_key(|r| readings::order_key(r))
+            .cloned()
+            .unwrap_or_else(|| latest.clone());
             let earlier = readings::state_at(conn, site, &first, pending).await?;
             let span_h = (latest.taken_at - first.taken_at).as_seconds_f64() / 3600.0;
             (

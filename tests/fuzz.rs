@@ -353,11 +353,7 @@ fn a_hostile_reading_is_stored_or_refused_never_a_server_error_and_a_refusal_sto
         let r = rt.block_on(app.post_raw(ADMIN, &path, &sb_reading(k).to_string()));
         assert_eq!(r.status, StatusCode::CREATED, "{}", r.body);
     }
-    let strategy = (
-        0..120usize,
-        mutations(),
-        prop::option::of(hostile_time()),
-    );
+    let strategy = (0..120usize, mutations(), prop::option::of(hostile_time()));
     let mut runner = TestRunner::new(config(48));
     runner
         .run(&strategy, |(k, m, time)| {
@@ -372,8 +368,13 @@ fn a_hostile_reading_is_stored_or_refused_never_a_server_error_and_a_refusal_sto
             let r = rt.block_on(app.post_raw(ADMIN, &path, &body));
             let after = rt.block_on(app.readings()).len();
             prop_assert!(
-                [StatusCode::CREATED, StatusCode::OK, StatusCode::BAD_REQUEST, StatusCode::UNPROCESSABLE_ENTITY]
-                    .contains(&r.status),
+                [
+                    StatusCode::CREATED,
+                    StatusCode::OK,
+                    StatusCode::BAD_REQUEST,
+                    StatusCode::UNPROCESSABLE_ENTITY
+                ]
+                .contains(&r.status),
                 "{} for {body}: {}",
                 r.status,
                 r.body

@@ -61,6 +61,7 @@ async fn calibrate_site(
     predict::refresh(&mut tx, &site, None).await?;
     tx.commit().await?;
     app.outbox.notify_one();
+    app.predictions.changed(&site.id);
     tracing::info!(site = %site.id, blade = result.blade_factor, friction = result.friction_factor,
         rms_m = result.rms_after_m, "calibrated");
     Ok(Json(result))

@@ -1,6 +1,7 @@
 //! The stored prediction, and the plan that overrides the default one.
 
 use axum::Json;
+use axum::body::Bytes;
 use axum::extract::{Path, State};
 use axum::http::header;
 use axum::response::IntoResponse;
@@ -9,6 +10,7 @@ use utoipa_axum::routes;
 
 use crate::app::AppState;
 use crate::auth::{Authorized, Engineer, Viewer};
+use crate::cache::Lookup;
 use crate::db;
 use crate::error::{AppError, ErrorBody};
 use crate::extract::JsonBody;
@@ -35,13 +37,20 @@ async fn get_prediction(
     _: Authorized<Viewer>,
     Path(site): Path<String>,
 ) -> Result<impl IntoResponse, AppError> {
+    let seen = match app.predictions.get(&site) {
+        Lookup::Hit(body) => return Ok(([(header::CONTENT_TYPE, "application/json")], body)),
+        Lookup::Miss(seen) => seen,
+    };
     let mut conn = app.db.acquire().await?;
     let site = sites::load(&mut conn, &site).await?;
-    let body = predict::stored_json(&mut conn, &site.id)
-        .await?
-        .ok_or_else(|| {
-            AppError::not_found(format!("prediction for {:?} (no reading yet)", site.id))
-        })?;
+    let body = Bytes::from(
+        predict::stored_json(&mut conn, &site.id)
+            .await?
+            .ok_or_else(|| {
+                AppError::not_found(format!("prediction for {:?} (no reading yet)", site.id))
+            })?,
+    );
+    app.predictions.fill(site.id, body.clone(), seen);
     Ok(([(header::CONTENT_TYPE, "application/json")], body))
 }
 
@@ -70,6 +79,7 @@ async fn put_plan(
         .await?
         .ok_or_else(|| AppError::Conflict("no reading to predict from yet".into()))?;
     tx.commit().await?;
+    app.predictions.changed(&site.id);
     app.outbox.notify_one();
     Ok(Json(prediction))
 }

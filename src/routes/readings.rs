@@ -193,9 +193,10 @@ async fn check_volume_order(
         return Ok(());
     }
     let ids: Vec<&str> = r.chambers.iter().map(|c| c.id.as_str()).collect();
-    let neighbours: Vec<(i64, Option<f64>, Option<i64>, Option<f64>, Option<i64>)> =
-        sqlx::query_as(
-            "SELECT c.key,
+    // Per chamber: its index, then the volume and reading before and after.
+    type Neighbours = (i64, Option<f64>, Option<i64>, Option<f64>, Option<i64>);
+    let neighbours: Vec<Neighbours> = sqlx::query_as(
+        "SELECT c.key,
                 (SELECT v.excavated_m3 FROM reading_volumes v
                  WHERE v.site_id = ?1 AND v.chamber_id = c.value AND v.taken_at_us <= ?2
                  ORDER BY v.taken_at_us DESC, v.reading_id DESC LIMIT 1),
@@ -209,12 +210,12 @@ async fn check_volume_order(
                  WHERE v.site_id = ?1 AND v.chamber_id = c.value AND v.taken_at_us > ?2
                  ORDER BY v.taken_at_us, v.reading_id LIMIT 1)
              FROM json_each(?3) c ORDER BY c.key",
-        )
-        .bind(site_id)
-        .bind(r.taken_at.timestamp_micros())
-        .bind(serde_json::to_string(&ids)?)
-        .fetch_all(&mut *conn)
-        .await?;
+    )
+    .bind(site_id)
+    .bind(r.taken_at.timestamp_micros())
+    .bind(serde_json::to_string(&ids)?)
+    .fetch_all(&mut *conn)
+    .await?;
     for (i, before, before_id, after, after_id) in neighbours {
         let c = &r.chambers[i as usize];
         let field = format!("chambers[{i}].excavated_m3");
@@ -387,14 +388,14 @@ async fn fetch(
     );
     // Made of the literals above only.
     let rows: Vec<ReadingRow> = sqlx::query_as(sqlx::AssertSqlSafe(sql))
-    .bind(site_id)
-    .bind(filter.id)
-    .bind(filter.client_id)
-    .bind(filter.after)
-    // SQLite reads a negative LIMIT as none.
-    .bind(filter.limit.map_or(-1, i64::from))
-    .fetch_all(conn)
-    .await?;
+        .bind(site_id)
+        .bind(filter.id)
+        .bind(filter.client_id)
+        .bind(filter.after)
+        // SQLite reads a negative LIMIT as none.
+        .bind(filter.limit.map_or(-1, i64::from))
+        .fetch_all(conn)
+        .await?;
     let mut out: Vec<Reading> = Vec::new();
     for row in rows {
         if out.last().is_none_or(|r| r.id != row.id) {
@@ -645,6 +646,7 @@ async fn post_reading(
         tx.commit().await?;
         (reading, prediction)
     };
+    app.predictions.changed(&site.id);
     app.outbox.notify_one();
     tracing::info!(site = %site.id, reading = reading.id, ks = prediction.current.ks, "reading stored");
     Ok((

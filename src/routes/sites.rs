@@ -273,6 +273,7 @@ async fn update_site(
     let updated = revise(&mut tx, &site, &config).await?;
     predict::refresh(&mut tx, &updated, None).await?;
     tx.commit().await?;
+    app.predictions.changed(&updated.id);
     app.outbox.notify_one();
     tracing::info!(site = %site, revision = updated.revision, "site config changed");
     Ok(Json(updated))

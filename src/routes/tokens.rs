@@ -116,6 +116,8 @@ async fn revoke_token(
         .bind(&id)
         .execute(&app.db)
         .await?;
+    // Whatever the outcome: a role read before the revocation is never kept.
+    app.tokens.clear();
     if done.rows_affected() == 0 {
         return Err(AppError::not_found(format!("token {id:?}")));
     }
