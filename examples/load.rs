@@ -196,15 +196,25 @@ struct SiteLoad {
 }
 
 /// Sends at `rate` per second (0: back to back) until `stop`, each request due at
-/// its tick; `send` answers the request's outcome into the stats.
-async fn paced<F, Fut>(rate: f64, stop: Arc<AtomicBool>, deadline: Instant, mut send: F) -> Stats
+/// its tick, the first `phase` (0 to 1) of a period after the start; `send` answers the request's outcome into the stats.
+async fn paced<F, Fut>(
+    rate: f64,
+    phase: f64,
+    stop: Arc<AtomicBool>,
+    deadline: Instant,
+    mut send: F,
+) -> Stats
 where
     F: FnMut(Instant) -> Fut,
     Fut: std::future::Future<Output = Option<Result<usize, String>>>,
 {
     let mut stats = Stats::new();
     let mut ticks = (rate > 0.0).then(|| {
-        let mut i = tokio::time::interval(Duration::from_secs_f64(1.0 / rate));
+        // Each task starts at its own point of the period, as tablets and
+        // dashboards do: not all at once.
+        let period = Duration::from_secs_f64(1.0 / rate);
+        let start = tokio::time::Instant::now() + period.mul_f64(phase);
+        let mut i = tokio::time::interval_at(start, period);
         i.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
         i
     });
@@ -320,6 +330,7 @@ async fn main() {
     let posted = Arc::new(AtomicU64::new(0));
     let began = Instant::now();
     let deadline = began + Duration::from_secs_f64(args.duration_s);
+    let (posters_n, pollers_n) = (args.posters, args.pollers);
     let mut posters = Vec::new();
     for p in 0..args.posters {
         let site = sites[p % sites.len()].clone();
@@ -333,43 +344,49 @@ async fn main() {
         let rate = args.post_rate / args.posters as f64;
         posters.push(tokio::spawn(async move {
             let url = format!("{base}/api/v1/sites/{}/readings", site.id);
-            paced(rate, stop, deadline, move |_| {
-                let (client, url, token, site, chambers, posted) = (
-                    client.clone(),
-                    url.clone(),
-                    token.clone(),
-                    site.clone(),
-                    chambers.clone(),
-                    posted.clone(),
-                );
-                async move {
-                    if posted.fetch_add(1, Ordering::Relaxed) >= max {
-                        return None;
-                    }
-                    let k = site.next.fetch_add(1, Ordering::Relaxed);
-                    let body = reading(start_at, &chambers, k, &site.id);
-                    let client_id = body["client_id"].as_str().unwrap().to_string();
-                    Some(
-                        match client
-                            .post(&url)
-                            .bearer_auth(&token)
-                            .json(&body)
-                            .send()
-                            .await
-                        {
-                            Ok(r) if r.status() == 201 => match r.bytes().await {
-                                Ok(b) => {
-                                    site.acked.lock().await.push(client_id);
-                                    Ok(b.len())
-                                }
-                                Err(e) => Err(format!("body: {e}")),
+            paced(
+                rate,
+                p as f64 / posters_n as f64,
+                stop,
+                deadline,
+                move |_| {
+                    let (client, url, token, site, chambers, posted) = (
+                        client.clone(),
+                        url.clone(),
+                        token.clone(),
+                        site.clone(),
+                        chambers.clone(),
+                        posted.clone(),
+                    );
+                    async move {
+                        if posted.fetch_add(1, Ordering::Relaxed) >= max {
+                            return None;
+                        }
+                        let k = site.next.fetch_add(1, Ordering::Relaxed);
+                        let body = reading(start_at, &chambers, k, &site.id);
+                        let client_id = body["client_id"].as_str().unwrap().to_string();
+                        Some(
+                            match client
+                                .post(&url)
+                                .bearer_auth(&token)
+                                .json(&body)
+                                .send()
+                                .await
+                            {
+                                Ok(r) if r.status() == 201 => match r.bytes().await {
+                                    Ok(b) => {
+                                        site.acked.lock().await.push(client_id);
+                                        Ok(b.len())
+                                    }
+                                    Err(e) => Err(format!("body: {e}")),
+                                },
+                                Ok(r) => Err(format!("HTTP {}", r.status().as_u16())),
+                                Err(e) => Err(format!("transport: {e}")),
                             },
-                            Ok(r) => Err(format!("HTTP {}", r.status().as_u16())),
-                            Err(e) => Err(format!("transport: {e}")),
-                        },
-                    )
-                }
-            })
+                        )
+                    }
+                },
+            )
             .await
         }));
     }
@@ -380,20 +397,26 @@ async fn main() {
         let url = format!("{base}/api/v1/sites/{}/prediction", site.id);
         let rate = args.poll_rate / args.pollers as f64;
         pollers.push(tokio::spawn(async move {
-            paced(rate, stop, deadline, move |_| {
-                let (client, url, token) = (client.clone(), url.clone(), token.clone());
-                async move {
-                    Some(match client.get(&url).bearer_auth(&token).send().await {
-                        Ok(r) if r.status() == 200 => r
-                            .bytes()
-                            .await
-                            .map(|b| b.len())
-                            .map_err(|e| format!("body: {e}")),
-                        Ok(r) => Err(format!("HTTP {}", r.status().as_u16())),
-                        Err(e) => Err(format!("transport: {e}")),
-                    })
-                }
-            })
+            paced(
+                rate,
+                p as f64 / pollers_n as f64,
+                stop,
+                deadline,
+                move |_| {
+                    let (client, url, token) = (client.clone(), url.clone(), token.clone());
+                    async move {
+                        Some(match client.get(&url).bearer_auth(&token).send().await {
+                            Ok(r) if r.status() == 200 => r
+                                .bytes()
+                                .await
+                                .map(|b| b.len())
+                                .map_err(|e| format!("body: {e}")),
+                            Ok(r) => Err(format!("HTTP {}", r.status().as_u16())),
+                            Err(e) => Err(format!("transport: {e}")),
+                        })
+                    }
+                },
+            )
             .await
         }));
     }
