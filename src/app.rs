@@ -17,7 +17,9 @@ use tokio_util::sync::CancellationToken;
 use tower_http::timeout::TimeoutLayer;
 use tower_http::trace::{DefaultMakeSpan, DefaultOnResponse, TraceLayer};
 use tracing::Level;
+use utoipa::openapi::response::{Response, ResponseBuilder};
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+use utoipa::openapi::{Content, Ref, RefOr};
 use utoipa::{Modify, OpenApi};
 use utoipa_axum::router::OpenApiRouter;
 
@@ -90,7 +92,7 @@ impl Modify for BearerAuth {
 
 /// Every resource's routes under `/api/v1`, with the OpenAPI document they make.
 fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
-    OpenApiRouter::with_openapi(ApiDoc::openapi())
+    let (router, mut doc) = OpenApiRouter::with_openapi(ApiDoc::openapi())
         .nest(
             "/api/v1",
             OpenApiRouter::new()
@@ -105,7 +107,65 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
                 .merge(alerts::routes::router())
                 .merge(webhooks::routes::router()),
         )
-        .split_for_parts()
+        .split_for_parts();
+    document_refusals(&mut doc);
+    (router, doc)
+}
+
+/// Adds to each operation the refusals every route may answer besides its own, so
+/// the document names every status the service answers: 400 when a path or query
+/// parameter or the body cannot be read, 401 and 403 where a token is needed, 413
+/// past the body limit.
+fn document_refusals(doc: &mut utoipa::openapi::OpenApi) {
+    let refusal = |description: &str| -> RefOr<Response> {
+        ResponseBuilder::new()
+            .description(description)
+            .content(
+                "application/json",
+                Content::new(Some(Ref::from_schema_name("ErrorBody"))),
+            )
+            .build()
+            .into()
+    };
+    for item in doc.paths.paths.values_mut() {
+        let operations = [
+            &mut item.get,
+            &mut item.put,
+            &mut item.post,
+            &mut item.delete,
+            &mut item.patch,
+        ];
+        for op in operations.into_iter().flatten() {
+            // `security(())`: a route open to all (health).
+            let open = op.security.as_ref().is_some_and(|requirements| {
+                requirements
+                    .iter()
+                    .all(|r| serde_json::to_value(r).is_ok_and(|v| v == serde_json::json!({})))
+            });
+            let takes_input =
+                op.request_body.is_some() || op.parameters.as_ref().is_some_and(|p| !p.is_empty());
+            let has_body = op.request_body.is_some();
+            let responses = &mut op.responses.responses;
+            if takes_input {
+                responses.entry("400".into()).or_insert_with(|| {
+                    refusal("A path or query parameter, or the body, cannot be read")
+                });
+            }
+            if !open {
+                responses
+                    .entry("401".into())
+                    .or_insert_with(|| refusal("No valid bearer token"));
+                responses
+                    .entry("403".into())
+                    .or_insert_with(|| refusal("The token's role may not do this"));
+            }
+            if has_body {
+                responses
+                    .entry("413".into())
+                    .or_insert_with(|| refusal("The body is over the limit"));
+            }
+        }
+    }
 }
 
 pub fn build_app(state: AppState) -> Router {

@@ -1,0 +1,57 @@
+//! The OpenAPI document names every status the service answers, refusals included
+//! (schemathesis found 400, 401 and 403 answered but undocumented).
+
+mod common;
+
+use common::TestApp;
+use reqwest::StatusCode;
+use serde_json::Value;
+
+#[tokio::test]
+async fn every_operation_documents_the_refusals_it_can_answer() {
+    let app = TestApp::start().await;
+    let doc: Value = app
+        .send(
+            reqwest::Method::GET,
+            "/api/v1/openapi.json",
+            None,
+            None,
+            None,
+        )
+        .await
+        .expect(StatusCode::OK);
+    let mut checked = 0;
+    for (path, item) in doc["paths"].as_object().unwrap() {
+        for (method, op) in item.as_object().unwrap() {
+            let responses = op["responses"].as_object().unwrap();
+            let open = op["security"] == serde_json::json!([{}]);
+            let takes_input = op.get("requestBody").is_some()
+                || op["parameters"].as_array().is_some_and(|p| !p.is_empty());
+            let mut expected = Vec::new();
+            if !open {
+                expected.extend(["401", "403"]);
+            }
+            if takes_input {
+                expected.push("400");
+            }
+            if op.get("requestBody").is_some() {
+                expected.push("413");
+            }
+            for status in expected {
+                assert!(
+                    responses.contains_key(status),
+                    "{method} {path} does not document {status}"
+                );
+                assert_eq!(
+                    responses[status]["content"]["application/json"]["schema"]["$ref"],
+                    "#/components/schemas/ErrorBody",
+                    "{method} {path} {status}"
+                );
+            }
+            checked += 1;
+        }
+    }
+    assert!(checked > 20, "only {checked} operations in the document");
+    let health = &doc["paths"]["/api/v1/health"]["get"]["responses"];
+    assert!(health.get("401").is_none(), "health needs no token");
+}
