@@ -59,6 +59,8 @@ function buildCards() {
       <p class="sub">across the ${fixed(site.config.caisson.outer_diameter_m, 1)} m diameter</p></div>`,
     `<div class="card"><h3>Latest reading</h3>
       <p class="mid" id="reading-age"></p><p class="sub" id="reading-when"></p></div>`,
+    `<div class="card advice"><h3>Dig next shift</h3>
+      <p class="mid" id="advice-total"></p><p class="sub" id="advice-detail"></p></div>`,
   ].join('');
 }
 
@@ -102,10 +104,28 @@ function renderNow() {
   set('predicted-depth', `${fixed(end.depth_m, 2)} m`);
   $('predicted-depth').dataset.readingId = prediction.reading_id;
   set('predicted-ks', fixed(end.ks, 3), ksLevel(end.ks, limits.ks_high).level);
+  renderAdvice(prediction.advice);
   const warnings = prediction.warnings.map((w) => `in ${fixed(w.t_h, 1)} h: ${w.message}`);
   set('predicted-plan', warnings.length ? warnings.join(' · ')
     : prediction.plan_source === 'override' ? 'with the plan set for this shift'
       : `digging at the rate of the last ${site.config.plan_lookback_h} h`);
+}
+
+/** The model's advice: how much to dig per chamber to sink at the planned rate, levelled. */
+function renderAdvice(advice) {
+  if (!advice) {
+    $('advice-total').textContent = '–';
+    $('advice-detail').textContent = 'no digging holds it at the planned depth: watch for a drop';
+    return;
+  }
+  const volumes = site.config.chambers.map((c) => [c.id, advice.dig_m3[c.id] ?? 0]);
+  const total = volumes.reduce((sum, [, v]) => sum + v, 0);
+  $('advice-total').textContent = `${fixed(total, 0)} m³ → ${fixed(advice.target_depth_m, 2)} m`;
+  $('advice-total').dataset.level = advice.on_target ? '' : 'caution';
+  const perChamber = volumes.map(([id, v]) => `${id} ${fixed(v, 0)}`).join(' · ');
+  $('advice-detail').textContent = advice.on_target
+    ? perChamber
+    : `does not get there safely (K_s up to ${fixed(advice.ks_max, 2)}): ${perChamber}`;
 }
 
 function renderAge() {

@@ -202,6 +202,11 @@ async fn a_reading_posted_through_the_form_updates_the_prediction() {
         assert_ne!(predicted, predicted_before, "the predicted shift moved");
         wait_for_text(&browser, "#current-depth", &format!("{new_depth:.2} m")).await;
         assert!(!displayed(&browser, "#outbox-count").await);
+        // The model's digging advice for the next shift, to the planned depth.
+        let advice = after.advice.expect("advice for the demo site");
+        let total: f64 = advice.dig_m3.values().sum();
+        let shown = format!("{total:.0} m³ → {:.2} m", advice.target_depth_m);
+        wait_for_text(&browser, "#advice-total", &shown).await;
 
         wait_for("the three charts", async || {
             let svgs = browser.find_all(Locator::Css("#charts svg")).await.ok()?;
