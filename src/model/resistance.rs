@@ -306,3 +306,51 @@ impl Model {
         0.5 * driving * self.height
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sb() -> SiteConfig {
+        let case: serde_json::Value =
+            serde_json::from_str(include_str!("../../cases/sb-pump-station.json")).unwrap();
+        serde_json::from_value(case["site"].clone()).unwrap()
+    }
+
+    #[test]
+    fn undrained_excavation_buoys_the_wall_below_groundwater() {
+        let mut site = sb();
+        site.soil.excavation = Excavation::Undrained;
+        site.soil.groundwater_depth_m = 1.0;
+        let model = Model::new(&site);
+        // γ_w·π(d1² − d2²)/4·(h − z_w) = 10·π(52.4² − 50²)/4·(8 − 1)
+        let wall = PI * (52.4f64.powi(2) - 50.0f64.powi(2)) / 4.0;
+        let (nw, dnw) = model.buoyancy(8.0);
+        assert!((nw - 10.0 * wall * 7.0).abs() < 1e-9, "{nw}");
+        assert!((dnw - 10.0 * wall).abs() < 1e-9);
+        assert_eq!(model.buoyancy(0.5), (0.0, 0.0));
+        // K_s = (G − N_w)/R: the same resistance, less driving force.
+        let e = model.soil_surfaces(&vec![500.0; site.chambers.len()]);
+        let pose = Pose {
+            h: 8.0,
+            ..Default::default()
+        };
+        let undrained = model.forces_at(&pose, &e);
+        site.soil.excavation = Excavation::Drained;
+        let drained = Model::new(&site).forces_at(&pose, &e);
+        assert_eq!(undrained.resistance(), drained.resistance());
+        assert!((undrained.driving - (site.caisson.weight_kn - nw)).abs() < 1e-9);
+        assert!(undrained.sinking_coefficient() < drained.sinking_coefficient());
+    }
+
+    #[test]
+    fn an_interior_chamber_adds_neither_blade_nor_plug_resistance() {
+        let model = Model::new(&sb());
+        let mut interior = model.chambers[0].clone();
+        interior.blade = 0.0;
+        assert_eq!(
+            model.chamber_resistance(&interior, 8.0, 6.0, 5),
+            ChamberResistance::default()
+        );
+    }
+}
