@@ -44,7 +44,8 @@ fn bench(c: &mut Criterion) {
             sim.run(
                 &dig_steps(&shift.site, &shift.plan),
                 shift.output_interval_min * 60.0,
-            );
+            )
+            .expect("the reference has no work limit");
             sim.response(&shift.site.alerts)
         })
     });

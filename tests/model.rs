@@ -6,6 +6,7 @@ mod common;
 use std::collections::BTreeMap;
 
 use caisson_watch::model::request::TrajectoryPoint;
+use caisson_watch::model::simulate::{OutOfWork, WORK_BUDGET};
 use caisson_watch::model::validate::volumes_in_order;
 use caisson_watch::model::{
     Model, Plan, PlanStep, Pose, Simulation, SimulationRequest, SimulationResponse, SiteConfig,
@@ -278,7 +279,8 @@ fn reference(req: &SimulationRequest) -> SimulationResponse {
     sim.run(
         &dig_steps(&req.site, &req.plan),
         req.output_interval_min * 60.0,
-    );
+    )
+    .expect("the reference has no work limit");
     sim.response(&req.site.alerts)
 }
 
@@ -367,4 +369,27 @@ fn a_fall_into_soft_clay_matches_small_step_rk4() {
         fast.slips
     );
     assert_same_trajectory(&req);
+}
+
+#[test]
+fn a_simulation_that_outgrows_its_work_budget_stops_with_an_error() {
+    let w = worked();
+    let req: SimulationRequest =
+        serde_json::from_value(w["simulation"]["request"].clone()).unwrap();
+    let model = Model::new(&req.site);
+    let volumes = volumes_in_order(&req.site, &req.state.excavated_m3);
+    let steps = dig_steps(&req.site, &req.plan);
+    let interval = req.output_interval_min * 60.0;
+    let mut starved =
+        Simulation::new(&model, Pose::of(&req.state), &volumes).with_work_budget(1_000);
+    assert_eq!(starved.run(&steps, interval), Err(OutOfWork));
+    let mut enough = Simulation::new(&model, Pose::of(&req.state), &volumes);
+    assert_eq!(enough.run(&steps, interval), Ok(()));
+    // The budget is far above real plans: the 35-day replay fits in 1 % of it.
+    let replay = replay_request();
+    let volumes = volumes_in_order(&replay.site, &replay.state.excavated_m3);
+    let mut replayed = Simulation::new(&model, Pose::of(&replay.state), &volumes)
+        .with_work_budget(WORK_BUDGET / 100);
+    let steps = dig_steps(&replay.site, &replay.plan);
+    assert_eq!(replayed.run(&steps, 600.0), Ok(()));
 }

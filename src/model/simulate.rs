@@ -36,6 +36,14 @@ const SETTLED_TILT_RAD: f64 = 1e-6;
 const SETTLED_DEPTH_M: f64 = 1e-5;
 /// Steps between checks of whether a slide has settled into creep.
 const SETTLE_CHECK_EVERY: u32 = 8;
+/// Chamber evaluations one simulation may spend (a few seconds of one core): a
+/// bound on time for any input, far above what real plans need (the 35-day SB
+/// replay takes under 1 %).
+pub const WORK_BUDGET: u64 = 100_000_000;
+
+/// The simulation ran out of its work budget before the horizon.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct OutOfWork;
 
 /// Run a simulation request; validation errors name the field at fault.
 pub fn simulate(req: &SimulationRequest) -> Result<SimulationResponse, ValidationError> {
@@ -46,7 +54,15 @@ pub fn simulate(req: &SimulationRequest) -> Result<SimulationResponse, Validatio
     run.run(
         &dig_steps(&req.site, &req.plan),
         req.output_interval_min * 60.0,
-    );
+    )
+    .map_err(|OutOfWork| {
+        ValidationError::new(
+            "plan",
+            "the model cannot follow this plan within its work limit (the caisson \
+                 chatters or the soil is implausibly stiff); check the site's soil and \
+                 caisson data, or simulate a shorter plan",
+        )
+    })?;
     Ok(run.response(&req.site.alerts))
 }
 
@@ -141,6 +157,8 @@ pub struct Simulation<'a> {
     step_per_radian: f64,
     /// Off for a reference solution: RK4 all the way, no creep shortcut.
     creep_allowed: bool,
+    /// Chamber evaluations left before the run gives up.
+    work_left: u64,
     steps_since_check: u32,
     slip_start: Option<(f64, f64)>,
     pub trajectory: Vec<TrajectoryPoint>,
@@ -179,6 +197,7 @@ impl<'a> Simulation<'a> {
             step: MAX_STEP_S,
             step_per_radian: STEP_PER_RADIAN,
             creep_allowed: true,
+            work_left: WORK_BUDGET,
             steps_since_check: 0,
             slip_start: None,
             trajectory: Vec::new(),
@@ -191,12 +210,18 @@ impl<'a> Simulation<'a> {
     pub fn reference(mut self) -> Self {
         self.creep_allowed = false;
         self.step_per_radian = STEP_PER_RADIAN / 5.0;
+        self.with_work_budget(u64::MAX)
+    }
+
+    /// Give up after `chamber_evaluations` (default [`WORK_BUDGET`]).
+    pub fn with_work_budget(mut self, chamber_evaluations: u64) -> Self {
+        self.work_left = chamber_evaluations;
         self
     }
 
     /// Follow the plan's steps, sampling every `interval` seconds and at the horizon
     /// (MODEL.md section 5).
-    pub fn run(&mut self, steps: &[DigStep], interval: f64) {
+    pub fn run(&mut self, steps: &[DigStep], interval: f64) -> Result<(), OutOfWork> {
         let horizon: f64 = steps.iter().map(|s| s.seconds).sum();
         self.track.push((0.0, self.y[0]));
         // A state given as input starts at rest: sliding if D − R > 0.
@@ -223,6 +248,9 @@ impl<'a> Simulation<'a> {
             self.advance_to(end);
             start = end;
         }
+        if self.work_left == 0 {
+            return Err(OutOfWork);
+        }
         if let Some((t0, h0)) = self.slip_start.take() {
             self.slips.push(Slip {
                 start_h: t0 / 3600.0,
@@ -230,6 +258,7 @@ impl<'a> Simulation<'a> {
                 gain_m: self.y[0] - h0,
             });
         }
+        Ok(())
     }
 
     fn begin_step(&mut self, step: &DigStep, t0: f64) {
@@ -254,6 +283,7 @@ impl<'a> Simulation<'a> {
     }
 
     fn forces(&mut self, t: f64, pose: &Pose) -> Forces {
+        self.work_left = self.work_left.saturating_sub(self.e.len() as u64);
         self.dig.surfaces_at(t, &mut self.e);
         self.model
             .forces(pose, &self.e, &self.dig.rate, &self.layers)
@@ -302,7 +332,7 @@ impl<'a> Simulation<'a> {
     }
 
     fn advance_to(&mut self, stop: f64) {
-        while self.t < stop {
+        while self.t < stop && self.work_left > 0 {
             match self.regime {
                 Regime::Stuck => self.stay_stuck(stop),
                 Regime::Sliding => self.slide(stop),
