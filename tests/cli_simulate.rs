@@ -104,3 +104,12 @@ fn malformed_json_and_empty_input_are_refused_without_a_panic() {
         assert!(!err.contains("panicked"), "{err}");
     }
 }
+
+#[test]
+fn a_layer_with_neither_friction_nor_cohesion_is_refused() {
+    let mut req = worked_request();
+    req["site"]["soil"]["layers"][3]["friction_angle_deg"] = 0.0.into();
+    req["site"]["soil"]["layers"][3]["cohesion_kpa"] = 0.0.into();
+    let err = one_line_error(&simulate_stdin(req.to_string().as_bytes()));
+    assert!(err.contains("site.soil.layers[3].cohesion_kpa"), "{err}");
+}

@@ -169,6 +169,13 @@ pub fn validate_site(site: &SiteConfig) -> Result {
         // tan(1.4 φ) in N_γ needs 1.4 φ < 90°; 50° keeps every factor well inside its domain.
         within(&f("friction_angle_deg"), l.friction_angle_deg, 0.0, 50.0)?;
         non_negative(&f("cohesion_kpa"), l.cohesion_kpa)?;
+        if l.friction_angle_deg == 0.0 && l.cohesion_kpa == 0.0 {
+            // It could not bear the blade at all, and K_s would be infinite.
+            return Err(ValidationError::new(
+                f("cohesion_kpa"),
+                "a layer needs a friction angle or a cohesion above 0",
+            ));
+        }
         non_negative(&f("skin_friction_kpa"), l.skin_friction_kpa)?;
     }
     within(
