@@ -79,7 +79,8 @@ pub fn advise(site: &SiteConfig, state: &State, target_depth_m: f64, hours: f64)
         if best.iter().any(|d| *d < 0.0) {
             return None;
         }
-        for _ in 0..30 {
+        // To 0.01 % of the tilt: finer than any survey resolves.
+        for _ in 0..14 {
             let mid = 0.5 * (lo + hi);
             match lowering_for(&model, &e, target_depth_m, now, mid, radius) {
                 Some(l) if l.iter().all(|d| *d >= 0.0) => {
