@@ -2,8 +2,11 @@
 //! reading) and the 35-day replay; and the plain small-step RK4 reference on the same
 //! shift, to show what the creep shortcut saves.
 
+use caisson_watch::model::advice::advise_shift;
 use caisson_watch::model::validate::volumes_in_order;
-use caisson_watch::model::{Model, Pose, Simulation, SimulationRequest, dig_steps, simulate};
+use caisson_watch::model::{
+    Model, Pose, Simulation, SimulationRequest, assess, dig_steps, simulate,
+};
 use criterion::{Criterion, criterion_group, criterion_main};
 use serde_json::Value;
 use std::hint::black_box;
@@ -28,6 +31,20 @@ fn bench(c: &mut Criterion) {
     let shift = shift_request();
     c.bench_function("sb_12h_shift", |b| {
         b.iter(|| simulate(black_box(&shift)).unwrap())
+    });
+    // What every prediction adds: the digging advice for the next shift.
+    let end = simulate(&shift).unwrap().final_point;
+    let mut after = shift.state.clone();
+    after.depth_m = end.depth_m;
+    after.tilt_ns_deg = end.tilt_ns_deg;
+    for (id, rate) in &shift.plan.steps[0].rates_m3_per_h {
+        *after.excavated_m3.get_mut(id).unwrap() += rate * shift.plan.horizon_h();
+    }
+    c.bench_function("sb_shift_advice", |b| {
+        b.iter(|| advise_shift(black_box(&shift.site), black_box(&after)))
+    });
+    c.bench_function("sb_assess", |b| {
+        b.iter(|| assess(black_box(&shift.site), black_box(&after)))
     });
     let replay = replay_request();
     c.bench_function("sb_35_day_replay", |b| {
