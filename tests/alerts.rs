@@ -17,7 +17,7 @@ use caisson_watch::webhooks::DeliveryStatus;
 use caisson_watch::webhooks::routes::{Delivery, Webhook};
 use common::receiver::{Receiver, Reply};
 use common::*;
-use reqwest::{Method, StatusCode};
+use reqwest::StatusCode;
 use serde_json::{Value, json};
 
 const SECRET: &str = "whsec_test-secret-of-the-site";
@@ -388,13 +388,9 @@ async fn a_deleted_webhook_is_no_longer_listed_nor_sent_to() {
     receiver.script([Reply::Status(500)]);
     post(&app, &survey(5.0, 0.0, 0.2)).await;
     newest_delivery_once(&app, |d| !d.attempts.is_empty()).await;
-    let deleted = app
-        .send(Method::DELETE, &path, Some(ADMIN), None, None)
-        .await;
+    let deleted = app.delete(ADMIN, &path).await;
     assert_eq!(deleted.status, StatusCode::NO_CONTENT);
-    let again = app
-        .send(Method::DELETE, &path, Some(ADMIN), None, None)
-        .await;
+    let again = app.delete(ADMIN, &path).await;
     assert_eq!(again.error(StatusCode::NOT_FOUND).code, "not_found");
     let listed: Vec<Webhook> = app
         .get(ADMIN, &webhooks_path())

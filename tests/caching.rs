@@ -59,13 +59,7 @@ async fn a_revoked_token_is_refused_at_once_though_it_was_just_accepted() {
     assert_eq!(app.get(&created.token, &sites).await.status, StatusCode::OK);
     assert_eq!(app.get(&created.token, &sites).await.status, StatusCode::OK);
     let revoked = app
-        .send(
-            reqwest::Method::DELETE,
-            &format!("/api/v1/tokens/{}", created.id),
-            Some(ADMIN),
-            None,
-            None,
-        )
+        .delete(ADMIN, &format!("/api/v1/tokens/{}", created.id))
         .await;
     assert_eq!(revoked.status, StatusCode::NO_CONTENT);
     assert_eq!(

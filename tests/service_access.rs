@@ -66,13 +66,7 @@ async fn a_wrong_or_revoked_token_is_refused_with_401() {
         .error(StatusCode::UNAUTHORIZED);
 
     let revoked = app
-        .send(
-            Method::DELETE,
-            &format!("/api/v1/tokens/{}", created.id),
-            Some(ADMIN),
-            None,
-            None,
-        )
+        .delete(ADMIN, &format!("/api/v1/tokens/{}", created.id))
         .await;
     assert_eq!(revoked.status, StatusCode::NO_CONTENT);
     app.get(&created.token, "/api/v1/sites")

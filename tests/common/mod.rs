@@ -174,6 +174,11 @@ impl TestApp {
             .await
     }
 
+    pub async fn delete(&self, token: &str, path: &str) -> Reply {
+        self.send(Method::DELETE, path, Some(token), None, None)
+            .await
+    }
+
     /// A body sent as written, for malformed or hand-made JSON.
     pub async fn post_raw(&self, token: &str, path: &str, body: &str) -> Reply {
         self.send(Method::POST, path, Some(token), Some(body.into()), None)
