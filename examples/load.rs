@@ -30,8 +30,6 @@ use tokio::sync::Mutex;
 use binary::{Memory, Server};
 
 const ADMIN: &str = "load-admin-token";
-/// Readings of one site are this far apart in `taken_at`.
-const READING_STEP_S: i64 = 2;
 
 #[derive(Parser, Debug, Clone)]
 #[command(about = "Load benchmark of caisson-watch on loopback (issue 7)")]
@@ -68,6 +66,15 @@ struct Args {
     /// Stop posting after this many readings in all, whatever the time.
     #[arg(long, default_value_t = 100_000)]
     max_readings: u64,
+    /// Minutes between a site's readings in `taken_at` (a survey every 10 minutes is
+    /// a busy site; the digging between two readings follows the SB case's pace).
+    #[arg(long, default_value_t = 10.0)]
+    reading_interval_min: f64,
+    /// Excavation rate of every chamber, m³/h (default: the SB case's replay plan,
+    /// 25,000 m³ over 35 days). Far faster digging makes every prediction a fall
+    /// through several layers, which costs the model several times more.
+    #[arg(long)]
+    dig_rate_m3_per_h: Option<f64>,
     /// Exit 1 when a target is missed (≥ 300 readings/s with p99 < 100 ms, the
     /// offered poll rate reached, no errors, RSS < 100 MB).
     #[arg(long)]
@@ -169,24 +176,54 @@ fn start(args: &Args) -> Target {
     }
 }
 
-fn site_config() -> Value {
-    let case: Value = serde_json::from_str(include_str!("../cases/sb-pump-station.json")).unwrap();
-    case["site"].clone()
+fn sb_case() -> Value {
+    serde_json::from_str(include_str!("../cases/sb-pump-station.json")).unwrap()
 }
 
-/// The `k`-th reading of a site: depth creeping, every chamber's volume growing.
-fn reading(start: chrono::DateTime<FixedOffset>, chambers: &[String], k: u64, run: &str) -> Value {
-    let taken_at = start + TimeDelta::seconds(READING_STEP_S * k as i64);
-    let depth = 3.0 + 1e-4 * k as f64;
-    json!({
-        "taken_at": taken_at.to_rfc3339(),
-        "depth_m": depth,
-        "tilt_ns_deg": 0.01,
-        "tilt_ew_deg": -0.02,
-        "chambers": chambers.iter().map(|id| json!({"id": id, "excavated_m3": 0.05 * k as f64})).collect::<Vec<_>>(),
-        "client_id": format!("{run}-{k}"),
-        "note": "load",
-    })
+/// How a site's readings go: from the SB case's start, every chamber dug at one
+/// rate and the depth sinking at the paper's mean pace.
+struct Pace {
+    start: chrono::DateTime<FixedOffset>,
+    interval: TimeDelta,
+    start_depth_m: f64,
+    sink_m_per_h: f64,
+    dig_m3_per_h: f64,
+}
+
+impl Pace {
+    fn of_case(args: &Args, readings_per_site: u64) -> Self {
+        let case = sb_case();
+        let record = &case["paper_record"];
+        let start_depth_m = case["start_state"]["depth_m"].as_f64().unwrap();
+        let hours = record["days"].as_f64().unwrap() * 24.0;
+        let replay_rate = case["replay_plan"]["steps"][0]["rates_m3_per_h"]["C1"]
+            .as_f64()
+            .unwrap();
+        let interval = TimeDelta::milliseconds((args.reading_interval_min * 60e3) as i64);
+        Self {
+            start: Utc::now().with_timezone(&FixedOffset::east_opt(8 * 3600).unwrap())
+                - interval * readings_per_site as i32,
+            interval,
+            start_depth_m,
+            sink_m_per_h: (record["final_depth_m"].as_f64().unwrap() - start_depth_m) / hours,
+            dig_m3_per_h: args.dig_rate_m3_per_h.unwrap_or(replay_rate),
+        }
+    }
+
+    /// The `k`-th reading of a site.
+    fn reading(&self, chambers: &[String], k: u64, run: &str) -> Value {
+        let hours = (self.interval * k as i32).as_seconds_f64() / 3600.0;
+        let volume = self.dig_m3_per_h * hours;
+        json!({
+            "taken_at": (self.start + self.interval * k as i32).to_rfc3339(),
+            "depth_m": self.start_depth_m + self.sink_m_per_h * hours,
+            "tilt_ns_deg": 0.01,
+            "tilt_ew_deg": -0.02,
+            "chambers": chambers.iter().map(|id| json!({"id": id, "excavated_m3": volume})).collect::<Vec<_>>(),
+            "client_id": format!("{run}-{k}"),
+            "note": "load",
+        })
+    }
 }
 
 struct SiteLoad {
@@ -273,7 +310,7 @@ async fn main() {
     let engineer = token("engineer").await;
     let viewer = token("viewer").await;
     let run = uuid::Uuid::new_v4().simple().to_string()[..8].to_string();
-    let config = site_config();
+    let config = sb_case()["site"].clone();
     let chambers: Arc<Vec<String>> = Arc::new(
         config["chambers"]
             .as_array()
@@ -282,9 +319,16 @@ async fn main() {
             .map(|c| c["id"].as_str().unwrap().to_string())
             .collect(),
     );
-    let per_site = args.max_readings / args.sites as u64 + 2;
-    let start_at = Utc::now().with_timezone(&FixedOffset::east_opt(8 * 3600).unwrap())
-        - TimeDelta::seconds(READING_STEP_S * per_site as i64);
+    // Enough room before now for every reading the run can post to a site.
+    let offered = if args.post_rate > 0.0 {
+        (args.post_rate * args.duration_s * 1.2) as u64
+    } else {
+        args.max_readings
+    };
+    let pace = Arc::new(Pace::of_case(
+        &args,
+        offered.min(args.max_readings) / args.sites as u64 + 2,
+    ));
     let mut sites = Vec::new();
     for i in 0..args.sites {
         let id = format!("load-{run}-{i:02}");
@@ -297,7 +341,7 @@ async fn main() {
             .unwrap()
             .error_for_status()
             .expect("a site is created");
-        let first = reading(start_at, &chambers, 0, &id);
+        let first = pace.reading(&chambers, 0, &id);
         client
             .post(format!("{base}/api/v1/sites/{id}/readings"))
             .bearer_auth(&engineer)
@@ -334,11 +378,12 @@ async fn main() {
     let mut posters = Vec::new();
     for p in 0..args.posters {
         let site = sites[p % sites.len()].clone();
-        let (client, base, token, chambers) = (
+        let (client, base, token, chambers, pace) = (
             client.clone(),
             base.clone(),
             engineer.clone(),
             chambers.clone(),
+            pace.clone(),
         );
         let (stop, posted, max) = (stop.clone(), posted.clone(), args.max_readings);
         let rate = args.post_rate / args.posters as f64;
@@ -350,20 +395,21 @@ async fn main() {
                 stop,
                 deadline,
                 move |_| {
-                    let (client, url, token, site, chambers, posted) = (
+                    let (client, url, token, site, chambers, posted, pace) = (
                         client.clone(),
                         url.clone(),
                         token.clone(),
                         site.clone(),
                         chambers.clone(),
                         posted.clone(),
+                        pace.clone(),
                     );
                     async move {
                         if posted.fetch_add(1, Ordering::Relaxed) >= max {
                             return None;
                         }
                         let k = site.next.fetch_add(1, Ordering::Relaxed);
-                        let body = reading(start_at, &chambers, k, &site.id);
+                        let body = pace.reading(&chambers, k, &site.id);
                         let client_id = body["client_id"].as_str().unwrap().to_string();
                         Some(
                             match client

@@ -1,6 +1,7 @@
 //! The embedded SQLite database: opened, tuned and migrated at start.
 
 use std::collections::HashMap;
+use std::ffi::c_int;
 use std::ops::{Deref, DerefMut};
 use std::path::PathBuf;
 use std::str::FromStr;
@@ -32,6 +33,7 @@ pub async fn connect(db: &str) -> anyhow::Result<SqlitePool> {
     .busy_timeout(Duration::from_secs(5));
     let pool = SqlitePoolOptions::new()
         .max_connections(8)
+        .after_connect(|conn, _| Box::pin(keep_query_plans(conn)))
         .connect_with(options)
         .await
         .with_context(|| format!("cannot open database {db}"))?;
@@ -40,6 +42,34 @@ pub async fn connect(db: &str) -> anyhow::Result<SqlitePool> {
         .await
         .with_context(|| format!("cannot migrate database {db}"))?;
     Ok(pool)
+}
+
+/// Turns on SQLite's query planner stability guarantee for a new connection.
+///
+/// Without it SQLite marks every statement with a `col = ?` or `LIMIT ?` to be
+/// re-planned when its bound value changes, and sqlx clears the bindings after each
+/// run, so each cached statement was parsed and planned again on every use: 11 % of
+/// the server's CPU under the load benchmark. Our plans never depend on the values.
+async fn keep_query_plans(conn: &mut SqliteConnection) -> sqlx::Result<()> {
+    let mut handle = conn.lock_handle().await?;
+    let db = handle.as_raw_handle().as_ptr();
+    // SAFETY: the locked handle gives this thread the open connection alone, and the
+    // arguments are the ones SQLITE_DBCONFIG_ENABLE_QPSG documents (int, int*).
+    let rc = unsafe {
+        libsqlite3_sys::sqlite3_db_config(
+            db,
+            libsqlite3_sys::SQLITE_DBCONFIG_ENABLE_QPSG,
+            1 as c_int,
+            std::ptr::null_mut::<c_int>(),
+        )
+    };
+    if rc == libsqlite3_sys::SQLITE_OK {
+        Ok(())
+    } else {
+        Err(sqlx::Error::Configuration(
+            format!("SQLite refused the query planner stability guarantee (code {rc})").into(),
+        ))
+    }
 }
 
 /// A write transaction that takes the write lock at once, so two concurrent writers
