@@ -5,7 +5,7 @@ use std::ffi::c_int;
 use std::ops::{Deref, DerefMut};
 use std::path::PathBuf;
 use std::str::FromStr;
-use std::sync::{Arc, LazyLock, Mutex};
+use std::sync::{Arc, LazyLock, Mutex, Weak};
 use std::time::Duration;
 
 use anyhow::Context;
@@ -101,21 +101,36 @@ fn write_lock(pool: &SqlitePool) -> Turn {
         .clone()
 }
 
+/// Turns of sites by database file and site id.
+static TURNS: LazyLock<Mutex<HashMap<(PathBuf, String), Weak<tokio::sync::Mutex<()>>>>> =
+    LazyLock::new(Mutex::default);
+
 /// A site's turn: whatever changes a site (its readings, config, plan) holds it
 /// from reading what it needs to committing, so the model can run on what was read
 /// without the database's write lock, which every site's writers wait for.
+///
+/// Any id gets a turn, so a caller needs no query before it; the map keeps only
+/// turns someone holds or waits for, so ids of sites that do not exist leave
+/// nothing behind.
 pub async fn site_turn(pool: &SqlitePool, site_id: &str) -> OwnedMutexGuard<()> {
-    static TURNS: LazyLock<Mutex<HashMap<(PathBuf, String), Turn>>> = LazyLock::new(Mutex::default);
     let key = (
         pool.connect_options().get_filename().to_path_buf(),
         site_id.to_string(),
     );
-    let turn = TURNS
-        .lock()
-        .unwrap_or_else(|poisoned| poisoned.into_inner())
-        .entry(key)
-        .or_default()
-        .clone();
+    let turn = {
+        let mut turns = TURNS
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        match turns.get(&key).and_then(Weak::upgrade) {
+            Some(turn) => turn,
+            None => {
+                turns.retain(|_, turn| turn.strong_count() > 0);
+                let turn = Turn::default();
+                turns.insert(key, Arc::downgrade(&turn));
+                turn
+            }
+        }
+    };
     turn.lock_owned().await
 }
 
@@ -164,4 +179,63 @@ pub fn parse_time(text: &str) -> Result<DateTime<FixedOffset>, AppError> {
     DateTime::parse_from_rfc3339(text)
         .with_context(|| format!("bad time {text:?} in the database"))
         .map_err(AppError::Internal)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    async fn pool() -> (tempfile::TempDir, SqlitePool) {
+        let dir = tempfile::tempdir().unwrap();
+        let pool = connect(dir.path().join("t.db").to_str().unwrap())
+            .await
+            .unwrap();
+        (dir, pool)
+    }
+
+    fn turns_of(pool: &SqlitePool) -> Vec<String> {
+        let file = pool.connect_options().get_filename().to_path_buf();
+        let mut ids: Vec<String> = TURNS
+            .lock()
+            .unwrap()
+            .keys()
+            .filter(|(f, _)| *f == file)
+            .map(|(_, id)| id.clone())
+            .collect();
+        ids.sort();
+        ids
+    }
+
+    #[tokio::test]
+    async fn a_site_turn_waits_for_the_holder_and_is_forgotten_when_nobody_holds_it() {
+        let (_dir, pool) = pool().await;
+        let held = site_turn(&pool, "a").await;
+        let second = tokio::time::timeout(Duration::from_millis(50), site_turn(&pool, "a")).await;
+        assert!(second.is_err(), "a second writer waits for the turn");
+        let other = site_turn(&pool, "no-such-site").await;
+        drop((held, other));
+        let _c = site_turn(&pool, "c").await;
+        assert_eq!(turns_of(&pool), ["c"]);
+    }
+
+    #[tokio::test]
+    async fn every_connection_keeps_its_query_plans_across_bindings() {
+        let (_dir, pool) = pool().await;
+        // Two at once, so they are two connections.
+        let mut conns = [pool.acquire().await.unwrap(), pool.acquire().await.unwrap()];
+        for conn in &mut conns {
+            let mut handle = conn.lock_handle().await.unwrap();
+            let mut on: c_int = -1;
+            // SAFETY: as in `keep_query_plans`; -1 only reads the setting into `on`.
+            let rc = unsafe {
+                libsqlite3_sys::sqlite3_db_config(
+                    handle.as_raw_handle().as_ptr(),
+                    libsqlite3_sys::SQLITE_DBCONFIG_ENABLE_QPSG,
+                    -1 as c_int,
+                    &mut on as *mut c_int,
+                )
+            };
+            assert_eq!((rc, on), (libsqlite3_sys::SQLITE_OK, 1));
+        }
+    }
 }

@@ -79,8 +79,9 @@ pub async fn refresh(
     let Some(inputs) = inputs(conn, site, plan, None).await? else {
         return Ok(None);
     };
+    let taken_at = inputs.taken_at;
     let prediction = compute(site, inputs).await?;
-    store(conn, site, &prediction).await?;
+    store(conn, site, &prediction, taken_at).await?;
     Ok(Some(prediction))
 }
 
@@ -88,6 +89,8 @@ pub async fn refresh(
 pub struct Inputs {
     /// The latest reading's id (`readings::PENDING_ID` for the pending one).
     reading_id: i64,
+    /// When the latest reading was taken.
+    pub taken_at: DateTime<FixedOffset>,
     plan_source: PlanSource,
     request: SimulationRequest,
 }
@@ -135,6 +138,7 @@ pub async fn inputs(
     };
     Ok(Some(Inputs {
         reading_id: latest.id,
+        taken_at: latest.taken_at,
         plan_source,
         request: SimulationRequest {
             site: site.config.clone(),
@@ -162,12 +166,14 @@ pub async fn compute(site: &Site, inputs: Inputs) -> Result<Prediction, AppError
     })
 }
 
-/// Stores `prediction` as the site's, and the alert states that follow from it.
+/// Stores `prediction` as the site's, and the alert states that follow from it
+/// (`taken_at`: when its reading was taken); answers how many alert events it queued.
 pub async fn store(
     conn: &mut SqliteConnection,
     site: &Site,
     prediction: &Prediction,
-) -> Result<(), AppError> {
+    taken_at: DateTime<FixedOffset>,
+) -> Result<usize, AppError> {
     sqlx::query(
         "INSERT INTO predictions (site_id, reading_id, site_revision, body, computed_at)
          VALUES (?, ?, ?, ?, ?)
@@ -183,8 +189,7 @@ pub async fn store(
     .execute(&mut *conn)
     .await?;
     // The alert states follow the stored prediction, in the same transaction.
-    alerts::store::after_prediction(conn, site, prediction).await?;
-    Ok(())
+    alerts::store::after_prediction(conn, site, prediction, taken_at).await
 }
 
 /// The model is CPU work (about a millisecond): it runs off the async threads.

@@ -57,12 +57,13 @@ fn hours_since(t: DateTime<FixedOffset>, now: DateTime<FixedOffset>) -> f64 {
     (now - t).as_seconds_f64() / 3600.0
 }
 
-/// Evaluates every kind against a prediction just stored (and the age of the
-/// reading it starts from); answers how many events it queued.
+/// Evaluates every kind against a prediction just stored and the age of the
+/// reading it starts from (taken at `taken_at`); answers how many events it queued.
 pub async fn after_prediction(
     conn: &mut SqliteConnection,
     site: &Site,
     prediction: &Prediction,
+    taken_at: DateTime<FixedOffset>,
 ) -> Result<usize, AppError> {
     let limits = &site.config.alerts;
     let [ks, sudden, tilt] = prediction_measures(
@@ -72,11 +73,15 @@ pub async fn after_prediction(
         &prediction.simulation.warnings,
     );
     let now = db::now();
-    let mut measures = vec![ks, sudden, tilt];
-    if let Some((_, taken_at)) = latest_reading(conn, &site.id).await? {
-        measures.push(stale_measure(limits, hours_since(taken_at, now)));
-    }
-    apply(conn, &site.id, Some(prediction.reading_id), &measures, now).await
+    let stale = stale_measure(limits, hours_since(taken_at, now));
+    apply(
+        conn,
+        &site.id,
+        Some(prediction.reading_id),
+        &[ks, sudden, tilt, stale],
+        now,
+    )
+    .await
 }
 
 /// Evaluates `stale` for a site by the clock alone; answers how many events it queued.

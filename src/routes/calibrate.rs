@@ -54,7 +54,7 @@ async fn calibrate_site(
     _: Authorized<Engineer>,
     Path(site): Path<String>,
 ) -> Result<Json<CalibrationResult>, AppError> {
-    let _turn = sites::turn(&app.db, &site).await?;
+    let _turn = db::site_turn(&app.db, &site).await;
     let mut tx = db::begin_write(&app.db).await?;
     let site = sites::load(&mut tx, &site).await?;
     let (site, result) = recalibrate(&mut tx, site).await?;

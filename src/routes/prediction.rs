@@ -71,7 +71,7 @@ async fn put_plan(
     Path(site): Path<String>,
     JsonBody(plan): JsonBody<Plan>,
 ) -> Result<Json<Prediction>, AppError> {
-    let _turn = sites::turn(&app.db, &site).await?;
+    let _turn = db::site_turn(&app.db, &site).await;
     let mut tx = db::begin_write(&app.db).await?;
     let site = sites::load(&mut tx, &site).await?;
     validate_plan(&site.config, &plan)?;

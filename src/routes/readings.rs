@@ -321,7 +321,11 @@ async fn insert(
         });
         insert.build().execute(&mut *conn).await?;
     }
-    one(conn, &site.id, Filter::id(id)).await
+    // As `fetch` would read it back: times are stored exactly, volumes in order.
+    Ok(Reading {
+        id,
+        ..pending(site, r, now)
+    })
 }
 
 /// Which of a site's readings to fetch; all of them, in `taken_at` order, by default.
@@ -330,7 +334,11 @@ struct Filter<'a> {
     id: Option<i64>,
     client_id: Option<&'a str>,
     after: Option<i64>,
+    /// Taken at or after this time (µs since the epoch).
+    since_us: Option<i64>,
     limit: Option<u32>,
+    /// Newest first, so a `limit` keeps the latest.
+    newest_first: bool,
 }
 
 impl Filter<'_> {
@@ -381,8 +389,16 @@ async fn fetch(
             " AND (taken_at_us, id) > (SELECT taken_at_us, id FROM readings WHERE id = ?4)",
         );
     }
+    if filter.since_us.is_some() {
+        sql.push_str(" AND taken_at_us >= ?6");
+    }
+    sql.push_str(if filter.newest_first {
+        " ORDER BY taken_at_us DESC, id DESC"
+    } else {
+        " ORDER BY taken_at_us, id"
+    });
     sql.push_str(
-        " ORDER BY taken_at_us, id LIMIT ?5) r
+        " LIMIT ?5) r
          LEFT JOIN reading_volumes v ON v.reading_id = r.id
          ORDER BY r.taken_at_us, r.id, v.position",
     );
@@ -394,6 +410,7 @@ async fn fetch(
         .bind(filter.after)
         // SQLite reads a negative LIMIT as none.
         .bind(filter.limit.map_or(-1, i64::from))
+        .bind(filter.since_us)
         .fetch_all(conn)
         .await?;
     let mut out: Vec<Reading> = Vec::new();
@@ -442,16 +459,12 @@ pub async fn latest(
     conn: &mut SqliteConnection,
     site_id: &str,
 ) -> Result<Option<Reading>, AppError> {
-    let id: Option<i64> = sqlx::query_scalar(
-        "SELECT id FROM readings WHERE site_id = ? ORDER BY taken_at_us DESC, id DESC LIMIT 1",
-    )
-    .bind(site_id)
-    .fetch_optional(&mut *conn)
-    .await?;
-    match id {
-        Some(id) => Ok(Some(one(conn, site_id, Filter::id(id)).await?)),
-        None => Ok(None),
-    }
+    let filter = Filter {
+        limit: Some(1),
+        newest_first: true,
+        ..Filter::default()
+    };
+    Ok(fetch(conn, site_id, filter).await?.pop())
 }
 
 /// The first reading taken at or after `since`.
@@ -460,18 +473,12 @@ pub async fn first_since(
     site_id: &str,
     since: DateTime<FixedOffset>,
 ) -> Result<Option<Reading>, AppError> {
-    let id: Option<i64> = sqlx::query_scalar(
-        "SELECT id FROM readings WHERE site_id = ? AND taken_at_us >= ?
-         ORDER BY taken_at_us, id LIMIT 1",
-    )
-    .bind(site_id)
-    .bind(since.timestamp_micros())
-    .fetch_optional(&mut *conn)
-    .await?;
-    match id {
-        Some(id) => Ok(Some(one(conn, site_id, Filter::id(id)).await?)),
-        None => Ok(None),
-    }
+    let filter = Filter {
+        since_us: Some(since.timestamp_micros()),
+        limit: Some(1),
+        ..Filter::default()
+    };
+    Ok(fetch(conn, site_id, filter).await?.pop())
 }
 
 /// The id a reading checked but not stored yet goes by: it will be stored after
@@ -594,7 +601,7 @@ async fn post_reading(
     Path(site): Path<String>,
     JsonBody(input): JsonBody<NewReading>,
 ) -> Result<(StatusCode, Json<Recorded>), AppError> {
-    let _turn = sites::turn(&app.db, &site).await?;
+    let _turn = db::site_turn(&app.db, &site).await;
     let mut conn = app.db.acquire().await?;
     let site = sites::load(&mut conn, &site).await?;
     if let Some(client_id) = input.client_id.as_deref() {
@@ -617,7 +624,8 @@ async fn post_reading(
     }
     let now = db::now();
     check(&mut conn, &site, &input, now).await?;
-    let (reading, prediction) = if site.config.recalibrate_every_readings.is_some() {
+    // Alert events queued with the reading (`None`: not counted, by a re-fit).
+    let (reading, prediction, queued) = if site.config.recalibrate_every_readings.is_some() {
         // A re-fit reads every reading: all of it in the write transaction.
         drop(conn);
         let mut tx = db::begin_write(&app.db).await?;
@@ -627,7 +635,7 @@ async fn post_reading(
             .await?
             .ok_or_else(|| AppError::Internal(anyhow::anyhow!("no prediction after a reading")))?;
         tx.commit().await?;
-        (reading, prediction)
+        (reading, prediction, None)
     } else {
         // The model runs on the site as read, with the reading counted in; the
         // site's turn keeps both as they are until the commit.
@@ -636,18 +644,22 @@ async fn post_reading(
             .await?
             .ok_or_else(|| AppError::Internal(anyhow::anyhow!("no inputs with a reading")))?;
         drop(conn);
+        let taken_at = inputs.taken_at;
         let mut prediction = predict::compute(&site, inputs).await?;
         let mut tx = db::begin_write(&app.db).await?;
         let reading = insert(&mut tx, &site, &input, now).await?;
         if prediction.reading_id == PENDING_ID {
             prediction.reading_id = reading.id;
         }
-        predict::store(&mut tx, &site, &prediction).await?;
+        let queued = predict::store(&mut tx, &site, &prediction, taken_at).await?;
         tx.commit().await?;
-        (reading, prediction)
+        (reading, prediction, Some(queued))
     };
     app.predictions.changed(&site.id);
-    app.outbox.notify_one();
+    // The webhook worker looks for deliveries only when some may have been queued.
+    if queued.is_none_or(|n| n > 0) {
+        app.outbox.notify_one();
+    }
     tracing::info!(site = %site.id, reading = reading.id, ks = prediction.current.ks, "reading stored");
     Ok((
         StatusCode::CREATED,

@@ -86,20 +86,6 @@ pub async fn load(conn: &mut SqliteConnection, id: &str) -> Result<Site, AppErro
     site_from_row(row.ok_or_else(|| AppError::not_found(format!("site {id:?}")))?)
 }
 
-/// The site's turn to change (see `db::site_turn`); a 404 for a site that does not
-/// exist, which gets no turn.
-pub async fn turn(
-    pool: &sqlx::SqlitePool,
-    id: &str,
-) -> Result<tokio::sync::OwnedMutexGuard<()>, AppError> {
-    let mut conn = pool.acquire().await?;
-    if !exists(&mut conn, id).await? {
-        return Err(AppError::not_found(format!("site {id:?}")));
-    }
-    drop(conn);
-    Ok(db::site_turn(pool, id).await)
-}
-
 /// Stores a new site (revision 1) under `id`, or under an id made from its name.
 pub async fn insert(
     conn: &mut SqliteConnection,
@@ -268,7 +254,7 @@ async fn update_site(
     JsonBody(config): JsonBody<SiteConfig>,
 ) -> Result<Json<Site>, AppError> {
     validate_site(&config)?;
-    let _turn = turn(&app.db, &site).await?;
+    let _turn = db::site_turn(&app.db, &site).await;
     let mut tx = db::begin_write(&app.db).await?;
     let updated = revise(&mut tx, &site, &config).await?;
     predict::refresh(&mut tx, &updated, None).await?;
