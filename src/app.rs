@@ -26,7 +26,7 @@ use utoipa_axum::router::OpenApiRouter;
 use crate::alerts::{self, stale};
 use crate::auth::{self, TokenHash};
 use crate::config::{AlertSettings, Config};
-use crate::error::json_error_bodies;
+use crate::error::{AppError, json_error_bodies};
 use crate::routes::{calibrate, charts, health, prediction, readings, simulate, sites, tokens};
 use crate::webhooks::{self, worker::Worker};
 use crate::{cache, db, seed, web};
@@ -64,6 +64,29 @@ impl AppState {
             predictions: Arc::default(),
             tokens: Arc::default(),
         }
+    }
+}
+
+impl AppState {
+    /// Runs a change of a site's stored state to its end, even when the request is
+    /// dropped (a tablet's link failing, the request timeout): a dropped handler
+    /// could leave a transaction committed behind it, and its poll cache stale.
+    /// The site's prediction is marked changed after the write ends, whatever its
+    /// outcome, since a commit that reported an error may still have landed.
+    pub async fn write_site<T, W, F>(&self, site_id: &str, write: W) -> Result<T, AppError>
+    where
+        T: Send + 'static,
+        W: FnOnce(AppState) -> F,
+        F: Future<Output = Result<T, AppError>> + Send + 'static,
+    {
+        let (predictions, site_id) = (self.predictions.clone(), site_id.to_string());
+        let write = write(self.clone());
+        tokio::spawn(async move {
+            let outcome = write.await;
+            predictions.changed(&site_id);
+            outcome
+        })
+        .await?
     }
 }
 

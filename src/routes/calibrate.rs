@@ -54,14 +54,19 @@ async fn calibrate_site(
     _: Authorized<Engineer>,
     Path(site): Path<String>,
 ) -> Result<Json<CalibrationResult>, AppError> {
-    let _turn = db::site_turn(&app.db, &site).await;
-    let mut tx = db::begin_write(&app.db).await?;
-    let site = sites::load(&mut tx, &site).await?;
-    let (site, result) = recalibrate(&mut tx, site).await?;
-    predict::refresh(&mut tx, &site, None).await?;
-    tx.commit().await?;
-    app.outbox.notify_one();
-    app.predictions.changed(&site.id);
+    let id = site.clone();
+    let (site, result) = app
+        .write_site(&site, move |app| async move {
+            let _turn = db::site_turn(&app.db, &id).await;
+            let mut tx = db::begin_write(&app.db).await?;
+            let site = sites::load(&mut tx, &id).await?;
+            let (site, result) = recalibrate(&mut tx, site).await?;
+            predict::refresh(&mut tx, &site, None).await?;
+            tx.commit().await?;
+            app.outbox.notify_one();
+            Ok((site, result))
+        })
+        .await?;
     tracing::info!(site = %site.id, blade = result.blade_factor, friction = result.friction_factor,
         rms_m = result.rms_after_m, "calibrated");
     Ok(Json(result))

@@ -71,15 +71,20 @@ async fn put_plan(
     Path(site): Path<String>,
     JsonBody(plan): JsonBody<Plan>,
 ) -> Result<Json<Prediction>, AppError> {
-    let _turn = db::site_turn(&app.db, &site).await;
-    let mut tx = db::begin_write(&app.db).await?;
-    let site = sites::load(&mut tx, &site).await?;
-    validate_plan(&site.config, &plan)?;
-    let prediction = predict::refresh(&mut tx, &site, Some(plan))
-        .await?
-        .ok_or_else(|| AppError::Conflict("no reading to predict from yet".into()))?;
-    tx.commit().await?;
-    app.predictions.changed(&site.id);
-    app.outbox.notify_one();
+    let id = site.clone();
+    let prediction = app
+        .write_site(&site, move |app| async move {
+            let _turn = db::site_turn(&app.db, &id).await;
+            let mut tx = db::begin_write(&app.db).await?;
+            let site = sites::load(&mut tx, &id).await?;
+            validate_plan(&site.config, &plan)?;
+            let prediction = predict::refresh(&mut tx, &site, Some(plan))
+                .await?
+                .ok_or_else(|| AppError::Conflict("no reading to predict from yet".into()))?;
+            tx.commit().await?;
+            app.outbox.notify_one();
+            Ok(prediction)
+        })
+        .await?;
     Ok(Json(prediction))
 }

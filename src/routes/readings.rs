@@ -601,6 +601,19 @@ async fn post_reading(
     Path(site): Path<String>,
     JsonBody(input): JsonBody<NewReading>,
 ) -> Result<(StatusCode, Json<Recorded>), AppError> {
+    let id = site.clone();
+    let (status, recorded) = app
+        .write_site(&site, move |app| store_reading(app, id, input))
+        .await?;
+    Ok((status, Json(recorded)))
+}
+
+/// What `post_reading` does, as one future that owns all it needs.
+async fn store_reading(
+    app: AppState,
+    site: String,
+    input: NewReading,
+) -> Result<(StatusCode, Recorded), AppError> {
     let _turn = db::site_turn(&app.db, &site).await;
     let mut conn = app.db.acquire().await?;
     let site = sites::load(&mut conn, &site).await?;
@@ -615,10 +628,10 @@ async fn post_reading(
             })?;
             return Ok((
                 StatusCode::OK,
-                Json(Recorded {
+                Recorded {
                     reading,
                     prediction,
-                }),
+                },
             ));
         }
     }
@@ -655,7 +668,6 @@ async fn post_reading(
         tx.commit().await?;
         (reading, prediction, Some(queued))
     };
-    app.predictions.changed(&site.id);
     // The webhook worker looks for deliveries only when some may have been queued.
     if queued.is_none_or(|n| n > 0) {
         app.outbox.notify_one();
@@ -663,10 +675,10 @@ async fn post_reading(
     tracing::info!(site = %site.id, reading = reading.id, ks = prediction.current.ks, "reading stored");
     Ok((
         StatusCode::CREATED,
-        Json(Recorded {
+        Recorded {
             reading,
             prediction,
-        }),
+        },
     ))
 }
 

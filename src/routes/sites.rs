@@ -254,13 +254,18 @@ async fn update_site(
     JsonBody(config): JsonBody<SiteConfig>,
 ) -> Result<Json<Site>, AppError> {
     validate_site(&config)?;
-    let _turn = db::site_turn(&app.db, &site).await;
-    let mut tx = db::begin_write(&app.db).await?;
-    let updated = revise(&mut tx, &site, &config).await?;
-    predict::refresh(&mut tx, &updated, None).await?;
-    tx.commit().await?;
-    app.predictions.changed(&updated.id);
-    app.outbox.notify_one();
+    let id = site.clone();
+    let updated = app
+        .write_site(&site, move |app| async move {
+            let _turn = db::site_turn(&app.db, &id).await;
+            let mut tx = db::begin_write(&app.db).await?;
+            let updated = revise(&mut tx, &id, &config).await?;
+            predict::refresh(&mut tx, &updated, None).await?;
+            tx.commit().await?;
+            app.outbox.notify_one();
+            Ok(updated)
+        })
+        .await?;
     tracing::info!(site = %site, revision = updated.revision, "site config changed");
     Ok(Json(updated))
 }
