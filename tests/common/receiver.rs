@@ -19,7 +19,8 @@ use tokio_util::sync::CancellationToken;
 
 use super::eventually;
 
-/// How to answer one request; once the script is used up, with 204.
+/// How to answer one request; once the script is used up, as `otherwise` says (204
+/// unless told).
 #[derive(Debug, Clone, Copy)]
 pub enum Reply {
     Status(u16),
@@ -43,7 +44,10 @@ pub struct Received {
 #[derive(Default)]
 struct Inner {
     script: VecDeque<Reply>,
+    otherwise: Option<Reply>,
     received: Vec<Received>,
+    /// Requests held unanswered under `Reply::Slow`.
+    holding: usize,
     badly_signed: usize,
 }
 
@@ -86,6 +90,12 @@ impl Receiver {
         self.inner.lock().unwrap().script.extend(replies);
     }
 
+    /// Answers so, from now on, every request the script does not cover: say a
+    /// receiver that is down for a while (a 500), then back (a 204).
+    pub fn otherwise(&self, reply: Reply) {
+        self.inner.lock().unwrap().otherwise = Some(reply);
+    }
+
     /// Everything it got, verified, in order of arrival.
     pub fn received(&self) -> Vec<Received> {
         let inner = self.inner.lock().unwrap();
@@ -100,6 +110,11 @@ impl Receiver {
             .filter(|r| (200..300).contains(&r.answered))
             .map(|r| r.body)
             .collect()
+    }
+
+    /// How many requests it holds unanswered now, under `Reply::Slow`.
+    pub fn holding(&self) -> usize {
+        self.inner.lock().unwrap().holding
     }
 
     /// Waits until it has accepted `n` events and answers them.
@@ -131,12 +146,18 @@ async fn receive(
             inner.badly_signed += 1;
             return StatusCode::UNAUTHORIZED.into_response();
         }
-        inner.script.pop_front().unwrap_or(Reply::Status(204))
+        let otherwise = inner.otherwise.unwrap_or(Reply::Status(204));
+        let reply = inner.script.pop_front().unwrap_or(otherwise);
+        if let Reply::Slow(_) = reply {
+            inner.holding += 1;
+        }
+        reply
     };
     let (status, retry_after) = match reply {
         Reply::Status(code) => (code, None),
         Reply::RetryAfter(code, seconds) => (code, Some(seconds)),
         Reply::Slow(wait) => {
+            let _held = Held(inner.clone());
             tokio::time::sleep(wait).await;
             (204, None)
         }
@@ -156,4 +177,16 @@ async fn receive(
             .insert(header::RETRY_AFTER, HeaderValue::from(seconds));
     }
     response
+}
+
+/// Counts a request held under `Reply::Slow` until it is answered, or dropped when
+/// its client hangs up.
+struct Held(Arc<Mutex<Inner>>);
+
+impl Drop for Held {
+    fn drop(&mut self) {
+        if let Ok(mut inner) = self.0.lock() {
+            inner.holding -= 1;
+        }
+    }
 }
