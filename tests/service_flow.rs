@@ -189,6 +189,52 @@ async fn a_retried_post_stores_nothing_new_and_answers_200_with_the_stored_readi
 }
 
 #[tokio::test]
+async fn a_reading_whose_tablet_hangs_up_before_the_answer_is_stored_and_polled_with_its_prediction()
+ {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    let first = app.record(&reading(hours_ago(3.0), 4.0)).await;
+    // Polled now, the first prediction is what the server keeps in memory.
+    let polled: Prediction = app.prediction().await.expect(StatusCode::OK);
+    assert_eq!(polled.reading_id, first.reading.id);
+
+    // While the turn is held here the post waits, until the tablet gives up.
+    let turn = app.hold_site_turn().await;
+    let later = NewReading {
+        client_id: Some("tablet-3-reading-0007".into()),
+        ..reading(hours_ago(1.0), 4.1)
+    };
+    let impatient = reqwest::Client::builder()
+        .timeout(std::time::Duration::from_millis(300))
+        .build()
+        .unwrap();
+    let hung_up = impatient
+        .post(app.url(&format!("/api/v1/sites/{SITE}/readings")))
+        .bearer_auth(ADMIN)
+        .json(&later)
+        .send()
+        .await
+        .expect_err("no answer while the turn is held");
+    assert!(hung_up.is_timeout(), "{hung_up}");
+    drop(turn);
+
+    let within = std::time::Duration::from_secs(5);
+    let stored = eventually(within, "the reading is stored", || async {
+        let readings = app.readings().await;
+        readings
+            .into_iter()
+            .find(|r| r.client_id == later.client_id)
+    })
+    .await;
+    let polled: Prediction = eventually(within, "the poll shows its prediction", || async {
+        let p: Prediction = app.prediction().await.expect(StatusCode::OK);
+        (p.reading_id == stored.id).then_some(p)
+    })
+    .await;
+    assert_eq!(polled.state.depth_m, 4.1);
+}
+
+#[tokio::test]
 async fn a_plan_overrides_the_default_until_the_next_reading() {
     let app = TestApp::start().await;
     app.create_site().await;

@@ -223,6 +223,12 @@ impl TestApp {
             .expect(StatusCode::OK)
     }
 
+    /// `SITE`'s turn to change, as a writer of the server takes it: held, it keeps
+    /// the server's writes to the site waiting.
+    pub async fn hold_site_turn(&self) -> tokio::sync::OwnedMutexGuard<()> {
+        caisson_watch::db::site_turn(&self.db, SITE).await
+    }
+
     pub async fn prediction(&self) -> Reply {
         self.get(ADMIN, &format!("/api/v1/sites/{SITE}/prediction"))
             .await
