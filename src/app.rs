@@ -210,10 +210,12 @@ pub fn build_app(state: AppState) -> Router {
             state.request_timeout,
         ))
         .layer(middleware::map_response(json_error_bodies))
+        // A line per request is debug: at thousands of polls a second it would bury
+        // the log (and cost more CPU than a reading). Failures are still errors.
         .layer(
             TraceLayer::new_for_http()
-                .make_span_with(DefaultMakeSpan::new().level(Level::INFO))
-                .on_response(DefaultOnResponse::new().level(Level::INFO)),
+                .make_span_with(DefaultMakeSpan::new().level(Level::DEBUG))
+                .on_response(DefaultOnResponse::new().level(Level::DEBUG)),
         )
         .with_state(state)
 }
