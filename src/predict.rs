@@ -112,9 +112,11 @@ pub async fn inputs(
     else {
         return Ok(None);
     };
-    let state = readings::state_at(conn, site, &latest, pending).await?;
-    let (plan, plan_source) = match plan {
-        Some(plan) => (plan, PlanSource::Override),
+    let (state, plan, plan_source) = match plan {
+        Some(plan) => {
+            let [state] = readings::states_at(conn, site, [&latest], pending).await?;
+            (state, plan, PlanSource::Override)
+        }
         None => {
             let lookback = TimeDelta::milliseconds((site.config.plan_lookback_h * 3.6e6) as i64);
             let since = latest.taken_at - lookback;
@@ -126,14 +128,12 @@ pub async fn inputs(
             .into_iter()
             .flatten()
             .min_by_key(|r| readings::order_key(r))
-            .cloned()
-            .unwrap_or_else(|| latest.clone());
-            let earlier = readings::state_at(conn, site, &first, pending).await?;
+            .unwrap_or(&latest);
+            let [state, earlier] =
+                readings::states_at(conn, site, [&latest, first], pending).await?;
             let span_h = (latest.taken_at - first.taken_at).as_seconds_f64() / 3600.0;
-            (
-                default_plan(&site.config, span_h, &earlier, &state),
-                PlanSource::Default,
-            )
+            let plan = default_plan(&site.config, span_h, &earlier, &state);
+            (state, plan, PlanSource::Default)
         }
     };
     Ok(Some(Inputs {

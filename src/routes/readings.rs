@@ -506,40 +506,53 @@ pub fn order_key(r: &Reading) -> (i64, i64) {
     (r.taken_at.timestamp_micros(), r.id)
 }
 
-/// The caisson's state at a reading: its depth and tilts, and every chamber of the
-/// current config at its latest volume up to then (0 when never posted), counting
-/// the `pending` reading as stored.
-pub async fn state_at(
+/// The caisson's state at each of `at`: its depth and tilts, and every chamber of
+/// the current config at its latest volume up to then (0 when never posted),
+/// counting the `pending` reading as stored; in one query.
+pub async fn states_at<const N: usize>(
     conn: &mut SqliteConnection,
     site: &Site,
-    reading: &Reading,
+    at: [&Reading; N],
     pending: Option<&Reading>,
-) -> Result<crate::model::State, AppError> {
+) -> Result<[crate::model::State; N], AppError> {
     let chambers: Vec<&str> = site.config.chambers.iter().map(|c| c.id.as_str()).collect();
-    // The latest volume up to this reading is the largest (volumes never fall).
-    let rows: Vec<(String, Option<f64>)> = sqlx::query_as(
-        "SELECT c.value,
+    let keys: Vec<(i64, i64)> = at.iter().map(|r| order_key(r)).collect();
+    // The latest volume up to a reading is the largest (volumes never fall).
+    let rows: Vec<(i64, String, Option<f64>)> = sqlx::query_as(
+        "SELECT k.key, c.value,
             (SELECT v.excavated_m3 FROM reading_volumes v
              WHERE v.site_id = ?1 AND v.chamber_id = c.value
-               AND (v.taken_at_us, v.reading_id) <= (?2, ?3)
+               AND (v.taken_at_us, v.reading_id) <= (k.value ->> 0, k.value ->> 1)
              ORDER BY v.taken_at_us DESC, v.reading_id DESC LIMIT 1)
-         FROM json_each(?4) c",
+         FROM json_each(?2) k, json_each(?3) c",
     )
     .bind(&site.id)
-    .bind(reading.taken_at.timestamp_micros())
-    .bind(reading.id)
+    .bind(serde_json::to_string(&keys)?)
     .bind(serde_json::to_string(&chambers)?)
     .fetch_all(conn)
     .await?;
-    let rows = rows.into_iter().filter_map(|(id, v)| Some((id, v?)));
-    let mut posted: BTreeMap<String, f64> = rows.into_iter().collect();
-    if let Some(p) = pending.filter(|p| order_key(p) <= order_key(reading)) {
-        for c in &p.chambers {
-            let v = posted.entry(c.id.clone()).or_insert(c.excavated_m3);
-            *v = v.max(c.excavated_m3);
+    let mut posted: [BTreeMap<String, f64>; N] = std::array::from_fn(|_| BTreeMap::new());
+    for (i, chamber, volume) in rows {
+        if let (Some(posted), Some(v)) = (posted.get_mut(i as usize), volume) {
+            posted.insert(chamber, v);
         }
     }
-    Ok(crate::model::State {
+    Ok(std::array::from_fn(|i| {
+        let (reading, posted) = (at[i], &mut posted[i]);
+        if let Some(p) = pending.filter(|p| order_key(p) <= order_key(reading)) {
+            for c in &p.chambers {
+                let v = posted.entry(c.id.clone()).or_insert(c.excavated_m3);
+                *v = v.max(c.excavated_m3);
+            }
+        }
+        state_of(site, reading, posted)
+    }))
+}
+
+/// The state at `reading`, with each chamber of the current config at its latest
+/// volume in `posted` (0 when never posted).
+fn state_of(site: &Site, reading: &Reading, posted: &BTreeMap<String, f64>) -> crate::model::State {
+    crate::model::State {
         depth_m: reading.depth_m,
         tilt_ns_deg: reading.tilt_ns_deg,
         tilt_ew_deg: reading.tilt_ew_deg,
@@ -549,7 +562,7 @@ pub async fn state_at(
             .iter()
             .map(|c| (c.id.clone(), posted.get(&c.id).copied().unwrap_or(0.0)))
             .collect(),
-    })
+    }
 }
 
 /// Every reading in `taken_at` order with the caisson's state at it (each chamber at
@@ -567,17 +580,7 @@ pub async fn history(
                 let v = latest.entry(c.id.clone()).or_insert(0.0);
                 *v = v.max(c.excavated_m3);
             }
-            let state = crate::model::State {
-                depth_m: reading.depth_m,
-                tilt_ns_deg: reading.tilt_ns_deg,
-                tilt_ew_deg: reading.tilt_ew_deg,
-                excavated_m3: site
-                    .config
-                    .chambers
-                    .iter()
-                    .map(|c| (c.id.clone(), latest.get(&c.id).copied().unwrap_or(0.0)))
-                    .collect(),
-            };
+            let state = state_of(site, &reading, &latest);
             (reading, state)
         })
         .collect())
