@@ -101,9 +101,9 @@ fn write_lock(pool: &SqlitePool) -> Turn {
         .clone()
 }
 
-/// Turns of sites by database file and site id.
-static TURNS: LazyLock<Mutex<HashMap<(PathBuf, String), Weak<tokio::sync::Mutex<()>>>>> =
-    LazyLock::new(Mutex::default);
+/// Turns of sites by database file and site id, while someone holds or awaits them.
+type SiteTurns = HashMap<(PathBuf, String), Weak<tokio::sync::Mutex<()>>>;
+static TURNS: LazyLock<Mutex<SiteTurns>> = LazyLock::new(Mutex::default);
 
 /// A site's turn: whatever changes a site (its readings, config, plan) holds it
 /// from reading what it needs to committing, so the model can run on what was read
