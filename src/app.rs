@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
+use axum::body::Bytes;
 use axum::extract::DefaultBodyLimit;
 use axum::http::StatusCode;
 use axum::routing::get;
@@ -71,24 +72,35 @@ impl AppState {
     /// Runs a change of a site's stored state to its end, even when the request is
     /// dropped (a tablet's link failing, the request timeout): a dropped handler
     /// could leave a transaction committed behind it, and its poll cache stale.
-    /// The site's prediction is marked changed after the write ends, whatever its
-    /// outcome, since a commit that reported an error may still have landed.
+    /// After the write, the site's cached prediction becomes the JSON the write
+    /// stored, or is dropped when it gives none or fails (a commit that reported an
+    /// error may still have landed).
     pub async fn write_site<T, W, F>(&self, site_id: &str, write: W) -> Result<T, AppError>
     where
         T: Send + 'static,
         W: FnOnce(AppState) -> F,
-        F: Future<Output = Result<T, AppError>> + Send + 'static,
+        F: Future<Output = Result<Written<T>, AppError>> + Send + 'static,
     {
         let (predictions, site_id) = (self.predictions.clone(), site_id.to_string());
         let write = write(self.clone());
         tokio::spawn(async move {
-            let outcome = write.await;
-            predictions.changed(&site_id);
-            outcome
+            match write.await {
+                Ok((answer, Some(json))) => {
+                    predictions.replaced(site_id, Bytes::from(json));
+                    Ok(answer)
+                }
+                outcome => {
+                    predictions.changed(&site_id);
+                    outcome.map(|(answer, _)| answer)
+                }
+            }
         })
         .await?
     }
 }
+
+/// What a write of a site answers, and the prediction JSON it stored, if it knows it.
+pub type Written<T> = (T, Option<String>);
 
 #[derive(OpenApi)]
 #[openapi(

@@ -63,6 +63,14 @@ impl<K: Eq + Hash, V: Clone> Cache<K, V> {
         inner.entries.remove(key);
     }
 
+    /// After a commit that made `value` `key`'s value: kept, so the next reader
+    /// need not look.
+    pub fn replaced(&self, key: K, value: V) {
+        let mut inner = self.inner.write().unwrap_or_else(|p| p.into_inner());
+        inner.generation += 1;
+        inner.entries.insert(key, value);
+    }
+
     /// After a commit that may have changed any value.
     pub fn clear(&self) {
         let mut inner = self.inner.write().unwrap_or_else(|p| p.into_inner());
@@ -97,6 +105,17 @@ mod tests {
         cache.changed(&"a");
         cache.fill("a", 1, seen);
         assert!(matches!(cache.get(&"a"), Lookup::Miss(_)));
+    }
+
+    #[test]
+    fn a_value_read_before_a_replacement_does_not_overwrite_it() {
+        let cache: Cache<&str, u32> = Cache::new();
+        let Lookup::Miss(seen) = cache.get(&"a") else {
+            panic!("an empty cache has nothing")
+        };
+        cache.replaced("a", 2);
+        cache.fill("a", 1, seen);
+        assert!(matches!(cache.get(&"a"), Lookup::Hit(2)));
     }
 
     #[test]

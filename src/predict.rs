@@ -166,14 +166,23 @@ pub async fn compute(site: &Site, inputs: Inputs) -> Result<Prediction, AppError
     })
 }
 
+/// What `store` stored.
+pub struct Stored {
+    /// Alert events queued for the webhooks.
+    pub queued: usize,
+    /// The prediction as stored and served.
+    pub json: String,
+}
+
 /// Stores `prediction` as the site's, and the alert states that follow from it
-/// (`taken_at`: when its reading was taken); answers how many alert events it queued.
+/// (`taken_at`: when its reading was taken).
 pub async fn store(
     conn: &mut SqliteConnection,
     site: &Site,
     prediction: &Prediction,
     taken_at: DateTime<FixedOffset>,
-) -> Result<usize, AppError> {
+) -> Result<Stored, AppError> {
+    let json = serde_json::to_string(prediction)?;
     sqlx::query(
         "INSERT INTO predictions (site_id, reading_id, site_revision, body, computed_at)
          VALUES (?, ?, ?, ?, ?)
@@ -184,12 +193,13 @@ pub async fn store(
     .bind(&site.id)
     .bind(prediction.reading_id)
     .bind(prediction.site_revision)
-    .bind(serde_json::to_string(prediction)?)
+    .bind(&json)
     .bind(db::time_text(&prediction.computed_at))
     .execute(&mut *conn)
     .await?;
     // The alert states follow the stored prediction, in the same transaction.
-    alerts::store::after_prediction(conn, site, prediction, taken_at).await
+    let queued = alerts::store::after_prediction(conn, site, prediction, taken_at).await?;
+    Ok(Stored { queued, json })
 }
 
 /// The model is CPU work (about a millisecond): it runs off the async threads.

@@ -64,7 +64,7 @@ async fn calibrate_site(
             predict::refresh(&mut tx, &site, None).await?;
             tx.commit().await?;
             app.outbox.notify_one();
-            Ok((site, result))
+            Ok(((site, result), None))
         })
         .await?;
     tracing::info!(site = %site.id, blade = result.blade_factor, friction = result.friction_factor,

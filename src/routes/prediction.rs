@@ -83,7 +83,7 @@ async fn put_plan(
                 .ok_or_else(|| AppError::Conflict("no reading to predict from yet".into()))?;
             tx.commit().await?;
             app.outbox.notify_one();
-            Ok(prediction)
+            Ok((prediction, None))
         })
         .await?;
     Ok(Json(prediction))

@@ -18,7 +18,7 @@ use utoipa::{IntoParams, ToSchema};
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
-use crate::app::AppState;
+use crate::app::{AppState, Written};
 use crate::auth::{Authorized, Engineer, Viewer};
 use crate::db;
 use crate::error::{AppError, ErrorBody};
@@ -616,7 +616,7 @@ async fn store_reading(
     app: AppState,
     site: String,
     input: NewReading,
-) -> Result<(StatusCode, Recorded), AppError> {
+) -> Result<Written<(StatusCode, Recorded)>, AppError> {
     let _turn = db::site_turn(&app.db, &site).await;
     let mut conn = app.db.acquire().await?;
     let site = sites::load(&mut conn, &site).await?;
@@ -629,19 +629,17 @@ async fn store_reading(
             let prediction = predict::stored(&mut conn, &site.id).await?.ok_or_else(|| {
                 AppError::Internal(anyhow::anyhow!("a reading without a prediction"))
             })?;
-            return Ok((
-                StatusCode::OK,
-                Recorded {
-                    reading,
-                    prediction,
-                },
-            ));
+            let answer = Recorded {
+                reading,
+                prediction,
+            };
+            return Ok(((StatusCode::OK, answer), None));
         }
     }
     let now = db::now();
     check(&mut conn, &site, &input, now).await?;
-    // Alert events queued with the reading (`None`: not counted, by a re-fit).
-    let (reading, prediction, queued) = if site.config.recalibrate_every_readings.is_some() {
+    // What was stored with the reading (`None` from a re-fit, which does not say).
+    let (reading, prediction, stored) = if site.config.recalibrate_every_readings.is_some() {
         // A re-fit reads every reading: all of it in the write transaction.
         drop(conn);
         let mut tx = db::begin_write(&app.db).await?;
@@ -667,22 +665,20 @@ async fn store_reading(
         if prediction.reading_id == PENDING_ID {
             prediction.reading_id = reading.id;
         }
-        let queued = predict::store(&mut tx, &site, &prediction, taken_at).await?;
+        let stored = predict::store(&mut tx, &site, &prediction, taken_at).await?;
         tx.commit().await?;
-        (reading, prediction, Some(queued))
+        (reading, prediction, Some(stored))
     };
     // The webhook worker looks for deliveries only when some may have been queued.
-    if queued.is_none_or(|n| n > 0) {
+    if stored.as_ref().is_none_or(|s| s.queued > 0) {
         app.outbox.notify_one();
     }
     tracing::info!(site = %site.id, reading = reading.id, ks = prediction.current.ks, "reading stored");
-    Ok((
-        StatusCode::CREATED,
-        Recorded {
-            reading,
-            prediction,
-        },
-    ))
+    let answer = Recorded {
+        reading,
+        prediction,
+    };
+    Ok(((StatusCode::CREATED, answer), stored.map(|s| s.json)))
 }
 
 /// All readings, oldest first by `taken_at`, as JSON or, for `Accept: text/csv`,

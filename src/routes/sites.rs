@@ -263,7 +263,7 @@ async fn update_site(
             predict::refresh(&mut tx, &updated, None).await?;
             tx.commit().await?;
             app.outbox.notify_one();
-            Ok(updated)
+            Ok((updated, None))
         })
         .await?;
     tracing::info!(site = %site, revision = updated.revision, "site config changed");
