@@ -1,14 +1,17 @@
 //! The model's cost on the SB case: one 12-hour shift (the prediction after every
-//! reading) and the 35-day replay; and the plain small-step RK4 reference on the same
+//! reading) and the 35-day replay; the states the load benchmark posts, as the
+//! server models each of them; and the plain small-step RK4 reference on the same
 //! shift, to show what the creep shortcut saves.
 
 use caisson_watch::model::advice::advise_shift;
+use caisson_watch::model::request::{Plan, PlanStep, State, default_interval};
 use caisson_watch::model::validate::volumes_in_order;
 use caisson_watch::model::{
     Model, Pose, Simulation, SimulationRequest, assess, dig_steps, simulate,
 };
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use serde_json::Value;
+use std::collections::BTreeMap;
 use std::hint::black_box;
 
 fn shift_request() -> SimulationRequest {
@@ -25,6 +28,77 @@ fn replay_request() -> SimulationRequest {
         plan: serde_json::from_value(case["replay_plan"].clone()).unwrap(),
         output_interval_min: 10.0,
     }
+}
+
+/// The request the server models after the `k`-th reading of the load benchmark
+/// (examples/load.rs): a reading every 10 min, every chamber dug at the SB replay
+/// rate, the depth sinking at the paper's mean pace, tilted 0.01° north and 0.02°
+/// west; the default plan is that rate for a shift (src/predict.rs).
+fn load_request(k: u32) -> SimulationRequest {
+    let case: Value = serde_json::from_str(include_str!("../cases/sb-pump-station.json")).unwrap();
+    let site: caisson_watch::model::SiteConfig =
+        serde_json::from_value(case["site"].clone()).unwrap();
+    let record = &case["paper_record"];
+    let start_depth = case["start_state"]["depth_m"].as_f64().unwrap();
+    let sink_m_per_h = (record["final_depth_m"].as_f64().unwrap() - start_depth)
+        / (record["days"].as_f64().unwrap() * 24.0);
+    let rate = case["replay_plan"]["steps"][0]["rates_m3_per_h"]["C1"]
+        .as_f64()
+        .unwrap();
+    let hours = f64::from(k) * 10.0 / 60.0;
+    let each = |v: f64| -> BTreeMap<String, f64> {
+        site.chambers.iter().map(|c| (c.id.clone(), v)).collect()
+    };
+    SimulationRequest {
+        state: State {
+            depth_m: start_depth + sink_m_per_h * hours,
+            tilt_ns_deg: 0.01,
+            tilt_ew_deg: -0.02,
+            excavated_m3: each(rate * hours),
+        },
+        plan: Plan {
+            steps: vec![PlanStep {
+                hours: site.shift_hours,
+                rates_m3_per_h: each(rate),
+            }],
+        },
+        output_interval_min: default_interval(),
+        site,
+    }
+}
+
+/// Two chambers dug far ahead of the others, shallow: the advice must bisect the
+/// tilt share it can correct.
+fn lopsided_state() -> State {
+    State {
+        depth_m: 4.07,
+        tilt_ns_deg: 0.01,
+        tilt_ew_deg: -0.02,
+        excavated_m3: [("C1".to_string(), 1070.0), ("C2".to_string(), 600.0)].into(),
+    }
+}
+
+fn bench_load(c: &mut Criterion) {
+    let mut group = c.benchmark_group("load");
+    // The 10th, 100th and 300th reading: blade in layers 2-2, 3-1 and 3-2.
+    for k in [10, 100, 300] {
+        let req = load_request(k);
+        group.bench_with_input(BenchmarkId::new("simulate", k), &req, |b, req| {
+            b.iter(|| simulate(black_box(req)).unwrap())
+        });
+        group.bench_with_input(BenchmarkId::new("advise_shift", k), &req, |b, req| {
+            b.iter(|| advise_shift(black_box(&req.site), black_box(&req.state)))
+        });
+        group.bench_with_input(BenchmarkId::new("assess", k), &req, |b, req| {
+            b.iter(|| assess(black_box(&req.site), black_box(&req.state)))
+        });
+    }
+    let site = load_request(0).site;
+    let lopsided = lopsided_state();
+    group.bench_function("advise_shift_lopsided", |b| {
+        b.iter(|| advise_shift(black_box(&site), black_box(&lopsided)))
+    });
+    group.finish();
 }
 
 fn bench(c: &mut Criterion) {
@@ -69,5 +143,5 @@ fn bench(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench);
+criterion_group!(benches, bench, bench_load);
 criterion_main!(benches);

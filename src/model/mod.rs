@@ -13,6 +13,6 @@ pub mod validate;
 pub use assess::{Assessment, Phase, assess};
 pub use config::SiteConfig;
 pub use request::{Plan, PlanStep, SimulationRequest, SimulationResponse, State};
-pub use resistance::{Forces, Model, Pose};
+pub use resistance::{Forces, Loads, Model, Pose};
 pub use simulate::{Simulation, dig_steps, simulate, static_balance};
 pub use validate::ValidationError;

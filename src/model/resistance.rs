@@ -102,6 +102,48 @@ pub struct Forces {
 impl Forces {
     /// Limit resistance `R = R_f + R_j`.
     pub fn resistance(&self) -> f64 {
+        self.loads().resistance()
+    }
+
+    /// `D − R`: the caisson slides while this is positive.
+    pub fn excess(&self) -> f64 {
+        self.loads().excess()
+    }
+
+    /// Sinking coefficient `K_s = (G − N_w)/(R_f + R_j)`, eq. 29.
+    pub fn sinking_coefficient(&self) -> f64 {
+        self.loads().sinking_coefficient()
+    }
+
+    pub fn loads(&self) -> Loads {
+        Loads {
+            driving: self.driving,
+            wall_friction: self.wall_friction,
+            blade: self.blade,
+            moment_n: self.moment_n,
+            moment_e: self.moment_e,
+        }
+    }
+}
+
+/// The forces and moments of [`Forces`] without their derivatives: all that the
+/// equations of motion, the breakaway test and `K_s` need, for less work.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Loads {
+    /// `D = G − N_w` (kN).
+    pub driving: f64,
+    /// `R_f` (kN).
+    pub wall_friction: f64,
+    /// `R_j` (kN).
+    pub blade: f64,
+    /// `Σ R_ji·y_i`, `Σ R_ji·x_i` (kN·m).
+    pub moment_n: f64,
+    pub moment_e: f64,
+}
+
+impl Loads {
+    /// Limit resistance `R = R_f + R_j`.
+    pub fn resistance(&self) -> f64 {
         self.wall_friction + self.blade
     }
 
@@ -218,7 +260,9 @@ impl Model {
     /// Blade resistance `R_ji` (eqs. 14, 22) and plug friction of one chamber, with
     /// their derivatives in `h_i` and `e_i`. `layer` is the layer whose φ, c, γ act
     /// on the blade (the one at `h_i`, held fixed by the solver within a step).
-    #[inline]
+    // Always inlined: the solver's inner loop, where `loads` also sheds the
+    // derivatives it does not use.
+    #[inline(always)]
     pub fn chamber_resistance(
         &self,
         c: &ChamberGeom,
@@ -231,22 +275,23 @@ impl Model {
         }
         let l = &self.soil.layers[layer];
         let bf = &l.bearing;
-        let b = self.blade_width;
-        let base = l.cohesion * bf.n_c + 0.5 * l.gamma * b * bf.n_gamma;
-        let scale = self.blade_coefficient * c.blade * b;
+        let scale = self.blade_coefficient * c.blade * self.blade_width;
         let p = h_i - e_i;
         if p <= 0.0 {
             // Dug below the blade: no plug, no surcharge, no plug friction.
             return ChamberResistance {
-                blade: scale * base,
+                blade: scale * l.blade_base,
                 ..Default::default()
             };
         }
-        let (top, tip) = (self.soil.point(e_i), self.soil.point(h_i));
+        // The blade is below the soil surface, and mostly still in `layer`.
+        let top = self.soil.point(e_i);
+        let from = if h_i >= l.top { layer } else { top.layer };
+        let tip = self.soil.point_from(h_i, from);
         let surcharge = top.overburden_to(&tip) + bf.k1 * p * p;
         let (fr, dfa, dfb) = self.soil.friction_between(&top, &tip);
         ChamberResistance {
-            blade: scale * (base + bf.n_q * surcharge),
+            blade: scale * (l.blade_base + bf.n_q * surcharge),
             plug_friction: c.blade * fr,
             d_blade_dh: scale * bf.n_q * (tip.gamma + 2.0 * bf.k1 * p),
             d_plug_dh: c.blade * dfb,
@@ -288,6 +333,26 @@ impl Model {
             f.dr_dt += (r.d_blade_de + r.d_plug_de) * rate;
             f.dmn_dt += r.d_blade_de * rate * c.y;
             f.dme_dt += r.d_blade_de * rate * c.x;
+        }
+        f
+    }
+
+    /// The loads of [`Model::forces`], the same to the last bit, without the
+    /// derivatives (which the optimiser then drops from the inlined chamber terms).
+    pub fn loads(&self, pose: &Pose, e: &[f64], layers: &[usize]) -> Loads {
+        let (nw, _) = self.buoyancy(pose.h);
+        let (outer, _, _) = self.soil.friction(self.outer_soil_depth, pose.h);
+        let mut f = Loads {
+            driving: self.weight - nw,
+            wall_friction: self.outer_perimeter * outer,
+            ..Default::default()
+        };
+        for (i, c) in self.chambers.iter().enumerate() {
+            let r = self.chamber_resistance(c, pose.local_depth(c), e[i], layers[i]);
+            f.wall_friction += r.plug_friction;
+            f.blade += r.blade;
+            f.moment_n += r.blade * c.y;
+            f.moment_e += r.blade * c.x;
         }
         f
     }

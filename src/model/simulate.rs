@@ -18,7 +18,7 @@ use super::config::{AlertLimits, SiteConfig};
 use super::request::{
     Plan, SimulationRequest, SimulationResponse, Slip, TrajectoryPoint, Warning, WarningKind,
 };
-use super::resistance::{Forces, Model, Pose};
+use super::resistance::{Forces, Loads, Model, Pose};
 use super::validate::{ValidationError, validate_request, volumes_in_order};
 
 type Vec6 = SVector<f64, 6>;
@@ -81,6 +81,79 @@ pub fn dig_steps(site: &SiteConfig, plan: &Plan) -> Vec<DigStep> {
             rates_m3_per_h: volumes_in_order(site, &s.rates_m3_per_h),
         })
         .collect()
+}
+
+/// Shrinks `[lo, hi]` (each `(x, margin)`) to `tol` around the first event and
+/// returns its upper end. There is no event at `lo` and one at `hi`; `probe(x)` tells
+/// whether there is one at `x`, and a margin that is ≥ 0 without one, ≤ 0 with one
+/// and continuous in `x`. The event test alone decides which side of the event a
+/// probe is on, so the result is bisection's to `tol`; the margins only choose where
+/// to probe: Brent's method (zeroin: inverse quadratic and secant steps, bisection
+/// where they would not gain), which takes a handful of probes where bisection
+/// takes twenty or more.
+fn locate(
+    tol: f64,
+    lo: (f64, f64),
+    hi: (f64, f64),
+    mut probe: impl FnMut(f64) -> (bool, f64),
+) -> f64 {
+    let half = 0.5 * tol;
+    // `b` is the best estimate so far, `c` the end of the bracket across the event
+    // from it, `a` the estimate before `b`; `eb`, `ec` tell which side is the event.
+    let (mut a, mut fa) = lo;
+    let (mut b, mut fb, mut eb) = (hi.0, hi.1, true);
+    let (mut c, mut fc, mut ec) = (a, fa, false);
+    let mut d = b - a;
+    let mut e = d;
+    loop {
+        if eb == ec {
+            (c, fc, ec) = (a, fa, !eb);
+            d = b - a;
+            e = d;
+        }
+        if fc.abs() < fb.abs() {
+            (a, fa) = (b, fb);
+            (b, fb, c, fc) = (c, fc, b, fb);
+            (eb, ec) = (ec, eb);
+        }
+        let xm = 0.5 * (c - b);
+        if xm.abs() <= half {
+            break;
+        }
+        // A zero margin without an event says nothing about the slope: bisect then.
+        if e.abs() >= half && fa.abs() > fb.abs() && fb != 0.0 && fc != 0.0 {
+            let s = fb / fa;
+            let (mut p, mut q) = if a == c {
+                (2.0 * xm * s, 1.0 - s)
+            } else {
+                let (q, r) = (fa / fc, fb / fc);
+                (
+                    s * (2.0 * xm * q * (q - r) - (b - a) * (r - 1.0)),
+                    (q - 1.0) * (r - 1.0) * (s - 1.0),
+                )
+            };
+            if p > 0.0 {
+                q = -q;
+            } else {
+                p = -p;
+            }
+            let last = e;
+            e = d;
+            if 2.0 * p < 3.0 * xm * q - (half * q).abs() && p < (0.5 * last * q).abs() {
+                d = p / q;
+            } else {
+                d = xm;
+                e = d;
+            }
+        } else {
+            d = xm;
+            e = d;
+        }
+        (a, fa) = (b, fb);
+        b += if d.abs() > half { d } else { half.copysign(xm) };
+        (eb, fb) = probe(b);
+    }
+    if eb { b } else { c }
 }
 
 /// `Δ, 2Δ, …` below the horizon, then the horizon itself.
@@ -165,6 +238,9 @@ pub struct Simulation<'a> {
     pub slips: Vec<Slip>,
     /// `(t, h)` wherever the depth was resolved, for the sudden-sinking window.
     track: Vec<(f64, f64)>,
+    /// `K_s` at `(t, pose)` with the pose's own blade layers, left by the solver
+    /// where it already evaluated it, so that the sample there need not.
+    known_ks: Option<(f64, Pose, f64)>,
 }
 
 fn pose_of(y: &Vec6) -> Pose {
@@ -203,6 +279,7 @@ impl<'a> Simulation<'a> {
             trajectory: Vec::new(),
             slips: Vec::new(),
             track: Vec::new(),
+            known_ks: None,
         }
     }
 
@@ -225,7 +302,7 @@ impl<'a> Simulation<'a> {
         let horizon: f64 = steps.iter().map(|s| s.seconds).sum();
         self.track.push((0.0, self.y[0]));
         // A state given as input starts at rest: sliding if D − R > 0.
-        let f = self.forces_now();
+        let f = self.loads(self.t, &pose_of(&self.y));
         if self.breaks_away(&f) {
             self.start_slide();
         }
@@ -289,8 +366,20 @@ impl<'a> Simulation<'a> {
             .forces(pose, &self.e, &self.dig.rate, &self.layers)
     }
 
-    fn breaks_away(&self, f: &Forces) -> bool {
-        f.excess() > BREAKAWAY_SHARE * f.driving.abs()
+    /// [`Simulation::forces`] without the derivatives, where they are not needed.
+    fn loads(&mut self, t: f64, pose: &Pose) -> Loads {
+        self.work_left = self.work_left.saturating_sub(self.e.len() as u64);
+        self.dig.surfaces_at(t, &mut self.e);
+        self.model.loads(pose, &self.e, &self.layers)
+    }
+
+    fn breaks_away(&self, f: &Loads) -> bool {
+        self.breakaway_margin(f) < 0.0
+    }
+
+    /// How far `D − R` is from breaking the caisson away (kN): negative once it does.
+    fn breakaway_margin(&self, f: &Loads) -> f64 {
+        BREAKAWAY_SHARE * f.driving.abs() - f.excess()
     }
 
     fn start_slide(&mut self) {
@@ -316,17 +405,22 @@ impl<'a> Simulation<'a> {
 
     fn sample(&mut self) {
         let pose = pose_of(&self.y);
-        self.model.blade_layers(&pose, &mut self.scratch_layers);
         self.dig.surfaces_at(self.t, &mut self.e);
-        let f = self
-            .model
-            .forces(&pose, &self.e, &self.dig.rate, &self.scratch_layers);
+        let ks = match self.known_ks.take() {
+            Some((t, p, ks)) if t == self.t && p == pose => ks,
+            _ => {
+                self.model.blade_layers(&pose, &mut self.scratch_layers);
+                self.model
+                    .loads(&pose, &self.e, &self.scratch_layers)
+                    .sinking_coefficient()
+            }
+        };
         self.trajectory.push(TrajectoryPoint {
             t_h: self.t / 3600.0,
             depth_m: pose.h,
             tilt_ns_deg: pose.theta_n.to_degrees(),
             tilt_ew_deg: pose.theta_e.to_degrees(),
-            ks: f.sinking_coefficient(),
+            ks,
             excavated_m3: self.model.total_volume(&self.e),
         });
     }
@@ -347,21 +441,22 @@ impl<'a> Simulation<'a> {
     fn stay_stuck(&mut self, stop: f64) {
         let pose = pose_of(&self.y);
         self.model.blade_layers(&pose, &mut self.layers);
-        let f = self.forces(stop, &pose);
+        let f = self.loads(stop, &pose);
         if !self.breaks_away(&f) {
             self.t = stop;
+            self.known_ks = Some((stop, pose, f.sinking_coefficient()));
             return;
         }
-        let (mut lo, mut hi) = (self.t, stop);
-        while hi - lo > EVENT_TOLERANCE_S {
-            let mid = 0.5 * (lo + hi);
-            let f = self.forces(mid, &pose);
-            if self.breaks_away(&f) {
-                hi = mid;
-            } else {
-                lo = mid;
-            }
-        }
+        let f0 = self.loads(self.t, &pose);
+        let hi = locate(
+            EVENT_TOLERANCE_S,
+            (self.t, self.breakaway_margin(&f0)),
+            (stop, self.breakaway_margin(&f)),
+            |t| {
+                let f = self.loads(t, &pose);
+                (self.breaks_away(&f), self.breakaway_margin(&f))
+            },
+        );
         self.t = hi;
         self.track.push((self.t, self.y[0]));
         self.start_slide();
@@ -369,7 +464,7 @@ impl<'a> Simulation<'a> {
 
     fn derivative(&mut self, t: f64, y: &Vec6) -> Vec6 {
         let m = self.model;
-        let f = self.forces(t, &pose_of(y));
+        let f = self.loads(t, &pose_of(y));
         let k_theta = m.tilt_stiffness(f.driving);
         Vec6::new(
             y[3],
@@ -381,10 +476,11 @@ impl<'a> Simulation<'a> {
         )
     }
 
-    /// One classical RK4 step (the paper's method).
-    fn rk4(&mut self, dt: f64) -> Vec6 {
+    /// One classical RK4 step of `dt` from the present state (the paper's method);
+    /// `k1` is the derivative there, shared by every trial step from it.
+    fn rk4(&mut self, k1: &Vec6, dt: f64) -> Vec6 {
         let (t, y) = (self.t, self.y);
-        let k1 = self.derivative(t, &y);
+        let k1 = *k1;
         let k2 = self.derivative(t + 0.5 * dt, &(y + k1 * (0.5 * dt)));
         let k3 = self.derivative(t + 0.5 * dt, &(y + k2 * (0.5 * dt)));
         let k4 = self.derivative(t + dt, &(y + k3 * dt));
@@ -418,9 +514,34 @@ impl<'a> Simulation<'a> {
         self.scratch_layers != self.layers
     }
 
+    /// How far `y` is from an event, in m: the distance of the nearest blade from the
+    /// edges of the layer it started the step in, or what `v` covers in `dt`. It is
+    /// ≥ 0 without an event and ≤ 0 with one, and continuous in the step length.
+    fn event_margin(&self, y: &Vec6, dt: f64) -> f64 {
+        let pose = pose_of(y);
+        let layers = &self.model.soil.layers;
+        self.model
+            .chambers
+            .iter()
+            .zip(&self.layers)
+            .map(|(c, &l)| {
+                // The first layer also serves the depths above it.
+                let top = if l == 0 {
+                    f64::NEG_INFINITY
+                } else {
+                    layers[l].top
+                };
+                let h = pose.local_depth(c);
+                (layers[l].bottom - h).min(h - top)
+            })
+            .fold(y[3] * dt, f64::min)
+    }
+
     fn slide(&mut self, stop: f64) {
         let dt = self.step.min(stop - self.t);
-        let y1 = self.rk4(dt);
+        let (t, y) = (self.t, self.y);
+        let k1 = self.derivative(t, &y);
+        let y1 = self.rk4(&k1, dt);
         if !self.event_in(&y1) {
             self.t = if dt == stop - self.t {
                 stop
@@ -437,18 +558,20 @@ impl<'a> Simulation<'a> {
             return;
         }
         // Locate the event: the shortest step that reaches it.
-        let (mut lo, mut hi) = (0.0, dt);
         let mut y_hi = y1;
-        while hi - lo > EVENT_TOLERANCE_S {
-            let mid = 0.5 * (lo + hi);
-            let ym = self.rk4(mid);
-            if self.event_in(&ym) {
-                hi = mid;
-                y_hi = ym;
-            } else {
-                lo = mid;
-            }
-        }
+        let hi = locate(
+            EVENT_TOLERANCE_S,
+            (0.0, self.event_margin(&self.y, dt)),
+            (dt, self.event_margin(&y1, dt)),
+            |h| {
+                let ym = self.rk4(&k1, h);
+                let event = self.event_in(&ym);
+                if event {
+                    y_hi = ym;
+                }
+                (event, self.event_margin(&ym, dt))
+            },
+        );
         self.t += hi;
         self.y = y_hi;
         self.track.push((self.t, self.y[0]));
@@ -568,6 +691,7 @@ impl<'a> Simulation<'a> {
         {
             self.t = stop;
             self.set_balance(&b);
+            self.known_ks = Some((stop, b.pose, b.forces.sinking_coefficient()));
             return;
         }
         // Something changes before `stop`: find the last instant creep still holds.

@@ -51,6 +51,9 @@ pub struct SoilLayer {
     /// Skin friction, already multiplied by the friction factor.
     pub friction: f64,
     pub bearing: BearingFactors,
+    /// `c·N_c + ½·γ·b·N_γ`: the part of the blade's unit resistance `q_i` (eq. 14)
+    /// that does not depend on the plug.
+    pub blade_base: f64,
     /// `∫_0^top γ`, `∫_0^top f`, `∫_0^top f·z`.
     cum_gamma: f64,
     cum_f: f64,
@@ -62,6 +65,9 @@ pub struct SoilProfile {
     pub layers: Vec<SoilLayer>,
     /// `z_r` (m).
     pub ramp: f64,
+    /// `1/z_r`: the friction integrals multiply by it (division is the slow part
+    /// of the solver's inner loop).
+    per_ramp: f64,
 }
 
 impl SoilProfile {
@@ -74,6 +80,7 @@ impl SoilProfile {
             let phi = l.friction_angle_deg.to_radians();
             let bottom = l.bottom_m.unwrap_or(f64::INFINITY);
             let friction = l.skin_friction_kpa * friction_factor;
+            let bearing = BearingFactors::new(phi, eta, delta, l.unit_weight_kn_m3, b);
             layers.push(SoilLayer {
                 top: l.top_m,
                 bottom,
@@ -81,7 +88,9 @@ impl SoilProfile {
                 phi,
                 cohesion: l.cohesion_kpa,
                 friction,
-                bearing: BearingFactors::new(phi, eta, delta, l.unit_weight_kn_m3, b),
+                bearing,
+                blade_base: l.cohesion_kpa * bearing.n_c
+                    + 0.5 * l.unit_weight_kn_m3 * b * bearing.n_gamma,
                 cum_gamma: cg,
                 cum_f: cf,
                 cum_fz: cfz,
@@ -96,6 +105,7 @@ impl SoilProfile {
         Self {
             layers,
             ramp: soil.friction_ramp_depth_m,
+            per_ramp: 1.0 / soil.friction_ramp_depth_m,
         }
     }
 
@@ -103,8 +113,14 @@ impl SoilProfile {
     /// serves depths above ground (a tilted blade near the surface), the last every deeper one.
     #[inline]
     pub fn layer_index(&self, z: f64) -> usize {
+        self.layer_index_from(z, 0)
+    }
+
+    /// [`SoilProfile::layer_index`], searched down from layer `i`, which must not be
+    /// below the answer (the top of layer `i` at most `z`, or `i = 0`).
+    #[inline]
+    pub fn layer_index_from(&self, z: f64, mut i: usize) -> usize {
         // Few layers: a linear scan beats a binary search.
-        let mut i = 0;
         while i + 1 < self.layers.len() && z >= self.layers[i].bottom {
             i += 1;
         }
@@ -119,10 +135,19 @@ impl SoilProfile {
     /// The soil at depth `z`, with the cumulative integrals down to it.
     #[inline]
     pub fn point(&self, z: f64) -> SoilPoint {
-        let l = self.layer_at(z);
+        self.point_from(z, 0)
+    }
+
+    /// [`SoilProfile::point`], its layer searched down from layer `i` (as in
+    /// [`SoilProfile::layer_index_from`]).
+    #[inline]
+    pub fn point_from(&self, z: f64, i: usize) -> SoilPoint {
+        let layer = self.layer_index_from(z, i);
+        let l = &self.layers[layer];
         let d = z - l.top;
         SoilPoint {
             z,
+            layer,
             gamma: l.gamma,
             friction: l.friction,
             cum_gamma: l.cum_gamma + l.gamma * d,
@@ -155,11 +180,15 @@ impl SoilProfile {
             return (b.cum_f - a.cum_f, -a.friction, b.friction);
         }
         let c_z = a.z + self.ramp;
-        let c = if c_z >= b.z { *b } else { self.point(c_z) };
-        let ramp_part = ((c.cum_fz - a.cum_fz) - a.z * (c.cum_f - a.cum_f)) / self.ramp;
+        let c = if c_z >= b.z {
+            *b
+        } else {
+            self.point_from(c_z, a.layer)
+        };
+        let ramp_part = ((c.cum_fz - a.cum_fz) - a.z * (c.cum_f - a.cum_f)) * self.per_ramp;
         let value = ramp_part + (b.cum_f - c.cum_f);
-        let d_a = -(c.cum_f - a.cum_f) / self.ramp;
-        let d_b = b.friction * ((b.z - a.z) / self.ramp).min(1.0);
+        let d_a = -(c.cum_f - a.cum_f) * self.per_ramp;
+        let d_b = b.friction * ((b.z - a.z) * self.per_ramp).min(1.0);
         (value, d_a, d_b)
     }
 }
@@ -169,6 +198,8 @@ impl SoilProfile {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SoilPoint {
     pub z: f64,
+    /// The layer at `z`.
+    pub layer: usize,
     pub gamma: f64,
     pub friction: f64,
     /// `∫_0^z γ`, `∫_0^z f`, `∫_0^z f·z`.
