@@ -85,12 +85,12 @@ pub fn dig_steps(site: &SiteConfig, plan: &Plan) -> Vec<DigStep> {
 
 /// Shrinks `[lo, hi]` (each `(x, margin)`) to `tol` around the first event and
 /// returns its upper end. There is no event at `lo` and one at `hi`; `probe(x)` tells
-/// whether there is one at `x`, and a margin that is ≥ 0 without one, ≤ 0 with one
-/// and continuous in `x`. The event test alone decides which side of the event a
-/// probe is on, so the result is bisection's to `tol`; the margins only choose where
-/// to probe: Brent's method (zeroin: inverse quadratic and secant steps, bisection
-/// where they would not gain), which takes a handful of probes where bisection
-/// takes twenty or more.
+/// whether there is one at `x`, and a margin, continuous in `x`, that is ideally
+/// ≥ 0 without the event and ≤ 0 with it. The event test alone decides which side
+/// of the event a probe is on, so the result is bisection's to `tol` whatever the
+/// margins; they only choose where to probe: Brent's method (zeroin: inverse
+/// quadratic and secant steps, bisection where those would not gain), which takes
+/// a handful of probes where bisection takes twenty or more.
 fn locate(
     tol: f64,
     lo: (f64, f64),
@@ -514,27 +514,43 @@ impl<'a> Simulation<'a> {
         self.scratch_layers != self.layers
     }
 
-    /// How far `y` is from an event, in m: the distance of the nearest blade from the
-    /// edges of the layer it started the step in, or what `v` covers in `dt`. It is
-    /// ≥ 0 without an event and ≤ 0 with one, and continuous in the step length.
-    fn event_margin(&self, y: &Vec6, dt: f64) -> f64 {
-        let pose = pose_of(y);
-        let layers = &self.model.soil.layers;
-        self.model
-            .chambers
-            .iter()
-            .zip(&self.layers)
-            .map(|(c, &l)| {
-                // The first layer also serves the depths above it.
-                let top = if l == 0 {
-                    f64::NEG_INFINITY
-                } else {
-                    layers[l].top
-                };
-                let h = pose.local_depth(c);
-                (layers[l].bottom - h).min(h - top)
+    /// How far `y` is from event `k` of a step, in m, ≥ 0 without the event and ≤ 0
+    /// with it: for `k = 0` the caisson stopping (what `v` covers in `dt`), then for
+    /// each chamber its blade reaching the bottom and the top of the layer it started
+    /// the step in.
+    fn event_margin(&self, y: &Vec6, dt: f64, k: usize) -> f64 {
+        if k == 0 {
+            return y[3] * dt;
+        }
+        let i = (k - 1) / 2;
+        let layer = &self.model.soil.layers[self.layers[i]];
+        let h = pose_of(y).local_depth(&self.model.chambers[i]);
+        if k % 2 == 1 {
+            layer.bottom - h
+        } else if self.layers[i] == 0 {
+            // The first layer also serves the depths above it.
+            f64::INFINITY
+        } else {
+            h - layer.top
+        }
+    }
+
+    /// The event that a step from the present state to `y1` likely meets first, by
+    /// interpolating each margin linearly over the step: the one `locate` follows.
+    /// Following one smooth margin, rather than their minimum, spares the search the
+    /// kinks where another takes over (a blade that has just crossed is near its
+    /// new layer's top all through the next step).
+    fn first_event(&self, y1: &Vec6, dt: f64) -> usize {
+        (0..1 + 2 * self.layers.len())
+            .filter_map(|k| {
+                let (m0, m1) = (
+                    self.event_margin(&self.y, dt, k),
+                    self.event_margin(y1, dt, k),
+                );
+                (m1 <= 0.0).then(|| (k, m0 / (m0 - m1)))
             })
-            .fold(y[3] * dt, f64::min)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map_or(0, |(k, _)| k)
     }
 
     fn slide(&mut self, stop: f64) {
@@ -559,17 +575,18 @@ impl<'a> Simulation<'a> {
         }
         // Locate the event: the shortest step that reaches it.
         let mut y_hi = y1;
+        let k = self.first_event(&y1, dt);
         let hi = locate(
             EVENT_TOLERANCE_S,
-            (0.0, self.event_margin(&self.y, dt)),
-            (dt, self.event_margin(&y1, dt)),
+            (0.0, self.event_margin(&self.y, dt, k)),
+            (dt, self.event_margin(&y1, dt, k)),
             |h| {
                 let ym = self.rk4(&k1, h);
                 let event = self.event_in(&ym);
                 if event {
                     y_hi = ym;
                 }
-                (event, self.event_margin(&ym, dt))
+                (event, self.event_margin(&ym, dt, k))
             },
         );
         self.t += hi;

@@ -43,45 +43,87 @@ impl ValidationError {
 
 type Result = std::result::Result<(), ValidationError>;
 
-fn finite(field: &str, v: f64) -> Result {
-    if v.is_finite() {
-        Ok(())
-    } else {
-        Err(ValidationError::new(field, "must be a finite number"))
+/// A field's JSON path, spelled out only when there is an error to name it in:
+/// a valid request is checked on every simulation, field by field.
+trait Field: Copy {
+    fn path(self) -> String;
+}
+
+impl Field for &str {
+    fn path(self) -> String {
+        self.to_string()
     }
 }
 
-fn positive(field: &str, v: f64) -> Result {
+/// `list[i].name`.
+#[derive(Clone, Copy)]
+struct Item<'a> {
+    list: &'a str,
+    i: usize,
+    name: &'a str,
+}
+
+impl Field for Item<'_> {
+    fn path(self) -> String {
+        format!("{}[{}].{}", self.list, self.i, self.name)
+    }
+}
+
+/// `parent.key`.
+#[derive(Clone, Copy)]
+struct Entry<'a, F> {
+    parent: F,
+    key: &'a str,
+}
+
+impl<F: Field> Field for Entry<'_, F> {
+    fn path(self) -> String {
+        format!("{}.{}", self.parent.path(), self.key)
+    }
+}
+
+fn finite(field: impl Field, v: f64) -> Result {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(ValidationError::new(
+            field.path(),
+            "must be a finite number",
+        ))
+    }
+}
+
+fn positive(field: impl Field, v: f64) -> Result {
     finite(field, v)?;
     if v > 0.0 {
         Ok(())
     } else {
         Err(ValidationError::new(
-            field,
+            field.path(),
             format!("must be > 0 (got {v})"),
         ))
     }
 }
 
-fn non_negative(field: &str, v: f64) -> Result {
+fn non_negative(field: impl Field, v: f64) -> Result {
     finite(field, v)?;
     if v >= 0.0 {
         Ok(())
     } else {
         Err(ValidationError::new(
-            field,
+            field.path(),
             format!("must be ≥ 0 (got {v})"),
         ))
     }
 }
 
-fn within(field: &str, v: f64, lo: f64, hi: f64) -> Result {
+fn within(field: impl Field, v: f64, lo: f64, hi: f64) -> Result {
     finite(field, v)?;
     if (lo..=hi).contains(&v) {
         Ok(())
     } else {
         Err(ValidationError::new(
-            field,
+            field.path(),
             format!("must be within {lo} to {hi} (got {v})"),
         ))
     }
@@ -127,14 +169,18 @@ pub fn validate_site(site: &SiteConfig) -> Result {
     let mut ids = HashSet::new();
     let last = s.layers.len() - 1;
     for (i, l) in s.layers.iter().enumerate() {
-        let f = |name: &str| format!("soil.layers[{i}].{name}");
+        let f = |name| Item {
+            list: "soil.layers",
+            i,
+            name,
+        };
         if !ids.insert(l.id.as_str()) {
             return Err(ValidationError::new(
-                f("id"),
+                f("id").path(),
                 format!("duplicate layer id {:?}", l.id),
             ));
         }
-        finite(&f("top_m"), l.top_m)?;
+        finite(f("top_m"), l.top_m)?;
         let expected_top = if i == 0 {
             0.0
         } else {
@@ -148,35 +194,38 @@ pub fn validate_site(site: &SiteConfig) -> Result {
                     "must equal the previous layer's bottom_m ({expected_top}): layers must be contiguous"
                 )
             };
-            return Err(ValidationError::new(f("top_m"), msg));
+            return Err(ValidationError::new(f("top_m").path(), msg));
         }
         match l.bottom_m {
             None if i != last => {
                 return Err(ValidationError::new(
-                    f("bottom_m"),
+                    f("bottom_m").path(),
                     "only the last layer may be unbounded (null)",
                 ));
             }
             Some(b) => {
-                finite(&f("bottom_m"), b)?;
+                finite(f("bottom_m"), b)?;
                 if b <= l.top_m {
-                    return Err(ValidationError::new(f("bottom_m"), "must be below top_m"));
+                    return Err(ValidationError::new(
+                        f("bottom_m").path(),
+                        "must be below top_m",
+                    ));
                 }
             }
             None => {}
         }
-        positive(&f("unit_weight_kn_m3"), l.unit_weight_kn_m3)?;
+        positive(f("unit_weight_kn_m3"), l.unit_weight_kn_m3)?;
         // tan(1.4 φ) in N_γ needs 1.4 φ < 90°; 50° keeps every factor well inside its domain.
-        within(&f("friction_angle_deg"), l.friction_angle_deg, 0.0, 50.0)?;
-        non_negative(&f("cohesion_kpa"), l.cohesion_kpa)?;
+        within(f("friction_angle_deg"), l.friction_angle_deg, 0.0, 50.0)?;
+        non_negative(f("cohesion_kpa"), l.cohesion_kpa)?;
         if l.friction_angle_deg == 0.0 && l.cohesion_kpa == 0.0 {
             // It could not bear the blade at all, and K_s would be infinite.
             return Err(ValidationError::new(
-                f("cohesion_kpa"),
+                f("cohesion_kpa").path(),
                 "a layer needs a friction angle or a cohesion above 0",
             ));
         }
-        non_negative(&f("skin_friction_kpa"), l.skin_friction_kpa)?;
+        non_negative(f("skin_friction_kpa"), l.skin_friction_kpa)?;
     }
     within(
         "soil.wall_friction_angle_deg",
@@ -225,21 +274,25 @@ pub fn validate_site(site: &SiteConfig) -> Result {
     }
     let mut ids = HashSet::new();
     for (i, ch) in site.chambers.iter().enumerate() {
-        let f = |name: &str| format!("chambers[{i}].{name}");
+        let f = |name| Item {
+            list: "chambers",
+            i,
+            name,
+        };
         if ch.id.trim().is_empty() {
-            return Err(ValidationError::new(f("id"), "must not be empty"));
+            return Err(ValidationError::new(f("id").path(), "must not be empty"));
         }
         if !ids.insert(ch.id.as_str()) {
             return Err(ValidationError::new(
-                f("id"),
+                f("id").path(),
                 format!("duplicate chamber id {:?}", ch.id),
             ));
         }
-        positive(&f("plan_area_m2"), ch.plan_area_m2)?;
-        non_negative(&f("blade_length_m"), ch.blade_length_m)?;
+        positive(f("plan_area_m2"), ch.plan_area_m2)?;
+        non_negative(f("blade_length_m"), ch.blade_length_m)?;
         let r = c.outer_diameter_m;
-        within(&f("x_m"), ch.x_m, -r, r)?;
-        within(&f("y_m"), ch.y_m, -r, r)?;
+        within(f("x_m"), ch.x_m, -r, r)?;
+        within(f("y_m"), ch.y_m, -r, r)?;
     }
     if !site.chambers.iter().any(|ch| ch.blade_length_m > 0.0) {
         return Err(ValidationError::new(
@@ -282,15 +335,21 @@ pub fn validate_site(site: &SiteConfig) -> Result {
 
 fn known_chambers<'a>(
     site: &SiteConfig,
-    field: &str,
+    field: impl Field,
     map: impl IntoIterator<Item = (&'a String, &'a f64)>,
 ) -> Result {
     for (id, v) in map {
-        let f = format!("{field}.{id}");
+        let f = Entry {
+            parent: field,
+            key: id,
+        };
         if !site.chambers.iter().any(|c| &c.id == id) {
-            return Err(ValidationError::new(f, format!("unknown chamber {id:?}")));
+            return Err(ValidationError::new(
+                f.path(),
+                format!("unknown chamber {id:?}"),
+            ));
         }
-        non_negative(&f, *v)?;
+        non_negative(f, *v)?;
     }
     Ok(())
 }
@@ -317,12 +376,13 @@ pub fn validate_plan(site: &SiteConfig, plan: &Plan) -> Result {
         return Err(ValidationError::new("steps", "needs at least one step"));
     }
     for (i, step) in plan.steps.iter().enumerate() {
-        positive(&format!("steps[{i}].hours"), step.hours)?;
-        known_chambers(
-            site,
-            &format!("steps[{i}].rates_m3_per_h"),
-            &step.rates_m3_per_h,
-        )?;
+        let f = |name| Item {
+            list: "steps",
+            i,
+            name,
+        };
+        positive(f("hours"), step.hours)?;
+        known_chambers(site, f("rates_m3_per_h"), &step.rates_m3_per_h)?;
     }
     let horizon = plan.horizon_h();
     if horizon > MAX_HORIZON_H {
@@ -354,4 +414,39 @@ pub fn volumes_in_order(site: &SiteConfig, map: &BTreeMap<String, f64>) -> Vec<f
         .iter()
         .map(|c| map.get(&c.id).copied().unwrap_or(0.0))
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn request() -> SimulationRequest {
+        let worked: serde_json::Value =
+            serde_json::from_str(include_str!("../../cases/sb-worked-values.json")).unwrap();
+        serde_json::from_value(worked["simulation"]["request"].clone()).unwrap()
+    }
+
+    fn field_of(req: &SimulationRequest) -> String {
+        validate_request(req).unwrap_err().field
+    }
+
+    #[test]
+    fn errors_name_the_field_by_its_json_path() {
+        assert_eq!(validate_request(&request()), Ok(()));
+        let mut req = request();
+        req.site.soil.layers[2].cohesion_kpa = -1.0;
+        assert_eq!(field_of(&req), "site.soil.layers[2].cohesion_kpa");
+        let mut req = request();
+        req.site.chambers[3].y_m = f64::NAN;
+        assert_eq!(field_of(&req), "site.chambers[3].y_m");
+        let mut req = request();
+        req.state.excavated_m3.insert("C2".into(), -5.0);
+        assert_eq!(field_of(&req), "state.excavated_m3.C2");
+        let mut req = request();
+        req.plan.steps[0].rates_m3_per_h.insert("C9".into(), -1.0);
+        assert_eq!(field_of(&req), "plan.steps[0].rates_m3_per_h.C9");
+        let mut req = request();
+        req.plan.steps[0].hours = 0.0;
+        assert_eq!(field_of(&req), "plan.steps[0].hours");
+    }
 }
