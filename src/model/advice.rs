@@ -22,10 +22,11 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::config::SiteConfig;
+use super::locate::locate;
 use super::request::{
     Plan, PlanStep, SimulationRequest, State, TrajectoryPoint, Warning, default_interval,
 };
-use super::resistance::{Model, Pose};
+use super::resistance::{Forces, Model, Pose};
 use super::simulate::simulate;
 use super::validate::volumes_in_order;
 
@@ -66,33 +67,40 @@ pub fn advise(site: &SiteConfig, state: &State, target_depth_m: f64, hours: f64)
     let model = Model::new(site);
     let volumes = volumes_in_order(site, &state.excavated_m3);
     let e = model.soil_surfaces(&volumes);
-    let now = Pose::of(state);
-    let radius = site.caisson.outer_diameter_m / 2.0;
+    let mut level = Leveller::new(&model, &e, target_depth_m, Pose::of(state), site);
     // Full correction first; keep more of the tilt only if soil would have to go back.
-    let (mut lowering, mut correction) = (
-        lowering_for(&model, &e, target_depth_m, now, 0.0, radius)?,
-        1.0,
-    );
-    if lowering.iter().any(|d| *d < 0.0) {
-        let (mut lo, mut hi) = (0.0, 1.0);
-        let mut best = lowering_for(&model, &e, target_depth_m, now, 1.0, radius)?;
-        if best.iter().any(|d| *d < 0.0) {
+    let full = level.solve(0.0, Vector3::zeros())?;
+    let (lowering, correction) = if full.1.iter().all(|d| *d >= 0.0) {
+        (full.1, 1.0)
+    } else {
+        let mut best = level.solve(1.0, Vector3::zeros())?;
+        if best.1.iter().any(|d| *d < 0.0) {
             return None;
         }
-        // To 0.01 % of the tilt: finer than any survey resolves.
-        for _ in 0..14 {
-            let mid = 0.5 * (lo + hi);
-            match lowering_for(&model, &e, target_depth_m, now, mid, radius) {
-                Some(l) if l.iter().all(|d| *d >= 0.0) => {
-                    best = l;
-                    hi = mid;
+        // The least tilt kept that needs no soil put back, to 0.01 % of the tilt:
+        // finer than any survey resolves. The deepest negative lowering falls to 0
+        // there, which the search follows; each solve starts from the last.
+        let mut last = best.0;
+        let keep = locate(
+            TILT_SHARE_TOLERANCE,
+            (0.0, -min_of(&full.1)),
+            (1.0, -min_of(&best.1)),
+            |keep| match level.solve(keep, last) {
+                Some(l) => {
+                    last = l.0;
+                    let margin = -min_of(&l.1);
+                    let feasible = margin <= 0.0;
+                    if feasible {
+                        best = l;
+                    }
+                    (feasible, margin)
                 }
-                _ => lo = mid,
-            }
-        }
-        lowering = best;
-        correction = 1.0 - hi;
-    }
+                // No balance there: as infeasible, with no slope to follow.
+                None => (false, f64::INFINITY),
+            },
+        );
+        (best.1, 1.0 - keep)
+    };
     let dig_m3: BTreeMap<String, f64> = site
         .chambers
         .iter()
@@ -127,58 +135,97 @@ pub fn advise(site: &SiteConfig, state: &State, target_depth_m: f64, hours: f64)
     })
 }
 
-/// The lowering of each chamber's soil that balances the caisson at depth `h` with
-/// `keep` of its present tilt (Newton on `(a, g_n, g_e)`).
-fn lowering_for(
-    model: &Model,
-    e: &[f64],
+/// The bisection of the tilt share to keep stops at this width (2⁻¹⁴).
+const TILT_SHARE_TOLERANCE: f64 = 1.0 / 16384.0;
+
+fn min_of(v: &[f64]) -> f64 {
+    v.iter().copied().fold(f64::INFINITY, f64::min)
+}
+
+/// The lowering of each chamber's soil that balances the caisson at depth `h` with a
+/// share of its present tilt kept: Newton on `(a, g_n, g_e)`, with the Jacobian from
+/// the forces' own derivatives in the soil surfaces (eqs. 12–14 differentiated).
+struct Leveller<'a> {
+    model: &'a Model,
+    e: &'a [f64],
     h: f64,
     now: Pose,
-    keep: f64,
     radius: f64,
-) -> Option<Vec<f64>> {
-    let target = Pose {
-        h,
-        theta_n: keep * now.theta_n,
-        theta_e: keep * now.theta_e,
-    };
-    let lowering = |p: &Vector3<f64>| -> Vec<f64> {
-        model
-            .chambers
-            .iter()
-            .map(|c| p[0] + p[1] * c.y / radius + p[2] * c.x / radius)
-            .collect()
-    };
-    let residual = |p: &Vector3<f64>| -> Vector3<f64> {
-        let lowered: Vec<f64> = e.iter().zip(lowering(p)).map(|(e, d)| e + d).collect();
-        let f = model.forces_at(&target, &lowered);
-        let k_theta = model.tilt_stiffness(f.driving);
-        // Scaled to kN and kN over a radius, so one tolerance fits all three.
-        Vector3::new(
-            f.excess(),
-            (-f.moment_n - k_theta * target.theta_n) / radius,
-            (-f.moment_e - k_theta * target.theta_e) / radius,
-        )
-    };
-    let mut p = Vector3::zeros();
-    for _ in 0..40 {
-        let r = residual(&p);
-        if r.norm() < 1e-6 * model.weight {
-            return Some(lowering(&p));
-        }
-        let step = 1e-5;
-        let mut jac = Matrix3::zeros();
-        for j in 0..3 {
-            let mut q = p;
-            q[j] += step;
-            jac.set_column(j, &((residual(&q) - r) / step));
-        }
-        let delta = jac.lu().solve(&(-r))?;
-        // Keep Newton from leaping across the plug's end, where R stops changing.
-        p += delta.map(|d| d.clamp(-2.0, 2.0));
-        if !p.iter().all(|v| v.is_finite()) {
-            return None;
+    /// `∂e_i/∂(a, g_n, g_e)`: 1, `y_i/r`, `x_i/r`.
+    basis: [Vec<f64>; 3],
+    /// Scratch: the lowered soil surfaces, the blade layers at the target.
+    lowered: Vec<f64>,
+    layers: Vec<usize>,
+}
+
+impl<'a> Leveller<'a> {
+    fn new(model: &'a Model, e: &'a [f64], h: f64, now: Pose, site: &SiteConfig) -> Self {
+        let radius = site.caisson.outer_diameter_m / 2.0;
+        let chambers = &model.chambers;
+        Self {
+            model,
+            e,
+            h,
+            now,
+            radius,
+            basis: [
+                vec![1.0; e.len()],
+                chambers.iter().map(|c| c.y / radius).collect(),
+                chambers.iter().map(|c| c.x / radius).collect(),
+            ],
+            lowered: vec![0.0; e.len()],
+            layers: Vec::with_capacity(e.len()),
         }
     }
-    None
+
+    /// `a + g_n·y_i/r + g_e·x_i/r`.
+    fn lowering(&self, p: &Vector3<f64>, i: usize) -> f64 {
+        p[0] + p[1] * self.basis[1][i] + p[2] * self.basis[2][i]
+    }
+
+    /// The parameters and the lowering per chamber that keep `keep` of the present
+    /// tilt, by Newton from `start`.
+    fn solve(&mut self, keep: f64, start: Vector3<f64>) -> Option<(Vector3<f64>, Vec<f64>)> {
+        let (model, radius) = (self.model, self.radius);
+        let target = Pose {
+            h: self.h,
+            theta_n: keep * self.now.theta_n,
+            theta_e: keep * self.now.theta_e,
+        };
+        model.blade_layers(&target, &mut self.layers);
+        let mut p = start;
+        for _ in 0..40 {
+            for i in 0..self.e.len() {
+                self.lowered[i] = self.e[i] + self.lowering(&p, i);
+            }
+            let forces = |rates: &[f64]| model.forces(&target, &self.lowered, rates, &self.layers);
+            let f = forces(&self.basis[0]);
+            let k_theta = model.tilt_stiffness(f.driving);
+            // Scaled to kN and kN over a radius, so one tolerance fits all three.
+            let r = Vector3::new(
+                f.excess(),
+                (-f.moment_n - k_theta * target.theta_n) / radius,
+                (-f.moment_e - k_theta * target.theta_e) / radius,
+            );
+            if r.norm() < 1e-6 * model.weight {
+                return Some((p, (0..self.e.len()).map(|i| self.lowering(&p, i)).collect()));
+            }
+            // With the pose held, only R and its moments move with the soil surfaces:
+            // given `∂e_i/∂p_j` as the digging rates, the forces' `∂/∂t` are `∂/∂p_j`.
+            let column =
+                |f: &Forces| Vector3::new(-f.dr_dt, -f.dmn_dt / radius, -f.dme_dt / radius);
+            let jac = Matrix3::from_columns(&[
+                column(&f),
+                column(&forces(&self.basis[1])),
+                column(&forces(&self.basis[2])),
+            ]);
+            let delta = jac.lu().solve(&(-r))?;
+            // Keep Newton from leaping across the plug's end, where R stops changing.
+            p += delta.map(|d| d.clamp(-2.0, 2.0));
+            if !p.iter().all(|v| v.is_finite()) {
+                return None;
+            }
+        }
+        None
+    }
 }

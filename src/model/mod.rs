@@ -4,6 +4,7 @@ pub mod advice;
 pub mod assess;
 pub mod calibrate;
 pub mod config;
+mod locate;
 pub mod request;
 pub mod resistance;
 pub mod simulate;

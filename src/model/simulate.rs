@@ -15,6 +15,7 @@
 use nalgebra::{Matrix3, SVector, Vector3};
 
 use super::config::{AlertLimits, SiteConfig};
+use super::locate::locate;
 use super::request::{
     Plan, SimulationRequest, SimulationResponse, Slip, TrajectoryPoint, Warning, WarningKind,
 };
@@ -81,79 +82,6 @@ pub fn dig_steps(site: &SiteConfig, plan: &Plan) -> Vec<DigStep> {
             rates_m3_per_h: volumes_in_order(site, &s.rates_m3_per_h),
         })
         .collect()
-}
-
-/// Shrinks `[lo, hi]` (each `(x, margin)`) to `tol` around the first event and
-/// returns its upper end. There is no event at `lo` and one at `hi`; `probe(x)` tells
-/// whether there is one at `x`, and a margin, continuous in `x`, that is ideally
-/// ≥ 0 without the event and ≤ 0 with it. The event test alone decides which side
-/// of the event a probe is on, so the result is bisection's to `tol` whatever the
-/// margins; they only choose where to probe: Brent's method (zeroin: inverse
-/// quadratic and secant steps, bisection where those would not gain), which takes
-/// a handful of probes where bisection takes twenty or more.
-fn locate(
-    tol: f64,
-    lo: (f64, f64),
-    hi: (f64, f64),
-    mut probe: impl FnMut(f64) -> (bool, f64),
-) -> f64 {
-    let half = 0.5 * tol;
-    // `b` is the best estimate so far, `c` the end of the bracket across the event
-    // from it, `a` the estimate before `b`; `eb`, `ec` tell which side is the event.
-    let (mut a, mut fa) = lo;
-    let (mut b, mut fb, mut eb) = (hi.0, hi.1, true);
-    let (mut c, mut fc, mut ec) = (a, fa, false);
-    let mut d = b - a;
-    let mut e = d;
-    loop {
-        if eb == ec {
-            (c, fc, ec) = (a, fa, !eb);
-            d = b - a;
-            e = d;
-        }
-        if fc.abs() < fb.abs() {
-            (a, fa) = (b, fb);
-            (b, fb, c, fc) = (c, fc, b, fb);
-            (eb, ec) = (ec, eb);
-        }
-        let xm = 0.5 * (c - b);
-        if xm.abs() <= half {
-            break;
-        }
-        // A zero margin without an event says nothing about the slope: bisect then.
-        if e.abs() >= half && fa.abs() > fb.abs() && fb != 0.0 && fc != 0.0 {
-            let s = fb / fa;
-            let (mut p, mut q) = if a == c {
-                (2.0 * xm * s, 1.0 - s)
-            } else {
-                let (q, r) = (fa / fc, fb / fc);
-                (
-                    s * (2.0 * xm * q * (q - r) - (b - a) * (r - 1.0)),
-                    (q - 1.0) * (r - 1.0) * (s - 1.0),
-                )
-            };
-            if p > 0.0 {
-                q = -q;
-            } else {
-                p = -p;
-            }
-            let last = e;
-            e = d;
-            if 2.0 * p < 3.0 * xm * q - (half * q).abs() && p < (0.5 * last * q).abs() {
-                d = p / q;
-            } else {
-                d = xm;
-                e = d;
-            }
-        } else {
-            d = xm;
-            e = d;
-        }
-        (a, fa) = (b, fb);
-        b += if d.abs() > half { d } else { half.copysign(xm) };
-        (eb, fb) = probe(b);
-    }
-    if eb { b } else { c }
 }
 
 /// `Δ, 2Δ, …` below the horizon, then the horizon itself.
