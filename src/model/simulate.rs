@@ -15,6 +15,7 @@
 use nalgebra::{Matrix3, SVector, Vector3};
 
 use super::config::{AlertLimits, SiteConfig};
+use super::locate::locate;
 use super::request::{
     Plan, SimulationRequest, SimulationResponse, Slip, TrajectoryPoint, Warning, WarningKind,
 };
@@ -81,79 +82,6 @@ pub fn dig_steps(site: &SiteConfig, plan: &Plan) -> Vec<DigStep> {
             rates_m3_per_h: volumes_in_order(site, &s.rates_m3_per_h),
         })
         .collect()
-}
-
-/// Shrinks `[lo, hi]` (each `(x, margin)`) to `tol` around the first event and
-/// returns its upper end. There is no event at `lo` and one at `hi`; `probe(x)` tells
-/// whether there is one at `x`, and a margin that is ≥ 0 without one, ≤ 0 with one
-/// and continuous in `x`. The event test alone decides which side of the event a
-/// probe is on, so the result is bisection's to `tol`; the margins only choose where
-/// to probe: Brent's method (zeroin: inverse quadratic and secant steps, bisection
-/// where they would not gain), which takes a handful of probes where bisection
-/// takes twenty or more.
-fn locate(
-    tol: f64,
-    lo: (f64, f64),
-    hi: (f64, f64),
-    mut probe: impl FnMut(f64) -> (bool, f64),
-) -> f64 {
-    let half = 0.5 * tol;
-    // `b` is the best estimate so far, `c` the end of the bracket across the event
-    // from it, `a` the estimate before `b`; `eb`, `ec` tell which side is the event.
-    let (mut a, mut fa) = lo;
-    let (mut b, mut fb, mut eb) = (hi.0, hi.1, true);
-    let (mut c, mut fc, mut ec) = (a, fa, false);
-    let mut d = b - a;
-    let mut e = d;
-    loop {
-        if eb == ec {
-            (c, fc, ec) = (a, fa, !eb);
-            d = b - a;
-            e = d;
-        }
-        if fc.abs() < fb.abs() {
-            (a, fa) = (b, fb);
-            (b, fb, c, fc) = (c, fc, b, fb);
-            (eb, ec) = (ec, eb);
-        }
-        let xm = 0.5 * (c - b);
-        if xm.abs() <= half {
-            break;
-        }
-        // A zero margin without an event says nothing about the slope: bisect then.
-        if e.abs() >= half && fa.abs() > fb.abs() && fb != 0.0 && fc != 0.0 {
-            let s = fb / fa;
-            let (mut p, mut q) = if a == c {
-                (2.0 * xm * s, 1.0 - s)
-            } else {
-                let (q, r) = (fa / fc, fb / fc);
-                (
-                    s * (2.0 * xm * q * (q - r) - (b - a) * (r - 1.0)),
-                    (q - 1.0) * (r - 1.0) * (s - 1.0),
-                )
-            };
-            if p > 0.0 {
-                q = -q;
-            } else {
-                p = -p;
-            }
-            let last = e;
-            e = d;
-            if 2.0 * p < 3.0 * xm * q - (half * q).abs() && p < (0.5 * last * q).abs() {
-                d = p / q;
-            } else {
-                d = xm;
-                e = d;
-            }
-        } else {
-            d = xm;
-            e = d;
-        }
-        (a, fa) = (b, fb);
-        b += if d.abs() > half { d } else { half.copysign(xm) };
-        (eb, fb) = probe(b);
-    }
-    if eb { b } else { c }
 }
 
 /// `Δ, 2Δ, …` below the horizon, then the horizon itself.
@@ -514,27 +442,43 @@ impl<'a> Simulation<'a> {
         self.scratch_layers != self.layers
     }
 
-    /// How far `y` is from an event, in m: the distance of the nearest blade from the
-    /// edges of the layer it started the step in, or what `v` covers in `dt`. It is
-    /// ≥ 0 without an event and ≤ 0 with one, and continuous in the step length.
-    fn event_margin(&self, y: &Vec6, dt: f64) -> f64 {
-        let pose = pose_of(y);
-        let layers = &self.model.soil.layers;
-        self.model
-            .chambers
-            .iter()
-            .zip(&self.layers)
-            .map(|(c, &l)| {
-                // The first layer also serves the depths above it.
-                let top = if l == 0 {
-                    f64::NEG_INFINITY
-                } else {
-                    layers[l].top
-                };
-                let h = pose.local_depth(c);
-                (layers[l].bottom - h).min(h - top)
+    /// How far `y` is from event `k` of a step, in m, ≥ 0 without the event and ≤ 0
+    /// with it: for `k = 0` the caisson stopping (what `v` covers in `dt`), then for
+    /// each chamber its blade reaching the bottom and the top of the layer it started
+    /// the step in.
+    fn event_margin(&self, y: &Vec6, dt: f64, k: usize) -> f64 {
+        if k == 0 {
+            return y[3] * dt;
+        }
+        let i = (k - 1) / 2;
+        let layer = &self.model.soil.layers[self.layers[i]];
+        let h = pose_of(y).local_depth(&self.model.chambers[i]);
+        if k % 2 == 1 {
+            layer.bottom - h
+        } else if self.layers[i] == 0 {
+            // The first layer also serves the depths above it.
+            f64::INFINITY
+        } else {
+            h - layer.top
+        }
+    }
+
+    /// The event that a step from the present state to `y1` likely meets first, by
+    /// interpolating each margin linearly over the step: the one `locate` follows.
+    /// Following one smooth margin, rather than their minimum, spares the search the
+    /// kinks where another takes over (a blade that has just crossed is near its
+    /// new layer's top all through the next step).
+    fn first_event(&self, y1: &Vec6, dt: f64) -> usize {
+        (0..1 + 2 * self.layers.len())
+            .filter_map(|k| {
+                let (m0, m1) = (
+                    self.event_margin(&self.y, dt, k),
+                    self.event_margin(y1, dt, k),
+                );
+                (m1 <= 0.0).then(|| (k, m0 / (m0 - m1)))
             })
-            .fold(y[3] * dt, f64::min)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map_or(0, |(k, _)| k)
     }
 
     fn slide(&mut self, stop: f64) {
@@ -559,17 +503,18 @@ impl<'a> Simulation<'a> {
         }
         // Locate the event: the shortest step that reaches it.
         let mut y_hi = y1;
+        let k = self.first_event(&y1, dt);
         let hi = locate(
             EVENT_TOLERANCE_S,
-            (0.0, self.event_margin(&self.y, dt)),
-            (dt, self.event_margin(&y1, dt)),
+            (0.0, self.event_margin(&self.y, dt, k)),
+            (dt, self.event_margin(&y1, dt, k)),
             |h| {
                 let ym = self.rk4(&k1, h);
                 let event = self.event_in(&ym);
                 if event {
                     y_hi = ym;
                 }
-                (event, self.event_margin(&ym, dt))
+                (event, self.event_margin(&ym, dt, k))
             },
         );
         self.t += hi;
