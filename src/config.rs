@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use crate::webhooks::schedule::DEFAULT_RETRY_S;
+use crate::worker::schedule::DEFAULT_RETRY_S;
 
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
 pub const DEFAULT_DB: &str = "caisson-watch.db";

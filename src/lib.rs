@@ -1,15 +1,12 @@
-pub mod alerts;
-pub mod app;
-pub mod auth;
-pub mod cache;
+//! caisson-watch, in layers that each name only those below them:
+//! `model` ← `domain` ← `store` ← `service` (and `worker` beside it) ← `http`,
+//! with `startup` and `config` on top.
+
 pub mod config;
-pub mod db;
-pub mod error;
-pub mod extract;
-pub mod json;
+pub mod domain;
+pub mod http;
 pub mod model;
-pub mod predict;
-pub mod routes;
-pub mod seed;
-pub mod web;
-pub mod webhooks;
+pub mod service;
+pub mod startup;
+pub mod store;
+pub mod worker;

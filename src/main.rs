@@ -3,7 +3,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use caisson_watch::config::{Config, LogFormat};
-use caisson_watch::{app, json, model};
+use caisson_watch::domain::json;
+use caisson_watch::{model, startup};
 use clap::{Parser, Subcommand};
 use tracing_subscriber::EnvFilter;
 
@@ -47,7 +48,7 @@ fn serve(config: Config) -> ExitCode {
     }
     let result = tokio::runtime::Runtime::new()
         .map_err(anyhow::Error::from)
-        .and_then(|rt| rt.block_on(app::run(config)));
+        .and_then(|rt| rt.block_on(startup::run(config)));
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

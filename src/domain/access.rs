@@ -1,0 +1,139 @@
+//! Bearer tokens and roles (API.md, "Access").
+//!
+//! A stored token is `cw_<id>_<secret>`: the id finds its row, and only the SHA-256
+//! of the whole token is kept, compared in constant time. The secret is 256 random
+//! bits, so a fast hash is enough (nothing to brute-force, unlike a password).
+
+use base64::Engine;
+use base64::engine::general_purpose::URL_SAFE_NO_PAD;
+use chrono::{DateTime, FixedOffset};
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+use subtle::ConstantTimeEq;
+use utoipa::ToSchema;
+
+use crate::model::ValidationError;
+
+/// Ordered: each role may do everything the ones before it may.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    PartialOrd,
+    Ord,
+    Serialize,
+    Deserialize,
+    ToSchema,
+    strum::EnumString,
+    strum::AsRefStr,
+    strum::Display,
+)]
+#[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
+pub enum Role {
+    Viewer,
+    Engineer,
+    Admin,
+}
+
+pub type TokenHash = [u8; 32];
+
+pub fn hash(token: &str) -> TokenHash {
+    Sha256::digest(token.as_bytes()).into()
+}
+
+/// Whether `stored` is the hash of the token whose hash is `presented`, in constant time.
+pub fn hash_matches(stored: &[u8], presented: &TokenHash) -> bool {
+    bool::from(stored.ct_eq(presented.as_slice()))
+}
+
+/// The id part of a presented `cw_<id>_<secret>` token, which finds its row.
+pub fn token_id(token: &str) -> Option<&str> {
+    token
+        .strip_prefix("cw_")
+        .and_then(|t| t.split_once('_'))
+        .map(|(id, _)| id)
+}
+
+/// A new token; `token` is shown once and then only its hash exists.
+pub struct Issued {
+    pub id: String,
+    pub token: String,
+    pub created_at: DateTime<FixedOffset>,
+}
+
+impl Issued {
+    pub fn new(created_at: DateTime<FixedOffset>) -> Self {
+        let id = uuid::Uuid::new_v4().simple().to_string();
+        let secret: [u8; 32] = rand::random();
+        let token = format!("cw_{id}_{}", URL_SAFE_NO_PAD.encode(secret));
+        Self {
+            id,
+            token,
+            created_at,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NewToken {
+    /// Who or what holds it ("tablet 3", "dashboard").
+    pub name: String,
+    pub role: Role,
+}
+
+impl NewToken {
+    /// The name as it is kept: trimmed, 1 to 200 characters.
+    pub fn checked_name(&self) -> Result<&str, ValidationError> {
+        let name = self.name.trim();
+        if name.is_empty() || name.chars().count() > 200 {
+            return Err(ValidationError::new("name", "must be 1 to 200 characters"));
+        }
+        Ok(name)
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct CreatedToken {
+    pub id: String,
+    pub name: String,
+    pub role: Role,
+    pub created_at: DateTime<FixedOffset>,
+    /// The bearer token; shown only in this answer.
+    pub token: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct TokenInfo {
+    pub id: String,
+    pub name: String,
+    pub role: Role,
+    pub created_at: DateTime<FixedOffset>,
+    pub revoked_at: Option<DateTime<FixedOffset>>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_role_reads_back_from_its_text() {
+        for role in [Role::Viewer, Role::Engineer, Role::Admin] {
+            assert_eq!(role.as_ref().parse::<Role>(), Ok(role));
+        }
+        assert!("root".parse::<Role>().is_err());
+    }
+
+    #[test]
+    fn a_token_is_found_by_its_id_and_matched_by_its_hash() {
+        let issued = Issued::new(crate::domain::time::now());
+        assert_eq!(token_id(&issued.token), Some(issued.id.as_str()));
+        let stored = hash(&issued.token);
+        assert!(hash_matches(&stored, &hash(&issued.token)));
+        assert!(!hash_matches(&stored, &hash("cw_x_y")));
+        assert_eq!(token_id("not-a-token"), None);
+    }
+}

@@ -1,0 +1,12 @@
+//! The service's types and pure rules: what a site, a reading, a prediction, an
+//! alert, a webhook and a token are, and what makes them valid. Names the model and
+//! nothing above it; nothing here does I/O.
+
+pub mod access;
+pub mod alert;
+pub mod json;
+pub mod prediction;
+pub mod reading;
+pub mod site;
+pub mod time;
+pub mod webhook;

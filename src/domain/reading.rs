@@ -1,0 +1,413 @@
+//! Survey readings: what a tablet posts, what is stored, and the rules they keep.
+//!
+//! Only the chambers a reading was posted with are stored. Since a chamber's volume
+//! never falls with `taken_at` (a rule checked on the way in), its value at any
+//! reading is the largest posted up to that reading, which is how a chamber left
+//! out "keeps its previous value", also when an earlier reading arrives late: the
+//! `VolumeLedger` is that rule, and the only place it is written.
+
+use std::collections::{BTreeMap, HashSet};
+
+use chrono::{DateTime, FixedOffset, TimeDelta};
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use super::prediction::Prediction;
+use super::time::time_text;
+use crate::model::validate::validate_state;
+use crate::model::{SiteConfig, State, ValidationError};
+
+/// How far ahead of the server's clock a `taken_at` may be (a tablet's clock drifts).
+pub const MAX_AHEAD: TimeDelta = TimeDelta::minutes(10);
+const MAX_CLIENT_ID_CHARS: usize = 128;
+const MAX_NOTE_CHARS: usize = 4000;
+
+/// A reading as a tablet posts it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NewReading {
+    /// When it was measured, RFC 3339 with offset; at most 10 minutes ahead of the server.
+    pub taken_at: DateTime<FixedOffset>,
+    /// Blade-tip depth at the plan centre, 0 to 200 m.
+    pub depth_m: f64,
+    /// Positive when the north side is deeper, within ±10°.
+    pub tilt_ns_deg: f64,
+    /// Positive when the east side is deeper, within ±10°.
+    pub tilt_ew_deg: f64,
+    /// Cumulative volume per chamber; a chamber left out keeps its previous value.
+    #[serde(default)]
+    pub chambers: Vec<ChamberVolume>,
+    /// Chosen by the client (a UUID); posting it again stores nothing new.
+    #[serde(default)]
+    pub client_id: Option<String>,
+    #[serde(default)]
+    pub note: Option<String>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ChamberVolume {
+    pub id: String,
+    /// Cumulative volume removed since the start of sinking (m³); never below
+    /// the chamber's value at an earlier `taken_at`.
+    pub excavated_m3: f64,
+}
+
+/// A stored reading: every field it was posted with, plus `id`, `received_at` and
+/// the site config revision it was checked against.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Reading {
+    /// Integer, increasing in order of arrival (not of `taken_at`).
+    pub id: i64,
+    pub taken_at: DateTime<FixedOffset>,
+    pub depth_m: f64,
+    pub tilt_ns_deg: f64,
+    pub tilt_ew_deg: f64,
+    pub chambers: Vec<ChamberVolume>,
+    pub client_id: Option<String>,
+    pub note: Option<String>,
+    pub received_at: DateTime<FixedOffset>,
+    pub site_revision: i64,
+}
+
+/// The answer to a posted reading.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Recorded {
+    pub reading: Reading,
+    /// The site's prediction after it (for a retried post: the one stored now).
+    pub prediction: Prediction,
+}
+
+/// Which readings of a site to list, in `taken_at` order; all by default.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ReadingsPage {
+    /// Only those after this reading.
+    pub after: Option<i64>,
+    pub limit: Option<u32>,
+}
+
+impl NewReading {
+    /// Checks what needs no stored reading: ranges, known chambers, the clock.
+    pub fn validate(
+        &self,
+        site: &SiteConfig,
+        now: DateTime<FixedOffset>,
+    ) -> Result<(), ValidationError> {
+        if self.taken_at > now + MAX_AHEAD {
+            return Err(ValidationError::new(
+                "taken_at",
+                format!(
+                    "is more than 10 minutes ahead of the server's clock ({})",
+                    time_text(&now)
+                ),
+            ));
+        }
+        // Depth and tilts carry the same names and limits as a simulation state.
+        validate_state(
+            site,
+            &State {
+                depth_m: self.depth_m,
+                tilt_ns_deg: self.tilt_ns_deg,
+                tilt_ew_deg: self.tilt_ew_deg,
+                excavated_m3: BTreeMap::new(),
+            },
+        )?;
+        let mut seen = HashSet::new();
+        for (i, c) in self.chambers.iter().enumerate() {
+            if !site.chambers.iter().any(|known| known.id == c.id) {
+                let known: Vec<&str> = site.chambers.iter().map(|k| k.id.as_str()).collect();
+                return Err(ValidationError::new(
+                    format!("chambers[{i}].id"),
+                    format!(
+                        "unknown chamber {:?}; this site has {}",
+                        c.id,
+                        known.join(", ")
+                    ),
+                ));
+            }
+            if !seen.insert(c.id.as_str()) {
+                return Err(ValidationError::new(
+                    format!("chambers[{i}].id"),
+                    format!("chamber {:?} is given twice", c.id),
+                ));
+            }
+            let field = format!("chambers[{i}].excavated_m3");
+            if !c.excavated_m3.is_finite() {
+                return Err(ValidationError::new(field, "must be a finite number"));
+            }
+            if c.excavated_m3 < 0.0 {
+                return Err(ValidationError::new(
+                    field,
+                    format!("must be ≥ 0 (got {})", c.excavated_m3),
+                ));
+            }
+        }
+        if let Some(id) = &self.client_id
+            && (id.trim().is_empty() || id.chars().count() > MAX_CLIENT_ID_CHARS)
+        {
+            return Err(ValidationError::new(
+                "client_id",
+                format!("must be 1 to {MAX_CLIENT_ID_CHARS} characters"),
+            ));
+        }
+        if self
+            .note
+            .as_ref()
+            .is_some_and(|n| n.chars().count() > MAX_NOTE_CHARS)
+        {
+            return Err(ValidationError::new(
+                "note",
+                format!("must be at most {MAX_NOTE_CHARS} characters"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// This reading as it will be in the history once stored.
+    pub fn pending(&self) -> Entry<'_> {
+        Entry {
+            reading: ReadingRef::Pending,
+            taken_at: self.taken_at,
+            depth_m: self.depth_m,
+            tilt_ns_deg: self.tilt_ns_deg,
+            tilt_ew_deg: self.tilt_ew_deg,
+            chambers: &self.chambers,
+        }
+    }
+}
+
+impl Reading {
+    /// `posted` as stored under `id`, received at `received_at`.
+    pub fn stored(
+        id: i64,
+        posted: &NewReading,
+        received_at: DateTime<FixedOffset>,
+        site_revision: i64,
+    ) -> Self {
+        Self {
+            id,
+            taken_at: posted.taken_at,
+            depth_m: posted.depth_m,
+            tilt_ns_deg: posted.tilt_ns_deg,
+            tilt_ew_deg: posted.tilt_ew_deg,
+            chambers: posted.chambers.clone(),
+            client_id: posted.client_id.clone(),
+            note: posted.note.clone(),
+            received_at,
+            site_revision,
+        }
+    }
+
+    pub fn entry(&self) -> Entry<'_> {
+        Entry {
+            reading: ReadingRef::Stored(self.id),
+            taken_at: self.taken_at,
+            depth_m: self.depth_m,
+            tilt_ns_deg: self.tilt_ns_deg,
+            tilt_ew_deg: self.tilt_ew_deg,
+            chambers: &self.chambers,
+        }
+    }
+}
+
+/// A reading of the history: stored under its id, or the one being recorded, which
+/// will be stored after every stored one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum ReadingRef {
+    Stored(i64),
+    Pending,
+}
+
+impl ReadingRef {
+    /// The id, once the pending reading is stored under `pending_id`.
+    pub fn id(self, pending_id: i64) -> i64 {
+        match self {
+            ReadingRef::Stored(id) => id,
+            ReadingRef::Pending => pending_id,
+        }
+    }
+}
+
+/// Where a reading stands in its site's history: by `taken_at`, then by arrival.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Position {
+    /// `taken_at` in UTC microseconds.
+    pub taken_at_us: i64,
+    pub reading: ReadingRef,
+}
+
+/// A reading as the history sees it, stored or pending.
+#[derive(Debug, Clone, Copy)]
+pub struct Entry<'a> {
+    pub reading: ReadingRef,
+    pub taken_at: DateTime<FixedOffset>,
+    pub depth_m: f64,
+    pub tilt_ns_deg: f64,
+    pub tilt_ew_deg: f64,
+    pub chambers: &'a [ChamberVolume],
+}
+
+impl Entry<'_> {
+    pub fn position(&self) -> Position {
+        Position {
+            taken_at_us: self.taken_at.timestamp_micros(),
+            reading: self.reading,
+        }
+    }
+}
+
+/// Each chamber's volume at a point of the history: the largest posted up to it.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct VolumeLedger {
+    latest: BTreeMap<String, f64>,
+}
+
+impl VolumeLedger {
+    /// The ledger at a point where each chamber's latest posted volume was `posted`.
+    pub fn new(posted: BTreeMap<String, f64>) -> Self {
+        Self { latest: posted }
+    }
+
+    /// Counts in a reading's posted volumes.
+    pub fn post(&mut self, chambers: &[ChamberVolume]) {
+        for c in chambers {
+            let v = self.latest.entry(c.id.clone()).or_insert(c.excavated_m3);
+            *v = v.max(c.excavated_m3);
+        }
+    }
+
+    /// The caisson's state at `entry`: its depth and tilts, and every chamber of
+    /// `site` at its volume in the ledger (0 when never posted).
+    pub fn state_at(&self, site: &SiteConfig, entry: &Entry) -> State {
+        State {
+            depth_m: entry.depth_m,
+            tilt_ns_deg: entry.tilt_ns_deg,
+            tilt_ew_deg: entry.tilt_ew_deg,
+            excavated_m3: site
+                .chambers
+                .iter()
+                .map(|c| {
+                    let v = self.latest.get(&c.id).copied().unwrap_or(0.0);
+                    (c.id.clone(), v)
+                })
+                .collect(),
+        }
+    }
+}
+
+/// The stored neighbours of a new reading's chamber volume in `taken_at` order,
+/// each as its volume and the stored `taken_at` text of its reading.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VolumeNeighbours {
+    /// The chamber's index in the new reading.
+    pub index: usize,
+    /// The latest taken at or before the new reading.
+    pub before: Option<(f64, String)>,
+    /// The first taken after it.
+    pub after: Option<(f64, String)>,
+}
+
+/// Volumes never fall with `taken_at`: a late reading must fit between its
+/// neighbours, chamber by chamber. Since the rule has always held, a chamber's
+/// largest volume up to a time is the one of its latest reading then, and its
+/// smallest after is the one of its next.
+pub fn check_volume_order(
+    r: &NewReading,
+    neighbours: &[VolumeNeighbours],
+) -> Result<(), ValidationError> {
+    for n in neighbours {
+        let c = &r.chambers[n.index];
+        let field = format!("chambers[{}].excavated_m3", n.index);
+        if let Some((v, at)) = &n.before
+            && c.excavated_m3 < *v
+        {
+            return Err(ValidationError::new(
+                field,
+                format!(
+                    "{} m³ is below {}'s {v} m³ at {at}: volumes never fall, a correction is a new reading",
+                    c.excavated_m3, c.id
+                ),
+            ));
+        }
+        if let Some((v, at)) = &n.after
+            && c.excavated_m3 > *v
+        {
+            return Err(ValidationError::new(
+                field,
+                format!(
+                    "{} m³ is above {}'s {v} m³ at the later reading of {at}",
+                    c.excavated_m3, c.id
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(text: &str) -> DateTime<FixedOffset> {
+        DateTime::parse_from_rfc3339(text).unwrap()
+    }
+
+    #[test]
+    fn a_pending_reading_comes_after_every_stored_one_of_its_instant() {
+        let t = at("2026-12-01T08:00:00+08:00");
+        let stored = Position {
+            taken_at_us: t.timestamp_micros(),
+            reading: ReadingRef::Stored(i64::MAX - 1),
+        };
+        let pending = Position {
+            taken_at_us: t.timestamp_micros(),
+            reading: ReadingRef::Pending,
+        };
+        let later = Position {
+            taken_at_us: t.timestamp_micros() + 1,
+            reading: ReadingRef::Stored(1),
+        };
+        assert!(stored < pending && pending < later);
+    }
+
+    #[test]
+    fn a_chamber_keeps_its_largest_posted_volume_and_others_are_zero() {
+        let site: SiteConfig = serde_json::from_value(
+            serde_json::from_str::<serde_json::Value>(include_str!(
+                "../../cases/sb-pump-station.json"
+            ))
+            .unwrap()["site"]
+                .clone(),
+        )
+        .unwrap();
+        let volume = |id: &str, v| ChamberVolume {
+            id: id.into(),
+            excavated_m3: v,
+        };
+        let mut ledger = VolumeLedger::default();
+        ledger.post(&[volume("C1", 10.0)]);
+        ledger.post(&[volume("C1", 8.0), volume("C2", 3.0)]);
+        let reading = NewReading {
+            taken_at: at("2026-12-01T08:00:00+08:00"),
+            depth_m: 5.0,
+            tilt_ns_deg: 0.1,
+            tilt_ew_deg: 0.0,
+            chambers: Vec::new(),
+            client_id: None,
+            note: None,
+        };
+        let state = ledger.state_at(&site, &reading.pending());
+        assert_eq!(state.depth_m, 5.0);
+        assert_eq!(state.excavated_m3["C1"], 10.0);
+        assert_eq!(state.excavated_m3["C2"], 3.0);
+        assert_eq!(state.excavated_m3.len(), site.chambers.len());
+        assert!(
+            state
+                .excavated_m3
+                .iter()
+                .filter(|(_, v)| **v == 0.0)
+                .count()
+                >= 1
+        );
+    }
+}

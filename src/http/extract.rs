@@ -1,0 +1,85 @@
+//! The extractors: the JSON body and the caller's role, whose rejections are
+//! `AppError`s.
+
+use std::marker::PhantomData;
+
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{FromRequest, FromRequestParts, Request};
+use axum::http::header::AUTHORIZATION;
+use axum::http::request::Parts;
+use serde::de::DeserializeOwned;
+
+use super::AppState;
+use super::error::AppError;
+use crate::domain::access::Role;
+use crate::domain::json;
+
+/// A JSON request body decoded by `json::parse`: 400 for broken JSON, 422 naming
+/// the field for JSON of the wrong shape. The content type is not checked, so a
+/// tablet that forgets the header is still understood.
+pub struct JsonBody<T>(pub T);
+
+impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for JsonBody<T> {
+    type Rejection = AppError;
+
+    async fn from_request(req: Request, state: &S) -> Result<Self, AppError> {
+        let bytes = Bytes::from_request(req, state).await?;
+        Ok(Self(json::parse(&bytes)?))
+    }
+}
+
+impl From<BytesRejection> for AppError {
+    fn from(e: BytesRejection) -> Self {
+        // The body limit answers 413 here.
+        AppError::Http {
+            status: e.status(),
+            message: e.body_text(),
+        }
+    }
+}
+
+/// The least role a route needs, as a type: `Authorized<Engineer>`.
+pub trait Needs {
+    const ROLE: Role;
+}
+pub struct Viewer;
+pub struct Engineer;
+pub struct Admin;
+impl Needs for Viewer {
+    const ROLE: Role = Role::Viewer;
+}
+impl Needs for Engineer {
+    const ROLE: Role = Role::Engineer;
+}
+impl Needs for Admin {
+    const ROLE: Role = Role::Admin;
+}
+
+/// A caller holding at least role `R`; extracted before the body, so a caller who
+/// may not gets 401/403 whatever they sent.
+pub struct Authorized<R: Needs>(PhantomData<R>);
+
+impl<R: Needs> FromRequestParts<AppState> for Authorized<R> {
+    type Rejection = AppError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, AppError> {
+        let token = parts
+            .headers
+            .get(AUTHORIZATION)
+            .and_then(|v| v.to_str().ok())
+            .and_then(|v| v.strip_prefix("Bearer "))
+            .map(str::trim)
+            .filter(|t| !t.is_empty())
+            .ok_or(AppError::Unauthorized)?;
+        let role = state
+            .service
+            .role_of(token)
+            .await?
+            .ok_or(AppError::Unauthorized)?;
+        if role < R::ROLE {
+            return Err(AppError::Forbidden(R::ROLE));
+        }
+        Ok(Self(PhantomData))
+    }
+}

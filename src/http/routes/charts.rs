@@ -1,0 +1,392 @@
+//! A site's charts as SVG, drawn here with plotters so that the page needs no chart
+//! library and no build step: depth against time, depth against cumulative
+//! excavation (the paper's Fig. 8) and K_s against time, each with the stored
+//! prediction's shift drawn on as a dashed line.
+
+use std::ops::Range;
+
+use axum::extract::{Path, Query, State};
+use axum::http::header;
+use axum::response::IntoResponse;
+use chrono::{DateTime, FixedOffset};
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+use serde::Deserialize;
+use utoipa::IntoParams;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+use crate::domain::prediction::Prediction;
+use crate::domain::reading::{Reading, VolumeLedger};
+use crate::http::AppState;
+use crate::http::error::{AppError, ErrorBody};
+use crate::http::extract::{Authorized, Viewer};
+use crate::model::{SiteConfig, assess};
+
+pub fn router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new().routes(routes!(get_chart))
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Chart {
+    DepthTime,
+    DepthExcavation,
+    KsTime,
+}
+
+impl std::str::FromStr for Chart {
+    type Err = AppError;
+
+    fn from_str(name: &str) -> Result<Self, AppError> {
+        match name {
+            "depth-time.svg" => Ok(Chart::DepthTime),
+            "depth-excavation.svg" => Ok(Chart::DepthExcavation),
+            "ks-time.svg" => Ok(Chart::KsTime),
+            _ => Err(AppError::not_found(format!("chart {name:?}"))),
+        }
+    }
+}
+
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct ChartParams {
+    /// Only the readings of this many hours up to the latest (all when absent).
+    pub hours: Option<f64>,
+}
+
+/// A chart of the site's readings and of its stored prediction, as SVG.
+#[utoipa::path(get, path = "/sites/{site}/charts/{chart}", tag = "charts",
+    params(("site" = String, Path, description = "Site id"),
+           ("chart" = String, Path,
+            description = "`depth-time.svg`, `depth-excavation.svg` or `ks-time.svg`"),
+           ChartParams),
+    responses(
+        (status = 200, content_type = "image/svg+xml", body = String),
+        (status = 404, description = "No such site or chart, or no reading yet", body = ErrorBody),
+        (status = 422, description = "`hours` is not a positive number", body = ErrorBody),
+    ))]
+async fn get_chart(
+    State(app): State<AppState>,
+    _: Authorized<Viewer>,
+    Path((site, chart)): Path<(String, String)>,
+    Query(params): Query<ChartParams>,
+) -> Result<impl IntoResponse, AppError> {
+    let chart: Chart = chart.parse()?;
+    if params.hours.is_some_and(|h| !(h.is_finite() && h > 0.0)) {
+        return Err(AppError::invalid(
+            "hours",
+            "must be a positive number of hours",
+        ));
+    }
+    let (site, prediction, readings) = app.service.history(&site).await?;
+    let prediction = prediction
+        .ok_or_else(|| AppError::not_found(format!("chart for {:?} (no reading yet)", site.id)))?;
+    // K_s at each reading is the model's work (a millisecond each), so off the async threads.
+    let svg = tokio::task::spawn_blocking(move || {
+        draw(chart, &site.config, &readings, &prediction, params.hours)
+    })
+    .await??;
+    Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg))
+}
+
+/// One point of a chart's data, measured or predicted.
+struct Point {
+    /// Unix seconds.
+    t: f64,
+    depth_m: f64,
+    /// Total over all chambers.
+    excavated_m3: f64,
+    ks: f64,
+}
+
+/// The readings taken from `from` (Unix seconds) on, as points (`ks` only when
+/// `with_ks`, since it costs a model run each).
+fn measured(site: &SiteConfig, readings: &[Reading], from: f64, with_ks: bool) -> Vec<Point> {
+    let mut volumes = VolumeLedger::default();
+    readings
+        .iter()
+        .filter_map(|r| {
+            volumes.post(&r.chambers);
+            if unix_s(&r.taken_at) < from {
+                return None;
+            }
+            let state = volumes.state_at(site, &r.entry());
+            Some(Point {
+                t: unix_s(&r.taken_at),
+                depth_m: r.depth_m,
+                excavated_m3: state.excavated_m3.values().sum(),
+                ks: if with_ks {
+                    assess(site, &state).ks
+                } else {
+                    f64::NAN
+                },
+            })
+        })
+        .collect()
+}
+
+/// The prediction's trajectory, placed in time after the reading it starts from.
+fn predicted(prediction: &Prediction, start: &DateTime<FixedOffset>) -> Vec<Point> {
+    prediction
+        .simulation
+        .trajectory
+        .iter()
+        .map(|p| Point {
+            t: unix_s(start) + p.t_h * 3600.0,
+            depth_m: p.depth_m,
+            excavated_m3: p.excavated_m3,
+            ks: p.ks,
+        })
+        .collect()
+}
+
+fn unix_s(t: &DateTime<FixedOffset>) -> f64 {
+    t.timestamp_millis() as f64 / 1000.0
+}
+
+const INK: RGBColor = RGBColor(17, 17, 17);
+const PREDICTED: RGBColor = RGBColor(0, 80, 200);
+const LIMIT: RGBColor = RGBColor(190, 0, 0);
+const CAUTION: RGBColor = RGBColor(150, 85, 0);
+const GRID: RGBColor = RGBColor(220, 220, 220);
+/// About the width the page gives a chart on a tablet, so its text stays as large.
+const SIZE: (u32, u32) = (800, 380);
+const FONT: &str = "sans-serif";
+const TEXT_SIZE: f64 = 22.0;
+
+enum XAxis {
+    /// Unix seconds, labelled in the site's time zone.
+    Time(FixedOffset),
+    /// Cubic metres.
+    Volume,
+}
+
+impl XAxis {
+    /// Round values within `range`, at most seven: local hours or days, or
+    /// 1, 2, 5 × 10ⁿ m³. (plotters' own ticks are round numbers of seconds.)
+    fn ticks(&self, range: &Range<f64>) -> Vec<f64> {
+        const MAX_TICKS: f64 = 7.0;
+        let (steps, origin): (Vec<f64>, f64) = match self {
+            XAxis::Time(offset) => (
+                [1, 2, 3, 6, 12, 24, 48, 96, 168, 336, 672, 1344]
+                    .map(|h| f64::from(h) * 3600.0)
+                    .to_vec(),
+                // Ticks fall on the site's own hours and midnights.
+                -f64::from(offset.local_minus_utc()),
+            ),
+            XAxis::Volume => (
+                (-1..8)
+                    .flat_map(|k| [1.0, 2.0, 5.0].map(|m| m * 10f64.powi(k)))
+                    .collect(),
+                0.0,
+            ),
+        };
+        let span = range.end - range.start;
+        let step = steps
+            .iter()
+            .copied()
+            .find(|s| span / s <= MAX_TICKS)
+            .unwrap_or(span);
+        let first = ((range.start - origin) / step).ceil() * step + origin;
+        (0..)
+            .map(|i| first + f64::from(i) * step)
+            .take_while(|t| *t <= range.end)
+            .collect()
+    }
+
+    /// A time as its date at midnight and as its hour otherwise.
+    fn label(&self, v: f64) -> String {
+        match self {
+            XAxis::Time(offset) => DateTime::from_timestamp_millis((v * 1000.0) as i64)
+                .map(|t| {
+                    let t = t.with_timezone(offset);
+                    let format = if t.format("%H%M").to_string() == "0000" {
+                        "%-d %b"
+                    } else {
+                        "%H:%M"
+                    };
+                    t.format(format).to_string()
+                })
+                .unwrap_or_default(),
+            XAxis::Volume => format!("{v}"),
+        }
+    }
+
+    fn desc(&self) -> &'static str {
+        match self {
+            XAxis::Time(_) => "",
+            XAxis::Volume => "Excavated, all chambers (m³)",
+        }
+    }
+}
+
+/// What one chart draws, in plot coordinates.
+struct Figure {
+    title: &'static str,
+    x_axis: XAxis,
+    y_desc: &'static str,
+    /// Depth grows downwards, as on a section: y is plotted negated.
+    y_down: bool,
+    measured: Vec<(f64, f64)>,
+    predicted: Vec<(f64, f64)>,
+    /// Horizontal rules, each labelled: (y, label, colour).
+    limits: Vec<(f64, String, RGBColor)>,
+}
+
+fn draw(
+    chart: Chart,
+    site: &SiteConfig,
+    readings: &[Reading],
+    prediction: &Prediction,
+    hours: Option<f64>,
+) -> Result<String, AppError> {
+    let start = readings
+        .iter()
+        .find(|r| r.id == prediction.reading_id)
+        .map(|r| r.taken_at)
+        .ok_or_else(|| anyhow::anyhow!("the prediction's reading is not stored"))?;
+    let from = hours.map_or(f64::NEG_INFINITY, |h| unix_s(&start) - h * 3600.0);
+    let measured = measured(site, readings, from, chart == Chart::KsTime);
+    let predicted = predicted(prediction, &start);
+    let pick = |points: &[Point], f: fn(&Point) -> (f64, f64)| points.iter().map(f).collect();
+    let design = (
+        site.caisson.design_depth_m,
+        format!("design depth {} m", site.caisson.design_depth_m),
+        CAUTION,
+    );
+    let figure = match chart {
+        Chart::DepthTime => Figure {
+            title: "Depth against time",
+            x_axis: XAxis::Time(*start.offset()),
+            y_desc: "Depth (m)",
+            y_down: true,
+            measured: pick(&measured, |p| (p.t, p.depth_m)),
+            predicted: pick(&predicted, |p| (p.t, p.depth_m)),
+            limits: vec![design],
+        },
+        Chart::DepthExcavation => Figure {
+            title: "Depth against cumulative excavation",
+            x_axis: XAxis::Volume,
+            y_desc: "Depth (m)",
+            y_down: true,
+            measured: pick(&measured, |p| (p.excavated_m3, p.depth_m)),
+            predicted: pick(&predicted, |p| (p.excavated_m3, p.depth_m)),
+            limits: vec![design],
+        },
+        Chart::KsTime => Figure {
+            title: "Sinking coefficient K_s against time",
+            x_axis: XAxis::Time(*start.offset()),
+            y_desc: "K_s",
+            y_down: false,
+            measured: pick(&measured, |p| (p.t, p.ks)),
+            predicted: pick(&predicted, |p| (p.t, p.ks)),
+            limits: vec![
+                (1.0, "K_s = 1: stops sinking".into(), CAUTION),
+                (
+                    site.alerts.ks_high,
+                    format!("K_s high limit {}", site.alerts.ks_high),
+                    LIMIT,
+                ),
+            ],
+        },
+    };
+    render(figure).map_err(|e| AppError::Internal(anyhow::anyhow!("drawing a chart: {e}")))
+}
+
+/// `lo..hi` of the values, widened by 5 % each side (and to a unit when flat).
+fn padded(values: impl Iterator<Item = f64>) -> Range<f64> {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    if !lo.is_finite() {
+        return 0.0..1.0;
+    }
+    let pad = if hi > lo { (hi - lo) * 0.05 } else { 0.5 };
+    lo - pad..hi + pad
+}
+
+fn render(f: Figure) -> Result<String, Box<dyn std::error::Error>> {
+    let sign = if f.y_down { -1.0 } else { 1.0 };
+    let flip = |points: &[(f64, f64)]| -> Vec<(f64, f64)> {
+        points.iter().map(|&(x, y)| (x, sign * y)).collect()
+    };
+    let (measured, predicted) = (flip(&f.measured), flip(&f.predicted));
+    let all = || measured.iter().chain(&predicted);
+    let x = padded(all().map(|p| p.0));
+    let y = padded(
+        all()
+            .map(|p| p.1)
+            .chain(f.limits.iter().map(|l| sign * l.0)),
+    );
+    // Rounded so that a tick at 13.600000001 reads 13.6.
+    let y_label = |v: &f64| format!("{}", (sign * v * 1000.0).round() / 1000.0);
+    let text = |colour: &RGBColor| (FONT, TEXT_SIZE).into_font().color(colour);
+
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(f.title, (FONT, 26.0).into_font().color(&INK))
+            .margin(12)
+            .x_label_area_size(if f.x_axis.desc().is_empty() { 36 } else { 64 })
+            .y_label_area_size(80)
+            .build_cartesian_2d(x.clone(), y.clone())?;
+        chart
+            .configure_mesh()
+            .x_desc(f.x_axis.desc())
+            .y_desc(f.y_desc)
+            .disable_x_mesh()
+            .x_labels(0)
+            .y_labels(6)
+            .y_label_formatter(&y_label)
+            .label_style(text(&INK))
+            .axis_desc_style(text(&INK))
+            .bold_line_style(GRID)
+            .max_light_lines(0)
+            .axis_style(INK.stroke_width(2))
+            .draw()?;
+        for tick in f.x_axis.ticks(&x) {
+            chart.draw_series(LineSeries::new([(tick, y.start), (tick, y.end)], GRID))?;
+            let (px, py) = chart.backend_coord(&(tick, y.start));
+            root.draw(&Text::new(
+                f.x_axis.label(tick),
+                (px, py + 8),
+                text(&INK).pos(Pos::new(HPos::Center, VPos::Top)),
+            ))?;
+        }
+        // Limits are labelled on their line, so the legend stays small.
+        for (value, label, colour) in &f.limits {
+            let at = (x.start, sign * value);
+            chart.draw_series(LineSeries::new([at, (x.end, at.1)], colour.stroke_width(2)))?;
+            chart.draw_series(std::iter::once(Text::new(
+                label.clone(),
+                at,
+                text(colour).pos(Pos::new(HPos::Left, VPos::Bottom)),
+            )))?;
+        }
+        let ink = INK.stroke_width(3);
+        chart
+            .draw_series(LineSeries::new(measured.iter().copied(), ink))?
+            .label("readings")
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 24, y)], ink));
+        chart.draw_series(measured.iter().map(|&p| Circle::new(p, 3, INK.filled())))?;
+        let dashed = PREDICTED.stroke_width(4);
+        chart
+            .draw_series(DashedLineSeries::new(predicted, 10, 6, dashed))?
+            .label("predicted shift")
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 24, y)], dashed));
+        chart
+            .configure_series_labels()
+            // Depth falls to the lower right; K_s keeps near 1 under its upper limit.
+            .position(SeriesLabelPosition::UpperRight)
+            .label_font(text(&INK))
+            .background_style(WHITE.mix(0.9))
+            .border_style(INK)
+            .draw()?;
+        root.present()?;
+    }
+    Ok(svg)
+}

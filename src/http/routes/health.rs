@@ -1,0 +1,40 @@
+//! Liveness for load balancers and the compose healthcheck; needs no token.
+
+use axum::Json;
+use axum::extract::State;
+use axum::http::StatusCode;
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+use crate::http::AppState;
+use crate::http::error::{AppError, ErrorBody};
+
+pub fn router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new().routes(routes!(health))
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Health {
+    /// `ok`
+    pub status: String,
+    pub version: String,
+}
+
+/// Answers 200 once the database answers a query.
+#[utoipa::path(get, path = "/health", tag = "health", security(()),
+    responses((status = 200, body = Health), (status = 503, body = ErrorBody)))]
+async fn health(State(app): State<AppState>) -> Result<Json<Health>, AppError> {
+    app.service.ping().await.map_err(|e| {
+        tracing::warn!(error = %e, "health check: database unavailable");
+        AppError::Http {
+            status: StatusCode::SERVICE_UNAVAILABLE,
+            message: "database unavailable".into(),
+        }
+    })?;
+    Ok(Json(Health {
+        status: "ok".into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+    }))
+}

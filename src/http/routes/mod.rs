@@ -1,0 +1,13 @@
+//! One router per resource, merged in `http::build_app`: handlers only, each
+//! reading its request, calling the service, and shaping the answer.
+
+pub mod alerts;
+pub mod calibrate;
+pub mod charts;
+pub mod health;
+pub mod prediction;
+pub mod readings;
+pub mod simulate;
+pub mod sites;
+pub mod tokens;
+pub mod webhooks;

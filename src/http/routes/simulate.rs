@@ -1,0 +1,30 @@
+//! The stateless simulation of API.md, for any role.
+
+use axum::Json;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+use crate::http::AppState;
+use crate::http::error::{AppError, ErrorBody};
+use crate::http::extract::{Authorized, JsonBody, Viewer};
+use crate::model::{SimulationRequest, SimulationResponse, simulate};
+
+pub fn router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new().routes(routes!(post_simulate))
+}
+
+#[utoipa::path(post, path = "/simulate", tag = "simulation",
+    request_body = SimulationRequest,
+    responses(
+        (status = 200, body = SimulationResponse),
+        (status = 400, body = ErrorBody),
+        (status = 422, body = ErrorBody),
+    ))]
+async fn post_simulate(
+    _: Authorized<Viewer>,
+    JsonBody(request): JsonBody<SimulationRequest>,
+) -> Result<Json<SimulationResponse>, AppError> {
+    // CPU work: off the async threads.
+    let response = tokio::task::spawn_blocking(move || simulate(&request)).await??;
+    Ok(Json(response))
+}

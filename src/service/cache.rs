@@ -1,0 +1,139 @@
+//! What every poll would otherwise read from the database: each site's stored
+//! prediction (as the JSON text stored) and the role of each token presented.
+//!
+//! The database stays the truth. A writer calls `changed` after its commit; a
+//! reader that missed fills the cache only if nothing changed since it looked, so
+//! an answer read before a commit is never kept after it.
+
+use std::borrow::Borrow;
+use std::collections::HashMap;
+use std::hash::Hash;
+use std::sync::RwLock;
+
+use bytes::Bytes;
+
+use crate::domain::access::{Role, TokenHash};
+
+pub struct Cache<K, V> {
+    inner: RwLock<Inner<K, V>>,
+}
+
+struct Inner<K, V> {
+    /// Counts the changes, so a fill can tell one happened while it read.
+    generation: u64,
+    entries: HashMap<K, V>,
+}
+
+/// Whether the key was there, and if not, the generation to fill it with.
+pub enum Lookup<V> {
+    Hit(V),
+    Miss(u64),
+}
+
+impl<K: Eq + Hash, V: Clone> Cache<K, V> {
+    pub fn new() -> Self {
+        Self {
+            inner: RwLock::new(Inner {
+                generation: 0,
+                entries: HashMap::new(),
+            }),
+        }
+    }
+
+    pub fn get<Q: Hash + Eq + ?Sized>(&self, key: &Q) -> Lookup<V>
+    where
+        K: Borrow<Q>,
+    {
+        let inner = self.inner.read().unwrap_or_else(|p| p.into_inner());
+        match inner.entries.get(key) {
+            Some(v) => Lookup::Hit(v.clone()),
+            None => Lookup::Miss(inner.generation),
+        }
+    }
+
+    /// Keeps `value`, read from the database after `get` answered `Miss(seen)`,
+    /// unless something changed since.
+    pub fn fill(&self, key: K, value: V, seen: u64) {
+        let mut inner = self.inner.write().unwrap_or_else(|p| p.into_inner());
+        if inner.generation == seen {
+            inner.entries.insert(key, value);
+        }
+    }
+
+    /// After a commit that changed `key`'s value.
+    pub fn changed<Q: Hash + Eq + ?Sized>(&self, key: &Q)
+    where
+        K: Borrow<Q>,
+    {
+        let mut inner = self.inner.write().unwrap_or_else(|p| p.into_inner());
+        inner.generation += 1;
+        inner.entries.remove(key);
+    }
+
+    /// After a commit that made `value` `key`'s value: kept, so the next reader
+    /// need not look.
+    pub fn replaced(&self, key: K, value: V) {
+        let mut inner = self.inner.write().unwrap_or_else(|p| p.into_inner());
+        inner.generation += 1;
+        inner.entries.insert(key, value);
+    }
+
+    /// After a commit that may have changed any value.
+    pub fn clear(&self) {
+        let mut inner = self.inner.write().unwrap_or_else(|p| p.into_inner());
+        inner.generation += 1;
+        inner.entries.clear();
+    }
+}
+
+impl<K: Eq + Hash, V: Clone> Default for Cache<K, V> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Site id → the stored prediction's JSON text.
+pub type Predictions = Cache<String, Bytes>;
+
+/// Hash of a stored token → its role; only tokens found valid are kept, and a
+/// revocation clears them all.
+pub type Tokens = Cache<TokenHash, Role>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_value_read_before_a_change_is_not_kept_after_it() {
+        let cache: Cache<&str, u32> = Cache::new();
+        let Lookup::Miss(seen) = cache.get(&"a") else {
+            panic!("an empty cache has nothing")
+        };
+        cache.changed(&"a");
+        cache.fill("a", 1, seen);
+        assert!(matches!(cache.get(&"a"), Lookup::Miss(_)));
+    }
+
+    #[test]
+    fn a_value_read_before_a_replacement_does_not_overwrite_it() {
+        let cache: Cache<&str, u32> = Cache::new();
+        let Lookup::Miss(seen) = cache.get(&"a") else {
+            panic!("an empty cache has nothing")
+        };
+        cache.replaced("a", 2);
+        cache.fill("a", 1, seen);
+        assert!(matches!(cache.get(&"a"), Lookup::Hit(2)));
+    }
+
+    #[test]
+    fn a_value_read_with_nothing_changed_is_kept_until_the_next_change() {
+        let cache: Cache<&str, u32> = Cache::new();
+        let Lookup::Miss(seen) = cache.get(&"a") else {
+            panic!("an empty cache has nothing")
+        };
+        cache.fill("a", 1, seen);
+        assert!(matches!(cache.get(&"a"), Lookup::Hit(1)));
+        cache.changed(&"a");
+        assert!(matches!(cache.get(&"a"), Lookup::Miss(_)));
+    }
+}

@@ -1,0 +1,132 @@
+//! Back-analysis of a site's soil factors from its readings (API.md, "Back-analysis").
+
+use chrono::{DateTime, FixedOffset};
+
+use super::prediction::{predict, store};
+use super::{Service, ServiceError, ServiceResult, Written};
+use crate::domain::reading::{Entry, NewReading, Reading, ReadingRef, VolumeLedger};
+use crate::domain::site::{CalibrationResult, Site};
+use crate::domain::time;
+use crate::model::State;
+use crate::model::calibrate::{MIN_READINGS, Observation, calibrate};
+use crate::model::validate::volumes_in_order;
+use crate::store::Reads;
+
+/// Every reading in `taken_at` order, `pending` (checked, not stored yet) among
+/// them, with the caisson's state at each.
+async fn history(
+    conn: &mut dyn Reads,
+    site: &Site,
+    pending: Option<&NewReading>,
+) -> ServiceResult<Vec<(ReadingRef, State)>> {
+    let stored = conn.readings(&site.id, Default::default()).await?;
+    let mut entries: Vec<Entry> = stored.iter().map(Reading::entry).collect();
+    if let Some(p) = pending.map(NewReading::pending) {
+        let at = entries.partition_point(|e| e.position() < p.position());
+        entries.insert(at, p);
+    }
+    let mut ledger = VolumeLedger::default();
+    Ok(entries
+        .iter()
+        .map(|e| {
+            ledger.post(e.chambers);
+            (e.reading, ledger.state_at(&site.config, e))
+        })
+        .collect())
+}
+
+/// Fits both factors to `history`; answers the site at the revision that carries
+/// them, and the fit. A fit that cannot be made (too few readings) is a 422.
+async fn fit(
+    site: &Site,
+    history: Vec<(ReadingRef, State)>,
+    now: DateTime<FixedOffset>,
+) -> ServiceResult<(Site, CalibrationResult)> {
+    let observations: Vec<Observation> = history
+        .iter()
+        .map(|(_, s)| Observation {
+            depth_m: s.depth_m,
+            tilt_ns_deg: s.tilt_ns_deg,
+            tilt_ew_deg: s.tilt_ew_deg,
+            volumes: volumes_in_order(&site.config, &s.excavated_m3),
+        })
+        .collect();
+    let config = site.config.clone();
+    // Tens of milliseconds of CPU for weeks of readings: off the async threads.
+    let fit = tokio::task::spawn_blocking(move || calibrate(&config, &observations))
+        .await?
+        .map_err(|e| ServiceError::Invalid {
+            field: None,
+            message: e.to_string(),
+        })?;
+    let mut config = site.config.clone();
+    config.coefficients.blade_factor = fit.blade_factor;
+    config.coefficients.friction_factor = fit.friction_factor;
+    let fitted = site.revised(config, now);
+    let result = CalibrationResult {
+        blade_factor: fit.blade_factor,
+        friction_factor: fit.friction_factor,
+        rms_before_m: fit.rms_before_m,
+        rms_after_m: fit.rms_after_m,
+        readings_used: fit.readings_used,
+        // The pending reading is never an outlier of a calibration asked for.
+        outliers: fit
+            .outliers
+            .iter()
+            .filter_map(|&i| match history[i].0 {
+                ReadingRef::Stored(id) => Some(id),
+                ReadingRef::Pending => None,
+            })
+            .collect(),
+        site_revision: fitted.revision,
+    };
+    Ok((fitted, result))
+}
+
+/// With a reading pending: the site re-fitted when it asks for a re-fit every N
+/// readings and this is the N-th. A fit that cannot be made keeps the factors: a
+/// reading is never refused for it.
+pub(super) async fn refit_when_due(
+    conn: &mut dyn Reads,
+    site: &Site,
+    pending: &NewReading,
+    now: DateTime<FixedOffset>,
+) -> ServiceResult<Option<Site>> {
+    let Some(every) = site.config.recalibrate_every_readings else {
+        return Ok(None);
+    };
+    let count = conn.reading_count(&site.id).await? + 1;
+    if count < MIN_READINGS as i64 || count % i64::from(every) != 0 {
+        return Ok(None);
+    }
+    let history = history(conn, site, Some(pending)).await?;
+    match fit(site, history, now).await {
+        Ok((fitted, _)) => Ok(Some(fitted)),
+        Err(ServiceError::Invalid { message, .. }) => {
+            tracing::warn!(site = %site.id, %message, "automatic calibration skipped");
+            Ok(None)
+        }
+        Err(e) => Err(e),
+    }
+}
+
+impl Service {
+    /// Fits the factors to every reading of the site, stores them as a new config
+    /// revision and recomputes the prediction with them.
+    pub async fn calibrate(&self, site_id: &str) -> ServiceResult<CalibrationResult> {
+        self.write_site(site_id, move |service, site, mut conn| async move {
+            let history = history(&mut *conn, &site, None).await?;
+            let (fitted, result) = fit(&site, history, time::now()).await?;
+            let predicted = predict(&mut *conn, &fitted, None, None).await?;
+            drop(conn);
+            let mut tx = service.store.write().await?;
+            tx.revise_site(&fitted).await?;
+            let stored = store(&mut *tx, predicted).await?;
+            tx.commit().await?;
+            tracing::info!(site = %fitted.id, blade = result.blade_factor,
+                friction = result.friction_factor, rms_m = result.rms_after_m, "calibrated");
+            Ok(Written::with(result, stored))
+        })
+        .await
+    }
+}

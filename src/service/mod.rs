@@ -1,0 +1,131 @@
+//! The use cases: what each request of a user, and the first start, does with the
+//! store, the model and the caches, each as one function that reads top to bottom.
+//! Names the store, the domain and the model; knows nothing of HTTP or SQL.
+
+mod access;
+mod alerts;
+mod cache;
+mod calibration;
+mod error;
+mod prediction;
+mod readings;
+mod seed;
+mod sites;
+mod webhooks;
+
+use std::future::Future;
+use std::sync::Arc;
+
+use tokio::sync::Notify;
+
+pub use error::{ServiceError, ServiceResult};
+pub use seed::DEMO_SITE_ID;
+
+use crate::domain::access::{TokenHash, hash};
+use crate::domain::site::Site;
+use crate::store::{Reads, Store};
+
+/// The service: the store and what is kept beside it. Cheap to clone.
+#[derive(Clone)]
+pub struct Service {
+    store: Store,
+    /// Of `CAISSON_WATCH_ADMIN_TOKEN`, which is never stored.
+    admin_token_hash: Option<TokenHash>,
+    /// Stored predictions as polled; a site write replaces or drops its entry.
+    predictions: Arc<cache::Predictions>,
+    /// Roles of stored tokens; cleared when one is revoked.
+    tokens: Arc<cache::Tokens>,
+    /// Wakes the webhook worker after a commit that queued alert events.
+    outbox: Arc<Notify>,
+}
+
+/// What a write of a site answers, and what it changed besides the database.
+struct Written<T> {
+    answer: T,
+    /// The prediction JSON it stored, if it stored one.
+    prediction: Option<String>,
+    /// Alert events it queued.
+    queued: usize,
+}
+
+impl<T> Written<T> {
+    fn unchanged(answer: T) -> Self {
+        Self {
+            answer,
+            prediction: None,
+            queued: 0,
+        }
+    }
+
+    /// `answer`, after storing what `stored` says (nothing: no reading to predict from).
+    fn with(answer: T, stored: Option<prediction::Stored>) -> Self {
+        match stored {
+            Some(stored) => Self {
+                answer,
+                prediction: Some(stored.json),
+                queued: stored.queued,
+            },
+            None => Self::unchanged(answer),
+        }
+    }
+}
+
+impl Service {
+    /// `admin_token`: accepted as admin besides the stored tokens; an empty one (an
+    /// unset variable in a compose file) grants nothing. `outbox` is notified when
+    /// alert events are queued.
+    pub fn new(store: Store, admin_token: Option<&str>, outbox: Arc<Notify>) -> Self {
+        Self {
+            store,
+            admin_token_hash: admin_token.filter(|t| !t.is_empty()).map(hash),
+            predictions: Arc::default(),
+            tokens: Arc::default(),
+            outbox,
+        }
+    }
+
+    /// Answers once the database answers a query.
+    pub async fn ping(&self) -> ServiceResult<()> {
+        Ok(self.store.ping().await?)
+    }
+
+    /// Every change of a site's stored state (a reading, its config, a plan, a
+    /// calibration) goes through here: with the site's lock held, the site is
+    /// loaded (404 when it does not exist), `write` runs on it and on the read
+    /// session it was loaded with, and the poll cache
+    /// is brought up to date before the lock passes on. It runs to its end even
+    /// when the request is dropped (a tablet's link failing, the request timeout):
+    /// a dropped handler could leave a transaction committed behind it and the
+    /// cache stale.
+    async fn write_site<T, W, F>(&self, site_id: &str, write: W) -> ServiceResult<T>
+    where
+        T: Send + 'static,
+        W: FnOnce(Service, Site, Box<dyn Reads>) -> F + Send + 'static,
+        F: Future<Output = ServiceResult<Written<T>>> + Send,
+    {
+        let (service, site_id) = (self.clone(), site_id.to_string());
+        tokio::spawn(async move {
+            let _lock = service.store.lock_site(&site_id).await;
+            let mut conn = service.store.read().await?;
+            let site = sites::load(&mut *conn, &site_id).await?;
+            match write(service.clone(), site, conn).await {
+                Ok(written) => {
+                    if let Some(json) = written.prediction {
+                        service.predictions.replaced(site_id, json.into());
+                    }
+                    // The worker looks for deliveries only when some were queued.
+                    if written.queued > 0 {
+                        service.outbox.notify_one();
+                    }
+                    Ok(written.answer)
+                }
+                Err(e) => {
+                    // A commit that reported an error may still have landed.
+                    service.predictions.changed(&site_id);
+                    Err(e)
+                }
+            }
+        })
+        .await?
+    }
+}

@@ -1,0 +1,284 @@
+//! The prediction of a site: the model run from its latest reading after every
+//! site write, stored with the alert states it leads to, and served as stored.
+
+use bytes::Bytes;
+use chrono::{DateTime, FixedOffset, TimeDelta};
+
+use super::alerts::after_prediction;
+use super::cache::Lookup;
+use super::{Service, ServiceError, ServiceResult, Written, sites};
+use crate::domain::alert::Transition;
+use crate::domain::prediction::{PlanSource, Prediction, default_plan};
+use crate::domain::reading::{Entry, NewReading, Reading, ReadingRef, VolumeLedger};
+use crate::domain::site::Site;
+use crate::domain::time;
+use crate::model::advice::{Advice, advise_shift};
+use crate::model::request::default_interval;
+use crate::model::validate::validate_plan;
+use crate::model::{
+    Assessment, Plan, SimulationRequest, SimulationResponse, State, assess, simulate,
+};
+use crate::store::{Reads, Writes};
+
+/// A prediction computed for a site write, with the alert transitions it calls
+/// for, to be stored in the write's transaction.
+pub(super) struct Predicted {
+    site_id: String,
+    /// The reading its state is taken from.
+    latest: ReadingRef,
+    site_revision: i64,
+    computed_at: DateTime<FixedOffset>,
+    plan_source: PlanSource,
+    run: ModelRun,
+    transitions: Vec<Transition>,
+}
+
+/// What the model makes of a state and a plan.
+struct ModelRun {
+    request: SimulationRequest,
+    simulation: SimulationResponse,
+    current: Assessment,
+    advice: Option<Advice>,
+}
+
+/// What `store` stored.
+pub(super) struct Stored {
+    pub prediction: Prediction,
+    /// The prediction as stored and served.
+    pub json: String,
+    /// Alert events queued for the webhooks.
+    pub queued: usize,
+}
+
+/// Runs the model from the site's latest reading, counting `pending` (a reading
+/// checked but not stored yet) as stored, with `plan` or else the default plan;
+/// `None` without readings.
+pub(super) async fn predict(
+    conn: &mut dyn Reads,
+    site: &Site,
+    plan: Option<Plan>,
+    pending: Option<&NewReading>,
+) -> ServiceResult<Option<Predicted>> {
+    let stored = conn.latest_reading(&site.id).await?;
+    let Some(latest) = stored
+        .iter()
+        .map(Reading::entry)
+        .chain(pending.map(NewReading::pending))
+        .max_by_key(Entry::position)
+    else {
+        return Ok(None);
+    };
+    let (state, plan, plan_source) = match plan {
+        Some(plan) => {
+            let [state] = states_at(conn, site, [latest], pending).await?;
+            (state, plan, PlanSource::Override)
+        }
+        None => {
+            let lookback = TimeDelta::milliseconds((site.config.plan_lookback_h * 3.6e6) as i64);
+            let since = latest.taken_at - lookback;
+            let stored_first = conn.first_reading_since(&site.id, since).await?;
+            let first = stored_first
+                .iter()
+                .map(Reading::entry)
+                .chain(
+                    pending
+                        .filter(|p| p.taken_at >= since)
+                        .map(NewReading::pending),
+                )
+                .min_by_key(Entry::position)
+                .unwrap_or(latest);
+            let [state, earlier] = states_at(conn, site, [latest, first], pending).await?;
+            let span_h = (latest.taken_at - first.taken_at).as_seconds_f64() / 3600.0;
+            let plan = default_plan(&site.config, span_h, &earlier, &state);
+            (state, plan, PlanSource::Default)
+        }
+    };
+    let open = conn.open_alert_kinds(&site.id).await?;
+    let run = run_model(SimulationRequest {
+        site: site.config.clone(),
+        state,
+        plan,
+        output_interval_min: default_interval(),
+    })
+    .await?;
+    let computed_at = time::now();
+    let transitions = after_prediction(
+        &site.config.alerts,
+        &open,
+        &run.current,
+        &run.simulation,
+        latest.taken_at,
+        computed_at,
+    );
+    Ok(Some(Predicted {
+        site_id: site.id.clone(),
+        latest: latest.reading,
+        site_revision: site.revision,
+        computed_at,
+        plan_source,
+        run,
+        transitions,
+    }))
+}
+
+/// The caisson's state at each of `at`, with every chamber of the site's config at
+/// its latest volume up to there, counting `pending` as stored; in one query.
+async fn states_at<const N: usize>(
+    conn: &mut dyn Reads,
+    site: &Site,
+    at: [Entry<'_>; N],
+    pending: Option<&NewReading>,
+) -> ServiceResult<[State; N]> {
+    let chambers: Vec<&str> = site.config.chambers.iter().map(|c| c.id.as_str()).collect();
+    let positions = at.map(|e| e.position());
+    let mut posted = conn
+        .posted_volumes(&site.id, &chambers, &positions)
+        .await?
+        .into_iter();
+    Ok(std::array::from_fn(|i| {
+        let mut ledger = VolumeLedger::new(posted.next().unwrap_or_default());
+        if let Some(p) = pending.filter(|p| p.pending().position() <= positions[i]) {
+            ledger.post(&p.chambers);
+        }
+        ledger.state_at(&site.config, &at[i])
+    }))
+}
+
+/// The model is CPU work (about a millisecond): it runs off the async threads.
+async fn run_model(request: SimulationRequest) -> ServiceResult<ModelRun> {
+    tokio::task::spawn_blocking(move || {
+        let simulation = simulate(&request)?;
+        let current = assess(&request.site, &request.state);
+        let advice = advise_shift(&request.site, &request.state);
+        Ok(ModelRun {
+            request,
+            simulation,
+            current,
+            advice,
+        })
+    })
+    .await?
+}
+
+impl Predicted {
+    /// Stores it as the site's prediction with the alert transitions it calls for;
+    /// `pending`: the reading it counted as pending, stored by now.
+    pub(super) async fn store(
+        self,
+        tx: &mut dyn Writes,
+        pending: Option<&Reading>,
+    ) -> ServiceResult<Stored> {
+        let reading_id = match (self.latest, pending) {
+            (ReadingRef::Stored(id), _) => id,
+            (ReadingRef::Pending, Some(stored)) => stored.id,
+            (ReadingRef::Pending, None) => {
+                return Err(ServiceError::internal(
+                    "a prediction from a reading not stored",
+                ));
+            }
+        };
+        let ModelRun {
+            request,
+            simulation,
+            current,
+            advice,
+        } = self.run;
+        let prediction = Prediction {
+            reading_id,
+            site_revision: self.site_revision,
+            computed_at: self.computed_at,
+            plan_source: self.plan_source,
+            state: request.state,
+            plan: request.plan,
+            warnings: simulation.warnings.clone(),
+            simulation,
+            current,
+            advice,
+        };
+        let json = serde_json::to_string(&prediction)?;
+        tx.put_prediction(&self.site_id, &prediction, &json).await?;
+        let queued = tx
+            .record_transitions(
+                &self.site_id,
+                Some(reading_id),
+                &self.transitions,
+                self.computed_at,
+            )
+            .await?;
+        Ok(Stored {
+            prediction,
+            json,
+            queued,
+        })
+    }
+}
+
+/// Stores `predicted`, if there is a prediction (a site with readings).
+pub(super) async fn store(
+    tx: &mut dyn Writes,
+    predicted: Option<Predicted>,
+) -> ServiceResult<Option<Stored>> {
+    match predicted {
+        Some(p) => Ok(Some(p.store(tx, None).await?)),
+        None => Ok(None),
+    }
+}
+
+/// The stored prediction, read back.
+pub(super) async fn stored(
+    conn: &mut dyn Reads,
+    site_id: &str,
+) -> ServiceResult<Option<Prediction>> {
+    match conn.prediction_json(site_id).await? {
+        Some(json) => Ok(Some(serde_json::from_str(&json)?)),
+        None => Ok(None),
+    }
+}
+
+impl Service {
+    /// The stored prediction as the JSON text it was stored as: polling computes
+    /// nothing, and after the first poll of a change reads nothing either.
+    pub async fn prediction_json(&self, site_id: &str) -> ServiceResult<Bytes> {
+        let seen = match self.predictions.get(site_id) {
+            Lookup::Hit(body) => return Ok(body),
+            Lookup::Miss(seen) => seen,
+        };
+        let mut conn = self.store.read().await?;
+        let site = sites::load(&mut *conn, site_id).await?;
+        let body = Bytes::from(conn.prediction_json(&site.id).await?.ok_or_else(|| {
+            ServiceError::not_found(format!("prediction for {:?} (no reading yet)", site.id))
+        })?);
+        self.predictions.fill(site.id, body.clone(), seen);
+        Ok(body)
+    }
+
+    /// Re-runs the model from the latest reading with `plan`; it stands until the
+    /// next reading, which brings back the default plan.
+    pub async fn set_plan(&self, site_id: &str, plan: Plan) -> ServiceResult<Prediction> {
+        self.write_site(site_id, move |service, site, mut conn| async move {
+            validate_plan(&site.config, &plan)?;
+            let predicted = predict(&mut *conn, &site, Some(plan), None)
+                .await?
+                .ok_or_else(|| ServiceError::Conflict("no reading to predict from yet".into()))?;
+            drop(conn);
+            let mut tx = service.store.write().await?;
+            let stored = predicted.store(&mut *tx, None).await?;
+            tx.commit().await?;
+            Ok(Written::with(stored.prediction.clone(), Some(stored)))
+        })
+        .await
+    }
+
+    /// The site, its stored prediction (`None` before its first reading) and every
+    /// reading, oldest first: what its charts are drawn from.
+    pub async fn history(
+        &self,
+        site_id: &str,
+    ) -> ServiceResult<(Site, Option<Prediction>, Vec<Reading>)> {
+        let mut conn = self.store.read().await?;
+        let site = sites::load(&mut *conn, site_id).await?;
+        let prediction = stored(&mut *conn, &site.id).await?;
+        let readings = conn.readings(&site.id, Default::default()).await?;
+        Ok((site, prediction, readings))
+    }
+}

@@ -1,0 +1,150 @@
+//! The first start on an empty database: the demo site (the SB pump station case)
+//! with a history of readings replayed from the model, and an admin token.
+
+use chrono::{DurationRound, FixedOffset, TimeDelta, Utc};
+use serde::Deserialize;
+
+use super::prediction::{predict, store};
+use super::{Service, access, readings, sites};
+use crate::domain::access::Role;
+use crate::domain::reading::{ChamberVolume, NewReading};
+use crate::domain::time;
+use crate::model::{Plan, PlanStep, SimulationRequest, SiteConfig, State, simulate};
+
+const SB_CASE: &str = include_str!("../../cases/sb-pump-station.json");
+pub const DEMO_SITE_ID: &str = "sb-pump-station";
+/// 28 of the case's 35 days: the demo caisson is still sinking, so its prediction
+/// has a shift of digging ahead rather than sitting at the design depth.
+const HISTORY_H: f64 = 672.0;
+/// One survey every six hours, ending at the last full hour.
+const SURVEY_EVERY_MIN: f64 = 360.0;
+/// The site's own time zone, as a tablet there would send.
+const SHANGHAI_OFFSET_S: i32 = 8 * 3600;
+
+#[derive(Deserialize)]
+struct Case {
+    site: SiteConfig,
+    start_state: State,
+    replay_plan: Plan,
+}
+
+impl Service {
+    /// Seeds an empty database and answers the new admin token; `None` when the
+    /// database already had sites or tokens. All or nothing: one transaction.
+    pub async fn seed_if_empty(&self) -> anyhow::Result<Option<String>> {
+        let mut tx = self.store.write().await?;
+        if !tx.sites().await?.is_empty() || tx.has_tokens().await? {
+            return Ok(None);
+        }
+        let case: Case = serde_json::from_str(SB_CASE)?;
+        let now = time::now();
+        let site = sites::insert(&mut *tx, Some(DEMO_SITE_ID), case.site.clone(), now).await?;
+        let plan = first_hours(&case.replay_plan, HISTORY_H);
+        let request = SimulationRequest {
+            site: case.site,
+            state: case.start_state,
+            plan,
+            output_interval_min: SURVEY_EVERY_MIN,
+        };
+        let (request, replay) = tokio::task::spawn_blocking(move || {
+            let replay = simulate(&request);
+            (request, replay)
+        })
+        .await?;
+        let offset = FixedOffset::east_opt(SHANGHAI_OFFSET_S).expect("a valid offset");
+        let end = Utc::now()
+            .duration_trunc(TimeDelta::hours(1))?
+            .with_timezone(&offset);
+        for point in replay?.trajectory {
+            let before_end = TimeDelta::minutes(((HISTORY_H - point.t_h) * 60.0).round() as i64);
+            let reading = NewReading {
+                taken_at: end - before_end,
+                depth_m: round_to(point.depth_m, 1000.0),
+                tilt_ns_deg: round_to(point.tilt_ns_deg, 1000.0),
+                tilt_ew_deg: round_to(point.tilt_ew_deg, 1000.0),
+                chambers: volumes_at(&request.site, &request.state, &request.plan, point.t_h),
+                client_id: None,
+                note: Some("replayed from the model".into()),
+            };
+            readings::check(&mut *tx, &site, &reading, now).await?;
+            tx.insert_reading(&site, &reading, now).await?;
+        }
+        let predicted = predict(&mut *tx, &site, None, None).await?;
+        store(&mut *tx, predicted).await?;
+        let admin = access::issue(&mut *tx, "admin (first start)", Role::Admin, now).await?;
+        tx.commit().await?;
+        Ok(Some(admin.token))
+    }
+}
+
+/// The plan's first `hours`.
+fn first_hours(plan: &Plan, hours: f64) -> Plan {
+    let mut left = hours;
+    let mut steps = Vec::new();
+    for step in &plan.steps {
+        if left <= 0.0 {
+            break;
+        }
+        steps.push(PlanStep {
+            hours: step.hours.min(left),
+            rates_m3_per_h: step.rates_m3_per_h.clone(),
+        });
+        left -= step.hours;
+    }
+    Plan { steps }
+}
+
+/// Each chamber's cumulative volume `t_h` hours into the plan, to 0.1 m³ as a
+/// surveyor would write it down.
+fn volumes_at(site: &SiteConfig, start: &State, plan: &Plan, t_h: f64) -> Vec<ChamberVolume> {
+    site.chambers
+        .iter()
+        .map(|c| {
+            let mut v = start.excavated_m3.get(&c.id).copied().unwrap_or(0.0);
+            let mut step_start = 0.0;
+            for step in &plan.steps {
+                let dug_h = (t_h - step_start).clamp(0.0, step.hours);
+                v += dug_h * step.rates_m3_per_h.get(&c.id).copied().unwrap_or(0.0);
+                step_start += step.hours;
+            }
+            ChamberVolume {
+                id: c.id.clone(),
+                excavated_m3: round_to(v, 10.0),
+            }
+        })
+        .collect()
+}
+
+/// `x` to the nearest `1 / per_unit` (dividing, since `n * 0.1` is not `n / 10`).
+fn round_to(x: f64, per_unit: f64) -> f64 {
+    (x * per_unit).round() / per_unit
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn volumes_follow_the_plan_step_by_step() {
+        let case: Case = serde_json::from_str(SB_CASE).unwrap();
+        let plan = Plan {
+            steps: vec![
+                PlanStep {
+                    hours: 2.0,
+                    rates_m3_per_h: [("C1".to_string(), 3.0)].into(),
+                },
+                PlanStep {
+                    hours: 2.0,
+                    rates_m3_per_h: [("C1".to_string(), 1.0)].into(),
+                },
+            ],
+        };
+        let at = |t| volumes_at(&case.site, &case.start_state, &plan, t)[0].excavated_m3;
+        assert_eq!(case.site.chambers[0].id, "C1");
+        assert_eq!(at(0.0), 0.0);
+        assert_eq!(at(1.0), 3.0);
+        assert_eq!(at(3.0), 7.0);
+        assert_eq!(at(9.0), 8.0);
+        assert_eq!(first_hours(&plan, 3.0).horizon_h(), 3.0);
+    }
+}

@@ -1,0 +1,100 @@
+//! Sites and their config revisions.
+
+use chrono::{DateTime, FixedOffset};
+
+use super::prediction::{predict, store};
+use super::{Service, ServiceError, ServiceResult, Written};
+use crate::domain::site::{Revision, Site, check_id, slug};
+use crate::domain::time;
+use crate::model::SiteConfig;
+use crate::model::validate::validate_site;
+use crate::store::{Reads, Writes};
+
+/// The site with its current config, or a 404.
+pub(super) async fn load(conn: &mut dyn Reads, id: &str) -> ServiceResult<Site> {
+    conn.site(id)
+        .await?
+        .ok_or_else(|| ServiceError::not_found(format!("site {id:?}")))
+}
+
+/// Stores a new site (revision 1) under `id`, or under an id made from its name.
+pub(super) async fn insert(
+    tx: &mut dyn Writes,
+    id: Option<&str>,
+    config: SiteConfig,
+    now: DateTime<FixedOffset>,
+) -> ServiceResult<Site> {
+    validate_site(&config)?;
+    let id = match id {
+        Some(id) => {
+            check_id(id)?;
+            if tx.site_exists(id).await? {
+                return Err(ServiceError::Conflict(format!(
+                    "site {id:?} already exists"
+                )));
+            }
+            id.to_string()
+        }
+        None => free_id(tx, &slug(&config.name)).await?,
+    };
+    let site = Site::new(id, config, now);
+    tx.insert_site(&site).await?;
+    Ok(site)
+}
+
+/// `base`, or `base-2`, `base-3` … whichever is free.
+async fn free_id(conn: &mut dyn Reads, base: &str) -> ServiceResult<String> {
+    let mut candidate = base.to_string();
+    let mut n = 1;
+    while conn.site_exists(&candidate).await? {
+        n += 1;
+        candidate = format!("{base}-{n}");
+    }
+    Ok(candidate)
+}
+
+impl Service {
+    pub async fn create_site(&self, id: Option<&str>, config: SiteConfig) -> ServiceResult<Site> {
+        let mut tx = self.store.write().await?;
+        let site = insert(&mut *tx, id, config, time::now()).await?;
+        tx.commit().await?;
+        tracing::info!(site = %site.id, "site created");
+        Ok(site)
+    }
+
+    pub async fn sites(&self) -> ServiceResult<Vec<Site>> {
+        Ok(self.store.read().await?.sites().await?)
+    }
+
+    pub async fn site(&self, id: &str) -> ServiceResult<Site> {
+        load(&mut *self.store.read().await?, id).await
+    }
+
+    /// Every config the site had, oldest first.
+    pub async fn revisions(&self, id: &str) -> ServiceResult<Vec<Revision>> {
+        let mut conn = self.store.read().await?;
+        load(&mut *conn, id).await?;
+        Ok(conn.revisions(id).await?)
+    }
+
+    /// Replaces the config with a new revision and recomputes the stored prediction
+    /// with it (from the latest reading, with the default plan; chambers the new
+    /// config lacks are left out of the state).
+    pub async fn update_site(&self, id: &str, config: SiteConfig) -> ServiceResult<Site> {
+        validate_site(&config)?;
+        let updated = self
+            .write_site(id, move |service, site, mut conn| async move {
+                let revised = site.revised(config, time::now());
+                let predicted = predict(&mut *conn, &revised, None, None).await?;
+                drop(conn);
+                let mut tx = service.store.write().await?;
+                tx.revise_site(&revised).await?;
+                let stored = store(&mut *tx, predicted).await?;
+                tx.commit().await?;
+                Ok(Written::with(revised, stored))
+            })
+            .await?;
+        tracing::info!(site = %updated.id, revision = updated.revision, "site config changed");
+        Ok(updated)
+    }
+}

@@ -1,0 +1,53 @@
+//! Alert webhooks per site, and what was delivered to them.
+
+use super::{Service, ServiceError, ServiceResult, sites};
+use crate::domain::time;
+use crate::domain::webhook::{Delivery, NewWebhook, Webhook};
+
+const DEFAULT_DELIVERIES: u32 = 100;
+const MAX_DELIVERIES: u32 = 1000;
+
+impl Service {
+    /// Registers a webhook: from now on it gets every raise and clear of the site
+    /// (of its `kinds`), signed with its secret.
+    pub async fn create_webhook(&self, site_id: &str, input: NewWebhook) -> ServiceResult<Webhook> {
+        input.validate()?;
+        let mut tx = self.store.write().await?;
+        let site = sites::load(&mut *tx, site_id).await?;
+        let webhook = input.register(&site.id, time::now());
+        tx.insert_webhook(&webhook, &input.secret).await?;
+        tx.commit().await?;
+        tracing::info!(site = %webhook.site, webhook = %webhook.id, "webhook registered");
+        Ok(webhook)
+    }
+
+    pub async fn webhooks(&self, site_id: &str) -> ServiceResult<Vec<Webhook>> {
+        let mut conn = self.store.read().await?;
+        let site = sites::load(&mut *conn, site_id).await?;
+        Ok(conn.webhooks(&site.id).await?)
+    }
+
+    /// Deletes a webhook; what was still to be delivered to it is cancelled.
+    pub async fn delete_webhook(&self, site_id: &str, id: &str) -> ServiceResult<()> {
+        let mut tx = self.store.write().await?;
+        let site = sites::load(&mut *tx, site_id).await?;
+        if !tx.delete_webhook(&site.id, id, time::now()).await? {
+            return Err(ServiceError::not_found(format!("webhook {id:?}")));
+        }
+        tx.commit().await?;
+        tracing::info!(site = %site.id, webhook = %id, "webhook deleted");
+        Ok(())
+    }
+
+    /// The site's latest `limit` deliveries (100 unless given, at most 1000).
+    pub async fn deliveries(
+        &self,
+        site_id: &str,
+        limit: Option<u32>,
+    ) -> ServiceResult<Vec<Delivery>> {
+        let mut conn = self.store.read().await?;
+        let site = sites::load(&mut *conn, site_id).await?;
+        let limit = limit.unwrap_or(DEFAULT_DELIVERIES).min(MAX_DELIVERIES);
+        Ok(conn.deliveries(&site.id, limit).await?)
+    }
+}

@@ -1,0 +1,122 @@
+//! `caisson-watch serve`: the store opened from `--db`, the service on it, the
+//! tasks beside it, and the HTTP server, until a signal stops them.
+
+use std::sync::Arc;
+
+use tokio::net::TcpListener;
+use tokio::sync::Notify;
+use tokio::task::JoinSet;
+use tokio_util::sync::CancellationToken;
+
+use crate::config::{AlertSettings, Config};
+use crate::http::{self, AppState};
+use crate::service::Service;
+use crate::store::{Store, sqlite};
+use crate::worker::{delivery, stale};
+
+/// A service ready to serve: its store, its state for the handlers, and the
+/// wake-up its writes give the webhook worker.
+pub struct App {
+    pub store: Store,
+    pub state: AppState,
+    outbox: Arc<Notify>,
+    /// After a first start on an empty database: the new admin token.
+    pub seeded_token: Option<String>,
+}
+
+/// Opens the database, seeding it on first start.
+pub async fn prepare(config: &Config) -> anyhow::Result<App> {
+    let store = sqlite::open(&config.db).await?;
+    let outbox = Arc::new(Notify::new());
+    let service = Service::new(store.clone(), config.admin_token.as_deref(), outbox.clone());
+    let seeded_token = service.seed_if_empty().await?;
+    let state = AppState {
+        service,
+        body_limit_bytes: config.body_limit_bytes,
+        request_timeout: config.request_timeout(),
+        static_dir: config.static_dir.clone(),
+    };
+    Ok(App {
+        store,
+        state,
+        outbox,
+        seeded_token,
+    })
+}
+
+impl App {
+    /// The tasks beside the server, until `cancel`: the webhook delivery worker and
+    /// the timer that raises `stale`.
+    pub fn start_background(
+        &self,
+        settings: &AlertSettings,
+        cancel: &CancellationToken,
+    ) -> anyhow::Result<JoinSet<()>> {
+        let mut tasks = JoinSet::new();
+        let worker = delivery::Worker::new(
+            self.store.clone(),
+            &delivery::Settings {
+                retry_s: settings.webhook_retry_s.clone(),
+                timeout: settings.webhook_timeout(),
+            },
+        )?;
+        tasks.spawn(worker.run(self.outbox.clone(), cancel.clone()));
+        tasks.spawn(stale::watch(
+            self.store.clone(),
+            settings.stale_check(),
+            self.outbox.clone(),
+            cancel.clone(),
+        ));
+        Ok(tasks)
+    }
+}
+
+/// `caisson-watch serve`: runs until SIGTERM or Ctrl-C.
+pub async fn run(config: Config) -> anyhow::Result<()> {
+    let app = prepare(&config).await?;
+    let listener = TcpListener::bind(&config.addr).await?;
+    let addr = listener.local_addr()?;
+    tracing::info!(%addr, db = %config.db, "listening");
+    if let Some(token) = &app.seeded_token {
+        // The one time this token is shown: stdout, not the logs.
+        println!("caisson-watch: demo site seeded; log in at http://{addr}/#token={token}");
+    }
+    let cancel = CancellationToken::new();
+    let background = app.start_background(&config.alerts, &cancel)?;
+    let store = app.store.clone();
+    http::serve(listener, http::build_app(app.state), shutdown_signal()).await?;
+    cancel.cancel();
+    background.join_all().await;
+    store.close().await;
+    tracing::info!("stopped");
+    Ok(())
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        if let Err(e) = tokio::signal::ctrl_c().await {
+            tracing::error!(error = %e, "cannot listen for Ctrl-C");
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    let terminate = async {
+        use tokio::signal::unix::{SignalKind, signal};
+        match signal(SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(e) => {
+                tracing::error!(error = %e, "cannot listen for SIGTERM");
+                std::future::pending::<()>().await;
+            }
+        }
+    };
+    #[cfg(not(unix))]
+    let terminate = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => {},
+        () = terminate => {},
+    }
+    tracing::info!("shutting down");
+}

@@ -1,0 +1,281 @@
+//! Persistence, and nothing else: each table has one module that writes it, rows
+//! come back as domain types, and errors are the store's own.
+//!
+//! This is the seam a second backend plugs into. The service asks a `Backend` for
+//! a site's lock, a read session or a write transaction, and speaks to them only
+//! through the traits below, so it holds no SQL of any dialect. A write
+//! transaction spans everything one site write stores (a reading, its prediction,
+//! alert rows, events and their deliveries) and is rolled back when dropped
+//! uncommitted. SQLite is the one backend so far (`sqlite`).
+
+pub mod sqlite;
+
+use std::collections::BTreeMap;
+use std::ops::Deref;
+use std::sync::Arc;
+
+use async_trait::async_trait;
+use chrono::{DateTime, FixedOffset};
+
+use crate::domain::access::{Role, TokenInfo};
+use crate::domain::alert::{Alert, AlertKind, Transition};
+use crate::domain::prediction::Prediction;
+use crate::domain::reading::{NewReading, Position, Reading, ReadingsPage, VolumeNeighbours};
+use crate::domain::site::{Revision, Site};
+use crate::domain::webhook::{Delivery, DueDelivery, Tried, Webhook};
+
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    /// The database could not be reached, or refused a statement.
+    #[error("database: {0}")]
+    Database(#[source] Box<dyn std::error::Error + Send + Sync>),
+    /// What the service stored cannot be read back as it was written.
+    #[error("data in the database cannot be read: {0}")]
+    Corrupt(String),
+}
+
+pub type StoreResult<T> = Result<T, StoreError>;
+
+/// Held while a site's state is read, computed on and written, so that two writers
+/// of one site take turns; released when dropped.
+pub struct SiteLock {
+    _guard: Box<dyn Send + Sync>,
+}
+
+impl SiteLock {
+    pub fn new(guard: impl Send + Sync + 'static) -> Self {
+        Self {
+            _guard: Box::new(guard),
+        }
+    }
+}
+
+#[async_trait]
+pub trait Backend: Send + Sync + 'static {
+    /// Waits for `site_id`'s turn. Any id gets one, so no query is needed before.
+    async fn lock_site(&self, site_id: &str) -> SiteLock;
+    /// A session that sees every commit before it began.
+    async fn read(&self) -> StoreResult<Box<dyn Reads>>;
+    /// A write transaction; writers of the whole database queue for it in order.
+    async fn write(&self) -> StoreResult<Box<dyn Writes>>;
+    /// Answers once the database answers a query.
+    async fn ping(&self) -> StoreResult<()>;
+    /// Closes every connection (SQLite: checkpoints the WAL into the file).
+    async fn close(&self);
+}
+
+/// The backend the service runs on.
+#[derive(Clone)]
+pub struct Store(Arc<dyn Backend>);
+
+impl Store {
+    pub fn new(backend: impl Backend) -> Self {
+        Self(Arc::new(backend))
+    }
+}
+
+impl Deref for Store {
+    type Target = dyn Backend;
+
+    fn deref(&self) -> &(dyn Backend + 'static) {
+        &*self.0
+    }
+}
+
+/// Everything a session can read.
+pub trait Reads:
+    SiteReads + ReadingReads + PredictionReads + AlertReads + WebhookReads + OutboxReads + TokenReads
+{
+}
+
+impl<T> Reads for T where
+    T: SiteReads
+        + ReadingReads
+        + PredictionReads
+        + AlertReads
+        + WebhookReads
+        + OutboxReads
+        + TokenReads
+{
+}
+
+/// A write transaction: it reads what it has written, and commits all or nothing.
+#[async_trait]
+pub trait Writes:
+    Reads
+    + SiteWrites
+    + ReadingWrites
+    + PredictionWrites
+    + AlertWrites
+    + WebhookWrites
+    + OutboxWrites
+    + TokenWrites
+{
+    async fn commit(self: Box<Self>) -> StoreResult<()>;
+}
+
+/// `sites` and `site_revisions`.
+#[async_trait]
+pub trait SiteReads: Send {
+    /// The site with its current config.
+    async fn site(&mut self, id: &str) -> StoreResult<Option<Site>>;
+    /// Every site, oldest first.
+    async fn sites(&mut self) -> StoreResult<Vec<Site>>;
+    async fn site_exists(&mut self, id: &str) -> StoreResult<bool>;
+    /// Every config the site had, oldest first.
+    async fn revisions(&mut self, site_id: &str) -> StoreResult<Vec<Revision>>;
+}
+
+#[async_trait]
+pub trait SiteWrites: Send {
+    /// A new site at its first revision.
+    async fn insert_site(&mut self, site: &Site) -> StoreResult<()>;
+    /// `site.revision` with `site.config` becomes the site's current revision.
+    async fn revise_site(&mut self, site: &Site) -> StoreResult<()>;
+}
+
+/// `readings` and `reading_volumes`.
+#[async_trait]
+pub trait ReadingReads: Send {
+    async fn reading(&mut self, site_id: &str, id: i64) -> StoreResult<Option<Reading>>;
+    async fn reading_by_client_id(
+        &mut self,
+        site_id: &str,
+        client_id: &str,
+    ) -> StoreResult<Option<Reading>>;
+    /// In `taken_at` order, then arrival.
+    async fn readings(&mut self, site_id: &str, page: ReadingsPage) -> StoreResult<Vec<Reading>>;
+    /// The latest by `taken_at` (the last to arrive among equal ones).
+    async fn latest_reading(&mut self, site_id: &str) -> StoreResult<Option<Reading>>;
+    /// The latest reading's id and `taken_at`, without its volumes.
+    async fn latest_taken_at(
+        &mut self,
+        site_id: &str,
+    ) -> StoreResult<Option<(i64, DateTime<FixedOffset>)>>;
+    /// The first taken at or after `since`.
+    async fn first_reading_since(
+        &mut self,
+        site_id: &str,
+        since: DateTime<FixedOffset>,
+    ) -> StoreResult<Option<Reading>>;
+    async fn reading_count(&mut self, site_id: &str) -> StoreResult<i64>;
+    /// For each chamber `r` posts, the stored volumes just before and after it.
+    async fn volume_neighbours(
+        &mut self,
+        site_id: &str,
+        r: &NewReading,
+    ) -> StoreResult<Vec<VolumeNeighbours>>;
+    /// At each position, each of `chambers`' latest stored volume up to there
+    /// (absent when it was never posted); in one query.
+    async fn posted_volumes(
+        &mut self,
+        site_id: &str,
+        chambers: &[&str],
+        at: &[Position],
+    ) -> StoreResult<Vec<BTreeMap<String, f64>>>;
+}
+
+#[async_trait]
+pub trait ReadingWrites: Send {
+    /// Stores `r` (already checked) with the site's current revision.
+    async fn insert_reading(
+        &mut self,
+        site: &Site,
+        r: &NewReading,
+        received_at: DateTime<FixedOffset>,
+    ) -> StoreResult<Reading>;
+}
+
+/// `predictions`: one per site.
+#[async_trait]
+pub trait PredictionReads: Send {
+    /// The stored prediction as the JSON text it was stored as.
+    async fn prediction_json(&mut self, site_id: &str) -> StoreResult<Option<String>>;
+}
+
+#[async_trait]
+pub trait PredictionWrites: Send {
+    /// Replaces the site's prediction; `json` is `prediction` as served.
+    async fn put_prediction(
+        &mut self,
+        site_id: &str,
+        prediction: &Prediction,
+        json: &str,
+    ) -> StoreResult<()>;
+}
+
+/// `alerts`.
+#[async_trait]
+pub trait AlertReads: Send {
+    async fn open_alert_kinds(&mut self, site_id: &str) -> StoreResult<Vec<AlertKind>>;
+    /// Open ones, oldest first.
+    async fn open_alerts(&mut self, site_id: &str) -> StoreResult<Vec<Alert>>;
+    /// The latest `limit` cleared ones, newest first.
+    async fn recent_alerts(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Alert>>;
+}
+
+#[async_trait]
+pub trait AlertWrites: Send {
+    /// Raises or clears each alert, and queues its event for every webhook of the
+    /// site that wants its kind; answers how many events were queued.
+    async fn record_transitions(
+        &mut self,
+        site_id: &str,
+        reading_id: Option<i64>,
+        transitions: &[Transition],
+        at: DateTime<FixedOffset>,
+    ) -> StoreResult<usize>;
+}
+
+/// `webhooks`.
+#[async_trait]
+pub trait WebhookReads: Send {
+    /// The site's webhooks not deleted, oldest first.
+    async fn webhooks(&mut self, site_id: &str) -> StoreResult<Vec<Webhook>>;
+}
+
+#[async_trait]
+pub trait WebhookWrites: Send {
+    async fn insert_webhook(&mut self, webhook: &Webhook, secret: &str) -> StoreResult<()>;
+    /// Deletes it and cancels what was still to be delivered to it; `false` when
+    /// the site has no such webhook.
+    async fn delete_webhook(
+        &mut self,
+        site_id: &str,
+        id: &str,
+        at: DateTime<FixedOffset>,
+    ) -> StoreResult<bool>;
+}
+
+/// `events`, `deliveries` and `delivery_attempts`: the outbox.
+#[async_trait]
+pub trait OutboxReads: Send {
+    /// The site's latest `limit` deliveries with their tries, newest first.
+    async fn deliveries(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Delivery>>;
+    /// The `limit` pending deliveries due first, due or not.
+    async fn pending_deliveries(&mut self, limit: usize) -> StoreResult<Vec<DueDelivery>>;
+}
+
+#[async_trait]
+pub trait OutboxWrites: Send {
+    /// Records a try, and the delivery's state after it if it is still pending
+    /// (a webhook deleted meanwhile has cancelled it).
+    async fn record_try(&mut self, tried: &Tried) -> StoreResult<()>;
+}
+
+/// `tokens`.
+#[async_trait]
+pub trait TokenReads: Send {
+    /// The role and hash of a token not revoked.
+    async fn token(&mut self, id: &str) -> StoreResult<Option<(Role, Vec<u8>)>>;
+    /// Every token, oldest first.
+    async fn tokens(&mut self) -> StoreResult<Vec<TokenInfo>>;
+    async fn has_tokens(&mut self) -> StoreResult<bool>;
+}
+
+#[async_trait]
+pub trait TokenWrites: Send {
+    async fn insert_token(&mut self, token: &TokenInfo, hash: &[u8]) -> StoreResult<()>;
+    /// `false` when there is no such token not revoked.
+    async fn revoke_token(&mut self, id: &str, at: DateTime<FixedOffset>) -> StoreResult<bool>;
+}

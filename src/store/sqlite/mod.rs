@@ -1,0 +1,307 @@
+//! The embedded SQLite backend: opened, tuned and migrated at start; one module per
+//! table group, each the only writer of its tables.
+
+mod alerts;
+mod outbox;
+mod predictions;
+mod readings;
+mod sites;
+mod tokens;
+mod webhooks;
+
+use std::collections::HashMap;
+use std::ffi::c_int;
+use std::ops::{Deref, DerefMut};
+use std::path::PathBuf;
+use std::str::FromStr;
+use std::sync::{Arc, LazyLock, Mutex, Weak};
+use std::time::Duration;
+
+use anyhow::Context;
+use async_trait::async_trait;
+use chrono::{DateTime, FixedOffset};
+use sqlx::pool::PoolConnection;
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+use sqlx::{Sqlite, SqliteConnection, SqlitePool, Transaction};
+use tokio::sync::OwnedMutexGuard;
+
+use super::{Backend, Reads, SiteLock, Store, StoreError, StoreResult, Writes};
+
+/// Opens (creating when absent) and migrates the database named by a file path
+/// or a `sqlite:` URL.
+pub async fn open(db: &str) -> anyhow::Result<Store> {
+    Ok(Store::new(SqliteStore {
+        pool: connect(db).await?,
+    }))
+}
+
+struct SqliteStore {
+    pool: SqlitePool,
+}
+
+#[async_trait]
+impl Backend for SqliteStore {
+    async fn lock_site(&self, site_id: &str) -> SiteLock {
+        SiteLock::new(site_turn(&self.pool, site_id).await)
+    }
+
+    async fn read(&self) -> StoreResult<Box<dyn Reads>> {
+        Ok(Box::new(Session(self.pool.acquire().await?)))
+    }
+
+    async fn write(&self) -> StoreResult<Box<dyn Writes>> {
+        Ok(Box::new(Session(begin_write(&self.pool).await?)))
+    }
+
+    async fn ping(&self) -> StoreResult<()> {
+        sqlx::query("SELECT 1").execute(&self.pool).await?;
+        Ok(())
+    }
+
+    async fn close(&self) {
+        self.pool.close().await;
+    }
+}
+
+/// A connection of the pool (a read session) or a write transaction: each table
+/// module implements its reads for both and its writes for the transaction.
+struct Session<C>(C);
+
+/// What a session runs its statements on.
+trait Connection: DerefMut<Target = SqliteConnection> + Send {}
+impl Connection for PoolConnection<Sqlite> {}
+impl Connection for WriteTx {}
+
+impl<C: Connection> Session<C> {
+    fn conn(&mut self) -> &mut SqliteConnection {
+        &mut self.0
+    }
+}
+
+#[async_trait]
+impl Writes for Session<WriteTx> {
+    async fn commit(self: Box<Self>) -> StoreResult<()> {
+        Ok(self.0.tx.commit().await?)
+    }
+}
+
+impl From<sqlx::Error> for StoreError {
+    fn from(e: sqlx::Error) -> Self {
+        StoreError::Database(Box::new(e))
+    }
+}
+
+impl From<serde_json::Error> for StoreError {
+    fn from(e: serde_json::Error) -> Self {
+        StoreError::Corrupt(e.to_string())
+    }
+}
+
+/// A time as stored (RFC 3339 text with its offset).
+fn parse_time(text: &str) -> StoreResult<DateTime<FixedOffset>> {
+    DateTime::parse_from_rfc3339(text)
+        .map_err(|e| StoreError::Corrupt(format!("bad time {text:?}: {e}")))
+}
+
+/// A value stored as its text (a role, a kind, a status).
+fn parse_text<T: FromStr>(text: &str) -> StoreResult<T> {
+    text.parse()
+        .map_err(|_| StoreError::Corrupt(format!("unknown value {text:?}")))
+}
+
+async fn connect(db: &str) -> anyhow::Result<SqlitePool> {
+    let options = if db.starts_with("sqlite:") {
+        SqliteConnectOptions::from_str(db).with_context(|| format!("bad database URL {db}"))?
+    } else {
+        SqliteConnectOptions::new().filename(db)
+    }
+    .create_if_missing(true)
+    // WAL lets dashboards read while a reading is written; FULL syncs the WAL on
+    // every commit, so a 201 survives a power cut, not only a crash of the process.
+    .journal_mode(SqliteJournalMode::Wal)
+    .synchronous(SqliteSynchronous::Full)
+    .foreign_keys(true)
+    .busy_timeout(Duration::from_secs(5));
+    let pool = SqlitePoolOptions::new()
+        .max_connections(8)
+        .after_connect(|conn, _| Box::pin(keep_query_plans(conn)))
+        .connect_with(options)
+        .await
+        .with_context(|| format!("cannot open database {db}"))?;
+    sqlx::migrate!()
+        .run(&pool)
+        .await
+        .with_context(|| format!("cannot migrate database {db}"))?;
+    Ok(pool)
+}
+
+/// Turns on SQLite's query planner stability guarantee for a new connection.
+///
+/// Without it SQLite marks every statement with a `col = ?` or `LIMIT ?` to be
+/// re-planned when its bound value changes, and sqlx clears the bindings after each
+/// run, so each cached statement was parsed and planned again on every use: 11 % of
+/// the server's CPU under the load benchmark. Our plans never depend on the values.
+async fn keep_query_plans(conn: &mut SqliteConnection) -> sqlx::Result<()> {
+    let mut handle = conn.lock_handle().await?;
+    let db = handle.as_raw_handle().as_ptr();
+    // SAFETY: the locked handle gives this thread the open connection alone, and the
+    // arguments are the ones SQLITE_DBCONFIG_ENABLE_QPSG documents (int, int*).
+    let rc = unsafe {
+        libsqlite3_sys::sqlite3_db_config(
+            db,
+            libsqlite3_sys::SQLITE_DBCONFIG_ENABLE_QPSG,
+            1 as c_int,
+            std::ptr::null_mut::<c_int>(),
+        )
+    };
+    if rc == libsqlite3_sys::SQLITE_OK {
+        Ok(())
+    } else {
+        Err(sqlx::Error::Configuration(
+            format!("SQLite refused the query planner stability guarantee (code {rc})").into(),
+        ))
+    }
+}
+
+/// A write transaction that takes the write lock at once, so two concurrent writers
+/// queue instead of failing when a read lock would upgrade.
+///
+/// Writers queue on an async lock of the database, in order and holding no
+/// connection, before `BEGIN IMMEDIATE`. Left to SQLite's busy handler, each would
+/// hold a pooled connection while it slept and retried (up to 100 ms a nap), so a
+/// burst of readings took every connection from the dashboards and answered in
+/// seconds.
+async fn begin_write(pool: &SqlitePool) -> sqlx::Result<WriteTx> {
+    let turn = write_lock(pool).lock_owned().await;
+    let tx = pool.begin_with("BEGIN IMMEDIATE").await?;
+    Ok(WriteTx { tx, _turn: turn })
+}
+
+/// An async lock shared by everything that takes it.
+type Turn = Arc<tokio::sync::Mutex<()>>;
+
+/// One lock per database file, shared by every pool on it in this process.
+fn write_lock(pool: &SqlitePool) -> Turn {
+    static LOCKS: LazyLock<Mutex<HashMap<PathBuf, Turn>>> = LazyLock::new(Mutex::default);
+    let file = pool.connect_options().get_filename().to_path_buf();
+    LOCKS
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+        .entry(file)
+        .or_default()
+        .clone()
+}
+
+/// Turns of sites by database file and site id, while someone holds or awaits them.
+type SiteTurns = HashMap<(PathBuf, String), Weak<tokio::sync::Mutex<()>>>;
+static TURNS: LazyLock<Mutex<SiteTurns>> = LazyLock::new(Mutex::default);
+
+/// A site's turn: whatever changes a site (its readings, config, plan) holds it
+/// from reading what it needs to committing, so the model can run on what was read
+/// without the database's write lock, which every site's writers wait for.
+///
+/// Any id gets a turn, so a caller needs no query before it; the map keeps only
+/// turns someone holds or waits for, so ids of sites that do not exist leave
+/// nothing behind.
+async fn site_turn(pool: &SqlitePool, site_id: &str) -> OwnedMutexGuard<()> {
+    let key = (
+        pool.connect_options().get_filename().to_path_buf(),
+        site_id.to_string(),
+    );
+    let turn = {
+        let mut turns = TURNS
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        match turns.get(&key).and_then(Weak::upgrade) {
+            Some(turn) => turn,
+            None => {
+                turns.retain(|_, turn| turn.strong_count() > 0);
+                let turn = Turn::default();
+                turns.insert(key, Arc::downgrade(&turn));
+                turn
+            }
+        }
+    };
+    turn.lock_owned().await
+}
+
+/// A write transaction holding its database's turn until it commits or is dropped
+/// (which rolls it back). Used as the connection it derefs to.
+struct WriteTx {
+    // Declared first, so it is dropped (and rolled back) before the turn passes on.
+    tx: Transaction<'static, Sqlite>,
+    _turn: OwnedMutexGuard<()>,
+}
+
+impl Deref for WriteTx {
+    type Target = SqliteConnection;
+
+    fn deref(&self) -> &SqliteConnection {
+        &self.tx
+    }
+}
+
+impl DerefMut for WriteTx {
+    fn deref_mut(&mut self) -> &mut SqliteConnection {
+        &mut self.tx
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    async fn pool() -> (tempfile::TempDir, SqlitePool) {
+        let dir = tempfile::tempdir().unwrap();
+        let pool = connect(dir.path().join("t.db").to_str().unwrap())
+            .await
+            .unwrap();
+        (dir, pool)
+    }
+
+    fn turns_of(pool: &SqlitePool) -> Vec<String> {
+        let file = pool.connect_options().get_filename().to_path_buf();
+        let mut ids: Vec<String> = TURNS
+            .lock()
+            .unwrap()
+            .keys()
+            .filter(|(f, _)| *f == file)
+            .map(|(_, id)| id.clone())
+            .collect();
+        ids.sort();
+        ids
+    }
+
+    #[tokio::test]
+    async fn a_site_turn_waits_for_the_holder_and_is_forgotten_when_nobody_holds_it() {
+        let (_dir, pool) = pool().await;
+        let held = site_turn(&pool, "a").await;
+        let second = tokio::time::timeout(Duration::from_millis(50), site_turn(&pool, "a")).await;
+        assert!(second.is_err(), "a second writer waits for the turn");
+        let other = site_turn(&pool, "no-such-site").await;
+        drop((held, other));
+        let _c = site_turn(&pool, "c").await;
+        assert_eq!(turns_of(&pool), ["c"]);
+    }
+
+    #[tokio::test]
+    async fn every_connection_keeps_its_query_plans_across_bindings() {
+        let (_dir, pool) = pool().await;
+        // Two at once, so they are two connections.
+        let mut conns = [pool.acquire().await.unwrap(), pool.acquire().await.unwrap()];
+        for conn in &mut conns {
+            let mut handle = conn.lock_handle().await.unwrap();
+            let mut on: c_int = -1;
+            // SAFETY: as in `keep_query_plans`; -1 only reads the setting into `on`.
+            let rc = unsafe {
+                libsqlite3_sys::sqlite3_db_config(
+                    handle.as_raw_handle().as_ptr(),
+                    libsqlite3_sys::SQLITE_DBCONFIG_ENABLE_QPSG,
+                    -1 as c_int,
+                    &mut on as *mut c_int,
+                )
+            };
+            assert_eq!((rc, on), (libsqlite3_sys::SQLITE_OK, 1));
+        }
+    }
+}

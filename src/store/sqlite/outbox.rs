@@ -1,0 +1,205 @@
+//! `events`, `deliveries` and `delivery_attempts`: the outbox. An event holds the
+//! exact payload, and gets one pending delivery per webhook of the site that wants
+//! its kind, in the transaction of what caused it.
+
+use async_trait::async_trait;
+use chrono::{DateTime, FixedOffset};
+use sqlx::SqliteConnection;
+
+use super::{Connection, Session, WriteTx, parse_text, parse_time};
+use crate::domain::alert::AlertEvent;
+use crate::domain::time::time_text;
+use crate::domain::webhook::{Attempt, Delivery, DeliveryStatus, DueDelivery, Tried};
+use crate::store::{OutboxReads, OutboxWrites, StoreResult};
+
+/// Stores `event` and queues it for every webhook of its site that wants its kind.
+pub(super) async fn enqueue(conn: &mut SqliteConnection, event: &AlertEvent) -> StoreResult<()> {
+    let at = time_text(&event.at);
+    sqlx::query(
+        "INSERT INTO events (id, site_id, alert_id, type, kind, body, created_at)
+         VALUES (?, ?, ?, ?, ?, ?, ?)",
+    )
+    .bind(&event.id)
+    .bind(&event.site)
+    .bind(event.alert_id)
+    .bind(event.change.as_ref())
+    .bind(event.kind.as_ref())
+    .bind(serde_json::to_string(event)?)
+    .bind(&at)
+    .execute(&mut *conn)
+    .await?;
+    sqlx::query(
+        "INSERT INTO deliveries (event_id, webhook_id, status, next_attempt_us, created_at)
+         SELECT ?1, id, 'pending', ?2, ?3 FROM webhooks
+         WHERE site_id = ?4 AND deleted_at IS NULL
+           AND (kinds IS NULL OR ?5 IN (SELECT value FROM json_each(kinds)))",
+    )
+    .bind(&event.id)
+    .bind(event.at.timestamp_micros())
+    .bind(&at)
+    .bind(&event.site)
+    .bind(event.kind.as_ref())
+    .execute(conn)
+    .await?;
+    Ok(())
+}
+
+/// Cancels what was still to be delivered to a webhook being deleted.
+pub(super) async fn cancel_for_webhook(
+    conn: &mut SqliteConnection,
+    webhook_id: &str,
+    at: DateTime<FixedOffset>,
+) -> StoreResult<()> {
+    sqlx::query(
+        "UPDATE deliveries SET status = 'cancelled', finished_at = ?
+         WHERE webhook_id = ? AND status = 'pending'",
+    )
+    .bind(time_text(&at))
+    .bind(webhook_id)
+    .execute(conn)
+    .await?;
+    Ok(())
+}
+
+#[derive(sqlx::FromRow)]
+struct DeliveryRow {
+    id: i64,
+    event_id: String,
+    webhook_id: String,
+    change: String,
+    kind: String,
+    alert_id: i64,
+    status: String,
+    created_at: String,
+    next_attempt_us: i64,
+    finished_at: Option<String>,
+    attempt: Option<i64>,
+    started_at: Option<String>,
+    duration_ms: Option<i64>,
+    status_code: Option<u16>,
+    error: Option<String>,
+}
+
+#[derive(sqlx::FromRow)]
+struct PendingRow {
+    id: i64,
+    attempts: i64,
+    next_attempt_us: i64,
+    event_id: String,
+    body: String,
+    url: String,
+    secret: String,
+}
+
+#[async_trait]
+impl<C: Connection> OutboxReads for Session<C> {
+    async fn deliveries(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Delivery>> {
+        let rows: Vec<DeliveryRow> = sqlx::query_as(
+            "SELECT d.id, d.event_id, d.webhook_id, e.type AS change, e.kind, e.alert_id, d.status,
+                    d.created_at, d.next_attempt_us, d.finished_at,
+                    a.attempt, a.started_at, a.duration_ms, a.status_code, a.error
+             FROM (SELECT d.* FROM deliveries d JOIN events e ON e.id = d.event_id
+                   WHERE e.site_id = ? ORDER BY d.id DESC LIMIT ?) d
+             JOIN events e ON e.id = d.event_id
+             LEFT JOIN delivery_attempts a ON a.delivery_id = d.id
+             ORDER BY d.id DESC, a.attempt",
+        )
+        .bind(site_id)
+        .bind(limit)
+        .fetch_all(self.conn())
+        .await?;
+        let mut out: Vec<Delivery> = Vec::new();
+        for row in rows {
+            if out.last().is_none_or(|d| d.id != row.id) {
+                let status: DeliveryStatus = parse_text(&row.status)?;
+                out.push(Delivery {
+                    id: row.id,
+                    event_id: row.event_id,
+                    webhook_id: row.webhook_id,
+                    change: parse_text(&row.change)?,
+                    kind: parse_text(&row.kind)?,
+                    alert_id: row.alert_id,
+                    status,
+                    created_at: parse_time(&row.created_at)?,
+                    next_attempt_at: (status == DeliveryStatus::Pending)
+                        .then(|| DateTime::from_timestamp_micros(row.next_attempt_us))
+                        .flatten()
+                        .map(|t| t.fixed_offset()),
+                    finished_at: row.finished_at.as_deref().map(parse_time).transpose()?,
+                    attempts: Vec::new(),
+                });
+            }
+            if let (Some(attempt), Some(started_at), Some(delivery)) =
+                (row.attempt, row.started_at, out.last_mut())
+            {
+                delivery.attempts.push(Attempt {
+                    attempt,
+                    at: parse_time(&started_at)?,
+                    duration_ms: row.duration_ms.unwrap_or(0),
+                    status_code: row.status_code,
+                    error: row.error,
+                });
+            }
+        }
+        Ok(out)
+    }
+
+    async fn pending_deliveries(&mut self, limit: usize) -> StoreResult<Vec<DueDelivery>> {
+        let rows: Vec<PendingRow> = sqlx::query_as(
+            "SELECT d.id, d.attempts, d.next_attempt_us, e.id AS event_id, e.body, w.url, w.secret
+             FROM deliveries d
+             JOIN events e ON e.id = d.event_id
+             JOIN webhooks w ON w.id = d.webhook_id
+             WHERE d.status = 'pending'
+             ORDER BY d.next_attempt_us, d.id LIMIT ?",
+        )
+        .bind(limit as i64)
+        .fetch_all(self.conn())
+        .await?;
+        Ok(rows
+            .into_iter()
+            .map(|r| DueDelivery {
+                id: r.id,
+                attempts: r.attempts,
+                next_attempt_us: r.next_attempt_us,
+                event_id: r.event_id,
+                body: r.body,
+                url: r.url,
+                secret: r.secret,
+            })
+            .collect())
+    }
+}
+
+#[async_trait]
+impl OutboxWrites for Session<WriteTx> {
+    async fn record_try(&mut self, tried: &Tried) -> StoreResult<()> {
+        sqlx::query(
+            "INSERT INTO delivery_attempts (delivery_id, attempt, started_at, duration_ms,
+                                            status_code, error)
+             VALUES (?, ?, ?, ?, ?, ?)",
+        )
+        .bind(tried.delivery_id)
+        .bind(tried.attempt)
+        .bind(time_text(&tried.started_at))
+        .bind(tried.duration_ms)
+        .bind(tried.status_code)
+        .bind(&tried.error)
+        .execute(self.conn())
+        .await?;
+        // Only while pending: a webhook deleted meanwhile has cancelled it.
+        sqlx::query(
+            "UPDATE deliveries SET attempts = ?1, status = ?2, next_attempt_us = ?3,
+                 finished_at = CASE WHEN ?2 = 'pending' THEN NULL ELSE ?4 END
+             WHERE id = ?5 AND status = 'pending'",
+        )
+        .bind(tried.attempt)
+        .bind(tried.status.as_ref())
+        .bind(tried.next_attempt_us)
+        .bind(time_text(&tried.finished_at))
+        .bind(tried.delivery_id)
+        .execute(self.conn())
+        .await?;
+        Ok(())
+    }
+}
