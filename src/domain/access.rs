@@ -15,22 +15,9 @@ use utoipa::ToSchema;
 use crate::model::ValidationError;
 
 /// Ordered: each role may do everything the ones before it may.
-#[derive(
-    Debug,
-    Clone,
-    Copy,
-    PartialEq,
-    Eq,
-    PartialOrd,
-    Ord,
-    Serialize,
-    Deserialize,
-    ToSchema,
-    strum::EnumString,
-    strum::AsRefStr,
-    strum::Display,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
+#[derive(strum::EnumString, strum::AsRefStr, strum::Display)]
 #[strum(serialize_all = "snake_case")]
 pub enum Role {
     Viewer,

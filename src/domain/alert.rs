@@ -15,22 +15,10 @@ use crate::model::request::{TrajectoryPoint, Warning, WarningKind};
 pub const KS_HYSTERESIS: f64 = 0.02;
 
 #[derive(
-    Debug,
-    Clone,
-    Copy,
-    PartialEq,
-    Eq,
-    PartialOrd,
-    Ord,
-    Hash,
-    Serialize,
-    Deserialize,
-    ToSchema,
-    strum::EnumString,
-    strum::AsRefStr,
-    strum::Display,
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, ToSchema,
 )]
 #[serde(rename_all = "snake_case")]
+#[derive(strum::EnumString, strum::AsRefStr, strum::Display)]
 #[strum(serialize_all = "snake_case")]
 pub enum AlertKind {
     /// `K_s` at the reading or anywhere in the predicted shift reaches `alerts.ks_high`.
