@@ -12,7 +12,7 @@
 //! 201 is stored, and prints throughput, latency percentiles, errors and the
 //! server's peak RSS. `--check` exits 1 when a target of issue 7 is missed.
 
-#[path = "../tests/common/binary.rs"]
+#[path = "../tests/api/helpers/binary.rs"]
 mod binary;
 
 use std::collections::BTreeMap;

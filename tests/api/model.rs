@@ -1,10 +1,9 @@
 //! The model against the independent worked values of the SB case, and the
 //! properties a sign or stick-rule slip would break.
 
-mod common;
-
 use std::collections::BTreeMap;
 
+use crate::helpers::{sb_case, site_config, state_at_ks};
 use caisson_watch::model::request::TrajectoryPoint;
 use caisson_watch::model::simulate::{OutOfWork, WORK_BUDGET};
 use caisson_watch::model::validate::volumes_in_order;
@@ -12,7 +11,6 @@ use caisson_watch::model::{
     Model, Plan, PlanStep, Pose, Simulation, SimulationRequest, SimulationResponse, SiteConfig,
     State, dig_steps, simulate, static_balance,
 };
-use common::{sb_case, site_config, state_at_ks};
 use proptest::prelude::*;
 use serde_json::Value;
 
@@ -22,7 +20,7 @@ const TILT_TOL_DEG: f64 = 0.002;
 const KS_TOL: f64 = 0.005;
 
 fn worked() -> Value {
-    serde_json::from_str(include_str!("../cases/sb-worked-values.json")).unwrap()
+    serde_json::from_str(include_str!("../../cases/sb-worked-values.json")).unwrap()
 }
 
 /// Within the rounding of a printed value (half a unit of its last decimal).

@@ -1,8 +1,7 @@
 //! Back-analysis through the API: fit, store, predict with the fitted factors; and
 //! the excavation advice every prediction carries.
 
-mod common;
-
+use crate::helpers::*;
 use caisson_watch::auth::Role;
 use caisson_watch::model::advice::advise_shift;
 use caisson_watch::model::{SimulationRequest, SiteConfig, simulate};
@@ -10,7 +9,6 @@ use caisson_watch::predict::Prediction;
 use caisson_watch::routes::calibrate::CalibrationResult;
 use caisson_watch::routes::readings::NewReading;
 use caisson_watch::routes::sites::Site;
-use common::*;
 use reqwest::StatusCode;
 
 const CALIBRATE: &str = "/api/v1/sites/test-site/calibrate";

@@ -1,9 +1,7 @@
 //! The OpenAPI document names every status the service answers, refusals included
 //! (schemathesis found 400, 401 and 403 answered but undocumented).
 
-mod common;
-
-use common::TestApp;
+use crate::helpers::TestApp;
 use reqwest::StatusCode;
 use serde_json::Value;
 

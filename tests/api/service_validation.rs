@@ -1,13 +1,11 @@
 //! Every bad input is answered with the JSON error shape, names its field, and
 //! leaves nothing stored.
 
-mod common;
-
+use crate::helpers::*;
 use caisson_watch::model::{Plan, PlanStep};
 use caisson_watch::routes::readings::{NewReading, Recorded};
 use caisson_watch::routes::sites::Site;
 use chrono::TimeDelta;
-use common::*;
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 

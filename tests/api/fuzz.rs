@@ -9,16 +9,14 @@
 //!
 //!     FUZZ_CASES=5000 cargo test --release --test fuzz
 
-mod common;
-
 use std::sync::mpsc;
 use std::time::Duration;
 
+use crate::helpers::{ADMIN, SITE, TestApp, all_chambers, hours_ago, sb_case};
 use caisson_watch::json;
 use caisson_watch::model::validate::validate_site;
 use caisson_watch::model::{Plan, SimulationRequest, SiteConfig, simulate};
 use caisson_watch::routes::readings::NewReading;
-use common::{ADMIN, SITE, TestApp, all_chambers, hours_ago, sb_case};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, TestRunner};
 use reqwest::StatusCode;
@@ -227,7 +225,7 @@ fn sb_site() -> Value {
 
 fn sb_request() -> Value {
     let worked: Value =
-        serde_json::from_str(include_str!("../cases/sb-worked-values.json")).unwrap();
+        serde_json::from_str(include_str!("../../cases/sb-worked-values.json")).unwrap();
     worked["simulation"]["request"].clone()
 }
 

@@ -19,7 +19,7 @@ fn simulate_stdin(input: &[u8]) -> Output {
 
 fn worked_request() -> Value {
     let worked: Value =
-        serde_json::from_str(include_str!("../cases/sb-worked-values.json")).unwrap();
+        serde_json::from_str(include_str!("../../cases/sb-worked-values.json")).unwrap();
     worked["simulation"]["request"].clone()
 }
 

@@ -1,19 +1,17 @@
 //! The outbox survives a crash: the service as a real process, killed while the
 //! receiver is down, and started again on the same database file.
 
-mod common;
-
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use crate::helpers::receiver::Receiver;
+use crate::helpers::*;
 use caisson_watch::alerts::store::AlertEvent;
 use caisson_watch::alerts::{AlertKind, Change};
 use caisson_watch::routes::readings::NewReading;
 use caisson_watch::webhooks::DeliveryStatus;
 use caisson_watch::webhooks::routes::Delivery;
-use common::receiver::Receiver;
-use common::*;
 use reqwest::Method;
 use serde_json::{Value, json};
 

@@ -1,13 +1,11 @@
 //! Polls are answered from memory (the stored prediction, the token's role); every
 //! change is seen by the next poll all the same.
 
-mod common;
-
+use crate::helpers::{ADMIN, SITE, TestApp, all_chambers, hours_ago, reading, site_config};
 use caisson_watch::auth::Role;
 use caisson_watch::predict::{PlanSource, Prediction};
 use caisson_watch::routes::readings::NewReading;
 use caisson_watch::routes::tokens::CreatedToken;
-use common::{ADMIN, SITE, TestApp, all_chambers, hours_ago, reading, site_config};
 use reqwest::StatusCode;
 use serde_json::json;
 

@@ -7,7 +7,8 @@ use caisson_watch::model::{Plan, PlanStep, SimulationRequest, SiteConfig, State,
 use serde_json::Value;
 
 fn sb() -> (SiteConfig, State, Plan) {
-    let case: Value = serde_json::from_str(include_str!("../cases/sb-pump-station.json")).unwrap();
+    let case: Value =
+        serde_json::from_str(include_str!("../../cases/sb-pump-station.json")).unwrap();
     (
         serde_json::from_value(case["site"].clone()).unwrap(),
         serde_json::from_value(case["start_state"].clone()).unwrap(),

@@ -33,6 +33,7 @@ pub enum Reply {
 #[derive(Debug, Clone)]
 pub struct Received {
     pub webhook_id: String,
+    #[allow(dead_code)] // shown by `Debug` when an assertion on what came fails
     pub timestamp: i64,
     pub body: Value,
     /// When it arrived.

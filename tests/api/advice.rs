@@ -1,17 +1,15 @@
 //! Excavation advice, simulated: does it do what it promises?
 
-mod common;
-
+use crate::helpers::{site_config, state_at_ks};
 use caisson_watch::model::advice::advise;
 use caisson_watch::model::{SimulationRequest, SiteConfig, State, simulate};
-use common::{site_config, state_at_ks};
 use serde_json::Value;
 
 /// The worked 12-hour shift: the north half dug faster leaves the caisson tilted
 /// 0.11° north (10 cm across the diameter), creeping.
 fn tilted_by_uneven_digging() -> (SiteConfig, State) {
     let worked: Value =
-        serde_json::from_str(include_str!("../cases/sb-worked-values.json")).unwrap();
+        serde_json::from_str(include_str!("../../cases/sb-worked-values.json")).unwrap();
     let req: SimulationRequest =
         serde_json::from_value(worked["simulation"]["request"].clone()).unwrap();
     let end = simulate(&req).unwrap().final_point;

@@ -1,13 +1,12 @@
-//! `TestApp`: the real service on port 0, on a fresh SQLite file in a temp dir,
-//! with typed request helpers, and the webhook worker and stale timer running as
-//! under `serve`. No mocks.
-
-#![allow(dead_code)] // each test binary uses its own share of the helpers
+//! `TestApp`: the real service on port 0, on a fresh database (a SQLite file in a
+//! temp dir, by URL), with typed request helpers, and the webhook worker and stale
+//! timer running as under `serve`. No mocks.
 
 pub mod binary;
 pub mod receiver;
 
 use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use caisson_watch::app;
@@ -33,7 +32,8 @@ pub const SITE: &str = "test-site";
 
 pub struct TestApp {
     pub addr: SocketAddr,
-    pub dir: TempDir,
+    /// Holds the SQLite file of `start_with`.
+    dir: Option<TempDir>,
     pub config: Config,
     client: reqwest::Client,
     stop: CancellationToken,
@@ -74,17 +74,27 @@ impl TestApp {
         Self::start_with(|_| {}).await
     }
 
-    /// Starts with the defaults changed by `configure` (say, a fast retry schedule).
+    /// Starts with the defaults changed by `configure` (say, a fast retry schedule),
+    /// on a fresh SQLite file in a temp dir of its own.
     pub async fn start_with(configure: impl FnOnce(&mut Config)) -> Self {
         let dir = tempfile::tempdir().unwrap();
-        let mut config = Config::with_db(dir.path().join("caisson-watch.db").to_str().unwrap());
+        let db_url = sqlite_url(&dir.path().join("caisson-watch.db"));
+        let mut app = Self::start_on(&db_url, configure).await;
+        app.dir = Some(dir);
+        app
+    }
+
+    /// Starts on the database at `db_url` (what `serve --db` takes, `sqlite://<path>`).
+    /// A `CAISSON_WATCH_TEST_DB`-style choice of backend (PostgreSQL) will plug in here.
+    pub async fn start_on(db_url: &str, configure: impl FnOnce(&mut Config)) -> Self {
+        let mut config = Config::with_db(db_url);
         config.admin_token = Some(ADMIN.into());
         config.addr = "127.0.0.1:0".into();
         configure(&mut config);
-        Self::start_in(dir, config).await
+        Self::run(None, config).await
     }
 
-    async fn start_in(dir: TempDir, config: Config) -> Self {
+    async fn run(dir: Option<TempDir>, config: Config) -> Self {
         let (state, _) = app::prepare(&config).await.unwrap();
         let db = state.db.clone();
         let stop = CancellationToken::new();
@@ -130,6 +140,16 @@ impl TestApp {
 
     pub fn url(&self, path: &str) -> String {
         format!("http://{}{path}", self.addr)
+    }
+
+    /// The SQLite file behind `config.db`, for tests that look at the bytes on disk.
+    pub fn db_file(&self) -> PathBuf {
+        let url = &self.config.db;
+        let path = url
+            .strip_prefix("sqlite://")
+            .or_else(|| url.strip_prefix("sqlite:"));
+        let path = path.unwrap_or_else(|| panic!("not a SQLite URL: {url}"));
+        PathBuf::from(path.split('?').next().unwrap())
     }
 
     pub async fn send(
@@ -236,14 +256,19 @@ impl TestApp {
 }
 
 pub struct Stopped {
-    dir: TempDir,
+    dir: Option<TempDir>,
     config: Config,
 }
 
 impl Stopped {
     pub async fn start_again(self) -> TestApp {
-        TestApp::start_in(self.dir, self.config).await
+        TestApp::run(self.dir, self.config).await
     }
+}
+
+/// The `sqlite://` URL of the database file at `path`.
+pub fn sqlite_url(path: &Path) -> String {
+    format!("sqlite://{}", path.to_str().unwrap())
 }
 
 pub fn sb_case() -> serde_json::Value {

@@ -10,8 +10,6 @@
 //!
 //! Without Chromium these tests fail, never skip: CI installs it (`.ci/run`).
 
-mod common;
-
 use std::future::Future;
 use std::net::TcpListener;
 use std::panic::AssertUnwindSafe;
@@ -19,11 +17,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use crate::helpers::{ADMIN, SITE, TestApp};
 use caisson_watch::auth::Role;
 use caisson_watch::predict::Prediction;
 use caisson_watch::routes::readings::Reading;
 use caisson_watch::seed::DEMO_SITE_ID;
-use common::{ADMIN, SITE, TestApp};
 use fantoccini::{Client, ClientBuilder, Locator};
 use futures_util::FutureExt;
 use reqwest::StatusCode;
@@ -179,7 +177,7 @@ async fn a_reading_posted_through_the_form_updates_the_prediction() {
         .await;
         assert_eq!(stored.note.as_deref(), Some("end of shift 2"));
         assert!((stored.depth_m - new_depth).abs() < 1e-9);
-        let diameter = common::site_config().caisson.outer_diameter_m;
+        let diameter = crate::helpers::site_config().caisson.outer_diameter_m;
         let tilt = |mm: f64| (mm / 1000.0 / diameter).atan().to_degrees();
         assert!((stored.tilt_ns_deg - tilt(15.0)).abs() < 1e-12);
         assert!((stored.tilt_ew_deg - tilt(-8.0)).abs() < 1e-12);

@@ -4,22 +4,20 @@
 //! the prediction it led to, and every alert event on record reaches the receiver,
 //! signed, those still pending at the kill included.
 
-mod common;
-
 use std::collections::{HashMap, HashSet};
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use crate::helpers::binary::Server;
+use crate::helpers::receiver::{Received, Receiver, Reply};
+use crate::helpers::{all_chambers, eventually, hours_ago, site_config};
 use caisson_watch::alerts::Change;
 use caisson_watch::alerts::routes::Alerts;
 use caisson_watch::alerts::store::AlertEvent;
 use caisson_watch::webhooks::DeliveryStatus;
 use caisson_watch::webhooks::routes::Delivery;
-use common::binary::Server;
-use common::receiver::{Received, Receiver, Reply};
-use common::{all_chambers, eventually, hours_ago, site_config};
 use serde::de::DeserializeOwned;
 use serde_json::{Value, json};
 use tokio::sync::Mutex;

@@ -1,16 +1,14 @@
 //! The service end to end: sites, readings, predictions, paging, CSV, restart.
 
-mod common;
-
 use std::collections::BTreeMap;
 
+use crate::helpers::*;
 use caisson_watch::auth::Role;
 use caisson_watch::model::{Plan, PlanStep, SimulationRequest, State, assess, simulate};
 use caisson_watch::predict::{PlanSource, Prediction};
 use caisson_watch::routes::readings::{NewReading, Reading, Recorded};
 use caisson_watch::routes::sites::{Revision, Site};
 use caisson_watch::seed::DEMO_SITE_ID;
-use common::*;
 use reqwest::{Method, StatusCode};
 use serde_json::Value;
 

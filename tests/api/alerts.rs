@@ -1,10 +1,10 @@
 //! Alert states and their signed webhooks, end to end: the service on port 0 with
 //! its own SQLite file, and a receiver that verifies every signature.
 
-mod common;
-
 use std::time::Duration;
 
+use crate::helpers::receiver::{Receiver, Reply};
+use crate::helpers::*;
 use caisson_watch::alerts::routes::Alerts;
 use caisson_watch::alerts::store::AlertEvent;
 use caisson_watch::alerts::{AlertKind, Change};
@@ -15,8 +15,6 @@ use caisson_watch::predict::Prediction;
 use caisson_watch::routes::readings::NewReading;
 use caisson_watch::webhooks::DeliveryStatus;
 use caisson_watch::webhooks::routes::{Delivery, Webhook};
-use common::receiver::{Receiver, Reply};
-use common::*;
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 

@@ -2,7 +2,7 @@
 //! load tool (`examples/load.rs` includes this file by path). Logs are JSON on
 //! stderr; the `listening` line gives the address, the rest is kept in memory.
 
-#![allow(dead_code)] // the crash test and the load tool each use their share
+#![allow(dead_code)] // the load tool (examples/load.rs) uses what the tests do not
 
 use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;

@@ -1,12 +1,10 @@
 //! Tokens and roles: who may do what, and what each refusal looks like.
 
-mod common;
-
+use crate::helpers::*;
 use caisson_watch::auth::{Role, hash};
 use caisson_watch::model::{Plan, PlanStep};
 use caisson_watch::routes::readings::{NewReading, Recorded};
 use caisson_watch::routes::tokens::CreatedToken;
-use common::*;
 use reqwest::{Method, StatusCode};
 use serde_json::{Value, json};
 
@@ -158,17 +156,15 @@ async fn tokens_are_stored_only_as_hashes_and_shown_only_when_created() {
     assert!(!listed.body.contains(&created.token));
     assert!(listed.body.contains(&created.id));
 
-    let db = sqlx::SqlitePool::connect(&format!("sqlite:{}", app.config.db))
-        .await
-        .unwrap();
+    let db = sqlx::SqlitePool::connect(&app.config.db).await.unwrap();
     let rows: Vec<(String, Vec<u8>)> = sqlx::query_as("SELECT id, hash FROM tokens")
         .fetch_all(&db)
         .await
         .unwrap();
     let (_, stored) = rows.iter().find(|(id, _)| *id == created.id).unwrap();
     assert_eq!(stored.as_slice(), hash(&created.token));
-    let file = std::fs::read(&app.config.db).unwrap();
-    let wal = std::fs::read(format!("{}-wal", app.config.db)).unwrap_or_default();
+    let file = std::fs::read(app.db_file()).unwrap();
+    let wal = std::fs::read(format!("{}-wal", app.db_file().display())).unwrap_or_default();
     for bytes in [file, wal] {
         assert!(
             !bytes

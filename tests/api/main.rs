@@ -1,0 +1,22 @@
+//! The integration tests, as one binary (one link instead of one per file):
+//! `cargo test --test api`, or one module of it, say `cargo test --test api page::`.
+//! `helpers` is what they share: `TestApp`, the webhook receiver, the real binary.
+
+mod helpers;
+
+mod advice;
+mod alerts;
+mod alerts_restart;
+mod caching;
+mod calibration;
+mod cli_simulate;
+mod crash;
+mod fuzz;
+mod model;
+mod openapi_refusals;
+mod page;
+mod serve_binary;
+mod service_access;
+mod service_back_analysis;
+mod service_flow;
+mod service_validation;
