@@ -12,6 +12,7 @@ mod calibration;
 mod cli_simulate;
 mod crash;
 mod fuzz;
+mod layers;
 mod model;
 mod openapi_refusals;
 mod page;
