@@ -409,7 +409,8 @@ mod tests {
 
     #[test]
     fn kinds_and_changes_are_stored_as_they_are_served() {
-        for kind in AlertKind::ALL {
+        use AlertKind::*;
+        for kind in [KsHigh, SuddenSinking, Tilt, Stale] {
             assert_eq!(serde_json::json!(kind.as_ref()), serde_json::json!(kind));
             assert_eq!(kind.as_ref().parse::<AlertKind>(), Ok(kind));
         }

@@ -5,16 +5,16 @@ use std::time::Duration;
 
 use crate::helpers::receiver::{Receiver, Reply};
 use crate::helpers::*;
-use caisson_watch::alerts::routes::Alerts;
-use caisson_watch::alerts::store::AlertEvent;
-use caisson_watch::alerts::{AlertKind, Change};
-use caisson_watch::auth::Role;
 use caisson_watch::config::Config;
+use caisson_watch::domain::access::Role;
+use caisson_watch::domain::alert::AlertEvent;
+use caisson_watch::domain::alert::Alerts;
+use caisson_watch::domain::alert::{AlertKind, Change};
+use caisson_watch::domain::prediction::Prediction;
+use caisson_watch::domain::reading::NewReading;
+use caisson_watch::domain::webhook::DeliveryStatus;
+use caisson_watch::domain::webhook::{Delivery, Webhook};
 use caisson_watch::model::SiteConfig;
-use caisson_watch::predict::Prediction;
-use caisson_watch::routes::readings::NewReading;
-use caisson_watch::webhooks::DeliveryStatus;
-use caisson_watch::webhooks::routes::{Delivery, Webhook};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 

@@ -7,11 +7,11 @@ use std::time::{Duration, Instant};
 
 use crate::helpers::receiver::Receiver;
 use crate::helpers::*;
-use caisson_watch::alerts::store::AlertEvent;
-use caisson_watch::alerts::{AlertKind, Change};
-use caisson_watch::routes::readings::NewReading;
-use caisson_watch::webhooks::DeliveryStatus;
-use caisson_watch::webhooks::routes::Delivery;
+use caisson_watch::domain::alert::AlertEvent;
+use caisson_watch::domain::alert::{AlertKind, Change};
+use caisson_watch::domain::reading::NewReading;
+use caisson_watch::domain::webhook::Delivery;
+use caisson_watch::domain::webhook::DeliveryStatus;
 use reqwest::Method;
 use serde_json::{Value, json};
 

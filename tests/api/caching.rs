@@ -2,10 +2,10 @@
 //! change is seen by the next poll all the same.
 
 use crate::helpers::{ADMIN, SITE, TestApp, all_chambers, hours_ago, reading, site_config};
-use caisson_watch::auth::Role;
-use caisson_watch::predict::{PlanSource, Prediction};
-use caisson_watch::routes::readings::NewReading;
-use caisson_watch::routes::tokens::CreatedToken;
+use caisson_watch::domain::access::CreatedToken;
+use caisson_watch::domain::access::Role;
+use caisson_watch::domain::prediction::{PlanSource, Prediction};
+use caisson_watch::domain::reading::NewReading;
 use reqwest::StatusCode;
 use serde_json::json;
 

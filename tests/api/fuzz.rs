@@ -13,10 +13,10 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 use crate::helpers::{ADMIN, SITE, TestApp, all_chambers, hours_ago, sb_case};
-use caisson_watch::json;
+use caisson_watch::domain::json;
+use caisson_watch::domain::reading::NewReading;
 use caisson_watch::model::validate::validate_site;
 use caisson_watch::model::{Plan, SimulationRequest, SiteConfig, simulate};
-use caisson_watch::routes::readings::NewReading;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, TestRunner};
 use reqwest::StatusCode;

@@ -9,15 +9,16 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use caisson_watch::app;
-use caisson_watch::auth::Role;
 use caisson_watch::config::Config;
-use caisson_watch::error::{ErrorBody, ErrorDetail};
+use caisson_watch::domain::access::CreatedToken;
+use caisson_watch::domain::access::Role;
+use caisson_watch::domain::reading::{ChamberVolume, NewReading, Reading, Recorded};
+use caisson_watch::domain::site::Site;
+use caisson_watch::http::{ErrorBody, ErrorDetail};
 use caisson_watch::model::validate::volumes_in_order;
 use caisson_watch::model::{Model, Pose, SiteConfig, State};
-use caisson_watch::routes::readings::{ChamberVolume, NewReading, Reading, Recorded};
-use caisson_watch::routes::sites::Site;
-use caisson_watch::routes::tokens::CreatedToken;
+use caisson_watch::store::{SiteLock, Store};
+use caisson_watch::{http, startup};
 use chrono::{DateTime, FixedOffset, TimeDelta, Timelike, Utc};
 use reqwest::{Method, StatusCode};
 use serde::Serialize;
@@ -39,7 +40,7 @@ pub struct TestApp {
     stop: CancellationToken,
     server: JoinHandle<std::io::Result<()>>,
     background: JoinSet<()>,
-    db: sqlx::SqlitePool,
+    store: Store,
 }
 
 /// An answer, kept whole so a failed assertion can show it.
@@ -95,16 +96,20 @@ impl TestApp {
     }
 
     async fn run(dir: Option<TempDir>, config: Config) -> Self {
-        let (state, _) = app::prepare(&config).await.unwrap();
-        let db = state.db.clone();
+        let app = startup::prepare(&config).await.unwrap();
+        let store = app.store.clone();
         let stop = CancellationToken::new();
-        let background = app::start_background(&state, &config.alerts, &stop).unwrap();
+        let background = app.start_background(&config.alerts, &stop).unwrap();
         let listener = tokio::net::TcpListener::bind(&config.addr).await.unwrap();
         let addr = listener.local_addr().unwrap();
         let stopped = stop.clone();
-        let server = tokio::spawn(app::serve(listener, app::build_app(state), async move {
-            stopped.cancelled().await;
-        }));
+        let server = tokio::spawn(http::serve(
+            listener,
+            http::build_app(app.state),
+            async move {
+                stopped.cancelled().await;
+            },
+        ));
         Self {
             addr,
             dir,
@@ -113,7 +118,7 @@ impl TestApp {
             stop,
             server,
             background,
-            db,
+            store,
         }
     }
 
@@ -129,7 +134,7 @@ impl TestApp {
         self.stop.cancel();
         self.server.await.unwrap().unwrap();
         self.background.join_all().await;
-        self.db.close().await;
+        self.store.close().await;
         let mut config = self.config;
         config.addr = self.addr.to_string();
         Stopped {
@@ -245,8 +250,8 @@ impl TestApp {
 
     /// `SITE`'s turn to change, as a writer of the server takes it: held, it keeps
     /// the server's writes to the site waiting.
-    pub async fn hold_site_turn(&self) -> tokio::sync::OwnedMutexGuard<()> {
-        caisson_watch::db::site_turn(&self.db, SITE).await
+    pub async fn hold_site_turn(&self) -> SiteLock {
+        self.store.lock_site(SITE).await
     }
 
     pub async fn prediction(&self) -> Reply {

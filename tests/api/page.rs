@@ -18,10 +18,10 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use crate::helpers::{ADMIN, SITE, TestApp};
-use caisson_watch::auth::Role;
-use caisson_watch::predict::Prediction;
-use caisson_watch::routes::readings::Reading;
-use caisson_watch::seed::DEMO_SITE_ID;
+use caisson_watch::domain::access::Role;
+use caisson_watch::domain::prediction::Prediction;
+use caisson_watch::domain::reading::Reading;
+use caisson_watch::service::DEMO_SITE_ID;
 use fantoccini::{Client, ClientBuilder, Locator};
 use futures_util::FutureExt;
 use reqwest::StatusCode;

@@ -1,10 +1,10 @@
 //! Tokens and roles: who may do what, and what each refusal looks like.
 
 use crate::helpers::*;
-use caisson_watch::auth::{Role, hash};
+use caisson_watch::domain::access::CreatedToken;
+use caisson_watch::domain::access::{Role, hash};
+use caisson_watch::domain::reading::{NewReading, Recorded};
 use caisson_watch::model::{Plan, PlanStep};
-use caisson_watch::routes::readings::{NewReading, Recorded};
-use caisson_watch::routes::tokens::CreatedToken;
 use reqwest::{Method, StatusCode};
 use serde_json::{Value, json};
 

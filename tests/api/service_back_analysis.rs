@@ -2,13 +2,13 @@
 //! the excavation advice every prediction carries.
 
 use crate::helpers::*;
-use caisson_watch::auth::Role;
+use caisson_watch::domain::access::Role;
+use caisson_watch::domain::prediction::Prediction;
+use caisson_watch::domain::reading::NewReading;
+use caisson_watch::domain::site::CalibrationResult;
+use caisson_watch::domain::site::Site;
 use caisson_watch::model::advice::advise_shift;
 use caisson_watch::model::{SimulationRequest, SiteConfig, simulate};
-use caisson_watch::predict::Prediction;
-use caisson_watch::routes::calibrate::CalibrationResult;
-use caisson_watch::routes::readings::NewReading;
-use caisson_watch::routes::sites::Site;
 use reqwest::StatusCode;
 
 const CALIBRATE: &str = "/api/v1/sites/test-site/calibrate";

@@ -3,12 +3,12 @@
 use std::collections::BTreeMap;
 
 use crate::helpers::*;
-use caisson_watch::auth::Role;
+use caisson_watch::domain::access::Role;
+use caisson_watch::domain::prediction::{PlanSource, Prediction};
+use caisson_watch::domain::reading::{NewReading, Reading, Recorded};
+use caisson_watch::domain::site::{Revision, Site};
 use caisson_watch::model::{Plan, PlanStep, SimulationRequest, State, assess, simulate};
-use caisson_watch::predict::{PlanSource, Prediction};
-use caisson_watch::routes::readings::{NewReading, Reading, Recorded};
-use caisson_watch::routes::sites::{Revision, Site};
-use caisson_watch::seed::DEMO_SITE_ID;
+use caisson_watch::service::DEMO_SITE_ID;
 use reqwest::{Method, StatusCode};
 use serde_json::Value;
 

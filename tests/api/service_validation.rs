@@ -2,9 +2,9 @@
 //! leaves nothing stored.
 
 use crate::helpers::*;
+use caisson_watch::domain::reading::{NewReading, Recorded};
+use caisson_watch::domain::site::Site;
 use caisson_watch::model::{Plan, PlanStep};
-use caisson_watch::routes::readings::{NewReading, Recorded};
-use caisson_watch::routes::sites::Site;
 use chrono::TimeDelta;
 use reqwest::StatusCode;
 use serde_json::{Value, json};
