@@ -23,7 +23,10 @@ use reqwest::StatusCode;
 use serde_json::{Value, json};
 
 /// The longest one simulation may take, in a debug build on a loaded 2-core machine.
-const SIMULATION_LIMIT: Duration = Duration::from_secs(20);
+/// A plan the model cannot follow runs until its work budget is spent, which takes
+/// about 20 s of CPU in a debug build (1 s in release): a swollen, lopsided SB plan
+/// measured 19.8 s, and failed a 20 s limit about once in twelve runs.
+const SIMULATION_LIMIT: Duration = Duration::from_secs(60);
 
 fn config(default_cases: u32) -> Config {
     let cases = std::env::var("FUZZ_CASES")
