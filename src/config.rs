@@ -3,6 +3,8 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
+use crate::domain::secret::{SealError, SealKey};
+use crate::domain::webhook::WebhookPolicy;
 use crate::worker::schedule::DEFAULT_RETRY_S;
 
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
@@ -55,6 +57,14 @@ pub struct AlertSettings {
     #[arg(long, env = "CAISSON_WATCH_WEBHOOK_TIMEOUT_S", value_parser = positive_seconds,
           default_value_t = DEFAULT_WEBHOOK_TIMEOUT_S)]
     pub webhook_timeout_s: f64,
+    /// Deliver alerts to loopback, private, link-local and other non-public
+    /// addresses too: for receivers on the site's own network, and tests.
+    #[arg(long, env = "CAISSON_WATCH_WEBHOOK_ALLOW_PRIVATE")]
+    pub webhook_allow_private: bool,
+    /// Key that webhook secrets are stored encrypted under: the base64 of 32 bytes
+    /// (`openssl rand -base64 32`). Without it they are stored as given.
+    #[arg(long, env = "CAISSON_WATCH_SECRET_KEY", hide_env_values = true)]
+    pub secret_key: Option<String>,
     /// How often (s) every site is checked for a latest reading older than its
     /// `alerts.stale_after_h`.
     #[arg(long, env = "CAISSON_WATCH_STALE_CHECK_S", value_parser = positive_seconds,
@@ -67,6 +77,8 @@ impl Default for AlertSettings {
         Self {
             webhook_retry_s: DEFAULT_RETRY_S.to_vec(),
             webhook_timeout_s: DEFAULT_WEBHOOK_TIMEOUT_S,
+            webhook_allow_private: false,
+            secret_key: None,
             stale_check_s: DEFAULT_STALE_CHECK_S,
         }
     }
@@ -79,6 +91,19 @@ impl AlertSettings {
 
     pub fn stale_check(&self) -> Duration {
         Duration::from_secs_f64(self.stale_check_s)
+    }
+
+    /// Where alerts may go and how secrets are kept; a bad key is refused at start.
+    pub fn webhook_policy(&self) -> Result<WebhookPolicy, SealError> {
+        Ok(WebhookPolicy {
+            allow_private: self.webhook_allow_private,
+            seal_key: self
+                .secret_key
+                .as_deref()
+                .filter(|k| !k.is_empty())
+                .map(SealKey::from_base64)
+                .transpose()?,
+        })
     }
 }
 

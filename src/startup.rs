@@ -26,9 +26,15 @@ pub struct App {
 
 /// Opens the database, seeding it on first start.
 pub async fn prepare(config: &Config) -> anyhow::Result<App> {
+    let policy = config.alerts.webhook_policy()?;
     let store = sqlite::open(&config.db).await?;
     let outbox = Arc::new(Notify::new());
-    let service = Service::new(store.clone(), config.admin_token.as_deref(), outbox.clone());
+    let service = Service::new(
+        store.clone(),
+        config.admin_token.as_deref(),
+        outbox.clone(),
+        policy,
+    );
     let seeded_token = service.seed_if_empty().await?;
     let state = AppState {
         service,
@@ -58,6 +64,7 @@ impl App {
             &delivery::Settings {
                 retry_s: settings.webhook_retry_s.clone(),
                 timeout: settings.webhook_timeout(),
+                policy: settings.webhook_policy()?,
             },
         )?;
         tasks.spawn(worker.run(self.outbox.clone(), cancel.clone()));

@@ -7,6 +7,7 @@ pub mod alert;
 pub mod json;
 pub mod prediction;
 pub mod reading;
+pub mod secret;
 pub mod site;
 pub mod time;
 pub mod webhook;

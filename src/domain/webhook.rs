@@ -1,23 +1,27 @@
 //! Alert webhooks (API.md, "Alert webhooks"): the endpoints an admin registers per
 //! site, and the deliveries of alert events to them.
 
+use std::net::IpAddr;
+
 use chrono::{DateTime, FixedOffset};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::alert::{AlertKind, Change};
+use super::secret::{KEY_BYTES, SealKey, signing_key};
 use crate::model::ValidationError;
 
 const MAX_URL_CHARS: usize = 2048;
-const MAX_SECRET_CHARS: usize = 1024;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct NewWebhook {
     /// `http` or `https`, without credentials in it.
     pub url: String,
-    /// Keys the signature with its UTF-8 bytes, as given; never shown again.
-    pub secret: String,
+    /// `whsec_` and the base64 of 24 to 64 key bytes (the Standard Webhooks form);
+    /// the service makes one when it is left out. Shown only in the 201.
+    #[serde(default)]
+    pub secret: Option<String>,
     /// Only these kinds are sent; all of them when absent.
     #[serde(default)]
     pub kinds: Option<Vec<AlertKind>>,
@@ -34,8 +38,74 @@ pub struct Webhook {
     pub created_at: DateTime<FixedOffset>,
 }
 
+/// A webhook just registered, with its secret: the only answer that shows it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct CreatedWebhook {
+    #[serde(flatten)]
+    pub webhook: Webhook,
+    /// Keys the `webhook-signature`; verify with any Standard Webhooks library.
+    pub secret: String,
+}
+
+/// The operator's rules for webhooks: where alerts may go, and the key their
+/// secrets are stored under.
+#[derive(Debug, Clone, Default)]
+pub struct WebhookPolicy {
+    /// `--webhook-allow-private`: receivers on private, loopback and other
+    /// non-public addresses too.
+    pub allow_private: bool,
+    /// `CAISSON_WATCH_SECRET_KEY`: secrets are stored sealed under it.
+    pub seal_key: Option<SealKey>,
+}
+
+/// Why an address is not one alert webhooks may go to, if it is not.
+pub fn blocked_address(ip: IpAddr) -> Option<&'static str> {
+    let ip = match ip {
+        IpAddr::V6(v6) => v6.to_ipv4_mapped().map_or(IpAddr::V6(v6), IpAddr::V4),
+        v4 => v4,
+    };
+    match ip {
+        IpAddr::V4(v4) => {
+            let [a, b, ..] = v4.octets();
+            if v4.is_loopback() {
+                Some("loopback")
+            } else if v4.is_private() {
+                Some("private (RFC 1918)")
+            } else if v4.is_link_local() {
+                Some("link-local")
+            } else if a == 100 && (64..128).contains(&b) {
+                Some("shared (CGNAT, 100.64.0.0/10)")
+            } else if v4.is_unspecified() {
+                Some("unspecified")
+            } else if v4.is_multicast() || v4.is_broadcast() {
+                Some("multicast")
+            } else {
+                None
+            }
+        }
+        IpAddr::V6(v6) => {
+            let first = v6.segments()[0];
+            if v6.is_loopback() {
+                Some("loopback")
+            } else if v6.is_unspecified() {
+                Some("unspecified")
+            } else if v6.is_multicast() {
+                Some("multicast")
+            } else if first & 0xfe00 == 0xfc00 {
+                Some("unique-local")
+            } else if first & 0xffc0 == 0xfe80 {
+                Some("link-local")
+            } else {
+                None
+            }
+        }
+    }
+}
+
 impl NewWebhook {
-    pub fn validate(&self) -> Result<(), ValidationError> {
+    /// `allow_private`: `--webhook-allow-private`, for receivers on the site's own
+    /// network (and tests).
+    pub fn validate(&self, allow_private: bool) -> Result<(), ValidationError> {
         if self.url.chars().count() > MAX_URL_CHARS {
             return Err(ValidationError::new(
                 "url",
@@ -60,10 +130,33 @@ impl NewWebhook {
                 "must not carry a user name or password",
             ));
         }
-        if self.secret.is_empty() || self.secret.chars().count() > MAX_SECRET_CHARS {
+        if !allow_private {
+            let literal = match url.host() {
+                Some(url::Host::Ipv4(v4)) => Some(IpAddr::V4(v4)),
+                Some(url::Host::Ipv6(v6)) => Some(IpAddr::V6(v6)),
+                _ => None,
+            };
+            if let Some((ip, why)) = literal.and_then(|ip| Some((ip, blocked_address(ip)?))) {
+                return Err(ValidationError::new(
+                    "url",
+                    format!(
+                        "{ip} is a {why} address, where alerts are not sent \
+                         (--webhook-allow-private allows it)"
+                    ),
+                ));
+            }
+        }
+        if let Some(secret) = &self.secret
+            && signing_key(secret).is_none()
+        {
             return Err(ValidationError::new(
                 "secret",
-                format!("must be 1 to {MAX_SECRET_CHARS} characters"),
+                format!(
+                    "must be whsec_ and the base64 of {} to {} bytes (leave it out and \
+                     the service makes one)",
+                    KEY_BYTES.start(),
+                    KEY_BYTES.end()
+                ),
             ));
         }
         if self.kinds.as_ref().is_some_and(Vec::is_empty) {
@@ -144,6 +237,7 @@ pub struct Attempt {
 #[derive(Debug, Clone)]
 pub struct DueDelivery {
     pub id: i64,
+    pub webhook_id: String,
     pub attempts: i64,
     /// UTC microseconds.
     pub next_attempt_us: i64,
@@ -151,6 +245,7 @@ pub struct DueDelivery {
     /// The exact bytes that are signed and sent.
     pub body: String,
     pub url: String,
+    /// As stored: sealed when the service has a secret key (`secret::open`).
     pub secret: String,
 }
 
@@ -174,6 +269,33 @@ pub struct Tried {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn alerts_go_only_to_public_addresses() {
+        for (ip, blocked) in [
+            ("127.0.0.1", true),
+            ("10.1.2.3", true),
+            ("172.16.0.1", true),
+            ("192.168.1.10", true),
+            ("169.254.169.254", true),
+            ("100.64.0.1", true),
+            ("100.127.255.255", true),
+            ("0.0.0.0", true),
+            ("224.0.0.1", true),
+            ("::1", true),
+            ("::", true),
+            ("fd00::1", true),
+            ("fe80::1", true),
+            ("ff02::1", true),
+            ("::ffff:127.0.0.1", true),
+            ("100.128.0.1", false),
+            ("93.184.216.34", false),
+            ("2606:2800:220:1::1", false),
+        ] {
+            let ip: IpAddr = ip.parse().unwrap();
+            assert_eq!(blocked_address(ip).is_some(), blocked, "{ip}");
+        }
+    }
 
     #[test]
     fn a_status_is_stored_as_it_is_served() {

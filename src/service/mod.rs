@@ -23,6 +23,7 @@ pub use seed::DEMO_SITE_ID;
 
 use crate::domain::access::{TokenHash, hash};
 use crate::domain::site::Site;
+use crate::domain::webhook::WebhookPolicy;
 use crate::store::{Reads, Store};
 
 /// The service: the store and what is kept beside it. Cheap to clone.
@@ -37,6 +38,7 @@ pub struct Service {
     tokens: Arc<cache::Tokens>,
     /// Wakes the webhook worker after a commit that queued alert events.
     outbox: Arc<Notify>,
+    webhook_policy: WebhookPolicy,
 }
 
 /// What a write of a site answers, and what it changed besides the database.
@@ -74,13 +76,19 @@ impl Service {
     /// `admin_token`: accepted as admin besides the stored tokens; an empty one (an
     /// unset variable in a compose file) grants nothing. `outbox` is notified when
     /// alert events are queued.
-    pub fn new(store: Store, admin_token: Option<&str>, outbox: Arc<Notify>) -> Self {
+    pub fn new(
+        store: Store,
+        admin_token: Option<&str>,
+        outbox: Arc<Notify>,
+        webhook_policy: WebhookPolicy,
+    ) -> Self {
         Self {
             store,
             admin_token_hash: admin_token.filter(|t| !t.is_empty()).map(hash),
             predictions: Arc::default(),
             tokens: Arc::default(),
             outbox,
+            webhook_policy,
         }
     }
 

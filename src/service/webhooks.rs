@@ -1,24 +1,34 @@
 //! Alert webhooks per site, and what was delivered to them.
 
 use super::{Service, ServiceError, ServiceResult, sites};
+use crate::domain::secret::new_signing_secret;
 use crate::domain::time;
-use crate::domain::webhook::{Delivery, NewWebhook, Webhook};
+use crate::domain::webhook::{CreatedWebhook, Delivery, NewWebhook, Webhook};
 
 const DEFAULT_DELIVERIES: u32 = 100;
 const MAX_DELIVERIES: u32 = 1000;
 
 impl Service {
     /// Registers a webhook: from now on it gets every raise and clear of the site
-    /// (of its `kinds`), signed with its secret.
-    pub async fn create_webhook(&self, site_id: &str, input: NewWebhook) -> ServiceResult<Webhook> {
-        input.validate()?;
+    /// (of its `kinds`), signed with its secret (made here when not given).
+    pub async fn create_webhook(
+        &self,
+        site_id: &str,
+        input: NewWebhook,
+    ) -> ServiceResult<CreatedWebhook> {
+        input.validate(self.webhook_policy.allow_private)?;
+        let secret = input.secret.clone().unwrap_or_else(new_signing_secret);
+        let stored = match &self.webhook_policy.seal_key {
+            Some(key) => key.seal(&secret),
+            None => secret.clone(),
+        };
         let mut tx = self.store.write().await?;
         let site = sites::load(&mut *tx, site_id).await?;
         let webhook = input.register(&site.id, time::now());
-        tx.insert_webhook(&webhook, &input.secret).await?;
+        tx.insert_webhook(&webhook, &stored).await?;
         tx.commit().await?;
         tracing::info!(site = %webhook.site, webhook = %webhook.id, "webhook registered");
-        Ok(webhook)
+        Ok(CreatedWebhook { webhook, secret })
     }
 
     pub async fn webhooks(&self, site_id: &str) -> ServiceResult<Vec<Webhook>> {

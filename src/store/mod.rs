@@ -252,8 +252,13 @@ pub trait WebhookWrites: Send {
 pub trait OutboxReads: Send {
     /// The site's latest `limit` deliveries with their tries, newest first.
     async fn deliveries(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Delivery>>;
-    /// The `limit` pending deliveries due first, due or not.
-    async fn pending_deliveries(&mut self, limit: usize) -> StoreResult<Vec<DueDelivery>>;
+    /// The `limit` pending deliveries due first, due or not, at most `per_webhook`
+    /// of each webhook (so one that never answers cannot fill the list).
+    async fn pending_deliveries(
+        &mut self,
+        limit: usize,
+        per_webhook: usize,
+    ) -> StoreResult<Vec<DueDelivery>>;
 }
 
 #[async_trait]

@@ -4,6 +4,7 @@
 //! under the same `webhook-id`, which is what receivers deduplicate by.
 
 use std::collections::HashMap;
+use std::net::{IpAddr, SocketAddr};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -15,14 +16,18 @@ use tokio_util::sync::CancellationToken;
 
 use super::schedule::{Schedule, parse_retry_after};
 use super::signing;
+use crate::domain::secret;
 use crate::domain::time;
-use crate::domain::webhook::{DeliveryStatus, DueDelivery, Tried};
+use crate::domain::webhook::{DeliveryStatus, DueDelivery, Tried, WebhookPolicy, blocked_address};
 use crate::store::{Store, StoreResult};
 
 /// The outbox is looked at least this often, besides when woken after a commit.
 const POLL: Duration = Duration::from_secs(1);
-/// Tries in flight at once, so that one slow receiver does not hold up the others.
+/// Tries in flight at once.
 const MAX_IN_FLIGHT: usize = 16;
+/// Tries in flight to one webhook at once, so that a receiver that never answers
+/// holds up only its own deliveries, not every site's.
+const MAX_IN_FLIGHT_PER_WEBHOOK: usize = 2;
 
 /// How deliveries are tried.
 #[derive(Debug, Clone)]
@@ -31,6 +36,7 @@ pub struct Settings {
     pub retry_s: Vec<f64>,
     /// A receiver that has not answered within this has failed that try.
     pub timeout: Duration,
+    pub policy: WebhookPolicy,
 }
 
 /// What a try came to.
@@ -51,21 +57,66 @@ pub struct Worker {
     client: reqwest::Client,
     schedule: Schedule,
     timeout: Duration,
+    policy: WebhookPolicy,
+}
+
+/// A name's addresses without those alerts may not go to: what the client
+/// connects to is what was checked. No address left fails the try.
+struct PublicOnly;
+
+/// The try's error when an address is not one alerts may go to.
+#[derive(Debug, thiserror::Error)]
+#[error("blocked_address: {ip} is a {why} address (--webhook-allow-private allows it)")]
+struct Blocked {
+    ip: IpAddr,
+    why: &'static str,
+}
+
+impl Blocked {
+    fn check(ip: IpAddr) -> Result<(), Blocked> {
+        match blocked_address(ip) {
+            Some(why) => Err(Blocked { ip, why }),
+            None => Ok(()),
+        }
+    }
+}
+
+impl reqwest::dns::Resolve for PublicOnly {
+    fn resolve(&self, name: reqwest::dns::Name) -> reqwest::dns::Resolving {
+        let host = name.as_str().to_string();
+        Box::pin(async move {
+            let all: Vec<SocketAddr> = tokio::net::lookup_host((host.as_str(), 0)).await?.collect();
+            let public: Vec<SocketAddr> = all
+                .iter()
+                .copied()
+                .filter(|a| blocked_address(a.ip()).is_none())
+                .collect();
+            match (public.is_empty(), all.first()) {
+                (true, Some(first)) => Err(Box::new(Blocked::check(first.ip()).unwrap_err()) as _),
+                _ => Ok(Box::new(public.into_iter()) as reqwest::dns::Addrs),
+            }
+        })
+    }
 }
 
 impl Worker {
     pub fn new(store: Store, settings: &Settings) -> anyhow::Result<Self> {
         let timeout = settings.timeout;
-        let client = reqwest::Client::builder()
+        let mut client = reqwest::Client::builder()
             .timeout(timeout)
             // A redirect is an answer that is not 2xx: retried, never followed.
             .redirect(reqwest::redirect::Policy::none())
-            .build()?;
+            // A proxy would be what is connected to, not the checked address.
+            .no_proxy();
+        if !settings.policy.allow_private {
+            client = client.dns_resolver(PublicOnly);
+        }
         Ok(Self {
             store,
-            client,
+            client: client.build()?,
             schedule: Schedule::new(&settings.retry_s),
             timeout,
+            policy: settings.policy.clone(),
         })
     }
 
@@ -73,8 +124,8 @@ impl Worker {
     pub async fn run(self, outbox: Arc<Notify>, cancel: CancellationToken) {
         let worker = Arc::new(self);
         let mut in_flight: JoinSet<()> = JoinSet::new();
-        // Which delivery each task is trying, so it is not picked up twice.
-        let mut busy: HashMap<Id, i64> = HashMap::new();
+        // Which delivery (and webhook) each task is trying, so it is not picked up twice.
+        let mut busy: HashMap<Id, (i64, String)> = HashMap::new();
         loop {
             while let Some(done) = in_flight.try_join_next_with_id() {
                 forget(&mut busy, done);
@@ -84,7 +135,10 @@ impl Worker {
                     let now = Utc::now().timestamp_micros();
                     let mut wait = POLL;
                     for p in pending {
-                        if busy.values().any(|&id| id == p.id) {
+                        let to_webhook = busy.values().filter(|(_, w)| *w == p.webhook_id);
+                        if busy.values().any(|(id, _)| *id == p.id)
+                            || to_webhook.count() >= MAX_IN_FLIGHT_PER_WEBHOOK
+                        {
                             continue;
                         }
                         if p.next_attempt_us > now {
@@ -93,10 +147,10 @@ impl Worker {
                             break;
                         }
                         if busy.len() < MAX_IN_FLIGHT {
-                            let delivery = p.id;
+                            let tried = (p.id, p.webhook_id.clone());
                             let worker = worker.clone();
                             let task = in_flight.spawn(async move { worker.attempt(p).await });
-                            busy.insert(task.id(), delivery);
+                            busy.insert(task.id(), tried);
                         }
                     }
                     wait
@@ -119,7 +173,16 @@ impl Worker {
     }
 }
 
-fn forget(busy: &mut HashMap<Id, i64>, done: Result<(Id, ()), tokio::task::JoinError>) {
+/// The address a URL names directly, if it names one.
+fn literal_ip(url: &str) -> Option<IpAddr> {
+    match reqwest::Url::parse(url).ok()?.host()? {
+        url::Host::Ipv4(v4) => Some(IpAddr::V4(v4)),
+        url::Host::Ipv6(v6) => Some(IpAddr::V6(v6)),
+        url::Host::Domain(_) => None,
+    }
+}
+
+fn forget(busy: &mut HashMap<Id, (i64, String)>, done: Result<(Id, ()), tokio::task::JoinError>) {
     let id = match done {
         Ok((id, ())) => id,
         Err(e) => {
@@ -131,9 +194,12 @@ fn forget(busy: &mut HashMap<Id, i64>, done: Result<(Id, ()), tokio::task::JoinE
 }
 
 impl Worker {
-    /// The earliest pending deliveries, due or not.
+    /// The earliest pending deliveries, due or not: of each webhook, those it may
+    /// have in flight and as many again.
     async fn pending(&self, limit: usize) -> StoreResult<Vec<DueDelivery>> {
-        self.store.read().await?.pending_deliveries(limit).await
+        let per_webhook = 2 * MAX_IN_FLIGHT_PER_WEBHOOK;
+        let mut conn = self.store.read().await?;
+        conn.pending_deliveries(limit, per_webhook).await
     }
 
     async fn attempt(&self, p: DueDelivery) {
@@ -148,9 +214,25 @@ impl Worker {
     }
 
     async fn send(&self, p: &DueDelivery) -> Outcome {
+        let failed = |error: String| Outcome {
+            status_code: None,
+            error: Some(error),
+            retry_after: None,
+        };
+        let secret = match secret::open(&p.secret, self.policy.seal_key.as_ref()) {
+            Ok(secret) => secret,
+            Err(e) => return failed(e.to_string()),
+        };
+        // A name is checked by the resolver; an address in the URL is not resolved.
+        if !self.policy.allow_private
+            && let Some(ip) = literal_ip(&p.url)
+            && let Err(blocked) = Blocked::check(ip)
+        {
+            return failed(blocked.to_string());
+        }
         // Signed anew for each try: receivers reject old timestamps.
         let timestamp = Utc::now().timestamp();
-        let signature = signing::sign(&p.secret, &p.event_id, timestamp, &p.body);
+        let signature = signing::sign(&secret, &p.event_id, timestamp, &p.body);
         let sent = self
             .client
             .post(&p.url)
@@ -175,16 +257,18 @@ impl Worker {
                     .and_then(|v| v.to_str().ok())
                     .and_then(|v| parse_retry_after(v, Utc::now())),
             },
-            Err(e) => Outcome {
-                status_code: None,
-                error: Some(if e.is_timeout() {
-                    format!("no answer within {:.1} s", self.timeout.as_secs_f64())
-                } else {
+            Err(e) if e.is_timeout() => failed(format!(
+                "no answer within {:.1} s",
+                self.timeout.as_secs_f64()
+            )),
+            Err(e) => {
+                let e = anyhow::Error::new(e.without_url());
+                match e.chain().find_map(|c| c.downcast_ref::<Blocked>()) {
+                    Some(blocked) => failed(blocked.to_string()),
                     // Without the URL: a URL may carry a secret, and viewers see this.
-                    format!("{:#}", anyhow::Error::new(e.without_url()))
-                }),
-                retry_after: None,
-            },
+                    None => failed(format!("{e:#}")),
+                }
+            }
         }
     }
 

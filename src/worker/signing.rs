@@ -1,11 +1,17 @@
-//! Standard Webhooks signatures, keyed as API.md says: with the UTF-8 bytes of the
-//! secret as given (not base64-decoded; a `whsec_` prefix is part of the key).
+//! Standard Webhooks signatures, keyed as the specification says: the HMAC key is
+//! the base64-decoded part of a `whsec_` secret, so the official libraries verify
+//! them. A secret of another form can only have been stored before secrets had
+//! to have this one; it keeps being keyed by its UTF-8 bytes, as it was then, so
+//! the receivers set up with it keep verifying.
 
 use standardwebhooks::Webhook;
 
+use crate::domain::secret::signing_key;
+
 /// `v1,<base64 HMAC-SHA256 of "{id}.{timestamp}.{body}">`.
 pub fn sign(secret: &str, id: &str, timestamp: i64, body: &str) -> String {
-    Webhook::from_bytes(secret.as_bytes().to_vec())
+    let key = signing_key(secret).unwrap_or_else(|| secret.as_bytes().to_vec());
+    Webhook::from_bytes(key)
         .and_then(|w| w.sign(id, timestamp, body.as_bytes()))
         // Neither fails: any bytes are a key, and a `&str` is UTF-8.
         .expect("raw key bytes and a UTF-8 body always sign")
@@ -19,10 +25,11 @@ mod tests {
 
     // Computed independently:
     // python3 -c 'import hmac,hashlib,base64; print(base64.b64encode(hmac.new(
-    //   KEY.encode(), b"evt_1.1767225600.{\"id\":\"evt_1\",\"value\":1.31}",
+    //   KEY, b"evt_1.1767225600.{\"id\":\"evt_1\",\"value\":1.31}",
     //   hashlib.sha256).digest()).decode())'
+    // with KEY = base64.b64decode("MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw") (24 bytes).
     #[test]
-    fn a_whsec_prefix_is_part_of_the_key_and_is_not_base64_decoded() {
+    fn a_whsec_secret_is_keyed_by_its_base64_decoded_bytes() {
         assert_eq!(
             sign(
                 "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw",
@@ -30,12 +37,14 @@ mod tests {
                 1_767_225_600,
                 BODY
             ),
-            "v1,Q4pYZmjOUWGZpqPP3w99/gtfmZMXOCWjmcpoknZqGKU="
+            "v1,8R1fEIqz51MN54nU3oqL2YaVXrF8pqLKl3qUxr9gGTA="
         );
     }
 
+    // As above with KEY = "s3cr3t ü".encode(): a secret stored before they had to
+    // be of the specification's form.
     #[test]
-    fn a_secret_is_keyed_by_its_utf8_bytes() {
+    fn a_secret_of_another_form_keeps_its_utf8_bytes_as_its_key() {
         assert_eq!(
             sign("s3cr3t ü", "evt_1", 1_767_225_600, BODY),
             "v1,2xjP3aTcn6eF2lpTaqzATutqRE1EXUEIrraCyuuPjtQ="

@@ -18,7 +18,7 @@ use caisson_watch::model::SiteConfig;
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 
-const SECRET: &str = "whsec_test-secret-of-the-site";
+const SECRET: &str = "whsec_dGVzdC1zZWNyZXQtb2YtdGhlLXNpdGUtdGVzdC1zZWM=";
 /// Long enough for a debug build on a busy machine.
 const WAIT: Duration = Duration::from_secs(20);
 
@@ -310,28 +310,28 @@ async fn webhook_urls_must_be_http_or_https_without_credentials() {
     app.create_site().await;
     for (body, field) in [
         (
-            json!({"url": "ftp://example.com/hook", "secret": "s"}),
+            json!({"url": "ftp://example.com/hook", "secret": SECRET}),
             "url",
         ),
         (
-            json!({"url": "https://user:pw@example.com/hook", "secret": "s"}),
+            json!({"url": "https://user:pw@example.com/hook", "secret": SECRET}),
             "url",
         ),
         (
-            json!({"url": "https://token@example.com/hook", "secret": "s"}),
+            json!({"url": "https://token@example.com/hook", "secret": SECRET}),
             "url",
         ),
-        (json!({"url": "example.com/hook", "secret": "s"}), "url"),
+        (json!({"url": "example.com/hook", "secret": SECRET}), "url"),
         (
             json!({"url": "https://example.com/hook", "secret": ""}),
             "secret",
         ),
         (
-            json!({"url": "https://example.com/hook", "secret": "s", "kinds": []}),
+            json!({"url": "https://example.com/hook", "secret": SECRET, "kinds": []}),
             "kinds",
         ),
         (
-            json!({"url": "https://example.com/hook", "secret": "s", "kinds": ["spin"]}),
+            json!({"url": "https://example.com/hook", "secret": SECRET, "kinds": ["spin"]}),
             "kinds[0]",
         ),
     ] {
@@ -354,7 +354,7 @@ async fn webhooks_are_for_admins_and_alerts_and_deliveries_for_every_role() {
     app.create_site().await;
     let viewer = app.token(Role::Viewer).await;
     let engineer = app.token(Role::Engineer).await;
-    let body = json!({"url": "https://example.com/hook", "secret": "s"});
+    let body = json!({"url": "https://example.com/hook", "secret": SECRET});
     let refused = app.post(&engineer, &webhooks_path(), &body).await;
     assert_eq!(refused.error(StatusCode::FORBIDDEN).code, "forbidden");
     let refused = app.get(&viewer, &webhooks_path()).await;

@@ -16,7 +16,7 @@ use reqwest::Method;
 use serde_json::{Value, json};
 
 const BIN: &str = env!("CARGO_BIN_EXE_caisson-watch");
-const SECRET: &str = "a secret, not base64";
+const SECRET: &str = "whsec_cmVzdGFydC10ZXN0LXJlc3RhcnQtdGVzdC1yZXN0YXI=";
 
 /// `caisson-watch serve` on a free port, with the production retry schedule.
 struct Service {
@@ -37,6 +37,8 @@ impl Service {
             ])
             .arg(db)
             .env("CAISSON_WATCH_ADMIN_TOKEN", ADMIN)
+            // The receiver is on loopback.
+            .env("CAISSON_WATCH_WEBHOOK_ALLOW_PRIVATE", "true")
             .env_remove("CAISSON_WATCH_WEBHOOK_RETRY_S")
             .stdout(Stdio::null())
             .stderr(Stdio::piped())

@@ -24,7 +24,7 @@ use tokio::sync::Mutex;
 
 const BIN: &str = env!("CARGO_BIN_EXE_caisson-watch");
 const ADMIN: &str = "crash-admin-token";
-const SECRET: &str = "whsec_crash-test-secret";
+const SECRET: &str = "whsec_Y3Jhc2gtdGVzdC1jcmFzaC10ZXN0LWNyYXNoLXRlc3Q=";
 const SITES: usize = 4;
 const POSTERS_PER_SITE: usize = 2;
 /// Alert events the receiver takes before it starts refusing them all, and events

@@ -90,6 +90,8 @@ impl TestApp {
     pub async fn start_on(db_url: &str, configure: impl FnOnce(&mut Config)) -> Self {
         let mut config = Config::with_db(db_url);
         config.admin_token = Some(ADMIN.into());
+        // The test receivers are on loopback.
+        config.alerts.webhook_allow_private = true;
         config.addr = "127.0.0.1:0".into();
         configure(&mut config);
         Self::run(None, config).await

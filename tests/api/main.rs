@@ -21,3 +21,4 @@ mod service_access;
 mod service_back_analysis;
 mod service_flow;
 mod service_validation;
+mod webhook_security;

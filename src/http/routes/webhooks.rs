@@ -8,7 +8,7 @@ use utoipa::IntoParams;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
-use crate::domain::webhook::{Delivery, NewWebhook, Webhook};
+use crate::domain::webhook::{CreatedWebhook, Delivery, NewWebhook, Webhook};
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
 use crate::http::extract::{Admin, Authorized, JsonBody, Viewer};
@@ -21,12 +21,13 @@ pub fn router() -> OpenApiRouter<AppState> {
 }
 
 /// Registers a webhook: from now on it gets every raise and clear of the site
-/// (of its `kinds`), signed with its secret.
+/// (of its `kinds`), signed with its secret, which the service makes when none is
+/// given and shows only in this answer.
 #[utoipa::path(post, path = "/sites/{site}/webhooks", tag = "webhooks",
     params(("site" = String, Path, description = "Site id")),
     request_body = NewWebhook,
     responses(
-        (status = 201, body = Webhook),
+        (status = 201, description = "Registered; its secret is shown here only", body = CreatedWebhook),
         (status = 400, description = "Malformed JSON", body = ErrorBody),
         (status = 404, body = ErrorBody),
         (status = 422, description = "A bad URL, secret or kind; `field` names it", body = ErrorBody),
@@ -36,7 +37,7 @@ async fn create_webhook(
     _: Authorized<Admin>,
     Path(site): Path<String>,
     JsonBody(input): JsonBody<NewWebhook>,
-) -> Result<(StatusCode, Json<Webhook>), AppError> {
+) -> Result<(StatusCode, Json<CreatedWebhook>), AppError> {
     let webhook = app.service.create_webhook(&site, input).await?;
     Ok((StatusCode::CREATED, Json(webhook)))
 }

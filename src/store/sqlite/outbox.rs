@@ -83,6 +83,7 @@ struct DeliveryRow {
 #[derive(sqlx::FromRow)]
 struct PendingRow {
     id: i64,
+    webhook_id: String,
     attempts: i64,
     next_attempt_us: i64,
     event_id: String,
@@ -144,15 +145,23 @@ impl<C: Connection> OutboxReads for Session<C> {
         Ok(out)
     }
 
-    async fn pending_deliveries(&mut self, limit: usize) -> StoreResult<Vec<DueDelivery>> {
+    async fn pending_deliveries(
+        &mut self,
+        limit: usize,
+        per_webhook: usize,
+    ) -> StoreResult<Vec<DueDelivery>> {
         let rows: Vec<PendingRow> = sqlx::query_as(
-            "SELECT d.id, d.attempts, d.next_attempt_us, e.id AS event_id, e.body, w.url, w.secret
-             FROM deliveries d
+            "SELECT d.id, d.webhook_id, d.attempts, d.next_attempt_us, e.id AS event_id, e.body,
+                    w.url, w.secret
+             FROM (SELECT d.*, ROW_NUMBER() OVER (PARTITION BY d.webhook_id
+                                                  ORDER BY d.next_attempt_us, d.id) AS nth
+                   FROM deliveries d WHERE d.status = 'pending') d
              JOIN events e ON e.id = d.event_id
              JOIN webhooks w ON w.id = d.webhook_id
-             WHERE d.status = 'pending'
+             WHERE d.nth <= ?
              ORDER BY d.next_attempt_us, d.id LIMIT ?",
         )
+        .bind(per_webhook as i64)
         .bind(limit as i64)
         .fetch_all(self.conn())
         .await?;
@@ -160,6 +169,7 @@ impl<C: Connection> OutboxReads for Session<C> {
             .into_iter()
             .map(|r| DueDelivery {
                 id: r.id,
+                webhook_id: r.webhook_id,
                 attempts: r.attempts,
                 next_attempt_us: r.next_attempt_us,
                 event_id: r.event_id,

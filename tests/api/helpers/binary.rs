@@ -41,6 +41,8 @@ impl Server {
             .arg(db)
             .env("CAISSON_WATCH_ADMIN_TOKEN", admin_token)
             .env("CAISSON_WATCH_LOG_FORMAT", "json")
+            // Receivers of tests and of the load tool are on loopback.
+            .env("CAISSON_WATCH_WEBHOOK_ALLOW_PRIVATE", "true")
             .envs(env.iter().copied())
             .stdin(Stdio::null())
             .stdout(Stdio::null())

@@ -33,8 +33,10 @@ pub enum Reply {
 #[derive(Debug, Clone)]
 pub struct Received {
     pub webhook_id: String,
-    #[allow(dead_code)] // shown by `Debug` when an assertion on what came fails
     pub timestamp: i64,
+    pub signature: String,
+    /// The bytes as they came, which the signature covers.
+    pub raw_body: String,
     pub body: Value,
     /// When it arrived.
     pub at: Instant,
@@ -65,7 +67,8 @@ impl Receiver {
 
     pub async fn start_on(addr: SocketAddr, secret: &str) -> Self {
         let inner = Arc::new(Mutex::new(Inner::default()));
-        let verifier = Arc::new(Webhook::from_bytes(secret.as_bytes().to_vec()).unwrap());
+        // The official crate reads the secret as the specification writes it.
+        let verifier = Arc::new(Webhook::new(secret).unwrap());
         let app = Router::new()
             .route("/hook", post(receive))
             .with_state((inner.clone(), verifier));
@@ -167,6 +170,8 @@ async fn receive(
     inner.lock().unwrap().received.push(Received {
         webhook_id: text("webhook-id"),
         timestamp: text("webhook-timestamp").parse().unwrap(),
+        signature: text("webhook-signature"),
+        raw_body: String::from_utf8(body.to_vec()).unwrap(),
         body: serde_json::from_slice(&body).unwrap(),
         at: arrived,
         answered: status,
