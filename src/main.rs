@@ -2,7 +2,7 @@ use std::io::Read;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use caisson_watch::config::{Config, LogFormat};
+use caisson_watch::config::{Config, DEFAULT_DB, LogFormat};
 use caisson_watch::domain::json;
 use caisson_watch::{model, startup};
 use clap::{Parser, Subcommand};
@@ -25,12 +25,20 @@ enum Command {
     Serve(Config),
     /// Read a simulation request (FILE, or standard input) and print the response.
     Simulate { file: Option<PathBuf> },
+    /// Write a consistent copy of the database (it may be serving) to the new file DEST.
+    Backup {
+        dest: PathBuf,
+        /// The database to copy: a SQLite file, or a `sqlite:` URL.
+        #[arg(long, env = "CAISSON_WATCH_DB", default_value = DEFAULT_DB)]
+        db: String,
+    },
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Some(Command::Simulate { file }) => simulate(file),
+        Some(Command::Backup { dest, db }) => backup(&db, &dest),
         Some(Command::Serve(config)) => serve(config),
         None => serve(cli.serve),
     }
@@ -54,6 +62,22 @@ fn serve(config: Config) -> ExitCode {
         Err(e) => {
             tracing::error!("{e:#}");
             eprintln!("caisson-watch serve: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn backup(db: &str, dest: &std::path::Path) -> ExitCode {
+    let result = tokio::runtime::Runtime::new()
+        .map_err(anyhow::Error::from)
+        .and_then(|rt| rt.block_on(startup::backup(db, dest)));
+    match result {
+        Ok(()) => {
+            println!("caisson-watch: {db} backed up to {}", dest.display());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("caisson-watch backup: {e:#}");
             ExitCode::FAILURE
         }
     }

@@ -78,6 +78,11 @@ impl App {
     }
 }
 
+/// `caisson-watch backup DEST`: a consistent copy of `db`, which may be serving.
+pub async fn backup(db: &str, dest: &std::path::Path) -> anyhow::Result<()> {
+    sqlite::backup(db, dest).await
+}
+
 /// `caisson-watch serve`: runs until SIGTERM or Ctrl-C.
 pub async fn run(config: Config) -> anyhow::Result<()> {
     let app = prepare(&config).await?;

@@ -7,6 +7,7 @@ mod helpers;
 mod advice;
 mod alerts;
 mod alerts_restart;
+mod backup;
 mod caching;
 mod calibration;
 mod cli_simulate;

@@ -109,19 +109,52 @@ fn parse_text<T: FromStr>(text: &str) -> StoreResult<T> {
         .map_err(|_| StoreError::Corrupt(format!("unknown value {text:?}")))
 }
 
-async fn connect(db: &str) -> anyhow::Result<SqlitePool> {
-    let options = if db.starts_with("sqlite:") {
+/// Writes a consistent copy of the database `db` (which may be serving at the
+/// moment) to the new file `dest`, with SQLite's `VACUUM INTO`: one read
+/// transaction, so the copy holds every commit before it began and none after.
+/// A copy of the files under WAL could be torn.
+pub async fn backup(db: &str, dest: &std::path::Path) -> anyhow::Result<()> {
+    if dest.exists() {
+        anyhow::bail!(
+            "{} exists already; a backup goes to a new file",
+            dest.display()
+        );
+    }
+    let dest_text = dest
+        .to_str()
+        .with_context(|| format!("{} is not a UTF-8 path", dest.display()))?;
+    // The source is only read; it is not created, migrated or switched to WAL.
+    let options = options_of(db)?.busy_timeout(Duration::from_secs(30));
+    let mut conn = sqlx::ConnectOptions::connect(&options)
+        .await
+        .with_context(|| format!("cannot open database {db}"))?;
+    sqlx::query("VACUUM INTO ?")
+        .bind(dest_text)
+        .execute(&mut conn)
+        .await
+        .with_context(|| format!("cannot back {db} up into {dest_text}"))?;
+    sqlx::Connection::close(conn).await?;
+    Ok(())
+}
+
+/// A file path, or a `sqlite:` URL.
+fn options_of(db: &str) -> anyhow::Result<SqliteConnectOptions> {
+    Ok(if db.starts_with("sqlite:") {
         SqliteConnectOptions::from_str(db).with_context(|| format!("bad database URL {db}"))?
     } else {
         SqliteConnectOptions::new().filename(db)
-    }
-    .create_if_missing(true)
-    // WAL lets dashboards read while a reading is written; FULL syncs the WAL on
-    // every commit, so a 201 survives a power cut, not only a crash of the process.
-    .journal_mode(SqliteJournalMode::Wal)
-    .synchronous(SqliteSynchronous::Full)
-    .foreign_keys(true)
-    .busy_timeout(Duration::from_secs(5));
+    })
+}
+
+async fn connect(db: &str) -> anyhow::Result<SqlitePool> {
+    let options = options_of(db)?
+        .create_if_missing(true)
+        // WAL lets dashboards read while a reading is written; FULL syncs the WAL on
+        // every commit, so a 201 survives a power cut, not only a crash of the process.
+        .journal_mode(SqliteJournalMode::Wal)
+        .synchronous(SqliteSynchronous::Full)
+        .foreign_keys(true)
+        .busy_timeout(Duration::from_secs(5));
     let pool = SqlitePoolOptions::new()
         .max_connections(8)
         .after_connect(|conn, _| Box::pin(keep_query_plans(conn)))
