@@ -124,8 +124,8 @@ export function ksLevel(ks, high) {
   return { level: 'good', words: `between 1 and the limit ${high}` };
 }
 
+/** Text made safe for markup, attribute values in quotes included. */
 export function escape(text) {
-  const div = document.createElement('div');
-  div.textContent = String(text ?? '');
-  return div.innerHTML;
+  const entities = { '&': '&amp;', '<': '&lt;', '>': '&gt;', '"': '&quot;', "'": '&#39;' };
+  return String(text ?? '').replace(/[&<>"']/g, (c) => entities[c]);
 }

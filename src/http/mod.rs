@@ -13,10 +13,11 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use axum::extract::DefaultBodyLimit;
-use axum::http::StatusCode;
+use axum::http::{HeaderValue, StatusCode, header};
 use axum::routing::get;
 use axum::{Json, Router, middleware};
 use tokio::net::TcpListener;
+use tower_http::set_header::SetResponseHeaderLayer;
 use tower_http::timeout::TimeoutLayer;
 use tower_http::trace::{DefaultMakeSpan, DefaultOnResponse, TraceLayer};
 use tracing::Level;
@@ -148,7 +149,6 @@ pub fn build_app(state: AppState) -> Router {
     let (router, doc) = api();
     let doc = Arc::new(doc);
     router
-        .merge(web::router(&state.static_dir))
         .route(
             "/api/v1/openapi.json",
             get(move || {
@@ -156,6 +156,17 @@ pub fn build_app(state: AppState) -> Router {
                 async move { Json(doc) }
             }),
         )
+        // Answers (a new token's among them) are not kept by browsers or proxies;
+        // a handler that wants revalidation says so itself.
+        .layer(SetResponseHeaderLayer::if_not_present(
+            header::CACHE_CONTROL,
+            HeaderValue::from_static("no-store"),
+        ))
+        .merge(web::router(&state.static_dir))
+        .layer(SetResponseHeaderLayer::overriding(
+            header::X_CONTENT_TYPE_OPTIONS,
+            HeaderValue::from_static("nosniff"),
+        ))
         .layer(DefaultBodyLimit::max(state.body_limit_bytes))
         // Outermost last: traced, then given the JSON error shape, then timed.
         .layer(TimeoutLayer::with_status_code(

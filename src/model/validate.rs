@@ -11,7 +11,15 @@ use super::request::{Plan, SimulationRequest, State};
 /// Longest simulation horizon accepted (60 days), so one request cannot hog a core.
 pub const MAX_HORIZON_H: f64 = 1440.0;
 /// Most output samples one simulation may return.
-pub const MAX_SAMPLES: f64 = 200_000.0;
+pub const MAX_SAMPLES: f64 = 100_000.0;
+/// Most soil layers and chambers a site may have: every model evaluation visits
+/// each, so these bound what one request can cost.
+pub const MAX_LAYERS: usize = 64;
+pub const MAX_CHAMBERS: usize = 64;
+/// Most steps one plan may have.
+pub const MAX_PLAN_STEPS: usize = 1000;
+/// Longest layer or chamber id.
+const MAX_ID_CHARS: usize = 32;
 /// Largest tilt accepted in a state (degrees): beyond this the small-angle model is meaningless.
 pub const MAX_TILT_DEG: f64 = 10.0;
 /// Deepest state accepted (m).
@@ -166,6 +174,7 @@ pub fn validate_site(site: &SiteConfig) -> Result {
             "needs at least one layer",
         ));
     }
+    at_most("soil.layers", s.layers.len(), MAX_LAYERS)?;
     let mut ids = HashSet::new();
     let last = s.layers.len() - 1;
     for (i, l) in s.layers.iter().enumerate() {
@@ -174,6 +183,7 @@ pub fn validate_site(site: &SiteConfig) -> Result {
             i,
             name,
         };
+        an_id(f("id"), &l.id)?;
         if !ids.insert(l.id.as_str()) {
             return Err(ValidationError::new(
                 f("id").path(),
@@ -272,6 +282,7 @@ pub fn validate_site(site: &SiteConfig) -> Result {
             "needs at least one chamber",
         ));
     }
+    at_most("chambers", site.chambers.len(), MAX_CHAMBERS)?;
     let mut ids = HashSet::new();
     for (i, ch) in site.chambers.iter().enumerate() {
         let f = |name| Item {
@@ -279,9 +290,7 @@ pub fn validate_site(site: &SiteConfig) -> Result {
             i,
             name,
         };
-        if ch.id.trim().is_empty() {
-            return Err(ValidationError::new(f("id").path(), "must not be empty"));
-        }
+        an_id(f("id"), &ch.id)?;
         if !ids.insert(ch.id.as_str()) {
             return Err(ValidationError::new(
                 f("id").path(),
@@ -333,6 +342,32 @@ pub fn validate_site(site: &SiteConfig) -> Result {
     within("plan_lookback_h", site.plan_lookback_h, 0.0, MAX_HORIZON_H)
 }
 
+fn at_most(field: &str, n: usize, max: usize) -> Result {
+    if n > max {
+        return Err(ValidationError::new(
+            field,
+            format!("has {n} entries; at most {max}"),
+        ));
+    }
+    Ok(())
+}
+
+/// Ids name chambers and layers in URLs, CSV headers and the page's markup.
+fn an_id(field: impl Field, id: &str) -> Result {
+    let ok = (1..=MAX_ID_CHARS).contains(&id.len())
+        && id
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'_' | b'.' | b'-'));
+    if ok {
+        Ok(())
+    } else {
+        Err(ValidationError::new(
+            field.path(),
+            format!("{id:?} must be 1 to {MAX_ID_CHARS} letters, digits, '_', '.' or '-'"),
+        ))
+    }
+}
+
 fn known_chambers<'a>(
     site: &SiteConfig,
     field: impl Field,
@@ -375,6 +410,7 @@ pub fn validate_plan(site: &SiteConfig, plan: &Plan) -> Result {
     if plan.steps.is_empty() {
         return Err(ValidationError::new("steps", "needs at least one step"));
     }
+    at_most("steps", plan.steps.len(), MAX_PLAN_STEPS)?;
     for (i, step) in plan.steps.iter().enumerate() {
         let f = |name| Item {
             list: "steps",
@@ -448,5 +484,40 @@ mod tests {
         let mut req = request();
         req.plan.steps[0].hours = 0.0;
         assert_eq!(field_of(&req), "plan.steps[0].hours");
+    }
+
+    #[test]
+    fn sizes_and_ids_are_bounded() {
+        let mut req = request();
+        let layer = req.site.soil.layers[0].clone();
+        req.site.soil.layers = vec![layer; MAX_LAYERS + 1];
+        assert_eq!(field_of(&req), "site.soil.layers");
+        let mut req = request();
+        let chamber = req.site.chambers[0].clone();
+        req.site.chambers = vec![chamber; MAX_CHAMBERS + 1];
+        assert_eq!(field_of(&req), "site.chambers");
+        let mut req = request();
+        let step = req.plan.steps[0].clone();
+        req.plan.steps = vec![step; MAX_PLAN_STEPS + 1];
+        assert_eq!(field_of(&req), "plan.steps");
+        for bad in ["", "C<1>", "C\"1", &"C".repeat(33)] {
+            let mut req = request();
+            req.site.chambers[2].id = bad.to_string();
+            assert_eq!(field_of(&req), "site.chambers[2].id", "{bad:?}");
+        }
+        let mut req = request();
+        req.output_interval_min = req.plan.horizon_h() * 60.0 / (MAX_SAMPLES + 1.0);
+        assert_eq!(field_of(&req), "output_interval_min");
+        let mut req = request();
+        req.site.soil.layers[1].id = "2 1".into();
+        assert_eq!(field_of(&req), "site.soil.layers[1].id");
+        let mut req = request();
+        req.site.chambers[0].id = "North_1.a-b".into();
+        req.state.excavated_m3 = Default::default();
+        req.plan
+            .steps
+            .iter_mut()
+            .for_each(|s| s.rates_m3_per_h.clear());
+        assert_eq!(validate_request(&req), Ok(()));
     }
 }

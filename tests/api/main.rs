@@ -13,6 +13,7 @@ mod calibration;
 mod cli_simulate;
 mod crash;
 mod fuzz;
+mod headers;
 mod layers;
 mod model;
 mod openapi_refusals;

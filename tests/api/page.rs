@@ -37,6 +37,26 @@ const WINDOW: (u32, u32) = (1280, 1900);
 // --- Served over HTTP ---------------------------------------------------------
 
 #[tokio::test]
+async fn the_page_escapes_quotes_in_what_it_puts_into_attributes() {
+    let app = TestApp::start().await;
+    with_browser(|browser| async move {
+        browser.goto(&app.url("/")).await.unwrap();
+        let escaped = browser
+            .execute(
+                "return import('/static/common.js').then((m) => m.escape(arguments[0]));",
+                vec![json!(r#"x" onfocus="alert(1)' <b>&"#)],
+            )
+            .await
+            .unwrap();
+        assert_eq!(
+            escaped,
+            json!("x&quot; onfocus=&quot;alert(1)&#39; &lt;b&gt;&amp;")
+        );
+    })
+    .await;
+}
+
+#[tokio::test]
 async fn the_pages_and_their_scripts_are_served_without_a_token() {
     let app = TestApp::start().await;
     for (path, content_type, marker) in [
