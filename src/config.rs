@@ -5,12 +5,15 @@ use std::time::Duration;
 
 use crate::domain::secret::{SealError, SealKey};
 use crate::domain::webhook::WebhookPolicy;
+use crate::http::Limits;
 use crate::worker::schedule::DEFAULT_RETRY_S;
 
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
 pub const DEFAULT_DB: &str = "caisson-watch.db";
 const DEFAULT_BODY_LIMIT_BYTES: usize = 1 << 20;
 const DEFAULT_REQUEST_TIMEOUT_S: u64 = 30;
+const DEFAULT_HEADER_TIMEOUT_S: f64 = 10.0;
+const DEFAULT_MAX_CONNECTIONS: usize = 4096;
 /// The page's files where this crate was built; an installed binary (the Docker
 /// image) points `--static-dir` at its own copy.
 pub const DEFAULT_STATIC_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/static");
@@ -34,6 +37,13 @@ pub struct Config {
     /// A request still unanswered after this many seconds gets a 503.
     #[arg(long, env = "CAISSON_WATCH_REQUEST_TIMEOUT_S", default_value_t = DEFAULT_REQUEST_TIMEOUT_S)]
     pub request_timeout_s: u64,
+    /// A client that has not sent its request headers within this many seconds is dropped.
+    #[arg(long, env = "CAISSON_WATCH_HEADER_TIMEOUT_S", value_parser = positive_seconds,
+          default_value_t = DEFAULT_HEADER_TIMEOUT_S)]
+    pub header_timeout_s: f64,
+    /// Connections served at once; more wait to be accepted.
+    #[arg(long, env = "CAISSON_WATCH_MAX_CONNECTIONS", default_value_t = DEFAULT_MAX_CONNECTIONS)]
+    pub max_connections: usize,
     /// Log lines as human-readable text or as JSON objects.
     #[arg(long, env = "CAISSON_WATCH_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     pub log_format: LogFormat,
@@ -130,6 +140,8 @@ impl Config {
             admin_token: None,
             body_limit_bytes: DEFAULT_BODY_LIMIT_BYTES,
             request_timeout_s: DEFAULT_REQUEST_TIMEOUT_S,
+            header_timeout_s: DEFAULT_HEADER_TIMEOUT_S,
+            max_connections: DEFAULT_MAX_CONNECTIONS,
             log_format: LogFormat::Text,
             static_dir: DEFAULT_STATIC_DIR.into(),
             alerts: AlertSettings::default(),
@@ -138,5 +150,12 @@ impl Config {
 
     pub fn request_timeout(&self) -> Duration {
         Duration::from_secs(self.request_timeout_s)
+    }
+
+    pub fn limits(&self) -> Limits {
+        Limits {
+            header_timeout: Duration::from_secs_f64(self.header_timeout_s),
+            max_connections: self.max_connections.max(1),
+        }
     }
 }

@@ -96,7 +96,8 @@ pub async fn run(config: Config) -> anyhow::Result<()> {
     let cancel = CancellationToken::new();
     let background = app.start_background(&config.alerts, &cancel)?;
     let store = app.store.clone();
-    http::serve(listener, http::build_app(app.state), shutdown_signal()).await?;
+    let app_router = http::build_app(app.state);
+    http::serve(listener, app_router, config.limits(), shutdown_signal()).await?;
     cancel.cancel();
     background.join_all().await;
     store.close().await;

@@ -40,3 +40,41 @@ async fn pages_forbid_framing_and_foreign_scripts_and_api_answers_are_not_stored
         assert_eq!(reply.headers["x-content-type-options"], "nosniff", "{what}");
     }
 }
+
+#[tokio::test]
+async fn a_client_trickling_its_headers_is_dropped_after_the_header_timeout() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let app = TestApp::start_with(|c| c.header_timeout_s = 1.0).await;
+    let mut slow = tokio::net::TcpStream::connect(app.addr).await.unwrap();
+    slow.write_all(b"GET /api/v1/health HTTP/1.1\r\nHost: caisson\r\n")
+        .await
+        .unwrap();
+    let started = std::time::Instant::now();
+    let mut closed = false;
+    // A header line every 200 ms: never idle, never done.
+    while started.elapsed() < std::time::Duration::from_secs(5) {
+        tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+        if slow.write_all(b"X-Trickle: 1\r\n").await.is_err() {
+            closed = true;
+            break;
+        }
+        let mut buf = [0u8; 512];
+        match tokio::time::timeout(std::time::Duration::from_millis(10), slow.read(&mut buf)).await
+        {
+            Ok(Ok(0)) | Ok(Err(_)) => {
+                closed = true;
+                break;
+            }
+            // A 408 before closing is as good.
+            Ok(Ok(_)) => {}
+            Err(_) => {}
+        }
+    }
+    assert!(closed, "still open after {:?}", started.elapsed());
+    assert!(started.elapsed() < std::time::Duration::from_secs(3));
+    // Everyone else is still served.
+    let health = app
+        .send(Method::GET, "/api/v1/health", None, None, None)
+        .await;
+    assert_eq!(health.status, StatusCode::OK);
+}

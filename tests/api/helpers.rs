@@ -108,6 +108,7 @@ impl TestApp {
         let server = tokio::spawn(http::serve(
             listener,
             http::build_app(app.state),
+            config.limits(),
             async move {
                 stopped.cancelled().await;
             },
