@@ -35,6 +35,7 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
         body_limit_bytes: config.body_limit_bytes,
         request_timeout: config.request_timeout(),
         static_dir: config.static_dir.clone(),
+        metrics: Arc::default(),
     };
     Ok(App {
         store,

@@ -33,6 +33,13 @@ pub enum AlertKind {
 }
 
 impl AlertKind {
+    pub const ALL: [AlertKind; 4] = [
+        AlertKind::KsHigh,
+        AlertKind::SuddenSinking,
+        AlertKind::Tilt,
+        AlertKind::Stale,
+    ];
+
     /// How far below its limit a value must fall to clear an open state.
     fn hysteresis(self) -> f64 {
         match self {

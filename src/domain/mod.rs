@@ -4,9 +4,11 @@
 
 pub mod access;
 pub mod alert;
+pub mod dashboard;
 pub mod json;
 pub mod prediction;
 pub mod reading;
+pub mod report;
 pub mod site;
 pub mod time;
 pub mod webhook;

@@ -92,6 +92,11 @@ impl NewWebhook {
     }
 }
 
+/// Whether a receiver that answered `status_code` (`None`: no answer) took the event.
+pub fn accepted(status_code: Option<u16>) -> bool {
+    status_code.is_some_and(|c| (200..300).contains(&c))
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
 #[derive(strum::EnumString, strum::AsRefStr)]

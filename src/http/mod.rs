@@ -4,6 +4,7 @@
 
 mod error;
 mod extract;
+mod metrics;
 mod routes;
 mod web;
 
@@ -17,6 +18,7 @@ use axum::http::StatusCode;
 use axum::routing::get;
 use axum::{Json, Router, middleware};
 use tokio::net::TcpListener;
+use tower_http::compression::CompressionLayer;
 use tower_http::timeout::TimeoutLayer;
 use tower_http::trace::{DefaultMakeSpan, DefaultOnResponse, TraceLayer};
 use tracing::Level;
@@ -28,8 +30,10 @@ use utoipa_axum::router::OpenApiRouter;
 
 use error::json_error_bodies;
 pub use error::{ErrorBody, ErrorDetail};
+pub use metrics::HttpMetrics;
 use routes::{
-    alerts, calibrate, charts, health, prediction, readings, simulate, sites, tokens, webhooks,
+    alerts, calibrate, charts, health, prediction, readings, report, simulate, sites, tokens,
+    webhooks,
 };
 
 use crate::service::Service;
@@ -41,6 +45,8 @@ pub struct AppState {
     pub body_limit_bytes: usize,
     pub request_timeout: Duration,
     pub static_dir: PathBuf,
+    /// The requests answered, for `/metrics`.
+    pub metrics: Arc<HttpMetrics>,
 }
 
 #[derive(OpenApi)]
@@ -81,8 +87,10 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
                 .merge(tokens::router())
                 .merge(calibrate::router())
                 .merge(alerts::router())
-                .merge(webhooks::router()),
+                .merge(webhooks::router())
+                .merge(report::router()),
         )
+        .merge(metrics::router())
         .split_for_parts();
     document_refusals(&mut doc);
     (router, doc)
@@ -147,6 +155,7 @@ fn document_refusals(doc: &mut utoipa::openapi::OpenApi) {
 pub fn build_app(state: AppState) -> Router {
     let (router, doc) = api();
     let doc = Arc::new(doc);
+    let counted = state.metrics.clone();
     router
         .merge(web::router(&state.static_dir))
         .route(
@@ -156,6 +165,11 @@ pub fn build_app(state: AppState) -> Router {
                 async move { Json(doc) }
             }),
         )
+        // Applied to each route, so it sees the route's pattern (`MatchedPath`).
+        .layer(middleware::from_fn_with_state(
+            counted,
+            metrics::count_requests,
+        ))
         .layer(DefaultBodyLimit::max(state.body_limit_bytes))
         // Outermost last: traced, then given the JSON error shape, then timed.
         .layer(TimeoutLayer::with_status_code(
@@ -163,6 +177,9 @@ pub fn build_app(state: AppState) -> Router {
             state.request_timeout,
         ))
         .layer(middleware::map_response(json_error_bodies))
+        // Outside the error shape, so errors are compressed too; tiny bodies and
+        // bitmaps are left as they are (tower-http's default predicate).
+        .layer(CompressionLayer::new().gzip(true))
         // A line per request is debug: at thousands of polls a second it would bury
         // the log (and cost more CPU than a reading). Failures are still errors.
         .layer(

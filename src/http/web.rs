@@ -1,6 +1,6 @@
 //! The web page (API.md, "The web page"): plain files from `static/`, no build step.
-//! `/` is the site list and `/sites/{site}` the same site page for every site (its
-//! script reads the id from the path); the scripts and styles live under `/static/`.
+//! `/` is the site list, `/sites/{site}` the same site page for every site (its
+//! script reads the id from the path) and `/sites/{site}/report` its shift report; the scripts and styles live under `/static/`.
 
 use std::path::Path;
 
@@ -17,6 +17,10 @@ pub fn router(static_dir: &Path) -> Router<AppState> {
         .route_service(
             "/sites/{site}",
             ServeFile::new(static_dir.join("site.html")),
+        )
+        .route_service(
+            "/sites/{site}/report",
+            ServeFile::new(static_dir.join("report.html")),
         )
         .nest_service("/static", ServeDir::new(static_dir))
         // A tablet must pick up a new version of the page at its next load, not

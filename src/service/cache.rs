@@ -8,9 +8,12 @@
 use std::borrow::Borrow;
 use std::collections::HashMap;
 use std::hash::Hash;
-use std::sync::RwLock;
+use std::sync::{Arc, RwLock};
 
+use base64::Engine;
+use base64::engine::general_purpose::URL_SAFE_NO_PAD;
 use bytes::Bytes;
+use sha2::{Digest, Sha256};
 
 use crate::domain::access::{Role, TokenHash};
 
@@ -92,8 +95,30 @@ impl<K: Eq + Hash, V: Clone> Default for Cache<K, V> {
     }
 }
 
-/// Site id → the stored prediction's JSON text.
-pub type Predictions = Cache<String, Bytes>;
+/// A stored prediction as polled: its JSON text and the entity tag of that text,
+/// computed once when it enters the cache, so a poll that has it answers 304
+/// without hashing or sending 15 KiB.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Polled {
+    pub body: Bytes,
+    /// A strong entity tag, quoted as in the header: the first 128 bits of the
+    /// SHA-256 of `body`, so equal bytes (after a restart too) get equal tags.
+    pub etag: Arc<str>,
+}
+
+impl Polled {
+    pub fn new(body: Bytes) -> Self {
+        let digest = Sha256::digest(&body);
+        let etag = format!("\"{}\"", URL_SAFE_NO_PAD.encode(&digest[..16]));
+        Self {
+            body,
+            etag: etag.into(),
+        }
+    }
+}
+
+/// Site id → the stored prediction as polled.
+pub type Predictions = Cache<String, Polled>;
 
 /// Hash of a stored token → its role; only tokens found valid are kept, and a
 /// revocation clears them all.
@@ -102,6 +127,17 @@ pub type Tokens = Cache<TokenHash, Role>;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_polled_body_is_tagged_by_its_bytes() {
+        let a = Polled::new(Bytes::from_static(b"{\"depth_m\":8.2}"));
+        assert_eq!(a, Polled::new(Bytes::from_static(b"{\"depth_m\":8.2}")));
+        assert_ne!(
+            a.etag,
+            Polled::new(Bytes::from_static(b"{\"depth_m\":8.3}")).etag
+        );
+        assert!(a.etag.starts_with('"') && a.etag.ends_with('"'));
+    }
 
     #[test]
     fn a_value_read_before_a_change_is_not_kept_after_it() {

@@ -6,6 +6,7 @@ mod access;
 mod alerts;
 mod cache;
 mod calibration;
+mod dashboard;
 mod error;
 mod prediction;
 mod readings;
@@ -18,6 +19,7 @@ use std::sync::Arc;
 
 use tokio::sync::Notify;
 
+pub use cache::Polled;
 pub use error::{ServiceError, ServiceResult};
 pub use seed::DEMO_SITE_ID;
 
@@ -111,7 +113,9 @@ impl Service {
             match write(service.clone(), site, conn).await {
                 Ok(written) => {
                     if let Some(json) = written.prediction {
-                        service.predictions.replaced(site_id, json.into());
+                        service
+                            .predictions
+                            .replaced(site_id, cache::Polled::new(json.into()));
                     }
                     // The worker looks for deliveries only when some were queued.
                     if written.queued > 0 {

@@ -5,7 +5,7 @@ use bytes::Bytes;
 use chrono::{DateTime, FixedOffset, TimeDelta};
 
 use super::alerts::after_prediction;
-use super::cache::Lookup;
+use super::cache::{Lookup, Polled};
 use super::{Service, ServiceError, ServiceResult, Written, sites};
 use crate::domain::alert::Transition;
 use crate::domain::prediction::{PlanSource, Prediction, default_plan};
@@ -236,9 +236,10 @@ pub(super) async fn stored(
 }
 
 impl Service {
-    /// The stored prediction as the JSON text it was stored as: polling computes
-    /// nothing, and after the first poll of a change reads nothing either.
-    pub async fn prediction_json(&self, site_id: &str) -> ServiceResult<Bytes> {
+    /// The stored prediction as the JSON text it was stored as, with its entity
+    /// tag: polling computes nothing, and after the first poll of a change reads
+    /// nothing either.
+    pub async fn prediction_json(&self, site_id: &str) -> ServiceResult<Polled> {
         let seen = match self.predictions.get(site_id) {
             Lookup::Hit(body) => return Ok(body),
             Lookup::Miss(seen) => seen,
@@ -248,8 +249,9 @@ impl Service {
         let body = Bytes::from(conn.prediction_json(&site.id).await?.ok_or_else(|| {
             ServiceError::not_found(format!("prediction for {:?} (no reading yet)", site.id))
         })?);
-        self.predictions.fill(site.id, body.clone(), seen);
-        Ok(body)
+        let polled = Polled::new(body);
+        self.predictions.fill(site.id, polled.clone(), seen);
+        Ok(polled)
     }
 
     /// Re-runs the model from the latest reading with `plan`; it stands until the

@@ -254,6 +254,9 @@ pub trait OutboxReads: Send {
     async fn deliveries(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Delivery>>;
     /// The `limit` pending deliveries due first, due or not.
     async fn pending_deliveries(&mut self, limit: usize) -> StoreResult<Vec<DueDelivery>>;
+    /// How many tries of deliveries there have been, of every site, by the
+    /// receiver's status code (`None`: no answer).
+    async fn tries_by_status(&mut self) -> StoreResult<Vec<(Option<u16>, i64)>>;
 }
 
 #[async_trait]

@@ -16,7 +16,7 @@ use tokio_util::sync::CancellationToken;
 use super::schedule::{Schedule, parse_retry_after};
 use super::signing;
 use crate::domain::time;
-use crate::domain::webhook::{DeliveryStatus, DueDelivery, Tried};
+use crate::domain::webhook::{DeliveryStatus, DueDelivery, Tried, accepted};
 use crate::store::{Store, StoreResult};
 
 /// The outbox is looked at least this often, besides when woken after a commit.
@@ -42,7 +42,7 @@ struct Outcome {
 
 impl Outcome {
     fn delivered(&self) -> bool {
-        self.status_code.is_some_and(|c| (200..300).contains(&c))
+        accepted(self.status_code)
     }
 }
 

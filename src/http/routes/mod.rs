@@ -7,6 +7,7 @@ pub mod charts;
 pub mod health;
 pub mod prediction;
 pub mod readings;
+pub mod report;
 pub mod simulate;
 pub mod sites;
 pub mod tokens;

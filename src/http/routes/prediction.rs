@@ -2,8 +2,9 @@
 
 use axum::Json;
 use axum::extract::{Path, State};
-use axum::http::header;
-use axum::response::IntoResponse;
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use headers::{ETag, HeaderMapExt, IfNoneMatch};
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
@@ -20,19 +21,43 @@ pub fn router() -> OpenApiRouter<AppState> {
 }
 
 /// The prediction from the latest reading, as stored: polling computes nothing.
+/// A poll that sends the `ETag` it has as `If-None-Match` gets 304 with no body
+/// until the prediction changes.
 #[utoipa::path(get, path = "/sites/{site}/prediction", tag = "predictions",
-    params(("site" = String, Path, description = "Site id")),
+    params(("site" = String, Path, description = "Site id"),
+           ("If-None-Match" = Option<String>, Header,
+            description = "The `ETag` of the prediction the dashboard has")),
     responses(
-        (status = 200, body = Prediction),
+        (status = 200, body = Prediction, headers(
+            ("ETag" = String, description = "Changes exactly when the prediction does"),
+            ("Cache-Control" = String, description = "`no-cache`: revalidate every poll"))),
+        (status = 304, description = "Unchanged since the `If-None-Match` tag", headers(
+            ("ETag" = String, description = "The tag sent"))),
         (status = 404, description = "No such site, or no reading yet", body = ErrorBody),
     ))]
 async fn get_prediction(
     State(app): State<AppState>,
     _: Authorized<Viewer>,
     Path(site): Path<String>,
-) -> Result<impl IntoResponse, AppError> {
-    let body = app.service.prediction_json(&site).await?;
-    Ok(([(header::CONTENT_TYPE, "application/json")], body))
+    request: HeaderMap,
+) -> Result<Response, AppError> {
+    let polled = app.service.prediction_json(&site).await?;
+    let tag: ETag = polled
+        .etag
+        .parse()
+        .map_err(|_| anyhow::anyhow!("a prediction's entity tag is not a valid one"))?;
+    let unchanged = request
+        .typed_get::<IfNoneMatch>()
+        .is_some_and(|sent| !sent.precondition_passes(&tag));
+    let mut response = if unchanged {
+        StatusCode::NOT_MODIFIED.into_response()
+    } else {
+        ([(header::CONTENT_TYPE, "application/json")], polled.body).into_response()
+    };
+    let headers = response.headers_mut();
+    headers.typed_insert(tag);
+    headers.insert(header::CACHE_CONTROL, HeaderValue::from_static("no-cache"));
+    Ok(response)
 }
 
 /// Re-runs the model from the latest reading with this plan; it stands until the

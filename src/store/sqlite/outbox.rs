@@ -169,6 +169,14 @@ impl<C: Connection> OutboxReads for Session<C> {
             })
             .collect())
     }
+
+    async fn tries_by_status(&mut self) -> StoreResult<Vec<(Option<u16>, i64)>> {
+        Ok(sqlx::query_as(
+            "SELECT status_code, COUNT(*) FROM delivery_attempts GROUP BY status_code",
+        )
+        .fetch_all(self.conn())
+        .await?)
+    }
 }
 
 #[async_trait]

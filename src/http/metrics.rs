@@ -1,0 +1,250 @@
+//! `GET /metrics` (API.md, "Dashboards"): the Prometheus text format, encoded by
+//! `prometheus-client`. The per-site gauges and the delivery counters are read
+//! from the store at each scrape; the HTTP request counters and latencies are
+//! counted here, by a middleware around every route.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use axum::extract::{MatchedPath, Request, State};
+use axum::http::header;
+use axum::middleware::Next;
+use axum::response::{IntoResponse, Response};
+use prometheus_client::encoding::{EncodeLabelSet, prometheus_text};
+use prometheus_client::metrics::counter::Counter;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use prometheus_client::metrics::histogram::{Histogram, exponential_buckets};
+use prometheus_client::registry::Registry;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+use super::AppState;
+use super::error::AppError;
+use super::extract::{Authorized, Viewer};
+use crate::domain::alert::AlertKind;
+use crate::domain::dashboard::Dashboard;
+
+pub fn router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new().routes(routes!(get_metrics))
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct RequestLabels {
+    route: String,
+    status: u16,
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct RouteLabels {
+    route: String,
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct SiteLabels {
+    site: String,
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct AxisLabels {
+    site: String,
+    axis: &'static str,
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct AlertLabels {
+    site: String,
+    kind: String,
+    level: &'static str,
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct OutcomeLabels {
+    outcome: &'static str,
+}
+
+/// The requests answered since the start, by route.
+#[derive(Debug)]
+pub struct HttpMetrics {
+    requests: Family<RequestLabels, Counter>,
+    duration: Family<RouteLabels, Histogram>,
+}
+
+/// 0.5 ms to about 16 s: a poll from memory to a request at its timeout.
+fn duration_histogram() -> Histogram {
+    Histogram::new(exponential_buckets(0.0005, 2.0, 16))
+}
+
+impl Default for HttpMetrics {
+    fn default() -> Self {
+        Self {
+            requests: Family::default(),
+            duration: Family::new_with_constructor(duration_histogram),
+        }
+    }
+}
+
+/// Counts and times every request by the route it matched: the route's pattern
+/// (`/api/v1/sites/{site}/prediction`), never the path, so a scanner's paths
+/// add no series.
+pub async fn count_requests(
+    State(metrics): State<Arc<HttpMetrics>>,
+    request: Request,
+    next: Next,
+) -> Response {
+    let route = request
+        .extensions()
+        .get::<MatchedPath>()
+        .map_or("unmatched", MatchedPath::as_str)
+        .to_string();
+    let started = Instant::now();
+    let response = next.run(request).await;
+    metrics
+        .duration
+        .get_or_create(&RouteLabels {
+            route: route.clone(),
+        })
+        .observe(started.elapsed().as_secs_f64());
+    metrics
+        .requests
+        .get_or_create(&RequestLabels {
+            route,
+            status: response.status().as_u16(),
+        })
+        .inc();
+    response
+}
+
+/// The site gauges, webhook delivery counters and HTTP request metrics, in the
+/// Prometheus text format (0.0.4). Prometheus sends the viewer token with its
+/// `authorization` scrape setting.
+#[utoipa::path(get, path = "/metrics", tag = "dashboards",
+    responses(
+        (status = 200, content_type = "text/plain", body = String,
+         description = "Prometheus text format 0.0.4"),
+    ))]
+async fn get_metrics(
+    State(app): State<AppState>,
+    _: Authorized<Viewer>,
+) -> Result<Response, AppError> {
+    let dashboard = app.service.dashboard().await?;
+    let mut registry = Registry::default();
+    register_stored(&mut registry, &dashboard);
+    registry.register(
+        "http_requests",
+        "HTTP requests answered, by route pattern and status",
+        app.metrics.requests.clone(),
+    );
+    registry.register(
+        "http_request_duration_seconds",
+        "Time to the response's head, by route pattern",
+        app.metrics.duration.clone(),
+    );
+    let mut text = String::new();
+    prometheus_text::encode(&mut text, &registry).map_err(anyhow::Error::from)?;
+    Ok((
+        [(header::CONTENT_TYPE, prometheus_text::CONTENT_TYPE)],
+        text,
+    )
+        .into_response())
+}
+
+/// What the service stores, as this scrape's metrics.
+fn register_stored(registry: &mut Registry, dashboard: &Dashboard) {
+    let gauge = || Family::<SiteLabels, Gauge<f64, std::sync::atomic::AtomicU64>>::default();
+    let [depth, ks, predicted_depth, predicted_ks_max, age] = std::array::from_fn(|_| gauge());
+    let level_diff = Family::<AxisLabels, Gauge<f64, std::sync::atomic::AtomicU64>>::default();
+    let readings = Family::<SiteLabels, Counter>::default();
+    let alert_open = Family::<AlertLabels, Gauge>::default();
+    for site in &dashboard.sites {
+        let of_site = SiteLabels {
+            site: site.site.clone(),
+        };
+        readings
+            .get_or_create(&of_site)
+            .inc_by(site.readings.max(0) as u64);
+        for kind in AlertKind::ALL {
+            // Every limit so far is a red one: there are no amber levels yet.
+            let labels = AlertLabels {
+                site: site.site.clone(),
+                kind: kind.to_string(),
+                level: "red",
+            };
+            alert_open
+                .get_or_create(&labels)
+                .set(i64::from(site.open_alerts.contains(&kind)));
+        }
+        let Some(latest) = &site.latest else {
+            continue;
+        };
+        for (family, value) in [
+            (&depth, latest.depth_m),
+            (&ks, latest.ks),
+            (&predicted_depth, latest.predicted_depth_m),
+            (&predicted_ks_max, latest.predicted_ks_max),
+            (&age, latest.reading_age_s),
+        ] {
+            family.get_or_create(&of_site).set(value);
+        }
+        for (axis, value) in [
+            ("ns", latest.level_diff_ns_m),
+            ("ew", latest.level_diff_ew_m),
+        ] {
+            let labels = AxisLabels {
+                site: site.site.clone(),
+                axis,
+            };
+            level_diff.get_or_create(&labels).set(value);
+        }
+    }
+    let deliveries = Family::<OutcomeLabels, Counter>::default();
+    for (outcome, n) in [
+        ("delivered", dashboard.tries.delivered),
+        ("failed", dashboard.tries.failed),
+    ] {
+        deliveries
+            .get_or_create(&OutcomeLabels { outcome })
+            .inc_by(n.max(0) as u64);
+    }
+    registry.register(
+        "caisson_depth_m",
+        "Depth of the blade tip at the latest reading (m)",
+        depth,
+    );
+    registry.register(
+        "caisson_ks",
+        "Sinking coefficient K_s at the latest reading",
+        ks,
+    );
+    registry.register(
+        "caisson_predicted_depth_m",
+        "Predicted depth at the end of the shift (m)",
+        predicted_depth,
+    );
+    registry.register(
+        "caisson_predicted_ks_max",
+        "Largest K_s at the latest reading or in the predicted shift",
+        predicted_ks_max,
+    );
+    registry.register(
+        "caisson_level_diff_m",
+        "Level difference across the diameter at the latest reading (m): ns = north minus south, ew = east minus west",
+        level_diff,
+    );
+    registry.register(
+        "caisson_reading_age_seconds",
+        "Time since the latest reading was taken (s)",
+        age,
+    );
+    registry.register("caisson_readings", "Readings stored", readings);
+    registry.register(
+        "caisson_alert_open",
+        "1 while the site's alert of this kind is open at this level",
+        alert_open,
+    );
+    registry.register(
+        "caisson_webhook_deliveries",
+        "Webhook delivery tries, by outcome (delivered: answered 2xx)",
+        deliveries,
+    );
+}

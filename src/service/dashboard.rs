@@ -1,0 +1,68 @@
+//! What dashboards read besides the prediction: every site's gauges for
+//! `/metrics`, and a shift's report.
+
+use chrono::{DateTime, FixedOffset};
+
+use super::prediction::stored;
+use super::{Service, ServiceError, ServiceResult, sites};
+use crate::domain::alert::AlertKind;
+use crate::domain::dashboard::{Dashboard, DeliveryTries, LatestGauges, SiteGauges};
+use crate::domain::report::{ShiftReport, shift_end, shift_report};
+use crate::domain::time;
+
+impl Service {
+    /// Every site's gauges as stored now, and the webhook delivery tries so far: a
+    /// few queries per site, run per scrape, so no counter is kept beside the
+    /// database.
+    pub async fn dashboard(&self) -> ServiceResult<Dashboard> {
+        let mut conn = self.store.read().await?;
+        let now = time::now();
+        let mut gauges = Vec::new();
+        for site in conn.sites().await? {
+            let prediction = stored(&mut *conn, &site.id).await?;
+            let latest = conn.latest_taken_at(&site.id).await?;
+            let latest = match (prediction, latest) {
+                (Some(p), Some((_, taken_at))) => Some(LatestGauges::new(&p, taken_at, now)),
+                _ => None,
+            };
+            let open_alerts: Vec<AlertKind> = conn.open_alert_kinds(&site.id).await?;
+            gauges.push(SiteGauges {
+                readings: conn.reading_count(&site.id).await?,
+                site: site.id,
+                latest,
+                open_alerts,
+            });
+        }
+        let tries = DeliveryTries::from_status_counts(&conn.tries_by_status().await?);
+        Ok(Dashboard {
+            sites: gauges,
+            tries,
+        })
+    }
+
+    /// The report of the shift starting at `start`: its readings, what it dug and
+    /// gained, its `K_s` range and alerts, and the prediction for the next one.
+    pub async fn shift_report(
+        &self,
+        site_id: &str,
+        start: DateTime<FixedOffset>,
+    ) -> ServiceResult<ShiftReport> {
+        let mut conn = self.store.read().await?;
+        let site = sites::load(&mut *conn, site_id).await?;
+        let end = shift_end(&site.config, start).ok_or_else(|| ServiceError::Invalid {
+            field: Some("shift".into()),
+            message: "is too far in the future for a shift to end".into(),
+        })?;
+        let readings = conn.readings(&site.id, Default::default()).await?;
+        // Alerts are few (one per stay in a state), so all of them are read.
+        let mut alerts = conn.open_alerts(&site.id).await?;
+        alerts.extend(conn.recent_alerts(&site.id, u32::MAX).await?);
+        let prediction = stored(&mut *conn, &site.id).await?;
+        drop(conn);
+        // K_s at each reading is a model run each: off the async threads.
+        Ok(tokio::task::spawn_blocking(move || {
+            shift_report(&site, start, end, readings, &alerts, prediction)
+        })
+        .await?)
+    }
+}
