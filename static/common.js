@@ -28,9 +28,20 @@ export class ApiError extends Error {
 /** No answer at all: the network or the server is down. */
 export class Offline extends Error {}
 
-export async function api(path, { method = 'GET', body, accept = 'application/json' } = {}) {
+// The last answer of each polled path with its ETag: the next poll sends the tag
+// and an unchanged prediction comes back as a 304 with no body.
+const polled = new Map();
+
+/** `api` for a GET that is polled: the same answer, cheaper when nothing changed. */
+export function poll(path) {
+  return api(path, { conditional: true });
+}
+
+export async function api(path, { method = 'GET', body, accept = 'application/json', conditional = false } = {}) {
   const headers = { Authorization: `Bearer ${token()}`, Accept: accept };
   if (body !== undefined) headers['Content-Type'] = 'application/json';
+  const kept = conditional ? polled.get(path) : undefined;
+  if (kept) headers['If-None-Match'] = kept.etag;
   let res;
   try {
     res = await fetch(`/api/v1${path}`, {
@@ -42,11 +53,16 @@ export async function api(path, { method = 'GET', body, accept = 'application/js
   } catch (e) {
     throw new Offline(e.message);
   }
+  // With `no-store` the browser hands the 304 over as it is.
+  if (res.status === 304 && kept) return kept.body;
   if (!res.ok) {
     const detail = await res.json().then((b) => b.error ?? {}, () => ({}));
     throw new ApiError(res.status, detail);
   }
-  return accept === 'application/json' ? res.json() : res.text();
+  const answer = await (accept === 'application/json' ? res.json() : res.text());
+  const etag = res.headers.get('ETag');
+  if (conditional && etag) polled.set(path, { etag, body: answer });
+  return answer;
 }
 
 // The sign-in form, shown when there is no token or the server refuses it.

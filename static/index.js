@@ -1,7 +1,7 @@
 // The site list: each site with its latest depth, K_s and open alerts.
 
 import {
-  age, alertText, api, ApiError, escape, explain, fixed, ksLevel, openAlerts, showSignIn,
+  age, alertText, api, ApiError, escape, explain, fixed, ksLevel, openAlerts, poll, showSignIn,
   token, wireSignOut,
 } from './common.js';
 
@@ -10,7 +10,7 @@ const POLL_MS = 30000;
 async function summary(site) {
   const path = `/sites/${encodeURIComponent(site.id)}`;
   const [prediction, alerts] = await Promise.all([
-    api(`${path}/prediction`).catch((e) => {
+    poll(`${path}/prediction`).catch((e) => {
       if (e instanceof ApiError && e.status === 404) return null; // no reading yet
       throw e;
     }),

@@ -2,7 +2,7 @@
 // and the reading form with its outbox for readings made while offline.
 
 import {
-  age, alertText, api, ApiError, escape, explain, fixed, ksLevel, Offline, openAlerts,
+  age, alertText, api, ApiError, escape, explain, fixed, ksLevel, Offline, openAlerts, poll,
   showSignIn, token, wireSignOut,
 } from './common.js';
 import { buildReading, cumulativeBase, formField, Outbox } from './reading.js';
@@ -164,7 +164,7 @@ async function loadCharts() {
 async function refresh() {
   try {
     if (!site) await loadSite();
-    const next = await api(`${sitePath}/prediction`).catch((e) => {
+    const next = await poll(`${sitePath}/prediction`).catch((e) => {
       if (e instanceof ApiError && e.status === 404) return null; // no reading yet
       throw e;
     });
@@ -189,6 +189,8 @@ async function loadSite() {
   const chambersBefore = site?.config.chambers.map((c) => c.id).join();
   site = await api(sitePath);
   document.title = `${site.config.name}: caisson-watch`;
+  // The report of the shift ending now; the report page offers others.
+  $('report-link').href = `${sitePath}/report`;
   $('site-name').textContent = site.config.name;
   buildCards();
   // A new config revision keeps what is being typed unless the chambers changed.

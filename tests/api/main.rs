@@ -11,6 +11,7 @@ mod caching;
 mod calibration;
 mod cli_simulate;
 mod crash;
+mod dashboards;
 mod fuzz;
 mod layers;
 mod model;

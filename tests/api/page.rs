@@ -311,7 +311,7 @@ async fn wait_for<T>(what: &str, mut probe: impl AsyncFnMut() -> Option<T>) -> T
     }
 }
 
-async fn wait_for_text(browser: &Client, css: &str, expected: &str) {
+pub(crate) async fn wait_for_text(browser: &Client, css: &str, expected: &str) {
     let mut last = String::new();
     let found = tokio::time::timeout(WAIT, async {
         loop {
@@ -377,7 +377,7 @@ static ONE_BROWSER: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 /// Runs `test` against a fresh headless Chromium, which is closed afterwards even
 /// when the test fails (its panic is passed on then).
-async fn with_browser<F: Future<Output = ()>>(test: impl FnOnce(Client) -> F) {
+pub(crate) async fn with_browser<F: Future<Output = ()>>(test: impl FnOnce(Client) -> F) {
     let _one = ONE_BROWSER.lock().await;
     let browser = Browser::start().await;
     let outcome = AssertUnwindSafe(test(browser.client.clone()))
