@@ -9,8 +9,10 @@
 //! predictions at `--poll-rate` requests/s in all, like dashboards. Latency is
 //! measured from when a request was due, so a stalled server cannot hide behind
 //! requests that were never sent. At the end it checks that every reading answered
-//! 201 is stored, and prints throughput, latency percentiles, errors and the
-//! server's peak RSS. `--check` exits 1 when a target of issue 7 is missed.
+//! 201 is stored, and prints throughput, latency percentiles, errors, the server's
+//! peak RSS and the CPU time it used. `--conditional` makes the pollers send the
+//! `ETag` they last got as `If-None-Match`, as the page does (a 304 counts as an
+//! answer). `--check` exits 1 when a target of issue 7 is missed.
 
 #[path = "../tests/api/helpers/binary.rs"]
 mod binary;
@@ -60,6 +62,9 @@ struct Args {
     /// Prediction GETs per second offered in all; 0 polls as fast as the answers come.
     #[arg(long, default_value_t = 5000.0)]
     poll_rate: f64,
+    /// Pollers send `If-None-Match` with the last `ETag` they got.
+    #[arg(long)]
+    conditional: bool,
     /// How long the load runs.
     #[arg(long, default_value_t = 20.0)]
     duration_s: f64,
@@ -234,6 +239,16 @@ struct SiteLoad {
 
 /// Sends at `rate` per second (0: back to back) until `stop`, each request due at
 /// its tick, the first `phase` (0 to 1) of a period after the start; `send` answers the request's outcome into the stats.
+/// The CPU time (user + system) process `pid` has used, from `/proc/<pid>/stat`.
+fn cpu_seconds(pid: u32) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // After the command name in brackets (which may hold spaces): state is field 3,
+    // utime and stime fields 14 and 15, in clock ticks (USER_HZ, 100 on Linux).
+    let fields: Vec<&str> = stat.rsplit_once(')')?.1.split_whitespace().collect();
+    let ticks = |i: usize| fields.get(i - 3)?.parse::<f64>().ok();
+    Some((ticks(14)? + ticks(15)?) / 100.0)
+}
+
 async fn paced<F, Fut>(
     rate: f64,
     phase: f64,
@@ -358,6 +373,7 @@ async fn main() {
         }));
     }
     let memory_before = target.pid.and_then(Memory::of);
+    let cpu_before = target.pid.and_then(cpu_seconds);
 
     println!(
         "caisson-watch load: {} sites, {} posters at {} readings/s, {} pollers at {} polls/s, {:.0} s, on {}",
@@ -442,6 +458,9 @@ async fn main() {
         let (client, token, stop) = (client.clone(), viewer.clone(), stop.clone());
         let url = format!("{base}/api/v1/sites/{}/prediction", site.id);
         let rate = args.poll_rate / args.pollers as f64;
+        let conditional = args.conditional;
+        // The poller's last ETag, when it sends them.
+        let etag: Arc<std::sync::Mutex<Option<String>>> = Arc::default();
         pollers.push(tokio::spawn(async move {
             paced(
                 rate,
@@ -450,13 +469,24 @@ async fn main() {
                 deadline,
                 move |_| {
                     let (client, url, token) = (client.clone(), url.clone(), token.clone());
+                    let etag = etag.clone();
                     async move {
-                        Some(match client.get(&url).bearer_auth(&token).send().await {
-                            Ok(r) if r.status() == 200 => r
-                                .bytes()
-                                .await
-                                .map(|b| b.len())
-                                .map_err(|e| format!("body: {e}")),
+                        let mut request = client.get(&url).bearer_auth(&token);
+                        let known = etag.lock().unwrap().clone();
+                        if let Some(tag) = known.filter(|_| conditional) {
+                            request = request.header("if-none-match", tag);
+                        }
+                        Some(match request.send().await {
+                            Ok(r) if r.status() == 304 => Ok(0),
+                            Ok(r) if r.status() == 200 => {
+                                if let Some(tag) = r.headers().get("etag") {
+                                    *etag.lock().unwrap() = tag.to_str().ok().map(String::from);
+                                }
+                                r.bytes()
+                                    .await
+                                    .map(|b| b.len())
+                                    .map_err(|e| format!("body: {e}"))
+                            }
                             Ok(r) => Err(format!("HTTP {}", r.status().as_u16())),
                             Err(e) => Err(format!("transport: {e}")),
                         })
@@ -493,6 +523,7 @@ async fn main() {
     stop.store(true, Ordering::Relaxed);
     let sampled_peak_kib = sampler.await.unwrap();
     let memory = target.pid.and_then(Memory::of);
+    let cpu = target.pid.and_then(cpu_seconds);
 
     // Every reading that got a 201 must be stored.
     let mut missing = 0;
@@ -551,6 +582,13 @@ async fn main() {
             mb(after.now_kib)
         ),
         _ => println!("server RSS: unknown (give --pid with --url)"),
+    }
+    if let (Some(before), Some(after)) = (cpu_before, cpu) {
+        println!(
+            "server CPU: {:.1} s in {elapsed:.1} s = {:.0} % of one core (user + system)",
+            after - before,
+            100.0 * (after - before) / elapsed
+        );
     }
     println!(
         "durability: {} of {acked_total} acknowledged readings stored, {missing} missing",
