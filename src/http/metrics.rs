@@ -152,7 +152,8 @@ async fn get_metrics(
 /// What the service stores, as this scrape's metrics.
 fn register_stored(registry: &mut Registry, dashboard: &Dashboard) {
     let gauge = || Family::<SiteLabels, Gauge<f64, std::sync::atomic::AtomicU64>>::default();
-    let [depth, ks, predicted_depth, predicted_ks_max, age] = std::array::from_fn(|_| gauge());
+    let [depth, ks, predicted_depth, predicted_ks_max, age, ks_high] =
+        std::array::from_fn(|_| gauge());
     let level_diff = Family::<AxisLabels, Gauge<f64, std::sync::atomic::AtomicU64>>::default();
     let readings = Family::<SiteLabels, Counter>::default();
     let alert_open = Family::<AlertLabels, Gauge>::default();
@@ -163,6 +164,7 @@ fn register_stored(registry: &mut Registry, dashboard: &Dashboard) {
         readings
             .get_or_create(&of_site)
             .inc_by(site.readings.max(0) as u64);
+        ks_high.get_or_create(&of_site).set(site.ks_high);
         for kind in AlertKind::ALL {
             // Every limit so far is a red one: there are no amber levels yet.
             let labels = AlertLabels {
@@ -215,6 +217,11 @@ fn register_stored(registry: &mut Registry, dashboard: &Dashboard) {
         "caisson_ks",
         "Sinking coefficient K_s at the latest reading",
         ks,
+    );
+    registry.register(
+        "caisson_ks_high_limit",
+        "The site's alerts.ks_high: K_s at or above it raises ks_high",
+        ks_high,
     );
     registry.register(
         "caisson_predicted_depth_m",

@@ -28,6 +28,7 @@ impl Service {
             let open_alerts: Vec<AlertKind> = conn.open_alert_kinds(&site.id).await?;
             gauges.push(SiteGauges {
                 readings: conn.reading_count(&site.id).await?,
+                ks_high: site.config.alerts.ks_high,
                 site: site.id,
                 latest,
                 open_alerts,

@@ -120,6 +120,7 @@ async fn a_scrape_has_each_sites_gauges_as_the_stored_prediction_says() {
     let age = gauge(&scrape, "caisson_reading_age_seconds", &site);
     assert!((7200.0..7260.0).contains(&age), "{age}");
     assert_eq!(counter(&scrape, "caisson_readings_total", &site), 2.0);
+    assert_eq!(gauge(&scrape, "caisson_ks_high_limit", &site), 1.25);
     let open_kinds: Vec<AlertKind> = alerts(&app).await.open.iter().map(|a| a.kind).collect();
     assert!(open_kinds.contains(&AlertKind::Tilt));
     for kind in AlertKind::ALL {
