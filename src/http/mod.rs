@@ -4,6 +4,7 @@
 
 mod error;
 mod extract;
+mod metrics;
 mod routes;
 mod web;
 
@@ -22,6 +23,7 @@ use hyper_util::server::graceful::GracefulShutdown;
 use tokio::net::TcpListener;
 use tokio::sync::Semaphore;
 use tower::ServiceExt;
+use tower_http::compression::CompressionLayer;
 use tower_http::set_header::SetResponseHeaderLayer;
 use tower_http::timeout::TimeoutLayer;
 use tower_http::trace::{DefaultMakeSpan, DefaultOnResponse, TraceLayer};
@@ -34,8 +36,10 @@ use utoipa_axum::router::OpenApiRouter;
 
 use error::json_error_bodies;
 pub use error::{ErrorBody, ErrorDetail};
+pub use metrics::HttpMetrics;
 use routes::{
-    alerts, calibrate, charts, health, prediction, readings, simulate, sites, tokens, webhooks,
+    alerts, calibrate, charts, health, prediction, readings, report, simulate, sites, tokens,
+    webhooks,
 };
 
 use crate::service::Service;
@@ -47,6 +51,8 @@ pub struct AppState {
     pub body_limit_bytes: usize,
     pub request_timeout: Duration,
     pub static_dir: PathBuf,
+    /// The requests answered, for `/metrics`.
+    pub metrics: Arc<HttpMetrics>,
 }
 
 #[derive(OpenApi)]
@@ -87,8 +93,10 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
                 .merge(tokens::router())
                 .merge(calibrate::router())
                 .merge(alerts::router())
-                .merge(webhooks::router()),
+                .merge(webhooks::router())
+                .merge(report::router()),
         )
+        .merge(metrics::router())
         .split_for_parts();
     document_refusals(&mut doc);
     (router, doc)
@@ -153,6 +161,7 @@ fn document_refusals(doc: &mut utoipa::openapi::OpenApi) {
 pub fn build_app(state: AppState) -> Router {
     let (router, doc) = api();
     let doc = Arc::new(doc);
+    let counted = state.metrics.clone();
     router
         .route(
             "/api/v1/openapi.json",
@@ -168,6 +177,11 @@ pub fn build_app(state: AppState) -> Router {
             HeaderValue::from_static("no-store"),
         ))
         .merge(web::router(&state.static_dir))
+        // Applied to each route, so it sees the route's pattern (`MatchedPath`).
+        .layer(middleware::from_fn_with_state(
+            counted,
+            metrics::count_requests,
+        ))
         .layer(SetResponseHeaderLayer::overriding(
             header::X_CONTENT_TYPE_OPTIONS,
             HeaderValue::from_static("nosniff"),
@@ -179,6 +193,9 @@ pub fn build_app(state: AppState) -> Router {
             state.request_timeout,
         ))
         .layer(middleware::map_response(json_error_bodies))
+        // Outside the error shape, so errors are compressed too; tiny bodies and
+        // bitmaps are left as they are (tower-http's default predicate).
+        .layer(CompressionLayer::new().gzip(true))
         // A line per request is debug: at thousands of polls a second it would bury
         // the log (and cost more CPU than a reading). Failures are still errors.
         .layer(

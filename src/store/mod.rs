@@ -259,6 +259,9 @@ pub trait OutboxReads: Send {
         limit: usize,
         per_webhook: usize,
     ) -> StoreResult<Vec<DueDelivery>>;
+    /// How many tries of deliveries there have been, of every site, by the
+    /// receiver's status code (`None`: no answer).
+    async fn tries_by_status(&mut self) -> StoreResult<Vec<(Option<u16>, i64)>>;
 }
 
 #[async_trait]

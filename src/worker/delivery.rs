@@ -18,7 +18,9 @@ use super::schedule::{Schedule, parse_retry_after};
 use super::signing;
 use crate::domain::secret;
 use crate::domain::time;
-use crate::domain::webhook::{DeliveryStatus, DueDelivery, Tried, WebhookPolicy, blocked_address};
+use crate::domain::webhook::{
+    DeliveryStatus, DueDelivery, Tried, WebhookPolicy, accepted, blocked_address,
+};
 use crate::store::{Store, StoreResult};
 
 /// The outbox is looked at least this often, besides when woken after a commit.
@@ -48,7 +50,7 @@ struct Outcome {
 
 impl Outcome {
     fn delivered(&self) -> bool {
-        self.status_code.is_some_and(|c| (200..300).contains(&c))
+        accepted(self.status_code)
     }
 }
 

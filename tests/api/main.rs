@@ -12,6 +12,7 @@ mod caching;
 mod calibration;
 mod cli_simulate;
 mod crash;
+mod dashboards;
 mod fuzz;
 mod headers;
 mod layers;
