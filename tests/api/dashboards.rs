@@ -23,6 +23,8 @@ use openmetrics_parser::{MetricsExposition, PrometheusType, PrometheusValue};
 use reqwest::StatusCode;
 use serde_json::json;
 
+const SECRET: &str = "whsec_ZGFzaGJvYXJkcy10ZXN0LXNlY3JldC0zMi1ieXRlcyE=";
+
 /// A reading of every chamber at `excavated_m3`, `hours` ago, tilted `tilt_ns_deg`.
 fn survey(hours: f64, depth_m: f64, excavated_m3: f64, tilt_ns_deg: f64) -> NewReading {
     NewReading {
@@ -156,12 +158,12 @@ async fn a_scrape_has_each_sites_gauges_as_the_stored_prediction_says() {
 async fn a_scrape_counts_webhook_tries_by_outcome_and_needs_a_token() {
     let app = TestApp::start_with(|c| c.alerts.webhook_retry_s = vec![0.1]).await;
     app.create_site().await;
-    let receiver = Receiver::start("whsec_dashboards").await;
+    let receiver = Receiver::start(SECRET).await;
     receiver.script([Reply::Status(500)]);
     app.post(
         ADMIN,
         &format!("/api/v1/sites/{SITE}/webhooks"),
-        &json!({"url": receiver.url(), "secret": "whsec_dashboards"}),
+        &json!({"url": receiver.url(), "secret": SECRET}),
     )
     .await
     .expect::<serde_json::Value>(StatusCode::CREATED);
