@@ -19,6 +19,9 @@ use crate::model::{SiteConfig, State, ValidationError};
 
 /// How far ahead of the server's clock a `taken_at` may be (a tablet's clock drifts).
 pub const MAX_AHEAD: TimeDelta = TimeDelta::minutes(10);
+/// No reading is older than this: anything before is a typing error, and years
+/// before 0 are stored in a form RFC 3339 cannot read back.
+pub const EARLIEST: &str = "2000-01-01T00:00:00Z";
 const MAX_CLIENT_ID_CHARS: usize = 128;
 const MAX_NOTE_CHARS: usize = 4000;
 
@@ -28,7 +31,8 @@ const MAX_NOTE_CHARS: usize = 4000;
 pub struct NewReading {
     /// When it was measured, RFC 3339 with offset; at most 10 minutes ahead of the server.
     pub taken_at: DateTime<FixedOffset>,
-    /// Blade-tip depth at the plan centre, 0 to 200 m.
+    /// Blade-tip depth at the plan centre, 0 m to the site's design depth plus the
+    /// caisson's height.
     pub depth_m: f64,
     /// Positive when the north side is deeper, within ±10°.
     pub tilt_ns_deg: f64,
@@ -49,7 +53,8 @@ pub struct NewReading {
 pub struct ChamberVolume {
     pub id: String,
     /// Cumulative volume removed since the start of sinking (m³); never below
-    /// the chamber's value at an earlier `taken_at`.
+    /// the chamber's value at an earlier `taken_at`, never above its plan area
+    /// times the design depth plus the caisson's height.
     pub excavated_m3: f64,
 }
 
@@ -93,6 +98,13 @@ impl NewReading {
         site: &SiteConfig,
         now: DateTime<FixedOffset>,
     ) -> Result<(), ValidationError> {
+        let earliest = DateTime::parse_from_rfc3339(EARLIEST).expect("a valid time");
+        if self.taken_at < earliest {
+            return Err(ValidationError::new(
+                "taken_at",
+                format!("is before {EARLIEST}"),
+            ));
+        }
         if self.taken_at > now + MAX_AHEAD {
             return Err(ValidationError::new(
                 "taken_at",
@@ -112,9 +124,18 @@ impl NewReading {
                 excavated_m3: BTreeMap::new(),
             },
         )?;
+        // The deepest the blade can be: the caisson sunk its own height below its
+        // design depth. Deeper is a typing error the model would run to no end.
+        let reach_m = site.caisson.design_depth_m + site.caisson.height_m;
+        if self.depth_m > reach_m {
+            return Err(ValidationError::new(
+                "depth_m",
+                format!("must be at most {reach_m} m (the design depth plus the caisson's height)"),
+            ));
+        }
         let mut seen = HashSet::new();
         for (i, c) in self.chambers.iter().enumerate() {
-            if !site.chambers.iter().any(|known| known.id == c.id) {
+            let Some(config) = site.chambers.iter().find(|known| known.id == c.id) else {
                 let known: Vec<&str> = site.chambers.iter().map(|k| k.id.as_str()).collect();
                 return Err(ValidationError::new(
                     format!("chambers[{i}].id"),
@@ -124,7 +145,7 @@ impl NewReading {
                         known.join(", ")
                     ),
                 ));
-            }
+            };
             if !seen.insert(c.id.as_str()) {
                 return Err(ValidationError::new(
                     format!("chambers[{i}].id"),
@@ -139,6 +160,17 @@ impl NewReading {
                 return Err(ValidationError::new(
                     field,
                     format!("must be ≥ 0 (got {})", c.excavated_m3),
+                ));
+            }
+            // The chamber emptied down to the deepest the blade can be.
+            let capacity = config.plan_area_m2 * reach_m;
+            if c.excavated_m3 > capacity {
+                return Err(ValidationError::new(
+                    field,
+                    format!(
+                        "{} m³ is more than chamber {} holds down to {reach_m} m ({capacity} m³)",
+                        c.excavated_m3, c.id
+                    ),
                 ));
             }
         }
@@ -161,6 +193,26 @@ impl NewReading {
             ));
         }
         Ok(())
+    }
+
+    /// Whether `stored` is this reading as posted before: the same instant, depth,
+    /// tilts, chamber volumes (in any order) and note. A `client_id` that comes
+    /// back with anything else is a client reusing it, not a retry.
+    pub fn is_stored_as(&self, stored: &Reading) -> bool {
+        fn volumes(chambers: &[ChamberVolume]) -> Vec<(&str, f64)> {
+            let mut v: Vec<(&str, f64)> = chambers
+                .iter()
+                .map(|c| (c.id.as_str(), c.excavated_m3))
+                .collect();
+            v.sort_by(|a, b| a.0.cmp(b.0));
+            v
+        }
+        self.taken_at == stored.taken_at
+            && self.depth_m == stored.depth_m
+            && self.tilt_ns_deg == stored.tilt_ns_deg
+            && self.tilt_ew_deg == stored.tilt_ew_deg
+            && volumes(&self.chambers) == volumes(&stored.chambers)
+            && self.note == stored.note
     }
 
     /// This reading as it will be in the history once stored.

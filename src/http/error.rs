@@ -29,6 +29,9 @@ pub enum AppError {
     NotFound(String),
     #[error("{0}")]
     Conflict(String),
+    /// A 409 with its own code, which a client acts on.
+    #[error("{message}")]
+    ConflictCode { code: &'static str, message: String },
     /// A refusal of the HTTP layer itself (body limit, timeout, unknown route).
     #[error("{message}")]
     Http { status: StatusCode, message: String },
@@ -56,7 +59,7 @@ impl AppError {
             Self::Unauthorized => StatusCode::UNAUTHORIZED,
             Self::Forbidden(_) => StatusCode::FORBIDDEN,
             Self::NotFound(_) => StatusCode::NOT_FOUND,
-            Self::Conflict(_) => StatusCode::CONFLICT,
+            Self::Conflict(_) | Self::ConflictCode { .. } => StatusCode::CONFLICT,
             Self::Http { status, .. } => *status,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
@@ -70,6 +73,7 @@ impl AppError {
             Self::Forbidden(_) => "forbidden".into(),
             Self::NotFound(_) => "not_found".into(),
             Self::Conflict(_) => "conflict".into(),
+            Self::ConflictCode { code, .. } => (*code).into(),
             Self::Http { status, .. } => status
                 .canonical_reason()
                 .unwrap_or("error")
@@ -88,7 +92,8 @@ pub struct ErrorBody {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct ErrorDetail {
     /// Stable, machine-readable: `malformed_json`, `invalid`, `unauthorized`,
-    /// `forbidden`, `not_found`, `conflict`, `payload_too_large`, `internal`, …
+    /// `forbidden`, `not_found`, `conflict`, `client_id_reused`, `payload_too_large`,
+    /// `internal`, …
     pub code: String,
     pub message: String,
     /// JSON path of the one field at fault (`chambers[1].excavated_m3`).
@@ -151,6 +156,10 @@ impl From<ServiceError> for AppError {
             ServiceError::Invalid { field, message } => Self::Invalid { field, message },
             ServiceError::NotFound(what) => Self::NotFound(what),
             ServiceError::Conflict(message) => Self::Conflict(message),
+            e @ ServiceError::ClientIdReused(_) => Self::ConflictCode {
+                code: "client_id_reused",
+                message: e.to_string(),
+            },
             ServiceError::Internal(e) => Self::Internal(e),
         }
     }

@@ -15,6 +15,9 @@ pub enum ServiceError {
     NotFound(String),
     #[error("{0}")]
     Conflict(String),
+    /// A `client_id` posted again with another reading than the one stored under it.
+    #[error("client_id {0:?} is stored with another reading; a new reading needs a new client_id")]
+    ClientIdReused(String),
     /// A fault of the service or its database: logged, never shown.
     #[error(transparent)]
     Internal(#[from] anyhow::Error),

@@ -196,6 +196,14 @@ impl Predicted {
             advice,
         };
         let json = serde_json::to_string(&prediction)?;
+        // serde_json writes a number that is not finite as `null`, which would never
+        // read back: such a result is refused, not stored.
+        if serde_json::from_str::<Prediction>(&json).is_err() {
+            return Err(ServiceError::Invalid {
+                field: None,
+                message: "the model's result from this state is not a finite number".into(),
+            });
+        }
         tx.put_prediction(&self.site_id, &prediction, &json).await?;
         let queued = tx
             .record_transitions(

@@ -36,6 +36,9 @@ impl Service {
             if let Some(client_id) = input.client_id.as_deref()
                 && let Some(reading) = conn.reading_by_client_id(&site.id, client_id).await?
             {
+                if !input.is_stored_as(&reading) {
+                    return Err(ServiceError::ClientIdReused(client_id.to_string()));
+                }
                 let prediction = stored(&mut *conn, &site.id)
                     .await?
                     .ok_or_else(|| ServiceError::internal("a reading without a prediction"))?;

@@ -10,6 +10,7 @@ mod alerts_restart;
 mod caching;
 mod calibration;
 mod cli_simulate;
+mod corrections;
 mod crash;
 mod fuzz;
 mod layers;
