@@ -27,6 +27,17 @@ pub enum Role {
 
 pub type TokenHash = [u8; 32];
 
+/// Who `CAISSON_WATCH_ADMIN_TOKEN`'s holder is in `recorded_by` and the audit trail:
+/// that token is never stored, so it has no id.
+pub const ADMIN_ENV: &str = "admin-env";
+
+/// Who made a request: the id of the token presented (or `ADMIN_ENV`) and its role.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Caller {
+    pub id: String,
+    pub role: Role,
+}
+
 pub fn hash(token: &str) -> TokenHash {
     Sha256::digest(token.as_bytes()).into()
 }

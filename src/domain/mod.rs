@@ -4,6 +4,7 @@
 
 pub mod access;
 pub mod alert;
+pub mod audit;
 pub mod json;
 pub mod prediction;
 pub mod reading;

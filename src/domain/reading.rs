@@ -24,6 +24,7 @@ pub const MAX_AHEAD: TimeDelta = TimeDelta::minutes(10);
 pub const EARLIEST: &str = "2000-01-01T00:00:00Z";
 const MAX_CLIENT_ID_CHARS: usize = 128;
 const MAX_NOTE_CHARS: usize = 4000;
+const MAX_REASON_CHARS: usize = 500;
 
 /// A reading as a tablet posts it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -73,6 +74,48 @@ pub struct Reading {
     pub note: Option<String>,
     pub received_at: DateTime<FixedOffset>,
     pub site_revision: i64,
+    /// The id of the token that posted it, or `"admin-env"`.
+    pub recorded_by: String,
+    /// Set when it was voided: it is kept and listed, but counts for nothing.
+    pub void: Option<Void>,
+}
+
+/// Who voided a reading, when and why.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Void {
+    pub at: DateTime<FixedOffset>,
+    pub by: String,
+    pub reason: String,
+}
+
+/// What voids a reading.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct VoidRequest {
+    /// Why, 1 to 500 characters ("typed 10 m too deep").
+    pub reason: String,
+}
+
+impl VoidRequest {
+    /// The reason as it is kept: trimmed, 1 to 500 characters.
+    pub fn checked_reason(&self) -> Result<&str, ValidationError> {
+        let reason = self.reason.trim();
+        if reason.is_empty() || reason.chars().count() > MAX_REASON_CHARS {
+            return Err(ValidationError::new(
+                "reason",
+                format!("must be 1 to {MAX_REASON_CHARS} characters"),
+            ));
+        }
+        Ok(reason)
+    }
+}
+
+/// The answer to a void: the reading with its `void`, and the site's prediction
+/// after it (none when no reading that counts is left).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Voided {
+    pub reading: Reading,
+    pub prediction: Option<Prediction>,
 }
 
 /// The answer to a posted reading.
@@ -229,12 +272,13 @@ impl NewReading {
 }
 
 impl Reading {
-    /// `posted` as stored under `id`, received at `received_at`.
+    /// `posted` as stored under `id`, received at `received_at` from `recorded_by`.
     pub fn stored(
         id: i64,
         posted: &NewReading,
         received_at: DateTime<FixedOffset>,
         site_revision: i64,
+        recorded_by: &str,
     ) -> Self {
         Self {
             id,
@@ -247,6 +291,8 @@ impl Reading {
             note: posted.note.clone(),
             received_at,
             site_revision,
+            recorded_by: recorded_by.to_string(),
+            void: None,
         }
     }
 

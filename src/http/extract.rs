@@ -12,7 +12,7 @@ use serde::de::DeserializeOwned;
 
 use super::AppState;
 use super::error::AppError;
-use crate::domain::access::Role;
+use crate::domain::access::{Caller, Role};
 use crate::domain::json;
 
 /// A JSON request body decoded by `json::parse`: 400 for broken JSON, 422 naming
@@ -58,7 +58,17 @@ impl Needs for Admin {
 
 /// A caller holding at least role `R`; extracted before the body, so a caller who
 /// may not gets 401/403 whatever they sent.
-pub struct Authorized<R: Needs>(PhantomData<R>);
+pub struct Authorized<R: Needs> {
+    caller: Caller,
+    _needs: PhantomData<R>,
+}
+
+impl<R: Needs> Authorized<R> {
+    /// Who it is, as `recorded_by` and the audit trail name them.
+    pub fn by(&self) -> &str {
+        &self.caller.id
+    }
+}
 
 impl<R: Needs> FromRequestParts<AppState> for Authorized<R> {
     type Rejection = AppError;
@@ -72,14 +82,17 @@ impl<R: Needs> FromRequestParts<AppState> for Authorized<R> {
             .map(str::trim)
             .filter(|t| !t.is_empty())
             .ok_or(AppError::Unauthorized)?;
-        let role = state
+        let caller = state
             .service
-            .role_of(token)
+            .caller(token)
             .await?
             .ok_or(AppError::Unauthorized)?;
-        if role < R::ROLE {
+        if caller.role < R::ROLE {
             return Err(AppError::Forbidden(R::ROLE));
         }
-        Ok(Self(PhantomData))
+        Ok(Self {
+            caller,
+            _needs: PhantomData,
+        })
     }
 }

@@ -29,7 +29,8 @@ use utoipa_axum::router::OpenApiRouter;
 use error::json_error_bodies;
 pub use error::{ErrorBody, ErrorDetail};
 use routes::{
-    alerts, calibrate, charts, health, prediction, readings, simulate, sites, tokens, webhooks,
+    alerts, audit, calibrate, charts, health, prediction, readings, simulate, sites, tokens,
+    webhooks,
 };
 
 use crate::service::Service;
@@ -81,7 +82,8 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
                 .merge(tokens::router())
                 .merge(calibrate::router())
                 .merge(alerts::router())
-                .merge(webhooks::router()),
+                .merge(webhooks::router())
+                .merge(audit::router()),
         )
         .split_for_parts();
     document_refusals(&mut doc);

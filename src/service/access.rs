@@ -5,8 +5,10 @@ use chrono::{DateTime, FixedOffset};
 use super::cache::Lookup;
 use super::{Service, ServiceError, ServiceResult};
 use crate::domain::access::{
-    CreatedToken, Issued, NewToken, Role, TokenInfo, hash, hash_matches, token_id,
+    ADMIN_ENV, Caller, CreatedToken, Issued, NewToken, Role, TokenInfo, hash, hash_matches,
+    token_id,
 };
+use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::time;
 use crate::store::Writes;
 
@@ -30,33 +32,50 @@ pub(super) async fn issue(
 }
 
 impl Service {
-    /// The role a presented token grants, if any.
-    pub async fn role_of(&self, token: &str) -> ServiceResult<Option<Role>> {
+    /// Who presents this token, with the role it grants; `None` for no valid token.
+    pub async fn caller(&self, token: &str) -> ServiceResult<Option<Caller>> {
         let presented = hash(token);
         if let Some(admin) = &self.admin_token_hash
             && hash_matches(admin, &presented)
         {
-            return Ok(Some(Role::Admin));
+            return Ok(Some(Caller {
+                id: ADMIN_ENV.into(),
+                role: Role::Admin,
+            }));
         }
         let seen = match self.tokens.get(&presented) {
-            Lookup::Hit(role) => return Ok(Some(role)),
+            Lookup::Hit(caller) => return Ok(Some(caller)),
             Lookup::Miss(seen) => seen,
         };
         let Some(id) = token_id(token) else {
             return Ok(None);
         };
         let row = self.store.read().await?.token(id).await?;
-        let role = row.and_then(|(role, stored)| hash_matches(&stored, &presented).then_some(role));
-        if let Some(role) = role {
-            self.tokens.fill(presented, role, seen);
+        let caller = row
+            .filter(|(_, stored)| hash_matches(stored, &presented))
+            .map(|(role, _)| Caller {
+                id: id.to_string(),
+                role,
+            });
+        if let Some(caller) = &caller {
+            self.tokens.fill(presented, caller.clone(), seen);
         }
-        Ok(role)
+        Ok(caller)
     }
 
-    pub async fn create_token(&self, new: NewToken) -> ServiceResult<CreatedToken> {
+    pub async fn create_token(&self, new: NewToken, by: &str) -> ServiceResult<CreatedToken> {
         let name = new.checked_name()?;
         let mut tx = self.store.write().await?;
-        let issued = issue(&mut *tx, name, new.role, time::now()).await?;
+        let now = time::now();
+        let issued = issue(&mut *tx, name, new.role, now).await?;
+        let entry = AuditEntry::new(
+            now,
+            by,
+            Action::TokenCreated,
+            &issued.id,
+            format!("{name} ({})", new.role),
+        );
+        tx.record_audit(None, &entry).await?;
         tx.commit().await?;
         tracing::info!(token = %issued.id, role = %new.role, "token created");
         Ok(CreatedToken {
@@ -74,10 +93,13 @@ impl Service {
     }
 
     /// A revoked token is refused from then on.
-    pub async fn revoke_token(&self, id: &str) -> ServiceResult<()> {
+    pub async fn revoke_token(&self, id: &str, by: &str) -> ServiceResult<()> {
         let revoked = async {
             let mut tx = self.store.write().await?;
-            let revoked = tx.revoke_token(id, time::now()).await?;
+            let now = time::now();
+            let revoked = tx.revoke_token(id, now).await?;
+            let entry = AuditEntry::new(now, by, Action::TokenRevoked, id, "");
+            tx.record_audit(None, &entry).await?;
             tx.commit().await?;
             ServiceResult::Ok(revoked)
         }

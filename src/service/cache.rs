@@ -12,7 +12,7 @@ use std::sync::RwLock;
 
 use bytes::Bytes;
 
-use crate::domain::access::{Role, TokenHash};
+use crate::domain::access::{Caller, TokenHash};
 
 pub struct Cache<K, V> {
     inner: RwLock<Inner<K, V>>,
@@ -95,9 +95,9 @@ impl<K: Eq + Hash, V: Clone> Default for Cache<K, V> {
 /// Site id → the stored prediction's JSON text.
 pub type Predictions = Cache<String, Bytes>;
 
-/// Hash of a stored token → its role; only tokens found valid are kept, and a
+/// Hash of a stored token → who holds it; only tokens found valid are kept, and a
 /// revocation clears them all.
-pub type Tokens = Cache<TokenHash, Role>;
+pub type Tokens = Cache<TokenHash, Caller>;
 
 #[cfg(test)]
 mod tests {

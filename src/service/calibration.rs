@@ -4,6 +4,7 @@ use chrono::{DateTime, FixedOffset};
 
 use super::prediction::{predict, store};
 use super::{Service, ServiceError, ServiceResult, Written};
+use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::reading::{Entry, NewReading, Reading, ReadingRef, VolumeLedger};
 use crate::domain::site::{CalibrationResult, Site};
 use crate::domain::time;
@@ -12,14 +13,14 @@ use crate::model::calibrate::{MIN_READINGS, Observation, calibrate};
 use crate::model::validate::volumes_in_order;
 use crate::store::Reads;
 
-/// Every reading in `taken_at` order, `pending` (checked, not stored yet) among
+/// Every reading that counts (not void) in `taken_at` order, `pending` (checked, not stored yet) among
 /// them, with the caisson's state at each.
 async fn history(
     conn: &mut dyn Reads,
     site: &Site,
     pending: Option<&NewReading>,
 ) -> ServiceResult<Vec<(ReadingRef, State)>> {
-    let stored = conn.readings(&site.id, Default::default()).await?;
+    let stored = conn.counted_readings(&site.id).await?;
     let mut entries: Vec<Entry> = stored.iter().map(Reading::entry).collect();
     if let Some(p) = pending.map(NewReading::pending) {
         let at = entries.partition_point(|e| e.position() < p.position());
@@ -83,6 +84,21 @@ async fn fit(
     Ok((fitted, result))
 }
 
+/// The audit entry of `fitted`, the revision a calibration made.
+pub(super) fn calibrated(fitted: &Site, by: &str, why: &str) -> AuditEntry {
+    let c = &fitted.config.coefficients;
+    AuditEntry::new(
+        fitted.updated_at,
+        by,
+        Action::Calibrated,
+        fitted.revision,
+        format!(
+            "{why}: blade_factor {:.4}, friction_factor {:.4} (revision {})",
+            c.blade_factor, c.friction_factor, fitted.revision
+        ),
+    )
+}
+
 /// With a reading pending: the site re-fitted when it asks for a re-fit every N
 /// readings and this is the N-th. A fit that cannot be made keeps the factors: a
 /// reading is never refused for it.
@@ -113,7 +129,8 @@ pub(super) async fn refit_when_due(
 impl Service {
     /// Fits the factors to every reading of the site, stores them as a new config
     /// revision and recomputes the prediction with them.
-    pub async fn calibrate(&self, site_id: &str) -> ServiceResult<CalibrationResult> {
+    pub async fn calibrate(&self, site_id: &str, by: &str) -> ServiceResult<CalibrationResult> {
+        let by = by.to_string();
         self.write_site(site_id, move |service, site, mut conn| async move {
             let history = history(&mut *conn, &site, None).await?;
             let (fitted, result) = fit(&site, history, time::now()).await?;
@@ -122,6 +139,8 @@ impl Service {
             let mut tx = service.store.write().await?;
             tx.revise_site(&fitted).await?;
             let stored = store(&mut *tx, predicted).await?;
+            tx.record_audit(Some(&fitted.id), &calibrated(&fitted, &by, "asked for"))
+                .await?;
             tx.commit().await?;
             tracing::info!(site = %fitted.id, blade = result.blade_factor,
                 friction = result.friction_factor, rms_m = result.rms_after_m, "calibrated");

@@ -46,6 +46,8 @@ struct Written<T> {
     prediction: Option<String>,
     /// Alert events it queued.
     queued: usize,
+    /// It deleted the site's prediction.
+    dropped: bool,
 }
 
 impl<T> Written<T> {
@@ -54,6 +56,16 @@ impl<T> Written<T> {
             answer,
             prediction: None,
             queued: 0,
+            dropped: false,
+        }
+    }
+
+    /// `answer`, after deleting the site's prediction and queueing `queued` events.
+    fn dropped(answer: T, queued: usize) -> Self {
+        Self {
+            dropped: true,
+            queued,
+            ..Self::unchanged(answer)
         }
     }
 
@@ -64,6 +76,7 @@ impl<T> Written<T> {
                 answer,
                 prediction: Some(stored.json),
                 queued: stored.queued,
+                dropped: false,
             },
             None => Self::unchanged(answer),
         }
@@ -112,6 +125,8 @@ impl Service {
                 Ok(written) => {
                     if let Some(json) = written.prediction {
                         service.predictions.replaced(site_id, json.into());
+                    } else if written.dropped {
+                        service.predictions.changed(&site_id);
                     }
                     // The worker looks for deliveries only when some were queued.
                     if written.queued > 0 {

@@ -8,6 +8,7 @@ use super::alerts::after_prediction;
 use super::cache::Lookup;
 use super::{Service, ServiceError, ServiceResult, Written, sites};
 use crate::domain::alert::Transition;
+use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::prediction::{PlanSource, Prediction, default_plan};
 use crate::domain::reading::{Entry, NewReading, Reading, ReadingRef, VolumeLedger};
 use crate::domain::site::Site;
@@ -262,7 +263,8 @@ impl Service {
 
     /// Re-runs the model from the latest reading with `plan`; it stands until the
     /// next reading, which brings back the default plan.
-    pub async fn set_plan(&self, site_id: &str, plan: Plan) -> ServiceResult<Prediction> {
+    pub async fn set_plan(&self, site_id: &str, plan: Plan, by: &str) -> ServiceResult<Prediction> {
+        let by = by.to_string();
         self.write_site(site_id, move |service, site, mut conn| async move {
             validate_plan(&site.config, &plan)?;
             let predicted = predict(&mut *conn, &site, Some(plan), None)
@@ -271,6 +273,10 @@ impl Service {
             drop(conn);
             let mut tx = service.store.write().await?;
             let stored = predicted.store(&mut *tx, None).await?;
+            let p = &stored.prediction;
+            let detail = format!("{} steps over {} h", p.plan.steps.len(), p.plan.horizon_h());
+            let entry = AuditEntry::new(p.computed_at, &by, Action::PlanSet, p.reading_id, detail);
+            tx.record_audit(Some(&site.id), &entry).await?;
             tx.commit().await?;
             Ok(Written::with(stored.prediction.clone(), Some(stored)))
         })
@@ -278,7 +284,7 @@ impl Service {
     }
 
     /// The site, its stored prediction (`None` before its first reading) and every
-    /// reading, oldest first: what its charts are drawn from.
+    /// reading that counts (not void), oldest first: what its charts are drawn from.
     pub async fn history(
         &self,
         site_id: &str,
@@ -286,7 +292,7 @@ impl Service {
         let mut conn = self.store.read().await?;
         let site = sites::load(&mut *conn, site_id).await?;
         let prediction = stored(&mut *conn, &site.id).await?;
-        let readings = conn.readings(&site.id, Default::default()).await?;
+        let readings = conn.counted_readings(&site.id).await?;
         Ok((site, prediction, readings))
     }
 }

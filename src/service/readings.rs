@@ -2,13 +2,17 @@
 
 use chrono::{DateTime, FixedOffset};
 
-use super::calibration::refit_when_due;
+use super::calibration::{calibrated, refit_when_due};
 use super::prediction::{predict, stored};
 use super::{Service, ServiceError, ServiceResult, Written, sites};
-use crate::domain::reading::{NewReading, Reading, ReadingsPage, Recorded, check_volume_order};
+use crate::domain::alert::{Change, Measure, Transition};
+use crate::domain::audit::{Action, AuditEntry};
+use crate::domain::reading::{
+    NewReading, Reading, ReadingsPage, Recorded, Void, VoidRequest, Voided, check_volume_order,
+};
 use crate::domain::site::Site;
 use crate::domain::time;
-use crate::store::Reads;
+use crate::store::{Reads, Writes};
 
 /// Every rule of a reading, those against the stored readings included.
 pub(super) async fn check(
@@ -30,7 +34,9 @@ impl Service {
         &self,
         site_id: &str,
         input: NewReading,
+        by: &str,
     ) -> ServiceResult<(Recorded, bool)> {
+        let by = by.to_string();
         self.write_site(site_id, move |service, site, mut conn| async move {
             // A retry of a post whose answer was lost.
             if let Some(client_id) = input.client_id.as_deref()
@@ -63,11 +69,14 @@ impl Service {
             .ok_or_else(|| ServiceError::internal("no prediction with a reading"))?;
             drop(conn);
             let mut tx = service.store.write().await?;
-            let reading = tx.insert_reading(&site, &input, now).await?;
+            let reading = tx.insert_reading(&site, &input, now, &by).await?;
             if let Some(fitted) = &fitted {
                 tx.revise_site(fitted).await?;
+                let entry = calibrated(fitted, &by, "every N readings");
+                tx.record_audit(Some(&site.id), &entry).await?;
             }
             let stored = predicted.store(&mut *tx, Some(&reading)).await?;
+            tx.record_audit(Some(&site.id), &recorded(&reading)).await?;
             tx.commit().await?;
             tracing::info!(site = %site.id, reading = reading.id,
                 ks = stored.prediction.current.ks, "reading stored");
@@ -76,6 +85,65 @@ impl Service {
                 prediction: stored.prediction.clone(),
             };
             Ok(Written::with((answer, true), Some(stored)))
+        })
+        .await
+    }
+
+    /// Voids a reading: it stays listed with who, when and why, and the site's
+    /// prediction and alerts are those of the latest reading that is not void, stored
+    /// in the same transaction.
+    pub async fn void_reading(
+        &self,
+        site_id: &str,
+        id: i64,
+        input: VoidRequest,
+        by: &str,
+    ) -> ServiceResult<Voided> {
+        let void = Void {
+            at: time::now(),
+            by: by.to_string(),
+            reason: input.checked_reason()?.to_string(),
+        };
+        self.write_site(site_id, move |service, site, mut conn| async move {
+            let mut reading = conn
+                .reading(&site.id, id)
+                .await?
+                .ok_or_else(|| ServiceError::not_found(format!("reading {id}")))?;
+            if let Some(earlier) = &reading.void {
+                return Err(ServiceError::Conflict(format!(
+                    "reading {id} was voided at {} by {}",
+                    time::time_text(&earlier.at),
+                    earlier.by
+                )));
+            }
+            drop(conn);
+            // The model runs in the transaction, on the readings as they are after
+            // the void: a void is rare, and its prediction must not see the reading.
+            let mut tx = service.store.write().await?;
+            if !tx.void_reading(&site.id, id, &void).await? {
+                return Err(ServiceError::internal(
+                    "a reading found not void could not be voided",
+                ));
+            }
+            let predicted = predict(&mut *tx, &site, None, None).await?;
+            let (stored, cleared) = match predicted {
+                Some(predicted) => (Some(predicted.store(&mut *tx, None).await?), 0),
+                None => (None, nothing_counts(&mut *tx, &site.id, void.at).await?),
+            };
+            let entry = AuditEntry::new(void.at, &void.by, Action::ReadingVoided, id, &void.reason);
+            tx.record_audit(Some(&site.id), &entry).await?;
+            tx.commit().await?;
+            tracing::info!(site = %site.id, reading = id, reason = %void.reason, "reading voided");
+            reading.void = Some(void);
+            let prediction = stored.as_ref().map(|s| s.prediction.clone());
+            let answer = Voided {
+                reading,
+                prediction,
+            };
+            Ok(match stored {
+                Some(stored) => Written::with(answer, Some(stored)),
+                None => Written::dropped(answer, cleared),
+            })
         })
         .await
     }
@@ -107,4 +175,43 @@ impl Service {
         let readings = conn.readings(&site.id, page).await?;
         Ok((site, readings))
     }
+}
+
+/// The audit entry of a reading just stored.
+fn recorded(reading: &Reading) -> AuditEntry {
+    AuditEntry::new(
+        reading.received_at,
+        &reading.recorded_by,
+        Action::ReadingRecorded,
+        reading.id,
+        format!(
+            "taken at {}, depth {} m",
+            time::time_text(&reading.taken_at),
+            reading.depth_m
+        ),
+    )
+}
+
+/// With no reading that counts left, the site has no prediction, and no state to
+/// hold an alert open: each open one clears (its value 0, as nothing is measured).
+async fn nothing_counts(
+    tx: &mut dyn Writes,
+    site_id: &str,
+    at: DateTime<FixedOffset>,
+) -> ServiceResult<usize> {
+    tx.delete_prediction(site_id).await?;
+    let clears: Vec<Transition> = tx
+        .open_alerts(site_id)
+        .await?
+        .into_iter()
+        .map(|a| Transition {
+            change: Change::Cleared,
+            measure: Measure {
+                kind: a.kind,
+                value: 0.0,
+                limit: a.limit,
+            },
+        })
+        .collect();
+    Ok(tx.record_transitions(site_id, None, &clears, at).await?)
 }

@@ -28,6 +28,9 @@ struct Case {
     replay_plan: Plan,
 }
 
+/// Who the demo site and its readings are by, in `recorded_by` and the audit trail.
+const SEEDER: &str = "seed";
+
 impl Service {
     /// Seeds an empty database and answers the new admin token; `None` when the
     /// database already had sites or tokens. All or nothing: one transaction.
@@ -38,7 +41,8 @@ impl Service {
         }
         let case: Case = serde_json::from_str(SB_CASE)?;
         let now = time::now();
-        let site = sites::insert(&mut *tx, Some(DEMO_SITE_ID), case.site.clone(), now).await?;
+        let site =
+            sites::insert(&mut *tx, Some(DEMO_SITE_ID), case.site.clone(), now, SEEDER).await?;
         let plan = first_hours(&case.replay_plan, HISTORY_H);
         let request = SimulationRequest {
             site: case.site,
@@ -67,7 +71,7 @@ impl Service {
                 note: Some("replayed from the model".into()),
             };
             readings::check(&mut *tx, &site, &reading, now).await?;
-            tx.insert_reading(&site, &reading, now).await?;
+            tx.insert_reading(&site, &reading, now, SEEDER).await?;
         }
         let predicted = predict(&mut *tx, &site, None, None).await?;
         store(&mut *tx, predicted).await?;

@@ -4,6 +4,7 @@ use chrono::{DateTime, FixedOffset};
 
 use super::prediction::{predict, store};
 use super::{Service, ServiceError, ServiceResult, Written};
+use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::site::{Revision, Site, check_id, slug};
 use crate::domain::time;
 use crate::model::SiteConfig;
@@ -17,12 +18,14 @@ pub(super) async fn load(conn: &mut dyn Reads, id: &str) -> ServiceResult<Site> 
         .ok_or_else(|| ServiceError::not_found(format!("site {id:?}")))
 }
 
-/// Stores a new site (revision 1) under `id`, or under an id made from its name.
+/// Stores a new site (revision 1) under `id`, or under an id made from its name,
+/// created by `by`.
 pub(super) async fn insert(
     tx: &mut dyn Writes,
     id: Option<&str>,
     config: SiteConfig,
     now: DateTime<FixedOffset>,
+    by: &str,
 ) -> ServiceResult<Site> {
     validate_site(&config)?;
     let id = match id {
@@ -39,6 +42,8 @@ pub(super) async fn insert(
     };
     let site = Site::new(id, config, now);
     tx.insert_site(&site).await?;
+    let entry = AuditEntry::new(now, by, Action::SiteCreated, &site.id, &site.config.name);
+    tx.record_audit(Some(&site.id), &entry).await?;
     Ok(site)
 }
 
@@ -54,9 +59,14 @@ async fn free_id(conn: &mut dyn Reads, base: &str) -> ServiceResult<String> {
 }
 
 impl Service {
-    pub async fn create_site(&self, id: Option<&str>, config: SiteConfig) -> ServiceResult<Site> {
+    pub async fn create_site(
+        &self,
+        id: Option<&str>,
+        config: SiteConfig,
+        by: &str,
+    ) -> ServiceResult<Site> {
         let mut tx = self.store.write().await?;
-        let site = insert(&mut *tx, id, config, time::now()).await?;
+        let site = insert(&mut *tx, id, config, time::now(), by).await?;
         tx.commit().await?;
         tracing::info!(site = %site.id, "site created");
         Ok(site)
@@ -70,6 +80,13 @@ impl Service {
         load(&mut *self.store.read().await?, id).await
     }
 
+    /// The site's audit trail, newest first; the latest `limit` entries when given.
+    pub async fn audit(&self, id: &str, limit: Option<u32>) -> ServiceResult<Vec<AuditEntry>> {
+        let mut conn = self.store.read().await?;
+        let site = load(&mut *conn, id).await?;
+        Ok(conn.audit(&site.id, limit).await?)
+    }
+
     /// Every config the site had, oldest first.
     pub async fn revisions(&self, id: &str) -> ServiceResult<Vec<Revision>> {
         let mut conn = self.store.read().await?;
@@ -80,8 +97,9 @@ impl Service {
     /// Replaces the config with a new revision and recomputes the stored prediction
     /// with it (from the latest reading, with the default plan; chambers the new
     /// config lacks are left out of the state).
-    pub async fn update_site(&self, id: &str, config: SiteConfig) -> ServiceResult<Site> {
+    pub async fn update_site(&self, id: &str, config: SiteConfig, by: &str) -> ServiceResult<Site> {
         validate_site(&config)?;
+        let by = by.to_string();
         let updated = self
             .write_site(id, move |service, site, mut conn| async move {
                 let revised = site.revised(config, time::now());
@@ -90,6 +108,14 @@ impl Service {
                 let mut tx = service.store.write().await?;
                 tx.revise_site(&revised).await?;
                 let stored = store(&mut *tx, predicted).await?;
+                let entry = AuditEntry::new(
+                    revised.updated_at,
+                    &by,
+                    Action::SiteRevised,
+                    revised.revision,
+                    format!("revision {}", revised.revision),
+                );
+                tx.record_audit(Some(&revised.id), &entry).await?;
                 tx.commit().await?;
                 Ok(Written::with(revised, stored))
             })

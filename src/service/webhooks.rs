@@ -1,6 +1,7 @@
 //! Alert webhooks per site, and what was delivered to them.
 
 use super::{Service, ServiceError, ServiceResult, sites};
+use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::time;
 use crate::domain::webhook::{Delivery, NewWebhook, Webhook};
 
@@ -10,12 +11,20 @@ const MAX_DELIVERIES: u32 = 1000;
 impl Service {
     /// Registers a webhook: from now on it gets every raise and clear of the site
     /// (of its `kinds`), signed with its secret.
-    pub async fn create_webhook(&self, site_id: &str, input: NewWebhook) -> ServiceResult<Webhook> {
+    pub async fn create_webhook(
+        &self,
+        site_id: &str,
+        input: NewWebhook,
+        by: &str,
+    ) -> ServiceResult<Webhook> {
         input.validate()?;
         let mut tx = self.store.write().await?;
         let site = sites::load(&mut *tx, site_id).await?;
-        let webhook = input.register(&site.id, time::now());
+        let now = time::now();
+        let webhook = input.register(&site.id, now);
         tx.insert_webhook(&webhook, &input.secret).await?;
+        let entry = AuditEntry::new(now, by, Action::WebhookCreated, &webhook.id, &webhook.url);
+        tx.record_audit(Some(&site.id), &entry).await?;
         tx.commit().await?;
         tracing::info!(site = %webhook.site, webhook = %webhook.id, "webhook registered");
         Ok(webhook)
@@ -28,12 +37,15 @@ impl Service {
     }
 
     /// Deletes a webhook; what was still to be delivered to it is cancelled.
-    pub async fn delete_webhook(&self, site_id: &str, id: &str) -> ServiceResult<()> {
+    pub async fn delete_webhook(&self, site_id: &str, id: &str, by: &str) -> ServiceResult<()> {
         let mut tx = self.store.write().await?;
         let site = sites::load(&mut *tx, site_id).await?;
-        if !tx.delete_webhook(&site.id, id, time::now()).await? {
+        let now = time::now();
+        if !tx.delete_webhook(&site.id, id, now).await? {
             return Err(ServiceError::not_found(format!("webhook {id:?}")));
         }
+        let entry = AuditEntry::new(now, by, Action::WebhookDeleted, id, "");
+        tx.record_audit(Some(&site.id), &entry).await?;
         tx.commit().await?;
         tracing::info!(site = %site.id, webhook = %id, "webhook deleted");
         Ok(())

@@ -19,8 +19,9 @@ use chrono::{DateTime, FixedOffset};
 
 use crate::domain::access::{Role, TokenInfo};
 use crate::domain::alert::{Alert, AlertKind, Transition};
+use crate::domain::audit::AuditEntry;
 use crate::domain::prediction::Prediction;
-use crate::domain::reading::{NewReading, Position, Reading, ReadingsPage, VolumeNeighbours};
+use crate::domain::reading::{NewReading, Position, Reading, ReadingsPage, Void, VolumeNeighbours};
 use crate::domain::site::{Revision, Site};
 use crate::domain::webhook::{Delivery, DueDelivery, Tried, Webhook};
 
@@ -84,7 +85,14 @@ impl Deref for Store {
 
 /// Everything a session can read.
 pub trait Reads:
-    SiteReads + ReadingReads + PredictionReads + AlertReads + WebhookReads + OutboxReads + TokenReads
+    SiteReads
+    + ReadingReads
+    + PredictionReads
+    + AlertReads
+    + WebhookReads
+    + OutboxReads
+    + TokenReads
+    + AuditReads
 {
 }
 
@@ -96,6 +104,7 @@ impl<T> Reads for T where
         + WebhookReads
         + OutboxReads
         + TokenReads
+        + AuditReads
 {
 }
 
@@ -110,6 +119,7 @@ pub trait Writes:
     + WebhookWrites
     + OutboxWrites
     + TokenWrites
+    + AuditWrites
 {
     async fn commit(self: Box<Self>) -> StoreResult<()>;
 }
@@ -134,7 +144,9 @@ pub trait SiteWrites: Send {
     async fn revise_site(&mut self, site: &Site) -> StoreResult<()>;
 }
 
-/// `readings` and `reading_volumes`.
+/// `readings` and `reading_volumes`. A void reading is found by its id or
+/// `client_id` and listed, but every other query passes over it: it counts for
+/// nothing.
 #[async_trait]
 pub trait ReadingReads: Send {
     async fn reading(&mut self, site_id: &str, id: i64) -> StoreResult<Option<Reading>>;
@@ -143,8 +155,10 @@ pub trait ReadingReads: Send {
         site_id: &str,
         client_id: &str,
     ) -> StoreResult<Option<Reading>>;
-    /// In `taken_at` order, then arrival.
+    /// In `taken_at` order, then arrival; void ones too.
     async fn readings(&mut self, site_id: &str, page: ReadingsPage) -> StoreResult<Vec<Reading>>;
+    /// Those not void, in `taken_at` order, then arrival.
+    async fn counted_readings(&mut self, site_id: &str) -> StoreResult<Vec<Reading>>;
     /// The latest by `taken_at` (the last to arrive among equal ones).
     async fn latest_reading(&mut self, site_id: &str) -> StoreResult<Option<Reading>>;
     /// The latest reading's id and `taken_at`, without its volumes.
@@ -177,13 +191,17 @@ pub trait ReadingReads: Send {
 
 #[async_trait]
 pub trait ReadingWrites: Send {
-    /// Stores `r` (already checked) with the site's current revision.
+    /// Stores `r` (already checked) with the site's current revision, as posted by
+    /// `recorded_by`.
     async fn insert_reading(
         &mut self,
         site: &Site,
         r: &NewReading,
         received_at: DateTime<FixedOffset>,
+        recorded_by: &str,
     ) -> StoreResult<Reading>;
+    /// Voids a reading not void yet; `false` when there is none such.
+    async fn void_reading(&mut self, site_id: &str, id: i64, void: &Void) -> StoreResult<bool>;
 }
 
 /// `predictions`: one per site.
@@ -202,6 +220,8 @@ pub trait PredictionWrites: Send {
         prediction: &Prediction,
         json: &str,
     ) -> StoreResult<()>;
+    /// The site has no prediction any more (no reading counts).
+    async fn delete_prediction(&mut self, site_id: &str) -> StoreResult<()>;
 }
 
 /// `alerts`.
@@ -278,4 +298,17 @@ pub trait TokenWrites: Send {
     async fn insert_token(&mut self, token: &TokenInfo, hash: &[u8]) -> StoreResult<()>;
     /// `false` when there is no such token not revoked.
     async fn revoke_token(&mut self, id: &str, at: DateTime<FixedOffset>) -> StoreResult<bool>;
+}
+
+/// `audit`.
+#[async_trait]
+pub trait AuditReads: Send {
+    /// The site's latest `limit` entries, and those of no one site, newest first.
+    async fn audit(&mut self, site_id: &str, limit: Option<u32>) -> StoreResult<Vec<AuditEntry>>;
+}
+
+#[async_trait]
+pub trait AuditWrites: Send {
+    /// `site_id`: `None` for what is not of one site (tokens).
+    async fn record_audit(&mut self, site_id: Option<&str>, entry: &AuditEntry) -> StoreResult<()>;
 }

@@ -2,7 +2,10 @@
 //! voided (API.md, "Readings that can be corrected, and who did what").
 
 use crate::helpers::*;
-use caisson_watch::domain::reading::{NewReading, Recorded};
+use caisson_watch::domain::access::{CreatedToken, Role};
+use caisson_watch::domain::alert::{AlertKind, Alerts};
+use caisson_watch::domain::audit::{Action, AuditEntry};
+use caisson_watch::domain::reading::{NewReading, Reading, Recorded, Voided};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 
@@ -211,4 +214,256 @@ async fn a_client_id_posted_again_with_another_depth_is_a_conflict_and_nothing_i
     }
     assert_eq!(app.readings().await, readings);
     assert_eq!(app.prediction().await.body, prediction);
+}
+
+/// What a prediction says, without when it was computed.
+fn said(prediction: &Value) -> Value {
+    let mut p = prediction.clone();
+    p.as_object_mut().unwrap().remove("computed_at");
+    p
+}
+
+async fn void(app: &TestApp, token: &str, id: i64, reason: &str) -> Reply {
+    app.post(
+        token,
+        &format!("/api/v1/sites/{SITE}/readings/{id}/void"),
+        &json!({ "reason": reason }),
+    )
+    .await
+}
+
+async fn engineer(app: &TestApp) -> CreatedToken {
+    app.post(
+        ADMIN,
+        "/api/v1/tokens",
+        &json!({"name": "tablet 3", "role": Role::Engineer}),
+    )
+    .await
+    .expect(StatusCode::CREATED)
+}
+
+#[tokio::test]
+async fn a_volume_typed_ten_times_too_large_is_voided_and_the_honest_reading_after_it_is_taken() {
+    let app = site_with_a_reading().await;
+    let tablet = engineer(&app).await;
+    let before: Value = app.prediction().await.expect(StatusCode::OK);
+    let typo = NewReading {
+        chambers: all_chambers(1010.0),
+        ..reading(hours_ago(0.75), 5.05)
+    };
+    let typo = app
+        .post_reading(&tablet.token, &typo)
+        .await
+        .expect::<Recorded>(StatusCode::CREATED)
+        .reading;
+    assert_eq!(typo.recorded_by, tablet.id);
+    let honest = NewReading {
+        chambers: all_chambers(102.0),
+        ..reading(hours_ago(0.5), 5.1)
+    };
+    // Volumes may not fall: the typo blocks every honest reading after it.
+    app.post_reading(&tablet.token, &honest)
+        .await
+        .error(StatusCode::UNPROCESSABLE_ENTITY);
+
+    let voided: Voided = void(&app, &tablet.token, typo.id, "C1-C16 typed 1010 for 101")
+        .await
+        .expect(StatusCode::OK);
+    let mark = voided.reading.void.as_ref().expect("the reading is void");
+    assert_eq!(
+        (mark.by.as_str(), mark.reason.as_str()),
+        (tablet.id.as_str(), "C1-C16 typed 1010 for 101")
+    );
+    // The prediction is the one of the reading before it, served as stored.
+    let now: Value = app.prediction().await.expect(StatusCode::OK);
+    assert_eq!(said(&now), said(&before));
+    assert_eq!(
+        said(&serde_json::to_value(voided.prediction).unwrap()),
+        said(&before)
+    );
+
+    let honest = app
+        .post_reading(&tablet.token, &honest)
+        .await
+        .expect::<Recorded>(StatusCode::CREATED);
+    assert_eq!(honest.prediction.state.excavated_m3["C1"], 102.0);
+    // The void one is still listed, with its mark; the others are not void, and
+    // each names who posted it.
+    let listed = app.readings().await;
+    let marks: Vec<(i64, bool, &str)> = listed
+        .iter()
+        .map(|r| (r.id, r.void.is_some(), r.recorded_by.as_str()))
+        .collect();
+    assert_eq!(marks[1], (typo.id, true, tablet.id.as_str()));
+    assert!(!marks[0].1 && !marks[2].1, "{marks:?}");
+    assert_eq!(marks[0].2, "admin-env");
+    let raw: Value = app
+        .get(ADMIN, &format!("/api/v1/sites/{SITE}/readings"))
+        .await
+        .expect(StatusCode::OK);
+    assert_eq!(raw[0]["void"], Value::Null);
+}
+
+#[tokio::test]
+async fn a_void_clears_the_alert_the_void_reading_raised() {
+    let app = site_with_a_reading().await;
+    let tilted = app
+        .record(&NewReading {
+            tilt_ns_deg: 0.5,
+            ..reading(hours_ago(0.5), 5.1)
+        })
+        .await
+        .reading;
+    let alerts: Alerts = app
+        .get(ADMIN, &format!("/api/v1/sites/{SITE}/alerts"))
+        .await
+        .expect(StatusCode::OK);
+    assert_eq!(
+        alerts.open.iter().map(|a| a.kind).collect::<Vec<_>>(),
+        [AlertKind::Tilt]
+    );
+
+    void(&app, ADMIN, tilted.id, "typed 0.5 for 0.05")
+        .await
+        .expect::<Voided>(StatusCode::OK);
+    let alerts: Alerts = app
+        .get(ADMIN, &format!("/api/v1/sites/{SITE}/alerts"))
+        .await
+        .expect(StatusCode::OK);
+    assert!(alerts.open.is_empty(), "{:?}", alerts.open);
+    assert_eq!(alerts.recent[0].kind, AlertKind::Tilt);
+}
+
+#[tokio::test]
+async fn voiding_the_only_reading_leaves_no_prediction_and_the_site_takes_the_right_one() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    let wrong = app
+        .record(&NewReading {
+            chambers: all_chambers(1000.0),
+            ..reading(hours_ago(1.0), 5.0)
+        })
+        .await
+        .reading;
+    let voided: Voided = void(&app, ADMIN, wrong.id, "volumes ten times too large")
+        .await
+        .expect(StatusCode::OK);
+    assert_eq!(voided.prediction, None);
+    app.prediction().await.error(StatusCode::NOT_FOUND);
+    app.record(&NewReading {
+        chambers: all_chambers(100.0),
+        ..reading(hours_ago(1.0), 5.0)
+    })
+    .await;
+}
+
+#[tokio::test]
+async fn a_void_is_refused_twice_for_an_unknown_reading_without_a_reason_and_to_a_viewer() {
+    let app = site_with_a_reading().await;
+    let id = app.readings().await[0].id;
+    let viewer = app.token(Role::Viewer).await;
+    void(&app, &viewer, id, "no")
+        .await
+        .error(StatusCode::FORBIDDEN);
+    for reason in ["", "   ", &"x".repeat(501)] {
+        let error = void(&app, ADMIN, id, reason)
+            .await
+            .error(StatusCode::UNPROCESSABLE_ENTITY);
+        assert_eq!(error.field.as_deref(), Some("reason"));
+    }
+    void(&app, ADMIN, id + 1000, "typo")
+        .await
+        .error(StatusCode::NOT_FOUND);
+    let prediction = app.prediction().await.body;
+    assert!(
+        app.readings()
+            .await
+            .iter()
+            .all(|r: &Reading| r.void.is_none())
+    );
+    assert_eq!(app.prediction().await.body, prediction);
+    void(&app, ADMIN, id, "typo")
+        .await
+        .expect::<Voided>(StatusCode::OK);
+    void(&app, ADMIN, id, "typo again")
+        .await
+        .error(StatusCode::CONFLICT);
+}
+
+#[tokio::test]
+async fn every_write_is_in_the_audit_trail_newest_first_with_who_did_it() {
+    let app = site_with_a_reading().await;
+    let tablet = engineer(&app).await;
+    let site = format!("/api/v1/sites/{SITE}");
+    let posted = app
+        .post_reading(
+            &tablet.token,
+            &NewReading {
+                chambers: all_chambers(101.0),
+                ..reading(hours_ago(0.5), 5.1)
+            },
+        )
+        .await
+        .expect::<Recorded>(StatusCode::CREATED)
+        .reading;
+    void(&app, &tablet.token, posted.id, "wrong chamber")
+        .await
+        .expect::<Voided>(StatusCode::OK);
+    let plan = json!({"steps": [{"hours": 6, "rates_m3_per_h": {"C1": 1.0}}]});
+    app.put(&tablet.token, &format!("{site}/plan"), &plan)
+        .await
+        .expect::<Value>(StatusCode::OK);
+    app.put(ADMIN, &site, &site_config())
+        .await
+        .expect::<Value>(StatusCode::OK);
+    let hook: Value = app
+        .post(
+            ADMIN,
+            &format!("{site}/webhooks"),
+            &json!({"url": "http://127.0.0.1:9/h", "secret": "s3cret-s3cret"}),
+        )
+        .await
+        .expect(StatusCode::CREATED);
+    let hook_id = hook["id"].as_str().unwrap();
+    app.delete(ADMIN, &format!("{site}/webhooks/{hook_id}"))
+        .await;
+
+    let trail: Vec<AuditEntry> = app
+        .get(&tablet.token, &format!("{site}/audit"))
+        .await
+        .expect(StatusCode::OK);
+    let seen: Vec<(Action, &str, &str)> = trail
+        .iter()
+        .map(|e| (e.action, e.by.as_str(), e.target.as_str()))
+        .collect();
+    let posted_id = posted.id.to_string();
+    let first_id = app.readings().await[0].id.to_string();
+    assert_eq!(
+        seen,
+        [
+            (Action::WebhookDeleted, "admin-env", hook_id),
+            (Action::WebhookCreated, "admin-env", hook_id),
+            (Action::SiteRevised, "admin-env", "2"),
+            (Action::PlanSet, tablet.id.as_str(), first_id.as_str()),
+            (
+                Action::ReadingVoided,
+                tablet.id.as_str(),
+                posted_id.as_str()
+            ),
+            (
+                Action::ReadingRecorded,
+                tablet.id.as_str(),
+                posted_id.as_str()
+            ),
+            (Action::TokenCreated, "admin-env", tablet.id.as_str()),
+            (Action::ReadingRecorded, "admin-env", first_id.as_str()),
+            (Action::SiteCreated, "admin-env", SITE),
+        ]
+    );
+    assert_eq!(trail[4].detail, "wrong chamber");
+    let latest: Vec<AuditEntry> = app
+        .get(ADMIN, &format!("{site}/audit?limit=2"))
+        .await
+        .expect(StatusCode::OK);
+    assert_eq!(latest, trail[..2]);
 }

@@ -25,8 +25,8 @@ pub fn router() -> OpenApiRouter<AppState> {
     ))]
 async fn calibrate_site(
     State(app): State<AppState>,
-    _: Authorized<Engineer>,
+    auth: Authorized<Engineer>,
     Path(site): Path<String>,
 ) -> Result<Json<CalibrationResult>, AppError> {
-    Ok(Json(app.service.calibrate(&site).await?))
+    Ok(Json(app.service.calibrate(&site, auth.by()).await?))
 }

@@ -2,6 +2,7 @@
 //! reading its request, calling the service, and shaping the answer.
 
 pub mod alerts;
+pub mod audit;
 pub mod calibrate;
 pub mod charts;
 pub mod health;

@@ -48,9 +48,9 @@ async fn get_prediction(
     ))]
 async fn put_plan(
     State(app): State<AppState>,
-    _: Authorized<Engineer>,
+    auth: Authorized<Engineer>,
     Path(site): Path<String>,
     JsonBody(plan): JsonBody<Plan>,
 ) -> Result<Json<Prediction>, AppError> {
-    Ok(Json(app.service.set_plan(&site, plan).await?))
+    Ok(Json(app.service.set_plan(&site, plan, auth.by()).await?))
 }

@@ -9,7 +9,7 @@ use utoipa::IntoParams;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
-use crate::domain::reading::{NewReading, Reading, ReadingsPage, Recorded};
+use crate::domain::reading::{NewReading, Reading, ReadingsPage, Recorded, VoidRequest, Voided};
 use crate::domain::time::time_text;
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
@@ -20,6 +20,7 @@ pub fn router() -> OpenApiRouter<AppState> {
     OpenApiRouter::new()
         .routes(routes!(post_reading, list_readings))
         .routes(routes!(get_reading))
+        .routes(routes!(void_reading))
 }
 
 #[derive(Debug, Deserialize, IntoParams)]
@@ -45,11 +46,11 @@ pub struct Page {
     ))]
 async fn post_reading(
     State(app): State<AppState>,
-    _: Authorized<Engineer>,
+    auth: Authorized<Engineer>,
     Path(site): Path<String>,
     JsonBody(input): JsonBody<NewReading>,
 ) -> Result<(StatusCode, Json<Recorded>), AppError> {
-    let (recorded, created) = app.service.record_reading(&site, input).await?;
+    let (recorded, created) = app.service.record_reading(&site, input, auth.by()).await?;
     let status = if created {
         StatusCode::CREATED
     } else {
@@ -150,4 +151,31 @@ async fn get_reading(
     Path((site, id)): Path<(String, i64)>,
 ) -> Result<Json<Reading>, AppError> {
     Ok(Json(app.service.reading(&site, id).await?))
+}
+
+/// Voids a reading with a reason: it stays listed, with its `void`, but counts for
+/// nothing, and the prediction and alerts become those of the latest reading that
+/// is not void (`prediction` is null when none is left). A correction is a void
+/// and a new reading.
+#[utoipa::path(post, path = "/sites/{site}/readings/{id}/void", tag = "readings",
+    params(("site" = String, Path, description = "Site id"),
+           ("id" = i64, Path, description = "Reading id")),
+    request_body = VoidRequest,
+    responses(
+        (status = 200, description = "Voided, with the site's prediction now", body = Voided),
+        (status = 404, body = ErrorBody),
+        (status = 409, description = "The reading is void already", body = ErrorBody),
+        (status = 422, description = "`reason` is empty or over 500 characters", body = ErrorBody),
+    ))]
+async fn void_reading(
+    State(app): State<AppState>,
+    auth: Authorized<Engineer>,
+    Path((site, id)): Path<(String, i64)>,
+    JsonBody(input): JsonBody<VoidRequest>,
+) -> Result<Json<Voided>, AppError> {
+    Ok(Json(
+        app.service
+            .void_reading(&site, id, input, auth.by())
+            .await?,
+    ))
 }

@@ -38,13 +38,13 @@ pub struct NewSiteParams {
     ))]
 async fn create_site(
     State(app): State<AppState>,
-    _: Authorized<Admin>,
+    auth: Authorized<Admin>,
     Query(params): Query<NewSiteParams>,
     JsonBody(config): JsonBody<SiteConfig>,
 ) -> Result<(StatusCode, Json<Site>), AppError> {
     let site = app
         .service
-        .create_site(params.id.as_deref(), config)
+        .create_site(params.id.as_deref(), config, auth.by())
         .await?;
     Ok((StatusCode::CREATED, Json(site)))
 }
@@ -82,11 +82,13 @@ async fn get_site(
     ))]
 async fn update_site(
     State(app): State<AppState>,
-    _: Authorized<Admin>,
+    auth: Authorized<Admin>,
     Path(site): Path<String>,
     JsonBody(config): JsonBody<SiteConfig>,
 ) -> Result<Json<Site>, AppError> {
-    Ok(Json(app.service.update_site(&site, config).await?))
+    Ok(Json(
+        app.service.update_site(&site, config, auth.by()).await?,
+    ))
 }
 
 #[utoipa::path(get, path = "/sites/{site}/revisions", tag = "sites",

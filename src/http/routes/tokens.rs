@@ -23,10 +23,10 @@ pub fn router() -> OpenApiRouter<AppState> {
     responses((status = 201, body = CreatedToken), (status = 422, body = ErrorBody)))]
 async fn create_token(
     State(app): State<AppState>,
-    _: Authorized<Admin>,
+    auth: Authorized<Admin>,
     JsonBody(new): JsonBody<NewToken>,
 ) -> Result<(StatusCode, Json<CreatedToken>), AppError> {
-    let created = app.service.create_token(new).await?;
+    let created = app.service.create_token(new, auth.by()).await?;
     Ok((StatusCode::CREATED, Json(created)))
 }
 
@@ -45,9 +45,9 @@ async fn list_tokens(
     responses((status = 204, description = "Revoked"), (status = 404, body = ErrorBody)))]
 async fn revoke_token(
     State(app): State<AppState>,
-    _: Authorized<Admin>,
+    auth: Authorized<Admin>,
     Path(id): Path<String>,
 ) -> Result<StatusCode, AppError> {
-    app.service.revoke_token(&id).await?;
+    app.service.revoke_token(&id, auth.by()).await?;
     Ok(StatusCode::NO_CONTENT)
 }

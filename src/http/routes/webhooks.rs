@@ -33,11 +33,11 @@ pub fn router() -> OpenApiRouter<AppState> {
     ))]
 async fn create_webhook(
     State(app): State<AppState>,
-    _: Authorized<Admin>,
+    auth: Authorized<Admin>,
     Path(site): Path<String>,
     JsonBody(input): JsonBody<NewWebhook>,
 ) -> Result<(StatusCode, Json<Webhook>), AppError> {
-    let webhook = app.service.create_webhook(&site, input).await?;
+    let webhook = app.service.create_webhook(&site, input, auth.by()).await?;
     Ok((StatusCode::CREATED, Json(webhook)))
 }
 
@@ -59,10 +59,10 @@ async fn list_webhooks(
     responses((status = 204, description = "Deleted"), (status = 404, body = ErrorBody)))]
 async fn delete_webhook(
     State(app): State<AppState>,
-    _: Authorized<Admin>,
+    auth: Authorized<Admin>,
     Path((site, id)): Path<(String, String)>,
 ) -> Result<StatusCode, AppError> {
-    app.service.delete_webhook(&site, &id).await?;
+    app.service.delete_webhook(&site, &id, auth.by()).await?;
     Ok(StatusCode::NO_CONTENT)
 }
 

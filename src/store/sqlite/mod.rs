@@ -2,6 +2,7 @@
 //! table group, each the only writer of its tables.
 
 mod alerts;
+mod audit;
 mod outbox;
 mod predictions;
 mod readings;

@@ -43,4 +43,11 @@ impl PredictionWrites for Session<WriteTx> {
         .await?;
         Ok(())
     }
+    async fn delete_prediction(&mut self, site_id: &str) -> StoreResult<()> {
+        sqlx::query("DELETE FROM predictions WHERE site_id = ?")
+            .bind(site_id)
+            .execute(self.conn())
+            .await?;
+        Ok(())
+    }
 }

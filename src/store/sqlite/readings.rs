@@ -8,7 +8,7 @@ use sqlx::SqliteConnection;
 
 use super::{Connection, Session, WriteTx, parse_time};
 use crate::domain::reading::{
-    ChamberVolume, NewReading, Position, Reading, ReadingRef, ReadingsPage, VolumeNeighbours,
+    ChamberVolume, NewReading, Position, Reading, ReadingRef, ReadingsPage, Void, VolumeNeighbours,
 };
 use crate::domain::site::Site;
 use crate::domain::time::time_text;
@@ -28,6 +28,8 @@ struct Filter<'a> {
     limit: Option<u32>,
     /// Newest first, so a `limit` keeps the latest.
     newest_first: bool,
+    /// Only those not void.
+    counted: bool,
 }
 
 #[derive(sqlx::FromRow)]
@@ -41,6 +43,10 @@ struct ReadingRow {
     tilt_ns_deg: f64,
     tilt_ew_deg: f64,
     note: Option<String>,
+    recorded_by: String,
+    void_at: Option<String>,
+    void_by: Option<String>,
+    void_reason: Option<String>,
     chamber_id: Option<String>,
     excavated_m3: Option<f64>,
 }
@@ -55,7 +61,8 @@ async fn fetch(
     // every reading of the site for each one fetched.
     let mut sql = String::from(
         "SELECT r.id, r.site_revision, r.client_id, r.taken_at, r.received_at, r.depth_m,
-                r.tilt_ns_deg, r.tilt_ew_deg, r.note, v.chamber_id, v.excavated_m3
+                r.tilt_ns_deg, r.tilt_ew_deg, r.note, r.recorded_by, r.void_at, r.void_by,
+                r.void_reason, v.chamber_id, v.excavated_m3
          FROM (SELECT * FROM readings WHERE site_id = ?1",
     );
     if filter.id.is_some() {
@@ -71,6 +78,9 @@ async fn fetch(
     }
     if filter.since_us.is_some() {
         sql.push_str(" AND taken_at_us >= ?6");
+    }
+    if filter.counted {
+        sql.push_str(" AND void_at IS NULL");
     }
     sql.push_str(if filter.newest_first {
         " ORDER BY taken_at_us DESC, id DESC"
@@ -107,6 +117,15 @@ async fn fetch(
                 note: row.note,
                 received_at: parse_time(&row.received_at)?,
                 site_revision: row.site_revision,
+                recorded_by: row.recorded_by,
+                void: match (row.void_at, row.void_by, row.void_reason) {
+                    (Some(at), Some(by), Some(reason)) => Some(Void {
+                        at: parse_time(&at)?,
+                        by,
+                        reason,
+                    }),
+                    _ => None,
+                },
             });
         }
         if let (Some(id), Some(excavated_m3), Some(reading)) =
@@ -167,10 +186,19 @@ impl<C: Connection> ReadingReads for Session<C> {
         fetch(self.conn(), site_id, filter).await
     }
 
+    async fn counted_readings(&mut self, site_id: &str) -> StoreResult<Vec<Reading>> {
+        let filter = Filter {
+            counted: true,
+            ..Filter::default()
+        };
+        fetch(self.conn(), site_id, filter).await
+    }
+
     async fn latest_reading(&mut self, site_id: &str) -> StoreResult<Option<Reading>> {
         let filter = Filter {
             limit: Some(1),
             newest_first: true,
+            counted: true,
             ..Filter::default()
         };
         one(self.conn(), site_id, filter).await
@@ -181,7 +209,7 @@ impl<C: Connection> ReadingReads for Session<C> {
         site_id: &str,
     ) -> StoreResult<Option<(i64, DateTime<FixedOffset>)>> {
         let row: Option<(i64, String)> = sqlx::query_as(
-            "SELECT id, taken_at FROM readings WHERE site_id = ?
+            "SELECT id, taken_at FROM readings WHERE site_id = ? AND void_at IS NULL
              ORDER BY taken_at_us DESC, id DESC LIMIT 1",
         )
         .bind(site_id)
@@ -199,18 +227,19 @@ impl<C: Connection> ReadingReads for Session<C> {
         let filter = Filter {
             since_us: Some(since.timestamp_micros()),
             limit: Some(1),
+            counted: true,
             ..Filter::default()
         };
         one(self.conn(), site_id, filter).await
     }
 
     async fn reading_count(&mut self, site_id: &str) -> StoreResult<i64> {
-        Ok(
-            sqlx::query_scalar("SELECT COUNT(*) FROM readings WHERE site_id = ?")
-                .bind(site_id)
-                .fetch_one(self.conn())
-                .await?,
+        Ok(sqlx::query_scalar(
+            "SELECT COUNT(*) FROM readings WHERE site_id = ? AND void_at IS NULL",
         )
+        .bind(site_id)
+        .fetch_one(self.conn())
+        .await?)
     }
 
     async fn volume_neighbours(
@@ -236,11 +265,13 @@ impl<C: Connection> ReadingReads for Session<C> {
              LEFT JOIN readings b ON b.id =
                 (SELECT v.reading_id FROM reading_volumes v
                  WHERE v.site_id = ?1 AND v.chamber_id = c.value AND v.taken_at_us <= ?2
+                   AND v.void = 0
                  ORDER BY v.taken_at_us DESC, v.reading_id DESC LIMIT 1)
              LEFT JOIN reading_volumes bv ON bv.reading_id = b.id AND bv.chamber_id = c.value
              LEFT JOIN readings a ON a.id =
                 (SELECT v.reading_id FROM reading_volumes v
                  WHERE v.site_id = ?1 AND v.chamber_id = c.value AND v.taken_at_us > ?2
+                   AND v.void = 0
                  ORDER BY v.taken_at_us, v.reading_id LIMIT 1)
              LEFT JOIN reading_volumes av ON av.reading_id = a.id AND av.chamber_id = c.value
              ORDER BY c.key",
@@ -275,6 +306,7 @@ impl<C: Connection> ReadingReads for Session<C> {
                 (SELECT v.excavated_m3 FROM reading_volumes v
                  WHERE v.site_id = ?1 AND v.chamber_id = c.value
                    AND (v.taken_at_us, v.reading_id) <= (k.value ->> 0, k.value ->> 1)
+                   AND v.void = 0
                  ORDER BY v.taken_at_us DESC, v.reading_id DESC LIMIT 1)
              FROM json_each(?2) k, json_each(?3) c",
         )
@@ -300,11 +332,13 @@ impl ReadingWrites for Session<WriteTx> {
         site: &Site,
         r: &NewReading,
         received_at: DateTime<FixedOffset>,
+        recorded_by: &str,
     ) -> StoreResult<Reading> {
         let id: i64 = sqlx::query_scalar(
             "INSERT INTO readings (site_id, site_revision, client_id, taken_at, taken_at_us,
-                                   received_at, depth_m, tilt_ns_deg, tilt_ew_deg, note)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
+                                   received_at, depth_m, tilt_ns_deg, tilt_ew_deg, note,
+                                   recorded_by)
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
         )
         .bind(&site.id)
         .bind(site.revision)
@@ -316,6 +350,7 @@ impl ReadingWrites for Session<WriteTx> {
         .bind(r.tilt_ns_deg)
         .bind(r.tilt_ew_deg)
         .bind(&r.note)
+        .bind(recorded_by)
         .fetch_one(self.conn())
         .await?;
         for (chunk_index, chunk) in r.chambers.chunks(VOLUMES_PER_INSERT).enumerate() {
@@ -334,6 +369,35 @@ impl ReadingWrites for Session<WriteTx> {
             insert.build().execute(self.conn()).await?;
         }
         // As `fetch` would read it back: times are stored exactly, volumes in order.
-        Ok(Reading::stored(id, r, received_at, site.revision))
+        Ok(Reading::stored(
+            id,
+            r,
+            received_at,
+            site.revision,
+            recorded_by,
+        ))
+    }
+
+    async fn void_reading(&mut self, site_id: &str, id: i64, void: &Void) -> StoreResult<bool> {
+        let voided = sqlx::query(
+            "UPDATE readings SET void_at = ?, void_by = ?, void_reason = ?
+             WHERE site_id = ? AND id = ? AND void_at IS NULL",
+        )
+        .bind(time_text(&void.at))
+        .bind(&void.by)
+        .bind(&void.reason)
+        .bind(site_id)
+        .bind(id)
+        .execute(self.conn())
+        .await?
+        .rows_affected()
+            == 1;
+        if voided {
+            sqlx::query("UPDATE reading_volumes SET void = 1 WHERE reading_id = ?")
+                .bind(id)
+                .execute(self.conn())
+                .await?;
+        }
+        Ok(voided)
     }
 }

@@ -1,0 +1,98 @@
+//! The audit trail: who changed what on a site, one entry per write.
+
+use chrono::{DateTime, FixedOffset};
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+/// What a write did (API.md, "Readings that can be corrected, and who did what").
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Serialize,
+    Deserialize,
+    ToSchema,
+    strum::EnumString,
+    strum::AsRefStr,
+)]
+pub enum Action {
+    #[serde(rename = "site.created")]
+    #[strum(serialize = "site.created")]
+    SiteCreated,
+    #[serde(rename = "site.revised")]
+    #[strum(serialize = "site.revised")]
+    SiteRevised,
+    #[serde(rename = "reading.recorded")]
+    #[strum(serialize = "reading.recorded")]
+    ReadingRecorded,
+    #[serde(rename = "reading.voided")]
+    #[strum(serialize = "reading.voided")]
+    ReadingVoided,
+    #[serde(rename = "plan.set")]
+    #[strum(serialize = "plan.set")]
+    PlanSet,
+    #[serde(rename = "calibrated")]
+    #[strum(serialize = "calibrated")]
+    Calibrated,
+    #[serde(rename = "webhook.created")]
+    #[strum(serialize = "webhook.created")]
+    WebhookCreated,
+    #[serde(rename = "webhook.deleted")]
+    #[strum(serialize = "webhook.deleted")]
+    WebhookDeleted,
+    #[serde(rename = "token.created")]
+    #[strum(serialize = "token.created")]
+    TokenCreated,
+    #[serde(rename = "token.revoked")]
+    #[strum(serialize = "token.revoked")]
+    TokenRevoked,
+}
+
+/// One write: when, by whom (a token id or `"admin-env"`), what, on what (a
+/// reading id, a revision, a webhook or token id), and a line for people.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct AuditEntry {
+    pub at: DateTime<FixedOffset>,
+    pub by: String,
+    pub action: Action,
+    pub target: String,
+    pub detail: String,
+}
+
+impl AuditEntry {
+    pub fn new(
+        at: DateTime<FixedOffset>,
+        by: &str,
+        action: Action,
+        target: impl ToString,
+        detail: impl Into<String>,
+    ) -> Self {
+        Self {
+            at,
+            by: by.to_string(),
+            action,
+            target: target.to_string(),
+            detail: detail.into(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_action_reads_back_from_its_text_as_served() {
+        for action in [
+            Action::SiteCreated,
+            Action::ReadingVoided,
+            Action::Calibrated,
+        ] {
+            let served = serde_json::to_value(action).unwrap();
+            assert_eq!(served, action.as_ref());
+            assert_eq!(action.as_ref().parse::<Action>(), Ok(action));
+        }
+    }
+}
