@@ -126,6 +126,47 @@ pub struct Recorded {
     pub prediction: Prediction,
 }
 
+/// A row of an imported CSV file: the reading it holds, void (with its reason) or
+/// not, and the chamber columns it was read from, to name a cell at fault.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImportRow {
+    /// As a spreadsheet numbers it: the header is row 1.
+    pub row: usize,
+    pub reading: NewReading,
+    pub void_reason: Option<String>,
+}
+
+impl ImportRow {
+    /// The cell a reading's JSON field came from (`chambers[2].excavated_m3` is the
+    /// column of the reading's third chamber), with the row: `row 17: depth_m`.
+    pub fn cell(&self, field: &str) -> String {
+        let column = field
+            .strip_prefix("chambers[")
+            .and_then(|rest| rest.split_once(']'))
+            .and_then(|(i, _)| i.parse::<usize>().ok())
+            .and_then(|i| self.reading.chambers.get(i))
+            .map_or_else(
+                // A void request's `reason` is the file's `void_reason`.
+                || match field {
+                    "reason" => "void_reason".to_string(),
+                    _ => field.to_string(),
+                },
+                |c| format!("{}_excavated_m3", c.id),
+            );
+        format!("row {}: {column}", self.row)
+    }
+}
+
+/// The answer to an imported file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Imported {
+    pub imported: usize,
+    /// Rows whose `client_id` was stored already.
+    pub skipped: usize,
+    /// The site's prediction after it (none while no reading counts).
+    pub prediction: Option<Prediction>,
+}
+
 /// Which readings of a site to list, in `taken_at` order; all by default.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct ReadingsPage {

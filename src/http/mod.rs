@@ -4,6 +4,7 @@
 
 mod error;
 mod extract;
+mod readings_csv;
 mod routes;
 mod web;
 

@@ -8,7 +8,8 @@ use super::{Service, ServiceError, ServiceResult, Written, sites};
 use crate::domain::alert::{Change, Measure, Transition};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::reading::{
-    NewReading, Reading, ReadingsPage, Recorded, Void, VoidRequest, Voided, check_volume_order,
+    ImportRow, Imported, NewReading, Reading, ReadingsPage, Recorded, Void, VoidRequest, Voided,
+    check_volume_order,
 };
 use crate::domain::site::Site;
 use crate::domain::time;
@@ -130,8 +131,7 @@ impl Service {
                 Some(predicted) => (Some(predicted.store(&mut *tx, None).await?), 0),
                 None => (None, nothing_counts(&mut *tx, &site.id, void.at).await?),
             };
-            let entry = AuditEntry::new(void.at, &void.by, Action::ReadingVoided, id, &void.reason);
-            tx.record_audit(Some(&site.id), &entry).await?;
+            tx.record_audit(Some(&site.id), &voided(id, &void)).await?;
             tx.commit().await?;
             tracing::info!(site = %site.id, reading = id, reason = %void.reason, "reading voided");
             reading.void = Some(void);
@@ -144,6 +144,87 @@ impl Service {
                 Some(stored) => Written::with(answer, Some(stored)),
                 None => Written::dropped(answer, cleared),
             })
+        })
+        .await
+    }
+
+    /// Imports the rows of a spreadsheet, all or nothing: each is checked as a posted
+    /// reading is, against the stored readings and the rows stored before it, and a
+    /// refusal names its row; a row whose `client_id` is stored already is skipped,
+    /// one with a void reason is stored void. The prediction is run once, after them,
+    /// in the same transaction.
+    pub async fn import_readings(
+        &self,
+        site_id: &str,
+        rows: Vec<ImportRow>,
+        by: &str,
+    ) -> ServiceResult<Imported> {
+        let by = by.to_string();
+        self.write_site(site_id, move |service, site, conn| async move {
+            drop(conn);
+            let now = time::now();
+            // The checks read the rows stored before them, so all of it is one
+            // transaction from the start.
+            let mut tx = service.store.write().await?;
+            let (mut imported, mut skipped) = (0, 0);
+            for row in &rows {
+                let r = &row.reading;
+                if let Some(client_id) = r.client_id.as_deref()
+                    && tx
+                        .reading_by_client_id(&site.id, client_id)
+                        .await?
+                        .is_some()
+                {
+                    skipped += 1;
+                    continue;
+                }
+                let void = match &row.void_reason {
+                    Some(reason) => Some(Void {
+                        at: now,
+                        by: by.clone(),
+                        reason: VoidRequest {
+                            reason: reason.clone(),
+                        }
+                        .checked_reason()
+                        .map_err(|e| row.invalid(e.into()))?
+                        .to_string(),
+                    }),
+                    None => None,
+                };
+                // A void row counts for nothing, so no neighbour holds it to order.
+                let checked = match void {
+                    Some(_) => r.validate(&site.config, now).map_err(ServiceError::from),
+                    None => check(&mut *tx, &site, r, now).await,
+                };
+                checked.map_err(|e| row.invalid(e))?;
+                let reading = tx.insert_reading(&site, r, now, &by).await?;
+                tx.record_audit(Some(&site.id), &recorded(&reading)).await?;
+                if let Some(void) = &void {
+                    tx.void_reading(&site.id, reading.id, void).await?;
+                    tx.record_audit(Some(&site.id), &voided(reading.id, void))
+                        .await?;
+                }
+                imported += 1;
+            }
+            let stored = match imported {
+                0 => None,
+                _ => match predict(&mut *tx, &site, None, None).await? {
+                    Some(predicted) => Some(predicted.store(&mut *tx, None).await?),
+                    None => None,
+                },
+            };
+            let prediction = match &stored {
+                Some(stored) => Some(stored.prediction.clone()),
+                None => super::prediction::stored(&mut *tx, &site.id).await?,
+            };
+            tx.commit().await?;
+            tracing::info!(site = %site.id, imported, skipped, "readings imported");
+            let answer = Imported {
+                imported,
+                skipped,
+                prediction,
+            };
+            Ok(Written::with(answer, stored))
         })
         .await
     }
@@ -190,6 +271,23 @@ fn recorded(reading: &Reading) -> AuditEntry {
             reading.depth_m
         ),
     )
+}
+
+fn voided(id: i64, void: &Void) -> AuditEntry {
+    AuditEntry::new(void.at, &void.by, Action::ReadingVoided, id, &void.reason)
+}
+
+impl ImportRow {
+    /// A refusal of this row's reading, with the cell at fault named.
+    fn invalid(&self, e: ServiceError) -> ServiceError {
+        match e {
+            ServiceError::Invalid { field, message } => ServiceError::Invalid {
+                field: Some(self.cell(field.as_deref().unwrap_or_default())),
+                message,
+            },
+            other => other,
+        }
+    }
 }
 
 /// With no reading that counts left, the site has no prediction, and no state to

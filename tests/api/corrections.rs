@@ -5,7 +5,7 @@ use crate::helpers::*;
 use caisson_watch::domain::access::{CreatedToken, Role};
 use caisson_watch::domain::alert::{AlertKind, Alerts};
 use caisson_watch::domain::audit::{Action, AuditEntry};
-use caisson_watch::domain::reading::{NewReading, Reading, Recorded, Voided};
+use caisson_watch::domain::reading::{Imported, NewReading, Reading, Recorded, Voided};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 
@@ -466,4 +466,156 @@ async fn every_write_is_in_the_audit_trail_newest_first_with_who_did_it() {
         .await
         .expect(StatusCode::OK);
     assert_eq!(latest, trail[..2]);
+}
+
+/// What the site keeps of a reading as posted: all but its id, arrival and poster.
+fn as_posted(r: &Reading) -> Value {
+    json!({
+        "taken_at": r.taken_at, "depth_m": r.depth_m, "tilt_ns_deg": r.tilt_ns_deg,
+        "tilt_ew_deg": r.tilt_ew_deg, "chambers": r.chambers, "client_id": r.client_id,
+        "note": r.note, "void_reason": r.void.as_ref().map(|v| &v.reason),
+    })
+}
+
+async fn readings_of(app: &TestApp, site: &str) -> Vec<Value> {
+    let readings: Vec<Reading> = app
+        .get(ADMIN, &format!("/api/v1/sites/{site}/readings"))
+        .await
+        .expect(StatusCode::OK);
+    readings.iter().map(as_posted).collect()
+}
+
+#[tokio::test]
+async fn an_export_imported_into_a_new_site_gives_the_same_readings_and_prediction() {
+    let app = site_with_a_reading().await;
+    let typo = app
+        .record(&NewReading {
+            chambers: all_chambers(1010.0),
+            client_id: Some("typo".into()),
+            note: Some("=HYPERLINK(\"http://evil\",\"click\")".into()),
+            ..reading(hours_ago(0.75), 5.05)
+        })
+        .await
+        .reading;
+    void(&app, ADMIN, typo.id, "-typed 1010 for 101")
+        .await
+        .expect::<Voided>(StatusCode::OK);
+    app.record(&NewReading {
+        chambers: vec![chamber("C1", 103.0), chamber("C2", 102.5)],
+        client_id: Some("third".into()),
+        note: Some("@C3 pump down, \"quoted\", two\nlines".into()),
+        ..reading(hours_ago(0.5), 5.1)
+    })
+    .await;
+
+    let csv = app.readings_csv(SITE).await;
+    assert!(csv.contains("'=HYPERLINK"), "{csv}");
+    assert!(csv.contains("'-typed 1010 for 101"), "{csv}");
+    assert!(
+        csv.lines()
+            .next()
+            .unwrap()
+            .ends_with(",recorded_by,void_reason")
+    );
+
+    app.post(ADMIN, "/api/v1/sites?id=moved", &site_config())
+        .await
+        .expect::<Value>(StatusCode::CREATED);
+    let imported: Imported = app
+        .post_csv(ADMIN, "/api/v1/sites/moved/readings", &csv)
+        .await
+        .expect(StatusCode::CREATED);
+    assert_eq!((imported.imported, imported.skipped), (3, 0));
+    assert_eq!(
+        readings_of(&app, "moved").await,
+        readings_of(&app, SITE).await
+    );
+    let (there, here): (Value, Value) = (
+        app.get(ADMIN, "/api/v1/sites/moved/prediction")
+            .await
+            .expect(StatusCode::OK),
+        app.prediction().await.expect(StatusCode::OK),
+    );
+    for part in ["state", "plan", "simulation", "current", "advice"] {
+        assert_eq!(there[part], here[part], "{part}");
+    }
+    assert_eq!(serde_json::to_value(&imported.prediction).unwrap(), there);
+
+    // The same file again: every row's client_id is stored, so nothing changes.
+    let again: Imported = app
+        .post_csv(ADMIN, "/api/v1/sites/moved/readings", &csv)
+        .await
+        .expect(StatusCode::CREATED);
+    assert_eq!((again.imported, again.skipped), (0, 3));
+    assert_eq!(readings_of(&app, "moved").await.len(), 3);
+}
+
+#[tokio::test]
+async fn a_bad_row_refuses_the_whole_file_naming_the_row_and_cell() {
+    let app = site_with_a_reading().await;
+    let before = app.readings().await;
+    let header = "taken_at,depth_m,tilt_ns_deg,tilt_ew_deg,C1_excavated_m3,client_id,note";
+    let good = |minutes: i64, c1: f64| {
+        let at = hours_ago(0.9) + chrono::TimeDelta::minutes(minutes);
+        format!("{},5.1,0.01,0.0,{c1},row-{minutes},", at.to_rfc3339())
+    };
+    let cases = [
+        (
+            format!(
+                "{}\n{}\n{}",
+                good(1, 101.0),
+                good(2, 102.0),
+                "2026-12-01T08:00:00+08:00,abc,0,0,,,"
+            ),
+            "row 4: depth_m",
+        ),
+        (
+            format!("{}\n{}", good(1, 101.0), good(2, 4000.0)),
+            "row 3: C1_excavated_m3",
+        ),
+        // Falls below the row before it.
+        (
+            format!("{}\n{}", good(1, 101.0), good(2, 100.5)),
+            "row 3: C1_excavated_m3",
+        ),
+        (
+            format!("{}\n{}", good(1, 101.0), "not a time,5,0,0,,,"),
+            "row 3: taken_at",
+        ),
+        (
+            format!("{}\n{}", good(1, 101.0), "1999-01-01T00:00:00Z,5,0,0,,,"),
+            "row 3: taken_at",
+        ),
+    ];
+    for (rows, field) in cases {
+        let error = app
+            .post_csv(
+                ADMIN,
+                &format!("/api/v1/sites/{SITE}/readings"),
+                &format!("{header}\n{rows}\n"),
+            )
+            .await
+            .error(StatusCode::UNPROCESSABLE_ENTITY);
+        assert_eq!(error.field.as_deref(), Some(field), "{}", error.message);
+        assert_eq!(app.readings().await, before, "a refused file stored rows");
+    }
+    let error = app
+        .post_csv(
+            ADMIN,
+            &format!("/api/v1/sites/{SITE}/readings"),
+            "when,depth\n1,2\n",
+        )
+        .await
+        .error(StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(error.field.as_deref(), Some("row 1"), "{}", error.message);
+    let fine: Imported = app
+        .post_csv(
+            ADMIN,
+            &format!("/api/v1/sites/{SITE}/readings"),
+            &format!("{header}\n{}\n{}\n", good(1, 101.0), good(2, 102.0)),
+        )
+        .await
+        .expect(StatusCode::CREATED);
+    assert_eq!(fine.imported, 2);
+    assert_eq!(fine.prediction.unwrap().state.excavated_m3["C1"], 102.0);
 }

@@ -210,6 +210,34 @@ impl TestApp {
             .await
     }
 
+    /// A CSV file posted as `text/csv`.
+    pub async fn post_csv(&self, token: &str, path: &str, csv: &str) -> Reply {
+        let res = self
+            .client
+            .post(self.url(path))
+            .bearer_auth(token)
+            .header("content-type", "text/csv")
+            .body(csv.to_string())
+            .send()
+            .await
+            .unwrap();
+        Reply {
+            status: res.status(),
+            headers: res.headers().clone(),
+            body: res.text().await.unwrap(),
+        }
+    }
+
+    /// A site's readings as CSV.
+    pub async fn readings_csv(&self, site: &str) -> String {
+        let path = format!("/api/v1/sites/{site}/readings");
+        let reply = self
+            .send(Method::GET, &path, Some(ADMIN), None, Some("text/csv"))
+            .await;
+        assert_eq!(reply.status, StatusCode::OK, "{}", reply.body);
+        reply.body
+    }
+
     pub async fn token(&self, role: Role) -> String {
         let body = serde_json::json!({"name": format!("a {role}"), "role": role});
         self.post(ADMIN, "/api/v1/tokens", &body)

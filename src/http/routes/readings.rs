@@ -4,17 +4,18 @@ use axum::Json;
 use axum::extract::{Path, Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use serde::Deserialize;
-use utoipa::IntoParams;
+use serde::{Deserialize, Serialize};
+use utoipa::{IntoParams, ToSchema};
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
-use crate::domain::reading::{NewReading, Reading, ReadingsPage, Recorded, VoidRequest, Voided};
-use crate::domain::time::time_text;
+use crate::domain::reading::{
+    Imported, NewReading, Reading, ReadingsPage, Recorded, VoidRequest, Voided,
+};
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
-use crate::http::extract::{Authorized, Engineer, JsonBody, Viewer};
-use crate::model::SiteConfig;
+use crate::http::extract::{Authorized, Engineer, JsonBody, JsonOrCsv, Viewer};
+use crate::http::readings_csv::{from_csv, to_csv};
 
 pub fn router() -> OpenApiRouter<AppState> {
     OpenApiRouter::new()
@@ -32,36 +33,65 @@ pub struct Page {
     pub after: Option<i64>,
 }
 
-/// Stores the reading and the prediction it leads to, in one transaction: a 201
-/// means both are on disk; a retried `client_id` answers 200 with what is stored.
+/// What a post of readings answers: one reading (JSON) or a whole file (CSV).
+#[derive(Serialize, ToSchema)]
+#[serde(untagged)]
+pub enum Posted {
+    Recorded(Box<Recorded>),
+    Imported(Box<Imported>),
+}
+
+/// A reading (JSON): stored with the prediction it leads to, in one transaction;
+/// a 201 means both are on disk, and a retried `client_id` answers 200 with what is
+/// stored. A file (`Content-Type: text/csv`, the export's header): every row stored,
+/// or none; rows whose `client_id` is stored already are skipped; a row with a
+/// `void_reason` is stored void; a refusal names the row as a spreadsheet numbers
+/// it (`row 17: depth_m`, the header is row 1).
 #[utoipa::path(post, path = "/sites/{site}/readings", tag = "readings",
     params(("site" = String, Path, description = "Site id")),
-    request_body = NewReading,
+    request_body(content(
+        (NewReading = "application/json"),
+        (String = "text/csv"))),
     responses(
-        (status = 201, description = "Stored, with the new prediction", body = Recorded),
-        (status = 200, description = "This client_id was stored before: nothing new is stored", body = Recorded),
+        (status = 201, description = "Stored: the reading with the new prediction (JSON), or how many rows were imported and skipped, with the prediction (CSV)", body = Posted),
+        (status = 200, description = "This client_id was stored before with this reading: nothing new is stored", body = Recorded),
         (status = 400, description = "Malformed JSON", body = ErrorBody),
         (status = 404, body = ErrorBody),
+        (status = 409, description = "`client_id_reused`: this client_id is stored with another reading", body = ErrorBody),
         (status = 422, description = "A rule is broken; `field` names it", body = ErrorBody),
     ))]
 async fn post_reading(
     State(app): State<AppState>,
     auth: Authorized<Engineer>,
     Path(site): Path<String>,
-    JsonBody(input): JsonBody<NewReading>,
-) -> Result<(StatusCode, Json<Recorded>), AppError> {
-    let (recorded, created) = app.service.record_reading(&site, input, auth.by()).await?;
-    let status = if created {
-        StatusCode::CREATED
-    } else {
-        StatusCode::OK
-    };
-    Ok((status, Json(recorded)))
+    body: JsonOrCsv<NewReading>,
+) -> Result<(StatusCode, Json<Posted>), AppError> {
+    match body {
+        JsonOrCsv::Json(input) => {
+            let (recorded, created) = app.service.record_reading(&site, input, auth.by()).await?;
+            let status = if created {
+                StatusCode::CREATED
+            } else {
+                StatusCode::OK
+            };
+            Ok((status, Json(Posted::Recorded(Box::new(recorded)))))
+        }
+        JsonOrCsv::Csv(file) => {
+            let rows = from_csv(&file)?;
+            let imported = app.service.import_readings(&site, rows, auth.by()).await?;
+            Ok((
+                StatusCode::CREATED,
+                Json(Posted::Imported(Box::new(imported))),
+            ))
+        }
+    }
 }
 
-/// All readings, oldest first by `taken_at`, as JSON or, for `Accept: text/csv`,
-/// as CSV with one `<chamber>_excavated_m3` column per chamber (empty where a
-/// reading left the chamber out).
+/// All readings, void ones too, oldest first by `taken_at`, as JSON or, for
+/// `Accept: text/csv`, as CSV with one `<chamber>_excavated_m3` column per chamber
+/// (empty where a reading left the chamber out) and a `void_reason` column; a text
+/// cell that begins with `=`, `+`, `-`, `@`, a tab or a carriage return is written
+/// with a leading `'`, so that a spreadsheet does not run it.
 #[utoipa::path(get, path = "/sites/{site}/readings", tag = "readings",
     params(("site" = String, Path, description = "Site id"), Page),
     responses(
@@ -93,52 +123,6 @@ async fn list_readings(
     } else {
         Ok(Json(readings).into_response())
     }
-}
-
-fn to_csv(site: &SiteConfig, readings: &[Reading]) -> Result<Vec<u8>, AppError> {
-    // The config's chambers in its order, then any that only older revisions had.
-    let mut chambers: Vec<&str> = site.chambers.iter().map(|c| c.id.as_str()).collect();
-    let mut older: Vec<&str> = readings
-        .iter()
-        .flat_map(|r| r.chambers.iter().map(|c| c.id.as_str()))
-        .filter(|id| !chambers.contains(id))
-        .collect();
-    older.sort_unstable();
-    older.dedup();
-    chambers.extend(older);
-
-    let mut w = csv::Writer::from_writer(Vec::new());
-    let mut header: Vec<String> = ["id", "taken_at", "depth_m", "tilt_ns_deg", "tilt_ew_deg"]
-        .map(String::from)
-        .to_vec();
-    header.extend(chambers.iter().map(|c| format!("{c}_excavated_m3")));
-    header.extend(["client_id", "note", "received_at", "site_revision"].map(String::from));
-    w.write_record(&header).map_err(anyhow::Error::from)?;
-    for r in readings {
-        let mut row = vec![
-            r.id.to_string(),
-            time_text(&r.taken_at),
-            r.depth_m.to_string(),
-            r.tilt_ns_deg.to_string(),
-            r.tilt_ew_deg.to_string(),
-        ];
-        row.extend(chambers.iter().map(|id| {
-            r.chambers
-                .iter()
-                .find(|c| c.id == *id)
-                .map(|c| c.excavated_m3.to_string())
-                .unwrap_or_default()
-        }));
-        row.extend([
-            r.client_id.clone().unwrap_or_default(),
-            r.note.clone().unwrap_or_default(),
-            time_text(&r.received_at),
-            r.site_revision.to_string(),
-        ]);
-        w.write_record(&row).map_err(anyhow::Error::from)?;
-    }
-    w.into_inner()
-        .map_err(|e| AppError::Internal(anyhow::anyhow!("{e}")))
 }
 
 #[utoipa::path(get, path = "/sites/{site}/readings/{id}", tag = "readings",

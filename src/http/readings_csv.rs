@@ -1,0 +1,251 @@
+//! Readings as CSV, both ways (API.md, "Readings that can be corrected"): the
+//! export a spreadsheet opens safely, and the import of the same format.
+
+use std::collections::BTreeMap;
+
+use chrono::DateTime;
+
+use super::error::AppError;
+use crate::domain::reading::{ChamberVolume, ImportRow, NewReading, Reading};
+use crate::domain::time::time_text;
+use crate::model::SiteConfig;
+
+const CHAMBER_SUFFIX: &str = "_excavated_m3";
+/// Written by the export and read by no one: a new site numbers and stamps its own.
+const EXPORT_ONLY: [&str; 4] = ["id", "received_at", "site_revision", "recorded_by"];
+
+/// A spreadsheet runs a cell that begins with these as a formula (CSV injection):
+/// such a text cell is written with a leading `'`, which spreadsheets hide.
+const FORMULA_STARTS: [char; 6] = ['=', '+', '-', '@', '\t', '\r'];
+
+fn escaped(text: &str) -> String {
+    if text.starts_with(FORMULA_STARTS) {
+        format!("'{text}")
+    } else {
+        text.to_string()
+    }
+}
+
+fn unescaped(cell: &str) -> &str {
+    match cell.strip_prefix('\'') {
+        Some(rest) if rest.starts_with(FORMULA_STARTS) => rest,
+        _ => cell,
+    }
+}
+
+/// Every reading as a row, void ones with their reason: one `<chamber>_excavated_m3`
+/// column per chamber (empty where a reading left the chamber out).
+pub fn to_csv(site: &SiteConfig, readings: &[Reading]) -> Result<Vec<u8>, AppError> {
+    // The config's chambers in its order, then any that only older revisions had.
+    let mut chambers: Vec<&str> = site.chambers.iter().map(|c| c.id.as_str()).collect();
+    let mut older: Vec<&str> = readings
+        .iter()
+        .flat_map(|r| r.chambers.iter().map(|c| c.id.as_str()))
+        .filter(|id| !chambers.contains(id))
+        .collect();
+    older.sort_unstable();
+    older.dedup();
+    chambers.extend(older);
+
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let mut header: Vec<String> = ["id", "taken_at", "depth_m", "tilt_ns_deg", "tilt_ew_deg"]
+        .map(String::from)
+        .to_vec();
+    header.extend(chambers.iter().map(|c| format!("{c}{CHAMBER_SUFFIX}")));
+    header.extend(
+        [
+            "client_id",
+            "note",
+            "received_at",
+            "site_revision",
+            "recorded_by",
+            "void_reason",
+        ]
+        .map(String::from),
+    );
+    w.write_record(&header).map_err(anyhow::Error::from)?;
+    for r in readings {
+        let mut row = vec![
+            r.id.to_string(),
+            time_text(&r.taken_at),
+            r.depth_m.to_string(),
+            r.tilt_ns_deg.to_string(),
+            r.tilt_ew_deg.to_string(),
+        ];
+        row.extend(chambers.iter().map(|id| {
+            r.chambers
+                .iter()
+                .find(|c| c.id == *id)
+                .map(|c| c.excavated_m3.to_string())
+                .unwrap_or_default()
+        }));
+        let text = |t: Option<&str>| escaped(t.unwrap_or_default());
+        row.extend([
+            text(r.client_id.as_deref()),
+            text(r.note.as_deref()),
+            time_text(&r.received_at),
+            r.site_revision.to_string(),
+            text(Some(&r.recorded_by)),
+            text(r.void.as_ref().map(|v| v.reason.as_str())),
+        ]);
+        w.write_record(&row).map_err(anyhow::Error::from)?;
+    }
+    w.into_inner()
+        .map_err(|e| AppError::Internal(anyhow::anyhow!("{e}")))
+}
+
+/// Where each column of the export's header is.
+struct Columns {
+    by_name: BTreeMap<String, usize>,
+    /// Chamber id and column, in the header's order.
+    chambers: Vec<(String, usize)>,
+}
+
+impl Columns {
+    fn of(header: &csv::StringRecord) -> Result<Self, AppError> {
+        let known = [
+            "taken_at",
+            "depth_m",
+            "tilt_ns_deg",
+            "tilt_ew_deg",
+            "client_id",
+            "note",
+            "void_reason",
+        ];
+        let mut by_name = BTreeMap::new();
+        let mut chambers = Vec::new();
+        for (i, name) in header.iter().enumerate() {
+            let name = name.trim();
+            if let Some(chamber) = name.strip_suffix(CHAMBER_SUFFIX) {
+                chambers.push((chamber.to_string(), i));
+            } else if !known.contains(&name) && !EXPORT_ONLY.contains(&name) {
+                return Err(AppError::invalid(
+                    "row 1",
+                    format!("unknown column {name:?}; the export's header is expected"),
+                ));
+            }
+            if by_name.insert(name.to_string(), i).is_some() {
+                return Err(AppError::invalid(
+                    "row 1",
+                    format!("column {name:?} is given twice"),
+                ));
+            }
+        }
+        for needed in ["taken_at", "depth_m", "tilt_ns_deg", "tilt_ew_deg"] {
+            if !by_name.contains_key(needed) {
+                return Err(AppError::invalid(
+                    "row 1",
+                    format!("column {needed:?} is missing"),
+                ));
+            }
+        }
+        Ok(Self { by_name, chambers })
+    }
+}
+
+/// One row's cells, by column name; names the cell at fault.
+struct Cells<'a> {
+    row: usize,
+    record: &'a csv::StringRecord,
+    columns: &'a Columns,
+}
+
+impl Cells<'_> {
+    fn text(&self, column: &str) -> Option<&str> {
+        let i = *self.columns.by_name.get(column)?;
+        Some(unescaped(self.record.get(i)?)).filter(|t| !t.is_empty())
+    }
+
+    fn invalid(&self, column: &str, message: impl Into<String>) -> AppError {
+        AppError::invalid(format!("row {}: {column}", self.row), message)
+    }
+
+    fn number_in(&self, column: &str, cell: &str) -> Result<f64, AppError> {
+        cell.trim()
+            .parse()
+            .map_err(|_| self.invalid(column, format!("{cell:?} is not a number")))
+    }
+
+    fn number(&self, column: &str) -> Result<f64, AppError> {
+        let cell = self
+            .text(column)
+            .ok_or_else(|| self.invalid(column, "a number is needed"))?;
+        self.number_in(column, cell)
+    }
+
+    fn reading(&self) -> Result<ImportRow, AppError> {
+        let taken_at = self
+            .text("taken_at")
+            .ok_or_else(|| self.invalid("taken_at", "a time is needed"))?;
+        let taken_at = DateTime::parse_from_rfc3339(taken_at.trim()).map_err(|e| {
+            self.invalid(
+                "taken_at",
+                format!("{taken_at:?} is not an RFC 3339 time: {e}"),
+            )
+        })?;
+        let mut chambers = Vec::new();
+        for (id, i) in &self.columns.chambers {
+            let cell = self.record.get(*i).unwrap_or_default().trim();
+            if !cell.is_empty() {
+                let column = format!("{id}{CHAMBER_SUFFIX}");
+                chambers.push(ChamberVolume {
+                    id: id.clone(),
+                    excavated_m3: self.number_in(&column, cell)?,
+                });
+            }
+        }
+        Ok(ImportRow {
+            row: self.row,
+            reading: NewReading {
+                taken_at,
+                depth_m: self.number("depth_m")?,
+                tilt_ns_deg: self.number("tilt_ns_deg")?,
+                tilt_ew_deg: self.number("tilt_ew_deg")?,
+                chambers,
+                client_id: self.text("client_id").map(String::from),
+                note: self.text("note").map(String::from),
+            },
+            void_reason: self.text("void_reason").map(String::from),
+        })
+    }
+}
+
+/// The rows of a file in the export's format; a cell that cannot be read is a 422
+/// naming it (`row 17: depth_m`), rows numbered as a spreadsheet does (header 1).
+pub fn from_csv(body: &[u8]) -> Result<Vec<ImportRow>, AppError> {
+    let mut reader = csv::ReaderBuilder::new().flexible(false).from_reader(body);
+    let header = reader
+        .headers()
+        .map_err(|e| AppError::invalid("row 1", format!("cannot be read: {e}")))?
+        .clone();
+    let columns = Columns::of(&header)?;
+    let mut rows = Vec::new();
+    for (i, record) in reader.records().enumerate() {
+        let row = i + 2;
+        let record = record
+            .map_err(|e| AppError::invalid(format!("row {row}"), format!("cannot be read: {e}")))?;
+        let cells = Cells {
+            row,
+            record: &record,
+            columns: &columns,
+        };
+        rows.push(cells.reading()?);
+    }
+    Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_formula_cell_is_escaped_and_reads_back_as_it_was() {
+        for text in ["=HYPERLINK(\"x\")", "+1", "-2", "@SUM(A1)", "\tx", "\rx"] {
+            assert_eq!(escaped(text), format!("'{text}"));
+            assert_eq!(unescaped(&escaped(text)), text);
+        }
+        assert_eq!(escaped("C3 pump down"), "C3 pump down");
+        // A leading quote before anything else is the user's own.
+        assert_eq!(unescaped("'quoted"), "'quoted");
+    }
+}
