@@ -1,8 +1,7 @@
 // From what an engineer types on site to the reading API.md takes, and back.
 
-// The service's own limits (readings.rs, model validation), checked here first
-// so a mistake is shown next to its field before anything is sent.
-const MAX_DEPTH_M = 200;
+// The service's own limits (domain/reading.rs), checked here first so a mistake
+// is shown next to its field before anything is sent.
 const MAX_TILT_DEG = 10;
 const MAX_NOTE_CHARS = 4000;
 
@@ -36,17 +35,24 @@ export function cumulativeBase(site, prediction, waiting) {
   return base;
 }
 
+/** The deepest a reading may be: the design depth plus the caisson's height (m). */
+function reach(site) {
+  return site.config.caisson.design_depth_m + site.config.caisson.height_m;
+}
+
 /**
  * The reading for the form's `fields` ({depth_m, level_ns_mm, level_ew_mm, note,
  * and one entry per chamber id: this shift's volume}), or the errors by field name.
+ * `now` is its `taken_at`: a correction keeps the time of the reading it replaces.
  */
 export function buildReading(site, fields, base, now = new Date()) {
   const errors = {};
   const diameter = site.config.caisson.outer_diameter_m;
+  const maxDepth = reach(site);
   const depth = parseNumber(fields.depth_m);
   if (depth === null) errors.depth_m = 'Depth: enter the depth of the blade tip in metres.';
-  else if (!(depth >= 0 && depth <= MAX_DEPTH_M))
-    errors.depth_m = `Depth: enter a number from 0 to ${MAX_DEPTH_M} m.`;
+  else if (!(depth >= 0 && depth <= maxDepth))
+    errors.depth_m = `Depth: enter a number from 0 to ${maxDepth} m.`;
   const tilt = (name, label) => {
     const mm = parseNumber(fields[name]);
     if (mm === null) {
@@ -71,7 +77,13 @@ export function buildReading(site, fields, base, now = new Date()) {
       continue;
     }
     // Rounded to a micro-m³ so 412.3 + 20.1 is stored as 432.4.
-    chambers.push({ id: c.id, excavated_m3: Math.round((base[c.id] + dug) * 1e6) / 1e6 });
+    const total = Math.round((base[c.id] + dug) * 1e6) / 1e6;
+    const capacity = c.plan_area_m2 * maxDepth;
+    if (total > capacity) {
+      errors[c.id] = `${c.id}: the total would be ${total} m³, more than the chamber holds (${Math.floor(capacity)} m³).`;
+      continue;
+    }
+    chambers.push({ id: c.id, excavated_m3: total });
   }
   const note = String(fields.note ?? '').trim();
   if (note.length > MAX_NOTE_CHARS) errors.note = `Note: at most ${MAX_NOTE_CHARS} characters.`;
@@ -86,6 +98,26 @@ export function buildReading(site, fields, base, now = new Date()) {
   };
   if (note) reading.note = note;
   return { reading };
+}
+
+/**
+ * The form's fields for a stored (or refused) reading, to correct it: level
+ * differences from its tilts, and each chamber it posted as the volume that brings
+ * `base` to its total.
+ */
+export function formFieldsOf(site, reading, base) {
+  const diameter = site.config.caisson.outer_diameter_m;
+  const mm = (deg) => String(Math.round(Math.tan((deg * Math.PI) / 180) * diameter * 1000 * 10) / 10);
+  const fields = {
+    depth_m: String(reading.depth_m),
+    level_ns_mm: mm(reading.tilt_ns_deg),
+    level_ew_mm: mm(reading.tilt_ew_deg),
+    note: reading.note ?? '',
+  };
+  for (const c of reading.chambers) {
+    fields[c.id] = String(Math.round((c.excavated_m3 - (base[c.id] ?? 0)) * 1e6) / 1e6);
+  }
+  return fields;
 }
 
 /** The form field a server's 422 `field` is about, if any. */
@@ -136,5 +168,27 @@ export class Outbox {
   remove(clientId) {
     const rest = this.items().filter((i) => i.reading.client_id !== clientId);
     localStorage.setItem(this.key, JSON.stringify(rest));
+  }
+
+  /** Readings the server refused for good, kept until fixed or discarded, oldest first. */
+  refused() {
+    try {
+      return JSON.parse(localStorage.getItem(`${this.key}.refused`)) ?? [];
+    } catch {
+      return [];
+    }
+  }
+
+  /** Moves `item` out of the queue into the refused list, with the server's reason. */
+  refuse(item, error) {
+    const refused = [...this.refused(), { ...item, error: { message: error.message, field: error.field } }];
+    localStorage.setItem(`${this.key}.refused`, JSON.stringify(refused));
+    this.remove(item.reading.client_id);
+  }
+
+  /** Takes a refused reading off the list (fixed in the form, or discarded). */
+  dropRefused(clientId) {
+    const rest = this.refused().filter((i) => i.reading.client_id !== clientId);
+    localStorage.setItem(`${this.key}.refused`, JSON.stringify(rest));
   }
 }

@@ -5,9 +5,11 @@ import {
   age, alertText, api, ApiError, escape, explain, fixed, ksLevel, Offline, openAlerts,
   showSignIn, token, wireSignOut,
 } from './common.js';
-import { buildReading, cumulativeBase, formField, Outbox } from './reading.js';
+import { buildReading, cumulativeBase, formField, formFieldsOf, Outbox } from './reading.js';
 
 const POLL_MS = 15000;
+// How many of the latest readings are listed, each with "Correct".
+const LATEST = 5;
 // While readings wait, the outbox is retried this often (and when the browser
 // says it is back online).
 const RETRY_MS = 5000;
@@ -21,6 +23,8 @@ const $ = (id) => document.getElementById(id);
 let site = null;
 let prediction = null;
 let reading = null;
+// The `taken_at` the form's next reading keeps: that of the reading it corrects.
+let correcting = null;
 
 function status(text) {
   $('page-status').textContent = text;
@@ -174,7 +178,10 @@ async function refresh() {
     prediction = next;
     renderNow();
     renderTotals();
-    if (changed) loadCharts();
+    if (changed) {
+      loadCharts();
+      loadLatest();
+    }
     renderAlerts(await openAlerts(siteId));
     status('');
     setOnline(true);
@@ -266,7 +273,8 @@ function formStatus(text, level = '') {
 function submit(form) {
   const fields = Object.fromEntries(new FormData(form));
   const base = cumulativeBase(site, prediction, outbox.items());
-  const { reading: built, errors } = buildReading(site, fields, base);
+  const takenAt = correcting ? new Date(correcting) : new Date();
+  const { reading: built, errors } = buildReading(site, fields, base, takenAt);
   showErrors(errors ?? {});
   if (errors) {
     formStatus('Not saved: check the fields marked in red.', 'bad');
@@ -274,6 +282,7 @@ function submit(form) {
   }
   // Kept on the tablet before anything is sent: a dropped connection loses nothing.
   outbox.add({ reading: built, fields });
+  correcting = null;
   form.reset();
   formStatus('Saved on this tablet; sending…');
   renderOutbox();
@@ -286,6 +295,7 @@ async function flush() {
   if (flushing) return;
   flushing = true;
   let sent = 0;
+  let refused = 0;
   try {
     for (const item of outbox.items()) {
       try {
@@ -300,15 +310,18 @@ async function flush() {
           if (e.status === 401) showSignIn(explain(e));
           break;
         }
-        // Refused for good: out of the outbox, so it holds up no other, and back
-        // into the form with the server's reason next to the field.
-        outbox.remove(item.reading.client_id);
-        restore(item, e);
+        // Refused for good: out of the queue, so it holds up no other, and kept in
+        // the refused list, with the server's reason, until fixed or discarded.
+        outbox.refuse(item, e);
+        refused += 1;
+        formStatus(`Not saved, the server refused it: ${e.message}`, 'bad');
       }
     }
   } finally {
     flushing = false;
     renderOutbox();
+    // Only when it grew, so a list being tapped is not drawn anew under the finger.
+    if (refused) renderRefused();
   }
   if (sent) {
     formStatus(`Sent ${sent === 1 ? 'the reading' : `${sent} readings`}.`, 'good');
@@ -317,14 +330,98 @@ async function flush() {
   }
 }
 
-function restore(item, e) {
+/** Puts `fields` into the form; the next reading keeps the time `takenAt`. */
+function fillForm(fields, takenAt) {
   const form = $('reading-form');
-  for (const [name, value] of Object.entries(item.fields)) {
+  form.reset();
+  for (const [name, value] of Object.entries(fields)) {
     if (form.elements[name]) form.elements[name].value = value;
   }
+  correcting = takenAt;
+}
+
+/** A refused reading back in the form, with the server's reason next to its field. */
+function restore(item, e) {
+  // A time the server refused is not kept: the form's next reading is taken now.
+  fillForm(item.fields, e.field === 'taken_at' ? null : item.reading.taken_at);
   const name = formField(e.field, item.reading);
   if (name) showErrors({ [name]: `${$(`f-${name}`).labels[0].textContent}: ${e.message}` });
-  formStatus(`Not saved, the server refused it: ${e.message}`, 'bad');
+  formStatus(`Fix and save again: ${e.message}`, 'bad');
+}
+
+function readingText(r) {
+  const when = new Date(r.taken_at).toLocaleString([], { dateStyle: 'medium', timeStyle: 'short' });
+  return `${when} · ${fixed(r.depth_m, 2)} m${r.note ? ` · ${r.note}` : ''}`;
+}
+
+function renderRefused() {
+  const refused = outbox.refused();
+  $('refused').hidden = refused.length === 0;
+  $('refused-list').innerHTML = refused.map((item) => `<li data-client-id="${escape(item.reading.client_id)}">
+      <span class="what">${escape(readingText(item.reading))}</span>
+      <button type="button" data-act="fix">Fix</button>
+      <button type="button" data-act="discard">Discard</button>
+      <span class="why">${escape(item.error.message)}</span></li>`).join('');
+  for (const li of $('refused-list').children) {
+    const item = refused.find((i) => i.reading.client_id === li.dataset.clientId);
+    li.querySelector('[data-act=fix]').addEventListener('click', () => {
+      outbox.dropRefused(item.reading.client_id);
+      restore(item, item.error);
+      renderRefused();
+    });
+    li.querySelector('[data-act=discard]').addEventListener('click', () => {
+      if (!confirm('Discard this reading? It was never stored.')) return;
+      outbox.dropRefused(item.reading.client_id);
+      renderRefused();
+    });
+  }
+}
+
+// --- The latest readings, each one correctable ----------------------------------
+
+async function loadLatest() {
+  try {
+    const latest = await api(`${sitePath}/readings?last=${LATEST}`);
+    renderLatest(latest.reverse());
+  } catch (e) {
+    if (!(e instanceof Offline)) $('latest-readings').textContent = explain(e);
+  }
+}
+
+function renderLatest(latest) {
+  $('latest-readings').innerHTML = latest.map((r) => `<li data-reading-id="${r.id}" class="${r.void ? 'void' : ''}">
+      <span class="what">${escape(readingText(r))}</span>
+      ${r.void ? `<span class="why">void: ${escape(r.void.reason)} (${escape(r.void.by)})</span>`
+    : '<button type="button" class="correct">Correct</button>'}</li>`).join('');
+  for (const li of $('latest-readings').children) {
+    li.querySelector('.correct')?.addEventListener('click', () => askWhy(li, latest.find((r) => String(r.id) === li.dataset.readingId)));
+  }
+}
+
+/** "Correct": the reason first; the reading is voided, then back in the form to fix. */
+function askWhy(li, r) {
+  if (li.querySelector('form')) return;
+  li.insertAdjacentHTML('beforeend', `<form class="void-form">
+      <input name="reason" maxlength="500" placeholder="What is wrong with it?" aria-label="Why it is wrong" required>
+      <button type="submit">Void</button><button type="button" data-act="cancel">Cancel</button></form>`);
+  const form = li.querySelector('form');
+  form.elements.reason.focus();
+  form.querySelector('[data-act=cancel]').addEventListener('click', () => form.remove());
+  form.addEventListener('submit', async (ev) => {
+    ev.preventDefault();
+    const reason = form.elements.reason.value.trim();
+    if (!reason) return;
+    try {
+      await api(`${sitePath}/readings/${r.id}/void`, { method: 'POST', body: { reason } });
+    } catch (e) {
+      formStatus(`Not voided: ${explain(e)}`, 'bad');
+      return;
+    }
+    await refresh();
+    fillForm(formFieldsOf(site, r, cumulativeBase(site, prediction, outbox.items())), r.taken_at);
+    formStatus('Voided. Correct the values and save: the new reading keeps its time.', 'caution');
+    $('f-depth_m').focus();
+  });
 }
 
 // --- Start -----------------------------------------------------------------------
@@ -338,6 +435,7 @@ if (!token()) {
     return n === 0 || confirm(`${n} reading(s) are waiting to be sent. They stay on this tablet and are sent after the next sign-in. Sign out?`);
   });
   renderOutbox();
+  renderRefused();
   for (const button of document.querySelectorAll('.chart-range button')) {
     button.addEventListener('click', () => {
       chartHours = button.dataset.hours;

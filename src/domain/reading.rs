@@ -172,7 +172,10 @@ pub struct Imported {
 pub struct ReadingsPage {
     /// Only those after this reading.
     pub after: Option<i64>,
+    /// The first this many.
     pub limit: Option<u32>,
+    /// The latest this many (still oldest first); not with `limit`.
+    pub last: Option<u32>,
 }
 
 impl NewReading {

@@ -243,6 +243,12 @@ impl Service {
         site_id: &str,
         page: ReadingsPage,
     ) -> ServiceResult<(Site, Vec<Reading>)> {
+        if page.limit.is_some() && page.last.is_some() {
+            return Err(ServiceError::Invalid {
+                field: Some("last".into()),
+                message: "give limit (the first readings) or last (the latest), not both".into(),
+            });
+        }
         let mut conn = self.store.read().await?;
         let site = sites::load(&mut *conn, site_id).await?;
         if let Some(after) = page.after

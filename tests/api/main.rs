@@ -17,6 +17,7 @@ mod layers;
 mod model;
 mod openapi_refusals;
 mod page;
+mod page_corrections;
 mod serve_binary;
 mod service_access;
 mod service_back_analysis;

@@ -147,7 +147,7 @@ async fn a_reading_posted_through_the_form_updates_the_prediction() {
         wait_for_text(
             &browser,
             "#f-depth_m-error",
-            "Depth: enter a number from 0 to 200 m.",
+            "Depth: enter a number from 0 to 32.8 m.",
         )
         .await;
         assert_eq!(readings(&app).await.len(), readings_before);
@@ -278,7 +278,7 @@ async fn a_reading_made_offline_waits_on_the_tablet_and_is_sent_when_the_server_
 
 // --- Helpers ----------------------------------------------------------------------
 
-fn site_page_url(app: &TestApp, token: &str) -> String {
+pub(crate) fn site_page_url(app: &TestApp, token: &str) -> String {
     app.url(&format!("/sites/{DEMO_SITE_ID}#token={token}"))
 }
 
@@ -287,20 +287,20 @@ fn screenshot_path() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("target/site-page.png")
 }
 
-async fn prediction(app: &TestApp) -> Prediction {
+pub(crate) async fn prediction(app: &TestApp) -> Prediction {
     app.get(ADMIN, &format!("/api/v1/sites/{DEMO_SITE_ID}/prediction"))
         .await
         .expect(StatusCode::OK)
 }
 
-async fn readings(app: &TestApp) -> Vec<Reading> {
+pub(crate) async fn readings(app: &TestApp) -> Vec<Reading> {
     app.get(ADMIN, &format!("/api/v1/sites/{DEMO_SITE_ID}/readings"))
         .await
         .expect(StatusCode::OK)
 }
 
 /// Polls `probe` until it gives a value, failing after `WAIT`.
-async fn wait_for<T>(what: &str, mut probe: impl AsyncFnMut() -> Option<T>) -> T {
+pub(crate) async fn wait_for<T>(what: &str, mut probe: impl AsyncFnMut() -> Option<T>) -> T {
     let deadline = Instant::now() + WAIT;
     loop {
         if let Some(value) = probe().await {
@@ -311,7 +311,7 @@ async fn wait_for<T>(what: &str, mut probe: impl AsyncFnMut() -> Option<T>) -> T
     }
 }
 
-async fn wait_for_text(browser: &Client, css: &str, expected: &str) {
+pub(crate) async fn wait_for_text(browser: &Client, css: &str, expected: &str) {
     let mut last = String::new();
     let found = tokio::time::timeout(WAIT, async {
         loop {
@@ -331,7 +331,7 @@ async fn wait_for_text(browser: &Client, css: &str, expected: &str) {
     );
 }
 
-async fn text(browser: &Client, css: &str) -> String {
+pub(crate) async fn text(browser: &Client, css: &str) -> String {
     browser
         .find(Locator::Css(css))
         .await
@@ -341,7 +341,7 @@ async fn text(browser: &Client, css: &str) -> String {
         .unwrap()
 }
 
-async fn attr(browser: &Client, css: &str, name: &str) -> Option<String> {
+pub(crate) async fn attr(browser: &Client, css: &str, name: &str) -> Option<String> {
     browser
         .find(Locator::Css(css))
         .await
@@ -351,18 +351,18 @@ async fn attr(browser: &Client, css: &str, name: &str) -> Option<String> {
         .ok()?
 }
 
-async fn displayed(browser: &Client, css: &str) -> bool {
+pub(crate) async fn displayed(browser: &Client, css: &str) -> bool {
     let el = browser.find(Locator::Css(css)).await.unwrap();
     el.is_displayed().await.unwrap()
 }
 
-async fn type_into(browser: &Client, name: &str, keys: &str) {
+pub(crate) async fn type_into(browser: &Client, name: &str, keys: &str) {
     let css = format!("#reading-form [name={name:?}]");
     let el = browser.find(Locator::Css(&css)).await.unwrap();
     el.send_keys(keys).await.unwrap();
 }
 
-async fn click(browser: &Client, css: &str) {
+pub(crate) async fn click(browser: &Client, css: &str) {
     browser
         .find(Locator::Css(css))
         .await
@@ -377,7 +377,7 @@ static ONE_BROWSER: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 /// Runs `test` against a fresh headless Chromium, which is closed afterwards even
 /// when the test fails (its panic is passed on then).
-async fn with_browser<F: Future<Output = ()>>(test: impl FnOnce(Client) -> F) {
+pub(crate) async fn with_browser<F: Future<Output = ()>>(test: impl FnOnce(Client) -> F) {
     let _one = ONE_BROWSER.lock().await;
     let browser = Browser::start().await;
     let outcome = AssertUnwindSafe(test(browser.client.clone()))

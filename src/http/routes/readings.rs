@@ -31,6 +31,9 @@ pub struct Page {
     pub limit: Option<u32>,
     /// Only readings after the one with this id, in `taken_at` order.
     pub after: Option<i64>,
+    /// Only the latest this many, still oldest first (not with `limit`): what the
+    /// site page lists.
+    pub last: Option<u32>,
 }
 
 /// What a post of readings answers: one reading (JSON) or a whole file (CSV).
@@ -99,7 +102,7 @@ async fn post_reading(
             (Vec<Reading> = "application/json"),
             (String = "text/csv"))),
         (status = 404, body = ErrorBody),
-        (status = 422, description = "`after` names no reading of this site", body = ErrorBody),
+        (status = 422, description = "`after` names no reading of this site, or `limit` and `last` are both given", body = ErrorBody),
     ))]
 async fn list_readings(
     State(app): State<AppState>,
@@ -111,6 +114,7 @@ async fn list_readings(
     let page = ReadingsPage {
         after: page.after,
         limit: page.limit,
+        last: page.last,
     };
     let (site, readings) = app.service.readings(&site, page).await?;
     let wants_csv = headers

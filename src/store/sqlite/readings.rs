@@ -180,7 +180,8 @@ impl<C: Connection> ReadingReads for Session<C> {
     async fn readings(&mut self, site_id: &str, page: ReadingsPage) -> StoreResult<Vec<Reading>> {
         let filter = Filter {
             after: page.after,
-            limit: page.limit,
+            limit: page.last.or(page.limit),
+            newest_first: page.last.is_some(),
             ..Filter::default()
         };
         fetch(self.conn(), site_id, filter).await
