@@ -6,6 +6,7 @@ use caisson_watch::domain::access::{CreatedToken, Role};
 use caisson_watch::domain::alert::{AlertKind, Alerts};
 use caisson_watch::domain::audit::{Action, AuditEntry};
 use caisson_watch::domain::reading::{Imported, NewReading, Reading, Recorded, Voided};
+use caisson_watch::domain::site::CalibrationResult;
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 
@@ -618,4 +619,84 @@ async fn a_bad_row_refuses_the_whole_file_naming_the_row_and_cell() {
         .expect(StatusCode::CREATED);
     assert_eq!(fine.imported, 2);
     assert_eq!(fine.prediction.unwrap().state.excavated_m3["C1"], 102.0);
+}
+
+#[tokio::test]
+async fn back_analysis_fits_as_if_the_void_reading_were_not_there() {
+    let history = crate::service_back_analysis::history(1.3, 0.8, 4);
+    let calibrate = async |app: &TestApp| -> CalibrationResult {
+        app.post(
+            ADMIN,
+            &format!("/api/v1/sites/{SITE}/calibrate"),
+            &json!({}),
+        )
+        .await
+        .expect(StatusCode::OK)
+    };
+    let clean = TestApp::start().await;
+    clean.create_site().await;
+    for r in &history {
+        clean.record(r).await;
+    }
+    let app = TestApp::start().await;
+    app.create_site().await;
+    for r in &history {
+        app.record(r).await;
+    }
+    // Typed 5 m too deep, a minute after the fourth reading, with its volumes.
+    let typo = app
+        .record(&NewReading {
+            taken_at: history[3].taken_at + chrono::TimeDelta::minutes(1),
+            depth_m: history[3].depth_m + 5.0,
+            ..history[3].clone()
+        })
+        .await
+        .reading;
+    void(&app, ADMIN, typo.id, "typed 5 m too deep")
+        .await
+        .expect::<Voided>(StatusCode::OK);
+    let (fitted, expected) = (calibrate(&app).await, calibrate(&clean).await);
+    // Counted, it would be screened out and reported as a likely typing error.
+    assert!(!fitted.outliers.contains(&typo.id), "{fitted:?}");
+    assert_eq!(fitted.outliers.len(), expected.outliers.len());
+    assert_eq!(
+        (
+            fitted.blade_factor,
+            fitted.friction_factor,
+            fitted.rms_after_m,
+            fitted.readings_used
+        ),
+        (
+            expected.blade_factor,
+            expected.friction_factor,
+            expected.rms_after_m,
+            expected.readings_used
+        )
+    );
+}
+
+#[tokio::test]
+async fn the_latest_readings_are_listed_with_last_oldest_first() {
+    let app = site_with_a_reading().await;
+    for (i, h) in [0.75, 0.5, 0.25].into_iter().enumerate() {
+        app.record(&NewReading {
+            chambers: all_chambers(101.0 + i as f64),
+            ..reading(hours_ago(h), 5.1 + 0.01 * i as f64)
+        })
+        .await;
+    }
+    let all = app.readings().await;
+    let last: Vec<Reading> = app
+        .get(ADMIN, &format!("/api/v1/sites/{SITE}/readings?last=2"))
+        .await
+        .expect(StatusCode::OK);
+    assert_eq!(last, all[2..]);
+    let both = app
+        .get(
+            ADMIN,
+            &format!("/api/v1/sites/{SITE}/readings?last=2&limit=1"),
+        )
+        .await
+        .error(StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(both.field.as_deref(), Some("last"));
 }

@@ -370,6 +370,7 @@ fn a_hostile_reading_is_stored_or_refused_never_a_server_error_and_a_refusal_sto
                     StatusCode::CREATED,
                     StatusCode::OK,
                     StatusCode::BAD_REQUEST,
+                    StatusCode::CONFLICT,
                     StatusCode::UNPROCESSABLE_ENTITY
                 ]
                 .contains(&r.status),
@@ -377,7 +378,8 @@ fn a_hostile_reading_is_stored_or_refused_never_a_server_error_and_a_refusal_sto
                 r.status,
                 r.body
             );
-            // 200: a client_id the mutations made equal to an earlier one's.
+            // 200 or 409: a client_id the mutations made equal to an earlier one's,
+            // with the same reading or another.
             let stored = usize::from(r.status == StatusCode::CREATED);
             prop_assert_eq!(after, before + stored, "for {}", body);
             // The prediction is still served after whatever was posted.

@@ -15,7 +15,7 @@ const CALIBRATE: &str = "/api/v1/sites/test-site/calibrate";
 
 /// Readings every 12 h over `days` of the SB replay, made by the model on a site
 /// whose soil is `blade`/`friction` times what the config says.
-fn history(blade: f64, friction: f64, days: usize) -> Vec<NewReading> {
+pub(crate) fn history(blade: f64, friction: f64, days: usize) -> Vec<NewReading> {
     let case = sb_case();
     let mut truth: SiteConfig = site_config();
     truth.coefficients.blade_factor = blade;
