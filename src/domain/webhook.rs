@@ -34,6 +34,17 @@ pub struct Webhook {
     pub created_at: DateTime<FixedOffset>,
 }
 
+impl Webhook {
+    /// The host its URL names, all that the audit trail shows of it: viewers read
+    /// the trail, and a URL may carry a receiver's key.
+    pub fn host(&self) -> String {
+        url::Url::parse(&self.url)
+            .ok()
+            .and_then(|u| u.host_str().map(String::from))
+            .unwrap_or_default()
+    }
+}
+
 impl NewWebhook {
     pub fn validate(&self) -> Result<(), ValidationError> {
         if self.url.chars().count() > MAX_URL_CHARS {

@@ -23,7 +23,7 @@ impl Service {
         let now = time::now();
         let webhook = input.register(&site.id, now);
         tx.insert_webhook(&webhook, &input.secret).await?;
-        let entry = AuditEntry::new(now, by, Action::WebhookCreated, &webhook.id, &webhook.url);
+        let entry = AuditEntry::new(now, by, Action::WebhookCreated, &webhook.id, webhook.host());
         tx.record_audit(Some(&site.id), &entry).await?;
         tx.commit().await?;
         tracing::info!(site = %webhook.site, webhook = %webhook.id, "webhook registered");

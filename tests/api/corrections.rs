@@ -462,6 +462,10 @@ async fn every_write_is_in_the_audit_trail_newest_first_with_who_did_it() {
         ]
     );
     assert_eq!(trail[4].detail, "wrong chamber");
+    assert_eq!(
+        trail[1].detail, "127.0.0.1",
+        "a webhook's host, not its URL"
+    );
     let latest: Vec<AuditEntry> = app
         .get(ADMIN, &format!("{site}/audit?limit=2"))
         .await
