@@ -302,7 +302,11 @@ async fn a_volume_typed_ten_times_too_large_is_voided_and_the_honest_reading_aft
         .get(ADMIN, &format!("/api/v1/sites/{SITE}/readings"))
         .await
         .expect(StatusCode::OK);
-    assert_eq!(raw[0]["void"], Value::Null);
+    assert_eq!(
+        raw[0].get("void"),
+        Some(&Value::Null),
+        "`void` is null, not absent"
+    );
 }
 
 #[tokio::test]
