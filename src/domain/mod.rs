@@ -8,6 +8,7 @@ pub mod audit;
 pub mod json;
 pub mod prediction;
 pub mod reading;
+pub mod secret;
 pub mod site;
 pub mod time;
 pub mod webhook;

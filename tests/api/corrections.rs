@@ -425,7 +425,7 @@ async fn every_write_is_in_the_audit_trail_newest_first_with_who_did_it() {
         .post(
             ADMIN,
             &format!("{site}/webhooks"),
-            &json!({"url": "http://127.0.0.1:9/h", "secret": "s3cret-s3cret"}),
+            &json!({"url": "http://127.0.0.1:9/h"}),
         )
         .await
         .expect(StatusCode::CREATED);
