@@ -19,8 +19,12 @@ use crate::model::{SiteConfig, State, ValidationError};
 
 /// How far ahead of the server's clock a `taken_at` may be (a tablet's clock drifts).
 pub const MAX_AHEAD: TimeDelta = TimeDelta::minutes(10);
+/// No reading is older than this: anything before is a typing error, and years
+/// before 0 are stored in a form RFC 3339 cannot read back.
+pub const EARLIEST: &str = "2000-01-01T00:00:00Z";
 const MAX_CLIENT_ID_CHARS: usize = 128;
 const MAX_NOTE_CHARS: usize = 4000;
+const MAX_REASON_CHARS: usize = 500;
 
 /// A reading as a tablet posts it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -28,7 +32,8 @@ const MAX_NOTE_CHARS: usize = 4000;
 pub struct NewReading {
     /// When it was measured, RFC 3339 with offset; at most 10 minutes ahead of the server.
     pub taken_at: DateTime<FixedOffset>,
-    /// Blade-tip depth at the plan centre, 0 to 200 m.
+    /// Blade-tip depth at the plan centre, 0 m to the site's design depth plus the
+    /// caisson's height.
     pub depth_m: f64,
     /// Positive when the north side is deeper, within ±10°.
     pub tilt_ns_deg: f64,
@@ -49,7 +54,8 @@ pub struct NewReading {
 pub struct ChamberVolume {
     pub id: String,
     /// Cumulative volume removed since the start of sinking (m³); never below
-    /// the chamber's value at an earlier `taken_at`.
+    /// the chamber's value at an earlier `taken_at`, never above its plan area
+    /// times the design depth plus the caisson's height.
     pub excavated_m3: f64,
 }
 
@@ -68,6 +74,48 @@ pub struct Reading {
     pub note: Option<String>,
     pub received_at: DateTime<FixedOffset>,
     pub site_revision: i64,
+    /// The id of the token that posted it, or `"admin-env"`.
+    pub recorded_by: String,
+    /// Set when it was voided: it is kept and listed, but counts for nothing.
+    pub void: Option<Void>,
+}
+
+/// Who voided a reading, when and why.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Void {
+    pub at: DateTime<FixedOffset>,
+    pub by: String,
+    pub reason: String,
+}
+
+/// What voids a reading.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct VoidRequest {
+    /// Why, 1 to 500 characters ("typed 10 m too deep").
+    pub reason: String,
+}
+
+impl VoidRequest {
+    /// The reason as it is kept: trimmed, 1 to 500 characters.
+    pub fn checked_reason(&self) -> Result<&str, ValidationError> {
+        let reason = self.reason.trim();
+        if reason.is_empty() || reason.chars().count() > MAX_REASON_CHARS {
+            return Err(ValidationError::new(
+                "reason",
+                format!("must be 1 to {MAX_REASON_CHARS} characters"),
+            ));
+        }
+        Ok(reason)
+    }
+}
+
+/// The answer to a void: the reading with its `void`, and the site's prediction
+/// after it (none when no reading that counts is left).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Voided {
+    pub reading: Reading,
+    pub prediction: Option<Prediction>,
 }
 
 /// The answer to a posted reading.
@@ -78,12 +126,56 @@ pub struct Recorded {
     pub prediction: Prediction,
 }
 
+/// A row of an imported CSV file: the reading it holds, void (with its reason) or
+/// not, and the chamber columns it was read from, to name a cell at fault.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImportRow {
+    /// As a spreadsheet numbers it: the header is row 1.
+    pub row: usize,
+    pub reading: NewReading,
+    pub void_reason: Option<String>,
+}
+
+impl ImportRow {
+    /// The cell a reading's JSON field came from (`chambers[2].excavated_m3` is the
+    /// column of the reading's third chamber), with the row: `row 17: depth_m`.
+    pub fn cell(&self, field: &str) -> String {
+        let column = field
+            .strip_prefix("chambers[")
+            .and_then(|rest| rest.split_once(']'))
+            .and_then(|(i, _)| i.parse::<usize>().ok())
+            .and_then(|i| self.reading.chambers.get(i))
+            .map_or_else(
+                // A void request's `reason` is the file's `void_reason`.
+                || match field {
+                    "reason" => "void_reason".to_string(),
+                    _ => field.to_string(),
+                },
+                |c| format!("{}_excavated_m3", c.id),
+            );
+        format!("row {}: {column}", self.row)
+    }
+}
+
+/// The answer to an imported file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Imported {
+    pub imported: usize,
+    /// Rows whose `client_id` was stored already.
+    pub skipped: usize,
+    /// The site's prediction after it (none while no reading counts).
+    pub prediction: Option<Prediction>,
+}
+
 /// Which readings of a site to list, in `taken_at` order; all by default.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct ReadingsPage {
     /// Only those after this reading.
     pub after: Option<i64>,
+    /// The first this many.
     pub limit: Option<u32>,
+    /// The latest this many (still oldest first); not with `limit`.
+    pub last: Option<u32>,
 }
 
 impl NewReading {
@@ -93,6 +185,13 @@ impl NewReading {
         site: &SiteConfig,
         now: DateTime<FixedOffset>,
     ) -> Result<(), ValidationError> {
+        let earliest = DateTime::parse_from_rfc3339(EARLIEST).expect("a valid time");
+        if self.taken_at < earliest {
+            return Err(ValidationError::new(
+                "taken_at",
+                format!("is before {EARLIEST}"),
+            ));
+        }
         if self.taken_at > now + MAX_AHEAD {
             return Err(ValidationError::new(
                 "taken_at",
@@ -112,9 +211,18 @@ impl NewReading {
                 excavated_m3: BTreeMap::new(),
             },
         )?;
+        // The deepest the blade can be: the caisson sunk its own height below its
+        // design depth. Deeper is a typing error the model would run to no end.
+        let reach_m = site.caisson.design_depth_m + site.caisson.height_m;
+        if self.depth_m > reach_m {
+            return Err(ValidationError::new(
+                "depth_m",
+                format!("must be at most {reach_m} m (the design depth plus the caisson's height)"),
+            ));
+        }
         let mut seen = HashSet::new();
         for (i, c) in self.chambers.iter().enumerate() {
-            if !site.chambers.iter().any(|known| known.id == c.id) {
+            let Some(config) = site.chambers.iter().find(|known| known.id == c.id) else {
                 let known: Vec<&str> = site.chambers.iter().map(|k| k.id.as_str()).collect();
                 return Err(ValidationError::new(
                     format!("chambers[{i}].id"),
@@ -124,7 +232,7 @@ impl NewReading {
                         known.join(", ")
                     ),
                 ));
-            }
+            };
             if !seen.insert(c.id.as_str()) {
                 return Err(ValidationError::new(
                     format!("chambers[{i}].id"),
@@ -139,6 +247,17 @@ impl NewReading {
                 return Err(ValidationError::new(
                     field,
                     format!("must be ≥ 0 (got {})", c.excavated_m3),
+                ));
+            }
+            // The chamber emptied down to the deepest the blade can be.
+            let capacity = config.plan_area_m2 * reach_m;
+            if c.excavated_m3 > capacity {
+                return Err(ValidationError::new(
+                    field,
+                    format!(
+                        "{} m³ is more than chamber {} holds down to {reach_m} m ({capacity} m³)",
+                        c.excavated_m3, c.id
+                    ),
                 ));
             }
         }
@@ -163,6 +282,26 @@ impl NewReading {
         Ok(())
     }
 
+    /// Whether `stored` is this reading as posted before: the same instant, depth,
+    /// tilts, chamber volumes (in any order) and note. A `client_id` that comes
+    /// back with anything else is a client reusing it, not a retry.
+    pub fn is_stored_as(&self, stored: &Reading) -> bool {
+        fn volumes(chambers: &[ChamberVolume]) -> Vec<(&str, f64)> {
+            let mut v: Vec<(&str, f64)> = chambers
+                .iter()
+                .map(|c| (c.id.as_str(), c.excavated_m3))
+                .collect();
+            v.sort_by(|a, b| a.0.cmp(b.0));
+            v
+        }
+        self.taken_at == stored.taken_at
+            && self.depth_m == stored.depth_m
+            && self.tilt_ns_deg == stored.tilt_ns_deg
+            && self.tilt_ew_deg == stored.tilt_ew_deg
+            && volumes(&self.chambers) == volumes(&stored.chambers)
+            && self.note == stored.note
+    }
+
     /// This reading as it will be in the history once stored.
     pub fn pending(&self) -> Entry<'_> {
         Entry {
@@ -177,12 +316,13 @@ impl NewReading {
 }
 
 impl Reading {
-    /// `posted` as stored under `id`, received at `received_at`.
+    /// `posted` as stored under `id`, received at `received_at` from `recorded_by`.
     pub fn stored(
         id: i64,
         posted: &NewReading,
         received_at: DateTime<FixedOffset>,
         site_revision: i64,
+        recorded_by: &str,
     ) -> Self {
         Self {
             id,
@@ -195,6 +335,8 @@ impl Reading {
             note: posted.note.clone(),
             received_at,
             site_revision,
+            recorded_by: recorded_by.to_string(),
+            void: None,
         }
     }
 

@@ -38,6 +38,17 @@ pub struct Webhook {
     pub created_at: DateTime<FixedOffset>,
 }
 
+impl Webhook {
+    /// The host its URL names, all that the audit trail shows of it: viewers read
+    /// the trail, and a URL may carry a receiver's key.
+    pub fn host(&self) -> String {
+        url::Url::parse(&self.url)
+            .ok()
+            .and_then(|u| u.host_str().map(String::from))
+            .unwrap_or_default()
+    }
+}
+
 /// A webhook just registered, with its secret: the only answer that shows it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct CreatedWebhook {

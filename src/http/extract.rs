@@ -6,13 +6,13 @@ use std::marker::PhantomData;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{FromRequest, FromRequestParts, Request};
-use axum::http::header::AUTHORIZATION;
+use axum::http::header::{AUTHORIZATION, CONTENT_TYPE};
 use axum::http::request::Parts;
 use serde::de::DeserializeOwned;
 
 use super::AppState;
 use super::error::AppError;
-use crate::domain::access::Role;
+use crate::domain::access::{Caller, Role};
 use crate::domain::json;
 
 /// A JSON request body decoded by `json::parse`: 400 for broken JSON, 422 naming
@@ -26,6 +26,31 @@ impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for JsonBody<T> {
     async fn from_request(req: Request, state: &S) -> Result<Self, AppError> {
         let bytes = Bytes::from_request(req, state).await?;
         Ok(Self(json::parse(&bytes)?))
+    }
+}
+
+/// A body that is a CSV file (`Content-Type: text/csv`) or else JSON, read as
+/// `JsonBody` reads it.
+pub enum JsonOrCsv<T> {
+    Json(T),
+    Csv(Bytes),
+}
+
+impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for JsonOrCsv<T> {
+    type Rejection = AppError;
+
+    async fn from_request(req: Request, state: &S) -> Result<Self, AppError> {
+        let is_csv = req
+            .headers()
+            .get(CONTENT_TYPE)
+            .and_then(|v| v.to_str().ok())
+            .is_some_and(|v| v.trim_start().starts_with("text/csv"));
+        let bytes = Bytes::from_request(req, state).await?;
+        Ok(if is_csv {
+            Self::Csv(bytes)
+        } else {
+            Self::Json(json::parse(&bytes)?)
+        })
     }
 }
 
@@ -58,7 +83,17 @@ impl Needs for Admin {
 
 /// A caller holding at least role `R`; extracted before the body, so a caller who
 /// may not gets 401/403 whatever they sent.
-pub struct Authorized<R: Needs>(PhantomData<R>);
+pub struct Authorized<R: Needs> {
+    caller: Caller,
+    _needs: PhantomData<R>,
+}
+
+impl<R: Needs> Authorized<R> {
+    /// Who it is, as `recorded_by` and the audit trail name them.
+    pub fn by(&self) -> &str {
+        &self.caller.id
+    }
+}
 
 impl<R: Needs> FromRequestParts<AppState> for Authorized<R> {
     type Rejection = AppError;
@@ -72,14 +107,17 @@ impl<R: Needs> FromRequestParts<AppState> for Authorized<R> {
             .map(str::trim)
             .filter(|t| !t.is_empty())
             .ok_or(AppError::Unauthorized)?;
-        let role = state
+        let caller = state
             .service
-            .role_of(token)
+            .caller(token)
             .await?
             .ok_or(AppError::Unauthorized)?;
-        if role < R::ROLE {
+        if caller.role < R::ROLE {
             return Err(AppError::Forbidden(R::ROLE));
         }
-        Ok(Self(PhantomData))
+        Ok(Self {
+            caller,
+            _needs: PhantomData,
+        })
     }
 }

@@ -5,6 +5,7 @@
 mod error;
 mod extract;
 mod metrics;
+mod readings_csv;
 mod routes;
 mod web;
 
@@ -38,8 +39,8 @@ use error::json_error_bodies;
 pub use error::{ErrorBody, ErrorDetail};
 pub use metrics::HttpMetrics;
 use routes::{
-    alerts, calibrate, charts, health, prediction, readings, report, simulate, sites, tokens,
-    webhooks,
+    alerts, audit, calibrate, charts, health, prediction, readings, report, simulate, sites,
+    tokens, webhooks,
 };
 
 use crate::service::Service;
@@ -94,7 +95,8 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
                 .merge(calibrate::router())
                 .merge(alerts::router())
                 .merge(webhooks::router())
-                .merge(report::router()),
+                .merge(report::router())
+                .merge(audit::router()),
         )
         .merge(metrics::router())
         .split_for_parts();

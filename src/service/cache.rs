@@ -15,7 +15,7 @@ use base64::engine::general_purpose::URL_SAFE_NO_PAD;
 use bytes::Bytes;
 use sha2::{Digest, Sha256};
 
-use crate::domain::access::{Role, TokenHash};
+use crate::domain::access::{Caller, TokenHash};
 
 pub struct Cache<K, V> {
     inner: RwLock<Inner<K, V>>,
@@ -120,9 +120,9 @@ impl Polled {
 /// Site id → the stored prediction as polled.
 pub type Predictions = Cache<String, Polled>;
 
-/// Hash of a stored token → its role; only tokens found valid are kept, and a
+/// Hash of a stored token → who holds it; only tokens found valid are kept, and a
 /// revocation clears them all.
-pub type Tokens = Cache<TokenHash, Role>;
+pub type Tokens = Cache<TokenHash, Caller>;
 
 #[cfg(test)]
 mod tests {

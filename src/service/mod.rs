@@ -50,6 +50,8 @@ struct Written<T> {
     prediction: Option<String>,
     /// Alert events it queued.
     queued: usize,
+    /// It deleted the site's prediction.
+    dropped: bool,
 }
 
 impl<T> Written<T> {
@@ -58,6 +60,16 @@ impl<T> Written<T> {
             answer,
             prediction: None,
             queued: 0,
+            dropped: false,
+        }
+    }
+
+    /// `answer`, after deleting the site's prediction and queueing `queued` events.
+    fn dropped(answer: T, queued: usize) -> Self {
+        Self {
+            dropped: true,
+            queued,
+            ..Self::unchanged(answer)
         }
     }
 
@@ -68,6 +80,7 @@ impl<T> Written<T> {
                 answer,
                 prediction: Some(stored.json),
                 queued: stored.queued,
+                dropped: false,
             },
             None => Self::unchanged(answer),
         }
@@ -124,6 +137,8 @@ impl Service {
                         service
                             .predictions
                             .replaced(site_id, cache::Polled::new(json.into()));
+                    } else if written.dropped {
+                        service.predictions.changed(&site_id);
                     }
                     // The worker looks for deliveries only when some were queued.
                     if written.queued > 0 {

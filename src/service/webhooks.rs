@@ -1,6 +1,7 @@
 //! Alert webhooks per site, and what was delivered to them.
 
 use super::{Service, ServiceError, ServiceResult, sites};
+use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::secret::new_signing_secret;
 use crate::domain::time;
 use crate::domain::webhook::{CreatedWebhook, Delivery, NewWebhook, Webhook};
@@ -15,6 +16,7 @@ impl Service {
         &self,
         site_id: &str,
         input: NewWebhook,
+        by: &str,
     ) -> ServiceResult<CreatedWebhook> {
         input.validate(self.webhook_policy.allow_private)?;
         let secret = input.secret.clone().unwrap_or_else(new_signing_secret);
@@ -24,8 +26,11 @@ impl Service {
         };
         let mut tx = self.store.write().await?;
         let site = sites::load(&mut *tx, site_id).await?;
-        let webhook = input.register(&site.id, time::now());
+        let now = time::now();
+        let webhook = input.register(&site.id, now);
         tx.insert_webhook(&webhook, &stored).await?;
+        let entry = AuditEntry::new(now, by, Action::WebhookCreated, &webhook.id, webhook.host());
+        tx.record_audit(Some(&site.id), &entry).await?;
         tx.commit().await?;
         tracing::info!(site = %webhook.site, webhook = %webhook.id, "webhook registered");
         Ok(CreatedWebhook { webhook, secret })
@@ -38,12 +43,15 @@ impl Service {
     }
 
     /// Deletes a webhook; what was still to be delivered to it is cancelled.
-    pub async fn delete_webhook(&self, site_id: &str, id: &str) -> ServiceResult<()> {
+    pub async fn delete_webhook(&self, site_id: &str, id: &str, by: &str) -> ServiceResult<()> {
         let mut tx = self.store.write().await?;
         let site = sites::load(&mut *tx, site_id).await?;
-        if !tx.delete_webhook(&site.id, id, time::now()).await? {
+        let now = time::now();
+        if !tx.delete_webhook(&site.id, id, now).await? {
             return Err(ServiceError::not_found(format!("webhook {id:?}")));
         }
+        let entry = AuditEntry::new(now, by, Action::WebhookDeleted, id, "");
+        tx.record_audit(Some(&site.id), &entry).await?;
         tx.commit().await?;
         tracing::info!(site = %site.id, webhook = %id, "webhook deleted");
         Ok(())
