@@ -54,7 +54,8 @@ impl Service {
             field: Some("shift".into()),
             message: "is too far in the future for a shift to end".into(),
         })?;
-        let readings = conn.readings(&site.id, Default::default()).await?;
+        // A void reading counts for nothing, in the hand-over too.
+        let readings = conn.counted_readings(&site.id).await?;
         // Alerts are few (one per stay in a state), so all of them are read.
         let mut alerts = conn.open_alerts(&site.id).await?;
         alerts.extend(conn.recent_alerts(&site.id, u32::MAX).await?);
