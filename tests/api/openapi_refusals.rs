@@ -53,3 +53,60 @@ async fn every_operation_documents_the_refusals_it_can_answer() {
     let health = &doc["paths"]["/api/v1/health"]["get"]["responses"];
     assert!(health.get("401").is_none(), "health needs no token");
 }
+
+/// The largest value an integer query parameter may have by its documented
+/// schema: its `maximum`, or the end of its format's range.
+fn documented_max(schema: &Value) -> Option<u64> {
+    if schema["type"] != "integer" {
+        return None;
+    }
+    schema["maximum"]
+        .as_u64()
+        .or(match schema["format"].as_str() {
+            Some("int32") => Some(i32::MAX as u64),
+            _ => None,
+        })
+}
+
+#[tokio::test]
+async fn an_integer_query_parameter_takes_its_documented_maximum_and_refuses_one_more() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    let doc: Value = app
+        .send(
+            reqwest::Method::GET,
+            "/api/v1/openapi.json",
+            None,
+            None,
+            None,
+        )
+        .await
+        .expect(StatusCode::OK);
+    let mut checked = 0;
+    for (path, item) in doc["paths"].as_object().unwrap() {
+        let Some(op) = item.get("get") else { continue };
+        for param in op["parameters"].as_array().into_iter().flatten() {
+            let Some(max) = documented_max(&param["schema"]) else {
+                continue;
+            };
+            if param["in"] != "query" || path.contains("{id}") {
+                continue;
+            }
+            let base = format!(
+                "{}?{}=",
+                path.replace("{site}", crate::helpers::SITE),
+                param["name"].as_str().unwrap()
+            );
+            let at_max = app
+                .get(crate::helpers::ADMIN, &format!("{base}{max}"))
+                .await;
+            assert!(at_max.status.is_success(), "{base}{max}: {}", at_max.body);
+            let over = app
+                .get(crate::helpers::ADMIN, &format!("{base}{}", max + 1))
+                .await;
+            assert_eq!(over.status, StatusCode::BAD_REQUEST, "{base}{}", max + 1);
+            checked += 1;
+        }
+    }
+    assert!(checked >= 4, "only {checked} parameters checked");
+}

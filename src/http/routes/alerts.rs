@@ -20,6 +20,7 @@ pub fn router() -> OpenApiRouter<AppState> {
 #[into_params(parameter_in = Query)]
 pub struct RecentParams {
     /// How many cleared alerts to list (50 unless given, at most 1000).
+    #[param(format = Int64, maximum = 4294967295_u64)]
     pub limit: Option<u32>,
 }
 

@@ -20,6 +20,7 @@ pub fn router() -> OpenApiRouter<AppState> {
 #[into_params(parameter_in = Query)]
 pub struct AuditPage {
     /// At most this many entries, the latest (all when absent).
+    #[param(format = Int64, maximum = 4294967295_u64)]
     pub limit: Option<u32>,
 }
 

@@ -28,11 +28,13 @@ pub fn router() -> OpenApiRouter<AppState> {
 #[into_params(parameter_in = Query)]
 pub struct Page {
     /// At most this many readings (all when absent).
+    #[param(format = Int64, maximum = 4294967295_u64)]
     pub limit: Option<u32>,
     /// Only readings after the one with this id, in `taken_at` order.
     pub after: Option<i64>,
     /// Only the latest this many, still oldest first (not with `limit`): what the
     /// site page lists.
+    #[param(format = Int64, maximum = 4294967295_u64)]
     pub last: Option<u32>,
 }
 

@@ -71,6 +71,7 @@ async fn delete_webhook(
 #[into_params(parameter_in = Query)]
 pub struct DeliveriesParams {
     /// How many deliveries, newest first (100 unless given, at most 1000).
+    #[param(format = Int64, maximum = 4294967295_u64)]
     pub limit: Option<u32>,
 }
 
