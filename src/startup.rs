@@ -42,6 +42,7 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
         request_timeout: config.request_timeout(),
         static_dir: config.static_dir.clone(),
         metrics: Arc::default(),
+        failed_auth: Arc::default(),
     };
     Ok(App {
         store,

@@ -32,6 +32,9 @@ pub enum AppError {
     /// A 409 with its own code, which a client acts on.
     #[error("{message}")]
     ConflictCode { code: &'static str, message: String },
+    /// Too many failed authentications from the caller's address; try after this.
+    #[error("too many failed authentications from this address; try again later")]
+    Throttled(std::time::Duration),
     /// A refusal of the HTTP layer itself (body limit, timeout, unknown route).
     #[error("{message}")]
     Http { status: StatusCode, message: String },
@@ -57,6 +60,7 @@ impl AppError {
             Self::MalformedJson(_) => StatusCode::BAD_REQUEST,
             Self::Invalid { .. } => StatusCode::UNPROCESSABLE_ENTITY,
             Self::Unauthorized => StatusCode::UNAUTHORIZED,
+            Self::Throttled(_) => StatusCode::TOO_MANY_REQUESTS,
             Self::Forbidden(_) => StatusCode::FORBIDDEN,
             Self::NotFound(_) => StatusCode::NOT_FOUND,
             Self::Conflict(_) | Self::ConflictCode { .. } => StatusCode::CONFLICT,
@@ -70,6 +74,7 @@ impl AppError {
             Self::MalformedJson(_) => "malformed_json".into(),
             Self::Invalid { .. } => "invalid".into(),
             Self::Unauthorized => "unauthorized".into(),
+            Self::Throttled(_) => "too_many_requests".into(),
             Self::Forbidden(_) => "forbidden".into(),
             Self::NotFound(_) => "not_found".into(),
             Self::Conflict(_) => "conflict".into(),
@@ -127,6 +132,13 @@ impl IntoResponse for AppError {
             response
                 .headers_mut()
                 .insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
+        }
+        if let Self::Throttled(wait) = &self {
+            // Whole seconds, rounded up, as Retry-After takes them.
+            let seconds = wait.as_secs() + u64::from(wait.subsec_nanos() > 0);
+            response
+                .headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from(seconds));
         }
         response
     }

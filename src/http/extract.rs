@@ -2,10 +2,11 @@
 //! `AppError`s.
 
 use std::marker::PhantomData;
+use std::net::SocketAddr;
 
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
-use axum::extract::{FromRequest, FromRequestParts, Request};
+use axum::extract::{ConnectInfo, FromRequest, FromRequestParts, Request};
 use axum::http::header::{AUTHORIZATION, CONTENT_TYPE};
 use axum::http::request::Parts;
 use serde::de::DeserializeOwned;
@@ -99,6 +100,13 @@ impl<R: Needs> FromRequestParts<AppState> for Authorized<R> {
     type Rejection = AppError;
 
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, AppError> {
+        let peer = parts
+            .extensions
+            .get::<ConnectInfo<SocketAddr>>()
+            .map(|c| c.0.ip());
+        if let Some(wait) = peer.and_then(|ip| state.failed_auth.blocked(ip)) {
+            return Err(AppError::Throttled(wait));
+        }
         let token = parts
             .headers
             .get(AUTHORIZATION)
@@ -107,11 +115,12 @@ impl<R: Needs> FromRequestParts<AppState> for Authorized<R> {
             .map(str::trim)
             .filter(|t| !t.is_empty())
             .ok_or(AppError::Unauthorized)?;
-        let caller = state
-            .service
-            .caller(token)
-            .await?
-            .ok_or(AppError::Unauthorized)?;
+        let Some(caller) = state.service.caller(token).await? else {
+            if let Some(ip) = peer {
+                state.failed_auth.failed(ip);
+            }
+            return Err(AppError::Unauthorized);
+        };
         if caller.role < R::ROLE {
             return Err(AppError::Forbidden(R::ROLE));
         }

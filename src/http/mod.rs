@@ -7,6 +7,7 @@ mod extract;
 mod metrics;
 mod readings_csv;
 mod routes;
+mod throttle;
 mod web;
 
 use std::future::Future;
@@ -42,6 +43,7 @@ use routes::{
     alerts, audit, calibrate, charts, health, prediction, readings, report, simulate, sites,
     tokens, webhooks,
 };
+pub use throttle::FailedAuth;
 
 use crate::service::Service;
 
@@ -54,6 +56,8 @@ pub struct AppState {
     pub static_dir: PathBuf,
     /// The requests answered, for `/metrics`.
     pub metrics: Arc<HttpMetrics>,
+    /// Failed authentications by address.
+    pub failed_auth: Arc<FailedAuth>,
 }
 
 #[derive(OpenApi)]
@@ -150,6 +154,9 @@ fn document_refusals(doc: &mut utoipa::openapi::OpenApi) {
                 responses
                     .entry("403".into())
                     .or_insert_with(|| refusal("The token's role may not do this"));
+                responses.entry("429".into()).or_insert_with(|| {
+                    refusal("Too many failed authentications from this address (Retry-After)")
+                });
             }
             if has_body {
                 responses

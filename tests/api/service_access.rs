@@ -188,3 +188,34 @@ async fn an_unknown_role_is_a_422_naming_the_field() {
         .error(StatusCode::UNPROCESSABLE_ENTITY);
     assert_eq!(refused.field.as_deref(), Some("role"));
 }
+
+#[tokio::test]
+async fn twenty_wrong_tokens_in_a_minute_lock_the_address_out_for_a_minute_and_no_other() {
+    let app = TestApp::start().await;
+    for _ in 0..20 {
+        let refused = app.get("cw_guess_wrong", "/api/v1/sites").await;
+        assert_eq!(refused.status, StatusCode::UNAUTHORIZED);
+    }
+    let locked = app.get(ADMIN, "/api/v1/sites").await;
+    assert_eq!(
+        locked.error(StatusCode::TOO_MANY_REQUESTS).code,
+        "too_many_requests"
+    );
+    let wait: u64 = locked.headers["retry-after"]
+        .to_str()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!((59..=60).contains(&wait), "Retry-After: {wait}");
+    // Another address (all of 127/8 is loopback) is served as before.
+    let elsewhere = reqwest::Client::builder()
+        .local_address("127.0.0.2".parse::<std::net::IpAddr>().unwrap())
+        .build()
+        .unwrap()
+        .get(app.url("/api/v1/sites"))
+        .bearer_auth(ADMIN)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(elsewhere.status(), StatusCode::OK);
+}
