@@ -21,9 +21,14 @@
 //! piecewise smooth: layer boundaries). Readings far off the fit are screened out
 //! (robustly, by the median absolute deviation) and the fit is redone without them;
 //! one that the next reading does not confirm is flagged as a typing error.
+//!
+//! **How well it knows them.** At the solution the fit also answers the covariance
+//! of the log-factors and the readings' scatter about the model, which the
+//! prediction band propagates (`band.rs`): see [`uncertainty`].
 
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 
+use super::band::FitUncertainty;
 use super::config::SiteConfig;
 use super::resistance::{Model, Pose};
 
@@ -61,6 +66,7 @@ pub struct Calibration {
     pub readings_used: usize,
     /// Indices of readings flagged as typing errors and left out.
     pub outliers: Vec<usize>,
+    pub uncertainty: FitUncertainty,
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -205,6 +211,22 @@ fn rms(v: &DVector<f64>) -> f64 {
     }
 }
 
+/// Forward-difference Jacobian of `eval` at `p`, whose value there is `r`.
+fn jacobian(
+    eval: impl Fn(&Vector2<f64>) -> DVector<f64>,
+    p: &Vector2<f64>,
+    r: &DVector<f64>,
+) -> DMatrix<f64> {
+    let h = 1e-5;
+    let mut jac = DMatrix::zeros(r.len(), 2);
+    for j in 0..2 {
+        let mut q = *p;
+        q[j] += h;
+        jac.set_column(j, &((eval(&q) - r) / h));
+    }
+    jac
+}
+
 /// Levenberg–Marquardt from `start` (log factors) over the readings the screen keeps.
 fn fit(
     site: &SiteConfig,
@@ -220,13 +242,7 @@ fn fit(
     let mut cost = r.norm_squared();
     let mut mu = 1e-3;
     for _ in 0..60 {
-        let h = 1e-5;
-        let mut jac = DMatrix::zeros(r.len(), 2);
-        for j in 0..2 {
-            let mut q = p;
-            q[j] += h;
-            jac.set_column(j, &((eval(&q) - &r) / h));
-        }
+        let jac = jacobian(&eval, &p, &r);
         let jtj: Matrix2<f64> = (jac.transpose() * &jac).fixed_view::<2, 2>(0, 0).into();
         let jtr: Vector2<f64> = (jac.transpose() * &r).fixed_rows::<2>(0).into();
         let mut improved = false;
@@ -282,6 +298,7 @@ pub fn calibrate(site: &SiteConfig, obs: &[Observation]) -> Result<Calibration, 
     }
     let before = fitted_residuals(site, obs, &screen, &initial);
     let after = fitted_residuals(site, obs, &screen, &p);
+    let jac = jacobian(|q| fitted_residuals(site, obs, &screen, q), &p, &after);
     Ok(Calibration {
         blade_factor: p[0].exp(),
         friction_factor: p[1].exp(),
@@ -289,7 +306,37 @@ pub fn calibrate(site: &SiteConfig, obs: &[Observation]) -> Result<Calibration, 
         rms_after_m: rms(&after),
         readings_used: after.len(),
         outliers: (0..obs.len()).filter(|&i| screen.typo[i]).collect(),
+        uncertainty: uncertainty(&jac, &after),
     })
+}
+
+/// Standard deviation of a log-factor before any reading: the factors' range
+/// reaches five times either way.
+const PRIOR_LOG_SD: f64 = 1.609_437_912_434_100_3; // ln 5
+
+/// The covariance of the fitted log-factors and the readings' scatter, from the
+/// residuals `r` at the solution and their Jacobian `jac` there.
+///
+/// The scatter is `s² = RSS/(n − 2)`, counting only residuals that can carry noise:
+/// a stuck reading whose one-sided residual is zero says nothing of the noise, and
+/// counting it would shrink `s`. The covariance is the Gauss–Newton one,
+/// `s²(JᵀJ)⁻¹`, with a broad prior on each log-factor (`PRIOR_LOG_SD`) added to
+/// `JᵀJ`: a factor the readings do not reach (all readings in one layer, the blade
+/// never bearing) then keeps the prior's spread instead of making `JᵀJ` singular,
+/// and wherever the readings do reach it the prior changes nothing measurable.
+fn uncertainty(jac: &DMatrix<f64>, r: &DVector<f64>) -> FitUncertainty {
+    let noisy = r.iter().filter(|v| **v != 0.0).count();
+    let s2 = r.norm_squared() / noisy.saturating_sub(2).max(1) as f64;
+    let jtj: Matrix2<f64> = (jac.transpose() * jac).fixed_view::<2, 2>(0, 0).into();
+    let prior = Matrix2::identity() * (s2 / (PRIOR_LOG_SD * PRIOR_LOG_SD));
+    // Singular only for an exact fit (s = 0) that leaves a factor unreached.
+    let cov = (jtj + prior)
+        .try_inverse()
+        .map_or(Matrix2::identity() * PRIOR_LOG_SD.powi(2), |inv| inv * s2);
+    FitUncertainty {
+        log_factor_covariance: [[cov[(0, 0)], cov[(0, 1)]], [cov[(1, 0)], cov[(1, 1)]]],
+        scatter_m: s2.sqrt(),
+    }
 }
 
 fn median(v: &[f64]) -> f64 {

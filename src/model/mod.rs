@@ -2,6 +2,7 @@
 
 pub mod advice;
 pub mod assess;
+pub mod band;
 pub mod calibrate;
 pub mod config;
 mod locate;

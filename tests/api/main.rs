@@ -8,6 +8,7 @@ mod advice;
 mod alerts;
 mod alerts_restart;
 mod backup;
+mod bands;
 mod caching;
 mod calibration;
 mod cli_simulate;
