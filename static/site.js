@@ -55,8 +55,10 @@ function buildCards() {
     card('Depth', 'current-depth', 'current-phase'),
     card('K<sub>s</sub> now', 'current-ks', 'current-ks-words'),
     `<div class="card predicted"><h3 id="predicted-title">End of shift</h3>
-      <p class="big" id="predicted-depth"></p>
+      <p class="big"><span id="predicted-depth"></span> <span class="range" id="predicted-band"
+        title="p10–p90: 8 in 10 end-of-shift readings fall in this range"></span></p>
       <p class="mid">K<sub>s</sub> <span id="predicted-ks"></span></p>
+      <p class="sub" id="predicted-ks-chance"></p>
       <p class="sub" id="predicted-plan"></p></div>`,
     `<div class="card"><h3>Level difference</h3>
       <p class="mid" id="level-ns"></p><p class="mid" id="level-ew"></p>
@@ -108,11 +110,22 @@ function renderNow() {
   set('predicted-depth', `${fixed(end.depth_m, 2)} m`);
   $('predicted-depth').dataset.readingId = prediction.reading_id;
   set('predicted-ks', fixed(end.ks, 3), ksLevel(end.ks, limits.ks_high).level);
+  renderBand(prediction.band, limits.ks_high);
   renderAdvice(prediction.advice);
   const warnings = prediction.warnings.map((w) => `in ${fixed(w.t_h, 1)} h: ${w.message}`);
   set('predicted-plan', warnings.length ? warnings.join(' · ')
     : prediction.plan_source === 'override' ? 'with the plan set for this shift'
       : `digging at the rate of the last ${site.config.plan_lookback_h} h`);
+}
+
+/** How sure the end of the shift is: "(14.50–14.58)" and the chance of K_s reaching its
+ * limit; nothing until the site has a back-analysis. */
+function renderBand(band, ksHigh) {
+  $('predicted-band').textContent = band ? `(${fixed(band.p10_m, 2)}–${fixed(band.p90_m, 2)})` : '';
+  const p = band?.p_ks_high;
+  const chance = p === undefined ? '' : p < 0.01 ? 'under 1 %' : p > 0.99 ? 'over 99 %' : `${fixed(p * 100, 0)} %`;
+  $('predicted-ks-chance').textContent = band ? `chance of K_s ≥ ${ksHigh} this shift: ${chance}` : '';
+  $('predicted-ks-chance').dataset.level = p >= 0.1 ? 'caution' : '';
 }
 
 /** The model's advice: how much to dig per chamber to sink at the planned rate, levelled. */

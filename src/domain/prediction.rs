@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use crate::model::advice::Advice;
+use crate::model::band::Band;
 use crate::model::request::Warning;
 use crate::model::{Assessment, Plan, PlanStep, SimulationResponse, SiteConfig, State};
 
@@ -35,6 +36,10 @@ pub struct Prediction {
     pub advice: Option<Advice>,
     /// The simulation's warnings, repeated here for dashboards.
     pub warnings: Vec<Warning>,
+    /// How sure the end of the shift is, from the site's latest back-analysis;
+    /// `null` until one has run (and in predictions stored before bands existed).
+    #[serde(default)]
+    pub band: Option<Band>,
 }
 
 /// API.md's default plan: `shift_hours` at each chamber's mean rate between the

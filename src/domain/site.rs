@@ -5,6 +5,7 @@ use chrono::{DateTime, FixedOffset};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use crate::model::band::FitUncertainty;
 use crate::model::{SiteConfig, ValidationError};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -64,6 +65,9 @@ pub struct CalibrationResult {
     pub outliers: Vec<i64>,
     /// The site config revision that carries the fitted factors.
     pub site_revision: i64,
+    /// How well the readings pin the factors down: what every later prediction's
+    /// `band` is made from.
+    pub uncertainty: FitUncertainty,
 }
 
 pub fn check_id(id: &str) -> Result<(), ValidationError> {

@@ -242,7 +242,7 @@ fn fit(
     let mut cost = r.norm_squared();
     let mut mu = 1e-3;
     for _ in 0..60 {
-        let jac = jacobian(&eval, &p, &r);
+        let jac = jacobian(eval, &p, &r);
         let jtj: Matrix2<f64> = (jac.transpose() * &jac).fixed_view::<2, 2>(0, 0).into();
         let jtr: Vector2<f64> = (jac.transpose() * &r).fixed_rows::<2>(0).into();
         let mut improved = false;

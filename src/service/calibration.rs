@@ -2,7 +2,7 @@
 
 use chrono::{DateTime, FixedOffset};
 
-use super::prediction::{predict, store};
+use super::prediction::{Predicted, predict_with, store};
 use super::{Service, ServiceError, ServiceResult, Written};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::reading::{Entry, NewReading, Reading, ReadingRef, VolumeLedger};
@@ -11,7 +11,7 @@ use crate::domain::time;
 use crate::model::State;
 use crate::model::calibrate::{MIN_READINGS, Observation, calibrate};
 use crate::model::validate::volumes_in_order;
-use crate::store::Reads;
+use crate::store::{Reads, Writes};
 
 /// Every reading that counts (not void) in `taken_at` order, `pending` (checked, not stored yet) among
 /// them, with the caisson's state at each.
@@ -36,13 +36,40 @@ async fn history(
         .collect())
 }
 
-/// Fits both factors to `history`; answers the site at the revision that carries
-/// them, and the fit. A fit that cannot be made (too few readings) is a 422.
+/// A back-analysis made, to be stored: the site at the revision that carries its
+/// factors, and the fit.
+pub(super) struct Fitted {
+    pub site: Site,
+    pub result: CalibrationResult,
+}
+
+impl Fitted {
+    /// The prediction on the fitted site, its band from this fit.
+    pub(super) async fn predict(
+        &self,
+        conn: &mut dyn Reads,
+        pending: Option<&NewReading>,
+    ) -> ServiceResult<Option<Predicted>> {
+        let fit = Some(self.result.uncertainty);
+        predict_with(conn, &self.site, fit, None, pending).await
+    }
+
+    /// The new revision and the fit, in the write's transaction.
+    pub(super) async fn store(&self, tx: &mut dyn Writes) -> ServiceResult<()> {
+        tx.revise_site(&self.site).await?;
+        tx.insert_calibration(&self.site.id, &self.result, self.site.updated_at)
+            .await?;
+        Ok(())
+    }
+}
+
+/// Fits both factors to `history`. A fit that cannot be made (too few readings)
+/// is a 422.
 async fn fit(
     site: &Site,
     history: Vec<(ReadingRef, State)>,
     now: DateTime<FixedOffset>,
-) -> ServiceResult<(Site, CalibrationResult)> {
+) -> ServiceResult<Fitted> {
     let observations: Vec<Observation> = history
         .iter()
         .map(|(_, s)| Observation {
@@ -80,8 +107,12 @@ async fn fit(
             })
             .collect(),
         site_revision: fitted.revision,
+        uncertainty: fit.uncertainty,
     };
-    Ok((fitted, result))
+    Ok(Fitted {
+        site: fitted,
+        result,
+    })
 }
 
 /// The audit entry of `fitted`, the revision a calibration made.
@@ -107,7 +138,7 @@ pub(super) async fn refit_when_due(
     site: &Site,
     pending: &NewReading,
     now: DateTime<FixedOffset>,
-) -> ServiceResult<Option<Site>> {
+) -> ServiceResult<Option<Fitted>> {
     let Some(every) = site.config.recalibrate_every_readings else {
         return Ok(None);
     };
@@ -117,7 +148,7 @@ pub(super) async fn refit_when_due(
     }
     let history = history(conn, site, Some(pending)).await?;
     match fit(site, history, now).await {
-        Ok((fitted, _)) => Ok(Some(fitted)),
+        Ok(fitted) => Ok(Some(fitted)),
         Err(ServiceError::Invalid { message, .. }) => {
             tracing::warn!(site = %site.id, %message, "automatic calibration skipped");
             Ok(None)
@@ -133,17 +164,22 @@ impl Service {
         let by = by.to_string();
         self.write_site(site_id, move |service, site, mut conn| async move {
             let history = history(&mut *conn, &site, None).await?;
-            let (fitted, result) = fit(&site, history, time::now()).await?;
-            let predicted = predict(&mut *conn, &fitted, None, None).await?;
+            let fitted = fit(&site, history, time::now()).await?;
+            let predicted = fitted.predict(&mut *conn, None).await?;
             drop(conn);
             let mut tx = service.store.write().await?;
-            tx.revise_site(&fitted).await?;
+            fitted.store(&mut *tx).await?;
             let stored = store(&mut *tx, predicted).await?;
-            tx.record_audit(Some(&fitted.id), &calibrated(&fitted, &by, "asked for"))
-                .await?;
+            tx.record_audit(
+                Some(&fitted.site.id),
+                &calibrated(&fitted.site, &by, "asked for"),
+            )
+            .await?;
             tx.commit().await?;
-            tracing::info!(site = %fitted.id, blade = result.blade_factor,
-                friction = result.friction_factor, rms_m = result.rms_after_m, "calibrated");
+            let result = fitted.result;
+            tracing::info!(site = %fitted.site.id, blade = result.blade_factor,
+                friction = result.friction_factor, rms_m = result.rms_after_m,
+                scatter_m = result.uncertainty.scatter_m, "calibrated");
             Ok(Written::with(result, stored))
         })
         .await

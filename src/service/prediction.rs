@@ -14,6 +14,7 @@ use crate::domain::reading::{Entry, NewReading, Reading, ReadingRef, VolumeLedge
 use crate::domain::site::Site;
 use crate::domain::time;
 use crate::model::advice::{Advice, advise_shift};
+use crate::model::band::{Band, FitUncertainty, band};
 use crate::model::request::default_interval;
 use crate::model::validate::validate_plan;
 use crate::model::{
@@ -40,6 +41,7 @@ struct ModelRun {
     simulation: SimulationResponse,
     current: Assessment,
     advice: Option<Advice>,
+    band: Option<Band>,
 }
 
 /// What `store` stored.
@@ -52,11 +54,23 @@ pub(super) struct Stored {
 }
 
 /// Runs the model from the site's latest reading, counting `pending` (a reading
-/// checked but not stored yet) as stored, with `plan` or else the default plan;
-/// `None` without readings.
+/// checked but not stored yet) as stored, with `plan` or else the default plan,
+/// and its band from the site's latest back-analysis; `None` without readings.
 pub(super) async fn predict(
     conn: &mut dyn Reads,
     site: &Site,
+    plan: Option<Plan>,
+    pending: Option<&NewReading>,
+) -> ServiceResult<Option<Predicted>> {
+    let fit = conn.latest_calibration(&site.id).await?;
+    predict_with(conn, site, fit.map(|f| f.uncertainty), plan, pending).await
+}
+
+/// [`predict`] with the band from `fit` (none without).
+pub(super) async fn predict_with(
+    conn: &mut dyn Reads,
+    site: &Site,
+    fit: Option<FitUncertainty>,
     plan: Option<Plan>,
     pending: Option<&NewReading>,
 ) -> ServiceResult<Option<Predicted>> {
@@ -95,12 +109,15 @@ pub(super) async fn predict(
         }
     };
     let open = conn.open_alert_kinds(&site.id).await?;
-    let run = run_model(SimulationRequest {
-        site: site.config.clone(),
-        state,
-        plan,
-        output_interval_min: default_interval(),
-    })
+    let run = run_model(
+        SimulationRequest {
+            site: site.config.clone(),
+            state,
+            plan,
+            output_interval_min: default_interval(),
+        },
+        fit,
+    )
     .await?;
     let computed_at = time::now();
     let transitions = after_prediction(
@@ -145,17 +162,23 @@ async fn states_at<const N: usize>(
     }))
 }
 
-/// The model is CPU work (about a millisecond): it runs off the async threads.
-async fn run_model(request: SimulationRequest) -> ServiceResult<ModelRun> {
+/// The model is CPU work (about a millisecond, and one more for a band): it runs
+/// off the async threads.
+async fn run_model(
+    request: SimulationRequest,
+    fit: Option<FitUncertainty>,
+) -> ServiceResult<ModelRun> {
     tokio::task::spawn_blocking(move || {
         let simulation = simulate(&request)?;
         let current = assess(&request.site, &request.state);
         let advice = advise_shift(&request.site, &request.state);
+        let band = fit.and_then(|fit| band(&request, &simulation, &fit));
         Ok(ModelRun {
             request,
             simulation,
             current,
             advice,
+            band,
         })
     })
     .await?
@@ -183,6 +206,7 @@ impl Predicted {
             simulation,
             current,
             advice,
+            band,
         } = self.run;
         let prediction = Prediction {
             reading_id,
@@ -195,6 +219,7 @@ impl Predicted {
             simulation,
             current,
             advice,
+            band,
         };
         let json = serde_json::to_string(&prediction)?;
         // serde_json writes a number that is not finite as `null`, which would never

@@ -60,20 +60,17 @@ impl Service {
             // The model runs on the site as read, with the reading counted in: the
             // site's lock keeps both as they are until the commit.
             let fitted = refit_when_due(&mut *conn, &site, &input, now).await?;
-            let predicted = predict(
-                &mut *conn,
-                fitted.as_ref().unwrap_or(&site),
-                None,
-                Some(&input),
-            )
-            .await?
+            let predicted = match &fitted {
+                Some(fitted) => fitted.predict(&mut *conn, Some(&input)).await?,
+                None => predict(&mut *conn, &site, None, Some(&input)).await?,
+            }
             .ok_or_else(|| ServiceError::internal("no prediction with a reading"))?;
             drop(conn);
             let mut tx = service.store.write().await?;
             let reading = tx.insert_reading(&site, &input, now, &by).await?;
             if let Some(fitted) = &fitted {
-                tx.revise_site(fitted).await?;
-                let entry = calibrated(fitted, &by, "every N readings");
+                fitted.store(&mut *tx).await?;
+                let entry = calibrated(&fitted.site, &by, "every N readings");
                 tx.record_audit(Some(&site.id), &entry).await?;
             }
             let stored = predicted.store(&mut *tx, Some(&reading)).await?;

@@ -22,7 +22,7 @@ use crate::domain::alert::{Alert, AlertKind, Transition};
 use crate::domain::audit::AuditEntry;
 use crate::domain::prediction::Prediction;
 use crate::domain::reading::{NewReading, Position, Reading, ReadingsPage, Void, VolumeNeighbours};
-use crate::domain::site::{Revision, Site};
+use crate::domain::site::{CalibrationResult, Revision, Site};
 use crate::domain::webhook::{Delivery, DueDelivery, Tried, Webhook};
 
 #[derive(Debug, thiserror::Error)]
@@ -88,6 +88,7 @@ pub trait Reads:
     SiteReads
     + ReadingReads
     + PredictionReads
+    + CalibrationReads
     + AlertReads
     + WebhookReads
     + OutboxReads
@@ -99,6 +100,7 @@ pub trait Reads:
 impl<T> Reads for T where
     T: SiteReads
         + ReadingReads
+        + CalibrationReads
         + PredictionReads
         + AlertReads
         + WebhookReads
@@ -115,6 +117,7 @@ pub trait Writes:
     + SiteWrites
     + ReadingWrites
     + PredictionWrites
+    + CalibrationWrites
     + AlertWrites
     + WebhookWrites
     + OutboxWrites
@@ -222,6 +225,25 @@ pub trait PredictionWrites: Send {
     ) -> StoreResult<()>;
     /// The site has no prediction any more (no reading counts).
     async fn delete_prediction(&mut self, site_id: &str) -> StoreResult<()>;
+}
+
+/// `calibrations`: every back-analysis of a site.
+#[async_trait]
+pub trait CalibrationReads: Send {
+    /// The site's latest back-analysis.
+    async fn latest_calibration(&mut self, site_id: &str)
+    -> StoreResult<Option<CalibrationResult>>;
+}
+
+#[async_trait]
+pub trait CalibrationWrites: Send {
+    /// Records a back-analysis, whose factors `result.site_revision` carries.
+    async fn insert_calibration(
+        &mut self,
+        site_id: &str,
+        result: &CalibrationResult,
+        at: DateTime<FixedOffset>,
+    ) -> StoreResult<()>;
 }
 
 /// `alerts`.

@@ -1,4 +1,6 @@
-//! Prediction bands: honest on synthetic histories made by the model itself.
+//! Prediction bands (API.md, "Prediction bands"): honest on synthetic histories made
+//! by the model itself; `null` until a back-analysis, then in every prediction, on
+//! the depth chart and on the site page.
 
 use caisson_watch::domain::prediction::default_plan;
 use caisson_watch::model::band::band;
@@ -8,7 +10,16 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
-use crate::helpers::{sb_case, site_config};
+use crate::helpers::{ADMIN, SITE, TestApp, sb_case, site_config};
+use crate::page;
+use crate::service_back_analysis::{CALIBRATE, history, post_all};
+use caisson_watch::domain::access::Role;
+use caisson_watch::domain::prediction::Prediction;
+use caisson_watch::domain::reading::NewReading;
+use caisson_watch::domain::site::CalibrationResult;
+use caisson_watch::service::DEMO_SITE_ID;
+use reqwest::StatusCode;
+use serde_json::json;
 
 /// Readings are this many hours apart, a shift is 12 h.
 const EVERY_H: f64 = 3.0;
@@ -147,4 +158,126 @@ fn the_withheld_end_of_shift_depth_falls_inside_p10_p90_in_70_to_90_percent_of_h
     }
     eprintln!("coverage {inside}/{} = {coverage:.3}", outcomes.len());
     assert!((0.7..=0.9).contains(&coverage), "coverage {coverage}");
+}
+
+// --- Through the service --------------------------------------------------------
+
+/// `history`'s readings with Gaussian survey noise of 4 mm (seeded).
+fn noisy(readings: Vec<NewReading>) -> Vec<NewReading> {
+    let mut rng = StdRng::seed_from_u64(17);
+    let noise = Normal::new(0.0, 0.004).unwrap();
+    readings
+        .into_iter()
+        .map(|r| NewReading {
+            depth_m: r.depth_m + noise.sample(&mut rng),
+            ..r
+        })
+        .collect()
+}
+
+async fn depth_chart(app: &TestApp) -> String {
+    let reply = app
+        .get(
+            ADMIN,
+            &format!("/api/v1/sites/{SITE}/charts/depth-time.svg"),
+        )
+        .await;
+    assert_eq!(reply.status, StatusCode::OK, "{}", reply.body);
+    reply.body
+}
+
+const SHADED: &str = "80 % band (p10–p90)";
+
+#[tokio::test]
+async fn the_prediction_has_a_band_once_a_back_analysis_has_run_and_keeps_it_across_a_restart() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    let readings = noisy(history(1.3, 0.8, 12));
+    let (last, earlier) = readings.split_last().unwrap();
+    post_all(&app, earlier).await;
+    let reply = app.prediction().await;
+    assert!(reply.body.contains(r#""band":null"#), "{}", reply.body);
+    assert!(!depth_chart(&app).await.contains(SHADED));
+
+    let fit: CalibrationResult = app
+        .post(ADMIN, CALIBRATE, &json!({}))
+        .await
+        .expect(StatusCode::OK);
+    let u = fit.uncertainty;
+    assert!(
+        (0.002..0.008).contains(&u.scatter_m),
+        "the scatter is the survey noise: {u:?}"
+    );
+    let [[bb, bf], [fb, ff]] = u.log_factor_covariance;
+    assert!(
+        bb > 0.0 && ff > 0.0 && bf == fb && bf * bf < bb * ff,
+        "{u:?}"
+    );
+
+    let prediction: Prediction = app.prediction().await.expect(StatusCode::OK);
+    let band = prediction.band.expect("a band after the back-analysis");
+    let end = prediction.simulation.final_point.depth_m;
+    assert!(
+        band.p10_m < band.p50_m && band.p50_m < band.p90_m,
+        "{band:?}"
+    );
+    assert!((band.p50_m - end).abs() < 0.01, "{band:?} about {end}");
+    assert!(
+        band.p90_m - band.p10_m > 2.0 * 1.28 * u.scatter_m,
+        "at least the survey's own spread: {band:?}"
+    );
+    assert_eq!(band.p_ks_high, 0.0, "creeping at K_s ≈ 1: {band:?}");
+    let over = band.over_shift.last().unwrap();
+    assert_eq!((over.p10_m, over.p90_m), (band.p10_m, band.p90_m));
+    assert!(depth_chart(&app).await.contains(SHADED));
+
+    // The fit is stored: the next reading, after a restart, has its band too.
+    let app = app.restart().await;
+    let next = app.record(last).await;
+    assert!(next.prediction.band.is_some(), "{:?}", next.prediction);
+}
+
+#[tokio::test]
+async fn the_automatic_re_fit_gives_the_prediction_its_band() {
+    let app = TestApp::start().await;
+    let mut config = site_config();
+    config.recalibrate_every_readings = Some(10);
+    app.create_site_with(&config).await;
+    let readings = noisy(history(1.3, 0.8, 10));
+    post_all(&app, &readings[..9]).await;
+    let ninth: Prediction = app.prediction().await.expect(StatusCode::OK);
+    assert_eq!(ninth.band, None);
+    let tenth = app.record(&readings[9]).await;
+    assert_eq!(
+        tenth.prediction.site_revision, 2,
+        "the tenth reading re-fits"
+    );
+    assert!(tenth.prediction.band.is_some(), "{:?}", tenth.prediction);
+}
+
+#[tokio::test]
+async fn the_site_page_shows_the_band_and_the_chance_of_k_s_reaching_its_limit() {
+    let app = TestApp::start().await;
+    let engineer = app.token(Role::Engineer).await;
+    app.post(
+        &engineer,
+        &format!("/api/v1/sites/{DEMO_SITE_ID}/calibrate"),
+        &json!({}),
+    )
+    .await
+    .expect::<CalibrationResult>(StatusCode::OK);
+    let band = page::prediction(&app).await.band.expect("a band");
+    let page = page::site_page_url(&app, &engineer);
+    page::with_browser(|browser| async move {
+        browser.goto(&page).await.unwrap();
+        let range = format!("({:.2}–{:.2})", band.p10_m, band.p90_m);
+        page::wait_for_text(&browser, "#predicted-band", &range).await;
+        page::wait_for_text(
+            &browser,
+            "#predicted-ks-chance",
+            "chance of K_s ≥ 1.25 this shift: under 1 %",
+        )
+        .await;
+    })
+    .await;
 }

@@ -11,7 +11,7 @@ use caisson_watch::model::advice::advise_shift;
 use caisson_watch::model::{SimulationRequest, SiteConfig, simulate};
 use reqwest::StatusCode;
 
-const CALIBRATE: &str = "/api/v1/sites/test-site/calibrate";
+pub(crate) const CALIBRATE: &str = "/api/v1/sites/test-site/calibrate";
 
 /// Readings every 12 h over `days` of the SB replay, made by the model on a site
 /// whose soil is `blade`/`friction` times what the config says.
@@ -40,7 +40,7 @@ pub(crate) fn history(blade: f64, friction: f64, days: usize) -> Vec<NewReading>
         .collect()
 }
 
-async fn post_all(app: &TestApp, readings: &[NewReading]) {
+pub(crate) async fn post_all(app: &TestApp, readings: &[NewReading]) {
     for r in readings {
         app.record(r).await;
     }

@@ -1,7 +1,8 @@
 //! A site's charts as SVG, drawn here with plotters so that the page needs no chart
 //! library and no build step: depth against time, depth against cumulative
 //! excavation (the paper's Fig. 8) and K_s against time, each with the stored
-//! prediction's shift drawn on as a dashed line.
+//! prediction's shift drawn on as a dashed line, and on the depth chart its band
+//! (p10–p90, once the site has a back-analysis) shaded.
 
 use std::ops::Range;
 
@@ -231,6 +232,8 @@ struct Figure {
     predicted: Vec<(f64, f64)>,
     /// Horizontal rules, each labelled: (y, label, colour).
     limits: Vec<(f64, String, RGBColor)>,
+    /// Shaded between two values at each x: (x, y from, y to).
+    band: Vec<(f64, f64, f64)>,
 }
 
 fn draw(
@@ -263,6 +266,12 @@ fn draw(
             measured: pick(&measured, |p| (p.t, p.depth_m)),
             predicted: pick(&predicted, |p| (p.t, p.depth_m)),
             limits: vec![design],
+            band: prediction.band.as_ref().map_or_else(Vec::new, |b| {
+                b.over_shift
+                    .iter()
+                    .map(|p| (unix_s(&start) + p.t_h * 3600.0, p.p10_m, p.p90_m))
+                    .collect()
+            }),
         },
         Chart::DepthExcavation => Figure {
             title: "Depth against cumulative excavation",
@@ -272,6 +281,7 @@ fn draw(
             measured: pick(&measured, |p| (p.excavated_m3, p.depth_m)),
             predicted: pick(&predicted, |p| (p.excavated_m3, p.depth_m)),
             limits: vec![design],
+            band: Vec::new(),
         },
         Chart::KsTime => Figure {
             title: "Sinking coefficient K_s against time",
@@ -288,6 +298,7 @@ fn draw(
                     LIMIT,
                 ),
             ],
+            band: Vec::new(),
         },
     };
     render(figure).map_err(|e| AppError::Internal(anyhow::anyhow!("drawing a chart: {e}")))
@@ -313,7 +324,14 @@ fn render(f: Figure) -> Result<String, Box<dyn std::error::Error>> {
         points.iter().map(|&(x, y)| (x, sign * y)).collect()
     };
     let (measured, predicted) = (flip(&f.measured), flip(&f.predicted));
-    let all = || measured.iter().chain(&predicted);
+    // The band's outline: one edge forwards, the other back.
+    let outline: Vec<(f64, f64)> = f
+        .band
+        .iter()
+        .map(|&(x, lo, _)| (x, sign * lo))
+        .chain(f.band.iter().rev().map(|&(x, _, hi)| (x, sign * hi)))
+        .collect();
+    let all = || measured.iter().chain(&predicted).chain(&outline);
     let x = padded(all().map(|p| p.0));
     let y = padded(
         all()
@@ -373,6 +391,13 @@ fn render(f: Figure) -> Result<String, Box<dyn std::error::Error>> {
             .label("readings")
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 24, y)], ink));
         chart.draw_series(measured.iter().map(|&p| Circle::new(p, 3, INK.filled())))?;
+        if !outline.is_empty() {
+            let shade = PREDICTED.mix(0.2).filled();
+            chart
+                .draw_series(std::iter::once(Polygon::new(outline, shade)))?
+                .label("80 % band (p10–p90)")
+                .legend(move |(x, y)| Rectangle::new([(x, y - 8), (x + 24, y + 8)], shade));
+        }
         let dashed = PREDICTED.stroke_width(4);
         chart
             .draw_series(DashedLineSeries::new(predicted, 10, 6, dashed))?

@@ -3,6 +3,7 @@
 
 mod alerts;
 mod audit;
+mod calibrations;
 mod outbox;
 mod predictions;
 mod readings;
