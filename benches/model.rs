@@ -1,9 +1,11 @@
 //! The model's cost on the SB case: one 12-hour shift (the prediction after every
 //! reading) and the 35-day replay; the states the load benchmark posts, as the
 //! server models each of them; and the plain small-step RK4 reference on the same
-//! shift, to show what the creep shortcut saves.
+//! shift, to show what the creep shortcut saves; and the prediction after a reading
+//! with and without its band.
 
 use caisson_watch::model::advice::advise_shift;
+use caisson_watch::model::band::{FitUncertainty, band};
 use caisson_watch::model::request::{Plan, PlanStep, State, default_interval};
 use caisson_watch::model::validate::volumes_in_order;
 use caisson_watch::model::{
@@ -143,5 +145,40 @@ fn bench(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench, bench_load);
+/// What the service computes after a reading: the shift, the state's assessment and
+/// the advice, and with `fit` the band.
+fn prediction(req: &SimulationRequest, fit: Option<&FitUncertainty>) -> f64 {
+    let simulation = simulate(req).unwrap();
+    let current = assess(&req.site, &req.state);
+    let advice = advise_shift(&req.site, &req.state);
+    let band = fit.and_then(|fit| band(req, &simulation, fit));
+    black_box((&current, &advice, &band));
+    simulation.final_point.depth_m
+}
+
+fn bench_band(c: &mut Criterion) {
+    // About what a fortnight of readings with 4 mm survey noise leaves: each factor
+    // known to 1 %, correlated.
+    let fit = FitUncertainty {
+        log_factor_covariance: [[1e-4, 5e-5], [5e-5, 1e-4]],
+        scatter_m: 0.004,
+    };
+    let mut group = c.benchmark_group("band");
+    for (name, req) in [
+        ("sb_12h_shift", shift_request()),
+        ("load_100", load_request(100)),
+    ] {
+        group.bench_with_input(BenchmarkId::new("prediction", name), &req, |b, req| {
+            b.iter(|| prediction(black_box(req), None))
+        });
+        group.bench_with_input(
+            BenchmarkId::new("prediction_with_band", name),
+            &req,
+            |b, req| b.iter(|| prediction(black_box(req), Some(&fit))),
+        );
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench, bench_load, bench_band);
 criterion_main!(benches);
