@@ -5,19 +5,22 @@ use crate::helpers::TestApp;
 use reqwest::StatusCode;
 use serde_json::Value;
 
+async fn document(app: &TestApp) -> Value {
+    app.send(
+        reqwest::Method::GET,
+        "/api/v1/openapi.json",
+        None,
+        None,
+        None,
+    )
+    .await
+    .expect(StatusCode::OK)
+}
+
 #[tokio::test]
 async fn every_operation_documents_the_refusals_it_can_answer() {
     let app = TestApp::start().await;
-    let doc: Value = app
-        .send(
-            reqwest::Method::GET,
-            "/api/v1/openapi.json",
-            None,
-            None,
-            None,
-        )
-        .await
-        .expect(StatusCode::OK);
+    let doc = document(&app).await;
     let mut checked = 0;
     for (path, item) in doc["paths"].as_object().unwrap() {
         for (method, op) in item.as_object().unwrap() {
@@ -72,16 +75,7 @@ fn documented_max(schema: &Value) -> Option<u64> {
 async fn an_integer_query_parameter_takes_its_documented_maximum_and_refuses_one_more() {
     let app = TestApp::start().await;
     app.create_site().await;
-    let doc: Value = app
-        .send(
-            reqwest::Method::GET,
-            "/api/v1/openapi.json",
-            None,
-            None,
-            None,
-        )
-        .await
-        .expect(StatusCode::OK);
+    let doc = document(&app).await;
     let mut checked = 0;
     for (path, item) in doc["paths"].as_object().unwrap() {
         let Some(op) = item.get("get") else { continue };
