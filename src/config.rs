@@ -25,7 +25,8 @@ pub struct Config {
     /// Address to listen on (port 0 picks a free one).
     #[arg(long, env = "CAISSON_WATCH_ADDR", default_value = DEFAULT_ADDR)]
     pub addr: String,
-    /// SQLite file (created and migrated when absent), or a `sqlite:` URL.
+    /// SQLite file (created and migrated when absent), a `sqlite:` URL, or a
+    /// PostgreSQL database as `postgres://user:password@host/name` (migrated at start).
     #[arg(long, env = "CAISSON_WATCH_DB", default_value = DEFAULT_DB)]
     pub db: String,
     /// A token accepted as admin besides the stored ones, for automation.

@@ -11,7 +11,7 @@ use tokio_util::sync::CancellationToken;
 use crate::config::{AlertSettings, Config};
 use crate::http::{self, AppState};
 use crate::service::Service;
-use crate::store::{Store, sqlite};
+use crate::store::{Store, postgres, sqlite};
 use crate::worker::{delivery, stale};
 
 /// A service ready to serve: its store, its state for the handlers, and the
@@ -24,10 +24,20 @@ pub struct App {
     pub seeded_token: Option<String>,
 }
 
+/// The database `--db` names: a `postgres://` (or `postgresql://`) URL, or else a
+/// SQLite file.
+pub async fn open(db: &str) -> anyhow::Result<Store> {
+    if postgres::is_url(db) {
+        postgres::open(db).await
+    } else {
+        sqlite::open(db).await
+    }
+}
+
 /// Opens the database, seeding it on first start.
 pub async fn prepare(config: &Config) -> anyhow::Result<App> {
     let policy = config.alerts.webhook_policy()?;
-    let store = sqlite::open(&config.db).await?;
+    let store = open(&config.db).await?;
     let outbox = Arc::new(Notify::new());
     let service = Service::new(
         store.clone(),
@@ -82,6 +92,10 @@ impl App {
 
 /// `caisson-watch backup DEST`: a consistent copy of `db`, which may be serving.
 pub async fn backup(db: &str, dest: &std::path::Path) -> anyhow::Result<()> {
+    if postgres::is_url(db) {
+        // Its operators' own tools do it, consistently, while it serves.
+        anyhow::bail!("a PostgreSQL database is backed up with pg_dump (or its managed backups)");
+    }
     sqlite::backup(db, dest).await
 }
 
@@ -90,7 +104,7 @@ pub async fn run(config: Config) -> anyhow::Result<()> {
     let app = prepare(&config).await?;
     let listener = TcpListener::bind(&config.addr).await?;
     let addr = listener.local_addr()?;
-    tracing::info!(%addr, db = %config.db, "listening");
+    tracing::info!(%addr, db = %postgres::without_password(&config.db), "listening");
     if let Some(token) = &app.seeded_token {
         // The one time this token is shown: stdout, not the logs.
         println!("caisson-watch: demo site seeded; log in at http://{addr}/#token={token}");

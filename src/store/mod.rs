@@ -8,10 +8,14 @@
 //! alert rows, events and their deliveries) and is rolled back when dropped
 //! uncommitted. SQLite is the one backend so far (`sqlite`).
 
+pub mod postgres;
+mod rows;
 pub mod sqlite;
+mod turns;
 
 use std::collections::BTreeMap;
 use std::ops::Deref;
+use std::str::FromStr;
 use std::sync::Arc;
 
 use async_trait::async_trait;
@@ -36,6 +40,30 @@ pub enum StoreError {
 }
 
 pub type StoreResult<T> = Result<T, StoreError>;
+
+impl From<sqlx::Error> for StoreError {
+    fn from(e: sqlx::Error) -> Self {
+        StoreError::Database(Box::new(e))
+    }
+}
+
+impl From<serde_json::Error> for StoreError {
+    fn from(e: serde_json::Error) -> Self {
+        StoreError::Corrupt(e.to_string())
+    }
+}
+
+/// A time as stored (RFC 3339 text with its offset).
+fn parse_time(text: &str) -> StoreResult<DateTime<FixedOffset>> {
+    DateTime::parse_from_rfc3339(text)
+        .map_err(|e| StoreError::Corrupt(format!("bad time {text:?}: {e}")))
+}
+
+/// A value stored as its text (a role, a kind, a status).
+fn parse_text<T: FromStr>(text: &str) -> StoreResult<T> {
+    text.parse()
+        .map_err(|_| StoreError::Corrupt(format!("unknown value {text:?}")))
+}
 
 /// Held while a site's state is read, computed on and written, so that two writers
 /// of one site take turns; released when dropped.
@@ -309,8 +337,21 @@ pub trait OutboxReads: Send {
 #[async_trait]
 pub trait OutboxWrites: Send {
     /// Records a try, and the delivery's state after it if it is still pending
-    /// (a webhook deleted meanwhile has cancelled it).
+    /// (a webhook deleted meanwhile has cancelled it); its claim is released.
     async fn record_try(&mut self, tried: &Tried) -> StoreResult<()>;
+    /// Claims for `claimant` until `until_us` (UTC µs) those of `ids` that are
+    /// pending, due at `now_us` and not held by another claimant's claim that has
+    /// not expired; answers the ids it now holds. Several processes may serve one
+    /// database: a delivery is tried only by the holder of its claim.
+    async fn claim_deliveries(
+        &mut self,
+        ids: &[i64],
+        claimant: &str,
+        now_us: i64,
+        until_us: i64,
+    ) -> StoreResult<Vec<i64>>;
+    /// Extends every claim `claimant` holds to `until_us`: its heartbeat.
+    async fn renew_claims(&mut self, claimant: &str, until_us: i64) -> StoreResult<()>;
 }
 
 /// `tokens`.

@@ -31,6 +31,11 @@ const MAX_IN_FLIGHT: usize = 16;
 /// holds up only its own deliveries, not every site's.
 const MAX_IN_FLIGHT_PER_WEBHOOK: usize = 2;
 
+/// How long a claim on a delivery holds unless renewed: a process killed while it
+/// tried one leaves it to another process after this. Renewed every third of it
+/// while the try lasts, so no two live processes try one delivery at once.
+const LEASE: Duration = Duration::from_secs(15);
+
 /// How deliveries are tried.
 #[derive(Debug, Clone)]
 pub struct Settings {
@@ -56,6 +61,8 @@ impl Outcome {
 
 pub struct Worker {
     store: Store,
+    /// This worker's name on its claims.
+    claimant: String,
     client: reqwest::Client,
     schedule: Schedule,
     timeout: Duration,
@@ -115,6 +122,7 @@ impl Worker {
         }
         Ok(Self {
             store,
+            claimant: uuid::Uuid::new_v4().to_string(),
             client: client.build()?,
             schedule: Schedule::new(&settings.retry_s),
             timeout,
@@ -128,6 +136,7 @@ impl Worker {
         let mut in_flight: JoinSet<()> = JoinSet::new();
         // Which delivery (and webhook) each task is trying, so it is not picked up twice.
         let mut busy: HashMap<Id, (i64, String)> = HashMap::new();
+        let mut renewed = Instant::now();
         loop {
             while let Some(done) = in_flight.try_join_next_with_id() {
                 forget(&mut busy, done);
@@ -136,10 +145,13 @@ impl Worker {
                 Ok(pending) => {
                     let now = Utc::now().timestamp_micros();
                     let mut wait = POLL;
+                    let mut chosen: Vec<DueDelivery> = Vec::new();
                     for p in pending {
-                        let to_webhook = busy.values().filter(|(_, w)| *w == p.webhook_id);
+                        let to_webhook = busy.values().map(|(_, w)| w);
+                        let to_webhook = to_webhook.chain(chosen.iter().map(|c| &c.webhook_id));
                         if busy.values().any(|(id, _)| *id == p.id)
-                            || to_webhook.count() >= MAX_IN_FLIGHT_PER_WEBHOOK
+                            || to_webhook.filter(|w| **w == p.webhook_id).count()
+                                >= MAX_IN_FLIGHT_PER_WEBHOOK
                         {
                             continue;
                         }
@@ -148,12 +160,16 @@ impl Worker {
                             wait = wait.min(until);
                             break;
                         }
-                        if busy.len() < MAX_IN_FLIGHT {
-                            let tried = (p.id, p.webhook_id.clone());
-                            let worker = worker.clone();
-                            let task = in_flight.spawn(async move { worker.attempt(p).await });
-                            busy.insert(task.id(), tried);
+                        if busy.len() + chosen.len() < MAX_IN_FLIGHT {
+                            chosen.push(p);
                         }
+                    }
+                    // Only those claimed: another process may be trying the rest.
+                    for p in worker.claim(chosen).await {
+                        let tried = (p.id, p.webhook_id.clone());
+                        let worker = worker.clone();
+                        let task = in_flight.spawn(async move { worker.attempt(p).await });
+                        busy.insert(task.id(), tried);
                     }
                     wait
                 }
@@ -162,6 +178,10 @@ impl Worker {
                     POLL
                 }
             };
+            if !busy.is_empty() && renewed.elapsed() >= LEASE / 3 {
+                worker.renew().await;
+                renewed = Instant::now();
+            }
             tokio::select! {
                 () = cancel.cancelled() => break,
                 () = outbox.notified() => {}
@@ -202,6 +222,48 @@ impl Worker {
         let per_webhook = 2 * MAX_IN_FLIGHT_PER_WEBHOOK;
         let mut conn = self.store.read().await?;
         conn.pending_deliveries(limit, per_webhook).await
+    }
+
+    /// Those of `due` this worker now holds the claim of; none when the database
+    /// cannot say (they are looked at again at the next turn).
+    async fn claim(&self, due: Vec<DueDelivery>) -> Vec<DueDelivery> {
+        if due.is_empty() {
+            return due;
+        }
+        let ids: Vec<i64> = due.iter().map(|p| p.id).collect();
+        let now = Utc::now().timestamp_micros();
+        let until = now + LEASE.as_micros() as i64;
+        let claimed = async {
+            let mut tx = self.store.write().await?;
+            let claimed = tx
+                .claim_deliveries(&ids, &self.claimant, now, until)
+                .await?;
+            tx.commit().await?;
+            StoreResult::Ok(claimed)
+        };
+        match claimed.await {
+            Ok(claimed) => due
+                .into_iter()
+                .filter(|p| claimed.contains(&p.id))
+                .collect(),
+            Err(e) => {
+                tracing::error!(error = %e, "cannot claim webhook deliveries");
+                Vec::new()
+            }
+        }
+    }
+
+    /// The heartbeat of this worker's claims while it tries them.
+    async fn renew(&self) {
+        let until = Utc::now().timestamp_micros() + LEASE.as_micros() as i64;
+        let renewed = async {
+            let mut tx = self.store.write().await?;
+            tx.renew_claims(&self.claimant, until).await?;
+            tx.commit().await
+        };
+        if let Err(e) = renewed.await {
+            tracing::error!(error = %e, "cannot renew the claims on webhook deliveries");
+        }
     }
 
     async fn attempt(&self, p: DueDelivery) {

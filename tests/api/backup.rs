@@ -24,7 +24,7 @@ fn nth(poster: usize, n: usize) -> NewReading {
 
 #[tokio::test]
 async fn a_backup_taken_while_readings_are_posted_holds_every_reading_acknowledged_before_it() {
-    let app = Arc::new(TestApp::start().await);
+    let app = Arc::new(TestApp::start_sqlite_with(|_| {}).await);
     app.create_site().await;
     let acknowledged: Arc<Mutex<HashSet<String>>> = Arc::default();
     let posting = Arc::new(std::sync::atomic::AtomicBool::new(true));

@@ -76,8 +76,18 @@ impl TestApp {
     }
 
     /// Starts with the defaults changed by `configure` (say, a fast retry schedule),
-    /// on a fresh SQLite file in a temp dir of its own.
+    /// on a fresh database of its own: a new database of the PostgreSQL cluster
+    /// `CAISSON_WATCH_TEST_PG` names when it is set, else a SQLite file.
     pub async fn start_with(configure: impl FnOnce(&mut Config)) -> Self {
+        match test_pg() {
+            Some(cluster) => Self::start_on(&fresh_pg_database(&cluster).await, configure).await,
+            None => Self::start_sqlite_with(configure).await,
+        }
+    }
+
+    /// As `start_with`, on a fresh SQLite file in a temp dir of its own whatever the
+    /// backend of the run: for what is about SQLite itself (its file, its backup).
+    pub async fn start_sqlite_with(configure: impl FnOnce(&mut Config)) -> Self {
         let dir = tempfile::tempdir().unwrap();
         let db_url = sqlite_url(&dir.path().join("caisson-watch.db"));
         let mut app = Self::start_on(&db_url, configure).await;
@@ -85,8 +95,8 @@ impl TestApp {
         app
     }
 
-    /// Starts on the database at `db_url` (what `serve --db` takes, `sqlite://<path>`).
-    /// A `CAISSON_WATCH_TEST_DB`-style choice of backend (PostgreSQL) will plug in here.
+    /// Starts on the database at `db_url` (what `serve --db` takes: `sqlite://<path>`,
+    /// `postgres://…`).
     pub async fn start_on(db_url: &str, configure: impl FnOnce(&mut Config)) -> Self {
         let mut config = Config::with_db(db_url);
         config.admin_token = Some(ADMIN.into());
@@ -300,6 +310,33 @@ impl Stopped {
     pub async fn start_again(self) -> TestApp {
         TestApp::run(self.dir, self.config).await
     }
+}
+
+/// The variable that gives the tests a PostgreSQL cluster: the URL of a user that
+/// may create databases (`.ci/pg-cluster.sh start` prints it).
+pub const TEST_PG: &str = "CAISSON_WATCH_TEST_PG";
+
+/// The PostgreSQL cluster of this run, if it has one.
+pub fn test_pg() -> Option<String> {
+    std::env::var(TEST_PG).ok().filter(|url| !url.is_empty())
+}
+
+/// A new, empty database of the cluster at `cluster`, as a URL; it is left behind
+/// with the throwaway cluster.
+pub async fn fresh_pg_database(cluster: &str) -> String {
+    use sqlx::Connection;
+    let name = format!("cw_test_{}", uuid::Uuid::new_v4().simple());
+    let mut admin = sqlx::PgConnection::connect(cluster)
+        .await
+        .unwrap_or_else(|e| panic!("cannot connect to {TEST_PG}={cluster}: {e}"));
+    sqlx::raw_sql(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}")))
+        .execute(&mut admin)
+        .await
+        .unwrap();
+    admin.close().await.ok();
+    let mut url = url::Url::parse(cluster).unwrap();
+    url.set_path(&name);
+    url.to_string()
 }
 
 /// The `sqlite://` URL of the database file at `path`.

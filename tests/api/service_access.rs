@@ -143,7 +143,7 @@ async fn an_engineer_may_post_readings_and_plans_but_cannot_manage_sites_or_toke
 
 #[tokio::test]
 async fn tokens_are_stored_only_as_hashes_and_shown_only_when_created() {
-    let app = TestApp::start().await;
+    let app = TestApp::start_sqlite_with(|_| {}).await;
     let created: CreatedToken = app
         .post(
             ADMIN,

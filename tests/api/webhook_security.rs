@@ -185,7 +185,8 @@ async fn a_given_secret_must_be_whsec_and_the_base64_of_24_to_64_bytes() {
 #[tokio::test]
 async fn secrets_are_stored_encrypted_when_a_secret_key_is_set() {
     let key = STANDARD.encode([5u8; 32]);
-    let app = TestApp::start_with(|c| c.alerts.secret_key = Some(key)).await;
+    // Read from the SQLite file: the store writes what it is given on both backends.
+    let app = TestApp::start_sqlite_with(|c| c.alerts.secret_key = Some(key)).await;
     app.create_site().await;
     let given = format!("whsec_{}", STANDARD.encode([6u8; 32]));
     let receiver = Receiver::start(&given).await;

@@ -5,10 +5,8 @@ use async_trait::async_trait;
 use super::{Connection, Session, WriteTx};
 use crate::domain::site::CalibrationResult;
 use crate::domain::time::time_text;
-use crate::model::band::FitUncertainty;
+use crate::store::rows::{CalibrationRow, calibration_from_row};
 use crate::store::{CalibrationReads, CalibrationWrites, StoreResult};
-
-type CalibrationRow = (i64, f64, f64, f64, f64, i64, String, f64, f64, f64, f64);
 
 #[async_trait]
 impl<C: Connection> CalibrationReads for Session<C> {
@@ -25,23 +23,7 @@ impl<C: Connection> CalibrationReads for Session<C> {
         .bind(site_id)
         .fetch_optional(self.conn())
         .await?;
-        let Some((revision, blade, friction, before, after, used, outliers, bb, bf, ff, s)) = row
-        else {
-            return Ok(None);
-        };
-        Ok(Some(CalibrationResult {
-            blade_factor: blade,
-            friction_factor: friction,
-            rms_before_m: before,
-            rms_after_m: after,
-            readings_used: used as usize,
-            outliers: serde_json::from_str(&outliers)?,
-            site_revision: revision,
-            uncertainty: FitUncertainty {
-                log_factor_covariance: [[bb, bf], [bf, ff]],
-                scatter_m: s,
-            },
-        }))
+        row.map(calibration_from_row).transpose()
     }
 }
 

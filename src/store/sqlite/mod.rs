@@ -14,20 +14,20 @@ mod webhooks;
 use std::collections::HashMap;
 use std::ffi::c_int;
 use std::ops::{Deref, DerefMut};
-use std::path::PathBuf;
 use std::str::FromStr;
-use std::sync::{Arc, LazyLock, Mutex, Weak};
+use std::sync::{LazyLock, Mutex};
 use std::time::Duration;
 
 use anyhow::Context;
 use async_trait::async_trait;
-use chrono::{DateTime, FixedOffset};
 use sqlx::pool::PoolConnection;
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{Sqlite, SqliteConnection, SqlitePool, Transaction};
 use tokio::sync::OwnedMutexGuard;
 
-use super::{Backend, Reads, SiteLock, Store, StoreError, StoreResult, Writes};
+use super::{Backend, Reads, SiteLock, Store, StoreResult, Writes, turns};
+// For the table modules, as the parse helpers of every backend.
+use super::{parse_text, parse_time};
 
 /// Opens (creating when absent) and migrates the database named by a file path
 /// or a `sqlite:` URL.
@@ -44,7 +44,7 @@ struct SqliteStore {
 #[async_trait]
 impl Backend for SqliteStore {
     async fn lock_site(&self, site_id: &str) -> SiteLock {
-        SiteLock::new(site_turn(&self.pool, site_id).await)
+        SiteLock::new(turns::site_turn(&file_of(&self.pool), site_id).await)
     }
 
     async fn read(&self) -> StoreResult<Box<dyn Reads>> {
@@ -85,30 +85,6 @@ impl Writes for Session<WriteTx> {
     async fn commit(self: Box<Self>) -> StoreResult<()> {
         Ok(self.0.tx.commit().await?)
     }
-}
-
-impl From<sqlx::Error> for StoreError {
-    fn from(e: sqlx::Error) -> Self {
-        StoreError::Database(Box::new(e))
-    }
-}
-
-impl From<serde_json::Error> for StoreError {
-    fn from(e: serde_json::Error) -> Self {
-        StoreError::Corrupt(e.to_string())
-    }
-}
-
-/// A time as stored (RFC 3339 text with its offset).
-fn parse_time(text: &str) -> StoreResult<DateTime<FixedOffset>> {
-    DateTime::parse_from_rfc3339(text)
-        .map_err(|e| StoreError::Corrupt(format!("bad time {text:?}: {e}")))
-}
-
-/// A value stored as its text (a role, a kind, a status).
-fn parse_text<T: FromStr>(text: &str) -> StoreResult<T> {
-    text.parse()
-        .map_err(|_| StoreError::Corrupt(format!("unknown value {text:?}")))
 }
 
 /// Writes a consistent copy of the database `db` (which may be serving at the
@@ -163,7 +139,7 @@ async fn connect(db: &str) -> anyhow::Result<SqlitePool> {
         .connect_with(options)
         .await
         .with_context(|| format!("cannot open database {db}"))?;
-    sqlx::migrate!()
+    sqlx::migrate!("migrations/sqlite")
         .run(&pool)
         .await
         .with_context(|| format!("cannot migrate database {db}"))?;
@@ -212,52 +188,26 @@ async fn begin_write(pool: &SqlitePool) -> sqlx::Result<WriteTx> {
     Ok(WriteTx { tx, _turn: turn })
 }
 
-/// An async lock shared by everything that takes it.
-type Turn = Arc<tokio::sync::Mutex<()>>;
+use turns::Turn;
+
+/// The database file, which names its turns in this process.
+fn file_of(pool: &SqlitePool) -> String {
+    pool.connect_options()
+        .get_filename()
+        .to_string_lossy()
+        .into_owned()
+}
 
 /// One lock per database file, shared by every pool on it in this process.
 fn write_lock(pool: &SqlitePool) -> Turn {
-    static LOCKS: LazyLock<Mutex<HashMap<PathBuf, Turn>>> = LazyLock::new(Mutex::default);
-    let file = pool.connect_options().get_filename().to_path_buf();
+    static LOCKS: LazyLock<Mutex<HashMap<String, Turn>>> = LazyLock::new(Mutex::default);
+    let file = file_of(pool);
     LOCKS
         .lock()
         .unwrap_or_else(|poisoned| poisoned.into_inner())
         .entry(file)
         .or_default()
         .clone()
-}
-
-/// Turns of sites by database file and site id, while someone holds or awaits them.
-type SiteTurns = HashMap<(PathBuf, String), Weak<tokio::sync::Mutex<()>>>;
-static TURNS: LazyLock<Mutex<SiteTurns>> = LazyLock::new(Mutex::default);
-
-/// A site's turn: whatever changes a site (its readings, config, plan) holds it
-/// from reading what it needs to committing, so the model can run on what was read
-/// without the database's write lock, which every site's writers wait for.
-///
-/// Any id gets a turn, so a caller needs no query before it; the map keeps only
-/// turns someone holds or waits for, so ids of sites that do not exist leave
-/// nothing behind.
-async fn site_turn(pool: &SqlitePool, site_id: &str) -> OwnedMutexGuard<()> {
-    let key = (
-        pool.connect_options().get_filename().to_path_buf(),
-        site_id.to_string(),
-    );
-    let turn = {
-        let mut turns = TURNS
-            .lock()
-            .unwrap_or_else(|poisoned| poisoned.into_inner());
-        match turns.get(&key).and_then(Weak::upgrade) {
-            Some(turn) => turn,
-            None => {
-                turns.retain(|_, turn| turn.strong_count() > 0);
-                let turn = Turn::default();
-                turns.insert(key, Arc::downgrade(&turn));
-                turn
-            }
-        }
-    };
-    turn.lock_owned().await
 }
 
 /// A write transaction holding its database's turn until it commits or is dropped
@@ -292,31 +242,6 @@ mod tests {
             .await
             .unwrap();
         (dir, pool)
-    }
-
-    fn turns_of(pool: &SqlitePool) -> Vec<String> {
-        let file = pool.connect_options().get_filename().to_path_buf();
-        let mut ids: Vec<String> = TURNS
-            .lock()
-            .unwrap()
-            .keys()
-            .filter(|(f, _)| *f == file)
-            .map(|(_, id)| id.clone())
-            .collect();
-        ids.sort();
-        ids
-    }
-
-    #[tokio::test]
-    async fn a_site_turn_waits_for_the_holder_and_is_forgotten_when_nobody_holds_it() {
-        let (_dir, pool) = pool().await;
-        let held = site_turn(&pool, "a").await;
-        let second = tokio::time::timeout(Duration::from_millis(50), site_turn(&pool, "a")).await;
-        assert!(second.is_err(), "a second writer waits for the turn");
-        let other = site_turn(&pool, "no-such-site").await;
-        drop((held, other));
-        let _c = site_turn(&pool, "c").await;
-        assert_eq!(turns_of(&pool), ["c"]);
     }
 
     #[tokio::test]

@@ -208,7 +208,8 @@ impl OutboxWrites for Session<WriteTx> {
         // Only while pending: a webhook deleted meanwhile has cancelled it.
         sqlx::query(
             "UPDATE deliveries SET attempts = ?1, status = ?2, next_attempt_us = ?3,
-                 finished_at = CASE WHEN ?2 = 'pending' THEN NULL ELSE ?4 END
+                 finished_at = CASE WHEN ?2 = 'pending' THEN NULL ELSE ?4 END,
+                 claim_id = NULL, claim_until_us = NULL
              WHERE id = ?5 AND status = 'pending'",
         )
         .bind(tried.attempt)
@@ -216,6 +217,39 @@ impl OutboxWrites for Session<WriteTx> {
         .bind(tried.next_attempt_us)
         .bind(time_text(&tried.finished_at))
         .bind(tried.delivery_id)
+        .execute(self.conn())
+        .await?;
+        Ok(())
+    }
+
+    async fn claim_deliveries(
+        &mut self,
+        ids: &[i64],
+        claimant: &str,
+        now_us: i64,
+        until_us: i64,
+    ) -> StoreResult<Vec<i64>> {
+        Ok(sqlx::query_scalar(
+            "UPDATE deliveries SET claim_id = ?1, claim_until_us = ?2
+             WHERE id IN (SELECT value FROM json_each(?3))
+               AND status = 'pending' AND next_attempt_us <= ?4
+               AND (claim_id IS NULL OR claim_id = ?1 OR claim_until_us < ?4)
+             RETURNING id",
+        )
+        .bind(claimant)
+        .bind(until_us)
+        .bind(serde_json::to_string(ids)?)
+        .bind(now_us)
+        .fetch_all(self.conn())
+        .await?)
+    }
+
+    async fn renew_claims(&mut self, claimant: &str, until_us: i64) -> StoreResult<()> {
+        sqlx::query(
+            "UPDATE deliveries SET claim_until_us = ?2 WHERE claim_id = ?1 AND status = 'pending'",
+        )
+        .bind(claimant)
+        .bind(until_us)
         .execute(self.conn())
         .await?;
         Ok(())

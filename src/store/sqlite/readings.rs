@@ -7,49 +7,14 @@ use chrono::{DateTime, FixedOffset};
 use sqlx::SqliteConnection;
 
 use super::{Connection, Session, WriteTx, parse_time};
-use crate::domain::reading::{
-    ChamberVolume, NewReading, Position, Reading, ReadingRef, ReadingsPage, Void, VolumeNeighbours,
-};
+use crate::domain::reading::{NewReading, Position, Reading, ReadingsPage, Void, VolumeNeighbours};
 use crate::domain::site::Site;
 use crate::domain::time::time_text;
+use crate::store::rows::{Filter, ReadingRow, grouped, order_key};
 use crate::store::{ReadingReads, ReadingWrites, StoreResult};
 
 /// Rows of `reading_volumes` per INSERT, well within SQLite's 32766 parameters.
 const VOLUMES_PER_INSERT: usize = 500;
-
-/// Which of a site's readings to fetch; all of them, in `taken_at` order, by default.
-#[derive(Default)]
-struct Filter<'a> {
-    id: Option<i64>,
-    client_id: Option<&'a str>,
-    after: Option<i64>,
-    /// Taken at or after this time (µs since the epoch).
-    since_us: Option<i64>,
-    limit: Option<u32>,
-    /// Newest first, so a `limit` keeps the latest.
-    newest_first: bool,
-    /// Only those not void.
-    counted: bool,
-}
-
-#[derive(sqlx::FromRow)]
-struct ReadingRow {
-    id: i64,
-    site_revision: i64,
-    client_id: Option<String>,
-    taken_at: String,
-    received_at: String,
-    depth_m: f64,
-    tilt_ns_deg: f64,
-    tilt_ew_deg: f64,
-    note: Option<String>,
-    recorded_by: String,
-    void_at: Option<String>,
-    void_by: Option<String>,
-    void_reason: Option<String>,
-    chamber_id: Option<String>,
-    excavated_m3: Option<f64>,
-}
 
 async fn fetch(
     conn: &mut SqliteConnection,
@@ -103,38 +68,7 @@ async fn fetch(
         .bind(filter.since_us)
         .fetch_all(conn)
         .await?;
-    let mut out: Vec<Reading> = Vec::new();
-    for row in rows {
-        if out.last().is_none_or(|r| r.id != row.id) {
-            out.push(Reading {
-                id: row.id,
-                taken_at: parse_time(&row.taken_at)?,
-                depth_m: row.depth_m,
-                tilt_ns_deg: row.tilt_ns_deg,
-                tilt_ew_deg: row.tilt_ew_deg,
-                chambers: Vec::new(),
-                client_id: row.client_id,
-                note: row.note,
-                received_at: parse_time(&row.received_at)?,
-                site_revision: row.site_revision,
-                recorded_by: row.recorded_by,
-                void: match (row.void_at, row.void_by, row.void_reason) {
-                    (Some(at), Some(by), Some(reason)) => Some(Void {
-                        at: parse_time(&at)?,
-                        by,
-                        reason,
-                    }),
-                    _ => None,
-                },
-            });
-        }
-        if let (Some(id), Some(excavated_m3), Some(reading)) =
-            (row.chamber_id, row.excavated_m3, out.last_mut())
-        {
-            reading.chambers.push(ChamberVolume { id, excavated_m3 });
-        }
-    }
-    Ok(out)
+    grouped(rows)
 }
 
 async fn one(
@@ -145,24 +79,10 @@ async fn one(
     Ok(fetch(conn, site_id, filter).await?.pop())
 }
 
-/// A position as the columns order readings: the one being recorded will get an
-/// id above every stored one.
-fn order_key(at: &Position) -> (i64, i64) {
-    let id = match at.reading {
-        ReadingRef::Stored(id) => id,
-        ReadingRef::Pending => i64::MAX,
-    };
-    (at.taken_at_us, id)
-}
-
 #[async_trait]
 impl<C: Connection> ReadingReads for Session<C> {
     async fn reading(&mut self, site_id: &str, id: i64) -> StoreResult<Option<Reading>> {
-        let filter = Filter {
-            id: Some(id),
-            ..Filter::default()
-        };
-        one(self.conn(), site_id, filter).await
+        one(self.conn(), site_id, Filter::id(id)).await
     }
 
     async fn reading_by_client_id(
@@ -170,39 +90,19 @@ impl<C: Connection> ReadingReads for Session<C> {
         site_id: &str,
         client_id: &str,
     ) -> StoreResult<Option<Reading>> {
-        let filter = Filter {
-            client_id: Some(client_id),
-            ..Filter::default()
-        };
-        one(self.conn(), site_id, filter).await
+        one(self.conn(), site_id, Filter::client_id(client_id)).await
     }
 
     async fn readings(&mut self, site_id: &str, page: ReadingsPage) -> StoreResult<Vec<Reading>> {
-        let filter = Filter {
-            after: page.after,
-            limit: page.last.or(page.limit),
-            newest_first: page.last.is_some(),
-            ..Filter::default()
-        };
-        fetch(self.conn(), site_id, filter).await
+        fetch(self.conn(), site_id, Filter::page(page)).await
     }
 
     async fn counted_readings(&mut self, site_id: &str) -> StoreResult<Vec<Reading>> {
-        let filter = Filter {
-            counted: true,
-            ..Filter::default()
-        };
-        fetch(self.conn(), site_id, filter).await
+        fetch(self.conn(), site_id, Filter::counted()).await
     }
 
     async fn latest_reading(&mut self, site_id: &str) -> StoreResult<Option<Reading>> {
-        let filter = Filter {
-            limit: Some(1),
-            newest_first: true,
-            counted: true,
-            ..Filter::default()
-        };
-        one(self.conn(), site_id, filter).await
+        one(self.conn(), site_id, Filter::latest()).await
     }
 
     async fn latest_taken_at(
@@ -225,13 +125,7 @@ impl<C: Connection> ReadingReads for Session<C> {
         site_id: &str,
         since: DateTime<FixedOffset>,
     ) -> StoreResult<Option<Reading>> {
-        let filter = Filter {
-            since_us: Some(since.timestamp_micros()),
-            limit: Some(1),
-            counted: true,
-            ..Filter::default()
-        };
-        one(self.conn(), site_id, filter).await
+        one(self.conn(), site_id, Filter::first_since(since)).await
     }
 
     async fn reading_count(&mut self, site_id: &str) -> StoreResult<i64> {

@@ -5,30 +5,8 @@ use async_trait::async_trait;
 use super::{Connection, Session, parse_time};
 use crate::domain::site::{Revision, Site};
 use crate::domain::time::time_text;
+use crate::store::rows::{SiteRow, select_sites, site_from_row};
 use crate::store::{SiteReads, SiteWrites, StoreResult};
-
-type SiteRow = (String, i64, String, String, String);
-
-fn site_from_row((id, revision, created_at, updated_at, config): SiteRow) -> StoreResult<Site> {
-    Ok(Site {
-        id,
-        revision,
-        created_at: parse_time(&created_at)?,
-        updated_at: parse_time(&updated_at)?,
-        config: serde_json::from_str(&config)?,
-    })
-}
-
-/// Sites with their current config, then `$tail`.
-macro_rules! select_sites {
-    ($tail:literal) => {
-        concat!(
-            "SELECT s.id, s.revision, s.created_at, s.updated_at, r.config
-             FROM sites s JOIN site_revisions r ON r.site_id = s.id AND r.revision = s.revision ",
-            $tail
-        )
-    };
-}
 
 #[async_trait]
 impl<C: Connection> SiteReads for Session<C> {

@@ -1,0 +1,159 @@
+//! The PostgreSQL backend (`--db postgres://…`), for several processes on one
+//! database: migrated at start (sqlx holds an advisory lock while it migrates, so
+//! processes starting together take turns), one module per table group, each the
+//! only writer of its tables, answering what the SQLite backend answers.
+//!
+//! Unlike SQLite, writers of different sites run at once: a site's writers take
+//! turns by a transaction-scoped advisory lock on the site's id, which every
+//! process on the database sees, and everything else a write touches is either
+//! the site's own rows or rows keyed by fresh ids.
+
+mod alerts;
+mod audit;
+mod calibrations;
+mod outbox;
+mod predictions;
+mod readings;
+mod sites;
+mod tokens;
+mod webhooks;
+
+use std::ops::DerefMut;
+
+use anyhow::Context;
+use async_trait::async_trait;
+use sqlx::pool::PoolConnection;
+use sqlx::postgres::PgPoolOptions;
+use sqlx::{PgConnection, PgPool, Postgres, Transaction};
+
+use super::{Backend, Reads, SiteLock, Store, StoreResult, Writes, turns};
+// For the table modules, as the parse helpers of every backend.
+use super::{parse_text, parse_time};
+
+/// Connections of the pool for reads and writes.
+const MAX_CONNECTIONS: u32 = 16;
+/// Connections that hold site locks: apart from the others, so that writers
+/// waiting for sites can never take the connections the holders need to finish.
+const MAX_LOCK_CONNECTIONS: u32 = 8;
+
+/// Whether `db` names a PostgreSQL database rather than a SQLite file.
+pub fn is_url(db: &str) -> bool {
+    db.starts_with("postgres://") || db.starts_with("postgresql://")
+}
+
+/// Connects to the database at the `postgres://` URL `url` and migrates it.
+pub async fn open(url: &str) -> anyhow::Result<Store> {
+    let pool = PgPoolOptions::new()
+        .max_connections(MAX_CONNECTIONS)
+        .connect(url)
+        .await
+        .with_context(|| format!("cannot connect to {}", without_password(url)))?;
+    sqlx::migrate!("migrations/postgres")
+        .run(&pool)
+        .await
+        .with_context(|| format!("cannot migrate {}", without_password(url)))?;
+    let locks = PgPoolOptions::new()
+        .max_connections(MAX_LOCK_CONNECTIONS)
+        .connect(url)
+        .await?;
+    Ok(Store::new(PgStore {
+        name: without_password(url),
+        pool,
+        locks,
+    }))
+}
+
+/// `db` as it may be logged: a URL's password masked.
+pub fn without_password(url: &str) -> String {
+    match url::Url::parse(url) {
+        Ok(mut parsed) if parsed.password().is_some() => {
+            parsed.set_password(Some("***")).ok();
+            parsed.to_string()
+        }
+        _ => url.to_string(),
+    }
+}
+
+struct PgStore {
+    /// Names the database in this process's site turns.
+    name: String,
+    pool: PgPool,
+    locks: PgPool,
+}
+
+#[async_trait]
+impl Backend for PgStore {
+    async fn lock_site(&self, site_id: &str) -> SiteLock {
+        // This process's writers of the site queue here first, holding no
+        // connection; the one whose turn it is waits for the other processes'.
+        let turn = turns::site_turn(&self.name, site_id).await;
+        loop {
+            match site_lock(&self.locks, site_id).await {
+                // Declared first: the transaction ends (releasing the lock) as
+                // the guard is dropped, before this process's next writer goes.
+                Ok(held) => return SiteLock::new((held, turn)),
+                Err(e) => {
+                    // A lock not taken would let two writers interleave; so wait
+                    // for the database rather than go on without it.
+                    tracing::error!(site = site_id, error = %e, "cannot lock the site; retrying");
+                    tokio::time::sleep(std::time::Duration::from_millis(500)).await;
+                }
+            }
+        }
+    }
+
+    async fn read(&self) -> StoreResult<Box<dyn Reads>> {
+        Ok(Box::new(Session(self.pool.acquire().await?)))
+    }
+
+    async fn write(&self) -> StoreResult<Box<dyn Writes>> {
+        Ok(Box::new(Session(self.pool.begin().await?)))
+    }
+
+    async fn ping(&self) -> StoreResult<()> {
+        sqlx::query("SELECT 1").execute(&self.pool).await?;
+        Ok(())
+    }
+
+    async fn close(&self) {
+        self.locks.close().await;
+        self.pool.close().await;
+    }
+}
+
+/// A transaction holding the advisory lock of `site_id` until it ends: committed
+/// or dropped (sqlx rolls a dropped one back as its connection returns to the
+/// pool), or the connection lost, so a killed process holds no site.
+async fn site_lock(locks: &PgPool, site_id: &str) -> sqlx::Result<Transaction<'static, Postgres>> {
+    let mut tx = locks.begin().await?;
+    // Two ids with one hash share a lock: they take turns, nothing worse.
+    sqlx::query("SELECT pg_advisory_xact_lock(hashtextextended($1, 0))")
+        .bind(site_id)
+        .execute(&mut *tx)
+        .await?;
+    Ok(tx)
+}
+
+/// A connection of the pool (a read session) or a write transaction: each table
+/// module implements its reads for both and its writes for the transaction.
+struct Session<C>(C);
+
+type WriteTx = Transaction<'static, Postgres>;
+
+/// What a session runs its statements on.
+trait Connection: DerefMut<Target = PgConnection> + Send {}
+impl Connection for PoolConnection<Postgres> {}
+impl Connection for WriteTx {}
+
+impl<C: Connection> Session<C> {
+    fn conn(&mut self) -> &mut PgConnection {
+        &mut self.0
+    }
+}
+
+#[async_trait]
+impl Writes for Session<WriteTx> {
+    async fn commit(self: Box<Self>) -> StoreResult<()> {
+        Ok(self.0.commit().await?)
+    }
+}

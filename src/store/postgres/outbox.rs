@@ -1,0 +1,264 @@
+//! `events`, `deliveries` and `delivery_attempts`: the outbox. An event holds the
+//! exact payload, and gets one pending delivery per webhook of the site that wants
+//! its kind, in the transaction of what caused it.
+
+use async_trait::async_trait;
+use chrono::{DateTime, FixedOffset};
+use sqlx::PgConnection;
+
+use super::{Connection, Session, WriteTx, parse_text, parse_time};
+use crate::domain::alert::AlertEvent;
+use crate::domain::time::time_text;
+use crate::domain::webhook::{Attempt, Delivery, DeliveryStatus, DueDelivery, Tried};
+use crate::store::{OutboxReads, OutboxWrites, StoreResult};
+
+/// Stores `event` and queues it for every webhook of its site that wants its kind.
+pub(super) async fn enqueue(conn: &mut PgConnection, event: &AlertEvent) -> StoreResult<()> {
+    let at = time_text(&event.at);
+    sqlx::query(
+        "INSERT INTO events (id, site_id, alert_id, type, kind, body, created_at)
+         VALUES ($1, $2, $3, $4, $5, $6, $7)",
+    )
+    .bind(&event.id)
+    .bind(&event.site)
+    .bind(event.alert_id)
+    .bind(event.change.as_ref())
+    .bind(event.kind.as_ref())
+    .bind(serde_json::to_string(event)?)
+    .bind(&at)
+    .execute(&mut *conn)
+    .await?;
+    sqlx::query(
+        "INSERT INTO deliveries (event_id, webhook_id, status, next_attempt_us, created_at)
+         SELECT $1, id, 'pending', $2, $3 FROM webhooks
+         WHERE site_id = $4 AND deleted_at IS NULL
+           AND (kinds IS NULL OR kinds::jsonb @> jsonb_build_array($5::text))",
+    )
+    .bind(&event.id)
+    .bind(event.at.timestamp_micros())
+    .bind(&at)
+    .bind(&event.site)
+    .bind(event.kind.as_ref())
+    .execute(conn)
+    .await?;
+    Ok(())
+}
+
+/// Cancels what was still to be delivered to a webhook being deleted.
+pub(super) async fn cancel_for_webhook(
+    conn: &mut PgConnection,
+    webhook_id: &str,
+    at: DateTime<FixedOffset>,
+) -> StoreResult<()> {
+    sqlx::query(
+        "UPDATE deliveries SET status = 'cancelled', finished_at = $1
+         WHERE webhook_id = $2 AND status = 'pending'",
+    )
+    .bind(time_text(&at))
+    .bind(webhook_id)
+    .execute(conn)
+    .await?;
+    Ok(())
+}
+
+#[derive(sqlx::FromRow)]
+struct DeliveryRow {
+    id: i64,
+    event_id: String,
+    webhook_id: String,
+    change: String,
+    kind: String,
+    alert_id: i64,
+    status: String,
+    created_at: String,
+    next_attempt_us: i64,
+    finished_at: Option<String>,
+    attempt: Option<i64>,
+    started_at: Option<String>,
+    duration_ms: Option<i64>,
+    status_code: Option<i32>,
+    error: Option<String>,
+}
+
+#[derive(sqlx::FromRow)]
+struct PendingRow {
+    id: i64,
+    webhook_id: String,
+    attempts: i64,
+    next_attempt_us: i64,
+    event_id: String,
+    body: String,
+    url: String,
+    secret: String,
+}
+
+#[async_trait]
+impl<C: Connection> OutboxReads for Session<C> {
+    async fn deliveries(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Delivery>> {
+        let rows: Vec<DeliveryRow> = sqlx::query_as(
+            "SELECT d.id, d.event_id, d.webhook_id, e.type AS change, e.kind, e.alert_id, d.status,
+                    d.created_at, d.next_attempt_us, d.finished_at,
+                    a.attempt, a.started_at, a.duration_ms, a.status_code, a.error
+             FROM (SELECT d.* FROM deliveries d JOIN events e ON e.id = d.event_id
+                   WHERE e.site_id = $1 ORDER BY d.id DESC LIMIT $2) d
+             JOIN events e ON e.id = d.event_id
+             LEFT JOIN delivery_attempts a ON a.delivery_id = d.id
+             ORDER BY d.id DESC, a.attempt",
+        )
+        .bind(site_id)
+        .bind(i64::from(limit))
+        .fetch_all(self.conn())
+        .await?;
+        let mut out: Vec<Delivery> = Vec::new();
+        for row in rows {
+            if out.last().is_none_or(|d| d.id != row.id) {
+                let status: DeliveryStatus = parse_text(&row.status)?;
+                out.push(Delivery {
+                    id: row.id,
+                    event_id: row.event_id,
+                    webhook_id: row.webhook_id,
+                    change: parse_text(&row.change)?,
+                    kind: parse_text(&row.kind)?,
+                    alert_id: row.alert_id,
+                    status,
+                    created_at: parse_time(&row.created_at)?,
+                    next_attempt_at: (status == DeliveryStatus::Pending)
+                        .then(|| DateTime::from_timestamp_micros(row.next_attempt_us))
+                        .flatten()
+                        .map(|t| t.fixed_offset()),
+                    finished_at: row.finished_at.as_deref().map(parse_time).transpose()?,
+                    attempts: Vec::new(),
+                });
+            }
+            if let (Some(attempt), Some(started_at), Some(delivery)) =
+                (row.attempt, row.started_at, out.last_mut())
+            {
+                delivery.attempts.push(Attempt {
+                    attempt,
+                    at: parse_time(&started_at)?,
+                    duration_ms: row.duration_ms.unwrap_or(0),
+                    status_code: row.status_code.and_then(|c| u16::try_from(c).ok()),
+                    error: row.error,
+                });
+            }
+        }
+        Ok(out)
+    }
+
+    async fn pending_deliveries(
+        &mut self,
+        limit: usize,
+        per_webhook: usize,
+    ) -> StoreResult<Vec<DueDelivery>> {
+        let rows: Vec<PendingRow> = sqlx::query_as(
+            "SELECT d.id, d.webhook_id, d.attempts, d.next_attempt_us, e.id AS event_id, e.body,
+                    w.url, w.secret
+             FROM (SELECT d.*, ROW_NUMBER() OVER (PARTITION BY d.webhook_id
+                                                  ORDER BY d.next_attempt_us, d.id) AS nth
+                   FROM deliveries d WHERE d.status = 'pending') d
+             JOIN events e ON e.id = d.event_id
+             JOIN webhooks w ON w.id = d.webhook_id
+             WHERE d.nth <= $1
+             ORDER BY d.next_attempt_us, d.id LIMIT $2",
+        )
+        .bind(per_webhook as i64)
+        .bind(limit as i64)
+        .fetch_all(self.conn())
+        .await?;
+        Ok(rows
+            .into_iter()
+            .map(|r| DueDelivery {
+                id: r.id,
+                webhook_id: r.webhook_id,
+                attempts: r.attempts,
+                next_attempt_us: r.next_attempt_us,
+                event_id: r.event_id,
+                body: r.body,
+                url: r.url,
+                secret: r.secret,
+            })
+            .collect())
+    }
+
+    async fn tries_by_status(&mut self) -> StoreResult<Vec<(Option<u16>, i64)>> {
+        let rows: Vec<(Option<i32>, i64)> = sqlx::query_as(
+            "SELECT status_code, COUNT(*) FROM delivery_attempts GROUP BY status_code",
+        )
+        .fetch_all(self.conn())
+        .await?;
+        Ok(rows
+            .into_iter()
+            .map(|(code, n)| (code.and_then(|c| u16::try_from(c).ok()), n))
+            .collect())
+    }
+}
+
+#[async_trait]
+impl OutboxWrites for Session<WriteTx> {
+    async fn record_try(&mut self, tried: &Tried) -> StoreResult<()> {
+        sqlx::query(
+            "INSERT INTO delivery_attempts (delivery_id, attempt, started_at, duration_ms,
+                                            status_code, error)
+             VALUES ($1, $2, $3, $4, $5, $6)",
+        )
+        .bind(tried.delivery_id)
+        .bind(tried.attempt)
+        .bind(time_text(&tried.started_at))
+        .bind(tried.duration_ms)
+        .bind(tried.status_code.map(i32::from))
+        .bind(&tried.error)
+        .execute(self.conn())
+        .await?;
+        // Only while pending: a webhook deleted meanwhile has cancelled it.
+        sqlx::query(
+            "UPDATE deliveries SET attempts = $1, status = $2, next_attempt_us = $3,
+                 finished_at = CASE WHEN $2 = 'pending' THEN NULL ELSE $4 END,
+                 claim_id = NULL, claim_until_us = NULL
+             WHERE id = $5 AND status = 'pending'",
+        )
+        .bind(tried.attempt)
+        .bind(tried.status.as_ref())
+        .bind(tried.next_attempt_us)
+        .bind(time_text(&tried.finished_at))
+        .bind(tried.delivery_id)
+        .execute(self.conn())
+        .await?;
+        Ok(())
+    }
+
+    async fn claim_deliveries(
+        &mut self,
+        ids: &[i64],
+        claimant: &str,
+        now_us: i64,
+        until_us: i64,
+    ) -> StoreResult<Vec<i64>> {
+        // Rows another process is claiming at this moment are passed over, not
+        // waited for (Convoy's queue does the same): they are that process's.
+        Ok(sqlx::query_scalar(
+            "UPDATE deliveries SET claim_id = $1, claim_until_us = $2
+             WHERE id IN (SELECT id FROM deliveries
+                   WHERE id = ANY($3) AND status = 'pending' AND next_attempt_us <= $4
+                     AND (claim_id IS NULL OR claim_id = $1 OR claim_until_us < $4)
+                   FOR UPDATE SKIP LOCKED)
+             RETURNING id",
+        )
+        .bind(claimant)
+        .bind(until_us)
+        .bind(ids)
+        .bind(now_us)
+        .fetch_all(self.conn())
+        .await?)
+    }
+
+    async fn renew_claims(&mut self, claimant: &str, until_us: i64) -> StoreResult<()> {
+        sqlx::query(
+            "UPDATE deliveries SET claim_until_us = $2 WHERE claim_id = $1 AND status = 'pending'",
+        )
+        .bind(claimant)
+        .bind(until_us)
+        .execute(self.conn())
+        .await?;
+        Ok(())
+    }
+}

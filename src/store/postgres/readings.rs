@@ -1,0 +1,293 @@
+//! `readings` and `reading_volumes`.
+
+use std::collections::BTreeMap;
+
+use async_trait::async_trait;
+use chrono::{DateTime, FixedOffset};
+use sqlx::{PgConnection, Postgres, QueryBuilder};
+
+use super::{Connection, Session, WriteTx, parse_time};
+use crate::domain::reading::{NewReading, Position, Reading, ReadingsPage, Void, VolumeNeighbours};
+use crate::domain::site::Site;
+use crate::domain::time::time_text;
+use crate::store::rows::{Filter, ReadingRow, grouped, order_key};
+use crate::store::{ReadingReads, ReadingWrites, StoreResult};
+
+/// Rows of `reading_volumes` per INSERT, well within PostgreSQL's 65535 parameters.
+const VOLUMES_PER_INSERT: usize = 1000;
+
+async fn fetch(
+    conn: &mut PgConnection,
+    site_id: &str,
+    filter: Filter<'_>,
+) -> StoreResult<Vec<Reading>> {
+    // Only the conditions this filter has (PostgreSQL refuses a bound value the
+    // statement does not use), so an id or a client_id is an index lookup.
+    let mut q = QueryBuilder::<Postgres>::new(
+        "SELECT r.id, r.site_revision, r.client_id, r.taken_at, r.received_at, r.depth_m,
+                r.tilt_ns_deg, r.tilt_ew_deg, r.note, r.recorded_by, r.void_at, r.void_by,
+                r.void_reason, v.chamber_id, v.excavated_m3
+         FROM (SELECT * FROM readings WHERE site_id = ",
+    );
+    q.push_bind(site_id);
+    if let Some(id) = filter.id {
+        q.push(" AND id = ").push_bind(id);
+    }
+    if let Some(client_id) = filter.client_id {
+        q.push(" AND client_id = ").push_bind(client_id);
+    }
+    if let Some(after) = filter.after {
+        q.push(" AND (taken_at_us, id) > (SELECT taken_at_us, id FROM readings WHERE id = ")
+            .push_bind(after)
+            .push(")");
+    }
+    if let Some(since_us) = filter.since_us {
+        q.push(" AND taken_at_us >= ").push_bind(since_us);
+    }
+    if filter.counted {
+        q.push(" AND void_at IS NULL");
+    }
+    q.push(if filter.newest_first {
+        " ORDER BY taken_at_us DESC, id DESC"
+    } else {
+        " ORDER BY taken_at_us, id"
+    });
+    // LIMIT NULL is none.
+    q.push(" LIMIT ")
+        .push_bind(filter.limit.map(i64::from))
+        .push(
+            ") r
+             LEFT JOIN reading_volumes v ON v.reading_id = r.id
+             ORDER BY r.taken_at_us, r.id, v.position",
+        );
+    let rows: Vec<ReadingRow> = q.build_query_as().fetch_all(conn).await?;
+    grouped(rows)
+}
+
+async fn one(
+    conn: &mut PgConnection,
+    site_id: &str,
+    filter: Filter<'_>,
+) -> StoreResult<Option<Reading>> {
+    Ok(fetch(conn, site_id, filter).await?.pop())
+}
+
+#[async_trait]
+impl<C: Connection> ReadingReads for Session<C> {
+    async fn reading(&mut self, site_id: &str, id: i64) -> StoreResult<Option<Reading>> {
+        one(self.conn(), site_id, Filter::id(id)).await
+    }
+
+    async fn reading_by_client_id(
+        &mut self,
+        site_id: &str,
+        client_id: &str,
+    ) -> StoreResult<Option<Reading>> {
+        one(self.conn(), site_id, Filter::client_id(client_id)).await
+    }
+
+    async fn readings(&mut self, site_id: &str, page: ReadingsPage) -> StoreResult<Vec<Reading>> {
+        fetch(self.conn(), site_id, Filter::page(page)).await
+    }
+
+    async fn counted_readings(&mut self, site_id: &str) -> StoreResult<Vec<Reading>> {
+        fetch(self.conn(), site_id, Filter::counted()).await
+    }
+
+    async fn latest_reading(&mut self, site_id: &str) -> StoreResult<Option<Reading>> {
+        one(self.conn(), site_id, Filter::latest()).await
+    }
+
+    async fn latest_taken_at(
+        &mut self,
+        site_id: &str,
+    ) -> StoreResult<Option<(i64, DateTime<FixedOffset>)>> {
+        let row: Option<(i64, String)> = sqlx::query_as(
+            "SELECT id, taken_at FROM readings WHERE site_id = $1 AND void_at IS NULL
+             ORDER BY taken_at_us DESC, id DESC LIMIT 1",
+        )
+        .bind(site_id)
+        .fetch_optional(self.conn())
+        .await?;
+        row.map(|(id, taken_at)| Ok((id, parse_time(&taken_at)?)))
+            .transpose()
+    }
+
+    async fn first_reading_since(
+        &mut self,
+        site_id: &str,
+        since: DateTime<FixedOffset>,
+    ) -> StoreResult<Option<Reading>> {
+        one(self.conn(), site_id, Filter::first_since(since)).await
+    }
+
+    async fn reading_count(&mut self, site_id: &str) -> StoreResult<i64> {
+        Ok(sqlx::query_scalar(
+            "SELECT COUNT(*) FROM readings WHERE site_id = $1 AND void_at IS NULL",
+        )
+        .bind(site_id)
+        .fetch_one(self.conn())
+        .await?)
+    }
+
+    async fn volume_neighbours(
+        &mut self,
+        site_id: &str,
+        r: &NewReading,
+    ) -> StoreResult<Vec<VolumeNeighbours>> {
+        if r.chambers.is_empty() {
+            return Ok(Vec::new());
+        }
+        let ids: Vec<&str> = r.chambers.iter().map(|c| c.id.as_str()).collect();
+        // Per chamber: its index, then the volume and `taken_at` before and after.
+        type Row = (
+            i64,
+            Option<f64>,
+            Option<String>,
+            Option<f64>,
+            Option<String>,
+        );
+        let rows: Vec<Row> = sqlx::query_as(
+            "SELECT c.nth - 1, bv.excavated_m3, b.taken_at, av.excavated_m3, a.taken_at
+             FROM unnest($3::text[]) WITH ORDINALITY AS c (id, nth)
+             LEFT JOIN readings b ON b.id =
+                (SELECT v.reading_id FROM reading_volumes v
+                 WHERE v.site_id = $1 AND v.chamber_id = c.id AND v.taken_at_us <= $2
+                   AND NOT v.void
+                 ORDER BY v.taken_at_us DESC, v.reading_id DESC LIMIT 1)
+             LEFT JOIN reading_volumes bv ON bv.reading_id = b.id AND bv.chamber_id = c.id
+             LEFT JOIN readings a ON a.id =
+                (SELECT v.reading_id FROM reading_volumes v
+                 WHERE v.site_id = $1 AND v.chamber_id = c.id AND v.taken_at_us > $2
+                   AND NOT v.void
+                 ORDER BY v.taken_at_us, v.reading_id LIMIT 1)
+             LEFT JOIN reading_volumes av ON av.reading_id = a.id AND av.chamber_id = c.id
+             ORDER BY c.nth",
+        )
+        .bind(site_id)
+        .bind(r.taken_at.timestamp_micros())
+        .bind(&ids)
+        .fetch_all(self.conn())
+        .await?;
+        Ok(rows
+            .into_iter()
+            .map(
+                |(index, before, before_at, after, after_at)| VolumeNeighbours {
+                    index: index as usize,
+                    before: before.zip(before_at),
+                    after: after.zip(after_at),
+                },
+            )
+            .collect())
+    }
+
+    async fn posted_volumes(
+        &mut self,
+        site_id: &str,
+        chambers: &[&str],
+        at: &[Position],
+    ) -> StoreResult<Vec<BTreeMap<String, f64>>> {
+        let (times, ids): (Vec<i64>, Vec<i64>) = at.iter().map(order_key).unzip();
+        // The latest volume up to a reading is the largest (volumes never fall).
+        let rows: Vec<(i64, String, Option<f64>)> = sqlx::query_as(
+            "SELECT k.nth - 1, c.id,
+                (SELECT v.excavated_m3 FROM reading_volumes v
+                 WHERE v.site_id = $1 AND v.chamber_id = c.id
+                   AND (v.taken_at_us, v.reading_id) <= (k.taken_at_us, k.reading_id)
+                   AND NOT v.void
+                 ORDER BY v.taken_at_us DESC, v.reading_id DESC LIMIT 1)
+             FROM unnest($2::bigint[], $3::bigint[]) WITH ORDINALITY AS k (taken_at_us, reading_id, nth),
+                  unnest($4::text[]) AS c (id)",
+        )
+        .bind(site_id)
+        .bind(&times)
+        .bind(&ids)
+        .bind(chambers)
+        .fetch_all(self.conn())
+        .await?;
+        let mut posted = vec![BTreeMap::new(); at.len()];
+        for (i, chamber, volume) in rows {
+            if let (Some(posted), Some(v)) = (posted.get_mut(i as usize), volume) {
+                posted.insert(chamber, v);
+            }
+        }
+        Ok(posted)
+    }
+}
+
+#[async_trait]
+impl ReadingWrites for Session<WriteTx> {
+    async fn insert_reading(
+        &mut self,
+        site: &Site,
+        r: &NewReading,
+        received_at: DateTime<FixedOffset>,
+        recorded_by: &str,
+    ) -> StoreResult<Reading> {
+        let id: i64 = sqlx::query_scalar(
+            "INSERT INTO readings (site_id, site_revision, client_id, taken_at, taken_at_us,
+                                   received_at, depth_m, tilt_ns_deg, tilt_ew_deg, note,
+                                   recorded_by)
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11) RETURNING id",
+        )
+        .bind(&site.id)
+        .bind(site.revision)
+        .bind(&r.client_id)
+        .bind(time_text(&r.taken_at))
+        .bind(r.taken_at.timestamp_micros())
+        .bind(time_text(&received_at))
+        .bind(r.depth_m)
+        .bind(r.tilt_ns_deg)
+        .bind(r.tilt_ew_deg)
+        .bind(&r.note)
+        .bind(recorded_by)
+        .fetch_one(self.conn())
+        .await?;
+        for (chunk_index, chunk) in r.chambers.chunks(VOLUMES_PER_INSERT).enumerate() {
+            let mut insert = QueryBuilder::<Postgres>::new(
+                "INSERT INTO reading_volumes
+                     (reading_id, position, chamber_id, excavated_m3, site_id, taken_at_us) ",
+            );
+            insert.push_values(chunk.iter().enumerate(), |mut row, (i, c)| {
+                row.push_bind(id)
+                    .push_bind((chunk_index * VOLUMES_PER_INSERT + i) as i64)
+                    .push_bind(&c.id)
+                    .push_bind(c.excavated_m3)
+                    .push_bind(&site.id)
+                    .push_bind(r.taken_at.timestamp_micros());
+            });
+            insert.build().execute(self.conn()).await?;
+        }
+        // As `fetch` would read it back: times are stored exactly, volumes in order.
+        Ok(Reading::stored(
+            id,
+            r,
+            received_at,
+            site.revision,
+            recorded_by,
+        ))
+    }
+
+    async fn void_reading(&mut self, site_id: &str, id: i64, void: &Void) -> StoreResult<bool> {
+        let voided = sqlx::query(
+            "UPDATE readings SET void_at = $1, void_by = $2, void_reason = $3
+             WHERE site_id = $4 AND id = $5 AND void_at IS NULL",
+        )
+        .bind(time_text(&void.at))
+        .bind(&void.by)
+        .bind(&void.reason)
+        .bind(site_id)
+        .bind(id)
+        .execute(self.conn())
+        .await?
+        .rows_affected()
+            == 1;
+        if voided {
+            sqlx::query("UPDATE reading_volumes SET void = TRUE WHERE reading_id = $1")
+                .bind(id)
+                .execute(self.conn())
+                .await?;
+        }
+        Ok(voided)
+    }
+}

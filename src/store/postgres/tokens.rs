@@ -1,0 +1,74 @@
+//! `tokens`: only the SHA-256 of each token is kept.
+
+use async_trait::async_trait;
+use chrono::{DateTime, FixedOffset};
+
+use super::{Connection, Session, WriteTx, parse_text, parse_time};
+use crate::domain::access::{Role, TokenInfo};
+use crate::domain::time::time_text;
+use crate::store::{StoreResult, TokenReads, TokenWrites};
+
+#[async_trait]
+impl<C: Connection> TokenReads for Session<C> {
+    async fn token(&mut self, id: &str) -> StoreResult<Option<(Role, Vec<u8>)>> {
+        let row: Option<(String, Vec<u8>)> =
+            sqlx::query_as("SELECT role, hash FROM tokens WHERE id = $1 AND revoked_at IS NULL")
+                .bind(id)
+                .fetch_optional(self.conn())
+                .await?;
+        row.map(|(role, hash)| Ok((parse_text(&role)?, hash)))
+            .transpose()
+    }
+
+    async fn tokens(&mut self) -> StoreResult<Vec<TokenInfo>> {
+        let rows: Vec<(String, String, String, String, Option<String>)> = sqlx::query_as(
+            "SELECT id, name, role, created_at, revoked_at FROM tokens ORDER BY created_at, id",
+        )
+        .fetch_all(self.conn())
+        .await?;
+        rows.into_iter()
+            .map(|(id, name, role, created_at, revoked_at)| {
+                Ok(TokenInfo {
+                    id,
+                    name,
+                    role: parse_text(&role)?,
+                    created_at: parse_time(&created_at)?,
+                    revoked_at: revoked_at.as_deref().map(parse_time).transpose()?,
+                })
+            })
+            .collect()
+    }
+
+    async fn has_tokens(&mut self) -> StoreResult<bool> {
+        Ok(sqlx::query_scalar("SELECT EXISTS (SELECT 1 FROM tokens)")
+            .fetch_one(self.conn())
+            .await?)
+    }
+}
+
+#[async_trait]
+impl TokenWrites for Session<WriteTx> {
+    async fn insert_token(&mut self, token: &TokenInfo, hash: &[u8]) -> StoreResult<()> {
+        sqlx::query(
+            "INSERT INTO tokens (id, name, role, hash, created_at) VALUES ($1, $2, $3, $4, $5)",
+        )
+        .bind(&token.id)
+        .bind(&token.name)
+        .bind(token.role.as_ref())
+        .bind(hash)
+        .bind(time_text(&token.created_at))
+        .execute(self.conn())
+        .await?;
+        Ok(())
+    }
+
+    async fn revoke_token(&mut self, id: &str, at: DateTime<FixedOffset>) -> StoreResult<bool> {
+        let done =
+            sqlx::query("UPDATE tokens SET revoked_at = $1 WHERE id = $2 AND revoked_at IS NULL")
+                .bind(time_text(&at))
+                .bind(id)
+                .execute(self.conn())
+                .await?;
+        Ok(done.rows_affected() > 0)
+    }
+}

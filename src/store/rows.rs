@@ -1,0 +1,187 @@
+//! Rows as both backends read them, and the domain values they make: the same
+//! columns, the same decoding (each backend's types decode into these).
+
+use chrono::{DateTime, FixedOffset};
+
+use super::{StoreResult, parse_time};
+use crate::domain::reading::{ChamberVolume, Position, Reading, ReadingRef, ReadingsPage, Void};
+use crate::domain::site::{CalibrationResult, Site};
+use crate::model::band::FitUncertainty;
+
+#[derive(sqlx::FromRow)]
+pub(super) struct ReadingRow {
+    id: i64,
+    site_revision: i64,
+    client_id: Option<String>,
+    taken_at: String,
+    received_at: String,
+    depth_m: f64,
+    tilt_ns_deg: f64,
+    tilt_ew_deg: f64,
+    note: Option<String>,
+    recorded_by: String,
+    void_at: Option<String>,
+    void_by: Option<String>,
+    void_reason: Option<String>,
+    chamber_id: Option<String>,
+    excavated_m3: Option<f64>,
+}
+
+/// Readings joined with their volumes (in reading order, then position), one
+/// reading each.
+pub(super) fn grouped(rows: Vec<ReadingRow>) -> StoreResult<Vec<Reading>> {
+    let mut out: Vec<Reading> = Vec::new();
+    for row in rows {
+        if out.last().is_none_or(|r| r.id != row.id) {
+            out.push(Reading {
+                id: row.id,
+                taken_at: parse_time(&row.taken_at)?,
+                depth_m: row.depth_m,
+                tilt_ns_deg: row.tilt_ns_deg,
+                tilt_ew_deg: row.tilt_ew_deg,
+                chambers: Vec::new(),
+                client_id: row.client_id,
+                note: row.note,
+                received_at: parse_time(&row.received_at)?,
+                site_revision: row.site_revision,
+                recorded_by: row.recorded_by,
+                void: match (row.void_at, row.void_by, row.void_reason) {
+                    (Some(at), Some(by), Some(reason)) => Some(Void {
+                        at: parse_time(&at)?,
+                        by,
+                        reason,
+                    }),
+                    _ => None,
+                },
+            });
+        }
+        if let (Some(id), Some(excavated_m3), Some(reading)) =
+            (row.chamber_id, row.excavated_m3, out.last_mut())
+        {
+            reading.chambers.push(ChamberVolume { id, excavated_m3 });
+        }
+    }
+    Ok(out)
+}
+
+/// Which of a site's readings to fetch; all of them, in `taken_at` order, by default.
+#[derive(Default)]
+pub(super) struct Filter<'a> {
+    pub id: Option<i64>,
+    pub client_id: Option<&'a str>,
+    pub after: Option<i64>,
+    /// Taken at or after this time (µs since the epoch).
+    pub since_us: Option<i64>,
+    pub limit: Option<u32>,
+    /// Newest first, so a `limit` keeps the latest.
+    pub newest_first: bool,
+    /// Only those not void.
+    pub counted: bool,
+}
+
+/// The filter of each `ReadingReads` query that fetches whole readings.
+impl<'a> Filter<'a> {
+    pub fn id(id: i64) -> Self {
+        Self {
+            id: Some(id),
+            ..Self::default()
+        }
+    }
+
+    pub fn client_id(client_id: &'a str) -> Self {
+        Self {
+            client_id: Some(client_id),
+            ..Self::default()
+        }
+    }
+
+    pub fn page(page: ReadingsPage) -> Self {
+        Self {
+            after: page.after,
+            limit: page.last.or(page.limit),
+            newest_first: page.last.is_some(),
+            ..Self::default()
+        }
+    }
+
+    pub fn counted() -> Self {
+        Self {
+            counted: true,
+            ..Self::default()
+        }
+    }
+
+    pub fn latest() -> Self {
+        Self {
+            limit: Some(1),
+            newest_first: true,
+            counted: true,
+            ..Self::default()
+        }
+    }
+
+    pub fn first_since(since: DateTime<FixedOffset>) -> Self {
+        Self {
+            since_us: Some(since.timestamp_micros()),
+            limit: Some(1),
+            counted: true,
+            ..Self::default()
+        }
+    }
+}
+
+/// A position as the columns order readings: the one being recorded will get an
+/// id above every stored one.
+pub(super) fn order_key(at: &Position) -> (i64, i64) {
+    let id = match at.reading {
+        ReadingRef::Stored(id) => id,
+        ReadingRef::Pending => i64::MAX,
+    };
+    (at.taken_at_us, id)
+}
+
+pub(super) type SiteRow = (String, i64, String, String, String);
+
+pub(super) fn site_from_row(
+    (id, revision, created_at, updated_at, config): SiteRow,
+) -> StoreResult<Site> {
+    Ok(Site {
+        id,
+        revision,
+        created_at: parse_time(&created_at)?,
+        updated_at: parse_time(&updated_at)?,
+        config: serde_json::from_str(&config)?,
+    })
+}
+
+/// Sites with their current config, then `$tail`.
+macro_rules! select_sites {
+    ($tail:literal) => {
+        concat!(
+            "SELECT s.id, s.revision, s.created_at, s.updated_at, r.config
+             FROM sites s JOIN site_revisions r ON r.site_id = s.id AND r.revision = s.revision ",
+            $tail
+        )
+    };
+}
+pub(super) use select_sites;
+
+pub(super) type CalibrationRow = (i64, f64, f64, f64, f64, i64, String, f64, f64, f64, f64);
+
+pub(super) fn calibration_from_row(
+    (revision, blade, friction, before, after, used, outliers, bb, bf, ff, s): CalibrationRow,
+) -> StoreResult<CalibrationResult> {
+    Ok(CalibrationResult {
+        blade_factor: blade,
+        friction_factor: friction,
+        rms_before_m: before,
+        rms_after_m: after,
+        readings_used: used as usize,
+        outliers: serde_json::from_str(&outliers)?,
+        site_revision: revision,
+        uncertainty: FitUncertainty {
+            log_factor_covariance: [[bb, bf], [bf, ff]],
+            scatter_m: s,
+        },
+    })
+}
