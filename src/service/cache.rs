@@ -9,6 +9,7 @@ use std::borrow::Borrow;
 use std::collections::HashMap;
 use std::hash::Hash;
 use std::sync::{Arc, RwLock};
+use std::time::{Duration, Instant};
 
 use base64::Engine;
 use base64::engine::general_purpose::URL_SAFE_NO_PAD;
@@ -19,12 +20,16 @@ use crate::domain::access::{Caller, TokenHash};
 
 pub struct Cache<K, V> {
     inner: RwLock<Inner<K, V>>,
+    /// How long an entry is believed without reading the database again; `None`:
+    /// until a change of this process says otherwise.
+    ttl: Option<Duration>,
 }
 
 struct Inner<K, V> {
     /// Counts the changes, so a fill can tell one happened while it read.
     generation: u64,
-    entries: HashMap<K, V>,
+    /// Each value with when it entered.
+    entries: HashMap<K, (V, Instant)>,
 }
 
 /// Whether the key was there, and if not, the generation to fill it with.
@@ -34,12 +39,15 @@ pub enum Lookup<V> {
 }
 
 impl<K: Eq + Hash, V: Clone> Cache<K, V> {
-    pub fn new() -> Self {
+    /// With `ttl`: for a database that other processes change too, whose
+    /// notifications could be lost, so what is kept is at most `ttl` old.
+    pub fn with_ttl(ttl: Option<Duration>) -> Self {
         Self {
             inner: RwLock::new(Inner {
                 generation: 0,
                 entries: HashMap::new(),
             }),
+            ttl,
         }
     }
 
@@ -49,8 +57,10 @@ impl<K: Eq + Hash, V: Clone> Cache<K, V> {
     {
         let inner = self.inner.read().unwrap_or_else(|p| p.into_inner());
         match inner.entries.get(key) {
-            Some(v) => Lookup::Hit(v.clone()),
-            None => Lookup::Miss(inner.generation),
+            Some((v, at)) if self.ttl.is_none_or(|ttl| at.elapsed() < ttl) => {
+                Lookup::Hit(v.clone())
+            }
+            _ => Lookup::Miss(inner.generation),
         }
     }
 
@@ -59,7 +69,7 @@ impl<K: Eq + Hash, V: Clone> Cache<K, V> {
     pub fn fill(&self, key: K, value: V, seen: u64) {
         let mut inner = self.inner.write().unwrap_or_else(|p| p.into_inner());
         if inner.generation == seen {
-            inner.entries.insert(key, value);
+            inner.entries.insert(key, (value, Instant::now()));
         }
     }
 
@@ -78,7 +88,7 @@ impl<K: Eq + Hash, V: Clone> Cache<K, V> {
     pub fn replaced(&self, key: K, value: V) {
         let mut inner = self.inner.write().unwrap_or_else(|p| p.into_inner());
         inner.generation += 1;
-        inner.entries.insert(key, value);
+        inner.entries.insert(key, (value, Instant::now()));
     }
 
     /// After a commit that may have changed any value.
@@ -86,12 +96,6 @@ impl<K: Eq + Hash, V: Clone> Cache<K, V> {
         let mut inner = self.inner.write().unwrap_or_else(|p| p.into_inner());
         inner.generation += 1;
         inner.entries.clear();
-    }
-}
-
-impl<K: Eq + Hash, V: Clone> Default for Cache<K, V> {
-    fn default() -> Self {
-        Self::new()
     }
 }
 
@@ -141,7 +145,7 @@ mod tests {
 
     #[test]
     fn a_value_read_before_a_change_is_not_kept_after_it() {
-        let cache: Cache<&str, u32> = Cache::new();
+        let cache: Cache<&str, u32> = Cache::with_ttl(None);
         let Lookup::Miss(seen) = cache.get(&"a") else {
             panic!("an empty cache has nothing")
         };
@@ -152,7 +156,7 @@ mod tests {
 
     #[test]
     fn a_value_read_before_a_replacement_does_not_overwrite_it() {
-        let cache: Cache<&str, u32> = Cache::new();
+        let cache: Cache<&str, u32> = Cache::with_ttl(None);
         let Lookup::Miss(seen) = cache.get(&"a") else {
             panic!("an empty cache has nothing")
         };
@@ -162,8 +166,17 @@ mod tests {
     }
 
     #[test]
+    fn a_value_is_read_again_once_its_time_to_live_has_passed() {
+        let cache: Cache<&str, u32> = Cache::with_ttl(Some(Duration::from_millis(30)));
+        cache.replaced("a", 1);
+        assert!(matches!(cache.get(&"a"), Lookup::Hit(1)));
+        std::thread::sleep(Duration::from_millis(40));
+        assert!(matches!(cache.get(&"a"), Lookup::Miss(_)));
+    }
+
+    #[test]
     fn a_value_read_with_nothing_changed_is_kept_until_the_next_change() {
-        let cache: Cache<&str, u32> = Cache::new();
+        let cache: Cache<&str, u32> = Cache::with_ttl(None);
         let Lookup::Miss(seen) = cache.get(&"a") else {
             panic!("an empty cache has nothing")
         };

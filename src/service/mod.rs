@@ -15,9 +15,11 @@ mod sites;
 mod webhooks;
 
 use std::future::Future;
-use std::sync::Arc;
+use std::sync::{Arc, Weak};
+use std::time::Duration;
 
 use tokio::sync::Notify;
+use tokio::sync::mpsc::UnboundedReceiver;
 
 pub use cache::Polled;
 pub use error::{ServiceError, ServiceResult};
@@ -26,7 +28,7 @@ pub use seed::DEMO_SITE_ID;
 use crate::domain::access::{TokenHash, hash};
 use crate::domain::site::Site;
 use crate::domain::webhook::WebhookPolicy;
-use crate::store::{Reads, Store};
+use crate::store::{Heard, Reads, Store};
 
 /// The service: the store and what is kept beside it. Cheap to clone.
 #[derive(Clone)]
@@ -41,6 +43,31 @@ pub struct Service {
     /// Wakes the webhook worker after a commit that queued alert events.
     outbox: Arc<Notify>,
     webhook_policy: WebhookPolicy,
+}
+
+/// The most a cached answer may lag behind a change another process committed,
+/// as API.md promises ("within 1 s").
+const SHARED_STALENESS: Duration = Duration::from_secs(1);
+
+/// Drops from the caches what other processes changed, while the service lives.
+async fn forget_changed(
+    mut changes: UnboundedReceiver<Heard>,
+    predictions: Weak<cache::Predictions>,
+    tokens: Weak<cache::Tokens>,
+) {
+    while let Some(heard) = changes.recv().await {
+        let (Some(predictions), Some(tokens)) = (predictions.upgrade(), tokens.upgrade()) else {
+            return;
+        };
+        match heard {
+            Heard::Site(id) => predictions.changed(&id),
+            Heard::Tokens => tokens.clear(),
+            Heard::Missed => {
+                predictions.clear();
+                tokens.clear();
+            }
+        }
+    }
 }
 
 /// What a write of a site answers, and what it changed besides the database.
@@ -97,14 +124,26 @@ impl Service {
         outbox: Arc<Notify>,
         webhook_policy: WebhookPolicy,
     ) -> Self {
-        Self {
+        let changes = store.changes();
+        // Other processes' changes are heard within milliseconds; should one go
+        // unheard, nothing older than this is served.
+        let ttl = changes.as_ref().map(|_| SHARED_STALENESS);
+        let service = Self {
             store,
             admin_token_hash: admin_token.filter(|t| !t.is_empty()).map(hash),
-            predictions: Arc::default(),
-            tokens: Arc::default(),
+            predictions: Arc::new(cache::Cache::with_ttl(ttl)),
+            tokens: Arc::new(cache::Cache::with_ttl(ttl)),
             outbox,
             webhook_policy,
+        };
+        if let Some(changes) = changes {
+            tokio::spawn(forget_changed(
+                changes,
+                Arc::downgrade(&service.predictions),
+                Arc::downgrade(&service.tokens),
+            ));
         }
+        service
     }
 
     /// Answers once the database answers a query.

@@ -79,8 +79,26 @@ impl SiteLock {
     }
 }
 
+/// A change another process committed to the database, as far as what this one
+/// keeps beside it (the poll and token caches) is concerned.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Heard {
+    /// What a poll of the site reads (its prediction) changed.
+    Site(String),
+    /// A token was revoked.
+    Tokens,
+    /// Changes may have gone unheard (the connection that hears them was lost):
+    /// anything may have changed.
+    Missed,
+}
+
 #[async_trait]
 pub trait Backend: Send + Sync + 'static {
+    /// What other processes serving the same database change, from now on; `None`
+    /// where no other process writes it (a SQLite file is served by one).
+    fn changes(&self) -> Option<tokio::sync::mpsc::UnboundedReceiver<Heard>> {
+        None
+    }
     /// Waits for `site_id`'s turn. Any id gets one, so no query is needed before.
     async fn lock_site(&self, site_id: &str) -> SiteLock;
     /// A session that sees every commit before it began.

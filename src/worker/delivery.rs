@@ -132,6 +132,8 @@ impl Worker {
 
     /// Runs until `cancel`, woken early by `outbox` after a commit that queued events.
     pub async fn run(self, outbox: Arc<Notify>, cancel: CancellationToken) {
+        // The name its claims bear in the database, for an operator looking there.
+        tracing::info!(claimant = %self.claimant, "webhook worker started");
         let worker = Arc::new(self);
         let mut in_flight: JoinSet<()> = JoinSet::new();
         // Which delivery (and webhook) each task is trying, so it is not picked up twice.

@@ -54,7 +54,7 @@ fn start(db: &Path) -> Server {
 /// The `k`-th reading of a site: readings a minute apart, volumes growing, and
 /// every other run of four tilted 0.2° (0.18 m across the diameter, past the
 /// 0.10 m limit), so that `tilt` is raised and cleared all through the load.
-fn reading(k: u64, site: &str) -> Value {
+pub(crate) fn reading(k: u64, site: &str) -> Value {
     let taken_at = hours_ago(20.0) + chrono::TimeDelta::minutes(k as i64);
     let tilted = (k / 4) % 2 == 1;
     json!({
@@ -67,14 +67,18 @@ fn reading(k: u64, site: &str) -> Value {
     })
 }
 
-async fn json_of(res: reqwest::Response) -> Value {
+pub(crate) async fn json_of(res: reqwest::Response) -> Value {
     let status = res.status();
     let text = res.text().await.unwrap();
     assert!(status.is_success(), "{status}: {text}");
     serde_json::from_str(&text).unwrap()
 }
 
-async fn get<T: DeserializeOwned>(client: &reqwest::Client, url: String, token: &str) -> T {
+pub(crate) async fn get<T: DeserializeOwned>(
+    client: &reqwest::Client,
+    url: String,
+    token: &str,
+) -> T {
     let body = json_of(client.get(url).bearer_auth(token).send().await.unwrap()).await;
     serde_json::from_value(body).unwrap()
 }

@@ -19,6 +19,7 @@ mod fuzz;
 mod headers;
 mod layers;
 mod model;
+mod multiprocess;
 mod openapi_refusals;
 mod page;
 mod page_corrections;

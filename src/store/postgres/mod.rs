@@ -19,14 +19,19 @@ mod tokens;
 mod webhooks;
 
 use std::ops::DerefMut;
+use std::sync::Arc;
+use std::time::Duration;
 
 use anyhow::Context;
 use async_trait::async_trait;
 use sqlx::pool::PoolConnection;
-use sqlx::postgres::PgPoolOptions;
+use sqlx::postgres::{PgListener, PgPoolOptions};
 use sqlx::{PgConnection, PgPool, Postgres, Transaction};
 
-use super::{Backend, Reads, SiteLock, Store, StoreResult, Writes, turns};
+use tokio::sync::mpsc;
+use tokio_util::sync::CancellationToken;
+
+use super::{Backend, Heard, Reads, SiteLock, Store, StoreResult, Writes, turns};
 // For the table modules, as the parse helpers of every backend.
 use super::{parse_text, parse_time};
 
@@ -60,6 +65,8 @@ pub async fn open(url: &str) -> anyhow::Result<Store> {
         name: without_password(url),
         pool,
         locks,
+        origin: uuid::Uuid::new_v4().to_string().into(),
+        stop: CancellationToken::new(),
     }))
 }
 
@@ -79,6 +86,10 @@ struct PgStore {
     name: String,
     pool: PgPool,
     locks: PgPool,
+    /// This store's name on its notifications, so it does not act on its own.
+    origin: Arc<str>,
+    /// Stops the listener of `changes`, whose connection `close` waits for.
+    stop: CancellationToken,
 }
 
 #[async_trait]
@@ -96,18 +107,36 @@ impl Backend for PgStore {
                     // A lock not taken would let two writers interleave; so wait
                     // for the database rather than go on without it.
                     tracing::error!(site = site_id, error = %e, "cannot lock the site; retrying");
-                    tokio::time::sleep(std::time::Duration::from_millis(500)).await;
+                    tokio::time::sleep(Duration::from_millis(500)).await;
                 }
             }
         }
     }
 
+    fn changes(&self) -> Option<mpsc::UnboundedReceiver<Heard>> {
+        let (heard, changes) = mpsc::unbounded_channel();
+        let (pool, origin, stop) = (self.pool.clone(), self.origin.clone(), self.stop.clone());
+        tokio::spawn(async move {
+            tokio::select! {
+                () = listen(&pool, &origin, &heard) => {}
+                () = stop.cancelled() => {}
+            }
+        });
+        Some(changes)
+    }
+
     async fn read(&self) -> StoreResult<Box<dyn Reads>> {
-        Ok(Box::new(Session(self.pool.acquire().await?)))
+        Ok(Box::new(Session {
+            conn: self.pool.acquire().await?,
+            origin: self.origin.clone(),
+        }))
     }
 
     async fn write(&self) -> StoreResult<Box<dyn Writes>> {
-        Ok(Box::new(Session(self.pool.begin().await?)))
+        Ok(Box::new(Session {
+            conn: self.pool.begin().await?,
+            origin: self.origin.clone(),
+        }))
     }
 
     async fn ping(&self) -> StoreResult<()> {
@@ -116,6 +145,7 @@ impl Backend for PgStore {
     }
 
     async fn close(&self) {
+        self.stop.cancel();
         self.locks.close().await;
         self.pool.close().await;
     }
@@ -134,9 +164,68 @@ async fn site_lock(locks: &PgPool, site_id: &str) -> sqlx::Result<Transaction<'s
     Ok(tx)
 }
 
+/// The channel of the notifications below.
+const CHANGES: &str = "caisson_watch_changes";
+
+/// Hears the changes other processes commit, until `heard` is dropped. A
+/// notification is sent in the transaction of its change, so it is heard after
+/// that commit, and only then; whenever the listening connection is (re)made,
+/// what was committed meanwhile is unknown: `Missed`.
+async fn listen(pool: &PgPool, origin: &str, heard: &mpsc::UnboundedSender<Heard>) {
+    while !heard.is_closed() {
+        let mut listener = match PgListener::connect_with(pool).await {
+            Ok(listener) => listener,
+            Err(e) => {
+                tracing::warn!(error = %e, "cannot listen for changes of other processes");
+                tokio::time::sleep(Duration::from_secs(1)).await;
+                continue;
+            }
+        };
+        if let Err(e) = listener.listen(CHANGES).await {
+            tracing::warn!(error = %e, "cannot listen for changes of other processes");
+            tokio::time::sleep(Duration::from_secs(1)).await;
+            continue;
+        }
+        heard.send(Heard::Missed).ok();
+        loop {
+            let next = match listener.try_recv().await {
+                // Lost and made again (listening again) by the next call.
+                Ok(None) => Some(Heard::Missed),
+                Ok(Some(n)) => parse_change(n.payload(), origin),
+                Err(e) => {
+                    tracing::warn!(error = %e, "lost the changes of other processes");
+                    break;
+                }
+            };
+            if let Some(next) = next
+                && heard.send(next).is_err()
+            {
+                return;
+            }
+        }
+    }
+}
+
+/// `<origin> site <id>` or `<origin> tokens`; `None` for this store's own.
+fn parse_change(payload: &str, origin: &str) -> Option<Heard> {
+    let mut parts = payload.splitn(3, ' ');
+    if parts.next()? == origin {
+        return None;
+    }
+    match (parts.next()?, parts.next()) {
+        ("site", Some(id)) => Some(Heard::Site(id.to_string())),
+        ("tokens", None) => Some(Heard::Tokens),
+        _ => Some(Heard::Missed),
+    }
+}
+
 /// A connection of the pool (a read session) or a write transaction: each table
 /// module implements its reads for both and its writes for the transaction.
-struct Session<C>(C);
+struct Session<C> {
+    conn: C,
+    /// Of the store, for the notifications its writes send.
+    origin: Arc<str>,
+}
 
 type WriteTx = Transaction<'static, Postgres>;
 
@@ -147,13 +236,42 @@ impl Connection for WriteTx {}
 
 impl<C: Connection> Session<C> {
     fn conn(&mut self) -> &mut PgConnection {
-        &mut self.0
+        &mut self.conn
+    }
+}
+
+impl Session<WriteTx> {
+    /// Tells the other processes, at the commit, that `what` changed (`site <id>`
+    /// or `tokens`).
+    async fn notify(&mut self, what: &str) -> StoreResult<()> {
+        sqlx::query("SELECT pg_notify($1, $2)")
+            .bind(CHANGES)
+            .bind(format!("{} {what}", self.origin))
+            .execute(&mut *self.conn)
+            .await?;
+        Ok(())
     }
 }
 
 #[async_trait]
 impl Writes for Session<WriteTx> {
     async fn commit(self: Box<Self>) -> StoreResult<()> {
-        Ok(self.0.commit().await?)
+        Ok(self.conn.commit().await?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_change_is_heard_from_other_stores_only() {
+        assert_eq!(parse_change("me site sb-1", "me"), None);
+        assert_eq!(
+            parse_change("other site sb 1", "me"),
+            Some(Heard::Site("sb 1".into()))
+        );
+        assert_eq!(parse_change("other tokens", "me"), Some(Heard::Tokens));
+        assert_eq!(parse_change("other what", "me"), Some(Heard::Missed));
     }
 }

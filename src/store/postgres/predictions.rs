@@ -41,7 +41,7 @@ impl PredictionWrites for Session<WriteTx> {
         .bind(time_text(&prediction.computed_at))
         .execute(self.conn())
         .await?;
-        Ok(())
+        self.notify(&format!("site {site_id}")).await
     }
 
     async fn delete_prediction(&mut self, site_id: &str) -> StoreResult<()> {
@@ -49,6 +49,6 @@ impl PredictionWrites for Session<WriteTx> {
             .bind(site_id)
             .execute(self.conn())
             .await?;
-        Ok(())
+        self.notify(&format!("site {site_id}")).await
     }
 }

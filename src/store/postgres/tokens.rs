@@ -69,6 +69,7 @@ impl TokenWrites for Session<WriteTx> {
                 .bind(id)
                 .execute(self.conn())
                 .await?;
+        self.notify("tokens").await?;
         Ok(done.rows_affected() > 0)
     }
 }
