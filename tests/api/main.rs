@@ -23,6 +23,7 @@ mod multiprocess;
 mod openapi_refusals;
 mod page;
 mod page_corrections;
+mod postgres;
 mod serve_binary;
 mod service_access;
 mod service_back_analysis;
