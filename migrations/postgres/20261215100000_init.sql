@@ -152,7 +152,7 @@ CREATE TABLE delivery_attempts (
     started_at  TEXT COLLATE "C" NOT NULL,
     duration_ms BIGINT NOT NULL,
     -- The receiver's answer, or why there was none (timeout, refused, …).
-    status_code INTEGER,
+    status_code BIGINT,
     error       TEXT,
     PRIMARY KEY (delivery_id, attempt)
 );

@@ -3,9 +3,12 @@
 
 use chrono::{DateTime, FixedOffset};
 
-use super::{StoreResult, parse_time};
+use super::{StoreResult, parse_text, parse_time};
+use crate::domain::access::TokenInfo;
+use crate::domain::alert::Alert;
 use crate::domain::reading::{ChamberVolume, Position, Reading, ReadingRef, ReadingsPage, Void};
 use crate::domain::site::{CalibrationResult, Site};
+use crate::domain::webhook::{Attempt, Delivery, DeliveryStatus, DueDelivery, Webhook};
 use crate::model::band::FitUncertainty;
 
 #[derive(sqlx::FromRow)]
@@ -183,5 +186,173 @@ pub(super) fn calibration_from_row(
             log_factor_covariance: [[bb, bf], [bf, ff]],
             scatter_m: s,
         },
+    })
+}
+
+#[derive(sqlx::FromRow)]
+pub(super) struct DeliveryRow {
+    id: i64,
+    event_id: String,
+    webhook_id: String,
+    change: String,
+    kind: String,
+    alert_id: i64,
+    status: String,
+    created_at: String,
+    next_attempt_us: i64,
+    finished_at: Option<String>,
+    attempt: Option<i64>,
+    started_at: Option<String>,
+    duration_ms: Option<i64>,
+    status_code: Option<i64>,
+    error: Option<String>,
+}
+
+#[derive(sqlx::FromRow)]
+pub(super) struct PendingRow {
+    id: i64,
+    webhook_id: String,
+    attempts: i64,
+    next_attempt_us: i64,
+    event_id: String,
+    body: String,
+    url: String,
+    secret: String,
+}
+
+/// Deliveries joined with their tries (newest delivery first, tries in order),
+/// one delivery each.
+pub(super) fn delivered(rows: Vec<DeliveryRow>) -> StoreResult<Vec<Delivery>> {
+    let mut out: Vec<Delivery> = Vec::new();
+    for row in rows {
+        if out.last().is_none_or(|d| d.id != row.id) {
+            let status: DeliveryStatus = parse_text(&row.status)?;
+            out.push(Delivery {
+                id: row.id,
+                event_id: row.event_id,
+                webhook_id: row.webhook_id,
+                change: parse_text(&row.change)?,
+                kind: parse_text(&row.kind)?,
+                alert_id: row.alert_id,
+                status,
+                created_at: parse_time(&row.created_at)?,
+                next_attempt_at: (status == DeliveryStatus::Pending)
+                    .then(|| DateTime::from_timestamp_micros(row.next_attempt_us))
+                    .flatten()
+                    .map(|t| t.fixed_offset()),
+                finished_at: row.finished_at.as_deref().map(parse_time).transpose()?,
+                attempts: Vec::new(),
+            });
+        }
+        if let (Some(attempt), Some(started_at), Some(delivery)) =
+            (row.attempt, row.started_at, out.last_mut())
+        {
+            delivery.attempts.push(Attempt {
+                attempt,
+                at: parse_time(&started_at)?,
+                duration_ms: row.duration_ms.unwrap_or(0),
+                status_code: row.status_code.and_then(|c| u16::try_from(c).ok()),
+                error: row.error,
+            });
+        }
+    }
+    Ok(out)
+}
+
+impl From<PendingRow> for DueDelivery {
+    fn from(r: PendingRow) -> Self {
+        DueDelivery {
+            id: r.id,
+            webhook_id: r.webhook_id,
+            attempts: r.attempts,
+            next_attempt_us: r.next_attempt_us,
+            event_id: r.event_id,
+            body: r.body,
+            url: r.url,
+            secret: r.secret,
+        }
+    }
+}
+
+pub(super) type AlertRow = (
+    i64,
+    String,
+    f64,
+    String,
+    f64,
+    Option<i64>,
+    String,
+    Option<String>,
+    Option<f64>,
+    Option<i64>,
+);
+
+/// A site's alerts (bound as `$1`, which SQLite reads too), then `$tail`.
+macro_rules! select_alerts {
+    ($tail:literal) => {
+        concat!(
+            "SELECT id, kind, alert_limit, raised_at, raised_value, raised_reading_id, message,
+                    cleared_at, cleared_value, cleared_reading_id
+             FROM alerts WHERE site_id = $1 AND ",
+            $tail
+        )
+    };
+}
+
+pub(super) fn alert_from_row(
+    (
+        id,
+        kind,
+        limit,
+        raised_at,
+        raised_value,
+        raised_reading_id,
+        message,
+        cleared_at,
+        cleared_value,
+        cleared_reading_id,
+    ): AlertRow,
+) -> StoreResult<Alert> {
+    Ok(Alert {
+        id,
+        kind: parse_text(&kind)?,
+        open: cleared_at.is_none(),
+        limit,
+        raised_at: parse_time(&raised_at)?,
+        raised_value,
+        raised_reading_id,
+        message,
+        cleared_at: cleared_at.as_deref().map(parse_time).transpose()?,
+        cleared_value,
+        cleared_reading_id,
+    })
+}
+pub(super) use select_alerts;
+
+pub(super) type TokenRow = (String, String, String, String, Option<String>);
+
+pub(super) fn token_from_row(
+    (id, name, role, created_at, revoked_at): TokenRow,
+) -> StoreResult<TokenInfo> {
+    Ok(TokenInfo {
+        id,
+        name,
+        role: parse_text(&role)?,
+        created_at: parse_time(&created_at)?,
+        revoked_at: revoked_at.as_deref().map(parse_time).transpose()?,
+    })
+}
+
+pub(super) type WebhookRow = (String, String, String, Option<String>, String);
+
+pub(super) fn webhook_from_row(
+    (id, site, url, kinds, created_at): WebhookRow,
+) -> StoreResult<Webhook> {
+    Ok(Webhook {
+        id,
+        site,
+        url,
+        kinds: kinds.as_deref().map(serde_json::from_str).transpose()?,
+        created_at: parse_time(&created_at)?,
     })
 }

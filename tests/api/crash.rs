@@ -83,6 +83,49 @@ pub(crate) async fn get<T: DeserializeOwned>(
     serde_json::from_value(body).unwrap()
 }
 
+/// A new engineer token, made through the server at `base` by `admin`.
+pub(crate) async fn engineer_token(client: &reqwest::Client, base: &str, admin: &str) -> String {
+    let created = client
+        .post(format!("{base}/api/v1/tokens"))
+        .bearer_auth(admin)
+        .json(&json!({"name": "tablets", "role": "engineer"}))
+        .send()
+        .await
+        .unwrap();
+    json_of(created).await["token"]
+        .as_str()
+        .unwrap()
+        .to_string()
+}
+
+/// The SB case's site as `site`, with a webhook of every kind to `url`.
+pub(crate) async fn site_with_webhook(
+    client: &reqwest::Client,
+    base: &str,
+    admin: &str,
+    site: &str,
+    url: &str,
+    secret: &str,
+) {
+    let created = client
+        .post(format!("{base}/api/v1/sites?id={site}"))
+        .bearer_auth(admin)
+        .json(&site_config())
+        .send()
+        .await
+        .unwrap();
+    json_of(created).await;
+    // No `kinds`: every kind is sent.
+    let webhook = client
+        .post(format!("{base}/api/v1/sites/{site}/webhooks"))
+        .bearer_auth(admin)
+        .json(&json!({"url": url, "secret": secret}))
+        .send()
+        .await
+        .unwrap();
+    json_of(webhook).await;
+}
+
 /// The `webhook-id`s the receiver answered with a 2xx at least once.
 fn accepted(got: &[Received]) -> HashSet<String> {
     got.iter()
@@ -109,42 +152,10 @@ async fn every_acknowledged_reading_and_every_queued_alert_survive_a_sigkill_in_
     let mut server = start(&db);
     let client = reqwest::Client::new();
     let base = server.url("");
-    let engineer = json_of(
-        client
-            .post(format!("{base}/api/v1/tokens"))
-            .bearer_auth(ADMIN)
-            .json(&json!({"name": "tablets", "role": "engineer"}))
-            .send()
-            .await
-            .unwrap(),
-    )
-    .await["token"]
-        .as_str()
-        .unwrap()
-        .to_string();
+    let engineer = engineer_token(&client, &base, ADMIN).await;
     let sites: Vec<String> = (0..SITES).map(|i| format!("crash-{i}")).collect();
     for site in &sites {
-        json_of(
-            client
-                .post(format!("{base}/api/v1/sites?id={site}"))
-                .bearer_auth(ADMIN)
-                .json(&site_config())
-                .send()
-                .await
-                .unwrap(),
-        )
-        .await;
-        // No `kinds`: every kind is sent.
-        json_of(
-            client
-                .post(format!("{base}/api/v1/sites/{site}/webhooks"))
-                .bearer_auth(ADMIN)
-                .json(&json!({"url": receiver.url(), "secret": SECRET}))
-                .send()
-                .await
-                .unwrap(),
-        )
-        .await;
+        site_with_webhook(&client, &base, ADMIN, site, &receiver.url(), SECRET).await;
     }
 
     // Posters, each on its own share of a site's readings, until the server dies.

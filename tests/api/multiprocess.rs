@@ -15,13 +15,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use caisson_watch::domain::webhook::{Delivery, DeliveryStatus};
-use serde_json::{Value, json};
+use serde_json::Value;
 use tokio::sync::Mutex;
 
-use crate::crash::{get, json_of, reading};
+use crate::crash::{engineer_token, get, reading, site_with_webhook};
 use crate::helpers::binary::Server;
 use crate::helpers::receiver::{Receiver, Reply};
-use crate::helpers::{TEST_PG, fresh_pg_database, site_config, test_pg};
+use crate::helpers::{TEST_PG, fresh_pg_database, test_pg};
 
 const BIN: &str = env!("CARGO_BIN_EXE_caisson-watch");
 const ADMIN: &str = "multiprocess-admin-token";
@@ -79,43 +79,12 @@ async fn three_processes_on_one_database_share_readings_polls_and_alerts_and_sur
     let mut servers: Vec<Server> = (0..PROCESSES).map(|_| start(&db)).collect();
     let bases: Vec<String> = servers.iter().map(|s| s.url("")).collect();
     let client = reqwest::Client::new();
-    let engineer = json_of(
-        client
-            .post(format!("{}/api/v1/tokens", bases[0]))
-            .bearer_auth(ADMIN)
-            .json(&json!({"name": "tablets", "role": "engineer"}))
-            .send()
-            .await
-            .unwrap(),
-    )
-    .await["token"]
-        .as_str()
-        .unwrap()
-        .to_string();
+    let engineer = engineer_token(&client, &bases[0], ADMIN).await;
     let sites: Vec<String> = (0..SITES).map(|i| format!("multi-{i}")).collect();
     for (i, site) in sites.iter().enumerate() {
         // Each made on another process.
         let base = &bases[i % PROCESSES];
-        json_of(
-            client
-                .post(format!("{base}/api/v1/sites?id={site}"))
-                .bearer_auth(ADMIN)
-                .json(&site_config())
-                .send()
-                .await
-                .unwrap(),
-        )
-        .await;
-        json_of(
-            client
-                .post(format!("{base}/api/v1/sites/{site}/webhooks"))
-                .bearer_auth(ADMIN)
-                .json(&json!({"url": receiver.url(), "secret": SECRET}))
-                .send()
-                .await
-                .unwrap(),
-        )
-        .await;
+        site_with_webhook(&client, base, ADMIN, site, &receiver.url(), SECRET).await;
     }
 
     // One poster per site, so its readings are in `taken_at` order and the

@@ -6,10 +6,11 @@ use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 use sqlx::PgConnection;
 
-use super::{Connection, Session, WriteTx, parse_text, parse_time};
+use super::{Connection, Session, WriteTx};
 use crate::domain::alert::AlertEvent;
 use crate::domain::time::time_text;
-use crate::domain::webhook::{Attempt, Delivery, DeliveryStatus, DueDelivery, Tried};
+use crate::domain::webhook::{Delivery, DueDelivery, Tried};
+use crate::store::rows::{DeliveryRow, PendingRow, delivered};
 use crate::store::{OutboxReads, OutboxWrites, StoreResult};
 
 /// Stores `event` and queues it for every webhook of its site that wants its kind.
@@ -61,37 +62,6 @@ pub(super) async fn cancel_for_webhook(
     Ok(())
 }
 
-#[derive(sqlx::FromRow)]
-struct DeliveryRow {
-    id: i64,
-    event_id: String,
-    webhook_id: String,
-    change: String,
-    kind: String,
-    alert_id: i64,
-    status: String,
-    created_at: String,
-    next_attempt_us: i64,
-    finished_at: Option<String>,
-    attempt: Option<i64>,
-    started_at: Option<String>,
-    duration_ms: Option<i64>,
-    status_code: Option<i32>,
-    error: Option<String>,
-}
-
-#[derive(sqlx::FromRow)]
-struct PendingRow {
-    id: i64,
-    webhook_id: String,
-    attempts: i64,
-    next_attempt_us: i64,
-    event_id: String,
-    body: String,
-    url: String,
-    secret: String,
-}
-
 #[async_trait]
 impl<C: Connection> OutboxReads for Session<C> {
     async fn deliveries(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Delivery>> {
@@ -109,40 +79,7 @@ impl<C: Connection> OutboxReads for Session<C> {
         .bind(i64::from(limit))
         .fetch_all(self.conn())
         .await?;
-        let mut out: Vec<Delivery> = Vec::new();
-        for row in rows {
-            if out.last().is_none_or(|d| d.id != row.id) {
-                let status: DeliveryStatus = parse_text(&row.status)?;
-                out.push(Delivery {
-                    id: row.id,
-                    event_id: row.event_id,
-                    webhook_id: row.webhook_id,
-                    change: parse_text(&row.change)?,
-                    kind: parse_text(&row.kind)?,
-                    alert_id: row.alert_id,
-                    status,
-                    created_at: parse_time(&row.created_at)?,
-                    next_attempt_at: (status == DeliveryStatus::Pending)
-                        .then(|| DateTime::from_timestamp_micros(row.next_attempt_us))
-                        .flatten()
-                        .map(|t| t.fixed_offset()),
-                    finished_at: row.finished_at.as_deref().map(parse_time).transpose()?,
-                    attempts: Vec::new(),
-                });
-            }
-            if let (Some(attempt), Some(started_at), Some(delivery)) =
-                (row.attempt, row.started_at, out.last_mut())
-            {
-                delivery.attempts.push(Attempt {
-                    attempt,
-                    at: parse_time(&started_at)?,
-                    duration_ms: row.duration_ms.unwrap_or(0),
-                    status_code: row.status_code.and_then(|c| u16::try_from(c).ok()),
-                    error: row.error,
-                });
-            }
-        }
-        Ok(out)
+        delivered(rows)
     }
 
     async fn pending_deliveries(
@@ -165,23 +102,11 @@ impl<C: Connection> OutboxReads for Session<C> {
         .bind(limit as i64)
         .fetch_all(self.conn())
         .await?;
-        Ok(rows
-            .into_iter()
-            .map(|r| DueDelivery {
-                id: r.id,
-                webhook_id: r.webhook_id,
-                attempts: r.attempts,
-                next_attempt_us: r.next_attempt_us,
-                event_id: r.event_id,
-                body: r.body,
-                url: r.url,
-                secret: r.secret,
-            })
-            .collect())
+        Ok(rows.into_iter().map(DueDelivery::from).collect())
     }
 
     async fn tries_by_status(&mut self) -> StoreResult<Vec<(Option<u16>, i64)>> {
-        let rows: Vec<(Option<i32>, i64)> = sqlx::query_as(
+        let rows: Vec<(Option<i64>, i64)> = sqlx::query_as(
             "SELECT status_code, COUNT(*) FROM delivery_attempts GROUP BY status_code",
         )
         .fetch_all(self.conn())

@@ -3,9 +3,10 @@
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 
-use super::{Connection, Session, WriteTx, parse_text, parse_time};
+use super::{Connection, Session, WriteTx, parse_text};
 use crate::domain::access::{Role, TokenInfo};
 use crate::domain::time::time_text;
+use crate::store::rows::{TokenRow, token_from_row};
 use crate::store::{StoreResult, TokenReads, TokenWrites};
 
 #[async_trait]
@@ -21,22 +22,12 @@ impl<C: Connection> TokenReads for Session<C> {
     }
 
     async fn tokens(&mut self) -> StoreResult<Vec<TokenInfo>> {
-        let rows: Vec<(String, String, String, String, Option<String>)> = sqlx::query_as(
+        let rows: Vec<TokenRow> = sqlx::query_as(
             "SELECT id, name, role, created_at, revoked_at FROM tokens ORDER BY created_at, id",
         )
         .fetch_all(self.conn())
         .await?;
-        rows.into_iter()
-            .map(|(id, name, role, created_at, revoked_at)| {
-                Ok(TokenInfo {
-                    id,
-                    name,
-                    role: parse_text(&role)?,
-                    created_at: parse_time(&created_at)?,
-                    revoked_at: revoked_at.as_deref().map(parse_time).transpose()?,
-                })
-            })
-            .collect()
+        rows.into_iter().map(token_from_row).collect()
     }
 
     async fn has_tokens(&mut self) -> StoreResult<bool> {

@@ -3,64 +3,11 @@
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 
-use super::{Connection, Session, WriteTx, outbox, parse_text, parse_time};
+use super::{Connection, Session, WriteTx, outbox, parse_text};
 use crate::domain::alert::{Alert, AlertEvent, AlertKind, Change, Transition};
 use crate::domain::time::time_text;
+use crate::store::rows::{AlertRow, alert_from_row, select_alerts};
 use crate::store::{AlertReads, AlertWrites, StoreResult};
-
-type AlertRow = (
-    i64,
-    String,
-    f64,
-    String,
-    f64,
-    Option<i64>,
-    String,
-    Option<String>,
-    Option<f64>,
-    Option<i64>,
-);
-
-/// A site's alerts (bound first), then `$tail`.
-macro_rules! select_alerts {
-    ($tail:literal) => {
-        concat!(
-            "SELECT id, kind, alert_limit, raised_at, raised_value, raised_reading_id, message,
-                    cleared_at, cleared_value, cleared_reading_id
-             FROM alerts WHERE site_id = ? AND ",
-            $tail
-        )
-    };
-}
-
-fn alert_from_row(
-    (
-        id,
-        kind,
-        limit,
-        raised_at,
-        raised_value,
-        raised_reading_id,
-        message,
-        cleared_at,
-        cleared_value,
-        cleared_reading_id,
-    ): AlertRow,
-) -> StoreResult<Alert> {
-    Ok(Alert {
-        id,
-        kind: parse_text(&kind)?,
-        open: cleared_at.is_none(),
-        limit,
-        raised_at: parse_time(&raised_at)?,
-        raised_value,
-        raised_reading_id,
-        message,
-        cleared_at: cleared_at.as_deref().map(parse_time).transpose()?,
-        cleared_value,
-        cleared_reading_id,
-    })
-}
 
 #[async_trait]
 impl<C: Connection> AlertReads for Session<C> {
@@ -83,7 +30,7 @@ impl<C: Connection> AlertReads for Session<C> {
 
     async fn recent_alerts(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Alert>> {
         let rows: Vec<AlertRow> = sqlx::query_as(select_alerts!(
-            "cleared_at IS NOT NULL ORDER BY id DESC LIMIT ?"
+            "cleared_at IS NOT NULL ORDER BY id DESC LIMIT $2"
         ))
         .bind(site_id)
         .bind(limit)

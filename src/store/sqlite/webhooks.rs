@@ -3,32 +3,23 @@
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 
-use super::{Connection, Session, WriteTx, outbox, parse_time};
+use super::{Connection, Session, WriteTx, outbox};
 use crate::domain::time::time_text;
 use crate::domain::webhook::Webhook;
+use crate::store::rows::{WebhookRow, webhook_from_row};
 use crate::store::{StoreResult, WebhookReads, WebhookWrites};
 
 #[async_trait]
 impl<C: Connection> WebhookReads for Session<C> {
     async fn webhooks(&mut self, site_id: &str) -> StoreResult<Vec<Webhook>> {
-        let rows: Vec<(String, String, String, Option<String>, String)> = sqlx::query_as(
+        let rows: Vec<WebhookRow> = sqlx::query_as(
             "SELECT id, site_id, url, kinds, created_at FROM webhooks
              WHERE site_id = ? AND deleted_at IS NULL ORDER BY created_at, id",
         )
         .bind(site_id)
         .fetch_all(self.conn())
         .await?;
-        rows.into_iter()
-            .map(|(id, site, url, kinds, created_at)| {
-                Ok(Webhook {
-                    id,
-                    site,
-                    url,
-                    kinds: kinds.as_deref().map(serde_json::from_str).transpose()?,
-                    created_at: parse_time(&created_at)?,
-                })
-            })
-            .collect()
+        rows.into_iter().map(webhook_from_row).collect()
     }
 }
 
