@@ -31,11 +31,31 @@ pub type TokenHash = [u8; 32];
 /// that token is never stored, so it has no id.
 pub const ADMIN_ENV: &str = "admin-env";
 
-/// Who made a request: the id of the token presented (or `ADMIN_ENV`) and its role.
+/// Who made a request: the id of the token presented (or `ADMIN_ENV`), its role
+/// and the sites it is limited to (`None`: every site).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Caller {
     pub id: String,
     pub role: Role,
+    pub sites: Option<Vec<String>>,
+}
+
+impl Caller {
+    /// Whether the token reaches `site_id`'s paths.
+    pub fn reaches(&self, site_id: &str) -> bool {
+        self.sites
+            .as_ref()
+            .is_none_or(|sites| sites.iter().any(|s| s == site_id))
+    }
+}
+
+/// A stored token as the caller check needs it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StoredToken {
+    pub role: Role,
+    pub sites: Option<Vec<String>>,
+    /// The SHA-256 of the whole token.
+    pub hash: Vec<u8>,
 }
 
 pub fn hash(token: &str) -> TokenHash {
@@ -81,6 +101,11 @@ pub struct NewToken {
     /// Who or what holds it ("tablet 3", "dashboard").
     pub name: String,
     pub role: Role,
+    /// The only sites it reaches (a site's tablet); every site when absent. Such a
+    /// token is refused (403) on every other site's paths, and on the paths of no
+    /// one site that need the admin role (tokens, new sites).
+    #[serde(default)]
+    pub sites: Option<Vec<String>>,
 }
 
 impl NewToken {
@@ -92,6 +117,23 @@ impl NewToken {
         }
         Ok(name)
     }
+
+    /// The sites as they are kept: sorted, each once, at least one when given.
+    pub fn checked_sites(&self) -> Result<Option<Vec<String>>, ValidationError> {
+        let Some(sites) = &self.sites else {
+            return Ok(None);
+        };
+        let mut sites = sites.clone();
+        sites.sort();
+        sites.dedup();
+        if sites.is_empty() {
+            return Err(ValidationError::new(
+                "sites",
+                "must name at least one site (leave it out for every site)",
+            ));
+        }
+        Ok(Some(sites))
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -99,6 +141,8 @@ pub struct CreatedToken {
     pub id: String,
     pub name: String,
     pub role: Role,
+    /// The only sites it reaches; `null`: every site.
+    pub sites: Option<Vec<String>>,
     pub created_at: DateTime<FixedOffset>,
     /// The bearer token; shown only in this answer.
     pub token: String,
@@ -109,6 +153,8 @@ pub struct TokenInfo {
     pub id: String,
     pub name: String,
     pub role: Role,
+    /// The only sites it reaches; `null`: every site.
+    pub sites: Option<Vec<String>>,
     pub created_at: DateTime<FixedOffset>,
     pub revoked_at: Option<DateTime<FixedOffset>>,
 }

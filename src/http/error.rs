@@ -25,6 +25,9 @@ pub enum AppError {
     Unauthorized,
     #[error("this needs the {0} role")]
     Forbidden(Role),
+    /// The token is limited to sites, and this is not one of theirs.
+    #[error("{0}")]
+    OutOfScope(String),
     #[error("{0} not found")]
     NotFound(String),
     #[error("{0}")]
@@ -61,7 +64,7 @@ impl AppError {
             Self::Invalid { .. } => StatusCode::UNPROCESSABLE_ENTITY,
             Self::Unauthorized => StatusCode::UNAUTHORIZED,
             Self::Throttled(_) => StatusCode::TOO_MANY_REQUESTS,
-            Self::Forbidden(_) => StatusCode::FORBIDDEN,
+            Self::Forbidden(_) | Self::OutOfScope(_) => StatusCode::FORBIDDEN,
             Self::NotFound(_) => StatusCode::NOT_FOUND,
             Self::Conflict(_) | Self::ConflictCode { .. } => StatusCode::CONFLICT,
             Self::Http { status, .. } => *status,
@@ -75,7 +78,7 @@ impl AppError {
             Self::Invalid { .. } => "invalid".into(),
             Self::Unauthorized => "unauthorized".into(),
             Self::Throttled(_) => "too_many_requests".into(),
-            Self::Forbidden(_) => "forbidden".into(),
+            Self::Forbidden(_) | Self::OutOfScope(_) => "forbidden".into(),
             Self::NotFound(_) => "not_found".into(),
             Self::Conflict(_) => "conflict".into(),
             Self::ConflictCode { code, .. } => (*code).into(),

@@ -6,7 +6,7 @@ use std::net::SocketAddr;
 
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
-use axum::extract::{ConnectInfo, FromRequest, FromRequestParts, Request};
+use axum::extract::{ConnectInfo, FromRequest, FromRequestParts, RawPathParams, Request};
 use axum::http::header::{AUTHORIZATION, CONTENT_TYPE};
 use axum::http::request::Parts;
 use serde::de::DeserializeOwned;
@@ -94,6 +94,36 @@ impl<R: Needs> Authorized<R> {
     pub fn by(&self) -> &str {
         &self.caller.id
     }
+
+    pub fn caller(&self) -> &Caller {
+        &self.caller
+    }
+}
+
+/// A token limited to sites reaches only the paths of its sites, and of no one
+/// site only what is not the admin's: tokens and new sites are of every site, so a
+/// site's admin could otherwise widen its own reach.
+async fn check_scope(
+    parts: &mut Parts,
+    state: &AppState,
+    caller: &Caller,
+    needs: Role,
+) -> Result<(), AppError> {
+    let params = RawPathParams::from_request_parts(parts, state)
+        .await
+        .map_err(|e| AppError::Http {
+            status: e.status(),
+            message: e.body_text(),
+        })?;
+    match params.iter().find(|(name, _)| *name == "site") {
+        Some((_, site)) if !caller.reaches(site) => Err(AppError::OutOfScope(format!(
+            "this token is limited to other sites than {site:?}"
+        ))),
+        None if needs == Role::Admin => Err(AppError::OutOfScope(
+            "this token is limited to sites; this needs an admin token of every site".into(),
+        )),
+        _ => Ok(()),
+    }
 }
 
 impl<R: Needs> FromRequestParts<AppState> for Authorized<R> {
@@ -123,6 +153,9 @@ impl<R: Needs> FromRequestParts<AppState> for Authorized<R> {
         };
         if caller.role < R::ROLE {
             return Err(AppError::Forbidden(R::ROLE));
+        }
+        if caller.sites.is_some() {
+            check_scope(parts, state, &caller, R::ROLE).await?;
         }
         Ok(Self {
             caller,

@@ -125,9 +125,9 @@ pub async fn count_requests(
     ))]
 async fn get_metrics(
     State(app): State<AppState>,
-    _: Authorized<Viewer>,
+    auth: Authorized<Viewer>,
 ) -> Result<Response, AppError> {
-    let dashboard = app.service.dashboard().await?;
+    let dashboard = app.service.dashboard(auth.caller()).await?;
     let mut registry = Registry::default();
     register_stored(&mut registry, &dashboard);
     registry.register(

@@ -10,6 +10,7 @@ use crate::domain::access::{
 };
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::time;
+use crate::model::ValidationError;
 use crate::store::Writes;
 
 /// Stores a new token; its secret is in the answer only.
@@ -17,6 +18,7 @@ pub(super) async fn issue(
     tx: &mut dyn Writes,
     name: &str,
     role: Role,
+    sites: Option<Vec<String>>,
     now: DateTime<FixedOffset>,
 ) -> ServiceResult<Issued> {
     let issued = Issued::new(now);
@@ -24,6 +26,7 @@ pub(super) async fn issue(
         id: issued.id.clone(),
         name: name.to_string(),
         role,
+        sites,
         created_at: issued.created_at,
         revoked_at: None,
     };
@@ -41,6 +44,7 @@ impl Service {
             return Ok(Some(Caller {
                 id: ADMIN_ENV.into(),
                 role: Role::Admin,
+                sites: None,
             }));
         }
         let seen = match self.tokens.get(&presented) {
@@ -52,10 +56,11 @@ impl Service {
         };
         let row = self.store.read().await?.token(id).await?;
         let caller = row
-            .filter(|(_, stored)| hash_matches(stored, &presented))
-            .map(|(role, _)| Caller {
+            .filter(|stored| hash_matches(&stored.hash, &presented))
+            .map(|stored| Caller {
                 id: id.to_string(),
-                role,
+                role: stored.role,
+                sites: stored.sites,
             });
         if let Some(caller) = &caller {
             self.tokens.fill(presented, caller.clone(), seen);
@@ -65,15 +70,25 @@ impl Service {
 
     pub async fn create_token(&self, new: NewToken, by: &str) -> ServiceResult<CreatedToken> {
         let name = new.checked_name()?;
+        let sites = new.checked_sites()?;
         let mut tx = self.store.write().await?;
+        for site in sites.iter().flatten() {
+            if !tx.site_exists(site).await? {
+                return Err(ValidationError::new("sites", format!("no site {site:?}")).into());
+            }
+        }
         let now = time::now();
-        let issued = issue(&mut *tx, name, new.role, now).await?;
+        let issued = issue(&mut *tx, name, new.role, sites.clone(), now).await?;
+        let scope = match &sites {
+            Some(sites) => format!(", sites {}", sites.join(" ")),
+            None => String::new(),
+        };
         let entry = AuditEntry::new(
             now,
             by,
             Action::TokenCreated,
             &issued.id,
-            format!("{name} ({})", new.role),
+            format!("{name} ({}{scope})", new.role),
         );
         tx.record_audit(None, &entry).await?;
         tx.commit().await?;
@@ -82,6 +97,7 @@ impl Service {
             id: issued.id,
             name: name.to_string(),
             role: new.role,
+            sites,
             created_at: issued.created_at,
             token: issued.token,
         })

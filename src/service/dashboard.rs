@@ -5,6 +5,7 @@ use chrono::{DateTime, FixedOffset};
 
 use super::prediction::stored;
 use super::{Service, ServiceError, ServiceResult, sites};
+use crate::domain::access::Caller;
 use crate::domain::alert::AlertKind;
 use crate::domain::dashboard::{Dashboard, DeliveryTries, LatestGauges, SiteGauges};
 use crate::domain::report::{ShiftReport, shift_end, shift_report};
@@ -14,11 +15,15 @@ impl Service {
     /// Every site's gauges as stored now, and the webhook delivery tries so far: a
     /// few queries per site, run per scrape, so no counter is kept beside the
     /// database.
-    pub async fn dashboard(&self) -> ServiceResult<Dashboard> {
+    /// Only the sites `caller` reaches have gauges.
+    pub async fn dashboard(&self, caller: &Caller) -> ServiceResult<Dashboard> {
         let mut conn = self.store.read().await?;
         let now = time::now();
         let mut gauges = Vec::new();
         for site in conn.sites().await? {
+            if !caller.reaches(&site.id) {
+                continue;
+            }
             let prediction = stored(&mut *conn, &site.id).await?;
             let latest = conn.latest_taken_at(&site.id).await?;
             let latest = match (prediction, latest) {

@@ -75,7 +75,7 @@ impl Service {
         }
         let predicted = predict(&mut *tx, &site, None, None).await?;
         store(&mut *tx, predicted).await?;
-        let admin = access::issue(&mut *tx, "admin (first start)", Role::Admin, now).await?;
+        let admin = access::issue(&mut *tx, "admin (first start)", Role::Admin, None, now).await?;
         tx.commit().await?;
         Ok(Some(admin.token))
     }

@@ -4,6 +4,7 @@ use chrono::{DateTime, FixedOffset};
 
 use super::prediction::{predict, store};
 use super::{Service, ServiceError, ServiceResult, Written};
+use crate::domain::access::Caller;
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::site::{Revision, Site, check_id, slug};
 use crate::domain::time;
@@ -72,8 +73,11 @@ impl Service {
         Ok(site)
     }
 
-    pub async fn sites(&self) -> ServiceResult<Vec<Site>> {
-        Ok(self.store.read().await?.sites().await?)
+    /// The sites `caller` reaches.
+    pub async fn sites(&self, caller: &Caller) -> ServiceResult<Vec<Site>> {
+        let mut sites = self.store.read().await?.sites().await?;
+        sites.retain(|s| caller.reaches(&s.id));
+        Ok(sites)
     }
 
     pub async fn site(&self, id: &str) -> ServiceResult<Site> {

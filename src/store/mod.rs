@@ -17,7 +17,7 @@ use std::sync::Arc;
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 
-use crate::domain::access::{Role, TokenInfo};
+use crate::domain::access::{StoredToken, TokenInfo};
 use crate::domain::alert::{Alert, AlertKind, Transition};
 use crate::domain::audit::AuditEntry;
 use crate::domain::prediction::Prediction;
@@ -316,8 +316,8 @@ pub trait OutboxWrites: Send {
 /// `tokens`.
 #[async_trait]
 pub trait TokenReads: Send {
-    /// The role and hash of a token not revoked.
-    async fn token(&mut self, id: &str) -> StoreResult<Option<(Role, Vec<u8>)>>;
+    /// A token not revoked.
+    async fn token(&mut self, id: &str) -> StoreResult<Option<StoredToken>>;
     /// Every token, oldest first.
     async fn tokens(&mut self) -> StoreResult<Vec<TokenInfo>>;
     async fn has_tokens(&mut self) -> StoreResult<bool>;

@@ -219,3 +219,144 @@ async fn twenty_wrong_tokens_in_a_minute_lock_the_address_out_for_a_minute_and_n
         .unwrap();
     assert_eq!(elsewhere.status(), StatusCode::OK);
 }
+
+/// A token for `sites` with `role`.
+async fn token_for(app: &TestApp, role: &str, sites: &[&str]) -> CreatedToken {
+    app.post(
+        ADMIN,
+        "/api/v1/tokens",
+        &json!({"name": "site tablet", "role": role, "sites": sites}),
+    )
+    .await
+    .expect(StatusCode::CREATED)
+}
+
+#[tokio::test]
+async fn a_token_limited_to_one_site_is_refused_on_every_other_sites_paths() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    let tablet = token_for(&app, "engineer", &[SITE]).await;
+    assert_eq!(tablet.sites, Some(vec![SITE.to_string()]));
+
+    app.post_reading(&tablet.token, &a_reading())
+        .await
+        .expect::<Recorded>(StatusCode::CREATED);
+    let other = "sb-pump-station";
+    for path in [
+        format!("/api/v1/sites/{other}"),
+        format!("/api/v1/sites/{other}/prediction"),
+        format!("/api/v1/sites/{other}/readings"),
+        format!("/api/v1/sites/{other}/alerts"),
+        // An unknown site is refused the same way, so the token learns nothing.
+        "/api/v1/sites/no-such-site/readings".to_string(),
+    ] {
+        let refused = app.get(&tablet.token, &path).await;
+        assert_eq!(
+            refused.error(StatusCode::FORBIDDEN).code,
+            "forbidden",
+            "{path}"
+        );
+    }
+    let before = app
+        .get(ADMIN, &format!("/api/v1/sites/{other}/readings"))
+        .await
+        .expect::<Vec<Value>>(StatusCode::OK)
+        .len();
+    let posted = app
+        .post(
+            &tablet.token,
+            &format!("/api/v1/sites/{other}/readings"),
+            &a_reading(),
+        )
+        .await;
+    posted.error(StatusCode::FORBIDDEN);
+    let after = app
+        .get(ADMIN, &format!("/api/v1/sites/{other}/readings"))
+        .await
+        .expect::<Vec<Value>>(StatusCode::OK)
+        .len();
+    assert_eq!(before, after, "nothing is stored on the other site");
+}
+
+#[tokio::test]
+async fn a_token_limited_to_sites_lists_and_measures_only_its_sites() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    let viewer = token_for(&app, "viewer", &[SITE]).await;
+    let sites: Vec<Value> = app
+        .get(&viewer.token, "/api/v1/sites")
+        .await
+        .expect(StatusCode::OK);
+    let ids: Vec<&str> = sites.iter().map(|s| s["id"].as_str().unwrap()).collect();
+    assert_eq!(ids, [SITE]);
+    let all: Vec<Value> = app.get(ADMIN, "/api/v1/sites").await.expect(StatusCode::OK);
+    assert!(all.len() > 1, "the demo site is there too");
+
+    let metrics = app.get(&viewer.token, "/metrics").await;
+    assert_eq!(metrics.status, StatusCode::OK);
+    assert!(
+        metrics.body.contains(&format!("site=\"{SITE}\"")),
+        "{}",
+        metrics.body
+    );
+    assert!(
+        !metrics.body.contains("site=\"sb-pump-station\""),
+        "{}",
+        metrics.body
+    );
+}
+
+#[tokio::test]
+async fn a_sites_admin_may_not_make_tokens_or_sites_that_reach_further() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    let site_admin = token_for(&app, "admin", &[SITE]).await;
+    let wider = app
+        .post(
+            &site_admin.token,
+            "/api/v1/tokens",
+            &json!({"name": "wider", "role": "admin"}),
+        )
+        .await;
+    wider.error(StatusCode::FORBIDDEN);
+    app.post(
+        &site_admin.token,
+        "/api/v1/sites?id=another",
+        &site_config(),
+    )
+    .await
+    .error(StatusCode::FORBIDDEN);
+    // Its own site's admin paths are open to it.
+    app.get(&site_admin.token, &format!("/api/v1/sites/{SITE}/webhooks"))
+        .await
+        .expect::<Value>(StatusCode::OK);
+}
+
+#[tokio::test]
+async fn a_token_for_no_site_or_an_unknown_site_is_a_422_naming_sites() {
+    let app = TestApp::start().await;
+    for sites in [json!([]), json!(["no-such-site"])] {
+        let refused = app
+            .post(
+                ADMIN,
+                "/api/v1/tokens",
+                &json!({"name": "tablet", "role": "engineer", "sites": sites}),
+            )
+            .await;
+        assert_eq!(
+            refused
+                .error(StatusCode::UNPROCESSABLE_ENTITY)
+                .field
+                .as_deref(),
+            Some("sites")
+        );
+    }
+    let tokens: Vec<Value> = app
+        .get(ADMIN, "/api/v1/tokens")
+        .await
+        .expect(StatusCode::OK);
+    assert!(
+        tokens.iter().all(|t| t["name"] != "tablet"),
+        "nothing stored"
+    );
+}

@@ -53,9 +53,9 @@ async fn create_site(
     responses((status = 200, body = Vec<Site>)))]
 async fn list_sites(
     State(app): State<AppState>,
-    _: Authorized<Viewer>,
+    auth: Authorized<Viewer>,
 ) -> Result<Json<Vec<Site>>, AppError> {
-    Ok(Json(app.service.sites().await?))
+    Ok(Json(app.service.sites(auth.caller()).await?))
 }
 
 #[utoipa::path(get, path = "/sites/{site}", tag = "sites",
