@@ -44,6 +44,10 @@ pub struct Config {
     /// Connections served at once; more wait to be accepted.
     #[arg(long, env = "CAISSON_WATCH_MAX_CONNECTIONS", default_value_t = DEFAULT_MAX_CONNECTIONS)]
     pub max_connections: usize,
+    /// Runs of the model at once (predictions, back-analyses, simulations); more
+    /// wait in turn. Default: one per core.
+    #[arg(long, env = "CAISSON_WATCH_MODEL_RUNS")]
+    pub model_runs: Option<usize>,
     /// Log lines as human-readable text or as JSON objects.
     #[arg(long, env = "CAISSON_WATCH_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     pub log_format: LogFormat,
@@ -142,10 +146,17 @@ impl Config {
             request_timeout_s: DEFAULT_REQUEST_TIMEOUT_S,
             header_timeout_s: DEFAULT_HEADER_TIMEOUT_S,
             max_connections: DEFAULT_MAX_CONNECTIONS,
+            model_runs: None,
             log_format: LogFormat::Text,
             static_dir: DEFAULT_STATIC_DIR.into(),
             alerts: AlertSettings::default(),
         }
+    }
+
+    pub fn model_runs(&self) -> usize {
+        self.model_runs.unwrap_or_else(|| {
+            std::thread::available_parallelism().map_or(2, std::num::NonZero::get)
+        })
     }
 
     pub fn request_timeout(&self) -> Duration {

@@ -34,6 +34,7 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
         config.admin_token.as_deref(),
         outbox.clone(),
         policy,
+        config.model_runs(),
     );
     let seeded_token = service.seed_if_empty().await?;
     let state = AppState {

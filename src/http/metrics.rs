@@ -59,6 +59,11 @@ struct AlertLabels {
 }
 
 #[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct RunStateLabels {
+    state: &'static str,
+}
+
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
 struct OutcomeLabels {
     outcome: &'static str,
 }
@@ -130,6 +135,18 @@ async fn get_metrics(
     let dashboard = app.service.dashboard(auth.caller()).await?;
     let mut registry = Registry::default();
     register_stored(&mut registry, &dashboard);
+    let model_runs = Family::<RunStateLabels, Gauge>::default();
+    let load = app.service.model_load();
+    for (state, n) in [("running", load.running), ("waiting", load.waiting)] {
+        model_runs
+            .get_or_create(&RunStateLabels { state })
+            .set(n as i64);
+    }
+    registry.register(
+        "caisson_model_runs",
+        "Runs of the model now: running, and waiting for their turn",
+        model_runs,
+    );
     registry.register(
         "http_requests",
         "HTTP requests answered, by route pattern and status",

@@ -16,5 +16,5 @@ pub use assess::{Assessment, Phase, assess};
 pub use config::SiteConfig;
 pub use request::{Plan, PlanStep, SimulationRequest, SimulationResponse, State};
 pub use resistance::{Forces, Loads, Model, Pose};
-pub use simulate::{Simulation, dig_steps, simulate, static_balance};
+pub use simulate::{Simulation, dig_steps, simulate, simulate_until, static_balance};
 pub use validate::ValidationError;

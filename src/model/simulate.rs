@@ -13,6 +13,7 @@
 //!   RK4 steps. Any layer crossing or plan step hands back to RK4.
 
 use nalgebra::{Matrix3, SVector, Vector3};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use super::config::{AlertLimits, SiteConfig};
 use super::locate::locate;
@@ -48,15 +49,27 @@ pub struct OutOfWork;
 
 /// Run a simulation request; validation errors name the field at fault.
 pub fn simulate(req: &SimulationRequest) -> Result<SimulationResponse, ValidationError> {
+    simulate_until(req, &AtomicBool::new(false))
+}
+
+/// [`simulate`], given up as soon as `stop` is raised (by a caller that no longer
+/// waits for the answer).
+pub fn simulate_until(
+    req: &SimulationRequest,
+    stop: &AtomicBool,
+) -> Result<SimulationResponse, ValidationError> {
     validate_request(req)?;
     let model = Model::new(&req.site);
     let volumes = volumes_in_order(&req.site, &req.state.excavated_m3);
-    let mut run = Simulation::new(&model, Pose::of(&req.state), &volumes);
+    let mut run = Simulation::new(&model, Pose::of(&req.state), &volumes).with_stop(stop);
     run.run(
         &dig_steps(&req.site, &req.plan),
         req.output_interval_min * 60.0,
     )
     .map_err(|OutOfWork| {
+        if stop.load(Ordering::Relaxed) {
+            return ValidationError::new("plan", "the simulation was stopped before its end");
+        }
         ValidationError::new(
             "plan",
             "the model cannot follow this plan within its work limit (the caisson \
@@ -160,6 +173,8 @@ pub struct Simulation<'a> {
     creep_allowed: bool,
     /// Chamber evaluations left before the run gives up.
     work_left: u64,
+    /// Raised from outside: the run gives up as if out of work.
+    stop: Option<&'a AtomicBool>,
     steps_since_check: u32,
     slip_start: Option<(f64, f64)>,
     pub trajectory: Vec<TrajectoryPoint>,
@@ -202,6 +217,7 @@ impl<'a> Simulation<'a> {
             step_per_radian: STEP_PER_RADIAN,
             creep_allowed: true,
             work_left: WORK_BUDGET,
+            stop: None,
             steps_since_check: 0,
             slip_start: None,
             trajectory: Vec::new(),
@@ -221,6 +237,11 @@ impl<'a> Simulation<'a> {
     /// Give up after `chamber_evaluations` (default [`WORK_BUDGET`]).
     pub fn with_work_budget(mut self, chamber_evaluations: u64) -> Self {
         self.work_left = chamber_evaluations;
+        self
+    }
+
+    pub fn with_stop(mut self, stop: &'a AtomicBool) -> Self {
+        self.stop = Some(stop);
         self
     }
 
@@ -355,6 +376,10 @@ impl<'a> Simulation<'a> {
 
     fn advance_to(&mut self, stop: f64) {
         while self.t < stop && self.work_left > 0 {
+            if self.stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+                self.work_left = 0;
+                break;
+            }
             match self.regime {
                 Regime::Stuck => self.stay_stuck(stop),
                 Regime::Sliding => self.slide(stop),

@@ -2,6 +2,7 @@
 
 use chrono::{DateTime, FixedOffset};
 
+use super::compute::ModelRuns;
 use super::prediction::{Predicted, predict_with, store};
 use super::{Service, ServiceError, ServiceResult, Written};
 use crate::domain::audit::{Action, AuditEntry};
@@ -47,11 +48,12 @@ impl Fitted {
     /// The prediction on the fitted site, its band from this fit.
     pub(super) async fn predict(
         &self,
+        runs: &ModelRuns,
         conn: &mut dyn Reads,
         pending: Option<&NewReading>,
     ) -> ServiceResult<Option<Predicted>> {
         let fit = Some(self.result.uncertainty);
-        predict_with(conn, &self.site, fit, None, pending).await
+        predict_with(runs, conn, &self.site, fit, None, pending).await
     }
 
     /// The new revision and the fit, in the write's transaction.
@@ -66,6 +68,7 @@ impl Fitted {
 /// Fits both factors to `history`. A fit that cannot be made (too few readings)
 /// is a 422.
 async fn fit(
+    runs: &ModelRuns,
     site: &Site,
     history: Vec<(ReadingRef, State)>,
     now: DateTime<FixedOffset>,
@@ -81,7 +84,8 @@ async fn fit(
         .collect();
     let config = site.config.clone();
     // Tens of milliseconds of CPU for weeks of readings: off the async threads.
-    let fit = tokio::task::spawn_blocking(move || calibrate(&config, &observations))
+    let fit = runs
+        .run(move |_| calibrate(&config, &observations))
         .await?
         .map_err(|e| ServiceError::Invalid {
             field: None,
@@ -134,6 +138,7 @@ pub(super) fn calibrated(fitted: &Site, by: &str, why: &str) -> AuditEntry {
 /// readings and this is the N-th. A fit that cannot be made keeps the factors: a
 /// reading is never refused for it.
 pub(super) async fn refit_when_due(
+    runs: &ModelRuns,
     conn: &mut dyn Reads,
     site: &Site,
     pending: &NewReading,
@@ -147,7 +152,7 @@ pub(super) async fn refit_when_due(
         return Ok(None);
     }
     let history = history(conn, site, Some(pending)).await?;
-    match fit(site, history, now).await {
+    match fit(runs, site, history, now).await {
         Ok(fitted) => Ok(Some(fitted)),
         Err(ServiceError::Invalid { message, .. }) => {
             tracing::warn!(site = %site.id, %message, "automatic calibration skipped");
@@ -164,8 +169,9 @@ impl Service {
         let by = by.to_string();
         self.write_site(site_id, move |service, site, mut conn| async move {
             let history = history(&mut *conn, &site, None).await?;
-            let fitted = fit(&site, history, time::now()).await?;
-            let predicted = fitted.predict(&mut *conn, None).await?;
+            let runs = &service.model_runs;
+            let fitted = fit(runs, &site, history, time::now()).await?;
+            let predicted = fitted.predict(runs, &mut *conn, None).await?;
             drop(conn);
             let mut tx = service.store.write().await?;
             fitted.store(&mut *tx).await?;

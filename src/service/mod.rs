@@ -6,6 +6,7 @@ mod access;
 mod alerts;
 mod cache;
 mod calibration;
+mod compute;
 mod dashboard;
 mod error;
 mod prediction;
@@ -20,12 +21,14 @@ use std::sync::Arc;
 use tokio::sync::Notify;
 
 pub use cache::Polled;
+pub use compute::ModelLoad;
 pub use error::{ServiceError, ServiceResult};
 pub use seed::DEMO_SITE_ID;
 
 use crate::domain::access::{TokenHash, hash};
 use crate::domain::site::Site;
 use crate::domain::webhook::WebhookPolicy;
+use crate::model::{SimulationRequest, SimulationResponse, simulate_until};
 use crate::store::{Reads, Store};
 
 /// The service: the store and what is kept beside it. Cheap to clone.
@@ -41,6 +44,7 @@ pub struct Service {
     /// Wakes the webhook worker after a commit that queued alert events.
     outbox: Arc<Notify>,
     webhook_policy: WebhookPolicy,
+    model_runs: Arc<compute::ModelRuns>,
 }
 
 /// What a write of a site answers, and what it changed besides the database.
@@ -90,12 +94,13 @@ impl<T> Written<T> {
 impl Service {
     /// `admin_token`: accepted as admin besides the stored tokens; an empty one (an
     /// unset variable in a compose file) grants nothing. `outbox` is notified when
-    /// alert events are queued.
+    /// alert events are queued. `model_runs`: runs of the model at once.
     pub fn new(
         store: Store,
         admin_token: Option<&str>,
         outbox: Arc<Notify>,
         webhook_policy: WebhookPolicy,
+        model_runs: usize,
     ) -> Self {
         Self {
             store,
@@ -104,7 +109,22 @@ impl Service {
             tokens: Arc::default(),
             outbox,
             webhook_policy,
+            model_runs: Arc::new(compute::ModelRuns::new(model_runs)),
         }
+    }
+
+    /// How busy the model is now.
+    pub fn model_load(&self) -> ModelLoad {
+        self.model_runs.load()
+    }
+
+    /// The stateless simulation, in turn with every other run of the model.
+    pub async fn simulate(&self, request: SimulationRequest) -> ServiceResult<SimulationResponse> {
+        let response = self
+            .model_runs
+            .run(move |stop| simulate_until(&request, stop))
+            .await??;
+        Ok(response)
     }
 
     /// Answers once the database answers a query.

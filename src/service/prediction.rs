@@ -6,6 +6,7 @@ use chrono::{DateTime, FixedOffset, TimeDelta};
 
 use super::alerts::after_prediction;
 use super::cache::{Lookup, Polled};
+use super::compute::ModelRuns;
 use super::{Service, ServiceError, ServiceResult, Written, sites};
 use crate::domain::alert::Transition;
 use crate::domain::audit::{Action, AuditEntry};
@@ -18,7 +19,7 @@ use crate::model::band::{Band, FitUncertainty, band};
 use crate::model::request::default_interval;
 use crate::model::validate::validate_plan;
 use crate::model::{
-    Assessment, Plan, SimulationRequest, SimulationResponse, State, assess, simulate,
+    Assessment, Plan, SimulationRequest, SimulationResponse, State, assess, simulate_until,
 };
 use crate::store::{Reads, Writes};
 
@@ -57,17 +58,19 @@ pub(super) struct Stored {
 /// checked but not stored yet) as stored, with `plan` or else the default plan,
 /// and its band from the site's latest back-analysis; `None` without readings.
 pub(super) async fn predict(
+    runs: &ModelRuns,
     conn: &mut dyn Reads,
     site: &Site,
     plan: Option<Plan>,
     pending: Option<&NewReading>,
 ) -> ServiceResult<Option<Predicted>> {
     let fit = conn.latest_calibration(&site.id).await?;
-    predict_with(conn, site, fit.map(|f| f.uncertainty), plan, pending).await
+    predict_with(runs, conn, site, fit.map(|f| f.uncertainty), plan, pending).await
 }
 
 /// [`predict`] with the band from `fit` (none without).
 pub(super) async fn predict_with(
+    runs: &ModelRuns,
     conn: &mut dyn Reads,
     site: &Site,
     fit: Option<FitUncertainty>,
@@ -110,6 +113,7 @@ pub(super) async fn predict_with(
     };
     let open = conn.open_alert_kinds(&site.id).await?;
     let run = run_model(
+        runs,
         SimulationRequest {
             site: site.config.clone(),
             state,
@@ -163,13 +167,14 @@ async fn states_at<const N: usize>(
 }
 
 /// The model is CPU work (about a millisecond, and one more for a band): it runs
-/// off the async threads.
+/// off the async threads, in turn.
 async fn run_model(
+    runs: &ModelRuns,
     request: SimulationRequest,
     fit: Option<FitUncertainty>,
 ) -> ServiceResult<ModelRun> {
-    tokio::task::spawn_blocking(move || {
-        let simulation = simulate(&request)?;
+    runs.run(move |stop| {
+        let simulation = simulate_until(&request, stop)?;
         let current = assess(&request.site, &request.state);
         let advice = advise_shift(&request.site, &request.state);
         let band = fit.and_then(|fit| band(&request, &simulation, &fit));
@@ -294,7 +299,7 @@ impl Service {
         let by = by.to_string();
         self.write_site(site_id, move |service, site, mut conn| async move {
             validate_plan(&site.config, &plan)?;
-            let predicted = predict(&mut *conn, &site, Some(plan), None)
+            let predicted = predict(&service.model_runs, &mut *conn, &site, Some(plan), None)
                 .await?
                 .ok_or_else(|| ServiceError::Conflict("no reading to predict from yet".into()))?;
             drop(conn);

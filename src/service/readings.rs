@@ -59,10 +59,11 @@ impl Service {
             check(&mut *conn, &site, &input, now).await?;
             // The model runs on the site as read, with the reading counted in: the
             // site's lock keeps both as they are until the commit.
-            let fitted = refit_when_due(&mut *conn, &site, &input, now).await?;
+            let runs = &service.model_runs;
+            let fitted = refit_when_due(runs, &mut *conn, &site, &input, now).await?;
             let predicted = match &fitted {
-                Some(fitted) => fitted.predict(&mut *conn, Some(&input)).await?,
-                None => predict(&mut *conn, &site, None, Some(&input)).await?,
+                Some(fitted) => fitted.predict(runs, &mut *conn, Some(&input)).await?,
+                None => predict(runs, &mut *conn, &site, None, Some(&input)).await?,
             }
             .ok_or_else(|| ServiceError::internal("no prediction with a reading"))?;
             drop(conn);
@@ -123,7 +124,7 @@ impl Service {
                     "a reading found not void could not be voided",
                 ));
             }
-            let predicted = predict(&mut *tx, &site, None, None).await?;
+            let predicted = predict(&service.model_runs, &mut *tx, &site, None, None).await?;
             let (stored, cleared) = match predicted {
                 Some(predicted) => (Some(predicted.store(&mut *tx, None).await?), 0),
                 None => (None, nothing_counts(&mut *tx, &site.id, void.at).await?),
@@ -205,7 +206,7 @@ impl Service {
             }
             let stored = match imported {
                 0 => None,
-                _ => match predict(&mut *tx, &site, None, None).await? {
+                _ => match predict(&service.model_runs, &mut *tx, &site, None, None).await? {
                     Some(predicted) => Some(predicted.store(&mut *tx, None).await?),
                     None => None,
                 },

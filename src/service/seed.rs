@@ -73,7 +73,7 @@ impl Service {
             readings::check(&mut *tx, &site, &reading, now).await?;
             tx.insert_reading(&site, &reading, now, SEEDER).await?;
         }
-        let predicted = predict(&mut *tx, &site, None, None).await?;
+        let predicted = predict(&self.model_runs, &mut *tx, &site, None, None).await?;
         store(&mut *tx, predicted).await?;
         let admin = access::issue(&mut *tx, "admin (first start)", Role::Admin, None, now).await?;
         tx.commit().await?;

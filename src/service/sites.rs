@@ -107,7 +107,8 @@ impl Service {
         let updated = self
             .write_site(id, move |service, site, mut conn| async move {
                 let revised = site.revised(config, time::now());
-                let predicted = predict(&mut *conn, &revised, None, None).await?;
+                let predicted =
+                    predict(&service.model_runs, &mut *conn, &revised, None, None).await?;
                 drop(conn);
                 let mut tx = service.store.write().await?;
                 tx.revise_site(&revised).await?;

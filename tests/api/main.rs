@@ -19,6 +19,7 @@ mod fuzz;
 mod headers;
 mod layers;
 mod model;
+mod model_runs;
 mod openapi_refusals;
 mod page;
 mod page_corrections;

@@ -1,13 +1,14 @@
 //! The stateless simulation of API.md, for any role.
 
 use axum::Json;
+use axum::extract::State;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
 use crate::http::extract::{Authorized, JsonBody, Viewer};
-use crate::model::{SimulationRequest, SimulationResponse, simulate};
+use crate::model::{SimulationRequest, SimulationResponse};
 
 pub fn router() -> OpenApiRouter<AppState> {
     OpenApiRouter::new().routes(routes!(post_simulate))
@@ -21,10 +22,9 @@ pub fn router() -> OpenApiRouter<AppState> {
         (status = 422, body = ErrorBody),
     ))]
 async fn post_simulate(
+    State(app): State<AppState>,
     _: Authorized<Viewer>,
     JsonBody(request): JsonBody<SimulationRequest>,
 ) -> Result<Json<SimulationResponse>, AppError> {
-    // CPU work: off the async threads.
-    let response = tokio::task::spawn_blocking(move || simulate(&request)).await??;
-    Ok(Json(response))
+    Ok(Json(app.service.simulate(request).await?))
 }

@@ -1,0 +1,107 @@
+//! Runs of the model are bounded in number, and a simulation whose request timed
+//! out stops (issue 14).
+
+use std::time::Duration;
+
+use crate::helpers::{ADMIN, TestApp, eventually};
+use reqwest::StatusCode;
+use serde_json::{Value, json};
+
+/// The SB simulation, made slow: each chamber split in four (64 in all),
+/// undamped, dug lopsided for 60 days, so that it follows a long oscillating
+/// slide. A debug build takes about 3.3 s here.
+fn slow_simulation() -> Value {
+    let worked: Value =
+        serde_json::from_str(include_str!("../../cases/sb-worked-values.json")).unwrap();
+    let mut request = worked["simulation"]["request"].clone();
+    let coefficients = &mut request["site"]["coefficients"];
+    coefficients["sinking_damping_per_s"] = json!(1e-9);
+    coefficients["tilt_damping_per_s"] = json!(1e-9);
+    let (mut chambers, mut volumes, mut rates) = (vec![], json!({}), json!({}));
+    for (i, chamber) in request["site"]["chambers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .enumerate()
+    {
+        let id = chamber["id"].as_str().unwrap();
+        for k in 0..4 {
+            let part = format!("{id}.{k}");
+            let mut quarter = chamber.clone();
+            quarter["id"] = json!(part);
+            quarter["plan_area_m2"] = json!(chamber["plan_area_m2"].as_f64().unwrap() / 4.0);
+            quarter["blade_length_m"] = json!(chamber["blade_length_m"].as_f64().unwrap() / 4.0);
+            chambers.push(quarter);
+            volumes[&part] = json!(request["state"]["excavated_m3"][id].as_f64().unwrap() / 4.0);
+            rates[&part] = json!(if i % 3 == 0 { 25.0 } else { 0.0 });
+        }
+    }
+    request["site"]["chambers"] = json!(chambers);
+    request["state"]["excavated_m3"] = volumes;
+    let step = json!({"hours": 12, "rates_m3_per_h": rates});
+    request["plan"] = json!({"steps": vec![step; 120]});
+    request["output_interval_min"] = json!(60);
+    request
+}
+
+/// `caisson_model_runs{state}` as scraped now.
+async fn model_runs(app: &TestApp, state: &str) -> i64 {
+    let text = app.get(ADMIN, "/metrics").await.body;
+    let prefix = format!("caisson_model_runs{{state=\"{state}\"}} ");
+    text.lines()
+        .find_map(|l| l.strip_prefix(&prefix))
+        .unwrap_or_else(|| panic!("no {prefix} in {text}"))
+        .parse()
+        .unwrap()
+}
+
+#[tokio::test]
+async fn simulations_beyond_the_bound_wait_their_turn_and_are_all_answered() {
+    let app = TestApp::start_with(|c| c.model_runs = Some(1)).await;
+    let request = slow_simulation();
+    let posts = (0..2).map(|_| app.post(ADMIN, "/api/v1/simulate", &request));
+    let all = futures_util::future::join_all(posts);
+    let watch = async {
+        eventually(
+            Duration::from_secs(30),
+            "one running, one waiting",
+            || async {
+                let seen = (
+                    model_runs(&app, "running").await,
+                    model_runs(&app, "waiting").await,
+                );
+                assert!(seen.0 <= 1, "more runs than the bound: {seen:?}");
+                (seen == (1, 1)).then_some(())
+            },
+        )
+        .await
+    };
+    let (replies, ()) = tokio::join!(all, watch);
+    for reply in replies {
+        reply.expect::<Value>(StatusCode::OK);
+    }
+    assert_eq!(model_runs(&app, "running").await, 0);
+}
+
+#[tokio::test]
+async fn a_simulation_whose_request_timed_out_stops_running() {
+    let app = TestApp::start_with(|c| {
+        c.model_runs = Some(1);
+        c.request_timeout_s = 1;
+    })
+    .await;
+    let timed_out = app
+        .post(ADMIN, "/api/v1/simulate", &slow_simulation())
+        .await;
+    assert_eq!(
+        timed_out.status,
+        StatusCode::SERVICE_UNAVAILABLE,
+        "{}",
+        timed_out.body
+    );
+    // Left to run, it would hold the one run for seconds more.
+    eventually(Duration::from_millis(1000), "the run given up", || async {
+        (model_runs(&app, "running").await == 0).then_some(())
+    })
+    .await;
+}
