@@ -8,7 +8,7 @@ use super::alerts::after_prediction;
 use super::cache::{Lookup, Polled};
 use super::compute::ModelRuns;
 use super::{Service, ServiceError, ServiceResult, Written, sites};
-use crate::domain::alert::Transition;
+use crate::domain::alert::{AlertKind, Transition};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::prediction::{PlanSource, Prediction, default_plan};
 use crate::domain::reading::{Entry, NewReading, Reading, ReadingRef, VolumeLedger};
@@ -64,8 +64,23 @@ pub(super) async fn predict(
     plan: Option<Plan>,
     pending: Option<&NewReading>,
 ) -> ServiceResult<Option<Predicted>> {
+    match model_input(conn, site, plan, pending).await? {
+        Some(input) => Ok(Some(input.run(runs).await?)),
+        None => Ok(None),
+    }
+}
+
+/// What [`predict`] reads before the model runs: the queries, without the CPU
+/// work, so that a write can read them in its transaction and run the model after
+/// it (see `void_reading`).
+pub(super) async fn model_input(
+    conn: &mut dyn Reads,
+    site: &Site,
+    plan: Option<Plan>,
+    pending: Option<&NewReading>,
+) -> ServiceResult<Option<ModelInput>> {
     let fit = conn.latest_calibration(&site.id).await?;
-    predict_with(runs, conn, site, fit.map(|f| f.uncertainty), plan, pending).await
+    model_input_with(conn, site, fit.map(|f| f.uncertainty), plan, pending).await
 }
 
 /// [`predict`] with the band from `fit` (none without).
@@ -77,6 +92,31 @@ pub(super) async fn predict_with(
     plan: Option<Plan>,
     pending: Option<&NewReading>,
 ) -> ServiceResult<Option<Predicted>> {
+    match model_input_with(conn, site, fit, plan, pending).await? {
+        Some(input) => Ok(Some(input.run(runs).await?)),
+        None => Ok(None),
+    }
+}
+
+/// The model's request from the site's latest state, and what its alerts are
+/// judged against.
+pub(super) struct ModelInput {
+    site: Site,
+    /// The reading the state is of, and when it was taken.
+    latest: (ReadingRef, DateTime<FixedOffset>),
+    plan_source: PlanSource,
+    request: SimulationRequest,
+    fit: Option<FitUncertainty>,
+    open: Vec<AlertKind>,
+}
+
+async fn model_input_with(
+    conn: &mut dyn Reads,
+    site: &Site,
+    fit: Option<FitUncertainty>,
+    plan: Option<Plan>,
+    pending: Option<&NewReading>,
+) -> ServiceResult<Option<ModelInput>> {
     let stored = conn.latest_reading(&site.id).await?;
     let Some(latest) = stored
         .iter()
@@ -112,35 +152,51 @@ pub(super) async fn predict_with(
         }
     };
     let open = conn.open_alert_kinds(&site.id).await?;
-    let run = run_model(
-        runs,
-        SimulationRequest {
+    Ok(Some(ModelInput {
+        site: site.clone(),
+        latest: (latest.reading, latest.taken_at),
+        plan_source,
+        request: SimulationRequest {
             site: site.config.clone(),
             state,
             plan,
             output_interval_min: default_interval(),
         },
         fit,
-    )
-    .await?;
-    let computed_at = time::now();
-    let transitions = after_prediction(
-        &site.config.alerts,
-        &open,
-        &run.current,
-        &run.simulation,
-        latest.taken_at,
-        computed_at,
-    );
-    Ok(Some(Predicted {
-        site_id: site.id.clone(),
-        latest: latest.reading,
-        site_revision: site.revision,
-        computed_at,
-        plan_source,
-        run,
-        transitions,
+        open,
     }))
+}
+
+impl ModelInput {
+    pub(super) async fn run(self, runs: &ModelRuns) -> ServiceResult<Predicted> {
+        let Self {
+            site,
+            latest,
+            plan_source,
+            request,
+            fit,
+            open,
+        } = self;
+        let run = run_model(runs, request, fit).await?;
+        let computed_at = time::now();
+        let transitions = after_prediction(
+            &site.config.alerts,
+            &open,
+            &run.current,
+            &run.simulation,
+            latest.1,
+            computed_at,
+        );
+        Ok(Predicted {
+            site_id: site.id,
+            latest: latest.0,
+            site_revision: site.revision,
+            computed_at,
+            plan_source,
+            run,
+            transitions,
+        })
+    }
 }
 
 /// The caisson's state at each of `at`, with every chamber of the site's config at

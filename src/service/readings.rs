@@ -3,7 +3,7 @@
 use chrono::{DateTime, FixedOffset};
 
 use super::calibration::{calibrated, refit_when_due};
-use super::prediction::{predict, stored};
+use super::prediction::{model_input, predict, stored};
 use super::{Service, ServiceError, ServiceResult, Written, sites};
 use crate::domain::alert::{Change, Measure, Transition};
 use crate::domain::audit::{Action, AuditEntry};
@@ -116,15 +116,22 @@ impl Service {
                 )));
             }
             drop(conn);
-            // The model runs in the transaction, on the readings as they are after
-            // the void: a void is rare, and its prediction must not see the reading.
+            // The model must not see the void reading, and must not run in a write
+            // transaction, which every site's writes wait for. So the void is made
+            // once to read the model's input in its transaction, rolled back, and
+            // made again with the prediction after the model has run; the site's
+            // lock keeps the site as it was in between.
+            let input = {
+                let mut tx = service.store.write().await?;
+                void_in(&mut *tx, &site.id, id, &void).await?;
+                model_input(&mut *tx, &site, None, None).await?
+            };
+            let predicted = match input {
+                Some(input) => Some(input.run(&service.model_runs).await?),
+                None => None,
+            };
             let mut tx = service.store.write().await?;
-            if !tx.void_reading(&site.id, id, &void).await? {
-                return Err(ServiceError::internal(
-                    "a reading found not void could not be voided",
-                ));
-            }
-            let predicted = predict(&service.model_runs, &mut *tx, &site, None, None).await?;
+            void_in(&mut *tx, &site.id, id, &void).await?;
             let (stored, cleared) = match predicted {
                 Some(predicted) => (Some(predicted.store(&mut *tx, None).await?), 0),
                 None => (None, nothing_counts(&mut *tx, &site.id, void.at).await?),
@@ -292,6 +299,16 @@ impl ImportRow {
             other => other,
         }
     }
+}
+
+/// Voids a reading found not void under the site's lock.
+async fn void_in(tx: &mut dyn Writes, site_id: &str, id: i64, void: &Void) -> ServiceResult<()> {
+    if !tx.void_reading(site_id, id, void).await? {
+        return Err(ServiceError::internal(
+            "a reading found not void could not be voided",
+        ));
+    }
+    Ok(())
 }
 
 /// With no reading that counts left, the site has no prediction, and no state to

@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use crate::helpers::{ADMIN, TestApp, eventually};
+use crate::helpers::{ADMIN, SITE, TestApp, eventually, hours_ago, reading};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 
@@ -104,4 +104,57 @@ async fn a_simulation_whose_request_timed_out_stops_running() {
         (model_runs(&app, "running").await == 0).then_some(())
     })
     .await;
+}
+
+#[tokio::test]
+async fn a_void_waiting_for_the_model_holds_up_no_other_write() {
+    let app = TestApp::start_with(|c| c.model_runs = Some(1)).await;
+    app.create_site().await;
+    let first = app.record(&reading(hours_ago(2.0), 4.0)).await.reading;
+    app.record(&reading(hours_ago(1.0), 4.1)).await;
+
+    // A slow simulation takes the one run of the model.
+    let slow = slow_simulation();
+    let simulation = app.post(ADMIN, "/api/v1/simulate", &slow);
+    let rest = async {
+        eventually(
+            Duration::from_secs(30),
+            "the simulation running",
+            || async { (model_runs(&app, "running").await == 1).then_some(()) },
+        )
+        .await;
+        let path = format!("/api/v1/sites/{SITE}/readings/{}/void", first.id);
+        let reason = json!({"reason": "typed on the wrong site"});
+        let void = app.post(ADMIN, &path, &reason);
+        let meanwhile = async {
+            eventually(
+                Duration::from_secs(30),
+                "the void waiting for the model",
+                || async { (model_runs(&app, "waiting").await == 1).then_some(()) },
+            )
+            .await;
+            // A write of the whole database, while the void waits for its run.
+            app.post(
+                ADMIN,
+                "/api/v1/tokens",
+                &json!({"name": "meanwhile", "role": "viewer"}),
+            )
+            .await
+            .expect::<Value>(StatusCode::CREATED);
+            assert_eq!(model_runs(&app, "waiting").await, 1, "the void still waits");
+        };
+        let (void, ()) = tokio::join!(void, meanwhile);
+        void.expect::<Value>(StatusCode::OK);
+    };
+    let (simulated, ()) = tokio::join!(simulation, rest);
+    simulated.expect::<Value>(StatusCode::OK);
+    let voided = app.readings().await;
+    assert!(
+        voided
+            .iter()
+            .find(|r| r.id == first.id)
+            .unwrap()
+            .void
+            .is_some()
+    );
 }
