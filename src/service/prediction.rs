@@ -246,6 +246,17 @@ async fn run_model(
 }
 
 impl Predicted {
+    /// The same, from the reading that `new` holds where `old` held the one it
+    /// was computed from (a write done again: its rows' ids may differ).
+    pub(super) fn renumbered(mut self, old: &[i64], new: &[i64]) -> Self {
+        if let ReadingRef::Stored(id) = self.latest
+            && let Some(i) = old.iter().position(|&o| o == id)
+        {
+            self.latest = ReadingRef::Stored(new[i]);
+        }
+        self
+    }
+
     /// Stores it as the site's prediction with the alert transitions it calls for;
     /// `pending`: the reading it counted as pending, stored by now.
     pub(super) async fn store(

@@ -168,55 +168,30 @@ impl Service {
         self.write_site(site_id, move |service, site, conn| async move {
             drop(conn);
             let now = time::now();
-            // The checks read the rows stored before them, so all of it is one
-            // transaction from the start.
+            // The model must not run in a write transaction (see `void_reading`):
+            // the rows are imported once to read the model's input, rolled back,
+            // and imported again with the prediction.
+            let (input, first_ids) = {
+                let mut tx = service.store.write().await?;
+                let (ids, _) = insert_rows(&mut *tx, &site, &rows, &by, now).await?;
+                match ids.is_empty() {
+                    true => (None, ids),
+                    false => (model_input(&mut *tx, &site, None, None).await?, ids),
+                }
+            };
+            let predicted = match input {
+                Some(input) => Some(input.run(&service.model_runs).await?),
+                None => None,
+            };
             let mut tx = service.store.write().await?;
-            let (mut imported, mut skipped) = (0, 0);
-            for row in &rows {
-                let r = &row.reading;
-                if let Some(client_id) = r.client_id.as_deref()
-                    && tx
-                        .reading_by_client_id(&site.id, client_id)
-                        .await?
-                        .is_some()
-                {
-                    skipped += 1;
-                    continue;
+            let (ids, skipped) = insert_rows(&mut *tx, &site, &rows, &by, now).await?;
+            let imported = ids.len();
+            let stored = match predicted {
+                Some(predicted) => {
+                    let predicted = predicted.renumbered(&first_ids, &ids);
+                    Some(predicted.store(&mut *tx, None).await?)
                 }
-                let void = match &row.void_reason {
-                    Some(reason) => Some(Void {
-                        at: now,
-                        by: by.clone(),
-                        reason: VoidRequest {
-                            reason: reason.clone(),
-                        }
-                        .checked_reason()
-                        .map_err(|e| row.invalid(e.into()))?
-                        .to_string(),
-                    }),
-                    None => None,
-                };
-                // A void row counts for nothing, so no neighbour holds it to order.
-                let checked = match void {
-                    Some(_) => r.validate(&site.config, now).map_err(ServiceError::from),
-                    None => check(&mut *tx, &site, r, now).await,
-                };
-                checked.map_err(|e| row.invalid(e))?;
-                let reading = tx.insert_reading(&site, r, now, &by).await?;
-                tx.record_audit(Some(&site.id), &recorded(&reading)).await?;
-                if let Some(void) = &void {
-                    tx.void_reading(&site.id, reading.id, void).await?;
-                    tx.record_audit(Some(&site.id), &voided(reading.id, void))
-                        .await?;
-                }
-                imported += 1;
-            }
-            let stored = match imported {
-                0 => None,
-                _ => match predict(&service.model_runs, &mut *tx, &site, None, None).await? {
-                    Some(predicted) => Some(predicted.store(&mut *tx, None).await?),
-                    None => None,
-                },
+                None => None,
             };
             let prediction = match &stored {
                 Some(stored) => Some(stored.prediction.clone()),
@@ -301,6 +276,58 @@ impl ImportRow {
     }
 }
 
+/// Stores the rows of an import not stored before (by `client_id`), each checked
+/// against those before it; answers the new readings' ids and how many were
+/// skipped. The whole import is one transaction, so a bad row stores nothing.
+async fn insert_rows(
+    tx: &mut dyn Writes,
+    site: &Site,
+    rows: &[ImportRow],
+    by: &str,
+    now: DateTime<FixedOffset>,
+) -> ServiceResult<(Vec<i64>, usize)> {
+    let (mut ids, mut skipped) = (Vec::new(), 0);
+    for row in rows {
+        let r = &row.reading;
+        if let Some(client_id) = r.client_id.as_deref()
+            && tx
+                .reading_by_client_id(&site.id, client_id)
+                .await?
+                .is_some()
+        {
+            skipped += 1;
+            continue;
+        }
+        let void = match &row.void_reason {
+            Some(reason) => Some(Void {
+                at: now,
+                by: by.to_string(),
+                reason: VoidRequest {
+                    reason: reason.clone(),
+                }
+                .checked_reason()
+                .map_err(|e| row.invalid(e.into()))?
+                .to_string(),
+            }),
+            None => None,
+        };
+        // A void row counts for nothing, so no neighbour holds it to order.
+        let checked = match void {
+            Some(_) => r.validate(&site.config, now).map_err(ServiceError::from),
+            None => check(&mut *tx, site, r, now).await,
+        };
+        checked.map_err(|e| row.invalid(e))?;
+        let reading = tx.insert_reading(site, r, now, by).await?;
+        tx.record_audit(Some(&site.id), &recorded(&reading)).await?;
+        if let Some(void) = &void {
+            tx.void_reading(&site.id, reading.id, void).await?;
+            tx.record_audit(Some(&site.id), &voided(reading.id, void))
+                .await?;
+        }
+        ids.push(reading.id);
+    }
+    Ok((ids, skipped))
+}
 /// Voids a reading found not void under the site's lock.
 async fn void_in(tx: &mut dyn Writes, site_id: &str, id: i64, void: &Void) -> ServiceResult<()> {
     if !tx.void_reading(site_id, id, void).await? {

@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use crate::helpers::{ADMIN, SITE, TestApp, eventually, hours_ago, reading};
+use crate::helpers::{ADMIN, Reply, SITE, TestApp, eventually, hours_ago, reading, site_config};
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 
@@ -106,34 +106,26 @@ async fn a_simulation_whose_request_timed_out_stops_running() {
     .await;
 }
 
-#[tokio::test]
-async fn a_void_waiting_for_the_model_holds_up_no_other_write() {
-    let app = TestApp::start_with(|c| c.model_runs = Some(1)).await;
-    app.create_site().await;
-    let first = app.record(&reading(hours_ago(2.0), 4.0)).await.reading;
-    app.record(&reading(hours_ago(1.0), 4.1)).await;
-
-    // A slow simulation takes the one run of the model.
+/// Runs `write` while a slow simulation holds the one run of the model, and checks
+/// that a write of the whole database (a new token) is answered while `write`
+/// waits for its turn of the model: so `write` holds no write transaction then.
+async fn waits_for_the_model_alone(app: &TestApp, write: impl Future<Output = Reply>) -> Reply {
     let slow = slow_simulation();
     let simulation = app.post(ADMIN, "/api/v1/simulate", &slow);
     let rest = async {
         eventually(
             Duration::from_secs(30),
             "the simulation running",
-            || async { (model_runs(&app, "running").await == 1).then_some(()) },
+            || async { (model_runs(app, "running").await == 1).then_some(()) },
         )
         .await;
-        let path = format!("/api/v1/sites/{SITE}/readings/{}/void", first.id);
-        let reason = json!({"reason": "typed on the wrong site"});
-        let void = app.post(ADMIN, &path, &reason);
         let meanwhile = async {
             eventually(
                 Duration::from_secs(30),
-                "the void waiting for the model",
-                || async { (model_runs(&app, "waiting").await == 1).then_some(()) },
+                "the write waiting for the model",
+                || async { (model_runs(app, "waiting").await == 1).then_some(()) },
             )
             .await;
-            // A write of the whole database, while the void waits for its run.
             app.post(
                 ADMIN,
                 "/api/v1/tokens",
@@ -141,20 +133,56 @@ async fn a_void_waiting_for_the_model_holds_up_no_other_write() {
             )
             .await
             .expect::<Value>(StatusCode::CREATED);
-            assert_eq!(model_runs(&app, "waiting").await, 1, "the void still waits");
+            assert_eq!(model_runs(app, "waiting").await, 1, "the write still waits");
         };
-        let (void, ()) = tokio::join!(void, meanwhile);
-        void.expect::<Value>(StatusCode::OK);
+        tokio::join!(write, meanwhile).0
     };
-    let (simulated, ()) = tokio::join!(simulation, rest);
+    let (simulated, written) = tokio::join!(simulation, rest);
     simulated.expect::<Value>(StatusCode::OK);
-    let voided = app.readings().await;
+    written
+}
+
+#[tokio::test]
+async fn a_void_waiting_for_the_model_holds_up_no_other_write() {
+    let app = TestApp::start_with(|c| c.model_runs = Some(1)).await;
+    app.create_site().await;
+    let first = app.record(&reading(hours_ago(2.0), 4.0)).await.reading;
+    app.record(&reading(hours_ago(1.0), 4.1)).await;
+    let path = format!("/api/v1/sites/{SITE}/readings/{}/void", first.id);
+    let reason = json!({"reason": "typed on the wrong site"});
+    waits_for_the_model_alone(&app, app.post(ADMIN, &path, &reason))
+        .await
+        .expect::<Value>(StatusCode::OK);
+    let readings = app.readings().await;
     assert!(
-        voided
+        readings
             .iter()
             .find(|r| r.id == first.id)
             .unwrap()
             .void
             .is_some()
+    );
+}
+
+#[tokio::test]
+async fn an_import_waiting_for_the_model_holds_up_no_other_write() {
+    let app = TestApp::start_with(|c| c.model_runs = Some(1)).await;
+    app.create_site().await;
+    app.record(&reading(hours_ago(2.0), 4.0)).await;
+    app.record(&reading(hours_ago(1.0), 4.1)).await;
+    let csv = app.readings_csv(SITE).await;
+    let path = "/api/v1/sites/moved/readings";
+    app.post(ADMIN, "/api/v1/sites?id=moved", &site_config())
+        .await
+        .expect::<Value>(StatusCode::CREATED);
+    let imported: Value = waits_for_the_model_alone(&app, app.post_csv(ADMIN, path, &csv))
+        .await
+        .expect(StatusCode::CREATED);
+    assert_eq!(imported["imported"], 2, "{imported}");
+    // The prediction is of the latest reading as stored.
+    let latest: Vec<Value> = app.get(ADMIN, path).await.expect(StatusCode::OK);
+    assert_eq!(
+        imported["prediction"]["reading_id"], latest[1]["id"],
+        "{imported}"
     );
 }
