@@ -1,5 +1,5 @@
--- The PostgreSQL schema: the meaning of migrations/sqlite/ up to its 20261215003000
--- (calibrations), in one file, so the store's statements read the same on both.
+-- The PostgreSQL schema: the meaning of migrations/sqlite/ up to its 20261215100000
+-- (delivery claims), in one file, so the store's statements read the same on both.
 --
 -- Times are RFC 3339 text with the offset they were given in, as in SQLite (a
 -- timestamptz would lose the offset a tablet sent); `*_us` columns are the same
@@ -77,6 +77,8 @@ CREATE TABLE tokens (
     id         TEXT COLLATE "C" PRIMARY KEY,
     name       TEXT NOT NULL,
     role       TEXT NOT NULL CHECK (role IN ('viewer', 'engineer', 'admin')),
+    -- A JSON array of the site ids it is limited to; NULL reaches every site.
+    sites      TEXT,
     hash       BYTEA NOT NULL,
     created_at TEXT COLLATE "C" NOT NULL,
     revoked_at TEXT COLLATE "C"

@@ -6,6 +6,7 @@ mod access;
 mod alerts;
 mod cache;
 mod calibration;
+mod compute;
 mod dashboard;
 mod error;
 mod prediction;
@@ -22,12 +23,14 @@ use tokio::sync::Notify;
 use tokio::sync::mpsc::UnboundedReceiver;
 
 pub use cache::Polled;
+pub use compute::ModelLoad;
 pub use error::{ServiceError, ServiceResult};
 pub use seed::DEMO_SITE_ID;
 
 use crate::domain::access::{TokenHash, hash};
 use crate::domain::site::Site;
 use crate::domain::webhook::WebhookPolicy;
+use crate::model::{SimulationRequest, SimulationResponse, simulate_until};
 use crate::store::{Heard, Reads, Store};
 
 /// The service: the store and what is kept beside it. Cheap to clone.
@@ -43,6 +46,7 @@ pub struct Service {
     /// Wakes the webhook worker after a commit that queued alert events.
     outbox: Arc<Notify>,
     webhook_policy: WebhookPolicy,
+    model_runs: Arc<compute::ModelRuns>,
 }
 
 /// The most a cached answer may lag behind a change another process committed,
@@ -117,12 +121,13 @@ impl<T> Written<T> {
 impl Service {
     /// `admin_token`: accepted as admin besides the stored tokens; an empty one (an
     /// unset variable in a compose file) grants nothing. `outbox` is notified when
-    /// alert events are queued.
+    /// alert events are queued. `model_runs`: runs of the model at once.
     pub fn new(
         store: Store,
         admin_token: Option<&str>,
         outbox: Arc<Notify>,
         webhook_policy: WebhookPolicy,
+        model_runs: usize,
     ) -> Self {
         let changes = store.changes();
         // Other processes' changes are heard within milliseconds; should one go
@@ -135,6 +140,7 @@ impl Service {
             tokens: Arc::new(cache::Cache::with_ttl(ttl)),
             outbox,
             webhook_policy,
+            model_runs: Arc::new(compute::ModelRuns::new(model_runs)),
         };
         if let Some(changes) = changes {
             tokio::spawn(forget_changed(
@@ -144,6 +150,20 @@ impl Service {
             ));
         }
         service
+    }
+
+    /// How busy the model is now.
+    pub fn model_load(&self) -> ModelLoad {
+        self.model_runs.load()
+    }
+
+    /// The stateless simulation, in turn with every other run of the model.
+    pub async fn simulate(&self, request: SimulationRequest) -> ServiceResult<SimulationResponse> {
+        let response = self
+            .model_runs
+            .run(move |stop| simulate_until(&request, stop))
+            .await??;
+        Ok(response)
     }
 
     /// Answers once the database answers a query.

@@ -4,7 +4,7 @@
 use chrono::{DateTime, FixedOffset};
 
 use super::{StoreResult, parse_text, parse_time};
-use crate::domain::access::TokenInfo;
+use crate::domain::access::{StoredToken, TokenInfo};
 use crate::domain::alert::Alert;
 use crate::domain::reading::{ChamberVolume, Position, Reading, ReadingRef, ReadingsPage, Void};
 use crate::domain::site::{CalibrationResult, Site};
@@ -329,18 +329,52 @@ pub(super) fn alert_from_row(
 }
 pub(super) use select_alerts;
 
-pub(super) type TokenRow = (String, String, String, String, Option<String>);
+pub(super) type TokenRow = (
+    String,
+    String,
+    String,
+    Option<String>,
+    String,
+    Option<String>,
+);
 
 pub(super) fn token_from_row(
-    (id, name, role, created_at, revoked_at): TokenRow,
+    (id, name, role, sites, created_at, revoked_at): TokenRow,
 ) -> StoreResult<TokenInfo> {
     Ok(TokenInfo {
         id,
         name,
         role: parse_text(&role)?,
+        sites: parse_sites(sites)?,
         created_at: parse_time(&created_at)?,
         revoked_at: revoked_at.as_deref().map(parse_time).transpose()?,
     })
+}
+
+pub(super) type StoredTokenRow = (String, Option<String>, Vec<u8>);
+
+pub(super) fn stored_token_from_row(
+    (role, sites, hash): StoredTokenRow,
+) -> StoreResult<StoredToken> {
+    Ok(StoredToken {
+        role: parse_text(&role)?,
+        sites: parse_sites(sites)?,
+        hash,
+    })
+}
+
+/// `sites` is a JSON array of site ids, or NULL for every site.
+fn parse_sites(sites: Option<String>) -> StoreResult<Option<Vec<String>>> {
+    Ok(sites.as_deref().map(serde_json::from_str).transpose()?)
+}
+
+/// A token's `sites` as stored.
+pub(super) fn sites_text(token: &TokenInfo) -> StoreResult<Option<String>> {
+    Ok(token
+        .sites
+        .as_ref()
+        .map(serde_json::to_string)
+        .transpose()?)
 }
 
 pub(super) type WebhookRow = (String, String, String, Option<String>, String);

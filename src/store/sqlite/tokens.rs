@@ -3,27 +3,30 @@
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 
-use super::{Connection, Session, WriteTx, parse_text};
-use crate::domain::access::{Role, TokenInfo};
+use super::{Connection, Session, WriteTx};
+use crate::domain::access::{StoredToken, TokenInfo};
 use crate::domain::time::time_text;
-use crate::store::rows::{TokenRow, token_from_row};
+use crate::store::rows::{
+    StoredTokenRow, TokenRow, sites_text, stored_token_from_row, token_from_row,
+};
 use crate::store::{StoreResult, TokenReads, TokenWrites};
 
 #[async_trait]
 impl<C: Connection> TokenReads for Session<C> {
-    async fn token(&mut self, id: &str) -> StoreResult<Option<(Role, Vec<u8>)>> {
-        let row: Option<(String, Vec<u8>)> =
-            sqlx::query_as("SELECT role, hash FROM tokens WHERE id = ? AND revoked_at IS NULL")
-                .bind(id)
-                .fetch_optional(self.conn())
-                .await?;
-        row.map(|(role, hash)| Ok((parse_text(&role)?, hash)))
-            .transpose()
+    async fn token(&mut self, id: &str) -> StoreResult<Option<StoredToken>> {
+        let row: Option<StoredTokenRow> = sqlx::query_as(
+            "SELECT role, sites, hash FROM tokens WHERE id = $1 AND revoked_at IS NULL",
+        )
+        .bind(id)
+        .fetch_optional(self.conn())
+        .await?;
+        row.map(stored_token_from_row).transpose()
     }
 
     async fn tokens(&mut self) -> StoreResult<Vec<TokenInfo>> {
         let rows: Vec<TokenRow> = sqlx::query_as(
-            "SELECT id, name, role, created_at, revoked_at FROM tokens ORDER BY created_at, id",
+            "SELECT id, name, role, sites, created_at, revoked_at FROM tokens
+             ORDER BY created_at, id",
         )
         .fetch_all(self.conn())
         .await?;
@@ -40,20 +43,24 @@ impl<C: Connection> TokenReads for Session<C> {
 #[async_trait]
 impl TokenWrites for Session<WriteTx> {
     async fn insert_token(&mut self, token: &TokenInfo, hash: &[u8]) -> StoreResult<()> {
-        sqlx::query("INSERT INTO tokens (id, name, role, hash, created_at) VALUES (?, ?, ?, ?, ?)")
-            .bind(&token.id)
-            .bind(&token.name)
-            .bind(token.role.as_ref())
-            .bind(hash)
-            .bind(time_text(&token.created_at))
-            .execute(self.conn())
-            .await?;
+        sqlx::query(
+            "INSERT INTO tokens (id, name, role, sites, hash, created_at)
+             VALUES ($1, $2, $3, $4, $5, $6)",
+        )
+        .bind(&token.id)
+        .bind(&token.name)
+        .bind(token.role.as_ref())
+        .bind(sites_text(token)?)
+        .bind(hash)
+        .bind(time_text(&token.created_at))
+        .execute(self.conn())
+        .await?;
         Ok(())
     }
 
     async fn revoke_token(&mut self, id: &str, at: DateTime<FixedOffset>) -> StoreResult<bool> {
         let done =
-            sqlx::query("UPDATE tokens SET revoked_at = ? WHERE id = ? AND revoked_at IS NULL")
+            sqlx::query("UPDATE tokens SET revoked_at = $1 WHERE id = $2 AND revoked_at IS NULL")
                 .bind(time_text(&at))
                 .bind(id)
                 .execute(self.conn())
