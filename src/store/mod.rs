@@ -6,7 +6,8 @@
 //! through the traits below, so it holds no SQL of any dialect. A write
 //! transaction spans everything one site write stores (a reading, its prediction,
 //! alert rows, events and their deliveries) and is rolled back when dropped
-//! uncommitted. SQLite is the one backend so far (`sqlite`).
+//! uncommitted. Two backends: the embedded SQLite file (`sqlite`), served by one
+//! process, and PostgreSQL (`postgres`), which several processes may serve at once.
 
 pub mod postgres;
 mod rows;
@@ -103,7 +104,9 @@ pub trait Backend: Send + Sync + 'static {
     async fn lock_site(&self, site_id: &str) -> SiteLock;
     /// A session that sees every commit before it began.
     async fn read(&self) -> StoreResult<Box<dyn Reads>>;
-    /// A write transaction; writers of the whole database queue for it in order.
+    /// A write transaction that sees every commit before it. SQLite: writers of the
+    /// whole database queue for it in order; PostgreSQL: they run at once, a site's
+    /// writers taking turns by `lock_site`.
     async fn write(&self) -> StoreResult<Box<dyn Writes>>;
     /// Answers once the database answers a query.
     async fn ping(&self) -> StoreResult<()>;

@@ -1,8 +1,9 @@
 //! What PostgreSQL adds to the backend's seam, between two services on one
 //! database (API.md, "Backup, PostgreSQL, copying"): a site held by one keeps the
-//! other's writers waiting, and a token revoked on one is refused by the other
-//! at once, not after its cache's second. Where no cluster is given
-//! (`CAISSON_WATCH_TEST_PG`), they say so and pass.
+//! other's writers waiting, a token revoked on one is refused by the other at
+//! once (not after its cache's second), and a site created on both at once is
+//! created once. Where no cluster is given (`CAISSON_WATCH_TEST_PG`), they say so
+//! and pass.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -14,7 +15,8 @@ use serde_json::{Value, json};
 
 use crate::helpers::binary::Server;
 use crate::helpers::{
-    ADMIN, SITE, TEST_PG, TestApp, all_chambers, fresh_pg_database, hours_ago, reading, test_pg,
+    ADMIN, SITE, TEST_PG, TestApp, all_chambers, fresh_pg_database, hours_ago, reading,
+    site_config, test_pg,
 };
 
 const BIN: &str = env!("CARGO_BIN_EXE_caisson-watch");
@@ -100,5 +102,29 @@ async fn a_token_revoked_on_one_process_is_refused_by_another_at_once() {
             "the revoked token is still accepted by the other process"
         );
         tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_site_created_on_two_processes_at_once_is_created_once_and_refused_once() {
+    let Some(db) = database().await else { return };
+    let one = TestApp::start_on(&db, |_| {}).await;
+    let other = TestApp::start_on(&db, |_| {}).await;
+    for n in 0..5 {
+        let path = format!("/api/v1/sites?id=twice-{n}");
+        let config = site_config();
+        let (a, b) = tokio::join!(
+            one.post(ADMIN, &path, &config),
+            other.post(ADMIN, &path, &config)
+        );
+        let mut statuses = [a.status, b.status];
+        statuses.sort();
+        assert_eq!(
+            statuses,
+            [StatusCode::CREATED, StatusCode::CONFLICT],
+            "{}\n{}",
+            a.body,
+            b.body
+        );
     }
 }
