@@ -187,7 +187,7 @@ impl Service {
     {
         let (service, site_id) = (self.clone(), site_id.to_string());
         tokio::spawn(async move {
-            let _lock = service.store.lock_site(&site_id).await;
+            let _lock = service.store.lock_site(&site_id).await?;
             let mut conn = service.store.read().await?;
             let site = sites::load(&mut *conn, &site_id).await?;
             match write(service.clone(), site, conn).await {

@@ -37,7 +37,7 @@ impl Service {
     pub async fn seed_if_empty(&self) -> anyhow::Result<Option<String>> {
         // Processes starting together on one database take turns: the second one
         // finds the first one's seed.
-        let _turn = self.store.lock_site(DEMO_SITE_ID).await;
+        let _turn = self.store.lock_site(DEMO_SITE_ID).await?;
         let mut tx = self.store.write().await?;
         if !tx.sites().await?.is_empty() || tx.has_tokens().await? {
             return Ok(None);

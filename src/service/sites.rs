@@ -69,7 +69,7 @@ impl Service {
         // Two creations of one id take turns, so the second finds the first (on a
         // backend whose writers run at once): 409, not a failed insert.
         let wanted = id.map_or_else(|| slug(&config.name), str::to_string);
-        let _turn = self.store.lock_site(&wanted).await;
+        let _turn = self.store.lock_site(&wanted).await?;
         let mut tx = self.store.write().await?;
         let site = insert(&mut *tx, id, config, time::now(), by).await?;
         tx.commit().await?;

@@ -101,7 +101,8 @@ pub trait Backend: Send + Sync + 'static {
         None
     }
     /// Waits for `site_id`'s turn. Any id gets one, so no query is needed before.
-    async fn lock_site(&self, site_id: &str) -> SiteLock;
+    /// Fails only when the database cannot be reached (PostgreSQL).
+    async fn lock_site(&self, site_id: &str) -> StoreResult<SiteLock>;
     /// A session that sees every commit before it began.
     async fn read(&self) -> StoreResult<Box<dyn Reads>>;
     /// A write transaction that sees every commit before it. SQLite: writers of the

@@ -24,7 +24,7 @@ pub async fn check(store: &Store) -> StoreResult<usize> {
     let mut queued = 0;
     for id in ids {
         // As a reading does: the open states read are the ones written over.
-        let _lock = store.lock_site(&id).await;
+        let _lock = store.lock_site(&id).await?;
         let mut conn = store.read().await?;
         // A site that never had a reading is not being sunk yet, so it cannot fall silent.
         let (Some(site), Some((reading_id, taken_at))) =

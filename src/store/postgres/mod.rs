@@ -94,23 +94,14 @@ struct PgStore {
 
 #[async_trait]
 impl Backend for PgStore {
-    async fn lock_site(&self, site_id: &str) -> SiteLock {
+    async fn lock_site(&self, site_id: &str) -> StoreResult<SiteLock> {
         // This process's writers of the site queue here first, holding no
         // connection; the one whose turn it is waits for the other processes'.
         let turn = turns::site_turn(&self.name, site_id).await;
-        loop {
-            match site_lock(&self.locks, site_id).await {
-                // Declared first: the transaction ends (releasing the lock) as
-                // the guard is dropped, before this process's next writer goes.
-                Ok(held) => return SiteLock::new((held, turn)),
-                Err(e) => {
-                    // A lock not taken would let two writers interleave; so wait
-                    // for the database rather than go on without it.
-                    tracing::error!(site = site_id, error = %e, "cannot lock the site; retrying");
-                    tokio::time::sleep(Duration::from_millis(500)).await;
-                }
-            }
-        }
+        let held = site_lock(&self.locks, site_id).await?;
+        // Dropped in this order: the transaction ends (releasing the lock) before
+        // this process's next writer goes.
+        Ok(SiteLock::new((held, turn)))
     }
 
     fn changes(&self) -> Option<mpsc::UnboundedReceiver<Heard>> {

@@ -43,8 +43,10 @@ struct SqliteStore {
 
 #[async_trait]
 impl Backend for SqliteStore {
-    async fn lock_site(&self, site_id: &str) -> SiteLock {
-        SiteLock::new(turns::site_turn(&file_of(&self.pool), site_id).await)
+    async fn lock_site(&self, site_id: &str) -> StoreResult<SiteLock> {
+        Ok(SiteLock::new(
+            turns::site_turn(&file_of(&self.pool), site_id).await,
+        ))
     }
 
     async fn read(&self) -> StoreResult<Box<dyn Reads>> {
