@@ -32,13 +32,22 @@ enum Command {
         #[arg(long, env = "CAISSON_WATCH_DB", default_value = DEFAULT_DB)]
         db: String,
     },
+    /// Copy everything of the database FROM into the empty database TO (SQLite
+    /// files or URLs, of either kind), each row with its ids.
+    Copy {
+        #[arg(long)]
+        from: String,
+        #[arg(long)]
+        to: String,
+    },
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Some(Command::Simulate { file }) => simulate(file),
-        Some(Command::Backup { dest, db }) => backup(&db, &dest),
+        Some(Command::Backup { dest, db }) => once("backup", startup::backup(&db, &dest)),
+        Some(Command::Copy { from, to }) => once("copy", startup::copy(&from, &to)),
         Some(Command::Serve(config)) => serve(config),
         None => serve(cli.serve),
     }
@@ -67,17 +76,18 @@ fn serve(config: Config) -> ExitCode {
     }
 }
 
-fn backup(db: &str, dest: &std::path::Path) -> ExitCode {
+/// Runs a command that does one thing and says what it did.
+fn once(name: &str, command: impl Future<Output = anyhow::Result<String>>) -> ExitCode {
     let result = tokio::runtime::Runtime::new()
         .map_err(anyhow::Error::from)
-        .and_then(|rt| rt.block_on(startup::backup(db, dest)));
+        .and_then(|rt| rt.block_on(command));
     match result {
-        Ok(()) => {
-            println!("caisson-watch: {db} backed up to {}", dest.display());
+        Ok(done) => {
+            println!("caisson-watch: {done}");
             ExitCode::SUCCESS
         }
         Err(e) => {
-            eprintln!("caisson-watch backup: {e:#}");
+            eprintln!("caisson-watch {name}: {e:#}");
             ExitCode::FAILURE
         }
     }

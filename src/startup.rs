@@ -27,7 +27,7 @@ pub struct App {
 /// Opens the database, seeding it on first start.
 pub async fn prepare(config: &Config) -> anyhow::Result<App> {
     let policy = config.alerts.webhook_policy()?;
-    let store = sqlite::open(&config.db).await?;
+    let store = open_store(&config.db).await?;
     let outbox = Arc::new(Notify::new());
     let service = Service::new(
         store.clone(),
@@ -82,8 +82,36 @@ impl App {
 }
 
 /// `caisson-watch backup DEST`: a consistent copy of `db`, which may be serving.
-pub async fn backup(db: &str, dest: &std::path::Path) -> anyhow::Result<()> {
-    sqlite::backup(db, dest).await
+pub async fn backup(db: &str, dest: &std::path::Path) -> anyhow::Result<String> {
+    sqlite::backup(db, dest).await?;
+    Ok(format!("{db} backed up to {}", dest.display()))
+}
+
+/// `caisson-watch copy`: every row of `from` into `to` (created and migrated when
+/// absent), which must hold no site and no token. The rows are read in one
+/// transaction, so a source that is serving gives the state of one moment.
+pub async fn copy(from: &str, to: &str) -> anyhow::Result<String> {
+    let source = open_store(from).await?;
+    let dest = open_store(to).await?;
+    let mut conn = dest.read().await?;
+    if !conn.sites().await?.is_empty() || conn.has_tokens().await? {
+        anyhow::bail!("{to} is not empty (it has sites or tokens); a copy goes into an empty one");
+    }
+    drop(conn);
+    let tables = source.export().await?;
+    dest.import(&tables).await?;
+    let rows: usize = tables.iter().map(|t| t.rows.len()).sum();
+    source.close().await;
+    dest.close().await;
+    Ok(format!(
+        "copied {rows} rows of {} tables from {from} to {to}",
+        tables.len()
+    ))
+}
+
+/// The store `--db` names, opened and migrated.
+async fn open_store(db: &str) -> anyhow::Result<Store> {
+    sqlite::open(db).await
 }
 
 /// `caisson-watch serve`: runs until SIGTERM or Ctrl-C.

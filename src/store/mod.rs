@@ -63,6 +63,67 @@ pub trait Backend: Send + Sync + 'static {
     async fn ping(&self) -> StoreResult<()>;
     /// Closes every connection (SQLite: checkpoints the WAL into the file).
     async fn close(&self);
+    /// Every row of every table in [`TABLES`], read in one transaction; refused
+    /// when the database has a table that [`TABLES`] lacks, so that a copy
+    /// never leaves one behind.
+    async fn export(&self) -> StoreResult<Vec<Table>>;
+    /// Writes `tables` (as [`Backend::export`] gives them) in one transaction,
+    /// each row with its own ids.
+    async fn import(&self, tables: &[Table]) -> StoreResult<()>;
+}
+
+/// Every table the service writes, each after those its rows refer to: the
+/// order of `caisson-watch copy`.
+pub const TABLES: &[&str] = &[
+    "sites",
+    "site_revisions",
+    "tokens",
+    "readings",
+    "reading_volumes",
+    "predictions",
+    "calibrations",
+    "alerts",
+    "webhooks",
+    "events",
+    "deliveries",
+    "delivery_attempts",
+    "audit",
+];
+
+/// One value of a row, in the types both backends store.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Cell {
+    Null,
+    Int(i64),
+    Real(f64),
+    Text(String),
+    Blob(Vec<u8>),
+}
+
+/// A table's rows, each with its cells in the order of `columns`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Table {
+    pub name: String,
+    pub columns: Vec<String>,
+    pub rows: Vec<Vec<Cell>>,
+}
+
+impl Table {
+    /// The names go into SQL as they are: a table of [`TABLES`], plain column names.
+    pub fn check_names(&self) -> StoreResult<()> {
+        let plain = |n: &str| {
+            !n.is_empty()
+                && n.bytes()
+                    .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_')
+        };
+        if !TABLES.contains(&self.name.as_str()) || !self.columns.iter().all(|c| plain(c)) {
+            return Err(StoreError::Corrupt(format!(
+                "a table {:?} to copy",
+                self.name
+            )));
+        }
+        Ok(())
+    }
 }
 
 /// The backend the service runs on.

@@ -12,6 +12,7 @@ mod bands;
 mod caching;
 mod calibration;
 mod cli_simulate;
+mod copy;
 mod corrections;
 mod crash;
 mod dashboards;

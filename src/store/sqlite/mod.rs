@@ -4,6 +4,7 @@
 mod alerts;
 mod audit;
 mod calibrations;
+mod copy;
 mod outbox;
 mod predictions;
 mod readings;
@@ -27,7 +28,7 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, S
 use sqlx::{Sqlite, SqliteConnection, SqlitePool, Transaction};
 use tokio::sync::OwnedMutexGuard;
 
-use super::{Backend, Reads, SiteLock, Store, StoreError, StoreResult, Writes};
+use super::{Backend, Reads, SiteLock, Store, StoreError, StoreResult, Table, Writes};
 
 /// Opens (creating when absent) and migrates the database named by a file path
 /// or a `sqlite:` URL.
@@ -62,6 +63,14 @@ impl Backend for SqliteStore {
 
     async fn close(&self) {
         self.pool.close().await;
+    }
+
+    async fn export(&self) -> StoreResult<Vec<Table>> {
+        self.export_tables().await
+    }
+
+    async fn import(&self, tables: &[Table]) -> StoreResult<()> {
+        self.import_tables(tables).await
     }
 }
 

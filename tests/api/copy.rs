@@ -1,0 +1,145 @@
+//! `caisson-watch copy --from … --to …` (API.md, "Backup, PostgreSQL, copying"):
+//! everything of one database into an empty one, so that the copy answers every
+//! list as the original does.
+
+use std::time::Duration;
+
+use reqwest::StatusCode;
+use serde_json::{Value, json};
+
+use crate::helpers::{
+    ADMIN, SITE, TestApp, all_chambers, eventually, hours_ago, reading, site_config, sqlite_url,
+};
+
+const BIN: &str = env!("CARGO_BIN_EXE_caisson-watch");
+const SECRET: &str = "whsec_dGVzdC1zZWNyZXQtb2YtdGhlLXNpdGUtdGVzdC1zZWM=";
+
+/// Runs `caisson-watch copy`; answers its exit status and what it printed.
+async fn copy(from: &str, to: &str) -> std::process::Output {
+    let (from, to) = (from.to_string(), to.to_string());
+    tokio::task::spawn_blocking(move || {
+        std::process::Command::new(BIN)
+            .args(["copy", "--from", &from, "--to", &to])
+            .output()
+            .unwrap()
+    })
+    .await
+    .unwrap()
+}
+
+/// Every list answer of every site, and the tokens, by path.
+async fn every_list(app: &TestApp) -> Vec<(String, Value)> {
+    let mut paths = vec!["/api/v1/sites".to_string(), "/api/v1/tokens".to_string()];
+    let sites: Vec<Value> = app.get(ADMIN, "/api/v1/sites").await.expect(StatusCode::OK);
+    for site in &sites {
+        let id = site["id"].as_str().unwrap();
+        for tail in [
+            "",
+            "/revisions",
+            "/readings",
+            "/prediction",
+            "/alerts",
+            "/webhooks",
+            "/deliveries",
+            "/audit",
+        ] {
+            paths.push(format!("/api/v1/sites/{id}{tail}"));
+        }
+    }
+    let mut answers = Vec::new();
+    for path in paths {
+        let answer: Value = app.get(ADMIN, &path).await.expect(StatusCode::OK);
+        answers.push((path, answer));
+    }
+    answers
+}
+
+#[tokio::test]
+async fn a_copy_of_the_demo_and_a_site_with_a_pending_delivery_answers_every_list_alike() {
+    // A receiver that never answers: its delivery stays pending, next tried in an hour.
+    let app = TestApp::start_with(|c| c.alerts.webhook_retry_s = vec![3600.0]).await;
+    let mut config = site_config();
+    config.alerts.ks_high = 0.55;
+    app.create_site_with(&config).await;
+    let dead = format!(
+        "http://127.0.0.1:{}/hook",
+        crate::helpers::binary::free_port()
+    );
+    app.post(
+        ADMIN,
+        &format!("/api/v1/sites/{SITE}/webhooks"),
+        &json!({"url": dead, "secret": SECRET}),
+    )
+    .await
+    .expect::<Value>(StatusCode::CREATED);
+    for (h, volume) in [(2.0, 100.0), (1.0, 400.0)] {
+        let r = caisson_watch::domain::reading::NewReading {
+            chambers: all_chambers(volume),
+            ..reading(hours_ago(h), 4.0 + volume / 1000.0)
+        };
+        app.record(&r).await;
+    }
+    app.post(
+        ADMIN,
+        "/api/v1/tokens",
+        &json!({"name": "tablet", "role": "engineer", "sites": [SITE]}),
+    )
+    .await
+    .expect::<Value>(StatusCode::CREATED);
+    app.post(ADMIN, "/api/v1/sites/sb-pump-station/calibrate", &json!({}))
+        .await
+        .expect::<Value>(StatusCode::OK);
+    eventually(Duration::from_secs(20), "the first try failed", || async {
+        let deliveries: Vec<Value> = app
+            .get(ADMIN, &format!("/api/v1/sites/{SITE}/deliveries"))
+            .await
+            .expect(StatusCode::OK);
+        (!deliveries.is_empty()
+            && deliveries
+                .iter()
+                .all(|d| d["attempts"].as_array().is_some_and(|a| !a.is_empty())))
+        .then_some(())
+    })
+    .await;
+    let original = every_list(&app).await;
+    let pending = original
+        .iter()
+        .find(|(p, _)| p.ends_with(&format!("{SITE}/deliveries")))
+        .unwrap();
+    assert!(
+        pending.1.to_string().contains("\"pending\""),
+        "{}",
+        pending.1
+    );
+
+    let from = sqlite_url(&app.db_file());
+    let dir = tempfile::tempdir().unwrap();
+    let to = sqlite_url(&dir.path().join("copy.db"));
+    let copied = copy(&from, &to).await;
+    assert!(
+        copied.status.success(),
+        "{}",
+        String::from_utf8_lossy(&copied.stderr)
+    );
+
+    let copy_app = TestApp::start_on(&to, |c| c.alerts.webhook_retry_s = vec![3600.0]).await;
+    let answers = every_list(&copy_app).await;
+    assert_eq!(answers.len(), original.len());
+    for ((path, want), (_, got)) in original.iter().zip(&answers) {
+        assert_eq!(got, want, "{path}");
+    }
+    // The copy is a database of its own, which takes readings on.
+    copy_app.record(&reading(hours_ago(0.5), 4.5)).await;
+}
+
+#[tokio::test]
+async fn a_copy_into_a_database_that_is_not_empty_is_refused_and_changes_nothing() {
+    let app = TestApp::start().await;
+    let other = TestApp::start().await;
+    let before = every_list(&other).await;
+    let refused = copy(&sqlite_url(&app.db_file()), &sqlite_url(&other.db_file())).await;
+    assert!(!refused.status.success());
+    let said = String::from_utf8_lossy(&refused.stderr);
+    assert!(said.contains("not empty"), "{said}");
+    assert_eq!(every_list(&other).await, before);
+}
