@@ -12,7 +12,7 @@ use crate::config::{AlertSettings, Config};
 use crate::http::{self, AppState};
 use crate::service::Service;
 use crate::store::{Store, sqlite};
-use crate::worker::{delivery, stale};
+use crate::worker::{self, delivery, stale, timers};
 
 /// A service ready to serve: its store, its state for the handlers, and the
 /// wake-up its writes give the webhook worker.
@@ -53,8 +53,8 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
 }
 
 impl App {
-    /// The tasks beside the server, until `cancel`: the webhook delivery worker and
-    /// the timer that raises `stale`.
+    /// The tasks beside the server, until `cancel`: the webhook delivery worker, the
+    /// timer that raises `stale`, and the reminders' and silences' timers.
     pub fn start_background(
         &self,
         settings: &AlertSettings,
@@ -70,11 +70,21 @@ impl App {
             },
         )?;
         tasks.spawn(worker.run(self.outbox.clone(), cancel.clone()));
-        tasks.spawn(stale::watch(
-            self.store.clone(),
+        tasks.spawn(worker::every(
+            "stale check",
             settings.stale_check(),
+            self.store.clone(),
             self.outbox.clone(),
             cancel.clone(),
+            |store| async move { stale::check(&store).await },
+        ));
+        tasks.spawn(worker::every(
+            "reminders and silences",
+            timers::POLL,
+            self.store.clone(),
+            self.outbox.clone(),
+            cancel.clone(),
+            |store| async move { timers::fire(&store).await },
         ));
         Ok(tasks)
     }

@@ -118,6 +118,10 @@ export function alertText(a) {
   return `${ALERT_KINDS[a.kind] ?? a.kind}: ${a.message}`;
 }
 
+export function kindName(kind) {
+  return ALERT_KINDS[kind] ?? kind;
+}
+
 export function fixed(v, digits) {
   return Number.isFinite(v) ? v.toFixed(digits) : '–';
 }
@@ -132,12 +136,31 @@ export function age(iso, now = Date.now()) {
   return `${Math.floor(h / 24)} days ago`;
 }
 
-/** K_s against 1 (below it the caisson stops) and the site's `alerts.ks_high`. */
-export function ksLevel(ks, high) {
+/** K_s against the site's levels (`alerts.amber.ks_high`, `alerts.ks_high`): green
+ * below amber, amber, red. Below 1 is the normal state of a caisson in stick-slip
+ * creep, not a warning. */
+export function ksLevel(ks, alerts) {
   if (!Number.isFinite(ks)) return { level: '', words: '' };
-  if (ks >= high) return { level: 'bad', words: `at or above the limit ${high}: may sink suddenly` };
-  if (ks < 1) return { level: 'caution', words: 'below 1: not sinking' };
-  return { level: 'good', words: `between 1 and the limit ${high}` };
+  const red = alerts.ks_high;
+  const amber = alerts.amber?.ks_high;
+  if (ks >= red) return { level: 'bad', words: `at or above the limit ${red}: may sink suddenly` };
+  if (amber !== undefined && ks >= amber) return { level: 'caution', words: `at or above amber ${amber}: watch and prepare` };
+  return { level: 'good', words: amber !== undefined ? `below amber ${amber}` : `below the limit ${red}` };
+}
+
+/** An element with `attrs` and `children` (strings become text): no markup from data. */
+export function el(tag, attrs = {}, ...children) {
+  const node = document.createElement(tag);
+  for (const [name, value] of Object.entries(attrs)) {
+    if (value !== undefined && value !== null && value !== false) node.setAttribute(name, value === true ? '' : value);
+  }
+  node.append(...children.filter((c) => c !== undefined && c !== null));
+  return node;
+}
+
+/** "14 Dec, 03:12", for the times of an alert's history. */
+export function when(iso) {
+  return new Date(iso).toLocaleString([], { dateStyle: 'medium', timeStyle: 'short' });
 }
 
 /** Text made safe for markup, attribute values in quotes included. */

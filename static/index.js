@@ -21,7 +21,7 @@ async function summary(site) {
 }
 
 function item({ site, prediction, reading, alerts }) {
-  const ks = prediction && ksLevel(prediction.current.ks, site.config.alerts.ks_high);
+  const ks = prediction && ksLevel(prediction.current.ks, site.config.alerts);
   const values = prediction
     ? `<span class="value">${fixed(prediction.state.depth_m, 2)} m</span>
        <span class="value" data-level="${ks.level}">K<sub>s</sub> ${fixed(prediction.current.ks, 3)}</span>

@@ -2,7 +2,9 @@
 // GET /api/v1/sites/{site}/report?shift=…, with the site's three charts. It takes
 // the token the way the site page does, and prints on A4 from the browser.
 
-import { alertText, api, ApiError, escape, explain, fixed, ksLevel, showSignIn, token, wireSignOut } from './common.js';
+import {
+  alertText, api, ApiError, escape, explain, fixed, ksLevel, showSignIn, token, when, wireSignOut,
+} from './common.js';
 
 const siteId = decodeURIComponent(location.pathname.split('/')[2] ?? '');
 const sitePath = `/sites/${encodeURIComponent(siteId)}`;
@@ -13,7 +15,6 @@ function status(text) {
   $('page-status').hidden = !text;
 }
 
-const when = (iso) => new Date(iso).toLocaleString([], { dateStyle: 'medium', timeStyle: 'short' });
 const sum = (values) => values.reduce((a, b) => a + b, 0);
 
 /** The shift asked for in the URL, or else the one ending now. */
@@ -44,7 +45,7 @@ function render(site, report) {
   $('depth-gained').textContent = report.depth_gained_m === null ? '–' : `${fixed(report.depth_gained_m, 3)} m`;
   $('depth-range').textContent = last ? `to ${fixed(last.depth_m, 3)} m` : 'no reading in the shift';
   $('ks-range').textContent = report.ks_min === null ? '–' : `${fixed(report.ks_min, 3)} – ${fixed(report.ks_max, 3)}`;
-  $('ks-range').dataset.level = report.ks_max === null ? '' : ksLevel(report.ks_max, limits.ks_high).level;
+  $('ks-range').dataset.level = report.ks_max === null ? '' : ksLevel(report.ks_max, limits).level;
   $('ks-limit').textContent = `limit ${limits.ks_high}`;
   $('reading-count').textContent = String(readings.length);
   $('reading-span').textContent = first ? `${when(first.taken_at)} – ${when(last.taken_at)}` : '';

@@ -2,8 +2,8 @@
 // and the reading form with its outbox for readings made while offline.
 
 import {
-  age, alertText, api, ApiError, escape, explain, fixed, ksLevel, Offline, openAlerts, poll,
-  showSignIn, token, wireSignOut,
+  age, alertText, api, ApiError, el, escape, explain, fixed, kindName, ksLevel, Offline, poll,
+  showSignIn, token, when, wireSignOut,
 } from './common.js';
 import { buildReading, cumulativeBase, formField, formFieldsOf, Outbox } from './reading.js';
 
@@ -94,7 +94,7 @@ function renderNow() {
   const now = prediction.current;
   set('current-depth', `${fixed(prediction.state.depth_m, 2)} m`);
   set('current-phase', `${now.phase} sinking`);
-  const ks = ksLevel(now.ks, limits.ks_high);
+  const ks = ksLevel(now.ks, limits);
   set('current-ks', fixed(now.ks, 3), ks.level);
   const toFree = now.excavation_to_breakaway_m3;
   const toFreeWords = toFree
@@ -109,7 +109,7 @@ function renderNow() {
   set('predicted-title', `End of shift (+${fixed(hours, 0)} h)`);
   set('predicted-depth', `${fixed(end.depth_m, 2)} m`);
   $('predicted-depth').dataset.readingId = prediction.reading_id;
-  set('predicted-ks', fixed(end.ks, 3), ksLevel(end.ks, limits.ks_high).level);
+  set('predicted-ks', fixed(end.ks, 3), ksLevel(end.ks, limits).level);
   renderBand(prediction.band, limits.ks_high);
   renderAdvice(prediction.advice);
   const warnings = prediction.warnings.map((w) => `in ${fixed(w.t_h, 1)} h: ${w.message}`);
@@ -151,14 +151,86 @@ function renderAge() {
   const stale = Date.now() - Date.parse(reading.taken_at) > staleMs;
   $('reading-age').textContent = age(reading.taken_at);
   $('reading-age').dataset.level = stale ? 'caution' : '';
-  const when = new Date(reading.taken_at).toLocaleString([], { dateStyle: 'medium', timeStyle: 'short' });
-  $('reading-when').textContent = reading.note ? `${when} · ${reading.note}` : when;
+  const at = when(reading.taken_at);
+  $('reading-when').textContent = reading.note ? `${at} · ${reading.note}` : at;
 }
 
-function renderAlerts(alerts) {
-  $('alerts').innerHTML = alerts.length
-    ? `<ul>${alerts.map((a) => `<li>${escape(alertText(a))}</li>`).join('')}</ul>` : '';
-  $('alerts').hidden = alerts.length === 0;
+// --- Alerts: open ones across the top, silences, and who did what -------------
+
+/** Each open alert in its level's colour, who acknowledged it or an Acknowledge
+ * button, and the silences that hold now. */
+function renderAlerts(alerts, silences) {
+  const box = $('alerts');
+  // A comment being typed survives the poll.
+  if (box.querySelector('form')) return;
+  const items = alerts.map((a) => {
+    const li = el('li', { 'data-level': a.level, 'data-alert-id': a.id },
+      el('span', { class: 'what' }, `${a.level.toUpperCase()} · ${alertText(a)}`));
+    if (a.acknowledged) {
+      const { by, at, comment } = a.acknowledged;
+      li.append(el('span', { class: 'ack' }, `Acknowledged by ${by}, ${when(at)}: ${comment}`));
+    } else {
+      const button = el('button', { type: 'button', class: 'acknowledge' }, 'Acknowledge');
+      button.addEventListener('click', () => askComment(li, a));
+      li.append(button);
+    }
+    return li;
+  });
+  const held = silences.map((s) => el('li', { class: 'silence' },
+    `Silenced until ${when(s.until)} (${s.kinds ? s.kinds.map(kindName).join(', ') : 'every kind'}): ${s.reason}`));
+  box.replaceChildren(...(items.length ? [el('ul', {}, ...items)] : []),
+    ...(held.length ? [el('ul', { class: 'silences' }, ...held)] : []));
+  box.hidden = items.length + held.length === 0;
+}
+
+/** "Acknowledge": a comment, then the alert is acknowledged under this token. */
+function askComment(li, a) {
+  if (li.querySelector('form')) return;
+  const input = el('input', { name: 'comment', maxlength: 500, required: true,
+    placeholder: 'What is being done?', 'aria-label': 'Comment' });
+  const cancel = el('button', { type: 'button' }, 'Cancel');
+  const form = el('form', { class: 'ack-form' }, input, el('button', { type: 'submit' }, 'Acknowledge'), cancel);
+  li.append(form);
+  input.focus();
+  cancel.addEventListener('click', () => form.remove());
+  form.addEventListener('submit', async (ev) => {
+    ev.preventDefault();
+    const comment = input.value.trim();
+    if (!comment) return;
+    try {
+      await api(`${sitePath}/alerts/${a.id}/ack`, { method: 'POST', body: { comment } });
+    } catch (e) {
+      form.append(el('span', { class: 'why' }, `Not acknowledged: ${explain(e)}`));
+      return;
+    }
+    form.remove();
+    await loadAlerts();
+  });
+}
+
+const HISTORY = 20;
+const HISTORY_ACTIONS = new Set(['alert.acknowledged', 'silence.created', 'silence.ended']);
+
+/** The site's alerts raised and cleared, and who acknowledged or silenced them,
+ * newest first. */
+function renderHistory(alerts, audit) {
+  const events = [...alerts.open, ...alerts.recent].flatMap((a) => [
+    { at: a.raised_at, text: `${kindName(a.kind)} raised: ${a.message}` },
+    ...(a.cleared_at ? [{ at: a.cleared_at, text: `${kindName(a.kind)} cleared (${a.level})` }] : []),
+  ]).concat(audit.filter((e) => HISTORY_ACTIONS.has(e.action))
+    .map((e) => ({ at: e.at, text: `${e.action} by ${e.by}: ${e.detail}` })));
+  events.sort((a, b) => Date.parse(b.at) - Date.parse(a.at));
+  const shown = events.slice(0, HISTORY)
+    .map((e) => el('li', {}, el('span', { class: 'when' }, when(e.at)), ' ', e.text));
+  $('alert-history').replaceChildren(...(shown.length ? shown : [el('li', {}, 'No alert yet.')]));
+}
+
+async function loadAlerts() {
+  const [alerts, silences, audit] = await Promise.all([
+    api(`${sitePath}/alerts`), api(`${sitePath}/silences`), api(`${sitePath}/audit?limit=200`),
+  ]);
+  renderAlerts(alerts.open, silences);
+  renderHistory(alerts, audit);
 }
 
 // The time charts' span: the last few days show the shift; all shows the sinking.
@@ -195,7 +267,7 @@ async function refresh() {
       loadCharts();
       loadLatest();
     }
-    renderAlerts(await openAlerts(siteId));
+    await loadAlerts();
     status('');
     setOnline(true);
   } catch (e) {

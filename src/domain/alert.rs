@@ -1,8 +1,8 @@
-//! Alert states per site and kind (issue 4): what a reading and its prediction, or
-//! the clock, say about each kind, which states that raises or clears, and the
-//! event each raise or clear sends.
+//! Alert states per site and kind (issues 4 and 13): what a reading and its
+//! prediction, or the clock, say about each kind, the level (amber, red) that puts
+//! each at, which alerts that raises, moves or clears, and the event each sends.
 
-use chrono::{DateTime, FixedOffset};
+use chrono::{DateTime, FixedOffset, TimeDelta};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
@@ -10,9 +10,12 @@ use crate::model::Assessment;
 use crate::model::config::AlertLimits;
 use crate::model::request::{TrajectoryPoint, Warning, WarningKind};
 
-/// `ks_high` clears only below its limit minus this, so a `K_s` hovering at the
-/// limit does not raise and clear on every reading.
-pub const KS_HYSTERESIS: f64 = 0.02;
+/// `ks_high`'s deadband unless the site gives one: `K_s` is a ratio near 1, so
+/// survey noise moves it by about the same amount at either level.
+pub const KS_DEADBAND: f64 = 0.02;
+/// The other kinds' deadband unless the site gives one, as a fraction of each
+/// level: a centimetre of GNSS scatter matters less against a larger level.
+pub const DEADBAND_FRACTION: f64 = 0.10;
 
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, ToSchema,
@@ -40,14 +43,6 @@ impl AlertKind {
         AlertKind::Stale,
     ];
 
-    /// How far below its limit a value must fall to clear an open state.
-    fn hysteresis(self) -> f64 {
-        match self {
-            AlertKind::KsHigh => KS_HYSTERESIS,
-            _ => 0.0,
-        }
-    }
-
     fn unit(self) -> &'static str {
         match self {
             AlertKind::KsHigh => "",
@@ -55,14 +50,141 @@ impl AlertKind {
             AlertKind::Stale => " h",
         }
     }
+
+    /// `value` of this kind against the site's levels.
+    pub fn measure(self, value: f64, limits: &AlertLimits) -> Measure {
+        Measure {
+            kind: self,
+            value,
+            levels: self.levels(limits),
+        }
+    }
+
+    /// The site's levels of this kind.
+    pub fn levels(self, limits: &AlertLimits) -> Levels {
+        let (amber, red, band) = match self {
+            AlertKind::KsHigh => (
+                limits.amber.ks_high,
+                limits.ks_high,
+                limits.deadband.ks_high,
+            ),
+            AlertKind::Tilt => (
+                limits.amber.tilt,
+                limits.max_level_diff_m,
+                limits.deadband.tilt,
+            ),
+            AlertKind::SuddenSinking => (
+                limits.amber.sudden_sinking,
+                limits.sudden_sinking_m,
+                limits.deadband.sudden_sinking,
+            ),
+            // A reading resets the age to nothing: no noise to ride out.
+            AlertKind::Stale => (None, limits.stale_after_h, Some(0.0)),
+        };
+        let deadband = match (band, self) {
+            (Some(band), _) => Deadband::Absolute(band),
+            (None, AlertKind::KsHigh) => Deadband::Absolute(KS_DEADBAND),
+            (None, _) => Deadband::Fraction(DEADBAND_FRACTION),
+        };
+        Levels {
+            amber,
+            red,
+            deadband,
+        }
+    }
 }
 
-/// One kind's value now, against its limit; a state holds while `value ≥ limit`.
+/// An alert's level: amber, watch more often and prepare; red, stop and act.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    PartialOrd,
+    Ord,
+    Hash,
+    Serialize,
+    Deserialize,
+    ToSchema,
+    strum::EnumString,
+    strum::AsRefStr,
+    strum::IntoStaticStr,
+    strum::Display,
+)]
+#[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
+pub enum Level {
+    Amber,
+    Red,
+}
+
+/// How far below a level a value must fall to leave it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Deadband {
+    Absolute(f64),
+    /// This fraction of each level.
+    Fraction(f64),
+}
+
+impl Deadband {
+    /// The value below which `level` is left.
+    fn left_below(self, level: f64) -> f64 {
+        match self {
+            Deadband::Absolute(band) => level - band,
+            Deadband::Fraction(f) => level * (1.0 - f),
+        }
+    }
+}
+
+/// One kind's levels: an optional amber one below the red limit, and the deadband
+/// that keeps each once entered.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Levels {
+    pub amber: Option<f64>,
+    pub red: f64,
+    pub deadband: Deadband,
+}
+
+impl Levels {
+    /// The limit of `level` (red's for a kind with no amber level).
+    pub fn limit(&self, level: Level) -> f64 {
+        match level {
+            Level::Red => self.red,
+            Level::Amber => self.amber.unwrap_or(self.red),
+        }
+    }
+
+    /// The level `value` puts an alert at that is at `previous` now: a level is
+    /// entered when the value reaches it, and left only once the value is below it
+    /// by the deadband (ISA-18.2's cure for chattering). A value that cannot be
+    /// measured (NaN) keeps the alert where it is.
+    pub fn level(&self, previous: Option<Level>, value: f64) -> Option<Level> {
+        if value.is_nan() {
+            return previous;
+        }
+        let holds = |level: f64, entered: bool| {
+            value >= level || (entered && value >= self.deadband.left_below(level))
+        };
+        if holds(self.red, previous == Some(Level::Red)) {
+            Some(Level::Red)
+        } else if self
+            .amber
+            .is_some_and(|amber| holds(amber, previous.is_some()))
+        {
+            Some(Level::Amber)
+        } else {
+            None
+        }
+    }
+}
+
+/// One kind's value now, against its levels.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Measure {
     pub kind: AlertKind,
     pub value: f64,
-    pub limit: f64,
+    pub levels: Levels,
 }
 
 #[derive(
@@ -80,62 +202,103 @@ pub struct Measure {
     strum::AsRefStr,
 )]
 pub enum Change {
+    /// Opened, at its level.
     #[serde(rename = "alert.raised")]
     #[strum(serialize = "alert.raised")]
     Raised,
+    /// Amber to red.
+    #[serde(rename = "alert.escalated")]
+    #[strum(serialize = "alert.escalated")]
+    Escalated,
+    /// Red to amber.
+    #[serde(rename = "alert.deescalated")]
+    #[strum(serialize = "alert.deescalated")]
+    Deescalated,
     #[serde(rename = "alert.cleared")]
     #[strum(serialize = "alert.cleared")]
     Cleared,
+    #[serde(rename = "alert.acknowledged")]
+    #[strum(serialize = "alert.acknowledged")]
+    Acknowledged,
+    /// Still red and not acknowledged, or still open when a silence ended.
+    #[serde(rename = "alert.reminder")]
+    #[strum(serialize = "alert.reminder")]
+    Reminder,
 }
 
+/// A change of an alert's level: raised at `level`, moved to it, or cleared from it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Transition {
     pub change: Change,
-    pub measure: Measure,
+    pub kind: AlertKind,
+    pub value: f64,
+    pub level: Level,
+    /// `level`'s limit.
+    pub limit: f64,
 }
 
 impl Transition {
     pub fn message(&self) -> String {
-        let Measure { kind, value, limit } = self.measure;
+        let Transition {
+            change,
+            kind,
+            value,
+            level,
+            limit,
+        } = *self;
         let unit = kind.unit();
-        match (self.change, kind) {
-            (Change::Raised, AlertKind::KsHigh) => {
-                format!("K_s reaches {value:.3} (limit {limit:.2}): the caisson may drop")
+        match (change, kind) {
+            (Change::Raised | Change::Escalated, AlertKind::KsHigh) => {
+                format!("{level}: K_s reaches {value:.3} (limit {limit:.2}): the caisson may drop")
             }
-            (Change::Raised, AlertKind::SuddenSinking) => {
-                format!("a sudden sinking of {value:.2} m is predicted (limit {limit:.2} m)")
+            (Change::Raised | Change::Escalated, AlertKind::SuddenSinking) => format!(
+                "{level}: a sudden sinking of {value:.2} m is predicted (limit {limit:.2} m)"
+            ),
+            (Change::Raised | Change::Escalated, AlertKind::Tilt) => format!(
+                "{level}: level difference across the diameter {value:.3} m (limit {limit:.2} m)"
+            ),
+            (Change::Raised | Change::Escalated, AlertKind::Stale) => {
+                format!("{level}: no reading for {value:.1} h (limit {limit:.1} h)")
             }
-            (Change::Raised, AlertKind::Tilt) => {
-                format!("level difference across the diameter {value:.3} m (limit {limit:.2} m)")
+            (Change::Deescalated, _) => {
+                format!("{kind} back to amber at {value:.3}{unit} (amber limit {limit:.2}{unit})")
             }
-            (Change::Raised, AlertKind::Stale) => {
-                format!("no reading for {value:.1} h (limit {limit:.1} h)")
-            }
-            (Change::Cleared, _) => {
-                format!("{kind} cleared at {value:.3}{unit} (limit {limit:.2}{unit})")
-            }
+            _ => format!("{kind} cleared at {value:.3}{unit} (limit {limit:.2}{unit})"),
         }
     }
 }
 
-/// The raises and clears that `measures` call for, given the kinds open now.
-/// Entering raises, a value not yet below `limit − hysteresis` holds, and a kind
-/// not measured (NaN, or absent from `measures`) keeps its state.
-pub fn transitions(open: &[AlertKind], measures: &[Measure]) -> Vec<Transition> {
+/// The raises, escalations, de-escalations and clears that `measures` call for,
+/// given the open alerts' kinds and levels. A kind not measured (absent from
+/// `measures`) keeps its state.
+pub fn transitions(open: &[(AlertKind, Level)], measures: &[Measure]) -> Vec<Transition> {
     measures
         .iter()
-        .filter_map(|&m| {
-            let is_open = open.contains(&m.kind);
-            let change = if !is_open && m.value >= m.limit {
-                Change::Raised
-            } else if is_open && m.value < m.limit - m.kind.hysteresis() {
-                Change::Cleared
-            } else {
-                return None;
+        .filter_map(|m| {
+            let previous = open.iter().find(|(k, _)| *k == m.kind).map(|&(_, l)| l);
+            let (change, level) = match (previous, m.levels.level(previous, m.value)) {
+                (None, Some(now)) => (Change::Raised, now),
+                (Some(Level::Amber), Some(Level::Red)) => (Change::Escalated, Level::Red),
+                (Some(Level::Red), Some(Level::Amber)) => (Change::Deescalated, Level::Amber),
+                (Some(was), None) => (Change::Cleared, was),
+                _ => return None,
             };
-            Some(Transition { change, measure: m })
+            Some(Transition {
+                change,
+                kind: m.kind,
+                value: m.value,
+                level,
+                limit: m.levels.limit(level),
+            })
         })
         .collect()
+}
+
+/// How long after an alert turns red (or its latest reminder) the next reminder
+/// is due; `None`: reminders are off.
+pub fn remind_after(limits: &AlertLimits) -> Option<TimeDelta> {
+    let us = limits.remind_after_min * 60e6;
+    (us >= 1.0).then(|| TimeDelta::microseconds(us as i64))
 }
 
 /// What a reading and its prediction say about `ks_high`, `sudden_sinking` and
@@ -160,21 +323,9 @@ pub fn prediction_measures(
     // The edges' heights make a plane, whose steepest diameter is the hypotenuse.
     let level_diff = current.level_diff_ns_m.hypot(current.level_diff_ew_m);
     [
-        Measure {
-            kind: AlertKind::KsHigh,
-            value: ks,
-            limit: limits.ks_high,
-        },
-        Measure {
-            kind: AlertKind::SuddenSinking,
-            value: sudden,
-            limit: limits.sudden_sinking_m,
-        },
-        Measure {
-            kind: AlertKind::Tilt,
-            value: level_diff,
-            limit: limits.max_level_diff_m,
-        },
+        AlertKind::KsHigh.measure(ks, limits),
+        AlertKind::SuddenSinking.measure(sudden, limits),
+        AlertKind::Tilt.measure(level_diff, limits),
     ]
 }
 
@@ -194,28 +345,55 @@ fn largest_gain_within(trajectory: &[TrajectoryPoint], window_h: f64) -> f64 {
 
 /// `stale` for a site whose latest reading was taken `age_h` hours ago.
 pub fn stale_measure(limits: &AlertLimits, age_h: f64) -> Measure {
-    Measure {
-        kind: AlertKind::Stale,
-        value: age_h,
-        limit: limits.stale_after_h,
-    }
+    AlertKind::Stale.measure(age_h, limits)
 }
 
-/// One stay of a site in an alert state, from its raise to its clear.
+/// One stay of a site in an alert state, from its raise to its clear, at one
+/// level or another.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Alert {
     pub id: i64,
     pub kind: AlertKind,
     pub open: bool,
+    /// Where it is now (where it was when it cleared).
+    pub level: Level,
+    /// The limit of its level.
     pub limit: f64,
     pub raised_at: DateTime<FixedOffset>,
     /// `null` when not finite.
     pub raised_value: f64,
     pub raised_reading_id: Option<i64>,
+    /// Of its raise.
     pub message: String,
+    /// When it reached its level, with the value and the reading that took it there.
+    pub level_since: DateTime<FixedOffset>,
+    /// `null` when not finite.
+    pub level_value: f64,
+    pub level_reading_id: Option<i64>,
+    /// Who saw it, when, and what they said; `null` until then, and again after
+    /// an escalation.
+    pub acknowledged: Option<Acknowledgement>,
+    /// When `alert.reminder` is sent next: while red and not acknowledged.
+    pub next_reminder_at: Option<DateTime<FixedOffset>>,
     pub cleared_at: Option<DateTime<FixedOffset>>,
     pub cleared_value: Option<f64>,
     pub cleared_reading_id: Option<i64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Acknowledgement {
+    pub at: DateTime<FixedOffset>,
+    /// The token's id (`admin-env` for `CAISSON_WATCH_ADMIN_TOKEN`).
+    pub by: String,
+    pub comment: String,
+}
+
+/// What acknowledges an alert.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct AckRequest {
+    /// What is being done about it, 1 to 500 characters.
+    pub comment: String,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -226,8 +404,8 @@ pub struct Alerts {
     pub recent: Vec<Alert>,
 }
 
-/// The webhook payload (API.md, "Alert webhooks"), with `alert_id` and `message`
-/// added after the fields the contract fixes.
+/// The webhook payload (API.md, "Alert webhooks" and "Alarm levels"), with
+/// `message` added after the fields the contract fixes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct AlertEvent {
     /// Also the `webhook-id` header, the same on every retry.
@@ -237,14 +415,28 @@ pub struct AlertEvent {
     pub site: String,
     pub kind: AlertKind,
     /// `K_s`, the gain (m), the level difference (m) or the hours since the latest
-    /// reading; `null` when not finite.
+    /// reading; `null` when not finite. For an acknowledgement or a reminder, the
+    /// value that took the alert to its level.
     pub value: f64,
+    /// The limit of `level`.
     pub limit: f64,
     /// The latest reading when it happened.
     pub reading_id: Option<i64>,
     pub at: DateTime<FixedOffset>,
     pub alert_id: i64,
+    /// The alert's level after it (for `alert.cleared`, the level it cleared from).
+    pub level: Level,
     pub message: String,
+    /// Of `alert.acknowledged`: who.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub by: Option<String>,
+    /// Of `alert.acknowledged`: what they said.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub comment: Option<String>,
+}
+
+fn event_id() -> String {
+    format!("evt_{}", uuid::Uuid::new_v4().simple())
 }
 
 impl AlertEvent {
@@ -256,18 +448,56 @@ impl AlertEvent {
         transition: &Transition,
         at: DateTime<FixedOffset>,
     ) -> Self {
-        let Measure { kind, value, limit } = transition.measure;
         Self {
-            id: format!("evt_{}", uuid::Uuid::new_v4().simple()),
+            id: event_id(),
             change: transition.change,
             site: site.to_string(),
-            kind,
-            value,
-            limit,
+            kind: transition.kind,
+            value: transition.value,
+            limit: transition.limit,
             reading_id,
             at,
             alert_id,
+            level: transition.level,
             message: transition.message(),
+            by: None,
+            comment: None,
+        }
+    }
+
+    /// `alert.acknowledged` or `alert.reminder` of `alert` as it is now, with a new id.
+    pub fn about(site: &str, alert: &Alert, change: Change, at: DateTime<FixedOffset>) -> Self {
+        let ack = alert
+            .acknowledged
+            .as_ref()
+            .filter(|_| change == Change::Acknowledged);
+        let message = match ack {
+            Some(ack) => format!(
+                "{} {} acknowledged by {}: {}",
+                alert.level, alert.kind, ack.by, ack.comment
+            ),
+            None => format!(
+                "{} {} still open since {}, not acknowledged: {}",
+                alert.level,
+                alert.kind,
+                super::time::time_text(&alert.level_since),
+                alert.message
+            ),
+        };
+        Self {
+            id: event_id(),
+            change,
+            site: site.to_string(),
+            kind: alert.kind,
+            value: alert.level_value,
+            limit: alert.limit,
+            reading_id: alert.level_reading_id,
+            at,
+            alert_id: alert.id,
+            level: alert.level,
+            message,
+            by: ack.map(|a| a.by.clone()),
+            comment: ack.map(|a| a.comment.clone()),
         }
     }
 }
@@ -277,67 +507,161 @@ mod tests {
     use super::*;
     use crate::model::Phase;
 
-    fn ks(value: f64) -> Measure {
-        Measure {
-            kind: AlertKind::KsHigh,
-            value,
-            limit: 1.25,
-        }
+    use Level::{Amber, Red};
+
+    /// The defaults with an amber `ks_high` at 1.15 and an amber tilt at 0.05 m.
+    fn limits() -> AlertLimits {
+        let mut limits = AlertLimits::default();
+        limits.amber.ks_high = Some(1.15);
+        limits.amber.tilt = Some(0.05);
+        limits
     }
 
-    fn changes(open: &[AlertKind], m: Measure) -> Vec<Change> {
-        transitions(open, &[m]).iter().map(|t| t.change).collect()
+    fn ks(value: f64) -> Measure {
+        AlertKind::KsHigh.measure(value, &AlertLimits::default())
+    }
+
+    fn changes(open: &[(AlertKind, Level)], m: Measure) -> Vec<(Change, Level)> {
+        transitions(open, &[m])
+            .iter()
+            .map(|t| (t.change, t.level))
+            .collect()
+    }
+
+    /// The levels a stream of values takes an alert through, from none.
+    fn walk(levels: &Levels, values: &[f64]) -> Vec<Option<Level>> {
+        let mut at = None;
+        values
+            .iter()
+            .map(|&v| {
+                at = levels.level(at, v);
+                at
+            })
+            .collect()
     }
 
     #[test]
     fn a_value_reaching_the_limit_raises_and_one_below_it_does_not() {
-        assert_eq!(changes(&[], ks(1.25)), [Change::Raised]);
+        assert_eq!(changes(&[], ks(1.25)), [(Change::Raised, Red)]);
         assert_eq!(changes(&[], ks(1.2499)), []);
     }
 
     #[test]
     fn an_open_state_is_not_raised_again_while_it_holds() {
-        assert_eq!(changes(&[AlertKind::KsHigh], ks(1.4)), []);
+        assert_eq!(changes(&[(AlertKind::KsHigh, Red)], ks(1.4)), []);
     }
 
     #[test]
-    fn ks_high_clears_only_below_the_limit_minus_the_hysteresis() {
-        let open = [AlertKind::KsHigh];
+    fn ks_high_clears_only_below_the_limit_minus_its_deadband() {
+        let open = [(AlertKind::KsHigh, Red)];
         assert_eq!(changes(&open, ks(1.24)), []);
         assert_eq!(changes(&open, ks(1.2301)), []);
-        assert_eq!(changes(&open, ks(1.2299)), [Change::Cleared]);
+        assert_eq!(changes(&open, ks(1.2299)), [(Change::Cleared, Red)]);
     }
 
     #[test]
-    fn other_kinds_clear_as_soon_as_they_fall_below_the_limit() {
-        let tilt = |value| Measure {
-            kind: AlertKind::Tilt,
-            value,
-            limit: 0.10,
+    fn tilt_is_left_only_ten_percent_below_each_level() {
+        let tilt = |v| AlertKind::Tilt.measure(v, &limits());
+        let red = [(AlertKind::Tilt, Red)];
+        assert_eq!(changes(&red, tilt(0.0901)), []);
+        assert_eq!(changes(&red, tilt(0.0899)), [(Change::Deescalated, Amber)]);
+        let amber = [(AlertKind::Tilt, Amber)];
+        assert_eq!(changes(&amber, tilt(0.0451)), []);
+        assert_eq!(changes(&amber, tilt(0.0449)), [(Change::Cleared, Amber)]);
+    }
+
+    #[test]
+    fn a_given_deadband_is_in_the_unit_of_its_levels() {
+        let mut limits = limits();
+        limits.deadband.tilt = Some(0.002);
+        let levels = AlertKind::Tilt.levels(&limits);
+        assert_eq!(levels.level(Some(Red), 0.0981), Some(Red));
+        assert_eq!(levels.level(Some(Red), 0.0979), Some(Amber));
+        assert_eq!(levels.level(Some(Amber), 0.0479), None);
+    }
+
+    #[test]
+    fn a_level_difference_hovering_about_a_level_enters_it_once() {
+        // GNSS scatter of ±8 mm about the red 0.10 m, then about the amber 0.05 m.
+        let levels = AlertKind::Tilt.levels(&limits());
+        let hover_red = [0.095, 0.101, 0.094, 0.108, 0.093, 0.100, 0.092];
+        assert_eq!(
+            walk(&levels, &hover_red),
+            [
+                Some(Amber),
+                Some(Red),
+                Some(Red),
+                Some(Red),
+                Some(Red),
+                Some(Red),
+                Some(Red)
+            ]
+        );
+        let hover_amber = [0.049, 0.052, 0.047, 0.051, 0.046, 0.053];
+        assert_eq!(walk(&levels, &hover_amber)[1..], [Some(Amber); 5]);
+        // Without the deadband this stream would raise and clear three times.
+        let raises = |values: &[f64]| {
+            let mut open = vec![];
+            let mut raised = 0;
+            for &v in values {
+                let m = AlertKind::Tilt.measure(v, &limits());
+                for t in transitions(&open, &[m]) {
+                    raised += usize::from(t.change == Change::Raised);
+                    open = match t.change {
+                        Change::Cleared => vec![],
+                        _ => vec![(AlertKind::Tilt, t.level)],
+                    };
+                }
+            }
+            raised
         };
-        assert_eq!(changes(&[AlertKind::Tilt], tilt(0.0999)), [Change::Cleared]);
-        assert_eq!(changes(&[AlertKind::Tilt], tilt(0.10)), []);
+        assert_eq!(raises(&hover_amber), 1);
+    }
+
+    #[test]
+    fn an_alert_goes_up_and_down_the_levels_while_it_is_open() {
+        let m = |v| AlertKind::KsHigh.measure(v, &limits());
+        assert_eq!(changes(&[], m(1.16)), [(Change::Raised, Amber)]);
+        assert_eq!(changes(&[], m(1.30)), [(Change::Raised, Red)]);
+        let amber = [(AlertKind::KsHigh, Amber)];
+        assert_eq!(changes(&amber, m(1.26)), [(Change::Escalated, Red)]);
+        let red = [(AlertKind::KsHigh, Red)];
+        assert_eq!(changes(&red, m(1.20)), [(Change::Deescalated, Amber)]);
+        // Straight from red to nothing when it falls past both deadbands.
+        assert_eq!(changes(&red, m(1.0)), [(Change::Cleared, Red)]);
+        let [t] = &transitions(&red, &[m(1.20)])[..] else {
+            panic!()
+        };
+        assert_eq!(t.limit, 1.15);
     }
 
     #[test]
     fn an_unmeasurable_value_changes_nothing() {
         assert_eq!(changes(&[], ks(f64::NAN)), []);
-        assert_eq!(changes(&[AlertKind::KsHigh], ks(f64::NAN)), []);
+        assert_eq!(changes(&[(AlertKind::KsHigh, Red)], ks(f64::NAN)), []);
     }
 
     #[test]
     fn kinds_are_judged_each_on_its_own() {
         let stale = stale_measure(&AlertLimits::default(), 5.0);
-        let out = transitions(&[AlertKind::KsHigh], &[ks(1.0), stale]);
+        let out = transitions(&[(AlertKind::KsHigh, Red)], &[ks(1.0), stale]);
         assert_eq!(
-            out.iter()
-                .map(|t| (t.measure.kind, t.change))
-                .collect::<Vec<_>>(),
+            out.iter().map(|t| (t.kind, t.change)).collect::<Vec<_>>(),
             [
                 (AlertKind::KsHigh, Change::Cleared),
                 (AlertKind::Stale, Change::Raised)
             ]
         );
+    }
+
+    #[test]
+    fn reminders_are_off_at_zero_and_fractions_of_a_minute_count() {
+        let mut limits = AlertLimits::default();
+        assert_eq!(remind_after(&limits), Some(TimeDelta::minutes(30)));
+        limits.remind_after_min = 0.05;
+        assert_eq!(remind_after(&limits), Some(TimeDelta::seconds(3)));
+        limits.remind_after_min = 0.0;
+        assert_eq!(remind_after(&limits), None);
     }
 
     fn point(t_h: f64, depth_m: f64, ks: f64) -> TrajectoryPoint {
@@ -387,7 +711,7 @@ mod tests {
             &[],
         );
         assert!((tilt.value - 0.10).abs() < 1e-12);
-        assert_eq!(tilt.limit, 0.10);
+        assert_eq!(tilt.levels.red, 0.10);
     }
 
     #[test]
@@ -411,7 +735,7 @@ mod tests {
         };
         let [_, sudden, _] = prediction_measures(&limits, &a, &trajectory, &[warning]);
         assert_eq!(sudden.value, 0.12);
-        assert_eq!(changes(&[], sudden), [Change::Raised]);
+        assert_eq!(changes(&[], sudden), [(Change::Raised, Red)]);
     }
 
     #[test]
@@ -421,7 +745,10 @@ mod tests {
             assert_eq!(serde_json::json!(kind.as_ref()), serde_json::json!(kind));
             assert_eq!(kind.as_ref().parse::<AlertKind>(), Ok(kind));
         }
-        for change in [Change::Raised, Change::Cleared] {
+        for level in [Level::Amber, Level::Red] {
+            assert_eq!(serde_json::json!(level.as_ref()), serde_json::json!(level));
+        }
+        for change in [Change::Raised, Change::Deescalated, Change::Reminder] {
             assert_eq!(
                 serde_json::json!(change.as_ref()),
                 serde_json::json!(change)

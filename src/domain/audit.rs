@@ -36,6 +36,16 @@ pub enum Action {
     #[serde(rename = "calibrated")]
     #[strum(serialize = "calibrated")]
     Calibrated,
+    #[serde(rename = "alert.acknowledged")]
+    #[strum(serialize = "alert.acknowledged")]
+    AlertAcknowledged,
+    #[serde(rename = "silence.created")]
+    #[strum(serialize = "silence.created")]
+    SilenceCreated,
+    /// Ended early (`DELETE`); one that runs to its `until` ends by itself.
+    #[serde(rename = "silence.ended")]
+    #[strum(serialize = "silence.ended")]
+    SilenceEnded,
     #[serde(rename = "webhook.created")]
     #[strum(serialize = "webhook.created")]
     WebhookCreated,

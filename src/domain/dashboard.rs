@@ -4,7 +4,7 @@
 
 use chrono::{DateTime, FixedOffset};
 
-use super::alert::AlertKind;
+use super::alert::{AlertKind, Level};
 use super::prediction::Prediction;
 use super::time::hours_since;
 use super::webhook::accepted;
@@ -52,8 +52,8 @@ pub struct SiteGauges {
     pub ks_high: f64,
     /// `None` before the site's first reading.
     pub latest: Option<LatestGauges>,
-    /// The kinds open now.
-    pub open_alerts: Vec<AlertKind>,
+    /// The kinds open now, each at its level.
+    pub open_alerts: Vec<(AlertKind, Level)>,
 }
 
 /// What the latest reading and its prediction say.

@@ -11,6 +11,7 @@ pub mod prediction;
 pub mod reading;
 pub mod report;
 pub mod secret;
+pub mod silence;
 pub mod site;
 pub mod time;
 pub mod webhook;

@@ -99,15 +99,20 @@ pub struct VoidRequest {
 impl VoidRequest {
     /// The reason as it is kept: trimmed, 1 to 500 characters.
     pub fn checked_reason(&self) -> Result<&str, ValidationError> {
-        let reason = self.reason.trim();
-        if reason.is_empty() || reason.chars().count() > MAX_REASON_CHARS {
-            return Err(ValidationError::new(
-                "reason",
-                format!("must be 1 to {MAX_REASON_CHARS} characters"),
-            ));
-        }
-        Ok(reason)
+        checked_text("reason", &self.reason)
     }
+}
+
+/// A reason or comment people type, as it is kept: trimmed, 1 to 500 characters.
+pub fn checked_text<'a>(field: &str, text: &'a str) -> Result<&'a str, ValidationError> {
+    let text = text.trim();
+    if text.is_empty() || text.chars().count() > MAX_REASON_CHARS {
+        return Err(ValidationError::new(
+            field,
+            format!("must be 1 to {MAX_REASON_CHARS} characters"),
+        ));
+    }
+    Ok(text)
 }
 
 /// The answer to a void: the reading with its `void`, and the site's prediction

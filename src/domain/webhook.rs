@@ -214,6 +214,8 @@ pub enum DeliveryStatus {
     Failed,
     /// Its webhook was deleted before it was delivered.
     Cancelled,
+    /// Stored while a silence held its kind back: never sent.
+    Silenced,
 }
 
 /// One event to one webhook, with every try.
@@ -232,7 +234,7 @@ pub struct Delivery {
     pub created_at: DateTime<FixedOffset>,
     /// When pending: when it is tried next.
     pub next_attempt_at: Option<DateTime<FixedOffset>>,
-    /// When it was delivered, failed for good, or cancelled.
+    /// When it was delivered, failed for good, cancelled or silenced.
     pub finished_at: Option<DateTime<FixedOffset>>,
     pub attempts: Vec<Attempt>,
 }
@@ -316,7 +318,7 @@ mod tests {
     #[test]
     fn a_status_is_stored_as_it_is_served() {
         use DeliveryStatus::*;
-        for status in [Pending, Delivered, Failed, Cancelled] {
+        for status in [Pending, Delivered, Failed, Cancelled, Silenced] {
             assert_eq!(
                 serde_json::json!(status.as_ref()),
                 serde_json::json!(status)

@@ -22,7 +22,7 @@ use utoipa_axum::routes;
 use super::AppState;
 use super::error::AppError;
 use super::extract::{Authorized, Viewer};
-use crate::domain::alert::AlertKind;
+use crate::domain::alert::{AlertKind, Level};
 use crate::domain::dashboard::Dashboard;
 
 pub fn router() -> OpenApiRouter<AppState> {
@@ -166,15 +166,16 @@ fn register_stored(registry: &mut Registry, dashboard: &Dashboard) {
             .inc_by(site.readings.max(0) as u64);
         ks_high.get_or_create(&of_site).set(site.ks_high);
         for kind in AlertKind::ALL {
-            // Every limit so far is a red one: there are no amber levels yet.
-            let labels = AlertLabels {
-                site: site.site.clone(),
-                kind: kind.to_string(),
-                level: "red",
-            };
-            alert_open
-                .get_or_create(&labels)
-                .set(i64::from(site.open_alerts.contains(&kind)));
+            for level in [Level::Amber, Level::Red] {
+                let labels = AlertLabels {
+                    site: site.site.clone(),
+                    kind: kind.to_string(),
+                    level: level.into(),
+                };
+                alert_open
+                    .get_or_create(&labels)
+                    .set(i64::from(site.open_alerts.contains(&(kind, level))));
+            }
         }
         let Some(latest) = &site.latest else {
             continue;

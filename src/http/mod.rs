@@ -40,8 +40,8 @@ use error::json_error_bodies;
 pub use error::{ErrorBody, ErrorDetail};
 pub use metrics::HttpMetrics;
 use routes::{
-    alerts, audit, calibrate, charts, health, prediction, readings, report, simulate, sites,
-    tokens, webhooks,
+    alerts, audit, calibrate, charts, health, prediction, readings, report, silences, simulate,
+    sites, tokens, webhooks,
 };
 pub use throttle::FailedAuth;
 
@@ -98,6 +98,7 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
                 .merge(tokens::router())
                 .merge(calibrate::router())
                 .merge(alerts::router())
+                .merge(silences::router())
                 .merge(webhooks::router())
                 .merge(report::router())
                 .merge(audit::router()),

@@ -168,6 +168,30 @@ pub struct AlertLimits {
     /// A site with no reading for longer than this raises a `stale` alert (h).
     #[serde(default = "default_stale_after")]
     pub stale_after_h: f64,
+    /// Amber levels, each below its red limit above and in its unit: watch more
+    /// often and prepare. A kind without one has its red limit only.
+    #[serde(default)]
+    pub amber: PerKind,
+    /// How far below a level a value must fall to leave it, in the level's unit:
+    /// `ks_high` 0.02 and the others 10 % of each level when absent.
+    #[serde(default)]
+    pub deadband: PerKind,
+    /// `alert.reminder` every this many minutes while an alert is red and not
+    /// acknowledged; 0: never.
+    #[serde(default = "default_remind_after")]
+    pub remind_after_min: f64,
+}
+
+/// A number for some of the kinds that have levels (`alerts.amber`, `alerts.deadband`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PerKind {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ks_high: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tilt: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sudden_sinking: Option<f64>,
 }
 
 impl Default for AlertLimits {
@@ -178,6 +202,9 @@ impl Default for AlertLimits {
             sudden_sinking_window_min: default_sudden_window(),
             max_level_diff_m: default_level_diff(),
             stale_after_h: default_stale_after(),
+            amber: PerKind::default(),
+            deadband: PerKind::default(),
+            remind_after_min: default_remind_after(),
         }
     }
 }
@@ -224,4 +251,7 @@ fn default_level_diff() -> f64 {
 }
 fn default_stale_after() -> f64 {
     4.0
+}
+fn default_remind_after() -> f64 {
+    30.0
 }

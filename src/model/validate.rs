@@ -20,6 +20,8 @@ pub const MAX_CHAMBERS: usize = 64;
 pub const MAX_PLAN_STEPS: usize = 1000;
 /// Longest layer or chamber id.
 const MAX_ID_CHARS: usize = 32;
+/// A week: a reminder further apart than that is none.
+const MAX_REMIND_AFTER_MIN: f64 = 7.0 * 24.0 * 60.0;
 /// Largest tilt accepted in a state (degrees): beyond this the small-angle model is meaningless.
 pub const MAX_TILT_DEG: f64 = 10.0;
 /// Deepest state accepted (m).
@@ -319,6 +321,37 @@ pub fn validate_site(site: &SiteConfig) -> Result {
     )?;
     positive("alerts.max_level_diff_m", a.max_level_diff_m)?;
     positive("alerts.stale_after_h", a.stale_after_h)?;
+    for (name, amber, red) in [
+        ("ks_high", a.amber.ks_high, a.ks_high),
+        ("tilt", a.amber.tilt, a.max_level_diff_m),
+        ("sudden_sinking", a.amber.sudden_sinking, a.sudden_sinking_m),
+    ] {
+        if let Some(amber) = amber {
+            let field = format!("alerts.amber.{name}");
+            positive(field.as_str(), amber)?;
+            if amber >= red {
+                return Err(ValidationError::new(
+                    field,
+                    format!("must be below its red limit {red} (got {amber})"),
+                ));
+            }
+        }
+    }
+    for (name, band) in [
+        ("ks_high", a.deadband.ks_high),
+        ("tilt", a.deadband.tilt),
+        ("sudden_sinking", a.deadband.sudden_sinking),
+    ] {
+        if let Some(band) = band {
+            non_negative(format!("alerts.deadband.{name}").as_str(), band)?;
+        }
+    }
+    within(
+        "alerts.remind_after_min",
+        a.remind_after_min,
+        0.0,
+        MAX_REMIND_AFTER_MIN,
+    )?;
     positive("shift_hours", site.shift_hours)?;
     if site.shift_hours > MAX_HORIZON_H {
         return Err(ValidationError::new(

@@ -1,12 +1,17 @@
-//! Alert states: evaluated after every prediction, and listed.
+//! Alert states: evaluated after every prediction, listed, acknowledged, and
+//! silenced for planned work.
 
 use chrono::{DateTime, FixedOffset};
 
-use super::{Service, ServiceResult, sites};
+use super::{Service, ServiceError, ServiceResult, Written, sites};
 use crate::domain::alert::{
-    AlertKind, Alerts, Transition, prediction_measures, stale_measure, transitions,
+    AckRequest, Acknowledgement, Alert, AlertKind, Alerts, Level, Transition, prediction_measures,
+    stale_measure, transitions,
 };
-use crate::domain::time::hours_since;
+use crate::domain::audit::{Action, AuditEntry};
+use crate::domain::reading::checked_text;
+use crate::domain::silence::{NewSilence, Silence};
+use crate::domain::time::{self, hours_since, time_text};
 use crate::model::config::AlertLimits;
 use crate::model::{Assessment, SimulationResponse};
 
@@ -17,7 +22,7 @@ const MAX_RECENT: u32 = 1000;
 /// it and the age of the reading it starts from (taken at `taken_at`).
 pub(super) fn after_prediction(
     limits: &AlertLimits,
-    open: &[AlertKind],
+    open: &[(AlertKind, Level)],
     current: &Assessment,
     simulation: &SimulationResponse,
     taken_at: DateTime<FixedOffset>,
@@ -43,5 +48,123 @@ impl Service {
         let limit = limit.unwrap_or(DEFAULT_RECENT).min(MAX_RECENT);
         let recent = conn.recent_alerts(&site.id, limit).await?;
         Ok(Alerts { open, recent })
+    }
+
+    /// Acknowledges an open alert: who, when and what they said are kept and shown,
+    /// its reminders stop, and `alert.acknowledged` is sent. A cleared one: 409.
+    pub async fn acknowledge(
+        &self,
+        site_id: &str,
+        alert_id: i64,
+        input: AckRequest,
+        by: &str,
+    ) -> ServiceResult<Alert> {
+        let ack = Acknowledgement {
+            at: time::now(),
+            by: by.to_string(),
+            comment: checked_text("comment", &input.comment)?.to_string(),
+        };
+        self.write_site(site_id, move |service, site, mut conn| async move {
+            let alert = conn
+                .alert(&site.id, alert_id)
+                .await?
+                .ok_or_else(|| ServiceError::not_found(format!("alert {alert_id}")))?;
+            if let Some(cleared_at) = alert.cleared_at {
+                return Err(ServiceError::Conflict(format!(
+                    "alert {alert_id} cleared at {}",
+                    time_text(&cleared_at)
+                )));
+            }
+            drop(conn);
+            let mut tx = service.store.write().await?;
+            let alert = tx
+                .acknowledge(&site.id, alert_id, &ack)
+                .await?
+                .ok_or_else(|| ServiceError::internal("an open alert could not be acknowledged"))?;
+            let detail = format!("{} {}: {}", alert.level, alert.kind, ack.comment);
+            let entry =
+                AuditEntry::new(ack.at, &ack.by, Action::AlertAcknowledged, alert_id, detail);
+            tx.record_audit(Some(&site.id), &entry).await?;
+            tx.commit().await?;
+            tracing::info!(site = %site.id, alert = alert_id, by = %ack.by, "alert acknowledged");
+            Ok(Written::queued(alert, 1))
+        })
+        .await
+    }
+
+    /// Sets a silence: until it ends, events of its kinds are stored as `silenced`
+    /// and not sent.
+    pub async fn create_silence(
+        &self,
+        site_id: &str,
+        input: NewSilence,
+        by: &str,
+    ) -> ServiceResult<Silence> {
+        let silence = input.set(by, time::now())?;
+        self.write_site(site_id, move |service, site, conn| async move {
+            drop(conn);
+            let mut tx = service.store.write().await?;
+            tx.insert_silence(&site.id, &silence).await?;
+            let kinds = match &silence.kinds {
+                Some(kinds) => kinds
+                    .iter()
+                    .map(AlertKind::to_string)
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                None => "every kind".into(),
+            };
+            let detail = format!(
+                "until {}, {kinds}: {}",
+                time_text(&silence.until),
+                silence.reason
+            );
+            let entry = AuditEntry::new(
+                silence.at,
+                &silence.by,
+                Action::SilenceCreated,
+                &silence.id,
+                detail,
+            );
+            tx.record_audit(Some(&site.id), &entry).await?;
+            tx.commit().await?;
+            tracing::info!(site = %site.id, silence = %silence.id, "silence set");
+            Ok(Written::unchanged(silence))
+        })
+        .await
+    }
+
+    /// The site's silences that hold now, the first to end first.
+    pub async fn silences(&self, site_id: &str) -> ServiceResult<Vec<Silence>> {
+        let mut conn = self.store.read().await?;
+        let site = sites::load(&mut *conn, site_id).await?;
+        Ok(conn.silences(&site.id, time::now()).await?)
+    }
+
+    /// Ends a silence early; each alert of its kinds still open is sent once, as
+    /// `alert.reminder`. One that has ended already: 409.
+    pub async fn end_silence(&self, site_id: &str, id: &str, by: &str) -> ServiceResult<()> {
+        let (id, by) = (id.to_string(), by.to_string());
+        self.write_site(site_id, move |service, site, mut conn| async move {
+            let silence = conn
+                .silence(&site.id, &id)
+                .await?
+                .ok_or_else(|| ServiceError::not_found(format!("silence {id:?}")))?;
+            drop(conn);
+            let now = time::now();
+            let mut tx = service.store.write().await?;
+            if !tx.end_silence(&site.id, &id, now, &by).await? {
+                return Err(ServiceError::Conflict(format!(
+                    "silence {id} ended at {}",
+                    time_text(&silence.ends())
+                )));
+            }
+            let queued = tx.send_silence_end(&site.id, &id, now).await?.unwrap_or(0);
+            let entry = AuditEntry::new(now, &by, Action::SilenceEnded, &id, &silence.reason);
+            tx.record_audit(Some(&site.id), &entry).await?;
+            tx.commit().await?;
+            tracing::info!(site = %site.id, silence = %id, queued, "silence ended");
+            Ok(Written::queued((), queued))
+        })
+        .await
     }
 }

@@ -5,7 +5,6 @@ use chrono::{DateTime, FixedOffset};
 
 use super::prediction::stored;
 use super::{Service, ServiceError, ServiceResult, sites};
-use crate::domain::alert::AlertKind;
 use crate::domain::dashboard::{Dashboard, DeliveryTries, LatestGauges, SiteGauges};
 use crate::domain::report::{ShiftReport, shift_end, shift_report};
 use crate::domain::time;
@@ -25,7 +24,7 @@ impl Service {
                 (Some(p), Some((_, taken_at))) => Some(LatestGauges::new(&p, taken_at, now)),
                 _ => None,
             };
-            let open_alerts: Vec<AlertKind> = conn.open_alert_kinds(&site.id).await?;
+            let open_alerts = conn.open_alert_levels(&site.id).await?;
             gauges.push(SiteGauges {
                 readings: conn.reading_count(&site.id).await?,
                 ks_high: site.config.alerts.ks_high,

@@ -64,12 +64,19 @@ impl<T> Written<T> {
         }
     }
 
+    /// `answer`, after queueing `queued` events.
+    fn queued(answer: T, queued: usize) -> Self {
+        Self {
+            queued,
+            ..Self::unchanged(answer)
+        }
+    }
+
     /// `answer`, after deleting the site's prediction and queueing `queued` events.
     fn dropped(answer: T, queued: usize) -> Self {
         Self {
             dropped: true,
-            queued,
-            ..Self::unchanged(answer)
+            ..Self::queued(answer, queued)
         }
     }
 

@@ -7,7 +7,7 @@ use chrono::{DateTime, FixedOffset, TimeDelta};
 use super::alerts::after_prediction;
 use super::cache::{Lookup, Polled};
 use super::{Service, ServiceError, ServiceResult, Written, sites};
-use crate::domain::alert::Transition;
+use crate::domain::alert::{Transition, remind_after};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::prediction::{PlanSource, Prediction, default_plan};
 use crate::domain::reading::{Entry, NewReading, Reading, ReadingRef, VolumeLedger};
@@ -33,6 +33,7 @@ pub(super) struct Predicted {
     plan_source: PlanSource,
     run: ModelRun,
     transitions: Vec<Transition>,
+    remind_after: Option<TimeDelta>,
 }
 
 /// What the model makes of a state and a plan.
@@ -108,7 +109,7 @@ pub(super) async fn predict_with(
             (state, plan, PlanSource::Default)
         }
     };
-    let open = conn.open_alert_kinds(&site.id).await?;
+    let open = conn.open_alert_levels(&site.id).await?;
     let run = run_model(
         SimulationRequest {
             site: site.config.clone(),
@@ -136,6 +137,7 @@ pub(super) async fn predict_with(
         plan_source,
         run,
         transitions,
+        remind_after: remind_after(&site.config.alerts),
     }))
 }
 
@@ -237,6 +239,7 @@ impl Predicted {
                 Some(reading_id),
                 &self.transitions,
                 self.computed_at,
+                self.remind_after,
             )
             .await?;
         Ok(Stored {

@@ -5,7 +5,7 @@ use chrono::{DateTime, FixedOffset};
 use super::calibration::{calibrated, refit_when_due};
 use super::prediction::{predict, stored};
 use super::{Service, ServiceError, ServiceResult, Written, sites};
-use crate::domain::alert::{Change, Measure, Transition};
+use crate::domain::alert::{Change, Transition};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::reading::{
     ImportRow, Imported, NewReading, Reading, ReadingsPage, Recorded, Void, VoidRequest, Voided,
@@ -307,12 +307,13 @@ async fn nothing_counts(
         .into_iter()
         .map(|a| Transition {
             change: Change::Cleared,
-            measure: Measure {
-                kind: a.kind,
-                value: 0.0,
-                limit: a.limit,
-            },
+            kind: a.kind,
+            value: 0.0,
+            level: a.level,
+            limit: a.limit,
         })
         .collect();
-    Ok(tx.record_transitions(site_id, None, &clears, at).await?)
+    Ok(tx
+        .record_transitions(site_id, None, &clears, at, None)
+        .await?)
 }

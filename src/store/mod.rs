@@ -15,13 +15,14 @@ use std::ops::Deref;
 use std::sync::Arc;
 
 use async_trait::async_trait;
-use chrono::{DateTime, FixedOffset};
+use chrono::{DateTime, FixedOffset, TimeDelta};
 
 use crate::domain::access::{Role, TokenInfo};
-use crate::domain::alert::{Alert, AlertKind, Transition};
+use crate::domain::alert::{Acknowledgement, Alert, AlertKind, Level, Transition};
 use crate::domain::audit::AuditEntry;
 use crate::domain::prediction::Prediction;
 use crate::domain::reading::{NewReading, Position, Reading, ReadingsPage, Void, VolumeNeighbours};
+use crate::domain::silence::Silence;
 use crate::domain::site::{CalibrationResult, Revision, Site};
 use crate::domain::webhook::{Delivery, DueDelivery, Tried, Webhook};
 
@@ -90,6 +91,7 @@ pub trait Reads:
     + PredictionReads
     + CalibrationReads
     + AlertReads
+    + SilenceReads
     + WebhookReads
     + OutboxReads
     + TokenReads
@@ -103,6 +105,7 @@ impl<T> Reads for T where
         + CalibrationReads
         + PredictionReads
         + AlertReads
+        + SilenceReads
         + WebhookReads
         + OutboxReads
         + TokenReads
@@ -119,6 +122,7 @@ pub trait Writes:
     + PredictionWrites
     + CalibrationWrites
     + AlertWrites
+    + SilenceWrites
     + WebhookWrites
     + OutboxWrites
     + TokenWrites
@@ -249,24 +253,94 @@ pub trait CalibrationWrites: Send {
 /// `alerts`.
 #[async_trait]
 pub trait AlertReads: Send {
-    async fn open_alert_kinds(&mut self, site_id: &str) -> StoreResult<Vec<AlertKind>>;
+    /// The kind and level of each open one.
+    async fn open_alert_levels(&mut self, site_id: &str) -> StoreResult<Vec<(AlertKind, Level)>>;
     /// Open ones, oldest first.
     async fn open_alerts(&mut self, site_id: &str) -> StoreResult<Vec<Alert>>;
     /// The latest `limit` cleared ones, newest first.
     async fn recent_alerts(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Alert>>;
+    async fn alert(&mut self, site_id: &str, id: i64) -> StoreResult<Option<Alert>>;
+    /// Every site's alerts whose reminder is due at `now`: (site, alert, when it
+    /// was due, UTC microseconds), the earliest first.
+    async fn due_reminders(
+        &mut self,
+        now: DateTime<FixedOffset>,
+    ) -> StoreResult<Vec<(String, i64, i64)>>;
 }
 
 #[async_trait]
 pub trait AlertWrites: Send {
-    /// Raises or clears each alert, and queues its event for every webhook of the
-    /// site that wants its kind; answers how many events were queued.
+    /// Raises, moves or clears each alert, and queues its event for every webhook
+    /// of the site that wants its kind; answers how many events were queued. An
+    /// alert that turns red is reminded of `remind_after` later (none: never) and
+    /// loses its acknowledgement; one that leaves red has no reminder due.
     async fn record_transitions(
         &mut self,
         site_id: &str,
         reading_id: Option<i64>,
         transitions: &[Transition],
         at: DateTime<FixedOffset>,
+        remind_after: Option<TimeDelta>,
     ) -> StoreResult<usize>;
+    /// Acknowledges an open alert (again, if it was), stops its reminders and
+    /// queues `alert.acknowledged`; `None` when the site has no such open alert.
+    async fn acknowledge(
+        &mut self,
+        site_id: &str,
+        alert_id: i64,
+        ack: &Acknowledgement,
+    ) -> StoreResult<Option<Alert>>;
+    /// Claims the reminder of an alert due at `due_us` (UTC microseconds), if it is
+    /// still due then (open, red, not acknowledged, not claimed since), queues
+    /// `alert.reminder` and makes `next` the next one; answers whether it did.
+    async fn send_reminder(
+        &mut self,
+        site_id: &str,
+        alert_id: i64,
+        due_us: i64,
+        next: Option<DateTime<FixedOffset>>,
+        at: DateTime<FixedOffset>,
+    ) -> StoreResult<bool>;
+}
+
+/// `silences`.
+#[async_trait]
+pub trait SilenceReads: Send {
+    /// The site's silences that hold at `now`, the first to end first.
+    async fn silences(
+        &mut self,
+        site_id: &str,
+        now: DateTime<FixedOffset>,
+    ) -> StoreResult<Vec<Silence>>;
+    async fn silence(&mut self, site_id: &str, id: &str) -> StoreResult<Option<Silence>>;
+    /// Every site's silences that have ended by `now` and whose end was not sent
+    /// yet: (site, silence).
+    async fn ended_silences(
+        &mut self,
+        now: DateTime<FixedOffset>,
+    ) -> StoreResult<Vec<(String, String)>>;
+}
+
+#[async_trait]
+pub trait SilenceWrites: Send {
+    async fn insert_silence(&mut self, site_id: &str, silence: &Silence) -> StoreResult<()>;
+    /// Ends a silence that still holds at `at`; `false` when none such.
+    async fn end_silence(
+        &mut self,
+        site_id: &str,
+        id: &str,
+        at: DateTime<FixedOffset>,
+        by: &str,
+    ) -> StoreResult<bool>;
+    /// Claims the end of a silence that has ended by `at` and was not sent yet, and
+    /// queues `alert.reminder` for each alert of its kinds still open; answers how
+    /// many were queued (`None`: not claimed, another did it or it has not ended).
+    async fn send_silence_end(
+        &mut self,
+        site_id: &str,
+        id: &str,
+        at: DateTime<FixedOffset>,
+    ) -> StoreResult<Option<usize>>;
 }
 
 /// `webhooks`.

@@ -1,13 +1,7 @@
 //! The timer that raises `stale`: a site that falls silent has no reading to
 //! evaluate it, so the clock must.
 
-use std::sync::Arc;
-use std::time::Duration;
-
-use tokio::sync::Notify;
-use tokio_util::sync::CancellationToken;
-
-use crate::domain::alert::{stale_measure, transitions};
+use crate::domain::alert::{remind_after, stale_measure, transitions};
 use crate::domain::time::{self, hours_since};
 use crate::store::{Store, StoreResult};
 
@@ -32,7 +26,7 @@ pub async fn check(store: &Store) -> StoreResult<usize> {
         else {
             continue;
         };
-        let open = conn.open_alert_kinds(&id).await?;
+        let open = conn.open_alert_levels(&id).await?;
         drop(conn);
         let now = time::now();
         let stale = stale_measure(&site.config.alerts, hours_since(taken_at, now));
@@ -42,26 +36,15 @@ pub async fn check(store: &Store) -> StoreResult<usize> {
         }
         let mut tx = store.write().await?;
         queued += tx
-            .record_transitions(&id, Some(reading_id), &changes, now)
+            .record_transitions(
+                &id,
+                Some(reading_id),
+                &changes,
+                now,
+                remind_after(&site.config.alerts),
+            )
             .await?;
         tx.commit().await?;
     }
     Ok(queued)
-}
-
-/// Runs `check` every `every` until cancelled, waking the outbox when it queued.
-pub async fn watch(store: Store, every: Duration, outbox: Arc<Notify>, cancel: CancellationToken) {
-    let mut tick = tokio::time::interval(every);
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    loop {
-        tokio::select! {
-            () = cancel.cancelled() => return,
-            _ = tick.tick() => {}
-        }
-        match check(&store).await {
-            Ok(0) => {}
-            Ok(_) => outbox.notify_one(),
-            Err(e) => tracing::error!(error = %e, "stale check failed"),
-        }
-    }
 }

@@ -1,4 +1,5 @@
-//! `GET /sites/{site}/alerts`: what is open now and what was lately.
+//! `GET /sites/{site}/alerts`: what is open now and what was lately; an alert
+//! acknowledged.
 
 use axum::Json;
 use axum::extract::{Path, Query, State};
@@ -7,13 +8,15 @@ use utoipa::IntoParams;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
-use crate::domain::alert::Alerts;
+use crate::domain::alert::{AckRequest, Alert, Alerts};
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
-use crate::http::extract::{Authorized, Viewer};
+use crate::http::extract::{Authorized, Engineer, JsonBody, Viewer};
 
 pub fn router() -> OpenApiRouter<AppState> {
-    OpenApiRouter::new().routes(routes!(list_alerts))
+    OpenApiRouter::new()
+        .routes(routes!(list_alerts))
+        .routes(routes!(acknowledge))
 }
 
 #[derive(Debug, Deserialize, IntoParams)]
@@ -35,4 +38,30 @@ async fn list_alerts(
     Query(params): Query<RecentParams>,
 ) -> Result<Json<Alerts>, AppError> {
     Ok(Json(app.service.alerts(&site, params.limit).await?))
+}
+
+/// Acknowledges an open alert with a comment: who, when and what they said are
+/// kept and shown, its reminders stop, and `alert.acknowledged` is sent. An
+/// escalation to red clears it again.
+#[utoipa::path(post, path = "/sites/{site}/alerts/{alert_id}/ack", tag = "alerts",
+    params(("site" = String, Path, description = "Site id"),
+           ("alert_id" = i64, Path, description = "Alert id")),
+    request_body = AckRequest,
+    responses(
+        (status = 200, description = "Acknowledged", body = Alert),
+        (status = 404, body = ErrorBody),
+        (status = 409, description = "The alert has cleared", body = ErrorBody),
+        (status = 422, description = "`comment` is empty or over 500 characters", body = ErrorBody),
+    ))]
+async fn acknowledge(
+    State(app): State<AppState>,
+    auth: Authorized<Engineer>,
+    Path((site, alert_id)): Path<(String, i64)>,
+    JsonBody(input): JsonBody<AckRequest>,
+) -> Result<Json<Alert>, AppError> {
+    Ok(Json(
+        app.service
+            .acknowledge(&site, alert_id, input, auth.by())
+            .await?,
+    ))
 }

@@ -9,6 +9,7 @@ pub mod health;
 pub mod prediction;
 pub mod readings;
 pub mod report;
+pub mod silences;
 pub mod simulate;
 pub mod sites;
 pub mod tokens;

@@ -1,31 +1,46 @@
-//! `alerts`: one row per stay of a site in an alert state, from raise to clear.
+//! `alerts`: one row per stay of a site in an alert state, from raise to clear,
+//! with its level, acknowledgement and the time its next reminder is due.
 
 use async_trait::async_trait;
-use chrono::{DateTime, FixedOffset};
+use chrono::{DateTime, FixedOffset, TimeDelta};
+use sqlx::SqliteConnection;
 
 use super::{Connection, Session, WriteTx, outbox, parse_text, parse_time};
-use crate::domain::alert::{Alert, AlertEvent, AlertKind, Change, Transition};
+use crate::domain::alert::{
+    Acknowledgement, Alert, AlertEvent, AlertKind, Change, Level, Transition,
+};
 use crate::domain::time::time_text;
 use crate::store::{AlertReads, AlertWrites, StoreResult};
 
-type AlertRow = (
-    i64,
-    String,
-    f64,
-    String,
-    f64,
-    Option<i64>,
-    String,
-    Option<String>,
-    Option<f64>,
-    Option<i64>,
-);
+#[derive(sqlx::FromRow)]
+struct AlertRow {
+    id: i64,
+    kind: String,
+    level: String,
+    alert_limit: f64,
+    raised_at: String,
+    raised_value: f64,
+    raised_reading_id: Option<i64>,
+    message: String,
+    level_since: String,
+    level_value: f64,
+    level_reading_id: Option<i64>,
+    acknowledged_at: Option<String>,
+    acknowledged_by: Option<String>,
+    acknowledged_comment: Option<String>,
+    next_reminder_us: Option<i64>,
+    cleared_at: Option<String>,
+    cleared_value: Option<f64>,
+    cleared_reading_id: Option<i64>,
+}
 
 /// A site's alerts (bound first), then `$tail`.
 macro_rules! select_alerts {
     ($tail:literal) => {
         concat!(
-            "SELECT id, kind, alert_limit, raised_at, raised_value, raised_reading_id, message,
+            "SELECT id, kind, level, alert_limit, raised_at, raised_value, raised_reading_id,
+                    message, level_since, level_value, level_reading_id, acknowledged_at,
+                    acknowledged_by, acknowledged_comment, next_reminder_us,
                     cleared_at, cleared_value, cleared_reading_id
              FROM alerts WHERE site_id = ? AND ",
             $tail
@@ -33,44 +48,99 @@ macro_rules! select_alerts {
     };
 }
 
-fn alert_from_row(
-    (
-        id,
-        kind,
-        limit,
-        raised_at,
-        raised_value,
-        raised_reading_id,
-        message,
-        cleared_at,
-        cleared_value,
-        cleared_reading_id,
-    ): AlertRow,
-) -> StoreResult<Alert> {
-    Ok(Alert {
-        id,
-        kind: parse_text(&kind)?,
-        open: cleared_at.is_none(),
-        limit,
-        raised_at: parse_time(&raised_at)?,
-        raised_value,
-        raised_reading_id,
-        message,
-        cleared_at: cleared_at.as_deref().map(parse_time).transpose()?,
-        cleared_value,
-        cleared_reading_id,
-    })
+impl AlertRow {
+    fn alert(self) -> StoreResult<Alert> {
+        let acknowledged = match (self.acknowledged_at, self.acknowledged_by) {
+            (Some(at), Some(by)) => Some(Acknowledgement {
+                at: parse_time(&at)?,
+                by,
+                comment: self.acknowledged_comment.unwrap_or_default(),
+            }),
+            _ => None,
+        };
+        Ok(Alert {
+            id: self.id,
+            kind: parse_text(&self.kind)?,
+            open: self.cleared_at.is_none(),
+            level: parse_text(&self.level)?,
+            limit: self.alert_limit,
+            raised_at: parse_time(&self.raised_at)?,
+            raised_value: self.raised_value,
+            raised_reading_id: self.raised_reading_id,
+            message: self.message,
+            level_since: parse_time(&self.level_since)?,
+            level_value: self.level_value,
+            level_reading_id: self.level_reading_id,
+            acknowledged,
+            next_reminder_at: self
+                .next_reminder_us
+                .and_then(DateTime::from_timestamp_micros)
+                .map(|t| t.fixed_offset()),
+            cleared_at: self.cleared_at.as_deref().map(parse_time).transpose()?,
+            cleared_value: self.cleared_value,
+            cleared_reading_id: self.cleared_reading_id,
+        })
+    }
+}
+
+async fn alert_of(
+    conn: &mut SqliteConnection,
+    site_id: &str,
+    id: i64,
+) -> StoreResult<Option<Alert>> {
+    let row: Option<AlertRow> = sqlx::query_as(select_alerts!("id = ?"))
+        .bind(site_id)
+        .bind(id)
+        .fetch_optional(conn)
+        .await?;
+    row.map(AlertRow::alert).transpose()
+}
+
+/// Queues `change` (an acknowledgement or a reminder) of alert `id` as it is now.
+pub(super) async fn queue_about(
+    conn: &mut SqliteConnection,
+    site_id: &str,
+    id: i64,
+    change: Change,
+    at: DateTime<FixedOffset>,
+) -> StoreResult<Option<Alert>> {
+    let Some(alert) = alert_of(conn, site_id, id).await? else {
+        return Ok(None);
+    };
+    let event = AlertEvent::about(site_id, &alert, change, at);
+    outbox::enqueue(conn, &event).await?;
+    tracing::info!(site = site_id, kind = %alert.kind, event = %event.id, "{}", event.message);
+    Ok(Some(alert))
+}
+
+/// The ids and kinds of the site's open alerts, oldest first.
+pub(super) async fn open_ids(
+    conn: &mut SqliteConnection,
+    site_id: &str,
+) -> StoreResult<Vec<(i64, AlertKind)>> {
+    let rows: Vec<(i64, String)> = sqlx::query_as(
+        "SELECT id, kind FROM alerts WHERE site_id = ? AND cleared_at IS NULL ORDER BY id",
+    )
+    .bind(site_id)
+    .fetch_all(conn)
+    .await?;
+    rows.into_iter()
+        .map(|(id, kind)| Ok((id, parse_text(&kind)?)))
+        .collect()
 }
 
 #[async_trait]
 impl<C: Connection> AlertReads for Session<C> {
-    async fn open_alert_kinds(&mut self, site_id: &str) -> StoreResult<Vec<AlertKind>> {
-        let open: Vec<String> =
-            sqlx::query_scalar("SELECT kind FROM alerts WHERE site_id = ? AND cleared_at IS NULL")
-                .bind(site_id)
-                .fetch_all(self.conn())
-                .await?;
-        open.iter().map(|k| parse_text(k)).collect()
+    async fn open_alert_levels(&mut self, site_id: &str) -> StoreResult<Vec<(AlertKind, Level)>> {
+        let open: Vec<(String, String)> = sqlx::query_as(
+            "SELECT kind, level FROM alerts WHERE site_id = ? AND cleared_at IS NULL",
+        )
+        .bind(site_id)
+        .fetch_all(self.conn())
+        .await?;
+        open.iter()
+            .map(|(k, l)| Ok((parse_text(k)?, parse_text(l)?)))
+            .collect()
     }
 
     async fn open_alerts(&mut self, site_id: &str) -> StoreResult<Vec<Alert>> {
@@ -78,7 +148,7 @@ impl<C: Connection> AlertReads for Session<C> {
             .bind(site_id)
             .fetch_all(self.conn())
             .await?;
-        rows.into_iter().map(alert_from_row).collect()
+        rows.into_iter().map(AlertRow::alert).collect()
     }
 
     async fn recent_alerts(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Alert>> {
@@ -89,7 +159,24 @@ impl<C: Connection> AlertReads for Session<C> {
         .bind(limit)
         .fetch_all(self.conn())
         .await?;
-        rows.into_iter().map(alert_from_row).collect()
+        rows.into_iter().map(AlertRow::alert).collect()
+    }
+
+    async fn alert(&mut self, site_id: &str, id: i64) -> StoreResult<Option<Alert>> {
+        alert_of(self.conn(), site_id, id).await
+    }
+
+    async fn due_reminders(
+        &mut self,
+        now: DateTime<FixedOffset>,
+    ) -> StoreResult<Vec<(String, i64, i64)>> {
+        Ok(sqlx::query_as(
+            "SELECT site_id, id, next_reminder_us FROM alerts
+             WHERE next_reminder_us <= ? ORDER BY next_reminder_us",
+        )
+        .bind(now.timestamp_micros())
+        .fetch_all(self.conn())
+        .await?)
     }
 }
 
@@ -101,43 +188,132 @@ impl AlertWrites for Session<WriteTx> {
         reading_id: Option<i64>,
         transitions: &[Transition],
         at: DateTime<FixedOffset>,
+        remind_after: Option<TimeDelta>,
     ) -> StoreResult<usize> {
         let at_text = time_text(&at);
+        let remind_us = remind_after.map(|after| (at + after).timestamp_micros());
         for t in transitions {
-            let kind = t.measure.kind;
+            // Red and new to red: reminded from now; any other level: not.
+            let next_reminder_us = remind_us.filter(|_| t.level == Level::Red);
             let alert_id: i64 = match t.change {
                 Change::Raised => {
                     sqlx::query_scalar(
-                        "INSERT INTO alerts (site_id, kind, alert_limit, raised_at, raised_value,
-                                             raised_reading_id, message)
-                         VALUES (?, ?, ?, ?, ?, ?, ?) RETURNING id",
+                        "INSERT INTO alerts (site_id, kind, level, alert_limit, raised_at,
+                                             raised_value, raised_reading_id, message,
+                                             level_since, level_value, level_reading_id,
+                                             next_reminder_us)
+                         VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?5, ?6, ?7, ?9) RETURNING id",
                     )
                     .bind(site_id)
-                    .bind(kind.as_ref())
-                    .bind(t.measure.limit)
+                    .bind(t.kind.as_ref())
+                    .bind(t.level.as_ref())
+                    .bind(t.limit)
                     .bind(&at_text)
-                    .bind(t.measure.value)
+                    .bind(t.value)
                     .bind(reading_id)
                     .bind(t.message())
+                    .bind(next_reminder_us)
                     .fetch_one(self.conn())
                     .await?
                 }
-                Change::Cleared => sqlx::query_scalar(
-                    "UPDATE alerts SET cleared_at = ?, cleared_value = ?, cleared_reading_id = ?
+                // An escalation calls for a new look: its acknowledgement goes.
+                Change::Escalated | Change::Deescalated => {
+                    sqlx::query_scalar(
+                        "UPDATE alerts SET level = ?, alert_limit = ?, level_since = ?,
+                             level_value = ?, level_reading_id = ?, next_reminder_us = ?,
+                             acknowledged_at = CASE WHEN ? THEN NULL ELSE acknowledged_at END,
+                             acknowledged_by = CASE WHEN ? THEN NULL ELSE acknowledged_by END,
+                             acknowledged_comment =
+                                 CASE WHEN ? THEN NULL ELSE acknowledged_comment END
                          WHERE site_id = ? AND kind = ? AND cleared_at IS NULL RETURNING id",
-                )
-                .bind(&at_text)
-                .bind(t.measure.value)
-                .bind(reading_id)
-                .bind(site_id)
-                .bind(kind.as_ref())
-                .fetch_one(self.conn())
-                .await?,
+                    )
+                    .bind(t.level.as_ref())
+                    .bind(t.limit)
+                    .bind(&at_text)
+                    .bind(t.value)
+                    .bind(reading_id)
+                    .bind(next_reminder_us)
+                    .bind(t.change == Change::Escalated)
+                    .bind(t.change == Change::Escalated)
+                    .bind(t.change == Change::Escalated)
+                    .bind(site_id)
+                    .bind(t.kind.as_ref())
+                    .fetch_one(self.conn())
+                    .await?
+                }
+                _ => {
+                    sqlx::query_scalar(
+                        "UPDATE alerts SET cleared_at = ?, cleared_value = ?,
+                             cleared_reading_id = ?, next_reminder_us = NULL
+                         WHERE site_id = ? AND kind = ? AND cleared_at IS NULL RETURNING id",
+                    )
+                    .bind(&at_text)
+                    .bind(t.value)
+                    .bind(reading_id)
+                    .bind(site_id)
+                    .bind(t.kind.as_ref())
+                    .fetch_one(self.conn())
+                    .await?
+                }
             };
             let event = AlertEvent::new(site_id, alert_id, reading_id, t, at);
             outbox::enqueue(self.conn(), &event).await?;
-            tracing::info!(site = site_id, %kind, event = %event.id, "{}", event.message);
+            tracing::info!(site = site_id, kind = %t.kind, event = %event.id, "{}", event.message);
         }
         Ok(transitions.len())
+    }
+
+    async fn acknowledge(
+        &mut self,
+        site_id: &str,
+        alert_id: i64,
+        ack: &Acknowledgement,
+    ) -> StoreResult<Option<Alert>> {
+        let done = sqlx::query(
+            "UPDATE alerts SET acknowledged_at = ?, acknowledged_by = ?,
+                 acknowledged_comment = ?, next_reminder_us = NULL
+             WHERE site_id = ? AND id = ? AND cleared_at IS NULL",
+        )
+        .bind(time_text(&ack.at))
+        .bind(&ack.by)
+        .bind(&ack.comment)
+        .bind(site_id)
+        .bind(alert_id)
+        .execute(self.conn())
+        .await?;
+        if done.rows_affected() == 0 {
+            return Ok(None);
+        }
+        queue_about(self.conn(), site_id, alert_id, Change::Acknowledged, ack.at).await
+    }
+
+    async fn send_reminder(
+        &mut self,
+        site_id: &str,
+        alert_id: i64,
+        due_us: i64,
+        next: Option<DateTime<FixedOffset>>,
+        at: DateTime<FixedOffset>,
+    ) -> StoreResult<bool> {
+        // The claim: whoever moves `next_reminder_us` off `due_us` sends it.
+        let claimed = sqlx::query(
+            "UPDATE alerts SET next_reminder_us = ?
+             WHERE site_id = ? AND id = ? AND next_reminder_us = ? AND cleared_at IS NULL
+               AND level = 'red' AND acknowledged_at IS NULL",
+        )
+        .bind(next.map(|t| t.timestamp_micros()))
+        .bind(site_id)
+        .bind(alert_id)
+        .bind(due_us)
+        .execute(self.conn())
+        .await?;
+        if claimed.rows_affected() == 0 {
+            return Ok(false);
+        }
+        Ok(
+            queue_about(self.conn(), site_id, alert_id, Change::Reminder, at)
+                .await?
+                .is_some(),
+        )
     }
 }

@@ -7,6 +7,7 @@ mod calibrations;
 mod outbox;
 mod predictions;
 mod readings;
+mod silences;
 mod sites;
 mod tokens;
 mod webhooks;

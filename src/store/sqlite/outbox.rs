@@ -6,7 +6,7 @@ use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 use sqlx::SqliteConnection;
 
-use super::{Connection, Session, WriteTx, parse_text, parse_time};
+use super::{Connection, Session, WriteTx, parse_text, parse_time, silences};
 use crate::domain::alert::AlertEvent;
 use crate::domain::time::time_text;
 use crate::domain::webhook::{Attempt, Delivery, DeliveryStatus, DueDelivery, Tried};
@@ -28,9 +28,16 @@ pub(super) async fn enqueue(conn: &mut SqliteConnection, event: &AlertEvent) -> 
     .bind(&at)
     .execute(&mut *conn)
     .await?;
+    // Held back by a silence: listed, never sent, and finished as it is stored.
+    let silenced = silences::holds(&mut *conn, &event.site, event.kind, event.at).await?;
+    let (status, finished_at) = match silenced {
+        true => (DeliveryStatus::Silenced, Some(&at)),
+        false => (DeliveryStatus::Pending, None),
+    };
     sqlx::query(
-        "INSERT INTO deliveries (event_id, webhook_id, status, next_attempt_us, created_at)
-         SELECT ?1, id, 'pending', ?2, ?3 FROM webhooks
+        "INSERT INTO deliveries (event_id, webhook_id, status, next_attempt_us, created_at,
+                                 finished_at)
+         SELECT ?1, id, ?6, ?2, ?3, ?7 FROM webhooks
          WHERE site_id = ?4 AND deleted_at IS NULL
            AND (kinds IS NULL OR ?5 IN (SELECT value FROM json_each(kinds)))",
     )
@@ -39,6 +46,8 @@ pub(super) async fn enqueue(conn: &mut SqliteConnection, event: &AlertEvent) -> 
     .bind(&at)
     .bind(&event.site)
     .bind(event.kind.as_ref())
+    .bind(status.as_ref())
+    .bind(finished_at)
     .execute(conn)
     .await?;
     Ok(())

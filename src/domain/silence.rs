@@ -1,0 +1,120 @@
+//! Silences (API.md, "Alarm levels, acknowledgement, reminders, silences"): planned
+//! work during which a site's alerts of some kinds still open, clear and show, but
+//! send nothing; what is still open at the end is sent once.
+
+use chrono::{DateTime, FixedOffset, TimeDelta};
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use super::alert::AlertKind;
+use super::reading::checked_text;
+use crate::model::ValidationError;
+
+/// How far ahead a silence may end: a longer one would be forgotten.
+pub const MAX_SILENCE: TimeDelta = TimeDelta::days(7);
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NewSilence {
+    /// When it ends: after now, at most 7 days ahead.
+    pub until: DateTime<FixedOffset>,
+    /// The kinds it holds back; all of them when absent.
+    #[serde(default)]
+    pub kinds: Option<Vec<AlertKind>>,
+    /// Why (the planned work), 1 to 500 characters.
+    pub reason: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct Silence {
+    pub id: String,
+    pub until: DateTime<FixedOffset>,
+    /// `null`: every kind.
+    pub kinds: Option<Vec<AlertKind>>,
+    pub reason: String,
+    /// Who set it.
+    pub by: String,
+    /// When it was set.
+    pub at: DateTime<FixedOffset>,
+    /// When it was ended early (`DELETE`), and by whom; `null` otherwise.
+    pub ended_at: Option<DateTime<FixedOffset>>,
+    pub ended_by: Option<String>,
+}
+
+impl NewSilence {
+    /// The silence this sets on `site` now, by `by`, with a new id; refused with the
+    /// field named when it would not end within a week, or names no kind.
+    pub fn set(&self, by: &str, now: DateTime<FixedOffset>) -> Result<Silence, ValidationError> {
+        if self.until <= now || self.until - now > MAX_SILENCE {
+            return Err(ValidationError::new(
+                "until",
+                "must be after now and at most 7 days ahead",
+            ));
+        }
+        let reason = checked_text("reason", &self.reason)?;
+        let mut kinds = self.kinds.clone();
+        if let Some(kinds) = &mut kinds {
+            if kinds.is_empty() {
+                return Err(ValidationError::new(
+                    "kinds",
+                    "would hold back nothing; leave it out to silence every kind",
+                ));
+            }
+            kinds.sort_unstable();
+            kinds.dedup();
+        }
+        Ok(Silence {
+            id: format!("sil_{}", uuid::Uuid::new_v4().simple()),
+            until: self.until,
+            kinds,
+            reason: reason.to_string(),
+            by: by.to_string(),
+            at: now,
+            ended_at: None,
+            ended_by: None,
+        })
+    }
+}
+
+impl Silence {
+    /// Whether it holds `kind` back.
+    pub fn covers(&self, kind: AlertKind) -> bool {
+        self.kinds.as_ref().is_none_or(|k| k.contains(&kind))
+    }
+
+    /// When it stops holding: its `until`, or when it was ended early.
+    pub fn ends(&self) -> DateTime<FixedOffset> {
+        self.ended_at.map_or(self.until, |e| e.min(self.until))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::domain::time;
+
+    fn asked(until: DateTime<FixedOffset>) -> NewSilence {
+        NewSilence {
+            until,
+            kinds: Some(vec![AlertKind::Tilt, AlertKind::Tilt]),
+            reason: "  jacking the north side ".into(),
+        }
+    }
+
+    #[test]
+    fn a_silence_ends_within_a_week_and_names_what_it_holds_back() {
+        let now = time::now();
+        let set = asked(now + TimeDelta::hours(2)).set("tok_1", now).unwrap();
+        assert_eq!(set.kinds, Some(vec![AlertKind::Tilt]));
+        assert_eq!(set.reason, "jacking the north side");
+        assert!(set.covers(AlertKind::Tilt) && !set.covers(AlertKind::KsHigh));
+        for until in [now, now + TimeDelta::days(7) + TimeDelta::seconds(1)] {
+            assert_eq!(asked(until).set("tok_1", now).unwrap_err().field, "until");
+        }
+        let none = NewSilence {
+            kinds: Some(vec![]),
+            ..asked(now + TimeDelta::hours(1))
+        };
+        assert_eq!(none.set("tok_1", now).unwrap_err().field, "kinds");
+    }
+}

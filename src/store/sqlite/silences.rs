@@ -1,0 +1,202 @@
+//! `silences`: planned work during which a site's alerts of some kinds send
+//! nothing; each row's end is a timer, sent once by whoever claims it.
+
+use async_trait::async_trait;
+use chrono::{DateTime, FixedOffset};
+use sqlx::SqliteConnection;
+
+use super::{Connection, Session, WriteTx, alerts, parse_time};
+use crate::domain::alert::{AlertKind, Change};
+use crate::domain::silence::Silence;
+use crate::domain::time::time_text;
+use crate::store::{SilenceReads, SilenceWrites, StoreResult};
+
+#[derive(sqlx::FromRow)]
+struct SilenceRow {
+    id: String,
+    kinds: Option<String>,
+    reason: String,
+    created_by: String,
+    created_at: String,
+    until: String,
+    ended_at: Option<String>,
+    ended_by: Option<String>,
+}
+
+/// A site's silences (bound first), then `$tail`.
+macro_rules! select_silences {
+    ($tail:literal) => {
+        concat!(
+            "SELECT id, kinds, reason, created_by, created_at, until, ended_at, ended_by
+             FROM silences WHERE site_id = ? AND ",
+            $tail
+        )
+    };
+}
+
+impl SilenceRow {
+    fn silence(self) -> StoreResult<Silence> {
+        Ok(Silence {
+            id: self.id,
+            until: parse_time(&self.until)?,
+            kinds: self
+                .kinds
+                .as_deref()
+                .map(serde_json::from_str)
+                .transpose()?,
+            reason: self.reason,
+            by: self.created_by,
+            at: parse_time(&self.created_at)?,
+            ended_at: self.ended_at.as_deref().map(parse_time).transpose()?,
+            ended_by: self.ended_by,
+        })
+    }
+}
+
+async fn holding(
+    conn: &mut SqliteConnection,
+    site_id: &str,
+    now: DateTime<FixedOffset>,
+) -> StoreResult<Vec<Silence>> {
+    let rows: Vec<SilenceRow> = sqlx::query_as(select_silences!("ends_us > ? ORDER BY ends_us"))
+        .bind(site_id)
+        .bind(now.timestamp_micros())
+        .fetch_all(conn)
+        .await?;
+    rows.into_iter().map(SilenceRow::silence).collect()
+}
+
+/// Whether a silence of the site holds `kind` back at `at`.
+pub(super) async fn holds(
+    conn: &mut SqliteConnection,
+    site_id: &str,
+    kind: AlertKind,
+    at: DateTime<FixedOffset>,
+) -> StoreResult<bool> {
+    Ok(holding(conn, site_id, at)
+        .await?
+        .iter()
+        .any(|s| s.covers(kind)))
+}
+
+async fn silence_of(
+    conn: &mut SqliteConnection,
+    site_id: &str,
+    id: &str,
+) -> StoreResult<Option<Silence>> {
+    let row: Option<SilenceRow> = sqlx::query_as(select_silences!("id = ?"))
+        .bind(site_id)
+        .bind(id)
+        .fetch_optional(conn)
+        .await?;
+    row.map(SilenceRow::silence).transpose()
+}
+
+#[async_trait]
+impl<C: Connection> SilenceReads for Session<C> {
+    async fn silences(
+        &mut self,
+        site_id: &str,
+        now: DateTime<FixedOffset>,
+    ) -> StoreResult<Vec<Silence>> {
+        holding(self.conn(), site_id, now).await
+    }
+
+    async fn silence(&mut self, site_id: &str, id: &str) -> StoreResult<Option<Silence>> {
+        silence_of(self.conn(), site_id, id).await
+    }
+
+    async fn ended_silences(
+        &mut self,
+        now: DateTime<FixedOffset>,
+    ) -> StoreResult<Vec<(String, String)>> {
+        Ok(sqlx::query_as(
+            "SELECT site_id, id FROM silences WHERE end_sent = 0 AND ends_us <= ?
+             ORDER BY ends_us",
+        )
+        .bind(now.timestamp_micros())
+        .fetch_all(self.conn())
+        .await?)
+    }
+}
+
+#[async_trait]
+impl SilenceWrites for Session<WriteTx> {
+    async fn insert_silence(&mut self, site_id: &str, silence: &Silence) -> StoreResult<()> {
+        sqlx::query(
+            "INSERT INTO silences (id, site_id, kinds, reason, created_by, created_at, until,
+                                   ends_us)
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+        )
+        .bind(&silence.id)
+        .bind(site_id)
+        .bind(
+            silence
+                .kinds
+                .as_ref()
+                .map(serde_json::to_string)
+                .transpose()?,
+        )
+        .bind(&silence.reason)
+        .bind(&silence.by)
+        .bind(time_text(&silence.at))
+        .bind(time_text(&silence.until))
+        .bind(silence.ends().timestamp_micros())
+        .execute(self.conn())
+        .await?;
+        Ok(())
+    }
+
+    async fn end_silence(
+        &mut self,
+        site_id: &str,
+        id: &str,
+        at: DateTime<FixedOffset>,
+        by: &str,
+    ) -> StoreResult<bool> {
+        let ended = sqlx::query(
+            "UPDATE silences SET ended_at = ?, ended_by = ?, ends_us = ?
+             WHERE site_id = ? AND id = ? AND ends_us > ?",
+        )
+        .bind(time_text(&at))
+        .bind(by)
+        .bind(at.timestamp_micros())
+        .bind(site_id)
+        .bind(id)
+        .bind(at.timestamp_micros())
+        .execute(self.conn())
+        .await?;
+        Ok(ended.rows_affected() == 1)
+    }
+
+    async fn send_silence_end(
+        &mut self,
+        site_id: &str,
+        id: &str,
+        at: DateTime<FixedOffset>,
+    ) -> StoreResult<Option<usize>> {
+        let claimed = sqlx::query(
+            "UPDATE silences SET end_sent = 1
+             WHERE site_id = ? AND id = ? AND end_sent = 0 AND ends_us <= ?",
+        )
+        .bind(site_id)
+        .bind(id)
+        .bind(at.timestamp_micros())
+        .execute(self.conn())
+        .await?;
+        let Some(silence) = silence_of(self.conn(), site_id, id)
+            .await?
+            .filter(|_| claimed.rows_affected() == 1)
+        else {
+            return Ok(None);
+        };
+        let mut queued = 0;
+        for (alert_id, kind) in alerts::open_ids(self.conn(), site_id).await? {
+            if silence.covers(kind) {
+                alerts::queue_about(self.conn(), site_id, alert_id, Change::Reminder, at).await?;
+                queued += 1;
+            }
+        }
+        Ok(Some(queued))
+    }
+}

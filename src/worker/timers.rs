@@ -1,0 +1,55 @@
+//! The timers of alarm practice: reminders of red alerts nobody acknowledged, and
+//! the ends of silences. Each is a row in the database, fired by a conditional
+//! update in a write of its site, so that it fires once however often the service
+//! restarts (or however many processes share the database), and one due while the
+//! service was down fires once when it is back.
+
+use std::time::Duration;
+
+use crate::domain::alert::remind_after;
+use crate::domain::time;
+use crate::store::{Store, StoreResult};
+
+/// How often the timers are looked at: reminders come in minutes, so a second late
+/// is on time.
+pub const POLL: Duration = Duration::from_secs(1);
+
+/// Fires every timer due now; answers how many events it queued.
+pub async fn fire(store: &Store) -> StoreResult<usize> {
+    let now = time::now();
+    let (reminders, silences) = {
+        let mut conn = store.read().await?;
+        (
+            conn.due_reminders(now).await?,
+            conn.ended_silences(now).await?,
+        )
+    };
+    let mut queued = 0;
+    for (site_id, alert_id, due_us) in reminders {
+        // As a reading does: the alert claimed is the one written over.
+        let _lock = store.lock_site(&site_id).await;
+        let Some(site) = store.read().await?.site(&site_id).await? else {
+            continue;
+        };
+        // From now: a reminder due while the service was down is sent once.
+        let next = remind_after(&site.config.alerts).map(|after| now + after);
+        let mut tx = store.write().await?;
+        if tx
+            .send_reminder(&site_id, alert_id, due_us, next, now)
+            .await?
+        {
+            queued += 1;
+        }
+        tx.commit().await?;
+    }
+    for (site_id, silence_id) in silences {
+        let _lock = store.lock_site(&site_id).await;
+        let mut tx = store.write().await?;
+        queued += tx
+            .send_silence_end(&site_id, &silence_id, now)
+            .await?
+            .unwrap_or(0);
+        tx.commit().await?;
+    }
+    Ok(queued)
+}
