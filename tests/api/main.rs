@@ -5,6 +5,7 @@
 mod helpers;
 
 mod advice;
+mod alarms;
 mod alerts;
 mod alerts_restart;
 mod backup;
@@ -21,6 +22,7 @@ mod layers;
 mod model;
 mod openapi_refusals;
 mod page;
+mod page_alarms;
 mod page_corrections;
 mod serve_binary;
 mod service_access;
