@@ -55,6 +55,9 @@ function render(site, report) {
   const events = [
     ...report.alerts_raised.map((a) => ({ at: a.raised_at, text: `Raised: ${alertText(a)}` })),
     ...report.alerts_cleared.map((a) => ({ at: a.cleared_at, text: `Cleared: ${a.kind} at ${fixed(a.cleared_value, 3)}` })),
+    ...report.alerts_acknowledged.map((a) => ({
+      at: a.acknowledged.at, text: `Acknowledged: ${a.kind} (${a.level}) by ${a.acknowledged.by}: ${a.acknowledged.comment}`,
+    })),
   ].sort((a, b) => Date.parse(a.at) - Date.parse(b.at));
   $('shift-alerts').innerHTML = events.length
     ? events.map((e) => `<li>${escape(when(e.at))}: ${escape(e.text)}</li>`).join('')

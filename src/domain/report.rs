@@ -35,6 +35,8 @@ pub struct ShiftReport {
     pub alerts_raised: Vec<Alert>,
     /// Alerts cleared within the shift, oldest first.
     pub alerts_cleared: Vec<Alert>,
+    /// Alerts acknowledged within the shift, oldest first: who saw what.
+    pub alerts_acknowledged: Vec<Alert>,
     /// The site's stored prediction for the next shift, with the digging advice:
     /// from the latest reading, which is the shift's own when it is the latest
     /// shift; `null` before the site's first reading.
@@ -109,18 +111,19 @@ pub fn shift_report(
     let ks_min = ks.clone().reduce(f64::min);
     let ks_max = ks.reduce(f64::max);
     let within = |t: &DateTime<FixedOffset>| *t >= start && *t < end;
-    let mut alerts_raised: Vec<Alert> = alerts
-        .iter()
-        .filter(|a| within(&a.raised_at))
-        .cloned()
-        .collect();
-    alerts_raised.sort_by_key(|a| a.raised_at);
-    let mut alerts_cleared: Vec<Alert> = alerts
-        .iter()
-        .filter(|a| a.cleared_at.as_ref().is_some_and(within))
-        .cloned()
-        .collect();
-    alerts_cleared.sort_by_key(|a| a.cleared_at);
+    // The alerts with `at` within the shift, by `at`.
+    let in_shift = |at: fn(&Alert) -> Option<DateTime<FixedOffset>>| {
+        let mut found: Vec<Alert> = alerts
+            .iter()
+            .filter(|a| at(a).as_ref().is_some_and(within))
+            .cloned()
+            .collect();
+        found.sort_by_key(at);
+        found
+    };
+    let alerts_raised = in_shift(|a| Some(a.raised_at));
+    let alerts_cleared = in_shift(|a| a.cleared_at);
+    let alerts_acknowledged = in_shift(|a| a.acknowledged.as_ref().map(|k| k.at));
     ShiftReport {
         site: site_id.clone(),
         site_name: site.name.clone(),
@@ -133,6 +136,7 @@ pub fn shift_report(
         ks_max,
         alerts_raised,
         alerts_cleared,
+        alerts_acknowledged,
         prediction,
     }
 }

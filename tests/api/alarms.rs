@@ -6,10 +6,11 @@ use std::time::Duration;
 
 use crate::helpers::receiver::Receiver;
 use crate::helpers::*;
-use caisson_watch::domain::access::{CreatedToken, Role};
+use caisson_watch::domain::access::Role;
 use caisson_watch::domain::alert::{Alert, AlertEvent, AlertKind, Alerts, Change, Level};
 use caisson_watch::domain::audit::{Action, AuditEntry};
 use caisson_watch::domain::reading::NewReading;
+use caisson_watch::domain::report::ShiftReport;
 use caisson_watch::domain::silence::Silence;
 use caisson_watch::domain::webhook::{Delivery, DeliveryStatus};
 use caisson_watch::model::SiteConfig;
@@ -154,14 +155,7 @@ async fn amber_red_acknowledged_deescalated_and_cleared_arrive_signed_in_that_or
     let app = TestApp::start().await;
     // A reminder would be due 3 s after the escalation.
     let receiver = site_and_receiver(&app, amber_tilt(0.05)).await;
-    let engineer: CreatedToken = app
-        .post(
-            ADMIN,
-            "/api/v1/tokens",
-            &json!({"name": "night shift", "role": "engineer"}),
-        )
-        .await
-        .expect(StatusCode::CREATED);
+    let engineer = app.created_token(Role::Engineer).await;
 
     app.record(&tilted(0.07)).await;
     received(&receiver, 1).await;
@@ -230,6 +224,20 @@ async fn amber_red_acknowledged_deescalated_and_cleared_arrive_signed_in_that_or
         (entry.by.as_str(), entry.target),
         (ack.by.as_str(), red.id.to_string())
     );
+    // And in the hand-over of the shift that began an hour ago.
+    let start = hours_ago(1.0)
+        .with_timezone(&chrono::Utc)
+        .format("%Y-%m-%dT%H:%M:%SZ");
+    let report: ShiftReport = app
+        .get(ADMIN, &format!("/api/v1/sites/{SITE}/report?shift={start}"))
+        .await
+        .expect(StatusCode::OK);
+    let acked: Vec<_> = report
+        .alerts_acknowledged
+        .iter()
+        .map(|a| (a.id, &a.acknowledged))
+        .collect();
+    assert_eq!(acked, [(red.id, &Some(ack.clone()))]);
     // A cleared alert is past acknowledging.
     let again = app.post(&engineer.token, &ack_path(red.id), &body).await;
     assert_eq!(again.error(StatusCode::CONFLICT).code, "conflict");

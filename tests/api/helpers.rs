@@ -242,11 +242,15 @@ impl TestApp {
     }
 
     pub async fn token(&self, role: Role) -> String {
+        self.created_token(role).await.token
+    }
+
+    /// A new token of `role`, with its id (what `recorded_by` and `by` name).
+    pub async fn created_token(&self, role: Role) -> CreatedToken {
         let body = serde_json::json!({"name": format!("a {role}"), "role": role});
         self.post(ADMIN, "/api/v1/tokens", &body)
             .await
-            .expect::<CreatedToken>(StatusCode::CREATED)
-            .token
+            .expect(StatusCode::CREATED)
     }
 
     /// The SB case's site, as `SITE`.

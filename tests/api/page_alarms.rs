@@ -4,7 +4,7 @@
 
 use crate::helpers::{ADMIN, SITE, TestApp, all_chambers, hours_ago, reading, site_config};
 use crate::page::{attr, click, text, wait_for, with_browser};
-use caisson_watch::domain::access::CreatedToken;
+use caisson_watch::domain::access::Role;
 use caisson_watch::domain::alert::{Alerts, Level};
 use caisson_watch::domain::reading::{NewReading, Recorded};
 use fantoccini::Locator;
@@ -35,14 +35,7 @@ async fn an_engineer_acknowledges_a_red_alert_on_the_page_and_sees_who_did() {
         .post(ADMIN, &format!("/api/v1/sites/{SITE}/silences"), &body)
         .await;
     assert_eq!(reply.status, StatusCode::CREATED, "{}", reply.body);
-    let engineer: CreatedToken = app
-        .post(
-            ADMIN,
-            "/api/v1/tokens",
-            &json!({"name": "night shift", "role": "engineer"}),
-        )
-        .await
-        .expect(StatusCode::CREATED);
+    let engineer = app.created_token(Role::Engineer).await;
     let page = app.url(&format!("/sites/{SITE}#token={}", engineer.token));
 
     with_browser(|browser| async move {
