@@ -247,18 +247,23 @@ impl Transition {
             limit,
         } = *self;
         let unit = kind.unit();
+        // An escalation says so; a raise reads as it did before there were levels.
+        let now = match change {
+            Change::Escalated => format!("now {level}: "),
+            _ => String::new(),
+        };
         match (change, kind) {
             (Change::Raised | Change::Escalated, AlertKind::KsHigh) => {
-                format!("{level}: K_s reaches {value:.3} (limit {limit:.2}): the caisson may drop")
+                format!("{now}K_s reaches {value:.3} (limit {limit:.2}): the caisson may drop")
             }
-            (Change::Raised | Change::Escalated, AlertKind::SuddenSinking) => format!(
-                "{level}: a sudden sinking of {value:.2} m is predicted (limit {limit:.2} m)"
-            ),
+            (Change::Raised | Change::Escalated, AlertKind::SuddenSinking) => {
+                format!("{now}a sudden sinking of {value:.2} m is predicted (limit {limit:.2} m)")
+            }
             (Change::Raised | Change::Escalated, AlertKind::Tilt) => format!(
-                "{level}: level difference across the diameter {value:.3} m (limit {limit:.2} m)"
+                "{now}level difference across the diameter {value:.3} m (limit {limit:.2} m)"
             ),
             (Change::Raised | Change::Escalated, AlertKind::Stale) => {
-                format!("{level}: no reading for {value:.1} h (limit {limit:.1} h)")
+                format!("{now}no reading for {value:.1} h (limit {limit:.1} h)")
             }
             (Change::Deescalated, _) => {
                 format!("{kind} back to amber at {value:.3}{unit} (amber limit {limit:.2}{unit})")
