@@ -6,8 +6,9 @@ use chrono::{DateTime, FixedOffset, TimeDelta};
 
 use super::alerts::after_prediction;
 use super::cache::{Lookup, Polled};
+use super::compute::ModelRuns;
 use super::{Service, ServiceError, ServiceResult, Written, sites};
-use crate::domain::alert::{Transition, remind_after};
+use crate::domain::alert::{AlertKind, Level, Transition, remind_after};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::prediction::{PlanSource, Prediction, default_plan};
 use crate::domain::reading::{Entry, NewReading, Reading, ReadingRef, VolumeLedger};
@@ -18,7 +19,7 @@ use crate::model::band::{Band, FitUncertainty, band};
 use crate::model::request::default_interval;
 use crate::model::validate::validate_plan;
 use crate::model::{
-    Assessment, Plan, SimulationRequest, SimulationResponse, State, assess, simulate,
+    Assessment, Plan, SimulationRequest, SimulationResponse, State, assess, simulate_until,
 };
 use crate::store::{Reads, Writes};
 
@@ -58,23 +59,65 @@ pub(super) struct Stored {
 /// checked but not stored yet) as stored, with `plan` or else the default plan,
 /// and its band from the site's latest back-analysis; `None` without readings.
 pub(super) async fn predict(
+    runs: &ModelRuns,
     conn: &mut dyn Reads,
     site: &Site,
     plan: Option<Plan>,
     pending: Option<&NewReading>,
 ) -> ServiceResult<Option<Predicted>> {
+    match model_input(conn, site, plan, pending).await? {
+        Some(input) => Ok(Some(input.run(runs).await?)),
+        None => Ok(None),
+    }
+}
+
+/// What [`predict`] reads before the model runs: the queries, without the CPU
+/// work, so that a write can read them in its transaction and run the model after
+/// it (see `void_reading`).
+pub(super) async fn model_input(
+    conn: &mut dyn Reads,
+    site: &Site,
+    plan: Option<Plan>,
+    pending: Option<&NewReading>,
+) -> ServiceResult<Option<ModelInput>> {
     let fit = conn.latest_calibration(&site.id).await?;
-    predict_with(conn, site, fit.map(|f| f.uncertainty), plan, pending).await
+    model_input_with(conn, site, fit.map(|f| f.uncertainty), plan, pending).await
 }
 
 /// [`predict`] with the band from `fit` (none without).
 pub(super) async fn predict_with(
+    runs: &ModelRuns,
     conn: &mut dyn Reads,
     site: &Site,
     fit: Option<FitUncertainty>,
     plan: Option<Plan>,
     pending: Option<&NewReading>,
 ) -> ServiceResult<Option<Predicted>> {
+    match model_input_with(conn, site, fit, plan, pending).await? {
+        Some(input) => Ok(Some(input.run(runs).await?)),
+        None => Ok(None),
+    }
+}
+
+/// The model's request from the site's latest state, and what its alerts are
+/// judged against.
+pub(super) struct ModelInput {
+    site: Site,
+    /// The reading the state is of, and when it was taken.
+    latest: (ReadingRef, DateTime<FixedOffset>),
+    plan_source: PlanSource,
+    request: SimulationRequest,
+    fit: Option<FitUncertainty>,
+    open: Vec<(AlertKind, Level)>,
+}
+
+async fn model_input_with(
+    conn: &mut dyn Reads,
+    site: &Site,
+    fit: Option<FitUncertainty>,
+    plan: Option<Plan>,
+    pending: Option<&NewReading>,
+) -> ServiceResult<Option<ModelInput>> {
     let stored = conn.latest_reading(&site.id).await?;
     let Some(latest) = stored
         .iter()
@@ -110,35 +153,52 @@ pub(super) async fn predict_with(
         }
     };
     let open = conn.open_alert_levels(&site.id).await?;
-    let run = run_model(
-        SimulationRequest {
+    Ok(Some(ModelInput {
+        site: site.clone(),
+        latest: (latest.reading, latest.taken_at),
+        plan_source,
+        request: SimulationRequest {
             site: site.config.clone(),
             state,
             plan,
             output_interval_min: default_interval(),
         },
         fit,
-    )
-    .await?;
-    let computed_at = time::now();
-    let transitions = after_prediction(
-        &site.config.alerts,
-        &open,
-        &run.current,
-        &run.simulation,
-        latest.taken_at,
-        computed_at,
-    );
-    Ok(Some(Predicted {
-        site_id: site.id.clone(),
-        latest: latest.reading,
-        site_revision: site.revision,
-        computed_at,
-        plan_source,
-        run,
-        transitions,
-        remind_after: remind_after(&site.config.alerts),
+        open,
     }))
+}
+
+impl ModelInput {
+    pub(super) async fn run(self, runs: &ModelRuns) -> ServiceResult<Predicted> {
+        let Self {
+            site,
+            latest,
+            plan_source,
+            request,
+            fit,
+            open,
+        } = self;
+        let run = run_model(runs, request, fit).await?;
+        let computed_at = time::now();
+        let transitions = after_prediction(
+            &site.config.alerts,
+            &open,
+            &run.current,
+            &run.simulation,
+            latest.1,
+            computed_at,
+        );
+        Ok(Predicted {
+            site_id: site.id,
+            latest: latest.0,
+            site_revision: site.revision,
+            computed_at,
+            plan_source,
+            run,
+            transitions,
+            remind_after: remind_after(&site.config.alerts),
+        })
+    }
 }
 
 /// The caisson's state at each of `at`, with every chamber of the site's config at
@@ -165,13 +225,14 @@ async fn states_at<const N: usize>(
 }
 
 /// The model is CPU work (about a millisecond, and one more for a band): it runs
-/// off the async threads.
+/// off the async threads, in turn.
 async fn run_model(
+    runs: &ModelRuns,
     request: SimulationRequest,
     fit: Option<FitUncertainty>,
 ) -> ServiceResult<ModelRun> {
-    tokio::task::spawn_blocking(move || {
-        let simulation = simulate(&request)?;
+    runs.run(move |stop| {
+        let simulation = simulate_until(&request, stop)?;
         let current = assess(&request.site, &request.state);
         let advice = advise_shift(&request.site, &request.state);
         let band = fit.and_then(|fit| band(&request, &simulation, &fit));
@@ -187,6 +248,17 @@ async fn run_model(
 }
 
 impl Predicted {
+    /// The same, from the reading that `new` holds where `old` held the one it
+    /// was computed from (a write done again: its rows' ids may differ).
+    pub(super) fn renumbered(mut self, old: &[i64], new: &[i64]) -> Self {
+        if let ReadingRef::Stored(id) = self.latest
+            && let Some(i) = old.iter().position(|&o| o == id)
+        {
+            self.latest = ReadingRef::Stored(new[i]);
+        }
+        self
+    }
+
     /// Stores it as the site's prediction with the alert transitions it calls for;
     /// `pending`: the reading it counted as pending, stored by now.
     pub(super) async fn store(
@@ -297,7 +369,7 @@ impl Service {
         let by = by.to_string();
         self.write_site(site_id, move |service, site, mut conn| async move {
             validate_plan(&site.config, &plan)?;
-            let predicted = predict(&mut *conn, &site, Some(plan), None)
+            let predicted = predict(&service.model_runs, &mut *conn, &site, Some(plan), None)
                 .await?
                 .ok_or_else(|| ServiceError::Conflict("no reading to predict from yet".into()))?;
             drop(conn);

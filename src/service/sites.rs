@@ -4,6 +4,7 @@ use chrono::{DateTime, FixedOffset};
 
 use super::prediction::{predict, store};
 use super::{Service, ServiceError, ServiceResult, Written};
+use crate::domain::access::Caller;
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::site::{Revision, Site, check_id, slug};
 use crate::domain::time;
@@ -72,8 +73,11 @@ impl Service {
         Ok(site)
     }
 
-    pub async fn sites(&self) -> ServiceResult<Vec<Site>> {
-        Ok(self.store.read().await?.sites().await?)
+    /// The sites `caller` reaches.
+    pub async fn sites(&self, caller: &Caller) -> ServiceResult<Vec<Site>> {
+        let mut sites = self.store.read().await?.sites().await?;
+        sites.retain(|s| caller.reaches(&s.id));
+        Ok(sites)
     }
 
     pub async fn site(&self, id: &str) -> ServiceResult<Site> {
@@ -103,7 +107,8 @@ impl Service {
         let updated = self
             .write_site(id, move |service, site, mut conn| async move {
                 let revised = site.revised(config, time::now());
-                let predicted = predict(&mut *conn, &revised, None, None).await?;
+                let predicted =
+                    predict(&service.model_runs, &mut *conn, &revised, None, None).await?;
                 drop(conn);
                 let mut tx = service.store.write().await?;
                 tx.revise_site(&revised).await?;
