@@ -27,7 +27,7 @@ function item({ site, prediction, reading, alerts }) {
        <span class="value" data-level="${ks.level}">K<sub>s</sub> ${fixed(prediction.current.ks, 3)}</span>
        <span class="when">${escape(age(reading.taken_at))}</span>`
     : '<span class="when">no reading yet</span>';
-  const alertList = alerts.map((a) => `<li>${escape(alertText(a))}</li>`).join('');
+  const alertList = alerts.map((a) => `<li data-level="${escape(a.level)}">${escape(alertText(a))}</li>`).join('');
   return `<li><a class="site-card" href="/sites/${encodeURIComponent(site.id)}">
     <span class="name">${escape(site.config.name)}</span>${values}
     ${alertList ? `<ul class="alerts">${alertList}</ul>` : ''}</a></li>`;

@@ -100,7 +100,8 @@ function renderNow() {
   const toFreeWords = toFree
     ? `: ${freeingVolume(Object.values(toFree).reduce((a, b) => a + b, 0))} more digging frees it` : '';
   set('current-ks-words', now.stuck ? `held by the soil${toFreeWords}` : ks.words);
-  const tiltLevel = (d) => (Math.abs(d) > limits.max_level_diff_m ? 'bad' : '');
+  const amberDiff = limits.amber?.tilt ?? Infinity;
+  const tiltLevel = (d) => (Math.abs(d) >= limits.max_level_diff_m ? 'bad' : Math.abs(d) >= amberDiff ? 'caution' : '');
   set('level-ns', `N−S ${levelText(now.level_diff_ns_m, 'N', 'S')}`, tiltLevel(now.level_diff_ns_m));
   set('level-ew', `E−W ${levelText(now.level_diff_ew_m, 'E', 'W')}`, tiltLevel(now.level_diff_ew_m));
   renderAge();
