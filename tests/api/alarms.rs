@@ -299,14 +299,15 @@ async fn acknowledging_needs_an_engineer_a_comment_and_an_alert_of_the_site() {
 #[tokio::test]
 async fn a_red_alert_nobody_acknowledged_is_reminded_once_across_a_restart() {
     let app = TestApp::start().await;
-    // Reminded 6 s after it turns red, and every 6 s after the last reminder.
-    let receiver = site_and_receiver(&app, amber_tilt(0.1)).await;
+    // Reminded 12 s after it turns red, and every 12 s after the last reminder (long
+    // enough for the second restart below on a busy machine).
+    let receiver = site_and_receiver(&app, amber_tilt(0.2)).await;
     app.record(&tilted(0.12)).await;
     let raised = received(&receiver, 1).await;
     all_delivered(&app).await;
     let stopped = app.stop().await;
     // The reminder falls due while the service is down.
-    tokio::time::sleep(Duration::from_secs(7)).await;
+    tokio::time::sleep(Duration::from_secs(13)).await;
     let app = stopped.start_again().await;
     let got = received(&receiver, 2).await;
     all_delivered(&app).await;
@@ -325,10 +326,9 @@ async fn a_red_alert_nobody_acknowledged_is_reminded_once_across_a_restart() {
         .next_reminder_at
         .expect("a next reminder");
     let sent = got[1].at;
-    assert!(
-        next - sent >= TimeDelta::seconds(5) && next - sent <= TimeDelta::seconds(7),
-        "{next} after {sent}"
-    );
+    // (to the microsecond it is stored at)
+    let off = (next - sent - TimeDelta::seconds(12)).abs();
+    assert!(off < TimeDelta::milliseconds(1), "{next} after {sent}");
 }
 
 #[tokio::test]
