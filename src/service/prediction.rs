@@ -8,7 +8,7 @@ use super::alerts::after_prediction;
 use super::cache::{Lookup, Polled};
 use super::compute::ModelRuns;
 use super::{Service, ServiceError, ServiceResult, Written, sites};
-use crate::domain::alert::{AlertKind, Transition};
+use crate::domain::alert::{AlertKind, Level, Transition, remind_after};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::prediction::{PlanSource, Prediction, default_plan};
 use crate::domain::reading::{Entry, NewReading, Reading, ReadingRef, VolumeLedger};
@@ -34,6 +34,7 @@ pub(super) struct Predicted {
     plan_source: PlanSource,
     run: ModelRun,
     transitions: Vec<Transition>,
+    remind_after: Option<TimeDelta>,
 }
 
 /// What the model makes of a state and a plan.
@@ -107,7 +108,7 @@ pub(super) struct ModelInput {
     plan_source: PlanSource,
     request: SimulationRequest,
     fit: Option<FitUncertainty>,
-    open: Vec<AlertKind>,
+    open: Vec<(AlertKind, Level)>,
 }
 
 async fn model_input_with(
@@ -151,7 +152,7 @@ async fn model_input_with(
             (state, plan, PlanSource::Default)
         }
     };
-    let open = conn.open_alert_kinds(&site.id).await?;
+    let open = conn.open_alert_levels(&site.id).await?;
     Ok(Some(ModelInput {
         site: site.clone(),
         latest: (latest.reading, latest.taken_at),
@@ -195,6 +196,7 @@ impl ModelInput {
             plan_source,
             run,
             transitions,
+            remind_after: remind_after(&site.config.alerts),
         })
     }
 }
@@ -309,6 +311,7 @@ impl Predicted {
                 Some(reading_id),
                 &self.transitions,
                 self.computed_at,
+                self.remind_after,
             )
             .await?;
         Ok(Stored {

@@ -5,6 +5,7 @@
 mod helpers;
 
 mod advice;
+mod alarms;
 mod alerts;
 mod alerts_restart;
 mod backup;
@@ -23,6 +24,7 @@ mod model;
 mod model_runs;
 mod openapi_refusals;
 mod page;
+mod page_alarms;
 mod page_corrections;
 mod serve_binary;
 mod service_access;

@@ -8,6 +8,7 @@ mod copy;
 mod outbox;
 mod predictions;
 mod readings;
+mod silences;
 mod sites;
 mod tokens;
 mod webhooks;
