@@ -89,6 +89,7 @@ pub const TABLES: &[&str] = &[
     "deliveries",
     "delivery_attempts",
     "audit",
+    "silences",
 ];
 
 /// One value of a row, in the types both backends store.

@@ -86,6 +86,11 @@ async fn a_copy_of_the_demo_and_a_site_with_a_pending_delivery_answers_every_lis
     )
     .await
     .expect::<Value>(StatusCode::CREATED);
+    let until = (chrono::Utc::now() + chrono::TimeDelta::days(1)).to_rfc3339();
+    let silence = json!({"until": until, "kinds": ["tilt"], "reason": "jacking the east side"});
+    app.post(ADMIN, &format!("/api/v1/sites/{SITE}/silences"), &silence)
+        .await
+        .expect::<Value>(StatusCode::CREATED);
     app.post(ADMIN, "/api/v1/sites/sb-pump-station/calibrate", &json!({}))
         .await
         .expect::<Value>(StatusCode::OK);
