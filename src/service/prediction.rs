@@ -65,10 +65,8 @@ pub(super) async fn predict(
     plan: Option<Plan>,
     pending: Option<&NewReading>,
 ) -> ServiceResult<Option<Predicted>> {
-    match model_input(conn, site, plan, pending).await? {
-        Some(input) => Ok(Some(input.run(runs).await?)),
-        None => Ok(None),
-    }
+    let fit = conn.latest_calibration(&site.id).await?;
+    predict_with(runs, conn, site, fit.map(|f| f.uncertainty), plan, pending).await
 }
 
 /// What [`predict`] reads before the model runs: the queries, without the CPU
