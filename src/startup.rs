@@ -12,7 +12,7 @@ use crate::config::{AlertSettings, Config};
 use crate::http::{self, AppState};
 use crate::service::Service;
 use crate::store::{Store, postgres, sqlite};
-use crate::worker::{delivery, stale};
+use crate::worker::{self, delivery, stale, timers};
 
 /// A service ready to serve: its store, its state for the handlers, and the
 /// wake-up its writes give the webhook worker.
@@ -24,20 +24,10 @@ pub struct App {
     pub seeded_token: Option<String>,
 }
 
-/// The database `--db` names: a `postgres://` (or `postgresql://`) URL, or else a
-/// SQLite file.
-pub async fn open(db: &str) -> anyhow::Result<Store> {
-    if postgres::is_url(db) {
-        postgres::open(db).await
-    } else {
-        sqlite::open(db).await
-    }
-}
-
 /// Opens the database, seeding it on first start.
 pub async fn prepare(config: &Config) -> anyhow::Result<App> {
     let policy = config.alerts.webhook_policy()?;
-    let store = open(&config.db).await?;
+    let store = open_store(&config.db).await?;
     let outbox = Arc::new(Notify::new());
     let service = Service::new(
         store.clone(),
@@ -64,8 +54,8 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
 }
 
 impl App {
-    /// The tasks beside the server, until `cancel`: the webhook delivery worker and
-    /// the timer that raises `stale`.
+    /// The tasks beside the server, until `cancel`: the webhook delivery worker, the
+    /// timer that raises `stale`, and the reminders' and silences' timers.
     pub fn start_background(
         &self,
         settings: &AlertSettings,
@@ -81,23 +71,66 @@ impl App {
             },
         )?;
         tasks.spawn(worker.run(self.outbox.clone(), cancel.clone()));
-        tasks.spawn(stale::watch(
-            self.store.clone(),
+        tasks.spawn(worker::every(
+            "stale check",
             settings.stale_check(),
+            self.store.clone(),
             self.outbox.clone(),
             cancel.clone(),
+            |store| async move { stale::check(&store).await },
+        ));
+        tasks.spawn(worker::every(
+            "reminders and silences",
+            timers::POLL,
+            self.store.clone(),
+            self.outbox.clone(),
+            cancel.clone(),
+            |store| async move { timers::fire(&store).await },
         ));
         Ok(tasks)
     }
 }
 
 /// `caisson-watch backup DEST`: a consistent copy of `db`, which may be serving.
-pub async fn backup(db: &str, dest: &std::path::Path) -> anyhow::Result<()> {
+pub async fn backup(db: &str, dest: &std::path::Path) -> anyhow::Result<String> {
     if postgres::is_url(db) {
         // Its operators' own tools do it, consistently, while it serves.
         anyhow::bail!("a PostgreSQL database is backed up with pg_dump (or its managed backups)");
     }
-    sqlite::backup(db, dest).await
+    sqlite::backup(db, dest).await?;
+    Ok(format!("{db} backed up to {}", dest.display()))
+}
+
+/// `caisson-watch copy`: every row of `from` into `to` (created and migrated when
+/// absent), which must hold no site and no token. The rows are read in one
+/// transaction, so a source that is serving gives the state of one moment.
+pub async fn copy(from: &str, to: &str) -> anyhow::Result<String> {
+    let source = open_store(from).await?;
+    let dest = open_store(to).await?;
+    let mut conn = dest.read().await?;
+    if !conn.sites().await?.is_empty() || conn.has_tokens().await? {
+        anyhow::bail!("{to} is not empty (it has sites or tokens); a copy goes into an empty one");
+    }
+    drop(conn);
+    let tables = source.export().await?;
+    dest.import(&tables).await?;
+    let rows: usize = tables.iter().map(|t| t.rows.len()).sum();
+    source.close().await;
+    dest.close().await;
+    Ok(format!(
+        "copied {rows} rows of {} tables from {from} to {to}",
+        tables.len()
+    ))
+}
+
+/// The store `--db` names, opened and migrated: a `postgres://` (or
+/// `postgresql://`) URL, or else a SQLite file.
+async fn open_store(db: &str) -> anyhow::Result<Store> {
+    if postgres::is_url(db) {
+        postgres::open(db).await
+    } else {
+        sqlite::open(db).await
+    }
 }
 
 /// `caisson-watch serve`: runs until SIGTERM or Ctrl-C.

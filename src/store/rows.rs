@@ -5,8 +5,9 @@ use chrono::{DateTime, FixedOffset};
 
 use super::{StoreResult, parse_text, parse_time};
 use crate::domain::access::{StoredToken, TokenInfo};
-use crate::domain::alert::Alert;
+use crate::domain::alert::{Acknowledgement, Alert};
 use crate::domain::reading::{ChamberVolume, Position, Reading, ReadingRef, ReadingsPage, Void};
+use crate::domain::silence::Silence;
 use crate::domain::site::{CalibrationResult, Site};
 use crate::domain::webhook::{Attempt, Delivery, DeliveryStatus, DueDelivery, Webhook};
 use crate::model::band::FitUncertainty;
@@ -274,61 +275,6 @@ impl From<PendingRow> for DueDelivery {
     }
 }
 
-pub(super) type AlertRow = (
-    i64,
-    String,
-    f64,
-    String,
-    f64,
-    Option<i64>,
-    String,
-    Option<String>,
-    Option<f64>,
-    Option<i64>,
-);
-
-/// A site's alerts (bound as `$1`, which SQLite reads too), then `$tail`.
-macro_rules! select_alerts {
-    ($tail:literal) => {
-        concat!(
-            "SELECT id, kind, alert_limit, raised_at, raised_value, raised_reading_id, message,
-                    cleared_at, cleared_value, cleared_reading_id
-             FROM alerts WHERE site_id = $1 AND ",
-            $tail
-        )
-    };
-}
-
-pub(super) fn alert_from_row(
-    (
-        id,
-        kind,
-        limit,
-        raised_at,
-        raised_value,
-        raised_reading_id,
-        message,
-        cleared_at,
-        cleared_value,
-        cleared_reading_id,
-    ): AlertRow,
-) -> StoreResult<Alert> {
-    Ok(Alert {
-        id,
-        kind: parse_text(&kind)?,
-        open: cleared_at.is_none(),
-        limit,
-        raised_at: parse_time(&raised_at)?,
-        raised_value,
-        raised_reading_id,
-        message,
-        cleared_at: cleared_at.as_deref().map(parse_time).transpose()?,
-        cleared_value,
-        cleared_reading_id,
-    })
-}
-pub(super) use select_alerts;
-
 pub(super) type TokenRow = (
     String,
     String,
@@ -389,4 +335,119 @@ pub(super) fn webhook_from_row(
         kinds: kinds.as_deref().map(serde_json::from_str).transpose()?,
         created_at: parse_time(&created_at)?,
     })
+}
+
+#[derive(sqlx::FromRow)]
+pub(super) struct AlertRow {
+    id: i64,
+    kind: String,
+    level: String,
+    alert_limit: f64,
+    raised_at: String,
+    raised_value: f64,
+    raised_reading_id: Option<i64>,
+    message: String,
+    level_since: String,
+    level_value: f64,
+    level_reading_id: Option<i64>,
+    acknowledged_at: Option<String>,
+    acknowledged_by: Option<String>,
+    acknowledged_comment: Option<String>,
+    next_reminder_us: Option<i64>,
+    cleared_at: Option<String>,
+    cleared_value: Option<f64>,
+    cleared_reading_id: Option<i64>,
+}
+
+/// A site's alerts (bound as `$1`, which SQLite reads too), then `$tail`.
+macro_rules! select_alerts {
+    ($tail:literal) => {
+        concat!(
+            "SELECT id, kind, level, alert_limit, raised_at, raised_value, raised_reading_id,
+                    message, level_since, level_value, level_reading_id, acknowledged_at,
+                    acknowledged_by, acknowledged_comment, next_reminder_us,
+                    cleared_at, cleared_value, cleared_reading_id
+             FROM alerts WHERE site_id = $1 AND ",
+            $tail
+        )
+    };
+}
+pub(super) use select_alerts;
+
+impl AlertRow {
+    pub(super) fn alert(self) -> StoreResult<Alert> {
+        let acknowledged = match (self.acknowledged_at, self.acknowledged_by) {
+            (Some(at), Some(by)) => Some(Acknowledgement {
+                at: parse_time(&at)?,
+                by,
+                comment: self.acknowledged_comment.unwrap_or_default(),
+            }),
+            _ => None,
+        };
+        Ok(Alert {
+            id: self.id,
+            kind: parse_text(&self.kind)?,
+            open: self.cleared_at.is_none(),
+            level: parse_text(&self.level)?,
+            limit: self.alert_limit,
+            raised_at: parse_time(&self.raised_at)?,
+            raised_value: self.raised_value,
+            raised_reading_id: self.raised_reading_id,
+            message: self.message,
+            level_since: parse_time(&self.level_since)?,
+            level_value: self.level_value,
+            level_reading_id: self.level_reading_id,
+            acknowledged,
+            next_reminder_at: self
+                .next_reminder_us
+                .and_then(DateTime::from_timestamp_micros)
+                .map(|t| t.fixed_offset()),
+            cleared_at: self.cleared_at.as_deref().map(parse_time).transpose()?,
+            cleared_value: self.cleared_value,
+            cleared_reading_id: self.cleared_reading_id,
+        })
+    }
+}
+
+#[derive(sqlx::FromRow)]
+pub(super) struct SilenceRow {
+    id: String,
+    kinds: Option<String>,
+    reason: String,
+    created_by: String,
+    created_at: String,
+    until: String,
+    ended_at: Option<String>,
+    ended_by: Option<String>,
+}
+
+/// A site's silences (bound as `$1`), then `$tail`.
+macro_rules! select_silences {
+    ($tail:literal) => {
+        concat!(
+            "SELECT id, kinds, reason, created_by, created_at, until, ended_at, ended_by
+             FROM silences WHERE site_id = $1 AND ",
+            $tail
+        )
+    };
+}
+pub(super) use select_silences;
+
+impl SilenceRow {
+    pub(super) fn silence(self) -> StoreResult<Silence> {
+        Ok(Silence {
+            id: self.id,
+            until: parse_time(&self.until)?,
+            kinds: self
+                .kinds
+                .as_deref()
+                .map(serde_json::from_str)
+                .transpose()?,
+            reason: self.reason,
+            by: self.created_by,
+            at: parse_time(&self.created_at)?,
+            ended_at: self.ended_at.as_deref().map(parse_time).transpose()?,
+            ended_by: self.ended_by,
+        })
+    }
 }

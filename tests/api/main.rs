@@ -5,6 +5,7 @@
 mod helpers;
 
 mod advice;
+mod alarms;
 mod alerts;
 mod alerts_restart;
 mod backup;
@@ -12,6 +13,7 @@ mod bands;
 mod caching;
 mod calibration;
 mod cli_simulate;
+mod copy;
 mod corrections;
 mod crash;
 mod dashboards;
@@ -23,6 +25,7 @@ mod model_runs;
 mod multiprocess;
 mod openapi_refusals;
 mod page;
+mod page_alarms;
 mod page_corrections;
 mod postgres;
 mod serve_binary;

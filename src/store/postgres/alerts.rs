@@ -1,23 +1,72 @@
-//! `alerts`: one row per stay of a site in an alert state, from raise to clear.
+//! `alerts`: one row per stay of a site in an alert state, from raise to clear,
+//! with its level, acknowledgement and the time its next reminder is due.
 
 use async_trait::async_trait;
-use chrono::{DateTime, FixedOffset};
+use chrono::{DateTime, FixedOffset, TimeDelta};
+use sqlx::PgConnection;
 
 use super::{Connection, Session, WriteTx, outbox, parse_text};
-use crate::domain::alert::{Alert, AlertEvent, AlertKind, Change, Transition};
+use crate::domain::alert::{
+    Acknowledgement, Alert, AlertEvent, AlertKind, Change, Level, Transition,
+};
 use crate::domain::time::time_text;
-use crate::store::rows::{AlertRow, alert_from_row, select_alerts};
+use crate::store::rows::{AlertRow, select_alerts};
 use crate::store::{AlertReads, AlertWrites, StoreResult};
+
+async fn alert_of(conn: &mut PgConnection, site_id: &str, id: i64) -> StoreResult<Option<Alert>> {
+    let row: Option<AlertRow> = sqlx::query_as(select_alerts!("id = $2"))
+        .bind(site_id)
+        .bind(id)
+        .fetch_optional(conn)
+        .await?;
+    row.map(AlertRow::alert).transpose()
+}
+
+/// Queues `change` (an acknowledgement or a reminder) of alert `id` as it is now.
+pub(super) async fn queue_about(
+    conn: &mut PgConnection,
+    site_id: &str,
+    id: i64,
+    change: Change,
+    at: DateTime<FixedOffset>,
+) -> StoreResult<Option<Alert>> {
+    let Some(alert) = alert_of(conn, site_id, id).await? else {
+        return Ok(None);
+    };
+    let event = AlertEvent::about(site_id, &alert, change, at);
+    outbox::enqueue(conn, &event).await?;
+    tracing::info!(site = site_id, kind = %alert.kind, event = %event.id, "{}", event.message);
+    Ok(Some(alert))
+}
+
+/// The ids and kinds of the site's open alerts, oldest first.
+pub(super) async fn open_ids(
+    conn: &mut PgConnection,
+    site_id: &str,
+) -> StoreResult<Vec<(i64, AlertKind)>> {
+    let rows: Vec<(i64, String)> = sqlx::query_as(
+        "SELECT id, kind FROM alerts WHERE site_id = $1 AND cleared_at IS NULL ORDER BY id",
+    )
+    .bind(site_id)
+    .fetch_all(conn)
+    .await?;
+    rows.into_iter()
+        .map(|(id, kind)| Ok((id, parse_text(&kind)?)))
+        .collect()
+}
 
 #[async_trait]
 impl<C: Connection> AlertReads for Session<C> {
-    async fn open_alert_kinds(&mut self, site_id: &str) -> StoreResult<Vec<AlertKind>> {
-        let open: Vec<String> =
-            sqlx::query_scalar("SELECT kind FROM alerts WHERE site_id = $1 AND cleared_at IS NULL")
-                .bind(site_id)
-                .fetch_all(self.conn())
-                .await?;
-        open.iter().map(|k| parse_text(k)).collect()
+    async fn open_alert_levels(&mut self, site_id: &str) -> StoreResult<Vec<(AlertKind, Level)>> {
+        let open: Vec<(String, String)> = sqlx::query_as(
+            "SELECT kind, level FROM alerts WHERE site_id = $1 AND cleared_at IS NULL",
+        )
+        .bind(site_id)
+        .fetch_all(self.conn())
+        .await?;
+        open.iter()
+            .map(|(k, l)| Ok((parse_text(k)?, parse_text(l)?)))
+            .collect()
     }
 
     async fn open_alerts(&mut self, site_id: &str) -> StoreResult<Vec<Alert>> {
@@ -25,7 +74,7 @@ impl<C: Connection> AlertReads for Session<C> {
             .bind(site_id)
             .fetch_all(self.conn())
             .await?;
-        rows.into_iter().map(alert_from_row).collect()
+        rows.into_iter().map(AlertRow::alert).collect()
     }
 
     async fn recent_alerts(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Alert>> {
@@ -36,7 +85,24 @@ impl<C: Connection> AlertReads for Session<C> {
         .bind(i64::from(limit))
         .fetch_all(self.conn())
         .await?;
-        rows.into_iter().map(alert_from_row).collect()
+        rows.into_iter().map(AlertRow::alert).collect()
+    }
+
+    async fn alert(&mut self, site_id: &str, id: i64) -> StoreResult<Option<Alert>> {
+        alert_of(self.conn(), site_id, id).await
+    }
+
+    async fn due_reminders(
+        &mut self,
+        now: DateTime<FixedOffset>,
+    ) -> StoreResult<Vec<(String, i64, i64)>> {
+        Ok(sqlx::query_as(
+            "SELECT site_id, id, next_reminder_us FROM alerts
+             WHERE next_reminder_us <= $1 ORDER BY next_reminder_us",
+        )
+        .bind(now.timestamp_micros())
+        .fetch_all(self.conn())
+        .await?)
     }
 }
 
@@ -48,43 +114,132 @@ impl AlertWrites for Session<WriteTx> {
         reading_id: Option<i64>,
         transitions: &[Transition],
         at: DateTime<FixedOffset>,
+        remind_after: Option<TimeDelta>,
     ) -> StoreResult<usize> {
         let at_text = time_text(&at);
+        let remind_us = remind_after.map(|after| (at + after).timestamp_micros());
         for t in transitions {
-            let kind = t.measure.kind;
+            // Red and new to red: reminded from now; any other level: not.
+            let next_reminder_us = remind_us.filter(|_| t.level == Level::Red);
             let alert_id: i64 = match t.change {
                 Change::Raised => {
                     sqlx::query_scalar(
-                        "INSERT INTO alerts (site_id, kind, alert_limit, raised_at, raised_value,
-                                             raised_reading_id, message)
-                         VALUES ($1, $2, $3, $4, $5, $6, $7) RETURNING id",
+                        "INSERT INTO alerts (site_id, kind, level, alert_limit, raised_at,
+                                             raised_value, raised_reading_id, message,
+                                             level_since, level_value, level_reading_id,
+                                             next_reminder_us)
+                         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $5, $6, $7, $9) RETURNING id",
                     )
                     .bind(site_id)
-                    .bind(kind.as_ref())
-                    .bind(t.measure.limit)
+                    .bind(t.kind.as_ref())
+                    .bind(t.level.as_ref())
+                    .bind(t.limit)
                     .bind(&at_text)
-                    .bind(t.measure.value)
+                    .bind(t.value)
                     .bind(reading_id)
                     .bind(t.message())
+                    .bind(next_reminder_us)
                     .fetch_one(self.conn())
                     .await?
                 }
-                Change::Cleared => sqlx::query_scalar(
-                    "UPDATE alerts SET cleared_at = $1, cleared_value = $2, cleared_reading_id = $3
+                // An escalation calls for a new look: its acknowledgement goes.
+                Change::Escalated | Change::Deescalated => {
+                    sqlx::query_scalar(
+                        "UPDATE alerts SET level = $1, alert_limit = $2, level_since = $3,
+                             level_value = $4, level_reading_id = $5, next_reminder_us = $6,
+                             acknowledged_at = CASE WHEN $7 THEN NULL ELSE acknowledged_at END,
+                             acknowledged_by = CASE WHEN $8 THEN NULL ELSE acknowledged_by END,
+                             acknowledged_comment =
+                                 CASE WHEN $9 THEN NULL ELSE acknowledged_comment END
+                         WHERE site_id = $10 AND kind = $11 AND cleared_at IS NULL RETURNING id",
+                    )
+                    .bind(t.level.as_ref())
+                    .bind(t.limit)
+                    .bind(&at_text)
+                    .bind(t.value)
+                    .bind(reading_id)
+                    .bind(next_reminder_us)
+                    .bind(t.change == Change::Escalated)
+                    .bind(t.change == Change::Escalated)
+                    .bind(t.change == Change::Escalated)
+                    .bind(site_id)
+                    .bind(t.kind.as_ref())
+                    .fetch_one(self.conn())
+                    .await?
+                }
+                _ => {
+                    sqlx::query_scalar(
+                        "UPDATE alerts SET cleared_at = $1, cleared_value = $2,
+                             cleared_reading_id = $3, next_reminder_us = NULL
                          WHERE site_id = $4 AND kind = $5 AND cleared_at IS NULL RETURNING id",
-                )
-                .bind(&at_text)
-                .bind(t.measure.value)
-                .bind(reading_id)
-                .bind(site_id)
-                .bind(kind.as_ref())
-                .fetch_one(self.conn())
-                .await?,
+                    )
+                    .bind(&at_text)
+                    .bind(t.value)
+                    .bind(reading_id)
+                    .bind(site_id)
+                    .bind(t.kind.as_ref())
+                    .fetch_one(self.conn())
+                    .await?
+                }
             };
             let event = AlertEvent::new(site_id, alert_id, reading_id, t, at);
             outbox::enqueue(self.conn(), &event).await?;
-            tracing::info!(site = site_id, %kind, event = %event.id, "{}", event.message);
+            tracing::info!(site = site_id, kind = %t.kind, event = %event.id, "{}", event.message);
         }
         Ok(transitions.len())
+    }
+
+    async fn acknowledge(
+        &mut self,
+        site_id: &str,
+        alert_id: i64,
+        ack: &Acknowledgement,
+    ) -> StoreResult<Option<Alert>> {
+        let done = sqlx::query(
+            "UPDATE alerts SET acknowledged_at = $1, acknowledged_by = $2,
+                 acknowledged_comment = $3, next_reminder_us = NULL
+             WHERE site_id = $4 AND id = $5 AND cleared_at IS NULL",
+        )
+        .bind(time_text(&ack.at))
+        .bind(&ack.by)
+        .bind(&ack.comment)
+        .bind(site_id)
+        .bind(alert_id)
+        .execute(self.conn())
+        .await?;
+        if done.rows_affected() == 0 {
+            return Ok(None);
+        }
+        queue_about(self.conn(), site_id, alert_id, Change::Acknowledged, ack.at).await
+    }
+
+    async fn send_reminder(
+        &mut self,
+        site_id: &str,
+        alert_id: i64,
+        due_us: i64,
+        next: Option<DateTime<FixedOffset>>,
+        at: DateTime<FixedOffset>,
+    ) -> StoreResult<bool> {
+        // The claim: whoever moves `next_reminder_us` off `due_us` sends it.
+        let claimed = sqlx::query(
+            "UPDATE alerts SET next_reminder_us = $1
+             WHERE site_id = $2 AND id = $3 AND next_reminder_us = $4 AND cleared_at IS NULL
+               AND level = 'red' AND acknowledged_at IS NULL",
+        )
+        .bind(next.map(|t| t.timestamp_micros()))
+        .bind(site_id)
+        .bind(alert_id)
+        .bind(due_us)
+        .execute(self.conn())
+        .await?;
+        if claimed.rows_affected() == 0 {
+            return Ok(false);
+        }
+        Ok(
+            queue_about(self.conn(), site_id, alert_id, Change::Reminder, at)
+                .await?
+                .is_some(),
+        )
     }
 }

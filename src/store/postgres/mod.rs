@@ -11,9 +11,11 @@
 mod alerts;
 mod audit;
 mod calibrations;
+mod copy;
 mod outbox;
 mod predictions;
 mod readings;
+mod silences;
 mod sites;
 mod tokens;
 mod webhooks;
@@ -31,7 +33,7 @@ use sqlx::{PgConnection, PgPool, Postgres, Transaction};
 use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 
-use super::{Backend, Heard, Reads, SiteLock, Store, StoreResult, Writes, turns};
+use super::{Backend, Heard, Reads, SiteLock, Store, StoreResult, Table, Writes, turns};
 // For the table modules, as the parse helpers of every backend.
 use super::{parse_text, parse_time};
 
@@ -128,6 +130,14 @@ impl Backend for PgStore {
             conn: self.pool.begin().await?,
             origin: self.origin.clone(),
         }))
+    }
+
+    async fn export(&self) -> StoreResult<Vec<Table>> {
+        self.export_tables().await
+    }
+
+    async fn import(&self, tables: &[Table]) -> StoreResult<()> {
+        self.import_tables(tables).await
     }
 
     async fn ping(&self) -> StoreResult<()> {

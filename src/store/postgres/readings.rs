@@ -153,13 +153,13 @@ impl<C: Connection> ReadingReads for Session<C> {
              LEFT JOIN readings b ON b.id =
                 (SELECT v.reading_id FROM reading_volumes v
                  WHERE v.site_id = $1 AND v.chamber_id = c.id AND v.taken_at_us <= $2
-                   AND NOT v.void
+                   AND v.void = 0
                  ORDER BY v.taken_at_us DESC, v.reading_id DESC LIMIT 1)
              LEFT JOIN reading_volumes bv ON bv.reading_id = b.id AND bv.chamber_id = c.id
              LEFT JOIN readings a ON a.id =
                 (SELECT v.reading_id FROM reading_volumes v
                  WHERE v.site_id = $1 AND v.chamber_id = c.id AND v.taken_at_us > $2
-                   AND NOT v.void
+                   AND v.void = 0
                  ORDER BY v.taken_at_us, v.reading_id LIMIT 1)
              LEFT JOIN reading_volumes av ON av.reading_id = a.id AND av.chamber_id = c.id
              ORDER BY c.nth",
@@ -194,7 +194,7 @@ impl<C: Connection> ReadingReads for Session<C> {
                 (SELECT v.excavated_m3 FROM reading_volumes v
                  WHERE v.site_id = $1 AND v.chamber_id = c.id
                    AND (v.taken_at_us, v.reading_id) <= (k.taken_at_us, k.reading_id)
-                   AND NOT v.void
+                   AND v.void = 0
                  ORDER BY v.taken_at_us DESC, v.reading_id DESC LIMIT 1)
              FROM unnest($2::bigint[], $3::bigint[]) WITH ORDINALITY AS k (taken_at_us, reading_id, nth),
                   unnest($4::text[]) AS c (id)",
@@ -283,7 +283,7 @@ impl ReadingWrites for Session<WriteTx> {
         .rows_affected()
             == 1;
         if voided {
-            sqlx::query("UPDATE reading_volumes SET void = TRUE WHERE reading_id = $1")
+            sqlx::query("UPDATE reading_volumes SET void = 1 WHERE reading_id = $1")
                 .bind(id)
                 .execute(self.conn())
                 .await?;

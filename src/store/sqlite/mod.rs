@@ -4,9 +4,11 @@
 mod alerts;
 mod audit;
 mod calibrations;
+mod copy;
 mod outbox;
 mod predictions;
 mod readings;
+mod silences;
 mod sites;
 mod tokens;
 mod webhooks;
@@ -25,7 +27,7 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, S
 use sqlx::{Sqlite, SqliteConnection, SqlitePool, Transaction};
 use tokio::sync::OwnedMutexGuard;
 
-use super::{Backend, Reads, SiteLock, Store, StoreResult, Writes, turns};
+use super::{Backend, Reads, SiteLock, Store, StoreResult, Table, Writes, turns};
 // For the table modules, as the parse helpers of every backend.
 use super::{parse_text, parse_time};
 
@@ -64,6 +66,14 @@ impl Backend for SqliteStore {
 
     async fn close(&self) {
         self.pool.close().await;
+    }
+
+    async fn export(&self) -> StoreResult<Vec<Table>> {
+        self.export_tables().await
+    }
+
+    async fn import(&self, tables: &[Table]) -> StoreResult<()> {
+        self.import_tables(tables).await
     }
 }
 

@@ -6,10 +6,10 @@ use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 use sqlx::SqliteConnection;
 
-use super::{Connection, Session, WriteTx};
+use super::{Connection, Session, WriteTx, silences};
 use crate::domain::alert::AlertEvent;
 use crate::domain::time::time_text;
-use crate::domain::webhook::{Delivery, DueDelivery, Tried};
+use crate::domain::webhook::{Delivery, DeliveryStatus, DueDelivery, Tried};
 use crate::store::rows::{DeliveryRow, PendingRow, delivered};
 use crate::store::{OutboxReads, OutboxWrites, StoreResult};
 
@@ -29,9 +29,16 @@ pub(super) async fn enqueue(conn: &mut SqliteConnection, event: &AlertEvent) -> 
     .bind(&at)
     .execute(&mut *conn)
     .await?;
+    // Held back by a silence: listed, never sent, and finished as it is stored.
+    let silenced = silences::holds(&mut *conn, &event.site, event.kind, event.at).await?;
+    let (status, finished_at) = match silenced {
+        true => (DeliveryStatus::Silenced, Some(&at)),
+        false => (DeliveryStatus::Pending, None),
+    };
     sqlx::query(
-        "INSERT INTO deliveries (event_id, webhook_id, status, next_attempt_us, created_at)
-         SELECT ?1, id, 'pending', ?2, ?3 FROM webhooks
+        "INSERT INTO deliveries (event_id, webhook_id, status, next_attempt_us, created_at,
+                                 finished_at)
+         SELECT ?1, id, ?6, ?2, ?3, ?7 FROM webhooks
          WHERE site_id = ?4 AND deleted_at IS NULL
            AND (kinds IS NULL OR ?5 IN (SELECT value FROM json_each(kinds)))",
     )
@@ -40,6 +47,8 @@ pub(super) async fn enqueue(conn: &mut SqliteConnection, event: &AlertEvent) -> 
     .bind(&at)
     .bind(&event.site)
     .bind(event.kind.as_ref())
+    .bind(status.as_ref())
+    .bind(finished_at)
     .execute(conn)
     .await?;
     Ok(())
