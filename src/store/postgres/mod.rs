@@ -8,16 +8,23 @@
 //! process on the database sees, and everything else a write touches is either
 //! the site's own rows or rows keyed by fresh ids.
 
+// The same statements on both backends (SQLite reads `$N` too), each module
+// built once per backend on its own `Session` and `Conn`.
+#[path = "../both/alerts.rs"]
 mod alerts;
 mod audit;
+#[path = "../both/calibrations.rs"]
 mod calibrations;
 mod copy;
 mod outbox;
 mod predictions;
 mod readings;
+#[path = "../both/silences.rs"]
 mod silences;
+#[path = "../both/sites.rs"]
 mod sites;
 mod tokens;
+#[path = "../both/webhooks.rs"]
 mod webhooks;
 
 use std::ops::DerefMut;
@@ -229,6 +236,9 @@ struct Session<C> {
 }
 
 type WriteTx = Transaction<'static, Postgres>;
+
+/// The connection the shared table modules (`../both/`) run statements on.
+type Conn = PgConnection;
 
 /// What a session runs its statements on.
 trait Connection: DerefMut<Target = PgConnection> + Send {}

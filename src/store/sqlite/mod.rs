@@ -1,16 +1,23 @@
 //! The embedded SQLite backend: opened, tuned and migrated at start; one module per
 //! table group, each the only writer of its tables.
 
+// The same statements on both backends (SQLite reads `$N` too), each module
+// built once per backend on its own `Session` and `Conn`.
+#[path = "../both/alerts.rs"]
 mod alerts;
 mod audit;
+#[path = "../both/calibrations.rs"]
 mod calibrations;
 mod copy;
 mod outbox;
 mod predictions;
 mod readings;
+#[path = "../both/silences.rs"]
 mod silences;
+#[path = "../both/sites.rs"]
 mod sites;
 mod tokens;
+#[path = "../both/webhooks.rs"]
 mod webhooks;
 
 use std::collections::HashMap;
@@ -80,6 +87,9 @@ impl Backend for SqliteStore {
 /// A connection of the pool (a read session) or a write transaction: each table
 /// module implements its reads for both and its writes for the transaction.
 struct Session<C>(C);
+
+/// The connection the shared table modules (`../both/`) run statements on.
+type Conn = SqliteConnection;
 
 /// What a session runs its statements on.
 trait Connection: DerefMut<Target = SqliteConnection> + Send {}

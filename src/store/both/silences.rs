@@ -1,11 +1,13 @@
 //! `silences`: planned work during which a site's alerts of some kinds send
 //! nothing; each row's end is a timer, sent once by whoever claims it.
+//!
+//! One source for both backends (SQLite reads `$N` placeholders too), built into
+//! `sqlite` and `postgres` by `#[path]` on each one's `Session` and `Conn`.
 
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
-use sqlx::SqliteConnection;
 
-use super::{Connection, Session, WriteTx, alerts};
+use super::{Conn, Connection, Session, WriteTx, alerts};
 use crate::domain::alert::{AlertKind, Change};
 use crate::domain::silence::Silence;
 use crate::domain::time::time_text;
@@ -13,7 +15,7 @@ use crate::store::rows::{SilenceRow, select_silences};
 use crate::store::{SilenceReads, SilenceWrites, StoreResult};
 
 async fn holding(
-    conn: &mut SqliteConnection,
+    conn: &mut Conn,
     site_id: &str,
     now: DateTime<FixedOffset>,
 ) -> StoreResult<Vec<Silence>> {
@@ -27,7 +29,7 @@ async fn holding(
 
 /// Whether a silence of the site holds `kind` back at `at`.
 pub(super) async fn holds(
-    conn: &mut SqliteConnection,
+    conn: &mut Conn,
     site_id: &str,
     kind: AlertKind,
     at: DateTime<FixedOffset>,
@@ -38,11 +40,7 @@ pub(super) async fn holds(
         .any(|s| s.covers(kind)))
 }
 
-async fn silence_of(
-    conn: &mut SqliteConnection,
-    site_id: &str,
-    id: &str,
-) -> StoreResult<Option<Silence>> {
+async fn silence_of(conn: &mut Conn, site_id: &str, id: &str) -> StoreResult<Option<Silence>> {
     let row: Option<SilenceRow> = sqlx::query_as(select_silences!("id = $2"))
         .bind(site_id)
         .bind(id)
@@ -70,7 +68,7 @@ impl<C: Connection> SilenceReads for Session<C> {
         now: DateTime<FixedOffset>,
     ) -> StoreResult<Vec<(String, String)>> {
         Ok(sqlx::query_as(
-            "SELECT site_id, id FROM silences WHERE end_sent = 0 AND ends_us <= ?
+            "SELECT site_id, id FROM silences WHERE end_sent = 0 AND ends_us <= $1
              ORDER BY ends_us",
         )
         .bind(now.timestamp_micros())
@@ -85,7 +83,7 @@ impl SilenceWrites for Session<WriteTx> {
         sqlx::query(
             "INSERT INTO silences (id, site_id, kinds, reason, created_by, created_at, until,
                                    ends_us)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
         )
         .bind(&silence.id)
         .bind(site_id)
@@ -114,8 +112,8 @@ impl SilenceWrites for Session<WriteTx> {
         by: &str,
     ) -> StoreResult<bool> {
         let ended = sqlx::query(
-            "UPDATE silences SET ended_at = ?, ended_by = ?, ends_us = ?
-             WHERE site_id = ? AND id = ? AND ends_us > ?",
+            "UPDATE silences SET ended_at = $1, ended_by = $2, ends_us = $3
+             WHERE site_id = $4 AND id = $5 AND ends_us > $6",
         )
         .bind(time_text(&at))
         .bind(by)
@@ -136,7 +134,7 @@ impl SilenceWrites for Session<WriteTx> {
     ) -> StoreResult<Option<usize>> {
         let claimed = sqlx::query(
             "UPDATE silences SET end_sent = 1
-             WHERE site_id = ? AND id = ? AND end_sent = 0 AND ends_us <= ?",
+             WHERE site_id = $1 AND id = $2 AND end_sent = 0 AND ends_us <= $3",
         )
         .bind(site_id)
         .bind(id)

@@ -1,11 +1,13 @@
 //! `alerts`: one row per stay of a site in an alert state, from raise to clear,
 //! with its level, acknowledgement and the time its next reminder is due.
+//!
+//! One source for both backends (SQLite reads `$N` placeholders too), built into
+//! `sqlite` and `postgres` by `#[path]` on each one's `Session` and `Conn`.
 
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset, TimeDelta};
-use sqlx::PgConnection;
 
-use super::{Connection, Session, WriteTx, outbox, parse_text};
+use super::{Conn, Connection, Session, WriteTx, outbox, parse_text};
 use crate::domain::alert::{
     Acknowledgement, Alert, AlertEvent, AlertKind, Change, Level, Transition,
 };
@@ -13,7 +15,7 @@ use crate::domain::time::time_text;
 use crate::store::rows::{AlertRow, select_alerts};
 use crate::store::{AlertReads, AlertWrites, StoreResult};
 
-async fn alert_of(conn: &mut PgConnection, site_id: &str, id: i64) -> StoreResult<Option<Alert>> {
+async fn alert_of(conn: &mut Conn, site_id: &str, id: i64) -> StoreResult<Option<Alert>> {
     let row: Option<AlertRow> = sqlx::query_as(select_alerts!("id = $2"))
         .bind(site_id)
         .bind(id)
@@ -24,7 +26,7 @@ async fn alert_of(conn: &mut PgConnection, site_id: &str, id: i64) -> StoreResul
 
 /// Queues `change` (an acknowledgement or a reminder) of alert `id` as it is now.
 pub(super) async fn queue_about(
-    conn: &mut PgConnection,
+    conn: &mut Conn,
     site_id: &str,
     id: i64,
     change: Change,
@@ -40,10 +42,7 @@ pub(super) async fn queue_about(
 }
 
 /// The ids and kinds of the site's open alerts, oldest first.
-pub(super) async fn open_ids(
-    conn: &mut PgConnection,
-    site_id: &str,
-) -> StoreResult<Vec<(i64, AlertKind)>> {
+pub(super) async fn open_ids(conn: &mut Conn, site_id: &str) -> StoreResult<Vec<(i64, AlertKind)>> {
     let rows: Vec<(i64, String)> = sqlx::query_as(
         "SELECT id, kind FROM alerts WHERE site_id = $1 AND cleared_at IS NULL ORDER BY id",
     )

@@ -1,4 +1,7 @@
 //! `calibrations`: every back-analysis of a site, the latest one for its bands.
+//!
+//! One source for both backends (SQLite reads `$N` placeholders too), built into
+//! `sqlite` and `postgres` by `#[path]` on each one's `Session`.
 
 use async_trait::async_trait;
 
@@ -18,7 +21,7 @@ impl<C: Connection> CalibrationReads for Session<C> {
             "SELECT site_revision, blade_factor, friction_factor, rms_before_m, rms_after_m,
                     readings_used, outliers, cov_blade, cov_blade_friction, cov_friction,
                     scatter_m
-             FROM calibrations WHERE site_id = ? ORDER BY id DESC LIMIT 1",
+             FROM calibrations WHERE site_id = $1 ORDER BY id DESC LIMIT 1",
         )
         .bind(site_id)
         .fetch_optional(self.conn())
@@ -40,7 +43,7 @@ impl CalibrationWrites for Session<WriteTx> {
             "INSERT INTO calibrations (site_id, site_revision, calibrated_at, blade_factor,
                  friction_factor, rms_before_m, rms_after_m, readings_used, outliers,
                  cov_blade, cov_blade_friction, cov_friction, scatter_m)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13)",
         )
         .bind(site_id)
         .bind(result.site_revision)

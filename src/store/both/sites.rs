@@ -1,8 +1,11 @@
 //! `sites` and `site_revisions`.
+//!
+//! One source for both backends (SQLite reads `$N` placeholders too), built into
+//! `sqlite` and `postgres` by `#[path]` on each one's `Session`.
 
 use async_trait::async_trait;
 
-use super::{Connection, Session, parse_time};
+use super::{Connection, Session, WriteTx, parse_time};
 use crate::domain::site::{Revision, Site};
 use crate::domain::time::time_text;
 use crate::store::rows::{SiteRow, select_sites, site_from_row};
@@ -11,7 +14,7 @@ use crate::store::{SiteReads, SiteWrites, StoreResult};
 #[async_trait]
 impl<C: Connection> SiteReads for Session<C> {
     async fn site(&mut self, id: &str) -> StoreResult<Option<Site>> {
-        let row: Option<SiteRow> = sqlx::query_as(select_sites!("WHERE s.id = ?"))
+        let row: Option<SiteRow> = sqlx::query_as(select_sites!("WHERE s.id = $1"))
             .bind(id)
             .fetch_optional(self.conn())
             .await?;
@@ -27,7 +30,7 @@ impl<C: Connection> SiteReads for Session<C> {
 
     async fn site_exists(&mut self, id: &str) -> StoreResult<bool> {
         Ok(
-            sqlx::query_scalar("SELECT EXISTS (SELECT 1 FROM sites WHERE id = ?)")
+            sqlx::query_scalar("SELECT EXISTS (SELECT 1 FROM sites WHERE id = $1)")
                 .bind(id)
                 .fetch_one(self.conn())
                 .await?,
@@ -36,7 +39,8 @@ impl<C: Connection> SiteReads for Session<C> {
 
     async fn revisions(&mut self, site_id: &str) -> StoreResult<Vec<Revision>> {
         let rows: Vec<(i64, String, String)> = sqlx::query_as(
-            "SELECT revision, created_at, config FROM site_revisions WHERE site_id = ? ORDER BY revision",
+            "SELECT revision, created_at, config FROM site_revisions WHERE site_id = $1
+             ORDER BY revision",
         )
         .bind(site_id)
         .fetch_all(self.conn())
@@ -54,21 +58,23 @@ impl<C: Connection> SiteReads for Session<C> {
 }
 
 #[async_trait]
-impl SiteWrites for Session<super::WriteTx> {
+impl SiteWrites for Session<WriteTx> {
     async fn insert_site(&mut self, site: &Site) -> StoreResult<()> {
-        sqlx::query("INSERT INTO sites (id, revision, created_at, updated_at) VALUES (?, ?, ?, ?)")
-            .bind(&site.id)
-            .bind(site.revision)
-            .bind(time_text(&site.created_at))
-            .bind(time_text(&site.updated_at))
-            .execute(self.conn())
-            .await?;
-        insert_revision(self, site).await
+        sqlx::query(
+            "INSERT INTO sites (id, revision, created_at, updated_at) VALUES ($1, $2, $3, $4)",
+        )
+        .bind(&site.id)
+        .bind(site.revision)
+        .bind(time_text(&site.created_at))
+        .bind(time_text(&site.updated_at))
+        .execute(self.conn())
+        .await?;
+        self.insert_revision(site).await
     }
 
     async fn revise_site(&mut self, site: &Site) -> StoreResult<()> {
-        insert_revision(self, site).await?;
-        sqlx::query("UPDATE sites SET revision = ?, updated_at = ? WHERE id = ?")
+        self.insert_revision(site).await?;
+        sqlx::query("UPDATE sites SET revision = $1, updated_at = $2 WHERE id = $3")
             .bind(site.revision)
             .bind(time_text(&site.updated_at))
             .bind(&site.id)
@@ -78,16 +84,19 @@ impl SiteWrites for Session<super::WriteTx> {
     }
 }
 
-/// The site's current revision, made when the site was last updated.
-async fn insert_revision(session: &mut Session<super::WriteTx>, site: &Site) -> StoreResult<()> {
-    sqlx::query(
-        "INSERT INTO site_revisions (site_id, revision, config, created_at) VALUES (?, ?, ?, ?)",
-    )
-    .bind(&site.id)
-    .bind(site.revision)
-    .bind(serde_json::to_string(&site.config)?)
-    .bind(time_text(&site.updated_at))
-    .execute(session.conn())
-    .await?;
-    Ok(())
+impl Session<WriteTx> {
+    /// The site's current revision, made when the site was last updated.
+    async fn insert_revision(&mut self, site: &Site) -> StoreResult<()> {
+        sqlx::query(
+            "INSERT INTO site_revisions (site_id, revision, config, created_at)
+             VALUES ($1, $2, $3, $4)",
+        )
+        .bind(&site.id)
+        .bind(site.revision)
+        .bind(serde_json::to_string(&site.config)?)
+        .bind(time_text(&site.updated_at))
+        .execute(self.conn())
+        .await?;
+        Ok(())
+    }
 }
