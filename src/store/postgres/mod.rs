@@ -11,20 +11,25 @@
 // The same statements on both backends (SQLite reads `$N` too), each module
 // built once per backend on its own `Session` and `Conn`.
 #[path = "../both/alerts.rs"]
+#[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
 mod alerts;
 mod audit;
 #[path = "../both/calibrations.rs"]
+#[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
 mod calibrations;
 mod copy;
 mod outbox;
 mod predictions;
 mod readings;
 #[path = "../both/silences.rs"]
+#[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
 mod silences;
 #[path = "../both/sites.rs"]
+#[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
 mod sites;
 mod tokens;
 #[path = "../both/webhooks.rs"]
+#[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
 mod webhooks;
 
 use std::ops::DerefMut;
