@@ -19,6 +19,8 @@ mod audit;
 mod calibrations;
 mod copy;
 mod outbox;
+#[path = "../both/predictions.rs"]
+#[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
 mod predictions;
 mod readings;
 #[path = "../both/silences.rs"]
@@ -27,6 +29,8 @@ mod silences;
 #[path = "../both/sites.rs"]
 #[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
 mod sites;
+#[path = "../both/tokens.rs"]
+#[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
 mod tokens;
 #[path = "../both/webhooks.rs"]
 #[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]

@@ -10,12 +10,14 @@ mod audit;
 mod calibrations;
 mod copy;
 mod outbox;
+#[path = "../both/predictions.rs"]
 mod predictions;
 mod readings;
 #[path = "../both/silences.rs"]
 mod silences;
 #[path = "../both/sites.rs"]
 mod sites;
+#[path = "../both/tokens.rs"]
 mod tokens;
 #[path = "../both/webhooks.rs"]
 mod webhooks;
@@ -99,6 +101,14 @@ impl Connection for WriteTx {}
 impl<C: Connection> Session<C> {
     fn conn(&mut self) -> &mut SqliteConnection {
         &mut self.0
+    }
+}
+
+impl Session<WriteTx> {
+    /// What the PostgreSQL backend tells other processes at the commit; a SQLite
+    /// file is served by one process, which knows its own writes.
+    async fn notify(&mut self, _what: &str) -> StoreResult<()> {
+        Ok(())
     }
 }
 

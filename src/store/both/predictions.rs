@@ -1,4 +1,7 @@
 //! `predictions`: the one prediction a site serves.
+//!
+//! One source for both backends (SQLite reads `$N` placeholders too), built into
+//! `sqlite` and `postgres` by `#[path]` on each one's `Session`.
 
 use async_trait::async_trait;
 

@@ -1,4 +1,7 @@
 //! `tokens`: only the SHA-256 of each token is kept.
+//!
+//! One source for both backends (SQLite reads `$N` placeholders too), built into
+//! `sqlite` and `postgres` by `#[path]` on each one's `Session`.
 
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
