@@ -2,8 +2,8 @@
 //!
 //!     cargo run --release --example load -- --help
 //!
-//! Starts `target/release/caisson-watch` on a fresh database in a temp dir (or uses
-//! `--url`), creates `--sites` copies of the SB case's site, then for `--duration-s`
+//! Starts `target/release/caisson-watch` on a fresh database in a temp dir (or on
+//! `--db`, `--processes` of them on one PostgreSQL database; or uses `--url`), creates `--sites` copies of the SB case's site, then for `--duration-s`
 //! runs `--posters` tasks posting valid, increasing readings (every one re-runs the
 //! prediction) at `--post-rate` readings/s in all, and `--pollers` tasks getting
 //! predictions at `--poll-rate` requests/s in all, like dashboards. Latency is
@@ -36,9 +36,17 @@ const ADMIN: &str = "load-admin-token";
 #[derive(Parser, Debug, Clone)]
 #[command(about = "Load benchmark of caisson-watch on loopback (issue 7)")]
 struct Args {
-    /// A running server to load instead of starting one (its admin token: --admin-token).
+    /// A running server to load instead of starting one (its admin token: --admin-token);
+    /// several, comma-separated, of one database, take turns.
     #[arg(long)]
     url: Option<String>,
+    /// The database of the servers it starts (default: a fresh SQLite file in a temp dir).
+    #[arg(long)]
+    db: Option<String>,
+    /// Servers to start on `--db`, each taking its share of posters and pollers
+    /// (several need PostgreSQL).
+    #[arg(long, default_value_t = 1)]
+    processes: usize,
     /// Admin token of the server given by --url.
     #[arg(long, env = "CAISSON_WATCH_ADMIN_TOKEN", hide_env_values = true)]
     admin_token: Option<String>,
@@ -138,23 +146,47 @@ impl Stats {
 }
 
 struct Target {
-    base: String,
+    /// The servers' base URLs; poster and poller `i` uses the `i % len`-th.
+    bases: Vec<String>,
     admin: String,
-    server: Option<Server>,
-    pid: Option<u32>,
+    servers: Vec<Server>,
+    pids: Vec<u32>,
     _dir: Option<tempfile::TempDir>,
+}
+
+impl Target {
+    fn base(&self, i: usize) -> String {
+        self.bases[i % self.bases.len()].clone()
+    }
+
+    /// The CPU time all the servers have used, when their PIDs are known.
+    fn cpu_seconds(&self) -> Option<f64> {
+        (!self.pids.is_empty()).then(|| self.pids.iter().filter_map(|&p| cpu_seconds(p)).sum())
+    }
+
+    /// Their memory, summed.
+    fn memory(&self) -> Option<Memory> {
+        let each: Vec<Memory> = self.pids.iter().filter_map(|&p| Memory::of(p)).collect();
+        (!each.is_empty()).then(|| Memory {
+            now_kib: each.iter().map(|m| m.now_kib).sum(),
+            peak_kib: each.iter().map(|m| m.peak_kib).sum(),
+        })
+    }
 }
 
 fn start(args: &Args) -> Target {
     if let Some(url) = &args.url {
         return Target {
-            base: url.trim_end_matches('/').to_string(),
+            bases: url
+                .split(',')
+                .map(|u| u.trim_end_matches('/').to_string())
+                .collect(),
             admin: args
                 .admin_token
                 .clone()
                 .expect("--url needs --admin-token or CAISSON_WATCH_ADMIN_TOKEN"),
-            server: None,
-            pid: args.pid,
+            servers: Vec::new(),
+            pids: args.pid.into_iter().collect(),
             _dir: None,
         };
     }
@@ -171,12 +203,21 @@ fn start(args: &Args) -> Target {
         bin.display()
     );
     let dir = tempfile::tempdir().unwrap();
-    let server = Server::start(&bin, &dir.path().join("load.db"), "127.0.0.1:0", ADMIN);
+    let db = match &args.db {
+        Some(db) => PathBuf::from(db),
+        None => dir.path().join("load.db"),
+    };
+    let servers: Vec<Server> = (0..args.processes.max(1))
+        .map(|_| Server::start(&bin, &db, "127.0.0.1:0", ADMIN))
+        .collect();
     Target {
-        base: format!("http://{}", server.addr),
+        bases: servers
+            .iter()
+            .map(|s| format!("http://{}", s.addr))
+            .collect(),
         admin: ADMIN.into(),
-        pid: Some(server.pid()),
-        server: Some(server),
+        pids: servers.iter().map(Server::pid).collect(),
+        servers,
         _dir: Some(dir),
     }
 }
@@ -300,7 +341,7 @@ async fn main() {
         .timeout(Duration::from_secs(30))
         .build()
         .unwrap();
-    let base = target.base.clone();
+    let base = target.base(0);
 
     // Setup: tokens, sites, one reading each so every site has a prediction.
     let token = |role: &str| {
@@ -372,8 +413,8 @@ async fn main() {
             acked: Mutex::new(Vec::new()),
         }));
     }
-    let memory_before = target.pid.and_then(Memory::of);
-    let cpu_before = target.pid.and_then(cpu_seconds);
+    let memory_before = target.memory();
+    let cpu_before = target.cpu_seconds();
 
     println!(
         "caisson-watch load: {} sites, {} posters at {} readings/s, {} pollers at {} polls/s, {:.0} s, on {}",
@@ -383,7 +424,7 @@ async fn main() {
         args.pollers,
         rate_text(args.poll_rate),
         args.duration_s,
-        base
+        target.bases.join(", ")
     );
 
     let stop = Arc::new(AtomicBool::new(false));
@@ -396,7 +437,7 @@ async fn main() {
         let site = sites[p % sites.len()].clone();
         let (client, base, token, chambers, pace) = (
             client.clone(),
-            base.clone(),
+            target.base(p),
             engineer.clone(),
             chambers.clone(),
             pace.clone(),
@@ -456,7 +497,8 @@ async fn main() {
     for p in 0..args.pollers {
         let site = sites[p % sites.len()].clone();
         let (client, token, stop) = (client.clone(), viewer.clone(), stop.clone());
-        let url = format!("{base}/api/v1/sites/{}/prediction", site.id);
+        // Another process than the site's posters, where there are several.
+        let url = format!("{}/api/v1/sites/{}/prediction", target.base(p + 1), site.id);
         let rate = args.poll_rate / args.pollers as f64;
         let conditional = args.conditional;
         // The poller's last ETag, when it sends them.
@@ -498,13 +540,16 @@ async fn main() {
     }
     // Samples the server's memory while the load runs.
     let sampler = {
-        let (pid, stop) = (target.pid, stop.clone());
+        let (pids, stop) = (target.pids.clone(), stop.clone());
         tokio::spawn(async move {
             let mut peak = 0;
             while !stop.load(Ordering::Relaxed) {
-                if let Some(m) = pid.and_then(Memory::of) {
-                    peak = peak.max(m.now_kib);
-                }
+                let now: u64 = pids
+                    .iter()
+                    .filter_map(|&p| Memory::of(p))
+                    .map(|m| m.now_kib)
+                    .sum();
+                peak = peak.max(now);
                 tokio::time::sleep(Duration::from_millis(100)).await;
             }
             peak
@@ -522,8 +567,8 @@ async fn main() {
     let elapsed = began.elapsed().as_secs_f64();
     stop.store(true, Ordering::Relaxed);
     let sampled_peak_kib = sampler.await.unwrap();
-    let memory = target.pid.and_then(Memory::of);
-    let cpu = target.pid.and_then(cpu_seconds);
+    let memory = target.memory();
+    let cpu = target.cpu_seconds();
 
     // Every reading that got a 201 must be stored.
     let mut missing = 0;
@@ -621,7 +666,7 @@ async fn main() {
     } else {
         println!("targets missed: {}", missed.join("; "));
     }
-    if let Some(mut server) = target.server {
+    for mut server in target.servers {
         let status = server.stop();
         if !status.success() {
             eprintln!("the server exited with {status}:\n{}", server.log_text());
