@@ -2,7 +2,7 @@
 //! prediction (as the JSON text stored) and the role of each token presented.
 //!
 //! The database stays the truth. A writer calls `changed` after its commit; a
-//! reader that missed fills the cache only if nothing changed since it looked, so
+//! reader that missed fills the cache only if that key did not change since it looked, so
 //! an answer read before a commit is never kept after it.
 
 use std::borrow::Borrow;
@@ -28,8 +28,13 @@ pub struct Cache<K, V> {
 struct Inner<K, V> {
     /// Counts the changes, so a fill can tell one happened while it read.
     generation: u64,
-    /// Each value with when it entered.
-    entries: HashMap<K, (V, Instant)>,
+    /// The generation of the last `clear`.
+    cleared: u64,
+    /// Each key's last change (its generation) and its value, if kept, with when
+    /// it entered. Per key, so that a change of one site, which with several
+    /// processes arrives many times a second, does not turn away every other
+    /// site's fill.
+    entries: HashMap<K, (u64, Option<(V, Instant)>)>,
 }
 
 /// Whether the key was there, and if not, the generation to fill it with.
@@ -45,6 +50,7 @@ impl<K: Eq + Hash, V: Clone> Cache<K, V> {
         Self {
             inner: RwLock::new(Inner {
                 generation: 0,
+                cleared: 0,
                 entries: HashMap::new(),
             }),
             ttl,
@@ -57,7 +63,7 @@ impl<K: Eq + Hash, V: Clone> Cache<K, V> {
     {
         let inner = self.inner.read().unwrap_or_else(|p| p.into_inner());
         match inner.entries.get(key) {
-            Some((v, at)) if self.ttl.is_none_or(|ttl| at.elapsed() < ttl) => {
+            Some((_, Some((v, at)))) if self.ttl.is_none_or(|ttl| at.elapsed() < ttl) => {
                 Lookup::Hit(v.clone())
             }
             _ => Lookup::Miss(inner.generation),
@@ -65,22 +71,23 @@ impl<K: Eq + Hash, V: Clone> Cache<K, V> {
     }
 
     /// Keeps `value`, read from the database after `get` answered `Miss(seen)`,
-    /// unless something changed since.
+    /// unless `key` changed (or everything was cleared) since.
     pub fn fill(&self, key: K, value: V, seen: u64) {
         let mut inner = self.inner.write().unwrap_or_else(|p| p.into_inner());
-        if inner.generation == seen {
-            inner.entries.insert(key, (value, Instant::now()));
+        let changed = inner.entries.get(&key).map_or(0, |(at, _)| *at);
+        if inner.cleared <= seen && changed <= seen {
+            inner
+                .entries
+                .insert(key, (changed, Some((value, Instant::now()))));
         }
     }
 
     /// After a commit that changed `key`'s value.
-    pub fn changed<Q: Hash + Eq + ?Sized>(&self, key: &Q)
-    where
-        K: Borrow<Q>,
-    {
+    pub fn changed(&self, key: K) {
         let mut inner = self.inner.write().unwrap_or_else(|p| p.into_inner());
         inner.generation += 1;
-        inner.entries.remove(key);
+        let generation = inner.generation;
+        inner.entries.insert(key, (generation, None));
     }
 
     /// After a commit that made `value` `key`'s value: kept, so the next reader
@@ -88,13 +95,17 @@ impl<K: Eq + Hash, V: Clone> Cache<K, V> {
     pub fn replaced(&self, key: K, value: V) {
         let mut inner = self.inner.write().unwrap_or_else(|p| p.into_inner());
         inner.generation += 1;
-        inner.entries.insert(key, (value, Instant::now()));
+        let generation = inner.generation;
+        inner
+            .entries
+            .insert(key, (generation, Some((value, Instant::now()))));
     }
 
     /// After a commit that may have changed any value.
     pub fn clear(&self) {
         let mut inner = self.inner.write().unwrap_or_else(|p| p.into_inner());
         inner.generation += 1;
+        inner.cleared = inner.generation;
         inner.entries.clear();
     }
 }
@@ -149,7 +160,7 @@ mod tests {
         let Lookup::Miss(seen) = cache.get(&"a") else {
             panic!("an empty cache has nothing")
         };
-        cache.changed(&"a");
+        cache.changed("a");
         cache.fill("a", 1, seen);
         assert!(matches!(cache.get(&"a"), Lookup::Miss(_)));
     }
@@ -182,7 +193,30 @@ mod tests {
         };
         cache.fill("a", 1, seen);
         assert!(matches!(cache.get(&"a"), Lookup::Hit(1)));
-        cache.changed(&"a");
+        cache.changed("a");
+        assert!(matches!(cache.get(&"a"), Lookup::Miss(_)));
+    }
+
+    #[test]
+    fn a_change_of_another_key_does_not_turn_away_a_fill() {
+        let cache: Cache<&str, u32> = Cache::with_ttl(None);
+        let Lookup::Miss(seen) = cache.get(&"a") else {
+            panic!("an empty cache has nothing")
+        };
+        cache.changed("b");
+        cache.replaced("c", 3);
+        cache.fill("a", 1, seen);
+        assert!(matches!(cache.get(&"a"), Lookup::Hit(1)));
+    }
+
+    #[test]
+    fn a_value_read_before_a_clear_is_not_kept_after_it() {
+        let cache: Cache<&str, u32> = Cache::with_ttl(None);
+        let Lookup::Miss(seen) = cache.get(&"a") else {
+            panic!("an empty cache has nothing")
+        };
+        cache.clear();
+        cache.fill("a", 1, seen);
         assert!(matches!(cache.get(&"a"), Lookup::Miss(_)));
     }
 }

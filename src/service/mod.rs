@@ -64,7 +64,7 @@ async fn forget_changed(
             return;
         };
         match heard {
-            Heard::Site(id) => predictions.changed(&id),
+            Heard::Site(id) => predictions.changed(id),
             Heard::Tokens => tokens.clear(),
             Heard::Missed => {
                 predictions.clear();
@@ -204,7 +204,7 @@ impl Service {
                             .predictions
                             .replaced(site_id, cache::Polled::new(json.into()));
                     } else if written.dropped {
-                        service.predictions.changed(&site_id);
+                        service.predictions.changed(site_id);
                     }
                     // The worker looks for deliveries only when some were queued.
                     if written.queued > 0 {
@@ -214,7 +214,7 @@ impl Service {
                 }
                 Err(e) => {
                     // A commit that reported an error may still have landed.
-                    service.predictions.changed(&site_id);
+                    service.predictions.changed(site_id);
                     Err(e)
                 }
             }
