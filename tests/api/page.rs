@@ -382,14 +382,14 @@ pub(crate) async fn type_into(browser: &Client, name: &str, keys: &str) {
     el.send_keys(keys).await.unwrap();
 }
 
+/// Clicks `css` once it is on the page: the page fills its parts by separate
+/// fetches, so one part shown says nothing of another.
 pub(crate) async fn click(browser: &Client, css: &str) {
-    browser
-        .find(Locator::Css(css))
-        .await
-        .unwrap()
-        .click()
-        .await
-        .unwrap();
+    let el = wait_for(&format!("{css} on the page"), async || {
+        browser.find(Locator::Css(css)).await.ok()
+    })
+    .await;
+    el.click().await.unwrap();
 }
 
 /// One Chromium at a time: two at once on a two-core machine make the waits flaky.
