@@ -161,20 +161,21 @@ async fn the_same_writes_answer_the_same_bytes_on_sqlite_and_postgresql_but_time
         TestApp::start_sqlite_with(|_| {}).await,
         TestApp::start_on(&db, |_| {}).await,
     ];
+    // Made once for both: their times are in the audit's text.
+    let first = NewReading {
+        chambers: all_chambers(100.0),
+        client_id: Some("tablet-1".into()),
+        note: Some("über \"quoted\" 0.1 + 0.2".into()),
+        ..reading(hours_ago(3.0), 5.0)
+    };
+    let tilted = NewReading {
+        chambers: all_chambers(112.5),
+        tilt_ns_deg: 0.2,
+        ..reading(hours_ago(1.0), 5.1)
+    };
     let mut answers: Vec<Vec<String>> = vec![Vec::new(); 2];
     for (app, answers) in apps.iter().zip(&mut answers) {
         app.create_site().await;
-        let first = NewReading {
-            chambers: all_chambers(100.0),
-            client_id: Some("tablet-1".into()),
-            note: Some("über \"quoted\" 0.1 + 0.2".into()),
-            ..reading(hours_ago(3.0), 5.0)
-        };
-        let tilted = NewReading {
-            chambers: all_chambers(112.5),
-            tilt_ns_deg: 0.2,
-            ..reading(hours_ago(1.0), 5.1)
-        };
         for r in [&first, &tilted] {
             answers.push(without_times(&app.post_reading(ADMIN, r).await.body));
         }
