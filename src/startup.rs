@@ -55,7 +55,8 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
 
 impl App {
     /// The tasks beside the server, until `cancel`: the webhook delivery worker, the
-    /// timer that raises `stale`, and the reminders' and silences' timers.
+    /// timer that raises `stale`, the reminders' and silences' timers, and the
+    /// jobs of long histories.
     pub fn start_background(
         &self,
         settings: &AlertSettings,
@@ -87,6 +88,14 @@ impl App {
             cancel.clone(),
             |store| async move { timers::fire(&store).await },
         ));
+        // What the charts draw of readings not derived yet, and automatic re-fits.
+        let claimant = uuid::Uuid::new_v4().to_string();
+        tasks.spawn(
+            self.state
+                .service
+                .clone()
+                .run_jobs(claimant, cancel.clone()),
+        );
         Ok(tasks)
     }
 }

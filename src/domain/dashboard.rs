@@ -48,6 +48,8 @@ pub struct SiteGauges {
     pub site: String,
     /// Every reading stored (readings are never deleted, so this only rises).
     pub readings: i64,
+    /// Readings whose chart values the background job has still to compute.
+    pub underived: i64,
     /// The site's `alerts.ks_high`, for a panel of `K_s` against it.
     pub ks_high: f64,
     /// `None` before the site's first reading.

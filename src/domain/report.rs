@@ -60,18 +60,20 @@ pub fn shift_end(site: &SiteConfig, start: DateTime<FixedOffset>) -> Option<Date
     start.checked_add_signed(length)
 }
 
-/// The report of the shift from `start` to `end`, from every reading of the site
-/// (in `taken_at` order) and every alert it had.
+/// The report of the shift from `start` to `end`, from the site's readings (in
+/// `taken_at` order: the shift's, and before them at least the last one before
+/// it), each chamber's volume up to the first of them (`ledger`), and every alert
+/// it had.
 pub fn shift_report(
     site: &Site,
     start: DateTime<FixedOffset>,
     end: DateTime<FixedOffset>,
+    mut ledger: VolumeLedger,
     readings: Vec<Reading>,
     alerts: &[Alert],
     prediction: Option<Prediction>,
 ) -> ShiftReport {
     let (site_id, site) = (&site.id, &site.config);
-    let mut ledger = VolumeLedger::default();
     let mut before: Option<(f64, State)> = None;
     let mut during: Vec<(ShiftReading, State)> = Vec::new();
     for reading in readings {

@@ -173,6 +173,7 @@ fn register_stored(registry: &mut Registry, dashboard: &Dashboard) {
         std::array::from_fn(|_| gauge());
     let level_diff = Family::<AxisLabels, Gauge<f64, std::sync::atomic::AtomicU64>>::default();
     let readings = Family::<SiteLabels, Counter>::default();
+    let underived = Family::<SiteLabels, Gauge>::default();
     let alert_open = Family::<AlertLabels, Gauge>::default();
     for site in &dashboard.sites {
         let of_site = SiteLabels {
@@ -181,6 +182,7 @@ fn register_stored(registry: &mut Registry, dashboard: &Dashboard) {
         readings
             .get_or_create(&of_site)
             .inc_by(site.readings.max(0) as u64);
+        underived.get_or_create(&of_site).set(site.underived);
         ks_high.get_or_create(&of_site).set(site.ks_high);
         for kind in AlertKind::ALL {
             for level in [Level::Amber, Level::Red] {
@@ -262,6 +264,11 @@ fn register_stored(registry: &mut Registry, dashboard: &Dashboard) {
         age,
     );
     registry.register("caisson_readings", "Readings stored", readings);
+    registry.register(
+        "caisson_readings_underived",
+        "Readings whose chart values (K_s, volume dug) are still to be computed in the background",
+        underived,
+    );
     registry.register(
         "caisson_alert_open",
         "1 while the site's alert of this kind is open at this level",

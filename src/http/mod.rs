@@ -3,6 +3,7 @@
 //! model, never the store.
 
 mod error;
+mod export;
 mod extract;
 mod metrics;
 mod readings_csv;

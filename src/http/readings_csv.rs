@@ -8,7 +8,6 @@ use chrono::DateTime;
 use super::error::AppError;
 use crate::domain::reading::{ChamberVolume, ImportRow, NewReading, Reading};
 use crate::domain::time::time_text;
-use crate::model::SiteConfig;
 
 const CHAMBER_SUFFIX: &str = "_excavated_m3";
 /// Written by the export and read by no one: a new site numbers and stamps its own.
@@ -33,21 +32,9 @@ fn unescaped(cell: &str) -> &str {
     }
 }
 
-/// Every reading as a row, void ones with their reason: one `<chamber>_excavated_m3`
-/// column per chamber (empty where a reading left the chamber out).
-pub fn to_csv(site: &SiteConfig, readings: &[Reading]) -> Result<Vec<u8>, AppError> {
-    // The config's chambers in its order, then any that only older revisions had.
-    let mut chambers: Vec<&str> = site.chambers.iter().map(|c| c.id.as_str()).collect();
-    let mut older: Vec<&str> = readings
-        .iter()
-        .flat_map(|r| r.chambers.iter().map(|c| c.id.as_str()))
-        .filter(|id| !chambers.contains(id))
-        .collect();
-    older.sort_unstable();
-    older.dedup();
-    chambers.extend(older);
-
-    let mut w = csv::Writer::from_writer(Vec::new());
+/// The export's header: one `<chamber>_excavated_m3` column per chamber of
+/// `chambers` (those of every revision of the site, the current config's first).
+pub fn csv_header(chambers: &[String]) -> Result<Vec<u8>, AppError> {
     let mut header: Vec<String> = ["id", "taken_at", "depth_m", "tilt_ns_deg", "tilt_ew_deg"]
         .map(String::from)
         .to_vec();
@@ -63,8 +50,13 @@ pub fn to_csv(site: &SiteConfig, readings: &[Reading]) -> Result<Vec<u8>, AppErr
         ]
         .map(String::from),
     );
-    w.write_record(&header).map_err(anyhow::Error::from)?;
-    for r in readings {
+    records([header])
+}
+
+/// Readings as rows under [`csv_header`], void ones with their reason (a
+/// chamber's cell empty where the reading left it out).
+pub fn csv_rows(chambers: &[String], readings: &[Reading]) -> Result<Vec<u8>, AppError> {
+    records(readings.iter().map(|r| {
         let mut row = vec![
             r.id.to_string(),
             time_text(&r.taken_at),
@@ -88,6 +80,13 @@ pub fn to_csv(site: &SiteConfig, readings: &[Reading]) -> Result<Vec<u8>, AppErr
             text(Some(&r.recorded_by)),
             text(r.void.as_ref().map(|v| v.reason.as_str())),
         ]);
+        row
+    }))
+}
+
+fn records(rows: impl IntoIterator<Item = Vec<String>>) -> Result<Vec<u8>, AppError> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    for row in rows {
         w.write_record(&row).map_err(anyhow::Error::from)?;
     }
     w.into_inner()

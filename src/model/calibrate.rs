@@ -52,6 +52,9 @@ pub struct Observation {
     pub tilt_ew_deg: f64,
     /// Cumulative volumes in the site's chamber order (m³).
     pub volumes: Vec<f64>,
+    /// How many readings it stands for (1, or more for one of a long history's
+    /// readings sampled evenly in time): its squared residual counts this many times.
+    pub weight: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -169,10 +172,19 @@ fn fitted_residuals(
     DVector::from_iterator(
         (0..obs.len()).filter(|&k| screen.used(k)).count(),
         r.iter()
+            .zip(obs)
             .enumerate()
             .filter(|(k, _)| screen.used(*k))
-            .map(|(_, v)| v.0),
+            .map(|(_, (v, o))| v.0 * o.weight.sqrt()),
     )
+}
+
+/// The weights of the readings that enter the fit, in the order of their residuals.
+fn fitted_weights(obs: &[Observation], screen: &Screen) -> Vec<f64> {
+    (0..obs.len())
+        .filter(|&k| screen.used(k))
+        .map(|k| obs[k].weight)
+        .collect()
 }
 
 /// Sort readings far off the fit at `p` into typing errors and real events.
@@ -203,11 +215,13 @@ fn classify(site: &SiteConfig, obs: &[Observation], screen: &Screen, p: &Vector2
     next
 }
 
-fn rms(v: &DVector<f64>) -> f64 {
-    if v.is_empty() {
+/// Of weighted residuals `v` (each times the square root of its weight `w`).
+fn rms(v: &DVector<f64>, w: &[f64]) -> f64 {
+    let total: f64 = w.iter().sum();
+    if v.is_empty() || total <= 0.0 {
         0.0
     } else {
-        (v.norm_squared() / v.len() as f64).sqrt()
+        (v.norm_squared() / total).sqrt()
     }
 }
 
@@ -299,14 +313,15 @@ pub fn calibrate(site: &SiteConfig, obs: &[Observation]) -> Result<Calibration, 
     let before = fitted_residuals(site, obs, &screen, &initial);
     let after = fitted_residuals(site, obs, &screen, &p);
     let jac = jacobian(|q| fitted_residuals(site, obs, &screen, q), &p, &after);
+    let weights = fitted_weights(obs, &screen);
     Ok(Calibration {
         blade_factor: p[0].exp(),
         friction_factor: p[1].exp(),
-        rms_before_m: rms(&before),
-        rms_after_m: rms(&after),
+        rms_before_m: rms(&before, &weights),
+        rms_after_m: rms(&after, &weights),
         readings_used: after.len(),
         outliers: (0..obs.len()).filter(|&i| screen.typo[i]).collect(),
-        uncertainty: uncertainty(&jac, &after),
+        uncertainty: uncertainty(&jac, &after, &weights),
     })
 }
 
@@ -315,7 +330,8 @@ pub fn calibrate(site: &SiteConfig, obs: &[Observation]) -> Result<Calibration, 
 const PRIOR_LOG_SD: f64 = 1.609_437_912_434_100_3; // ln 5
 
 /// The covariance of the fitted log-factors and the readings' scatter, from the
-/// residuals `r` at the solution and their Jacobian `jac` there.
+/// weighted residuals `r` at the solution (of readings weighing `w`) and their
+/// Jacobian `jac` there.
 ///
 /// The scatter is `s² = RSS/(n − 2)`, counting only residuals that can carry noise:
 /// a stuck reading whose one-sided residual is zero says nothing of the noise, and
@@ -324,9 +340,15 @@ const PRIOR_LOG_SD: f64 = 1.609_437_912_434_100_3; // ln 5
 /// `JᵀJ`: a factor the readings do not reach (all readings in one layer, the blade
 /// never bearing) then keeps the prior's spread instead of making `JᵀJ` singular,
 /// and wherever the readings do reach it the prior changes nothing measurable.
-fn uncertainty(jac: &DMatrix<f64>, r: &DVector<f64>) -> FitUncertainty {
-    let noisy = r.iter().filter(|v| **v != 0.0).count();
-    let s2 = r.norm_squared() / noisy.saturating_sub(2).max(1) as f64;
+fn uncertainty(jac: &DMatrix<f64>, r: &DVector<f64>, w: &[f64]) -> FitUncertainty {
+    // A sampled reading stands for `w` readings, each with its residual.
+    let noisy: f64 = r
+        .iter()
+        .zip(w)
+        .filter(|(v, _)| **v != 0.0)
+        .map(|(_, w)| w)
+        .sum();
+    let s2 = r.norm_squared() / (noisy - 2.0).max(1.0);
     let jtj: Matrix2<f64> = (jac.transpose() * jac).fixed_view::<2, 2>(0, 0).into();
     let prior = Matrix2::identity() * (s2 / (PRIOR_LOG_SD * PRIOR_LOG_SD));
     // Singular only for an exact fit (s = 0) that leaves a factor unreached.

@@ -4,60 +4,78 @@ use chrono::{DateTime, FixedOffset};
 
 use super::compute::ModelRuns;
 use super::prediction::{Predicted, predict_with, store};
-use super::{Service, ServiceError, ServiceResult, Written};
+use super::{Service, ServiceError, ServiceResult, Written, sites};
 use crate::domain::audit::{Action, AuditEntry};
-use crate::domain::reading::{Entry, NewReading, Reading, ReadingRef, VolumeLedger};
+use crate::domain::history::fitted_sample;
+use crate::domain::reading::{Entry, Position, ReadingRef, VolumeLedger};
 use crate::domain::site::{CalibrationResult, Site};
 use crate::domain::time;
 use crate::model::State;
-use crate::model::calibrate::{MIN_READINGS, Observation, calibrate};
+use crate::model::calibrate::{Observation, calibrate};
 use crate::model::validate::volumes_in_order;
 use crate::store::{Reads, Writes};
 
-/// Every reading that counts (not void) in `taken_at` order, `pending` (checked, not stored yet) among
-/// them, with the caisson's state at each.
-async fn history(
-    conn: &mut dyn Reads,
-    site: &Site,
-    pending: Option<&NewReading>,
-) -> ServiceResult<Vec<(ReadingRef, State)>> {
-    let stored = conn.counted_readings(&site.id).await?;
-    let mut entries: Vec<Entry> = stored.iter().map(Reading::entry).collect();
-    if let Some(p) = pending.map(NewReading::pending) {
-        let at = entries.partition_point(|e| e.position() < p.position());
-        entries.insert(at, p);
-    }
-    let mut ledger = VolumeLedger::default();
-    Ok(entries
+/// The readings a back-analysis fits, in `taken_at` order, each with the caisson's
+/// state at it and how many readings it stands for: every counted reading of a
+/// short history, and of a long one a bounded sample (`fitted_sample`), so that
+/// neither its reads nor its fit grow with the history.
+async fn sample(conn: &mut dyn Reads, site: &Site) -> ServiceResult<Vec<(i64, State, f64)>> {
+    let surveys = conn.surveys(&site.id).await?;
+    let taken_us: Vec<i64> = surveys.iter().map(|s| s.taken_at_us).collect();
+    let picked: Vec<_> = fitted_sample(&taken_us)
+        .into_iter()
+        .map(|(i, weight)| (surveys[i], weight))
+        .collect();
+    let positions: Vec<Position> = picked
         .iter()
-        .map(|e| {
-            ledger.post(e.chambers);
-            (e.reading, ledger.state_at(&site.config, e))
+        .map(|(s, _)| Position {
+            taken_at_us: s.taken_at_us,
+            reading: ReadingRef::Stored(s.id),
         })
-        .collect())
+        .collect();
+    let chambers: Vec<&str> = site.config.chambers.iter().map(|c| c.id.as_str()).collect();
+    let posted = conn.posted_volumes(&site.id, &chambers, &positions).await?;
+    picked
+        .into_iter()
+        .zip(posted)
+        .map(|((s, weight), posted)| {
+            let taken_at = DateTime::from_timestamp_micros(s.taken_at_us)
+                .ok_or_else(|| ServiceError::internal("a stored time out of range"))?
+                .fixed_offset();
+            let entry = Entry {
+                reading: ReadingRef::Stored(s.id),
+                taken_at,
+                depth_m: s.depth_m,
+                tilt_ns_deg: s.tilt_ns_deg,
+                tilt_ew_deg: s.tilt_ew_deg,
+                chambers: &[],
+            };
+            let state = VolumeLedger::new(posted).state_at(&site.config, &entry);
+            Ok((s.id, state, weight))
+        })
+        .collect()
 }
 
 /// A back-analysis made, to be stored: the site at the revision that carries its
 /// factors, and the fit.
-pub(super) struct Fitted {
+struct Fitted {
     pub site: Site,
     pub result: CalibrationResult,
 }
 
 impl Fitted {
     /// The prediction on the fitted site, its band from this fit.
-    pub(super) async fn predict(
+    async fn predict(
         &self,
         runs: &ModelRuns,
         conn: &mut dyn Reads,
-        pending: Option<&NewReading>,
     ) -> ServiceResult<Option<Predicted>> {
         let fit = Some(self.result.uncertainty);
-        predict_with(runs, conn, &self.site, fit, None, pending).await
+        predict_with(runs, conn, &self.site, fit, None, None).await
     }
 
     /// The new revision and the fit, in the write's transaction.
-    pub(super) async fn store(&self, tx: &mut dyn Writes) -> ServiceResult<()> {
+    async fn store(&self, tx: &mut dyn Writes) -> ServiceResult<()> {
         tx.revise_site(&self.site).await?;
         tx.insert_calibration(&self.site.id, &self.result, self.site.updated_at)
             .await?;
@@ -70,20 +88,21 @@ impl Fitted {
 async fn fit(
     runs: &ModelRuns,
     site: &Site,
-    history: Vec<(ReadingRef, State)>,
+    history: Vec<(i64, State, f64)>,
     now: DateTime<FixedOffset>,
 ) -> ServiceResult<Fitted> {
     let observations: Vec<Observation> = history
         .iter()
-        .map(|(_, s)| Observation {
+        .map(|(_, s, weight)| Observation {
             depth_m: s.depth_m,
             tilt_ns_deg: s.tilt_ns_deg,
             tilt_ew_deg: s.tilt_ew_deg,
             volumes: volumes_in_order(&site.config, &s.excavated_m3),
+            weight: *weight,
         })
         .collect();
     let config = site.config.clone();
-    // Tens of milliseconds of CPU for weeks of readings: off the async threads.
+    // Up to a second of CPU for the largest sample: off the async threads, in turn.
     let fit = runs
         .run(move |_| calibrate(&config, &observations))
         .await?
@@ -101,15 +120,7 @@ async fn fit(
         rms_before_m: fit.rms_before_m,
         rms_after_m: fit.rms_after_m,
         readings_used: fit.readings_used,
-        // The pending reading is never an outlier of a calibration asked for.
-        outliers: fit
-            .outliers
-            .iter()
-            .filter_map(|&i| match history[i].0 {
-                ReadingRef::Stored(id) => Some(id),
-                ReadingRef::Pending => None,
-            })
-            .collect(),
+        outliers: fit.outliers.iter().map(|&i| history[i].0).collect(),
         site_revision: fitted.revision,
         uncertainty: fit.uncertainty,
     };
@@ -134,58 +145,57 @@ pub(super) fn calibrated(fitted: &Site, by: &str, why: &str) -> AuditEntry {
     )
 }
 
-/// With a reading pending: the site re-fitted when it asks for a re-fit every N
-/// readings and this is the N-th. A fit that cannot be made keeps the factors: a
-/// reading is never refused for it.
-pub(super) async fn refit_when_due(
-    runs: &ModelRuns,
-    conn: &mut dyn Reads,
-    site: &Site,
-    pending: &NewReading,
-    now: DateTime<FixedOffset>,
-) -> ServiceResult<Option<Fitted>> {
-    let Some(every) = site.config.recalibrate_every_readings else {
-        return Ok(None);
-    };
-    let count = conn.reading_count(&site.id).await? + 1;
-    if count < MIN_READINGS as i64 || count % i64::from(every) != 0 {
-        return Ok(None);
-    }
-    let history = history(conn, site, Some(pending)).await?;
-    match fit(runs, site, history, now).await {
-        Ok(fitted) => Ok(Some(fitted)),
-        Err(ServiceError::Invalid { message, .. }) => {
-            tracing::warn!(site = %site.id, %message, "automatic calibration skipped");
-            Ok(None)
-        }
-        Err(e) => Err(e),
-    }
-}
-
 impl Service {
-    /// Fits the factors to every reading of the site, stores them as a new config
-    /// revision and recomputes the prediction with them.
+    /// Fits the factors to the site's readings (a bounded sample of a long
+    /// history), stores them as a new config revision and recomputes the
+    /// prediction with them.
     pub async fn calibrate(&self, site_id: &str, by: &str) -> ServiceResult<CalibrationResult> {
+        self.calibrate_for(site_id, by, "asked for", None).await
+    }
+
+    /// [`Service::calibrate`], `why` said in the audit trail; `refit`: the claim
+    /// of the automatic re-fit it is, ended in the same transaction. The fit is
+    /// read and made without the site's lock, so that the site's other writes go
+    /// on meanwhile; only its store takes the lock, and finds the site at the
+    /// revision it was fitted to (else 409: it changed meanwhile).
+    pub(super) async fn calibrate_for(
+        &self,
+        site_id: &str,
+        by: &str,
+        why: &'static str,
+        refit: Option<String>,
+    ) -> ServiceResult<CalibrationResult> {
+        let (site, history) = {
+            let mut conn = self.store.read().await?;
+            let site = sites::load(&mut *conn, site_id).await?;
+            let history = sample(&mut *conn, &site).await?;
+            (site, history)
+        };
+        let fitted = fit(&self.model_runs, &site, history, time::now()).await?;
         let by = by.to_string();
-        self.write_site(site_id, move |service, site, mut conn| async move {
-            let history = history(&mut *conn, &site, None).await?;
-            let runs = &service.model_runs;
-            let fitted = fit(runs, &site, history, time::now()).await?;
-            let predicted = fitted.predict(runs, &mut *conn, None).await?;
+        self.write_site(site_id, move |service, now, mut conn| async move {
+            if now.revision != site.revision {
+                return Err(ServiceError::Conflict(format!(
+                    "the site was revised (to revision {}) during the back-analysis; ask again",
+                    now.revision
+                )));
+            }
+            let predicted = fitted.predict(&service.model_runs, &mut *conn).await?;
             drop(conn);
             let mut tx = service.store.write().await?;
             fitted.store(&mut *tx).await?;
             let stored = store(&mut *tx, predicted).await?;
-            tx.record_audit(
-                Some(&fitted.site.id),
-                &calibrated(&fitted.site, &by, "asked for"),
-            )
-            .await?;
+            tx.record_audit(Some(&fitted.site.id), &calibrated(&fitted.site, &by, why))
+                .await?;
+            if let Some(claim) = &refit {
+                tx.end_refit(&fitted.site.id, claim, true).await?;
+            }
             tx.commit().await?;
             let result = fitted.result;
             tracing::info!(site = %fitted.site.id, blade = result.blade_factor,
                 friction = result.friction_factor, rms_m = result.rms_after_m,
-                scatter_m = result.uncertainty.scatter_m, "calibrated");
+                readings_used = result.readings_used,
+                scatter_m = result.uncertainty.scatter_m, why, "calibrated");
             Ok(Written::with(result, stored))
         })
         .await

@@ -7,6 +7,7 @@ use super::prediction::stored;
 use super::{Service, ServiceError, ServiceResult, sites};
 use crate::domain::access::Caller;
 use crate::domain::dashboard::{Dashboard, DeliveryTries, LatestGauges, SiteGauges};
+use crate::domain::reading::{Reading, VolumeLedger};
 use crate::domain::report::{ShiftReport, shift_end, shift_report};
 use crate::domain::time;
 
@@ -32,6 +33,7 @@ impl Service {
             let open_alerts = conn.open_alert_levels(&site.id).await?;
             gauges.push(SiteGauges {
                 readings: conn.reading_count(&site.id).await?,
+                underived: conn.underived(&site.id).await?,
                 ks_high: site.config.alerts.ks_high,
                 site: site.id,
                 latest,
@@ -58,17 +60,33 @@ impl Service {
             field: Some("shift".into()),
             message: "is too far in the future for a shift to end".into(),
         })?;
-        // A void reading counts for nothing, in the hand-over too.
-        let readings = conn.counted_readings(&site.id).await?;
+        // The shift's readings and the one before (a void one counts for nothing,
+        // in the hand-over too), with each chamber's volume up to the first.
+        let (start_us, end_us) = (start.timestamp_micros(), end.timestamp_micros());
+        let mut readings: Vec<Reading> = conn
+            .last_before(&site.id, start_us)
+            .await?
+            .into_iter()
+            .collect();
+        readings.extend(conn.counted_between(&site.id, start_us, end_us).await?);
+        let chambers: Vec<&str> = site.config.chambers.iter().map(|c| c.id.as_str()).collect();
+        let posted = match readings.first() {
+            Some(first) => conn
+                .posted_volumes(&site.id, &chambers, &[first.entry().position()])
+                .await?
+                .pop()
+                .unwrap_or_default(),
+            None => Default::default(),
+        };
         // Alerts are few (one per stay in a state), so all of them are read.
         let mut alerts = conn.open_alerts(&site.id).await?;
         alerts.extend(conn.recent_alerts(&site.id, u32::MAX).await?);
         let prediction = stored(&mut *conn, &site.id).await?;
         drop(conn);
-        // K_s at each reading is a model run each: off the async threads.
-        Ok(tokio::task::spawn_blocking(move || {
-            shift_report(&site, start, end, readings, &alerts, prediction)
-        })
-        .await?)
+        // K_s at each of the shift's readings is model work: in turn with the rest.
+        let ledger = VolumeLedger::new(posted);
+        self.model_runs
+            .run(move |_| shift_report(&site, start, end, ledger, readings, &alerts, prediction))
+            .await
     }
 }

@@ -9,6 +9,7 @@ mod calibration;
 mod compute;
 mod dashboard;
 mod error;
+mod history;
 mod prediction;
 mod readings;
 mod seed;
@@ -25,6 +26,7 @@ use tokio::sync::mpsc::UnboundedReceiver;
 pub use cache::Polled;
 pub use compute::ModelLoad;
 pub use error::{ServiceError, ServiceResult};
+pub use history::{ChartData, PAGE};
 pub use seed::DEMO_SITE_ID;
 
 use crate::domain::access::{TokenHash, hash};
@@ -45,6 +47,8 @@ pub struct Service {
     tokens: Arc<cache::Tokens>,
     /// Wakes the webhook worker after a commit that queued alert events.
     outbox: Arc<Notify>,
+    /// Wakes the background jobs after a commit that left them work.
+    jobs: Arc<Notify>,
     webhook_policy: WebhookPolicy,
     model_runs: Arc<compute::ModelRuns>,
 }
@@ -146,6 +150,7 @@ impl Service {
             predictions: Arc::new(cache::Cache::with_ttl(ttl)),
             tokens: Arc::new(cache::Cache::with_ttl(ttl)),
             outbox,
+            jobs: Arc::new(Notify::new()),
             webhook_policy,
             model_runs: Arc::new(compute::ModelRuns::new(model_runs)),
         };

@@ -10,6 +10,7 @@ use super::compute::ModelRuns;
 use super::{Service, ServiceError, ServiceResult, Written, sites};
 use crate::domain::alert::{AlertKind, Level, Transition, remind_after};
 use crate::domain::audit::{Action, AuditEntry};
+use crate::domain::history::Derived;
 use crate::domain::prediction::{PlanSource, Prediction, default_plan};
 use crate::domain::reading::{Entry, NewReading, Reading, ReadingRef, VolumeLedger};
 use crate::domain::site::Site;
@@ -246,6 +247,13 @@ async fn run_model(
 }
 
 impl Predicted {
+    /// What the charts draw of `reading`, when the prediction is from its state
+    /// (it was the pending reading, now stored as `reading`).
+    pub(super) fn derived(&self, reading: &Reading) -> Option<Derived> {
+        (self.latest == ReadingRef::Pending)
+            .then(|| Derived::with_ks(reading.id, self.run.current.ks, &self.run.request.state))
+    }
+
     /// The same, from the reading that `new` holds where `old` held the one it
     /// was computed from (a write done again: its rows' ids may differ).
     pub(super) fn renumbered(mut self, old: &[i64], new: &[i64]) -> Self {
@@ -381,18 +389,5 @@ impl Service {
             Ok(Written::with(stored.prediction.clone(), Some(stored)))
         })
         .await
-    }
-
-    /// The site, its stored prediction (`None` before its first reading) and every
-    /// reading that counts (not void), oldest first: what its charts are drawn from.
-    pub async fn history(
-        &self,
-        site_id: &str,
-    ) -> ServiceResult<(Site, Option<Prediction>, Vec<Reading>)> {
-        let mut conn = self.store.read().await?;
-        let site = sites::load(&mut *conn, site_id).await?;
-        let prediction = stored(&mut *conn, &site.id).await?;
-        let readings = conn.counted_readings(&site.id).await?;
-        Ok((site, prediction, readings))
     }
 }

@@ -2,17 +2,17 @@
 
 use chrono::{DateTime, FixedOffset};
 
-use super::calibration::{calibrated, refit_when_due};
 use super::prediction::{model_input, predict, stored};
 use super::{Service, ServiceError, ServiceResult, Written, sites};
 use crate::domain::alert::{Change, Transition};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::reading::{
-    ImportRow, Imported, NewReading, Reading, ReadingsPage, Recorded, Void, VoidRequest, Voided,
-    check_volume_order,
+    ImportRow, Imported, NewReading, Position, Reading, ReadingRef, ReadingsPage, Recorded, Void,
+    VoidRequest, Voided, check_volume_order,
 };
 use crate::domain::site::Site;
 use crate::domain::time;
+use crate::model::calibrate::MIN_READINGS;
 use crate::store::{Reads, Writes};
 
 /// Every rule of a reading, those against the stored readings included.
@@ -59,26 +59,35 @@ impl Service {
             check(&mut *conn, &site, &input, now).await?;
             // The model runs on the site as read, with the reading counted in: the
             // site's lock keeps both as they are until the commit.
-            let runs = &service.model_runs;
-            let fitted = refit_when_due(runs, &mut *conn, &site, &input, now).await?;
-            let predicted = match &fitted {
-                Some(fitted) => fitted.predict(runs, &mut *conn, Some(&input)).await?,
-                None => predict(runs, &mut *conn, &site, None, Some(&input)).await?,
-            }
-            .ok_or_else(|| ServiceError::internal("no prediction with a reading"))?;
+            let predicted = predict(&service.model_runs, &mut *conn, &site, None, Some(&input))
+                .await?
+                .ok_or_else(|| ServiceError::internal("no prediction with a reading"))?;
+            let refit_due = refit_due(&site, conn.reading_count(&site.id).await? + 1);
             drop(conn);
             let mut tx = service.store.write().await?;
             let reading = tx.insert_reading(&site, &input, now, &by).await?;
-            if let Some(fitted) = &fitted {
-                fitted.store(&mut *tx).await?;
-                let entry = calibrated(&fitted.site, &by, "every N readings");
-                tx.record_audit(Some(&site.id), &entry).await?;
+            // What the charts draw of it: the prediction has it when the reading is
+            // the latest; one taken earlier changes what the readings after it
+            // hold, and those are derived again in the background.
+            match predicted.derived(&reading) {
+                Some(derived) => tx.set_derived(&[derived]).await?,
+                None => {
+                    tx.underive_after(&site.id, &reading.entry().position())
+                        .await?
+                }
+            }
+            if refit_due {
+                tx.request_refit(&site.id, now.timestamp_micros(), &by)
+                    .await?;
             }
             let stored = predicted.store(&mut *tx, Some(&reading)).await?;
             tx.record_audit(Some(&site.id), &recorded(&reading)).await?;
             tx.commit().await?;
             tracing::info!(site = %site.id, reading = reading.id,
                 ks = stored.prediction.current.ks, "reading stored");
+            if refit_due || stored.prediction.reading_id != reading.id {
+                service.jobs.notify_one();
+            }
             let answer = Recorded {
                 reading,
                 prediction: stored.prediction.clone(),
@@ -132,6 +141,8 @@ impl Service {
             };
             let mut tx = service.store.write().await?;
             void_in(&mut *tx, &site.id, id, &void).await?;
+            tx.underive_after(&site.id, &reading.entry().position())
+                .await?;
             let (stored, cleared) = match predicted {
                 Some(predicted) => (Some(predicted.store(&mut *tx, None).await?), 0),
                 None => (None, nothing_counts(&mut *tx, &site.id, void.at).await?),
@@ -139,6 +150,7 @@ impl Service {
             tx.record_audit(Some(&site.id), &voided(id, &void)).await?;
             tx.commit().await?;
             tracing::info!(site = %site.id, reading = id, reason = %void.reason, "reading voided");
+            service.jobs.notify_one();
             reading.void = Some(void);
             let prediction = stored.as_ref().map(|s| s.prediction.clone());
             let answer = Voided {
@@ -186,6 +198,15 @@ impl Service {
             let mut tx = service.store.write().await?;
             let (ids, skipped) = insert_rows(&mut *tx, &site, &rows, &by, now).await?;
             let imported = ids.len();
+            // The rows are derived in the background, and so are the readings
+            // after the earliest of them.
+            if let Some(first) = rows.iter().map(|r| r.reading.taken_at).min() {
+                let at = Position {
+                    taken_at_us: first.timestamp_micros(),
+                    reading: ReadingRef::Stored(0),
+                };
+                tx.underive_after(&site.id, &at).await?;
+            }
             let stored = match predicted {
                 Some(predicted) => {
                     let predicted = predicted.renumbered(&first_ids, &ids);
@@ -199,6 +220,7 @@ impl Service {
             };
             tx.commit().await?;
             tracing::info!(site = %site.id, imported, skipped, "readings imported");
+            service.jobs.notify_one();
             let answer = Imported {
                 imported,
                 skipped,
@@ -242,6 +264,14 @@ impl Service {
         let readings = conn.readings(&site.id, page).await?;
         Ok((site, readings))
     }
+}
+
+/// Whether the site asks for a re-fit with its `count`-th counted reading
+/// (`recalibrate_every_readings`); it is run in the background, never in a post.
+fn refit_due(site: &Site, count: i64) -> bool {
+    site.config
+        .recalibrate_every_readings
+        .is_some_and(|every| count >= MIN_READINGS as i64 && count % i64::from(every) == 0)
 }
 
 /// The audit entry of a reading just stored.

@@ -80,6 +80,8 @@ impl Service {
         store(&mut *tx, predicted).await?;
         let admin = access::issue(&mut *tx, "admin (first start)", Role::Admin, None, now).await?;
         tx.commit().await?;
+        // Its charts whole from the first page, not after the background job.
+        while self.derive_batch(&site.id).await? > 0 {}
         Ok(Some(admin.token))
     }
 }

@@ -88,13 +88,6 @@ impl Service {
         load(&mut *self.store.read().await?, id).await
     }
 
-    /// The site's audit trail, newest first; the latest `limit` entries when given.
-    pub async fn audit(&self, id: &str, limit: Option<u32>) -> ServiceResult<Vec<AuditEntry>> {
-        let mut conn = self.store.read().await?;
-        let site = load(&mut *conn, id).await?;
-        Ok(conn.audit(&site.id, limit).await?)
-    }
-
     /// Every config the site had, oldest first.
     pub async fn revisions(&self, id: &str) -> ServiceResult<Vec<Revision>> {
         let mut conn = self.store.read().await?;

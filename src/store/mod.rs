@@ -25,6 +25,7 @@ use chrono::{DateTime, FixedOffset, TimeDelta};
 use crate::domain::access::{StoredToken, TokenInfo};
 use crate::domain::alert::{Acknowledgement, Alert, AlertKind, Level, Transition};
 use crate::domain::audit::AuditEntry;
+use crate::domain::history::{Derived, Span};
 use crate::domain::prediction::Prediction;
 use crate::domain::reading::{NewReading, Position, Reading, ReadingsPage, Void, VolumeNeighbours};
 use crate::domain::silence::Silence;
@@ -140,6 +141,7 @@ pub const TABLES: &[&str] = &[
     "delivery_attempts",
     "audit",
     "silences",
+    "refits",
 ];
 
 /// One value of a row, in the types both backends store.
@@ -208,12 +210,14 @@ pub trait Reads:
     + OutboxReads
     + TokenReads
     + AuditReads
+    + HistoryReads
 {
 }
 
 impl<T> Reads for T where
     T: SiteReads
         + ReadingReads
+        + HistoryReads
         + CalibrationReads
         + PredictionReads
         + AlertReads
@@ -239,6 +243,7 @@ pub trait Writes:
     + OutboxWrites
     + TokenWrites
     + AuditWrites
+    + HistoryWrites
 {
     async fn commit(self: Box<Self>) -> StoreResult<()>;
 }
@@ -532,12 +537,91 @@ pub trait TokenWrites: Send {
 /// `audit`.
 #[async_trait]
 pub trait AuditReads: Send {
-    /// The site's latest `limit` entries, and those of no one site, newest first.
-    async fn audit(&mut self, site_id: &str, limit: Option<u32>) -> StoreResult<Vec<AuditEntry>>;
+    /// The site's latest `limit` entries before the entry `before` (all when
+    /// `None`), and those of no one site, newest first, each with its id.
+    async fn audit(
+        &mut self,
+        site_id: &str,
+        before: Option<i64>,
+        limit: u32,
+    ) -> StoreResult<Vec<(i64, AuditEntry)>>;
 }
 
 #[async_trait]
 pub trait AuditWrites: Send {
     /// `site_id`: `None` for what is not of one site (tokens).
     async fn record_audit(&mut self, site_id: Option<&str>, entry: &AuditEntry) -> StoreResult<()>;
+}
+
+/// What the charts and the back-analysis read of a long history without reading
+/// it whole (`readings`' derived columns), and the automatic re-fits (`refits`).
+#[async_trait]
+pub trait HistoryReads: Send {
+    /// The counted readings taken from `from_us` to `to_us` (UTC µs, both
+    /// included), in spans of `span_us` from `from_us`, oldest first: each
+    /// reading its own when `span_us` is 1.
+    async fn spans(
+        &mut self,
+        site_id: &str,
+        from_us: i64,
+        to_us: i64,
+        span_us: i64,
+    ) -> StoreResult<Vec<Span>>;
+    /// How many counted readings were taken from `from_us` to `to_us`, and when
+    /// the first of them was (UTC µs).
+    async fn readings_between(
+        &mut self,
+        site_id: &str,
+        from_us: i64,
+        to_us: i64,
+    ) -> StoreResult<(i64, Option<i64>)>;
+    /// Every counted reading's position and survey (no volumes), oldest first.
+    async fn surveys(&mut self, site_id: &str) -> StoreResult<Vec<Survey>>;
+    /// The counted readings taken from `from_us` until before `to_us`, oldest first.
+    async fn counted_between(
+        &mut self,
+        site_id: &str,
+        from_us: i64,
+        to_us: i64,
+    ) -> StoreResult<Vec<Reading>>;
+    /// The latest counted reading taken before `to_us`.
+    async fn last_before(&mut self, site_id: &str, to_us: i64) -> StoreResult<Option<Reading>>;
+    /// Sites with counted readings whose derived values are not computed yet.
+    async fn sites_to_derive(&mut self) -> StoreResult<Vec<String>>;
+    /// The earliest counted reading of the site not derived yet, and the counted
+    /// readings after it: `limit` in all, oldest first.
+    async fn to_derive(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Reading>>;
+    /// How many counted readings of the site are not derived yet.
+    async fn underived(&mut self, site_id: &str) -> StoreResult<i64>;
+}
+
+/// A counted reading as a back-analysis first sees it: where it stands and what
+/// was surveyed, without its volumes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Survey {
+    pub id: i64,
+    pub taken_at_us: i64,
+    pub depth_m: f64,
+    pub tilt_ns_deg: f64,
+    pub tilt_ew_deg: f64,
+}
+
+#[async_trait]
+pub trait HistoryWrites: Send {
+    async fn set_derived(&mut self, derived: &[Derived]) -> StoreResult<()>;
+    /// The counted readings after `at` are to be derived again (a reading before
+    /// them was stored late or voided, which changes the volumes they hold).
+    async fn underive_after(&mut self, site_id: &str, at: &Position) -> StoreResult<()>;
+    /// The site's automatic re-fit is due (once, however often asked before it runs).
+    async fn request_refit(&mut self, site_id: &str, due_us: i64, by: &str) -> StoreResult<()>;
+    /// Claims for `claimant` until `until_us` the re-fit due first that no live
+    /// claim holds at `now_us`: its site and who asked for it.
+    async fn claim_refit(
+        &mut self,
+        claimant: &str,
+        now_us: i64,
+        until_us: i64,
+    ) -> StoreResult<Option<(String, String)>>;
+    /// The re-fit `claimant` holds is done (`done`) or given back to be tried again.
+    async fn end_refit(&mut self, site_id: &str, claimant: &str, done: bool) -> StoreResult<()>;
 }

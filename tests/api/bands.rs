@@ -2,6 +2,8 @@
 //! by the model itself; `null` until a back-analysis, then in every prediction, on
 //! the depth chart and on the site page.
 
+use std::time::Duration;
+
 use caisson_watch::domain::prediction::default_plan;
 use caisson_watch::model::band::band;
 use caisson_watch::model::calibrate::{Observation, calibrate};
@@ -10,7 +12,7 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
-use crate::helpers::{ADMIN, SITE, TestApp, sb_case, site_config};
+use crate::helpers::{ADMIN, SITE, TestApp, eventually, sb_case, site_config};
 use crate::page;
 use crate::service_back_analysis::{CALIBRATE, history, post_all};
 use caisson_watch::domain::access::Role;
@@ -95,6 +97,7 @@ fn observation(site: &SiteConfig, s: &State) -> Observation {
             .iter()
             .map(|c| s.excavated_m3[&c.id])
             .collect(),
+        weight: 1.0,
     }
 }
 
@@ -247,12 +250,17 @@ async fn the_automatic_re_fit_gives_the_prediction_its_band() {
     post_all(&app, &readings[..9]).await;
     let ninth: Prediction = app.prediction().await.expect(StatusCode::OK);
     assert_eq!(ninth.band, None);
-    let tenth = app.record(&readings[9]).await;
-    assert_eq!(
-        tenth.prediction.site_revision, 2,
-        "the tenth reading re-fits"
-    );
-    assert!(tenth.prediction.band.is_some(), "{:?}", tenth.prediction);
+    app.record(&readings[9]).await;
+    let refitted = eventually(
+        Duration::from_secs(30),
+        "the tenth reading re-fits",
+        || async {
+            let p: Prediction = app.prediction().await.expect(StatusCode::OK);
+            (p.site_revision == 2).then_some(p)
+        },
+    )
+    .await;
+    assert!(refitted.band.is_some(), "{refitted:?}");
 }
 
 #[tokio::test]

@@ -49,6 +49,7 @@ fn history(site: &SiteConfig, start: &State, plan: &Plan, every_h: f64) -> Vec<O
             tilt_ns_deg: 0.0,
             tilt_ew_deg: 0.0,
             volumes: vec![p.excavated_m3 / n; site.chambers.len()],
+            weight: 1.0,
         })
         .collect()
 }

@@ -19,6 +19,7 @@ mod crash;
 mod dashboards;
 mod fuzz;
 mod headers;
+mod history;
 mod layers;
 mod model;
 mod model_runs;

@@ -1,6 +1,8 @@
 //! Back-analysis through the API: fit, store, predict with the fitted factors; and
 //! the excavation advice every prediction carries.
 
+use std::time::Duration;
+
 use crate::helpers::*;
 use caisson_watch::domain::access::Role;
 use caisson_watch::domain::prediction::Prediction;
@@ -130,11 +132,16 @@ async fn a_site_can_ask_to_recalibrate_every_n_readings() {
         .await
         .expect(StatusCode::OK);
     assert_eq!(site.revision, 1, "not yet: nine readings");
-    let tenth = app.record(&readings[9]).await;
-    assert_eq!(
-        tenth.prediction.site_revision, 2,
-        "the tenth reading re-fits"
-    );
+    app.record(&readings[9]).await;
+    eventually(
+        Duration::from_secs(30),
+        "the tenth reading re-fits",
+        || async {
+            let p: Prediction = app.prediction().await.expect(StatusCode::OK);
+            (p.site_revision == 2).then_some(())
+        },
+    )
+    .await;
     let site: Site = app
         .get(ADMIN, "/api/v1/sites/test-site")
         .await

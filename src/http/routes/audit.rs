@@ -1,7 +1,8 @@
 //! Who did what on a site (API.md, "Readings that can be corrected, and who did what").
 
-use axum::Json;
 use axum::extract::{Path, Query, State};
+use axum::http::header;
+use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
 use utoipa::IntoParams;
 use utoipa_axum::router::OpenApiRouter;
@@ -10,7 +11,9 @@ use utoipa_axum::routes;
 use crate::domain::audit::AuditEntry;
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
+use crate::http::export::{Encoding, json_rows, paged};
 use crate::http::extract::{Authorized, Viewer};
+use crate::service::PAGE;
 
 pub fn router() -> OpenApiRouter<AppState> {
     OpenApiRouter::new().routes(routes!(list_audit))
@@ -38,6 +41,22 @@ async fn list_audit(
     _: Authorized<Viewer>,
     Path(site): Path<String>,
     Query(page): Query<AuditPage>,
-) -> Result<Json<Vec<AuditEntry>>, AppError> {
-    Ok(Json(app.service.audit(&site, page.limit).await?))
+) -> Result<Response, AppError> {
+    let first_page = page.limit.unwrap_or(PAGE).min(PAGE);
+    let first = app.service.audit_page(&site, None, first_page).await?;
+    let encoding = Encoding {
+        head: b"[".to_vec(),
+        tail: b"]".to_vec(),
+        rows: Box::new(|rows: &[(i64, AuditEntry)], first| {
+            let entries: Vec<&AuditEntry> = rows.iter().map(|(_, e)| e).collect();
+            json_rows(&entries, first)
+        }),
+        cursor: |(id, _)| *id,
+    };
+    let service = app.service.clone();
+    let body = paged(first, page.limit, encoding, move |before, n| {
+        let (service, site) = (service.clone(), site.clone());
+        async move { service.audit_page(&site, before, n).await }
+    });
+    Ok(([(header::CONTENT_TYPE, "application/json")], body).into_response())
 }

@@ -17,12 +17,13 @@ use utoipa::IntoParams;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
+use crate::domain::history::{Span, line};
 use crate::domain::prediction::Prediction;
-use crate::domain::reading::{Reading, VolumeLedger};
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
 use crate::http::extract::{Authorized, Viewer};
-use crate::model::{SiteConfig, assess};
+use crate::model::SiteConfig;
+use crate::service::ChartData;
 
 pub fn router() -> OpenApiRouter<AppState> {
     OpenApiRouter::new().routes(routes!(get_chart))
@@ -79,14 +80,8 @@ async fn get_chart(
             "must be a positive number of hours",
         ));
     }
-    let (site, prediction, readings) = app.service.history(&site).await?;
-    let prediction = prediction
-        .ok_or_else(|| AppError::not_found(format!("chart for {:?} (no reading yet)", site.id)))?;
-    // K_s at each reading is the model's work (a millisecond each), so off the async threads.
-    let svg = tokio::task::spawn_blocking(move || {
-        draw(chart, &site.config, &readings, &prediction, params.hours)
-    })
-    .await??;
+    let data = app.service.chart_data(&site, params.hours).await?;
+    let svg = draw(chart, &data)?;
     Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg))
 }
 
@@ -100,29 +95,32 @@ struct Point {
     ks: f64,
 }
 
-/// The readings taken from `from` (Unix seconds) on, as points (`ks` only when
-/// `with_ks`, since it costs a model run each).
-fn measured(site: &SiteConfig, readings: &[Reading], from: f64, with_ks: bool) -> Vec<Point> {
-    let mut volumes = VolumeLedger::default();
-    readings
-        .iter()
-        .filter_map(|r| {
-            volumes.post(&r.chambers);
-            if unix_s(&r.taken_at) < from {
-                return None;
-            }
-            let state = volumes.state_at(site, &r.entry());
-            Some(Point {
-                t: unix_s(&r.taken_at),
-                depth_m: r.depth_m,
-                excavated_m3: state.excavated_m3.values().sum(),
-                ks: if with_ks {
-                    assess(site, &state).ks
-                } else {
-                    f64::NAN
-                },
-            })
-        })
+/// A reading's line breaks where the readings stopped for longer than the site
+/// calls stale, so that a gap shows as one.
+fn gap_us(site: &SiteConfig) -> i64 {
+    (site.alerts.stale_after_h * 3.6e9) as i64
+}
+
+/// One measured value of the spans as a line of (x, y) in plot units, `None`
+/// where it breaks: against time, or against the volume dug (`by_volume`).
+fn measured(
+    spans: &[Span],
+    gap_us: i64,
+    by_volume: bool,
+    value: fn(&Span) -> Option<(f64, f64)>,
+) -> Vec<Option<(f64, f64)>> {
+    if by_volume {
+        // Depth at each extreme of the volume dug: a span's least volume goes with
+        // its least depth (both grow as the caisson is dug down).
+        return line(spans, gap_us, |s| s.excavated_m3)
+            .into_iter()
+            .zip(line(spans, gap_us, |s| s.excavated_m3.map(|_| s.depth_m)))
+            .map(|(x, y)| x.zip(y).map(|((_, x), (_, y))| (x, y)))
+            .collect();
+    }
+    line(spans, gap_us, value)
+        .into_iter()
+        .map(|p| p.map(|(t, v)| (t as f64 / 1e6, v)))
         .collect()
 }
 
@@ -153,6 +151,8 @@ const GRID: RGBColor = RGBColor(220, 220, 220);
 /// About the width the page gives a chart on a tablet, so its text stays as large.
 const SIZE: (u32, u32) = (800, 380);
 const FONT: &str = "sans-serif";
+/// Readings drawn as dots up to this many; more would merge into a smear.
+const MARKED_AT_MOST: usize = 200;
 const TEXT_SIZE: f64 = 22.0;
 
 enum XAxis {
@@ -228,7 +228,8 @@ struct Figure {
     y_desc: &'static str,
     /// Depth grows downwards, as on a section: y is plotted negated.
     y_down: bool,
-    measured: Vec<(f64, f64)>,
+    /// `None` where the line breaks (a gap in the readings).
+    measured: Vec<Option<(f64, f64)>>,
     predicted: Vec<(f64, f64)>,
     /// Horizontal rules, each labelled: (y, label, colour).
     limits: Vec<(f64, String, RGBColor)>,
@@ -236,22 +237,12 @@ struct Figure {
     band: Vec<(f64, f64, f64)>,
 }
 
-fn draw(
-    chart: Chart,
-    site: &SiteConfig,
-    readings: &[Reading],
-    prediction: &Prediction,
-    hours: Option<f64>,
-) -> Result<String, AppError> {
-    let start = readings
-        .iter()
-        .find(|r| r.id == prediction.reading_id)
-        .map(|r| r.taken_at)
-        .ok_or_else(|| anyhow::anyhow!("the prediction's reading is not stored"))?;
-    let from = hours.map_or(f64::NEG_INFINITY, |h| unix_s(&start) - h * 3600.0);
-    let measured = measured(site, readings, from, chart == Chart::KsTime);
+fn draw(chart: Chart, data: &ChartData) -> Result<String, AppError> {
+    let (site, prediction, start) = (&data.site.config, &data.prediction, data.start);
+    let gap = gap_us(site);
     let predicted = predicted(prediction, &start);
     let pick = |points: &[Point], f: fn(&Point) -> (f64, f64)| points.iter().map(f).collect();
+    let spans = &data.spans;
     let design = (
         site.caisson.design_depth_m,
         format!("design depth {} m", site.caisson.design_depth_m),
@@ -263,7 +254,7 @@ fn draw(
             x_axis: XAxis::Time(*start.offset()),
             y_desc: "Depth (m)",
             y_down: true,
-            measured: pick(&measured, |p| (p.t, p.depth_m)),
+            measured: measured(spans, gap, false, |s| Some(s.depth_m)),
             predicted: pick(&predicted, |p| (p.t, p.depth_m)),
             limits: vec![design],
             band: prediction.band.as_ref().map_or_else(Vec::new, |b| {
@@ -278,7 +269,7 @@ fn draw(
             x_axis: XAxis::Volume,
             y_desc: "Depth (m)",
             y_down: true,
-            measured: pick(&measured, |p| (p.excavated_m3, p.depth_m)),
+            measured: measured(spans, gap, true, |s| Some(s.depth_m)),
             predicted: pick(&predicted, |p| (p.excavated_m3, p.depth_m)),
             limits: vec![design],
             band: Vec::new(),
@@ -288,7 +279,7 @@ fn draw(
             x_axis: XAxis::Time(*start.offset()),
             y_desc: "K_s",
             y_down: false,
-            measured: pick(&measured, |p| (p.t, p.ks)),
+            measured: measured(spans, gap, false, |s| s.ks),
             predicted: pick(&predicted, |p| (p.t, p.ks)),
             limits: vec![
                 (1.0, "K_s = 1: stops sinking".into(), CAUTION),
@@ -323,7 +314,15 @@ fn render(f: Figure) -> Result<String, Box<dyn std::error::Error>> {
     let flip = |points: &[(f64, f64)]| -> Vec<(f64, f64)> {
         points.iter().map(|&(x, y)| (x, sign * y)).collect()
     };
-    let (measured, predicted) = (flip(&f.measured), flip(&f.predicted));
+    // The readings' line in its unbroken runs.
+    let runs: Vec<Vec<(f64, f64)>> = f
+        .measured
+        .split(Option::is_none)
+        .map(|run| flip(&run.iter().flatten().copied().collect::<Vec<_>>()))
+        .filter(|run| !run.is_empty())
+        .collect();
+    let measured: Vec<(f64, f64)> = runs.iter().flatten().copied().collect();
+    let predicted = flip(&f.predicted);
     // The band's outline: one edge forwards, the other back.
     let outline: Vec<(f64, f64)> = f
         .band
@@ -386,11 +385,18 @@ fn render(f: Figure) -> Result<String, Box<dyn std::error::Error>> {
             )))?;
         }
         let ink = INK.stroke_width(3);
-        chart
-            .draw_series(LineSeries::new(measured.iter().copied(), ink))?
-            .label("readings")
-            .legend(move |(x, y)| PathElement::new([(x, y), (x + 24, y)], ink));
-        chart.draw_series(measured.iter().map(|&p| Circle::new(p, 3, INK.filled())))?;
+        for (i, run) in runs.iter().enumerate() {
+            let series = chart.draw_series(LineSeries::new(run.iter().copied(), ink))?;
+            if i == 0 {
+                series
+                    .label("readings")
+                    .legend(move |(x, y)| PathElement::new([(x, y), (x + 24, y)], ink));
+            }
+        }
+        // Each reading marked while they are few enough to tell apart.
+        if measured.len() <= MARKED_AT_MOST {
+            chart.draw_series(measured.iter().map(|&p| Circle::new(p, 3, INK.filled())))?;
+        }
         if !outline.is_empty() {
             let shade = PREDICTED.mix(0.2).filled();
             chart

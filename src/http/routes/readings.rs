@@ -14,8 +14,10 @@ use crate::domain::reading::{
 };
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
+use crate::http::export::{Encoding, Rows, json_rows, paged};
 use crate::http::extract::{Authorized, Engineer, JsonBody, JsonOrCsv, Viewer};
-use crate::http::readings_csv::{from_csv, to_csv};
+use crate::http::readings_csv::{csv_header, csv_rows, from_csv};
+use crate::service::PAGE;
 
 pub fn router() -> OpenApiRouter<AppState> {
     OpenApiRouter::new()
@@ -113,22 +115,48 @@ async fn list_readings(
     Query(page): Query<Page>,
     headers: HeaderMap,
 ) -> Result<Response, AppError> {
-    let page = ReadingsPage {
-        after: page.after,
-        limit: page.limit,
-        last: page.last,
-    };
-    let (site, readings) = app.service.readings(&site, page).await?;
     let wants_csv = headers
         .get(header::ACCEPT)
         .and_then(|v| v.to_str().ok())
         .is_some_and(|v| v.contains("text/csv"));
-    if wants_csv {
-        let body = to_csv(&site.config, &readings)?;
-        Ok(([(header::CONTENT_TYPE, "text/csv; charset=utf-8")], body).into_response())
+    // The latest `last` are one page as asked; the first `limit`, or all, are
+    // streamed a page at a time.
+    let (first_page, limit) = match page.last {
+        Some(_) => (page.limit, Some(0)),
+        None => (Some(page.limit.unwrap_or(PAGE).min(PAGE)), page.limit),
+    };
+    let asked = ReadingsPage {
+        after: page.after,
+        limit: first_page,
+        last: page.last,
+    };
+    let (site, first) = app.service.readings(&site, asked).await?;
+    let limit = match limit {
+        Some(0) => Some(first.len() as u32),
+        other => other,
+    };
+    let (content_type, encoding) = if wants_csv {
+        let chambers = app.service.chambers_ever(&site).await?;
+        let head = csv_header(&chambers)?;
+        let rows: Rows<Reading> = Box::new(move |rows, _| csv_rows(&chambers, rows));
+        ("text/csv; charset=utf-8", (head, Vec::new(), rows))
     } else {
-        Ok(Json(readings).into_response())
-    }
+        let rows: Rows<Reading> = Box::new(json_rows);
+        ("application/json", (b"[".to_vec(), b"]".to_vec(), rows))
+    };
+    let (head, tail, rows) = encoding;
+    let encoding = Encoding {
+        head,
+        tail,
+        rows,
+        cursor: |r: &Reading| r.id,
+    };
+    let service = app.service.clone();
+    let body = paged(first, limit, encoding, move |after, n| {
+        let (service, site) = (service.clone(), site.id.clone());
+        async move { service.readings_page(&site, after, n).await }
+    });
+    Ok(([(header::CONTENT_TYPE, content_type)], body).into_response())
 }
 
 #[utoipa::path(get, path = "/sites/{site}/readings/{id}", tag = "readings",

@@ -13,11 +13,16 @@
 #[path = "../both/alerts.rs"]
 #[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
 mod alerts;
+#[path = "../both/audit.rs"]
+#[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
 mod audit;
 #[path = "../both/calibrations.rs"]
 #[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
 mod calibrations;
 mod copy;
+#[path = "../both/history.rs"]
+#[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
+mod history;
 mod outbox;
 #[path = "../both/predictions.rs"]
 #[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]

@@ -5,10 +5,13 @@
 // built once per backend on its own `Session` and `Conn`.
 #[path = "../both/alerts.rs"]
 mod alerts;
+#[path = "../both/audit.rs"]
 mod audit;
 #[path = "../both/calibrations.rs"]
 mod calibrations;
 mod copy;
+#[path = "../both/history.rs"]
+mod history;
 mod outbox;
 #[path = "../both/predictions.rs"]
 mod predictions;

@@ -1,0 +1,65 @@
+//! `audit`: one row per write, in the write's transaction.
+//!
+//! One source for both backends (SQLite reads `$N` placeholders too), built into
+//! `sqlite` and `postgres` by `#[path]` on each one's `Session`.
+
+use async_trait::async_trait;
+
+use super::{Connection, Session, WriteTx, parse_text, parse_time};
+use crate::domain::audit::AuditEntry;
+use crate::domain::time::time_text;
+use crate::store::{AuditReads, AuditWrites, StoreResult};
+
+#[async_trait]
+impl<C: Connection> AuditReads for Session<C> {
+    async fn audit(
+        &mut self,
+        site_id: &str,
+        before: Option<i64>,
+        limit: u32,
+    ) -> StoreResult<Vec<(i64, AuditEntry)>> {
+        // `id < MAX` rather than `$2 IS NULL OR …`, which would not use the index.
+        let rows: Vec<(i64, String, String, String, String, String)> = sqlx::query_as(
+            "SELECT id, at, by, action, target, detail FROM audit
+             WHERE (site_id = $1 OR site_id IS NULL) AND id < $2 ORDER BY id DESC LIMIT $3",
+        )
+        .bind(site_id)
+        .bind(before.unwrap_or(i64::MAX))
+        .bind(i64::from(limit))
+        .fetch_all(self.conn())
+        .await?;
+        rows.into_iter()
+            .map(|(id, at, by, action, target, detail)| {
+                Ok((
+                    id,
+                    AuditEntry {
+                        at: parse_time(&at)?,
+                        by,
+                        action: parse_text(&action)?,
+                        target,
+                        detail,
+                    },
+                ))
+            })
+            .collect()
+    }
+}
+
+#[async_trait]
+impl AuditWrites for Session<WriteTx> {
+    async fn record_audit(&mut self, site_id: Option<&str>, entry: &AuditEntry) -> StoreResult<()> {
+        sqlx::query(
+            "INSERT INTO audit (site_id, at, by, action, target, detail)
+             VALUES ($1, $2, $3, $4, $5, $6)",
+        )
+        .bind(site_id)
+        .bind(time_text(&entry.at))
+        .bind(&entry.by)
+        .bind(entry.action.as_ref())
+        .bind(&entry.target)
+        .bind(&entry.detail)
+        .execute(self.conn())
+        .await?;
+        Ok(())
+    }
+}
