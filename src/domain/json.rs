@@ -14,7 +14,7 @@ pub enum JsonError {
 
 pub fn parse<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, JsonError> {
     let de = &mut serde_json::Deserializer::from_slice(bytes);
-    let value: T = serde_path_to_error::deserialize(de).map_err(|e| {
+    let value: T = serde_path_to_error::deserialize(&mut *de).map_err(|e| {
         let path = e.path().to_string();
         let inner = e.into_inner();
         if inner.is_syntax() || inner.is_eof() {
@@ -32,6 +32,9 @@ pub fn parse<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, JsonError> {
             }
         }
     })?;
+    // Bytes after the value (`{…}xyz`, a second object) make the body malformed,
+    // not a value to store with the rest ignored.
+    de.end().map_err(|e| JsonError::Syntax(e.to_string()))?;
     Ok(value)
 }
 
@@ -72,6 +75,20 @@ mod tests {
         assert!(matches!(missing, Err(JsonError::Data { field, .. }) if field == "steps"));
         let unknown = parse::<crate::model::Plan>(br#"{"steps": [], "stpes": 1}"#);
         assert!(matches!(unknown, Err(JsonError::Data { field, .. }) if field == "stpes"));
+    }
+
+    #[test]
+    fn bytes_after_the_value_are_a_syntax_error() {
+        for body in [
+            &br#"{"steps": []}xyz"#[..],
+            br#"{"steps": []}{"steps": []}"#,
+        ] {
+            assert!(matches!(
+                parse::<crate::model::Plan>(body),
+                Err(JsonError::Syntax(_))
+            ));
+        }
+        assert!(parse::<crate::model::Plan>(b"{\"steps\": []} \n").is_ok());
     }
 
     #[test]

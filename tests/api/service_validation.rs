@@ -71,6 +71,22 @@ async fn malformed_json_is_a_400() {
 }
 
 #[tokio::test]
+async fn bytes_after_the_json_body_make_it_malformed_and_store_nothing() {
+    let app = site_with_a_reading().await;
+    let body = serde_json::to_string(&later()).unwrap();
+    for tail in ["xyz", &body] {
+        let message = assert_refused(
+            &app,
+            &format!("{body}{tail}"),
+            StatusCode::BAD_REQUEST,
+            None,
+        )
+        .await;
+        assert!(message.starts_with("malformed JSON"), "{message}");
+    }
+}
+
+#[tokio::test]
 async fn a_reading_without_taken_at_is_refused() {
     let app = site_with_a_reading().await;
     let mut body = serde_json::to_value(later()).unwrap();
