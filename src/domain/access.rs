@@ -12,6 +12,7 @@ use sha2::{Digest, Sha256};
 use subtle::ConstantTimeEq;
 use utoipa::ToSchema;
 
+use super::text::check_plain;
 use crate::model::ValidationError;
 
 /// Ordered: each role may do everything the ones before it may.
@@ -112,6 +113,7 @@ impl NewToken {
     /// The name as it is kept: trimmed, 1 to 200 characters.
     pub fn checked_name(&self) -> Result<&str, ValidationError> {
         let name = self.name.trim();
+        check_plain("name", name)?;
         if name.is_empty() || name.chars().count() > 200 {
             return Err(ValidationError::new("name", "must be 1 to 200 characters"));
         }

@@ -13,5 +13,6 @@ pub mod report;
 pub mod secret;
 pub mod silence;
 pub mod site;
+pub mod text;
 pub mod time;
 pub mod webhook;

@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::prediction::Prediction;
+use super::text::check_plain;
 use super::time::time_text;
 use crate::model::validate::validate_state;
 use crate::model::{SiteConfig, State, ValidationError};
@@ -106,6 +107,7 @@ impl VoidRequest {
 /// A reason or comment people type, as it is kept: trimmed, 1 to 500 characters.
 pub fn checked_text<'a>(field: &str, text: &'a str) -> Result<&'a str, ValidationError> {
     let text = text.trim();
+    check_plain(field, text)?;
     if text.is_empty() || text.chars().count() > MAX_REASON_CHARS {
         return Err(ValidationError::new(
             field,
@@ -139,6 +141,17 @@ pub struct ImportRow {
     pub row: usize,
     pub reading: NewReading,
     pub void_reason: Option<String>,
+}
+
+impl ImportRow {
+    /// `NewReading::check_texts`, and the void reason's, the field named by row.
+    pub fn check_texts(&self) -> Result<(), ValidationError> {
+        let reason = self.void_reason.as_deref().unwrap_or("");
+        self.reading
+            .check_texts()
+            .and_then(|()| check_plain("void_reason", reason))
+            .map_err(|e| ValidationError::new(format!("row {}: {}", self.row, e.field), e.message))
+    }
 }
 
 impl ImportRow {
@@ -266,6 +279,7 @@ impl NewReading {
                 ));
             }
         }
+        self.check_texts()?;
         if let Some(id) = &self.client_id
             && (id.trim().is_empty() || id.chars().count() > MAX_CLIENT_ID_CHARS)
         {
@@ -283,6 +297,18 @@ impl NewReading {
                 "note",
                 format!("must be at most {MAX_NOTE_CHARS} characters"),
             ));
+        }
+        Ok(())
+    }
+
+    /// Its typed texts against the text rule (`text::check_plain`): checked
+    /// before anything looks one up, as a backend may be unable to read it.
+    pub fn check_texts(&self) -> Result<(), ValidationError> {
+        if let Some(id) = &self.client_id {
+            check_plain("client_id", id)?;
+        }
+        if let Some(note) = &self.note {
+            check_plain("note", note)?;
         }
         Ok(())
     }

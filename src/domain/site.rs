@@ -5,6 +5,7 @@ use chrono::{DateTime, FixedOffset};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use super::text::check_plain;
 use crate::model::band::FitUncertainty;
 use crate::model::{SiteConfig, ValidationError};
 
@@ -68,6 +69,15 @@ pub struct CalibrationResult {
     /// How well the readings pin the factors down: what every later prediction's
     /// `band` is made from.
     pub uncertainty: FitUncertainty,
+}
+
+/// The texts of a site config that are stored as typed: its name and its layers'.
+pub fn check_texts(config: &SiteConfig) -> Result<(), ValidationError> {
+    check_plain("name", &config.name)?;
+    for (i, layer) in config.soil.layers.iter().enumerate() {
+        check_plain(&format!("soil.layers[{i}].name"), &layer.name)?;
+    }
+    Ok(())
 }
 
 pub fn check_id(id: &str) -> Result<(), ValidationError> {

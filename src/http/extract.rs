@@ -7,14 +7,19 @@ use std::net::SocketAddr;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{ConnectInfo, FromRequest, FromRequestParts, RawPathParams, Request};
+use axum::http::StatusCode;
 use axum::http::header::{AUTHORIZATION, CONTENT_TYPE};
 use axum::http::request::Parts;
+use axum::middleware::Next;
+use axum::response::{IntoResponse, Response};
 use serde::de::DeserializeOwned;
 
 use super::AppState;
 use super::error::AppError;
-use crate::domain::access::{Caller, Role};
+use super::throttle::Key;
+use crate::domain::access::{Caller, Role, token_id};
 use crate::domain::json;
+use crate::domain::text::path_has_control;
 
 /// A JSON request body decoded by `json::parse`: 400 for broken JSON, 422 naming
 /// the field for JSON of the wrong shape. The content type is not checked, so a
@@ -63,6 +68,20 @@ impl From<BytesRejection> for AppError {
             message: e.body_text(),
         }
     }
+}
+
+/// Refuses (400) a path whose escapes decode to a control character before any
+/// handler looks its ids up: no id holds one, and PostgreSQL cannot even compare
+/// a NUL.
+pub async fn refuse_control_in_path(request: Request, next: Next) -> Response {
+    if path_has_control(request.uri().path()) {
+        return AppError::Http {
+            status: StatusCode::BAD_REQUEST,
+            message: "the path holds a control character".into(),
+        }
+        .into_response();
+    }
+    next.run(request).await
 }
 
 /// The least role a route needs, as a type: `Authorized<Engineer>`.
@@ -126,30 +145,50 @@ async fn check_scope(
     }
 }
 
+/// A request without a token that grants anything: 429 while its address (or the
+/// token id it names) is locked out, else counted and 401.
+fn failed_authentication(parts: &Parts, state: &AppState, token: Option<&str>) -> AppError {
+    let mut keys = Vec::with_capacity(2);
+    if let Some(peer) = parts.extensions.get::<ConnectInfo<SocketAddr>>() {
+        let forwarded = parts
+            .headers
+            .get("x-forwarded-for")
+            .and_then(|v| v.to_str().ok());
+        keys.push(Key::Address(
+            state.failed_auth.client(peer.0.ip(), forwarded),
+        ));
+    }
+    if let Some(id) = token.and_then(token_id) {
+        keys.push(Key::TokenId(id.to_string()));
+    }
+    if let Some(wait) = state.failed_auth.blocked(&keys) {
+        return AppError::Throttled(wait);
+    }
+    // No token at all is not a guess.
+    if token.is_some() {
+        state.failed_auth.failed(&keys);
+    }
+    AppError::Unauthorized
+}
+
 impl<R: Needs> FromRequestParts<AppState> for Authorized<R> {
     type Rejection = AppError;
 
     async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, AppError> {
-        let peer = parts
-            .extensions
-            .get::<ConnectInfo<SocketAddr>>()
-            .map(|c| c.0.ip());
-        if let Some(wait) = peer.and_then(|ip| state.failed_auth.blocked(ip)) {
-            return Err(AppError::Throttled(wait));
-        }
         let token = parts
             .headers
             .get(AUTHORIZATION)
             .and_then(|v| v.to_str().ok())
             .and_then(|v| v.strip_prefix("Bearer "))
             .map(str::trim)
-            .filter(|t| !t.is_empty())
-            .ok_or(AppError::Unauthorized)?;
-        let Some(caller) = state.service.caller(token).await? else {
-            if let Some(ip) = peer {
-                state.failed_auth.failed(ip);
-            }
-            return Err(AppError::Unauthorized);
+            .filter(|t| !t.is_empty());
+        let caller = match token {
+            Some(token) => state.service.caller(token).await?,
+            None => None,
+        };
+        // The token first: a good one is never refused for others' failures.
+        let Some(caller) = caller else {
+            return Err(failed_authentication(parts, state, token));
         };
         if caller.role < R::ROLE {
             return Err(AppError::Forbidden(R::ROLE));

@@ -37,6 +37,7 @@ impl Service {
         input: NewReading,
         by: &str,
     ) -> ServiceResult<(Recorded, bool)> {
+        input.check_texts()?;
         let by = by.to_string();
         self.write_site(site_id, move |service, site, mut conn| async move {
             // A retry of a post whose answer was lost.
@@ -164,6 +165,9 @@ impl Service {
         rows: Vec<ImportRow>,
         by: &str,
     ) -> ServiceResult<Imported> {
+        for row in &rows {
+            row.check_texts()?;
+        }
         let by = by.to_string();
         self.write_site(site_id, move |service, site, conn| async move {
             drop(conn);

@@ -189,14 +189,27 @@ async fn an_unknown_role_is_a_422_naming_the_field() {
     assert_eq!(refused.field.as_deref(), Some("role"));
 }
 
+/// A client on loopback address `ip` (all of 127/8 is loopback).
+fn client_from(ip: &str) -> reqwest::Client {
+    reqwest::Client::builder()
+        .local_address(ip.parse::<std::net::IpAddr>().unwrap())
+        .build()
+        .unwrap()
+}
+
+async fn status_of(request: reqwest::RequestBuilder) -> StatusCode {
+    request.send().await.unwrap().status()
+}
+
 #[tokio::test]
-async fn twenty_wrong_tokens_in_a_minute_lock_the_address_out_for_a_minute_and_no_other() {
+async fn twenty_wrong_tokens_lock_out_further_wrong_ones_from_that_address_but_never_a_right_one() {
     let app = TestApp::start().await;
+    let engineer = app.token(Role::Engineer).await;
     for _ in 0..20 {
         let refused = app.get("cw_guess_wrong", "/api/v1/sites").await;
         assert_eq!(refused.status, StatusCode::UNAUTHORIZED);
     }
-    let locked = app.get(ADMIN, "/api/v1/sites").await;
+    let locked = app.get("cw_guess_again", "/api/v1/sites").await;
     assert_eq!(
         locked.error(StatusCode::TOO_MANY_REQUESTS).code,
         "too_many_requests"
@@ -207,17 +220,72 @@ async fn twenty_wrong_tokens_in_a_minute_lock_the_address_out_for_a_minute_and_n
         .parse()
         .unwrap();
     assert!((59..=60).contains(&wait), "Retry-After: {wait}");
-    // Another address (all of 127/8 is loopback) is served as before.
-    let elsewhere = reqwest::Client::builder()
-        .local_address("127.0.0.2".parse::<std::net::IpAddr>().unwrap())
-        .build()
-        .unwrap()
+    // The right tokens from the same address are served as before.
+    assert_eq!(app.get(ADMIN, "/api/v1/sites").await.status, StatusCode::OK);
+    assert_eq!(
+        app.get(&engineer, "/api/v1/sites").await.status,
+        StatusCode::OK
+    );
+    // Another address is not locked out (with a token naming no id, which the
+    // guesses above have locked out too).
+    let elsewhere = client_from("127.0.0.2").get(app.url("/api/v1/sites"));
+    assert_eq!(
+        status_of(elsewhere.bearer_auth("not-a-token")).await,
+        StatusCode::UNAUTHORIZED
+    );
+}
+
+#[tokio::test]
+async fn guesses_at_one_token_from_many_addresses_lock_out_that_token_id_but_not_the_token() {
+    let app = TestApp::start().await;
+    let target = app.created_token(Role::Viewer).await;
+    let guess = format!("cw_{}_{}", target.id, "A".repeat(43));
+    for i in 0..20 {
+        let client = client_from(&format!("127.0.1.{}", i + 1));
+        let request = client.get(app.url("/api/v1/sites")).bearer_auth(&guess);
+        assert_eq!(status_of(request).await, StatusCode::UNAUTHORIZED);
+    }
+    let fresh = client_from("127.0.2.1");
+    let request = fresh.get(app.url("/api/v1/sites")).bearer_auth(&guess);
+    assert_eq!(status_of(request).await, StatusCode::TOO_MANY_REQUESTS);
+    let request = fresh
         .get(app.url("/api/v1/sites"))
-        .bearer_auth(ADMIN)
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(elsewhere.status(), StatusCode::OK);
+        .bearer_auth(&target.token);
+    assert_eq!(status_of(request).await, StatusCode::OK);
+}
+
+#[tokio::test]
+async fn behind_a_trusted_proxy_failures_count_for_the_forwarded_client_and_elsewhere_the_header_is_ignored()
+ {
+    let app =
+        TestApp::start_with(|c| c.trusted_proxies = vec!["127.0.0.1/32".parse().unwrap()]).await;
+    let wrong = |from: &str, forwarded: &str| {
+        client_from(from)
+            .get(app.url("/api/v1/sites"))
+            .bearer_auth("not-a-token")
+            .header("x-forwarded-for", forwarded)
+    };
+    for _ in 0..20 {
+        assert_eq!(
+            status_of(wrong("127.0.0.1", "203.0.113.7")).await,
+            StatusCode::UNAUTHORIZED
+        );
+    }
+    let proxy = "127.0.0.1";
+    assert_eq!(
+        status_of(wrong(proxy, "203.0.113.7")).await,
+        StatusCode::TOO_MANY_REQUESTS
+    );
+    // Another client behind the same proxy is not locked out.
+    assert_eq!(
+        status_of(wrong(proxy, "203.0.113.8")).await,
+        StatusCode::UNAUTHORIZED
+    );
+    // From an untrusted peer the header names nothing: it is that peer that is counted.
+    assert_eq!(
+        status_of(wrong("127.0.0.3", "203.0.113.7")).await,
+        StatusCode::UNAUTHORIZED
+    );
 }
 
 /// A token for `sites` with `role`.

@@ -315,3 +315,105 @@ async fn a_bad_simulation_request_is_a_422_naming_the_field() {
         .error(StatusCode::UNPROCESSABLE_ENTITY);
     assert_eq!(error.field.as_deref(), Some("state.excavated_m3.C1"));
 }
+
+#[tokio::test]
+async fn a_control_character_in_any_free_text_is_a_422_naming_the_field_on_either_backend() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    let stored = app
+        .record(&NewReading {
+            chambers: all_chambers(100.0),
+            ..reading(hours_ago(2.0), 5.0)
+        })
+        .await
+        .reading;
+    let site = format!("/api/v1/sites/{SITE}");
+    let nul = "bad \u{0} text";
+    let mut named = serde_json::to_value(site_config()).unwrap();
+    named["name"] = json!(nul);
+    let mut layered = serde_json::to_value(site_config()).unwrap();
+    layered["soil"]["layers"][1]["name"] = json!("clay\u{1b}[31m");
+    let until = (chrono::Utc::now() + TimeDelta::hours(2)).to_rfc3339();
+    let cases = [
+        (
+            format!("{site}/readings"),
+            later_with("note", json!(nul)),
+            "note",
+        ),
+        (
+            format!("{site}/readings"),
+            later_with("client_id", json!(nul)),
+            "client_id",
+        ),
+        (
+            format!("{site}/readings/{}/void", stored.id),
+            json!({"reason": nul}).to_string(),
+            "reason",
+        ),
+        (
+            format!("{site}/silences"),
+            json!({"until": until, "reason": nul}).to_string(),
+            "reason",
+        ),
+        (
+            "/api/v1/tokens".into(),
+            json!({"name": nul, "role": "viewer"}).to_string(),
+            "name",
+        ),
+        ("/api/v1/sites?id=other".into(), named.to_string(), "name"),
+        (
+            "/api/v1/sites?id=other".into(),
+            layered.to_string(),
+            "soil.layers[1].name",
+        ),
+        (
+            format!("{site}/webhooks"),
+            json!({"url": "http://example.com/\u{0}"}).to_string(),
+            "url",
+        ),
+    ];
+    for (path, body, field) in cases {
+        let error = app
+            .post_raw(ADMIN, &path, &body)
+            .await
+            .error(StatusCode::UNPROCESSABLE_ENTITY);
+        assert_eq!(
+            error.field.as_deref(),
+            Some(field),
+            "{path}: {}",
+            error.message
+        );
+        assert!(
+            error.message.contains("control character"),
+            "{}",
+            error.message
+        );
+    }
+    // Nor in a path's ids.
+    for (method, path) in [
+        (reqwest::Method::GET, "/api/v1/sites/a%00b".to_string()),
+        (reqwest::Method::DELETE, "/api/v1/tokens/%00".into()),
+        (reqwest::Method::DELETE, format!("{site}/webhooks/x%00")),
+    ] {
+        let reply = app.send(method, &path, Some(ADMIN), None, None).await;
+        assert_eq!(
+            reply.error(StatusCode::BAD_REQUEST).code,
+            "bad_request",
+            "{path}"
+        );
+    }
+    // A config change is a PUT.
+    let error = app
+        .put(ADMIN, &site, &named)
+        .await
+        .error(StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(error.field.as_deref(), Some("name"));
+    // Nothing of it was stored; tab and line breaks still are.
+    assert_eq!(app.readings().await, vec![stored]);
+    let lines = NewReading {
+        note: Some("line one\r\nline two\tend".into()),
+        ..later()
+    };
+    let kept = app.record(&lines).await.reading;
+    assert_eq!(kept.note, lines.note);
+}

@@ -34,6 +34,9 @@ impl PgStore {
     }
 
     pub(super) async fn import_tables(&self, tables: &[Table]) -> StoreResult<()> {
+        for table in tables {
+            carriable(table)?;
+        }
         let mut tx = self.pool.begin().await?;
         for table in tables {
             table.check_names()?;
@@ -82,6 +85,35 @@ impl PgStore {
         tx.commit().await?;
         Ok(())
     }
+}
+
+/// Refuses, naming its table, row and column, a text that PostgreSQL cannot
+/// store: one holding NUL (an SQLite file written before the service refused
+/// control characters may have one).
+fn carriable(table: &Table) -> StoreResult<()> {
+    let id_column = table.columns.iter().position(|c| c == "id");
+    for (i, row) in table.rows.iter().enumerate() {
+        for (column, cell) in table.columns.iter().zip(row) {
+            if let Cell::Text(text) = cell
+                && text.contains('\0')
+            {
+                let id = id_column
+                    .and_then(|c| match &row[c] {
+                        Cell::Int(id) => Some(format!(" (id {id})")),
+                        Cell::Text(id) => Some(format!(" (id {id:?})")),
+                        _ => None,
+                    })
+                    .unwrap_or_default();
+                return Err(StoreError::Unstorable(format!(
+                    "table {}, row {}{id}, column {column}: the text holds a NUL character, \
+                     which PostgreSQL cannot store; correct it in the source first",
+                    table.name,
+                    i + 1
+                )));
+            }
+        }
+    }
+    Ok(())
 }
 
 async fn has_identity(conn: &mut PgConnection, table: &str) -> StoreResult<bool> {
