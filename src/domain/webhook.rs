@@ -9,6 +9,7 @@ use utoipa::ToSchema;
 
 use super::alert::{AlertKind, Change};
 use super::secret::{KEY_BYTES, SealKey, signing_key};
+use super::text::check_plain;
 use crate::model::ValidationError;
 
 const MAX_URL_CHARS: usize = 2048;
@@ -113,10 +114,24 @@ pub fn blocked_address(ip: IpAddr) -> Option<&'static str> {
     }
 }
 
+/// A name that always means this machine (RFC 6761's `localhost` and names under
+/// it, and the usual hosts-file aliases), which can never be a public receiver.
+/// Other names are checked where they resolve to, at every delivery.
+fn is_loopback_name(name: &str) -> bool {
+    let name = name.trim_end_matches('.').to_ascii_lowercase();
+    name == "localhost"
+        || name.ends_with(".localhost")
+        || matches!(
+            name.as_str(),
+            "localhost.localdomain" | "ip6-localhost" | "ip6-loopback"
+        )
+}
+
 impl NewWebhook {
     /// `allow_private`: `--webhook-allow-private`, for receivers on the site's own
     /// network (and tests).
     pub fn validate(&self, allow_private: bool) -> Result<(), ValidationError> {
+        check_plain("url", &self.url)?;
         if self.url.chars().count() > MAX_URL_CHARS {
             return Err(ValidationError::new(
                 "url",
@@ -147,6 +162,17 @@ impl NewWebhook {
                 Some(url::Host::Ipv6(v6)) => Some(IpAddr::V6(v6)),
                 _ => None,
             };
+            if let Some(url::Host::Domain(name)) = url.host()
+                && is_loopback_name(name)
+            {
+                return Err(ValidationError::new(
+                    "url",
+                    format!(
+                        "{name} names this machine (loopback), where alerts are not sent \
+                         (--webhook-allow-private allows it)"
+                    ),
+                ));
+            }
             if let Some((ip, why)) = literal.and_then(|ip| Some((ip, blocked_address(ip)?))) {
                 return Err(ValidationError::new(
                     "url",

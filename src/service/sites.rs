@@ -6,7 +6,7 @@ use super::prediction::{predict, store};
 use super::{Service, ServiceError, ServiceResult, Written};
 use crate::domain::access::Caller;
 use crate::domain::audit::{Action, AuditEntry};
-use crate::domain::site::{Revision, Site, check_id, slug};
+use crate::domain::site::{Revision, Site, check_id, check_texts, slug};
 use crate::domain::time;
 use crate::model::SiteConfig;
 use crate::model::validate::validate_site;
@@ -29,6 +29,7 @@ pub(super) async fn insert(
     by: &str,
 ) -> ServiceResult<Site> {
     validate_site(&config)?;
+    check_texts(&config)?;
     let id = match id {
         Some(id) => {
             check_id(id)?;
@@ -104,12 +105,29 @@ impl Service {
 
     /// Replaces the config with a new revision and recomputes the stored prediction
     /// with it (from the latest reading, with the default plan; chambers the new
-    /// config lacks are left out of the state).
-    pub async fn update_site(&self, id: &str, config: SiteConfig, by: &str) -> ServiceResult<Site> {
+    /// config lacks are left out of the state). With `expected_revision` (a
+    /// client's `If-Match`), only over that revision: another answers `Stale`, so
+    /// that of two editors of one revision the second learns of the first.
+    pub async fn update_site(
+        &self,
+        id: &str,
+        config: SiteConfig,
+        by: &str,
+        expected_revision: Option<i64>,
+    ) -> ServiceResult<Site> {
         validate_site(&config)?;
+        check_texts(&config)?;
         let by = by.to_string();
         let updated = self
             .write_site(id, move |service, site, mut conn| async move {
+                if let Some(expected) = expected_revision
+                    && expected != site.revision
+                {
+                    return Err(ServiceError::Stale(format!(
+                        "the site is at revision {}, not {expected}; read it again",
+                        site.revision
+                    )));
+                }
                 let revised = site.revised(config, time::now());
                 let predicted =
                     predict(&service.model_runs, &mut *conn, &revised, None, None).await?;

@@ -83,3 +83,34 @@ async fn the_binary_without_a_command_serves_the_demo_and_prints_the_login_url()
     std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut logs).unwrap();
     assert!(logs.contains("stopped"), "{logs}");
 }
+
+#[tokio::test]
+async fn a_token_sent_in_a_query_string_is_masked_in_the_debug_log() {
+    use crate::helpers::binary::Server;
+    let dir = tempfile::tempdir().unwrap();
+    let admin = "cw_admin_secret-never-logged";
+    let db = dir.path().join("t.db");
+    let server = tokio::task::spawn_blocking(move || {
+        Server::start_with(
+            std::path::Path::new(BIN),
+            &db,
+            "127.0.0.1:0",
+            admin,
+            &[("RUST_LOG", "debug")],
+        )
+    })
+    .await
+    .unwrap();
+    let answer = reqwest::Client::new()
+        .get(server.url(&format!("/api/v1/sites?token={admin}&limit=1")))
+        .bearer_auth(admin)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(answer.status(), 200);
+    // The request's lines are written as it is answered.
+    tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+    let logs = server.log_text();
+    assert!(logs.contains("token=***"), "the request is logged: {logs}");
+    assert!(!logs.contains("secret-never-logged"), "{logs}");
+}

@@ -550,3 +550,47 @@ async fn unknown_routes_and_methods_answer_json_errors() {
         "method_not_allowed"
     );
 }
+
+#[tokio::test]
+async fn of_two_config_changes_over_one_revision_the_second_is_a_412_and_nothing_is_lost() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    let path = format!("/api/v1/sites/{SITE}");
+    let got = app.get(ADMIN, &path).await;
+    let tag = got.headers["etag"].to_str().unwrap().to_string();
+    assert_eq!(tag, "\"r1\"");
+    let edit = |name: &str| {
+        let mut config = site_config();
+        config.name = name.into();
+        reqwest::Client::new()
+            .put(app.url(&path))
+            .bearer_auth(ADMIN)
+            .header("if-match", &tag)
+            .json(&config)
+            .send()
+    };
+    let (a, b) = tokio::join!(edit("first editor"), edit("second editor"));
+    let mut statuses = [a.unwrap().status(), b.unwrap().status()];
+    statuses.sort();
+    assert_eq!(statuses, [StatusCode::OK, StatusCode::PRECONDITION_FAILED]);
+    let revisions: Vec<serde_json::Value> = app
+        .get(ADMIN, &format!("{path}/revisions"))
+        .await
+        .expect(StatusCode::OK);
+    assert_eq!(revisions.len(), 2, "one change over revision 1, not two");
+    // A stale tag is refused with the code a client acts on; none, or `*`, as before.
+    let stale = reqwest::Client::new()
+        .put(app.url(&path))
+        .bearer_auth(ADMIN)
+        .header("if-match", &tag)
+        .json(&site_config())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(stale.status(), StatusCode::PRECONDITION_FAILED);
+    let body: serde_json::Value = stale.json().await.unwrap();
+    assert_eq!(body["error"]["code"], "precondition_failed");
+    let plain = app.put(ADMIN, &path, &site_config()).await;
+    assert_eq!(plain.status, StatusCode::OK, "{}", plain.body);
+    assert_eq!(plain.headers["etag"], "\"r3\"");
+}
