@@ -3,6 +3,8 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
+use ipnet::IpNet;
+
 use crate::domain::secret::{SealError, SealKey};
 use crate::domain::webhook::WebhookPolicy;
 use crate::http::Limits;
@@ -14,6 +16,12 @@ const DEFAULT_BODY_LIMIT_BYTES: usize = 1 << 20;
 const DEFAULT_REQUEST_TIMEOUT_S: u64 = 30;
 const DEFAULT_HEADER_TIMEOUT_S: f64 = 10.0;
 const DEFAULT_MAX_CONNECTIONS: usize = 4096;
+pub const DEFAULT_DB_TIMEOUT_S: f64 = 5.0;
+const DEFAULT_WRITE_TIMEOUT_S: f64 = 20.0;
+const DEFAULT_SHUTDOWN_TIMEOUT_S: f64 = 10.0;
+/// What a write's answer may take past its deadline (the service's commit grace
+/// and a margin) within the request timeout.
+const WRITE_MARGIN_S: f64 = 3.0;
 /// The page's files where this crate was built; an installed binary (the Docker
 /// image) points `--static-dir` at its own copy.
 pub const DEFAULT_STATIC_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/static");
@@ -42,6 +50,22 @@ pub struct Config {
     #[arg(long, env = "CAISSON_WATCH_HEADER_TIMEOUT_S", value_parser = positive_seconds,
           default_value_t = DEFAULT_HEADER_TIMEOUT_S)]
     pub header_timeout_s: f64,
+    /// How long a request waits for a database connection (PostgreSQL) before it
+    /// is answered 503 `database_unavailable`; also the start's wait for the database.
+    #[arg(long, env = "CAISSON_WATCH_DB_TIMEOUT_S", value_parser = positive_seconds,
+          default_value_t = DEFAULT_DB_TIMEOUT_S)]
+    pub db_timeout_s: f64,
+    /// A write of a site (a reading, a void, a config, a plan) not committed within
+    /// this many seconds is rolled back and answered 503 (at most the request
+    /// timeout less 3 s).
+    #[arg(long, env = "CAISSON_WATCH_WRITE_TIMEOUT_S", value_parser = positive_seconds,
+          default_value_t = DEFAULT_WRITE_TIMEOUT_S)]
+    pub write_timeout_s: f64,
+    /// After SIGTERM, how long requests in flight may take to finish before their
+    /// connections are dropped.
+    #[arg(long, env = "CAISSON_WATCH_SHUTDOWN_TIMEOUT_S", value_parser = positive_seconds,
+          default_value_t = DEFAULT_SHUTDOWN_TIMEOUT_S)]
+    pub shutdown_timeout_s: f64,
     /// Connections served at once; more wait to be accepted.
     #[arg(long, env = "CAISSON_WATCH_MAX_CONNECTIONS", default_value_t = DEFAULT_MAX_CONNECTIONS)]
     pub max_connections: usize,
@@ -55,6 +79,12 @@ pub struct Config {
     /// Folder of the web page's files (HTML, CSS, JS).
     #[arg(long, env = "CAISSON_WATCH_STATIC_DIR", default_value = DEFAULT_STATIC_DIR)]
     pub static_dir: PathBuf,
+    /// A proxy (an address or a CIDR range; repeat, or separate with commas) whose
+    /// `X-Forwarded-For` names the client for the failed-authentication limit.
+    /// From anyone else the header is ignored.
+    #[arg(long = "trusted-proxy", env = "CAISSON_WATCH_TRUSTED_PROXY", value_delimiter = ',',
+          value_parser = address_or_range)]
+    pub trusted_proxies: Vec<IpNet>,
     #[command(flatten)]
     pub alerts: AlertSettings,
 }
@@ -130,6 +160,14 @@ fn positive_seconds(text: &str) -> Result<f64, String> {
     }
 }
 
+/// `10.0.0.0/8`, or one address as its own range.
+fn address_or_range(text: &str) -> Result<IpNet, String> {
+    let text = text.trim();
+    text.parse::<IpNet>()
+        .or_else(|_| text.parse::<std::net::IpAddr>().map(IpNet::from))
+        .map_err(|_| format!("{text:?} is neither an address nor a CIDR range"))
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum LogFormat {
     Text,
@@ -147,9 +185,13 @@ impl Config {
             request_timeout_s: DEFAULT_REQUEST_TIMEOUT_S,
             header_timeout_s: DEFAULT_HEADER_TIMEOUT_S,
             max_connections: DEFAULT_MAX_CONNECTIONS,
+            db_timeout_s: DEFAULT_DB_TIMEOUT_S,
+            write_timeout_s: DEFAULT_WRITE_TIMEOUT_S,
+            shutdown_timeout_s: DEFAULT_SHUTDOWN_TIMEOUT_S,
             model_runs: None,
             log_format: LogFormat::Text,
             static_dir: DEFAULT_STATIC_DIR.into(),
+            trusted_proxies: Vec::new(),
             alerts: AlertSettings::default(),
         }
     }
@@ -164,10 +206,23 @@ impl Config {
         Duration::from_secs(self.request_timeout_s)
     }
 
+    pub fn db_timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.db_timeout_s)
+    }
+
+    /// `--write-timeout-s`, kept far enough under the request timeout that a
+    /// write answers before the request times out (whose 503 could not say
+    /// whether it was stored).
+    pub fn write_timeout(&self) -> Duration {
+        let most = (self.request_timeout_s as f64 - WRITE_MARGIN_S).max(0.5);
+        Duration::from_secs_f64(self.write_timeout_s.min(most))
+    }
+
     pub fn limits(&self) -> Limits {
         Limits {
             header_timeout: Duration::from_secs_f64(self.header_timeout_s),
             max_connections: self.max_connections.max(1),
+            shutdown_timeout: Duration::from_secs_f64(self.shutdown_timeout_s),
         }
     }
 }

@@ -22,7 +22,8 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Serve the HTTP API on an embedded SQLite database.
-    Serve(Config),
+    // Boxed: the flags outweigh the other commands many times over.
+    Serve(Box<Config>),
     /// Read a simulation request (FILE, or standard input) and print the response.
     Simulate { file: Option<PathBuf> },
     /// Write a consistent copy of the database (it may be serving) to the new file DEST.
@@ -48,7 +49,7 @@ fn main() -> ExitCode {
         Some(Command::Simulate { file }) => simulate(file),
         Some(Command::Backup { dest, db }) => once("backup", startup::backup(&db, &dest)),
         Some(Command::Copy { from, to }) => once("copy", startup::copy(&from, &to)),
-        Some(Command::Serve(config)) => serve(config),
+        Some(Command::Serve(config)) => serve(*config),
         None => serve(cli.serve),
     }
 }

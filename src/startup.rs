@@ -11,7 +11,7 @@ use tokio_util::sync::CancellationToken;
 use crate::config::{AlertSettings, Config};
 use crate::http::{self, AppState};
 use crate::service::Service;
-use crate::store::{Store, postgres, sqlite};
+use crate::store::{Store, StoreError, postgres, sqlite};
 use crate::worker::{self, delivery, stale, timers};
 
 /// A service ready to serve: its store, its state for the handlers, and the
@@ -27,7 +27,7 @@ pub struct App {
 /// Opens the database, seeding it on first start.
 pub async fn prepare(config: &Config) -> anyhow::Result<App> {
     let policy = config.alerts.webhook_policy()?;
-    let store = open_store(&config.db).await?;
+    let store = open_store(&config.db, config.db_timeout()).await?;
     let outbox = Arc::new(Notify::new());
     let service = Service::new(
         store.clone(),
@@ -35,7 +35,13 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
         outbox.clone(),
         policy,
         config.model_runs(),
+        config.write_timeout(),
     );
+    // A start on a full disk says so; it serves what can be read meanwhile.
+    if let Err(e @ StoreError::Full(_)) = store.probe_write().await {
+        tracing::error!(error = %e, "the disk under the database is full: writes are answered \
+            503 storage_full until there is room");
+    }
     let seeded_token = service.seed_if_empty().await?;
     let state = AppState {
         service,
@@ -43,7 +49,7 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
         request_timeout: config.request_timeout(),
         static_dir: config.static_dir.clone(),
         metrics: Arc::default(),
-        failed_auth: Arc::default(),
+        failed_auth: Arc::new(http::FailedAuth::new(config.trusted_proxies.clone())),
     };
     Ok(App {
         store,
@@ -105,8 +111,9 @@ pub async fn backup(db: &str, dest: &std::path::Path) -> anyhow::Result<String> 
 /// absent), which must hold no site and no token. The rows are read in one
 /// transaction, so a source that is serving gives the state of one moment.
 pub async fn copy(from: &str, to: &str) -> anyhow::Result<String> {
-    let source = open_store(from).await?;
-    let dest = open_store(to).await?;
+    let timeout = std::time::Duration::from_secs_f64(crate::config::DEFAULT_DB_TIMEOUT_S);
+    let source = open_store(from, timeout).await?;
+    let dest = open_store(to, timeout).await?;
     let mut conn = dest.read().await?;
     if !conn.sites().await?.is_empty() || conn.has_tokens().await? {
         anyhow::bail!("{to} is not empty (it has sites or tokens); a copy goes into an empty one");
@@ -125,9 +132,9 @@ pub async fn copy(from: &str, to: &str) -> anyhow::Result<String> {
 
 /// The store `--db` names, opened and migrated: a `postgres://` (or
 /// `postgresql://`) URL, or else a SQLite file.
-async fn open_store(db: &str) -> anyhow::Result<Store> {
+async fn open_store(db: &str, timeout: std::time::Duration) -> anyhow::Result<Store> {
     if postgres::is_url(db) {
-        postgres::open(db).await
+        postgres::open(db, timeout).await
     } else {
         sqlite::open(db).await
     }

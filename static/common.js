@@ -104,6 +104,9 @@ export function explain(e) {
   if (e instanceof Offline) return 'No connection to the server; retrying.';
   if (e instanceof ApiError && e.status === 401) return 'The server does not accept this token.';
   if (e instanceof ApiError && e.status === 403) return `This token may not do that: ${e.message}.`;
+  if (e instanceof ApiError && e.code === 'storage_full') return "The server's disk is full (tell whoever runs it); nothing was stored, retrying.";
+  if (e instanceof ApiError && e.code === 'outcome_unknown') return 'The server may have stored it; it is sent again under the same id to make sure.';
+  if (e instanceof ApiError && e.code === 'database_unavailable') return "The server's database is unavailable; nothing was stored, retrying.";
   return e.message;
 }
 

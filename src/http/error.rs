@@ -35,9 +35,16 @@ pub enum AppError {
     /// A 409 with its own code, which a client acts on.
     #[error("{message}")]
     ConflictCode { code: &'static str, message: String },
+    /// `If-Match` names another revision than the current one.
+    #[error("{0}")]
+    PreconditionFailed(String),
     /// Too many failed authentications from the caller's address; try after this.
     #[error("too many failed authentications from this address; try again later")]
     Throttled(std::time::Duration),
+    /// The database or its disk failed; nothing stored unless `code` is
+    /// `outcome_unknown`. A client retries (readings with the same `client_id`).
+    #[error("{message}")]
+    Unavailable { code: &'static str, message: String },
     /// A refusal of the HTTP layer itself (body limit, timeout, unknown route).
     #[error("{message}")]
     Http { status: StatusCode, message: String },
@@ -67,7 +74,9 @@ impl AppError {
             Self::Forbidden(_) | Self::OutOfScope(_) => StatusCode::FORBIDDEN,
             Self::NotFound(_) => StatusCode::NOT_FOUND,
             Self::Conflict(_) | Self::ConflictCode { .. } => StatusCode::CONFLICT,
+            Self::PreconditionFailed(_) => StatusCode::PRECONDITION_FAILED,
             Self::Http { status, .. } => *status,
+            Self::Unavailable { .. } => StatusCode::SERVICE_UNAVAILABLE,
             Self::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -81,7 +90,8 @@ impl AppError {
             Self::Forbidden(_) | Self::OutOfScope(_) => "forbidden".into(),
             Self::NotFound(_) => "not_found".into(),
             Self::Conflict(_) => "conflict".into(),
-            Self::ConflictCode { code, .. } => (*code).into(),
+            Self::ConflictCode { code, .. } | Self::Unavailable { code, .. } => (*code).into(),
+            Self::PreconditionFailed(_) => "precondition_failed".into(),
             Self::Http { status, .. } => status
                 .canonical_reason()
                 .unwrap_or("error")
@@ -101,6 +111,8 @@ pub struct ErrorBody {
 pub struct ErrorDetail {
     /// Stable, machine-readable: `malformed_json`, `invalid`, `unauthorized`,
     /// `forbidden`, `not_found`, `conflict`, `client_id_reused`, `payload_too_large`,
+    /// `precondition_failed`, `database_unavailable`, `storage_full`,
+    /// `outcome_unknown` (503: may be stored; retry with the same `client_id`),
     /// `internal`, …
     pub code: String,
     pub message: String,
@@ -171,8 +183,21 @@ impl From<ServiceError> for AppError {
             ServiceError::Invalid { field, message } => Self::Invalid { field, message },
             ServiceError::NotFound(what) => Self::NotFound(what),
             ServiceError::Conflict(message) => Self::Conflict(message),
+            ServiceError::Stale(message) => Self::PreconditionFailed(message),
             e @ ServiceError::ClientIdReused(_) => Self::ConflictCode {
                 code: "client_id_reused",
+                message: e.to_string(),
+            },
+            e @ ServiceError::Unavailable(_) => Self::Unavailable {
+                code: "database_unavailable",
+                message: e.to_string(),
+            },
+            e @ ServiceError::StorageFull => Self::Unavailable {
+                code: "storage_full",
+                message: e.to_string(),
+            },
+            e @ ServiceError::OutcomeUnknown => Self::Unavailable {
+                code: "outcome_unknown",
                 message: e.to_string(),
             },
             ServiceError::Internal(e) => Self::Internal(e),

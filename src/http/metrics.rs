@@ -147,6 +147,21 @@ async fn get_metrics(
         "Runs of the model now: running, and waiting for their turn",
         model_runs,
     );
+    let storage = app.service.storage_state();
+    let full = Gauge::<i64>::default();
+    full.set(i64::from(storage.full));
+    registry.register(
+        "caisson_storage_full",
+        "1 while the last write failed for a full disk and none has succeeded since",
+        full,
+    );
+    let unrecorded = Counter::<u64>::default();
+    unrecorded.inc_by(storage.unrecorded_tries);
+    registry.register(
+        "caisson_webhook_unrecorded_tries",
+        "Webhook tries sent whose outcome could not be recorded after retries (each is sent again)",
+        unrecorded,
+    );
     registry.register(
         "http_requests",
         "HTTP requests answered, by route pattern and status",

@@ -6,6 +6,7 @@ mod error;
 mod extract;
 mod metrics;
 mod readings_csv;
+mod redact;
 mod routes;
 mod throttle;
 mod web;
@@ -28,7 +29,7 @@ use tower::ServiceExt;
 use tower_http::compression::CompressionLayer;
 use tower_http::set_header::SetResponseHeaderLayer;
 use tower_http::timeout::TimeoutLayer;
-use tower_http::trace::{DefaultMakeSpan, DefaultOnResponse, TraceLayer};
+use tower_http::trace::{DefaultOnResponse, TraceLayer};
 use tracing::Level;
 use utoipa::openapi::response::{Response, ResponseBuilder};
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
@@ -197,6 +198,7 @@ pub fn build_app(state: AppState) -> Router {
             HeaderValue::from_static("nosniff"),
         ))
         .layer(DefaultBodyLimit::max(state.body_limit_bytes))
+        .layer(middleware::from_fn(extract::refuse_control_in_path))
         // Outermost last: traced, then given the JSON error shape, then timed.
         .layer(TimeoutLayer::with_status_code(
             StatusCode::SERVICE_UNAVAILABLE,
@@ -210,7 +212,7 @@ pub fn build_app(state: AppState) -> Router {
         // the log (and cost more CPU than a reading). Failures are still errors.
         .layer(
             TraceLayer::new_for_http()
-                .make_span_with(DefaultMakeSpan::new().level(Level::DEBUG))
+                .make_span_with(redact::request_span)
                 .on_response(DefaultOnResponse::new().level(Level::DEBUG)),
         )
         .with_state(state)
@@ -218,14 +220,18 @@ pub fn build_app(state: AppState) -> Router {
 
 /// How long a client may take to send a request's headers (API.md: 10 s), and how
 /// many connections are served at once; past that, new ones wait to be accepted.
+/// After the shutdown signal, requests in flight have `shutdown_timeout` to finish.
 #[derive(Debug, Clone, Copy)]
 pub struct Limits {
     pub header_timeout: Duration,
     pub max_connections: usize,
+    pub shutdown_timeout: Duration,
 }
 
 /// Serves `app` on `listener` until `shutdown` completes, then finishes the
-/// requests in flight. Unlike `axum::serve`, a client trickling its headers is
+/// requests in flight, dropping the connections still open after
+/// `limits.shutdown_timeout` (a client that stopped reading its answer would
+/// otherwise keep the process alive, its listener closed). Unlike `axum::serve`, a client trickling its headers is
 /// dropped after `limits.header_timeout`, and connections are bounded.
 pub async fn serve(
     listener: TcpListener,
@@ -240,6 +246,7 @@ pub async fn serve(
         .header_read_timeout(limits.header_timeout);
     let graceful = GracefulShutdown::new();
     let connections = Arc::new(Semaphore::new(limits.max_connections));
+    let drop_open = tokio_util::sync::CancellationToken::new();
     tokio::pin!(shutdown);
     loop {
         let permit = tokio::select! {
@@ -267,12 +274,25 @@ pub async fn serve(
             .serve_connection_with_upgrades(TokioIo::new(stream), service)
             .into_owned();
         let connection = graceful.watch(connection);
+        let dropped = drop_open.clone();
         tokio::spawn(async move {
             // A client that hangs up or times out ends its connection; nothing to do.
-            let _ = connection.await;
+            tokio::select! {
+                _ = connection => {}
+                () = dropped.cancelled() => {}
+            }
             drop(permit);
         });
     }
-    graceful.shutdown().await;
+    if tokio::time::timeout(limits.shutdown_timeout, graceful.shutdown())
+        .await
+        .is_err()
+    {
+        tracing::warn!(
+            timeout_s = limits.shutdown_timeout.as_secs_f64(),
+            "connections still open at the shutdown deadline are dropped"
+        );
+        drop_open.cancel();
+    }
     Ok(())
 }

@@ -15,9 +15,23 @@ pub enum ServiceError {
     NotFound(String),
     #[error("{0}")]
     Conflict(String),
+    /// The change was made over another revision than the current one.
+    #[error("{0}")]
+    Stale(String),
     /// A `client_id` posted again with another reading than the one stored under it.
     #[error("client_id {0:?} is stored with another reading; a new reading needs a new client_id")]
     ClientIdReused(String),
+    /// The database cannot be reached (or did not answer in time); nothing of the
+    /// request was stored.
+    #[error("database unavailable: {0}")]
+    Unavailable(String),
+    /// The disk under the database is full; nothing of the request was stored.
+    #[error("the disk under the database is full; nothing was stored")]
+    StorageFull,
+    /// The commit was sent but its answer was lost: it may be stored. A retry
+    /// with the same `client_id` finds out.
+    #[error("the database took the write but did not confirm it: it may be stored")]
+    OutcomeUnknown,
     /// A fault of the service or its database: logged, never shown.
     #[error(transparent)]
     Internal(#[from] anyhow::Error),
@@ -44,7 +58,19 @@ impl From<ValidationError> for ServiceError {
 
 impl From<StoreError> for ServiceError {
     fn from(e: StoreError) -> Self {
-        Self::Internal(e.into())
+        match e {
+            StoreError::Unavailable(why) => Self::Unavailable(why),
+            StoreError::DeadlinePassed => Self::Unavailable(e.to_string()),
+            StoreError::Full(why) => {
+                tracing::error!(error = %why, "the disk under the database is full");
+                Self::StorageFull
+            }
+            StoreError::OutcomeUnknown(why) => {
+                tracing::warn!(error = %why, "a commit's outcome is unknown");
+                Self::OutcomeUnknown
+            }
+            e => Self::Internal(e.into()),
+        }
     }
 }
 

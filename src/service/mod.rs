@@ -31,7 +31,7 @@ use crate::domain::access::{TokenHash, hash};
 use crate::domain::site::Site;
 use crate::domain::webhook::WebhookPolicy;
 use crate::model::{SimulationRequest, SimulationResponse, simulate_until};
-use crate::store::{Heard, Reads, Store};
+use crate::store::{Deadline, Heard, Reads, Store, within_deadline};
 
 /// The service: the store and what is kept beside it. Cheap to clone.
 #[derive(Clone)]
@@ -47,6 +47,25 @@ pub struct Service {
     outbox: Arc<Notify>,
     webhook_policy: WebhookPolicy,
     model_runs: Arc<compute::ModelRuns>,
+    /// A site write not committed within this is rolled back (`write_site`).
+    write_timeout: Duration,
+}
+
+/// How long a site write's answer waits, past its deadline, for a commit that was
+/// sent to be confirmed, before it answers that the outcome is unknown.
+const COMMIT_GRACE: Duration = Duration::from_secs(2);
+
+/// How long `/health` waits for the database: a load balancer's check needs an
+/// answer within 2 s.
+const PING_DEADLINE: Duration = Duration::from_millis(1500);
+
+/// How the store has fared, for `/metrics`.
+#[derive(Debug, Clone, Copy)]
+pub struct StorageState {
+    /// The last write failed for a full disk, and none has succeeded since.
+    pub full: bool,
+    /// Webhook tries sent whose outcome could not be recorded even after retries.
+    pub unrecorded_tries: u64,
 }
 
 /// The most a cached answer may lag behind a change another process committed,
@@ -129,12 +148,14 @@ impl Service {
     /// `admin_token`: accepted as admin besides the stored tokens; an empty one (an
     /// unset variable in a compose file) grants nothing. `outbox` is notified when
     /// alert events are queued. `model_runs`: runs of the model at once.
+    /// `write_timeout`: a site write not committed within it is rolled back.
     pub fn new(
         store: Store,
         admin_token: Option<&str>,
         outbox: Arc<Notify>,
         webhook_policy: WebhookPolicy,
         model_runs: usize,
+        write_timeout: Duration,
     ) -> Self {
         let changes = store.changes();
         // Other processes' changes are heard within milliseconds; should one go
@@ -148,6 +169,7 @@ impl Service {
             outbox,
             webhook_policy,
             model_runs: Arc::new(compute::ModelRuns::new(model_runs)),
+            write_timeout,
         };
         if let Some(changes) = changes {
             tokio::spawn(forget_changed(
@@ -173,9 +195,31 @@ impl Service {
         Ok(response)
     }
 
-    /// Answers once the database answers a query.
+    /// Answers once the database answers a query, within `PING_DEADLINE`; after a
+    /// write failed for a full disk, once a write that needs room commits again.
     pub async fn ping(&self) -> ServiceResult<()> {
-        Ok(self.store.ping().await?)
+        let full = self.store.health().storage_full();
+        let checked = tokio::time::timeout(PING_DEADLINE, async {
+            self.store.ping().await?;
+            if full {
+                self.store.probe_write().await?;
+            }
+            ServiceResult::Ok(())
+        });
+        checked.await.unwrap_or_else(|_| {
+            Err(ServiceError::Unavailable(format!(
+                "no answer within {:.1} s",
+                PING_DEADLINE.as_secs_f64()
+            )))
+        })
+    }
+
+    pub fn storage_state(&self) -> StorageState {
+        let health = self.store.health();
+        StorageState {
+            full: health.storage_full(),
+            unrecorded_tries: health.unrecorded_tries(),
+        }
     }
 
     /// Every change of a site's stored state (a reading, its config, a plan, a
@@ -186,6 +230,12 @@ impl Service {
     /// when the request is dropped (a tablet's link failing, the request timeout):
     /// a dropped handler could leave a transaction committed behind it and the
     /// cache stale.
+    ///
+    /// It has `write_timeout` to commit; a commit asked for later is refused and
+    /// rolled back, so a write answered "unavailable" is never stored later (when
+    /// the database comes back, say). A commit sent in time but not confirmed
+    /// within `COMMIT_GRACE` after the deadline answers `OutcomeUnknown`: stored or
+    /// not, which a retry with the same `client_id` finds out.
     async fn write_site<T, W, F>(&self, site_id: &str, write: W) -> ServiceResult<T>
     where
         T: Send + 'static,
@@ -193,7 +243,8 @@ impl Service {
         F: Future<Output = ServiceResult<Written<T>>> + Send,
     {
         let (service, site_id) = (self.clone(), site_id.to_string());
-        tokio::spawn(async move {
+        let deadline = Deadline::new(tokio::time::Instant::now() + self.write_timeout);
+        let written = tokio::spawn(within_deadline(deadline.clone(), async move {
             let _lock = service.store.lock_site(&site_id).await?;
             let mut conn = service.store.read().await?;
             let site = sites::load(&mut *conn, &site_id).await?;
@@ -218,7 +269,14 @@ impl Service {
                     Err(e)
                 }
             }
-        })
-        .await?
+        }));
+        match tokio::time::timeout_at(deadline.at() + COMMIT_GRACE, written).await {
+            Ok(joined) => joined?,
+            Err(_) if deadline.commit_sent() => Err(ServiceError::OutcomeUnknown),
+            Err(_) => Err(ServiceError::Unavailable(format!(
+                "the write did not finish within {:.1} s; nothing was stored",
+                self.write_timeout.as_secs_f64()
+            ))),
+        }
     }
 }

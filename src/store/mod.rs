@@ -18,9 +18,11 @@ use std::collections::BTreeMap;
 use std::ops::Deref;
 use std::str::FromStr;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset, TimeDelta};
+use sqlx::error::DatabaseError as _;
 
 use crate::domain::access::{StoredToken, TokenInfo};
 use crate::domain::alert::{Acknowledgement, Alert, AlertKind, Level, Transition};
@@ -33,7 +35,25 @@ use crate::domain::webhook::{Delivery, DueDelivery, Tried, Webhook};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
-    /// The database could not be reached, or refused a statement.
+    /// The database cannot be reached now: refused, lost, or no connection within
+    /// the pool's timeout. Nothing of the write was committed.
+    #[error("database unavailable: {0}")]
+    Unavailable(String),
+    /// The disk under the database is full. Nothing of the write was committed.
+    #[error("the disk under the database is full: {0}")]
+    Full(String),
+    /// A commit was sent and its answer was lost with the connection: it may have
+    /// landed or not.
+    #[error("commit sent, outcome unknown: {0}")]
+    OutcomeUnknown(String),
+    /// The write's deadline (`within_deadline`) had passed at its commit, so it was
+    /// rolled back: its request has been answered already.
+    #[error("the write's deadline passed before its commit; rolled back")]
+    DeadlinePassed,
+    /// A row that this backend cannot hold as it is (`caisson-watch copy`).
+    #[error("{0}")]
+    Unstorable(String),
+    /// The database refused a statement.
     #[error("database: {0}")]
     Database(#[source] Box<dyn std::error::Error + Send + Sync>),
     /// What the service stored cannot be read back as it was written.
@@ -43,15 +63,147 @@ pub enum StoreError {
 
 pub type StoreResult<T> = Result<T, StoreError>;
 
+/// SQLite's primary result code for a full disk (`SQLITE_FULL`).
+const SQLITE_FULL: i32 = 13;
+/// SQLite's code when the WAL's shared-memory file cannot grow
+/// (`SQLITE_IOERR_SHMSIZE`): at the open of a file on a full disk.
+const SQLITE_IOERR_SHMSIZE: i32 = 4874;
+
 impl From<sqlx::Error> for StoreError {
     fn from(e: sqlx::Error) -> Self {
-        StoreError::Database(Box::new(e))
+        match &e {
+            sqlx::Error::PoolTimedOut => {
+                StoreError::Unavailable("no database connection within the pool's timeout".into())
+            }
+            sqlx::Error::PoolClosed | sqlx::Error::Io(_) | sqlx::Error::Tls(_) => {
+                StoreError::Unavailable(e.to_string())
+            }
+            sqlx::Error::Database(db) => {
+                let sqlite_code = db
+                    .try_downcast_ref::<sqlx::sqlite::SqliteError>()
+                    .and_then(|e| e.code()?.parse::<i32>().ok());
+                match (sqlite_code, db.code().as_deref()) {
+                    // Extended codes carry the primary one in their low byte.
+                    (Some(code), _)
+                        if code & 0xff == SQLITE_FULL || code == SQLITE_IOERR_SHMSIZE =>
+                    {
+                        StoreError::Full(e.to_string())
+                    }
+                    (Some(_), _) => StoreError::Database(Box::new(e)),
+                    // PostgreSQL: disk_full, and the connection or server going away.
+                    (None, Some("53100")) => StoreError::Full(e.to_string()),
+                    (None, Some(code)) if code.starts_with("08") || code.starts_with("57P") => {
+                        StoreError::Unavailable(e.to_string())
+                    }
+                    _ => StoreError::Database(Box::new(e)),
+                }
+            }
+            _ => StoreError::Database(Box::new(e)),
+        }
+    }
+}
+
+impl StoreError {
+    /// What a failed `COMMIT` means: an answer of the database says it did not
+    /// commit; a lost connection says nothing either way.
+    fn of_commit(e: sqlx::Error) -> Self {
+        match StoreError::from(e) {
+            StoreError::Unavailable(why) => StoreError::OutcomeUnknown(why),
+            other => other,
+        }
     }
 }
 
 impl From<serde_json::Error> for StoreError {
     fn from(e: serde_json::Error) -> Self {
         StoreError::Corrupt(e.to_string())
+    }
+}
+
+/// The deadline of a write that goes on after its request may have been answered
+/// (`within_deadline`), and whether its commit was sent.
+#[derive(Debug)]
+pub struct Deadline {
+    at: tokio::time::Instant,
+    commit_sent: AtomicBool,
+}
+
+impl Deadline {
+    pub fn new(at: tokio::time::Instant) -> Arc<Self> {
+        Arc::new(Self {
+            at,
+            commit_sent: AtomicBool::new(false),
+        })
+    }
+
+    pub fn at(&self) -> tokio::time::Instant {
+        self.at
+    }
+
+    /// Whether a commit of the write was sent: if so it may land, else none will.
+    pub fn commit_sent(&self) -> bool {
+        self.commit_sent.load(Ordering::SeqCst)
+    }
+}
+
+tokio::task_local! {
+    static DEADLINE: Arc<Deadline>;
+}
+
+/// Runs `write` under `deadline`: a commit asked for after it is not sent, and
+/// the transaction is rolled back (`StoreError::DeadlinePassed`). For a write
+/// that goes on after its request was answered, so an answer of "not stored"
+/// stays true.
+pub async fn within_deadline<F: Future>(deadline: Arc<Deadline>, write: F) -> F::Output {
+    DEADLINE.scope(deadline, write).await
+}
+
+/// Refuses a commit past the deadline of `within_deadline`, if one is set, and
+/// notes that it is sent otherwise.
+fn before_deadline() -> StoreResult<()> {
+    DEADLINE
+        .try_with(|d| {
+            // Checked and noted as one step, so the answer and the commit agree.
+            if tokio::time::Instant::now() >= d.at {
+                return Err(StoreError::DeadlinePassed);
+            }
+            d.commit_sent.store(true, Ordering::SeqCst);
+            Ok(())
+        })
+        .unwrap_or(Ok(()))
+}
+
+/// How the store has fared, for `/health` and `/metrics`: set by the backends'
+/// commits and by the webhook worker, read by anyone.
+#[derive(Debug, Default)]
+pub struct Health {
+    /// The last commit failed for a full disk, and none has succeeded since.
+    full: AtomicBool,
+    /// Webhook tries sent whose outcome could not be recorded even after retries.
+    unrecorded_tries: AtomicU64,
+}
+
+impl Health {
+    pub fn storage_full(&self) -> bool {
+        self.full.load(Ordering::Relaxed)
+    }
+
+    pub fn unrecorded_tries(&self) -> u64 {
+        self.unrecorded_tries.load(Ordering::Relaxed)
+    }
+
+    pub fn count_unrecorded_try(&self) {
+        self.unrecorded_tries.fetch_add(1, Ordering::Relaxed);
+    }
+
+    /// Notes what a commit came to, and passes it on.
+    fn committed(&self, result: StoreResult<()>) -> StoreResult<()> {
+        match &result {
+            Ok(()) => self.full.store(false, Ordering::Relaxed),
+            Err(StoreError::Full(_)) => self.full.store(true, Ordering::Relaxed),
+            Err(_) => {}
+        }
+        result
     }
 }
 
@@ -112,6 +264,11 @@ pub trait Backend: Send + Sync + 'static {
     async fn write(&self) -> StoreResult<Box<dyn Writes>>;
     /// Answers once the database answers a query.
     async fn ping(&self) -> StoreResult<()>;
+    /// Commits a write that needs room on the disk, to learn whether a full one
+    /// has room again.
+    async fn probe_write(&self) -> StoreResult<()>;
+    /// How its commits have fared.
+    fn health(&self) -> &Health;
     /// Closes every connection (SQLite: checkpoints the WAL into the file).
     async fn close(&self);
     /// Every row of every table in [`TABLES`], read in one transaction; refused

@@ -8,6 +8,7 @@ use std::net::{IpAddr, SocketAddr};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use backon::{ExponentialBuilder, Retryable};
 use chrono::{DateTime, FixedOffset, Utc};
 use reqwest::header::{CONTENT_TYPE, RETRY_AFTER, USER_AGENT};
 use tokio::sync::Notify;
@@ -25,11 +26,20 @@ use crate::store::{Store, StoreResult};
 
 /// The outbox is looked at least this often, besides when woken after a commit.
 const POLL: Duration = Duration::from_secs(1);
-/// Tries in flight at once.
+/// Tries started within `SLOW` that may be in flight at once.
 const MAX_IN_FLIGHT: usize = 16;
+/// A try in flight longer than this no longer holds one of the `MAX_IN_FLIGHT`
+/// slots, so that receivers that never answer cannot take every slot and hold up
+/// other sites' alerts (by more than this).
+const SLOW: Duration = Duration::from_millis(500);
+/// Tries in flight at once, slow ones included: each holds a socket.
+const MAX_IN_FLIGHT_SLOW: usize = 256;
 /// Tries in flight to one webhook at once, so that a receiver that never answers
 /// holds up only its own deliveries, not every site's.
 const MAX_IN_FLIGHT_PER_WEBHOOK: usize = 2;
+/// A receiver that does not take the connection within this (or the try's
+/// timeout, if shorter) has failed the try: a dead host fails fast.
+const CONNECT_TIMEOUT: Duration = Duration::from_secs(3);
 
 /// How long a claim on a delivery holds unless renewed: a process killed while it
 /// tried one leaves it to another process after this. Renewed every third of it
@@ -113,6 +123,7 @@ impl Worker {
         let timeout = settings.timeout;
         let mut client = reqwest::Client::builder()
             .timeout(timeout)
+            .connect_timeout(timeout.min(CONNECT_TIMEOUT))
             // A redirect is an answer that is not 2xx: retried, never followed.
             .redirect(reqwest::redirect::Policy::none())
             // A proxy would be what is connected to, not the checked address.
@@ -136,22 +147,34 @@ impl Worker {
         tracing::info!(claimant = %self.claimant, "webhook worker started");
         let worker = Arc::new(self);
         let mut in_flight: JoinSet<()> = JoinSet::new();
-        // Which delivery (and webhook) each task is trying, so it is not picked up twice.
-        let mut busy: HashMap<Id, (i64, String)> = HashMap::new();
+        // Which delivery (and webhook) each task is trying, so it is not picked up
+        // twice, and since when.
+        let mut busy: HashMap<Id, Busy> = HashMap::new();
         let mut renewed = Instant::now();
         loop {
             while let Some(done) = in_flight.try_join_next_with_id() {
                 forget(&mut busy, done);
             }
-            let wait = match worker.pending(busy.len() + MAX_IN_FLIGHT).await {
+            // Each webhook has at most `per_webhook` rows, so this reaches past
+            // every busy webhook's to the others'.
+            let limit = 2 * MAX_IN_FLIGHT_PER_WEBHOOK * (busy.len() + MAX_IN_FLIGHT);
+            let wait = match worker.pending(limit).await {
                 Ok(pending) => {
                     let now = Utc::now().timestamp_micros();
                     let mut wait = POLL;
+                    let mut fresh = 0;
+                    for b in busy.values() {
+                        if let Some(left) = SLOW.checked_sub(b.since.elapsed()) {
+                            fresh += 1;
+                            // Looked at again when it turns slow and frees its slot.
+                            wait = wait.min(left);
+                        }
+                    }
                     let mut chosen: Vec<DueDelivery> = Vec::new();
                     for p in pending {
-                        let to_webhook = busy.values().map(|(_, w)| w);
+                        let to_webhook = busy.values().map(|b| &b.webhook_id);
                         let to_webhook = to_webhook.chain(chosen.iter().map(|c| &c.webhook_id));
-                        if busy.values().any(|(id, _)| *id == p.id)
+                        if busy.values().any(|b| b.delivery_id == p.id)
                             || to_webhook.filter(|w| **w == p.webhook_id).count()
                                 >= MAX_IN_FLIGHT_PER_WEBHOOK
                         {
@@ -162,13 +185,19 @@ impl Worker {
                             wait = wait.min(until);
                             break;
                         }
-                        if busy.len() + chosen.len() < MAX_IN_FLIGHT {
+                        if fresh + chosen.len() < MAX_IN_FLIGHT
+                            && busy.len() + chosen.len() < MAX_IN_FLIGHT_SLOW
+                        {
                             chosen.push(p);
                         }
                     }
                     // Only those claimed: another process may be trying the rest.
                     for p in worker.claim(chosen).await {
-                        let tried = (p.id, p.webhook_id.clone());
+                        let tried = Busy {
+                            delivery_id: p.id,
+                            webhook_id: p.webhook_id.clone(),
+                            since: Instant::now(),
+                        };
                         let worker = worker.clone();
                         let task = in_flight.spawn(async move { worker.attempt(p).await });
                         busy.insert(task.id(), tried);
@@ -197,6 +226,17 @@ impl Worker {
     }
 }
 
+/// How a try's record is retried: from 0.2 s, doubling up to 4 s, jittered,
+/// about 20 s in all (longer than a database's restart, and than the claim's
+/// lease, which the worker renews while the try is busy).
+fn record_retries() -> ExponentialBuilder {
+    ExponentialBuilder::default()
+        .with_min_delay(Duration::from_millis(200))
+        .with_max_delay(Duration::from_secs(4))
+        .with_max_times(8)
+        .with_jitter()
+}
+
 /// The address a URL names directly, if it names one.
 fn literal_ip(url: &str) -> Option<IpAddr> {
     match reqwest::Url::parse(url).ok()?.host()? {
@@ -206,7 +246,14 @@ fn literal_ip(url: &str) -> Option<IpAddr> {
     }
 }
 
-fn forget(busy: &mut HashMap<Id, (i64, String)>, done: Result<(Id, ()), tokio::task::JoinError>) {
+/// A try in flight.
+struct Busy {
+    delivery_id: i64,
+    webhook_id: String,
+    since: Instant,
+}
+
+fn forget(busy: &mut HashMap<Id, Busy>, done: Result<(Id, ()), tokio::task::JoinError>) {
     let id = match done {
         Ok((id, ())) => id,
         Err(e) => {
@@ -273,9 +320,21 @@ impl Worker {
         let clock = Instant::now();
         let outcome = self.send(&p).await;
         let took = clock.elapsed();
-        if let Err(e) = self.finish(&p, &outcome, started_at, took).await {
+        // The try was sent: unrecorded, it would be sent again, so its record is
+        // retried through a short outage (the claim is renewed meanwhile).
+        let recorded = (|| self.finish(&p, &outcome, started_at, took))
+            .retry(record_retries())
+            .sleep(tokio::time::sleep)
+            .notify(|e, wait| {
+                tracing::warn!(delivery = p.id, error = %e, wait_s = wait.as_secs_f64(),
+                    "cannot record a webhook try yet; retrying");
+            })
+            .await;
+        if let Err(e) = recorded {
             // The delivery stays due, so it is tried again at the next look.
-            tracing::error!(delivery = p.id, error = %e, "cannot record a webhook try");
+            self.store.health().count_unrecorded_try();
+            tracing::error!(delivery = p.id, error = %e,
+                "cannot record a webhook try; it will be sent again");
         }
     }
 

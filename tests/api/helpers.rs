@@ -3,7 +3,9 @@
 //! timer running as under `serve`. No mocks.
 
 pub mod binary;
+pub mod pg_cluster;
 pub mod receiver;
+pub mod small_disk;
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};

@@ -215,8 +215,19 @@ async fn a_wrong_secret_key_is_refused_at_start() {
     assert!(message.contains("base64 of 32 bytes"), "{message}");
 }
 
+/// This machine's host name, when it is not `localhost` and resolves to loopback
+/// addresses only.
+fn loopback_hostname() -> Option<String> {
+    use std::net::ToSocketAddrs;
+    let name = std::fs::read_to_string("/proc/sys/kernel/hostname").ok()?;
+    let name = name.trim().to_string();
+    let addrs: Vec<_> = (name.as_str(), 9).to_socket_addrs().ok()?.collect();
+    let loopback = !addrs.is_empty() && addrs.iter().all(|a| a.ip().is_loopback());
+    (loopback && !name.contains("localhost")).then_some(name)
+}
+
 #[tokio::test]
-async fn alerts_go_to_private_addresses_only_where_allowed() {
+async fn alerts_go_to_private_addresses_and_loopback_names_only_where_allowed() {
     let app = TestApp::start_with(|c| c.alerts.webhook_allow_private = false).await;
     app.create_site().await;
     let secret = format!("whsec_{}", STANDARD.encode([8u8; 32]));
@@ -226,6 +237,10 @@ async fn alerts_go_to_private_addresses_only_where_allowed() {
         "http://10.0.0.5/hook",
         "http://169.254.169.254/latest",
         "http://100.64.1.1/hook",
+        // Names that can only mean this machine are refused as its address is.
+        "http://localhost:9/hook",
+        "http://LOCALHOST.:9/hook",
+        "http://tablet.localhost/hook",
     ] {
         let body = json!({"url": url, "secret": secret});
         let error = app
@@ -234,9 +249,14 @@ async fn alerts_go_to_private_addresses_only_where_allowed() {
             .error(StatusCode::UNPROCESSABLE_ENTITY);
         assert_eq!(error.field.as_deref(), Some("url"), "{url}");
     }
-    // A name is checked where it resolves to, at every delivery.
+    // Another name is checked where it resolves to, at every delivery: this
+    // machine's own name, where it resolves to loopback.
+    let Some(name) = loopback_hostname() else {
+        eprintln!("not run past creation: this machine's name does not resolve to loopback");
+        return;
+    };
     let receiver = Receiver::start(&secret).await;
-    let url = format!("http://localhost:{}/hook", receiver.addr.port());
+    let url = format!("http://{name}:{}/hook", receiver.addr.port());
     register(&app, SITE, json!({"url": url, "secret": secret})).await;
     post_reading(&app, SITE, &survey(true)).await;
     let error = eventually(WAIT, "a try refused for its address", || async {
@@ -291,4 +311,52 @@ async fn a_receiver_that_never_answers_delays_only_its_own_sites_alerts() {
         "the other site waited {took:?}"
     );
     assert!(dead.holding() <= 2, "{} tries held at once", dead.holding());
+}
+
+#[tokio::test]
+async fn nine_webhooks_whose_receivers_never_answer_delay_another_sites_alert_by_under_a_second() {
+    let app = TestApp::start_with(|c| c.alerts.webhook_timeout_s = 60.0).await;
+    app.create_site().await;
+    app.post(
+        ADMIN,
+        &format!("/api/v1/sites?id={OTHER_SITE}"),
+        &site_config(),
+    )
+    .await
+    .expect::<serde_json::Value>(StatusCode::CREATED);
+    let secret = format!("whsec_{}", STANDARD.encode([5u8; 32]));
+    let mut dead = Vec::new();
+    for _ in 0..9 {
+        let receiver = Receiver::start(&secret).await;
+        receiver.otherwise(Reply::Slow(Duration::from_secs(120)));
+        register(&app, SITE, json!({"url": receiver.url(), "secret": secret})).await;
+        dead.push(receiver);
+    }
+    let alive = Receiver::start(&secret).await;
+    register(
+        &app,
+        OTHER_SITE,
+        json!({"url": alive.url(), "secret": secret}),
+    )
+    .await;
+    // Raised and cleared: 18 tries to hang, more than the 16 slots of fresh tries.
+    post_reading(&app, SITE, &survey(true)).await;
+    post_reading(&app, SITE, &survey(false)).await;
+    let held = || dead.iter().map(Receiver::holding).sum::<usize>();
+    eventually(WAIT, "16 tries held by the dead receivers", || async {
+        (held() >= 16).then_some(())
+    })
+    .await;
+    let sent = Instant::now();
+    post_reading(&app, OTHER_SITE, &survey(true)).await;
+    alive.accepted_at_least(1, WAIT).await;
+    let took = alive.received()[0].at - sent;
+    eprintln!(
+        "the other site's alert arrived {took:?} after its reading, {} tries held",
+        held()
+    );
+    assert!(
+        took < Duration::from_secs(1),
+        "the other site waited {took:?}"
+    );
 }

@@ -2,7 +2,6 @@
 
 use axum::Json;
 use axum::extract::State;
-use axum::http::StatusCode;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 use utoipa_axum::router::OpenApiRouter;
@@ -10,6 +9,7 @@ use utoipa_axum::routes;
 
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
+use crate::service::ServiceError;
 
 pub fn router() -> OpenApiRouter<AppState> {
     OpenApiRouter::new().routes(routes!(health))
@@ -22,15 +22,21 @@ pub struct Health {
     pub version: String,
 }
 
-/// Answers 200 once the database answers a query.
+/// Answers 200 once the database answers a query, within 2 s; 503
+/// `database_unavailable` while it does not, `storage_full` while its disk is full.
 #[utoipa::path(get, path = "/health", tag = "health", security(()),
-    responses((status = 200, body = Health), (status = 503, body = ErrorBody)))]
+    responses((status = 200, body = Health),
+              (status = 503, description = "`database_unavailable` or `storage_full`", body = ErrorBody)))]
 async fn health(State(app): State<AppState>) -> Result<Json<Health>, AppError> {
     app.service.ping().await.map_err(|e| {
-        tracing::warn!(error = %e, "health check: database unavailable");
-        AppError::Http {
-            status: StatusCode::SERVICE_UNAVAILABLE,
-            message: "database unavailable".into(),
+        tracing::warn!(error = %e, "health check failed");
+        match e {
+            e @ (ServiceError::Unavailable(_) | ServiceError::StorageFull) => AppError::from(e),
+            // Its text may name hosts; the log has it.
+            _ => AppError::Unavailable {
+                code: "database_unavailable",
+                message: "database unavailable".into(),
+            },
         }
     })?;
     Ok(Json(Health {

@@ -43,13 +43,16 @@ use std::time::Duration;
 use anyhow::Context;
 use async_trait::async_trait;
 use sqlx::pool::PoolConnection;
-use sqlx::postgres::{PgListener, PgPoolOptions};
-use sqlx::{PgConnection, PgPool, Postgres, Transaction};
+use sqlx::postgres::{PgConnectOptions, PgListener, PgPoolOptions};
+use sqlx::{Connection as _, PgConnection, PgPool, Postgres, Transaction};
 
 use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 
-use super::{Backend, Heard, Reads, SiteLock, Store, StoreResult, Table, Writes, turns};
+use super::{
+    Backend, Health, Heard, Reads, SiteLock, Store, StoreError, StoreResult, Table, Writes,
+    before_deadline, turns,
+};
 // For the table modules, as the parse helpers of every backend.
 use super::{parse_text, parse_time};
 
@@ -65,26 +68,46 @@ pub fn is_url(db: &str) -> bool {
 }
 
 /// Connects to the database at the `postgres://` URL `url` and migrates it.
-pub async fn open(url: &str) -> anyhow::Result<Store> {
-    let pool = PgPoolOptions::new()
-        .max_connections(MAX_CONNECTIONS)
-        .connect(url)
+/// `timeout`: how long a request waits for a connection (and the start for the
+/// database to answer) before it is told the database is unavailable.
+pub async fn open(url: &str, timeout: Duration) -> anyhow::Result<Store> {
+    let name = without_password(url);
+    let options: PgConnectOptions = url
+        .parse()
+        .with_context(|| format!("bad database URL {name}"))?;
+    // One connection first, for its error: the pool retries a refused connection
+    // until its timeout and then says only "pool timed out".
+    let first = tokio::time::timeout(timeout, PgConnection::connect_with(&options))
         .await
-        .with_context(|| format!("cannot connect to {}", without_password(url)))?;
+        .map_err(|_| {
+            anyhow::anyhow!(
+                "cannot connect to {name}: no answer within {:.1} s",
+                timeout.as_secs_f64()
+            )
+        })?
+        .with_context(|| format!("cannot connect to {name}"))?;
+    first.close().await.ok();
+    let pool_of = |size| {
+        PgPoolOptions::new()
+            .max_connections(size)
+            .acquire_timeout(timeout)
+    };
+    let pool = pool_of(MAX_CONNECTIONS)
+        .connect_with(options.clone())
+        .await
+        .with_context(|| format!("cannot connect to {name}"))?;
     sqlx::migrate!("migrations/postgres")
         .run(&pool)
         .await
-        .with_context(|| format!("cannot migrate {}", without_password(url)))?;
-    let locks = PgPoolOptions::new()
-        .max_connections(MAX_LOCK_CONNECTIONS)
-        .connect(url)
-        .await?;
+        .with_context(|| format!("cannot migrate {name}"))?;
+    let locks = pool_of(MAX_LOCK_CONNECTIONS).connect_with(options).await?;
     Ok(Store::new(PgStore {
-        name: without_password(url),
+        name,
         pool,
         locks,
         origin: uuid::Uuid::new_v4().to_string().into(),
         stop: CancellationToken::new(),
+        health: Arc::default(),
     }))
 }
 
@@ -108,6 +131,7 @@ struct PgStore {
     origin: Arc<str>,
     /// Stops the listener of `changes`, whose connection `close` waits for.
     stop: CancellationToken,
+    health: Arc<Health>,
 }
 
 #[async_trait]
@@ -138,6 +162,7 @@ impl Backend for PgStore {
         Ok(Box::new(Session {
             conn: self.pool.acquire().await?,
             origin: self.origin.clone(),
+            health: self.health.clone(),
         }))
     }
 
@@ -145,6 +170,7 @@ impl Backend for PgStore {
         Ok(Box::new(Session {
             conn: self.pool.begin().await?,
             origin: self.origin.clone(),
+            health: self.health.clone(),
         }))
     }
 
@@ -159,6 +185,20 @@ impl Backend for PgStore {
     async fn ping(&self) -> StoreResult<()> {
         sqlx::query("SELECT 1").execute(&self.pool).await?;
         Ok(())
+    }
+
+    async fn probe_write(&self) -> StoreResult<()> {
+        // A transaction id makes the commit write its record to the WAL.
+        let mut tx = self.pool.begin().await?;
+        sqlx::query("SELECT pg_current_xact_id()")
+            .execute(&mut *tx)
+            .await?;
+        self.health
+            .committed(tx.commit().await.map_err(StoreError::of_commit))
+    }
+
+    fn health(&self) -> &Health {
+        &self.health
     }
 
     async fn close(&self) {
@@ -242,6 +282,8 @@ struct Session<C> {
     conn: C,
     /// Of the store, for the notifications its writes send.
     origin: Arc<str>,
+    /// Of the store, told what a commit came to.
+    health: Arc<Health>,
 }
 
 type WriteTx = Transaction<'static, Postgres>;
@@ -276,7 +318,10 @@ impl Session<WriteTx> {
 #[async_trait]
 impl Writes for Session<WriteTx> {
     async fn commit(self: Box<Self>) -> StoreResult<()> {
-        Ok(self.conn.commit().await?)
+        // Past its deadline the write is dropped here, so rolled back.
+        before_deadline()?;
+        let Session { conn, health, .. } = *self;
+        health.committed(conn.commit().await.map_err(StoreError::of_commit))
     }
 }
 

@@ -29,7 +29,7 @@ impl SqliteStore {
     }
 
     pub(super) async fn import_tables(&self, tables: &[Table]) -> StoreResult<()> {
-        let mut tx = begin_write(&self.pool).await?;
+        let mut tx = begin_write(&self.pool, &self.health).await?;
         for table in tables {
             table.check_names()?;
             let sql = format!(

@@ -26,7 +26,7 @@ use std::collections::HashMap;
 use std::ffi::c_int;
 use std::ops::{Deref, DerefMut};
 use std::str::FromStr;
-use std::sync::{LazyLock, Mutex};
+use std::sync::{Arc, LazyLock, Mutex};
 use std::time::Duration;
 
 use anyhow::Context;
@@ -36,7 +36,10 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, S
 use sqlx::{Sqlite, SqliteConnection, SqlitePool, Transaction};
 use tokio::sync::OwnedMutexGuard;
 
-use super::{Backend, Reads, SiteLock, Store, StoreResult, Table, Writes, turns};
+use super::{
+    Backend, Health, Reads, SiteLock, Store, StoreError, StoreResult, Table, Writes,
+    before_deadline, turns,
+};
 // For the table modules, as the parse helpers of every backend.
 use super::{parse_text, parse_time};
 
@@ -45,11 +48,13 @@ use super::{parse_text, parse_time};
 pub async fn open(db: &str) -> anyhow::Result<Store> {
     Ok(Store::new(SqliteStore {
         pool: connect(db).await?,
+        health: Arc::default(),
     }))
 }
 
 struct SqliteStore {
     pool: SqlitePool,
+    health: Arc<Health>,
 }
 
 #[async_trait]
@@ -65,12 +70,33 @@ impl Backend for SqliteStore {
     }
 
     async fn write(&self) -> StoreResult<Box<dyn Writes>> {
-        Ok(Box::new(Session(begin_write(&self.pool).await?)))
+        Ok(Box::new(Session(
+            begin_write(&self.pool, &self.health).await?,
+        )))
     }
 
     async fn ping(&self) -> StoreResult<()> {
         sqlx::query("SELECT 1").execute(&self.pool).await?;
         Ok(())
+    }
+
+    async fn probe_write(&self) -> StoreResult<()> {
+        // Writing the header's user version (to what it is) dirties a page, which
+        // the commit appends to the WAL: room on the disk is needed, nothing changes.
+        let mut tx = Session(begin_write(&self.pool, &self.health).await?);
+        let version: i64 = sqlx::query_scalar("PRAGMA user_version")
+            .fetch_one(tx.conn())
+            .await?;
+        sqlx::query(sqlx::AssertSqlSafe(format!(
+            "PRAGMA user_version = {version}"
+        )))
+        .execute(tx.conn())
+        .await?;
+        Box::new(tx).commit().await
+    }
+
+    fn health(&self) -> &Health {
+        &self.health
     }
 
     async fn close(&self) {
@@ -115,7 +141,10 @@ impl Session<WriteTx> {
 #[async_trait]
 impl Writes for Session<WriteTx> {
     async fn commit(self: Box<Self>) -> StoreResult<()> {
-        Ok(self.0.tx.commit().await?)
+        // Past its deadline the write is dropped here, so rolled back.
+        before_deadline()?;
+        let WriteTx { tx, _turn, health } = self.0;
+        health.committed(tx.commit().await.map_err(StoreError::of_commit))
     }
 }
 
@@ -170,12 +199,24 @@ async fn connect(db: &str) -> anyhow::Result<SqlitePool> {
         .after_connect(|conn, _| Box::pin(keep_query_plans(conn)))
         .connect_with(options)
         .await
-        .with_context(|| format!("cannot open database {db}"))?;
+        .map_err(|e| unopened(db, "cannot open database", e))?;
     sqlx::migrate!("migrations/sqlite")
         .run(&pool)
         .await
-        .with_context(|| format!("cannot migrate database {db}"))?;
+        .map_err(|e| match e {
+            sqlx::migrate::MigrateError::Execute(e) => unopened(db, "cannot migrate database", e),
+            e => anyhow::Error::new(e).context(format!("cannot migrate database {db}")),
+        })?;
     Ok(pool)
+}
+
+/// Why `db` could not be opened: a full disk said as such.
+fn unopened(db: &str, what: &str, e: sqlx::Error) -> anyhow::Error {
+    match StoreError::from(e) {
+        e @ StoreError::Full(_) => anyhow::Error::new(e)
+            .context(format!("{what} {db}: the disk under the database is full")),
+        e => anyhow::Error::new(e).context(format!("{what} {db}")),
+    }
 }
 
 /// Turns on SQLite's query planner stability guarantee for a new connection.
@@ -214,10 +255,14 @@ async fn keep_query_plans(conn: &mut SqliteConnection) -> sqlx::Result<()> {
 /// hold a pooled connection while it slept and retried (up to 100 ms a nap), so a
 /// burst of readings took every connection from the dashboards and answered in
 /// seconds.
-async fn begin_write(pool: &SqlitePool) -> sqlx::Result<WriteTx> {
+async fn begin_write(pool: &SqlitePool, health: &Arc<Health>) -> sqlx::Result<WriteTx> {
     let turn = write_lock(pool).lock_owned().await;
     let tx = pool.begin_with("BEGIN IMMEDIATE").await?;
-    Ok(WriteTx { tx, _turn: turn })
+    Ok(WriteTx {
+        tx,
+        _turn: turn,
+        health: health.clone(),
+    })
 }
 
 use turns::Turn;
@@ -248,6 +293,8 @@ struct WriteTx {
     // Declared first, so it is dropped (and rolled back) before the turn passes on.
     tx: Transaction<'static, Sqlite>,
     _turn: OwnedMutexGuard<()>,
+    /// Of the store, told what the commit came to.
+    health: Arc<Health>,
 }
 
 impl Deref for WriteTx {

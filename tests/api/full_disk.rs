@@ -1,0 +1,101 @@
+//! A full disk under the SQLite file, on a real small filesystem (a tmpfs the test
+//! mounts; as root, as CI runs, and said and skipped elsewhere): a reading is
+//! answered 503 `storage_full` and not stored, `/health` and `/metrics` say so, a
+//! start on it says so, and once there is room again everything carries on.
+
+use caisson_watch::domain::reading::NewReading;
+use reqwest::{Method, StatusCode};
+
+use crate::helpers::small_disk::SmallDisk;
+use crate::helpers::{ADMIN, TestApp, all_chambers, hours_ago, reading, sqlite_url};
+
+const BIN: &str = env!("CARGO_BIN_EXE_caisson-watch");
+
+fn nth_reading(i: u32) -> NewReading {
+    NewReading {
+        chambers: all_chambers(100.0 + f64::from(i)),
+        client_id: Some(format!("full-{i}")),
+        ..reading(
+            hours_ago(3.0 - f64::from(i) * 0.1),
+            5.0 + f64::from(i) * 0.01,
+        )
+    }
+}
+
+async fn metric(app: &TestApp, name: &str) -> String {
+    let text = app.get(ADMIN, "/metrics").await.body;
+    text.lines()
+        .find(|l| l.starts_with(name))
+        .unwrap_or_else(|| panic!("no {name} in\n{text}"))
+        .to_string()
+}
+
+#[tokio::test]
+async fn on_a_full_disk_a_reading_is_a_503_storage_full_that_health_and_metrics_show_until_there_is_room()
+ {
+    let disk = match SmallDisk::mount(32) {
+        Ok(disk) => disk,
+        Err(why) => {
+            eprintln!("not run: {why}");
+            return;
+        }
+    };
+    let db = disk.path().join("caisson-watch.db");
+    let app = TestApp::start_on(&sqlite_url(&db), |_| {}).await;
+    app.create_site().await;
+    app.record(&nth_reading(0)).await;
+    // Closed, the WAL is folded into the file and removed: the next writes must
+    // grow a new one.
+    let app = app.restart().await;
+
+    disk.fill();
+    let refused = app.post_reading(ADMIN, &nth_reading(1)).await;
+    let error = refused.error(StatusCode::SERVICE_UNAVAILABLE);
+    assert_eq!(error.code, "storage_full", "{}", error.message);
+    let health = app
+        .send(Method::GET, "/api/v1/health", None, None, None)
+        .await;
+    assert_eq!(
+        health.error(StatusCode::SERVICE_UNAVAILABLE).code,
+        "storage_full"
+    );
+    assert_eq!(
+        metric(&app, "caisson_storage_full").await,
+        "caisson_storage_full 1"
+    );
+    assert_eq!(
+        app.readings().await.len(),
+        1,
+        "the refused reading was stored"
+    );
+
+    // A start on the full disk says so (it cannot make the WAL's shared memory).
+    // (The stop folded the WAL into the file and removed it, freeing its room.)
+    let stopped = app.stop().await;
+    disk.fill();
+    let start = std::process::Command::new(BIN)
+        .args(["serve", "--addr", "127.0.0.1:0", "--db"])
+        .arg(&db)
+        .env("CAISSON_WATCH_ADMIN_TOKEN", ADMIN)
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&start.stderr);
+    assert!(!start.status.success(), "it started: {said}");
+    assert!(
+        said.contains("the disk under the database is full"),
+        "{said}"
+    );
+
+    disk.free();
+    let app = stopped.start_again().await;
+    let health = app
+        .send(Method::GET, "/api/v1/health", None, None, None)
+        .await;
+    assert_eq!(health.status, StatusCode::OK, "{}", health.body);
+    app.record(&nth_reading(1)).await;
+    assert_eq!(
+        metric(&app, "caisson_storage_full").await,
+        "caisson_storage_full 0"
+    );
+    assert_eq!(app.readings().await.len(), 2);
+}

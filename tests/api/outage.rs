@@ -1,0 +1,244 @@
+//! A PostgreSQL outage, on a cluster of the test's own stopped and started within
+//! it: `/health` and writes answer 503 within seconds while it is down and recover
+//! by themselves, a reading answered with an error is never stored when the
+//! database comes back, and a webhook try whose record failed is recorded, not
+//! sent again. Run in the PostgreSQL pass (`CAISSON_WATCH_TEST_PG` set), like
+//! `postgres`; a start on an unreachable database says why at once, in any pass.
+
+use std::time::{Duration, Instant};
+
+use base64::Engine;
+use base64::engine::general_purpose::STANDARD;
+use caisson_watch::config::Config;
+use caisson_watch::domain::reading::NewReading;
+use caisson_watch::domain::webhook::{Delivery, DeliveryStatus};
+use caisson_watch::startup;
+use reqwest::StatusCode;
+use serde_json::json;
+
+use crate::helpers::binary::free_port;
+use crate::helpers::pg_cluster::OwnCluster;
+use crate::helpers::receiver::{Receiver, Reply};
+use crate::helpers::{
+    ADMIN, Reply as Answer, SITE, TEST_PG, TestApp, all_chambers, eventually, hours_ago, reading,
+    test_pg,
+};
+
+/// A cluster of this test's own, in the PostgreSQL pass only.
+fn own_cluster() -> Option<OwnCluster> {
+    if test_pg().is_none() {
+        eprintln!("not run: {TEST_PG} names no PostgreSQL cluster (the PostgreSQL pass runs it)");
+        return None;
+    }
+    OwnCluster::start()
+}
+
+/// The `i`th of a run of readings, each later and deeper dug than the one before.
+fn nth_reading(i: u32) -> NewReading {
+    NewReading {
+        chambers: all_chambers(100.0 + f64::from(i)),
+        client_id: Some(format!("outage-{i}")),
+        ..reading(
+            hours_ago(3.0 - f64::from(i) * 0.05),
+            5.0 + f64::from(i) * 0.01,
+        )
+    }
+}
+
+async fn timed(answer: impl Future<Output = Answer>) -> (Answer, Duration) {
+    let started = Instant::now();
+    let answer = answer.await;
+    (answer, started.elapsed())
+}
+
+/// Runs `f` off the test's runtime: the cluster's commands block.
+async fn blocking(f: impl FnOnce() + Send + 'static) {
+    tokio::task::spawn_blocking(f).await.unwrap();
+}
+
+#[tokio::test]
+async fn during_a_postgresql_outage_health_and_writes_answer_503_within_seconds_and_recover_by_themselves()
+ {
+    let Some(cluster) = own_cluster() else { return };
+    let cluster = std::sync::Arc::new(cluster);
+    let app = TestApp::start_on(&cluster.url(), |c| c.db_timeout_s = 2.0).await;
+    app.create_site().await;
+    app.record(&nth_reading(0)).await;
+
+    let stopping = cluster.clone();
+    blocking(move || stopping.stop()).await;
+    let (health, took) =
+        timed(app.send(reqwest::Method::GET, "/api/v1/health", None, None, None)).await;
+    eprintln!("/health while down: {} in {took:?}", health.status);
+    assert_eq!(
+        health.error(StatusCode::SERVICE_UNAVAILABLE).code,
+        "database_unavailable"
+    );
+    assert!(took < Duration::from_secs(2), "/health took {took:?}");
+    let (posted, took) = timed(app.post_reading(ADMIN, &nth_reading(1))).await;
+    eprintln!("a reading while down: {} in {took:?}", posted.status);
+    assert_eq!(
+        posted.error(StatusCode::SERVICE_UNAVAILABLE).code,
+        "database_unavailable"
+    );
+    assert!(took < Duration::from_secs(4), "the write took {took:?}");
+
+    let starting = cluster.clone();
+    blocking(move || starting.start_again()).await;
+    let back = Instant::now();
+    eventually(Duration::from_secs(10), "/health back to 200", || async {
+        let health = app
+            .send(reqwest::Method::GET, "/api/v1/health", None, None, None)
+            .await;
+        (health.status == StatusCode::OK).then_some(())
+    })
+    .await;
+    eprintln!("/health 200 again {:?} after the database", back.elapsed());
+    // The reading refused while it was down is not stored; sent again, it is.
+    assert_eq!(app.readings().await.len(), 1);
+    app.record(&nth_reading(1)).await;
+    assert_eq!(app.readings().await.len(), 2);
+}
+
+#[tokio::test]
+async fn a_reading_answered_503_during_an_outage_is_never_stored_when_the_database_comes_back() {
+    let Some(cluster) = own_cluster() else { return };
+    let cluster = std::sync::Arc::new(cluster);
+    // A connection is waited for longer than a write may take, so writes that
+    // wait through the outage reach their commit after their deadline.
+    let app = std::sync::Arc::new(
+        TestApp::start_on(&cluster.url(), |c| {
+            c.db_timeout_s = 4.0;
+            c.write_timeout_s = 1.5;
+        })
+        .await,
+    );
+    app.create_site().await;
+    app.record(&nth_reading(0)).await;
+
+    let stopping = cluster.clone();
+    blocking(move || stopping.stop()).await;
+    let mut posts = Vec::new();
+    for i in 1..=6 {
+        let app = app.clone();
+        posts.push(tokio::spawn(async move {
+            let answer = app.post_reading(ADMIN, &nth_reading(i)).await;
+            (i, answer.status, answer.body)
+        }));
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    }
+    let starting = cluster.clone();
+    blocking(move || starting.start_again()).await;
+    let mut answered_201 = vec![0];
+    let mut refused = 0;
+    for post in posts {
+        let (i, status, body) = post.await.unwrap();
+        eprintln!("reading {i}: {status} {body}");
+        match status {
+            StatusCode::CREATED => answered_201.push(i),
+            StatusCode::SERVICE_UNAVAILABLE => {
+                assert!(body.contains("database_unavailable"), "{body}");
+                refused += 1;
+            }
+            other => panic!("reading {i}: {other} {body}"),
+        }
+    }
+    assert!(
+        refused > 0,
+        "no write was refused: the outage proved nothing"
+    );
+    // Past every write's deadline and their connections' timeouts.
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    let stored: Vec<String> = app
+        .readings()
+        .await
+        .into_iter()
+        .filter_map(|r| r.client_id)
+        .collect();
+    let expected: Vec<String> = answered_201.iter().map(|i| format!("outage-{i}")).collect();
+    assert_eq!(
+        stored, expected,
+        "stored readings are those answered 201, no others"
+    );
+}
+
+#[tokio::test]
+async fn a_webhook_try_whose_record_fails_in_an_outage_is_recorded_once_the_database_is_back_and_not_sent_twice()
+ {
+    let Some(cluster) = own_cluster() else { return };
+    let cluster = std::sync::Arc::new(cluster);
+    let app = TestApp::start_on(&cluster.url(), |c| {
+        c.db_timeout_s = 1.0;
+        c.alerts.webhook_retry_s = vec![0.2, 0.2, 0.2];
+    })
+    .await;
+    app.create_site().await;
+    let secret = format!("whsec_{}", STANDARD.encode([7u8; 32]));
+    let receiver = Receiver::start(&secret).await;
+    receiver.script([Reply::Slow(Duration::from_millis(1500))]);
+    app.post(
+        ADMIN,
+        &format!("/api/v1/sites/{SITE}/webhooks"),
+        &json!({"url": receiver.url(), "secret": secret}),
+    )
+    .await
+    .expect::<serde_json::Value>(StatusCode::CREATED);
+    // A tilt past its limit raises an alert: one event to deliver.
+    app.record(&NewReading {
+        tilt_ns_deg: 0.2,
+        chambers: all_chambers(0.0),
+        ..reading(hours_ago(0.0), 5.0)
+    })
+    .await;
+    eventually(
+        Duration::from_secs(10),
+        "the try held by the receiver",
+        || async { (receiver.holding() == 1).then_some(()) },
+    )
+    .await;
+    // Down while the receiver answers, so the try cannot be recorded then.
+    let stopping = cluster.clone();
+    blocking(move || stopping.stop()).await;
+    receiver.accepted_at_least(1, Duration::from_secs(5)).await;
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let starting = cluster.clone();
+    blocking(move || starting.start_again()).await;
+    let delivered = eventually(Duration::from_secs(20), "the try recorded", || async {
+        let tried: Vec<Delivery> = app
+            .get(ADMIN, &format!("/api/v1/sites/{SITE}/deliveries"))
+            .await
+            .expect(StatusCode::OK);
+        tried
+            .into_iter()
+            .find(|d| d.status == DeliveryStatus::Delivered)
+    })
+    .await;
+    assert_eq!(delivered.attempts.len(), 1, "{delivered:?}");
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    assert_eq!(receiver.received().len(), 1, "the event was sent again");
+    let metrics = app.get(ADMIN, "/metrics").await;
+    assert!(
+        metrics
+            .body
+            .contains("caisson_webhook_unrecorded_tries_total 0"),
+        "{}",
+        metrics.body
+    );
+}
+
+#[tokio::test]
+async fn a_start_on_an_unreachable_postgresql_says_why_at_once() {
+    let config = Config::with_db(format!(
+        "postgres://postgres@127.0.0.1:{}/none",
+        free_port()
+    ));
+    let started = Instant::now();
+    let Err(e) = startup::prepare(&config).await else {
+        panic!("started on a database that is not there")
+    };
+    let took = started.elapsed();
+    let message = format!("{e:#}");
+    assert!(took < Duration::from_secs(2), "took {took:?}: {message}");
+    assert!(message.to_lowercase().contains("refused"), "{message}");
+    assert!(!message.contains("pool timed out"), "{message}");
+}
