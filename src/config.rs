@@ -17,7 +17,6 @@ const DEFAULT_REQUEST_TIMEOUT_S: u64 = 30;
 const DEFAULT_HEADER_TIMEOUT_S: f64 = 10.0;
 const DEFAULT_MAX_CONNECTIONS: usize = 4096;
 pub const DEFAULT_DB_TIMEOUT_S: f64 = 5.0;
-const DEFAULT_WRITE_TIMEOUT_S: f64 = 20.0;
 const DEFAULT_SHUTDOWN_TIMEOUT_S: f64 = 10.0;
 /// What a write's answer may take past its deadline (the service's commit grace
 /// and a margin) within the request timeout.
@@ -56,11 +55,10 @@ pub struct Config {
           default_value_t = DEFAULT_DB_TIMEOUT_S)]
     pub db_timeout_s: f64,
     /// A write of a site (a reading, a void, a config, a plan) not committed within
-    /// this many seconds is rolled back and answered 503 (at most the request
-    /// timeout less 3 s).
-    #[arg(long, env = "CAISSON_WATCH_WRITE_TIMEOUT_S", value_parser = positive_seconds,
-          default_value_t = DEFAULT_WRITE_TIMEOUT_S)]
-    pub write_timeout_s: f64,
+    /// this many seconds is rolled back and answered 503; at most (and by default)
+    /// the request timeout less 3 s, so it is answered before the request times out.
+    #[arg(long, env = "CAISSON_WATCH_WRITE_TIMEOUT_S", value_parser = positive_seconds)]
+    pub write_timeout_s: Option<f64>,
     /// After SIGTERM, how long requests in flight may take to finish before their
     /// connections are dropped.
     #[arg(long, env = "CAISSON_WATCH_SHUTDOWN_TIMEOUT_S", value_parser = positive_seconds,
@@ -186,7 +184,7 @@ impl Config {
             header_timeout_s: DEFAULT_HEADER_TIMEOUT_S,
             max_connections: DEFAULT_MAX_CONNECTIONS,
             db_timeout_s: DEFAULT_DB_TIMEOUT_S,
-            write_timeout_s: DEFAULT_WRITE_TIMEOUT_S,
+            write_timeout_s: None,
             shutdown_timeout_s: DEFAULT_SHUTDOWN_TIMEOUT_S,
             model_runs: None,
             log_format: LogFormat::Text,
@@ -215,7 +213,7 @@ impl Config {
     /// whether it was stored).
     pub fn write_timeout(&self) -> Duration {
         let most = (self.request_timeout_s as f64 - WRITE_MARGIN_S).max(0.5);
-        Duration::from_secs_f64(self.write_timeout_s.min(most))
+        Duration::from_secs_f64(self.write_timeout_s.map_or(most, |s| s.min(most)))
     }
 
     pub fn limits(&self) -> Limits {

@@ -159,3 +159,46 @@ async fn a_copy_into_a_database_that_is_not_empty_is_refused_and_changes_nothing
     assert!(said.contains("not empty"), "{said}");
     assert_eq!(every_list(&other).await, before);
 }
+
+#[tokio::test]
+async fn a_copy_to_postgresql_of_a_text_holding_nul_names_its_table_row_and_column() {
+    let Some(cluster) = test_pg() else {
+        eprintln!(
+            "not run: {} names no PostgreSQL cluster",
+            crate::helpers::TEST_PG
+        );
+        return;
+    };
+    let app = TestApp::start_sqlite_with(|_| {}).await;
+    app.create_site().await;
+    let stored = app
+        .record(&caisson_watch::domain::reading::NewReading {
+            chambers: all_chambers(100.0),
+            note: Some("kept".into()),
+            ..reading(hours_ago(1.0), 5.0)
+        })
+        .await
+        .reading;
+    let file = app.db_file();
+    let stopped = app.stop().await;
+    // As a file written before control characters were refused may hold it.
+    {
+        use sqlx::Connection;
+        let mut conn = sqlx::SqliteConnection::connect(&sqlite_url(&file))
+            .await
+            .unwrap();
+        sqlx::query("UPDATE readings SET note = 'a' || char(0) || 'b' WHERE id = ?")
+            .bind(stored.id)
+            .execute(&mut conn)
+            .await
+            .unwrap();
+        conn.close().await.unwrap();
+    }
+    let out = copy(&sqlite_url(&file), &fresh_pg_database(&cluster).await).await;
+    drop(stopped);
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{said}");
+    // The demo's readings come first: its row is after theirs.
+    let named = format!("table readings, row {0} (id {0}), column note", stored.id);
+    assert!(said.contains(&named), "{said}");
+}

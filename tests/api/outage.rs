@@ -109,7 +109,7 @@ async fn a_reading_answered_503_during_an_outage_is_never_stored_when_the_databa
     let app = std::sync::Arc::new(
         TestApp::start_on(&cluster.url(), |c| {
             c.db_timeout_s = 4.0;
-            c.write_timeout_s = 1.5;
+            c.write_timeout_s = Some(1.5);
         })
         .await,
     );
