@@ -14,5 +14,6 @@ pub mod report;
 pub mod secret;
 pub mod silence;
 pub mod site;
+pub mod text;
 pub mod time;
 pub mod webhook;
