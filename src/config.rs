@@ -5,7 +5,9 @@ use std::time::Duration;
 
 use crate::domain::secret::{SealError, SealKey};
 use crate::domain::webhook::WebhookPolicy;
-use crate::http::Limits;
+use tokio_rustls::TlsAcceptor;
+
+use crate::http::{Limits, tls};
 use crate::worker::schedule::DEFAULT_RETRY_S;
 
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
@@ -55,6 +57,13 @@ pub struct Config {
     /// Folder of the web page's files (HTML, CSS, JS).
     #[arg(long, env = "CAISSON_WATCH_STATIC_DIR", default_value = DEFAULT_STATIC_DIR)]
     pub static_dir: PathBuf,
+    /// PEM certificate chain to serve HTTPS with (with `--tls-key`; without both,
+    /// plain HTTP).
+    #[arg(long, env = "CAISSON_WATCH_TLS_CERT", value_name = "FILE", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// PEM private key of `--tls-cert`.
+    #[arg(long, env = "CAISSON_WATCH_TLS_KEY", value_name = "FILE", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
     #[command(flatten)]
     pub alerts: AlertSettings,
 }
@@ -150,6 +159,8 @@ impl Config {
             model_runs: None,
             log_format: LogFormat::Text,
             static_dir: DEFAULT_STATIC_DIR.into(),
+            tls_cert: None,
+            tls_key: None,
             alerts: AlertSettings::default(),
         }
     }
@@ -162,6 +173,17 @@ impl Config {
 
     pub fn request_timeout(&self) -> Duration {
         Duration::from_secs(self.request_timeout_s)
+    }
+
+    /// The TLS acceptor of `--tls-cert` and `--tls-key`, `None` for plain HTTP;
+    /// one without the other, or a file that is not PEM, is an error naming it.
+    pub fn tls(&self) -> anyhow::Result<Option<TlsAcceptor>> {
+        match (&self.tls_cert, &self.tls_key) {
+            (Some(cert), Some(key)) => tls::acceptor(cert, key).map(Some),
+            (None, None) => Ok(None),
+            (Some(_), None) => anyhow::bail!("--tls-cert needs --tls-key (its private key)"),
+            (None, Some(_)) => anyhow::bail!("--tls-key needs --tls-cert (its certificate)"),
+        }
     }
 
     pub fn limits(&self) -> Limits {

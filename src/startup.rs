@@ -135,19 +135,22 @@ async fn open_store(db: &str) -> anyhow::Result<Store> {
 
 /// `caisson-watch serve`: runs until SIGTERM or Ctrl-C.
 pub async fn run(config: Config) -> anyhow::Result<()> {
+    // A bad certificate stops the start before anything else is done.
+    let tls = config.tls()?;
+    let scheme = if tls.is_some() { "https" } else { "http" };
     let app = prepare(&config).await?;
     let listener = TcpListener::bind(&config.addr).await?;
     let addr = listener.local_addr()?;
-    tracing::info!(%addr, db = %postgres::without_password(&config.db), "listening");
+    tracing::info!(%addr, %scheme, db = %postgres::without_password(&config.db), "listening");
     if let Some(token) = &app.seeded_token {
         // The one time this token is shown: stdout, not the logs.
-        println!("caisson-watch: demo site seeded; log in at http://{addr}/#token={token}");
+        println!("caisson-watch: demo site seeded; log in at {scheme}://{addr}/#token={token}");
     }
     let cancel = CancellationToken::new();
     let background = app.start_background(&config.alerts, &cancel)?;
     let store = app.store.clone();
     let app_router = http::build_app(app.state);
-    http::serve(listener, app_router, config.limits(), shutdown_signal()).await?;
+    http::serve(listener, app_router, config.limits(), tls, shutdown_signal()).await?;
     cancel.cancel();
     background.join_all().await;
     store.close().await;

@@ -1,7 +1,19 @@
-// Shared by the site list and the site page: the token, API calls, sign-in,
-// alerts and the formatting both pages use.
+// Shared by the site list, the site page and the shift report: the token, API
+// calls, sign-in and sign-out, the offline banner, the service worker, alerts and
+// the formatting the pages use.
+
+import { clock, dateTime, has, lang, num, t, translatePage } from './i18n.js';
+
+export { dateTime as when, lang, num as fixed, t };
 
 const TOKEN_KEY = 'caisson-watch.token';
+// When the page last lost the server (ISO), kept across reloads while offline.
+const OFFLINE_KEY = 'caisson-watch.offline-since';
+// Everything the tablet keeps for the signed-in user starts with this (the
+// language choice does not, and survives a sign-out).
+const USER_PREFIXES = [TOKEN_KEY, OFFLINE_KEY, 'caisson-watch.outbox.'];
+// Of the service worker (sw.js): cached API answers.
+const API_CACHE = 'caisson-watch-api';
 
 // A `#token=...` in the URL (the login link the service prints) is kept in local
 // storage and taken out of the address bar, so it is neither bookmarked nor
@@ -25,8 +37,52 @@ export class ApiError extends Error {
   }
 }
 
-/** No answer at all: the network or the server is down. */
+/** No answer at all: the network or the server is down, and nothing kept. */
 export class Offline extends Error {}
+
+// --- Offline: the banner, and what the service worker answered from its cache ---
+
+// The oldest time among the answers shown from the cache since the last answer
+// from the server.
+let dataOf = null;
+
+function markOffline(cachedAt) {
+  if (!localStorage.getItem(OFFLINE_KEY)) localStorage.setItem(OFFLINE_KEY, new Date().toISOString());
+  if (cachedAt && (!dataOf || Date.parse(cachedAt) < Date.parse(dataOf))) dataOf = cachedAt;
+  renderConnection();
+}
+
+function markOnline() {
+  localStorage.removeItem(OFFLINE_KEY);
+  dataOf = null;
+  renderConnection();
+}
+
+export function isOffline() {
+  return Boolean(localStorage.getItem(OFFLINE_KEY));
+}
+
+/** "Offline since 10:42, data of 10:40" across the top, and the bar's pill. */
+function renderConnection() {
+  const since = localStorage.getItem(OFFLINE_KEY);
+  const pill = document.getElementById('connection');
+  if (pill) pill.hidden = !since;
+  let banner = document.getElementById('offline-banner');
+  if (!banner && since) {
+    banner = document.createElement('p');
+    banner.id = 'offline-banner';
+    banner.className = 'offline-banner';
+    banner.setAttribute('role', 'status');
+    document.querySelector('main').prepend(banner);
+  }
+  if (!banner) return;
+  banner.hidden = !since;
+  if (since) {
+    banner.textContent = dataOf
+      ? t('offline.banner_data', { since: clock(since), data: clock(dataOf) })
+      : t('offline.banner', { since: clock(since) });
+  }
+}
 
 // The last answer of each polled path with its ETag: the next poll sends the tag
 // and an unchanged prediction comes back as a 304 with no body.
@@ -51,8 +107,13 @@ export async function api(path, { method = 'GET', body, accept = 'application/js
       cache: 'no-store',
     });
   } catch (e) {
+    markOffline(null);
     throw new Offline(e.message);
   }
+  // Set by the service worker on an answer it kept from an earlier visit.
+  const cachedAt = res.headers.get('X-Cached-At');
+  if (cachedAt) markOffline(cachedAt);
+  else markOnline();
   // With `no-store` the browser hands the 304 over as it is.
   if (res.status === 304 && kept) return kept.body;
   if (!res.ok) {
@@ -65,19 +126,44 @@ export async function api(path, { method = 'GET', body, accept = 'application/js
   return answer;
 }
 
+/** The catalog's words, a service worker, the offline banner: what every page
+ * does first. Resolves once the worker controls the page (or after a few seconds
+ * without one), so that the first visit's answers are kept for offline use. */
+export async function startPage() {
+  translatePage();
+  renderConnection();
+  if (!('serviceWorker' in navigator)) return;
+  const hadController = Boolean(navigator.serviceWorker.controller);
+  // A new release's worker takes over: the page reloads onto its files.
+  navigator.serviceWorker.addEventListener('controllerchange', () => {
+    if (hadController) location.reload();
+  });
+  try {
+    await navigator.serviceWorker.register('/sw.js', { scope: '/' });
+  } catch (e) {
+    console.warn('no service worker:', e);
+    return;
+  }
+  if (hadController) return;
+  await new Promise((resolve) => {
+    navigator.serviceWorker.addEventListener('controllerchange', resolve, { once: true });
+    setTimeout(resolve, 5000);
+  });
+}
+
 // The sign-in form, shown when there is no token or the server refuses it.
 export function showSignIn(message) {
   const box = document.getElementById('sign-in');
   box.hidden = false;
   box.innerHTML = `
     <form class="panel">
-      <h2>Sign in</h2>
+      <h2>${escape(t('sign_in.title'))}</h2>
       <p>${escape(message)}</p>
       <div class="field">
-        <label for="token-input">Access token</label>
+        <label for="token-input">${escape(t('sign_in.token'))}</label>
         <input id="token-input" name="token" type="password" autocomplete="off" required>
       </div>
-      <button type="submit" class="primary">Sign in</button>
+      <button type="submit" class="primary">${escape(t('sign_in.submit'))}</button>
     </form>`;
   box.querySelector('form').addEventListener('submit', (ev) => {
     ev.preventDefault();
@@ -89,51 +175,81 @@ export function showSignIn(message) {
   });
 }
 
-export function wireSignOut(beforeSignOut = () => true) {
+/** Readings kept on this tablet and never stored by the server, over all sites:
+ * waiting to be sent, or refused and not yet fixed. */
+function unsentReadings() {
+  let n = 0;
+  for (const key of Object.keys(localStorage)) {
+    if (!key.startsWith('caisson-watch.outbox.')) continue;
+    try {
+      n += (JSON.parse(localStorage.getItem(key)) ?? []).length;
+    } catch {
+      // Unreadable: nothing that could be sent.
+    }
+  }
+  return n;
+}
+
+/** Sign out clears what the tablet keeps for its user: the token, the readings
+ * not sent (after a confirmation naming how many), the answers kept for offline
+ * use. The page's own files and the language choice stay. */
+export function wireSignOut() {
   const button = document.getElementById('sign-out');
   button.hidden = !localStorage.getItem(TOKEN_KEY);
-  button.addEventListener('click', () => {
-    if (!beforeSignOut()) return;
-    localStorage.removeItem(TOKEN_KEY);
+  button.addEventListener('click', async () => {
+    const n = unsentReadings();
+    if (n > 0 && !confirm(t('sign_out.confirm_unsent', { n }))) return;
+    for (const key of Object.keys(localStorage)) {
+      if (USER_PREFIXES.some((prefix) => key.startsWith(prefix))) localStorage.removeItem(key);
+    }
+    if ('caches' in window) await caches.delete(API_CACHE);
     location.reload();
   });
 }
 
-/** The message for an error of `api`, and whether it needs a new sign-in. */
+/** The message for an error of `api`: its code explained in the page's language. */
 export function explain(e) {
-  if (e instanceof Offline) return 'No connection to the server; retrying.';
-  if (e instanceof ApiError && e.status === 401) return 'The server does not accept this token.';
-  if (e instanceof ApiError && e.status === 403) return `This token may not do that: ${e.message}.`;
-  return e.message;
+  if (e instanceof Offline) return t('error.offline');
+  if (e instanceof ApiError) {
+    const key = `error.${e.code}`;
+    const words = has(key) ? t(key) : t('error.other', { status: e.status });
+    return e.field ? t('error.with_field', { words, field: e.field }) : words;
+  }
+  return t('error.page', { message: e.message });
 }
-
-const ALERT_KINDS = { ks_high: 'K_s high', sudden_sinking: 'Sudden sinking', tilt: 'Tilt', stale: 'No reading' };
 
 /** The site's open alerts, newest first. */
 export async function openAlerts(site) {
   return (await api(`/sites/${encodeURIComponent(site)}/alerts`)).open;
 }
 
-export function alertText(a) {
-  return `${ALERT_KINDS[a.kind] ?? a.kind}: ${a.message}`;
-}
-
 export function kindName(kind) {
-  return ALERT_KINDS[kind] ?? kind;
+  return has(`alert.kind.${kind}`) ? t(`alert.kind.${kind}`) : kind;
 }
 
-export function fixed(v, digits) {
-  return Number.isFinite(v) ? v.toFixed(digits) : '–';
+// Decimals of an alert's value and limit, as the server writes them in its messages.
+const ALERT_DIGITS = { ks_high: [3, 2], sudden_sinking: [2, 2], tilt: [3, 2], stale: [1, 1] };
+
+/** An open alert in words: its kind, where it stands and its level's limit. */
+export function alertText(a) {
+  const [valueDigits, limitDigits] = ALERT_DIGITS[a.kind] ?? [3, 2];
+  return t(`alert.text.${a.kind}`, {
+    kind: kindName(a.kind), value: num(a.level_value, valueDigits), limit: num(a.limit, limitDigits),
+  });
+}
+
+export function levelName(level) {
+  return t(`alert.level.${level}`);
 }
 
 /** "12 min ago", in words a glance takes in. */
 export function age(iso, now = Date.now()) {
   const min = Math.floor((now - Date.parse(iso)) / 60000);
-  if (min < 1) return 'just now';
-  if (min < 60) return `${min} min ago`;
+  if (min < 1) return t('age.now');
+  if (min < 60) return t('age.min', { min });
   const h = Math.floor(min / 60);
-  if (h < 48) return `${h} h ${min % 60} min ago`;
-  return `${Math.floor(h / 24)} days ago`;
+  if (h < 48) return t('age.h_min', { h, min: min % 60 });
+  return t('age.days', { days: Math.floor(h / 24) });
 }
 
 /** K_s against the site's levels (`alerts.amber.ks_high`, `alerts.ks_high`): green
@@ -143,9 +259,9 @@ export function ksLevel(ks, alerts) {
   if (!Number.isFinite(ks)) return { level: '', words: '' };
   const red = alerts.ks_high;
   const amber = alerts.amber?.ks_high;
-  if (ks >= red) return { level: 'bad', words: `at or above the limit ${red}: may sink suddenly` };
-  if (amber !== undefined && ks >= amber) return { level: 'caution', words: `at or above amber ${amber}: watch and prepare` };
-  return { level: 'good', words: amber !== undefined ? `below amber ${amber}` : `below the limit ${red}` };
+  if (ks >= red) return { level: 'bad', words: t('ks.red', { limit: red }) };
+  if (amber !== undefined && ks >= amber) return { level: 'caution', words: t('ks.amber', { limit: amber }) };
+  return { level: 'good', words: amber !== undefined ? t('ks.below_amber', { limit: amber }) : t('ks.below_red', { limit: red }) };
 }
 
 /** An element with `attrs` and `children` (strings become text): no markup from data. */
@@ -158,9 +274,10 @@ export function el(tag, attrs = {}, ...children) {
   return node;
 }
 
-/** "14 Dec, 03:12", for the times of an alert's history. */
-export function when(iso) {
-  return new Date(iso).toLocaleString([], { dateStyle: 'medium', timeStyle: 'short' });
+/** A chart's path with the page's language, so its words are the page's. */
+export function chartPath(sitePath, chart, query = {}) {
+  const params = new URLSearchParams({ ...query, lang });
+  return `${sitePath}/charts/${chart}?${params}`;
 }
 
 /** Text made safe for markup, attribute values in quotes included. */

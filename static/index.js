@@ -2,7 +2,7 @@
 
 import {
   age, alertText, api, ApiError, escape, explain, fixed, ksLevel, openAlerts, poll, showSignIn,
-  token, wireSignOut,
+  startPage, t, token, wireSignOut,
 } from './common.js';
 
 const POLL_MS = 30000;
@@ -24,9 +24,9 @@ function item({ site, prediction, reading, alerts }) {
   const ks = prediction && ksLevel(prediction.current.ks, site.config.alerts);
   const values = prediction
     ? `<span class="value">${fixed(prediction.state.depth_m, 2)} m</span>
-       <span class="value" data-level="${ks.level}">K<sub>s</sub> ${fixed(prediction.current.ks, 3)}</span>
+       <span class="value" data-level="${ks.level}">K_s ${fixed(prediction.current.ks, 3)}</span>
        <span class="when">${escape(age(reading.taken_at))}</span>`
-    : '<span class="when">no reading yet</span>';
+    : `<span class="when">${escape(t('now.no_reading'))}</span>`;
   const alertList = alerts.map((a) => `<li data-level="${escape(a.level)}">${escape(alertText(a))}</li>`).join('');
   return `<li><a class="site-card" href="/sites/${encodeURIComponent(site.id)}">
     <span class="name">${escape(site.config.name)}</span>${values}
@@ -39,15 +39,16 @@ async function refresh() {
     const sites = await api('/sites');
     const summaries = await Promise.all(sites.map(summary));
     document.getElementById('sites').innerHTML = summaries.map(item).join('');
-    statusLine.textContent = sites.length ? '' : 'No sites yet.';
+    statusLine.textContent = sites.length ? '' : t('sites.none');
   } catch (e) {
     if (e instanceof ApiError && e.status === 401) showSignIn(explain(e));
     statusLine.textContent = explain(e);
   }
 }
 
+await startPage();
 if (!token()) {
-  showSignIn('Open the login link you were given, or paste your access token.');
+  showSignIn(t('sign_in.hint'));
   document.getElementById('page-status').textContent = '';
 } else {
   wireSignOut();

@@ -1,5 +1,7 @@
 // From what an engineer types on site to the reading API.md takes, and back.
 
+import { t } from './i18n.js';
+
 // The service's own limits (domain/reading.rs), checked here first so a mistake
 // is shown next to its field before anything is sent.
 const MAX_TILT_DEG = 10;
@@ -50,43 +52,43 @@ export function buildReading(site, fields, base, now = new Date()) {
   const diameter = site.config.caisson.outer_diameter_m;
   const maxDepth = reach(site);
   const depth = parseNumber(fields.depth_m);
-  if (depth === null) errors.depth_m = 'Depth: enter the depth of the blade tip in metres.';
+  if (depth === null) errors.depth_m = t('form.error.depth_missing');
   else if (!(depth >= 0 && depth <= maxDepth))
-    errors.depth_m = `Depth: enter a number from 0 to ${maxDepth} m.`;
+    errors.depth_m = t('form.error.depth_range', { max: maxDepth });
   const tilt = (name, label) => {
     const mm = parseNumber(fields[name]);
     if (mm === null) {
-      errors[name] = `${label}: enter the level difference in mm (0 when level).`;
+      errors[name] = t('form.error.level_missing', { label });
       return NaN;
     }
     const deg = tiltDeg(mm, diameter);
     if (!(Math.abs(deg) <= MAX_TILT_DEG)) {
       const maxMm = Math.floor(diameter * Math.tan((MAX_TILT_DEG * Math.PI) / 180) * 1000);
-      errors[name] = `${label}: enter a number of mm between −${maxMm} and ${maxMm}.`;
+      errors[name] = t('form.error.level_range', { label, max: maxMm });
     }
     return deg;
   };
-  const tiltNs = tilt('level_ns_mm', 'Level difference N − S');
-  const tiltEw = tilt('level_ew_mm', 'Level difference E − W');
+  const tiltNs = tilt('level_ns_mm', t('form.error.level_ns'));
+  const tiltEw = tilt('level_ew_mm', t('form.error.level_ew'));
   const chambers = [];
   for (const c of site.config.chambers) {
     const dug = parseNumber(fields[c.id]);
     if (dug === null) continue; // left out: the chamber keeps its value
     if (!(dug >= 0)) {
-      errors[c.id] = `${c.id}: enter the volume dug this shift (0 or more m³).`;
+      errors[c.id] = t('form.error.volume_negative', { chamber: c.id });
       continue;
     }
     // Rounded to a micro-m³ so 412.3 + 20.1 is stored as 432.4.
     const total = Math.round((base[c.id] + dug) * 1e6) / 1e6;
     const capacity = c.plan_area_m2 * maxDepth;
     if (total > capacity) {
-      errors[c.id] = `${c.id}: the total would be ${total} m³, more than the chamber holds (${Math.floor(capacity)} m³).`;
+      errors[c.id] = t('form.error.volume_capacity', { chamber: c.id, total, capacity: Math.floor(capacity) });
       continue;
     }
     chambers.push({ id: c.id, excavated_m3: total });
   }
   const note = String(fields.note ?? '').trim();
-  if (note.length > MAX_NOTE_CHARS) errors.note = `Note: at most ${MAX_NOTE_CHARS} characters.`;
+  if (note.length > MAX_NOTE_CHARS) errors.note = t('form.error.note_long', { max: MAX_NOTE_CHARS });
   if (Object.keys(errors).length) return { errors };
   const reading = {
     taken_at: rfc3339(now),
@@ -146,7 +148,9 @@ function uuid() {
   return `${h.slice(0, 8)}-${h.slice(8, 12)}-${h.slice(12, 16)}-${h.slice(16, 20)}-${h.slice(20)}`;
 }
 
-/** Readings saved on this tablet and not yet accepted by the server, oldest first. */
+/** Readings saved on this tablet and not yet accepted by the server, oldest first,
+ * in local storage: they survive a reload and a browser restart, and leave only
+ * when the server has them, or at sign-out after a confirmation (common.js). */
 export class Outbox {
   constructor(site) {
     this.key = `caisson-watch.outbox.${site}`;
@@ -181,7 +185,7 @@ export class Outbox {
 
   /** Moves `item` out of the queue into the refused list, with the server's reason. */
   refuse(item, error) {
-    const refused = [...this.refused(), { ...item, error: { message: error.message, field: error.field } }];
+    const refused = [...this.refused(), { ...item, error: { code: error.code, message: error.message, field: error.field } }];
     localStorage.setItem(`${this.key}.refused`, JSON.stringify(refused));
     this.remove(item.reading.client_id);
   }

@@ -3,7 +3,8 @@
 // the token the way the site page does, and prints on A4 from the browser.
 
 import {
-  alertText, api, ApiError, escape, explain, fixed, ksLevel, showSignIn, token, when, wireSignOut,
+  alertText, api, ApiError, chartPath, el, escape, explain, fixed, kindName, ksLevel, levelName, showSignIn,
+  startPage, t, token, when, wireSignOut,
 } from './common.js';
 
 const siteId = decodeURIComponent(location.pathname.split('/')[2] ?? '');
@@ -36,69 +37,84 @@ function chamberTable(chambers, volumes, label) {
 function render(site, report) {
   const limits = site.config.alerts;
   $('report-site').textContent = report.site_name;
-  $('report-shift').textContent = `Shift ${when(report.shift_start)} – ${when(report.shift_end)} (${site.config.shift_hours} h)`;
-  document.title = `Shift report ${when(report.shift_start)}: ${report.site_name}`;
+  $('report-shift').textContent = t('report.shift', { from: when(report.shift_start), to: when(report.shift_end), h: site.config.shift_hours });
+  document.title = t('report.doc_title', { from: when(report.shift_start), name: report.site_name });
 
   const readings = report.readings;
   const first = readings[0];
   const last = readings[readings.length - 1];
   $('depth-gained').textContent = report.depth_gained_m === null ? '–' : `${fixed(report.depth_gained_m, 3)} m`;
-  $('depth-range').textContent = last ? `to ${fixed(last.depth_m, 3)} m` : 'no reading in the shift';
+  $('depth-range').textContent = last ? t('report.to_depth', { depth: fixed(last.depth_m, 3) }) : t('report.no_reading');
   $('ks-range').textContent = report.ks_min === null ? '–' : `${fixed(report.ks_min, 3)} – ${fixed(report.ks_max, 3)}`;
   $('ks-range').dataset.level = report.ks_max === null ? '' : ksLevel(report.ks_max, limits).level;
-  $('ks-limit').textContent = `limit ${limits.ks_high}`;
-  $('reading-count').textContent = String(readings.length);
+  $('ks-limit').textContent = t('report.ks_limit', { limit: limits.ks_high });
+  $('reading-count').textContent = fixed(readings.length, 0);
   $('reading-span').textContent = first ? `${when(first.taken_at)} – ${when(last.taken_at)}` : '';
   $('dug-total').textContent = `${fixed(sum(Object.values(report.excavated_m3)), 1)} m³`;
-  $('excavation').innerHTML = chamberTable(site.config.chambers, report.excavated_m3, 'dug');
+  $('excavation').innerHTML = chamberTable(site.config.chambers, report.excavated_m3, escape(t('report.row_dug')));
 
   const events = [
-    ...report.alerts_raised.map((a) => ({ at: a.raised_at, text: `Raised: ${alertText(a)}` })),
-    ...report.alerts_cleared.map((a) => ({ at: a.cleared_at, text: `Cleared: ${a.kind} at ${fixed(a.cleared_value, 3)}` })),
+    ...report.alerts_raised.map((a) => ({ at: a.raised_at, text: t('report.alert_raised', { what: alertText(a) }) })),
+    ...report.alerts_cleared.map((a) => ({
+      at: a.cleared_at, text: t('report.alert_cleared', { kind: kindName(a.kind), value: fixed(a.cleared_value, 3) }),
+    })),
     ...report.alerts_acknowledged.map((a) => ({
-      at: a.acknowledged.at, text: `Acknowledged: ${a.kind} (${a.level}) by ${a.acknowledged.by}: ${a.acknowledged.comment}`,
+      at: a.acknowledged.at,
+      text: t('report.alert_acknowledged', {
+        kind: kindName(a.kind), level: levelName(a.level), by: a.acknowledged.by, comment: a.acknowledged.comment,
+      }),
     })),
   ].sort((a, b) => Date.parse(a.at) - Date.parse(b.at));
   $('shift-alerts').innerHTML = events.length
     ? events.map((e) => `<li>${escape(when(e.at))}: ${escape(e.text)}</li>`).join('')
-    : '<li>None raised or cleared.</li>';
+    : `<li>${escape(t('report.no_alerts'))}</li>`;
 
   const p = report.prediction;
   if (p) {
     const end = p.simulation.final;
     const hours = sum(p.plan.steps.map((s) => s.hours));
-    $('next-prediction').innerHTML = `From the latest reading (no. ${p.reading_id}, at ${fixed(p.state.depth_m, 3)} m), over ${fixed(hours, 0)} h at `
-      + `${p.plan_source === 'override' ? 'the plan set' : `the rate of the last ${site.config.plan_lookback_h} h`}: `
-      + `<strong id="next-depth">${fixed(end.depth_m, 2)} m</strong>, K<sub>s</sub> ${fixed(end.ks, 3)}`
-      + (p.warnings.length ? `; ${escape(p.warnings.map((w) => w.message).join('; '))}` : '.');
+    const plan = p.plan_source === 'override' ? t('report.plan_set') : t('report.plan_rate', { h: site.config.plan_lookback_h });
+    const warnings = p.warnings.map((w) => t(`warning.${w.kind}`, { value: fixed(w.value, w.kind === 'ks_high' ? 3 : 2), limit: limits.ks_high }));
+    $('next-prediction').replaceChildren(
+      t('report.next_from', { id: p.reading_id, depth: fixed(p.state.depth_m, 3), h: fixed(hours, 0), plan }),
+      el('strong', { id: 'next-depth' }, `${fixed(end.depth_m, 2)} m`),
+      t('report.next_ks', { ks: fixed(end.ks, 3) }),
+      warnings.length ? t('report.next_warnings', { warnings: warnings.join(t('app.list_separator')) }) : t('report.next_end'),
+    );
     const a = p.advice;
-    $('next-advice').innerHTML = a
-      ? `Advice: dig <strong id="advice-total">${fixed(sum(Object.values(a.dig_m3)), 0)} m³</strong> to reach ${fixed(a.target_depth_m, 2)} m `
-        + `(K<sub>s</sub> up to ${fixed(a.ks_max, 2)})${a.on_target ? '.' : ': it does not get there safely.'}`
-      : 'No digging holds it at the planned depth: watch for a drop.';
-    $('advice').innerHTML = a ? chamberTable(site.config.chambers, a.dig_m3, 'dig') : '';
+    if (a) {
+      $('next-advice').replaceChildren(
+        t('report.advice_dig'),
+        el('strong', { id: 'advice-total' }, `${fixed(sum(Object.values(a.dig_m3)), 0)} m³`),
+        t(a.on_target ? 'report.advice_reach' : 'report.advice_unsafe', { depth: fixed(a.target_depth_m, 2), ks: fixed(a.ks_max, 2) }),
+      );
+    } else {
+      $('next-advice').textContent = t('advice.none');
+    }
+    $('advice').innerHTML = a ? chamberTable(site.config.chambers, a.dig_m3, escape(t('report.row_dig'))) : '';
   } else {
-    $('next-prediction').textContent = 'No prediction: the site has no reading yet.';
+    $('next-prediction').textContent = t('report.no_prediction');
   }
 
-  $('readings').innerHTML = `<thead><tr><th scope="col">Taken</th><th scope="col">Depth (m)</th>
-    <th scope="col">Tilt N–S (°)</th><th scope="col">Tilt E–W (°)</th><th scope="col">Dug, total (m³)</th>
-    <th scope="col">K<sub>s</sub></th><th scope="col">Note</th></tr></thead><tbody>${readings.map((r) => `<tr>
+  const heads = ['taken', 'depth', 'tilt_ns', 'tilt_ew', 'dug_total', 'ks', 'note']
+    .map((k) => `<th scope="col">${escape(t(`report.col.${k}`))}</th>`).join('');
+  $('readings').innerHTML = `<thead><tr>${heads}</tr></thead><tbody>${readings.map((r) => `<tr>
       <td>${escape(when(r.taken_at))}</td><td>${fixed(r.depth_m, 3)}</td><td>${fixed(r.tilt_ns_deg, 3)}</td>
       <td>${fixed(r.tilt_ew_deg, 3)}</td><td>${fixed(r.excavated_m3_total, 1)}</td><td>${fixed(r.ks, 3)}</td>
       <td class="note">${escape(r.note ?? '')}</td></tr>`).join('')}</tbody>`;
-  $('report-footer').textContent = `caisson-watch · site ${report.site} · printed ${when(new Date().toISOString())}`;
+  $('report-footer').textContent = t('report.footer', { site: report.site, at: when(new Date().toISOString()) });
 }
+
 
 /** The site's charts from the shift's start on (all of the excavation chart). */
 async function loadCharts(report) {
   const hours = Math.max(1, Math.ceil((Date.now() - Date.parse(report.shift_start)) / 3600e3));
   await Promise.all([...document.querySelectorAll('.charts figure')].map(async (fig) => {
-    const query = 'timed' in fig.dataset ? `?hours=${hours}` : '';
+    const query = 'timed' in fig.dataset ? { hours } : {};
     try {
-      fig.innerHTML = await api(`${sitePath}/charts/${fig.dataset.chart}${query}`, { accept: 'image/svg+xml' });
+      fig.innerHTML = await api(chartPath(sitePath, fig.dataset.chart, query), { accept: 'image/svg+xml' });
     } catch (e) {
-      fig.textContent = `Chart unavailable: ${explain(e)}`;
+      fig.textContent = t('charts.unavailable', { why: explain(e) });
     }
   }));
 }
@@ -124,8 +140,9 @@ async function load() {
   }
 }
 
+await startPage();
 if (!token()) {
-  showSignIn('Open the login link you were given, or paste your access token.');
+  showSignIn(t('sign_in.hint'));
   status('');
 } else {
   wireSignOut();

@@ -2,8 +2,8 @@
 // and the reading form with its outbox for readings made while offline.
 
 import {
-  age, alertText, api, ApiError, el, escape, explain, fixed, kindName, ksLevel, Offline, poll,
-  showSignIn, token, when, wireSignOut,
+  age, alertText, api, ApiError, chartPath, el, escape, explain, fixed, kindName, ksLevel, levelName,
+  Offline, poll, showSignIn, startPage, t, token, when, wireSignOut,
 } from './common.js';
 import { buildReading, cumulativeBase, formField, formFieldsOf, Outbox } from './reading.js';
 
@@ -31,53 +31,50 @@ function status(text) {
   $('page-status').hidden = !text;
 }
 
-function setOnline(online) {
-  $('connection').hidden = online;
-}
-
 function renderOutbox() {
   const n = outbox.items().length;
   const pill = $('outbox-count');
   pill.hidden = n === 0;
-  pill.textContent = `Waiting to send: ${n}`;
+  pill.textContent = t('outbox.waiting', { n });
   if (site) renderTotals();
 }
 
 // --- The latest reading and the prediction ---------------------------------
 
 function card(title, valueId, subId) {
-  return `<div class="card"><h3>${title}</h3>
+  return `<div class="card"><h3>${escape(title)}</h3>
     <p class="big" id="${valueId}"></p><p class="sub" id="${subId}"></p></div>`;
 }
 
 function buildCards() {
   $('now').innerHTML = [
-    card('Depth', 'current-depth', 'current-phase'),
-    card('K<sub>s</sub> now', 'current-ks', 'current-ks-words'),
-    `<div class="card predicted"><h3 id="predicted-title">End of shift</h3>
+    card(t('now.depth'), 'current-depth', 'current-phase'),
+    card(t('now.ks'), 'current-ks', 'current-ks-words'),
+    `<div class="card predicted"><h3 id="predicted-title"></h3>
       <p class="big"><span id="predicted-depth"></span> <span class="range" id="predicted-band"
-        title="p10–p90: 8 in 10 end-of-shift readings fall in this range"></span></p>
-      <p class="mid">K<sub>s</sub> <span id="predicted-ks"></span></p>
+        title="${escape(t('now.band_hint'))}"></span></p>
+      <p class="mid">K_s <span id="predicted-ks"></span></p>
       <p class="sub" id="predicted-ks-chance"></p>
       <p class="sub" id="predicted-plan"></p></div>`,
-    `<div class="card"><h3>Level difference</h3>
+    `<div class="card"><h3>${escape(t('now.level_title'))}</h3>
       <p class="mid" id="level-ns"></p><p class="mid" id="level-ew"></p>
-      <p class="sub">across the ${fixed(site.config.caisson.outer_diameter_m, 1)} m diameter</p></div>`,
-    `<div class="card"><h3>Latest reading</h3>
+      <p class="sub">${escape(t('now.level_across', { d: fixed(site.config.caisson.outer_diameter_m, 1) }))}</p></div>`,
+    `<div class="card"><h3>${escape(t('now.latest_title'))}</h3>
       <p class="mid" id="reading-age"></p><p class="sub" id="reading-when"></p></div>`,
-    `<div class="card advice"><h3>Dig next shift</h3>
+    `<div class="card advice"><h3>${escape(t('now.advice_title'))}</h3>
       <p class="mid" id="advice-total"></p><p class="sub" id="advice-detail"></p></div>`,
   ].join('');
 }
 
-/** "12 mm, N deeper" for a level difference (m) positive when `deeper` is. */
-function levelText(diffM, deeper, other) {
+/** "N−S 12 mm, N deeper" for a level difference (m) positive when `deeper` is. */
+function levelText(axis, diffM, deeper, other) {
   const mm = Math.round(diffM * 1000);
-  return mm === 0 ? '0 mm' : `${Math.abs(mm)} mm, ${mm > 0 ? deeper : other} deeper`;
+  return mm === 0 ? t('now.level_zero', { axis })
+    : t('now.level_diff', { axis, mm: fixed(Math.abs(mm), 0), side: t(`now.side.${mm > 0 ? deeper : other}`) });
 }
 
 function freeingVolume(m3) {
-  return m3 < 1 ? 'under 1 m³' : `about ${fixed(m3, 0)} m³`;
+  return m3 < 1 ? t('now.free_under_1') : t('now.free_about', { v: fixed(m3, 0) });
 }
 
 function renderNow() {
@@ -88,35 +85,40 @@ function renderNow() {
   };
   if (!prediction) {
     set('current-depth', '–');
-    set('reading-age', 'no reading yet');
+    set('reading-age', t('now.no_reading'));
     return;
   }
   const now = prediction.current;
   set('current-depth', `${fixed(prediction.state.depth_m, 2)} m`);
-  set('current-phase', `${now.phase} sinking`);
+  set('current-phase', t(`now.phase.${now.phase}`));
   const ks = ksLevel(now.ks, limits);
   set('current-ks', fixed(now.ks, 3), ks.level);
   const toFree = now.excavation_to_breakaway_m3;
   const toFreeWords = toFree
-    ? `: ${freeingVolume(Object.values(toFree).reduce((a, b) => a + b, 0))} more digging frees it` : '';
-  set('current-ks-words', now.stuck ? `held by the soil${toFreeWords}` : ks.words);
+    ? t('now.frees_it', { v: freeingVolume(Object.values(toFree).reduce((a, b) => a + b, 0)) }) : '';
+  set('current-ks-words', now.stuck ? `${t('now.held')}${toFreeWords}` : ks.words);
   const amberDiff = limits.amber?.tilt ?? Infinity;
   const tiltLevel = (d) => (Math.abs(d) >= limits.max_level_diff_m ? 'bad' : Math.abs(d) >= amberDiff ? 'caution' : '');
-  set('level-ns', `N−S ${levelText(now.level_diff_ns_m, 'N', 'S')}`, tiltLevel(now.level_diff_ns_m));
-  set('level-ew', `E−W ${levelText(now.level_diff_ew_m, 'E', 'W')}`, tiltLevel(now.level_diff_ew_m));
+  set('level-ns', levelText(t('now.axis_ns'), now.level_diff_ns_m, 'N', 'S'), tiltLevel(now.level_diff_ns_m));
+  set('level-ew', levelText(t('now.axis_ew'), now.level_diff_ew_m, 'E', 'W'), tiltLevel(now.level_diff_ew_m));
   renderAge();
   const end = prediction.simulation.final;
   const hours = prediction.plan.steps.reduce((sum, s) => sum + s.hours, 0);
-  set('predicted-title', `End of shift (+${fixed(hours, 0)} h)`);
+  set('predicted-title', t('now.end_of_shift', { h: fixed(hours, 0) }));
   set('predicted-depth', `${fixed(end.depth_m, 2)} m`);
   $('predicted-depth').dataset.readingId = prediction.reading_id;
   set('predicted-ks', fixed(end.ks, 3), ksLevel(end.ks, limits).level);
   renderBand(prediction.band, limits.ks_high);
   renderAdvice(prediction.advice);
-  const warnings = prediction.warnings.map((w) => `in ${fixed(w.t_h, 1)} h: ${w.message}`);
+  const warnings = prediction.warnings.map((w) => t('now.warning', { h: fixed(w.t_h, 1), what: warningText(w) }));
   set('predicted-plan', warnings.length ? warnings.join(' · ')
-    : prediction.plan_source === 'override' ? 'with the plan set for this shift'
-      : `digging at the rate of the last ${site.config.plan_lookback_h} h`);
+    : prediction.plan_source === 'override' ? t('now.plan_override')
+      : t('now.plan_rate', { h: site.config.plan_lookback_h }));
+}
+
+/** A warning of the predicted shift in words, from its kind and value. */
+function warningText(w) {
+  return t(`warning.${w.kind}`, { value: fixed(w.value, w.kind === 'ks_high' ? 3 : 2), limit: site.config.alerts.ks_high });
 }
 
 /** How sure the end of the shift is: "(14.50–14.58)" and the chance of K_s reaching its
@@ -124,8 +126,9 @@ function renderNow() {
 function renderBand(band, ksHigh) {
   $('predicted-band').textContent = band ? `(${fixed(band.p10_m, 2)}–${fixed(band.p90_m, 2)})` : '';
   const p = band?.p_ks_high;
-  const chance = p === undefined ? '' : p < 0.01 ? 'under 1 %' : p > 0.99 ? 'over 99 %' : `${fixed(p * 100, 0)} %`;
-  $('predicted-ks-chance').textContent = band ? `chance of K_s ≥ ${ksHigh} this shift: ${chance}` : '';
+  const chance = p === undefined ? '' : p < 0.01 ? t('now.chance_under_1') : p > 0.99 ? t('now.chance_over_99')
+    : t('now.chance_percent', { p: fixed(p * 100, 0) });
+  $('predicted-ks-chance').textContent = band ? t('now.chance', { limit: ksHigh, chance }) : '';
   $('predicted-ks-chance').dataset.level = p >= 0.1 ? 'caution' : '';
 }
 
@@ -133,7 +136,7 @@ function renderBand(band, ksHigh) {
 function renderAdvice(advice) {
   if (!advice) {
     $('advice-total').textContent = '–';
-    $('advice-detail').textContent = 'no digging holds it at the planned depth: watch for a drop';
+    $('advice-detail').textContent = t('advice.none');
     return;
   }
   const volumes = site.config.chambers.map((c) => [c.id, advice.dig_m3[c.id] ?? 0]);
@@ -143,7 +146,7 @@ function renderAdvice(advice) {
   const perChamber = volumes.map(([id, v]) => `${id} ${fixed(v, 0)}`).join(' · ');
   $('advice-detail').textContent = advice.on_target
     ? perChamber
-    : `does not get there safely (K_s up to ${fixed(advice.ks_max, 2)}): ${perChamber}`;
+    : t('advice.unsafe', { ks: fixed(advice.ks_max, 2), chambers: perChamber });
 }
 
 function renderAge() {
@@ -166,19 +169,19 @@ function renderAlerts(alerts, silences) {
   if (box.querySelector('form')) return;
   const items = alerts.map((a) => {
     const li = el('li', { 'data-level': a.level, 'data-alert-id': a.id },
-      el('span', { class: 'what' }, `${a.level.toUpperCase()} · ${alertText(a)}`));
+      el('span', { class: 'what' }, `${levelName(a.level)} · ${alertText(a)}`));
     if (a.acknowledged) {
       const { by, at, comment } = a.acknowledged;
-      li.append(el('span', { class: 'ack' }, `Acknowledged by ${by}, ${when(at)}: ${comment}`));
+      li.append(el('span', { class: 'ack' }, t('alert.acknowledged_by', { by, at: when(at), comment })));
     } else {
-      const button = el('button', { type: 'button', class: 'acknowledge' }, 'Acknowledge');
+      const button = el('button', { type: 'button', class: 'acknowledge' }, t('alert.acknowledge'));
       button.addEventListener('click', () => askComment(li, a));
       li.append(button);
     }
     return li;
   });
   const held = silences.map((s) => el('li', { class: 'silence' },
-    `Silenced until ${when(s.until)} (${s.kinds ? s.kinds.map(kindName).join(', ') : 'every kind'}): ${s.reason}`));
+    t('alert.silenced', { until: when(s.until), kinds: s.kinds ? s.kinds.map(kindName).join(t('app.list_separator')) : t('alert.every_kind'), reason: s.reason })));
   box.replaceChildren(...(items.length ? [el('ul', {}, ...items)] : []),
     ...(held.length ? [el('ul', { class: 'silences' }, ...held)] : []));
   box.hidden = items.length + held.length === 0;
@@ -188,9 +191,9 @@ function renderAlerts(alerts, silences) {
 function askComment(li, a) {
   if (li.querySelector('form')) return;
   const input = el('input', { name: 'comment', maxlength: 500, required: true,
-    placeholder: 'What is being done?', 'aria-label': 'Comment' });
-  const cancel = el('button', { type: 'button' }, 'Cancel');
-  const form = el('form', { class: 'ack-form' }, input, el('button', { type: 'submit' }, 'Acknowledge'), cancel);
+    placeholder: t('alert.comment_placeholder'), 'aria-label': t('alert.comment') });
+  const cancel = el('button', { type: 'button' }, t('app.cancel'));
+  const form = el('form', { class: 'ack-form' }, input, el('button', { type: 'submit' }, t('alert.acknowledge')), cancel);
   li.append(form);
   input.focus();
   cancel.addEventListener('click', () => form.remove());
@@ -201,7 +204,7 @@ function askComment(li, a) {
     try {
       await api(`${sitePath}/alerts/${a.id}/ack`, { method: 'POST', body: { comment } });
     } catch (e) {
-      form.append(el('span', { class: 'why' }, `Not acknowledged: ${explain(e)}`));
+      form.append(el('span', { class: 'why' }, t('alert.not_acknowledged', { why: explain(e) })));
       return;
     }
     form.remove();
@@ -216,14 +219,14 @@ const HISTORY_ACTIONS = new Set(['alert.acknowledged', 'silence.created', 'silen
  * newest first. */
 function renderHistory(alerts, audit) {
   const events = [...alerts.open, ...alerts.recent].flatMap((a) => [
-    { at: a.raised_at, text: `${kindName(a.kind)} raised: ${a.message}` },
-    ...(a.cleared_at ? [{ at: a.cleared_at, text: `${kindName(a.kind)} cleared (${a.level})` }] : []),
+    { at: a.raised_at, text: t('history.raised', { kind: kindName(a.kind), value: fixed(a.raised_value, 3) }) },
+    ...(a.cleared_at ? [{ at: a.cleared_at, text: t('history.cleared', { kind: kindName(a.kind), level: levelName(a.level) }) }] : []),
   ]).concat(audit.filter((e) => HISTORY_ACTIONS.has(e.action))
-    .map((e) => ({ at: e.at, text: `${e.action} by ${e.by}: ${e.detail}` })));
+    .map((e) => ({ at: e.at, text: t('history.audit', { action: e.action, by: e.by, detail: e.detail }) })));
   events.sort((a, b) => Date.parse(b.at) - Date.parse(a.at));
   const shown = events.slice(0, HISTORY)
     .map((e) => el('li', {}, el('span', { class: 'when' }, when(e.at)), ' ', e.text));
-  $('alert-history').replaceChildren(...(shown.length ? shown : [el('li', {}, 'No alert yet.')]));
+  $('alert-history').replaceChildren(...(shown.length ? shown : [el('li', {}, t('history.none'))]));
 }
 
 async function loadAlerts() {
@@ -239,12 +242,12 @@ let chartHours = '72';
 
 async function loadCharts() {
   await Promise.all([...document.querySelectorAll('#charts figure')].map(async (fig) => {
-    const query = 'timed' in fig.dataset && chartHours ? `?hours=${chartHours}` : '';
+    const query = 'timed' in fig.dataset && chartHours ? { hours: chartHours } : {};
     try {
       // Drawn by the service; inlined so the text scales with the page.
-      fig.innerHTML = await api(`${sitePath}/charts/${fig.dataset.chart}${query}`, { accept: 'image/svg+xml' });
+      fig.innerHTML = await api(chartPath(sitePath, fig.dataset.chart, query), { accept: 'image/svg+xml' });
     } catch (e) {
-      if (!(e instanceof Offline)) fig.textContent = `Chart unavailable: ${explain(e)}`;
+      if (!(e instanceof Offline)) fig.textContent = t('charts.unavailable', { why: explain(e) });
     }
   }));
 }
@@ -270,9 +273,7 @@ async function refresh() {
     }
     await loadAlerts();
     status('');
-    setOnline(true);
   } catch (e) {
-    setOnline(!(e instanceof Offline));
     if (e instanceof ApiError && e.status === 401) showSignIn(explain(e));
     status(explain(e));
   }
@@ -281,7 +282,7 @@ async function refresh() {
 async function loadSite() {
   const chambersBefore = site?.config.chambers.map((c) => c.id).join();
   site = await api(sitePath);
-  document.title = `${site.config.name}: caisson-watch`;
+  document.title = t('site.page_title', { name: site.config.name });
   // The report of the shift ending now; the report page offers others.
   $('report-link').href = `${sitePath}/report`;
   $('site-name').textContent = site.config.name;
@@ -294,15 +295,15 @@ async function loadSite() {
 
 function field(name, label, hint, extra = '') {
   return `<div class="field" data-field="${escape(name)}">
-    <label for="f-${escape(name)}">${label}</label>
-    ${hint ? `<small>${hint}</small>` : ''}
+    <label for="f-${escape(name)}">${escape(label)}</label>
+    ${hint ? `<small>${escape(hint)}</small>` : ''}
     <div class="input-row"><input id="f-${escape(name)}" name="${escape(name)}" inputmode="decimal"
       autocomplete="off" enterkeyhint="next">${extra}</div>
     <p class="error" id="f-${escape(name)}-error"></p></div>`;
 }
 
 // Tablets' decimal keypads often have no minus key: a button flips the sign.
-const SIGN_BUTTON = '<button type="button" class="flip" aria-label="change sign">±</button>';
+const SIGN_BUTTON = () => `<button type="button" class="flip" aria-label="${escape(t('form.flip_sign'))}">±</button>`;
 
 function buildForm() {
   const chambers = site.config.chambers.map((c) => `<div class="field chamber" data-field="${escape(c.id)}">
@@ -311,15 +312,15 @@ function buildForm() {
       <small class="total" id="f-${escape(c.id)}-total"></small>
       <p class="error" id="f-${escape(c.id)}-error"></p></div>`).join('');
   $('form-slot').innerHTML = `<form id="reading-form" novalidate>
-    ${field('depth_m', 'Depth of the blade tip (m)', '')}
-    ${field('level_ns_mm', 'Level difference N − S (mm)', 'positive when the north side is deeper', SIGN_BUTTON)}
-    ${field('level_ew_mm', 'Level difference E − W (mm)', 'positive when the east side is deeper', SIGN_BUTTON)}
-    <fieldset><legend>Dug this shift, per chamber (m³)</legend>
-      <small>Added to each chamber's total so far; leave a chamber empty if it was not dug.</small>
+    ${field('depth_m', t('form.depth'), '')}
+    ${field('level_ns_mm', t('form.level_ns'), t('form.level_ns_hint'), SIGN_BUTTON())}
+    ${field('level_ew_mm', t('form.level_ew'), t('form.level_ew_hint'), SIGN_BUTTON())}
+    <fieldset><legend>${escape(t('form.dug'))}</legend>
+      <small>${escape(t('form.dug_hint'))}</small>
       <div class="chambers">${chambers}</div></fieldset>
-    <div class="field" data-field="note"><label for="f-note">Note</label>
+    <div class="field" data-field="note"><label for="f-note">${escape(t('form.note'))}</label>
       <textarea id="f-note" name="note" rows="2"></textarea><p class="error" id="f-note-error"></p></div>
-    <button type="submit" class="primary">Save reading</button>
+    <button type="submit" class="primary">${escape(t('form.save'))}</button>
     <p id="form-status" role="status"></p>
   </form>`;
   const form = $('reading-form');
@@ -340,7 +341,7 @@ function buildForm() {
 function renderTotals() {
   if (!$('reading-form')) return;
   const base = cumulativeBase(site, prediction, outbox.items());
-  for (const c of site.config.chambers) $(`f-${c.id}-total`).textContent = `total ${fixed(base[c.id], 1)}`;
+  for (const c of site.config.chambers) $(`f-${c.id}-total`).textContent = t('form.total', { v: fixed(base[c.id], 1) });
 }
 
 function showErrors(errors) {
@@ -365,14 +366,14 @@ function submit(form) {
   const { reading: built, errors } = buildReading(site, fields, base, takenAt);
   showErrors(errors ?? {});
   if (errors) {
-    formStatus('Not saved: check the fields marked in red.', 'bad');
+    formStatus(t('form.not_saved'), 'bad');
     return;
   }
   // Kept on the tablet before anything is sent: a dropped connection loses nothing.
   outbox.add({ reading: built, fields });
   correcting = null;
   form.reset();
-  formStatus('Saved on this tablet; sending…');
+  formStatus(t('form.saved_sending'));
   renderOutbox();
   flush();
 }
@@ -393,8 +394,7 @@ async function flush() {
       } catch (e) {
         // Kept for later: no answer, a server fault, or a token that may not post yet.
         if (e instanceof Offline || !(e instanceof ApiError) || e.status >= 500 || [401, 403, 408, 429].includes(e.status)) {
-          setOnline(!(e instanceof Offline));
-          formStatus(`Not sent yet: ${explain(e)} It stays on this tablet.`, 'caution');
+          formStatus(t('form.not_sent_yet', { why: explain(e) }), 'caution');
           if (e.status === 401) showSignIn(explain(e));
           break;
         }
@@ -402,7 +402,7 @@ async function flush() {
         // the refused list, with the server's reason, until fixed or discarded.
         outbox.refuse(item, e);
         refused += 1;
-        formStatus(`Not saved, the server refused it: ${e.message}`, 'bad');
+        formStatus(t('form.refused', { why: explain(e) }), 'bad');
       }
     }
   } finally {
@@ -412,8 +412,7 @@ async function flush() {
     if (refused) renderRefused();
   }
   if (sent) {
-    formStatus(`Sent ${sent === 1 ? 'the reading' : `${sent} readings`}.`, 'good');
-    setOnline(true);
+    formStatus(sent === 1 ? t('form.sent_one') : t('form.sent_many', { n: sent }), 'good');
     await refresh();
   }
 }
@@ -433,13 +432,17 @@ function restore(item, e) {
   // A time the server refused is not kept: the form's next reading is taken now.
   fillForm(item.fields, e.field === 'taken_at' ? null : item.reading.taken_at);
   const name = formField(e.field, item.reading);
-  if (name) showErrors({ [name]: `${$(`f-${name}`).labels[0].textContent}: ${e.message}` });
-  formStatus(`Fix and save again: ${e.message}`, 'bad');
+  if (name) showErrors({ [name]: `${$(`f-${name}`).labels[0].textContent}: ${explainRefusal(e)}` });
+  formStatus(t('form.fix_again', { why: explainRefusal(e) }), 'bad');
+}
+
+/** A refused reading's reason, kept as {code, field} on the tablet. */
+function explainRefusal(error) {
+  return explain(new ApiError(422, error));
 }
 
 function readingText(r) {
-  const when = new Date(r.taken_at).toLocaleString([], { dateStyle: 'medium', timeStyle: 'short' });
-  return `${when} · ${fixed(r.depth_m, 2)} m${r.note ? ` · ${r.note}` : ''}`;
+  return `${when(r.taken_at)} · ${fixed(r.depth_m, 2)} m${r.note ? ` · ${r.note}` : ''}`;
 }
 
 function renderRefused() {
@@ -447,9 +450,9 @@ function renderRefused() {
   $('refused').hidden = refused.length === 0;
   $('refused-list').innerHTML = refused.map((item) => `<li data-client-id="${escape(item.reading.client_id)}">
       <span class="what">${escape(readingText(item.reading))}</span>
-      <button type="button" data-act="fix">Fix</button>
-      <button type="button" data-act="discard">Discard</button>
-      <span class="why">${escape(item.error.message)}</span></li>`).join('');
+      <button type="button" data-act="fix">${escape(t('refused.fix'))}</button>
+      <button type="button" data-act="discard">${escape(t('refused.discard'))}</button>
+      <span class="why">${escape(explainRefusal(item.error))}</span></li>`).join('');
   for (const li of $('refused-list').children) {
     const item = refused.find((i) => i.reading.client_id === li.dataset.clientId);
     li.querySelector('[data-act=fix]').addEventListener('click', () => {
@@ -458,7 +461,7 @@ function renderRefused() {
       renderRefused();
     });
     li.querySelector('[data-act=discard]').addEventListener('click', () => {
-      if (!confirm('Discard this reading? It was never stored.')) return;
+      if (!confirm(t('refused.confirm_discard'))) return;
       outbox.dropRefused(item.reading.client_id);
       renderRefused();
     });
@@ -479,8 +482,8 @@ async function loadLatest() {
 function renderLatest(latest) {
   $('latest-readings').innerHTML = latest.map((r) => `<li data-reading-id="${r.id}" class="${r.void ? 'void' : ''}">
       <span class="what">${escape(readingText(r))}</span>
-      ${r.void ? `<span class="why">void: ${escape(r.void.reason)} (${escape(r.void.by)})</span>`
-    : '<button type="button" class="correct">Correct</button>'}</li>`).join('');
+      ${r.void ? `<span class="why">${escape(t('latest.void', { reason: r.void.reason, by: r.void.by }))}</span>`
+    : `<button type="button" class="correct">${escape(t('latest.correct'))}</button>`}</li>`).join('');
   for (const li of $('latest-readings').children) {
     li.querySelector('.correct')?.addEventListener('click', () => askWhy(li, latest.find((r) => String(r.id) === li.dataset.readingId)));
   }
@@ -490,8 +493,8 @@ function renderLatest(latest) {
 function askWhy(li, r) {
   if (li.querySelector('form')) return;
   li.insertAdjacentHTML('beforeend', `<form class="void-form">
-      <input name="reason" maxlength="500" placeholder="What is wrong with it?" aria-label="Why it is wrong" required>
-      <button type="submit">Void</button><button type="button" data-act="cancel">Cancel</button></form>`);
+      <input name="reason" maxlength="500" placeholder="${escape(t('latest.reason_placeholder'))}" aria-label="${escape(t('latest.reason'))}" required>
+      <button type="submit">${escape(t('latest.void_button'))}</button><button type="button" data-act="cancel">${escape(t('app.cancel'))}</button></form>`);
   const form = li.querySelector('form');
   form.elements.reason.focus();
   form.querySelector('[data-act=cancel]').addEventListener('click', () => form.remove());
@@ -502,26 +505,24 @@ function askWhy(li, r) {
     try {
       await api(`${sitePath}/readings/${r.id}/void`, { method: 'POST', body: { reason } });
     } catch (e) {
-      formStatus(`Not voided: ${explain(e)}`, 'bad');
+      formStatus(t('latest.not_voided', { why: explain(e) }), 'bad');
       return;
     }
     await refresh();
     fillForm(formFieldsOf(site, r, cumulativeBase(site, prediction, outbox.items())), r.taken_at);
-    formStatus('Voided. Correct the values and save: the new reading keeps its time.', 'caution');
+    formStatus(t('latest.voided'), 'caution');
     $('f-depth_m').focus();
   });
 }
 
 // --- Start -----------------------------------------------------------------------
 
+await startPage();
 if (!token()) {
-  showSignIn('Open the login link you were given, or paste your access token.');
+  showSignIn(t('sign_in.hint'));
   status('');
 } else {
-  wireSignOut(() => {
-    const n = outbox.items().length;
-    return n === 0 || confirm(`${n} reading(s) are waiting to be sent. They stay on this tablet and are sent after the next sign-in. Sign out?`);
-  });
+  wireSignOut();
   renderOutbox();
   renderRefused();
   for (const button of document.querySelectorAll('.chart-range button')) {

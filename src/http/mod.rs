@@ -4,10 +4,12 @@
 
 mod error;
 mod extract;
+pub mod i18n;
 mod metrics;
 mod readings_csv;
 mod routes;
 mod throttle;
+pub mod tls;
 mod web;
 
 use std::future::Future;
@@ -24,6 +26,7 @@ use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
 use hyper_util::server::graceful::GracefulShutdown;
 use tokio::net::TcpListener;
 use tokio::sync::Semaphore;
+use tokio_rustls::TlsAcceptor;
 use tower::ServiceExt;
 use tower_http::compression::CompressionLayer;
 use tower_http::set_header::SetResponseHeaderLayer;
@@ -226,11 +229,13 @@ pub struct Limits {
 
 /// Serves `app` on `listener` until `shutdown` completes, then finishes the
 /// requests in flight. Unlike `axum::serve`, a client trickling its headers is
-/// dropped after `limits.header_timeout`, and connections are bounded.
+/// dropped after `limits.header_timeout`, and connections are bounded. With
+/// `tls`, each connection is HTTPS (its handshake within the header timeout too).
 pub async fn serve(
     listener: TcpListener,
     app: Router,
     limits: Limits,
+    tls: Option<TlsAcceptor>,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
     let mut server = hyper_util::server::conn::auto::Builder::new(TokioExecutor::new());
@@ -263,13 +268,16 @@ pub async fn serve(
             request.extensions_mut().insert(ConnectInfo(remote));
             app.clone().oneshot(request)
         });
-        let connection = server
-            .serve_connection_with_upgrades(TokioIo::new(stream), service)
-            .into_owned();
-        let connection = graceful.watch(connection);
+        let (server, watcher, tls) = (server.clone(), graceful.watcher(), tls.clone());
         tokio::spawn(async move {
-            // A client that hangs up or times out ends its connection; nothing to do.
-            let _ = connection.await;
+            // The handshake is in the connection's task, so a slow one holds up no other.
+            if let Some(stream) = tls::wrap(stream, tls.as_ref(), limits.header_timeout).await {
+                let connection = server
+                    .serve_connection_with_upgrades(TokioIo::new(stream), service)
+                    .into_owned();
+                // A client that hangs up or times out ends its connection; nothing to do.
+                let _ = watcher.watch(connection).await;
+            }
             drop(permit);
         });
     }

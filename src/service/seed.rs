@@ -35,6 +35,22 @@ impl Service {
     /// Seeds an empty database and answers the new admin token; `None` when the
     /// database already had sites or tokens. All or nothing: one transaction.
     pub async fn seed_if_empty(&self) -> anyhow::Result<Option<String>> {
+        let Some(token) = self.seed_demo().await? else {
+            return Ok(None);
+        };
+        // Back-analysed once its history is in, so a newcomer sees the prediction's
+        // band from the first start. After the seed's commit and outside its turn,
+        // since calibrating takes the site's turn itself; a failure leaves the demo
+        // without a band, not the service without a start.
+        if let Err(e) = self.calibrate(DEMO_SITE_ID, SEEDER).await {
+            tracing::warn!(error = %e, "the demo site is not back-analysed");
+        }
+        Ok(Some(token))
+    }
+
+    /// The demo site with its replayed history and an admin token, in one
+    /// transaction; `None` when the database already had sites or tokens.
+    async fn seed_demo(&self) -> anyhow::Result<Option<String>> {
         // Processes starting together on one database take turns: the second one
         // finds the first one's seed.
         let _turn = self.store.lock_site(DEMO_SITE_ID).await?;

@@ -119,6 +119,7 @@ impl TestApp {
             listener,
             http::build_app(app.state),
             config.limits(),
+            config.tls().unwrap(),
             async move {
                 stopped.cancelled().await;
             },

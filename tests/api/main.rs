@@ -27,6 +27,7 @@ mod openapi_refusals;
 mod page;
 mod page_alarms;
 mod page_corrections;
+mod page_field;
 mod postgres;
 mod serve_binary;
 mod service_access;

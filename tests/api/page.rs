@@ -398,8 +398,17 @@ static ONE_BROWSER: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 /// Runs `test` against a fresh headless Chromium, which is closed afterwards even
 /// when the test fails (its panic is passed on then).
 pub(crate) async fn with_browser<F: Future<Output = ()>>(test: impl FnOnce(Client) -> F) {
+    with_browser_speaking("en-US", test).await;
+}
+
+/// `with_browser` with `lang` as the browser's language (`navigator.languages`
+/// and `Accept-Language`).
+pub(crate) async fn with_browser_speaking<F: Future<Output = ()>>(
+    lang: &str,
+    test: impl FnOnce(Client) -> F,
+) {
     let _one = ONE_BROWSER.lock().await;
-    let browser = Browser::start().await;
+    let browser = Browser::start(lang).await;
     let outcome = AssertUnwindSafe(test(browser.client.clone()))
         .catch_unwind()
         .await;
@@ -417,7 +426,7 @@ struct Browser {
 }
 
 impl Browser {
-    async fn start() -> Self {
+    async fn start(lang: &str) -> Self {
         assert!(
             Path::new(CHROMIUM).exists(),
             "{CHROMIUM} is missing: apt-get install -y chromium chromium-driver"
@@ -448,7 +457,9 @@ impl Browser {
                     "--disable-component-update", "--disable-sync",
                     format!("--user-data-dir={}", profile.path().display()),
                     format!("--window-size={},{}", WINDOW.0, WINDOW.1),
+                    format!("--lang={lang}"),
                 ],
+                "prefs": { "intl.accept_languages": lang },
             },
         });
         let capabilities = capabilities.as_object().unwrap().clone();
