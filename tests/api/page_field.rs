@@ -139,7 +139,7 @@ async fn a_new_release_s_static_file_replaces_the_kept_one_at_the_next_online_vi
         std::fs::write(&en, changed).unwrap();
         let _app = down.start_again().await;
 
-        browser.goto(&page).await.unwrap();
+        browser.refresh().await.unwrap();
         wait_for_text(&browser, "#reading-title", "New reading, release 2").await;
         let now = wait_for("the old release's files dropped", async || {
             let kept = kept_files(&browser).await;
