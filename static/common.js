@@ -30,7 +30,7 @@ export function token() {
 /** The server answered with an error: `{status, code, message, field}`. */
 export class ApiError extends Error {
   constructor(status, detail) {
-    super(detail.message ?? `HTTP ${status}`);
+    super(detail.message ?? '');
     this.status = status;
     this.code = detail.code;
     this.field = detail.field;
@@ -213,7 +213,9 @@ export function explain(e) {
   if (e instanceof ApiError) {
     const key = `error.${e.code}`;
     const words = has(key) ? t(key) : t('error.other', { status: e.status });
-    return e.field ? t('error.with_field', { words, field: e.field }) : words;
+    const located = e.field ? t('error.with_field', { words, field: e.field }) : words;
+    // The server's own detail (in English) says what to fix: the limit, the value.
+    return e.message ? t('error.with_detail', { words: located, detail: e.message }) : located;
   }
   return t('error.page', { message: e.message });
 }
