@@ -18,7 +18,8 @@ fn main() {
         })
         .collect();
     catalogs.sort();
-    let mut code = String::from("/// Each language's tag and catalog, as `static/i18n/` holds them.\n");
+    let mut code =
+        String::from("/// Each language's tag and catalog, as `static/i18n/` holds them.\n");
     code.push_str("const CATALOGS: &[(&str, &str)] = &[\n");
     for (tag, path) in &catalogs {
         writeln!(code, "    ({tag:?}, include_str!({path:?})),").expect("writing to a String");

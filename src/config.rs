@@ -59,10 +59,20 @@ pub struct Config {
     pub static_dir: PathBuf,
     /// PEM certificate chain to serve HTTPS with (with `--tls-key`; without both,
     /// plain HTTP).
-    #[arg(long, env = "CAISSON_WATCH_TLS_CERT", value_name = "FILE", requires = "tls_key")]
+    #[arg(
+        long,
+        env = "CAISSON_WATCH_TLS_CERT",
+        value_name = "FILE",
+        requires = "tls_key"
+    )]
     pub tls_cert: Option<PathBuf>,
     /// PEM private key of `--tls-cert`.
-    #[arg(long, env = "CAISSON_WATCH_TLS_KEY", value_name = "FILE", requires = "tls_cert")]
+    #[arg(
+        long,
+        env = "CAISSON_WATCH_TLS_KEY",
+        value_name = "FILE",
+        requires = "tls_cert"
+    )]
     pub tls_key: Option<PathBuf>,
     #[command(flatten)]
     pub alerts: AlertSettings,

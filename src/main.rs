@@ -19,6 +19,8 @@ struct Cli {
     serve: Config,
 }
 
+// Made once, at start: the size of `Serve` costs nothing worth a box.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand)]
 enum Command {
     /// Serve the HTTP API on an embedded SQLite database.

@@ -150,7 +150,14 @@ pub async fn run(config: Config) -> anyhow::Result<()> {
     let background = app.start_background(&config.alerts, &cancel)?;
     let store = app.store.clone();
     let app_router = http::build_app(app.state);
-    http::serve(listener, app_router, config.limits(), tls, shutdown_signal()).await?;
+    http::serve(
+        listener,
+        app_router,
+        config.limits(),
+        tls,
+        shutdown_signal(),
+    )
+    .await?;
     cancel.cancel();
     background.join_all().await;
     store.close().await;

@@ -60,7 +60,10 @@ impl Lang {
 
     /// `?lang` when given (refused when not a catalog's), else the best match of
     /// `accept_language`, else English.
-    pub fn negotiate(query_lang: Option<&str>, accept_language: Option<&str>) -> Result<Self, AppError> {
+    pub fn negotiate(
+        query_lang: Option<&str>,
+        accept_language: Option<&str>,
+    ) -> Result<Self, AppError> {
         if let Some(asked) = query_lang {
             return Self::find(asked).ok_or_else(|| {
                 let known: Vec<&str> = PARSED.iter().map(|(t, _)| *t).collect();
@@ -107,7 +110,7 @@ impl Lang {
 
 /// The text of `key` in `lang`, else in English, else the key itself (a key
 /// missing from a new catalog shows, rather than failing the chart).
-pub fn text<'a>(lang: Lang, key: &'a str) -> &'a str {
+pub fn text(lang: Lang, key: &str) -> &str {
     let words = |l: Lang| PARSED.get(l.0).and_then(|(_, w)| w.get(key));
     words(lang)
         .or_else(|| words(Lang::default_lang()))
@@ -185,7 +188,10 @@ mod tests {
         let tag = |q: Option<&str>, h: Option<&str>| Lang::negotiate(q, h).map(Lang::tag);
         assert_eq!(tag(Some("zh-CN"), Some("en")).unwrap(), "zh-CN");
         assert_eq!(tag(Some("zh-cn"), None).unwrap(), "zh-CN");
-        assert_eq!(tag(None, Some("fr;q=0.9, zh-Hans;q=0.8, en;q=0.5")).unwrap(), "zh-CN");
+        assert_eq!(
+            tag(None, Some("fr;q=0.9, zh-Hans;q=0.8, en;q=0.5")).unwrap(),
+            "zh-CN"
+        );
         assert_eq!(tag(None, Some("zh-TW, en;q=0.9")).unwrap(), "zh-CN");
         assert_eq!(tag(None, Some("en-GB;q=0.9, zh-CN")).unwrap(), "zh-CN");
         assert_eq!(tag(None, Some("zh;q=0, en-US")).unwrap(), "en");
@@ -202,7 +208,13 @@ mod tests {
         assert_eq!(text(en, "chart.depth_time.title"), "Depth against time");
         assert_ne!(text(zh, "chart.depth_time.title"), "Depth against time");
         assert_eq!(text(zh, "no.such.key"), "no.such.key");
-        assert_eq!(format(en, "chart.limit.ks_high", &[("limit", &1.25)]), "K_s high limit 1.25");
-        assert_eq!(format(zh, "chart.limit.design_depth", &[("depth", &22.7)]), "设计下沉深度 22.7 m");
+        assert_eq!(
+            format(en, "chart.limit.ks_high", &[("limit", &1.25)]),
+            "K_s high limit 1.25"
+        );
+        assert_eq!(
+            format(zh, "chart.limit.design_depth", &[("depth", &22.7)]),
+            "设计下沉深度 22.7 m"
+        );
     }
 }

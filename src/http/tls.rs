@@ -33,11 +33,12 @@ pub fn acceptor(cert: &Path, key: &Path) -> anyhow::Result<TlsAcceptor> {
         .with_context(|| format!("--tls-key {}: not a PEM private key file", key.display()))?;
     // The provider reqwest already builds, named so that no process-wide default
     // is needed.
-    let mut config = ServerConfig::builder_with_provider(Arc::new(crypto::aws_lc_rs::default_provider()))
-        .with_safe_default_protocol_versions()?
-        .with_no_client_auth()
-        .with_single_cert(chain, private)
-        .map_err(|e| anyhow!("--tls-cert and --tls-key do not make a pair: {e}"))?;
+    let mut config =
+        ServerConfig::builder_with_provider(Arc::new(crypto::aws_lc_rs::default_provider()))
+            .with_safe_default_protocol_versions()?
+            .with_no_client_auth()
+            .with_single_cert(chain, private)
+            .map_err(|e| anyhow!("--tls-cert and --tls-key do not make a pair: {e}"))?;
     // As the plain server: HTTP/2 when the client offers it, else HTTP/1.1.
     config.alpn_protocols = vec![b"h2".to_vec(), b"http/1.1".to_vec()];
     Ok(TlsAcceptor::from(Arc::new(config)))
@@ -46,7 +47,11 @@ pub fn acceptor(cert: &Path, key: &Path) -> anyhow::Result<TlsAcceptor> {
 /// `stream` as accepted, or, with `tls`, once its handshake is done; `None` for
 /// a client that fails the handshake or takes longer than `timeout` over it (as
 /// one that trickles its headers is dropped).
-pub async fn wrap(stream: TcpStream, tls: Option<&TlsAcceptor>, timeout: Duration) -> Option<Stream> {
+pub async fn wrap(
+    stream: TcpStream,
+    tls: Option<&TlsAcceptor>,
+    timeout: Duration,
+) -> Option<Stream> {
     let Some(tls) = tls else {
         return Some(Either::Left(stream));
     };

@@ -39,7 +39,9 @@ pub fn router(static_dir: &Path) -> Router<AppState> {
                 let worker = worker.clone();
                 async move {
                     match worker {
-                        Some(body) => ([(header::CONTENT_TYPE, "text/javascript")], body).into_response(),
+                        Some(body) => {
+                            ([(header::CONTENT_TYPE, "text/javascript")], body).into_response()
+                        }
                         None => StatusCode::NOT_FOUND.into_response(),
                     }
                 }

@@ -46,7 +46,10 @@ async fn after_one_online_visit_the_site_page_opens_offline_with_the_last_depth_
         })
         .await;
         assert!(banner.starts_with("Offline since "), "{banner}");
-        assert!(displayed(&browser, "#connection").await, "the bar says offline");
+        assert!(
+            displayed(&browser, "#connection").await,
+            "the bar says offline"
+        );
         wait_for("the three charts kept", async || {
             let svgs = browser.find_all(Locator::Css("#charts svg")).await.ok()?;
             (svgs.len() == 3).then_some(())
@@ -86,7 +89,9 @@ async fn a_reading_typed_offline_is_kept_across_a_reload_and_stored_once_when_th
         wait_for("the kept reading stored", async || {
             let stored = readings(&app).await;
             (!displayed(&browser, "#outbox-count").await
-                && stored.iter().any(|r| r.note.as_deref() == Some("typed in a dead spot")))
+                && stored
+                    .iter()
+                    .any(|r| r.note.as_deref() == Some("typed in a dead spot")))
             .then_some(())
         })
         .await;
@@ -107,7 +112,10 @@ async fn a_reading_typed_offline_is_kept_across_a_reload_and_stored_once_when_th
 #[tokio::test]
 async fn a_new_release_s_static_file_replaces_the_kept_one_at_the_next_online_visit() {
     let files = tempfile::tempdir().unwrap();
-    copy_dir(Path::new(caisson_watch::config::DEFAULT_STATIC_DIR), files.path());
+    copy_dir(
+        Path::new(caisson_watch::config::DEFAULT_STATIC_DIR),
+        files.path(),
+    );
     let static_dir = files.path().to_path_buf();
     let app = TestApp::start_with(|c| c.static_dir = static_dir).await;
     let engineer = app.token(Role::Engineer).await;
@@ -171,14 +179,27 @@ async fn the_service_worker_is_served_at_the_root_with_this_release_s_files_and_
             .body
             .contains(&format!("const VERSION = '{}-", env!("CARGO_PKG_VERSION")))
     );
-    assert!(!worker.body.contains("__CAISSON_WATCH"), "every mark filled");
-    for file in ["/static/site.js", "/static/i18n/zh-CN.json", "/static/icons/icon-192.png"] {
+    assert!(
+        !worker.body.contains("__CAISSON_WATCH"),
+        "every mark filled"
+    );
+    for file in [
+        "/static/site.js",
+        "/static/i18n/zh-CN.json",
+        "/static/icons/icon-192.png",
+    ] {
         assert!(worker.body.contains(&format!("\"{file}\"")), "{file} kept");
     }
     assert!(!worker.body.contains("\"/static/sw.js\""));
 
     let manifest = app
-        .send(reqwest::Method::GET, "/static/manifest.webmanifest", None, None, None)
+        .send(
+            reqwest::Method::GET,
+            "/static/manifest.webmanifest",
+            None,
+            None,
+            None,
+        )
         .await;
     assert_eq!(manifest.status, StatusCode::OK);
     let manifest: serde_json::Value = serde_json::from_str(&manifest.body).unwrap();
@@ -192,7 +213,8 @@ async fn the_service_worker_is_served_at_the_root_with_this_release_s_files_and_
     for page in ["/", "/sites/any", "/sites/any/report"] {
         let html = app.send(reqwest::Method::GET, page, None, None, None).await;
         assert!(
-            html.body.contains(r#"<link rel="manifest" href="/static/manifest.webmanifest">"#),
+            html.body
+                .contains(r#"<link rel="manifest" href="/static/manifest.webmanifest">"#),
             "{page}"
         );
     }
@@ -332,11 +354,17 @@ async fn https_is_served_with_the_given_certificate_to_a_client_that_trusts_it()
         .resolve("localhost", app.addr)
         .build()
         .unwrap();
-    assert!(untrusting.get(&url).send().await.is_err(), "an unknown certificate is refused");
+    assert!(
+        untrusting.get(&url).send().await.is_err(),
+        "an unknown certificate is refused"
+    );
     let plain = reqwest::get(format!("http://{}/api/v1/health", app.addr)).await;
     assert!(plain.is_err(), "no plain HTTP on the HTTPS port");
     // The server still answers after those.
-    assert_eq!(trusting.get(&url).send().await.unwrap().status(), StatusCode::OK);
+    assert_eq!(
+        trusting.get(&url).send().await.unwrap().status(),
+        StatusCode::OK
+    );
 }
 
 #[test]
@@ -393,7 +421,9 @@ async fn visited_online(browser: &Client) {
 
 async fn catalog(app: &TestApp, lang: &str) -> Catalog {
     let path = format!("/static/i18n/{lang}.json");
-    let reply = app.send(reqwest::Method::GET, &path, None, None, None).await;
+    let reply = app
+        .send(reqwest::Method::GET, &path, None, None, None)
+        .await;
     assert_eq!(reply.status, StatusCode::OK, "{path}");
     serde_json::from_str(&reply.body).unwrap()
 }
