@@ -220,6 +220,55 @@ async fn the_service_worker_is_served_at_the_root_with_this_release_s_files_and_
     }
 }
 
+#[tokio::test]
+async fn signing_out_after_a_confirmation_clears_the_token_the_kept_answers_and_the_unsent_readings()
+ {
+    let app = TestApp::start().await;
+    let engineer = app.token(Role::Engineer).await;
+    let depth = format!("{:.2} m", prediction(&app).await.state.depth_m);
+    let page = site_page_url(&app, &engineer);
+    // `None` while the page reloads.
+    let kept = async |browser: &Client| -> Option<serde_json::Value> {
+        browser
+            .execute(
+                "const keys = Object.keys(localStorage).filter((k) => k !== 'caisson-watch.lang');
+                 return caches.has('caisson-watch-api').then((api) => ({ keys, api }));",
+                vec![],
+            )
+            .await
+            .ok()
+    };
+    with_browser(|browser| async move {
+        browser.goto(&page).await.unwrap();
+        wait_for_text(&browser, "#current-depth", &depth).await;
+        visited_online(&browser).await;
+        let _down = app.stop().await;
+        type_into(&browser, "depth_m", "14.5").await;
+        type_into(&browser, "level_ns_mm", "0").await;
+        type_into(&browser, "level_ew_mm", "0").await;
+        click(&browser, "#reading-form button[type=submit]").await;
+        wait_for_text(&browser, "#outbox-count", "Waiting to send: 1").await;
+        let before = kept(&browser).await.unwrap();
+        assert_eq!(before["api"], json!(true), "{before}");
+
+        // Declined: nothing is lost.
+        click(&browser, "#sign-out").await;
+        let asked = browser.get_alert_text().await.unwrap();
+        assert!(asked.contains("1 reading(s)"), "{asked}");
+        browser.dismiss_alert().await.unwrap();
+        assert_eq!(kept(&browser).await, Some(before));
+
+        click(&browser, "#sign-out").await;
+        browser.accept_alert().await.unwrap();
+        wait_for("everything the tablet kept cleared", async || {
+            let now = kept(&browser).await?;
+            (now["keys"] == json!([]) && now["api"] == json!(false)).then_some(())
+        })
+        .await;
+    })
+    .await;
+}
+
 // --- Languages --------------------------------------------------------------------
 
 #[tokio::test]

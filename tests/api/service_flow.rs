@@ -425,7 +425,16 @@ async fn the_first_start_seeds_the_demo_site_with_history_and_a_prediction() {
         .get(ADMIN, &format!("/api/v1/sites/{DEMO_SITE_ID}"))
         .await
         .expect(StatusCode::OK);
-    assert_eq!(site.config, site_config());
+    // The case's site, back-analysed on its own replayed readings: the factors it
+    // was replayed with (1, 1) found again, in a second revision.
+    let mut fitted = site.config.clone();
+    let factors = &mut fitted.coefficients;
+    for factor in [factors.blade_factor, factors.friction_factor] {
+        assert!((factor - 1.0).abs() < 0.01, "{factor}");
+    }
+    (factors.blade_factor, factors.friction_factor) = (1.0, 1.0);
+    assert_eq!(fitted, site_config());
+    assert_eq!(site.revision, 2);
     let readings: Vec<Reading> = app
         .get(ADMIN, &format!("/api/v1/sites/{DEMO_SITE_ID}/readings"))
         .await
