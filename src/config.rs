@@ -3,10 +3,10 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use crate::domain::secret::{SealError, SealKey};
-use crate::domain::webhook::WebhookPolicy;
 use tokio_rustls::TlsAcceptor;
 
+use crate::domain::secret::{SealError, SealKey};
+use crate::domain::webhook::WebhookPolicy;
 use crate::http::{Limits, tls};
 use crate::worker::schedule::DEFAULT_RETRY_S;
 
