@@ -9,6 +9,7 @@ use std::path::Path;
 use std::process::Command;
 
 use caisson_watch::domain::access::Role;
+use caisson_watch::service::DEMO_SITE_ID;
 use fantoccini::{Client, Locator};
 use reqwest::StatusCode;
 use serde_json::json;
@@ -26,16 +27,28 @@ const BIN: &str = env!("CARGO_BIN_EXE_caisson-watch");
 // --- Offline ---------------------------------------------------------------------
 
 #[tokio::test]
-async fn after_one_online_visit_the_site_page_opens_offline_with_the_last_depth_and_the_banner() {
+async fn after_one_online_visit_the_site_list_the_site_page_and_the_report_open_offline_with_the_banner()
+ {
     let app = TestApp::start().await;
     let engineer = app.token(Role::Engineer).await;
     let depth = format!("{:.2} m", prediction(&app).await.state.depth_m);
     let page = site_page_url(&app, &engineer);
+    let (list, report) = (
+        app.url("/"),
+        app.url(&format!("/sites/{DEMO_SITE_ID}/report")),
+    );
     with_browser(|browser| async move {
         browser.goto(&page).await.unwrap();
         wait_for_text(&browser, "#current-depth", &depth).await;
         visited_online(&browser).await;
         assert!(!displayed(&browser, "#connection").await);
+        browser.goto(&list).await.unwrap();
+        wait_for_sites(&browser).await;
+        browser.goto(&report).await.unwrap();
+        wait_for_report(&browser).await;
+        browser.back().await.unwrap();
+        browser.back().await.unwrap();
+        wait_for_text(&browser, "#current-depth", &depth).await;
 
         let _down = app.stop().await;
         browser.refresh().await.unwrap();
@@ -57,6 +70,38 @@ async fn after_one_online_visit_the_site_page_opens_offline_with_the_last_depth_
         .await;
         assert_ne!(text(&browser, "#latest-readings").await, "");
         assert_ne!(text(&browser, "#predicted-depth").await, "");
+
+        // The list and the report too: a shift never asked for online shows the
+        // last report kept.
+        browser.goto(&list).await.unwrap();
+        wait_for_sites(&browser).await;
+        assert!(displayed(&browser, "#offline-banner").await);
+        let earlier = (chrono::Utc::now() - chrono::TimeDelta::hours(1)).to_rfc3339();
+        let query: String = url::form_urlencoded::Serializer::new(String::new())
+            .append_pair("shift", &earlier)
+            .finish();
+        browser.goto(&format!("{report}?{query}")).await.unwrap();
+        wait_for_report(&browser).await;
+        assert!(text(&browser, "#offline-banner").await.contains("data of"));
+    })
+    .await;
+}
+
+async fn wait_for_sites(browser: &Client) {
+    wait_for("the site list", async || {
+        let sites = browser.find_all(Locator::Css("#sites li")).await.ok()?;
+        (!sites.is_empty()).then_some(())
+    })
+    .await;
+}
+
+/// The report drawn whole, charts and all (`data-ready`).
+async fn wait_for_report(browser: &Client) {
+    wait_for("the report", async || {
+        browser
+            .find(Locator::Css("body[data-ready=true] #next-depth"))
+            .await
+            .ok()
     })
     .await;
 }
