@@ -346,13 +346,14 @@ async fn every_key_of_the_english_catalog_is_in_the_chinese_one_and_the_other_wa
 }
 
 #[tokio::test]
-async fn the_site_page_in_a_chinese_browser_shows_no_english_label_and_the_switch_to_english_is_remembered()
+async fn the_site_page_and_the_report_in_a_chinese_browser_show_no_english_word_and_the_switch_to_english_is_remembered()
  {
     let app = TestApp::start().await;
     let engineer = app.token(Role::Engineer).await;
     let en = catalog(&app, "en").await;
     let zh = catalog(&app, "zh-CN").await;
     let page = site_page_url(&app, &engineer);
+    let report = app.url(&format!("/sites/{DEMO_SITE_ID}/report"));
     with_browser_speaking("zh-CN", |browser| async move {
         browser.goto(&page).await.unwrap();
         wait_for_text(&browser, "#reading-title", &zh["form.title"]).await;
@@ -368,26 +369,20 @@ async fn the_site_page_in_a_chinese_browser_shows_no_english_label_and_the_switc
             .await
             .unwrap();
         assert_eq!(lang, json!("zh-CN"));
-        // What a person reads: the visible text and the labels read aloud, without
-        // the charts (drawn by the service, checked on their own).
-        let shown = browser
-            .execute(
-                "for (const svg of document.querySelectorAll('svg')) svg.style.display = 'none';
-                 const labels = [...document.querySelectorAll('[aria-label], [placeholder], [title]')]
-                   .flatMap((e) => ['aria-label', 'placeholder', 'title'].map((a) => e.getAttribute(a)));
-                 return [document.title, document.body.innerText, ...labels].filter(Boolean).join('\\n');",
-                vec![],
-            )
-            .await
-            .unwrap();
-        let shown = shown.as_str().unwrap().to_string();
-        let english: Vec<&str> = en
-            .iter()
-            .filter(|(key, value)| !key.starts_with("chart.") && zh[*key] != **value)
-            .flat_map(|(_, value)| literal_parts(value))
-            .filter(|part| shown.contains(part))
-            .collect();
-        assert!(english.is_empty(), "English on the Chinese page: {english:?}\n{shown}");
+        let english = english_shown(&browser, &en).await;
+        assert!(
+            english.is_empty(),
+            "English on the Chinese page: {english:?}"
+        );
+        browser.goto(&report).await.unwrap();
+        wait_for_report(&browser).await;
+        let english = english_shown(&browser, &en).await;
+        assert!(
+            english.is_empty(),
+            "English in the Chinese report: {english:?}"
+        );
+        browser.back().await.unwrap();
+        wait_for_text(&browser, "#reading-title", &zh["form.title"]).await;
 
         // The switch: English, kept across a reload.
         click(&browser, "#lang").await;
@@ -511,6 +506,29 @@ async fn visited_online(browser: &Client) {
         (kept == json!(true)).then_some(())
     })
     .await;
+}
+
+/// The English catalog's words that the page shows, as text or as a label read
+/// aloud (symbols such as `K_s` are no words). Without the charts: the service
+/// draws their words, checked on their own.
+async fn english_shown(browser: &Client, en: &Catalog) -> Vec<String> {
+    let shown = browser
+        .execute(
+            "for (const svg of document.querySelectorAll('svg')) svg.style.display = 'none';
+             const labels = [...document.querySelectorAll('[aria-label], [placeholder], [title]')]
+               .flatMap((e) => ['aria-label', 'placeholder', 'title'].map((a) => e.getAttribute(a)));
+             return [document.title, document.body.innerText, ...labels].filter(Boolean).join('\\n');",
+            vec![],
+        )
+        .await
+        .unwrap();
+    let shown = shown.as_str().unwrap();
+    en.iter()
+        .filter(|(key, _)| !key.starts_with("chart."))
+        .flat_map(|(_, value)| literal_parts(value))
+        .filter(|part| shown.contains(part))
+        .map(str::to_string)
+        .collect()
 }
 
 async fn catalog(app: &TestApp, lang: &str) -> Catalog {
