@@ -57,7 +57,14 @@ async fn model_runs(app: &TestApp, state: &str) -> i64 {
 
 #[tokio::test]
 async fn simulations_beyond_the_bound_wait_their_turn_and_are_all_answered() {
-    let app = TestApp::start_with(|c| c.model_runs = Some(1)).await;
+    // The second waits out the first: on two cores shared with the rest of the
+    // suite (browsers among it) the pair may take longer than the default 30 s
+    // request timeout, which is not what this test is about.
+    let app = TestApp::start_with(|c| {
+        c.model_runs = Some(1);
+        c.request_timeout_s = 300;
+    })
+    .await;
     let request = slow_simulation();
     let posts = (0..2).map(|_| app.post(ADMIN, "/api/v1/simulate", &request));
     let all = futures_util::future::join_all(posts);
