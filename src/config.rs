@@ -4,10 +4,11 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use ipnet::IpNet;
+use tokio_rustls::TlsAcceptor;
 
 use crate::domain::secret::{SealError, SealKey};
 use crate::domain::webhook::WebhookPolicy;
-use crate::http::Limits;
+use crate::http::{Limits, tls};
 use crate::worker::schedule::DEFAULT_RETRY_S;
 
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
@@ -83,6 +84,23 @@ pub struct Config {
     #[arg(long = "trusted-proxy", env = "CAISSON_WATCH_TRUSTED_PROXY", value_delimiter = ',',
           value_parser = address_or_range)]
     pub trusted_proxies: Vec<IpNet>,
+    /// PEM certificate chain to serve HTTPS with (with `--tls-key`; without both,
+    /// plain HTTP).
+    #[arg(
+        long,
+        env = "CAISSON_WATCH_TLS_CERT",
+        value_name = "FILE",
+        requires = "tls_key"
+    )]
+    pub tls_cert: Option<PathBuf>,
+    /// PEM private key of `--tls-cert`.
+    #[arg(
+        long,
+        env = "CAISSON_WATCH_TLS_KEY",
+        value_name = "FILE",
+        requires = "tls_cert"
+    )]
+    pub tls_key: Option<PathBuf>,
     #[command(flatten)]
     pub alerts: AlertSettings,
 }
@@ -190,6 +208,8 @@ impl Config {
             log_format: LogFormat::Text,
             static_dir: DEFAULT_STATIC_DIR.into(),
             trusted_proxies: Vec::new(),
+            tls_cert: None,
+            tls_key: None,
             alerts: AlertSettings::default(),
         }
     }
@@ -214,6 +234,17 @@ impl Config {
     pub fn write_timeout(&self) -> Duration {
         let most = (self.request_timeout_s as f64 - WRITE_MARGIN_S).max(0.5);
         Duration::from_secs_f64(self.write_timeout_s.map_or(most, |s| s.min(most)))
+    }
+
+    /// The TLS acceptor of `--tls-cert` and `--tls-key`, `None` for plain HTTP;
+    /// one without the other, or a file that is not PEM, is an error naming it.
+    pub fn tls(&self) -> anyhow::Result<Option<TlsAcceptor>> {
+        match (&self.tls_cert, &self.tls_key) {
+            (Some(cert), Some(key)) => tls::acceptor(cert, key).map(Some),
+            (None, None) => Ok(None),
+            (Some(_), None) => anyhow::bail!("--tls-cert needs --tls-key (its private key)"),
+            (None, Some(_)) => anyhow::bail!("--tls-key needs --tls-cert (its certificate)"),
+        }
     }
 
     pub fn limits(&self) -> Limits {

@@ -5,11 +5,13 @@
 mod error;
 mod export;
 mod extract;
+pub mod i18n;
 mod metrics;
 mod readings_csv;
 mod redact;
 mod routes;
 mod throttle;
+pub mod tls;
 mod web;
 
 use std::future::Future;
@@ -26,6 +28,7 @@ use hyper_util::rt::{TokioExecutor, TokioIo, TokioTimer};
 use hyper_util::server::graceful::GracefulShutdown;
 use tokio::net::TcpListener;
 use tokio::sync::Semaphore;
+use tokio_rustls::TlsAcceptor;
 use tower::ServiceExt;
 use tower_http::compression::CompressionLayer;
 use tower_http::set_header::SetResponseHeaderLayer;
@@ -233,11 +236,13 @@ pub struct Limits {
 /// requests in flight, dropping the connections still open after
 /// `limits.shutdown_timeout` (a client that stopped reading its answer would
 /// otherwise keep the process alive, its listener closed). Unlike `axum::serve`, a client trickling its headers is
-/// dropped after `limits.header_timeout`, and connections are bounded.
+/// dropped after `limits.header_timeout`, and connections are bounded. With
+/// `tls`, each connection is HTTPS (its handshake within the header timeout too).
 pub async fn serve(
     listener: TcpListener,
     app: Router,
     limits: Limits,
+    tls: Option<TlsAcceptor>,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
     let mut server = hyper_util::server::conn::auto::Builder::new(TokioExecutor::new());
@@ -271,16 +276,19 @@ pub async fn serve(
             request.extensions_mut().insert(ConnectInfo(remote));
             app.clone().oneshot(request)
         });
-        let connection = server
-            .serve_connection_with_upgrades(TokioIo::new(stream), service)
-            .into_owned();
-        let connection = graceful.watch(connection);
+        let (server, watcher, tls) = (server.clone(), graceful.watcher(), tls.clone());
         let dropped = drop_open.clone();
         tokio::spawn(async move {
-            // A client that hangs up or times out ends its connection; nothing to do.
-            tokio::select! {
-                _ = connection => {}
-                () = dropped.cancelled() => {}
+            // The handshake is in the connection's task, so a slow one holds up no other.
+            if let Some(stream) = tls::wrap(stream, tls.as_ref(), limits.header_timeout).await {
+                let connection = server
+                    .serve_connection_with_upgrades(TokioIo::new(stream), service)
+                    .into_owned();
+                // A client that hangs up or times out ends its connection; nothing to do.
+                tokio::select! {
+                    _ = watcher.watch(connection) => {}
+                    () = dropped.cancelled() => {}
+                }
             }
             drop(permit);
         });

@@ -30,6 +30,7 @@ mod outage;
 mod page;
 mod page_alarms;
 mod page_corrections;
+mod page_field;
 mod postgres;
 mod serve_binary;
 mod service_access;
