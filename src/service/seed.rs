@@ -45,6 +45,9 @@ impl Service {
         if let Err(e) = self.calibrate(DEMO_SITE_ID, SEEDER).await {
             tracing::warn!(error = %e, "the demo site is not back-analysed");
         }
+        // Its charts whole from the first page, not after the background job
+        // (which takes the site's turn too).
+        while self.derive_batch(DEMO_SITE_ID).await? > 0 {}
         Ok(Some(token))
     }
 
@@ -96,8 +99,6 @@ impl Service {
         store(&mut *tx, predicted).await?;
         let admin = access::issue(&mut *tx, "admin (first start)", Role::Admin, None, now).await?;
         tx.commit().await?;
-        // Its charts whole from the first page, not after the background job.
-        while self.derive_batch(&site.id).await? > 0 {}
         Ok(Some(admin.token))
     }
 }

@@ -488,6 +488,34 @@ fn a_certificate_without_its_key_or_a_file_that_is_not_pem_stops_the_start_namin
     assert!(!db.exists(), "stopped before the database was opened");
 }
 
+#[tokio::test]
+async fn a_chart_speaks_the_language_of_its_lang_or_else_of_the_accept_language() {
+    let app = TestApp::start().await;
+    let viewer = app.token(Role::Viewer).await;
+    let chart = format!("/api/v1/sites/{DEMO_SITE_ID}/charts/ks-time.svg");
+    let zh = app.get(&viewer, &format!("{chart}?lang=zh-CN")).await;
+    assert_eq!(zh.status, StatusCode::OK, "{}", zh.body);
+    assert!(zh.body.contains("下沉系数 K_s–时间曲线"), "{}", zh.body);
+    assert!(zh.body.contains("本班预测"), "the legend in Chinese");
+    assert!(!zh.body.contains("against time") && !zh.body.contains("predicted shift"));
+    let asked = reqwest::Client::new()
+        .get(app.url(&chart))
+        .bearer_auth(&viewer)
+        .header("accept-language", "fr;q=0.9, zh-Hans;q=0.8, en;q=0.5")
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(asked.contains("下沉系数"), "zh-Hans is the Chinese catalog");
+    let plain = app.get(&viewer, &chart).await;
+    assert!(plain.body.contains("Sinking coefficient K_s against time"));
+    let unknown = app.get(&viewer, &format!("{chart}?lang=fr")).await;
+    let error = unknown.error(StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(error.field.as_deref(), Some("lang"), "{error:?}");
+}
+
 // --- Helpers ------------------------------------------------------------------------
 
 /// Waits until the service worker controls the page and keeps its answers: what
@@ -509,13 +537,11 @@ async fn visited_online(browser: &Client) {
 }
 
 /// The English catalog's words that the page shows, as text or as a label read
-/// aloud (symbols such as `K_s` are no words). Without the charts: the service
-/// draws their words, checked on their own.
+/// aloud (symbols such as `K_s` are no words), its charts' words included.
 async fn english_shown(browser: &Client, en: &Catalog) -> Vec<String> {
     let shown = browser
         .execute(
-            "for (const svg of document.querySelectorAll('svg')) svg.style.display = 'none';
-             const labels = [...document.querySelectorAll('[aria-label], [placeholder], [title]')]
+            "const labels = [...document.querySelectorAll('[aria-label], [placeholder], [title]')]
                .flatMap((e) => ['aria-label', 'placeholder', 'title'].map((a) => e.getAttribute(a)));
              return [document.title, document.body.innerText, ...labels].filter(Boolean).join('\\n');",
             vec![],
@@ -524,7 +550,6 @@ async fn english_shown(browser: &Client, en: &Catalog) -> Vec<String> {
         .unwrap();
     let shown = shown.as_str().unwrap();
     en.iter()
-        .filter(|(key, _)| !key.starts_with("chart."))
         .flat_map(|(_, value)| literal_parts(value))
         .filter(|part| shown.contains(part))
         .map(str::to_string)

@@ -22,6 +22,7 @@ use crate::domain::prediction::Prediction;
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
 use crate::http::extract::{Authorized, Viewer};
+use crate::http::i18n::{self, Lang};
 use crate::model::SiteConfig;
 use crate::service::ChartData;
 
@@ -61,17 +62,20 @@ pub struct ChartParams {
     params(("site" = String, Path, description = "Site id"),
            ("chart" = String, Path,
             description = "`depth-time.svg`, `depth-excavation.svg` or `ks-time.svg`"),
-           ChartParams),
+           ChartParams,
+           ("lang" = Option<String>, Query,
+            description = "`en` or `zh-CN` (else the request's `Accept-Language`, else English)")),
     responses(
         (status = 200, content_type = "image/svg+xml", body = String),
         (status = 404, description = "No such site or chart, or no reading yet", body = ErrorBody),
-        (status = 422, description = "`hours` is not a positive number", body = ErrorBody),
+        (status = 422, description = "`hours` is not a positive number, or `lang` no known language", body = ErrorBody),
     ))]
 async fn get_chart(
     State(app): State<AppState>,
     _: Authorized<Viewer>,
     Path((site, chart)): Path<(String, String)>,
     Query(params): Query<ChartParams>,
+    lang: Lang,
 ) -> Result<impl IntoResponse, AppError> {
     let chart: Chart = chart.parse()?;
     if params.hours.is_some_and(|h| !(h.is_finite() && h > 0.0)) {
@@ -81,7 +85,7 @@ async fn get_chart(
         ));
     }
     let data = app.service.chart_data(&site, params.hours).await?;
-    let svg = draw(chart, &data)?;
+    let svg = draw(chart, &data, lang)?;
     Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg))
 }
 
@@ -196,15 +200,15 @@ impl XAxis {
     }
 
     /// A time as its date at midnight and as its hour otherwise.
-    fn label(&self, v: f64) -> String {
+    fn label(&self, v: f64, lang: Lang) -> String {
         match self {
             XAxis::Time(offset) => DateTime::from_timestamp_millis((v * 1000.0) as i64)
                 .map(|t| {
                     let t = t.with_timezone(offset);
                     let format = if t.format("%H%M").to_string() == "0000" {
-                        "%-d %b"
+                        i18n::text(lang, "chart.time.day")
                     } else {
-                        "%H:%M"
+                        i18n::text(lang, "chart.time.hour")
                     };
                     t.format(format).to_string()
                 })
@@ -213,10 +217,10 @@ impl XAxis {
         }
     }
 
-    fn desc(&self) -> &'static str {
+    fn desc(&self, lang: Lang) -> &'static str {
         match self {
             XAxis::Time(_) => "",
-            XAxis::Volume => "Excavated, all chambers (m³)",
+            XAxis::Volume => i18n::text(lang, "chart.axis.excavated"),
         }
     }
 }
@@ -224,6 +228,7 @@ impl XAxis {
 /// What one chart draws, in plot coordinates.
 struct Figure {
     title: &'static str,
+    lang: Lang,
     x_axis: XAxis,
     y_desc: &'static str,
     /// Depth grows downwards, as on a section: y is plotted negated.
@@ -237,7 +242,7 @@ struct Figure {
     band: Vec<(f64, f64, f64)>,
 }
 
-fn draw(chart: Chart, data: &ChartData) -> Result<String, AppError> {
+fn draw(chart: Chart, data: &ChartData, lang: Lang) -> Result<String, AppError> {
     let (site, prediction, start) = (&data.site.config, &data.prediction, data.start);
     let gap = gap_us(site);
     let predicted = predicted(prediction, &start);
@@ -245,14 +250,19 @@ fn draw(chart: Chart, data: &ChartData) -> Result<String, AppError> {
     let spans = &data.spans;
     let design = (
         site.caisson.design_depth_m,
-        format!("design depth {} m", site.caisson.design_depth_m),
+        i18n::format(
+            lang,
+            "chart.limit.design_depth",
+            &[("depth", &site.caisson.design_depth_m)],
+        ),
         CAUTION,
     );
     let figure = match chart {
         Chart::DepthTime => Figure {
-            title: "Depth against time",
+            title: i18n::text(lang, "chart.depth_time.title"),
+            lang,
             x_axis: XAxis::Time(*start.offset()),
-            y_desc: "Depth (m)",
+            y_desc: i18n::text(lang, "chart.axis.depth"),
             y_down: true,
             measured: measured(spans, gap, false, |s| Some(s.depth_m)),
             predicted: pick(&predicted, |p| (p.t, p.depth_m)),
@@ -265,9 +275,10 @@ fn draw(chart: Chart, data: &ChartData) -> Result<String, AppError> {
             }),
         },
         Chart::DepthExcavation => Figure {
-            title: "Depth against cumulative excavation",
+            title: i18n::text(lang, "chart.depth_excavation.title"),
+            lang,
             x_axis: XAxis::Volume,
-            y_desc: "Depth (m)",
+            y_desc: i18n::text(lang, "chart.axis.depth"),
             y_down: true,
             measured: measured(spans, gap, true, |s| Some(s.depth_m)),
             predicted: pick(&predicted, |p| (p.excavated_m3, p.depth_m)),
@@ -275,17 +286,22 @@ fn draw(chart: Chart, data: &ChartData) -> Result<String, AppError> {
             band: Vec::new(),
         },
         Chart::KsTime => Figure {
-            title: "Sinking coefficient K_s against time",
+            title: i18n::text(lang, "chart.ks_time.title"),
+            lang,
             x_axis: XAxis::Time(*start.offset()),
-            y_desc: "K_s",
+            y_desc: i18n::text(lang, "chart.axis.ks"),
             y_down: false,
             measured: measured(spans, gap, false, |s| s.ks),
             predicted: pick(&predicted, |p| (p.t, p.ks)),
             limits: vec![
-                (1.0, "K_s = 1: stops sinking".into(), CAUTION),
+                (1.0, i18n::text(lang, "chart.limit.ks_one").into(), CAUTION),
                 (
                     site.alerts.ks_high,
-                    format!("K_s high limit {}", site.alerts.ks_high),
+                    i18n::format(
+                        lang,
+                        "chart.limit.ks_high",
+                        &[("limit", &site.alerts.ks_high)],
+                    ),
                     LIMIT,
                 ),
             ],
@@ -348,12 +364,16 @@ fn render(f: Figure) -> Result<String, Box<dyn std::error::Error>> {
         let mut chart = ChartBuilder::on(&root)
             .caption(f.title, (FONT, 26.0).into_font().color(&INK))
             .margin(12)
-            .x_label_area_size(if f.x_axis.desc().is_empty() { 36 } else { 64 })
+            .x_label_area_size(if f.x_axis.desc(f.lang).is_empty() {
+                36
+            } else {
+                64
+            })
             .y_label_area_size(80)
             .build_cartesian_2d(x.clone(), y.clone())?;
         chart
             .configure_mesh()
-            .x_desc(f.x_axis.desc())
+            .x_desc(f.x_axis.desc(f.lang))
             .y_desc(f.y_desc)
             .disable_x_mesh()
             .x_labels(0)
@@ -369,7 +389,7 @@ fn render(f: Figure) -> Result<String, Box<dyn std::error::Error>> {
             chart.draw_series(LineSeries::new([(tick, y.start), (tick, y.end)], GRID))?;
             let (px, py) = chart.backend_coord(&(tick, y.start));
             root.draw(&Text::new(
-                f.x_axis.label(tick),
+                f.x_axis.label(tick, f.lang),
                 (px, py + 8),
                 text(&INK).pos(Pos::new(HPos::Center, VPos::Top)),
             ))?;
@@ -389,7 +409,7 @@ fn render(f: Figure) -> Result<String, Box<dyn std::error::Error>> {
             let series = chart.draw_series(LineSeries::new(run.iter().copied(), ink))?;
             if i == 0 {
                 series
-                    .label("readings")
+                    .label(i18n::text(f.lang, "chart.legend.readings"))
                     .legend(move |(x, y)| PathElement::new([(x, y), (x + 24, y)], ink));
             }
         }
@@ -401,13 +421,13 @@ fn render(f: Figure) -> Result<String, Box<dyn std::error::Error>> {
             let shade = PREDICTED.mix(0.2).filled();
             chart
                 .draw_series(std::iter::once(Polygon::new(outline, shade)))?
-                .label("80 % band (p10–p90)")
+                .label(i18n::text(f.lang, "chart.legend.band"))
                 .legend(move |(x, y)| Rectangle::new([(x, y - 8), (x + 24, y + 8)], shade));
         }
         let dashed = PREDICTED.stroke_width(4);
         chart
             .draw_series(DashedLineSeries::new(predicted, 10, 6, dashed))?
-            .label("predicted shift")
+            .label(i18n::text(f.lang, "chart.legend.predicted"))
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 24, y)], dashed));
         chart
             .configure_series_labels()
