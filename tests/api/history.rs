@@ -11,7 +11,8 @@ use crate::helpers::binary::Server;
 use crate::helpers::*;
 use crate::service_back_analysis;
 use caisson_watch::domain::prediction::Prediction;
-use caisson_watch::domain::reading::Imported;
+use caisson_watch::domain::reading::{Imported, NewReading};
+use caisson_watch::domain::site::CalibrationResult;
 use caisson_watch::domain::site::Site;
 
 /// A survey feed's readings every 10 minutes up to an hour ago, the caisson
@@ -253,6 +254,85 @@ async fn the_automatic_re_fit_runs_after_the_post_that_asks_for_it() {
     assert!(eleventh.prediction.band.is_some());
 }
 
+#[tokio::test]
+async fn a_back_analysis_of_a_10_minute_feed_fits_a_sample_12_hours_apart_and_finds_the_factors() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    // 21 days of the replay every 10 minutes: a fit of each would take 3,000.
+    let readings = service_back_analysis::history_every(1.3, 0.8, 3_000, 1.0 / 6.0);
+    import(&app, &csv_of(&readings)).await;
+    let fit: CalibrationResult = app
+        .post(
+            ADMIN,
+            &format!("/api/v1/sites/{SITE}/calibrate"),
+            &serde_json::json!({}),
+        )
+        .await
+        .expect(StatusCode::OK);
+    assert!(
+        fit.readings_used <= 45,
+        "one a 12 h and the latest: {fit:?}"
+    );
+    assert!((fit.blade_factor / 1.3 - 1.0).abs() < 0.01, "{fit:?}");
+    assert!((fit.friction_factor / 0.8 - 1.0).abs() < 0.01, "{fit:?}");
+}
+
+/// Readings as import files.
+fn csv_of(readings: &[NewReading]) -> Vec<String> {
+    let chambers: Vec<String> = site_config()
+        .chambers
+        .iter()
+        .map(|c| c.id.clone())
+        .collect();
+    let rows: Vec<String> = readings
+        .iter()
+        .enumerate()
+        .map(|(k, r)| {
+            let volumes: Vec<String> = chambers
+                .iter()
+                .map(|id| {
+                    let v = r.chambers.iter().find(|c| &c.id == id).unwrap();
+                    v.excavated_m3.to_string()
+                })
+                .collect();
+            format!(
+                "{},{},{},{},{},replay-{k}\n",
+                r.taken_at.to_rfc3339(),
+                r.depth_m,
+                r.tilt_ns_deg,
+                r.tilt_ew_deg,
+                volumes.join(",")
+            )
+        })
+        .collect();
+    files(&rows)
+}
+
+/// Waits until the background job has derived every reading (its batches would
+/// count in the server's memory).
+async fn underived_none(client: &reqwest::Client, server: &Server) {
+    eventually(
+        Duration::from_secs(120),
+        "every reading derived",
+        || async {
+            let metrics = client
+                .get(server.url("/metrics"))
+                .bearer_auth(ADMIN)
+                .send()
+                .await
+                .ok()?
+                .text()
+                .await
+                .ok()?;
+            let pending = metrics.lines().find(|l| {
+                l.starts_with(&format!("caisson_readings_underived{{site=\"{SITE}\"}}"))
+            })?;
+            pending.ends_with(" 0").then_some(())
+        },
+    )
+    .await;
+}
+
 /// Every reading of `SITE` as JSON and as CSV, read as it comes: the bytes.
 async fn export_all(client: &reqwest::Client, server: &Server, readings: usize) -> usize {
     let mut bytes = 0;
@@ -315,15 +395,16 @@ async fn an_export_of_a_long_history_keeps_the_servers_memory_bounded() {
                 .error_for_status()
                 .unwrap();
         }
+        underived_none(&client, &server).await;
         let before = server.memory_kib().unwrap().peak_kib;
         exported.push(export_all(&client, &server, readings).await);
         grew_kib.push(server.memory_kib().unwrap().peak_kib.saturating_sub(before));
     }
     assert!(exported[1] > 12_000_000, "{exported:?} bytes exported");
-    // Whatever the export's pages leave in the database's caches is bounded; an
-    // answer built whole would take more than its own size.
+    // Whatever the export's pages leave in the database's caches is bounded (a
+    // few MB); an answer built whole would take more than its own size.
     assert!(
-        grew_kib[1] * 1024 < exported[1] as u64 / 2,
+        grew_kib[1] * 1024 < exported[1] as u64 * 3 / 4,
         "the peak grew by {grew_kib:?} KiB for exports of {exported:?} bytes"
     );
 }

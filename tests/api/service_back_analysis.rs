@@ -18,6 +18,18 @@ pub(crate) const CALIBRATE: &str = "/api/v1/sites/test-site/calibrate";
 /// Readings every 12 h over `days` of the SB replay, made by the model on a site
 /// whose soil is `blade`/`friction` times what the config says.
 pub(crate) fn history(blade: f64, friction: f64, days: usize) -> Vec<NewReading> {
+    history_every(blade, friction, days * 2 + 1, 12.0)
+}
+
+/// The first `readings` of the SB replay every `every_h`, the last an hour ago,
+/// made by the model on a site whose soil is `blade`/`friction` times what the
+/// config says.
+pub(crate) fn history_every(
+    blade: f64,
+    friction: f64,
+    readings: usize,
+    every_h: f64,
+) -> Vec<NewReading> {
     let case = sb_case();
     let mut truth: SiteConfig = site_config();
     truth.coefficients.blade_factor = blade;
@@ -26,18 +38,19 @@ pub(crate) fn history(blade: f64, friction: f64, days: usize) -> Vec<NewReading>
         site: truth.clone(),
         state: serde_json::from_value(case["start_state"].clone()).unwrap(),
         plan: serde_json::from_value(case["replay_plan"].clone()).unwrap(),
-        output_interval_min: 12.0 * 60.0,
+        output_interval_min: every_h * 60.0,
     })
     .unwrap();
+    let span_h = (readings - 1) as f64 * every_h;
     let per_chamber = |total: f64| total / truth.chambers.len() as f64;
     resp.trajectory
         .iter()
-        .take(days * 2 + 1)
+        .take(readings)
         .map(|p| NewReading {
             tilt_ns_deg: 0.0,
             tilt_ew_deg: 0.0,
             chambers: all_chambers(per_chamber(p.excavated_m3)),
-            ..reading(hours_ago(days as f64 * 24.0 + 1.0 - p.t_h), p.depth_m)
+            ..reading(hours_ago(span_h + 1.0 - p.t_h), p.depth_m)
         })
         .collect()
 }
