@@ -63,7 +63,7 @@ impl Service {
             let predicted = predict(&service.model_runs, &mut *conn, &site, None, Some(&input))
                 .await?
                 .ok_or_else(|| ServiceError::internal("no prediction with a reading"))?;
-            let refit_due = refit_due(&site, conn.reading_count(&site.id).await? + 1);
+            let refit_due = refit_due(&mut *conn, &site).await?;
             drop(conn);
             let mut tx = service.store.write().await?;
             let reading = tx.insert_reading(&site, &input, now, &by).await?;
@@ -270,12 +270,15 @@ impl Service {
     }
 }
 
-/// Whether the site asks for a re-fit with its `count`-th counted reading
+/// Whether the site asks for a re-fit with the reading being recorded
 /// (`recalibrate_every_readings`); it is run in the background, never in a post.
-fn refit_due(site: &Site, count: i64) -> bool {
-    site.config
-        .recalibrate_every_readings
-        .is_some_and(|every| count >= MIN_READINGS as i64 && count % i64::from(every) == 0)
+/// Only such a site counts its readings, which grows with the history.
+async fn refit_due(conn: &mut dyn Reads, site: &Site) -> ServiceResult<bool> {
+    let Some(every) = site.config.recalibrate_every_readings else {
+        return Ok(false);
+    };
+    let count = conn.reading_count(&site.id).await? + 1;
+    Ok(count >= MIN_READINGS as i64 && count % i64::from(every) == 0)
 }
 
 /// The audit entry of a reading just stored.

@@ -72,11 +72,13 @@ impl Service {
             plan,
             output_interval_min: SURVEY_EVERY_MIN,
         };
-        let (request, replay) = tokio::task::spawn_blocking(move || {
-            let replay = simulate(&request);
-            (request, replay)
-        })
-        .await?;
+        let (request, replay) = self
+            .model_runs
+            .run(move |_| {
+                let replay = simulate(&request);
+                (request, replay)
+            })
+            .await?;
         let offset = FixedOffset::east_opt(SHANGHAI_OFFSET_S).expect("a valid offset");
         let end = Utc::now()
             .duration_trunc(TimeDelta::hours(1))?

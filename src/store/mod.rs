@@ -438,8 +438,6 @@ pub trait ReadingReads: Send {
     ) -> StoreResult<Option<Reading>>;
     /// In `taken_at` order, then arrival; void ones too.
     async fn readings(&mut self, site_id: &str, page: ReadingsPage) -> StoreResult<Vec<Reading>>;
-    /// Those not void, in `taken_at` order, then arrival.
-    async fn counted_readings(&mut self, site_id: &str) -> StoreResult<Vec<Reading>>;
     /// The latest by `taken_at` (the last to arrive among equal ones).
     async fn latest_reading(&mut self, site_id: &str) -> StoreResult<Option<Reading>>;
     /// The latest reading's id and `taken_at`, without its volumes.

@@ -108,13 +108,6 @@ impl<'a> Filter<'a> {
         }
     }
 
-    pub fn counted() -> Self {
-        Self {
-            counted: true,
-            ..Self::default()
-        }
-    }
-
     pub fn latest() -> Self {
         Self {
             limit: Some(1),

@@ -17,7 +17,7 @@ use caisson_watch::domain::site::Site;
 
 /// A survey feed's readings every 10 minutes up to an hour ago, the caisson
 /// sinking 2 mm a reading, every chamber dug alike, with a fall of `fall_m` at
-/// reading `fall_at`: as import files of at most 3,000 rows each.
+/// reading `fall_at`: as import files.
 fn feed(readings: usize, fall_at: usize, fall_m: f64) -> Vec<String> {
     files(&feed_rows(readings, fall_at, fall_m))
 }
@@ -39,7 +39,8 @@ fn feed_rows(readings: usize, fall_at: usize, fall_m: f64) -> Vec<String> {
         .collect()
 }
 
-/// Import files of `rows`, 3,000 at most each.
+/// Import files of `rows`, 1,000 at most each (a debug build on a loaded
+/// PostgreSQL takes seconds a thousand rows, each import checked then stored).
 fn files(rows: &[String]) -> Vec<String> {
     let chambers: Vec<String> = site_config()
         .chambers
@@ -54,7 +55,7 @@ fn files(rows: &[String]) -> Vec<String> {
             .collect::<Vec<_>>()
             .join(",")
     );
-    rows.chunks(3_000)
+    rows.chunks(1_000)
         .map(|chunk| format!("{header}{}", chunk.concat()))
         .collect()
 }
@@ -382,7 +383,8 @@ async fn an_export_of_a_long_history_keeps_the_servers_memory_bounded() {
     let files = feed(12_000, 100_000, 0.0);
     let (mut grew_kib, mut exported) = (Vec::new(), Vec::new());
     // The history, then twice as long: its export takes no more memory.
-    for (half, readings) in [(&files[..2], 6_000), (&files[2..], 12_000)] {
+    let (first, second) = files.split_at(files.len() / 2);
+    for (half, readings) in [(first, 6_000), (second, 12_000)] {
         for file in half {
             client
                 .post(server.url(&format!("/api/v1/sites/{SITE}/readings")))

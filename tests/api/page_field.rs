@@ -549,8 +549,8 @@ async fn english_shown(browser: &Client, en: &Catalog) -> Vec<String> {
         .await
         .unwrap();
     let shown = shown.as_str().unwrap();
-    en.iter()
-        .flat_map(|(_, value)| literal_parts(value))
+    en.values()
+        .flat_map(|value| literal_parts(value))
         .filter(|part| shown.contains(part))
         .map(str::to_string)
         .collect()

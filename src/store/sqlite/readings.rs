@@ -97,10 +97,6 @@ impl<C: Connection> ReadingReads for Session<C> {
         fetch(self.conn(), site_id, Filter::page(page)).await
     }
 
-    async fn counted_readings(&mut self, site_id: &str) -> StoreResult<Vec<Reading>> {
-        fetch(self.conn(), site_id, Filter::counted()).await
-    }
-
     async fn latest_reading(&mut self, site_id: &str) -> StoreResult<Option<Reading>> {
         one(self.conn(), site_id, Filter::latest()).await
     }
