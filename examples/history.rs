@@ -25,8 +25,9 @@ use serde_json::{Value, json};
 use binary::Server;
 
 const ADMIN: &str = "history-admin-token";
-/// Rows of one import file: well within the 1 MiB body limit with 16 chambers.
-const ROWS_PER_FILE: usize = 3_000;
+/// Rows of one import file: an import is checked and stored twice (once to read
+/// the model's input), so 3,000 rows outlast the write deadline on PostgreSQL.
+const ROWS_PER_FILE: usize = 1_000;
 
 #[derive(Parser, Debug)]
 #[command(about = "Long-history benchmark of caisson-watch on loopback (issue 21)")]
