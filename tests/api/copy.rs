@@ -161,14 +161,10 @@ async fn a_copy_into_a_database_that_is_not_empty_is_refused_and_changes_nothing
 }
 
 #[tokio::test]
+#[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
 async fn a_copy_to_postgresql_of_a_text_holding_nul_names_its_table_row_and_column() {
-    let Some(cluster) = test_pg() else {
-        eprintln!(
-            "not run: {} names no PostgreSQL cluster",
-            crate::helpers::TEST_PG
-        );
-        return;
-    };
+    let cluster = test_pg()
+        .unwrap_or_else(|| panic!("{} names no PostgreSQL cluster", crate::helpers::TEST_PG));
     let app = TestApp::start_sqlite_with(|_| {}).await;
     app.create_site().await;
     let stored = app

@@ -31,15 +31,10 @@ async fn metric(app: &TestApp, name: &str) -> String {
 }
 
 #[tokio::test]
+#[ignore = "mounts a tmpfs, which needs root: .ci/run's PostgreSQL pass runs it"]
 async fn on_a_full_disk_a_reading_is_a_503_storage_full_that_health_and_metrics_show_until_there_is_room()
  {
-    let disk = match SmallDisk::mount(32) {
-        Ok(disk) => disk,
-        Err(why) => {
-            eprintln!("not run: {why}");
-            return;
-        }
-    };
+    let disk = SmallDisk::mount(32).unwrap_or_else(|why| panic!("a 32 MiB tmpfs: {why}"));
     let db = disk.path().join("caisson-watch.db");
     let app = TestApp::start_on(&sqlite_url(&db), |_| {}).await;
     app.create_site().await;

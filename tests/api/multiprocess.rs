@@ -68,11 +68,9 @@ struct Acked {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
 async fn three_processes_on_one_database_share_readings_polls_and_alerts_and_survive_a_sigkill() {
-    let Some(cluster) = test_pg() else {
-        eprintln!("not run: {TEST_PG} names no PostgreSQL cluster");
-        return;
-    };
+    let cluster = test_pg().unwrap_or_else(|| panic!("{TEST_PG} names no PostgreSQL cluster"));
     let db = fresh_pg_database(&cluster).await;
     let receiver = Receiver::start(SECRET).await;
     // The first one migrates and seeds; the others find it done.

@@ -20,16 +20,11 @@ use crate::helpers::binary::free_port;
 use crate::helpers::pg_cluster::OwnCluster;
 use crate::helpers::receiver::{Receiver, Reply};
 use crate::helpers::{
-    ADMIN, Reply as Answer, SITE, TEST_PG, TestApp, all_chambers, eventually, hours_ago, reading,
-    test_pg,
+    ADMIN, Reply as Answer, SITE, TestApp, all_chambers, eventually, hours_ago, reading,
 };
 
-/// A cluster of this test's own, in the PostgreSQL pass only.
-fn own_cluster() -> Option<OwnCluster> {
-    if test_pg().is_none() {
-        eprintln!("not run: {TEST_PG} names no PostgreSQL cluster (the PostgreSQL pass runs it)");
-        return None;
-    }
+/// A cluster of this test's own, which it may stop and start.
+fn own_cluster() -> OwnCluster {
     OwnCluster::start()
 }
 
@@ -57,9 +52,10 @@ async fn blocking(f: impl FnOnce() + Send + 'static) {
 }
 
 #[tokio::test]
+#[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
 async fn during_a_postgresql_outage_health_and_writes_answer_503_within_seconds_and_recover_by_themselves()
  {
-    let Some(cluster) = own_cluster() else { return };
+    let cluster = own_cluster();
     let cluster = std::sync::Arc::new(cluster);
     let app = TestApp::start_on(&cluster.url(), |c| c.db_timeout_s = 2.0).await;
     app.create_site().await;
@@ -101,8 +97,9 @@ async fn during_a_postgresql_outage_health_and_writes_answer_503_within_seconds_
 }
 
 #[tokio::test]
+#[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
 async fn a_reading_answered_503_during_an_outage_is_never_stored_when_the_database_comes_back() {
-    let Some(cluster) = own_cluster() else { return };
+    let cluster = own_cluster();
     let cluster = std::sync::Arc::new(cluster);
     // A connection is waited for longer than a write may take, so writes that
     // wait through the outage reach their commit after their deadline.
@@ -163,9 +160,10 @@ async fn a_reading_answered_503_during_an_outage_is_never_stored_when_the_databa
 }
 
 #[tokio::test]
+#[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
 async fn a_webhook_try_whose_record_fails_in_an_outage_is_recorded_once_the_database_is_back_and_not_sent_twice()
  {
-    let Some(cluster) = own_cluster() else { return };
+    let cluster = own_cluster();
     let cluster = std::sync::Arc::new(cluster);
     let app = TestApp::start_on(&cluster.url(), |c| {
         c.db_timeout_s = 1.0;

@@ -25,18 +25,16 @@ use crate::helpers::{
 const BIN: &str = env!("CARGO_BIN_EXE_caisson-watch");
 const SECRET: &str = "whsec_cG9zdGdyZXMtdGVzdC1wb3N0Z3Jlcy10ZXN0LXBvc3Q=";
 
-/// A fresh database of the cluster, or `None` (said) when the run has none.
-async fn database() -> Option<String> {
-    let Some(cluster) = test_pg() else {
-        eprintln!("not run: {TEST_PG} names no PostgreSQL cluster");
-        return None;
-    };
-    Some(fresh_pg_database(&cluster).await)
+/// A fresh database of the run's cluster.
+async fn database() -> String {
+    let cluster = test_pg().unwrap_or_else(|| panic!("{TEST_PG} names no PostgreSQL cluster"));
+    fresh_pg_database(&cluster).await
 }
 
 #[tokio::test]
+#[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
 async fn a_site_held_by_one_process_keeps_the_writers_of_another_waiting() {
-    let Some(db) = database().await else { return };
+    let db = database().await;
     let app = TestApp::start_on(&db, |_| {}).await;
     app.create_site().await;
     // Another process: the real binary on the same database. Waited for off this
@@ -76,8 +74,9 @@ async fn a_site_held_by_one_process_keeps_the_writers_of_another_waiting() {
 }
 
 #[tokio::test]
+#[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
 async fn a_token_revoked_on_one_process_is_refused_by_another_at_once() {
-    let Some(db) = database().await else { return };
+    let db = database().await;
     let one = TestApp::start_on(&db, |_| {}).await;
     let other = TestApp::start_on(&db, |_| {}).await;
     let created: CreatedToken = one
@@ -110,8 +109,9 @@ async fn a_token_revoked_on_one_process_is_refused_by_another_at_once() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
 async fn one_site_created_on_two_processes_at_once_is_created_once_and_refused_once() {
-    let Some(db) = database().await else { return };
+    let db = database().await;
     let one = TestApp::start_on(&db, |_| {}).await;
     let other = TestApp::start_on(&db, |_| {}).await;
     for n in 0..5 {
@@ -155,8 +155,9 @@ fn without_times(body: &str) -> String {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
 async fn the_same_writes_answer_the_same_bytes_on_sqlite_and_postgresql_but_times() {
-    let Some(db) = database().await else { return };
+    let db = database().await;
     let apps = [
         TestApp::start_sqlite_with(|_| {}).await,
         TestApp::start_on(&db, |_| {}).await,
@@ -204,8 +205,9 @@ async fn the_same_writes_answer_the_same_bytes_on_sqlite_and_postgresql_but_time
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
 async fn the_stale_timers_of_two_processes_raise_a_silent_site_once() {
-    let Some(db) = database().await else { return };
+    let db = database().await;
     let fast = |c: &mut caisson_watch::config::Config| c.alerts.stale_check_s = 0.1;
     let one = TestApp::start_on(&db, fast).await;
     let _other = TestApp::start_on(&db, fast).await;

@@ -17,13 +17,10 @@ pub struct OwnCluster {
 }
 
 impl OwnCluster {
-    /// A new cluster, started; `None` (said why) where PostgreSQL's binaries are
-    /// missing.
-    pub fn start() -> Option<Self> {
-        let Some(bin) = pg_bin() else {
-            eprintln!("not run: no PostgreSQL binaries in /usr/lib/postgresql/*/bin");
-            return None;
-        };
+    /// A new cluster, started (PostgreSQL's binaries are in
+    /// /usr/lib/postgresql/*/bin: `.ci/pg-cluster.sh` installs them).
+    pub fn start() -> Self {
+        let bin = pg_bin().expect("PostgreSQL's binaries in /usr/lib/postgresql/*/bin");
         let dir = tempfile::Builder::new()
             .prefix("caisson-outage.")
             .tempdir()
@@ -43,7 +40,7 @@ impl OwnCluster {
             port: free_port(),
         };
         cluster.start_again();
-        Some(cluster)
+        cluster
     }
 
     /// The URL of its `postgres` database.
