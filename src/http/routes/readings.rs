@@ -14,7 +14,7 @@ use crate::domain::reading::{
 };
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
-use crate::http::export::{Encoding, Rows, json_rows, paged};
+use crate::http::export::{Encoding, json_rows, paged};
 use crate::http::extract::{Authorized, Engineer, JsonBody, JsonOrCsv, Viewer};
 use crate::http::readings_csv::{csv_header, csv_rows, from_csv};
 use crate::service::PAGE;
@@ -121,9 +121,9 @@ async fn list_readings(
         .is_some_and(|v| v.contains("text/csv"));
     // The latest `last` are one page as asked; the first `limit`, or all, are
     // streamed a page at a time.
-    let (first_page, limit) = match page.last {
-        Some(_) => (page.limit, Some(0)),
-        None => (Some(page.limit.unwrap_or(PAGE).min(PAGE)), page.limit),
+    let first_page = match page.last {
+        Some(_) => page.limit,
+        None => Some(page.limit.map_or(PAGE, |l| l.min(PAGE))),
     };
     let asked = ReadingsPage {
         after: page.after,
@@ -131,25 +131,28 @@ async fn list_readings(
         last: page.last,
     };
     let (site, first) = app.service.readings(&site, asked).await?;
-    let limit = match limit {
-        Some(0) => Some(first.len() as u32),
-        other => other,
+    let limit = match page.last {
+        Some(_) => Some(first.len() as u32),
+        None => page.limit,
     };
+    let cursor = |r: &Reading| r.id;
     let (content_type, encoding) = if wants_csv {
         let chambers = app.service.chambers_ever(&site).await?;
-        let head = csv_header(&chambers)?;
-        let rows: Rows<Reading> = Box::new(move |rows, _| csv_rows(&chambers, rows));
-        ("text/csv; charset=utf-8", (head, Vec::new(), rows))
+        let encoding = Encoding {
+            head: csv_header(&chambers)?,
+            tail: Vec::new(),
+            rows: Box::new(move |rows, _| csv_rows(&chambers, rows)),
+            cursor,
+        };
+        ("text/csv; charset=utf-8", encoding)
     } else {
-        let rows: Rows<Reading> = Box::new(json_rows);
-        ("application/json", (b"[".to_vec(), b"]".to_vec(), rows))
-    };
-    let (head, tail, rows) = encoding;
-    let encoding = Encoding {
-        head,
-        tail,
-        rows,
-        cursor: |r: &Reading| r.id,
+        let encoding = Encoding {
+            head: b"[".to_vec(),
+            tail: b"]".to_vec(),
+            rows: Box::new(json_rows),
+            cursor,
+        };
+        ("application/json", encoding)
     };
     let service = app.service.clone();
     let body = paged(first, limit, encoding, move |after, n| {
