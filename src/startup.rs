@@ -78,21 +78,20 @@ impl App {
             },
         )?;
         tasks.spawn(worker.run(self.outbox.clone(), cancel.clone()));
+        // Their writes tell the service's caches and the outbox, as its own do.
+        let (store, observer) = (self.store.clone(), self.state.service.observer());
         tasks.spawn(worker::every(
             "stale check",
             settings.stale_check(),
-            self.store.clone(),
-            self.outbox.clone(),
             cancel.clone(),
-            |store| async move { stale::check(&store).await },
+            move || stale::check(store.clone(), observer.clone()),
         ));
+        let (store, observer) = (self.store.clone(), self.state.service.observer());
         tasks.spawn(worker::every(
             "reminders and silences",
             timers::POLL,
-            self.store.clone(),
-            self.outbox.clone(),
             cancel.clone(),
-            |store| async move { timers::fire(&store).await },
+            move || timers::fire(store.clone(), observer.clone()),
         ));
         // What the charts draw of readings not derived yet, and automatic re-fits.
         let claimant = uuid::Uuid::new_v4().to_string();

@@ -6,9 +6,10 @@ use chrono::{DateTime, FixedOffset, TimeDelta};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use crate::model::Assessment;
+use crate::domain::time::hours_since;
 use crate::model::config::AlertLimits;
 use crate::model::request::{TrajectoryPoint, Warning, WarningKind};
+use crate::model::{Assessment, SimulationResponse};
 
 /// `ks_high`'s deadband unless the site gives one: `K_s` is a ratio near 1, so
 /// survey noise moves it by about the same amount at either level.
@@ -351,6 +352,26 @@ fn largest_gain_within(trajectory: &[TrajectoryPoint], window_h: f64) -> f64 {
 /// `stale` for a site whose latest reading was taken `age_h` hours ago.
 pub fn stale_measure(limits: &AlertLimits, age_h: f64) -> Measure {
     AlertKind::Stale.measure(age_h, limits)
+}
+
+/// The raises and clears a new prediction calls for, every kind evaluated against
+/// it and the age of the reading it starts from (taken at `taken_at`).
+pub fn after_prediction(
+    limits: &AlertLimits,
+    open: &[(AlertKind, Level)],
+    current: &Assessment,
+    simulation: &SimulationResponse,
+    taken_at: DateTime<FixedOffset>,
+    now: DateTime<FixedOffset>,
+) -> Vec<Transition> {
+    let [ks, sudden, tilt] = prediction_measures(
+        limits,
+        current,
+        &simulation.trajectory,
+        &simulation.warnings,
+    );
+    let stale = stale_measure(limits, hours_since(taken_at, now));
+    transitions(open, &[ks, sudden, tilt, stale])
 }
 
 /// One stay of a site in an alert state, from its raise to its clear, at one

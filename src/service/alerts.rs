@@ -1,49 +1,22 @@
 //! Alert states: evaluated after every prediction, listed, acknowledged, and
 //! silenced for planned work.
 
-use chrono::{DateTime, FixedOffset};
-
-use super::{Service, ServiceError, ServiceResult, Written, sites};
-use crate::domain::alert::{
-    AckRequest, Acknowledgement, Alert, AlertKind, Alerts, Level, Transition, prediction_measures,
-    stale_measure, transitions,
-};
+use super::{Service, ServiceError, ServiceResult, load};
+use crate::domain::alert::{AckRequest, Acknowledgement, Alert, AlertKind, Alerts};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::reading::checked_text;
 use crate::domain::silence::{NewSilence, Silence};
-use crate::domain::time::{self, hours_since, time_text};
-use crate::model::config::AlertLimits;
-use crate::model::{Assessment, SimulationResponse};
+use crate::domain::time::{self, time_text};
 
 const DEFAULT_RECENT: u32 = 50;
 const MAX_RECENT: u32 = 1000;
-
-/// The raises and clears a new prediction calls for, every kind evaluated against
-/// it and the age of the reading it starts from (taken at `taken_at`).
-pub(super) fn after_prediction(
-    limits: &AlertLimits,
-    open: &[(AlertKind, Level)],
-    current: &Assessment,
-    simulation: &SimulationResponse,
-    taken_at: DateTime<FixedOffset>,
-    now: DateTime<FixedOffset>,
-) -> Vec<Transition> {
-    let [ks, sudden, tilt] = prediction_measures(
-        limits,
-        current,
-        &simulation.trajectory,
-        &simulation.warnings,
-    );
-    let stale = stale_measure(limits, hours_since(taken_at, now));
-    transitions(open, &[ks, sudden, tilt, stale])
-}
 
 impl Service {
     /// Open alert states, and the latest `limit` cleared ones (50 unless given, at
     /// most 1000).
     pub async fn alerts(&self, site_id: &str, limit: Option<u32>) -> ServiceResult<Alerts> {
         let mut conn = self.store.read().await?;
-        let site = sites::load(&mut *conn, site_id).await?;
+        let site = load(&mut *conn, site_id).await?;
         let open = conn.open_alerts(&site.id).await?;
         let limit = limit.unwrap_or(DEFAULT_RECENT).min(MAX_RECENT);
         let recent = conn.recent_alerts(&site.id, limit).await?;
@@ -64,8 +37,11 @@ impl Service {
             by: by.to_string(),
             comment: checked_text("comment", &input.comment)?.to_string(),
         };
-        self.write_site(site_id, move |service, site, mut conn| async move {
-            let alert = conn
+        let (service, site_id) = (self.clone(), site_id.to_string());
+        self.detached(async move {
+            let (site, mut write) = service.begin(&site_id).await?;
+            let alert = write
+                .reads()
                 .alert(&site.id, alert_id)
                 .await?
                 .ok_or_else(|| ServiceError::not_found(format!("alert {alert_id}")))?;
@@ -75,8 +51,7 @@ impl Service {
                     time_text(&cleared_at)
                 )));
             }
-            drop(conn);
-            let mut tx = service.store.write().await?;
+            let mut tx = write.transaction().await?;
             let alert = tx
                 .acknowledge(&site.id, alert_id, &ack)
                 .await?
@@ -87,7 +62,7 @@ impl Service {
             tx.record_audit(Some(&site.id), &entry).await?;
             tx.commit().await?;
             tracing::info!(site = %site.id, alert = alert_id, by = %ack.by, "alert acknowledged");
-            Ok(Written::queued(alert, 1))
+            Ok(alert)
         })
         .await
     }
@@ -101,9 +76,10 @@ impl Service {
         by: &str,
     ) -> ServiceResult<Silence> {
         let silence = input.set(by, time::now())?;
-        self.write_site(site_id, move |service, site, conn| async move {
-            drop(conn);
-            let mut tx = service.store.write().await?;
+        let (service, site_id) = (self.clone(), site_id.to_string());
+        self.detached(async move {
+            let (site, write) = service.begin(&site_id).await?;
+            let mut tx = write.transaction().await?;
             tx.insert_silence(&site.id, &silence).await?;
             let kinds = match &silence.kinds {
                 Some(kinds) => kinds
@@ -128,7 +104,7 @@ impl Service {
             tx.record_audit(Some(&site.id), &entry).await?;
             tx.commit().await?;
             tracing::info!(site = %site.id, silence = %silence.id, "silence set");
-            Ok(Written::unchanged(silence))
+            Ok(silence)
         })
         .await
     }
@@ -136,22 +112,24 @@ impl Service {
     /// The site's silences that hold now, the first to end first.
     pub async fn silences(&self, site_id: &str) -> ServiceResult<Vec<Silence>> {
         let mut conn = self.store.read().await?;
-        let site = sites::load(&mut *conn, site_id).await?;
+        let site = load(&mut *conn, site_id).await?;
         Ok(conn.silences(&site.id, time::now()).await?)
     }
 
     /// Ends a silence early; each alert of its kinds still open is sent once, as
     /// `alert.reminder`. One that has ended already: 409.
     pub async fn end_silence(&self, site_id: &str, id: &str, by: &str) -> ServiceResult<()> {
+        let (service, site_id) = (self.clone(), site_id.to_string());
         let (id, by) = (id.to_string(), by.to_string());
-        self.write_site(site_id, move |service, site, mut conn| async move {
-            let silence = conn
+        self.detached(async move {
+            let (site, mut write) = service.begin(&site_id).await?;
+            let silence = write
+                .reads()
                 .silence(&site.id, &id)
                 .await?
                 .ok_or_else(|| ServiceError::not_found(format!("silence {id:?}")))?;
-            drop(conn);
             let now = time::now();
-            let mut tx = service.store.write().await?;
+            let mut tx = write.transaction().await?;
             if !tx.end_silence(&site.id, &id, now, &by).await? {
                 return Err(ServiceError::Conflict(format!(
                     "silence {id} ended at {}",
@@ -163,7 +141,7 @@ impl Service {
             tx.record_audit(Some(&site.id), &entry).await?;
             tx.commit().await?;
             tracing::info!(site = %site.id, silence = %id, queued, "silence ended");
-            Ok(Written::queued((), queued))
+            Ok(())
         })
         .await
     }

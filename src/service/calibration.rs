@@ -3,8 +3,8 @@
 use chrono::{DateTime, FixedOffset};
 
 use super::compute::ModelRuns;
-use super::prediction::{Predicted, predict_with, store};
-use super::{Service, ServiceError, ServiceResult, Written, sites};
+use super::prediction::{Predicted, With, predict, store};
+use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::history::fitted_sample;
 use crate::domain::reading::{Entry, Position, ReadingRef, VolumeLedger};
@@ -71,7 +71,16 @@ impl Fitted {
         conn: &mut dyn Reads,
     ) -> ServiceResult<Option<Predicted>> {
         let fit = Some(self.result.uncertainty);
-        predict_with(runs, conn, &self.site, fit, None, None).await
+        predict(
+            runs,
+            conn,
+            &self.site,
+            With {
+                fit,
+                ..With::default()
+            },
+        )
+        .await
     }
 
     /// The new revision and the fit, in the write's transaction.
@@ -167,24 +176,24 @@ impl Service {
     ) -> ServiceResult<CalibrationResult> {
         let (site, history) = {
             let mut conn = self.store.read().await?;
-            let site = sites::load(&mut *conn, site_id).await?;
+            let site = load(&mut *conn, site_id).await?;
             let history = sample(&mut *conn, &site).await?;
             (site, history)
         };
         let fitted = fit(&self.model_runs, &site, history, time::now()).await?;
-        let by = by.to_string();
-        self.write_site(site_id, move |service, now, mut conn| async move {
+        let (service, site_id, by) = (self.clone(), site_id.to_string(), by.to_string());
+        self.detached(async move {
+            let (now, mut write) = service.begin(&site_id).await?;
             if now.revision != site.revision {
                 return Err(ServiceError::Conflict(format!(
                     "the site was revised (to revision {}) during the back-analysis; ask again",
                     now.revision
                 )));
             }
-            let predicted = fitted.predict(&service.model_runs, &mut *conn).await?;
-            drop(conn);
-            let mut tx = service.store.write().await?;
+            let predicted = fitted.predict(&service.model_runs, write.reads()).await?;
+            let mut tx = write.transaction().await?;
             fitted.store(&mut *tx).await?;
-            let stored = store(&mut *tx, predicted).await?;
+            store(&mut *tx, predicted).await?;
             tx.record_audit(Some(&fitted.site.id), &calibrated(&fitted.site, &by, why))
                 .await?;
             if let Some(claim) = &refit {
@@ -196,7 +205,7 @@ impl Service {
                 friction = result.friction_factor, rms_m = result.rms_after_m,
                 readings_used = result.readings_used,
                 scatter_m = result.uncertainty.scatter_m, why, "calibrated");
-            Ok(Written::with(result, stored))
+            Ok(result)
         })
         .await
     }

@@ -4,7 +4,7 @@
 use chrono::{DateTime, FixedOffset};
 
 use super::prediction::stored;
-use super::{Service, ServiceError, ServiceResult, sites};
+use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::access::Caller;
 use crate::domain::dashboard::{Dashboard, DeliveryTries, LatestGauges, SiteGauges};
 use crate::domain::reading::{Reading, VolumeLedger};
@@ -55,7 +55,7 @@ impl Service {
         start: DateTime<FixedOffset>,
     ) -> ServiceResult<ShiftReport> {
         let mut conn = self.store.read().await?;
-        let site = sites::load(&mut *conn, site_id).await?;
+        let site = load(&mut *conn, site_id).await?;
         let end = shift_end(&site.config, start).ok_or_else(|| ServiceError::Invalid {
             field: Some("shift".into()),
             message: "is too far in the future for a shift to end".into(),

@@ -9,7 +9,7 @@ use chrono::{DateTime, FixedOffset, TimeDelta};
 use tokio_util::sync::CancellationToken;
 
 use super::prediction::stored;
-use super::{Service, ServiceError, ServiceResult, sites};
+use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::audit::AuditEntry;
 use crate::domain::history::{Derived, Span, span_us};
 use crate::domain::prediction::Prediction;
@@ -44,7 +44,7 @@ impl Service {
     /// whatever the history.
     pub async fn chart_data(&self, site_id: &str, hours: Option<f64>) -> ServiceResult<ChartData> {
         let mut conn = self.store.read().await?;
-        let site = sites::load(&mut *conn, site_id).await?;
+        let site = load(&mut *conn, site_id).await?;
         let prediction = stored(&mut *conn, &site.id).await?.ok_or_else(|| {
             ServiceError::not_found(format!("chart for {:?} (no reading yet)", site.id))
         })?;
@@ -115,7 +115,7 @@ impl Service {
         limit: u32,
     ) -> ServiceResult<Vec<(i64, AuditEntry)>> {
         let mut conn = self.store.read().await?;
-        let site = sites::load(&mut *conn, site_id).await?;
+        let site = load(&mut *conn, site_id).await?;
         Ok(conn.audit(&site.id, before, limit).await?)
     }
 
@@ -160,8 +160,8 @@ impl Service {
     /// with; answers how many. Under the site's lock, so that no late reading or
     /// void changes them between their read and their write.
     pub async fn derive_batch(&self, site_id: &str) -> ServiceResult<usize> {
-        let _lock = self.store.lock_site(site_id).await?;
-        let mut conn = self.store.read().await?;
+        let (_, mut write) = self.begin(site_id).await?;
+        let conn = write.reads();
         let batch = conn.to_derive(site_id, DERIVE_BATCH).await?;
         let Some(first) = batch.first() else {
             return Ok(0);
@@ -183,7 +183,6 @@ impl Service {
             .await?
             .pop()
             .unwrap_or_default();
-        drop(conn);
         let derived = self
             .model_runs
             .run(move |_| {
@@ -205,7 +204,7 @@ impl Service {
         if derived.is_empty() {
             return Err(ServiceError::internal("readings of a revision not stored"));
         }
-        let mut tx = self.store.write().await?;
+        let mut tx = write.transaction().await?;
         tx.set_derived(&derived).await?;
         tx.commit().await?;
         Ok(derived.len())

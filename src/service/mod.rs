@@ -33,7 +33,7 @@ use crate::domain::access::{TokenHash, hash};
 use crate::domain::site::Site;
 use crate::domain::webhook::WebhookPolicy;
 use crate::model::{SimulationRequest, SimulationResponse, simulate_until};
-use crate::store::{Deadline, Heard, Reads, Store, within_deadline};
+use crate::store::{Deadline, Effects, Heard, Observer, Reads, SiteWrite, Store, within_deadline};
 
 /// The service: the store and what is kept beside it. Cheap to clone.
 #[derive(Clone)]
@@ -43,15 +43,16 @@ pub struct Service {
     admin_token_hash: Option<TokenHash>,
     /// Stored predictions as polled; a site write replaces or drops its entry.
     predictions: Arc<cache::Predictions>,
+    /// The same, and the workers' wake-ups, as every site write's commit tells.
+    beside: Arc<Beside>,
     /// Roles of stored tokens; cleared when one is revoked.
     tokens: Arc<cache::Tokens>,
-    /// Wakes the webhook worker after a commit that queued alert events.
-    outbox: Arc<Notify>,
-    /// Wakes the background jobs after a commit that left them work.
+    /// What the background jobs wait on; `beside` wakes them after a commit that
+    /// left them work.
     jobs: Arc<Notify>,
     webhook_policy: WebhookPolicy,
     model_runs: Arc<compute::ModelRuns>,
-    /// A site write not committed within this is rolled back (`write_site`).
+    /// A site write not committed within this is rolled back (`detached`).
     write_timeout: Duration,
 }
 
@@ -97,53 +98,34 @@ async fn forget_changed(
     }
 }
 
-/// What a write of a site answers, and what it changed besides the database.
-struct Written<T> {
-    answer: T,
-    /// The prediction JSON it stored, if it stored one.
-    prediction: Option<String>,
-    /// Alert events it queued.
-    queued: usize,
-    /// It deleted the site's prediction.
-    dropped: bool,
+/// What the service keeps beside the database, brought up to date by the commit
+/// of every site write before the site's lock passes on.
+struct Beside {
+    predictions: Arc<cache::Predictions>,
+    outbox: Arc<Notify>,
+    jobs: Arc<Notify>,
 }
 
-impl<T> Written<T> {
-    fn unchanged(answer: T) -> Self {
-        Self {
-            answer,
-            prediction: None,
-            queued: 0,
-            dropped: false,
+impl Observer for Beside {
+    fn committed(&self, site_id: &str, effects: Option<&Effects>) {
+        let Some(effects) = effects else {
+            self.predictions.changed(site_id.to_string());
+            return;
+        };
+        for (site, json) in &effects.predictions {
+            match json {
+                Some(json) => self
+                    .predictions
+                    .replaced(site.clone(), cache::Polled::new(json.clone())),
+                None => self.predictions.changed(site.clone()),
+            }
         }
-    }
-
-    /// `answer`, after queueing `queued` events.
-    fn queued(answer: T, queued: usize) -> Self {
-        Self {
-            queued,
-            ..Self::unchanged(answer)
+        // The worker looks for deliveries only when some were queued.
+        if effects.queued > 0 {
+            self.outbox.notify_one();
         }
-    }
-
-    /// `answer`, after deleting the site's prediction and queueing `queued` events.
-    fn dropped(answer: T, queued: usize) -> Self {
-        Self {
-            dropped: true,
-            ..Self::queued(answer, queued)
-        }
-    }
-
-    /// `answer`, after storing what `stored` says (nothing: no reading to predict from).
-    fn with(answer: T, stored: Option<prediction::Stored>) -> Self {
-        match stored {
-            Some(stored) => Self {
-                answer,
-                prediction: Some(stored.json),
-                queued: stored.queued,
-                dropped: false,
-            },
-            None => Self::unchanged(answer),
+        if effects.jobs {
+            self.jobs.notify_one();
         }
     }
 }
@@ -165,13 +147,20 @@ impl Service {
         // Other processes' changes are heard within milliseconds; should one go
         // unheard, nothing older than this is served.
         let ttl = changes.as_ref().map(|_| SHARED_STALENESS);
+        let predictions = Arc::new(cache::Cache::with_ttl(ttl));
+        let jobs = Arc::new(Notify::new());
+        let beside = Arc::new(Beside {
+            predictions: predictions.clone(),
+            outbox,
+            jobs: jobs.clone(),
+        });
         let service = Self {
             store,
             admin_token_hash: admin_token.filter(|t| !t.is_empty()).map(hash),
-            predictions: Arc::new(cache::Cache::with_ttl(ttl)),
+            predictions,
+            beside,
             tokens: Arc::new(cache::Cache::with_ttl(ttl)),
-            outbox,
-            jobs: Arc::new(Notify::new()),
+            jobs,
             webhook_policy,
             model_runs: Arc::new(compute::ModelRuns::new(model_runs)),
             write_timeout,
@@ -184,6 +173,12 @@ impl Service {
             ));
         }
         service
+    }
+
+    /// What the workers' site writes tell, as the service's own do: the poll
+    /// cache and the wake-ups of the outbox and the background jobs.
+    pub fn observer(&self) -> Arc<dyn Observer> {
+        self.beside.clone()
     }
 
     /// How busy the model is now.
@@ -227,54 +222,31 @@ impl Service {
         }
     }
 
-    /// Every change of a site's stored state (a reading, its config, a plan, a
-    /// calibration) goes through here: with the site's lock held, the site is
-    /// loaded (404 when it does not exist), `write` runs on it and on the read
-    /// session it was loaded with, and the poll cache
-    /// is brought up to date before the lock passes on. It runs to its end even
-    /// when the request is dropped (a tablet's link failing, the request timeout):
-    /// a dropped handler could leave a transaction committed behind it and the
-    /// cache stale.
+    /// Begins a write of the site (see `store::SiteWrite`): its lock, the site
+    /// (404 when there is none) and a read session; its commit brings the poll
+    /// cache and the workers up to date.
+    async fn begin(&self, site_id: &str) -> ServiceResult<(Site, SiteWrite)> {
+        self.store
+            .begin_site(site_id, self.beside.clone())
+            .await?
+            .ok_or_else(|| ServiceError::not_found(format!("site {site_id:?}")))
+    }
+
+    /// Runs a site write to its end even when the request is dropped (a tablet's
+    /// link failing, the request timeout): a dropped handler could leave a
+    /// transaction committed behind it and the cache stale.
     ///
     /// It has `write_timeout` to commit; a commit asked for later is refused and
     /// rolled back, so a write answered "unavailable" is never stored later (when
     /// the database comes back, say). A commit sent in time but not confirmed
     /// within `COMMIT_GRACE` after the deadline answers `OutcomeUnknown`: stored or
     /// not, which a retry with the same `client_id` finds out.
-    async fn write_site<T, W, F>(&self, site_id: &str, write: W) -> ServiceResult<T>
-    where
-        T: Send + 'static,
-        W: FnOnce(Service, Site, Box<dyn Reads>) -> F + Send + 'static,
-        F: Future<Output = ServiceResult<Written<T>>> + Send,
-    {
-        let (service, site_id) = (self.clone(), site_id.to_string());
+    async fn detached<T: Send + 'static>(
+        &self,
+        write: impl Future<Output = ServiceResult<T>> + Send + 'static,
+    ) -> ServiceResult<T> {
         let deadline = Deadline::new(tokio::time::Instant::now() + self.write_timeout);
-        let written = tokio::spawn(within_deadline(deadline.clone(), async move {
-            let _lock = service.store.lock_site(&site_id).await?;
-            let mut conn = service.store.read().await?;
-            let site = sites::load(&mut *conn, &site_id).await?;
-            match write(service.clone(), site, conn).await {
-                Ok(written) => {
-                    if let Some(json) = written.prediction {
-                        service
-                            .predictions
-                            .replaced(site_id, cache::Polled::new(json.into()));
-                    } else if written.dropped {
-                        service.predictions.changed(site_id);
-                    }
-                    // The worker looks for deliveries only when some were queued.
-                    if written.queued > 0 {
-                        service.outbox.notify_one();
-                    }
-                    Ok(written.answer)
-                }
-                Err(e) => {
-                    // A commit that reported an error may still have landed.
-                    service.predictions.changed(site_id);
-                    Err(e)
-                }
-            }
-        }));
+        let written = tokio::spawn(within_deadline(deadline.clone(), write));
         match tokio::time::timeout_at(deadline.at() + COMMIT_GRACE, written).await {
             Ok(joined) => joined?,
             Err(_) if deadline.commit_sent() => Err(ServiceError::OutcomeUnknown),
@@ -284,4 +256,11 @@ impl Service {
             ))),
         }
     }
+}
+
+/// The site with its current config, or a 404.
+async fn load(conn: &mut dyn Reads, id: &str) -> ServiceResult<Site> {
+    conn.site(id)
+        .await?
+        .ok_or_else(|| ServiceError::not_found(format!("site {id:?}")))
 }

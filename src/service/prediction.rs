@@ -4,11 +4,10 @@
 use bytes::Bytes;
 use chrono::{DateTime, FixedOffset, TimeDelta};
 
-use super::alerts::after_prediction;
 use super::cache::{Lookup, Polled};
 use super::compute::ModelRuns;
-use super::{Service, ServiceError, ServiceResult, Written, sites};
-use crate::domain::alert::{AlertKind, Level, Transition, remind_after};
+use super::{Service, ServiceError, ServiceResult, load};
+use crate::domain::alert::{AlertKind, Level, Transition, after_prediction, remind_after};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::history::Derived;
 use crate::domain::prediction::{PlanSource, Prediction, default_plan};
@@ -47,52 +46,25 @@ struct ModelRun {
     band: Option<Band>,
 }
 
-/// What `store` stored.
-pub(super) struct Stored {
-    pub prediction: Prediction,
-    /// The prediction as stored and served.
-    pub json: String,
-    /// Alert events queued for the webhooks.
-    pub queued: usize,
+/// What a prediction is run with besides the site's stored state: a plan (else
+/// the default plan from the readings), a reading checked but not stored yet, and
+/// the fit its band is from (else the site's latest back-analysis).
+#[derive(Default)]
+pub(super) struct With<'a> {
+    pub plan: Option<Plan>,
+    pub pending: Option<&'a NewReading>,
+    pub fit: Option<FitUncertainty>,
 }
 
-/// Runs the model from the site's latest reading, counting `pending` (a reading
-/// checked but not stored yet) as stored, with `plan` or else the default plan,
-/// and its band from the site's latest back-analysis; `None` without readings.
+/// Runs the model from the site's latest reading, `with` what it says; `None`
+/// without readings.
 pub(super) async fn predict(
     runs: &ModelRuns,
     conn: &mut dyn Reads,
     site: &Site,
-    plan: Option<Plan>,
-    pending: Option<&NewReading>,
+    with: With<'_>,
 ) -> ServiceResult<Option<Predicted>> {
-    let fit = conn.latest_calibration(&site.id).await?;
-    predict_with(runs, conn, site, fit.map(|f| f.uncertainty), plan, pending).await
-}
-
-/// What [`predict`] reads before the model runs: the queries, without the CPU
-/// work, so that a write can read them in its transaction and run the model after
-/// it (see `void_reading`).
-pub(super) async fn model_input(
-    conn: &mut dyn Reads,
-    site: &Site,
-    plan: Option<Plan>,
-    pending: Option<&NewReading>,
-) -> ServiceResult<Option<ModelInput>> {
-    let fit = conn.latest_calibration(&site.id).await?;
-    model_input_with(conn, site, fit.map(|f| f.uncertainty), plan, pending).await
-}
-
-/// [`predict`] with the band from `fit` (none without).
-pub(super) async fn predict_with(
-    runs: &ModelRuns,
-    conn: &mut dyn Reads,
-    site: &Site,
-    fit: Option<FitUncertainty>,
-    plan: Option<Plan>,
-    pending: Option<&NewReading>,
-) -> ServiceResult<Option<Predicted>> {
-    match model_input_with(conn, site, fit, plan, pending).await? {
+    match model_input(conn, site, with).await? {
         Some(input) => Ok(Some(input.run(runs).await?)),
         None => Ok(None),
     }
@@ -110,13 +82,22 @@ pub(super) struct ModelInput {
     open: Vec<(AlertKind, Level)>,
 }
 
-async fn model_input_with(
+/// What [`predict`] reads before the model runs: the queries, without the CPU
+/// work, so that a write can read them in a rehearsal and run the model after it
+/// (see `void_reading`).
+pub(super) async fn model_input(
     conn: &mut dyn Reads,
     site: &Site,
-    fit: Option<FitUncertainty>,
-    plan: Option<Plan>,
-    pending: Option<&NewReading>,
+    with: With<'_>,
 ) -> ServiceResult<Option<ModelInput>> {
+    let With { plan, pending, fit } = with;
+    let fit = match fit {
+        Some(fit) => Some(fit),
+        None => conn
+            .latest_calibration(&site.id)
+            .await?
+            .map(|f| f.uncertainty),
+    };
     let stored = conn.latest_reading(&site.id).await?;
     let Some(latest) = stored
         .iter()
@@ -271,7 +252,7 @@ impl Predicted {
         self,
         tx: &mut dyn Writes,
         pending: Option<&Reading>,
-    ) -> ServiceResult<Stored> {
+    ) -> ServiceResult<Prediction> {
         let reading_id = match (self.latest, pending) {
             (ReadingRef::Stored(id), _) => id,
             (ReadingRef::Pending, Some(stored)) => stored.id,
@@ -311,20 +292,15 @@ impl Predicted {
             });
         }
         tx.put_prediction(&self.site_id, &prediction, &json).await?;
-        let queued = tx
-            .record_transitions(
-                &self.site_id,
-                Some(reading_id),
-                &self.transitions,
-                self.computed_at,
-                self.remind_after,
-            )
-            .await?;
-        Ok(Stored {
-            prediction,
-            json,
-            queued,
-        })
+        tx.record_transitions(
+            &self.site_id,
+            Some(reading_id),
+            &self.transitions,
+            self.computed_at,
+            self.remind_after,
+        )
+        .await?;
+        Ok(prediction)
     }
 }
 
@@ -332,7 +308,7 @@ impl Predicted {
 pub(super) async fn store(
     tx: &mut dyn Writes,
     predicted: Option<Predicted>,
-) -> ServiceResult<Option<Stored>> {
+) -> ServiceResult<Option<Prediction>> {
     match predicted {
         Some(p) => Ok(Some(p.store(tx, None).await?)),
         None => Ok(None),
@@ -360,7 +336,7 @@ impl Service {
             Lookup::Miss(seen) => seen,
         };
         let mut conn = self.store.read().await?;
-        let site = sites::load(&mut *conn, site_id).await?;
+        let site = load(&mut *conn, site_id).await?;
         let body = Bytes::from(conn.prediction_json(&site.id).await?.ok_or_else(|| {
             ServiceError::not_found(format!("prediction for {:?} (no reading yet)", site.id))
         })?);
@@ -372,21 +348,24 @@ impl Service {
     /// Re-runs the model from the latest reading with `plan`; it stands until the
     /// next reading, which brings back the default plan.
     pub async fn set_plan(&self, site_id: &str, plan: Plan, by: &str) -> ServiceResult<Prediction> {
-        let by = by.to_string();
-        self.write_site(site_id, move |service, site, mut conn| async move {
+        let (service, site_id, by) = (self.clone(), site_id.to_string(), by.to_string());
+        self.detached(async move {
+            let (site, mut write) = service.begin(&site_id).await?;
             validate_plan(&site.config, &plan)?;
-            let predicted = predict(&service.model_runs, &mut *conn, &site, Some(plan), None)
+            let with = With {
+                plan: Some(plan),
+                ..With::default()
+            };
+            let predicted = predict(&service.model_runs, write.reads(), &site, with)
                 .await?
                 .ok_or_else(|| ServiceError::Conflict("no reading to predict from yet".into()))?;
-            drop(conn);
-            let mut tx = service.store.write().await?;
-            let stored = predicted.store(&mut *tx, None).await?;
-            let p = &stored.prediction;
+            let mut tx = write.transaction().await?;
+            let p = predicted.store(&mut *tx, None).await?;
             let detail = format!("{} steps over {} h", p.plan.steps.len(), p.plan.horizon_h());
             let entry = AuditEntry::new(p.computed_at, &by, Action::PlanSet, p.reading_id, detail);
             tx.record_audit(Some(&site.id), &entry).await?;
             tx.commit().await?;
-            Ok(Written::with(stored.prediction.clone(), Some(stored)))
+            Ok(p)
         })
         .await
     }

@@ -2,8 +2,8 @@
 
 use chrono::{DateTime, FixedOffset};
 
-use super::prediction::{model_input, predict, stored};
-use super::{Service, ServiceError, ServiceResult, Written, sites};
+use super::prediction::{With, model_input, predict, stored};
+use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::alert::{Change, Transition};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::reading::{
@@ -13,7 +13,7 @@ use crate::domain::reading::{
 use crate::domain::site::Site;
 use crate::domain::time;
 use crate::model::calibrate::MIN_READINGS;
-use crate::store::{Reads, Writes};
+use crate::store::{Reads, SiteWrite, Writes};
 
 /// Every rule of a reading, those against the stored readings included.
 pub(super) async fn check(
@@ -27,6 +27,13 @@ pub(super) async fn check(
     Ok(check_volume_order(r, &neighbours)?)
 }
 
+/// How a post of a reading begins: as a retry of one stored already, which is
+/// answered as stored, or as a new one.
+enum Begin {
+    Replay(Recorded),
+    Proceed(Site, SiteWrite),
+}
+
 impl Service {
     /// Records a reading with the prediction it leads to: a 201 (`true`) means the
     /// reading, its prediction and the alert events they raise are on disk; a
@@ -38,34 +45,25 @@ impl Service {
         by: &str,
     ) -> ServiceResult<(Recorded, bool)> {
         input.check_texts()?;
-        let by = by.to_string();
-        self.write_site(site_id, move |service, site, mut conn| async move {
-            // A retry of a post whose answer was lost.
-            if let Some(client_id) = input.client_id.as_deref()
-                && let Some(reading) = conn.reading_by_client_id(&site.id, client_id).await?
-            {
-                if !input.is_stored_as(&reading) {
-                    return Err(ServiceError::ClientIdReused(client_id.to_string()));
-                }
-                let prediction = stored(&mut *conn, &site.id)
-                    .await?
-                    .ok_or_else(|| ServiceError::internal("a reading without a prediction"))?;
-                let answer = Recorded {
-                    reading,
-                    prediction,
-                };
-                return Ok(Written::unchanged((answer, false)));
-            }
+        let (service, site_id, by) = (self.clone(), site_id.to_string(), by.to_string());
+        self.detached(async move {
+            let (site, mut write) = match service.begin_reading(&site_id, &input).await? {
+                Begin::Replay(recorded) => return Ok((recorded, false)),
+                Begin::Proceed(site, write) => (site, write),
+            };
             let now = time::now();
-            check(&mut *conn, &site, &input, now).await?;
+            check(write.reads(), &site, &input, now).await?;
             // The model runs on the site as read, with the reading counted in: the
             // site's lock keeps both as they are until the commit.
-            let predicted = predict(&service.model_runs, &mut *conn, &site, None, Some(&input))
+            let with = With {
+                pending: Some(&input),
+                ..With::default()
+            };
+            let predicted = predict(&service.model_runs, write.reads(), &site, with)
                 .await?
                 .ok_or_else(|| ServiceError::internal("no prediction with a reading"))?;
-            let refit_due = refit_due(&mut *conn, &site).await?;
-            drop(conn);
-            let mut tx = service.store.write().await?;
+            let refit_due = refit_due(write.reads(), &site).await?;
+            let mut tx = write.transaction().await?;
             let reading = tx.insert_reading(&site, &input, now, &by).await?;
             // What the charts draw of it: the prediction has it when the reading is
             // the latest; one taken earlier changes what the readings after it
@@ -81,21 +79,46 @@ impl Service {
                 tx.request_refit(&site.id, now.timestamp_micros(), &by)
                     .await?;
             }
-            let stored = predicted.store(&mut *tx, Some(&reading)).await?;
+            let prediction = predicted.store(&mut *tx, Some(&reading)).await?;
             tx.record_audit(Some(&site.id), &recorded(&reading)).await?;
             tx.commit().await?;
-            tracing::info!(site = %site.id, reading = reading.id,
-                ks = stored.prediction.current.ks, "reading stored");
-            if refit_due || stored.prediction.reading_id != reading.id {
-                service.jobs.notify_one();
-            }
-            let answer = Recorded {
-                reading,
-                prediction: stored.prediction.clone(),
-            };
-            Ok(Written::with((answer, true), Some(stored)))
+            tracing::info!(site = %site.id, reading = reading.id, ks = prediction.current.ks,
+                "reading stored");
+            Ok((
+                Recorded {
+                    reading,
+                    prediction,
+                },
+                true,
+            ))
         })
         .await
+    }
+
+    /// Begins the write of `input`, unless its `client_id` is stored already: a
+    /// retry of a post whose answer was lost.
+    async fn begin_reading(&self, site_id: &str, input: &NewReading) -> ServiceResult<Begin> {
+        let (site, mut write) = self.begin(site_id).await?;
+        let Some(client_id) = input.client_id.as_deref() else {
+            return Ok(Begin::Proceed(site, write));
+        };
+        let Some(reading) = write
+            .reads()
+            .reading_by_client_id(&site.id, client_id)
+            .await?
+        else {
+            return Ok(Begin::Proceed(site, write));
+        };
+        if !input.is_stored_as(&reading) {
+            return Err(ServiceError::ClientIdReused(client_id.to_string()));
+        }
+        let prediction = stored(write.reads(), &site.id)
+            .await?
+            .ok_or_else(|| ServiceError::internal("a reading without a prediction"))?;
+        Ok(Begin::Replay(Recorded {
+            reading,
+            prediction,
+        }))
     }
 
     /// Voids a reading: it stays listed with who, when and why, and the site's
@@ -113,8 +136,11 @@ impl Service {
             by: by.to_string(),
             reason: input.checked_reason()?.to_string(),
         };
-        self.write_site(site_id, move |service, site, mut conn| async move {
-            let mut reading = conn
+        let (service, site_id) = (self.clone(), site_id.to_string());
+        self.detached(async move {
+            let (site, mut write) = service.begin(&site_id).await?;
+            let mut reading = write
+                .reads()
                 .reading(&site.id, id)
                 .await?
                 .ok_or_else(|| ServiceError::not_found(format!("reading {id}")))?;
@@ -125,42 +151,37 @@ impl Service {
                     earlier.by
                 )));
             }
-            drop(conn);
             // The model must not see the void reading, and must not run in a write
-            // transaction, which every site's writes wait for. So the void is made
-            // once to read the model's input in its transaction, rolled back, and
-            // made again with the prediction after the model has run; the site's
-            // lock keeps the site as it was in between.
+            // transaction, which every site's writes wait for: its input is read
+            // in a rehearsal of the void, and the void made again with the
+            // prediction after the model has run.
             let input = {
-                let mut tx = service.store.write().await?;
-                void_in(&mut *tx, &site.id, id, &void).await?;
-                model_input(&mut *tx, &site, None, None).await?
+                let mut rehearsal = write.rehearsal().await?;
+                void_in(&mut *rehearsal, &site.id, id, &void).await?;
+                model_input(&mut *rehearsal, &site, With::default()).await?
             };
             let predicted = match input {
                 Some(input) => Some(input.run(&service.model_runs).await?),
                 None => None,
             };
-            let mut tx = service.store.write().await?;
+            let mut tx = write.transaction().await?;
             void_in(&mut *tx, &site.id, id, &void).await?;
             tx.underive_after(&site.id, &reading.entry().position())
                 .await?;
-            let (stored, cleared) = match predicted {
-                Some(predicted) => (Some(predicted.store(&mut *tx, None).await?), 0),
-                None => (None, nothing_counts(&mut *tx, &site.id, void.at).await?),
+            let prediction = match predicted {
+                Some(predicted) => Some(predicted.store(&mut *tx, None).await?),
+                None => {
+                    nothing_counts(&mut *tx, &site.id, void.at).await?;
+                    None
+                }
             };
             tx.record_audit(Some(&site.id), &voided(id, &void)).await?;
             tx.commit().await?;
             tracing::info!(site = %site.id, reading = id, reason = %void.reason, "reading voided");
-            service.jobs.notify_one();
             reading.void = Some(void);
-            let prediction = stored.as_ref().map(|s| s.prediction.clone());
-            let answer = Voided {
+            Ok(Voided {
                 reading,
                 prediction,
-            };
-            Ok(match stored {
-                Some(stored) => Written::with(answer, Some(stored)),
-                None => Written::dropped(answer, cleared),
             })
         })
         .await
@@ -180,26 +201,29 @@ impl Service {
         for row in &rows {
             row.check_texts()?;
         }
-        let by = by.to_string();
-        self.write_site(site_id, move |service, site, conn| async move {
-            drop(conn);
+        let (service, site_id, by) = (self.clone(), site_id.to_string(), by.to_string());
+        self.detached(async move {
+            let (site, mut write) = service.begin(&site_id).await?;
             let now = time::now();
             // The model must not run in a write transaction (see `void_reading`):
-            // the rows are imported once to read the model's input, rolled back,
-            // and imported again with the prediction.
+            // the rows are imported in a rehearsal to read the model's input, and
+            // imported again with the prediction.
             let (input, first_ids) = {
-                let mut tx = service.store.write().await?;
-                let (ids, _) = insert_rows(&mut *tx, &site, &rows, &by, now).await?;
+                let mut rehearsal = write.rehearsal().await?;
+                let (ids, _) = insert_rows(&mut *rehearsal, &site, &rows, &by, now).await?;
                 match ids.is_empty() {
                     true => (None, ids),
-                    false => (model_input(&mut *tx, &site, None, None).await?, ids),
+                    false => (
+                        model_input(&mut *rehearsal, &site, With::default()).await?,
+                        ids,
+                    ),
                 }
             };
             let predicted = match input {
                 Some(input) => Some(input.run(&service.model_runs).await?),
                 None => None,
             };
-            let mut tx = service.store.write().await?;
+            let mut tx = write.transaction().await?;
             let (ids, skipped) = insert_rows(&mut *tx, &site, &rows, &by, now).await?;
             let imported = ids.len();
             // The rows are derived in the background, and so are the readings
@@ -211,33 +235,27 @@ impl Service {
                 };
                 tx.underive_after(&site.id, &at).await?;
             }
-            let stored = match predicted {
+            let prediction = match predicted {
                 Some(predicted) => {
                     let predicted = predicted.renumbered(&first_ids, &ids);
                     Some(predicted.store(&mut *tx, None).await?)
                 }
-                None => None,
-            };
-            let prediction = match &stored {
-                Some(stored) => Some(stored.prediction.clone()),
-                None => super::prediction::stored(&mut *tx, &site.id).await?,
+                None => stored(&mut *tx, &site.id).await?,
             };
             tx.commit().await?;
             tracing::info!(site = %site.id, imported, skipped, "readings imported");
-            service.jobs.notify_one();
-            let answer = Imported {
+            Ok(Imported {
                 imported,
                 skipped,
                 prediction,
-            };
-            Ok(Written::with(answer, stored))
+            })
         })
         .await
     }
 
     pub async fn reading(&self, site_id: &str, id: i64) -> ServiceResult<Reading> {
         let mut conn = self.store.read().await?;
-        let site = sites::load(&mut *conn, site_id).await?;
+        let site = load(&mut *conn, site_id).await?;
         conn.reading(&site.id, id)
             .await?
             .ok_or_else(|| ServiceError::not_found("reading"))
@@ -256,7 +274,7 @@ impl Service {
             });
         }
         let mut conn = self.store.read().await?;
-        let site = sites::load(&mut *conn, site_id).await?;
+        let site = load(&mut *conn, site_id).await?;
         if let Some(after) = page.after
             && conn.reading(&site.id, after).await?.is_none()
         {
@@ -381,7 +399,7 @@ async fn nothing_counts(
     tx: &mut dyn Writes,
     site_id: &str,
     at: DateTime<FixedOffset>,
-) -> ServiceResult<usize> {
+) -> ServiceResult<()> {
     tx.delete_prediction(site_id).await?;
     let clears: Vec<Transition> = tx
         .open_alerts(site_id)
@@ -395,7 +413,7 @@ async fn nothing_counts(
             limit: a.limit,
         })
         .collect();
-    Ok(tx
-        .record_transitions(site_id, None, &clears, at, None)
-        .await?)
+    tx.record_transitions(site_id, None, &clears, at, None)
+        .await?;
+    Ok(())
 }

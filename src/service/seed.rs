@@ -4,7 +4,7 @@
 use chrono::{DurationRound, FixedOffset, TimeDelta, Utc};
 use serde::Deserialize;
 
-use super::prediction::{predict, store};
+use super::prediction::{With, predict, store};
 use super::{Service, access, readings, sites};
 use crate::domain::access::Role;
 use crate::domain::reading::{ChamberVolume, NewReading};
@@ -56,8 +56,10 @@ impl Service {
     async fn seed_demo(&self) -> anyhow::Result<Option<String>> {
         // Processes starting together on one database take turns: the second one
         // finds the first one's seed.
-        let _turn = self.store.lock_site(DEMO_SITE_ID).await?;
-        let mut tx = self.store.write().await?;
+        let mut tx = self
+            .store
+            .begin_new_site(DEMO_SITE_ID, self.beside.clone())
+            .await?;
         if !tx.sites().await?.is_empty() || tx.has_tokens().await? {
             return Ok(None);
         }
@@ -97,7 +99,7 @@ impl Service {
             readings::check(&mut *tx, &site, &reading, now).await?;
             tx.insert_reading(&site, &reading, now, SEEDER).await?;
         }
-        let predicted = predict(&self.model_runs, &mut *tx, &site, None, None).await?;
+        let predicted = predict(&self.model_runs, &mut *tx, &site, With::default()).await?;
         store(&mut *tx, predicted).await?;
         let admin = access::issue(&mut *tx, "admin (first start)", Role::Admin, None, now).await?;
         tx.commit().await?;

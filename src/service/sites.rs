@@ -2,8 +2,8 @@
 
 use chrono::{DateTime, FixedOffset};
 
-use super::prediction::{predict, store};
-use super::{Service, ServiceError, ServiceResult, Written};
+use super::prediction::{With, predict, store};
+use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::access::Caller;
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::site::{Revision, Site, check_id, check_texts, slug};
@@ -11,13 +11,6 @@ use crate::domain::time;
 use crate::model::SiteConfig;
 use crate::model::validate::validate_site;
 use crate::store::{Reads, Writes};
-
-/// The site with its current config, or a 404.
-pub(super) async fn load(conn: &mut dyn Reads, id: &str) -> ServiceResult<Site> {
-    conn.site(id)
-        .await?
-        .ok_or_else(|| ServiceError::not_found(format!("site {id:?}")))
-}
 
 /// Stores a new site (revision 1) under `id`, or under an id made from its name,
 /// created by `by`.
@@ -70,8 +63,10 @@ impl Service {
         // Two creations of one id take turns, so the second finds the first (on a
         // backend whose writers run at once): 409, not a failed insert.
         let wanted = id.map_or_else(|| slug(&config.name), str::to_string);
-        let _turn = self.store.lock_site(&wanted).await?;
-        let mut tx = self.store.write().await?;
+        let mut tx = self
+            .store
+            .begin_new_site(&wanted, self.beside.clone())
+            .await?;
         let site = insert(&mut *tx, id, config, time::now(), by).await?;
         tx.commit().await?;
         tracing::info!(site = %site.id, "site created");
@@ -110,9 +105,10 @@ impl Service {
     ) -> ServiceResult<Site> {
         validate_site(&config)?;
         check_texts(&config)?;
-        let by = by.to_string();
+        let (service, id, by) = (self.clone(), id.to_string(), by.to_string());
         let updated = self
-            .write_site(id, move |service, site, mut conn| async move {
+            .detached(async move {
+                let (site, mut write) = service.begin(&id).await?;
                 if let Some(expected) = expected_revision
                     && expected != site.revision
                 {
@@ -122,12 +118,16 @@ impl Service {
                     )));
                 }
                 let revised = site.revised(config, time::now());
-                let predicted =
-                    predict(&service.model_runs, &mut *conn, &revised, None, None).await?;
-                drop(conn);
-                let mut tx = service.store.write().await?;
+                let predicted = predict(
+                    &service.model_runs,
+                    write.reads(),
+                    &revised,
+                    With::default(),
+                )
+                .await?;
+                let mut tx = write.transaction().await?;
                 tx.revise_site(&revised).await?;
-                let stored = store(&mut *tx, predicted).await?;
+                store(&mut *tx, predicted).await?;
                 let entry = AuditEntry::new(
                     revised.updated_at,
                     &by,
@@ -137,7 +137,7 @@ impl Service {
                 );
                 tx.record_audit(Some(&revised.id), &entry).await?;
                 tx.commit().await?;
-                Ok(Written::with(revised, stored))
+                Ok(revised)
             })
             .await?;
         tracing::info!(site = %updated.id, revision = updated.revision, "site config changed");

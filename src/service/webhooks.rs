@@ -1,6 +1,6 @@
 //! Alert webhooks per site, and what was delivered to them.
 
-use super::{Service, ServiceError, ServiceResult, sites};
+use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::secret::new_signing_secret;
 use crate::domain::time;
@@ -25,7 +25,7 @@ impl Service {
             None => secret.clone(),
         };
         let mut tx = self.store.write().await?;
-        let site = sites::load(&mut *tx, site_id).await?;
+        let site = load(&mut *tx, site_id).await?;
         let now = time::now();
         let webhook = input.register(&site.id, now);
         tx.insert_webhook(&webhook, &stored).await?;
@@ -38,14 +38,14 @@ impl Service {
 
     pub async fn webhooks(&self, site_id: &str) -> ServiceResult<Vec<Webhook>> {
         let mut conn = self.store.read().await?;
-        let site = sites::load(&mut *conn, site_id).await?;
+        let site = load(&mut *conn, site_id).await?;
         Ok(conn.webhooks(&site.id).await?)
     }
 
     /// Deletes a webhook; what was still to be delivered to it is cancelled.
     pub async fn delete_webhook(&self, site_id: &str, id: &str, by: &str) -> ServiceResult<()> {
         let mut tx = self.store.write().await?;
-        let site = sites::load(&mut *tx, site_id).await?;
+        let site = load(&mut *tx, site_id).await?;
         let now = time::now();
         if !tx.delete_webhook(&site.id, id, now).await? {
             return Err(ServiceError::not_found(format!("webhook {id:?}")));
@@ -64,7 +64,7 @@ impl Service {
         limit: Option<u32>,
     ) -> ServiceResult<Vec<Delivery>> {
         let mut conn = self.store.read().await?;
-        let site = sites::load(&mut *conn, site_id).await?;
+        let site = load(&mut *conn, site_id).await?;
         let limit = limit.unwrap_or(DEFAULT_DELIVERIES).min(MAX_DELIVERIES);
         Ok(conn.deliveries(&site.id, limit).await?)
     }

@@ -11,8 +11,11 @@
 
 pub mod postgres;
 mod rows;
+mod sql;
 pub mod sqlite;
+mod tables;
 mod turns;
+mod unit;
 
 use std::collections::BTreeMap;
 use std::ops::Deref;
@@ -21,6 +24,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 use async_trait::async_trait;
+use bytes::Bytes;
 use chrono::{DateTime, FixedOffset, TimeDelta};
 use sqlx::error::DatabaseError as _;
 
@@ -33,6 +37,8 @@ use crate::domain::reading::{NewReading, Position, Reading, ReadingsPage, Void, 
 use crate::domain::silence::Silence;
 use crate::domain::site::{CalibrationResult, Revision, Site};
 use crate::domain::webhook::{Delivery, DueDelivery, Tried, Webhook};
+
+pub use unit::{Observer, Rehearsal, SiteTx, SiteWrite};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
@@ -402,7 +408,32 @@ pub trait Writes:
     + AuditWrites
     + HistoryWrites
 {
-    async fn commit(self: Box<Self>) -> StoreResult<()>;
+    /// Commits, and answers what the transaction changed besides its rows.
+    async fn commit(self: Box<Self>) -> StoreResult<Effects>;
+}
+
+/// What a write transaction changed that is kept or waited on beside the
+/// database: recorded by the statements that change it, as they run, and answered
+/// by the commit, so no caller has to say what it did.
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct Effects {
+    /// The prediction each site now serves, as stored: its JSON, or `None` where
+    /// it was deleted.
+    pub predictions: Vec<(String, Option<Bytes>)>,
+    /// Alert events queued for the webhooks.
+    pub queued: usize,
+    /// Work left for the background jobs: readings to derive, a re-fit requested.
+    pub jobs: bool,
+}
+
+impl Effects {
+    fn prediction(&mut self, site_id: &str, json: Option<&str>) {
+        self.predictions.retain(|(id, _)| id != site_id);
+        self.predictions.push((
+            site_id.to_string(),
+            json.map(|j| Bytes::copy_from_slice(j.as_bytes())),
+        ));
+    }
 }
 
 /// `sites` and `site_revisions`.

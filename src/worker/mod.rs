@@ -9,25 +9,17 @@ pub mod stale;
 pub mod timers;
 
 use std::future::Future;
-use std::sync::Arc;
 use std::time::Duration;
 
-use tokio::sync::Notify;
 use tokio_util::sync::CancellationToken;
 
-use crate::store::{Store, StoreResult};
+use crate::store::StoreResult;
 
-/// Runs `check` (`what`, for the log) on `store` every `every` until cancelled,
-/// waking the outbox when it queued events.
-pub async fn every<F, Fut>(
-    what: &'static str,
-    every: Duration,
-    store: Store,
-    outbox: Arc<Notify>,
-    cancel: CancellationToken,
-    check: F,
-) where
-    F: Fn(Store) -> Fut,
+/// Runs `check` (`what`, for the log) every `every` until cancelled; it answers
+/// how many events it queued (its writes' commits wake the outbox).
+pub async fn every<F, Fut>(what: &'static str, every: Duration, cancel: CancellationToken, check: F)
+where
+    F: Fn() -> Fut,
     Fut: Future<Output = StoreResult<usize>>,
 {
     let mut tick = tokio::time::interval(every);
@@ -37,9 +29,9 @@ pub async fn every<F, Fut>(
             () = cancel.cancelled() => return,
             _ = tick.tick() => {}
         }
-        match check(store.clone()).await {
+        match check().await {
             Ok(0) => {}
-            Ok(_) => outbox.notify_one(),
+            Ok(queued) => tracing::debug!(queued, "{what}"),
             Err(e) => tracing::error!(error = %e, "{what} failed"),
         }
     }

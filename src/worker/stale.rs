@@ -3,10 +3,13 @@
 
 use crate::domain::alert::{remind_after, stale_measure, transitions};
 use crate::domain::time::{self, hours_since};
-use crate::store::{Store, StoreResult};
+use std::sync::Arc;
 
-/// Checks every site once; answers how many events it queued.
-pub async fn check(store: &Store) -> StoreResult<usize> {
+use crate::store::{Observer, Store, StoreResult};
+
+/// Checks every site once, each in a write of its site told to `observer`;
+/// answers how many events it queued.
+pub async fn check(store: Store, observer: Arc<dyn Observer>) -> StoreResult<usize> {
     let ids: Vec<String> = store
         .read()
         .await?
@@ -18,33 +21,30 @@ pub async fn check(store: &Store) -> StoreResult<usize> {
     let mut queued = 0;
     for id in ids {
         // As a reading does: the open states read are the ones written over.
-        let _lock = store.lock_site(&id).await?;
-        let mut conn = store.read().await?;
-        // A site that never had a reading is not being sunk yet, so it cannot fall silent.
-        let (Some(site), Some((reading_id, taken_at))) =
-            (conn.site(&id).await?, conn.latest_taken_at(&id).await?)
-        else {
+        let Some((site, mut write)) = store.begin_site(&id, observer.clone()).await? else {
             continue;
         };
-        let open = conn.open_alert_levels(&id).await?;
-        drop(conn);
+        // A site that never had a reading is not being sunk yet, so it cannot fall silent.
+        let Some((reading_id, taken_at)) = write.reads().latest_taken_at(&id).await? else {
+            continue;
+        };
+        let open = write.reads().open_alert_levels(&id).await?;
         let now = time::now();
         let stale = stale_measure(&site.config.alerts, hours_since(taken_at, now));
         let changes = transitions(&open, &[stale]);
         if changes.is_empty() {
             continue;
         }
-        let mut tx = store.write().await?;
-        queued += tx
-            .record_transitions(
-                &id,
-                Some(reading_id),
-                &changes,
-                now,
-                remind_after(&site.config.alerts),
-            )
-            .await?;
-        tx.commit().await?;
+        let mut tx = write.transaction().await?;
+        tx.record_transitions(
+            &id,
+            Some(reading_id),
+            &changes,
+            now,
+            remind_after(&site.config.alerts),
+        )
+        .await?;
+        queued += tx.commit().await?.queued;
     }
     Ok(queued)
 }

@@ -4,18 +4,20 @@
 //! restarts (or however many processes share the database), and one due while the
 //! service was down fires once when it is back.
 
+use std::sync::Arc;
 use std::time::Duration;
 
 use crate::domain::alert::remind_after;
 use crate::domain::time;
-use crate::store::{Store, StoreResult};
+use crate::store::{Observer, Store, StoreResult};
 
 /// How often the timers are looked at: reminders come in minutes, so a second late
 /// is on time.
 pub const POLL: Duration = Duration::from_secs(1);
 
-/// Fires every timer due now; answers how many events it queued.
-pub async fn fire(store: &Store) -> StoreResult<usize> {
+/// Fires every timer due now, each in a write of its site told to `observer`;
+/// answers how many events it queued.
+pub async fn fire(store: Store, observer: Arc<dyn Observer>) -> StoreResult<usize> {
     let now = time::now();
     let (reminders, silences) = {
         let mut conn = store.read().await?;
@@ -27,29 +29,23 @@ pub async fn fire(store: &Store) -> StoreResult<usize> {
     let mut queued = 0;
     for (site_id, alert_id, due_us) in reminders {
         // As a reading does: the alert claimed is the one written over.
-        let _lock = store.lock_site(&site_id).await;
-        let Some(site) = store.read().await?.site(&site_id).await? else {
+        let Some((site, write)) = store.begin_site(&site_id, observer.clone()).await? else {
             continue;
         };
         // From now: a reminder due while the service was down is sent once.
         let next = remind_after(&site.config.alerts).map(|after| now + after);
-        let mut tx = store.write().await?;
-        if tx
-            .send_reminder(&site_id, alert_id, due_us, next, now)
-            .await?
-        {
-            queued += 1;
-        }
-        tx.commit().await?;
+        let mut tx = write.transaction().await?;
+        tx.send_reminder(&site_id, alert_id, due_us, next, now)
+            .await?;
+        queued += tx.commit().await?.queued;
     }
     for (site_id, silence_id) in silences {
-        let _lock = store.lock_site(&site_id).await;
-        let mut tx = store.write().await?;
-        queued += tx
-            .send_silence_end(&site_id, &silence_id, now)
-            .await?
-            .unwrap_or(0);
-        tx.commit().await?;
+        let Some((_, write)) = store.begin_site(&site_id, observer.clone()).await? else {
+            continue;
+        };
+        let mut tx = write.transaction().await?;
+        tx.send_silence_end(&site_id, &silence_id, now).await?;
+        queued += tx.commit().await?.queued;
     }
     Ok(queued)
 }

@@ -8,40 +8,9 @@
 //! process on the database sees, and everything else a write touches is either
 //! the site's own rows or rows keyed by fresh ids.
 
-// The same statements on both backends (SQLite reads `$N` too), each module
-// built once per backend on its own `Session` and `Conn`.
-#[path = "../both/alerts.rs"]
-#[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
-mod alerts;
-#[path = "../both/audit.rs"]
-#[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
-mod audit;
-#[path = "../both/calibrations.rs"]
-#[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
-mod calibrations;
 mod copy;
-#[path = "../both/history.rs"]
-#[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
-mod history;
-mod outbox;
-#[path = "../both/predictions.rs"]
-#[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
-mod predictions;
-mod readings;
-#[path = "../both/silences.rs"]
-#[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
-mod silences;
-#[path = "../both/sites.rs"]
-#[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
-mod sites;
-#[path = "../both/tokens.rs"]
-#[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
-mod tokens;
-#[path = "../both/webhooks.rs"]
-#[expect(clippy::duplicate_mod, reason = "one source, a module per backend")]
-mod webhooks;
 
-use std::ops::DerefMut;
+use std::ops::{Deref, DerefMut};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -54,12 +23,11 @@ use sqlx::{Connection as _, PgConnection, PgPool, Postgres, Transaction};
 use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 
+use super::sql::{Conn, Sql, SqlWrite};
 use super::{
-    Backend, Health, Heard, Reads, SiteLock, Store, StoreError, StoreResult, Table, Writes,
-    before_deadline, turns,
+    Backend, Effects, Health, Heard, Reads, SiteLock, Store, StoreError, StoreResult, Table,
+    Writes, before_deadline, turns,
 };
-// For the table modules, as the parse helpers of every backend.
-use super::{parse_text, parse_time};
 
 /// Connections of the pool for reads and writes.
 const MAX_CONNECTIONS: u32 = 16;
@@ -173,7 +141,10 @@ impl Backend for PgStore {
 
     async fn write(&self) -> StoreResult<Box<dyn Writes>> {
         Ok(Box::new(Session {
-            conn: self.pool.begin().await?,
+            conn: WriteTx {
+                tx: self.pool.begin().await?,
+                effects: Effects::default(),
+            },
             origin: self.origin.clone(),
             health: self.health.clone(),
         }))
@@ -281,8 +252,8 @@ fn parse_change(payload: &str, origin: &str) -> Option<Heard> {
     }
 }
 
-/// A connection of the pool (a read session) or a write transaction: each table
-/// module implements its reads for both and its writes for the transaction.
+/// A connection of the pool (a read session) or a write transaction, on which
+/// the shared statements run (`store::tables`).
 struct Session<C> {
     conn: C,
     /// Of the store, for the notifications its writes send.
@@ -291,25 +262,43 @@ struct Session<C> {
     health: Arc<Health>,
 }
 
-type WriteTx = Transaction<'static, Postgres>;
+/// A transaction, with what it changed so far for its commit to answer.
+struct WriteTx {
+    tx: Transaction<'static, Postgres>,
+    effects: Effects,
+}
 
-/// The connection the shared table modules (`../both/`) run statements on.
-type Conn = PgConnection;
+impl Deref for WriteTx {
+    type Target = PgConnection;
+
+    fn deref(&self) -> &PgConnection {
+        &self.tx
+    }
+}
+
+impl DerefMut for WriteTx {
+    fn deref_mut(&mut self) -> &mut PgConnection {
+        &mut self.tx
+    }
+}
 
 /// What a session runs its statements on.
 trait Connection: DerefMut<Target = PgConnection> + Send {}
 impl Connection for PoolConnection<Postgres> {}
 impl Connection for WriteTx {}
 
-impl<C: Connection> Session<C> {
-    fn conn(&mut self) -> &mut PgConnection {
-        &mut self.conn
+impl<C: Connection> Sql for Session<C> {
+    fn conn(&mut self) -> Conn<'_> {
+        Conn::Postgres(&mut self.conn)
     }
 }
 
-impl Session<WriteTx> {
-    /// Tells the other processes, at the commit, that `what` changed (`site <id>`
-    /// or `tokens`).
+#[async_trait]
+impl SqlWrite for Session<WriteTx> {
+    fn effects(&mut self) -> &mut Effects {
+        &mut self.conn.effects
+    }
+
     async fn notify(&mut self, what: &str) -> StoreResult<()> {
         sqlx::query("SELECT pg_notify($1, $2)")
             .bind(CHANGES)
@@ -322,11 +311,16 @@ impl Session<WriteTx> {
 
 #[async_trait]
 impl Writes for Session<WriteTx> {
-    async fn commit(self: Box<Self>) -> StoreResult<()> {
+    async fn commit(self: Box<Self>) -> StoreResult<Effects> {
         // Past its deadline the write is dropped here, so rolled back.
         before_deadline()?;
-        let Session { conn, health, .. } = *self;
-        health.committed(conn.commit().await.map_err(StoreError::of_commit))
+        let Session {
+            conn: WriteTx { tx, effects },
+            health,
+            ..
+        } = *self;
+        health.committed(tx.commit().await.map_err(StoreError::of_commit))?;
+        Ok(effects)
     }
 }
 

@@ -1,29 +1,7 @@
 //! The embedded SQLite backend: opened, tuned and migrated at start; one module per
 //! table group, each the only writer of its tables.
 
-// The same statements on both backends (SQLite reads `$N` too), each module
-// built once per backend on its own `Session` and `Conn`.
-#[path = "../both/alerts.rs"]
-mod alerts;
-#[path = "../both/audit.rs"]
-mod audit;
-#[path = "../both/calibrations.rs"]
-mod calibrations;
 mod copy;
-#[path = "../both/history.rs"]
-mod history;
-mod outbox;
-#[path = "../both/predictions.rs"]
-mod predictions;
-mod readings;
-#[path = "../both/silences.rs"]
-mod silences;
-#[path = "../both/sites.rs"]
-mod sites;
-#[path = "../both/tokens.rs"]
-mod tokens;
-#[path = "../both/webhooks.rs"]
-mod webhooks;
 
 use std::collections::HashMap;
 use std::ffi::c_int;
@@ -39,12 +17,11 @@ use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, S
 use sqlx::{Sqlite, SqliteConnection, SqlitePool, Transaction};
 use tokio::sync::OwnedMutexGuard;
 
+use super::sql::{Conn, Sql, SqlWrite};
 use super::{
-    Backend, Health, Reads, SiteLock, Store, StoreError, StoreResult, Table, Writes,
+    Backend, Effects, Health, Reads, SiteLock, Store, StoreError, StoreResult, Table, Writes,
     before_deadline, turns,
 };
-// For the table modules, as the parse helpers of every backend.
-use super::{parse_text, parse_time};
 
 /// Opens (creating when absent) and migrates the database named by a file path
 /// or a `sqlite:` URL.
@@ -88,14 +65,14 @@ impl Backend for SqliteStore {
         // the commit appends to the WAL: room on the disk is needed, nothing changes.
         let mut tx = Session(begin_write(&self.pool, &self.health).await?);
         let version: i64 = sqlx::query_scalar("PRAGMA user_version")
-            .fetch_one(tx.conn())
+            .fetch_one(&mut *tx.0)
             .await?;
         sqlx::query(sqlx::AssertSqlSafe(format!(
             "PRAGMA user_version = {version}"
         )))
-        .execute(tx.conn())
+        .execute(&mut *tx.0)
         .await?;
-        Box::new(tx).commit().await
+        Box::new(tx).commit().await.map(drop)
     }
 
     fn health(&self) -> &Health {
@@ -115,27 +92,28 @@ impl Backend for SqliteStore {
     }
 }
 
-/// A connection of the pool (a read session) or a write transaction: each table
-/// module implements its reads for both and its writes for the transaction.
+/// A connection of the pool (a read session) or a write transaction, on which
+/// the shared statements run (`store::tables`).
 struct Session<C>(C);
-
-/// The connection the shared table modules (`../both/`) run statements on.
-type Conn = SqliteConnection;
 
 /// What a session runs its statements on.
 trait Connection: DerefMut<Target = SqliteConnection> + Send {}
 impl Connection for PoolConnection<Sqlite> {}
 impl Connection for WriteTx {}
 
-impl<C: Connection> Session<C> {
-    fn conn(&mut self) -> &mut SqliteConnection {
-        &mut self.0
+impl<C: Connection> Sql for Session<C> {
+    fn conn(&mut self) -> Conn<'_> {
+        Conn::Sqlite(&mut self.0)
     }
 }
 
-impl Session<WriteTx> {
-    /// What the PostgreSQL backend tells other processes at the commit; a SQLite
-    /// file is served by one process, which knows its own writes.
+#[async_trait]
+impl SqlWrite for Session<WriteTx> {
+    fn effects(&mut self) -> &mut Effects {
+        &mut self.0.effects
+    }
+
+    /// A SQLite file is served by one process, which knows its own writes.
     async fn notify(&mut self, _what: &str) -> StoreResult<()> {
         Ok(())
     }
@@ -143,11 +121,17 @@ impl Session<WriteTx> {
 
 #[async_trait]
 impl Writes for Session<WriteTx> {
-    async fn commit(self: Box<Self>) -> StoreResult<()> {
+    async fn commit(self: Box<Self>) -> StoreResult<Effects> {
         // Past its deadline the write is dropped here, so rolled back.
         before_deadline()?;
-        let WriteTx { tx, _turn, health } = self.0;
-        health.committed(tx.commit().await.map_err(StoreError::of_commit))
+        let WriteTx {
+            tx,
+            _turn,
+            health,
+            effects,
+        } = self.0;
+        health.committed(tx.commit().await.map_err(StoreError::of_commit))?;
+        Ok(effects)
     }
 }
 
@@ -265,6 +249,7 @@ async fn begin_write(pool: &SqlitePool, health: &Arc<Health>) -> sqlx::Result<Wr
         tx,
         _turn: turn,
         health: health.clone(),
+        effects: Effects::default(),
     })
 }
 
@@ -298,6 +283,7 @@ struct WriteTx {
     _turn: OwnedMutexGuard<()>,
     /// Of the store, told what the commit came to.
     health: Arc<Health>,
+    effects: Effects,
 }
 
 impl Deref for WriteTx {

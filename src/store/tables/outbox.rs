@@ -2,21 +2,27 @@
 //! exact payload, and gets one pending delivery per webhook of the site that wants
 //! its kind, in the transaction of what caused it.
 
-use async_trait::async_trait;
-use chrono::{DateTime, FixedOffset};
-use sqlx::PgConnection;
-
-use super::{Connection, Session, WriteTx, silences};
+use super::silences;
 use crate::domain::alert::AlertEvent;
 use crate::domain::time::time_text;
 use crate::domain::webhook::{Delivery, DeliveryStatus, DueDelivery, Tried};
 use crate::store::rows::{DeliveryRow, PendingRow, delivered};
+use crate::store::sql::{Conn, Dialect, Elements, Sql, SqlWrite, sql};
 use crate::store::{OutboxReads, OutboxWrites, StoreResult};
+use async_trait::async_trait;
+use chrono::{DateTime, FixedOffset};
+
+/// What a claim says of rows that another transaction is claiming: PostgreSQL
+/// passes them over; SQLite has one writer at a time, so there are none.
+const SKIP_LOCKED: Dialect = Dialect {
+    sqlite: "",
+    postgres: " FOR UPDATE SKIP LOCKED",
+};
 
 /// Stores `event` and queues it for every webhook of its site that wants its kind.
-pub(super) async fn enqueue(conn: &mut PgConnection, event: &AlertEvent) -> StoreResult<()> {
+pub(super) async fn enqueue(tx: &mut impl SqlWrite, event: &AlertEvent) -> StoreResult<()> {
     let at = time_text(&event.at);
-    sqlx::query(
+    sql(
         "INSERT INTO events (id, site_id, alert_id, type, kind, body, created_at)
          VALUES ($1, $2, $3, $4, $5, $6, $7)",
     )
@@ -27,20 +33,20 @@ pub(super) async fn enqueue(conn: &mut PgConnection, event: &AlertEvent) -> Stor
     .bind(event.kind.as_ref())
     .bind(serde_json::to_string(event)?)
     .bind(&at)
-    .execute(&mut *conn)
+    .execute(tx.conn())
     .await?;
     // Held back by a silence: listed, never sent, and finished as it is stored.
-    let silenced = silences::holds(&mut *conn, &event.site, event.kind, event.at).await?;
+    let silenced = silences::holds(tx.conn(), &event.site, event.kind, event.at).await?;
     let (status, finished_at) = match silenced {
         true => (DeliveryStatus::Silenced, Some(&at)),
         false => (DeliveryStatus::Pending, None),
     };
-    sqlx::query(
+    let mut q = sql(
         "INSERT INTO deliveries (event_id, webhook_id, status, next_attempt_us, created_at,
                                  finished_at)
          SELECT $1, id, $6, $2, $3, $7 FROM webhooks
          WHERE site_id = $4 AND deleted_at IS NULL
-           AND (kinds IS NULL OR kinds::jsonb @> jsonb_build_array($5::text))",
+           AND (kinds IS NULL OR $5 IN (SELECT value FROM ",
     )
     .bind(&event.id)
     .bind(event.at.timestamp_micros())
@@ -48,19 +54,19 @@ pub(super) async fn enqueue(conn: &mut PgConnection, event: &AlertEvent) -> Stor
     .bind(&event.site)
     .bind(event.kind.as_ref())
     .bind(status.as_ref())
-    .bind(finished_at)
-    .execute(conn)
-    .await?;
+    .bind(finished_at);
+    q.push_json_rows_of(Elements::Texts, "kinds").push(" e))");
+    q.execute(tx.conn()).await?;
     Ok(())
 }
 
 /// Cancels what was still to be delivered to a webhook being deleted.
 pub(super) async fn cancel_for_webhook(
-    conn: &mut PgConnection,
+    conn: Conn<'_>,
     webhook_id: &str,
     at: DateTime<FixedOffset>,
 ) -> StoreResult<()> {
-    sqlx::query(
+    sql(
         "UPDATE deliveries SET status = 'cancelled', finished_at = $1
          WHERE webhook_id = $2 AND status = 'pending'",
     )
@@ -72,9 +78,9 @@ pub(super) async fn cancel_for_webhook(
 }
 
 #[async_trait]
-impl<C: Connection> OutboxReads for Session<C> {
+impl<S: Sql> OutboxReads for S {
     async fn deliveries(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Delivery>> {
-        let rows: Vec<DeliveryRow> = sqlx::query_as(
+        let rows: Vec<DeliveryRow> = sql(
             "SELECT d.id, d.event_id, d.webhook_id, e.type AS change, e.kind, e.alert_id, d.status,
                     d.created_at, d.next_attempt_us, d.finished_at,
                     a.attempt, a.started_at, a.duration_ms, a.status_code, a.error
@@ -96,7 +102,7 @@ impl<C: Connection> OutboxReads for Session<C> {
         limit: usize,
         per_webhook: usize,
     ) -> StoreResult<Vec<DueDelivery>> {
-        let rows: Vec<PendingRow> = sqlx::query_as(
+        let rows: Vec<PendingRow> = sql(
             "SELECT d.id, d.webhook_id, d.attempts, d.next_attempt_us, e.id AS event_id, e.body,
                     w.url, w.secret
              FROM (SELECT d.*, ROW_NUMBER() OVER (PARTITION BY d.webhook_id
@@ -115,8 +121,10 @@ impl<C: Connection> OutboxReads for Session<C> {
     }
 
     async fn tries_by_status(&mut self) -> StoreResult<Vec<(Option<u16>, i64)>> {
-        let rows: Vec<(Option<i64>, i64)> = sqlx::query_as(
-            "SELECT status_code, COUNT(*) FROM delivery_attempts GROUP BY status_code",
+        // PostgreSQL holds the code as an INTEGER, which reads as no u16.
+        let rows: Vec<(Option<i64>, i64)> = sql(
+            "SELECT CAST(status_code AS BIGINT), COUNT(*) FROM delivery_attempts
+             GROUP BY status_code",
         )
         .fetch_all(self.conn())
         .await?;
@@ -128,9 +136,9 @@ impl<C: Connection> OutboxReads for Session<C> {
 }
 
 #[async_trait]
-impl OutboxWrites for Session<WriteTx> {
+impl<S: SqlWrite> OutboxWrites for S {
     async fn record_try(&mut self, tried: &Tried) -> StoreResult<()> {
-        sqlx::query(
+        sql(
             "INSERT INTO delivery_attempts (delivery_id, attempt, started_at, duration_ms,
                                             status_code, error)
              VALUES ($1, $2, $3, $4, $5, $6)",
@@ -144,7 +152,7 @@ impl OutboxWrites for Session<WriteTx> {
         .execute(self.conn())
         .await?;
         // Only while pending: a webhook deleted meanwhile has cancelled it.
-        sqlx::query(
+        sql(
             "UPDATE deliveries SET attempts = $1, status = $2, next_attempt_us = $3,
                  finished_at = CASE WHEN $2 = 'pending' THEN NULL ELSE $4 END,
                  claim_id = NULL, claim_until_us = NULL
@@ -169,30 +177,27 @@ impl OutboxWrites for Session<WriteTx> {
     ) -> StoreResult<Vec<i64>> {
         // Rows another process is claiming at this moment are passed over, not
         // waited for (Convoy's queue does the same): they are that process's.
-        Ok(sqlx::query_scalar(
-            "UPDATE deliveries SET claim_id = $1, claim_until_us = $2
+        let mut q = sql("UPDATE deliveries SET claim_id = $1, claim_until_us = $2
              WHERE id IN (SELECT id FROM deliveries
-                   WHERE id = ANY($3) AND status = 'pending' AND next_attempt_us <= $4
-                     AND (claim_id IS NULL OR claim_id = $1 OR claim_until_us < $4)
-                   FOR UPDATE SKIP LOCKED)
-             RETURNING id",
-        )
+                   WHERE id IN (SELECT CAST(value AS BIGINT) FROM ")
         .bind(claimant)
-        .bind(until_us)
-        .bind(ids)
-        .bind(now_us)
-        .fetch_all(self.conn())
-        .await?)
+        .bind(until_us);
+        q.push_json_rows(Elements::Texts, serde_json::to_string(ids)?)
+            .push(
+                " ids) AND status = 'pending' AND next_attempt_us <= $4
+                     AND (claim_id IS NULL OR claim_id = $1 OR claim_until_us < $4)",
+            )
+            .push_dialect(SKIP_LOCKED)
+            .push(") RETURNING id");
+        q.bind(now_us).scalars(self.conn()).await
     }
 
     async fn renew_claims(&mut self, claimant: &str, until_us: i64) -> StoreResult<()> {
-        sqlx::query(
-            "UPDATE deliveries SET claim_until_us = $2 WHERE claim_id = $1 AND status = 'pending'",
-        )
-        .bind(claimant)
-        .bind(until_us)
-        .execute(self.conn())
-        .await?;
+        sql("UPDATE deliveries SET claim_until_us = $2 WHERE claim_id = $1 AND status = 'pending'")
+            .bind(claimant)
+            .bind(until_us)
+            .execute(self.conn())
+            .await?;
         Ok(())
     }
 }

@@ -1,23 +1,20 @@
 //! `calibrations`: every back-analysis of a site, the latest one for its bands.
-//!
-//! One source for both backends (SQLite reads `$N` placeholders too), built into
-//! `sqlite` and `postgres` by `#[path]` on each one's `Session`.
 
 use async_trait::async_trait;
 
-use super::{Connection, Session, WriteTx};
 use crate::domain::site::CalibrationResult;
 use crate::domain::time::time_text;
 use crate::store::rows::{CalibrationRow, calibration_from_row};
+use crate::store::sql::{Sql, SqlWrite, sql};
 use crate::store::{CalibrationReads, CalibrationWrites, StoreResult};
 
 #[async_trait]
-impl<C: Connection> CalibrationReads for Session<C> {
+impl<S: Sql> CalibrationReads for S {
     async fn latest_calibration(
         &mut self,
         site_id: &str,
     ) -> StoreResult<Option<CalibrationResult>> {
-        let row: Option<CalibrationRow> = sqlx::query_as(
+        let row: Option<CalibrationRow> = sql(
             "SELECT site_revision, blade_factor, friction_factor, rms_before_m, rms_after_m,
                     readings_used, outliers, cov_blade, cov_blade_friction, cov_friction,
                     scatter_m
@@ -31,7 +28,7 @@ impl<C: Connection> CalibrationReads for Session<C> {
 }
 
 #[async_trait]
-impl CalibrationWrites for Session<WriteTx> {
+impl<S: SqlWrite> CalibrationWrites for S {
     async fn insert_calibration(
         &mut self,
         site_id: &str,
@@ -39,7 +36,7 @@ impl CalibrationWrites for Session<WriteTx> {
         at: chrono::DateTime<chrono::FixedOffset>,
     ) -> StoreResult<()> {
         let [[bb, bf], [_, ff]] = result.uncertainty.log_factor_covariance;
-        sqlx::query(
+        sql(
             "INSERT INTO calibrations (site_id, site_revision, calibrated_at, blade_factor,
                  friction_factor, rms_before_m, rms_after_m, readings_used, outliers,
                  cov_blade, cov_blade_friction, cov_friction, scatter_m)

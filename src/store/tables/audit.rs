@@ -1,17 +1,15 @@
 //! `audit`: one row per write, in the write's transaction.
-//!
-//! One source for both backends (SQLite reads `$N` placeholders too), built into
-//! `sqlite` and `postgres` by `#[path]` on each one's `Session`.
 
 use async_trait::async_trait;
 
-use super::{Connection, Session, WriteTx, parse_text, parse_time};
 use crate::domain::audit::AuditEntry;
 use crate::domain::time::time_text;
+use crate::store::sql::{Sql, SqlWrite, sql};
 use crate::store::{AuditReads, AuditWrites, StoreResult};
+use crate::store::{parse_text, parse_time};
 
 #[async_trait]
-impl<C: Connection> AuditReads for Session<C> {
+impl<S: Sql> AuditReads for S {
     async fn audit(
         &mut self,
         site_id: &str,
@@ -19,15 +17,14 @@ impl<C: Connection> AuditReads for Session<C> {
         limit: u32,
     ) -> StoreResult<Vec<(i64, AuditEntry)>> {
         // `id < MAX` rather than `$2 IS NULL OR …`, which would not use the index.
-        let rows: Vec<(i64, String, String, String, String, String)> = sqlx::query_as(
-            "SELECT id, at, by, action, target, detail FROM audit
-             WHERE (site_id = $1 OR site_id IS NULL) AND id < $2 ORDER BY id DESC LIMIT $3",
-        )
-        .bind(site_id)
-        .bind(before.unwrap_or(i64::MAX))
-        .bind(i64::from(limit))
-        .fetch_all(self.conn())
-        .await?;
+        let rows: Vec<(i64, String, String, String, String, String)> =
+            sql("SELECT id, at, by, action, target, detail FROM audit
+             WHERE (site_id = $1 OR site_id IS NULL) AND id < $2 ORDER BY id DESC LIMIT $3")
+            .bind(site_id)
+            .bind(before.unwrap_or(i64::MAX))
+            .bind(i64::from(limit))
+            .fetch_all(self.conn())
+            .await?;
         rows.into_iter()
             .map(|(id, at, by, action, target, detail)| {
                 Ok((
@@ -46,12 +43,10 @@ impl<C: Connection> AuditReads for Session<C> {
 }
 
 #[async_trait]
-impl AuditWrites for Session<WriteTx> {
+impl<S: SqlWrite> AuditWrites for S {
     async fn record_audit(&mut self, site_id: Option<&str>, entry: &AuditEntry) -> StoreResult<()> {
-        sqlx::query(
-            "INSERT INTO audit (site_id, at, by, action, target, detail)
-             VALUES ($1, $2, $3, $4, $5, $6)",
-        )
+        sql("INSERT INTO audit (site_id, at, by, action, target, detail)
+             VALUES ($1, $2, $3, $4, $5, $6)")
         .bind(site_id)
         .bind(time_text(&entry.at))
         .bind(&entry.by)

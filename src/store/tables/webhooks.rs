@@ -1,24 +1,20 @@
 //! `webhooks`: kept after deletion, so that past deliveries still name them.
-//!
-//! One source for both backends (SQLite reads `$N` placeholders too), built into
-//! `sqlite` and `postgres` by `#[path]` on each one's `Session`.
 
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 
-use super::{Connection, Session, WriteTx, outbox};
+use super::outbox;
 use crate::domain::time::time_text;
 use crate::domain::webhook::Webhook;
 use crate::store::rows::{WebhookRow, webhook_from_row};
+use crate::store::sql::{Sql, SqlWrite, sql};
 use crate::store::{StoreResult, WebhookReads, WebhookWrites};
 
 #[async_trait]
-impl<C: Connection> WebhookReads for Session<C> {
+impl<S: Sql> WebhookReads for S {
     async fn webhooks(&mut self, site_id: &str) -> StoreResult<Vec<Webhook>> {
-        let rows: Vec<WebhookRow> = sqlx::query_as(
-            "SELECT id, site_id, url, kinds, created_at FROM webhooks
-             WHERE site_id = $1 AND deleted_at IS NULL ORDER BY created_at, id",
-        )
+        let rows: Vec<WebhookRow> = sql("SELECT id, site_id, url, kinds, created_at FROM webhooks
+             WHERE site_id = $1 AND deleted_at IS NULL ORDER BY created_at, id")
         .bind(site_id)
         .fetch_all(self.conn())
         .await?;
@@ -27,9 +23,9 @@ impl<C: Connection> WebhookReads for Session<C> {
 }
 
 #[async_trait]
-impl WebhookWrites for Session<WriteTx> {
+impl<S: SqlWrite> WebhookWrites for S {
     async fn insert_webhook(&mut self, webhook: &Webhook, secret: &str) -> StoreResult<()> {
-        sqlx::query(
+        sql(
             "INSERT INTO webhooks (id, site_id, url, secret, kinds, created_at)
              VALUES ($1, $2, $3, $4, $5, $6)",
         )
@@ -56,7 +52,7 @@ impl WebhookWrites for Session<WriteTx> {
         id: &str,
         at: DateTime<FixedOffset>,
     ) -> StoreResult<bool> {
-        let deleted = sqlx::query(
+        let deleted = sql(
             "UPDATE webhooks SET deleted_at = $1 WHERE id = $2 AND site_id = $3 AND deleted_at IS NULL",
         )
         .bind(time_text(&at))
@@ -64,7 +60,7 @@ impl WebhookWrites for Session<WriteTx> {
         .bind(site_id)
         .execute(self.conn())
         .await?;
-        if deleted.rows_affected() == 0 {
+        if deleted == 0 {
             return Ok(false);
         }
         outbox::cancel_for_webhook(self.conn(), id, at).await?;

@@ -2,85 +2,71 @@
 
 use std::collections::BTreeMap;
 
-use async_trait::async_trait;
-use chrono::{DateTime, FixedOffset};
-use sqlx::SqliteConnection;
-
-use super::{Connection, Session, WriteTx, parse_time};
 use crate::domain::reading::{NewReading, Position, Reading, ReadingsPage, Void, VolumeNeighbours};
 use crate::domain::site::Site;
 use crate::domain::time::time_text;
+use crate::store::parse_time;
 use crate::store::rows::{Filter, ReadingRow, grouped, order_key};
+use crate::store::sql::{Conn, Elements, Sql, SqlWrite, sql};
 use crate::store::{ReadingReads, ReadingWrites, StoreResult};
+use async_trait::async_trait;
+use chrono::{DateTime, FixedOffset};
 
-/// Rows of `reading_volumes` per INSERT, well within SQLite's 32766 parameters.
+/// Rows of `reading_volumes` per INSERT, well within the parameters of a statement
+/// (32766 on SQLite, 65535 on PostgreSQL).
 const VOLUMES_PER_INSERT: usize = 500;
 
-async fn fetch(
-    conn: &mut SqliteConnection,
-    site_id: &str,
-    filter: Filter<'_>,
-) -> StoreResult<Vec<Reading>> {
-    // Only the conditions this filter has, so SQLite plans an index lookup for an
-    // id or a client_id: a `?2 IS NULL OR id = ?2` cannot use an index, and read
-    // every reading of the site for each one fetched.
-    let mut sql = String::from(
+async fn fetch(conn: Conn<'_>, site_id: &str, filter: Filter<'_>) -> StoreResult<Vec<Reading>> {
+    // Only the conditions this filter has, so an id or a client_id is an index
+    // lookup: a `$2 IS NULL OR id = $2` cannot use an index, and read every
+    // reading of the site for each one fetched (PostgreSQL also refuses a bound
+    // value the statement does not use).
+    let mut q = sql(
         "SELECT r.id, r.site_revision, r.client_id, r.taken_at, r.received_at, r.depth_m,
                 r.tilt_ns_deg, r.tilt_ew_deg, r.note, r.recorded_by, r.void_at, r.void_by,
                 r.void_reason, v.chamber_id, v.excavated_m3
-         FROM (SELECT * FROM readings WHERE site_id = ?1",
-    );
-    if filter.id.is_some() {
-        sql.push_str(" AND id = ?2");
+         FROM (SELECT * FROM readings WHERE site_id = $1",
+    )
+    .bind(site_id);
+    if let Some(id) = filter.id {
+        q.push(" AND id = ").push_bind(id);
     }
-    if filter.client_id.is_some() {
-        sql.push_str(" AND client_id = ?3");
+    if let Some(client_id) = filter.client_id {
+        q.push(" AND client_id = ").push_bind(client_id);
     }
-    if filter.after.is_some() {
-        sql.push_str(
-            " AND (taken_at_us, id) > (SELECT taken_at_us, id FROM readings WHERE id = ?4)",
-        );
+    if let Some(after) = filter.after {
+        q.push(" AND (taken_at_us, id) > (SELECT taken_at_us, id FROM readings WHERE id = ")
+            .push_bind(after)
+            .push(")");
     }
-    if filter.since_us.is_some() {
-        sql.push_str(" AND taken_at_us >= ?6");
+    if let Some(since_us) = filter.since_us {
+        q.push(" AND taken_at_us >= ").push_bind(since_us);
     }
     if filter.counted {
-        sql.push_str(" AND void_at IS NULL");
+        q.push(" AND void_at IS NULL");
     }
-    sql.push_str(if filter.newest_first {
+    q.push(if filter.newest_first {
         " ORDER BY taken_at_us DESC, id DESC"
     } else {
         " ORDER BY taken_at_us, id"
     });
-    sql.push_str(
-        " LIMIT ?5) r
-         LEFT JOIN reading_volumes v ON v.reading_id = r.id
-         ORDER BY r.taken_at_us, r.id, v.position",
-    );
-    // Made of the literals above only.
-    let rows: Vec<ReadingRow> = sqlx::query_as(sqlx::AssertSqlSafe(sql))
-        .bind(site_id)
-        .bind(filter.id)
-        .bind(filter.client_id)
-        .bind(filter.after)
-        // SQLite reads a negative LIMIT as none.
-        .bind(filter.limit.map_or(-1, i64::from))
-        .bind(filter.since_us)
-        .fetch_all(conn)
-        .await?;
+    q.push(" LIMIT ")
+        .push_bind(filter.limit.map_or(i64::MAX, i64::from))
+        .push(
+            ") r
+             LEFT JOIN reading_volumes v ON v.reading_id = r.id
+             ORDER BY r.taken_at_us, r.id, v.position",
+        );
+    let rows: Vec<ReadingRow> = q.fetch_all(conn).await?;
     grouped(rows)
 }
 
-async fn one(
-    conn: &mut SqliteConnection,
-    site_id: &str,
-    filter: Filter<'_>,
-) -> StoreResult<Option<Reading>> {
+async fn one(conn: Conn<'_>, site_id: &str, filter: Filter<'_>) -> StoreResult<Option<Reading>> {
     Ok(fetch(conn, site_id, filter).await?.pop())
 }
 
 #[async_trait]
-impl<C: Connection> ReadingReads for Session<C> {
+impl<S: Sql> ReadingReads for S {
     async fn reading(&mut self, site_id: &str, id: i64) -> StoreResult<Option<Reading>> {
         one(self.conn(), site_id, Filter::id(id)).await
     }
@@ -105,8 +91,8 @@ impl<C: Connection> ReadingReads for Session<C> {
         &mut self,
         site_id: &str,
     ) -> StoreResult<Option<(i64, DateTime<FixedOffset>)>> {
-        let row: Option<(i64, String)> = sqlx::query_as(
-            "SELECT id, taken_at FROM readings WHERE site_id = ? AND void_at IS NULL
+        let row: Option<(i64, String)> = sql(
+            "SELECT id, taken_at FROM readings WHERE site_id = $1 AND void_at IS NULL
              ORDER BY taken_at_us DESC, id DESC LIMIT 1",
         )
         .bind(site_id)
@@ -125,12 +111,10 @@ impl<C: Connection> ReadingReads for Session<C> {
     }
 
     async fn reading_count(&mut self, site_id: &str) -> StoreResult<i64> {
-        Ok(sqlx::query_scalar(
-            "SELECT COUNT(*) FROM readings WHERE site_id = ? AND void_at IS NULL",
-        )
-        .bind(site_id)
-        .fetch_one(self.conn())
-        .await?)
+        sql("SELECT COUNT(*) FROM readings WHERE site_id = $1 AND void_at IS NULL")
+            .bind(site_id)
+            .scalar(self.conn())
+            .await
     }
 
     async fn volume_neighbours(
@@ -150,28 +134,31 @@ impl<C: Connection> ReadingReads for Session<C> {
             Option<f64>,
             Option<String>,
         );
-        let rows: Vec<Row> = sqlx::query_as(
-            "SELECT c.key, bv.excavated_m3, b.taken_at, av.excavated_m3, a.taken_at
-             FROM json_each(?3) c
+        let mut q = sql(
+            "SELECT CAST(c.key AS BIGINT), bv.excavated_m3, b.taken_at, av.excavated_m3,
+                    a.taken_at
+             FROM ",
+        )
+        .bind(site_id)
+        .bind(r.taken_at.timestamp_micros());
+        q.push_json_rows(Elements::Texts, serde_json::to_string(&ids)?)
+            .push(
+                " c
              LEFT JOIN readings b ON b.id =
                 (SELECT v.reading_id FROM reading_volumes v
-                 WHERE v.site_id = ?1 AND v.chamber_id = c.value AND v.taken_at_us <= ?2
+                 WHERE v.site_id = $1 AND v.chamber_id = c.value AND v.taken_at_us <= $2
                    AND v.void = 0
                  ORDER BY v.taken_at_us DESC, v.reading_id DESC LIMIT 1)
              LEFT JOIN reading_volumes bv ON bv.reading_id = b.id AND bv.chamber_id = c.value
              LEFT JOIN readings a ON a.id =
                 (SELECT v.reading_id FROM reading_volumes v
-                 WHERE v.site_id = ?1 AND v.chamber_id = c.value AND v.taken_at_us > ?2
+                 WHERE v.site_id = $1 AND v.chamber_id = c.value AND v.taken_at_us > $2
                    AND v.void = 0
                  ORDER BY v.taken_at_us, v.reading_id LIMIT 1)
              LEFT JOIN reading_volumes av ON av.reading_id = a.id AND av.chamber_id = c.value
              ORDER BY c.key",
-        )
-        .bind(site_id)
-        .bind(r.taken_at.timestamp_micros())
-        .bind(serde_json::to_string(&ids)?)
-        .fetch_all(self.conn())
-        .await?;
+            );
+        let rows: Vec<Row> = q.fetch_all(self.conn()).await?;
         Ok(rows
             .into_iter()
             .map(
@@ -192,20 +179,20 @@ impl<C: Connection> ReadingReads for Session<C> {
     ) -> StoreResult<Vec<BTreeMap<String, f64>>> {
         let keys: Vec<(i64, i64)> = at.iter().map(order_key).collect();
         // The latest volume up to a reading is the largest (volumes never fall).
-        let rows: Vec<(i64, String, Option<f64>)> = sqlx::query_as(
-            "SELECT k.key, c.value,
+        let mut q = sql("SELECT CAST(k.key AS BIGINT), c.value,
                 (SELECT v.excavated_m3 FROM reading_volumes v
-                 WHERE v.site_id = ?1 AND v.chamber_id = c.value
-                   AND (v.taken_at_us, v.reading_id) <= (k.value ->> 0, k.value ->> 1)
+                 WHERE v.site_id = $1 AND v.chamber_id = c.value
+                   AND (v.taken_at_us, v.reading_id)
+                       <= (CAST(k.value ->> 0 AS BIGINT), CAST(k.value ->> 1 AS BIGINT))
                    AND v.void = 0
                  ORDER BY v.taken_at_us DESC, v.reading_id DESC LIMIT 1)
-             FROM json_each(?2) k, json_each(?3) c",
-        )
-        .bind(site_id)
-        .bind(serde_json::to_string(&keys)?)
-        .bind(serde_json::to_string(chambers)?)
-        .fetch_all(self.conn())
-        .await?;
+             FROM ")
+        .bind(site_id);
+        q.push_json_rows(Elements::Values, serde_json::to_string(&keys)?)
+            .push(" k, ")
+            .push_json_rows(Elements::Texts, serde_json::to_string(chambers)?)
+            .push(" c");
+        let rows: Vec<(i64, String, Option<f64>)> = q.fetch_all(self.conn()).await?;
         let mut posted = vec![BTreeMap::new(); at.len()];
         for (i, chamber, volume) in rows {
             if let (Some(posted), Some(v)) = (posted.get_mut(i as usize), volume) {
@@ -217,7 +204,7 @@ impl<C: Connection> ReadingReads for Session<C> {
 }
 
 #[async_trait]
-impl ReadingWrites for Session<WriteTx> {
+impl<S: SqlWrite> ReadingWrites for S {
     async fn insert_reading(
         &mut self,
         site: &Site,
@@ -225,11 +212,11 @@ impl ReadingWrites for Session<WriteTx> {
         received_at: DateTime<FixedOffset>,
         recorded_by: &str,
     ) -> StoreResult<Reading> {
-        let id: i64 = sqlx::query_scalar(
+        let id: i64 = sql(
             "INSERT INTO readings (site_id, site_revision, client_id, taken_at, taken_at_us,
                                    received_at, depth_m, tilt_ns_deg, tilt_ew_deg, note,
                                    recorded_by)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11) RETURNING id",
         )
         .bind(&site.id)
         .bind(site.revision)
@@ -242,22 +229,29 @@ impl ReadingWrites for Session<WriteTx> {
         .bind(r.tilt_ew_deg)
         .bind(&r.note)
         .bind(recorded_by)
-        .fetch_one(self.conn())
+        .scalar(self.conn())
         .await?;
         for (chunk_index, chunk) in r.chambers.chunks(VOLUMES_PER_INSERT).enumerate() {
-            let mut insert = sqlx::QueryBuilder::<sqlx::Sqlite>::new(
-                "INSERT INTO reading_volumes
-                     (reading_id, position, chamber_id, excavated_m3, site_id, taken_at_us) ",
-            );
-            insert.push_values(chunk.iter().enumerate(), |mut row, (i, c)| {
-                row.push_bind(id)
+            let mut insert = sql("INSERT INTO reading_volumes
+                     (reading_id, position, chamber_id, excavated_m3, site_id, taken_at_us)
+                 VALUES ");
+            for (i, c) in chunk.iter().enumerate() {
+                insert
+                    .push(if i == 0 { "(" } else { ", (" })
+                    .push_bind(id)
+                    .push(", ")
                     .push_bind((chunk_index * VOLUMES_PER_INSERT + i) as i64)
-                    .push_bind(&c.id)
+                    .push(", ")
+                    .push_bind(c.id.as_str())
+                    .push(", ")
                     .push_bind(c.excavated_m3)
-                    .push_bind(&site.id)
-                    .push_bind(r.taken_at.timestamp_micros());
-            });
-            insert.build().execute(self.conn()).await?;
+                    .push(", ")
+                    .push_bind(site.id.as_str())
+                    .push(", ")
+                    .push_bind(r.taken_at.timestamp_micros())
+                    .push(")");
+            }
+            insert.execute(self.conn()).await?;
         }
         // As `fetch` would read it back: times are stored exactly, volumes in order.
         Ok(Reading::stored(
@@ -270,9 +264,9 @@ impl ReadingWrites for Session<WriteTx> {
     }
 
     async fn void_reading(&mut self, site_id: &str, id: i64, void: &Void) -> StoreResult<bool> {
-        let voided = sqlx::query(
-            "UPDATE readings SET void_at = ?, void_by = ?, void_reason = ?
-             WHERE site_id = ? AND id = ? AND void_at IS NULL",
+        let voided = sql(
+            "UPDATE readings SET void_at = $1, void_by = $2, void_reason = $3
+             WHERE site_id = $4 AND id = $5 AND void_at IS NULL",
         )
         .bind(time_text(&void.at))
         .bind(&void.by)
@@ -281,10 +275,9 @@ impl ReadingWrites for Session<WriteTx> {
         .bind(id)
         .execute(self.conn())
         .await?
-        .rows_affected()
             == 1;
         if voided {
-            sqlx::query("UPDATE reading_volumes SET void = 1 WHERE reading_id = ?")
+            sql("UPDATE reading_volumes SET void = 1 WHERE reading_id = $1")
                 .bind(id)
                 .execute(self.conn())
                 .await?;

@@ -1,22 +1,21 @@
 //! `alerts`: one row per stay of a site in an alert state, from raise to clear,
 //! with its level, acknowledgement and the time its next reminder is due.
-//!
-//! One source for both backends (SQLite reads `$N` placeholders too), built into
-//! `sqlite` and `postgres` by `#[path]` on each one's `Session` and `Conn`.
 
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset, TimeDelta};
 
-use super::{Conn, Connection, Session, WriteTx, outbox, parse_text};
+use super::outbox;
 use crate::domain::alert::{
     Acknowledgement, Alert, AlertEvent, AlertKind, Change, Level, Transition,
 };
 use crate::domain::time::time_text;
+use crate::store::parse_text;
 use crate::store::rows::{AlertRow, select_alerts};
+use crate::store::sql::{Conn, Sql, SqlWrite, sql};
 use crate::store::{AlertReads, AlertWrites, StoreResult};
 
-async fn alert_of(conn: &mut Conn, site_id: &str, id: i64) -> StoreResult<Option<Alert>> {
-    let row: Option<AlertRow> = sqlx::query_as(select_alerts!("id = $2"))
+async fn alert_of(conn: Conn<'_>, site_id: &str, id: i64) -> StoreResult<Option<Alert>> {
+    let row: Option<AlertRow> = sql(select_alerts!("id = $2"))
         .bind(site_id)
         .bind(id)
         .fetch_optional(conn)
@@ -26,50 +25,54 @@ async fn alert_of(conn: &mut Conn, site_id: &str, id: i64) -> StoreResult<Option
 
 /// Queues `change` (an acknowledgement or a reminder) of alert `id` as it is now.
 pub(super) async fn queue_about(
-    conn: &mut Conn,
+    tx: &mut impl SqlWrite,
     site_id: &str,
     id: i64,
     change: Change,
     at: DateTime<FixedOffset>,
 ) -> StoreResult<Option<Alert>> {
-    let Some(alert) = alert_of(conn, site_id, id).await? else {
+    let Some(alert) = alert_of(tx.conn(), site_id, id).await? else {
         return Ok(None);
     };
-    let event = AlertEvent::about(site_id, &alert, change, at);
-    outbox::enqueue(conn, &event).await?;
-    tracing::info!(site = site_id, kind = %alert.kind, event = %event.id, "{}", event.message);
+    queue(tx, &AlertEvent::about(site_id, &alert, change, at)).await?;
     Ok(Some(alert))
 }
 
+/// Stores `event` in the outbox, for the webhooks that want it.
+async fn queue(tx: &mut impl SqlWrite, event: &AlertEvent) -> StoreResult<()> {
+    outbox::enqueue(tx, event).await?;
+    tx.effects().queued += 1;
+    tracing::info!(site = %event.site, kind = %event.kind, event = %event.id, "{}", event.message);
+    Ok(())
+}
+
 /// The ids and kinds of the site's open alerts, oldest first.
-pub(super) async fn open_ids(conn: &mut Conn, site_id: &str) -> StoreResult<Vec<(i64, AlertKind)>> {
-    let rows: Vec<(i64, String)> = sqlx::query_as(
-        "SELECT id, kind FROM alerts WHERE site_id = $1 AND cleared_at IS NULL ORDER BY id",
-    )
-    .bind(site_id)
-    .fetch_all(conn)
-    .await?;
+pub(super) async fn open_ids(conn: Conn<'_>, site_id: &str) -> StoreResult<Vec<(i64, AlertKind)>> {
+    let rows: Vec<(i64, String)> =
+        sql("SELECT id, kind FROM alerts WHERE site_id = $1 AND cleared_at IS NULL ORDER BY id")
+            .bind(site_id)
+            .fetch_all(conn)
+            .await?;
     rows.into_iter()
         .map(|(id, kind)| Ok((id, parse_text(&kind)?)))
         .collect()
 }
 
 #[async_trait]
-impl<C: Connection> AlertReads for Session<C> {
+impl<S: Sql> AlertReads for S {
     async fn open_alert_levels(&mut self, site_id: &str) -> StoreResult<Vec<(AlertKind, Level)>> {
-        let open: Vec<(String, String)> = sqlx::query_as(
-            "SELECT kind, level FROM alerts WHERE site_id = $1 AND cleared_at IS NULL",
-        )
-        .bind(site_id)
-        .fetch_all(self.conn())
-        .await?;
+        let open: Vec<(String, String)> =
+            sql("SELECT kind, level FROM alerts WHERE site_id = $1 AND cleared_at IS NULL")
+                .bind(site_id)
+                .fetch_all(self.conn())
+                .await?;
         open.iter()
             .map(|(k, l)| Ok((parse_text(k)?, parse_text(l)?)))
             .collect()
     }
 
     async fn open_alerts(&mut self, site_id: &str) -> StoreResult<Vec<Alert>> {
-        let rows: Vec<AlertRow> = sqlx::query_as(select_alerts!("cleared_at IS NULL ORDER BY id"))
+        let rows: Vec<AlertRow> = sql(select_alerts!("cleared_at IS NULL ORDER BY id"))
             .bind(site_id)
             .fetch_all(self.conn())
             .await?;
@@ -77,7 +80,7 @@ impl<C: Connection> AlertReads for Session<C> {
     }
 
     async fn recent_alerts(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Alert>> {
-        let rows: Vec<AlertRow> = sqlx::query_as(select_alerts!(
+        let rows: Vec<AlertRow> = sql(select_alerts!(
             "cleared_at IS NOT NULL ORDER BY id DESC LIMIT $2"
         ))
         .bind(site_id)
@@ -95,10 +98,8 @@ impl<C: Connection> AlertReads for Session<C> {
         &mut self,
         now: DateTime<FixedOffset>,
     ) -> StoreResult<Vec<(String, i64, i64)>> {
-        Ok(sqlx::query_as(
-            "SELECT site_id, id, next_reminder_us FROM alerts
-             WHERE next_reminder_us <= $1 ORDER BY next_reminder_us",
-        )
+        Ok(sql("SELECT site_id, id, next_reminder_us FROM alerts
+             WHERE next_reminder_us <= $1 ORDER BY next_reminder_us")
         .bind(now.timestamp_micros())
         .fetch_all(self.conn())
         .await?)
@@ -106,7 +107,7 @@ impl<C: Connection> AlertReads for Session<C> {
 }
 
 #[async_trait]
-impl AlertWrites for Session<WriteTx> {
+impl<S: SqlWrite> AlertWrites for S {
     async fn record_transitions(
         &mut self,
         site_id: &str,
@@ -122,7 +123,7 @@ impl AlertWrites for Session<WriteTx> {
             let next_reminder_us = remind_us.filter(|_| t.level == Level::Red);
             let alert_id: i64 = match t.change {
                 Change::Raised => {
-                    sqlx::query_scalar(
+                    sql(
                         "INSERT INTO alerts (site_id, kind, level, alert_limit, raised_at,
                                              raised_value, raised_reading_id, message,
                                              level_since, level_value, level_reading_id,
@@ -138,12 +139,12 @@ impl AlertWrites for Session<WriteTx> {
                     .bind(reading_id)
                     .bind(t.message())
                     .bind(next_reminder_us)
-                    .fetch_one(self.conn())
+                    .scalar(self.conn())
                     .await?
                 }
                 // An escalation calls for a new look: its acknowledgement goes.
                 Change::Escalated | Change::Deescalated => {
-                    sqlx::query_scalar(
+                    sql(
                         "UPDATE alerts SET level = $1, alert_limit = $2, level_since = $3,
                              level_value = $4, level_reading_id = $5, next_reminder_us = $6,
                              acknowledged_at = CASE WHEN $7 THEN NULL ELSE acknowledged_at END,
@@ -163,27 +164,23 @@ impl AlertWrites for Session<WriteTx> {
                     .bind(t.change == Change::Escalated)
                     .bind(site_id)
                     .bind(t.kind.as_ref())
-                    .fetch_one(self.conn())
+                    .scalar(self.conn())
                     .await?
                 }
                 _ => {
-                    sqlx::query_scalar(
-                        "UPDATE alerts SET cleared_at = $1, cleared_value = $2,
+                    sql("UPDATE alerts SET cleared_at = $1, cleared_value = $2,
                              cleared_reading_id = $3, next_reminder_us = NULL
-                         WHERE site_id = $4 AND kind = $5 AND cleared_at IS NULL RETURNING id",
-                    )
+                         WHERE site_id = $4 AND kind = $5 AND cleared_at IS NULL RETURNING id")
                     .bind(&at_text)
                     .bind(t.value)
                     .bind(reading_id)
                     .bind(site_id)
                     .bind(t.kind.as_ref())
-                    .fetch_one(self.conn())
+                    .scalar(self.conn())
                     .await?
                 }
             };
-            let event = AlertEvent::new(site_id, alert_id, reading_id, t, at);
-            outbox::enqueue(self.conn(), &event).await?;
-            tracing::info!(site = site_id, kind = %t.kind, event = %event.id, "{}", event.message);
+            queue(self, &AlertEvent::new(site_id, alert_id, reading_id, t, at)).await?;
         }
         Ok(transitions.len())
     }
@@ -194,7 +191,7 @@ impl AlertWrites for Session<WriteTx> {
         alert_id: i64,
         ack: &Acknowledgement,
     ) -> StoreResult<Option<Alert>> {
-        let done = sqlx::query(
+        let done = sql(
             "UPDATE alerts SET acknowledged_at = $1, acknowledged_by = $2,
                  acknowledged_comment = $3, next_reminder_us = NULL
              WHERE site_id = $4 AND id = $5 AND cleared_at IS NULL",
@@ -206,10 +203,10 @@ impl AlertWrites for Session<WriteTx> {
         .bind(alert_id)
         .execute(self.conn())
         .await?;
-        if done.rows_affected() == 0 {
+        if done == 0 {
             return Ok(None);
         }
-        queue_about(self.conn(), site_id, alert_id, Change::Acknowledged, ack.at).await
+        queue_about(self, site_id, alert_id, Change::Acknowledged, ack.at).await
     }
 
     async fn send_reminder(
@@ -221,24 +218,20 @@ impl AlertWrites for Session<WriteTx> {
         at: DateTime<FixedOffset>,
     ) -> StoreResult<bool> {
         // The claim: whoever moves `next_reminder_us` off `due_us` sends it.
-        let claimed = sqlx::query(
-            "UPDATE alerts SET next_reminder_us = $1
+        let claimed = sql("UPDATE alerts SET next_reminder_us = $1
              WHERE site_id = $2 AND id = $3 AND next_reminder_us = $4 AND cleared_at IS NULL
-               AND level = 'red' AND acknowledged_at IS NULL",
-        )
+               AND level = 'red' AND acknowledged_at IS NULL")
         .bind(next.map(|t| t.timestamp_micros()))
         .bind(site_id)
         .bind(alert_id)
         .bind(due_us)
         .execute(self.conn())
         .await?;
-        if claimed.rows_affected() == 0 {
+        if claimed == 0 {
             return Ok(false);
         }
-        Ok(
-            queue_about(self.conn(), site_id, alert_id, Change::Reminder, at)
-                .await?
-                .is_some(),
-        )
+        Ok(queue_about(self, site_id, alert_id, Change::Reminder, at)
+            .await?
+            .is_some())
     }
 }

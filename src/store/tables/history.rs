@@ -1,29 +1,29 @@
 //! A long history read in bounded pieces: `readings`' derived columns, chart
 //! spans, surveys for a back-analysis, windows of readings; and `refits`.
-//!
-//! One source for both backends (SQLite reads `$N` placeholders too), built into
-//! `sqlite` and `postgres` by `#[path]` on each one's `Session`.
 
 use async_trait::async_trait;
 
-use super::{Connection, Session, WriteTx};
 use crate::domain::history::{Derived, Span};
 use crate::domain::reading::{Position, Reading};
 use crate::store::rows::{ReadingRow, grouped, order_key};
+use crate::store::sql::{Query, Sql, SqlWrite, sql};
 use crate::store::{HistoryReads, HistoryWrites, StoreResult, Survey};
 
 /// Whole readings (with their volumes) of the site `$1` that are counted and meet
 /// `condition`, in `order`, the first `$2` of them; then in `taken_at` order.
-fn with_volumes(condition: &str, order: &str) -> String {
-    format!(
+fn with_volumes<'q>(condition: &'static str, order: &'static str) -> Query<'q> {
+    let mut q = sql(
         "SELECT r.id, r.site_revision, r.client_id, r.taken_at, r.received_at, r.depth_m,
                 r.tilt_ns_deg, r.tilt_ew_deg, r.note, r.recorded_by, r.void_at, r.void_by,
                 r.void_reason, v.chamber_id, v.excavated_m3
-         FROM (SELECT * FROM readings WHERE site_id = $1 AND void_at IS NULL AND {condition}
-               ORDER BY {order} LIMIT $2) r
+         FROM (SELECT * FROM readings WHERE site_id = $1 AND void_at IS NULL AND ",
+    );
+    q.push(condition).push(" ORDER BY ").push(order).push(
+        " LIMIT $2) r
          LEFT JOIN reading_volumes v ON v.reading_id = r.id
-         ORDER BY r.taken_at_us, r.id, v.position"
-    )
+         ORDER BY r.taken_at_us, r.id, v.position",
+    );
+    q
 }
 
 type SpanRow = (
@@ -39,7 +39,7 @@ type SpanRow = (
 );
 
 #[async_trait]
-impl<C: Connection> HistoryReads for Session<C> {
+impl<S: Sql> HistoryReads for S {
     async fn spans(
         &mut self,
         site_id: &str,
@@ -47,7 +47,7 @@ impl<C: Connection> HistoryReads for Session<C> {
         to_us: i64,
         span_us: i64,
     ) -> StoreResult<Vec<Span>> {
-        let rows: Vec<SpanRow> = sqlx::query_as(
+        let rows: Vec<SpanRow> = sql(
             "SELECT MIN(taken_at_us), MAX(taken_at_us), COUNT(*), MIN(depth_m), MAX(depth_m),
                     MIN(ks), MAX(ks), MIN(excavated_total_m3), MAX(excavated_total_m3)
              FROM readings
@@ -81,10 +81,8 @@ impl<C: Connection> HistoryReads for Session<C> {
         from_us: i64,
         to_us: i64,
     ) -> StoreResult<(i64, Option<i64>)> {
-        Ok(sqlx::query_as(
-            "SELECT COUNT(*), MIN(taken_at_us) FROM readings
-             WHERE site_id = $1 AND void_at IS NULL AND taken_at_us >= $2 AND taken_at_us <= $3",
-        )
+        Ok(sql("SELECT COUNT(*), MIN(taken_at_us) FROM readings
+             WHERE site_id = $1 AND void_at IS NULL AND taken_at_us >= $2 AND taken_at_us <= $3")
         .bind(site_id)
         .bind(from_us)
         .bind(to_us)
@@ -93,7 +91,7 @@ impl<C: Connection> HistoryReads for Session<C> {
     }
 
     async fn surveys(&mut self, site_id: &str) -> StoreResult<Vec<Survey>> {
-        let rows: Vec<(i64, i64, f64, f64, f64)> = sqlx::query_as(
+        let rows: Vec<(i64, i64, f64, f64, f64)> = sql(
             "SELECT id, taken_at_us, depth_m, tilt_ns_deg, tilt_ew_deg FROM readings
              WHERE site_id = $1 AND void_at IS NULL ORDER BY taken_at_us, id",
         )
@@ -120,21 +118,19 @@ impl<C: Connection> HistoryReads for Session<C> {
         from_us: i64,
         to_us: i64,
     ) -> StoreResult<Vec<Reading>> {
-        let sql = with_volumes("taken_at_us >= $3 AND taken_at_us < $4", "taken_at_us, id");
-        // Made of the literals above only.
-        let rows: Vec<ReadingRow> = sqlx::query_as(sqlx::AssertSqlSafe(sql))
-            .bind(site_id)
-            .bind(i64::MAX)
-            .bind(from_us)
-            .bind(to_us)
-            .fetch_all(self.conn())
-            .await?;
+        let rows: Vec<ReadingRow> =
+            with_volumes("taken_at_us >= $3 AND taken_at_us < $4", "taken_at_us, id")
+                .bind(site_id)
+                .bind(i64::MAX)
+                .bind(from_us)
+                .bind(to_us)
+                .fetch_all(self.conn())
+                .await?;
         grouped(rows)
     }
 
     async fn last_before(&mut self, site_id: &str, to_us: i64) -> StoreResult<Option<Reading>> {
-        let sql = with_volumes("taken_at_us < $3", "taken_at_us DESC, id DESC");
-        let rows: Vec<ReadingRow> = sqlx::query_as(sqlx::AssertSqlSafe(sql))
+        let rows: Vec<ReadingRow> = with_volumes("taken_at_us < $3", "taken_at_us DESC, id DESC")
             .bind(site_id)
             .bind(1_i64)
             .bind(to_us)
@@ -144,72 +140,68 @@ impl<C: Connection> HistoryReads for Session<C> {
     }
 
     async fn sites_to_derive(&mut self) -> StoreResult<Vec<String>> {
-        Ok(sqlx::query_scalar(
+        Ok(sql(
             "SELECT DISTINCT site_id FROM readings WHERE derived = 0 AND void_at IS NULL
              ORDER BY site_id",
         )
-        .fetch_all(self.conn())
+        .scalars(self.conn())
         .await?)
     }
 
     async fn to_derive(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Reading>> {
-        let sql = with_volumes(
+        let rows: Vec<ReadingRow> = with_volumes(
             "(taken_at_us, id) >= (SELECT taken_at_us, id FROM readings
                                    WHERE site_id = $1 AND derived = 0 AND void_at IS NULL
                                    ORDER BY taken_at_us, id LIMIT 1)",
             "taken_at_us, id",
-        );
-        let rows: Vec<ReadingRow> = sqlx::query_as(sqlx::AssertSqlSafe(sql))
-            .bind(site_id)
-            .bind(i64::from(limit))
-            .fetch_all(self.conn())
-            .await?;
+        )
+        .bind(site_id)
+        .bind(i64::from(limit))
+        .fetch_all(self.conn())
+        .await?;
         grouped(rows)
     }
 
     async fn underived(&mut self, site_id: &str) -> StoreResult<i64> {
-        Ok(sqlx::query_scalar(
+        Ok(sql(
             "SELECT COUNT(*) FROM readings WHERE site_id = $1 AND derived = 0 AND void_at IS NULL",
         )
         .bind(site_id)
-        .fetch_one(self.conn())
+        .scalar(self.conn())
         .await?)
     }
 }
 
 #[async_trait]
-impl HistoryWrites for Session<WriteTx> {
+impl<S: SqlWrite> HistoryWrites for S {
     async fn set_derived(&mut self, derived: &[Derived]) -> StoreResult<()> {
         for d in derived {
-            sqlx::query(
-                "UPDATE readings SET derived = 1, ks = $1, excavated_total_m3 = $2 WHERE id = $3",
-            )
-            .bind(d.ks)
-            .bind(d.excavated_total_m3)
-            .bind(d.reading_id)
-            .execute(self.conn())
-            .await?;
+            sql("UPDATE readings SET derived = 1, ks = $1, excavated_total_m3 = $2 WHERE id = $3")
+                .bind(d.ks)
+                .bind(d.excavated_total_m3)
+                .bind(d.reading_id)
+                .execute(self.conn())
+                .await?;
         }
         Ok(())
     }
 
     async fn underive_after(&mut self, site_id: &str, at: &Position) -> StoreResult<()> {
         let (taken_at_us, id) = order_key(at);
-        sqlx::query(
-            "UPDATE readings SET derived = 0
+        sql("UPDATE readings SET derived = 0
              WHERE site_id = $1 AND void_at IS NULL AND derived = 1
-               AND (taken_at_us, id) > ($2, $3)",
-        )
+               AND (taken_at_us, id) > ($2, $3)")
         .bind(site_id)
         .bind(taken_at_us)
         .bind(id)
         .execute(self.conn())
         .await?;
+        self.effects().jobs = true;
         Ok(())
     }
 
     async fn request_refit(&mut self, site_id: &str, due_us: i64, by: &str) -> StoreResult<()> {
-        sqlx::query(
+        sql(
             "INSERT INTO refits (site_id, due_us, requested_by) VALUES ($1, $2, $3)
              ON CONFLICT (site_id) DO NOTHING",
         )
@@ -218,6 +210,7 @@ impl HistoryWrites for Session<WriteTx> {
         .bind(by)
         .execute(self.conn())
         .await?;
+        self.effects().jobs = true;
         Ok(())
     }
 
@@ -229,14 +222,12 @@ impl HistoryWrites for Session<WriteTx> {
     ) -> StoreResult<Option<(String, String)>> {
         // The condition is checked again on the row itself, so of two processes
         // that picked the same re-fit, one claims it.
-        Ok(sqlx::query_as(
-            "UPDATE refits SET claim_id = $1, claim_until_us = $3
+        Ok(sql("UPDATE refits SET claim_id = $1, claim_until_us = $3
              WHERE site_id = (SELECT site_id FROM refits
                               WHERE claim_until_us IS NULL OR claim_until_us < $2
                               ORDER BY due_us, site_id LIMIT 1)
                AND (claim_until_us IS NULL OR claim_until_us < $2)
-             RETURNING site_id, requested_by",
-        )
+             RETURNING site_id, requested_by")
         .bind(claimant)
         .bind(now_us)
         .bind(until_us)
@@ -245,13 +236,13 @@ impl HistoryWrites for Session<WriteTx> {
     }
 
     async fn end_refit(&mut self, site_id: &str, claimant: &str, done: bool) -> StoreResult<()> {
-        let sql = if done {
+        let statement = if done {
             "DELETE FROM refits WHERE site_id = $1 AND claim_id = $2"
         } else {
             "UPDATE refits SET claim_id = NULL, claim_until_us = NULL
              WHERE site_id = $1 AND claim_id = $2"
         };
-        sqlx::query(sql)
+        sql(statement)
             .bind(site_id)
             .bind(claimant)
             .execute(self.conn())

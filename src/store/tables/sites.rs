@@ -1,20 +1,18 @@
 //! `sites` and `site_revisions`.
-//!
-//! One source for both backends (SQLite reads `$N` placeholders too), built into
-//! `sqlite` and `postgres` by `#[path]` on each one's `Session`.
 
 use async_trait::async_trait;
 
-use super::{Connection, Session, WriteTx, parse_time};
 use crate::domain::site::{Revision, Site};
 use crate::domain::time::time_text;
+use crate::store::parse_time;
 use crate::store::rows::{SiteRow, select_sites, site_from_row};
+use crate::store::sql::{Sql, SqlWrite, sql};
 use crate::store::{SiteReads, SiteWrites, StoreResult};
 
 #[async_trait]
-impl<C: Connection> SiteReads for Session<C> {
+impl<S: Sql> SiteReads for S {
     async fn site(&mut self, id: &str) -> StoreResult<Option<Site>> {
-        let row: Option<SiteRow> = sqlx::query_as(select_sites!("WHERE s.id = $1"))
+        let row: Option<SiteRow> = sql(select_sites!("WHERE s.id = $1"))
             .bind(id)
             .fetch_optional(self.conn())
             .await?;
@@ -22,23 +20,21 @@ impl<C: Connection> SiteReads for Session<C> {
     }
 
     async fn sites(&mut self) -> StoreResult<Vec<Site>> {
-        let rows: Vec<SiteRow> = sqlx::query_as(select_sites!("ORDER BY s.created_at, s.id"))
+        let rows: Vec<SiteRow> = sql(select_sites!("ORDER BY s.created_at, s.id"))
             .fetch_all(self.conn())
             .await?;
         rows.into_iter().map(site_from_row).collect()
     }
 
     async fn site_exists(&mut self, id: &str) -> StoreResult<bool> {
-        Ok(
-            sqlx::query_scalar("SELECT EXISTS (SELECT 1 FROM sites WHERE id = $1)")
-                .bind(id)
-                .fetch_one(self.conn())
-                .await?,
-        )
+        Ok(sql("SELECT EXISTS (SELECT 1 FROM sites WHERE id = $1)")
+            .bind(id)
+            .scalar(self.conn())
+            .await?)
     }
 
     async fn revisions(&mut self, site_id: &str) -> StoreResult<Vec<Revision>> {
-        let rows: Vec<(i64, String, String)> = sqlx::query_as(
+        let rows: Vec<(i64, String, String)> = sql(
             "SELECT revision, created_at, config FROM site_revisions WHERE site_id = $1
              ORDER BY revision",
         )
@@ -58,23 +54,21 @@ impl<C: Connection> SiteReads for Session<C> {
 }
 
 #[async_trait]
-impl SiteWrites for Session<WriteTx> {
+impl<S: SqlWrite> SiteWrites for S {
     async fn insert_site(&mut self, site: &Site) -> StoreResult<()> {
-        sqlx::query(
-            "INSERT INTO sites (id, revision, created_at, updated_at) VALUES ($1, $2, $3, $4)",
-        )
-        .bind(&site.id)
-        .bind(site.revision)
-        .bind(time_text(&site.created_at))
-        .bind(time_text(&site.updated_at))
-        .execute(self.conn())
-        .await?;
-        self.insert_revision(site).await
+        sql("INSERT INTO sites (id, revision, created_at, updated_at) VALUES ($1, $2, $3, $4)")
+            .bind(&site.id)
+            .bind(site.revision)
+            .bind(time_text(&site.created_at))
+            .bind(time_text(&site.updated_at))
+            .execute(self.conn())
+            .await?;
+        insert_revision(self, site).await
     }
 
     async fn revise_site(&mut self, site: &Site) -> StoreResult<()> {
-        self.insert_revision(site).await?;
-        sqlx::query("UPDATE sites SET revision = $1, updated_at = $2 WHERE id = $3")
+        insert_revision(self, site).await?;
+        sql("UPDATE sites SET revision = $1, updated_at = $2 WHERE id = $3")
             .bind(site.revision)
             .bind(time_text(&site.updated_at))
             .bind(&site.id)
@@ -84,19 +78,17 @@ impl SiteWrites for Session<WriteTx> {
     }
 }
 
-impl Session<WriteTx> {
-    /// The site's current revision, made when the site was last updated.
-    async fn insert_revision(&mut self, site: &Site) -> StoreResult<()> {
-        sqlx::query(
-            "INSERT INTO site_revisions (site_id, revision, config, created_at)
+/// The site's current revision, made when the site was last updated.
+async fn insert_revision(tx: &mut impl SqlWrite, site: &Site) -> StoreResult<()> {
+    sql(
+        "INSERT INTO site_revisions (site_id, revision, config, created_at)
              VALUES ($1, $2, $3, $4)",
-        )
-        .bind(&site.id)
-        .bind(site.revision)
-        .bind(serde_json::to_string(&site.config)?)
-        .bind(time_text(&site.updated_at))
-        .execute(self.conn())
-        .await?;
-        Ok(())
-    }
+    )
+    .bind(&site.id)
+    .bind(site.revision)
+    .bind(serde_json::to_string(&site.config)?)
+    .bind(time_text(&site.updated_at))
+    .execute(tx.conn())
+    .await?;
+    Ok(())
 }

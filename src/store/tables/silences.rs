@@ -1,25 +1,23 @@
 //! `silences`: planned work during which a site's alerts of some kinds send
 //! nothing; each row's end is a timer, sent once by whoever claims it.
-//!
-//! One source for both backends (SQLite reads `$N` placeholders too), built into
-//! `sqlite` and `postgres` by `#[path]` on each one's `Session` and `Conn`.
 
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 
-use super::{Conn, Connection, Session, WriteTx, alerts};
+use super::alerts;
 use crate::domain::alert::{AlertKind, Change};
 use crate::domain::silence::Silence;
 use crate::domain::time::time_text;
 use crate::store::rows::{SilenceRow, select_silences};
+use crate::store::sql::{Conn, Sql, SqlWrite, sql};
 use crate::store::{SilenceReads, SilenceWrites, StoreResult};
 
 async fn holding(
-    conn: &mut Conn,
+    conn: Conn<'_>,
     site_id: &str,
     now: DateTime<FixedOffset>,
 ) -> StoreResult<Vec<Silence>> {
-    let rows: Vec<SilenceRow> = sqlx::query_as(select_silences!("ends_us > $2 ORDER BY ends_us"))
+    let rows: Vec<SilenceRow> = sql(select_silences!("ends_us > $2 ORDER BY ends_us"))
         .bind(site_id)
         .bind(now.timestamp_micros())
         .fetch_all(conn)
@@ -29,7 +27,7 @@ async fn holding(
 
 /// Whether a silence of the site holds `kind` back at `at`.
 pub(super) async fn holds(
-    conn: &mut Conn,
+    conn: Conn<'_>,
     site_id: &str,
     kind: AlertKind,
     at: DateTime<FixedOffset>,
@@ -40,8 +38,8 @@ pub(super) async fn holds(
         .any(|s| s.covers(kind)))
 }
 
-async fn silence_of(conn: &mut Conn, site_id: &str, id: &str) -> StoreResult<Option<Silence>> {
-    let row: Option<SilenceRow> = sqlx::query_as(select_silences!("id = $2"))
+async fn silence_of(conn: Conn<'_>, site_id: &str, id: &str) -> StoreResult<Option<Silence>> {
+    let row: Option<SilenceRow> = sql(select_silences!("id = $2"))
         .bind(site_id)
         .bind(id)
         .fetch_optional(conn)
@@ -50,7 +48,7 @@ async fn silence_of(conn: &mut Conn, site_id: &str, id: &str) -> StoreResult<Opt
 }
 
 #[async_trait]
-impl<C: Connection> SilenceReads for Session<C> {
+impl<S: Sql> SilenceReads for S {
     async fn silences(
         &mut self,
         site_id: &str,
@@ -67,7 +65,7 @@ impl<C: Connection> SilenceReads for Session<C> {
         &mut self,
         now: DateTime<FixedOffset>,
     ) -> StoreResult<Vec<(String, String)>> {
-        Ok(sqlx::query_as(
+        Ok(sql(
             "SELECT site_id, id FROM silences WHERE end_sent = 0 AND ends_us <= $1
              ORDER BY ends_us",
         )
@@ -78,9 +76,9 @@ impl<C: Connection> SilenceReads for Session<C> {
 }
 
 #[async_trait]
-impl SilenceWrites for Session<WriteTx> {
+impl<S: SqlWrite> SilenceWrites for S {
     async fn insert_silence(&mut self, site_id: &str, silence: &Silence) -> StoreResult<()> {
-        sqlx::query(
+        sql(
             "INSERT INTO silences (id, site_id, kinds, reason, created_by, created_at, until,
                                    ends_us)
              VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
@@ -111,7 +109,7 @@ impl SilenceWrites for Session<WriteTx> {
         at: DateTime<FixedOffset>,
         by: &str,
     ) -> StoreResult<bool> {
-        let ended = sqlx::query(
+        let ended = sql(
             "UPDATE silences SET ended_at = $1, ended_by = $2, ends_us = $3
              WHERE site_id = $4 AND id = $5 AND ends_us > $6",
         )
@@ -123,7 +121,7 @@ impl SilenceWrites for Session<WriteTx> {
         .bind(at.timestamp_micros())
         .execute(self.conn())
         .await?;
-        Ok(ended.rows_affected() == 1)
+        Ok(ended == 1)
     }
 
     async fn send_silence_end(
@@ -132,10 +130,8 @@ impl SilenceWrites for Session<WriteTx> {
         id: &str,
         at: DateTime<FixedOffset>,
     ) -> StoreResult<Option<usize>> {
-        let claimed = sqlx::query(
-            "UPDATE silences SET end_sent = 1
-             WHERE site_id = $1 AND id = $2 AND end_sent = 0 AND ends_us <= $3",
-        )
+        let claimed = sql("UPDATE silences SET end_sent = 1
+             WHERE site_id = $1 AND id = $2 AND end_sent = 0 AND ends_us <= $3")
         .bind(site_id)
         .bind(id)
         .bind(at.timestamp_micros())
@@ -143,14 +139,14 @@ impl SilenceWrites for Session<WriteTx> {
         .await?;
         let Some(silence) = silence_of(self.conn(), site_id, id)
             .await?
-            .filter(|_| claimed.rows_affected() == 1)
+            .filter(|_| claimed == 1)
         else {
             return Ok(None);
         };
         let mut queued = 0;
         for (alert_id, kind) in alerts::open_ids(self.conn(), site_id).await? {
             if silence.covers(kind) {
-                alerts::queue_about(self.conn(), site_id, alert_id, Change::Reminder, at).await?;
+                alerts::queue_about(self, site_id, alert_id, Change::Reminder, at).await?;
                 queued += 1;
             }
         }

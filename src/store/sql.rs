@@ -1,0 +1,279 @@
+//! The statements of both backends, written once (`tables/`): `$N` placeholders,
+//! which SQLite reads too; values bound as any type both drivers encode; rows read
+//! as any type both decode. A backend hands its connection over as a [`Conn`], and
+//! the few words its SQL says otherwise are [`Dialect`] pieces, each given as both
+//! backends say it.
+
+use std::borrow::Cow;
+use std::fmt::Write as _;
+
+use sqlx::error::BoxDynError;
+use sqlx::postgres::{PgArguments, PgRow};
+use sqlx::sqlite::{SqliteArguments, SqliteRow};
+use sqlx::{Arguments as _, AssertSqlSafe, Encode, FromRow, PgConnection, Postgres, Sqlite};
+use sqlx::{SqliteConnection, Type};
+
+use super::{Effects, StoreError, StoreResult};
+
+/// A connection of either backend, for one statement.
+pub enum Conn<'c> {
+    Sqlite(&'c mut SqliteConnection),
+    Postgres(&'c mut PgConnection),
+}
+
+/// What a backend's session gives the shared statements: its connection.
+pub trait Sql: Send {
+    fn conn(&mut self) -> Conn<'_>;
+}
+
+/// What a backend's write transaction gives besides: what it changed so far (for
+/// its commit to answer), and the word to other processes at the commit.
+#[async_trait::async_trait]
+pub trait SqlWrite: Sql {
+    fn effects(&mut self) -> &mut Effects;
+
+    /// Tells the other processes serving the database, at the commit, that
+    /// `what` changed (`site <id>` or `tokens`); a SQLite file is served by one
+    /// process, which knows its own writes.
+    async fn notify(&mut self, what: &str) -> StoreResult<()>;
+}
+
+/// A value either backend can bind, borrowed for `'q`.
+pub trait Arg<'q>: Send + Sync {
+    fn add_sqlite(&self, args: &mut SqliteArguments) -> Result<(), BoxDynError>;
+    fn add_postgres(&self, args: &mut PgArguments) -> Result<(), BoxDynError>;
+}
+
+impl<'q, T> Arg<'q> for T
+where
+    T: Encode<'q, Sqlite> + Type<Sqlite> + Send + Sync,
+    T: Encode<'q, Postgres> + Type<Postgres>,
+{
+    fn add_sqlite(&self, args: &mut SqliteArguments) -> Result<(), BoxDynError> {
+        args.add(self)
+    }
+
+    fn add_postgres(&self, args: &mut PgArguments) -> Result<(), BoxDynError> {
+        args.add(self)
+    }
+}
+
+/// A row either backend can read.
+pub trait Row: for<'r> FromRow<'r, SqliteRow> + for<'r> FromRow<'r, PgRow> + Send + Unpin {}
+
+impl<T> Row for T where T: for<'r> FromRow<'r, SqliteRow> + for<'r> FromRow<'r, PgRow> + Send + Unpin
+{}
+
+/// A piece of SQL the backends say differently.
+#[derive(Debug, Clone, Copy)]
+pub struct Dialect {
+    pub sqlite: &'static str,
+    pub postgres: &'static str,
+}
+
+/// What the elements of a JSON array are read as, in its rows (`key`, `value`).
+#[derive(Debug, Clone, Copy)]
+pub enum Elements {
+    /// Strings and numbers, as their text (SQLite: as themselves).
+    Texts,
+    /// JSON values, to be taken apart with `->>`.
+    Values,
+}
+
+impl Elements {
+    /// The start of the rows of a JSON array, `key` counted from 0; the array's
+    /// expression and [`JSON_ROWS_END`] follow.
+    fn start(self) -> Dialect {
+        Dialect {
+            sqlite: "json_each(",
+            postgres: match self {
+                Elements::Texts => {
+                    "(SELECT value, nth - 1 AS key FROM json_array_elements_text(CAST("
+                }
+                Elements::Values => "(SELECT value, nth - 1 AS key FROM json_array_elements(CAST(",
+            },
+        }
+    }
+}
+
+const JSON_ROWS_END: Dialect = Dialect {
+    sqlite: ")",
+    postgres: " AS json)) WITH ORDINALITY AS e (value, nth))",
+};
+
+/// A piece of a statement: the same on both backends, or not.
+enum Piece {
+    Both(&'static str),
+    Dialect(Dialect),
+    Placeholder(usize),
+}
+
+/// A statement with its values, made of literals only (so it is safe to run).
+pub struct Query<'q> {
+    pieces: Vec<Piece>,
+    args: Vec<Box<dyn Arg<'q> + 'q>>,
+}
+
+/// A statement of `text`, its values bound in the order of their `$N`.
+pub fn sql<'q>(text: &'static str) -> Query<'q> {
+    Query {
+        pieces: vec![Piece::Both(text)],
+        args: Vec::new(),
+    }
+}
+
+impl<'q> Query<'q> {
+    /// Binds the value of the next `$N` written in the statement's text.
+    pub fn bind(mut self, value: impl Arg<'q> + 'q) -> Self {
+        self.args.push(Box::new(value));
+        self
+    }
+
+    /// Appends literal SQL: a statement built of the conditions a filter has.
+    pub fn push(&mut self, text: &'static str) -> &mut Self {
+        self.pieces.push(Piece::Both(text));
+        self
+    }
+
+    /// Appends what the backends say differently.
+    pub fn push_dialect(&mut self, piece: Dialect) -> &mut Self {
+        self.pieces.push(Piece::Dialect(piece));
+        self
+    }
+
+    /// Appends the rows (`key`, `value`) of the JSON array `json`, bound: a list
+    /// that is one value on either backend.
+    pub fn push_json_rows(&mut self, elements: Elements, json: String) -> &mut Self {
+        self.push_dialect(elements.start())
+            .push_bind(json)
+            .push_dialect(JSON_ROWS_END)
+    }
+
+    /// Appends the rows of the JSON array held as text in `column`.
+    pub fn push_json_rows_of(&mut self, elements: Elements, column: &'static str) -> &mut Self {
+        self.push_dialect(elements.start())
+            .push(column)
+            .push_dialect(JSON_ROWS_END)
+    }
+
+    /// Appends the placeholder of `value`, bound after those before it.
+    pub fn push_bind(&mut self, value: impl Arg<'q> + 'q) -> &mut Self {
+        self.args.push(Box::new(value));
+        self.pieces.push(Piece::Placeholder(self.args.len()));
+        self
+    }
+
+    /// The statement's text on `conn`'s backend.
+    fn text(&self, conn: &Conn<'_>) -> AssertSqlSafe<Cow<'static, str>> {
+        if let [Piece::Both(text)] = self.pieces[..] {
+            return AssertSqlSafe(Cow::Borrowed(text));
+        }
+        let mut text = String::new();
+        for piece in &self.pieces {
+            match (piece, conn) {
+                (Piece::Both(t), _) => text.push_str(t),
+                (Piece::Dialect(d), Conn::Sqlite(_)) => text.push_str(d.sqlite),
+                (Piece::Dialect(d), Conn::Postgres(_)) => text.push_str(d.postgres),
+                (Piece::Placeholder(n), _) => {
+                    let _ = write!(text, "${n}");
+                }
+            }
+        }
+        // Made of the literals of this crate and placeholders only.
+        AssertSqlSafe(Cow::Owned(text))
+    }
+
+    fn sqlite_args(&self) -> StoreResult<SqliteArguments> {
+        let mut args = SqliteArguments::default();
+        for arg in &self.args {
+            arg.add_sqlite(&mut args).map_err(StoreError::Database)?;
+        }
+        Ok(args)
+    }
+
+    fn postgres_args(&self) -> StoreResult<PgArguments> {
+        let mut args = PgArguments::default();
+        for arg in &self.args {
+            arg.add_postgres(&mut args).map_err(StoreError::Database)?;
+        }
+        Ok(args)
+    }
+
+    /// Runs it; answers the rows it changed.
+    pub async fn execute(self, conn: Conn<'_>) -> StoreResult<u64> {
+        let text = self.text(&conn);
+        Ok(match conn {
+            Conn::Sqlite(c) => sqlx::query_with(text, self.sqlite_args()?)
+                .execute(c)
+                .await?
+                .rows_affected(),
+            Conn::Postgres(c) => sqlx::query_with(text, self.postgres_args()?)
+                .execute(c)
+                .await?
+                .rows_affected(),
+        })
+    }
+
+    pub async fn fetch_all<R: Row>(self, conn: Conn<'_>) -> StoreResult<Vec<R>> {
+        let text = self.text(&conn);
+        Ok(match conn {
+            Conn::Sqlite(c) => {
+                sqlx::query_as_with(text, self.sqlite_args()?)
+                    .fetch_all(c)
+                    .await?
+            }
+            Conn::Postgres(c) => {
+                sqlx::query_as_with(text, self.postgres_args()?)
+                    .fetch_all(c)
+                    .await?
+            }
+        })
+    }
+
+    pub async fn fetch_optional<R: Row>(self, conn: Conn<'_>) -> StoreResult<Option<R>> {
+        let text = self.text(&conn);
+        Ok(match conn {
+            Conn::Sqlite(c) => {
+                sqlx::query_as_with(text, self.sqlite_args()?)
+                    .fetch_optional(c)
+                    .await?
+            }
+            Conn::Postgres(c) => {
+                sqlx::query_as_with(text, self.postgres_args()?)
+                    .fetch_optional(c)
+                    .await?
+            }
+        })
+    }
+
+    pub async fn fetch_one<R: Row>(self, conn: Conn<'_>) -> StoreResult<R> {
+        self.fetch_optional(conn)
+            .await?
+            .ok_or_else(|| StoreError::Database(Box::new(sqlx::Error::RowNotFound)))
+    }
+
+    /// The one column of the one row it answers.
+    pub async fn scalar<T>(self, conn: Conn<'_>) -> StoreResult<T>
+    where
+        (T,): Row,
+    {
+        Ok(self.fetch_one::<(T,)>(conn).await?.0)
+    }
+
+    /// The one column of each row it answers.
+    pub async fn scalars<T>(self, conn: Conn<'_>) -> StoreResult<Vec<T>>
+    where
+        (T,): Row,
+    {
+        let rows = self.fetch_all::<(T,)>(conn).await?;
+        Ok(rows.into_iter().map(|(t,)| t).collect())
+    }
+
+    /// The one column of the row it answers, if any.
+    pub async fn optional_scalar<T>(self, conn: Conn<'_>) -> StoreResult<Option<T>>
+    where
+        (T,): Row,
+    {
+        Ok(self.fetch_optional::<(T,)>(conn).await?.map(|(t,)| t))
+    }
+}

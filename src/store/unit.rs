@@ -1,0 +1,153 @@
+//! A site write as one unit of work, the same for the use cases and the workers:
+//! begun with the site's lock held, the site loaded and a read session open (for
+//! the checks and the model's input); then one write transaction; its commit
+//! answers what it changed and tells the write's [`Observer`] before the lock
+//! passes on, so that whatever is kept beside the database (the poll cache, the
+//! workers' wake-ups) follows every commit, and no write picks what to tell.
+
+use std::marker::PhantomData;
+use std::ops::{Deref, DerefMut};
+use std::sync::Arc;
+
+use super::{Effects, Reads, SiteLock, Store, StoreResult, Writes};
+use crate::domain::site::Site;
+
+/// Told of each commit of a site write, with the site's lock still held.
+pub trait Observer: Send + Sync {
+    /// `Some`: what a commit changed. `None`: a commit whose outcome is not known
+    /// (it reported an error, yet may have landed), so nothing kept of the site
+    /// can be trusted.
+    fn committed(&self, site_id: &str, effects: Option<&Effects>);
+}
+
+/// What a site write holds from its beginning to its commit.
+struct Held {
+    store: Store,
+    site_id: String,
+    observer: Arc<dyn Observer>,
+    _lock: SiteLock,
+}
+
+/// A site write begun: the site's lock and a read session.
+pub struct SiteWrite {
+    reads: Box<dyn Reads>,
+    held: Held,
+}
+
+/// The write transaction of a site write; rolled back when dropped uncommitted.
+pub struct SiteTx {
+    writes: Box<dyn Writes>,
+    held: Held,
+}
+
+impl Store {
+    /// Begins a write of the site: takes its lock (a lock that cannot be taken
+    /// fails the write) and loads it; `None` when there is no such site.
+    pub async fn begin_site(
+        &self,
+        site_id: &str,
+        observer: Arc<dyn Observer>,
+    ) -> StoreResult<Option<(Site, SiteWrite)>> {
+        let lock = self.lock_site(site_id).await?;
+        let mut reads = self.read().await?;
+        let Some(site) = reads.site(site_id).await? else {
+            return Ok(None);
+        };
+        let held = Held {
+            store: self.clone(),
+            site_id: site.id.clone(),
+            observer,
+            _lock: lock,
+        };
+        Ok(Some((site, SiteWrite { reads, held })))
+    }
+
+    /// Begins the write that creates the site `site_id`: its lock, so that two
+    /// creations of one id take turns, and the transaction at once.
+    pub async fn begin_new_site(
+        &self,
+        site_id: &str,
+        observer: Arc<dyn Observer>,
+    ) -> StoreResult<SiteTx> {
+        let lock = self.lock_site(site_id).await?;
+        Ok(SiteTx {
+            writes: self.write().await?,
+            held: Held {
+                store: self.clone(),
+                site_id: site_id.to_string(),
+                observer,
+                _lock: lock,
+            },
+        })
+    }
+}
+
+impl SiteWrite {
+    /// The read session the site was loaded with: the site's lock keeps what it
+    /// reads as it is until the commit.
+    pub fn reads(&mut self) -> &mut dyn Reads {
+        &mut *self.reads
+    }
+
+    /// A write transaction that cannot commit, beside the read session: what the
+    /// write would leave, read before the model runs outside any transaction (a
+    /// writer holds every other site's writes). Rolled back when dropped.
+    /// It borrows the write, so it is over before the write's transaction begins.
+    pub async fn rehearsal(&mut self) -> StoreResult<Rehearsal<'_>> {
+        Ok(Rehearsal(self.held.store.write().await?, PhantomData))
+    }
+
+    /// Ends the read session and begins the write transaction.
+    pub async fn transaction(self) -> StoreResult<SiteTx> {
+        let Self { reads, held } = self;
+        // Its connection goes back to the pool before the transaction takes one.
+        drop(reads);
+        Ok(SiteTx {
+            writes: held.store.write().await?,
+            held,
+        })
+    }
+}
+
+impl SiteTx {
+    /// Commits, tells the observer what changed (or that the outcome is not
+    /// known), then lets the site's lock go.
+    pub async fn commit(self) -> StoreResult<Effects> {
+        let Self { writes, held } = self;
+        let committed = writes.commit().await;
+        held.observer
+            .committed(&held.site_id, committed.as_ref().ok());
+        committed
+    }
+}
+
+impl Deref for SiteTx {
+    type Target = dyn Writes;
+
+    fn deref(&self) -> &Self::Target {
+        &*self.writes
+    }
+}
+
+impl DerefMut for SiteTx {
+    fn deref_mut(&mut self) -> &mut Self::Target {
+        &mut *self.writes
+    }
+}
+
+/// See [`SiteWrite::rehearsal`].
+pub struct Rehearsal<'w>(Box<dyn Writes>, PhantomData<&'w mut SiteWrite>);
+
+impl Deref for Rehearsal<'_> {
+    type Target = dyn Writes;
+
+    fn deref(&self) -> &Self::Target {
+        &*self.0
+    }
+}
+
+impl DerefMut for Rehearsal<'_> {
+    fn deref_mut(&mut self) -> &mut Self::Target {
+        &mut *self.0
+    }
+}
