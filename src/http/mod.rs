@@ -2,6 +2,7 @@
 //! extractors and the OpenAPI document. Names the service, the domain and the
 //! model, never the store.
 
+mod chart;
 mod error;
 mod export;
 mod extract;
