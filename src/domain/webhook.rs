@@ -8,13 +8,13 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::alert::{AlertKind, Change};
-use super::secret::{KEY_BYTES, SealKey, signing_key};
+use super::secret::{KEY_BYTES, SealKey, SigningSecret, StoredSecret};
 use super::text::check_plain;
 use crate::model::ValidationError;
 
 const MAX_URL_CHARS: usize = 2048;
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct NewWebhook {
     /// `http` or `https`, without credentials in it.
@@ -22,7 +22,8 @@ pub struct NewWebhook {
     /// `whsec_` and the base64 of 24 to 64 key bytes (the Standard Webhooks form);
     /// the service makes one when it is left out. Shown only in the 201.
     #[serde(default)]
-    pub secret: Option<String>,
+    #[schema(value_type = Option<String>)]
+    pub secret: Option<SigningSecret>,
     /// Only these kinds are sent; all of them when absent.
     #[serde(default)]
     pub kinds: Option<Vec<AlertKind>>,
@@ -184,7 +185,7 @@ impl NewWebhook {
             }
         }
         if let Some(secret) = &self.secret
-            && signing_key(secret).is_none()
+            && !secret.is_standard()
         {
             return Err(ValidationError::new(
                 "secret",
@@ -289,8 +290,8 @@ pub struct DueDelivery {
     /// The exact bytes that are signed and sent.
     pub body: String,
     pub url: String,
-    /// As stored: sealed when the service has a secret key (`secret::open`).
-    pub secret: String,
+    /// As stored: sealed when the service has a secret key.
+    pub secret: StoredSecret,
 }
 
 /// A try of a delivery and what follows from it.

@@ -2,7 +2,7 @@
 
 use super::{Service, ServiceError, ServiceResult, sites};
 use crate::domain::audit::{Action, AuditEntry};
-use crate::domain::secret::new_signing_secret;
+use crate::domain::secret::SigningSecret;
 use crate::domain::time;
 use crate::domain::webhook::{CreatedWebhook, Delivery, NewWebhook, Webhook};
 
@@ -19,11 +19,8 @@ impl Service {
         by: &str,
     ) -> ServiceResult<CreatedWebhook> {
         input.validate(self.webhook_policy.allow_private)?;
-        let secret = input.secret.clone().unwrap_or_else(new_signing_secret);
-        let stored = match &self.webhook_policy.seal_key {
-            Some(key) => key.seal(&secret),
-            None => secret.clone(),
-        };
+        let secret = input.secret.clone().unwrap_or_else(SigningSecret::generate);
+        let stored = secret.stored(self.webhook_policy.seal_key.as_ref());
         let mut tx = self.store.write().await?;
         let site = sites::load(&mut *tx, site_id).await?;
         let now = time::now();
@@ -33,7 +30,10 @@ impl Service {
         tx.record_audit(Some(&site.id), &entry).await?;
         tx.commit().await?;
         tracing::info!(site = %webhook.site, webhook = %webhook.id, "webhook registered");
-        Ok(CreatedWebhook { webhook, secret })
+        Ok(CreatedWebhook {
+            webhook,
+            secret: secret.reveal(),
+        })
     }
 
     pub async fn webhooks(&self, site_id: &str) -> ServiceResult<Vec<Webhook>> {

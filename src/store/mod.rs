@@ -30,6 +30,7 @@ use crate::domain::audit::AuditEntry;
 use crate::domain::history::{Derived, Span};
 use crate::domain::prediction::Prediction;
 use crate::domain::reading::{NewReading, Position, Reading, ReadingsPage, Void, VolumeNeighbours};
+use crate::domain::secret::StoredSecret;
 use crate::domain::silence::Silence;
 use crate::domain::site::{CalibrationResult, Revision, Site};
 use crate::domain::webhook::{Delivery, DueDelivery, Tried, Webhook};
@@ -624,7 +625,8 @@ pub trait WebhookReads: Send {
 
 #[async_trait]
 pub trait WebhookWrites: Send {
-    async fn insert_webhook(&mut self, webhook: &Webhook, secret: &str) -> StoreResult<()>;
+    async fn insert_webhook(&mut self, webhook: &Webhook, secret: &StoredSecret)
+    -> StoreResult<()>;
     /// Deletes it and cancels what was still to be delivered to it; `false` when
     /// the site has no such webhook.
     async fn delete_webhook(

@@ -7,6 +7,7 @@ use super::{StoreResult, parse_text, parse_time};
 use crate::domain::access::{StoredToken, TokenInfo};
 use crate::domain::alert::{Acknowledgement, Alert};
 use crate::domain::reading::{ChamberVolume, Position, Reading, ReadingRef, ReadingsPage, Void};
+use crate::domain::secret::StoredSecret;
 use crate::domain::silence::Silence;
 use crate::domain::site::{CalibrationResult, Site};
 use crate::domain::webhook::{Attempt, Delivery, DeliveryStatus, DueDelivery, Webhook};
@@ -263,7 +264,7 @@ impl From<PendingRow> for DueDelivery {
             event_id: r.event_id,
             body: r.body,
             url: r.url,
-            secret: r.secret,
+            secret: StoredSecret::new(r.secret),
         }
     }
 }

@@ -17,7 +17,6 @@ use tokio_util::sync::CancellationToken;
 
 use super::schedule::{Schedule, parse_retry_after};
 use super::signing;
-use crate::domain::secret;
 use crate::domain::time;
 use crate::domain::webhook::{
     DeliveryStatus, DueDelivery, Tried, WebhookPolicy, accepted, blocked_address,
@@ -344,7 +343,7 @@ impl Worker {
             error: Some(error),
             retry_after: None,
         };
-        let secret = match secret::open(&p.secret, self.policy.seal_key.as_ref()) {
+        let secret = match p.secret.open(self.policy.seal_key.as_ref()) {
             Ok(secret) => secret,
             Err(e) => return failed(e.to_string()),
         };

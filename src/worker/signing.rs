@@ -1,17 +1,14 @@
 //! Standard Webhooks signatures, keyed as the specification says: the HMAC key is
 //! the base64-decoded part of a `whsec_` secret, so the official libraries verify
-//! them. A secret of another form can only have been stored before secrets had
-//! to have this one; it keeps being keyed by its UTF-8 bytes, as it was then, so
-//! the receivers set up with it keep verifying.
+//! them (a secret of another form: `SigningSecret::key`).
 
 use standardwebhooks::Webhook;
 
-use crate::domain::secret::signing_key;
+use crate::domain::secret::SigningSecret;
 
 /// `v1,<base64 HMAC-SHA256 of "{id}.{timestamp}.{body}">`.
-pub fn sign(secret: &str, id: &str, timestamp: i64, body: &str) -> String {
-    let key = signing_key(secret).unwrap_or_else(|| secret.as_bytes().to_vec());
-    Webhook::from_bytes(key)
+pub fn sign(secret: &SigningSecret, id: &str, timestamp: i64, body: &str) -> String {
+    Webhook::from_bytes(secret.key())
         .and_then(|w| w.sign(id, timestamp, body.as_bytes()))
         // Neither fails: any bytes are a key, and a `&str` is UTF-8.
         .expect("raw key bytes and a UTF-8 body always sign")
@@ -21,7 +18,14 @@ pub fn sign(secret: &str, id: &str, timestamp: i64, body: &str) -> String {
 mod tests {
     use super::*;
 
+    use crate::domain::secret::StoredSecret;
+
     const BODY: &str = r#"{"id":"evt_1","value":1.31}"#;
+
+    /// `text` as a row stored without a key holds it, opened to sign.
+    fn secret(text: &str) -> SigningSecret {
+        StoredSecret::new(text.into()).open(None).unwrap()
+    }
 
     // Computed independently:
     // python3 -c 'import hmac,hashlib,base64; print(base64.b64encode(hmac.new(
@@ -32,7 +36,7 @@ mod tests {
     fn a_whsec_secret_is_keyed_by_its_base64_decoded_bytes() {
         assert_eq!(
             sign(
-                "whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw",
+                &secret("whsec_MfKQ9r8GKYqrTwjUPD8ILPZIo2LaLaSw"),
                 "evt_1",
                 1_767_225_600,
                 BODY
@@ -46,7 +50,7 @@ mod tests {
     #[test]
     fn a_secret_of_another_form_keeps_its_utf8_bytes_as_its_key() {
         assert_eq!(
-            sign("s3cr3t ü", "evt_1", 1_767_225_600, BODY),
+            sign(&secret("s3cr3t ü"), "evt_1", 1_767_225_600, BODY),
             "v1,2xjP3aTcn6eF2lpTaqzATutqRE1EXUEIrraCyuuPjtQ="
         );
     }

@@ -7,6 +7,7 @@ use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 
 use super::{Connection, Session, WriteTx, outbox};
+use crate::domain::secret::StoredSecret;
 use crate::domain::time::time_text;
 use crate::domain::webhook::Webhook;
 use crate::store::rows::{WebhookRow, webhook_from_row};
@@ -28,7 +29,11 @@ impl<C: Connection> WebhookReads for Session<C> {
 
 #[async_trait]
 impl WebhookWrites for Session<WriteTx> {
-    async fn insert_webhook(&mut self, webhook: &Webhook, secret: &str) -> StoreResult<()> {
+    async fn insert_webhook(
+        &mut self,
+        webhook: &Webhook,
+        secret: &StoredSecret,
+    ) -> StoreResult<()> {
         sqlx::query(
             "INSERT INTO webhooks (id, site_id, url, secret, kinds, created_at)
              VALUES ($1, $2, $3, $4, $5, $6)",
@@ -36,7 +41,7 @@ impl WebhookWrites for Session<WriteTx> {
         .bind(&webhook.id)
         .bind(&webhook.site)
         .bind(&webhook.url)
-        .bind(secret)
+        .bind(secret.as_str())
         .bind(
             webhook
                 .kinds
