@@ -8,6 +8,7 @@ mod export;
 mod extract;
 pub mod i18n;
 mod metrics;
+mod model_schemas;
 mod readings_csv;
 mod redact;
 mod routes;

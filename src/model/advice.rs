@@ -19,7 +19,6 @@ use std::collections::BTreeMap;
 
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
 
 use super::config::SiteConfig;
 use super::locate::locate;
@@ -33,7 +32,7 @@ use super::validate::volumes_in_order;
 /// How close to the target the simulated advice must end to be "on target" (m).
 pub const ON_TARGET_M: f64 = 0.05;
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Advice {
     /// Volume to remove from each chamber over the shift (m³).
     pub dig_m3: BTreeMap<String, f64>,

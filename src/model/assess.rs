@@ -4,7 +4,6 @@
 use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
 
 use super::config::SiteConfig;
 use super::request::State;
@@ -16,7 +15,7 @@ pub const INITIAL_PHASE_DEPTH_M: f64 = 6.0;
 /// Within this of the design depth it is in its final sinking (m).
 pub const FINAL_PHASE_MARGIN_M: f64 = 3.0;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Phase {
     Initial,
@@ -36,7 +35,7 @@ impl Phase {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Assessment {
     /// Sinking coefficient at the state, eq. 29.
     pub ks: f64,

@@ -28,7 +28,6 @@
 
 use nalgebra::{Matrix2, SymmetricEigen, Vector3};
 use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
 
 use super::request::{SimulationRequest, SimulationResponse, TrajectoryPoint};
 use super::resistance::{Model, Pose};
@@ -36,7 +35,7 @@ use super::simulate::{Simulation, dig_steps};
 use super::validate::volumes_in_order;
 
 /// How well a back-analysis knows the site's factors.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct FitUncertainty {
     /// Covariance of `(ln blade_factor, ln friction_factor)`.
     pub log_factor_covariance: [[f64; 2]; 2],
@@ -46,7 +45,7 @@ pub struct FitUncertainty {
 
 /// The end-of-shift depth a reading will show, and the chance of `K_s` reaching
 /// its limit within the shift.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Band {
     /// 10th percentile of the depth at the end of the shift (m).
     pub p10_m: f64,
@@ -59,7 +58,7 @@ pub struct Band {
     pub over_shift: Vec<BandPoint>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct BandPoint {
     pub t_h: f64,
     pub p10_m: f64,

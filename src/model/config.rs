@@ -4,10 +4,9 @@
 //! (contiguous layers, positive sizes, angle ranges) that serde cannot.
 
 use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
 
 /// A whole site: the caisson, its soil and its chambers.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SiteConfig {
     pub name: String,
@@ -31,7 +30,7 @@ pub struct SiteConfig {
     pub recalibrate_every_readings: Option<u32>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Caisson {
     /// `G`, including any added ballast (kN).
@@ -55,7 +54,7 @@ pub struct Caisson {
     pub wall_plan_area_m2: Option<f64>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Excavation {
     #[default]
@@ -63,7 +62,7 @@ pub enum Excavation {
     Undrained,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Soil {
     pub layers: Vec<Layer>,
@@ -88,7 +87,7 @@ pub struct Soil {
     pub water_unit_weight_kn_m3: f64,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Layer {
     pub id: String,
@@ -103,7 +102,7 @@ pub struct Layer {
     pub skin_friction_kpa: f64,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Coefficients {
     #[serde(default = "one")]
@@ -140,7 +139,7 @@ impl Default for Coefficients {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Chamber {
     pub id: String,
@@ -154,7 +153,7 @@ pub struct Chamber {
     pub y_m: f64,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct AlertLimits {
     #[serde(default = "default_ks_high")]
@@ -183,7 +182,7 @@ pub struct AlertLimits {
 }
 
 /// A number for some of the kinds that have levels (`alerts.amber`, `alerts.deadband`).
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PerKind {
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -108,7 +108,10 @@ impl Layer {
 
     /// The external crates this layer may not use.
     fn banned_crates(self) -> &'static [&'static str] {
-        const NO_RUNTIME: &[&str] = &[
+        // The model's; the domain's is all but the first: the domain derives its
+        // types' OpenAPI schemas, the model leaves its to http/model_schemas.rs.
+        const NO_WEB: &[&str] = &[
+            "utoipa",
             "tokio",
             "axum",
             "sqlx",
@@ -120,7 +123,8 @@ impl Layer {
             "utoipa_axum",
         ];
         match self {
-            Model | Domain => NO_RUNTIME,
+            Model => NO_WEB,
+            Domain => &NO_WEB[1..],
             Store => &[
                 "axum",
                 "tower",
@@ -700,6 +704,18 @@ fn only_the_store_uses_sqlx() {
 }
 
 #[test]
+fn openapi_schemas_in_the_model_are_caught() {
+    assert_eq!(
+        flagged("src/model/x.rs", "use utoipa::ToSchema;"),
+        ["utoipa::ToSchema"]
+    );
+    let gated = "#[cfg_attr(feature = \"openapi\", derive(utoipa::ToSchema))]\nstruct A;";
+    assert_eq!(flagged("src/model/x.rs", gated), ["utoipa::ToSchema"]);
+    assert!(flagged("src/domain/x.rs", "use utoipa::ToSchema;").is_empty());
+    assert!(flagged("src/http/model_schemas.rs", "use utoipa::ToSchema;").is_empty());
+}
+
+#[test]
 fn nothing_below_names_the_top() {
     assert_eq!(
         flagged("src/service/x.rs", "use crate::config::Config;"),
@@ -723,7 +739,7 @@ const B: &str = r#"axum::Json "quoted" crate::http"#;
 const C: char = '"';
 const D: &[u8] = b"tokio::spawn";
 fn f<'a>(x: &'a str) -> &'a str { my_sqlx::run(); foo::tokio::x(); x }
-use utoipa::ToSchema;
+use serde::Serialize;
 "##;
     assert!(
         flagged("src/model/x.rs", text).is_empty(),
@@ -772,7 +788,7 @@ fn the_planned_layout_passes() {
         ),
         (
             "src/model/mod.rs",
-            "pub mod soil;\nuse crate::model::soil::Layer;\nuse utoipa::ToSchema;\n\
+            "pub mod soil;\nuse crate::model::soil::Layer;\nuse serde::Serialize;\n\
              #[cfg(test)]\nmod tests { use super::*; use super::soil::Layer; }",
         ),
         (
