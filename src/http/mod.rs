@@ -2,11 +2,13 @@
 //! extractors and the OpenAPI document. Names the service, the domain and the
 //! model, never the store.
 
+mod chart;
 mod error;
 mod export;
 mod extract;
 pub mod i18n;
 mod metrics;
+mod model_schemas;
 mod readings_csv;
 mod redact;
 mod routes;

@@ -4,6 +4,7 @@ use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 
 use super::outbox;
+use crate::domain::secret::StoredSecret;
 use crate::domain::time::time_text;
 use crate::domain::webhook::Webhook;
 use crate::store::rows::{WebhookRow, webhook_from_row};
@@ -24,7 +25,11 @@ impl<S: Sql> WebhookReads for S {
 
 #[async_trait]
 impl<S: SqlWrite> WebhookWrites for S {
-    async fn insert_webhook(&mut self, webhook: &Webhook, secret: &str) -> StoreResult<()> {
+    async fn insert_webhook(
+        &mut self,
+        webhook: &Webhook,
+        secret: &StoredSecret,
+    ) -> StoreResult<()> {
         sql(
             "INSERT INTO webhooks (id, site_id, url, secret, kinds, created_at)
              VALUES ($1, $2, $3, $4, $5, $6)",
@@ -32,7 +37,7 @@ impl<S: SqlWrite> WebhookWrites for S {
         .bind(&webhook.id)
         .bind(&webhook.site)
         .bind(&webhook.url)
-        .bind(secret)
+        .bind(secret.as_str())
         .bind(
             webhook
                 .kinds
