@@ -127,7 +127,7 @@ pub fn shift_report(
     let alerts_cleared = in_shift(|a| a.cleared_at);
     let alerts_acknowledged = in_shift(|a| a.acknowledged.as_ref().map(|k| k.at));
     ShiftReport {
-        site: site_id.clone(),
+        site: site_id.to_string(),
         site_name: site.name.clone(),
         shift_start: start,
         shift_end: end,

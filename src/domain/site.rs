@@ -9,10 +9,70 @@ use super::text::check_plain;
 use crate::model::band::FitUncertainty;
 use crate::model::{SiteConfig, ValidationError};
 
+/// A site's id, as a request's path or a stored row gives it: a type apart from
+/// the other ids and texts a use case takes, so that none is passed for it. Not
+/// checked (an id that no site has is a 404 where it is looked up); a new site's
+/// id is checked by [`check_id`].
+#[derive(Clone, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct SiteId(String);
+
+impl SiteId {
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl From<String> for SiteId {
+    fn from(id: String) -> Self {
+        Self(id)
+    }
+}
+
+impl From<&str> for SiteId {
+    fn from(id: &str) -> Self {
+        Self(id.to_string())
+    }
+}
+
+impl PartialEq<&str> for SiteId {
+    fn eq(&self, other: &&str) -> bool {
+        self.0 == *other
+    }
+}
+
+impl From<SiteId> for String {
+    fn from(id: SiteId) -> Self {
+        id.0
+    }
+}
+
+impl std::ops::Deref for SiteId {
+    type Target = str;
+
+    fn deref(&self) -> &str {
+        &self.0
+    }
+}
+
+/// As the text it is, so that messages naming a site read as before.
+impl std::fmt::Debug for SiteId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.fmt(f)
+    }
+}
+
+impl std::fmt::Display for SiteId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.fmt(f)
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Site {
     /// URL-safe: lowercase letters, digits and `-`.
-    pub id: String,
+    #[schema(value_type = String)]
+    pub id: SiteId,
     /// The current config revision, 1 for a new site.
     pub revision: i64,
     pub created_at: DateTime<FixedOffset>,
@@ -24,7 +84,7 @@ impl Site {
     /// A new site at revision 1.
     pub fn new(id: String, config: SiteConfig, now: DateTime<FixedOffset>) -> Self {
         Self {
-            id,
+            id: id.into(),
             revision: 1,
             created_at: now,
             updated_at: now,

@@ -6,6 +6,7 @@ use crate::domain::alert::{AckRequest, Acknowledgement, Alert, AlertKind, Alerts
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::reading::checked_text;
 use crate::domain::silence::{NewSilence, Silence};
+use crate::domain::site::SiteId;
 use crate::domain::time::{self, time_text};
 
 const DEFAULT_RECENT: u32 = 50;
@@ -14,7 +15,7 @@ const MAX_RECENT: u32 = 1000;
 impl Service {
     /// Open alert states, and the latest `limit` cleared ones (50 unless given, at
     /// most 1000).
-    pub async fn alerts(&self, site_id: &str, limit: Option<u32>) -> ServiceResult<Alerts> {
+    pub async fn alerts(&self, site_id: &SiteId, limit: Option<u32>) -> ServiceResult<Alerts> {
         let mut conn = self.store.read().await?;
         let site = load(&mut *conn, site_id).await?;
         let open = conn.open_alerts(&site.id).await?;
@@ -27,7 +28,7 @@ impl Service {
     /// its reminders stop, and `alert.acknowledged` is sent. A cleared one: 409.
     pub async fn acknowledge(
         &self,
-        site_id: &str,
+        site_id: &SiteId,
         alert_id: i64,
         input: AckRequest,
         by: &str,
@@ -71,7 +72,7 @@ impl Service {
     /// and not sent.
     pub async fn create_silence(
         &self,
-        site_id: &str,
+        site_id: &SiteId,
         input: NewSilence,
         by: &str,
     ) -> ServiceResult<Silence> {
@@ -110,7 +111,7 @@ impl Service {
     }
 
     /// The site's silences that hold now, the first to end first.
-    pub async fn silences(&self, site_id: &str) -> ServiceResult<Vec<Silence>> {
+    pub async fn silences(&self, site_id: &SiteId) -> ServiceResult<Vec<Silence>> {
         let mut conn = self.store.read().await?;
         let site = load(&mut *conn, site_id).await?;
         Ok(conn.silences(&site.id, time::now()).await?)
@@ -118,7 +119,7 @@ impl Service {
 
     /// Ends a silence early; each alert of its kinds still open is sent once, as
     /// `alert.reminder`. One that has ended already: 409.
-    pub async fn end_silence(&self, site_id: &str, id: &str, by: &str) -> ServiceResult<()> {
+    pub async fn end_silence(&self, site_id: &SiteId, id: &str, by: &str) -> ServiceResult<()> {
         let (service, site_id) = (self.clone(), site_id.to_string());
         let (id, by) = (id.to_string(), by.to_string());
         self.detached(async move {

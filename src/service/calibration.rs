@@ -8,7 +8,7 @@ use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::history::fitted_sample;
 use crate::domain::reading::{Entry, Position, ReadingRef, VolumeLedger};
-use crate::domain::site::{CalibrationResult, Site};
+use crate::domain::site::{CalibrationResult, Site, SiteId};
 use crate::domain::time;
 use crate::model::State;
 use crate::model::calibrate::{Observation, calibrate};
@@ -158,7 +158,7 @@ impl Service {
     /// Fits the factors to the site's readings (a bounded sample of a long
     /// history), stores them as a new config revision and recomputes the
     /// prediction with them.
-    pub async fn calibrate(&self, site_id: &str, by: &str) -> ServiceResult<CalibrationResult> {
+    pub async fn calibrate(&self, site_id: &SiteId, by: &str) -> ServiceResult<CalibrationResult> {
         self.calibrate_for(site_id, by, "asked for", None).await
     }
 

@@ -9,6 +9,7 @@ use crate::domain::access::Caller;
 use crate::domain::dashboard::{Dashboard, DeliveryTries, LatestGauges, SiteGauges};
 use crate::domain::reading::{Reading, VolumeLedger};
 use crate::domain::report::{ShiftReport, shift_end, shift_report};
+use crate::domain::site::SiteId;
 use crate::domain::time;
 
 impl Service {
@@ -35,7 +36,7 @@ impl Service {
                 readings: conn.reading_count(&site.id).await?,
                 underived: conn.underived(&site.id).await?,
                 ks_high: site.config.alerts.ks_high,
-                site: site.id,
+                site: site.id.into(),
                 latest,
                 open_alerts,
             });
@@ -51,7 +52,7 @@ impl Service {
     /// gained, its `K_s` range and alerts, and the prediction for the next one.
     pub async fn shift_report(
         &self,
-        site_id: &str,
+        site_id: &SiteId,
         start: DateTime<FixedOffset>,
     ) -> ServiceResult<ShiftReport> {
         let mut conn = self.store.read().await?;

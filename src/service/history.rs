@@ -14,7 +14,7 @@ use crate::domain::audit::AuditEntry;
 use crate::domain::history::{Derived, Span, span_us};
 use crate::domain::prediction::Prediction;
 use crate::domain::reading::{Reading, ReadingsPage, VolumeLedger};
-use crate::domain::site::Site;
+use crate::domain::site::{Site, SiteId};
 use crate::domain::time;
 use crate::model::SiteConfig;
 
@@ -42,7 +42,11 @@ impl Service {
     /// The chart data of the `hours` up to the prediction's reading (every
     /// reading when `None`): one query of at most two spans a pixel column,
     /// whatever the history.
-    pub async fn chart_data(&self, site_id: &str, hours: Option<f64>) -> ServiceResult<ChartData> {
+    pub async fn chart_data(
+        &self,
+        site_id: &SiteId,
+        hours: Option<f64>,
+    ) -> ServiceResult<ChartData> {
         let mut conn = self.store.read().await?;
         let site = load(&mut *conn, site_id).await?;
         let prediction = stored(&mut *conn, &site.id).await?.ok_or_else(|| {
@@ -75,7 +79,7 @@ impl Service {
     /// ones too: an export's next page.
     pub async fn readings_page(
         &self,
-        site_id: &str,
+        site_id: &SiteId,
         after: Option<i64>,
         limit: u32,
     ) -> ServiceResult<Vec<Reading>> {
@@ -110,7 +114,7 @@ impl Service {
     /// `None`), newest first, at most `limit`, each with its id.
     pub async fn audit_page(
         &self,
-        site_id: &str,
+        site_id: &SiteId,
         before: Option<i64>,
         limit: u32,
     ) -> ServiceResult<Vec<(i64, AuditEntry)>> {
@@ -150,6 +154,7 @@ impl Service {
     async fn derive_all(&self) -> ServiceResult<()> {
         let sites = self.store.read().await?.sites_to_derive().await?;
         for site_id in sites {
+            let site_id = SiteId::from(site_id);
             while self.derive_batch(&site_id).await? > 0 {}
         }
         Ok(())
@@ -159,7 +164,7 @@ impl Service {
     /// after them, [`DERIVE_BATCH`] in all, with the revision each was stored
     /// with; answers how many. Under the site's lock, so that no late reading or
     /// void changes them between their read and their write.
-    pub async fn derive_batch(&self, site_id: &str) -> ServiceResult<usize> {
+    pub async fn derive_batch(&self, site_id: &SiteId) -> ServiceResult<usize> {
         let (_, mut write) = self.begin(site_id).await?;
         let conn = write.reads();
         let batch = conn.to_derive(site_id, DERIVE_BATCH).await?;

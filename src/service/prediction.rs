@@ -12,7 +12,7 @@ use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::history::Derived;
 use crate::domain::prediction::{PlanSource, Prediction, default_plan};
 use crate::domain::reading::{Entry, NewReading, Reading, ReadingRef, VolumeLedger};
-use crate::domain::site::Site;
+use crate::domain::site::{Site, SiteId};
 use crate::domain::time;
 use crate::model::advice::{Advice, advise_shift};
 use crate::model::band::{Band, FitUncertainty, band};
@@ -169,7 +169,7 @@ impl ModelInput {
             computed_at,
         );
         Ok(Predicted {
-            site_id: site.id,
+            site_id: site.id.into(),
             latest: latest.0,
             site_revision: site.revision,
             computed_at,
@@ -330,8 +330,8 @@ impl Service {
     /// The stored prediction as the JSON text it was stored as, with its entity
     /// tag: polling computes nothing, and after the first poll of a change reads
     /// nothing either.
-    pub async fn prediction_json(&self, site_id: &str) -> ServiceResult<Polled> {
-        let seen = match self.predictions.get(site_id) {
+    pub async fn prediction_json(&self, site_id: &SiteId) -> ServiceResult<Polled> {
+        let seen = match self.predictions.get(site_id.as_str()) {
             Lookup::Hit(body) => return Ok(body),
             Lookup::Miss(seen) => seen,
         };
@@ -341,13 +341,18 @@ impl Service {
             ServiceError::not_found(format!("prediction for {:?} (no reading yet)", site.id))
         })?);
         let polled = Polled::new(body);
-        self.predictions.fill(site.id, polled.clone(), seen);
+        self.predictions.fill(site.id.into(), polled.clone(), seen);
         Ok(polled)
     }
 
     /// Re-runs the model from the latest reading with `plan`; it stands until the
     /// next reading, which brings back the default plan.
-    pub async fn set_plan(&self, site_id: &str, plan: Plan, by: &str) -> ServiceResult<Prediction> {
+    pub async fn set_plan(
+        &self,
+        site_id: &SiteId,
+        plan: Plan,
+        by: &str,
+    ) -> ServiceResult<Prediction> {
         let (service, site_id, by) = (self.clone(), site_id.to_string(), by.to_string());
         self.detached(async move {
             let (site, mut write) = service.begin(&site_id).await?;

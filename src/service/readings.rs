@@ -10,7 +10,7 @@ use crate::domain::reading::{
     ImportRow, Imported, NewReading, Position, Reading, ReadingRef, ReadingsPage, Recorded, Void,
     VoidRequest, Voided, check_volume_order,
 };
-use crate::domain::site::Site;
+use crate::domain::site::{Site, SiteId};
 use crate::domain::time;
 use crate::model::calibrate::MIN_READINGS;
 use crate::store::{Reads, SiteWrite, Writes};
@@ -40,7 +40,7 @@ impl Service {
     /// `client_id` seen before answers what is stored (`false`) and stores nothing.
     pub async fn record_reading(
         &self,
-        site_id: &str,
+        site_id: &SiteId,
         input: NewReading,
         by: &str,
     ) -> ServiceResult<(Recorded, bool)> {
@@ -126,7 +126,7 @@ impl Service {
     /// in the same transaction.
     pub async fn void_reading(
         &self,
-        site_id: &str,
+        site_id: &SiteId,
         id: i64,
         input: VoidRequest,
         by: &str,
@@ -194,7 +194,7 @@ impl Service {
     /// in the same transaction.
     pub async fn import_readings(
         &self,
-        site_id: &str,
+        site_id: &SiteId,
         rows: Vec<ImportRow>,
         by: &str,
     ) -> ServiceResult<Imported> {
@@ -253,7 +253,7 @@ impl Service {
         .await
     }
 
-    pub async fn reading(&self, site_id: &str, id: i64) -> ServiceResult<Reading> {
+    pub async fn reading(&self, site_id: &SiteId, id: i64) -> ServiceResult<Reading> {
         let mut conn = self.store.read().await?;
         let site = load(&mut *conn, site_id).await?;
         conn.reading(&site.id, id)
@@ -264,7 +264,7 @@ impl Service {
     /// The site and its readings in `taken_at` order, a page of them when asked.
     pub async fn readings(
         &self,
-        site_id: &str,
+        site_id: &SiteId,
         page: ReadingsPage,
     ) -> ServiceResult<(Site, Vec<Reading>)> {
         if page.limit.is_some() && page.last.is_some() {

@@ -8,6 +8,7 @@ use super::prediction::{With, predict, store};
 use super::{Service, access, readings, sites};
 use crate::domain::access::Role;
 use crate::domain::reading::{ChamberVolume, NewReading};
+use crate::domain::site::SiteId;
 use crate::domain::time;
 use crate::model::{Plan, PlanStep, SimulationRequest, SiteConfig, State, simulate};
 
@@ -42,12 +43,13 @@ impl Service {
         // band from the first start. After the seed's commit and outside its turn,
         // since calibrating takes the site's turn itself; a failure leaves the demo
         // without a band, not the service without a start.
-        if let Err(e) = self.calibrate(DEMO_SITE_ID, SEEDER).await {
+        let demo = SiteId::from(DEMO_SITE_ID);
+        if let Err(e) = self.calibrate(&demo, SEEDER).await {
             tracing::warn!(error = %e, "the demo site is not back-analysed");
         }
         // Its charts whole from the first page, not after the background job
         // (which takes the site's turn too).
-        while self.derive_batch(DEMO_SITE_ID).await? > 0 {}
+        while self.derive_batch(&demo).await? > 0 {}
         Ok(Some(token))
     }
 

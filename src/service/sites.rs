@@ -6,7 +6,7 @@ use super::prediction::{With, predict, store};
 use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::access::Caller;
 use crate::domain::audit::{Action, AuditEntry};
-use crate::domain::site::{Revision, Site, check_id, check_texts, slug};
+use crate::domain::site::{Revision, Site, SiteId, check_id, check_texts, slug};
 use crate::domain::time;
 use crate::model::SiteConfig;
 use crate::model::validate::validate_site;
@@ -80,12 +80,12 @@ impl Service {
         Ok(sites)
     }
 
-    pub async fn site(&self, id: &str) -> ServiceResult<Site> {
+    pub async fn site(&self, id: &SiteId) -> ServiceResult<Site> {
         load(&mut *self.store.read().await?, id).await
     }
 
     /// Every config the site had, oldest first.
-    pub async fn revisions(&self, id: &str) -> ServiceResult<Vec<Revision>> {
+    pub async fn revisions(&self, id: &SiteId) -> ServiceResult<Vec<Revision>> {
         let mut conn = self.store.read().await?;
         load(&mut *conn, id).await?;
         Ok(conn.revisions(id).await?)
@@ -98,7 +98,7 @@ impl Service {
     /// that of two editors of one revision the second learns of the first.
     pub async fn update_site(
         &self,
-        id: &str,
+        id: &SiteId,
         config: SiteConfig,
         by: &str,
         expected_revision: Option<i64>,

@@ -3,6 +3,7 @@
 use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::secret::SigningSecret;
+use crate::domain::site::SiteId;
 use crate::domain::time;
 use crate::domain::webhook::{CreatedWebhook, Delivery, NewWebhook, Webhook};
 
@@ -14,7 +15,7 @@ impl Service {
     /// (of its `kinds`), signed with its secret (made here when not given).
     pub async fn create_webhook(
         &self,
-        site_id: &str,
+        site_id: &SiteId,
         input: NewWebhook,
         by: &str,
     ) -> ServiceResult<CreatedWebhook> {
@@ -36,14 +37,14 @@ impl Service {
         })
     }
 
-    pub async fn webhooks(&self, site_id: &str) -> ServiceResult<Vec<Webhook>> {
+    pub async fn webhooks(&self, site_id: &SiteId) -> ServiceResult<Vec<Webhook>> {
         let mut conn = self.store.read().await?;
         let site = load(&mut *conn, site_id).await?;
         Ok(conn.webhooks(&site.id).await?)
     }
 
     /// Deletes a webhook; what was still to be delivered to it is cancelled.
-    pub async fn delete_webhook(&self, site_id: &str, id: &str, by: &str) -> ServiceResult<()> {
+    pub async fn delete_webhook(&self, site_id: &SiteId, id: &str, by: &str) -> ServiceResult<()> {
         let mut tx = self.store.write().await?;
         let site = load(&mut *tx, site_id).await?;
         let now = time::now();
@@ -60,7 +61,7 @@ impl Service {
     /// The site's latest `limit` deliveries (100 unless given, at most 1000).
     pub async fn deliveries(
         &self,
-        site_id: &str,
+        site_id: &SiteId,
         limit: Option<u32>,
     ) -> ServiceResult<Vec<Delivery>> {
         let mut conn = self.store.read().await?;

@@ -144,7 +144,7 @@ pub(super) fn site_from_row(
     (id, revision, created_at, updated_at, config): SiteRow,
 ) -> StoreResult<Site> {
     Ok(Site {
-        id,
+        id: id.into(),
         revision,
         created_at: parse_time(&created_at)?,
         updated_at: parse_time(&updated_at)?,

@@ -55,7 +55,7 @@ impl Store {
         };
         let held = Held {
             store: self.clone(),
-            site_id: site.id.clone(),
+            site_id: site.id.to_string(),
             observer,
             _lock: lock,
         };

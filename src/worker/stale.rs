@@ -16,7 +16,7 @@ pub async fn check(store: Store, observer: Arc<dyn Observer>) -> StoreResult<usi
         .sites()
         .await?
         .into_iter()
-        .map(|s| s.id)
+        .map(|s| s.id.into())
         .collect();
     let mut queued = 0;
     for id in ids {

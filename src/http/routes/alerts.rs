@@ -9,6 +9,7 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use crate::domain::alert::{AckRequest, Alert, Alerts};
+use crate::domain::site::SiteId;
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
 use crate::http::extract::{Authorized, Engineer, JsonBody, Viewer};
@@ -34,7 +35,7 @@ pub struct RecentParams {
 async fn list_alerts(
     State(app): State<AppState>,
     _: Authorized<Viewer>,
-    Path(site): Path<String>,
+    Path(site): Path<SiteId>,
     Query(params): Query<RecentParams>,
 ) -> Result<Json<Alerts>, AppError> {
     Ok(Json(app.service.alerts(&site, params.limit).await?))
@@ -56,7 +57,7 @@ async fn list_alerts(
 async fn acknowledge(
     State(app): State<AppState>,
     auth: Authorized<Engineer>,
-    Path((site, alert_id)): Path<(String, i64)>,
+    Path((site, alert_id)): Path<(SiteId, i64)>,
     JsonBody(input): JsonBody<AckRequest>,
 ) -> Result<Json<Alert>, AppError> {
     Ok(Json(

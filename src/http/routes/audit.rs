@@ -9,6 +9,7 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use crate::domain::audit::AuditEntry;
+use crate::domain::site::SiteId;
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
 use crate::http::export::{Encoding, json_rows, paged};
@@ -39,7 +40,7 @@ pub struct AuditPage {
 async fn list_audit(
     State(app): State<AppState>,
     _: Authorized<Viewer>,
-    Path(site): Path<String>,
+    Path(site): Path<SiteId>,
     Query(page): Query<AuditPage>,
 ) -> Result<Response, AppError> {
     let first_page = page.limit.unwrap_or(PAGE).min(PAGE);

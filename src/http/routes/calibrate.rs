@@ -5,7 +5,7 @@ use axum::extract::{Path, State};
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
-use crate::domain::site::CalibrationResult;
+use crate::domain::site::{CalibrationResult, SiteId};
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
 use crate::http::extract::{Authorized, Engineer};
@@ -26,7 +26,7 @@ pub fn router() -> OpenApiRouter<AppState> {
 async fn calibrate_site(
     State(app): State<AppState>,
     auth: Authorized<Engineer>,
-    Path(site): Path<String>,
+    Path(site): Path<SiteId>,
 ) -> Result<Json<CalibrationResult>, AppError> {
     Ok(Json(app.service.calibrate(&site, auth.by()).await?))
 }

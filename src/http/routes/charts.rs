@@ -14,6 +14,7 @@ use utoipa_axum::routes;
 
 use crate::domain::history::{Span, line};
 use crate::domain::prediction::Prediction;
+use crate::domain::site::SiteId;
 use crate::http::AppState;
 use crate::http::chart::{CAUTION, Figure, LIMIT, XAxis, render};
 use crate::http::error::{AppError, ErrorBody};
@@ -69,7 +70,7 @@ pub struct ChartParams {
 async fn get_chart(
     State(app): State<AppState>,
     _: Authorized<Viewer>,
-    Path((site, chart)): Path<(String, String)>,
+    Path((site, chart)): Path<(SiteId, String)>,
     Query(params): Query<ChartParams>,
     lang: Lang,
 ) -> Result<impl IntoResponse, AppError> {

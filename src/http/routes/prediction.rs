@@ -9,6 +9,7 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use crate::domain::prediction::Prediction;
+use crate::domain::site::SiteId;
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
 use crate::http::extract::{Authorized, Engineer, JsonBody, Viewer};
@@ -38,7 +39,7 @@ pub fn router() -> OpenApiRouter<AppState> {
 async fn get_prediction(
     State(app): State<AppState>,
     _: Authorized<Viewer>,
-    Path(site): Path<String>,
+    Path(site): Path<SiteId>,
     request: HeaderMap,
 ) -> Result<Response, AppError> {
     let polled = app.service.prediction_json(&site).await?;
@@ -74,7 +75,7 @@ async fn get_prediction(
 async fn put_plan(
     State(app): State<AppState>,
     auth: Authorized<Engineer>,
-    Path(site): Path<String>,
+    Path(site): Path<SiteId>,
     JsonBody(plan): JsonBody<Plan>,
 ) -> Result<Json<Prediction>, AppError> {
     Ok(Json(app.service.set_plan(&site, plan, auth.by()).await?))

@@ -12,6 +12,7 @@ use utoipa_axum::routes;
 use crate::domain::reading::{
     Imported, NewReading, Reading, ReadingsPage, Recorded, VoidRequest, Voided,
 };
+use crate::domain::site::SiteId;
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
 use crate::http::export::{Encoding, json_rows, paged};
@@ -70,7 +71,7 @@ pub enum Posted {
 async fn post_reading(
     State(app): State<AppState>,
     auth: Authorized<Engineer>,
-    Path(site): Path<String>,
+    Path(site): Path<SiteId>,
     body: JsonOrCsv<NewReading>,
 ) -> Result<(StatusCode, Json<Posted>), AppError> {
     match body {
@@ -111,7 +112,7 @@ async fn post_reading(
 async fn list_readings(
     State(app): State<AppState>,
     _: Authorized<Viewer>,
-    Path(site): Path<String>,
+    Path(site): Path<SiteId>,
     Query(page): Query<Page>,
     headers: HeaderMap,
 ) -> Result<Response, AppError> {
@@ -169,7 +170,7 @@ async fn list_readings(
 async fn get_reading(
     State(app): State<AppState>,
     _: Authorized<Viewer>,
-    Path((site, id)): Path<(String, i64)>,
+    Path((site, id)): Path<(SiteId, i64)>,
 ) -> Result<Json<Reading>, AppError> {
     Ok(Json(app.service.reading(&site, id).await?))
 }
@@ -191,7 +192,7 @@ async fn get_reading(
 async fn void_reading(
     State(app): State<AppState>,
     auth: Authorized<Engineer>,
-    Path((site, id)): Path<(String, i64)>,
+    Path((site, id)): Path<(SiteId, i64)>,
     JsonBody(input): JsonBody<VoidRequest>,
 ) -> Result<Json<Voided>, AppError> {
     Ok(Json(

@@ -10,6 +10,7 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use crate::domain::report::ShiftReport;
+use crate::domain::site::SiteId;
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
 use crate::http::extract::{Authorized, Viewer};
@@ -39,7 +40,7 @@ pub struct ReportParams {
 async fn get_report(
     State(app): State<AppState>,
     _: Authorized<Viewer>,
-    Path(site): Path<String>,
+    Path(site): Path<SiteId>,
     Query(params): Query<ReportParams>,
 ) -> Result<Json<ShiftReport>, AppError> {
     // Read as text, so a missing or malformed time is a 422 naming it.

@@ -7,6 +7,7 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use crate::domain::silence::{NewSilence, Silence};
+use crate::domain::site::SiteId;
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
 use crate::http::extract::{Authorized, Engineer, JsonBody, Viewer};
@@ -32,7 +33,7 @@ pub fn router() -> OpenApiRouter<AppState> {
 async fn create_silence(
     State(app): State<AppState>,
     auth: Authorized<Engineer>,
-    Path(site): Path<String>,
+    Path(site): Path<SiteId>,
     JsonBody(input): JsonBody<NewSilence>,
 ) -> Result<(StatusCode, Json<Silence>), AppError> {
     let silence = app.service.create_silence(&site, input, auth.by()).await?;
@@ -46,7 +47,7 @@ async fn create_silence(
 async fn list_silences(
     State(app): State<AppState>,
     _: Authorized<Viewer>,
-    Path(site): Path<String>,
+    Path(site): Path<SiteId>,
 ) -> Result<Json<Vec<Silence>>, AppError> {
     Ok(Json(app.service.silences(&site).await?))
 }
@@ -64,7 +65,7 @@ async fn list_silences(
 async fn end_silence(
     State(app): State<AppState>,
     auth: Authorized<Engineer>,
-    Path((site, id)): Path<(String, String)>,
+    Path((site, id)): Path<(SiteId, String)>,
 ) -> Result<StatusCode, AppError> {
     app.service.end_silence(&site, &id, auth.by()).await?;
     Ok(StatusCode::NO_CONTENT)

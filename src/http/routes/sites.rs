@@ -9,7 +9,7 @@ use utoipa::IntoParams;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
-use crate::domain::site::{Revision, Site};
+use crate::domain::site::{Revision, Site, SiteId};
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
 use crate::http::extract::{Admin, Authorized, JsonBody, Viewer};
@@ -93,7 +93,7 @@ fn expected_revision(headers: &HeaderMap) -> Result<Option<i64>, AppError> {
 async fn get_site(
     State(app): State<AppState>,
     _: Authorized<Viewer>,
-    Path(site): Path<String>,
+    Path(site): Path<SiteId>,
 ) -> Result<impl IntoResponse, AppError> {
     let site = app.service.site(&site).await?;
     Ok((revision_tag(&site), Json(site)))
@@ -103,9 +103,9 @@ async fn get_site(
 /// with it (from the latest reading, with the default plan; chambers the new
 /// config lacks are left out of the state).
 #[utoipa::path(put, path = "/sites/{site}", tag = "sites",
-    params(("site" = String, Path, description = "Site id")),
     params(("If-Match" = Option<String>, Header,
-            description = "The `ETag` of the revision this change is made over")),
+            description = "The `ETag` of the revision this change is made over"),
+           ("site" = String, Path)),
     request_body = SiteConfig,
     responses(
         (status = 200, description = "The site at its new revision", body = Site,
@@ -117,7 +117,7 @@ async fn get_site(
 async fn update_site(
     State(app): State<AppState>,
     auth: Authorized<Admin>,
-    Path(site): Path<String>,
+    Path(site): Path<SiteId>,
     headers: HeaderMap,
     JsonBody(config): JsonBody<SiteConfig>,
 ) -> Result<impl IntoResponse, AppError> {
@@ -136,7 +136,7 @@ async fn update_site(
 async fn list_revisions(
     State(app): State<AppState>,
     _: Authorized<Viewer>,
-    Path(site): Path<String>,
+    Path(site): Path<SiteId>,
 ) -> Result<Json<Vec<Revision>>, AppError> {
     Ok(Json(app.service.revisions(&site).await?))
 }

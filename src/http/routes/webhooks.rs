@@ -8,6 +8,7 @@ use utoipa::IntoParams;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
+use crate::domain::site::SiteId;
 use crate::domain::webhook::{CreatedWebhook, Delivery, NewWebhook, Webhook};
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
@@ -35,7 +36,7 @@ pub fn router() -> OpenApiRouter<AppState> {
 async fn create_webhook(
     State(app): State<AppState>,
     auth: Authorized<Admin>,
-    Path(site): Path<String>,
+    Path(site): Path<SiteId>,
     JsonBody(input): JsonBody<NewWebhook>,
 ) -> Result<(StatusCode, Json<CreatedWebhook>), AppError> {
     let webhook = app.service.create_webhook(&site, input, auth.by()).await?;
@@ -48,7 +49,7 @@ async fn create_webhook(
 async fn list_webhooks(
     State(app): State<AppState>,
     _: Authorized<Admin>,
-    Path(site): Path<String>,
+    Path(site): Path<SiteId>,
 ) -> Result<Json<Vec<Webhook>>, AppError> {
     Ok(Json(app.service.webhooks(&site).await?))
 }
@@ -61,7 +62,7 @@ async fn list_webhooks(
 async fn delete_webhook(
     State(app): State<AppState>,
     auth: Authorized<Admin>,
-    Path((site, id)): Path<(String, String)>,
+    Path((site, id)): Path<(SiteId, String)>,
 ) -> Result<StatusCode, AppError> {
     app.service.delete_webhook(&site, &id, auth.by()).await?;
     Ok(StatusCode::NO_CONTENT)
@@ -83,7 +84,7 @@ pub struct DeliveriesParams {
 async fn list_deliveries(
     State(app): State<AppState>,
     _: Authorized<Viewer>,
-    Path(site): Path<String>,
+    Path(site): Path<SiteId>,
     Query(params): Query<DeliveriesParams>,
 ) -> Result<Json<Vec<Delivery>>, AppError> {
     Ok(Json(app.service.deliveries(&site, params.limit).await?))

@@ -218,7 +218,7 @@ impl<S: SqlWrite> ReadingWrites for S {
                                    recorded_by)
              VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11) RETURNING id",
         )
-        .bind(&site.id)
+        .bind(site.id.as_str())
         .bind(site.revision)
         .bind(&r.client_id)
         .bind(time_text(&r.taken_at))

@@ -57,7 +57,7 @@ impl<S: Sql> SiteReads for S {
 impl<S: SqlWrite> SiteWrites for S {
     async fn insert_site(&mut self, site: &Site) -> StoreResult<()> {
         sql("INSERT INTO sites (id, revision, created_at, updated_at) VALUES ($1, $2, $3, $4)")
-            .bind(&site.id)
+            .bind(site.id.as_str())
             .bind(site.revision)
             .bind(time_text(&site.created_at))
             .bind(time_text(&site.updated_at))
@@ -71,7 +71,7 @@ impl<S: SqlWrite> SiteWrites for S {
         sql("UPDATE sites SET revision = $1, updated_at = $2 WHERE id = $3")
             .bind(site.revision)
             .bind(time_text(&site.updated_at))
-            .bind(&site.id)
+            .bind(site.id.as_str())
             .execute(self.conn())
             .await?;
         Ok(())
@@ -84,7 +84,7 @@ async fn insert_revision(tx: &mut impl SqlWrite, site: &Site) -> StoreResult<()>
         "INSERT INTO site_revisions (site_id, revision, config, created_at)
              VALUES ($1, $2, $3, $4)",
     )
-    .bind(&site.id)
+    .bind(site.id.as_str())
     .bind(site.revision)
     .bind(serde_json::to_string(&site.config)?)
     .bind(time_text(&site.updated_at))
