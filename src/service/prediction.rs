@@ -47,12 +47,13 @@ struct ModelRun {
 }
 
 /// What a prediction is run with besides the site's stored state: a plan (else
-/// the default plan from the readings), a reading checked but not stored yet, and
-/// the fit its band is from (else the site's latest back-analysis).
+/// the default plan from the readings), readings checked but not stored yet (in
+/// the order they will be stored), and the fit its band is from (else the site's
+/// latest back-analysis).
 #[derive(Default)]
 pub(super) struct With<'a> {
     pub plan: Option<Plan>,
-    pub pending: Option<&'a NewReading>,
+    pub pending: &'a [&'a NewReading],
     pub fit: Option<FitUncertainty>,
 }
 
@@ -102,7 +103,7 @@ pub(super) async fn model_input(
     let Some(latest) = stored
         .iter()
         .map(Reading::entry)
-        .chain(pending.map(NewReading::pending))
+        .chain(pending.iter().map(|p| p.pending()))
         .max_by_key(Entry::position)
     else {
         return Ok(None);
@@ -121,8 +122,9 @@ pub(super) async fn model_input(
                 .map(Reading::entry)
                 .chain(
                     pending
+                        .iter()
                         .filter(|p| p.taken_at >= since)
-                        .map(NewReading::pending),
+                        .map(|p| p.pending()),
                 )
                 .min_by_key(Entry::position)
                 .unwrap_or(latest);
@@ -187,7 +189,7 @@ async fn states_at<const N: usize>(
     conn: &mut dyn Reads,
     site: &Site,
     at: [Entry<'_>; N],
-    pending: Option<&NewReading>,
+    pending: &[&NewReading],
 ) -> ServiceResult<[State; N]> {
     let chambers: Vec<&str> = site.config.chambers.iter().map(|c| c.id.as_str()).collect();
     let positions = at.map(|e| e.position());
@@ -197,7 +199,7 @@ async fn states_at<const N: usize>(
         .into_iter();
     Ok(std::array::from_fn(|i| {
         let mut ledger = VolumeLedger::new(posted.next().unwrap_or_default());
-        if let Some(p) = pending.filter(|p| p.pending().position() <= positions[i]) {
+        for p in pending.iter().filter(|p| p.pending().position() <= positions[i]) {
             ledger.post(&p.chambers);
         }
         ledger.state_at(&site.config, &at[i])
@@ -235,27 +237,16 @@ impl Predicted {
             .then(|| Derived::with_ks(reading.id, self.run.current.ks, &self.run.request.state))
     }
 
-    /// The same, from the reading that `new` holds where `old` held the one it
-    /// was computed from (a write done again: its rows' ids may differ).
-    pub(super) fn renumbered(mut self, old: &[i64], new: &[i64]) -> Self {
-        if let ReadingRef::Stored(id) = self.latest
-            && let Some(i) = old.iter().position(|&o| o == id)
-        {
-            self.latest = ReadingRef::Stored(new[i]);
-        }
-        self
-    }
-
     /// Stores it as the site's prediction with the alert transitions it calls for;
-    /// `pending`: the reading it counted as pending, stored by now.
+    /// `pending`: the id the latest of the pending readings is stored under.
     pub(super) async fn store(
         self,
         tx: &mut dyn Writes,
-        pending: Option<&Reading>,
+        pending: Option<i64>,
     ) -> ServiceResult<Prediction> {
         let reading_id = match (self.latest, pending) {
             (ReadingRef::Stored(id), _) => id,
-            (ReadingRef::Pending, Some(stored)) => stored.id,
+            (ReadingRef::Pending, Some(id)) => id,
             (ReadingRef::Pending, None) => {
                 return Err(ServiceError::internal(
                     "a prediction from a reading not stored",

@@ -1,5 +1,7 @@
 //! Survey readings: recorded, listed, read.
 
+use std::collections::HashSet;
+
 use chrono::{DateTime, FixedOffset};
 
 use super::prediction::{With, model_input, predict, stored};
@@ -56,7 +58,7 @@ impl Service {
             // The model runs on the site as read, with the reading counted in: the
             // site's lock keeps both as they are until the commit.
             let with = With {
-                pending: Some(&input),
+                pending: &[&input],
                 ..With::default()
             };
             let predicted = predict(&service.model_runs, write.reads(), &site, with)
@@ -79,7 +81,7 @@ impl Service {
                 tx.request_refit(&site.id, now.timestamp_micros(), &by)
                     .await?;
             }
-            let prediction = predicted.store(&mut *tx, Some(&reading)).await?;
+            let prediction = predicted.store(&mut *tx, Some(reading.id)).await?;
             tx.record_audit(Some(&site.id), &recorded(&reading)).await?;
             tx.commit().await?;
             tracing::info!(site = %site.id, reading = reading.id, ks = prediction.current.ks,
@@ -201,31 +203,33 @@ impl Service {
         for row in &rows {
             row.check_texts()?;
         }
-        let (service, site_id, by) = (self.clone(), site_id.to_string(), by.to_string());
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.to_string());
         self.detached(async move {
             let (site, mut write) = service.begin(&site_id).await?;
             let now = time::now();
-            // The model must not run in a write transaction (see `void_reading`):
-            // the rows are imported in a rehearsal to read the model's input, and
-            // imported again with the prediction.
-            let (input, first_ids) = {
-                let mut rehearsal = write.rehearsal().await?;
-                let (ids, _) = insert_rows(&mut *rehearsal, &site, &rows, &by, now).await?;
-                match ids.is_empty() {
-                    true => (None, ids),
-                    false => (
-                        model_input(&mut *rehearsal, &site, With::default()).await?,
-                        ids,
-                    ),
+            // The model must not run in a write transaction (see `void_reading`): it
+            // runs first, with the rows that will count as pending readings.
+            let fresh = fresh_rows(write.reads(), &site, &rows, now).await?;
+            let counted: Vec<&NewReading> = rows
+                .iter()
+                .zip(&fresh)
+                .filter(|(row, fresh)| **fresh && row.void_reason.is_none())
+                .map(|(row, _)| &row.reading)
+                .collect();
+            let predicted = match fresh.contains(&true) {
+                true => {
+                    let with = With {
+                        pending: &counted,
+                        ..With::default()
+                    };
+                    predict(&service.model_runs, write.reads(), &site, with).await?
                 }
-            };
-            let predicted = match input {
-                Some(input) => Some(input.run(&service.model_runs).await?),
-                None => None,
+                false => None,
             };
             let mut tx = write.transaction().await?;
-            let (ids, skipped) = insert_rows(&mut *tx, &site, &rows, &by, now).await?;
-            let imported = ids.len();
+            let ids = insert_rows(&mut *tx, &site, &rows, &by, now).await?;
+            let imported = ids.iter().flatten().count();
+            let skipped = ids.len() - imported;
             // The rows are derived in the background, and so are the readings
             // after the earliest of them.
             if let Some(first) = rows.iter().map(|r| r.reading.taken_at).min() {
@@ -237,8 +241,8 @@ impl Service {
             }
             let prediction = match predicted {
                 Some(predicted) => {
-                    let predicted = predicted.renumbered(&first_ids, &ids);
-                    Some(predicted.store(&mut *tx, None).await?)
+                    let latest = latest_counted(&rows, &ids);
+                    Some(predicted.store(&mut *tx, latest).await?)
                 }
                 None => stored(&mut *tx, &site.id).await?,
             };
@@ -331,17 +335,59 @@ impl ImportRow {
     }
 }
 
+/// Which rows of an import will be stored: not those whose `client_id` is stored
+/// already or comes earlier in the file. Each row's own rules are checked here,
+/// before the model sees it; its order against its neighbours, in `insert_rows`.
+async fn fresh_rows(
+    conn: &mut dyn Reads,
+    site: &Site,
+    rows: &[ImportRow],
+    now: DateTime<FixedOffset>,
+) -> ServiceResult<Vec<bool>> {
+    let mut seen = HashSet::new();
+    let mut fresh = Vec::with_capacity(rows.len());
+    for row in rows {
+        let r = &row.reading;
+        let new = match r.client_id.as_deref() {
+            Some(client_id) => {
+                seen.insert(client_id)
+                    && conn
+                        .reading_by_client_id(&site.id, client_id)
+                        .await?
+                        .is_none()
+            }
+            None => true,
+        };
+        if new {
+            r.validate(&site.config, now)
+                .map_err(|e| row.invalid(e.into()))?;
+        }
+        fresh.push(new);
+    }
+    Ok(fresh)
+}
+
+/// The id of the row the prediction counted as the latest pending reading: the
+/// last of the latest counted rows, as `model_input` picks it.
+fn latest_counted(rows: &[ImportRow], ids: &[Option<i64>]) -> Option<i64> {
+    rows.iter()
+        .zip(ids)
+        .filter_map(|(row, id)| id.filter(|_| row.void_reason.is_none()).map(|id| (row, id)))
+        .max_by_key(|(row, _)| row.reading.taken_at)
+        .map(|(_, id)| id)
+}
+
 /// Stores the rows of an import not stored before (by `client_id`), each checked
-/// against those before it; answers the new readings' ids and how many were
-/// skipped. The whole import is one transaction, so a bad row stores nothing.
+/// against those before it; answers each row's new id (`None`: skipped). The
+/// whole import is one transaction, so a bad row stores nothing.
 async fn insert_rows(
     tx: &mut dyn Writes,
     site: &Site,
     rows: &[ImportRow],
     by: &str,
     now: DateTime<FixedOffset>,
-) -> ServiceResult<(Vec<i64>, usize)> {
-    let (mut ids, mut skipped) = (Vec::new(), 0);
+) -> ServiceResult<Vec<Option<i64>>> {
+    let mut ids = Vec::with_capacity(rows.len());
     for row in rows {
         let r = &row.reading;
         if let Some(client_id) = r.client_id.as_deref()
@@ -350,7 +396,7 @@ async fn insert_rows(
                 .await?
                 .is_some()
         {
-            skipped += 1;
+            ids.push(None);
             continue;
         }
         let void = match &row.void_reason {
@@ -379,10 +425,11 @@ async fn insert_rows(
             tx.record_audit(Some(&site.id), &voided(reading.id, void))
                 .await?;
         }
-        ids.push(reading.id);
+        ids.push(Some(reading.id));
     }
-    Ok((ids, skipped))
+    Ok(ids)
 }
+
 /// Voids a reading found not void under the site's lock.
 async fn void_in(tx: &mut dyn Writes, site_id: &str, id: i64, void: &Void) -> ServiceResult<()> {
     if !tx.void_reading(site_id, id, void).await? {
