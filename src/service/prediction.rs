@@ -199,7 +199,10 @@ async fn states_at<const N: usize>(
         .into_iter();
     Ok(std::array::from_fn(|i| {
         let mut ledger = VolumeLedger::new(posted.next().unwrap_or_default());
-        for p in pending.iter().filter(|p| p.pending().position() <= positions[i]) {
+        for p in pending
+            .iter()
+            .filter(|p| p.pending().position() <= positions[i])
+        {
             ledger.post(&p.chambers);
         }
         ledger.state_at(&site.config, &at[i])

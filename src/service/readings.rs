@@ -227,7 +227,7 @@ impl Service {
                 false => None,
             };
             let mut tx = write.transaction().await?;
-            let ids = insert_rows(&mut *tx, &site, &rows, &by, now).await?;
+            let ids = insert_rows(&mut *tx, &site, &rows, &fresh, &by, now).await?;
             let imported = ids.iter().flatten().count();
             let skipped = ids.len() - imported;
             // The rows are derived in the background, and so are the readings
@@ -344,20 +344,16 @@ async fn fresh_rows(
     rows: &[ImportRow],
     now: DateTime<FixedOffset>,
 ) -> ServiceResult<Vec<bool>> {
-    let mut seen = HashSet::new();
+    let client_ids: Vec<&str> = rows
+        .iter()
+        .filter_map(|r| r.reading.client_id.as_deref())
+        .collect();
+    let stored = conn.stored_client_ids(&site.id, &client_ids).await?;
+    let mut seen: HashSet<&str> = stored.iter().map(String::as_str).collect();
     let mut fresh = Vec::with_capacity(rows.len());
     for row in rows {
         let r = &row.reading;
-        let new = match r.client_id.as_deref() {
-            Some(client_id) => {
-                seen.insert(client_id)
-                    && conn
-                        .reading_by_client_id(&site.id, client_id)
-                        .await?
-                        .is_none()
-            }
-            None => true,
-        };
+        let new = r.client_id.as_deref().is_none_or(|id| seen.insert(id));
         if new {
             r.validate(&site.config, now)
                 .map_err(|e| row.invalid(e.into()))?;
@@ -377,25 +373,21 @@ fn latest_counted(rows: &[ImportRow], ids: &[Option<i64>]) -> Option<i64> {
         .map(|(_, id)| id)
 }
 
-/// Stores the rows of an import not stored before (by `client_id`), each checked
-/// against those before it; answers each row's new id (`None`: skipped). The
-/// whole import is one transaction, so a bad row stores nothing.
+/// Stores the `fresh` rows of an import (see `fresh_rows`), each checked against
+/// those before it; answers each row's new id (`None`: skipped). The whole
+/// import is one transaction, so a bad row stores nothing.
 async fn insert_rows(
     tx: &mut dyn Writes,
     site: &Site,
     rows: &[ImportRow],
+    fresh: &[bool],
     by: &str,
     now: DateTime<FixedOffset>,
 ) -> ServiceResult<Vec<Option<i64>>> {
     let mut ids = Vec::with_capacity(rows.len());
-    for row in rows {
+    for (row, &fresh) in rows.iter().zip(fresh) {
         let r = &row.reading;
-        if let Some(client_id) = r.client_id.as_deref()
-            && tx
-                .reading_by_client_id(&site.id, client_id)
-                .await?
-                .is_some()
-        {
+        if !fresh {
             ids.push(None);
             continue;
         }

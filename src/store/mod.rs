@@ -468,6 +468,12 @@ pub trait ReadingReads: Send {
         site_id: &str,
         client_id: &str,
     ) -> StoreResult<Option<Reading>>;
+    /// Which of `client_ids` the site's readings hold already, in one read.
+    async fn stored_client_ids(
+        &mut self,
+        site_id: &str,
+        client_ids: &[&str],
+    ) -> StoreResult<Vec<String>>;
     /// In `taken_at` order, then arrival; void ones too.
     async fn readings(&mut self, site_id: &str, page: ReadingsPage) -> StoreResult<Vec<Reading>>;
     /// The latest by `taken_at` (the last to arrive among equal ones).

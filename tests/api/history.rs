@@ -39,8 +39,8 @@ fn feed_rows(readings: usize, fall_at: usize, fall_m: f64) -> Vec<String> {
         .collect()
 }
 
-/// Import files of `rows`, 1,000 at most each (a debug build on a loaded
-/// PostgreSQL takes seconds a thousand rows, each import checked then stored).
+/// Import files of `rows`, 500 at most each: a debug build on a loaded
+/// PostgreSQL takes up to 10 ms a row, and an import has 27 s to commit.
 fn files(rows: &[String]) -> Vec<String> {
     let chambers: Vec<String> = site_config()
         .chambers
@@ -55,7 +55,7 @@ fn files(rows: &[String]) -> Vec<String> {
             .collect::<Vec<_>>()
             .join(",")
     );
-    rows.chunks(1_000)
+    rows.chunks(500)
         .map(|chunk| format!("{header}{}", chunk.concat()))
         .collect()
 }

@@ -79,6 +79,22 @@ impl<S: Sql> ReadingReads for S {
         one(self.conn(), site_id, Filter::client_id(client_id)).await
     }
 
+    async fn stored_client_ids(
+        &mut self,
+        site_id: &str,
+        client_ids: &[&str],
+    ) -> StoreResult<Vec<String>> {
+        if client_ids.is_empty() {
+            return Ok(Vec::new());
+        }
+        let mut q = sql("SELECT client_id FROM readings WHERE site_id = $1
+             AND client_id IN (SELECT value FROM ")
+        .bind(site_id);
+        q.push_json_rows(Elements::Texts, serde_json::to_string(client_ids)?)
+            .push(" c)");
+        q.scalars(self.conn()).await
+    }
+
     async fn readings(&mut self, site_id: &str, page: ReadingsPage) -> StoreResult<Vec<Reading>> {
         fetch(self.conn(), site_id, Filter::page(page)).await
     }
