@@ -40,6 +40,10 @@ pub struct Config {
     /// A token accepted as admin besides the stored ones, for automation.
     #[arg(long, env = "CAISSON_WATCH_ADMIN_TOKEN", hide_env_values = true)]
     pub admin_token: Option<String>,
+    /// On the first start on an empty database, make only the admin token, not
+    /// the demo site.
+    #[arg(long, env = "CAISSON_WATCH_NO_DEMO")]
+    pub no_demo: bool,
     /// Largest request body accepted (bytes).
     #[arg(long, env = "CAISSON_WATCH_BODY_LIMIT_BYTES", default_value_t = DEFAULT_BODY_LIMIT_BYTES)]
     pub body_limit_bytes: usize,
@@ -197,6 +201,7 @@ impl Config {
             addr: DEFAULT_ADDR.into(),
             db: db.into(),
             admin_token: None,
+            no_demo: false,
             body_limit_bytes: DEFAULT_BODY_LIMIT_BYTES,
             request_timeout_s: DEFAULT_REQUEST_TIMEOUT_S,
             header_timeout_s: DEFAULT_HEADER_TIMEOUT_S,

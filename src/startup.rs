@@ -24,7 +24,8 @@ pub struct App {
     pub seeded_token: Option<String>,
 }
 
-/// Opens the database, seeding it on first start.
+/// Opens the database, seeding it on first start (without the demo site under
+/// `--no-demo`).
 pub async fn prepare(config: &Config) -> anyhow::Result<App> {
     let policy = config.alerts.webhook_policy()?;
     let store = open_store(&config.db, config.db_timeout()).await?;
@@ -42,7 +43,7 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
         tracing::error!(error = %e, "the disk under the database is full: writes are answered \
             503 storage_full until there is room");
     }
-    let seeded_token = service.seed_if_empty().await?;
+    let seeded_token = service.seed_if_empty(!config.no_demo).await?;
     let state = AppState {
         service,
         body_limit_bytes: config.body_limit_bytes,
@@ -160,7 +161,12 @@ pub async fn run(config: Config) -> anyhow::Result<()> {
     tracing::info!(%addr, %scheme, db = %postgres::without_password(&config.db), "listening");
     if let Some(token) = &app.seeded_token {
         // The one time this token is shown: stdout, not the logs.
-        println!("caisson-watch: demo site seeded; log in at {scheme}://{addr}/#token={token}");
+        let seeded = if config.no_demo {
+            "first start"
+        } else {
+            "demo site seeded"
+        };
+        println!("caisson-watch: {seeded}; log in at {scheme}://{addr}/#token={token}");
     }
     let cancel = CancellationToken::new();
     let background = app.start_background(&config.alerts, &cancel)?;

@@ -170,7 +170,10 @@ mod tests {
         for role in [Role::Viewer, Role::Engineer, Role::Admin] {
             assert_eq!(role.as_ref().parse::<Role>(), Ok(role));
         }
-        assert!("root".parse::<Role>().is_err());
+        assert_eq!(
+            "root".parse::<Role>(),
+            Err(strum::ParseError::VariantNotFound)
+        );
     }
 
     #[test]

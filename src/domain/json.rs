@@ -88,7 +88,8 @@ mod tests {
                 Err(JsonError::Syntax(_))
             ));
         }
-        assert!(parse::<crate::model::Plan>(b"{\"steps\": []} \n").is_ok());
+        let plan = parse::<crate::model::Plan>(b"{\"steps\": []} \n");
+        assert_eq!(plan.unwrap().steps, []);
     }
 
     #[test]

@@ -109,15 +109,12 @@ mod tests {
     #[test]
     fn only_whsec_and_the_base64_of_24_to_64_bytes_is_a_secret() {
         let of = |n: usize| format!("whsec_{}", STANDARD.encode(vec![7u8; n]));
-        assert!(signing_key(&of(23)).is_none());
+        assert_eq!(signing_key(&of(23)), None);
         assert_eq!(signing_key(&of(24)), Some(vec![7; 24]));
-        assert!(signing_key(&of(64)).is_some());
-        assert!(signing_key(&of(65)).is_none());
-        assert!(
-            signing_key(&STANDARD.encode([7u8; 32])).is_none(),
-            "no prefix"
-        );
-        assert!(signing_key("whsec_not base64!").is_none());
+        assert_eq!(signing_key(&of(64)), Some(vec![7; 64]));
+        assert_eq!(signing_key(&of(65)), None);
+        assert_eq!(signing_key(&STANDARD.encode([7u8; 32])), None, "no prefix");
+        assert_eq!(signing_key("whsec_not base64!"), None);
     }
 
     #[test]

@@ -43,8 +43,8 @@ mod tests {
 
     #[test]
     fn tab_and_line_breaks_pass_and_other_control_characters_are_refused() {
-        assert!(check_plain("note", "two\tcolumns\r\nand a line\n").is_ok());
-        assert!(check_plain("note", "dug 2 m³, 天气好").is_ok());
+        assert_eq!(check_plain("note", "two\tcolumns\r\nand a line\n"), Ok(()));
+        assert_eq!(check_plain("note", "dug 2 m³, 天气好"), Ok(()));
         for bad in ["a\u{0}b", "\u{1b}[31m", "x\u{7f}", "\u{85}"] {
             let e = check_plain("note", bad).unwrap_err();
             assert_eq!(e.field, "note");

@@ -160,17 +160,16 @@ mod tests {
         let english = keys("en");
         assert!(english.len() > 100, "{}", english.len());
         for (tag, json) in CATALOGS {
-            assert!(
-                serde_json::from_str::<HashMap<String, String>>(json).is_ok(),
-                "{tag}"
-            );
+            if let Err(e) = serde_json::from_str::<HashMap<String, String>>(json) {
+                panic!("{tag} is not a catalog of strings: {e}");
+            }
             let these = keys(tag);
             let missing: Vec<_> = english.iter().filter(|k| !these.contains(k)).collect();
             let extra: Vec<_> = these.iter().filter(|k| !english.contains(k)).collect();
             assert!(missing.is_empty(), "{tag} lacks {missing:?}");
             assert!(extra.is_empty(), "{tag} has keys English lacks: {extra:?}");
         }
-        assert!(Lang::find("zh-CN").is_some());
+        assert_eq!(Lang::find("zh-CN").map(Lang::tag), Some("zh-CN"));
     }
 
     #[test]

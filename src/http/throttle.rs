@@ -126,7 +126,10 @@ mod tests {
         throttle.failed(&[a.clone(), id.clone()]);
         let left = throttle.blocked(std::slice::from_ref(&a)).unwrap();
         assert!(left > Duration::from_secs(59) && left <= WINDOW, "{left:?}");
-        assert!(throttle.blocked(&[b.clone(), id]).is_some());
+        let by_id = throttle
+            .blocked(&[b.clone(), id])
+            .expect("blocked by the token id it shares");
+        assert!(by_id <= left, "{by_id:?}: as long as the address, at most");
         assert_eq!(throttle.blocked(&[b]), None);
     }
 

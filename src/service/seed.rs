@@ -1,7 +1,8 @@
-//! The first start on an empty database: the demo site (the SB pump station case)
-//! with a history of readings replayed from the model, and an admin token.
+//! The first start on an empty database: an admin token, and unless `--no-demo`
+//! the demo site (the SB pump station case) with a history of readings replayed
+//! from the model.
 
-use chrono::{DurationRound, FixedOffset, TimeDelta, Utc};
+use chrono::{DateTime, DurationRound, FixedOffset, TimeDelta, Utc};
 use serde::Deserialize;
 
 use super::prediction::{predict, store};
@@ -10,6 +11,7 @@ use crate::domain::access::Role;
 use crate::domain::reading::{ChamberVolume, NewReading};
 use crate::domain::time;
 use crate::model::{Plan, PlanStep, SimulationRequest, SiteConfig, State, simulate};
+use crate::store::Writes;
 
 const SB_CASE: &str = include_str!("../../cases/sb-pump-station.json");
 pub const DEMO_SITE_ID: &str = "sb-pump-station";
@@ -32,28 +34,31 @@ struct Case {
 const SEEDER: &str = "seed";
 
 impl Service {
-    /// Seeds an empty database and answers the new admin token; `None` when the
-    /// database already had sites or tokens. All or nothing: one transaction.
-    pub async fn seed_if_empty(&self) -> anyhow::Result<Option<String>> {
-        let Some(token) = self.seed_demo().await? else {
+    /// Seeds an empty database, with the demo site when `demo`, and answers the new
+    /// admin token; `None` when the database already had sites or tokens. All or
+    /// nothing: one transaction.
+    pub async fn seed_if_empty(&self, demo: bool) -> anyhow::Result<Option<String>> {
+        let Some(token) = self.seed(demo).await? else {
             return Ok(None);
         };
-        // Back-analysed once its history is in, so a newcomer sees the prediction's
-        // band from the first start. After the seed's commit and outside its turn,
-        // since calibrating takes the site's turn itself; a failure leaves the demo
-        // without a band, not the service without a start.
-        if let Err(e) = self.calibrate(DEMO_SITE_ID, SEEDER).await {
-            tracing::warn!(error = %e, "the demo site is not back-analysed");
+        if demo {
+            // Back-analysed once its history is in, so a newcomer sees the prediction's
+            // band from the first start. After the seed's commit and outside its turn,
+            // since calibrating takes the site's turn itself; a failure leaves the demo
+            // without a band, not the service without a start.
+            if let Err(e) = self.calibrate(DEMO_SITE_ID, SEEDER).await {
+                tracing::warn!(error = %e, "the demo site is not back-analysed");
+            }
+            // Its charts whole from the first page, not after the background job
+            // (which takes the site's turn too).
+            while self.derive_batch(DEMO_SITE_ID).await? > 0 {}
         }
-        // Its charts whole from the first page, not after the background job
-        // (which takes the site's turn too).
-        while self.derive_batch(DEMO_SITE_ID).await? > 0 {}
         Ok(Some(token))
     }
 
-    /// The demo site with its replayed history and an admin token, in one
-    /// transaction; `None` when the database already had sites or tokens.
-    async fn seed_demo(&self) -> anyhow::Result<Option<String>> {
+    /// An admin token, and the demo site with its replayed history when `demo`, in
+    /// one transaction; `None` when the database already had sites or tokens.
+    async fn seed(&self, demo: bool) -> anyhow::Result<Option<String>> {
         // Processes starting together on one database take turns: the second one
         // finds the first one's seed.
         let _turn = self.store.lock_site(DEMO_SITE_ID).await?;
@@ -61,10 +66,23 @@ impl Service {
         if !tx.sites().await?.is_empty() || tx.has_tokens().await? {
             return Ok(None);
         }
-        let case: Case = serde_json::from_str(SB_CASE)?;
         let now = time::now();
-        let site =
-            sites::insert(&mut *tx, Some(DEMO_SITE_ID), case.site.clone(), now, SEEDER).await?;
+        if demo {
+            self.insert_demo(&mut *tx, now).await?;
+        }
+        let admin = access::issue(&mut *tx, "admin (first start)", Role::Admin, None, now).await?;
+        tx.commit().await?;
+        Ok(Some(admin.token))
+    }
+
+    /// The demo site, its history replayed from the model, and its prediction.
+    async fn insert_demo(
+        &self,
+        tx: &mut dyn Writes,
+        now: DateTime<FixedOffset>,
+    ) -> anyhow::Result<()> {
+        let case: Case = serde_json::from_str(SB_CASE)?;
+        let site = sites::insert(tx, Some(DEMO_SITE_ID), case.site.clone(), now, SEEDER).await?;
         let plan = first_hours(&case.replay_plan, HISTORY_H);
         let request = SimulationRequest {
             site: case.site,
@@ -94,14 +112,12 @@ impl Service {
                 client_id: None,
                 note: Some("replayed from the model".into()),
             };
-            readings::check(&mut *tx, &site, &reading, now).await?;
+            readings::check(tx, &site, &reading, now).await?;
             tx.insert_reading(&site, &reading, now, SEEDER).await?;
         }
-        let predicted = predict(&self.model_runs, &mut *tx, &site, None, None).await?;
-        store(&mut *tx, predicted).await?;
-        let admin = access::issue(&mut *tx, "admin (first start)", Role::Admin, None, now).await?;
-        tx.commit().await?;
-        Ok(Some(admin.token))
+        let predicted = predict(&self.model_runs, tx, &site, None, None).await?;
+        store(tx, predicted).await?;
+        Ok(())
     }
 }
 

@@ -60,7 +60,13 @@ mod tests {
     fn the_default_schedule_tries_eleven_times_over_about_a_day_and_a_half() {
         let schedule = Schedule::new(&DEFAULT_RETRY_S);
         assert_eq!(schedule.next(0, None), None);
-        assert!(schedule.next(10, None).is_some());
+        let last = schedule
+            .next(10, None)
+            .expect("a wait before the eleventh try");
+        assert!(
+            (4.8 * 3600.0..=7.2 * 3600.0).contains(&last.as_secs_f64()),
+            "6 h ± a fifth: {last:?}"
+        );
         assert_eq!(schedule.next(11, None), None);
         let total: f64 = DEFAULT_RETRY_S.iter().sum();
         assert!((total / 3600.0 - 26.6).abs() < 0.1, "{total}");

@@ -78,7 +78,7 @@ fn no_digging_holds_the_caisson_in_the_soft_clay_just_below_6_7_m() {
     // would have to go back, so there is no advice, only the warning the
     // prediction gives when it crosses.
     let state = state_at_ks(&site, 6.5, 0.995, 0.0);
-    assert!(advise(&site, &state, 6.8, 12.0).is_none());
+    assert_eq!(advise(&site, &state, 6.8, 12.0), None);
     // Short of the boundary it can be advised.
     let advice = advise(&site, &state, 6.65, 12.0).expect("advice");
     assert!(advice.on_target, "{advice:?}");

@@ -168,7 +168,15 @@ async fn amber_red_acknowledged_deescalated_and_cleared_arrive_signed_in_that_or
         (red.kind, red.level, red.limit),
         (AlertKind::Tilt, Level::Red, 0.10)
     );
-    assert!(red.acknowledged.is_none() && red.next_reminder_at.is_some());
+    assert_eq!(red.acknowledged, None);
+    let reminder = red
+        .next_reminder_at
+        .expect("a reminder, red and not acknowledged");
+    let after_s = (reminder - red.level_since).as_seconds_f64();
+    assert!(
+        (after_s - 3.0).abs() < 1e-3,
+        "due {after_s} s after it turned red, not 3 s"
+    );
 
     let body = json!({"comment": "jacks set on the south side"});
     let acked: Alert = app

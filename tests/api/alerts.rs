@@ -281,7 +281,8 @@ async fn a_receiver_that_always_fails_is_marked_failed_after_the_last_try() {
     let delivery = newest_delivery_once(&app, |d| d.status == DeliveryStatus::Failed).await;
     assert_eq!(delivery.attempts.len(), 3);
     assert_eq!(delivery.next_attempt_at, None);
-    assert!(delivery.finished_at.is_some());
+    let finished = delivery.finished_at.expect("finished, failed for good");
+    assert!(finished >= delivery.attempts[2].at, "after its last try");
     assert_eq!(receiver.received().len(), 3);
 }
 

@@ -5,6 +5,7 @@ use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use crate::helpers::processes::{BIN, NO_DEMO, json_of};
 use crate::helpers::receiver::Receiver;
 use crate::helpers::*;
 use caisson_watch::domain::alert::AlertEvent;
@@ -12,10 +13,9 @@ use caisson_watch::domain::alert::{AlertKind, Change};
 use caisson_watch::domain::reading::NewReading;
 use caisson_watch::domain::webhook::Delivery;
 use caisson_watch::domain::webhook::DeliveryStatus;
-use reqwest::Method;
+use reqwest::{Method, StatusCode};
 use serde_json::{Value, json};
 
-const BIN: &str = env!("CARGO_BIN_EXE_caisson-watch");
 const SECRET: &str = "whsec_cmVzdGFydC10ZXN0LXJlc3RhcnQtdGVzdC1yZXN0YXI=";
 
 /// `caisson-watch serve` on a free port, with the production retry schedule.
@@ -40,6 +40,7 @@ impl Service {
             // The receiver is on loopback.
             .env("CAISSON_WATCH_WEBHOOK_ALLOW_PRIVATE", "true")
             .env_remove("CAISSON_WATCH_WEBHOOK_RETRY_S")
+            .envs([NO_DEMO])
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
@@ -61,25 +62,31 @@ impl Service {
         }
     }
 
-    async fn call(&self, method: Method, path: &str, body: Option<Value>) -> Value {
+    /// The answer to `method path`, after checking that it is `status`.
+    async fn call(
+        &self,
+        method: Method,
+        path: &str,
+        body: Option<Value>,
+        status: StatusCode,
+    ) -> Value {
         let mut request = reqwest::Client::new()
             .request(method, format!("{}{path}", self.base))
             .bearer_auth(ADMIN);
         if let Some(body) = body {
             request = request.json(&body);
         }
-        let response = request.send().await.unwrap();
-        assert!(
-            response.status().is_success(),
-            "{path}: {}",
-            response.status()
-        );
-        response.json().await.unwrap()
+        json_of(request.send().await.unwrap(), status).await
     }
 
     async fn deliveries(&self) -> Vec<Delivery> {
         let list = self
-            .call(Method::GET, &format!("/sites/{SITE}/deliveries"), None)
+            .call(
+                Method::GET,
+                &format!("/sites/{SITE}/deliveries"),
+                None,
+                StatusCode::OK,
+            )
             .await;
         serde_json::from_value(list).unwrap()
     }
@@ -112,7 +119,12 @@ async fn an_alert_queued_while_the_receiver_is_down_arrives_after_the_service_is
     let service = Service::start(&db);
     let config = serde_json::to_value(site_config()).unwrap();
     service
-        .call(Method::POST, &format!("/sites?id={SITE}"), Some(config))
+        .call(
+            Method::POST,
+            &format!("/sites?id={SITE}"),
+            Some(config),
+            StatusCode::CREATED,
+        )
         .await;
     let webhook = json!({"url": format!("http://{port}/hook"), "secret": SECRET});
     service
@@ -120,6 +132,7 @@ async fn an_alert_queued_while_the_receiver_is_down_arrives_after_the_service_is
             Method::POST,
             &format!("/sites/{SITE}/webhooks"),
             Some(webhook),
+            StatusCode::CREATED,
         )
         .await;
     // Tilted 0.2°: a tilt alert, whose first try is refused.
@@ -129,6 +142,7 @@ async fn an_alert_queued_while_the_receiver_is_down_arrives_after_the_service_is
             Method::POST,
             &format!("/sites/{SITE}/readings"),
             Some(tilted),
+            StatusCode::CREATED,
         )
         .await;
     let failed = eventually(Duration::from_secs(20), "a refused first try", || async {

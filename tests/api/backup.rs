@@ -9,9 +9,8 @@ use std::time::Duration;
 use caisson_watch::domain::reading::{NewReading, Reading};
 use reqwest::StatusCode;
 
+use crate::helpers::processes::BIN;
 use crate::helpers::{ADMIN, SITE, TestApp, all_chambers, hours_ago, reading};
-
-const BIN: &str = env!("CARGO_BIN_EXE_caisson-watch");
 
 /// The `n`-th reading of poster `poster`: a minute apart in `taken_at`, digging on.
 fn nth(poster: usize, n: usize) -> NewReading {

@@ -12,9 +12,10 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
-use crate::helpers::{ADMIN, SITE, TestApp, eventually, sb_case, site_config};
-use crate::page;
-use crate::service_back_analysis::{CALIBRATE, history, post_all};
+use crate::helpers::browser::{wait_for_text, with_browser};
+use crate::helpers::demo;
+use crate::helpers::histories::{CALIBRATE, history, post_all};
+use crate::helpers::{ADMIN, SITE, TestApp, assert_banded, eventually, sb_case, site_config};
 use caisson_watch::domain::access::Role;
 use caisson_watch::domain::prediction::Prediction;
 use caisson_watch::domain::reading::NewReading;
@@ -237,7 +238,7 @@ async fn the_prediction_has_a_band_once_a_back_analysis_has_run_and_keeps_it_acr
     // The fit is stored: the next reading, after a restart, has its band too.
     let app = app.restart().await;
     let next = app.record(last).await;
-    assert!(next.prediction.band.is_some(), "{:?}", next.prediction);
+    assert_banded(&next.prediction);
 }
 
 #[tokio::test]
@@ -260,12 +261,12 @@ async fn the_automatic_re_fit_gives_the_prediction_its_band() {
         },
     )
     .await;
-    assert!(refitted.band.is_some(), "{refitted:?}");
+    assert_banded(&refitted);
 }
 
 #[tokio::test]
 async fn the_site_page_shows_the_band_and_the_chance_of_k_s_reaching_its_limit() {
-    let app = TestApp::start().await;
+    let app = TestApp::start_with_demo().await;
     let engineer = app.token(Role::Engineer).await;
     app.post(
         &engineer,
@@ -274,13 +275,13 @@ async fn the_site_page_shows_the_band_and_the_chance_of_k_s_reaching_its_limit()
     )
     .await
     .expect::<CalibrationResult>(StatusCode::OK);
-    let band = page::prediction(&app).await.band.expect("a band");
-    let page = page::site_page_url(&app, &engineer);
-    page::with_browser(|browser| async move {
+    let band = demo::prediction(&app).await.band.expect("a band");
+    let page = demo::site_page_url(&app, &engineer);
+    with_browser(|browser| async move {
         browser.goto(&page).await.unwrap();
         let range = format!("({:.2}–{:.2})", band.p10_m, band.p90_m);
-        page::wait_for_text(&browser, "#predicted-band", &range).await;
-        page::wait_for_text(
+        wait_for_text(&browser, "#predicted-band", &range).await;
+        wait_for_text(
             &browser,
             "#predicted-ks-chance",
             "chance of K_s ≥ 1.25 this shift: under 1 %",

@@ -2,7 +2,7 @@
 
 use std::collections::BTreeMap;
 
-use caisson_watch::model::calibrate::{Observation, calibrate};
+use caisson_watch::model::calibrate::{CalibrationError, Observation, calibrate};
 use caisson_watch::model::{Plan, PlanStep, SimulationRequest, SiteConfig, State, simulate};
 use serde_json::Value;
 
@@ -124,5 +124,8 @@ fn one_absurd_reading_is_flagged_and_the_fit_still_holds() {
 fn three_readings_are_too_few_to_fit_two_factors() {
     let (site, start, plan) = sb();
     let obs = history(&site, &start, &plan, 6.0);
-    assert!(calibrate(&site, &obs[..3]).is_err());
+    assert_eq!(
+        calibrate(&site, &obs[..3]),
+        Err(CalibrationError::TooFewReadings(3))
+    );
 }

@@ -5,8 +5,10 @@ use std::process::{Command, Output, Stdio};
 
 use serde_json::Value;
 
+use crate::helpers::processes::BIN;
+
 fn simulate_stdin(input: &[u8]) -> Output {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_caisson-watch"))
+    let mut child = Command::new(BIN)
         .arg("simulate")
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
@@ -36,7 +38,7 @@ fn simulate_reads_a_file_and_prints_the_response() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("request.json");
     std::fs::write(&path, worked_request().to_string()).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_caisson-watch"))
+    let out = Command::new(BIN)
         .arg("simulate")
         .arg(&path)
         .output()

@@ -7,12 +7,12 @@ use std::time::Duration;
 use reqwest::StatusCode;
 use serde_json::{Value, json};
 
+use crate::helpers::processes::BIN;
 use crate::helpers::{
     ADMIN, SITE, TestApp, all_chambers, eventually, fresh_pg_database, hours_ago, reading,
     site_config, sqlite_url, test_pg,
 };
 
-const BIN: &str = env!("CARGO_BIN_EXE_caisson-watch");
 const SECRET: &str = "whsec_dGVzdC1zZWNyZXQtb2YtdGhlLXNpdGUtdGVzdC1zZWM=";
 
 /// Runs `caisson-watch copy`; answers its exit status and what it printed.
@@ -58,7 +58,11 @@ async fn every_list(app: &TestApp) -> Vec<(String, Value)> {
 #[tokio::test]
 async fn a_copy_of_the_demo_and_a_site_with_a_pending_delivery_answers_every_list_alike() {
     // A receiver that never answers: its delivery stays pending, next tried in an hour.
-    let app = TestApp::start_with(|c| c.alerts.webhook_retry_s = vec![3600.0]).await;
+    let app = TestApp::start_with(|c| {
+        c.alerts.webhook_retry_s = vec![3600.0];
+        c.no_demo = false;
+    })
+    .await;
     let mut config = site_config();
     config.alerts.ks_high = 0.55;
     app.create_site_with(&config).await;
@@ -194,7 +198,7 @@ async fn a_copy_to_postgresql_of_a_text_holding_nul_names_its_table_row_and_colu
     drop(stopped);
     let said = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{said}");
-    // The demo's readings come first: its row is after theirs.
+    // Rows are read in id order, from 1: its row is its id.
     let named = format!("table readings, row {0} (id {0}), column note", stored.id);
     assert!(said.contains(&named), "{said}");
 }

@@ -38,7 +38,8 @@ fn later_with(key: &str, value: Value) -> Value {
     body
 }
 
-/// Every read of the site answers without a server error.
+/// Every read of the site answers 200, and its back-analysis a fit or a refusal
+/// saying why (too few readings, too many far off): never a server error.
 async fn assert_every_read_answers(app: &TestApp) {
     let site = format!("/api/v1/sites/{SITE}");
     for path in [
@@ -50,12 +51,7 @@ async fn assert_every_read_answers(app: &TestApp) {
         format!("{site}/alerts"),
     ] {
         let reply = app.get(ADMIN, &path).await;
-        assert!(
-            reply.status.is_success(),
-            "{path}: {} {}",
-            reply.status,
-            reply.body
-        );
+        assert_eq!(reply.status, StatusCode::OK, "{path}: {}", reply.body);
     }
     let csv = app
         .send(
@@ -70,12 +66,10 @@ async fn assert_every_read_answers(app: &TestApp) {
     let calibrated = app
         .post(ADMIN, &format!("{site}/calibrate"), &json!({}))
         .await;
-    assert!(
-        !calibrated.status.is_server_error(),
-        "calibrate: {} {}",
-        calibrated.status,
-        calibrated.body
-    );
+    if calibrated.status != StatusCode::OK {
+        let refused = calibrated.error(StatusCode::UNPROCESSABLE_ENTITY);
+        assert_eq!(refused.code, "invalid", "calibrate: {}", refused.message);
+    }
 }
 
 #[tokio::test]
@@ -631,7 +625,7 @@ async fn a_bad_row_refuses_the_whole_file_naming_the_row_and_cell() {
 
 #[tokio::test]
 async fn back_analysis_fits_as_if_the_void_reading_were_not_there() {
-    let history = crate::service_back_analysis::history(1.3, 0.8, 4);
+    let history = crate::helpers::histories::history(1.3, 0.8, 4);
     let calibrate = async |app: &TestApp| -> CalibrationResult {
         app.post(
             ADMIN,

@@ -5,24 +5,23 @@
 //! signed, those still pending at the kill included.
 
 use std::collections::{HashMap, HashSet};
-use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use crate::helpers::binary::Server;
+use crate::helpers::eventually;
+use crate::helpers::processes::{
+    NO_DEMO, engineer_token, get, load_reading, serve_retrying_fast, site_with_webhook,
+};
 use crate::helpers::receiver::{Received, Receiver, Reply};
-use crate::helpers::{all_chambers, eventually, hours_ago, site_config};
 use caisson_watch::domain::alert::AlertEvent;
 use caisson_watch::domain::alert::Alerts;
 use caisson_watch::domain::alert::Change;
 use caisson_watch::domain::webhook::Delivery;
 use caisson_watch::domain::webhook::DeliveryStatus;
-use serde::de::DeserializeOwned;
-use serde_json::{Value, json};
+use serde_json::Value;
 use tokio::sync::Mutex;
 
-const BIN: &str = env!("CARGO_BIN_EXE_caisson-watch");
 const ADMIN: &str = "crash-admin-token";
 const SECRET: &str = "whsec_Y3Jhc2gtdGVzdC1jcmFzaC10ZXN0LWNyYXNoLXRlc3Q=";
 const SITES: usize = 4;
@@ -36,95 +35,6 @@ const IN_FLIGHT_AT_KILL: usize = 2;
 const HOLD: Duration = Duration::from_secs(5);
 /// Long enough for a debug build on a busy machine.
 const WAIT: Duration = Duration::from_secs(20);
-
-/// `serve` on `db`, retrying a failed webhook every half second, forty times: quick
-/// to deliver after the restart, and a delivery refused all through the load has
-/// tries left at the kill.
-fn start(db: &Path) -> Server {
-    let retries = vec!["0.5"; 40].join(",");
-    Server::start_with(
-        Path::new(BIN),
-        db,
-        "127.0.0.1:0",
-        ADMIN,
-        &[("CAISSON_WATCH_WEBHOOK_RETRY_S", &retries)],
-    )
-}
-
-/// The `k`-th reading of a site: readings a minute apart, volumes growing, and
-/// every other run of four tilted 0.2° (0.18 m across the diameter, past the
-/// 0.10 m limit), so that `tilt` is raised and cleared all through the load.
-pub(crate) fn reading(k: u64, site: &str) -> Value {
-    let taken_at = hours_ago(20.0) + chrono::TimeDelta::minutes(k as i64);
-    let tilted = (k / 4) % 2 == 1;
-    json!({
-        "taken_at": taken_at.to_rfc3339(),
-        "depth_m": 3.0 + 1e-3 * k as f64,
-        "tilt_ns_deg": if tilted { 0.2 } else { 0.0 },
-        "tilt_ew_deg": 0.0,
-        "chambers": all_chambers(k as f64),
-        "client_id": format!("{site}-{k}"),
-    })
-}
-
-pub(crate) async fn json_of(res: reqwest::Response) -> Value {
-    let status = res.status();
-    let text = res.text().await.unwrap();
-    assert!(status.is_success(), "{status}: {text}");
-    serde_json::from_str(&text).unwrap()
-}
-
-pub(crate) async fn get<T: DeserializeOwned>(
-    client: &reqwest::Client,
-    url: String,
-    token: &str,
-) -> T {
-    let body = json_of(client.get(url).bearer_auth(token).send().await.unwrap()).await;
-    serde_json::from_value(body).unwrap()
-}
-
-/// A new engineer token, made through the server at `base` by `admin`.
-pub(crate) async fn engineer_token(client: &reqwest::Client, base: &str, admin: &str) -> String {
-    let created = client
-        .post(format!("{base}/api/v1/tokens"))
-        .bearer_auth(admin)
-        .json(&json!({"name": "tablets", "role": "engineer"}))
-        .send()
-        .await
-        .unwrap();
-    json_of(created).await["token"]
-        .as_str()
-        .unwrap()
-        .to_string()
-}
-
-/// The SB case's site as `site`, with a webhook of every kind to `url`.
-pub(crate) async fn site_with_webhook(
-    client: &reqwest::Client,
-    base: &str,
-    admin: &str,
-    site: &str,
-    url: &str,
-    secret: &str,
-) {
-    let created = client
-        .post(format!("{base}/api/v1/sites?id={site}"))
-        .bearer_auth(admin)
-        .json(&site_config())
-        .send()
-        .await
-        .unwrap();
-    json_of(created).await;
-    // No `kinds`: every kind is sent.
-    let webhook = client
-        .post(format!("{base}/api/v1/sites/{site}/webhooks"))
-        .bearer_auth(admin)
-        .json(&json!({"url": url, "secret": secret}))
-        .send()
-        .await
-        .unwrap();
-    json_of(webhook).await;
-}
 
 /// The `webhook-id`s the receiver answered with a 2xx at least once.
 fn accepted(got: &[Received]) -> HashSet<String> {
@@ -149,7 +59,7 @@ async fn every_acknowledged_reading_and_every_queued_alert_survive_a_sigkill_in_
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("crash.db");
     let receiver = Receiver::start(SECRET).await;
-    let mut server = start(&db);
+    let mut server = serve_retrying_fast(&db, ADMIN, &[NO_DEMO]);
     let client = reqwest::Client::new();
     let base = server.url("");
     let engineer = engineer_token(&client, &base, ADMIN).await;
@@ -173,7 +83,7 @@ async fn every_acknowledged_reading_and_every_queued_alert_survive_a_sigkill_in_
                     let res = client
                         .post(format!("{base}/api/v1/sites/{site}/readings"))
                         .bearer_auth(&token)
-                        .json(&reading(k, &site))
+                        .json(&load_reading(k, &site))
                         .timeout(Duration::from_secs(10))
                         .send()
                         .await;
@@ -247,7 +157,7 @@ async fn every_acknowledged_reading_and_every_queued_alert_survive_a_sigkill_in_
         refused_before_kill.len(),
     );
 
-    let server = start(&db);
+    let server = serve_retrying_fast(&db, ADMIN, &[NO_DEMO]);
     let restarted_at = Instant::now();
     let base = server.url("");
     let mut stored = HashSet::new();
@@ -428,7 +338,7 @@ async fn every_acknowledged_reading_and_every_queued_alert_survive_a_sigkill_in_
     let next = client
         .post(format!("{base}/api/v1/sites/{}/readings", sites[0]))
         .bearer_auth(&engineer)
-        .json(&reading(1000, &sites[0]))
+        .json(&load_reading(1000, &sites[0]))
         .send()
         .await
         .unwrap();

@@ -5,11 +5,11 @@
 use std::io::Read;
 use std::time::Duration;
 
+use crate::helpers::browser::{wait_for_text, with_browser};
 use crate::helpers::receiver::{Receiver, Reply};
 use crate::helpers::{
     ADMIN, SITE, TestApp, all_chambers, eventually, hours_ago, reading, site_config,
 };
-use crate::page::{wait_for_text, with_browser};
 use caisson_watch::domain::access::Role;
 use caisson_watch::domain::alert::{Alert, AlertKind, Alerts};
 use caisson_watch::domain::prediction::Prediction;
@@ -330,7 +330,8 @@ async fn a_shift_report_has_the_shifts_readings_depth_digging_ks_and_alerts() {
         query_time(hours_ago(48.0))
     );
     let empty: ShiftReport = app.get(&viewer, &early).await.expect(StatusCode::OK);
-    assert!(empty.readings.is_empty() && empty.depth_gained_m.is_none());
+    assert_eq!(empty.readings.len(), 0);
+    assert_eq!(empty.depth_gained_m, None);
 }
 
 #[tokio::test]

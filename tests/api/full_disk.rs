@@ -6,10 +6,9 @@
 use caisson_watch::domain::reading::NewReading;
 use reqwest::{Method, StatusCode};
 
+use crate::helpers::processes::BIN;
 use crate::helpers::small_disk::SmallDisk;
 use crate::helpers::{ADMIN, TestApp, all_chambers, hours_ago, reading, sqlite_url};
-
-const BIN: &str = env!("CARGO_BIN_EXE_caisson-watch");
 
 fn nth_reading(i: u32) -> NewReading {
     NewReading {

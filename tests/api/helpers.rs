@@ -1,9 +1,14 @@
 //! `TestApp`: the real service on port 0, on a fresh database (a SQLite file in a
 //! temp dir, by URL), with typed request helpers, and the webhook worker and stale
-//! timer running as under `serve`. No mocks.
+//! timer running as under `serve`. No mocks. It starts as under `serve --no-demo`
+//! unless a test asks for the demo site (`TestApp::start_with_demo`).
 
 pub mod binary;
+pub mod browser;
+pub mod demo;
+pub mod histories;
 pub mod pg_cluster;
+pub mod processes;
 pub mod receiver;
 pub mod small_disk;
 
@@ -14,6 +19,7 @@ use std::time::{Duration, Instant};
 use caisson_watch::config::Config;
 use caisson_watch::domain::access::CreatedToken;
 use caisson_watch::domain::access::Role;
+use caisson_watch::domain::prediction::Prediction;
 use caisson_watch::domain::reading::{ChamberVolume, NewReading, Reading, Recorded};
 use caisson_watch::domain::site::Site;
 use caisson_watch::http::{ErrorBody, ErrorDetail};
@@ -77,6 +83,12 @@ impl TestApp {
         Self::start_with(|_| {}).await
     }
 
+    /// As `start`, with the demo site of a first start (`sb-pump-station`, its
+    /// history, prediction and band).
+    pub async fn start_with_demo() -> Self {
+        Self::start_with(|c| c.no_demo = false).await
+    }
+
     /// Starts with the defaults changed by `configure` (say, a fast retry schedule),
     /// on a fresh database of its own: a new database of the PostgreSQL cluster
     /// `CAISSON_WATCH_TEST_PG` names when it is set, else a SQLite file.
@@ -102,6 +114,9 @@ impl TestApp {
     pub async fn start_on(db_url: &str, configure: impl FnOnce(&mut Config)) -> Self {
         let mut config = Config::with_db(db_url);
         config.admin_token = Some(ADMIN.into());
+        // Seeding the demo takes a model replay and a back-analysis; most tests
+        // make their own sites.
+        config.no_demo = true;
         // The test receivers are on loopback.
         config.alerts.webhook_allow_private = true;
         config.addr = "127.0.0.1:0".into();
@@ -393,6 +408,20 @@ pub fn all_chambers(excavated_m3: f64) -> Vec<ChamberVolume> {
         .iter()
         .map(|c| chamber(&c.id, excavated_m3))
         .collect()
+}
+
+/// Checks that `prediction` has a band, and that the band holds its predicted depth.
+#[track_caller]
+pub fn assert_banded(prediction: &Prediction) {
+    let band = prediction
+        .band
+        .as_ref()
+        .unwrap_or_else(|| panic!("no band: {prediction:?}"));
+    let end = prediction.simulation.final_point.depth_m;
+    assert!(
+        band.p10_m <= end && end <= band.p90_m,
+        "{band:?} does not hold the predicted {end} m"
+    );
 }
 
 /// Polls `check` until it answers `Some`, failing the test after `within`.

@@ -2,14 +2,16 @@
 //! columns with every extreme kept, exports streamed in bounded memory, and the
 //! automatic re-fit out of the post.
 
+use std::path::Path;
 use std::time::Duration;
 
 use chrono::TimeDelta;
 use reqwest::StatusCode;
 
 use crate::helpers::binary::Server;
+use crate::helpers::histories;
+use crate::helpers::processes::{BIN, NO_DEMO};
 use crate::helpers::*;
-use crate::service_back_analysis;
 use caisson_watch::domain::prediction::Prediction;
 use caisson_watch::domain::reading::{Imported, NewReading};
 use caisson_watch::domain::site::CalibrationResult;
@@ -229,7 +231,7 @@ async fn the_automatic_re_fit_runs_after_the_post_that_asks_for_it() {
     let mut config = site_config();
     config.recalibrate_every_readings = Some(10);
     app.create_site_with(&config).await;
-    let readings = service_back_analysis::history(1.3, 0.8, 10);
+    let readings = histories::history(1.3, 0.8, 10);
     for r in &readings[..9] {
         app.record(r).await;
     }
@@ -243,7 +245,7 @@ async fn the_automatic_re_fit_runs_after_the_post_that_asks_for_it() {
         (p.site_revision == 2).then_some(p)
     })
     .await;
-    assert!(refitted.band.is_some(), "the re-fit's band: {refitted:?}");
+    assert_banded(&refitted);
     let site: Site = app
         .get(ADMIN, &format!("/api/v1/sites/{SITE}"))
         .await
@@ -252,7 +254,7 @@ async fn the_automatic_re_fit_runs_after_the_post_that_asks_for_it() {
     // The next reading's prediction is made with the fitted factors.
     let eleventh = app.record(&readings[10]).await;
     assert_eq!(eleventh.prediction.site_revision, 2);
-    assert!(eleventh.prediction.band.is_some());
+    assert_banded(&eleventh.prediction);
 }
 
 #[tokio::test]
@@ -260,7 +262,7 @@ async fn a_back_analysis_of_a_10_minute_feed_fits_a_sample_12_hours_apart_and_fi
     let app = TestApp::start().await;
     app.create_site().await;
     // 21 days of the replay every 10 minutes: a fit of each would take 3,000.
-    let readings = service_back_analysis::history_every(1.3, 0.8, 3_000, 1.0 / 6.0);
+    let readings = histories::history_every(1.3, 0.8, 3_000, 1.0 / 6.0);
     import(&app, &csv_of(&readings)).await;
     let fit: CalibrationResult = app
         .post(
@@ -368,8 +370,8 @@ async fn export_all(client: &reqwest::Client, server: &Server, readings: usize) 
 #[tokio::test]
 async fn an_export_of_a_long_history_keeps_the_servers_memory_bounded() {
     let dir = tempfile::tempdir().unwrap();
-    let bin = std::path::PathBuf::from(env!("CARGO_BIN_EXE_caisson-watch"));
-    let server = Server::start(&bin, &dir.path().join("long.db"), "127.0.0.1:0", ADMIN);
+    let db = dir.path().join("long.db");
+    let server = Server::start_with(Path::new(BIN), &db, "127.0.0.1:0", ADMIN, &[NO_DEMO]);
     let client = reqwest::Client::new();
     client
         .post(server.url(&format!("/api/v1/sites?id={SITE}")))

@@ -1,6 +1,7 @@
 //! The integration tests, as one binary (one link instead of one per file):
 //! `cargo test --test api`, or one module of it, say `cargo test --test api page::`.
-//! `helpers` is what they share: `TestApp`, the webhook receiver, the real binary.
+//! `helpers` is what they share, and all they share: `TestApp`, the demo site, the
+//! browser, the webhook receiver, the real binary as processes, synthetic histories.
 
 mod helpers;
 

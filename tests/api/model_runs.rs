@@ -160,15 +160,11 @@ async fn a_void_waiting_for_the_model_holds_up_no_other_write() {
     waits_for_the_model_alone(&app, app.post(ADMIN, &path, &reason))
         .await
         .expect::<Value>(StatusCode::OK);
-    let readings = app.readings().await;
-    assert!(
-        readings
-            .iter()
-            .find(|r| r.id == first.id)
-            .unwrap()
-            .void
-            .is_some()
-    );
+    let first = app.readings().await.into_iter().find(|r| r.id == first.id);
+    let void = first
+        .and_then(|r| r.void)
+        .expect("the first reading voided");
+    assert_eq!(void.reason, "typed on the wrong site");
 }
 
 #[tokio::test]

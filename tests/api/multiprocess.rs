@@ -6,7 +6,7 @@
 //! `webhook-id`, never twice while the process that sent it lived.
 //!
 //! Runs where a PostgreSQL cluster is given (`CAISSON_WATCH_TEST_PG`; `.ci/run`
-//! always gives one); elsewhere it says so and passes.
+//! always gives one); elsewhere it is ignored, saying so.
 
 use std::collections::{HashMap, HashSet};
 use std::path::Path;
@@ -18,12 +18,13 @@ use caisson_watch::domain::webhook::{Delivery, DeliveryStatus};
 use serde_json::Value;
 use tokio::sync::Mutex;
 
-use crate::crash::{engineer_token, get, reading, site_with_webhook};
 use crate::helpers::binary::Server;
+use crate::helpers::processes::{
+    engineer_token, get, load_reading, serve_retrying_fast, site_with_webhook,
+};
 use crate::helpers::receiver::{Receiver, Reply};
 use crate::helpers::{TEST_PG, fresh_pg_database, test_pg};
 
-const BIN: &str = env!("CARGO_BIN_EXE_caisson-watch");
 const ADMIN: &str = "multiprocess-admin-token";
 const SECRET: &str = "whsec_bXVsdGlwcm9jZXNzLXRlc3QtbXVsdGlwcm9jZXNzLXQ=";
 const PROCESSES: usize = 3;
@@ -38,17 +39,6 @@ const IN_FLIGHT_AT_KILL: usize = 2;
 const HOLD: Duration = Duration::from_secs(3);
 /// A killed process's claims expire after 15 s; then they are retried.
 const WAIT: Duration = Duration::from_secs(90);
-
-fn start(db: &str) -> Server {
-    let retries = vec!["0.5"; 40].join(",");
-    Server::start_with(
-        Path::new(BIN),
-        Path::new(db),
-        "127.0.0.1:0",
-        ADMIN,
-        &[("CAISSON_WATCH_WEBHOOK_RETRY_S", &retries)],
-    )
-}
 
 /// The name the webhook worker of `server` gives its claims (its start's log line).
 fn claimant_of(server: &Server) -> String {
@@ -73,8 +63,10 @@ async fn three_processes_on_one_database_share_readings_polls_and_alerts_and_sur
     let cluster = test_pg().unwrap_or_else(|| panic!("{TEST_PG} names no PostgreSQL cluster"));
     let db = fresh_pg_database(&cluster).await;
     let receiver = Receiver::start(SECRET).await;
-    // The first one migrates and seeds; the others find it done.
-    let mut servers: Vec<Server> = (0..PROCESSES).map(|_| start(&db)).collect();
+    // The first one migrates and seeds the demo; the others find it done.
+    let mut servers: Vec<Server> = (0..PROCESSES)
+        .map(|_| serve_retrying_fast(Path::new(&db), ADMIN, &[]))
+        .collect();
     let bases: Vec<String> = servers.iter().map(|s| s.url("")).collect();
     let client = reqwest::Client::new();
     let engineer = engineer_token(&client, &bases[0], ADMIN).await;
@@ -112,7 +104,7 @@ async fn three_processes_on_one_database_share_readings_polls_and_alerts_and_sur
                 let res = client
                     .post(format!("{}/api/v1/sites/{site}/readings", bases[to]))
                     .bearer_auth(&token)
-                    .json(&reading(k, &site))
+                    .json(&load_reading(k, &site))
                     .timeout(Duration::from_secs(10))
                     .send()
                     .await;

@@ -94,7 +94,12 @@ async fn an_integer_query_parameter_takes_its_documented_maximum_and_refuses_one
             let at_max = app
                 .get(crate::helpers::ADMIN, &format!("{base}{max}"))
                 .await;
-            assert!(at_max.status.is_success(), "{base}{max}: {}", at_max.body);
+            assert_eq!(
+                at_max.status,
+                StatusCode::OK,
+                "{base}{max}: {}",
+                at_max.body
+            );
             let over = app
                 .get(crate::helpers::ADMIN, &format!("{base}{}", max + 1))
                 .await;

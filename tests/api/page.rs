@@ -1,38 +1,20 @@
 //! The web page against the real service: its files and charts over HTTP, and the
-//! site page driven in real headless Chromium.
-//!
-//! The browser is driven through WebDriver, with the `fantoccini` crate talking
-//! to Debian's `chromedriver` (package `chromium-driver`), rather than through
-//! CDP: Debian ships chromedriver built from the same sources as its `chromium`,
-//! so the two always match, and WebDriver is a W3C protocol that a small,
-//! long-kept crate speaks over plain HTTP, whereas the CDP crates pin protocol
-//! versions that drift from the browser's.
-//!
-//! Without Chromium these tests fail, never skip: CI installs it (`.ci/run`).
+//! site page driven in real headless Chromium (`helpers::browser`).
 
-use std::future::Future;
-use std::net::TcpListener;
-use std::panic::AssertUnwindSafe;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
 
+use crate::helpers::browser::{
+    assert_chosen_by_the_page, attr, click, displayed, text, type_into, wait_for, wait_for_text,
+    with_browser,
+};
+use crate::helpers::demo::{prediction, readings, site_page_url};
 use crate::helpers::{ADMIN, SITE, TestApp};
 use caisson_watch::domain::access::Role;
-use caisson_watch::domain::prediction::Prediction;
 use caisson_watch::domain::reading::Reading;
 use caisson_watch::service::DEMO_SITE_ID;
-use fantoccini::{Client, ClientBuilder, Locator};
-use futures_util::FutureExt;
+use fantoccini::Locator;
 use reqwest::StatusCode;
 use serde_json::json;
-
-const CHROMIUM: &str = "/usr/bin/chromium";
-const CHROMEDRIVER: &str = "chromedriver";
-const WAIT: Duration = Duration::from_secs(30);
-/// Wide enough for the two-column layout of a landscape tablet, tall enough for
-/// the whole page in one screenshot.
-const WINDOW: (u32, u32) = (1280, 1900);
 
 // --- Served over HTTP ---------------------------------------------------------
 
@@ -86,7 +68,7 @@ async fn the_pages_and_their_scripts_are_served_without_a_token() {
 
 #[tokio::test]
 async fn each_chart_is_svg_of_the_readings_and_the_predicted_shift() {
-    let app = TestApp::start().await;
+    let app = TestApp::start_with_demo().await;
     let viewer = app.token(Role::Viewer).await;
     let charts = format!("/api/v1/sites/{DEMO_SITE_ID}/charts");
     for chart in ["depth-time.svg", "depth-excavation.svg", "ks-time.svg"] {
@@ -145,7 +127,7 @@ async fn each_chart_is_svg_of_the_readings_and_the_predicted_shift() {
 
 #[tokio::test]
 async fn a_reading_posted_through_the_form_updates_the_prediction() {
-    let app = TestApp::start().await;
+    let app = TestApp::start_with_demo().await;
     let engineer = app.token(Role::Engineer).await;
     let before = prediction(&app).await;
     let page = site_page_url(&app, &engineer);
@@ -210,8 +192,7 @@ async fn a_reading_posted_through_the_form_updates_the_prediction() {
         assert_eq!(volumes.len(), 2, "chambers left empty are left out");
         assert!((volumes[0].1 - (was("C1") + 40.0)).abs() < 1e-6);
         assert!((volumes[1].1 - (was("C2") + 35.5)).abs() < 1e-6);
-        let client_id = stored.client_id.expect("the page chose a client_id");
-        assert!(uuid::Uuid::parse_str(&client_id).is_ok(), "{client_id}");
+        assert_chosen_by_the_page(stored.client_id.as_deref());
 
         let after = prediction(&app).await;
         assert_eq!(after.reading_id, stored.id);
@@ -242,7 +223,7 @@ async fn a_reading_posted_through_the_form_updates_the_prediction() {
 
 #[tokio::test]
 async fn a_reading_made_offline_waits_on_the_tablet_and_is_sent_when_the_server_returns() {
-    let app = TestApp::start().await;
+    let app = TestApp::start_with_demo().await;
     let engineer = app.token(Role::Engineer).await;
     let page = site_page_url(&app, &engineer);
     with_browser(|browser| async move {
@@ -298,193 +279,7 @@ async fn a_reading_made_offline_waits_on_the_tablet_and_is_sent_when_the_server_
 
 // --- Helpers ----------------------------------------------------------------------
 
-pub(crate) fn site_page_url(app: &TestApp, token: &str) -> String {
-    app.url(&format!("/sites/{DEMO_SITE_ID}#token={token}"))
-}
-
 /// `target/site-page.png` of this crate, wherever the build's target dir is.
 fn screenshot_path() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("target/site-page.png")
-}
-
-pub(crate) async fn prediction(app: &TestApp) -> Prediction {
-    app.get(ADMIN, &format!("/api/v1/sites/{DEMO_SITE_ID}/prediction"))
-        .await
-        .expect(StatusCode::OK)
-}
-
-pub(crate) async fn readings(app: &TestApp) -> Vec<Reading> {
-    app.get(ADMIN, &format!("/api/v1/sites/{DEMO_SITE_ID}/readings"))
-        .await
-        .expect(StatusCode::OK)
-}
-
-/// Polls `probe` until it gives a value, failing after `WAIT`.
-pub(crate) async fn wait_for<T>(what: &str, mut probe: impl AsyncFnMut() -> Option<T>) -> T {
-    let deadline = Instant::now() + WAIT;
-    loop {
-        if let Some(value) = probe().await {
-            return value;
-        }
-        assert!(Instant::now() < deadline, "timed out waiting for {what}");
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
-}
-
-pub(crate) async fn wait_for_text(browser: &Client, css: &str, expected: &str) {
-    let mut last = String::new();
-    let found = tokio::time::timeout(WAIT, async {
-        loop {
-            if let Ok(el) = browser.find(Locator::Css(css)).await {
-                last = el.text().await.unwrap_or_default();
-                if last == expected {
-                    return;
-                }
-            }
-            tokio::time::sleep(Duration::from_millis(200)).await;
-        }
-    })
-    .await;
-    assert!(
-        found.is_ok(),
-        "{css}: wanted {expected:?}, last saw {last:?}"
-    );
-}
-
-pub(crate) async fn text(browser: &Client, css: &str) -> String {
-    browser
-        .find(Locator::Css(css))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap()
-}
-
-pub(crate) async fn attr(browser: &Client, css: &str, name: &str) -> Option<String> {
-    browser
-        .find(Locator::Css(css))
-        .await
-        .ok()?
-        .attr(name)
-        .await
-        .ok()?
-}
-
-pub(crate) async fn displayed(browser: &Client, css: &str) -> bool {
-    let el = browser.find(Locator::Css(css)).await.unwrap();
-    el.is_displayed().await.unwrap()
-}
-
-pub(crate) async fn type_into(browser: &Client, name: &str, keys: &str) {
-    let css = format!("#reading-form [name={name:?}]");
-    let el = browser.find(Locator::Css(&css)).await.unwrap();
-    el.send_keys(keys).await.unwrap();
-}
-
-/// Clicks `css` once it is on the page: the page fills its parts by separate
-/// fetches, so one part shown says nothing of another.
-pub(crate) async fn click(browser: &Client, css: &str) {
-    let el = wait_for(&format!("{css} on the page"), async || {
-        browser.find(Locator::Css(css)).await.ok()
-    })
-    .await;
-    el.click().await.unwrap();
-}
-
-/// One Chromium at a time: two at once on a two-core machine make the waits flaky.
-static ONE_BROWSER: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
-
-/// Runs `test` against a fresh headless Chromium, which is closed afterwards even
-/// when the test fails (its panic is passed on then).
-pub(crate) async fn with_browser<F: Future<Output = ()>>(test: impl FnOnce(Client) -> F) {
-    with_browser_speaking("en-US", test).await;
-}
-
-/// `with_browser` with `lang` as the browser's language (`navigator.languages`
-/// and `Accept-Language`).
-pub(crate) async fn with_browser_speaking<F: Future<Output = ()>>(
-    lang: &str,
-    test: impl FnOnce(Client) -> F,
-) {
-    let _one = ONE_BROWSER.lock().await;
-    let browser = Browser::start(lang).await;
-    let outcome = AssertUnwindSafe(test(browser.client.clone()))
-        .catch_unwind()
-        .await;
-    browser.client.clone().close().await.ok();
-    drop(browser);
-    if let Err(panic) = outcome {
-        std::panic::resume_unwind(panic);
-    }
-}
-
-struct Browser {
-    client: Client,
-    driver: Child,
-    _profile: tempfile::TempDir,
-}
-
-impl Browser {
-    async fn start(lang: &str) -> Self {
-        assert!(
-            Path::new(CHROMIUM).exists(),
-            "{CHROMIUM} is missing: apt-get install -y chromium chromium-driver"
-        );
-        let port = TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
-        let driver = Command::new(CHROMEDRIVER)
-            .arg(format!("--port={port}"))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap_or_else(|e| {
-                panic!("cannot start {CHROMEDRIVER} ({e}): apt-get install -y chromium-driver")
-            });
-        let profile = tempfile::tempdir().unwrap();
-        let capabilities = json!({
-            "browserName": "chrome",
-            "goog:chromeOptions": {
-                "binary": CHROMIUM,
-                // Without the networking flags Chromium hangs on a closed network,
-                // reaching for Google's services.
-                "args": [
-                    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                    "--no-first-run", "--disable-background-networking",
-                    "--disable-component-update", "--disable-sync",
-                    format!("--user-data-dir={}", profile.path().display()),
-                    format!("--window-size={},{}", WINDOW.0, WINDOW.1),
-                    format!("--lang={lang}"),
-                ],
-                "prefs": { "intl.accept_languages": lang },
-            },
-        });
-        let capabilities = capabilities.as_object().unwrap().clone();
-        let url = format!("http://127.0.0.1:{port}");
-        // chromedriver takes a moment to listen.
-        let client = wait_for("chromedriver", async || {
-            ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
-                .capabilities(capabilities.clone())
-                .connect(&url)
-                .await
-                .ok()
-        })
-        .await;
-        client.set_window_size(WINDOW.0, WINDOW.1).await.unwrap();
-        Self {
-            client,
-            driver,
-            _profile: profile,
-        }
-    }
-}
-
-impl Drop for Browser {
-    fn drop(&mut self) {
-        self.driver.kill().ok();
-        self.driver.wait().ok();
-    }
 }

@@ -1,9 +1,9 @@
-//! Issue 13 on the site page, in real headless Chromium (sharing `page`'s one
-//! browser at a time): an open alert in its level's colour, acknowledged through
+//! Issue 13 on the site page, in real headless Chromium (sharing `helpers::browser`'s
+//! one browser at a time): an open alert in its level's colour, acknowledged through
 //! the page with a comment, a silence shown, and K_s coloured by the site's levels.
 
+use crate::helpers::browser::{attr, click, text, wait_for, with_browser};
 use crate::helpers::{ADMIN, SITE, TestApp, all_chambers, hours_ago, reading, site_config};
-use crate::page::{attr, click, text, wait_for, with_browser};
 use caisson_watch::domain::access::Role;
 use caisson_watch::domain::alert::{Alerts, Level};
 use caisson_watch::domain::reading::{NewReading, Recorded};

@@ -1,12 +1,12 @@
-//! Issue 12 on the site page, in real headless Chromium (sharing `page`'s one
-//! browser at a time): a reading corrected through "Correct", and refused readings
+//! Issue 12 on the site page, in real headless Chromium (sharing `helpers::browser`'s
+//! one browser at a time): a reading corrected through "Correct", and refused readings
 //! kept on the tablet until fixed or discarded.
 
 use crate::helpers::ADMIN;
-use crate::page::{
-    attr, click, displayed, prediction, readings, site_page_url, text, type_into, wait_for,
-    wait_for_text, with_browser,
+use crate::helpers::browser::{
+    attr, click, displayed, text, type_into, wait_for, wait_for_text, with_browser,
 };
+use crate::helpers::demo::{prediction, readings, site_page_url};
 use caisson_watch::domain::access::Role;
 use caisson_watch::domain::reading::{NewReading, Recorded};
 use caisson_watch::service::DEMO_SITE_ID;
@@ -25,7 +25,7 @@ async fn value_of(browser: &Client, name: &str) -> String {
 
 #[tokio::test]
 async fn a_reading_voided_through_the_page_gives_back_the_prediction_of_the_reading_before_it() {
-    let app = TestApp::start().await;
+    let app = TestApp::start_with_demo().await;
     let engineer = app.token(Role::Engineer).await;
     let before = prediction(&app).await;
     let latest = readings(&app).await.pop().unwrap();
@@ -136,7 +136,7 @@ fn engineer_id(token: &str) -> &str {
 
 #[tokio::test]
 async fn every_refused_reading_stays_listed_on_the_tablet_until_fixed_or_discarded() {
-    let app = TestApp::start().await;
+    let app = TestApp::start_with_demo().await;
     let engineer = app.token(Role::Engineer).await;
     let stored_before = readings(&app).await.len();
     let page = site_page_url(&app, &engineer);

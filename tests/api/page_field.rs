@@ -15,21 +15,21 @@ use reqwest::StatusCode;
 use serde_json::json;
 
 use crate::helpers::TestApp;
-use crate::page::{
-    click, displayed, prediction, readings, site_page_url, text, type_into, wait_for,
-    wait_for_text, with_browser, with_browser_speaking,
+use crate::helpers::browser::{
+    assert_chosen_by_the_page, click, displayed, text, type_into, wait_for, wait_for_text,
+    with_browser, with_browser_speaking,
 };
+use crate::helpers::demo::{prediction, readings, site_page_url};
+use crate::helpers::processes::BIN;
 
 type Catalog = BTreeMap<String, String>;
-
-const BIN: &str = env!("CARGO_BIN_EXE_caisson-watch");
 
 // --- Offline ---------------------------------------------------------------------
 
 #[tokio::test]
 async fn after_one_online_visit_the_site_list_the_site_page_and_the_report_open_offline_with_the_banner()
  {
-    let app = TestApp::start().await;
+    let app = TestApp::start_with_demo().await;
     let engineer = app.token(Role::Engineer).await;
     let depth = format!("{:.2} m", prediction(&app).await.state.depth_m);
     let page = site_page_url(&app, &engineer);
@@ -108,7 +108,7 @@ async fn wait_for_report(browser: &Client) {
 
 #[tokio::test]
 async fn a_reading_typed_offline_is_kept_across_a_reload_and_stored_once_when_the_server_is_back() {
-    let app = TestApp::start().await;
+    let app = TestApp::start_with_demo().await;
     let engineer = app.token(Role::Engineer).await;
     let depth = format!("{:.2} m", prediction(&app).await.state.depth_m);
     let page = site_page_url(&app, &engineer);
@@ -149,7 +149,7 @@ async fn a_reading_typed_offline_is_kept_across_a_reload_and_stored_once_when_th
             .collect();
         assert_eq!(stored.len(), 1, "stored once");
         assert_eq!(stored[0].depth_m, 14.5);
-        assert!(stored[0].client_id.is_some());
+        assert_chosen_by_the_page(stored[0].client_id.as_deref());
     })
     .await;
 }
@@ -162,7 +162,11 @@ async fn a_new_release_s_static_file_replaces_the_kept_one_at_the_next_online_vi
         files.path(),
     );
     let static_dir = files.path().to_path_buf();
-    let app = TestApp::start_with(|c| c.static_dir = static_dir).await;
+    let app = TestApp::start_with(|c| {
+        c.static_dir = static_dir;
+        c.no_demo = false;
+    })
+    .await;
     let engineer = app.token(Role::Engineer).await;
     let page = site_page_url(&app, &engineer);
     let kept_files = async |browser: &Client| -> Vec<String> {
@@ -268,7 +272,7 @@ async fn the_service_worker_is_served_at_the_root_with_this_release_s_files_and_
 #[tokio::test]
 async fn signing_out_after_a_confirmation_clears_the_token_the_kept_answers_and_the_unsent_readings()
  {
-    let app = TestApp::start().await;
+    let app = TestApp::start_with_demo().await;
     let engineer = app.token(Role::Engineer).await;
     let depth = format!("{:.2} m", prediction(&app).await.state.depth_m);
     let page = site_page_url(&app, &engineer);
@@ -348,7 +352,7 @@ async fn every_key_of_the_english_catalog_is_in_the_chinese_one_and_the_other_wa
 #[tokio::test]
 async fn the_site_page_and_the_report_in_a_chinese_browser_show_no_english_word_and_the_switch_to_english_is_remembered()
  {
-    let app = TestApp::start().await;
+    let app = TestApp::start_with_demo().await;
     let engineer = app.token(Role::Engineer).await;
     let en = catalog(&app, "en").await;
     let zh = catalog(&app, "zh-CN").await;
@@ -404,7 +408,7 @@ async fn the_site_page_and_the_report_in_a_chinese_browser_show_no_english_word_
 
 #[tokio::test]
 async fn the_demo_site_is_back_analysed_so_its_prediction_has_a_band_from_the_first_start() {
-    let app = TestApp::start().await;
+    let app = TestApp::start_with_demo().await;
     let band = prediction(&app).await.band.expect("a band on the demo");
     assert!(band.p10_m <= band.p90_m, "{band:?}");
 }
@@ -443,12 +447,25 @@ async fn https_is_served_with_the_given_certificate_to_a_client_that_trusts_it()
         .resolve("localhost", app.addr)
         .build()
         .unwrap();
+    let refused = untrusting
+        .get(&url)
+        .send()
+        .await
+        .expect_err("an unknown certificate is refused");
     assert!(
-        untrusting.get(&url).send().await.is_err(),
-        "an unknown certificate is refused"
+        refused.is_connect()
+            && format!("{refused:?}").contains("InvalidCertificate(UnknownIssuer)"),
+        "{refused:?}"
     );
-    let plain = reqwest::get(format!("http://{}/api/v1/health", app.addr)).await;
-    assert!(plain.is_err(), "no plain HTTP on the HTTPS port");
+    let plain = reqwest::get(format!("http://{}/api/v1/health", app.addr))
+        .await
+        .expect_err("no plain HTTP on the HTTPS port");
+    // What comes back is a TLS alert, not HTTP, or nothing at all.
+    let plain = format!("{plain:?}");
+    assert!(
+        plain.contains("Parse(Version)") || plain.contains("IncompleteMessage"),
+        "{plain}"
+    );
     // The server still answers after those.
     assert_eq!(
         trusting.get(&url).send().await.unwrap().status(),
@@ -490,7 +507,7 @@ fn a_certificate_without_its_key_or_a_file_that_is_not_pem_stops_the_start_namin
 
 #[tokio::test]
 async fn a_chart_speaks_the_language_of_its_lang_or_else_of_the_accept_language() {
-    let app = TestApp::start().await;
+    let app = TestApp::start_with_demo().await;
     let viewer = app.token(Role::Viewer).await;
     let chart = format!("/api/v1/sites/{DEMO_SITE_ID}/charts/ks-time.svg");
     let zh = app.get(&viewer, &format!("{chart}?lang=zh-CN")).await;

@@ -16,13 +16,13 @@ use reqwest::StatusCode;
 use serde_json::{Value, json};
 
 use crate::helpers::binary::Server;
+use crate::helpers::processes::BIN;
 use crate::helpers::receiver::Receiver;
 use crate::helpers::{
     ADMIN, SITE, TEST_PG, TestApp, all_chambers, fresh_pg_database, hours_ago, reading,
     site_config, test_pg,
 };
 
-const BIN: &str = env!("CARGO_BIN_EXE_caisson-watch");
 const SECRET: &str = "whsec_cG9zdGdyZXMtdGVzdC1wb3N0Z3Jlcy10ZXN0LXBvc3Q=";
 
 /// A fresh database of the run's cluster.

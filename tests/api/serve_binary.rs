@@ -1,12 +1,13 @@
 //! The binary started as `cargo run --release` starts it: no command, defaults,
-//! in a fresh directory. It seeds the demo, prints the login URL, and stops on SIGTERM.
+//! in a fresh directory. It seeds the demo (not under `--no-demo`), prints the login
+//! URL, and stops on SIGTERM.
 
 use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
+use std::process::{Child, Command, Stdio};
 
 use serde_json::Value;
 
-const BIN: &str = env!("CARGO_BIN_EXE_caisson-watch");
+use crate::helpers::processes::{self, BIN, NO_DEMO};
 
 #[test]
 fn serve_is_the_default_on_127_0_0_1_8080_with_a_local_database_file() {
@@ -21,6 +22,7 @@ fn serve_is_the_default_on_127_0_0_1_8080_with_a_local_database_file() {
         "[default: caisson-watch.db]",
         "[env: CAISSON_WATCH_DB=",
         "CAISSON_WATCH_ADMIN_TOKEN",
+        "[env: CAISSON_WATCH_NO_DEMO=",
     ] {
         assert!(help.contains(expected), "{expected} in\n{help}");
     }
@@ -41,26 +43,24 @@ async fn the_binary_without_a_command_serves_the_demo_and_prints_the_login_url()
         .env("CAISSON_WATCH_ADDR", "127.0.0.1:0")
         .env_remove("CAISSON_WATCH_DB")
         .env_remove("CAISSON_WATCH_ADMIN_TOKEN")
+        .env_remove("CAISSON_WATCH_NO_DEMO")
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let mut stdout = BufReader::new(child.stdout.take().unwrap());
-    let mut line = String::new();
-    stdout.read_line(&mut line).unwrap();
-    let url = line
-        .split_whitespace()
-        .find(|w| w.starts_with("http://"))
-        .unwrap_or_else(|| panic!("no login URL in {line:?}"));
-    let (base, token) = url.split_once("/#token=").unwrap();
-    assert!(base.starts_with("http://127.0.0.1:"), "{url}");
+    let (said, base, token) = login_of(&mut child);
+    assert!(
+        said.starts_with("caisson-watch: demo site seeded;"),
+        "{said}"
+    );
+    assert!(base.starts_with("http://127.0.0.1:"), "{base}");
     assert!(dir.path().join("caisson-watch.db").exists());
 
     let client = reqwest::Client::new();
     let get = |path: &str| {
         client
             .get(format!("{base}{path}"))
-            .bearer_auth(token)
+            .bearer_auth(&token)
             .send()
     };
     let health = get("/api/v1/health").await.unwrap();
@@ -84,6 +84,41 @@ async fn the_binary_without_a_command_serves_the_demo_and_prints_the_login_url()
     assert!(logs.contains("stopped"), "{logs}");
 }
 
+/// The first line `serve` prints on a first start, and the base URL and token of
+/// the login URL in it.
+fn login_of(child: &mut Child) -> (String, String, String) {
+    let mut line = String::new();
+    BufReader::new(child.stdout.as_mut().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let url = line
+        .split_whitespace()
+        .find(|w| w.starts_with("http://"))
+        .unwrap_or_else(|| panic!("no login URL in {line:?}"));
+    let (base, token) = url.split_once("/#token=").unwrap();
+    (line.clone(), base.to_string(), token.to_string())
+}
+
+#[tokio::test]
+async fn under_no_demo_the_first_start_makes_the_admin_token_and_no_site() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut child = Command::new(BIN)
+        .args(["serve", "--no-demo", "--addr", "127.0.0.1:0", "--db"])
+        .arg(dir.path().join("caisson-watch.db"))
+        .env_remove("CAISSON_WATCH_ADMIN_TOKEN")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let (said, base, token) = login_of(&mut child);
+    assert!(said.starts_with("caisson-watch: first start;"), "{said}");
+    let client = reqwest::Client::new();
+    let sites: Vec<Value> = processes::get(&client, format!("{base}/api/v1/sites"), &token).await;
+    assert_eq!(sites.len(), 0);
+    child.kill().unwrap();
+    child.wait().unwrap();
+}
+
 #[tokio::test]
 async fn a_token_sent_in_a_query_string_is_masked_in_the_debug_log() {
     use crate::helpers::binary::Server;
@@ -96,7 +131,7 @@ async fn a_token_sent_in_a_query_string_is_masked_in_the_debug_log() {
             &db,
             "127.0.0.1:0",
             admin,
-            &[("RUST_LOG", "debug")],
+            &[("RUST_LOG", "debug"), NO_DEMO],
         )
     })
     .await

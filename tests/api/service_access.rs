@@ -27,10 +27,11 @@ fn a_plan() -> Plan {
 #[tokio::test]
 async fn a_request_without_a_token_is_refused_with_401() {
     let app = TestApp::start().await;
+    app.create_site().await;
     for path in [
         "/api/v1/sites",
         "/api/v1/tokens",
-        "/api/v1/sites/sb-pump-station/prediction",
+        &format!("/api/v1/sites/{SITE}/prediction"),
     ] {
         let reply = app.send(Method::GET, path, None, None, None).await;
         assert_eq!(reply.error(StatusCode::UNAUTHORIZED).code, "unauthorized");
@@ -138,7 +139,7 @@ async fn an_engineer_may_post_readings_and_plans_but_cannot_manage_sites_or_toke
         assert!(refused.message.contains("admin"), "{}", refused.message);
     }
     let sites: Vec<Value> = app.get(ADMIN, "/api/v1/sites").await.expect(StatusCode::OK);
-    assert_eq!(sites.len(), 2, "the demo and the test site only");
+    assert_eq!(sites.len(), 1, "the test site only");
 }
 
 #[tokio::test]
@@ -301,7 +302,7 @@ async fn token_for(app: &TestApp, role: &str, sites: &[&str]) -> CreatedToken {
 
 #[tokio::test]
 async fn a_token_limited_to_one_site_is_refused_on_every_other_sites_paths() {
-    let app = TestApp::start().await;
+    let app = TestApp::start_with_demo().await;
     app.create_site().await;
     let tablet = token_for(&app, "engineer", &[SITE]).await;
     assert_eq!(tablet.sites, Some(vec![SITE.to_string()]));
@@ -348,7 +349,7 @@ async fn a_token_limited_to_one_site_is_refused_on_every_other_sites_paths() {
 
 #[tokio::test]
 async fn a_token_limited_to_sites_lists_and_measures_only_its_sites() {
-    let app = TestApp::start().await;
+    let app = TestApp::start_with_demo().await;
     app.create_site().await;
     let viewer = token_for(&app, "viewer", &[SITE]).await;
     let sites: Vec<Value> = app

@@ -311,7 +311,7 @@ async fn a_config_change_keeps_the_old_revision_and_later_readings_record_the_ne
 
 #[tokio::test]
 async fn a_restart_keeps_sites_readings_predictions_and_tokens() {
-    let app = TestApp::start().await;
+    let app = TestApp::start_with_demo().await;
     app.create_site().await;
     let engineer = app.token(Role::Engineer).await;
     two_readings(&app).await;
@@ -420,7 +420,7 @@ async fn readings_come_as_csv_for_spreadsheets() {
 
 #[tokio::test]
 async fn the_first_start_seeds_the_demo_site_with_history_and_a_prediction() {
-    let app = TestApp::start().await;
+    let app = TestApp::start_with_demo().await;
     let site: Site = app
         .get(ADMIN, &format!("/api/v1/sites/{DEMO_SITE_ID}"))
         .await
@@ -453,7 +453,20 @@ async fn the_first_start_seeds_the_demo_site_with_history_and_a_prediction() {
     assert_eq!(prediction.reading_id, readings.last().unwrap().id);
     let rates = &prediction.plan.steps[0].rates_m3_per_h;
     assert!(rates.values().all(|r| (r - 1.86).abs() < 0.01), "{rates:?}");
-    // One admin token was made besides the configured one.
+    assert_one_admin_token_was_made(&app).await;
+}
+
+#[tokio::test]
+async fn a_first_start_without_the_demo_makes_only_the_admin_token() {
+    let app = TestApp::start().await;
+    assert!(app.config.no_demo, "TestApp starts as `serve --no-demo`");
+    let sites: Vec<Site> = app.get(ADMIN, "/api/v1/sites").await.expect(StatusCode::OK);
+    assert_eq!(sites.len(), 0);
+    assert_one_admin_token_was_made(&app).await;
+}
+
+/// The first start made one admin token, besides the configured one.
+async fn assert_one_admin_token_was_made(app: &TestApp) {
     let tokens: Vec<Value> = app
         .get(ADMIN, "/api/v1/tokens")
         .await

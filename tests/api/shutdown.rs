@@ -9,9 +9,8 @@ use std::time::{Duration, Instant};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 use crate::helpers::binary::Server;
+use crate::helpers::processes::{BIN, NO_DEMO};
 use crate::helpers::{ADMIN, sb_case};
-
-const BIN: &str = env!("CARGO_BIN_EXE_caisson-watch");
 
 /// A simulation whose answer is about 100,000 samples (megabytes of JSON).
 fn large_simulation() -> String {
@@ -41,7 +40,7 @@ async fn sigterm_drops_a_client_that_stopped_reading_at_the_shutdown_deadline() 
             &db,
             "127.0.0.1:0",
             ADMIN,
-            &[("CAISSON_WATCH_SHUTDOWN_TIMEOUT_S", "1")],
+            &[("CAISSON_WATCH_SHUTDOWN_TIMEOUT_S", "1"), NO_DEMO],
         )
     })
     .await

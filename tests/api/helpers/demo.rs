@@ -1,0 +1,25 @@
+//! The demo site of a `TestApp::with_demo()`: its page, its prediction, its readings.
+
+use caisson_watch::domain::prediction::Prediction;
+use caisson_watch::domain::reading::Reading;
+use caisson_watch::service::DEMO_SITE_ID;
+use reqwest::StatusCode;
+
+use super::{ADMIN, TestApp};
+
+/// The demo's site page, logged in with `token`.
+pub fn site_page_url(app: &TestApp, token: &str) -> String {
+    app.url(&format!("/sites/{DEMO_SITE_ID}#token={token}"))
+}
+
+pub async fn prediction(app: &TestApp) -> Prediction {
+    app.get(ADMIN, &format!("/api/v1/sites/{DEMO_SITE_ID}/prediction"))
+        .await
+        .expect(StatusCode::OK)
+}
+
+pub async fn readings(app: &TestApp) -> Vec<Reading> {
+    app.get(ADMIN, &format!("/api/v1/sites/{DEMO_SITE_ID}/readings"))
+        .await
+        .expect(StatusCode::OK)
+}
