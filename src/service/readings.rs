@@ -160,7 +160,9 @@ impl Service {
             let input = {
                 let mut rehearsal = write.rehearsal().await?;
                 void_in(&mut *rehearsal, &site.id, id, &void).await?;
-                model_input(&mut *rehearsal, &site, With::default()).await?
+                let input = model_input(&mut *rehearsal, &site, With::default()).await?;
+                rehearsal.end().await?;
+                input
             };
             let predicted = match input {
                 Some(input) => Some(input.run(&service.model_runs).await?),

@@ -411,6 +411,10 @@ pub trait Writes:
 {
     /// Commits, and answers what the transaction changed besides its rows.
     async fn commit(self: Box<Self>) -> StoreResult<Effects>;
+
+    /// Rolls back now. A transaction dropped uncommitted is rolled back too, but
+    /// only when its connection is next used: until then it holds its row locks.
+    async fn rollback(self: Box<Self>) -> StoreResult<()>;
 }
 
 /// What a write transaction changed that is kept or waited on beside the

@@ -91,7 +91,7 @@ impl SiteWrite {
 
     /// A write transaction that cannot commit, beside the read session: what the
     /// write would leave, read before the model runs outside any transaction (a
-    /// writer holds every other site's writes). Rolled back when dropped.
+    /// writer holds every other site's writes). Ended by [`Rehearsal::end`].
     /// It borrows the write, so it is over before the write's transaction begins.
     pub async fn rehearsal(&mut self) -> StoreResult<Rehearsal<'_>> {
         Ok(Rehearsal(self.held.store.write().await?, PhantomData))
@@ -137,6 +137,15 @@ impl DerefMut for SiteTx {
 
 /// See [`SiteWrite::rehearsal`].
 pub struct Rehearsal<'w>(Box<dyn Writes>, PhantomData<&'w mut SiteWrite>);
+
+impl Rehearsal<'_> {
+    /// Rolls it back now, so that its row locks are gone before the write's own
+    /// transaction takes them (on PostgreSQL a dropped one keeps them until its
+    /// connection is used again).
+    pub async fn end(self) -> StoreResult<()> {
+        self.0.rollback().await
+    }
+}
 
 impl Deref for Rehearsal<'_> {
     type Target = dyn Writes;

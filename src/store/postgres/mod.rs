@@ -322,6 +322,10 @@ impl Writes for Session<WriteTx> {
         health.committed(tx.commit().await.map_err(StoreError::of_commit))?;
         Ok(effects)
     }
+
+    async fn rollback(self: Box<Self>) -> StoreResult<()> {
+        Ok(self.conn.tx.rollback().await?)
+    }
 }
 
 #[cfg(test)]

@@ -133,6 +133,10 @@ impl Writes for Session<WriteTx> {
         health.committed(tx.commit().await.map_err(StoreError::of_commit))?;
         Ok(effects)
     }
+
+    async fn rollback(self: Box<Self>) -> StoreResult<()> {
+        Ok(self.0.tx.rollback().await?)
+    }
 }
 
 /// Writes a consistent copy of the database `db` (which may be serving at the
