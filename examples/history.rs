@@ -9,24 +9,31 @@
 //! SB case, imports its readings as CSV files (a survey feed every 10 minutes,
 //! every chamber dug alike, the caisson sinking to the design depth over the
 //! history), waits until the background job has derived every reading's chart
-//! values, then times each request (the median of `--repeat`) and prints one
+//! values (`--copies` sites of each size, the requests timed on the last), then
+//! times each request (the median of `--repeat`), then the site
+//! page in headless Chromium at a tablet's size (`chromedriver`: until its charts
+//! show, and the bytes sent for it, through a counting proxy), and prints one
 //! markdown table: a column per size, with the server's RSS after it all.
 
 #[path = "../tests/api/helpers/binary.rs"]
 mod binary;
 
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use chrono::{FixedOffset, TimeDelta, Utc};
 use clap::Parser;
 use serde_json::{Value, json};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::{TcpListener, TcpStream};
 
 use binary::Server;
 
 const ADMIN: &str = "history-admin-token";
-/// Rows of one import file: an import is checked and stored twice (once to read
-/// the model's input), so 3,000 rows outlast the write deadline on PostgreSQL.
+/// Rows of one import file: well inside an import's write deadline on a loaded
+/// PostgreSQL (one row costs it about 4 statements).
 const ROWS_PER_FILE: usize = 1_000;
 
 #[derive(Parser, Debug)]
@@ -38,6 +45,10 @@ struct Args {
     /// Readings of each site, one site a size.
     #[arg(long, value_delimiter = ',', default_value = "500,20000,52560")]
     sizes: Vec<usize>,
+    /// Sites made of each size, on one database: the requests are timed on the
+    /// last made, beside the others (how a cost grows with the sites).
+    #[arg(long, default_value_t = 1)]
+    copies: usize,
     /// Times each request is made; the median is printed.
     #[arg(long, default_value_t = 5)]
     repeat: usize,
@@ -56,10 +67,20 @@ struct Timed {
     bytes: usize,
 }
 
-async fn timed(repeat: usize, mut send: impl AsyncFnMut(usize) -> reqwest::Response) -> Timed {
+async fn timed(repeat: usize, send: impl AsyncFnMut(usize) -> reqwest::Response) -> Timed {
+    timed_after(repeat, async || {}, send).await
+}
+
+/// [`timed`], each time after `before` (not timed).
+async fn timed_after(
+    repeat: usize,
+    mut before: impl AsyncFnMut(),
+    mut send: impl AsyncFnMut(usize) -> reqwest::Response,
+) -> Timed {
     let mut times = Vec::new();
     let mut bytes = 0;
     for i in 0..repeat.max(1) {
+        before().await;
         let t = Instant::now();
         let res = send(i).await;
         let status = res.status();
@@ -77,6 +98,12 @@ async fn timed(repeat: usize, mut send: impl AsyncFnMut(usize) -> reqwest::Respo
         ms: times[times.len() / 2],
         bytes,
     }
+}
+
+/// Sends `request` as the admin, which must succeed.
+async fn succeeds(request: reqwest::RequestBuilder) {
+    let res = request.bearer_auth(ADMIN).send().await.unwrap();
+    assert!(res.status().is_success(), "{}", res.text().await.unwrap());
 }
 
 /// The site's readings as import files: every 10 minutes up to now.
@@ -117,6 +144,243 @@ fn feed(site: &Value, readings: usize) -> Vec<String> {
         .collect()
 }
 
+/// The site page's first visit and a visit again, in headless Chromium at a
+/// tablet's size: from navigation until its charts show, and the bytes the
+/// server sent for it.
+struct PageVisits {
+    first: Timed,
+    again: Timed,
+}
+
+/// A tablet held upright.
+const TABLET: (u32, u32) = (768, 1024);
+
+/// Resolves with the time (ms since navigation) of the frame that draws the last
+/// of the page's charts; when they were all in before it could look (it runs
+/// after the load event), with the time the last one's answer ended, the page
+/// putting each in at once.
+const CHARTS_SHOWN: &str = "
+    const done = arguments[arguments.length - 1];
+    const figures = () => [...document.querySelectorAll('#charts figure')];
+    const shown = () => figures().length > 0 && figures().every((f) => f.querySelector('svg'));
+    const arrived = () => Math.max(...performance.getEntriesByType('resource')
+        .filter((e) => e.name.includes('/charts/')).map((e) => e.responseEnd));
+    if (shown()) {
+        done(arrived());
+    } else {
+        const look = () => shown() ? requestAnimationFrame(() => done(performance.now()))
+            : requestAnimationFrame(look);
+        look();
+    }";
+
+/// A loopback proxy in front of the server that counts the bytes it answers: what
+/// a page costs over the wire (compressed where the server compresses).
+struct CountingProxy {
+    addr: std::net::SocketAddr,
+    answered: Arc<AtomicU64>,
+}
+
+impl CountingProxy {
+    async fn start(server: std::net::SocketAddr) -> Self {
+        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let answered = Arc::new(AtomicU64::new(0));
+        let count = answered.clone();
+        tokio::spawn(async move {
+            while let Ok((browser, _)) = listener.accept().await {
+                let count = count.clone();
+                tokio::spawn(async move {
+                    let Ok(upstream) = TcpStream::connect(server).await else {
+                        return;
+                    };
+                    let (mut from_browser, mut to_browser) = browser.into_split();
+                    let (mut from_server, mut to_server) = upstream.into_split();
+                    let asked = tokio::io::copy(&mut from_browser, &mut to_server);
+                    let answers = async {
+                        let mut buf = vec![0; 64 * 1024];
+                        while let Ok(n @ 1..) = from_server.read(&mut buf).await {
+                            count.fetch_add(n as u64, Ordering::Relaxed);
+                            if to_browser.write_all(&buf[..n]).await.is_err() {
+                                break;
+                            }
+                        }
+                        to_browser.shutdown().await.ok();
+                    };
+                    tokio::select! {
+                        _ = asked => {}
+                        () = answers => {}
+                    }
+                });
+            }
+        });
+        Self { addr, answered }
+    }
+
+    fn answered(&self) -> u64 {
+        self.answered.load(Ordering::Relaxed)
+    }
+}
+
+/// `chromedriver` on a free port, stopped when dropped.
+struct Driver {
+    child: std::process::Child,
+    url: String,
+}
+
+impl Driver {
+    fn start() -> Self {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .and_then(|l| l.local_addr())
+            .unwrap()
+            .port();
+        let child = std::process::Command::new("chromedriver")
+            .arg(format!("--port={port}"))
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("chromedriver (apt-get install chromium-driver)");
+        Self {
+            child,
+            url: format!("http://127.0.0.1:{port}"),
+        }
+    }
+
+    /// A fresh Chromium (an empty profile: no cache, no service worker yet).
+    async fn browser(&self, profile: &std::path::Path) -> fantoccini::Client {
+        let capabilities = json!({
+            "browserName": "chrome",
+            "goog:chromeOptions": {
+                "binary": "/usr/bin/chromium",
+                // As the page tests start it: without these Chromium reaches for
+                // Google's services.
+                "args": [
+                    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                    "--no-first-run", "--disable-background-networking",
+                    "--disable-component-update", "--disable-sync",
+                    format!("--user-data-dir={}", profile.display()),
+                    format!("--window-size={},{}", TABLET.0, TABLET.1),
+                ],
+            },
+        });
+        let capabilities = capabilities.as_object().unwrap().clone();
+        for _ in 0..100 {
+            let connected = fantoccini::ClientBuilder::new(
+                hyper_util::client::legacy::connect::HttpConnector::new(),
+            )
+            .capabilities(capabilities.clone())
+            .connect(&self.url)
+            .await;
+            if let Ok(client) = connected {
+                client.set_window_size(TABLET.0, TABLET.1).await.unwrap();
+                return client;
+            }
+            // chromedriver takes a moment to listen.
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        panic!("chromedriver at {} does not answer", self.url);
+    }
+}
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        self.child.kill().ok();
+        self.child.wait().ok();
+    }
+}
+
+/// One visit of `url`: when its charts showed, and what the server sent until
+/// the page went quiet (nothing for half a second) after that.
+async fn visit(browser: &fantoccini::Client, proxy: &CountingProxy, url: &str) -> (f64, u64) {
+    let before = proxy.answered();
+    browser.goto(url).await.unwrap();
+    let shown = browser.execute_async(CHARTS_SHOWN, vec![]).await.unwrap();
+    let mut sent = proxy.answered();
+    loop {
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let now = proxy.answered();
+        if now == sent {
+            break;
+        }
+        sent = now;
+    }
+    (shown.as_f64().expect("a time"), sent - before)
+}
+
+/// The median of `repeat` first visits of the site page at `page` (signed in by
+/// the token in its address), each in a fresh Chromium, and of the visits again
+/// right after them (the token kept, the service worker in place).
+async fn page_visits(
+    driver: &Driver,
+    proxy: &CountingProxy,
+    page: &str,
+    repeat: usize,
+) -> PageVisits {
+    let (mut first, mut again) = (Vec::new(), Vec::new());
+    for _ in 0..repeat.max(1) {
+        let profile = tempfile::tempdir().unwrap();
+        let browser = driver.browser(profile.path()).await;
+        first.push(visit(&browser, proxy, &format!("{page}#token={ADMIN}")).await);
+        again.push(visit(&browser, proxy, page).await);
+        browser.close().await.ok();
+    }
+    let median = |mut visits: Vec<(f64, u64)>| {
+        visits.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let (ms, bytes) = visits[visits.len() / 2];
+        Timed {
+            ms,
+            bytes: bytes as usize,
+        }
+    };
+    PageVisits {
+        first: median(first),
+        again: median(again),
+    }
+}
+
+/// Makes the site `id` of `size` readings, imported, and waits until the
+/// background job has derived every reading's chart values.
+async fn make_site(
+    client: &reqwest::Client,
+    server: &Server,
+    base: &str,
+    site: &Value,
+    id: &str,
+    size: usize,
+) {
+    succeeds(client.post(format!("{base}/sites?id={id}")).json(site)).await;
+    let t = Instant::now();
+    for file in feed(site, size) {
+        let import = client
+            .post(format!("{base}/sites/{id}/readings"))
+            .header("content-type", "text/csv")
+            .body(file);
+        succeeds(import).await;
+    }
+    let imported_s = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    loop {
+        let metrics = client
+            .get(format!("http://{}/metrics", server.addr))
+            .bearer_auth(ADMIN)
+            .send()
+            .await
+            .unwrap()
+            .text()
+            .await
+            .unwrap();
+        let pending = metrics
+            .lines()
+            .find(|l| l.starts_with(&format!("caisson_readings_underived{{site=\"{id}\"}}")))
+            .and_then(|l| l.split_whitespace().last()?.parse::<f64>().ok());
+        if pending == Some(0.0) {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let derived_s = t.elapsed().as_secs_f64();
+    eprintln!("{id}: imported in {imported_s:.1} s, derived in {derived_s:.1} s");
+}
+
 #[tokio::main]
 async fn main() {
     let args = Args::parse();
@@ -137,8 +401,18 @@ async fn main() {
         Some(db) => PathBuf::from(db),
         None => dir.path().join("history.db"),
     };
-    let server = Server::start(&bin, &db, "127.0.0.1:0", ADMIN);
+    // The page's files of this checkout, wherever the binary was built.
+    let static_dir = concat!(env!("CARGO_MANIFEST_DIR"), "/static");
+    let server = Server::start_with(
+        &bin,
+        &db,
+        "127.0.0.1:0",
+        ADMIN,
+        &[("CAISSON_WATCH_STATIC_DIR", static_dir)],
+    );
     let base = format!("http://{}/api/v1", server.addr);
+    let proxy = CountingProxy::start(server.addr).await;
+    let driver = Driver::start();
     let client = reqwest::Client::builder()
         .timeout(Duration::from_secs(120))
         .build()
@@ -146,50 +420,11 @@ async fn main() {
     let site = sb_case()["site"].clone();
     let mut columns: Vec<Vec<String>> = Vec::new();
     for &size in &args.sizes {
-        let id = format!("history-{size}");
-        let res = client
-            .post(format!("{base}/sites?id={id}"))
-            .bearer_auth(ADMIN)
-            .json(&site)
-            .send()
-            .await
-            .unwrap();
-        assert!(res.status().is_success(), "{}", res.text().await.unwrap());
-        let t = Instant::now();
-        for file in feed(&site, size) {
-            let res = client
-                .post(format!("{base}/sites/{id}/readings"))
-                .bearer_auth(ADMIN)
-                .header("content-type", "text/csv")
-                .body(file)
-                .send()
-                .await
-                .unwrap();
-            assert!(res.status().is_success(), "{}", res.text().await.unwrap());
+        let mut id = String::new();
+        for copy in 1..=args.copies.max(1) {
+            id = format!("history-{size}-{copy}");
+            make_site(&client, &server, &base, &site, &id, size).await;
         }
-        let imported_s = t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        loop {
-            let metrics = client
-                .get(format!("http://{}/metrics", server.addr))
-                .bearer_auth(ADMIN)
-                .send()
-                .await
-                .unwrap()
-                .text()
-                .await
-                .unwrap();
-            let pending = metrics
-                .lines()
-                .find(|l| l.starts_with(&format!("caisson_readings_underived{{site=\"{id}\"}}")))
-                .and_then(|l| l.split_whitespace().last()?.parse::<f64>().ok());
-            if pending == Some(0.0) {
-                break;
-            }
-            tokio::time::sleep(Duration::from_millis(200)).await;
-        }
-        let derived_s = t.elapsed().as_secs_f64();
-        eprintln!("{size}: imported in {imported_s:.1} s, derived in {derived_s:.1} s");
 
         let site_url = format!("{base}/sites/{id}");
         let get = |path: String, accept: &'static str| {
@@ -264,6 +499,19 @@ async fn main() {
                 "GET readings (CSV)",
                 timed(r, get(format!("{site_url}/readings"), "text/csv")).await,
             ),
+            ("GET the site", timed(r, get(site_url.clone(), "*/*")).await),
+            (
+                "GET the alerts",
+                timed(r, get(format!("{site_url}/alerts"), "*/*")).await,
+            ),
+            (
+                "GET the latest readings (the page's `last`)",
+                timed(r, get(format!("{site_url}/readings?last=5"), "*/*")).await,
+            ),
+            (
+                "GET /metrics",
+                timed(r, get(format!("http://{}/metrics", server.addr), "*/*")).await,
+            ),
             (
                 "GET the audit trail",
                 timed(r, get(format!("{site_url}/audit"), "*/*")).await,
@@ -274,18 +522,31 @@ async fn main() {
             ),
             (
                 "POST calibrate",
-                timed(1, async |_| {
-                    client
-                        .post(format!("{site_url}/calibrate"))
-                        .bearer_auth(ADMIN)
-                        .json(&json!({}))
-                        .send()
-                        .await
-                        .unwrap()
-                })
+                // Each from the case's own factors, as the first one: a fit starts
+                // from the site's, so one right after another has little to do.
+                timed_after(
+                    r,
+                    async || succeeds(client.put(&site_url).json(&site)).await,
+                    async |_| {
+                        client
+                            .post(format!("{site_url}/calibrate"))
+                            .bearer_auth(ADMIN)
+                            .json(&json!({}))
+                            .send()
+                            .await
+                            .unwrap()
+                    },
+                )
                 .await,
             ),
         ];
+        let page = format!("http://{}/sites/{id}", proxy.addr);
+        let PageVisits { first, again } = page_visits(&driver, &proxy, &page, r).await;
+        let rows = rows.into_iter().chain([
+            ("site page, first visit: charts shown", first),
+            ("site page, again: charts shown", again),
+        ]);
+        let rows: Vec<(&str, Timed)> = rows.collect();
         let memory = server.memory_kib().unwrap();
         let mut column: Vec<String> = rows
             .iter()

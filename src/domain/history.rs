@@ -104,35 +104,16 @@ pub const FITTED_AT_MOST: usize = 1_000;
 /// feed's readings it hangs and falls instead, which skews the fit).
 pub const SAMPLED_APART_US: i64 = 12 * 3_600_000_000;
 
-/// Which of the readings taken at `taken_us` (oldest first) a back-analysis fits,
-/// each with its weight (how many readings it stands for): all of them when they
-/// are few enough; else an even sample in time, the first and the latest among
-/// them, each standing for itself and the readings after it up to the next.
-pub fn fitted_sample(taken_us: &[i64]) -> Vec<(usize, f64)> {
-    let n = taken_us.len();
-    if n <= FITTED_AT_MOST {
-        return (0..n).map(|i| (i, 1.0)).collect();
-    }
-    let span = taken_us[n - 1] - taken_us[0];
-    let apart = (span / (FITTED_AT_MOST as i64 - 2)).max(SAMPLED_APART_US);
-    let mut picked: Vec<usize> = vec![0];
-    for (i, &t) in taken_us.iter().enumerate().take(n - 1) {
-        if t - taken_us[picked[picked.len() - 1]] >= apart {
-            picked.push(i);
-        }
-    }
-    // The latest reading always, where the prediction starts from.
-    if picked.last() != Some(&(n - 1)) {
-        picked.push(n - 1);
-    }
-    picked
-        .iter()
-        .enumerate()
-        .map(|(k, &i)| {
-            let next = picked.get(k + 1).copied().unwrap_or(n);
-            (i, (next - i) as f64)
-        })
-        .collect()
+/// How far apart (µs) the readings a back-analysis fits are taken, of `readings`
+/// counted readings over `span_us` (the first to the latest): `None` when they
+/// are few enough to fit every one; else an even sample in time, the first and
+/// the latest among them, each next the first reading at least this long after
+/// the one before, each standing for itself and the readings after it up to the
+/// next (the store's `surveys_apart`). At most [`FITTED_AT_MOST`] in all: at most
+/// `span_us / apart` steps after the first, and the latest.
+pub fn sampled_apart_us(readings: i64, span_us: i64) -> Option<i64> {
+    let most = FITTED_AT_MOST as i64;
+    (readings > most).then(|| (span_us / (most - 2)).max(SAMPLED_APART_US))
 }
 
 #[cfg(test)]
@@ -187,19 +168,20 @@ mod tests {
     }
 
     #[test]
-    fn a_back_analysis_samples_a_bounded_number_of_readings_standing_for_all() {
-        let every_10_min =
-            |n: usize| -> Vec<i64> { (0..n as i64).map(|k| k * 600_000_000).collect() };
-        assert_eq!(fitted_sample(&every_10_min(10)).len(), 10);
-        // Ten days of a 10-minute feed: 12 hours apart, and the latest.
-        assert_eq!(fitted_sample(&every_10_min(1_440)).len(), 21);
+    fn a_back_analysis_samples_at_most_1000_readings_of_a_long_history_12_hours_apart() {
+        let ten_min = 600_000_000;
+        assert_eq!(sampled_apart_us(1_000, 999 * ten_min), None);
+        // Ten days of a 10-minute feed: 12 hours apart.
+        assert_eq!(
+            sampled_apart_us(1_440, 1_439 * ten_min),
+            Some(SAMPLED_APART_US)
+        );
         for n in [1_001, 20_000, 52_560, 1_000_000] {
-            let sample = fitted_sample(&every_10_min(n));
-            assert!(sample.len() <= FITTED_AT_MOST, "{n}: {}", sample.len());
-            let weight: f64 = sample.iter().map(|s| s.1).sum();
-            assert_eq!(weight, n as f64, "{n}");
-            assert_eq!(sample.last().unwrap().0, n - 1);
-            assert!(sample.windows(2).all(|w| w[0].0 < w[1].0));
+            let span = (n - 1) * ten_min;
+            let apart = sampled_apart_us(n, span).unwrap();
+            assert!(apart >= SAMPLED_APART_US, "{n}");
+            // The first, then steps at least `apart` long, and the latest.
+            assert!(span / apart + 2 <= FITTED_AT_MOST as i64, "{n}: {apart}");
         }
     }
 }

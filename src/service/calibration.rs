@@ -6,26 +6,36 @@ use super::compute::ModelRuns;
 use super::prediction::{Predicted, With, predict, store};
 use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::audit::{Action, AuditEntry};
-use crate::domain::history::fitted_sample;
+use crate::domain::history::{FITTED_AT_MOST, sampled_apart_us};
 use crate::domain::reading::{Entry, Position, ReadingRef, VolumeLedger};
 use crate::domain::site::{CalibrationResult, Site, SiteId};
 use crate::domain::time;
 use crate::model::State;
 use crate::model::calibrate::{Observation, calibrate};
 use crate::model::validate::volumes_in_order;
-use crate::store::{Reads, Writes};
+use crate::store::{Reads, Survey, Writes};
 
 /// The readings a back-analysis fits, in `taken_at` order, each with the caisson's
 /// state at it and how many readings it stands for: every counted reading of a
-/// short history, and of a long one a bounded sample (`fitted_sample`), so that
-/// neither its reads nor its fit grow with the history.
+/// short history, and of a long one a bounded sample (`sampled_apart_us`), chosen
+/// by the store, so that neither its reads nor its fit grow with the history.
 async fn sample(conn: &mut dyn Reads, site: &Site) -> ServiceResult<Vec<(i64, State, f64)>> {
-    let surveys = conn.surveys(&site.id).await?;
-    let taken_us: Vec<i64> = surveys.iter().map(|s| s.taken_at_us).collect();
-    let picked: Vec<_> = fitted_sample(&taken_us)
-        .into_iter()
-        .map(|(i, weight)| (surveys[i], weight))
-        .collect();
+    let (readings, times) = conn.extent(&site.id, FITTED_AT_MOST as i64 + 1).await?;
+    let span_us = times.map_or(0, |(first, latest)| latest - first);
+    let picked: Vec<(Survey, f64)> = match sampled_apart_us(readings, span_us) {
+        None => conn
+            .surveys(&site.id)
+            .await?
+            .into_iter()
+            .map(|s| (s, 1.0))
+            .collect(),
+        Some(apart_us) => conn
+            .surveys_apart(&site.id, apart_us)
+            .await?
+            .into_iter()
+            .map(|(s, stands_for)| (s, stands_for as f64))
+            .collect(),
+    };
     let positions: Vec<Position> = picked
         .iter()
         .map(|(s, _)| Position {

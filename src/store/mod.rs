@@ -773,8 +773,25 @@ pub trait HistoryReads: Send {
         from_us: i64,
         to_us: i64,
     ) -> StoreResult<(i64, Option<i64>)>;
+    /// How many counted readings the site has, counting no further than
+    /// `at_most`, and when the first and the latest were taken (UTC µs): what a
+    /// back-analysis needs to know of its history, at the cost of `at_most` rows.
+    async fn extent(
+        &mut self,
+        site_id: &str,
+        at_most: i64,
+    ) -> StoreResult<(i64, Option<(i64, i64)>)>;
     /// Every counted reading's position and survey (no volumes), oldest first.
     async fn surveys(&mut self, site_id: &str) -> StoreResult<Vec<Survey>>;
+    /// The surveys of the counted readings sampled `apart_us` apart, oldest first:
+    /// the first, each next the first taken at least `apart_us` after the one
+    /// before, and the latest; each with how many counted readings it stands for
+    /// (itself and those after it up to the next).
+    async fn surveys_apart(
+        &mut self,
+        site_id: &str,
+        apart_us: i64,
+    ) -> StoreResult<Vec<(Survey, i64)>>;
     /// The counted readings taken from `from_us` until before `to_us`, oldest first.
     async fn counted_between(
         &mut self,

@@ -28,45 +28,48 @@ pub(super) struct ReadingRow {
     void_at: Option<String>,
     void_by: Option<String>,
     void_reason: Option<String>,
-    chamber_id: Option<String>,
-    excavated_m3: Option<f64>,
+    /// NULL where the reading posted no volume (on PostgreSQL).
+    volumes: Option<String>,
 }
 
-/// Readings joined with their volumes (in reading order, then position), one
-/// reading each.
-pub(super) fn grouped(rows: Vec<ReadingRow>) -> StoreResult<Vec<Reading>> {
-    let mut out: Vec<Reading> = Vec::new();
-    for row in rows {
-        if out.last().is_none_or(|r| r.id != row.id) {
-            out.push(Reading {
-                id: row.id,
-                taken_at: parse_time(&row.taken_at)?,
-                depth_m: row.depth_m,
-                tilt_ns_deg: row.tilt_ns_deg,
-                tilt_ew_deg: row.tilt_ew_deg,
-                chambers: Vec::new(),
-                client_id: row.client_id,
-                note: row.note,
-                received_at: parse_time(&row.received_at)?,
-                site_revision: row.site_revision,
-                recorded_by: row.recorded_by,
-                void: match (row.void_at, row.void_by, row.void_reason) {
-                    (Some(at), Some(by), Some(reason)) => Some(Void {
-                        at: parse_time(&at)?,
-                        by,
-                        reason,
-                    }),
-                    _ => None,
-                },
-            });
-        }
-        if let (Some(id), Some(excavated_m3), Some(reading)) =
-            (row.chamber_id, row.excavated_m3, out.last_mut())
-        {
-            reading.chambers.push(ChamberVolume { id, excavated_m3 });
-        }
+impl ReadingRow {
+    pub(super) fn reading(self) -> StoreResult<Reading> {
+        let (positions, ids, excavated): (Vec<i64>, Vec<String>, Vec<f64>) = match &self.volumes {
+            Some(json) => serde_json::from_str(json)?,
+            None => Default::default(),
+        };
+        let mut volumes: Vec<_> = positions.into_iter().zip(ids).zip(excavated).collect();
+        volumes.sort_unstable_by_key(|((position, _), _)| *position);
+        Ok(Reading {
+            id: self.id,
+            taken_at: parse_time(&self.taken_at)?,
+            depth_m: self.depth_m,
+            tilt_ns_deg: self.tilt_ns_deg,
+            tilt_ew_deg: self.tilt_ew_deg,
+            chambers: volumes
+                .into_iter()
+                .map(|((_, id), excavated_m3)| ChamberVolume { id, excavated_m3 })
+                .collect(),
+            client_id: self.client_id,
+            note: self.note,
+            received_at: parse_time(&self.received_at)?,
+            site_revision: self.site_revision,
+            recorded_by: self.recorded_by,
+            void: match (self.void_at, self.void_by, self.void_reason) {
+                (Some(at), Some(by), Some(reason)) => Some(Void {
+                    at: parse_time(&at)?,
+                    by,
+                    reason,
+                }),
+                _ => None,
+            },
+        })
     }
-    Ok(out)
+}
+
+/// Readings as their rows come.
+pub(super) fn readings_of(rows: Vec<ReadingRow>) -> StoreResult<Vec<Reading>> {
+    rows.into_iter().map(ReadingRow::reading).collect()
 }
 
 /// Which of a site's readings to fetch; all of them, in `taken_at` order, by default.

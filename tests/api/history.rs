@@ -13,9 +13,10 @@ use crate::helpers::histories;
 use crate::helpers::processes::{BIN, NO_DEMO};
 use crate::helpers::*;
 use caisson_watch::domain::prediction::Prediction;
-use caisson_watch::domain::reading::{Imported, NewReading};
+use caisson_watch::domain::reading::{ChamberVolume, Imported, NewReading};
 use caisson_watch::domain::site::CalibrationResult;
 use caisson_watch::domain::site::Site;
+use caisson_watch::store::Store;
 
 /// A survey feed's readings every 10 minutes up to an hour ago, the caisson
 /// sinking 2 mm a reading, every chamber dug alike, with a fall of `fall_m` at
@@ -44,13 +45,18 @@ fn feed_rows(readings: usize, fall_at: usize, fall_m: f64) -> Vec<String> {
 /// Import files of `rows`, 500 at most each: a debug build on a loaded
 /// PostgreSQL takes up to 10 ms a row, and an import has 27 s to commit.
 fn files(rows: &[String]) -> Vec<String> {
+    files_with("client_id", rows)
+}
+
+/// [`files`] with `last` (comma-separated) as the columns after the volumes.
+fn files_with(last: &str, rows: &[String]) -> Vec<String> {
     let chambers: Vec<String> = site_config()
         .chambers
         .iter()
         .map(|c| c.id.clone())
         .collect();
     let header = format!(
-        "taken_at,depth_m,tilt_ns_deg,tilt_ew_deg,{},client_id\n",
+        "taken_at,depth_m,tilt_ns_deg,tilt_ew_deg,{},{last}\n",
         chambers
             .iter()
             .map(|c| format!("{c}_excavated_m3"))
@@ -411,4 +417,248 @@ async fn an_export_of_a_long_history_keeps_the_servers_memory_bounded() {
         grew_kib[1] * 1024 < exported[1] as u64 * 3 / 4,
         "the peak grew by {grew_kib:?} KiB for exports of {exported:?} bytes"
     );
+}
+
+/// The store of the app's database, opened beside the app's own.
+async fn open_store(db: &str) -> Store {
+    let store = if caisson_watch::store::postgres::is_url(db) {
+        caisson_watch::store::postgres::open(db, Duration::from_secs(10)).await
+    } else {
+        caisson_watch::store::sqlite::open(db).await
+    };
+    store.unwrap()
+}
+
+#[tokio::test]
+async fn a_sample_of_a_history_is_chosen_in_the_database_as_the_back_analysis_rule_says() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    let chambers = site_config().chambers.len();
+    // Minutes to each next reading: readings at one time, steps, gaps.
+    let steps = [0, 10, 10, 3, 0, 47, 10, 600, 1, 10, 25, 0, 10];
+    let readings = 300;
+    let minutes: i64 = (0..readings).map(|k| steps[k % steps.len()]).sum();
+    let mut at = hours_ago(1.0) - TimeDelta::minutes(minutes);
+    let rows: Vec<String> = (0..readings)
+        .map(|k| {
+            at += TimeDelta::minutes(steps[k % steps.len()]);
+            let volume = format!("{:.2}", 10.0 + 0.05 * k as f64);
+            let void = if k % 17 == 5 { "typed twice" } else { "" };
+            format!(
+                "{},{:.3},0.01,-0.02,{},sample-{k},{void}\n",
+                at.to_rfc3339(),
+                5.0 + 0.002 * k as f64,
+                vec![volume; chambers].join(",")
+            )
+        })
+        .collect();
+    // The later half first, so that ids are out of `taken_at` order.
+    let (earlier, later) = rows.split_at(readings / 2);
+    for file in [later, earlier] {
+        import(&app, &files_with("client_id,void_reason", file)).await;
+    }
+
+    // The rule, as the back-analysis first made it over every reading's time.
+    let mut counted: Vec<(i64, i64)> = app
+        .readings()
+        .await
+        .iter()
+        .filter(|r| r.void.is_none())
+        .map(|r| (r.taken_at.timestamp_micros(), r.id))
+        .collect();
+    counted.sort_unstable();
+    let n = counted.len();
+    let apart = TimeDelta::minutes(25).num_microseconds().unwrap();
+    let mut picked = vec![0];
+    for (i, &(t, _)) in counted.iter().enumerate().take(n - 1) {
+        if t - counted[picked[picked.len() - 1]].0 >= apart {
+            picked.push(i);
+        }
+    }
+    if picked.last() != Some(&(n - 1)) {
+        picked.push(n - 1);
+    }
+    let expected: Vec<(i64, i64, i64)> = picked
+        .iter()
+        .enumerate()
+        .map(|(k, &i)| {
+            let next = picked.get(k + 1).copied().unwrap_or(n);
+            (counted[i].1, counted[i].0, (next - i) as i64)
+        })
+        .collect();
+
+    let store = open_store(&app.config.db).await;
+    let sample = store
+        .read()
+        .await
+        .unwrap()
+        .surveys_apart(SITE, apart)
+        .await
+        .unwrap();
+    let got: Vec<(i64, i64, i64)> = sample
+        .iter()
+        .map(|(s, stands_for)| (s.id, s.taken_at_us, *stands_for))
+        .collect();
+    assert!(expected.len() > 50, "{expected:?}");
+    assert_eq!(got, expected);
+    store.close().await;
+}
+
+#[tokio::test]
+async fn a_reading_is_exported_with_each_volume_as_it_was_posted() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    // Numbers whose shortest text takes all 17 digits, or an exponent.
+    let awkward = [1.0 / 3.0, 0.1 + 0.2, 123.456_789_012_345_68, 1e-7, 5e-324];
+    let mut posted = reading(hours_ago(1.0), 5.0);
+    posted.chambers = site_config()
+        .chambers
+        .iter()
+        .zip(awkward.iter().cycle())
+        .map(|(c, v)| chamber(&c.id, *v))
+        .collect();
+    app.record(&posted).await;
+    let volumes = |chambers: &[ChamberVolume]| -> Vec<(String, f64)> {
+        chambers
+            .iter()
+            .map(|c| (c.id.clone(), c.excavated_m3))
+            .collect()
+    };
+    let expected = volumes(&posted.chambers);
+    let listed = app.readings().await.pop().unwrap();
+    assert_eq!(volumes(&listed.chambers), expected);
+    let csv = app
+        .send(
+            reqwest::Method::GET,
+            &format!("/api/v1/sites/{SITE}/readings"),
+            Some(ADMIN),
+            None,
+            Some("text/csv"),
+        )
+        .await
+        .body;
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let row: Vec<&str> = lines.next().unwrap().split(',').collect();
+    for (id, v) in &expected {
+        let column = header
+            .iter()
+            .position(|h| *h == format!("{id}_excavated_m3"))
+            .unwrap();
+        assert_eq!(row[column].parse::<f64>().unwrap(), *v, "{id}");
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_claimed_re_fit_is_not_claimed_again_by_a_claim_made_meanwhile() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    let db = app.config.db.clone();
+    // No job of the app's to claim the re-fit first.
+    let _stopped = app.stop().await;
+    let store = open_store(&db).await;
+    let now_us = chrono::Utc::now().timestamp_micros();
+    let until_us = now_us + 300_000_000;
+    let mut tx = store.write().await.unwrap();
+    tx.request_refit(SITE, now_us, "test").await.unwrap();
+    tx.commit().await.unwrap();
+    let mut first = store.write().await.unwrap();
+    let claimed = first.claim_refit("first", now_us, until_us).await.unwrap();
+    assert_eq!(claimed.map(|(site, _)| site).as_deref(), Some(SITE));
+    // A second claim while the first is not committed: on PostgreSQL it picks the
+    // same re-fit and waits for the first's row, then must find it claimed.
+    let second = tokio::spawn({
+        let store = store.clone();
+        async move {
+            let mut tx = store.write().await.unwrap();
+            let claimed = tx.claim_refit("second", now_us, until_us).await.unwrap();
+            tx.commit().await.unwrap();
+            claimed
+        }
+    });
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    first.commit().await.unwrap();
+    assert_eq!(second.await.unwrap(), None);
+    store.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
+async fn an_automatic_re_fit_is_made_once_by_two_processes_on_one_database() {
+    let cluster = test_pg().unwrap_or_else(|| panic!("{TEST_PG} names no PostgreSQL cluster"));
+    let db = fresh_pg_database(&cluster).await;
+    let bin = std::path::PathBuf::from(env!("CARGO_BIN_EXE_caisson-watch"));
+    // Both run the background jobs that claim re-fits.
+    let servers: Vec<Server> = (0..2)
+        .map(|_| Server::start(&bin, std::path::Path::new(&db), "127.0.0.1:0", ADMIN))
+        .collect();
+    let client = reqwest::Client::new();
+    let post = async |server: &Server, path: String, body: &serde_json::Value| {
+        client
+            .post(server.url(&path))
+            .bearer_auth(ADMIN)
+            .json(body)
+            .send()
+            .await
+            .unwrap()
+            .error_for_status()
+            .unwrap();
+    };
+    let mut config = site_config();
+    config.recalibrate_every_readings = Some(10);
+    let config = serde_json::to_value(&config).unwrap();
+    let readings: Vec<serde_json::Value> = histories::history(1.3, 0.8, 10)[..10]
+        .iter()
+        .map(|r| serde_json::to_value(r).unwrap())
+        .collect();
+    let sites: Vec<String> = (0..4).map(|i| format!("refit-{i}")).collect();
+    for (i, site) in sites.iter().enumerate() {
+        post(&servers[i % 2], format!("/api/v1/sites?id={site}"), &config).await;
+        for r in &readings[..9] {
+            post(&servers[i % 2], format!("/api/v1/sites/{site}/readings"), r).await;
+        }
+    }
+    // Every site's tenth reading at once, to each process in turn: both processes'
+    // jobs wake to the same queue of re-fits.
+    futures_util::future::join_all(sites.iter().enumerate().map(|(i, site)| {
+        post(
+            &servers[(i + 1) % 2],
+            format!("/api/v1/sites/{site}/readings"),
+            &readings[9],
+        )
+    }))
+    .await;
+    // The site's calibrations on its audit trail, and its revision.
+    let calibrations = async |site: &str| -> (usize, i64) {
+        let get = |path: String| client.get(servers[1].url(&path)).bearer_auth(ADMIN).send();
+        let audit: Vec<serde_json::Value> = get(format!("/api/v1/sites/{site}/audit"))
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        let site: Site = get(format!("/api/v1/sites/{site}"))
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        let calibrated = audit.iter().filter(|e| e["action"] == "calibrated").count();
+        (calibrated, site.revision)
+    };
+    for site in &sites {
+        eventually(Duration::from_secs(60), "the re-fit", || async {
+            (calibrations(site).await.0 > 0).then_some(())
+        })
+        .await;
+    }
+    // Each process's jobs look for work every 2 s: both have looked by now.
+    tokio::time::sleep(Duration::from_secs(6)).await;
+    for site in &sites {
+        assert_eq!(
+            calibrations(site).await,
+            (1, 2),
+            "{site}: one calibration, one revision after the first"
+        );
+    }
 }

@@ -1,29 +1,39 @@
 //! A long history read in bounded pieces: `readings`' derived columns, chart
-//! spans, surveys for a back-analysis, windows of readings; and `refits`.
+//! spans, surveys for a back-analysis and its sample, windows of readings; and
+//! `refits`.
 
 use async_trait::async_trait;
 
+use super::readings::whole_readings;
 use crate::domain::history::{Derived, Span};
 use crate::domain::reading::{Position, Reading};
-use crate::store::rows::{ReadingRow, grouped, order_key};
+use crate::store::rows::{ReadingRow, order_key, readings_of};
 use crate::store::sql::{Query, Sql, SqlWrite, sql};
 use crate::store::{HistoryReads, HistoryWrites, StoreResult, Survey};
 
 /// Whole readings (with their volumes) of the site `$1` that are counted and meet
 /// `condition`, in `order`, the first `$2` of them; then in `taken_at` order.
 fn with_volumes<'q>(condition: &'static str, order: &'static str) -> Query<'q> {
-    let mut q = sql(
-        "SELECT r.id, r.site_revision, r.client_id, r.taken_at, r.received_at, r.depth_m,
-                r.tilt_ns_deg, r.tilt_ew_deg, r.note, r.recorded_by, r.void_at, r.void_by,
-                r.void_reason, v.chamber_id, v.excavated_m3
-         FROM (SELECT * FROM readings WHERE site_id = $1 AND void_at IS NULL AND ",
-    );
-    q.push(condition).push(" ORDER BY ").push(order).push(
-        " LIMIT $2) r
-         LEFT JOIN reading_volumes v ON v.reading_id = r.id
-         ORDER BY r.taken_at_us, r.id, v.position",
-    );
+    let mut q = whole_readings();
+    q.push(" AND void_at IS NULL AND ")
+        .push(condition)
+        .push(" ORDER BY ")
+        .push(order)
+        .push(" LIMIT $2) r ORDER BY r.taken_at_us, r.id");
     q
+}
+
+/// `id, taken_at_us, depth_m, tilt_ns_deg, tilt_ew_deg`.
+type SurveyRow = (i64, i64, f64, f64, f64);
+
+fn survey((id, taken_at_us, depth_m, tilt_ns_deg, tilt_ew_deg): SurveyRow) -> Survey {
+    Survey {
+        id,
+        taken_at_us,
+        depth_m,
+        tilt_ns_deg,
+        tilt_ew_deg,
+    }
 }
 
 type SpanRow = (
@@ -90,25 +100,86 @@ impl<S: Sql> HistoryReads for S {
         .await?)
     }
 
+    async fn extent(
+        &mut self,
+        site_id: &str,
+        at_most: i64,
+    ) -> StoreResult<(i64, Option<(i64, i64)>)> {
+        // Each an end of the counted readings' index; the count stops at `$2`.
+        let (readings, first_us, last_us): (i64, Option<i64>, Option<i64>) = sql(
+            "SELECT (SELECT COUNT(*) FROM (SELECT 1 FROM readings
+                                           WHERE site_id = $1 AND void_at IS NULL LIMIT $2) c),
+                    (SELECT MIN(taken_at_us) FROM readings WHERE site_id = $1 AND void_at IS NULL),
+                    (SELECT MAX(taken_at_us) FROM readings WHERE site_id = $1 AND void_at IS NULL)",
+        )
+        .bind(site_id)
+        .bind(at_most)
+        .fetch_one(self.conn())
+        .await?;
+        Ok((readings, first_us.zip(last_us)))
+    }
+
     async fn surveys(&mut self, site_id: &str) -> StoreResult<Vec<Survey>> {
-        let rows: Vec<(i64, i64, f64, f64, f64)> = sql(
+        let rows: Vec<SurveyRow> = sql(
             "SELECT id, taken_at_us, depth_m, tilt_ns_deg, tilt_ew_deg FROM readings
              WHERE site_id = $1 AND void_at IS NULL ORDER BY taken_at_us, id",
         )
         .bind(site_id)
         .fetch_all(self.conn())
         .await?;
+        Ok(rows.into_iter().map(survey).collect())
+    }
+
+    async fn surveys_apart(
+        &mut self,
+        site_id: &str,
+        apart_us: i64,
+    ) -> StoreResult<Vec<(Survey, i64)>> {
+        // Each next reading one index step from the one before, and each count one
+        // range of the index: a year's sample without reading the year.
+        let rows: Vec<(i64, i64, f64, f64, f64, i64)> =
+            sql("WITH RECURSIVE chain (id, taken_at_us) AS (
+                 SELECT * FROM (SELECT id, taken_at_us FROM readings
+                                WHERE site_id = $1 AND void_at IS NULL
+                                ORDER BY taken_at_us, id LIMIT 1) first
+                 UNION ALL
+                 SELECT r.id, r.taken_at_us FROM chain c
+                 JOIN readings r ON r.id = (SELECT n.id FROM readings n
+                                            WHERE n.site_id = $1 AND n.void_at IS NULL
+                                              AND n.taken_at_us >= c.taken_at_us + $2
+                                            ORDER BY n.taken_at_us, n.id LIMIT 1)
+             ),
+             sample (id, taken_at_us) AS (
+                 SELECT id, taken_at_us FROM chain
+                 UNION
+                 SELECT * FROM (SELECT id, taken_at_us FROM readings
+                                WHERE site_id = $1 AND void_at IS NULL
+                                ORDER BY taken_at_us DESC, id DESC LIMIT 1) latest
+             ),
+             bounded AS (
+                 SELECT id, taken_at_us,
+                        LEAD(taken_at_us) OVER (ORDER BY taken_at_us, id) AS next_us,
+                        LEAD(id) OVER (ORDER BY taken_at_us, id) AS next_id
+                 FROM sample
+             )
+             SELECT r.id, r.taken_at_us, r.depth_m, r.tilt_ns_deg, r.tilt_ew_deg,
+                    CASE WHEN b.next_id IS NULL THEN 1 ELSE
+                        (SELECT COUNT(*) FROM readings x
+                         WHERE x.site_id = $1 AND x.void_at IS NULL
+                           AND x.taken_at_us >= b.taken_at_us AND x.taken_at_us <= b.next_us
+                           AND (x.taken_at_us, x.id) >= (b.taken_at_us, b.id)
+                           AND (x.taken_at_us, x.id) < (b.next_us, b.next_id)) END
+             FROM bounded b JOIN readings r ON r.id = b.id
+             ORDER BY b.taken_at_us, b.id")
+            .bind(site_id)
+            .bind(apart_us)
+            .fetch_all(self.conn())
+            .await?;
         Ok(rows
             .into_iter()
-            .map(
-                |(id, taken_at_us, depth_m, tilt_ns_deg, tilt_ew_deg)| Survey {
-                    id,
-                    taken_at_us,
-                    depth_m,
-                    tilt_ns_deg,
-                    tilt_ew_deg,
-                },
-            )
+            .map(|(id, taken_at_us, depth_m, ns, ew, stands_for)| {
+                (survey((id, taken_at_us, depth_m, ns, ew)), stands_for)
+            })
             .collect())
     }
 
@@ -126,7 +197,7 @@ impl<S: Sql> HistoryReads for S {
                 .bind(to_us)
                 .fetch_all(self.conn())
                 .await?;
-        grouped(rows)
+        readings_of(rows)
     }
 
     async fn last_before(&mut self, site_id: &str, to_us: i64) -> StoreResult<Option<Reading>> {
@@ -136,7 +207,7 @@ impl<S: Sql> HistoryReads for S {
             .bind(to_us)
             .fetch_all(self.conn())
             .await?;
-        Ok(grouped(rows)?.pop())
+        Ok(readings_of(rows)?.pop())
     }
 
     async fn sites_to_derive(&mut self) -> StoreResult<Vec<String>> {
@@ -159,7 +230,7 @@ impl<S: Sql> HistoryReads for S {
         .bind(i64::from(limit))
         .fetch_all(self.conn())
         .await?;
-        grouped(rows)
+        readings_of(rows)
     }
 
     async fn underived(&mut self, site_id: &str) -> StoreResult<i64> {

@@ -6,8 +6,8 @@ use crate::domain::reading::{NewReading, Position, Reading, ReadingsPage, Void, 
 use crate::domain::site::Site;
 use crate::domain::time::time_text;
 use crate::store::parse_time;
-use crate::store::rows::{Filter, ReadingRow, grouped, order_key};
-use crate::store::sql::{Conn, Elements, Sql, SqlWrite, sql};
+use crate::store::rows::{Filter, ReadingRow, order_key, readings_of};
+use crate::store::sql::{Conn, Dialect, Elements, Query, Sql, SqlWrite, sql};
 use crate::store::{ReadingReads, ReadingWrites, StoreResult};
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
@@ -16,18 +16,43 @@ use chrono::{DateTime, FixedOffset};
 /// (32766 on SQLite, 65535 on PostgreSQL).
 const VOLUMES_PER_INSERT: usize = 500;
 
+/// Each reading's volumes as one JSON array of three (their positions, chamber
+/// ids and volumes), each backend's aggregate: one row a reading, where a join
+/// read every column of a reading once per volume (16 rows a reading for 16
+/// chambers, most of an export's cost). In no order (sorting each reading's
+/// volumes cost SQLite a third of the query); both backends write a REAL into
+/// JSON as text that reads back as the same number (PostgreSQL's `float8out`
+/// writes the shortest exact text, as sqlx sets `extra_float_digits`). NULL where
+/// a reading has no volume, on PostgreSQL.
+const VOLUMES: Dialect = Dialect {
+    sqlite: "(SELECT json_array(json_group_array(v.position), json_group_array(v.chamber_id),
+                                json_group_array(v.excavated_m3))
+              FROM reading_volumes v WHERE v.reading_id = r.id)",
+    postgres: "(SELECT json_build_array(array_agg(v.position), array_agg(v.chamber_id),
+                                        array_agg(v.excavated_m3))::text
+                FROM reading_volumes v WHERE v.reading_id = r.id HAVING count(*) > 0)",
+};
+
+/// The start of a statement reading whole readings (a `ReadingRow` each) from
+/// `r`, the readings of the site `$1` that the conditions appended next choose:
+/// `… LIMIT n) r ORDER BY …` ends it.
+pub(super) fn whole_readings<'q>() -> Query<'q> {
+    let mut q = sql(
+        "SELECT r.id, r.site_revision, r.client_id, r.taken_at, r.received_at, r.depth_m,
+                r.tilt_ns_deg, r.tilt_ew_deg, r.note, r.recorded_by, r.void_at, r.void_by,
+                r.void_reason, ",
+    );
+    q.push_dialect(VOLUMES)
+        .push(" AS volumes FROM (SELECT * FROM readings WHERE site_id = $1");
+    q
+}
+
 async fn fetch(conn: Conn<'_>, site_id: &str, filter: Filter<'_>) -> StoreResult<Vec<Reading>> {
     // Only the conditions this filter has, so an id or a client_id is an index
     // lookup: a `$2 IS NULL OR id = $2` cannot use an index, and read every
     // reading of the site for each one fetched (PostgreSQL also refuses a bound
     // value the statement does not use).
-    let mut q = sql(
-        "SELECT r.id, r.site_revision, r.client_id, r.taken_at, r.received_at, r.depth_m,
-                r.tilt_ns_deg, r.tilt_ew_deg, r.note, r.recorded_by, r.void_at, r.void_by,
-                r.void_reason, v.chamber_id, v.excavated_m3
-         FROM (SELECT * FROM readings WHERE site_id = $1",
-    )
-    .bind(site_id);
+    let mut q = whole_readings().bind(site_id);
     if let Some(id) = filter.id {
         q.push(" AND id = ").push_bind(id);
     }
@@ -52,13 +77,9 @@ async fn fetch(conn: Conn<'_>, site_id: &str, filter: Filter<'_>) -> StoreResult
     });
     q.push(" LIMIT ")
         .push_bind(filter.limit.map_or(i64::MAX, i64::from))
-        .push(
-            ") r
-             LEFT JOIN reading_volumes v ON v.reading_id = r.id
-             ORDER BY r.taken_at_us, r.id, v.position",
-        );
+        .push(") r ORDER BY r.taken_at_us, r.id");
     let rows: Vec<ReadingRow> = q.fetch_all(conn).await?;
-    grouped(rows)
+    readings_of(rows)
 }
 
 async fn one(conn: Conn<'_>, site_id: &str, filter: Filter<'_>) -> StoreResult<Option<Reading>> {
