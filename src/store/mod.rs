@@ -296,6 +296,7 @@ pub const TABLES: &[&str] = &[
     "tokens",
     "readings",
     "reading_volumes",
+    "reading_counts",
     "predictions",
     "calibrations",
     "alerts",
@@ -493,6 +494,7 @@ pub trait ReadingReads: Send {
         site_id: &str,
         since: DateTime<FixedOffset>,
     ) -> StoreResult<Option<Reading>>;
+    /// The site's counted (not void) readings: one row, kept as they are stored.
     async fn reading_count(&mut self, site_id: &str) -> StoreResult<i64>;
     /// For each chamber `r` posts, the stored volumes just before and after it.
     async fn volume_neighbours(

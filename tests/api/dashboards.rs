@@ -155,6 +155,48 @@ async fn a_scrape_has_each_sites_gauges_as_the_stored_prediction_says() {
 }
 
 #[tokio::test]
+async fn the_readings_counter_counts_the_stored_readings_but_not_the_void_ones() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    let first = app.record(&survey(5.0, 5.0, 150.0, 0.0)).await;
+    app.record(&survey(4.0, 5.05, 160.0, 0.0)).await;
+    // An import of two rows, one of them void as it comes.
+    let volumes = |v: f64| vec![format!("{v}"); site_config().chambers.len()].join(",");
+    let header = format!(
+        "taken_at,depth_m,tilt_ns_deg,tilt_ew_deg,{},void_reason",
+        site_config()
+            .chambers
+            .iter()
+            .map(|c| format!("{}_excavated_m3", c.id))
+            .collect::<Vec<_>>()
+            .join(",")
+    );
+    let csv = format!(
+        "{header}\n{},5.1,0,0,{},\n{},5.15,0,0,{},typed twice\n",
+        hours_ago(3.0).to_rfc3339(),
+        volumes(170.0),
+        hours_ago(2.0).to_rfc3339(),
+        volumes(180.0),
+    );
+    let imported = app
+        .post_csv(ADMIN, &format!("/api/v1/sites/{SITE}/readings"), &csv)
+        .await;
+    assert_eq!(imported.status, StatusCode::CREATED, "{}", imported.body);
+    let void = app
+        .post(
+            ADMIN,
+            &format!("/api/v1/sites/{SITE}/readings/{}/void", first.reading.id),
+            &json!({"reason": "the wrong caisson"}),
+        )
+        .await;
+    assert_eq!(void.status, StatusCode::OK, "{}", void.body);
+
+    let scrape = scrape(&app, ADMIN).await;
+    let counted = counter(&scrape, "caisson_readings_total", &[("site", SITE)]);
+    assert_eq!(counted, 2.0, "four stored, two of them void");
+}
+
+#[tokio::test]
 async fn a_scrape_counts_webhook_tries_by_outcome_and_needs_a_token() {
     let app = TestApp::start_with(|c| c.alerts.webhook_retry_s = vec![0.1]).await;
     app.create_site().await;

@@ -1,4 +1,4 @@
-//! `readings` and `reading_volumes`.
+//! `readings`, `reading_volumes` and `reading_counts`.
 
 use std::collections::BTreeMap;
 
@@ -148,10 +148,11 @@ impl<S: Sql> ReadingReads for S {
     }
 
     async fn reading_count(&mut self, site_id: &str) -> StoreResult<i64> {
-        sql("SELECT COUNT(*) FROM readings WHERE site_id = $1 AND void_at IS NULL")
+        let counted = sql("SELECT counted FROM reading_counts WHERE site_id = $1")
             .bind(site_id)
-            .scalar(self.conn())
-            .await
+            .optional_scalar(self.conn())
+            .await?;
+        Ok(counted.unwrap_or(0))
     }
 
     async fn volume_neighbours(
@@ -240,6 +241,19 @@ impl<S: Sql> ReadingReads for S {
     }
 }
 
+/// Adds `by` to the site's count of counted readings.
+async fn count<S: SqlWrite>(tx: &mut S, site_id: &str, by: i64) -> StoreResult<()> {
+    sql(
+        "INSERT INTO reading_counts (site_id, counted) VALUES ($1, $2)
+         ON CONFLICT (site_id) DO UPDATE SET counted = reading_counts.counted + $2",
+    )
+    .bind(site_id)
+    .bind(by)
+    .execute(tx.conn())
+    .await?;
+    Ok(())
+}
+
 #[async_trait]
 impl<S: SqlWrite> ReadingWrites for S {
     async fn insert_reading(
@@ -290,6 +304,7 @@ impl<S: SqlWrite> ReadingWrites for S {
             }
             insert.execute(self.conn()).await?;
         }
+        count(self, site.id.as_str(), 1).await?;
         // As `fetch` would read it back: times are stored exactly, volumes in order.
         Ok(Reading::stored(
             id,
@@ -318,6 +333,7 @@ impl<S: SqlWrite> ReadingWrites for S {
                 .bind(id)
                 .execute(self.conn())
                 .await?;
+            count(self, site_id, -1).await?;
         }
         Ok(voided)
     }
