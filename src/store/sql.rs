@@ -112,6 +112,8 @@ enum Piece {
 pub struct Query<'q> {
     pieces: Vec<Piece>,
     args: Vec<Box<dyn Arg<'q> + 'q>>,
+    /// Kept prepared on the connection, its plan made once for any values.
+    prepared: bool,
 }
 
 /// A statement of `text`, its values bound in the order of their `$N`.
@@ -119,6 +121,7 @@ pub fn sql<'q>(text: &'static str) -> Query<'q> {
     Query {
         pieces: vec![Piece::Both(text)],
         args: Vec::new(),
+        prepared: true,
     }
 }
 
@@ -126,6 +129,15 @@ impl<'q> Query<'q> {
     /// Binds the value of the next `$N` written in the statement's text.
     pub fn bind(mut self, value: impl Arg<'q> + 'q) -> Self {
         self.args.push(Box::new(value));
+        self
+    }
+
+    /// Plans it for its values at every run, not once for any: where a bound
+    /// value decides the plan, as a page's `LIMIT` does on PostgreSQL (a generic
+    /// plan sorted the rest of the site's readings for each page of an export, so
+    /// a year's export cost the square of its pages).
+    pub fn planned_for_its_values(&mut self) -> &mut Self {
+        self.prepared = false;
         self
     }
 
@@ -204,10 +216,12 @@ impl<'q> Query<'q> {
         let text = self.text(&conn);
         Ok(match conn {
             Conn::Sqlite(c) => sqlx::query_with(text, self.sqlite_args()?)
+                .persistent(self.prepared)
                 .execute(c)
                 .await?
                 .rows_affected(),
             Conn::Postgres(c) => sqlx::query_with(text, self.postgres_args()?)
+                .persistent(self.prepared)
                 .execute(c)
                 .await?
                 .rows_affected(),
@@ -219,11 +233,13 @@ impl<'q> Query<'q> {
         Ok(match conn {
             Conn::Sqlite(c) => {
                 sqlx::query_as_with(text, self.sqlite_args()?)
+                    .persistent(self.prepared)
                     .fetch_all(c)
                     .await?
             }
             Conn::Postgres(c) => {
                 sqlx::query_as_with(text, self.postgres_args()?)
+                    .persistent(self.prepared)
                     .fetch_all(c)
                     .await?
             }
@@ -235,11 +251,13 @@ impl<'q> Query<'q> {
         Ok(match conn {
             Conn::Sqlite(c) => {
                 sqlx::query_as_with(text, self.sqlite_args()?)
+                    .persistent(self.prepared)
                     .fetch_optional(c)
                     .await?
             }
             Conn::Postgres(c) => {
                 sqlx::query_as_with(text, self.postgres_args()?)
+                    .persistent(self.prepared)
                     .fetch_optional(c)
                     .await?
             }

@@ -264,6 +264,47 @@ async fn the_automatic_re_fit_runs_after_the_post_that_asks_for_it() {
 }
 
 #[tokio::test]
+async fn a_post_answers_while_the_automatic_re_fit_it_follows_is_still_running() {
+    // The fit takes one run of the model; the post has the other.
+    let app = TestApp::start_with(|c| c.model_runs = Some(2)).await;
+    let mut config = site_config();
+    config.recalibrate_every_readings = Some(1_000);
+    app.create_site_with(&config).await;
+    // A re-fit of 1,000 readings, each fitted: seconds of a debug build's model.
+    let readings = histories::history_every(1.3, 0.8, 1_001, 1.0 / 6.0);
+    import(&app, &csv_of(&readings[..999])).await;
+    let asked = app.record(&readings[999]).await;
+    let fit_started = std::time::Instant::now();
+    let next = app.record(&readings[1_000]).await;
+    let post_took = fit_started.elapsed();
+    let site: Site = app
+        .get(ADMIN, &format!("/api/v1/sites/{SITE}"))
+        .await
+        .expect(StatusCode::OK);
+    assert_eq!(
+        (
+            asked.prediction.site_revision,
+            next.prediction.site_revision,
+            site.revision
+        ),
+        (1, 1, 1),
+        "the post after the one that asked for a re-fit answered in {post_took:?}, \
+         before the fit was stored"
+    );
+    let refitted = eventually(Duration::from_secs(120), "the re-fit", || async {
+        let p: Prediction = app.prediction().await.expect(StatusCode::OK);
+        (p.site_revision == 2).then_some(p)
+    })
+    .await;
+    let fit_took = fit_started.elapsed();
+    assert!(
+        post_took * 3 < fit_took,
+        "the post took {post_took:?}, the fit {fit_took:?}"
+    );
+    assert_banded(&refitted);
+}
+
+#[tokio::test]
 async fn a_back_analysis_of_a_10_minute_feed_fits_a_sample_12_hours_apart_and_finds_the_factors() {
     let app = TestApp::start().await;
     app.create_site().await;

@@ -20,14 +20,16 @@ impl<S: Sql> AuditReads for S {
         // the site's entries and those of no site each read as one range of it,
         // then merged: under `site_id = $1 OR site_id IS NULL` SQLite read every
         // entry of the site to keep the latest `$3` (a third of a second at a year).
-        let rows: Vec<(i64, String, String, String, String, String)> =
-            sql("SELECT id, at, by, action, target, detail FROM (
+        let mut q = sql("SELECT id, at, by, action, target, detail FROM (
                  SELECT * FROM (SELECT * FROM audit WHERE site_id = $1 AND id < $2
                                 ORDER BY id DESC LIMIT $3) site
                  UNION ALL
                  SELECT * FROM (SELECT * FROM audit WHERE site_id IS NULL AND id < $2
                                 ORDER BY id DESC LIMIT $3) other
-             ) a ORDER BY id DESC LIMIT $3")
+             ) a ORDER BY id DESC LIMIT $3");
+        // A page's `LIMIT` decides between walking the index and sorting the rest.
+        q.planned_for_its_values();
+        let rows: Vec<(i64, String, String, String, String, String)> = q
             .bind(site_id)
             .bind(before.unwrap_or(i64::MAX))
             .bind(i64::from(limit))

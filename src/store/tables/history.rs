@@ -8,14 +8,15 @@ use super::readings::whole_readings;
 use crate::domain::history::{Derived, Span};
 use crate::domain::reading::{Position, Reading};
 use crate::store::rows::{ReadingRow, order_key, readings_of};
-use crate::store::sql::{Query, Sql, SqlWrite, sql};
+use crate::store::sql::{Dialect, Query, Sql, SqlWrite, sql};
 use crate::store::{HistoryReads, HistoryWrites, StoreResult, Survey};
 
 /// Whole readings (with their volumes) of the site `$1` that are counted and meet
 /// `condition`, in `order`, the first `$2` of them; then in `taken_at` order.
 fn with_volumes<'q>(condition: &'static str, order: &'static str) -> Query<'q> {
     let mut q = whole_readings();
-    q.push(" AND void_at IS NULL AND ")
+    q.planned_for_its_values()
+        .push(" AND void_at IS NULL AND ")
         .push(condition)
         .push(" ORDER BY ")
         .push(order)
@@ -234,12 +235,15 @@ impl<S: Sql> HistoryReads for S {
     }
 
     async fn underived(&mut self, site_id: &str) -> StoreResult<i64> {
-        Ok(sql(
-            "SELECT COUNT(*) FROM readings WHERE site_id = $1 AND derived = 0 AND void_at IS NULL",
-        )
-        .bind(site_id)
-        .scalar(self.conn())
-        .await?)
+        // SQLite, without statistics, chose the chart's index and read every
+        // reading of the site (30 ms a year, each scrape of /metrics).
+        let mut q = sql("SELECT COUNT(*) FROM readings ");
+        q.push_dialect(Dialect {
+            sqlite: "INDEXED BY readings_to_derive ",
+            postgres: "",
+        })
+        .push("WHERE site_id = $1 AND derived = 0 AND void_at IS NULL");
+        Ok(q.bind(site_id).scalar(self.conn()).await?)
     }
 }
 

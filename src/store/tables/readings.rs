@@ -75,6 +75,9 @@ async fn fetch(conn: Conn<'_>, site_id: &str, filter: Filter<'_>) -> StoreResult
     } else {
         " ORDER BY taken_at_us, id"
     });
+    if filter.limit.is_some_and(|limit| limit > 1) {
+        q.planned_for_its_values();
+    }
     q.push(" LIMIT ")
         .push_bind(filter.limit.map_or(i64::MAX, i64::from))
         .push(") r ORDER BY r.taken_at_us, r.id");
