@@ -12,6 +12,15 @@ use crate::store::{ReadingReads, ReadingWrites, StoreResult};
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 
+/// The chamber `c.value`'s latest counted volume taken at or before `$2` on the
+/// site `$1`, and its first after.
+const VOLUME_BEFORE: &str = "FROM reading_volumes v
+     WHERE v.site_id = $1 AND v.chamber_id = c.value AND v.taken_at_us <= $2 AND v.void = 0
+     ORDER BY v.taken_at_us DESC, v.reading_id DESC LIMIT 1";
+const VOLUME_AFTER: &str = "FROM reading_volumes v
+     WHERE v.site_id = $1 AND v.chamber_id = c.value AND v.taken_at_us > $2 AND v.void = 0
+     ORDER BY v.taken_at_us, v.reading_id LIMIT 1";
+
 /// Rows of `reading_volumes` per INSERT, well within the parameters of a statement
 /// (32766 on SQLite, 65535 on PostgreSQL).
 const VOLUMES_PER_INSERT: usize = 500;
@@ -175,30 +184,22 @@ impl<S: Sql> ReadingReads for S {
             Option<f64>,
             Option<String>,
         );
-        let mut q = sql(
-            "SELECT CAST(c.key AS BIGINT), bv.excavated_m3, b.taken_at, av.excavated_m3,
-                    a.taken_at
-             FROM ",
-        )
-        .bind(site_id)
-        .bind(r.taken_at.timestamp_micros());
-        q.push_json_rows(Elements::Texts, serde_json::to_string(&ids)?)
-            .push(
-                " c
-             LEFT JOIN readings b ON b.id =
-                (SELECT v.reading_id FROM reading_volumes v
-                 WHERE v.site_id = $1 AND v.chamber_id = c.value AND v.taken_at_us <= $2
-                   AND v.void = 0
-                 ORDER BY v.taken_at_us DESC, v.reading_id DESC LIMIT 1)
-             LEFT JOIN reading_volumes bv ON bv.reading_id = b.id AND bv.chamber_id = c.value
-             LEFT JOIN readings a ON a.id =
-                (SELECT v.reading_id FROM reading_volumes v
-                 WHERE v.site_id = $1 AND v.chamber_id = c.value AND v.taken_at_us > $2
-                   AND v.void = 0
-                 ORDER BY v.taken_at_us, v.reading_id LIMIT 1)
-             LEFT JOIN reading_volumes av ON av.reading_id = a.id AND av.chamber_id = c.value
-             ORDER BY c.key",
-            );
+        // Each a scalar subquery, so each is an index seek on both backends: joined
+        // on a subquery's result, PostgreSQL hashed every reading of every site
+        // (4–8 ms a row of an import of a few thousand).
+        let mut q = sql("SELECT CAST(c.key AS BIGINT), (SELECT v.excavated_m3 ")
+            .bind(site_id)
+            .bind(r.taken_at.timestamp_micros());
+        q.push(VOLUME_BEFORE)
+            .push("), (SELECT b.taken_at FROM readings b WHERE b.id = (SELECT v.reading_id ")
+            .push(VOLUME_BEFORE)
+            .push(")), (SELECT v.excavated_m3 ")
+            .push(VOLUME_AFTER)
+            .push("), (SELECT a.taken_at FROM readings a WHERE a.id = (SELECT v.reading_id ")
+            .push(VOLUME_AFTER)
+            .push(")) FROM ")
+            .push_json_rows(Elements::Texts, serde_json::to_string(&ids)?)
+            .push(" c ORDER BY c.key");
         let rows: Vec<Row> = q.fetch_all(self.conn()).await?;
         Ok(rows
             .into_iter()
