@@ -55,35 +55,39 @@ impl Service {
         site_id: &SiteId,
         start: DateTime<FixedOffset>,
     ) -> ServiceResult<ShiftReport> {
-        let mut conn = self.store.read().await?;
-        let site = load(&mut *conn, site_id).await?;
-        let end = shift_end(&site.config, start).ok_or_else(|| ServiceError::Invalid {
-            field: Some("shift".into()),
-            message: "is too far in the future for a shift to end".into(),
-        })?;
-        // The shift's readings and the one before (a void one counts for nothing,
-        // in the hand-over too), with each chamber's volume up to the first.
-        let (start_us, end_us) = (start.timestamp_micros(), end.timestamp_micros());
-        let mut readings: Vec<Reading> = conn
-            .last_before(&site.id, start_us)
-            .await?
-            .into_iter()
-            .collect();
-        readings.extend(conn.counted_between(&site.id, start_us, end_us).await?);
-        let chambers: Vec<&str> = site.config.chambers.iter().map(|c| c.id.as_str()).collect();
-        let posted = match readings.first() {
-            Some(first) => conn
-                .posted_volumes(&site.id, &chambers, &[first.entry().position()])
+        // Read in a block of its own: its connection goes back to the pool before the
+        // model work, which waits its turn.
+        let (site, end, posted, readings, alerts, prediction) = {
+            let mut conn = self.store.read().await?;
+            let site = load(&mut *conn, site_id).await?;
+            let end = shift_end(&site.config, start).ok_or_else(|| ServiceError::Invalid {
+                field: Some("shift".into()),
+                message: "is too far in the future for a shift to end".into(),
+            })?;
+            // The shift's readings and the one before (a void one counts for nothing,
+            // in the hand-over too), with each chamber's volume up to the first.
+            let (start_us, end_us) = (start.timestamp_micros(), end.timestamp_micros());
+            let mut readings: Vec<Reading> = conn
+                .last_before(&site.id, start_us)
                 .await?
-                .pop()
-                .unwrap_or_default(),
-            None => Default::default(),
+                .into_iter()
+                .collect();
+            readings.extend(conn.counted_between(&site.id, start_us, end_us).await?);
+            let chambers: Vec<&str> = site.config.chambers.iter().map(|c| c.id.as_str()).collect();
+            let posted = match readings.first() {
+                Some(first) => conn
+                    .posted_volumes(&site.id, &chambers, &[first.entry().position()])
+                    .await?
+                    .pop()
+                    .unwrap_or_default(),
+                None => Default::default(),
+            };
+            // Alerts are few (one per stay in a state), so all of them are read.
+            let mut alerts = conn.open_alerts(&site.id).await?;
+            alerts.extend(conn.recent_alerts(&site.id, u32::MAX).await?);
+            let prediction = stored(&mut *conn, &site.id).await?;
+            (site, end, posted, readings, alerts, prediction)
         };
-        // Alerts are few (one per stay in a state), so all of them are read.
-        let mut alerts = conn.open_alerts(&site.id).await?;
-        alerts.extend(conn.recent_alerts(&site.id, u32::MAX).await?);
-        let prediction = stored(&mut *conn, &site.id).await?;
-        drop(conn);
         // K_s at each of the shift's readings is model work: in turn with the rest.
         let ledger = VolumeLedger::new(posted);
         self.model_runs
