@@ -71,6 +71,12 @@ async fn timed(repeat: usize, send: impl AsyncFnMut(usize) -> reqwest::Response)
     timed_after(repeat, async || {}, send).await
 }
 
+/// The median of `times` (not empty).
+fn median(times: &mut [f64]) -> f64 {
+    times.sort_by(f64::total_cmp);
+    times[times.len() / 2]
+}
+
 /// [`timed`], each time after `before` (not timed).
 async fn timed_after(
     repeat: usize,
@@ -93,9 +99,8 @@ async fn timed_after(
         times.push(t.elapsed().as_secs_f64() * 1e3);
         bytes = body.len();
     }
-    times.sort_by(f64::total_cmp);
     Timed {
-        ms: times[times.len() / 2],
+        ms: median(&mut times),
         bytes,
     }
 }
@@ -349,14 +354,19 @@ async fn make_site(
 ) {
     succeeds(client.post(format!("{base}/sites?id={id}")).json(site)).await;
     let t = Instant::now();
+    // Each file's time, to show whether a file costs more as the history grows.
+    let mut files_ms = Vec::new();
     for file in feed(site, size) {
         let import = client
             .post(format!("{base}/sites/{id}/readings"))
             .header("content-type", "text/csv")
             .body(file);
+        let f = Instant::now();
         succeeds(import).await;
+        files_ms.push(f.elapsed().as_secs_f64() * 1e3);
     }
     let imported_s = t.elapsed().as_secs_f64();
+    let (first_ms, last_ms) = (files_ms[0], files_ms[files_ms.len() - 1]);
     let t = Instant::now();
     loop {
         let metrics = client
@@ -378,7 +388,13 @@ async fn make_site(
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
     let derived_s = t.elapsed().as_secs_f64();
-    eprintln!("{id}: imported in {imported_s:.1} s, derived in {derived_s:.1} s");
+    eprintln!(
+        "{id}: imported in {imported_s:.1} s ({} files of up to {ROWS_PER_FILE} rows: \
+         the first {first_ms:.0} ms, the median {:.0} ms, the last {last_ms:.0} ms), \
+         derived in {derived_s:.1} s",
+        files_ms.len(),
+        median(&mut files_ms)
+    );
 }
 
 #[tokio::main]
