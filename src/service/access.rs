@@ -69,38 +69,42 @@ impl Service {
     }
 
     pub async fn create_token(&self, new: NewToken, by: &str) -> ServiceResult<CreatedToken> {
-        let name = new.checked_name()?;
+        let name = new.checked_name()?.to_string();
         let sites = new.checked_sites()?;
-        let mut tx = self.store.write().await?;
-        for site in sites.iter().flatten() {
-            if !tx.site_exists(site).await? {
-                return Err(ValidationError::new("sites", format!("no site {site:?}")).into());
+        let (service, by) = (self.clone(), by.to_string());
+        self.detached(async move {
+            let mut tx = service.store.write().await?;
+            for site in sites.iter().flatten() {
+                if !tx.site_exists(site).await? {
+                    return Err(ValidationError::new("sites", format!("no site {site:?}")).into());
+                }
             }
-        }
-        let now = time::now();
-        let issued = issue(&mut *tx, name, new.role, sites.clone(), now).await?;
-        let scope = match &sites {
-            Some(sites) => format!(", sites {}", sites.join(" ")),
-            None => String::new(),
-        };
-        let entry = AuditEntry::new(
-            now,
-            by,
-            Action::TokenCreated,
-            &issued.id,
-            format!("{name} ({}{scope})", new.role),
-        );
-        tx.record_audit(None, &entry).await?;
-        tx.commit().await?;
-        tracing::info!(token = %issued.id, role = %new.role, "token created");
-        Ok(CreatedToken {
-            id: issued.id,
-            name: name.to_string(),
-            role: new.role,
-            sites,
-            created_at: issued.created_at,
-            token: issued.token,
+            let now = time::now();
+            let issued = issue(&mut *tx, &name, new.role, sites.clone(), now).await?;
+            let scope = match &sites {
+                Some(sites) => format!(", sites {}", sites.join(" ")),
+                None => String::new(),
+            };
+            let entry = AuditEntry::new(
+                now,
+                &by,
+                Action::TokenCreated,
+                &issued.id,
+                format!("{name} ({}{scope})", new.role),
+            );
+            tx.record_audit(None, &entry).await?;
+            tx.commit().await?;
+            tracing::info!(token = %issued.id, role = %new.role, "token created");
+            Ok(CreatedToken {
+                id: issued.id,
+                name,
+                role: new.role,
+                sites,
+                created_at: issued.created_at,
+                token: issued.token,
+            })
         })
+        .await
     }
 
     /// Every token, without its secret.
@@ -110,16 +114,18 @@ impl Service {
 
     /// A revoked token is refused from then on.
     pub async fn revoke_token(&self, id: &str, by: &str) -> ServiceResult<()> {
-        let revoked = async {
-            let mut tx = self.store.write().await?;
-            let now = time::now();
-            let revoked = tx.revoke_token(id, now).await?;
-            let entry = AuditEntry::new(now, by, Action::TokenRevoked, id, "");
-            tx.record_audit(None, &entry).await?;
-            tx.commit().await?;
-            ServiceResult::Ok(revoked)
-        }
-        .await;
+        let (service, id_, by) = (self.clone(), id.to_string(), by.to_string());
+        let revoked = self
+            .detached(async move {
+                let mut tx = service.store.write().await?;
+                let now = time::now();
+                let revoked = tx.revoke_token(&id_, now).await?;
+                let entry = AuditEntry::new(now, &by, Action::TokenRevoked, &id_, "");
+                tx.record_audit(None, &entry).await?;
+                tx.commit().await?;
+                Ok(revoked)
+            })
+            .await;
         // Whatever the outcome: a role read before the revocation is never kept.
         self.tokens.clear();
         if !revoked? {

@@ -52,11 +52,12 @@ pub struct Service {
     jobs: Arc<Notify>,
     webhook_policy: WebhookPolicy,
     model_runs: Arc<compute::ModelRuns>,
-    /// A site write not committed within this is rolled back (`detached`).
+    /// A write (of a site, a token, a webhook) not committed within this is
+    /// rolled back (`detached`).
     write_timeout: Duration,
 }
 
-/// How long a site write's answer waits, past its deadline, for a commit that was
+/// How long a write's answer waits, past its deadline, for a commit that was
 /// sent to be confirmed, before it answers that the outcome is unknown.
 const COMMIT_GRACE: Duration = Duration::from_secs(2);
 
@@ -134,7 +135,7 @@ impl Service {
     /// `admin_token`: accepted as admin besides the stored tokens; an empty one (an
     /// unset variable in a compose file) grants nothing. `outbox` is notified when
     /// alert events are queued. `model_runs`: runs of the model at once.
-    /// `write_timeout`: a site write not committed within it is rolled back.
+    /// `write_timeout`: a write not committed within it is rolled back.
     pub fn new(
         store: Store,
         admin_token: Option<&str>,
@@ -232,9 +233,10 @@ impl Service {
             .ok_or_else(|| ServiceError::not_found(format!("site {site_id:?}")))
     }
 
-    /// Runs a site write to its end even when the request is dropped (a tablet's
-    /// link failing, the request timeout): a dropped handler could leave a
-    /// transaction committed behind it and the cache stale.
+    /// Runs a write (of a site, a token, a webhook) to its end even when the
+    /// request is dropped (a tablet's link failing, the request timeout): a
+    /// dropped handler could leave a transaction committed behind it and the cache
+    /// stale.
     ///
     /// It has `write_timeout` to commit; a commit asked for later is refused and
     /// rolled back, so a write answered "unavailable" is never stored later (when

@@ -22,19 +22,29 @@ impl Service {
         input.validate(self.webhook_policy.allow_private)?;
         let secret = input.secret.clone().unwrap_or_else(SigningSecret::generate);
         let stored = secret.stored(self.webhook_policy.seal_key.as_ref());
-        let mut tx = self.store.write().await?;
-        let site = load(&mut *tx, site_id).await?;
-        let now = time::now();
-        let webhook = input.register(&site.id, now);
-        tx.insert_webhook(&webhook, &stored).await?;
-        let entry = AuditEntry::new(now, by, Action::WebhookCreated, &webhook.id, webhook.host());
-        tx.record_audit(Some(&site.id), &entry).await?;
-        tx.commit().await?;
-        tracing::info!(site = %webhook.site, webhook = %webhook.id, "webhook registered");
-        Ok(CreatedWebhook {
-            webhook,
-            secret: secret.reveal(),
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.to_string());
+        self.detached(async move {
+            let mut tx = service.store.write().await?;
+            let site = load(&mut *tx, &site_id).await?;
+            let now = time::now();
+            let webhook = input.register(&site.id, now);
+            tx.insert_webhook(&webhook, &stored).await?;
+            let entry = AuditEntry::new(
+                now,
+                &by,
+                Action::WebhookCreated,
+                &webhook.id,
+                webhook.host(),
+            );
+            tx.record_audit(Some(&site.id), &entry).await?;
+            tx.commit().await?;
+            tracing::info!(site = %webhook.site, webhook = %webhook.id, "webhook registered");
+            Ok(CreatedWebhook {
+                webhook,
+                secret: secret.reveal(),
+            })
         })
+        .await
     }
 
     pub async fn webhooks(&self, site_id: &SiteId) -> ServiceResult<Vec<Webhook>> {
@@ -45,17 +55,26 @@ impl Service {
 
     /// Deletes a webhook; what was still to be delivered to it is cancelled.
     pub async fn delete_webhook(&self, site_id: &SiteId, id: &str, by: &str) -> ServiceResult<()> {
-        let mut tx = self.store.write().await?;
-        let site = load(&mut *tx, site_id).await?;
-        let now = time::now();
-        if !tx.delete_webhook(&site.id, id, now).await? {
-            return Err(ServiceError::not_found(format!("webhook {id:?}")));
-        }
-        let entry = AuditEntry::new(now, by, Action::WebhookDeleted, id, "");
-        tx.record_audit(Some(&site.id), &entry).await?;
-        tx.commit().await?;
-        tracing::info!(site = %site.id, webhook = %id, "webhook deleted");
-        Ok(())
+        let (service, site_id, id, by) = (
+            self.clone(),
+            site_id.clone(),
+            id.to_string(),
+            by.to_string(),
+        );
+        self.detached(async move {
+            let mut tx = service.store.write().await?;
+            let site = load(&mut *tx, &site_id).await?;
+            let now = time::now();
+            if !tx.delete_webhook(&site.id, &id, now).await? {
+                return Err(ServiceError::not_found(format!("webhook {id:?}")));
+            }
+            let entry = AuditEntry::new(now, &by, Action::WebhookDeleted, &id, "");
+            tx.record_audit(Some(&site.id), &entry).await?;
+            tx.commit().await?;
+            tracing::info!(site = %site.id, webhook = %id, "webhook deleted");
+            Ok(())
+        })
+        .await
     }
 
     /// The site's latest `limit` deliveries (100 unless given, at most 1000).

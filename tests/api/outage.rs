@@ -1,9 +1,10 @@
 //! A PostgreSQL outage, on a cluster of the test's own stopped and started within
 //! it: `/health` and writes answer 503 within seconds while it is down and recover
-//! by themselves, a reading answered with an error is never stored when the
-//! database comes back, and a webhook try whose record failed is recorded, not
-//! sent again. Run in the PostgreSQL pass (`CAISSON_WATCH_TEST_PG` set), like
-//! `postgres`; a start on an unreachable database says why at once, in any pass.
+//! by themselves, a reading, a token or a webhook answered with an error is never
+//! stored when the database comes back, and a webhook try whose record failed is
+//! recorded, not sent again. Run in the PostgreSQL pass (`CAISSON_WATCH_TEST_PG`
+//! set), like `postgres`; a start on an unreachable database says why at once, in
+//! any pass.
 
 use std::time::{Duration, Instant};
 
@@ -221,6 +222,78 @@ async fn a_webhook_try_whose_record_fails_in_an_outage_is_recorded_once_the_data
             .contains("caisson_webhook_unrecorded_tries_total 0"),
         "{}",
         metrics.body
+    );
+}
+
+#[tokio::test]
+#[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
+async fn a_token_and_a_webhook_written_in_an_outage_answer_503_by_their_deadline_and_are_never_stored_later()
+ {
+    let cluster = std::sync::Arc::new(own_cluster());
+    // A connection is waited for well past a write's deadline (and its 2 s of
+    // grace), so an answer by the deadline is the deadline's.
+    let app = std::sync::Arc::new(
+        TestApp::start_on(&cluster.url(), |c| {
+            c.db_timeout_s = 10.0;
+            c.write_timeout_s = Some(1.5);
+        })
+        .await,
+    );
+    app.create_site().await;
+    let webhooks = format!("/api/v1/sites/{SITE}/webhooks");
+
+    let stopping = cluster.clone();
+    blocking(move || stopping.stop()).await;
+    let writes = [
+        (
+            "/api/v1/tokens".to_string(),
+            json!({"name": "outage-dashboard", "role": "viewer"}),
+        ),
+        (
+            webhooks.clone(),
+            json!({"url": "http://127.0.0.1:9/outage-hook"}),
+        ),
+    ];
+    let mut sent = Vec::new();
+    for (path, body) in writes {
+        let app = app.clone();
+        sent.push(tokio::spawn(async move {
+            let (answer, took) = timed(app.post(ADMIN, &path, &body)).await;
+            (path, answer, took)
+        }));
+    }
+    // Down past every write's deadline and grace, back before their connections'
+    // timeout: each write then gets its connection, after its deadline.
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    let starting = cluster.clone();
+    blocking(move || starting.start_again()).await;
+    for write in sent {
+        let (path, answer, took) = write.await.unwrap();
+        eprintln!("{path} while down: {} in {took:?}", answer.status);
+        assert_eq!(
+            answer.error(StatusCode::SERVICE_UNAVAILABLE).code,
+            "database_unavailable",
+            "{path}"
+        );
+        assert!(
+            took < Duration::from_secs(5),
+            "{path} answered after {took:?}"
+        );
+    }
+    // Past the connections' timeout: the writes still waiting have ended.
+    tokio::time::sleep(Duration::from_secs(7)).await;
+    let tokens = app.get(ADMIN, "/api/v1/tokens").await;
+    assert_eq!(tokens.status, StatusCode::OK, "{}", tokens.body);
+    assert!(
+        !tokens.body.contains("outage-dashboard"),
+        "stored later: {}",
+        tokens.body
+    );
+    let hooks: Vec<serde_json::Value> = app.get(ADMIN, &webhooks).await.expect(StatusCode::OK);
+    assert_eq!(
+        hooks,
+        Vec::<serde_json::Value>::new(),
+        "a webhook stored later"
     );
 }
 
