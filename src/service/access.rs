@@ -114,13 +114,13 @@ impl Service {
 
     /// A revoked token is refused from then on.
     pub async fn revoke_token(&self, id: &str, by: &str) -> ServiceResult<()> {
-        let (service, id_, by) = (self.clone(), id.to_string(), by.to_string());
+        let (service, token_id, by) = (self.clone(), id.to_string(), by.to_string());
         let revoked = self
             .detached(async move {
                 let mut tx = service.store.write().await?;
                 let now = time::now();
-                let revoked = tx.revoke_token(&id_, now).await?;
-                let entry = AuditEntry::new(now, &by, Action::TokenRevoked, &id_, "");
+                let revoked = tx.revoke_token(&token_id, now).await?;
+                let entry = AuditEntry::new(now, &by, Action::TokenRevoked, &token_id, "");
                 tx.record_audit(None, &entry).await?;
                 tx.commit().await?;
                 Ok(revoked)

@@ -47,6 +47,17 @@ async fn timed(answer: impl Future<Output = Answer>) -> (Answer, Duration) {
     (answer, started.elapsed())
 }
 
+/// An app on `cluster` whose writes have 1.5 s to commit, and which waits
+/// `db_timeout_s` for a connection.
+async fn with_write_deadline(cluster: &OwnCluster, db_timeout_s: f64) -> std::sync::Arc<TestApp> {
+    let app = TestApp::start_on(&cluster.url(), |c| {
+        c.db_timeout_s = db_timeout_s;
+        c.write_timeout_s = Some(1.5);
+    })
+    .await;
+    std::sync::Arc::new(app)
+}
+
 /// Runs `f` off the test's runtime: the cluster's commands block.
 async fn blocking(f: impl FnOnce() + Send + 'static) {
     tokio::task::spawn_blocking(f).await.unwrap();
@@ -100,17 +111,10 @@ async fn during_a_postgresql_outage_health_and_writes_answer_503_within_seconds_
 #[tokio::test]
 #[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
 async fn a_reading_answered_503_during_an_outage_is_never_stored_when_the_database_comes_back() {
-    let cluster = own_cluster();
-    let cluster = std::sync::Arc::new(cluster);
+    let cluster = std::sync::Arc::new(own_cluster());
     // A connection is waited for longer than a write may take, so writes that
     // wait through the outage reach their commit after their deadline.
-    let app = std::sync::Arc::new(
-        TestApp::start_on(&cluster.url(), |c| {
-            c.db_timeout_s = 4.0;
-            c.write_timeout_s = Some(1.5);
-        })
-        .await,
-    );
+    let app = with_write_deadline(&cluster, 4.0).await;
     app.create_site().await;
     app.record(&nth_reading(0)).await;
 
@@ -232,13 +236,7 @@ async fn a_token_and_a_webhook_written_in_an_outage_answer_503_by_their_deadline
     let cluster = std::sync::Arc::new(own_cluster());
     // A connection is waited for well past a write's deadline (and its 2 s of
     // grace), so an answer by the deadline is the deadline's.
-    let app = std::sync::Arc::new(
-        TestApp::start_on(&cluster.url(), |c| {
-            c.db_timeout_s = 10.0;
-            c.write_timeout_s = Some(1.5);
-        })
-        .await,
-    );
+    let app = with_write_deadline(&cluster, 10.0).await;
     app.create_site().await;
     let webhooks = format!("/api/v1/sites/{SITE}/webhooks");
 

@@ -227,7 +227,7 @@ fn loopback_hostname() -> Option<String> {
 }
 
 #[tokio::test]
-async fn alerts_go_to_private_addresses_and_loopback_names_only_where_allowed() {
+async fn webhooks_to_private_addresses_and_loopback_names_are_refused_where_not_allowed() {
     let app = TestApp::start_with(|c| c.alerts.webhook_allow_private = false).await;
     app.create_site().await;
     let secret = format!("whsec_{}", STANDARD.encode([8u8; 32]));
@@ -249,12 +249,18 @@ async fn alerts_go_to_private_addresses_and_loopback_names_only_where_allowed() 
             .error(StatusCode::UNPROCESSABLE_ENTITY);
         assert_eq!(error.field.as_deref(), Some("url"), "{url}");
     }
+}
+
+#[tokio::test]
+#[ignore = "needs this machine's host name to resolve to loopback only: .ci/run makes it so and runs it"]
+async fn alerts_to_a_name_that_resolves_to_loopback_are_refused_at_delivery_where_not_allowed() {
+    let app = TestApp::start_with(|c| c.alerts.webhook_allow_private = false).await;
+    app.create_site().await;
+    let secret = format!("whsec_{}", STANDARD.encode([8u8; 32]));
     // Another name is checked where it resolves to, at every delivery: this
-    // machine's own name, where it resolves to loopback.
-    let Some(name) = loopback_hostname() else {
-        eprintln!("not run past creation: this machine's name does not resolve to loopback");
-        return;
-    };
+    // machine's own name, which resolves to loopback.
+    let name = loopback_hostname()
+        .expect("this machine's host name resolves to loopback addresses only (/etc/hosts)");
     let receiver = Receiver::start(&secret).await;
     let url = format!("http://{name}:{}/hook", receiver.addr.port());
     register(&app, SITE, json!({"url": url, "secret": secret})).await;
