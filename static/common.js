@@ -225,6 +225,15 @@ export async function openAlerts(site) {
   return (await api(`/sites/${encodeURIComponent(site)}/alerts`)).open;
 }
 
+/** A window of the forecast record in words: "Last 30 shifts: ±5.1 cm; same as last
+ * shift ±6.0 cm; band held 25 of 30". */
+export function recordText(w) {
+  if (w.scored === 0) return t('record.none');
+  const cm = (m) => num(m * 100, 1);
+  const held = w.banded ? t('record.band_held', { held: Math.round(w.band_coverage * w.banded), banded: w.banded }) : '';
+  return t('record.summary', { n: w.scored, mae: cm(w.mae_m), persistence: cm(w.persistence_mae_m) }) + held;
+}
+
 export function kindName(kind) {
   return has(`alert.kind.${kind}`) ? t(`alert.kind.${kind}`) : kind;
 }

@@ -3,7 +3,7 @@
 // the token the way the site page does, and prints on A4 from the browser.
 
 import {
-  alertText, api, ApiError, chartPath, el, escape, explain, fixed, kindName, ksLevel, levelName, showSignIn,
+  alertText, api, ApiError, chartPath, el, escape, explain, fixed, kindName, ksLevel, levelName, recordText, showSignIn,
   startPage, t, token, when, wireSignOut,
 } from './common.js';
 
@@ -92,6 +92,7 @@ function render(site, report) {
       $('next-advice').textContent = t('advice.none');
     }
     $('advice').innerHTML = a ? chamberTable(site.config.chambers, a.dig_m3, escape(t('report.row_dig'))) : '';
+    $('forecast-record').textContent = `${t('record.title')}: ${recordText(report.forecast_record)}`;
   } else {
     $('next-prediction').textContent = t('report.no_prediction');
   }

@@ -3,7 +3,7 @@
 
 import {
   age, alertText, api, ApiError, chartPath, el, escape, explain, fixed, kindName, ksLevel, levelName,
-  Offline, poll, showSignIn, startPage, t, token, when, wireSignOut,
+  Offline, poll, recordText, showSignIn, startPage, t, token, when, wireSignOut,
 } from './common.js';
 import { buildReading, cumulativeBase, formField, formFieldsOf, Outbox } from './reading.js';
 
@@ -113,7 +113,8 @@ function renderNow() {
   const warnings = prediction.warnings.map((w) => t('now.warning', { h: fixed(w.t_h, 1), what: warningText(w) }));
   set('predicted-plan', warnings.length ? warnings.join(' · ')
     : prediction.plan_source === 'override' ? t('now.plan_override')
-      : t('now.plan_rate', { h: site.config.plan_lookback_h }));
+      : prediction.forecast_source === 'depth_trend' ? t('now.plan_trend', { h: site.config.shift_hours })
+        : t('now.plan_rate', { h: site.config.plan_lookback_h }));
 }
 
 /** A warning of the predicted shift in words, from its kind and value. */
@@ -125,6 +126,8 @@ function warningText(w) {
  * limit; nothing until the site has a back-analysis. */
 function renderBand(band, ksHigh) {
   $('predicted-band').textContent = band ? `(${fixed(band.p10_m, 2)}–${fixed(band.p90_m, 2)})` : '';
+  $('predicted-band').title = band?.source === 'record'
+    ? t('now.band_record', { n: band.scored_shifts }) : t('now.band_hint');
   const p = band?.p_ks_high;
   const chance = p === undefined ? '' : p < 0.01 ? t('now.chance_under_1') : p > 0.99 ? t('now.chance_over_99')
     : t('now.chance_percent', { p: fixed(p * 100, 0) });
@@ -237,6 +240,12 @@ async function loadAlerts() {
   renderHistory(alerts, audit);
 }
 
+/** The record of the site's forecasts, in words: its latest 30 scored shifts. */
+async function loadRecord() {
+  const record = await api(`${sitePath}/forecast-skill`);
+  $('forecast-record-text').textContent = recordText(record.windows[1]);
+}
+
 // The time charts' span: the last few days show the shift; all shows the sinking.
 let chartHours = '72';
 
@@ -269,6 +278,7 @@ async function refresh() {
     renderTotals();
     if (changed) {
       loadCharts();
+      loadRecord().catch((e) => { if (!(e instanceof Offline)) $('forecast-record-text').textContent = explain(e); });
       loadLatest();
     }
     await loadAlerts();

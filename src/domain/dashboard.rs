@@ -5,6 +5,7 @@
 use chrono::{DateTime, FixedOffset};
 
 use super::alert::{AlertKind, Level};
+use super::forecast::SkillWindow;
 use super::prediction::Prediction;
 use super::time::hours_since;
 use super::webhook::accepted;
@@ -56,6 +57,8 @@ pub struct SiteGauges {
     pub latest: Option<LatestGauges>,
     /// The kinds open now, each at its level.
     pub open_alerts: Vec<(AlertKind, Level)>,
+    /// The record of its forecasts: the latest 10 and 30 shifts, and all.
+    pub forecast: Vec<SkillWindow>,
 }
 
 /// What the latest reading and its prediction say.

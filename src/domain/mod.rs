@@ -6,6 +6,7 @@ pub mod access;
 pub mod alert;
 pub mod audit;
 pub mod dashboard;
+pub mod forecast;
 pub mod history;
 pub mod json;
 pub mod prediction;

@@ -5,6 +5,7 @@ use chrono::{DateTime, FixedOffset};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use crate::domain::forecast::ForecastSource;
 use crate::model::advice::Advice;
 use crate::model::band::Band;
 use crate::model::request::Warning;
@@ -27,6 +28,10 @@ pub struct Prediction {
     pub site_revision: i64,
     pub computed_at: DateTime<FixedOffset>,
     pub plan_source: PlanSource,
+    /// What the forecast of the shift (`simulation`) is from; `volumes` in
+    /// predictions stored before there were others.
+    #[serde(default)]
+    pub forecast_source: ForecastSource,
     pub state: State,
     pub plan: Plan,
     pub simulation: SimulationResponse,
@@ -36,8 +41,9 @@ pub struct Prediction {
     pub advice: Option<Advice>,
     /// The simulation's warnings, repeated here for dashboards.
     pub warnings: Vec<Warning>,
-    /// How sure the end of the shift is, from the site's latest back-analysis;
-    /// `null` until one has run (and in predictions stored before bands existed).
+    /// How sure the end of the shift is: from the site's latest back-analysis
+    /// (`source: fit`), else from its record of scored forecasts (`record`, from its
+    /// tenth scored shift); `null` until either exists.
     #[serde(default)]
     pub band: Option<Band>,
 }

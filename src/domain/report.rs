@@ -7,6 +7,7 @@ use chrono::{DateTime, FixedOffset, TimeDelta};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use super::forecast::SkillWindow;
 use super::alert::Alert;
 use super::prediction::Prediction;
 use super::reading::{Reading, VolumeLedger};
@@ -41,6 +42,8 @@ pub struct ShiftReport {
     /// from the latest reading, which is the shift's own when it is the latest
     /// shift; `null` before the site's first reading.
     pub prediction: Option<Prediction>,
+    /// The record of the site's forecasts over its latest 30 scored shifts.
+    pub forecast_record: SkillWindow,
 }
 
 /// A reading of the shift with what the model makes of it.
@@ -62,16 +65,16 @@ pub fn shift_end(site: &SiteConfig, start: DateTime<FixedOffset>) -> Option<Date
 
 /// The report of the shift from `start` to `end`, from the site's readings (in
 /// `taken_at` order: the shift's, and before them at least the last one before
-/// it), each chamber's volume up to the first of them (`ledger`), and every alert
-/// it had.
+/// it), each chamber's volume up to the first of them (`ledger`), every alert it
+/// had, and what the site's record says of its forecasts.
 pub fn shift_report(
     site: &Site,
-    start: DateTime<FixedOffset>,
-    end: DateTime<FixedOffset>,
+    (start, end): (DateTime<FixedOffset>, DateTime<FixedOffset>),
     mut ledger: VolumeLedger,
     readings: Vec<Reading>,
     alerts: &[Alert],
     prediction: Option<Prediction>,
+    forecast_record: SkillWindow,
 ) -> ShiftReport {
     let (site_id, site) = (&site.id, &site.config);
     let mut before: Option<(f64, State)> = None;
@@ -140,5 +143,6 @@ pub fn shift_report(
         alerts_cleared,
         alerts_acknowledged,
         prediction,
+        forecast_record,
     }
 }

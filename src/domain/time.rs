@@ -16,3 +16,11 @@ pub fn time_text(t: &DateTime<FixedOffset>) -> String {
 pub fn hours_since(t: DateTime<FixedOffset>, now: DateTime<FixedOffset>) -> f64 {
     (now - t).as_seconds_f64() / 3600.0
 }
+
+/// A stored instant (UTC µs) as served; a value past chrono's range (never stored)
+/// is the latest instant it has.
+pub fn from_micros(us: i64) -> DateTime<FixedOffset> {
+    DateTime::from_timestamp_micros(us)
+        .unwrap_or(DateTime::<Utc>::MAX_UTC)
+        .fixed_offset()
+}

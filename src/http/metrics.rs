@@ -45,6 +45,13 @@ struct SiteLabels {
     site: String,
 }
 
+/// A window of the forecast record: `10`, `30` or `all` of the latest shifts.
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct WindowLabels {
+    site: String,
+    last: String,
+}
+
 #[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
 struct AxisLabels {
     site: String,
@@ -190,7 +197,25 @@ fn register_stored(registry: &mut Registry, dashboard: &Dashboard) {
     let readings = Family::<SiteLabels, Counter>::default();
     let underived = Family::<SiteLabels, Gauge>::default();
     let alert_open = Family::<AlertLabels, Gauge>::default();
+    let window = || Family::<WindowLabels, Gauge<f64, std::sync::atomic::AtomicU64>>::default();
+    let [forecast_mae, forecast_skill, forecast_coverage] = std::array::from_fn(|_| window());
     for site in &dashboard.sites {
+        for w in &site.forecast {
+            let labels = WindowLabels {
+                site: site.site.clone(),
+                last: w.last.map_or("all".to_string(), |n| n.to_string()),
+            };
+            // A window with nothing scored in it has no value, rather than a 0.
+            for (family, value) in [
+                (&forecast_mae, w.mae_m),
+                (&forecast_skill, w.skill),
+                (&forecast_coverage, w.band_coverage),
+            ] {
+                if let Some(value) = value {
+                    family.get_or_create(&labels).set(value);
+                }
+            }
+        }
         let of_site = SiteLabels {
             site: site.site.clone(),
         };
@@ -288,6 +313,21 @@ fn register_stored(registry: &mut Registry, dashboard: &Dashboard) {
         "caisson_alert_open",
         "1 while the site's alert of this kind is open at this level",
         alert_open,
+    );
+    registry.register(
+        "caisson_forecast_mae_m",
+        "Mean absolute error of the next shift's forecast penetration over the latest `last` scored shifts (m)",
+        forecast_mae,
+    );
+    registry.register(
+        "caisson_forecast_skill",
+        "1 - the forecast's MAE / that of the same as last shift, over the latest `last` scored shifts",
+        forecast_skill,
+    );
+    registry.register(
+        "caisson_forecast_band_coverage",
+        "Share of the latest `last` banded shifts whose outcome lay within p10-p90",
+        forecast_coverage,
     );
     registry.register(
         "caisson_webhook_deliveries",

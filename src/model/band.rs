@@ -56,6 +56,22 @@ pub struct Band {
     /// p10 and p90 through the shift (at most [`MAX_BAND_POINTS`] instants, the
     /// last the end of the shift), for the depth chart's shading.
     pub over_shift: Vec<BandPoint>,
+    /// What it is from: the back-analysis's fit, or the site's record of forecasts.
+    #[serde(default)]
+    pub source: BandSource,
+    /// How many scored shifts a band from the record is from: few make it wide.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scored_shifts: Option<u32>,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BandSource {
+    /// Sigma points of the back-analysis's factors through the model.
+    #[default]
+    Fit,
+    /// The spread of the site's own scored forecast errors (`domain::forecast`).
+    Record,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -110,6 +126,8 @@ pub fn band(
         p90_m: last.p90_m,
         p_ks_high: exceedance(&ks_max, request.site.alerts.ks_high),
         over_shift,
+        source: BandSource::Fit,
+        scored_shifts: None,
     };
     let finite = [band.p10_m, band.p50_m, band.p90_m, band.p_ks_high]
         .iter()

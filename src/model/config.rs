@@ -21,6 +21,10 @@ pub struct SiteConfig {
     pub shift_hours: f64,
     #[serde(default = "default_plan_lookback_h")]
     pub plan_lookback_h: f64,
+    /// When the first shift began; shifts follow every `shift_hours` (before it
+    /// too). The site's first reading when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shift_origin: Option<chrono::DateTime<chrono::FixedOffset>>,
     /// Planned sinking rate (m/day): each shift's excavation advice aims this far
     /// deeper, up to the design depth.
     #[serde(default = "default_planned_rate")]

@@ -7,6 +7,7 @@ use super::prediction::stored;
 use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::access::Caller;
 use crate::domain::dashboard::{Dashboard, DeliveryTries, LatestGauges, SiteGauges};
+use crate::domain::forecast::{SkillWindow, WINDOWS};
 use crate::domain::reading::{Reading, VolumeLedger};
 use crate::domain::report::{ShiftReport, shift_end, shift_report};
 use crate::domain::site::SiteId;
@@ -32,7 +33,9 @@ impl Service {
                 _ => None,
             };
             let open_alerts = conn.open_alert_levels(&site.id).await?;
+            let scored = conn.scored_shifts(&site.id, None).await?;
             gauges.push(SiteGauges {
+                forecast: WINDOWS.map(|last| SkillWindow::of(&scored, last)).into(),
                 readings: conn.reading_count(&site.id).await?,
                 underived: conn.underived(&site.id).await?,
                 ks_high: site.config.alerts.ks_high,
@@ -57,7 +60,7 @@ impl Service {
     ) -> ServiceResult<ShiftReport> {
         // Read in a block of its own: its connection goes back to the pool before the
         // model work, which waits its turn.
-        let (site, end, posted, readings, alerts, prediction) = {
+        let (site, end, posted, readings, alerts, prediction, record) = {
             let mut conn = self.store.read().await?;
             let site = load(&mut *conn, site_id).await?;
             let end = shift_end(&site.config, start).ok_or_else(|| ServiceError::Invalid {
@@ -86,12 +89,17 @@ impl Service {
             let mut alerts = conn.open_alerts(&site.id).await?;
             alerts.extend(conn.recent_alerts(&site.id, u32::MAX).await?);
             let prediction = stored(&mut *conn, &site.id).await?;
-            (site, end, posted, readings, alerts, prediction)
+            let last = Some(30);
+            let scored = conn.scored_shifts(&site.id, last).await?;
+            let record = SkillWindow::of(&scored, last);
+            (site, end, posted, readings, alerts, prediction, record)
         };
         // K_s at each of the shift's readings is model work: in turn with the rest.
         let ledger = VolumeLedger::new(posted);
         self.model_runs
-            .run(move |_| shift_report(&site, start, end, ledger, readings, &alerts, prediction))
+            .run(move |_| {
+                shift_report(&site, (start, end), ledger, readings, &alerts, prediction, record)
+            })
             .await
     }
 }

@@ -8,6 +8,7 @@ mod cache;
 mod calibration;
 mod compute;
 mod dashboard;
+mod forecast;
 mod error;
 mod history;
 mod prediction;

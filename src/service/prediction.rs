@@ -6,9 +6,14 @@ use chrono::{DateTime, FixedOffset, TimeDelta};
 
 use super::cache::{Lookup, Polled};
 use super::compute::ModelRuns;
+use super::forecast::{RecordUpTo, score_shifts};
 use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::alert::{AlertKind, Level, Transition, after_prediction, remind_after};
 use crate::domain::audit::{Action, AuditEntry};
+use crate::domain::forecast::{
+    ForecastSource, Issued, Observed, RECORD_BAND_SHIFTS, ScoredShift, TREND_SHIFTS, Trend,
+    record_band, trend_simulation,
+};
 use crate::domain::history::Derived;
 use crate::domain::prediction::{PlanSource, Prediction, default_plan};
 use crate::domain::reading::{Entry, NewReading, Reading, ReadingRef, VolumeLedger};
@@ -26,12 +31,15 @@ use crate::store::{Reads, Writes};
 /// A prediction computed for a site write, with the alert transitions it calls
 /// for, to be stored in the write's transaction.
 pub(super) struct Predicted {
-    site_id: String,
+    site: Site,
     /// The reading its state is taken from.
     latest: ReadingRef,
     site_revision: i64,
     computed_at: DateTime<FixedOffset>,
     plan_source: PlanSource,
+    forecast_source: ForecastSource,
+    /// The record of forecasts is brought up to the new latest reading.
+    record: Option<RecordUpTo>,
     run: ModelRun,
     transitions: Vec<Transition>,
     remind_after: Option<TimeDelta>,
@@ -78,8 +86,14 @@ pub(super) struct ModelInput {
     /// The reading the state is of, and when it was taken.
     latest: (ReadingRef, DateTime<FixedOffset>),
     plan_source: PlanSource,
+    forecast_source: ForecastSource,
+    record: Option<RecordUpTo>,
     request: SimulationRequest,
+    /// The depth and tilt carried on, for a forecast from the depth trend.
+    trend: Option<Trend>,
     fit: Option<FitUncertainty>,
+    /// The latest scored shifts, newest first: a band where no fit gives one.
+    scored: Vec<ScoredShift>,
     open: Vec<(AlertKind, Level)>,
 }
 
@@ -108,14 +122,27 @@ pub(super) async fn model_input(
     else {
         return Ok(None);
     };
-    let (state, plan, plan_source) = match plan {
+    // A new latest reading passes the shifts that ended since the one before it.
+    let record = match (latest.reading, stored.as_ref()) {
+        (ReadingRef::Pending, Some(before)) => Some(RecordUpTo {
+            after_us: before.taken_at.timestamp_micros(),
+            to_us: latest.taken_at.timestamp_micros(),
+        }),
+        _ => None,
+    };
+    let (state, plan, plan_source, trend) = match plan {
         Some(plan) => {
             let [state] = states_at(conn, site, [latest], pending).await?;
-            (state, plan, PlanSource::Override)
+            (state, plan, PlanSource::Override, None)
         }
         None => {
             let lookback = TimeDelta::milliseconds((site.config.plan_lookback_h * 3.6e6) as i64);
             let since = latest.taken_at - lookback;
+            let recent = observed(conn, site, latest.taken_at, pending).await?;
+            let with_volumes = recent
+                .iter()
+                .any(|o| o.has_volumes && o.taken_at_us >= since.timestamp_micros());
+            let trend = (!with_volumes).then(|| Trend::of(&recent, site.config.shift_hours));
             let stored_first = conn.first_reading_since(&site.id, since).await?;
             let first = stored_first
                 .iter()
@@ -131,23 +158,64 @@ pub(super) async fn model_input(
             let [state, earlier] = states_at(conn, site, [latest, first], pending).await?;
             let span_h = (latest.taken_at - first.taken_at).as_seconds_f64() / 3600.0;
             let plan = default_plan(&site.config, span_h, &earlier, &state);
-            (state, plan, PlanSource::Default)
+            (state, plan, PlanSource::Default, trend)
         }
+    };
+    let forecast_source = match (plan_source, &trend) {
+        (PlanSource::Override, _) => ForecastSource::Plan,
+        (PlanSource::Default, Some(_)) => ForecastSource::DepthTrend,
+        (PlanSource::Default, None) => ForecastSource::Volumes,
+    };
+    // The fit's band runs the model's plan, which a trend does not follow.
+    let fit = fit.filter(|_| trend.is_none());
+    let scored = match fit {
+        Some(_) => Vec::new(),
+        None => conn.scored_shifts(&site.id, Some(RECORD_BAND_SHIFTS as u32)).await?,
     };
     let open = conn.open_alert_levels(&site.id).await?;
     Ok(Some(ModelInput {
         site: site.clone(),
         latest: (latest.reading, latest.taken_at),
         plan_source,
+        forecast_source,
+        record,
         request: SimulationRequest {
             site: site.config.clone(),
             state,
             plan,
             output_interval_min: default_interval(),
         },
+        trend,
         fit,
+        scored,
         open,
     }))
+}
+
+/// The counted readings of the depth trend's reach before `latest`, with
+/// `pending` counted as stored, oldest first.
+async fn observed(
+    conn: &mut dyn Reads,
+    site: &Site,
+    latest: DateTime<FixedOffset>,
+    pending: &[&NewReading],
+) -> ServiceResult<Vec<Observed>> {
+    let reach_h = (TREND_SHIFTS * site.config.shift_hours).max(site.config.plan_lookback_h);
+    let from = latest - TimeDelta::milliseconds((reach_h * 3.6e6) as i64);
+    let mut recent = conn
+        .observed_since(&site.id, from.timestamp_micros())
+        .await?;
+    let pending = pending.iter().filter(|p| p.taken_at >= from).map(|p| Observed {
+        taken_at_us: p.taken_at.timestamp_micros(),
+        depth_m: p.depth_m,
+        tilt_ns_deg: p.tilt_ns_deg,
+        tilt_ew_deg: p.tilt_ew_deg,
+        has_volumes: !p.chambers.is_empty(),
+    });
+    recent.extend(pending);
+    // Stable: a pending reading taken with a stored one comes after it, as stored.
+    recent.sort_by_key(|o| o.taken_at_us);
+    Ok(recent)
 }
 
 impl ModelInput {
@@ -156,11 +224,15 @@ impl ModelInput {
             site,
             latest,
             plan_source,
+            forecast_source,
+            record,
             request,
+            trend,
             fit,
+            scored,
             open,
         } = self;
-        let run = run_model(runs, request, fit).await?;
+        let run = run_model(runs, request, trend, fit, scored).await?;
         let computed_at = time::now();
         let transitions = after_prediction(
             &site.config.alerts,
@@ -171,14 +243,16 @@ impl ModelInput {
             computed_at,
         );
         Ok(Predicted {
-            site_id: site.id.into(),
+            remind_after: remind_after(&site.config.alerts),
             latest: latest.0,
             site_revision: site.revision,
+            site,
             computed_at,
             plan_source,
+            forecast_source,
+            record,
             run,
             transitions,
-            remind_after: remind_after(&site.config.alerts),
         })
     }
 }
@@ -210,17 +284,31 @@ async fn states_at<const N: usize>(
 }
 
 /// The model is CPU work (about a millisecond, and one more for a band): it runs
-/// off the async threads, in turn.
+/// off the async threads, in turn. The shift is the trend carried on where there
+/// is one, else the model's run of the plan.
 async fn run_model(
     runs: &ModelRuns,
     request: SimulationRequest,
+    trend: Option<Trend>,
     fit: Option<FitUncertainty>,
+    scored: Vec<ScoredShift>,
 ) -> ServiceResult<ModelRun> {
     runs.run(move |stop| {
-        let simulation = simulate_until(&request, stop)?;
+        let simulation = match trend {
+            Some(trend) => trend_simulation(
+                &request.site,
+                &request.state,
+                &trend,
+                request.output_interval_min,
+            ),
+            None => simulate_until(&request, stop)?,
+        };
         let current = assess(&request.site, &request.state);
         let advice = advise_shift(&request.site, &request.state);
-        let band = fit.and_then(|fit| band(&request, &simulation, &fit));
+        let band = match fit {
+            Some(fit) => band(&request, &simulation, &fit),
+            None => record_band(&request.site, &request.state, &simulation, &scored),
+        };
         Ok(ModelRun {
             request,
             simulation,
@@ -263,11 +351,13 @@ impl Predicted {
             advice,
             band,
         } = self.run;
+        let issued = Issued::of(&request.state, &simulation, band.as_ref());
         let prediction = Prediction {
             reading_id,
             site_revision: self.site_revision,
             computed_at: self.computed_at,
             plan_source: self.plan_source,
+            forecast_source: self.forecast_source,
             state: request.state,
             plan: request.plan,
             warnings: simulation.warnings.clone(),
@@ -285,9 +375,13 @@ impl Predicted {
                 message: "the model's result from this state is not a finite number".into(),
             });
         }
-        tx.put_prediction(&self.site_id, &prediction, &json).await?;
+        tx.put_prediction(&self.site.id, &prediction, &json).await?;
+        tx.put_forecast(reading_id, &issued).await?;
+        if let Some(record) = self.record {
+            score_shifts(tx, &self.site, record).await?;
+        }
         tx.record_transitions(
-            &self.site_id,
+            &self.site.id,
             Some(reading_id),
             &self.transitions,
             self.computed_at,

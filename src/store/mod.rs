@@ -31,6 +31,7 @@ use sqlx::error::DatabaseError as _;
 use crate::domain::access::{StoredToken, TokenInfo};
 use crate::domain::alert::{Acknowledgement, Alert, AlertKind, Level, Transition};
 use crate::domain::audit::AuditEntry;
+use crate::domain::forecast::{Issued, Observed, ScoredShift};
 use crate::domain::history::{Derived, Span};
 use crate::domain::prediction::Prediction;
 use crate::domain::reading::{NewReading, Position, Reading, ReadingsPage, Void, VolumeNeighbours};
@@ -297,6 +298,8 @@ pub const TABLES: &[&str] = &[
     "readings",
     "reading_volumes",
     "reading_counts",
+    "forecasts",
+    "forecast_shifts",
     "predictions",
     "calibrations",
     "alerts",
@@ -376,6 +379,7 @@ pub trait Reads:
     + TokenReads
     + AuditReads
     + HistoryReads
+    + ForecastReads
 {
 }
 
@@ -391,6 +395,7 @@ impl<T> Reads for T where
         + OutboxReads
         + TokenReads
         + AuditReads
+        + ForecastReads
 {
 }
 
@@ -409,6 +414,7 @@ pub trait Writes:
     + TokenWrites
     + AuditWrites
     + HistoryWrites
+    + ForecastWrites
 {
     /// Commits, and answers what the transaction changed besides its rows.
     async fn commit(self: Box<Self>) -> StoreResult<Effects>;
@@ -810,6 +816,39 @@ pub trait HistoryReads: Send {
     async fn to_derive(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Reading>>;
     /// How many counted readings of the site are not derived yet.
     async fn underived(&mut self, site_id: &str) -> StoreResult<i64>;
+}
+
+/// What the forecasts read of the record: the recent readings, the forecast in
+/// force at an instant, the readings around one, and the scored shifts.
+#[async_trait]
+pub trait ForecastReads: Send {
+    /// The counted readings taken from `from_us` on, oldest first.
+    async fn observed_since(&mut self, site_id: &str, from_us: i64) -> StoreResult<Vec<Observed>>;
+    /// The forecast of the latest counted reading at or before `at_us`: `None`
+    /// where there is none, or its prediction was never stored (an imported row).
+    async fn forecast_in_force(&mut self, site_id: &str, at_us: i64) -> StoreResult<Option<Issued>>;
+    /// The latest counted reading at or before `at_us` and the first at or after
+    /// it: `(taken_at_us, depth_m)`.
+    async fn depths_around(
+        &mut self,
+        site_id: &str,
+        at_us: i64,
+    ) -> StoreResult<[Option<(i64, f64)>; 2]>;
+    /// The latest `limit` scored shifts (every one for `None`), newest first.
+    async fn scored_shifts(
+        &mut self,
+        site_id: &str,
+        limit: Option<u32>,
+    ) -> StoreResult<Vec<ScoredShift>>;
+}
+
+#[async_trait]
+pub trait ForecastWrites: Send {
+    /// What the prediction from the reading forecast (replacing what an earlier
+    /// prediction from it did).
+    async fn put_forecast(&mut self, reading_id: i64, issued: &Issued) -> StoreResult<()>;
+    /// A shift scored; once (a shift scored already stays as it was).
+    async fn record_shift(&mut self, site_id: &str, shift: &ScoredShift) -> StoreResult<()>;
 }
 
 /// A counted reading as a back-analysis first sees it: where it stands and what

@@ -5,6 +5,7 @@
 mod alerts;
 mod audit;
 mod calibrations;
+mod forecasts;
 mod history;
 mod outbox;
 mod predictions;

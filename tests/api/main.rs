@@ -19,6 +19,7 @@ mod corrections;
 mod crash;
 mod dashboards;
 mod full_disk;
+mod forecast;
 mod fuzz;
 mod headers;
 mod history;

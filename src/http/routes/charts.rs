@@ -1,7 +1,9 @@
 //! A site's charts as SVG (drawn by `http::chart`): depth against time, depth
 //! against cumulative excavation (the paper's Fig. 8) and K_s against time, each
 //! with the stored prediction's shift drawn on as a dashed line, and on the depth
-//! chart its band (p10–p90, once the site has a back-analysis) shaded.
+//! chart its band (p10–p90, once the site has one) shaded; and the record of its
+//! forecasts, each scored shift's forecast penetration against what the readings
+//! showed.
 
 use axum::extract::{Path, Query, State};
 use axum::http::header;
@@ -12,6 +14,7 @@ use utoipa::IntoParams;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
+use crate::domain::forecast::{ForecastSkill, ScoredShift};
 use crate::domain::history::{Span, line};
 use crate::domain::prediction::Prediction;
 use crate::domain::site::SiteId;
@@ -32,6 +35,7 @@ pub enum Chart {
     DepthTime,
     DepthExcavation,
     KsTime,
+    ForecastShifts,
 }
 
 impl std::str::FromStr for Chart {
@@ -42,6 +46,7 @@ impl std::str::FromStr for Chart {
             "depth-time.svg" => Ok(Chart::DepthTime),
             "depth-excavation.svg" => Ok(Chart::DepthExcavation),
             "ks-time.svg" => Ok(Chart::KsTime),
+            "forecast-shifts.svg" => Ok(Chart::ForecastShifts),
             _ => Err(AppError::not_found(format!("chart {name:?}"))),
         }
     }
@@ -58,7 +63,7 @@ pub struct ChartParams {
 #[utoipa::path(get, path = "/sites/{site}/charts/{chart}", tag = "charts",
     params(("site" = String, Path, description = "Site id"),
            ("chart" = String, Path,
-            description = "`depth-time.svg`, `depth-excavation.svg` or `ks-time.svg`"),
+            description = "`depth-time.svg`, `depth-excavation.svg`, `ks-time.svg` or `forecast-shifts.svg` (the latest 100 scored shifts; `hours` does not apply)"),
            ChartParams,
            ("lang" = Option<String>, Query,
             description = "`en` or `zh-CN` (else the request's `Accept-Language`, else English)")),
@@ -81,8 +86,13 @@ async fn get_chart(
             "must be a positive number of hours",
         ));
     }
-    let data = app.service.chart_data(&site, params.hours).await?;
-    let svg = draw(chart, &data, lang)?;
+    let svg = if chart == Chart::ForecastShifts {
+        let (record, offset) = app.service.forecast_chart(&site).await?;
+        draw_record(&record, offset, lang)?
+    } else {
+        let data = app.service.chart_data(&site, params.hours).await?;
+        draw(chart, &data, lang)?
+    };
     Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg))
 }
 
@@ -160,6 +170,11 @@ fn draw(chart: Chart, data: &ChartData, lang: Lang) -> Result<String, AppError> 
         CAUTION,
     );
     let figure = match chart {
+        Chart::ForecastShifts => {
+            return Err(AppError::Internal(anyhow::anyhow!(
+                "the record's chart is drawn from the record, not the readings"
+            )));
+        }
         Chart::DepthTime => Figure {
             title: i18n::text(lang, "chart.depth_time.title"),
             lang,
@@ -210,5 +225,29 @@ fn draw(chart: Chart, data: &ChartData, lang: Lang) -> Result<String, AppError> 
             band: Vec::new(),
         },
     };
+    rendered(figure)
+}
+
+fn rendered(figure: Figure) -> Result<String, AppError> {
     render(figure).map_err(|e| AppError::Internal(anyhow::anyhow!("drawing a chart: {e}")))
+}
+
+/// Each scored shift's penetration at its end: what the readings showed, solid;
+/// its forecast, dashed; the forecast's band, shaded.
+fn draw_record(record: &ForecastSkill, offset: FixedOffset, lang: Lang) -> Result<String, AppError> {
+    let oldest_first = || record.shifts.iter().rev();
+    let end = |s: &ScoredShift| unix_s(&s.end);
+    rendered(Figure {
+        title: i18n::text(lang, "chart.forecast_shifts.title"),
+        lang,
+        x_axis: XAxis::Time(offset),
+        y_desc: i18n::text(lang, "chart.axis.penetration"),
+        y_down: false,
+        measured: oldest_first().map(|s| Some((end(s), s.actual_m))).collect(),
+        predicted: oldest_first().map(|s| (end(s), s.predicted_m)).collect(),
+        limits: Vec::new(),
+        band: oldest_first()
+            .filter_map(|s| Some((end(s), s.p10_m?, s.p90_m?)))
+            .collect(),
+    })
 }

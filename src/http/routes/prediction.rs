@@ -8,6 +8,7 @@ use headers::{ETag, HeaderMapExt, IfNoneMatch};
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
+use crate::domain::forecast::ForecastSkill;
 use crate::domain::prediction::Prediction;
 use crate::domain::site::SiteId;
 use crate::http::AppState;
@@ -19,6 +20,25 @@ pub fn router() -> OpenApiRouter<AppState> {
     OpenApiRouter::new()
         .routes(routes!(get_prediction))
         .routes(routes!(put_plan))
+        .routes(routes!(get_forecast_skill))
+}
+
+/// How the site's forecasts of the next shift did against what the caisson did,
+/// and against "the same as last shift": the latest 10 and 30 scored shifts and
+/// all of them, and the latest 100 shifts one by one (newest first). Up to date as
+/// of the latest reading.
+#[utoipa::path(get, path = "/sites/{site}/forecast-skill", tag = "predictions",
+    params(("site" = String, Path, description = "Site id")),
+    responses(
+        (status = 200, body = ForecastSkill),
+        (status = 404, description = "No such site", body = ErrorBody),
+    ))]
+async fn get_forecast_skill(
+    State(app): State<AppState>,
+    _: Authorized<Viewer>,
+    Path(site): Path<SiteId>,
+) -> Result<Json<ForecastSkill>, AppError> {
+    Ok(Json(app.service.forecast_skill(&site).await?))
 }
 
 /// The prediction from the latest reading, as stored: polling computes nothing.
