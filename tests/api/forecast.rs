@@ -298,3 +298,31 @@ async fn a_site_whose_readings_carry_volumes_keeps_the_model_s_forecast() {
     assert_eq!(put.forecast_source, ForecastSource::Plan);
 }
 
+
+#[tokio::test]
+async fn shifts_follow_the_configured_origin_and_an_origin_that_is_no_time_is_refused_by_name() {
+    let app = TestApp::start().await;
+    let t0 = hours_ago(30.0);
+    let mut config = site_with_shifts(8.0);
+    config.shift_origin = Some(t0 + TimeDelta::hours(2));
+    app.create_site_with(&config).await;
+    let feed: Vec<_> = (0..30).map(|h| at(t0, f64::from(h), 5.0 + 0.01 * f64::from(h))).collect();
+    post_all(&app, &feed).await;
+    let record = skill(&app).await;
+    let starts: Vec<DateTime<FixedOffset>> = record["shifts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["start"].as_str().unwrap().parse().unwrap())
+        .collect();
+    // Shifts from 2 h on: 10–18 and 18–26 scored; 2–10 has no shift before it.
+    assert_eq!(starts, [t0 + TimeDelta::hours(18), t0 + TimeDelta::hours(10)]);
+
+    let mut bad = serde_json::to_value(site_with_shifts(8.0)).unwrap();
+    bad["shift_origin"] = "tomorrow morning".into();
+    let error = app
+        .post(ADMIN, "/api/v1/sites?id=other-site", &bad)
+        .await
+        .error(StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(error.field.as_deref(), Some("shift_origin"), "{error:?}");
+}
