@@ -113,7 +113,7 @@ function renderNow() {
   const warnings = prediction.warnings.map((w) => t('now.warning', { h: fixed(w.t_h, 1), what: warningText(w) }));
   set('predicted-plan', warnings.length ? warnings.join(' · ')
     : prediction.plan_source === 'override' ? t('now.plan_override')
-      : prediction.forecast_source === 'depth_trend' ? t('now.plan_trend', { h: site.config.shift_hours })
+      : prediction.forecast_source === 'depth_trend' ? t('now.plan_trend')
         : t('now.plan_rate', { h: site.config.plan_lookback_h }));
 }
 

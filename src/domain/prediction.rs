@@ -42,8 +42,8 @@ pub struct Prediction {
     /// The simulation's warnings, repeated here for dashboards.
     pub warnings: Vec<Warning>,
     /// How sure the end of the shift is: from the site's latest back-analysis
-    /// (`source: fit`), else from its record of scored forecasts (`record`, from its
-    /// tenth scored shift); `null` until either exists.
+    /// (`source: fit`), or for a depth trend from its record of scored forecasts
+    /// (`record`, from its tenth scored shift); `null` until then.
     #[serde(default)]
     pub band: Option<Band>,
 }

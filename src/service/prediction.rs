@@ -92,7 +92,7 @@ pub(super) struct ModelInput {
     /// The depth and tilt carried on, for a forecast from the depth trend.
     trend: Option<Trend>,
     fit: Option<FitUncertainty>,
-    /// The latest scored shifts, newest first: a band where no fit gives one.
+    /// The latest scored shifts, newest first, for a trend's band.
     scored: Vec<ScoredShift>,
     open: Vec<(AlertKind, Level)>,
 }
@@ -166,11 +166,14 @@ pub(super) async fn model_input(
         (PlanSource::Default, Some(_)) => ForecastSource::DepthTrend,
         (PlanSource::Default, None) => ForecastSource::Volumes,
     };
-    // The fit's band runs the model's plan, which a trend does not follow.
-    let fit = fit.filter(|_| trend.is_none());
-    let scored = match fit {
-        Some(_) => Vec::new(),
-        None => conn.scored_shifts(&site.id, Some(RECORD_BAND_SHIFTS as u32)).await?,
+    // The fit's band runs the model's plan, which a trend does not follow: a trend's
+    // band is from the site's record of them.
+    let (fit, scored) = match trend {
+        Some(_) => {
+            let scored = conn.scored_shifts(&site.id, Some(RECORD_BAND_SHIFTS as u32)).await?;
+            (None, scored)
+        }
+        None => (fit, Vec::new()),
     };
     let open = conn.open_alert_levels(&site.id).await?;
     Ok(Some(ModelInput {

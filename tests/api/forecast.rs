@@ -12,6 +12,8 @@ use rand_distr::{Distribution, Normal};
 use reqwest::StatusCode;
 use serde_json::Value;
 
+use crate::helpers::browser::{wait_for, wait_for_text, with_browser};
+use fantoccini::Locator;
 use crate::helpers::histories::post_all;
 use crate::helpers::{ADMIN, SITE, TestApp, all_chambers, hours_ago, reading, sb_case, site_config};
 
@@ -325,4 +327,43 @@ async fn shifts_follow_the_configured_origin_and_an_origin_that_is_no_time_is_re
         .await
         .error(StatusCode::UNPROCESSABLE_ENTITY);
     assert_eq!(error.field.as_deref(), Some("shift_origin"), "{error:?}");
+}
+
+#[tokio::test]
+async fn the_site_page_shows_the_forecast_record_and_its_chart() {
+    let app = TestApp::start().await;
+    app.create_site_with(&site_with_shifts(8.0)).await;
+    let t0 = hours_ago(40.0);
+    let depth = |h: f64| 5.0 + 0.012 * h + 0.0002 * h * h;
+    let feed: Vec<_> = (0..=39).map(|h| at(t0, f64::from(h), depth(f64::from(h)))).collect();
+    post_all(&app, &feed).await;
+    let w = skill(&app).await["windows"][1].clone();
+    let summary = format!(
+        "Last {} shifts: ±{:.1} cm; same as last shift ±{:.1} cm",
+        w["scored"],
+        f(&w["mae_m"]) * 100.0,
+        f(&w["persistence_mae_m"]) * 100.0
+    );
+    let viewer = app.token(caisson_watch::domain::access::Role::Viewer).await;
+    let page = app.url(&format!("/sites/{SITE}#token={viewer}"));
+    with_browser(|browser| async move {
+        browser.goto(&page).await.unwrap();
+        wait_for_text(&browser, "#forecast-record-text", &summary).await;
+        wait_for_text(
+            &browser,
+            "#predicted-plan",
+            "at the sinking rate of the recent readings (no volumes posted)",
+        )
+        .await;
+        wait_for("the record's chart", async || {
+            let figure = browser
+                .find(Locator::Css("figure[data-chart='forecast-shifts.svg'] svg"))
+                .await
+                .ok()?;
+            let svg = figure.html(false).await.ok()?;
+            svg.contains("forecast against the readings").then_some(())
+        })
+        .await;
+    })
+    .await;
 }
