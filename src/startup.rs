@@ -51,6 +51,7 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
         static_dir: config.static_dir.clone(),
         metrics: Arc::default(),
         failed_auth: Arc::new(http::FailedAuth::new(config.trusted_proxies.clone())),
+        redact: http::Redact::new(secrets_of(config)),
     };
     Ok(App {
         store,
@@ -58,6 +59,14 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
         outbox,
         seeded_token,
     })
+}
+
+/// What is configured that a client might send and the log must not show: the
+/// admin token and the key of webhook secrets.
+fn secrets_of(config: &Config) -> impl Iterator<Item = String> {
+    [config.admin_token.clone(), config.alerts.secret_key.clone()]
+        .into_iter()
+        .flatten()
 }
 
 impl App {

@@ -46,6 +46,7 @@ use utoipa_axum::router::OpenApiRouter;
 use error::json_error_bodies;
 pub use error::{ErrorBody, ErrorDetail};
 pub use metrics::HttpMetrics;
+pub use redact::Redact;
 use routes::{
     alerts, audit, calibrate, charts, health, prediction, readings, report, silences, simulate,
     sites, tokens, webhooks,
@@ -65,6 +66,8 @@ pub struct AppState {
     pub metrics: Arc<HttpMetrics>,
     /// Failed authentications by address.
     pub failed_auth: Arc<FailedAuth>,
+    /// What the request log masks.
+    pub redact: Redact,
 }
 
 #[derive(OpenApi)]
@@ -218,7 +221,7 @@ pub fn build_app(state: AppState) -> Router {
         // the log (and cost more CPU than a reading). Failures are still errors.
         .layer(
             TraceLayer::new_for_http()
-                .make_span_with(redact::request_span)
+                .make_span_with(state.redact.clone())
                 .on_response(DefaultOnResponse::new().level(Level::DEBUG)),
         )
         .with_state(state)

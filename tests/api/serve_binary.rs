@@ -119,11 +119,11 @@ async fn under_no_demo_the_first_start_makes_the_admin_token_and_no_site() {
     child.wait().unwrap();
 }
 
-#[tokio::test]
-async fn a_token_sent_in_a_query_string_is_masked_in_the_debug_log() {
+/// The debug log of a server with the admin token `admin`, after a GET of
+/// `path_and_query` with it.
+async fn debug_log_of_a_get(admin: &'static str, path_and_query: String) -> String {
     use crate::helpers::binary::Server;
     let dir = tempfile::tempdir().unwrap();
-    let admin = "cw_admin_secret-never-logged";
     let db = dir.path().join("t.db");
     let server = tokio::task::spawn_blocking(move || {
         Server::start_with(
@@ -137,7 +137,7 @@ async fn a_token_sent_in_a_query_string_is_masked_in_the_debug_log() {
     .await
     .unwrap();
     let answer = reqwest::Client::new()
-        .get(server.url(&format!("/api/v1/sites?token={admin}&limit=1")))
+        .get(server.url(&path_and_query))
         .bearer_auth(admin)
         .send()
         .await
@@ -145,7 +145,30 @@ async fn a_token_sent_in_a_query_string_is_masked_in_the_debug_log() {
     assert_eq!(answer.status(), 200);
     // The request's lines are written as it is answered.
     tokio::time::sleep(std::time::Duration::from_millis(200)).await;
-    let logs = server.log_text();
+    server.log_text()
+}
+
+#[tokio::test]
+async fn a_token_sent_in_a_query_string_is_masked_in_the_debug_log() {
+    let admin = "cw_admin_secret-never-logged";
+    let logs = debug_log_of_a_get(admin, format!("/api/v1/sites?token={admin}&limit=1")).await;
     assert!(logs.contains("token=***"), "the request is logged: {logs}");
     assert!(!logs.contains("secret-never-logged"), "{logs}");
+}
+
+#[tokio::test]
+async fn bearer_and_auth_in_a_query_string_and_the_admin_token_under_any_name_are_masked_in_the_debug_log()
+ {
+    // Not `cw_`-shaped: CAISSON_WATCH_ADMIN_TOKEN may be anything.
+    let admin = "plain-admin-never-logged";
+    let logs = debug_log_of_a_get(
+        admin,
+        format!("/api/v1/sites?bearer=b-never-logged&auth=a-never-logged&q={admin}&limit=1"),
+    )
+    .await;
+    assert!(
+        logs.contains("bearer=***&auth=***&q=***&limit=1"),
+        "the request is logged: {logs}"
+    );
+    assert!(!logs.contains("never-logged"), "{logs}");
 }
