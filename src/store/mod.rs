@@ -273,7 +273,7 @@ pub trait Backend: Send + Sync + 'static {
     /// Answers once the database answers a query.
     async fn ping(&self) -> StoreResult<()>;
     /// Commits a write that needs room on the disk, to learn whether a full one
-    /// has room again.
+    /// has room again (SQLite: room for several readings' writes, not a page's).
     async fn probe_write(&self) -> StoreResult<()>;
     /// How its commits have fared.
     fn health(&self) -> &Health;

@@ -93,3 +93,46 @@ async fn on_a_full_disk_a_reading_is_a_503_storage_full_that_health_and_metrics_
     );
     assert_eq!(app.readings().await.len(), 2);
 }
+
+#[tokio::test]
+#[ignore = "mounts a tmpfs, which needs root: .ci/run's PostgreSQL pass runs it"]
+async fn on_a_disk_with_less_room_than_a_reading_needs_health_says_storage_full_until_a_write_succeeds()
+ {
+    let disk = SmallDisk::mount(32).unwrap_or_else(|why| panic!("a 32 MiB tmpfs: {why}"));
+    let db = disk.path().join("caisson-watch.db");
+    let app = TestApp::start_on(&sqlite_url(&db), |_| {}).await;
+    app.create_site().await;
+    app.record(&nth_reading(0)).await;
+
+    // Room for a page or two, not for a reading's.
+    disk.fill_leaving(64 << 10);
+    let refused = app.post_reading(ADMIN, &nth_reading(1)).await;
+    assert_eq!(
+        refused.error(StatusCode::SERVICE_UNAVAILABLE).code,
+        "storage_full"
+    );
+    for _ in 0..2 {
+        let health = app
+            .send(Method::GET, "/api/v1/health", None, None, None)
+            .await;
+        assert_eq!(
+            health.error(StatusCode::SERVICE_UNAVAILABLE).code,
+            "storage_full"
+        );
+    }
+    assert_eq!(
+        metric(&app, "caisson_storage_full").await,
+        "caisson_storage_full 1"
+    );
+
+    disk.free();
+    app.record(&nth_reading(1)).await;
+    assert_eq!(
+        metric(&app, "caisson_storage_full").await,
+        "caisson_storage_full 0"
+    );
+    let health = app
+        .send(Method::GET, "/api/v1/health", None, None, None)
+        .await;
+    assert_eq!(health.status, StatusCode::OK, "{}", health.body);
+}

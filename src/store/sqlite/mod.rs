@@ -61,6 +61,11 @@ impl Backend for SqliteStore {
     }
 
     async fn probe_write(&self) -> StoreResult<()> {
+        // A commit of a page fits where a reading's does not (64-128 KiB of the
+        // WAL on a young site), so the disk is first asked for room for several.
+        if let Err(e) = room_beside(&file_of(&self.pool)).await {
+            return self.health.committed(Err(e));
+        }
         // Writing the header's user version (to what it is) dirties a page, which
         // the commit appends to the WAL: room on the disk is needed, nothing changes.
         let mut tx = Session(begin_write(&self.pool, &self.health).await?);
@@ -136,6 +141,31 @@ impl Writes for Session<WriteTx> {
 
     async fn rollback(self: Box<Self>) -> StoreResult<()> {
         Ok(self.0.tx.rollback().await?)
+    }
+}
+
+/// Room on the disk that a probe asks for: several readings' commits.
+const ROOM_FOR_WRITES: usize = 1 << 20;
+
+/// Whether `ROOM_FOR_WRITES` bytes can be written on the disk of the database
+/// file `db`: written to a file beside it, and removed again. Random bytes, so a
+/// compressing filesystem cannot store them in less.
+async fn room_beside(db: &str) -> StoreResult<()> {
+    let probe = format!("{db}-room");
+    let mut bytes = vec![0u8; ROOM_FOR_WRITES];
+    rand::RngCore::fill_bytes(&mut rand::rng(), &mut bytes);
+    let written = tokio::fs::write(&probe, bytes).await;
+    // Removed whatever was written, lest the probe itself fill the disk.
+    let removed = tokio::fs::remove_file(&probe).await;
+    match written.and(removed) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::StorageFull => Err(StoreError::Full(format!(
+            "no room for {} KiB beside the database",
+            ROOM_FOR_WRITES >> 10
+        ))),
+        Err(e) => Err(StoreError::Unavailable(format!(
+            "cannot write beside the database: {e}"
+        ))),
     }
 }
 

@@ -50,6 +50,17 @@ impl SmallDisk {
         }
     }
 
+    /// Takes every byte but the last `bytes` (whole pages of the tmpfs).
+    pub fn fill_leaving(&self, bytes: u64) {
+        self.fill();
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .open(self.filler())
+            .unwrap();
+        let len = file.metadata().unwrap().len();
+        file.set_len(len - bytes).unwrap();
+    }
+
     /// Gives the bytes back.
     pub fn free(&self) {
         std::fs::remove_file(self.filler()).unwrap();
