@@ -108,6 +108,82 @@ async fn during_a_postgresql_outage_health_and_writes_answer_503_within_seconds_
     assert_eq!(app.readings().await.len(), 2);
 }
 
+/// What the longest wait through an outage may be (issue 35).
+const ANSWERED_WITHIN: Duration = Duration::from_secs(6);
+
+#[tokio::test]
+#[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
+async fn through_an_outage_posts_queued_to_one_site_and_reads_beside_them_each_answer_within_6_s_and_writes_come_back_within_5_s()
+ {
+    let cluster = std::sync::Arc::new(own_cluster());
+    // As served by default: 5 s to wait for a connection, 27 s for a write.
+    let app = std::sync::Arc::new(TestApp::start_on(&cluster.url(), |_| {}).await);
+    app.create_site().await;
+    app.record(&nth_reading(0)).await;
+
+    let stopping = cluster.clone();
+    blocking(move || stopping.stop()).await;
+    // Readings at 5/s for longer than a connection is waited for, so they queue
+    // behind the site's turn; the readings and the prediction read beside them.
+    let mut asked = Vec::new();
+    for i in 1..=35 {
+        let app = app.clone();
+        asked.push(tokio::spawn(async move {
+            let (answer, took) = match i % 5 {
+                0 => timed(app.get(ADMIN, &format!("/api/v1/sites/{SITE}/readings"))).await,
+                4 => timed(app.prediction()).await,
+                _ => timed(app.post_reading(ADMIN, &nth_reading(i))).await,
+            };
+            (i, answer, took)
+        }));
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let mut refused = 0;
+    for asked in asked {
+        let (i, answer, took) = asked.await.unwrap();
+        assert!(
+            took < ANSWERED_WITHIN,
+            "request {i} answered after {took:?}"
+        );
+        if i % 5 == 4 {
+            // A prediction polled before is answered from memory.
+            assert!(
+                [StatusCode::OK, StatusCode::SERVICE_UNAVAILABLE].contains(&answer.status),
+                "{} {}",
+                answer.status,
+                answer.body
+            );
+        } else {
+            assert_eq!(
+                answer.error(StatusCode::SERVICE_UNAVAILABLE).code,
+                "database_unavailable",
+                "request {i}"
+            );
+            refused += 1;
+        }
+    }
+    assert_eq!(refused, 28);
+
+    let starting = cluster.clone();
+    blocking(move || starting.start_again()).await;
+    let back = Instant::now();
+    eventually(Duration::from_secs(5), "a reading stored again", || async {
+        let posted = app.post_reading(ADMIN, &nth_reading(36)).await;
+        (posted.status == StatusCode::CREATED).then_some(())
+    })
+    .await;
+    let took = back.elapsed();
+    eprintln!("a reading stored {took:?} after the database was back");
+    assert!(took < Duration::from_secs(5), "stored again after {took:?}");
+    let stored: Vec<String> = app
+        .readings()
+        .await
+        .into_iter()
+        .filter_map(|r| r.client_id)
+        .collect();
+    assert_eq!(stored, ["outage-0", "outage-36"]);
+}
+
 #[tokio::test]
 #[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
 async fn a_reading_answered_503_during_an_outage_is_never_stored_when_the_database_comes_back() {
@@ -207,11 +283,13 @@ async fn a_webhook_try_whose_record_fails_in_an_outage_is_recorded_once_the_data
     let starting = cluster.clone();
     blocking(move || starting.start_again()).await;
     let delivered = eventually(Duration::from_secs(20), "the try recorded", || async {
-        let tried: Vec<Delivery> = app
+        let tried = app
             .get(ADMIN, &format!("/api/v1/sites/{SITE}/deliveries"))
-            .await
-            .expect(StatusCode::OK);
+            .await;
+        // 503 until the service has seen the database back (within 250 ms).
+        (tried.status == StatusCode::OK).then_some(())?;
         tried
+            .expect::<Vec<Delivery>>(StatusCode::OK)
             .into_iter()
             .find(|d| d.status == DeliveryStatus::Delivered)
     })

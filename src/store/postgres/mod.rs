@@ -9,6 +9,7 @@
 //! the site's own rows or rows keyed by fresh ids.
 
 mod copy;
+mod outage;
 
 use std::ops::{Deref, DerefMut};
 use std::sync::Arc;
@@ -28,6 +29,7 @@ use super::{
     Backend, Effects, Health, Heard, Reads, SiteLock, Store, StoreError, StoreResult, Table,
     Writes, before_deadline, turns,
 };
+use outage::Outage;
 
 /// Connections of the pool for reads and writes.
 const MAX_CONNECTIONS: u32 = 16;
@@ -73,13 +75,17 @@ pub async fn open(url: &str, timeout: Duration) -> anyhow::Result<Store> {
         .run(&pool)
         .await
         .with_context(|| format!("cannot migrate {name}"))?;
-    let locks = pool_of(MAX_LOCK_CONNECTIONS).connect_with(options).await?;
+    let locks = pool_of(MAX_LOCK_CONNECTIONS)
+        .connect_with(options.clone())
+        .await?;
+    let stop = CancellationToken::new();
     Ok(Store::new(PgStore {
         name,
         pool,
         locks,
         origin: uuid::Uuid::new_v4().to_string().into(),
-        stop: CancellationToken::new(),
+        outage: Outage::watch(options, stop.clone()),
+        stop,
         health: Arc::default(),
     }))
 }
@@ -102,7 +108,10 @@ struct PgStore {
     locks: PgPool,
     /// This store's name on its notifications, so it does not act on its own.
     origin: Arc<str>,
-    /// Stops the listener of `changes`, whose connection `close` waits for.
+    /// Whether the database is down, so that nothing waits for it then.
+    outage: Outage,
+    /// Stops the listener of `changes`, whose connection `close` waits for, and
+    /// the watcher of `outage`.
     stop: CancellationToken,
     health: Arc<Health>,
 }
@@ -112,8 +121,16 @@ impl Backend for PgStore {
     async fn lock_site(&self, site_id: &str) -> StoreResult<SiteLock> {
         // This process's writers of the site queue here first, holding no
         // connection; the one whose turn it is waits for the other processes'.
-        let turn = turns::site_turn(&self.name, site_id).await;
-        let held = site_lock(&self.locks, site_id).await?;
+        // Neither wait outlasts the database: in an outage, writers queued for a
+        // site would each wait a pool timeout after the one before them.
+        let turn = self
+            .outage
+            .unless_down(turns::site_turn(&self.name, site_id))
+            .await?;
+        let held = self
+            .outage
+            .unless_down(site_lock(&self.locks, site_id))
+            .await??;
         // Dropped in this order: the transaction ends (releasing the lock) before
         // this process's next writer goes.
         Ok(SiteLock::new((held, turn)))
@@ -133,7 +150,7 @@ impl Backend for PgStore {
 
     async fn read(&self) -> StoreResult<Box<dyn Reads>> {
         Ok(Box::new(Session {
-            conn: self.pool.acquire().await?,
+            conn: self.outage.unless_down(self.pool.acquire()).await??,
             origin: self.origin.clone(),
             health: self.health.clone(),
         }))
@@ -142,7 +159,7 @@ impl Backend for PgStore {
     async fn write(&self) -> StoreResult<Box<dyn Writes>> {
         Ok(Box::new(Session {
             conn: WriteTx {
-                tx: self.pool.begin().await?,
+                tx: self.outage.unless_down(self.pool.begin()).await??,
                 effects: Effects::default(),
             },
             origin: self.origin.clone(),
@@ -159,13 +176,15 @@ impl Backend for PgStore {
     }
 
     async fn ping(&self) -> StoreResult<()> {
-        sqlx::query("SELECT 1").execute(&self.pool).await?;
+        self.outage
+            .unless_down(sqlx::query("SELECT 1").execute(&self.pool))
+            .await??;
         Ok(())
     }
 
     async fn probe_write(&self) -> StoreResult<()> {
         // A transaction id makes the commit write its record to the WAL.
-        let mut tx = self.pool.begin().await?;
+        let mut tx = self.outage.unless_down(self.pool.begin()).await??;
         sqlx::query("SELECT pg_current_xact_id()")
             .execute(&mut *tx)
             .await?;
@@ -179,6 +198,7 @@ impl Backend for PgStore {
 
     async fn close(&self) {
         self.stop.cancel();
+        self.outage.ended().await;
         self.locks.close().await;
         self.pool.close().await;
     }
