@@ -2,9 +2,10 @@
 //! it: `/health` and writes answer 503 within seconds while it is down and recover
 //! by themselves, a reading, a token or a webhook answered with an error is never
 //! stored when the database comes back, and a webhook try whose record failed is
-//! recorded, not sent again. Run in the PostgreSQL pass (`CAISSON_WATCH_TEST_PG`
-//! set), like `postgres`; a start on an unreachable database says why at once, in
-//! any pass.
+//! recorded, not sent again; posts queued to one site answer within 6 s however
+//! long it lasts. Run in the PostgreSQL pass (`CAISSON_WATCH_TEST_PG` set), like
+//! `postgres`; in any pass, a start on an unreachable database says why at once,
+//! and on a healthy one a post waits its turn behind a long write, outage or not.
 
 use std::time::{Duration, Instant};
 
@@ -371,6 +372,34 @@ async fn a_token_and_a_webhook_written_in_an_outage_answer_503_by_their_deadline
         Vec::<serde_json::Value>::new(),
         "a webhook stored later"
     );
+}
+
+#[tokio::test]
+async fn on_a_healthy_database_a_post_waits_its_turn_behind_a_long_write_of_its_site_past_the_connection_timeout()
+ {
+    // What the outage's short limit must not cut: a long import holds the site.
+    let app = TestApp::start_with(|c| c.db_timeout_s = 0.5).await;
+    app.create_site().await;
+    let turn = app.hold_site_turn().await;
+    let posted = {
+        let (client, url) = (
+            reqwest::Client::new(),
+            app.url(&format!("/api/v1/sites/{SITE}/readings")),
+        );
+        tokio::spawn(
+            client
+                .post(url)
+                .bearer_auth(ADMIN)
+                .json(&nth_reading(0))
+                .send(),
+        )
+    };
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    assert!(!posted.is_finished(), "the post did not wait for its turn");
+    drop(turn);
+    let posted = posted.await.unwrap().unwrap();
+    assert_eq!(posted.status(), StatusCode::CREATED);
+    assert_eq!(app.readings().await.len(), 1);
 }
 
 #[tokio::test]
