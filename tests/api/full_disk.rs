@@ -3,6 +3,8 @@
 //! answered 503 `storage_full` and not stored, `/health` and `/metrics` say so, a
 //! start on it says so, and once there is room again everything carries on.
 
+use std::path::PathBuf;
+
 use caisson_watch::domain::reading::NewReading;
 use reqwest::{Method, StatusCode};
 
@@ -29,23 +31,18 @@ async fn metric(app: &TestApp, name: &str) -> String {
         .to_string()
 }
 
-#[tokio::test]
-#[ignore = "mounts a tmpfs, which needs root: .ci/run's PostgreSQL pass runs it"]
-async fn on_a_full_disk_a_reading_is_a_503_storage_full_that_health_and_metrics_show_until_there_is_room()
- {
+/// A 32 MiB tmpfs, the SQLite file on it, and an app on that with a site and
+/// its first reading.
+async fn a_reading_on_a_small_disk() -> (SmallDisk, PathBuf, TestApp) {
     let disk = SmallDisk::mount(32).unwrap_or_else(|why| panic!("a 32 MiB tmpfs: {why}"));
     let db = disk.path().join("caisson-watch.db");
     let app = TestApp::start_on(&sqlite_url(&db), |_| {}).await;
     app.create_site().await;
     app.record(&nth_reading(0)).await;
-    // Closed, the WAL is folded into the file and removed: the next writes must
-    // grow a new one.
-    let app = app.restart().await;
+    (disk, db, app)
+}
 
-    disk.fill();
-    let refused = app.post_reading(ADMIN, &nth_reading(1)).await;
-    let error = refused.error(StatusCode::SERVICE_UNAVAILABLE);
-    assert_eq!(error.code, "storage_full", "{}", error.message);
+async fn health_and_metrics_say_storage_full(app: &TestApp) {
     let health = app
         .send(Method::GET, "/api/v1/health", None, None, None)
         .await;
@@ -54,9 +51,25 @@ async fn on_a_full_disk_a_reading_is_a_503_storage_full_that_health_and_metrics_
         "storage_full"
     );
     assert_eq!(
-        metric(&app, "caisson_storage_full").await,
+        metric(app, "caisson_storage_full").await,
         "caisson_storage_full 1"
     );
+}
+
+#[tokio::test]
+#[ignore = "mounts a tmpfs, which needs root: .ci/run's PostgreSQL pass runs it"]
+async fn on_a_full_disk_a_reading_is_a_503_storage_full_that_health_and_metrics_show_until_there_is_room()
+ {
+    let (disk, db, app) = a_reading_on_a_small_disk().await;
+    // Closed, the WAL is folded into the file and removed: the next writes must
+    // grow a new one.
+    let app = app.restart().await;
+
+    disk.fill();
+    let refused = app.post_reading(ADMIN, &nth_reading(1)).await;
+    let error = refused.error(StatusCode::SERVICE_UNAVAILABLE);
+    assert_eq!(error.code, "storage_full", "{}", error.message);
+    health_and_metrics_say_storage_full(&app).await;
     assert_eq!(
         app.readings().await.len(),
         1,
@@ -98,11 +111,7 @@ async fn on_a_full_disk_a_reading_is_a_503_storage_full_that_health_and_metrics_
 #[ignore = "mounts a tmpfs, which needs root: .ci/run's PostgreSQL pass runs it"]
 async fn on_a_disk_with_less_room_than_a_reading_needs_health_says_storage_full_until_a_write_succeeds()
  {
-    let disk = SmallDisk::mount(32).unwrap_or_else(|why| panic!("a 32 MiB tmpfs: {why}"));
-    let db = disk.path().join("caisson-watch.db");
-    let app = TestApp::start_on(&sqlite_url(&db), |_| {}).await;
-    app.create_site().await;
-    app.record(&nth_reading(0)).await;
+    let (disk, _, app) = a_reading_on_a_small_disk().await;
 
     // Room for a page or two, not for a reading's.
     disk.fill_leaving(64 << 10);
@@ -111,19 +120,10 @@ async fn on_a_disk_with_less_room_than_a_reading_needs_health_says_storage_full_
         refused.error(StatusCode::SERVICE_UNAVAILABLE).code,
         "storage_full"
     );
+    // Asked again: a probe of its own does not clear it either.
     for _ in 0..2 {
-        let health = app
-            .send(Method::GET, "/api/v1/health", None, None, None)
-            .await;
-        assert_eq!(
-            health.error(StatusCode::SERVICE_UNAVAILABLE).code,
-            "storage_full"
-        );
+        health_and_metrics_say_storage_full(&app).await;
     }
-    assert_eq!(
-        metric(&app, "caisson_storage_full").await,
-        "caisson_storage_full 1"
-    );
 
     disk.free();
     app.record(&nth_reading(1)).await;

@@ -71,11 +71,7 @@ async fn during_a_postgresql_outage_health_and_writes_answer_503_within_seconds_
     let cluster = own_cluster();
     let cluster = std::sync::Arc::new(cluster);
     let app = TestApp::start_on(&cluster.url(), |c| c.db_timeout_s = 2.0).await;
-    app.create_site().await;
-    app.record(&nth_reading(0)).await;
-
-    let stopping = cluster.clone();
-    blocking(move || stopping.stop()).await;
+    down_after_a_reading(&app, &cluster).await;
     let (health, took) =
         timed(app.send(reqwest::Method::GET, "/api/v1/health", None, None, None)).await;
     eprintln!("/health while down: {} in {took:?}", health.status);
@@ -109,6 +105,20 @@ async fn during_a_postgresql_outage_health_and_writes_answer_503_within_seconds_
     assert_eq!(app.readings().await.len(), 2);
 }
 
+/// The site made with its first reading on `app`, then `cluster` stopped.
+async fn down_after_a_reading(app: &TestApp, cluster: &std::sync::Arc<OwnCluster>) {
+    app.create_site().await;
+    app.record(&nth_reading(0)).await;
+    let stopping = cluster.clone();
+    blocking(move || stopping.stop()).await;
+}
+
+/// The `client_id`s of the site's stored readings, oldest first.
+async fn stored_client_ids(app: &TestApp) -> Vec<String> {
+    let readings = app.readings().await;
+    readings.into_iter().filter_map(|r| r.client_id).collect()
+}
+
 /// What the longest wait through an outage may be (issue 35).
 const ANSWERED_WITHIN: Duration = Duration::from_secs(6);
 
@@ -119,11 +129,7 @@ async fn through_an_outage_posts_queued_to_one_site_and_reads_beside_them_each_a
     let cluster = std::sync::Arc::new(own_cluster());
     // As served by default: 5 s to wait for a connection, 27 s for a write.
     let app = std::sync::Arc::new(TestApp::start_on(&cluster.url(), |_| {}).await);
-    app.create_site().await;
-    app.record(&nth_reading(0)).await;
-
-    let stopping = cluster.clone();
-    blocking(move || stopping.stop()).await;
+    down_after_a_reading(&app, &cluster).await;
     // Readings at 5/s for longer than a connection is waited for, so they queue
     // behind the site's turn; the readings and the prediction read beside them.
     let mut asked = Vec::new();
@@ -176,12 +182,7 @@ async fn through_an_outage_posts_queued_to_one_site_and_reads_beside_them_each_a
     let took = back.elapsed();
     eprintln!("a reading stored {took:?} after the database was back");
     assert!(took < Duration::from_secs(5), "stored again after {took:?}");
-    let stored: Vec<String> = app
-        .readings()
-        .await
-        .into_iter()
-        .filter_map(|r| r.client_id)
-        .collect();
+    let stored = stored_client_ids(&app).await;
     assert_eq!(stored, ["outage-0", "outage-36"]);
 }
 
@@ -192,11 +193,7 @@ async fn a_reading_answered_503_during_an_outage_is_never_stored_when_the_databa
     // A connection is waited for longer than a write may take, so writes that
     // wait through the outage reach their commit after their deadline.
     let app = with_write_deadline(&cluster, 4.0).await;
-    app.create_site().await;
-    app.record(&nth_reading(0)).await;
-
-    let stopping = cluster.clone();
-    blocking(move || stopping.stop()).await;
+    down_after_a_reading(&app, &cluster).await;
     let mut posts = Vec::new();
     for i in 1..=6 {
         let app = app.clone();
@@ -228,12 +225,7 @@ async fn a_reading_answered_503_during_an_outage_is_never_stored_when_the_databa
     );
     // Past every write's deadline and their connections' timeouts.
     tokio::time::sleep(Duration::from_secs(5)).await;
-    let stored: Vec<String> = app
-        .readings()
-        .await
-        .into_iter()
-        .filter_map(|r| r.client_id)
-        .collect();
+    let stored = stored_client_ids(&app).await;
     let expected: Vec<String> = answered_201.iter().map(|i| format!("outage-{i}")).collect();
     assert_eq!(
         stored, expected,

@@ -93,14 +93,22 @@ impl Outage {
     }
 }
 
-/// Asks the database `SELECT 1` on the watcher's connection, made first when
-/// there is none; a connection that fails is dropped, to be made again.
+/// Asks the database `SELECT 1` on the watcher's connection, and on a new one
+/// when that fails or there is none: a connection lost by itself (a restart
+/// between two checks) does not make the database down.
 async fn ask(options: &PgConnectOptions, conn: &mut Option<PgConnection>) -> sqlx::Result<()> {
-    let mut asking = match conn.take() {
-        Some(conn) => conn,
-        None => PgConnection::connect_with(options).await?,
-    };
-    sqlx::query("SELECT 1").execute(&mut asking).await?;
-    *conn = Some(asking);
+    if let Some(mut held) = conn.take()
+        && select_1(&mut held).await.is_ok()
+    {
+        *conn = Some(held);
+        return Ok(());
+    }
+    let mut fresh = PgConnection::connect_with(options).await?;
+    select_1(&mut fresh).await?;
+    *conn = Some(fresh);
     Ok(())
+}
+
+async fn select_1(conn: &mut PgConnection) -> sqlx::Result<()> {
+    sqlx::query("SELECT 1").execute(conn).await.map(drop)
 }
