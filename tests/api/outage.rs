@@ -2,9 +2,10 @@
 //! it: `/health` and writes answer 503 within seconds while it is down and recover
 //! by themselves, a reading, a token or a webhook answered with an error is never
 //! stored when the database comes back, and a webhook try whose record failed is
-//! recorded, not sent again. Run in the PostgreSQL pass (`CAISSON_WATCH_TEST_PG`
-//! set), like `postgres`; a start on an unreachable database says why at once, in
-//! any pass.
+//! recorded, not sent again; posts queued to one site answer within 6 s however
+//! long it lasts. Run in the PostgreSQL pass (`CAISSON_WATCH_TEST_PG` set), like
+//! `postgres`; in any pass, a start on an unreachable database says why at once,
+//! and on a healthy one a post waits its turn behind a long write, outage or not.
 
 use std::time::{Duration, Instant};
 
@@ -70,11 +71,7 @@ async fn during_a_postgresql_outage_health_and_writes_answer_503_within_seconds_
     let cluster = own_cluster();
     let cluster = std::sync::Arc::new(cluster);
     let app = TestApp::start_on(&cluster.url(), |c| c.db_timeout_s = 2.0).await;
-    app.create_site().await;
-    app.record(&nth_reading(0)).await;
-
-    let stopping = cluster.clone();
-    blocking(move || stopping.stop()).await;
+    down_after_a_reading(&app, &cluster).await;
     let (health, took) =
         timed(app.send(reqwest::Method::GET, "/api/v1/health", None, None, None)).await;
     eprintln!("/health while down: {} in {took:?}", health.status);
@@ -108,6 +105,87 @@ async fn during_a_postgresql_outage_health_and_writes_answer_503_within_seconds_
     assert_eq!(app.readings().await.len(), 2);
 }
 
+/// The site made with its first reading on `app`, then `cluster` stopped.
+async fn down_after_a_reading(app: &TestApp, cluster: &std::sync::Arc<OwnCluster>) {
+    app.create_site().await;
+    app.record(&nth_reading(0)).await;
+    let stopping = cluster.clone();
+    blocking(move || stopping.stop()).await;
+}
+
+/// The `client_id`s of the site's stored readings, oldest first.
+async fn stored_client_ids(app: &TestApp) -> Vec<String> {
+    let readings = app.readings().await;
+    readings.into_iter().filter_map(|r| r.client_id).collect()
+}
+
+/// What the longest wait through an outage may be (issue 35).
+const ANSWERED_WITHIN: Duration = Duration::from_secs(6);
+
+#[tokio::test]
+#[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
+async fn through_an_outage_posts_queued_to_one_site_and_reads_beside_them_each_answer_within_6_s_and_writes_come_back_within_5_s()
+ {
+    let cluster = std::sync::Arc::new(own_cluster());
+    // As served by default: 5 s to wait for a connection, 27 s for a write.
+    let app = std::sync::Arc::new(TestApp::start_on(&cluster.url(), |_| {}).await);
+    down_after_a_reading(&app, &cluster).await;
+    // Readings at 5/s for longer than a connection is waited for, so they queue
+    // behind the site's turn; the readings and the prediction read beside them.
+    let mut asked = Vec::new();
+    for i in 1..=35 {
+        let app = app.clone();
+        asked.push(tokio::spawn(async move {
+            let (answer, took) = match i % 5 {
+                0 => timed(app.get(ADMIN, &format!("/api/v1/sites/{SITE}/readings"))).await,
+                4 => timed(app.prediction()).await,
+                _ => timed(app.post_reading(ADMIN, &nth_reading(i))).await,
+            };
+            (i, answer, took)
+        }));
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let mut refused = 0;
+    for asked in asked {
+        let (i, answer, took) = asked.await.unwrap();
+        assert!(
+            took < ANSWERED_WITHIN,
+            "request {i} answered after {took:?}"
+        );
+        if i % 5 == 4 {
+            // A prediction polled before is answered from memory.
+            assert!(
+                [StatusCode::OK, StatusCode::SERVICE_UNAVAILABLE].contains(&answer.status),
+                "{} {}",
+                answer.status,
+                answer.body
+            );
+        } else {
+            assert_eq!(
+                answer.error(StatusCode::SERVICE_UNAVAILABLE).code,
+                "database_unavailable",
+                "request {i}"
+            );
+            refused += 1;
+        }
+    }
+    assert_eq!(refused, 28);
+
+    let starting = cluster.clone();
+    blocking(move || starting.start_again()).await;
+    let back = Instant::now();
+    eventually(Duration::from_secs(5), "a reading stored again", || async {
+        let posted = app.post_reading(ADMIN, &nth_reading(36)).await;
+        (posted.status == StatusCode::CREATED).then_some(())
+    })
+    .await;
+    let took = back.elapsed();
+    eprintln!("a reading stored {took:?} after the database was back");
+    assert!(took < Duration::from_secs(5), "stored again after {took:?}");
+    let stored = stored_client_ids(&app).await;
+    assert_eq!(stored, ["outage-0", "outage-36"]);
+}
+
 #[tokio::test]
 #[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
 async fn a_reading_answered_503_during_an_outage_is_never_stored_when_the_database_comes_back() {
@@ -115,11 +193,7 @@ async fn a_reading_answered_503_during_an_outage_is_never_stored_when_the_databa
     // A connection is waited for longer than a write may take, so writes that
     // wait through the outage reach their commit after their deadline.
     let app = with_write_deadline(&cluster, 4.0).await;
-    app.create_site().await;
-    app.record(&nth_reading(0)).await;
-
-    let stopping = cluster.clone();
-    blocking(move || stopping.stop()).await;
+    down_after_a_reading(&app, &cluster).await;
     let mut posts = Vec::new();
     for i in 1..=6 {
         let app = app.clone();
@@ -151,12 +225,7 @@ async fn a_reading_answered_503_during_an_outage_is_never_stored_when_the_databa
     );
     // Past every write's deadline and their connections' timeouts.
     tokio::time::sleep(Duration::from_secs(5)).await;
-    let stored: Vec<String> = app
-        .readings()
-        .await
-        .into_iter()
-        .filter_map(|r| r.client_id)
-        .collect();
+    let stored = stored_client_ids(&app).await;
     let expected: Vec<String> = answered_201.iter().map(|i| format!("outage-{i}")).collect();
     assert_eq!(
         stored, expected,
@@ -207,11 +276,13 @@ async fn a_webhook_try_whose_record_fails_in_an_outage_is_recorded_once_the_data
     let starting = cluster.clone();
     blocking(move || starting.start_again()).await;
     let delivered = eventually(Duration::from_secs(20), "the try recorded", || async {
-        let tried: Vec<Delivery> = app
+        let tried = app
             .get(ADMIN, &format!("/api/v1/sites/{SITE}/deliveries"))
-            .await
-            .expect(StatusCode::OK);
+            .await;
+        // 503 until the service has seen the database back (within 250 ms).
+        (tried.status == StatusCode::OK).then_some(())?;
         tried
+            .expect::<Vec<Delivery>>(StatusCode::OK)
             .into_iter()
             .find(|d| d.status == DeliveryStatus::Delivered)
     })
@@ -293,6 +364,34 @@ async fn a_token_and_a_webhook_written_in_an_outage_answer_503_by_their_deadline
         Vec::<serde_json::Value>::new(),
         "a webhook stored later"
     );
+}
+
+#[tokio::test]
+async fn on_a_healthy_database_a_post_waits_its_turn_behind_a_long_write_of_its_site_past_the_connection_timeout()
+ {
+    // What the outage's short limit must not cut: a long import holds the site.
+    let app = TestApp::start_with(|c| c.db_timeout_s = 0.5).await;
+    app.create_site().await;
+    let turn = app.hold_site_turn().await;
+    let posted = {
+        let (client, url) = (
+            reqwest::Client::new(),
+            app.url(&format!("/api/v1/sites/{SITE}/readings")),
+        );
+        tokio::spawn(
+            client
+                .post(url)
+                .bearer_auth(ADMIN)
+                .json(&nth_reading(0))
+                .send(),
+        )
+    };
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    assert!(!posted.is_finished(), "the post did not wait for its turn");
+    drop(turn);
+    let posted = posted.await.unwrap().unwrap();
+    assert_eq!(posted.status(), StatusCode::CREATED);
+    assert_eq!(app.readings().await.len(), 1);
 }
 
 #[tokio::test]
