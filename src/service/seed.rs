@@ -3,6 +3,9 @@
 //! from the model.
 
 use chrono::{DateTime, DurationRound, FixedOffset, TimeDelta, Utc};
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use rand_distr::{Distribution, Normal};
 use serde::Deserialize;
 
 use super::prediction::{With, predict, store};
@@ -23,6 +26,14 @@ const HISTORY_H: f64 = 672.0;
 const SURVEY_EVERY_MIN: f64 = 360.0;
 /// The site's own time zone, as a tablet there would send.
 const SHANGHAI_OFFSET_S: i32 = 8 * 3600;
+/// A survey's scatter (one standard deviation) of depth and of tilt. Without it the
+/// back-analysis fits the replay exactly and its band is a line. The band's width is
+/// about 2.56 times the readings' scatter (the end-of-shift reading's own error;
+/// MODEL.md, "Prediction bands"): 2 mm drew a 5 mm band, too thin to see on a chart.
+const DEPTH_NOISE_M: f64 = 0.0045;
+const TILT_NOISE_DEG: f64 = 0.002;
+/// The same noise at every seed, so the demo (and what its tests see) is repeatable.
+const NOISE_SEED: u64 = 33;
 
 #[derive(Deserialize)]
 struct Case {
@@ -105,13 +116,14 @@ impl Service {
         let end = Utc::now()
             .duration_trunc(TimeDelta::hours(1))?
             .with_timezone(&offset);
+        let mut survey = Survey::new();
         for point in replay?.trajectory {
             let before_end = TimeDelta::minutes(((HISTORY_H - point.t_h) * 60.0).round() as i64);
             let reading = NewReading {
                 taken_at: end - before_end,
-                depth_m: round_to(point.depth_m, 1000.0),
-                tilt_ns_deg: round_to(point.tilt_ns_deg, 1000.0),
-                tilt_ew_deg: round_to(point.tilt_ew_deg, 1000.0),
+                depth_m: round_to(survey.depth(point.depth_m), 1000.0),
+                tilt_ns_deg: round_to(survey.tilt(point.tilt_ns_deg), 1000.0),
+                tilt_ew_deg: round_to(survey.tilt(point.tilt_ew_deg), 1000.0),
                 chambers: volumes_at(&request.site, &request.state, &request.plan, point.t_h),
                 client_id: None,
                 note: Some("replayed from the model".into()),
@@ -122,6 +134,32 @@ impl Service {
         let predicted = predict(&self.model_runs, tx, &site, With::default()).await?;
         store(tx, predicted).await?;
         Ok(())
+    }
+}
+
+/// What a surveyor reads of the model's caisson: its depth and tilts, scattered.
+struct Survey {
+    rng: StdRng,
+    depth: Normal<f64>,
+    tilt: Normal<f64>,
+}
+
+impl Survey {
+    fn new() -> Self {
+        Self {
+            rng: StdRng::seed_from_u64(NOISE_SEED),
+            depth: Normal::new(0.0, DEPTH_NOISE_M).expect("a positive deviation"),
+            tilt: Normal::new(0.0, TILT_NOISE_DEG).expect("a positive deviation"),
+        }
+    }
+
+    /// Never above the ground.
+    fn depth(&mut self, exact_m: f64) -> f64 {
+        (exact_m + self.depth.sample(&mut self.rng)).max(0.0)
+    }
+
+    fn tilt(&mut self, exact_deg: f64) -> f64 {
+        exact_deg + self.tilt.sample(&mut self.rng)
     }
 }
 
@@ -194,5 +232,19 @@ mod tests {
         assert_eq!(at(3.0), 7.0);
         assert_eq!(at(9.0), 8.0);
         assert_eq!(first_hours(&plan, 3.0).horizon_h(), 3.0);
+    }
+
+    #[test]
+    fn the_survey_scatters_by_its_deviation_the_same_at_every_start() {
+        let scatter = |n| {
+            let mut survey = Survey::new();
+            (0..n)
+                .map(|_| survey.depth(10.0) - 10.0)
+                .collect::<Vec<_>>()
+        };
+        let errors = scatter(2000);
+        assert_eq!(errors[..10], scatter(10)[..], "seeded");
+        let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+        assert!((rms / DEPTH_NOISE_M - 1.0).abs() < 0.1, "{rms}");
     }
 }

@@ -32,6 +32,7 @@ mod page;
 mod page_alarms;
 mod page_corrections;
 mod page_field;
+mod page_glance;
 mod postgres;
 mod serve_binary;
 mod service_access;

@@ -441,7 +441,11 @@ async fn the_first_start_seeds_the_demo_site_with_history_and_a_prediction() {
         .expect(StatusCode::OK);
     assert!(readings.len() > 100, "{} readings", readings.len());
     let depths: Vec<f64> = readings.iter().map(|r| r.depth_m).collect();
-    assert!(depths.is_sorted(), "the replayed caisson only sinks");
+    // Surveyed with a scatter of millimetres (page_glance), never by centimetres.
+    assert!(
+        depths.windows(2).all(|w| w[1] > w[0] - 0.02),
+        "the replayed caisson only sinks: {depths:?}"
+    );
     assert!(
         depths[0] < 4.0 && *depths.last().unwrap() > 12.0,
         "{depths:?}"
