@@ -254,6 +254,13 @@ export function age(iso, now = Date.now()) {
   return t('age.days', { days: Math.floor(h / 24) });
 }
 
+/** "N−S 12 mm, N deeper" for a level difference (m) positive when `deeper` is. */
+export function levelText(axis, diffM, deeper, other) {
+  const mm = Math.round(diffM * 1000);
+  return mm === 0 ? t('now.level_zero', { axis })
+    : t('now.level_diff', { axis, mm: num(Math.abs(mm), 0), side: t(`now.side.${mm > 0 ? deeper : other}`) });
+}
+
 /** K_s against the site's levels (`alerts.amber.ks_high`, `alerts.ks_high`): green
  * below amber, amber, red. Below 1 is the normal state of a caisson in stick-slip
  * creep, not a warning. */

@@ -6,6 +6,7 @@ import {
   alertText, api, ApiError, chartPath, el, escape, explain, fixed, kindName, ksLevel, levelName, showSignIn,
   startPage, t, token, when, wireSignOut,
 } from './common.js';
+import { drawPlan } from './plan.js';
 
 const siteId = decodeURIComponent(location.pathname.split('/')[2] ?? '');
 const sitePath = `/sites/${encodeURIComponent(siteId)}`;
@@ -130,6 +131,8 @@ async function load() {
     const report = await api(`${sitePath}/report?shift=${encodeURIComponent(start)}`);
     render(site, report);
     $('report').hidden = false;
+    // Once shown, so that it is drawn at the width it has.
+    drawPlan($('plan'), site, report.prediction);
     status('');
     await loadCharts(report);
     // For automated checks (and printing): everything is drawn.

@@ -2,9 +2,10 @@
 // and the reading form with its outbox for readings made while offline.
 
 import {
-  age, alertText, api, ApiError, chartPath, el, escape, explain, fixed, kindName, ksLevel, levelName,
+  age, alertText, api, ApiError, chartPath, el, escape, explain, fixed, kindName, ksLevel, levelName, levelText,
   Offline, poll, showSignIn, startPage, t, token, when, wireSignOut,
 } from './common.js';
+import { drawPlan } from './plan.js';
 import { buildReading, cumulativeBase, formField, formFieldsOf, Outbox } from './reading.js';
 
 const POLL_MS = 15000;
@@ -64,13 +65,6 @@ function buildCards() {
     `<div class="card advice"><h3>${escape(t('now.advice_title'))}</h3>
       <p class="mid" id="advice-total"></p><p class="sub" id="advice-detail"></p></div>`,
   ].join('');
-}
-
-/** "N−S 12 mm, N deeper" for a level difference (m) positive when `deeper` is. */
-function levelText(axis, diffM, deeper, other) {
-  const mm = Math.round(diffM * 1000);
-  return mm === 0 ? t('now.level_zero', { axis })
-    : t('now.level_diff', { axis, mm: fixed(Math.abs(mm), 0), side: t(`now.side.${mm > 0 ? deeper : other}`) });
 }
 
 function freeingVolume(m3) {
@@ -237,6 +231,22 @@ async function loadAlerts() {
   renderHistory(alerts, audit);
 }
 
+// --- The caisson's plan ------------------------------------------------------------
+
+function renderPlan() {
+  drawPlan($('plan'), site, prediction, { onTap: putAdvice });
+}
+
+/** A chamber tapped on the plan: its advised volume (to the m³ the plan shows) into
+ * its field, selected so that typing replaces it. */
+function putAdvice(id, adviceM3) {
+  const input = $(`f-${id}`);
+  if (!input) return;
+  if (adviceM3 !== null) input.value = fixed(adviceM3, 0);
+  input.focus();
+  input.select();
+}
+
 // The time charts' span: the last few days show the shift; all shows the sinking.
 let chartHours = '72';
 
@@ -267,6 +277,7 @@ async function refresh() {
     prediction = next;
     renderNow();
     renderTotals();
+    if (changed) renderPlan();
     if (changed) {
       loadCharts();
       loadLatest();
@@ -289,6 +300,7 @@ async function loadSite() {
   buildCards();
   // A new config revision keeps what is being typed unless the chambers changed.
   if (site.config.chambers.map((c) => c.id).join() !== chambersBefore) buildForm();
+  renderPlan();
 }
 
 // --- The reading form ----------------------------------------------------------
@@ -536,5 +548,14 @@ if (!token()) {
   setInterval(refresh, POLL_MS);
   setInterval(() => outbox.items().length && flush(), RETRY_MS);
   setInterval(renderAge, 30000);
+  // Drawn to the width shown: again when that changes (a tablet turned).
+  let drawnWidth = 0;
+  new ResizeObserver(() => {
+    const width = $('plan').clientWidth;
+    if (site && Math.abs(width - drawnWidth) > 8) {
+      drawnWidth = width;
+      renderPlan();
+    }
+  }).observe($('plan'));
   addEventListener('online', flush);
 }
