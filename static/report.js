@@ -3,9 +3,10 @@
 // the token the way the site page does, and prints on A4 from the browser.
 
 import {
-  alertText, api, ApiError, chartPath, el, escape, explain, fixed, kindName, ksLevel, levelName, showSignIn,
+  alertText, api, ApiError, el, escape, explain, fixed, kindName, ksLevel, levelName, showSignIn,
   startPage, t, token, when, wireSignOut,
 } from './common.js';
+import { showChart } from './chart.js';
 import { drawPlan } from './plan.js';
 
 const siteId = decodeURIComponent(location.pathname.split('/')[2] ?? '');
@@ -113,7 +114,7 @@ async function loadCharts(report) {
   await Promise.all([...document.querySelectorAll('.charts figure')].map(async (fig) => {
     const query = 'timed' in fig.dataset ? { hours } : {};
     try {
-      fig.innerHTML = await api(chartPath(sitePath, fig.dataset.chart, query), { accept: 'image/svg+xml' });
+      await showChart(fig, sitePath, query);
     } catch (e) {
       fig.textContent = t('charts.unavailable', { why: explain(e) });
     }

@@ -2,9 +2,10 @@
 // and the reading form with its outbox for readings made while offline.
 
 import {
-  age, alertText, api, ApiError, chartPath, el, escape, explain, fixed, kindName, ksLevel, levelName, levelText,
+  age, alertText, api, ApiError, el, escape, explain, fixed, kindName, ksLevel, levelName, levelText,
   Offline, poll, showSignIn, startPage, t, token, when, wireSignOut,
 } from './common.js';
+import { showChart } from './chart.js';
 import { drawPlan } from './plan.js';
 import { buildReading, cumulativeBase, formField, formFieldsOf, Outbox } from './reading.js';
 
@@ -254,8 +255,7 @@ async function loadCharts() {
   await Promise.all([...document.querySelectorAll('#charts figure')].map(async (fig) => {
     const query = 'timed' in fig.dataset && chartHours ? { hours: chartHours } : {};
     try {
-      // Drawn by the service; inlined so the text scales with the page.
-      fig.innerHTML = await api(chartPath(sitePath, fig.dataset.chart, query), { accept: 'image/svg+xml' });
+      await showChart(fig, sitePath, query);
     } catch (e) {
       if (!(e instanceof Offline)) fig.textContent = t('charts.unavailable', { why: explain(e) });
     }
@@ -548,14 +548,19 @@ if (!token()) {
   setInterval(refresh, POLL_MS);
   setInterval(() => outbox.items().length && flush(), RETRY_MS);
   setInterval(renderAge, 30000);
-  // Drawn to the width shown: again when that changes (a tablet turned).
-  let drawnWidth = 0;
-  new ResizeObserver(() => {
-    const width = $('plan').clientWidth;
-    if (site && Math.abs(width - drawnWidth) > 8) {
-      drawnWidth = width;
-      renderPlan();
-    }
-  }).observe($('plan'));
+  // The plan and the charts are drawn to the width shown: again when that changes
+  // (a tablet turned).
+  const redrawn = (id, draw) => {
+    let drawnWidth = $(id).clientWidth;
+    new ResizeObserver(() => {
+      const width = $(id).clientWidth;
+      if (site && Math.abs(width - drawnWidth) > 8) {
+        drawnWidth = width;
+        draw();
+      }
+    }).observe($(id));
+  };
+  redrawn('plan', renderPlan);
+  redrawn('charts', loadCharts);
   addEventListener('online', flush);
 }

@@ -8,12 +8,13 @@ use caisson_watch::domain::reading::{ChamberVolume, NewReading};
 use caisson_watch::model::SiteConfig;
 use caisson_watch::model::config::Chamber;
 use fantoccini::{Client, Locator};
+use reqwest::StatusCode;
 use serde::Deserialize;
 use serde_json::json;
 
 use crate::helpers::browser::{click, text, wait_for, with_browser};
 use crate::helpers::demo::{prediction, readings, site_page_url};
-use crate::helpers::{SITE, TestApp, chamber, hours_ago, reading, site_config};
+use crate::helpers::{ADMIN, SITE, TestApp, chamber, hours_ago, reading, site_config};
 
 #[tokio::test]
 async fn the_demo_is_surveyed_with_noise_so_its_band_is_wider_than_a_centimetre() {
@@ -186,6 +187,177 @@ async fn the_plan_of_a_rectangular_caisson_is_a_grid_each_chamber_filled_by_how_
         assert!(at("S4").label.contains("−0.10"), "{:?}", at("S4"));
         assert_ne!(at("N1").fill, at("S4").fill);
         assert_eq!(at("S3").fill, at("S4").fill, "equally behind");
+    })
+    .await;
+}
+
+// --- Charts a tablet can read --------------------------------------------------------
+
+#[tokio::test]
+async fn the_charts_fill_their_column_at_1024_px_with_labels_of_12_px_or_more_and_show_the_value_under_a_finger()
+ {
+    let app = TestApp::start_with_demo().await;
+    let viewer = app.token(Role::Viewer).await;
+    let depths: Vec<String> = readings(&app)
+        .await
+        .iter()
+        .map(|r| format!("{:.2} m", r.depth_m))
+        .collect();
+    let page = site_page_url(&app, &viewer);
+    with_browser(|browser| async move {
+        browser.set_window_size(1024, 1366).await.unwrap();
+        browser.goto(&page).await.unwrap();
+        wait_for("the three charts", async || {
+            let svgs = browser.find_all(Locator::Css("#charts svg")).await.ok()?;
+            (svgs.len() == 3).then_some(())
+        })
+        .await;
+        drawn_chambers(&browser, 16).await;
+        // Drawn at the width shown (one SVG pixel a screen pixel), across the column.
+        let sizes = browser
+            .execute(
+                "return [...document.querySelectorAll('#charts figure')].map((f) => {
+                   const svg = f.querySelector('svg');
+                   return [svg.getBoundingClientRect().width, f.clientWidth, svg.getScreenCTM().a];
+                 });",
+                vec![],
+            )
+            .await
+            .unwrap();
+        let sizes: Vec<(f64, f64, f64)> = serde_json::from_value(sizes).unwrap();
+        for (shown, column, scale) in &sizes {
+            assert!(shown > &(column - 16.0) && shown <= column, "{sizes:?}");
+            assert!((scale - 1.0).abs() < 0.02, "{sizes:?}");
+        }
+        // Every label of the charts and the plan as it is on screen.
+        let smallest = browser
+            .execute(
+                "return Math.min(...[...document.querySelectorAll('#charts svg text, #plan svg text')]
+                   .filter((t) => t.textContent.trim())
+                   .map((t) => parseFloat(getComputedStyle(t).fontSize) * t.ownerSVGElement.getScreenCTM().a));",
+                vec![],
+            )
+            .await
+            .unwrap();
+        let smallest = smallest.as_f64().unwrap();
+        assert!(smallest >= 12.0, "a label of {smallest} px");
+
+        // A finger at the plot's left edge: the first reading of the last 3 days.
+        let at = |fraction: f64| {
+            format!(
+                "const fig = document.querySelector('#charts figure[data-chart=\"depth-time.svg\"]');
+                 const svg = fig.querySelector('svg');
+                 const [l, t, r, b] = svg.dataset.plot.split(' ').map(Number);
+                 const box = svg.getBoundingClientRect();
+                 const x = box.left + (l + (r - l) * {fraction}) * box.width / svg.viewBox.baseVal.width;
+                 svg.dispatchEvent(new PointerEvent('pointerdown', {{ clientX: x, clientY: box.top + b / 2, bubbles: true }}));
+                 return fig.querySelector('.readout').textContent;"
+            )
+        };
+        let first = browser.execute(&at(0.0), vec![]).await.unwrap();
+        let first = first.as_str().unwrap();
+        assert!(
+            depths.iter().any(|d| first.ends_with(&format!(": {d}"))),
+            "{first}"
+        );
+        // At its right edge, the end of the predicted shift with its band: the demo's,
+        // wider than a centimetre.
+        let end = browser.execute(&at(1.0), vec![]).await.unwrap();
+        let end = end.as_str().unwrap();
+        let band = end
+            .split("p10–p90 ")
+            .nth(1)
+            .unwrap_or_else(|| panic!("{end}"));
+        let (p10, p90) = band.trim_end_matches(" m)").split_once('–').unwrap();
+        let width = p90.parse::<f64>().unwrap() - p10.parse::<f64>().unwrap();
+        assert!(width >= 0.01, "{end}");
+        // Shaded, and edged so that it shows.
+        let shaded = browser
+            .execute(
+                "const band = document.querySelector('#charts figure[data-chart=\"depth-time.svg\"] polygon');
+                 return band ? band.getBoundingClientRect().height : 0;",
+                vec![],
+            )
+            .await
+            .unwrap();
+        assert!(shaded.as_f64().unwrap() >= 1.0, "{shaded}");
+    })
+    .await;
+}
+
+// --- Every site at once ------------------------------------------------------------------
+
+/// A reading taken now at 5 m, nothing dug, whose level difference across the
+/// diameter is `level_diff_m`.
+fn tilted(level_diff_m: f64) -> NewReading {
+    let diameter = site_config().caisson.outer_diameter_m;
+    NewReading {
+        tilt_ns_deg: (level_diff_m / diameter).asin().to_degrees(),
+        tilt_ew_deg: 0.0,
+        chambers: crate::helpers::all_chambers(0.0),
+        ..reading(hours_ago(0.0), 5.0)
+    }
+}
+
+#[tokio::test]
+async fn the_site_list_puts_the_worst_open_alert_first_each_site_with_its_depth_k_s_age_and_sparkline()
+ {
+    let app = TestApp::start().await;
+    let mut config = site_config();
+    config.alerts.amber.tilt = Some(0.05);
+    // By name the calm one would come first, the red one last.
+    for (id, name, level_diff_m, taken_h_ago) in [
+        ("a-calm", "A calm", 0.01, 0.0),
+        ("b-amber", "B amber", 0.07, 0.0),
+        ("c-red", "C red", 0.15, 30.0),
+    ] {
+        config.name = name.into();
+        app.post(ADMIN, &format!("/api/v1/sites?id={id}"), &config)
+            .await
+            .expect::<serde_json::Value>(StatusCode::CREATED);
+        let taken = NewReading {
+            taken_at: hours_ago(taken_h_ago),
+            ..tilted(level_diff_m)
+        };
+        app.post(ADMIN, &format!("/api/v1/sites/{id}/readings"), &taken)
+            .await
+            .expect::<serde_json::Value>(StatusCode::CREATED);
+    }
+    let viewer = app.token(Role::Viewer).await;
+    let page = app.url(&format!("/#token={viewer}"));
+    with_browser(|browser| async move {
+        browser.set_window_size(1024, 1366).await.unwrap();
+        browser.goto(&page).await.unwrap();
+        let cards = wait_for("the three sites", async || {
+            let cards = browser
+                .execute(
+                    "return [...document.querySelectorAll('#sites > li')].map((li) => ({
+                       site: li.dataset.site, depth: li.querySelector('.depth')?.textContent,
+                       ks: li.querySelector('.ks')?.dataset.level, open: li.querySelector('.count')?.dataset.open,
+                       stale: li.querySelector('.when').dataset.stale, age: li.querySelector('.when').textContent,
+                       spark: li.querySelectorAll('.spark svg circle, .spark svg polyline').length }));",
+                    vec![],
+                )
+                .await
+                .ok()?;
+            let cards: Vec<serde_json::Value> = serde_json::from_value(cards).ok()?;
+            (cards.len() == 3).then_some(cards)
+        })
+        .await;
+        let order: Vec<&str> = cards.iter().map(|c| c["site"].as_str().unwrap()).collect();
+        assert_eq!(order, ["c-red", "b-amber", "a-calm"], "{cards:?}");
+        for card in &cards {
+            assert_eq!(card["depth"], "5.00 m", "{card}");
+            assert_eq!(card["ks"], "good", "{card}");
+            assert_eq!(card["spark"], 1, "one reading, one dot: {card}");
+        }
+        // The red site's tilt, and once the stale check has run its silence too.
+        assert_ne!(cards[0]["open"], "0", "{:?}", cards[0]);
+        assert_eq!([&cards[1]["open"], &cards[2]["open"]], ["1", "0"]);
+        // Its reading is older than its stale_after_h (4 h): grey.
+        assert_eq!(cards[0]["stale"], "true", "{:?}", cards[0]);
+        assert_eq!(cards[0]["age"], "30 h 0 min ago");
+        assert_eq!(cards[1]["stale"], "false", "{:?}", cards[1]);
     })
     .await;
 }

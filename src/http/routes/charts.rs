@@ -16,7 +16,7 @@ use crate::domain::history::{Span, line};
 use crate::domain::prediction::Prediction;
 use crate::domain::site::SiteId;
 use crate::http::AppState;
-use crate::http::chart::{CAUTION, Figure, LIMIT, XAxis, render};
+use crate::http::chart::{CAUTION, Figure, LIMIT, Size, XAxis, render, sparkline};
 use crate::http::error::{AppError, ErrorBody};
 use crate::http::extract::{Authorized, Viewer};
 use crate::http::i18n::{self, Lang};
@@ -32,6 +32,8 @@ pub enum Chart {
     DepthTime,
     DepthExcavation,
     KsTime,
+    /// The depth of the last 72 h as a line alone, for the site list.
+    Sparkline,
 }
 
 impl std::str::FromStr for Chart {
@@ -42,6 +44,7 @@ impl std::str::FromStr for Chart {
             "depth-time.svg" => Ok(Chart::DepthTime),
             "depth-excavation.svg" => Ok(Chart::DepthExcavation),
             "ks-time.svg" => Ok(Chart::KsTime),
+            "sparkline.svg" => Ok(Chart::Sparkline),
             _ => Err(AppError::not_found(format!("chart {name:?}"))),
         }
     }
@@ -52,20 +55,23 @@ impl std::str::FromStr for Chart {
 pub struct ChartParams {
     /// Only the readings of this many hours up to the latest (all when absent).
     pub hours: Option<f64>,
+    /// The width it is shown at (CSS pixels, 240–2400; 800 when absent): it is
+    /// drawn at that size, so its text is 15 px there.
+    pub width: Option<f64>,
 }
 
 /// A chart of the site's readings and of its stored prediction, as SVG.
 #[utoipa::path(get, path = "/sites/{site}/charts/{chart}", tag = "charts",
     params(("site" = String, Path, description = "Site id"),
            ("chart" = String, Path,
-            description = "`depth-time.svg`, `depth-excavation.svg` or `ks-time.svg`"),
+            description = "`depth-time.svg`, `depth-excavation.svg`, `ks-time.svg` or `sparkline.svg` (the depth of the last 72 h, a line alone)"),
            ChartParams,
            ("lang" = Option<String>, Query,
             description = "`en` or `zh-CN` (else the request's `Accept-Language`, else English)")),
     responses(
         (status = 200, content_type = "image/svg+xml", body = String),
         (status = 404, description = "No such site or chart, or no reading yet", body = ErrorBody),
-        (status = 422, description = "`hours` is not a positive number, or `lang` no known language", body = ErrorBody),
+        (status = 422, description = "`hours` is not a positive number, `width` no whole number of pixels from 240 to 2400, or `lang` no known language", body = ErrorBody),
     ))]
 async fn get_chart(
     State(app): State<AppState>,
@@ -81,10 +87,30 @@ async fn get_chart(
             "must be a positive number of hours",
         ));
     }
-    let data = app.service.chart_data(&site, params.hours).await?;
-    let svg = draw(chart, &data, lang)?;
+    let size = match params.width {
+        None => Size::default(),
+        Some(w) => (w.fract() == 0.0 && w >= 0.0 && w <= f64::from(u32::MAX))
+            .then(|| Size::new(w as u32))
+            .flatten()
+            .ok_or_else(|| {
+                let (least, most) = Size::WIDTHS.into_inner();
+                AppError::invalid(
+                    "width",
+                    format!("must be a whole number of pixels from {least} to {most}"),
+                )
+            })?,
+    };
+    let hours = match chart {
+        Chart::Sparkline => Some(SPARKLINE_H),
+        _ => params.hours,
+    };
+    let data = app.service.chart_data(&site, hours).await?;
+    let svg = draw(chart, &data, lang, size)?;
     Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg))
 }
+
+/// The span of a sparkline, whatever `hours` says.
+const SPARKLINE_H: f64 = 72.0;
 
 /// One point of a chart's data, measured or predicted.
 struct Point {
@@ -144,7 +170,7 @@ fn unix_s(t: &DateTime<FixedOffset>) -> f64 {
     t.timestamp_millis() as f64 / 1000.0
 }
 
-fn draw(chart: Chart, data: &ChartData, lang: Lang) -> Result<String, AppError> {
+fn draw(chart: Chart, data: &ChartData, lang: Lang, size: Size) -> Result<String, AppError> {
     let (site, prediction, start) = (&data.site.config, &data.prediction, data.start);
     let gap = gap_us(site);
     let predicted = predicted(prediction, &start);
@@ -160,6 +186,12 @@ fn draw(chart: Chart, data: &ChartData, lang: Lang) -> Result<String, AppError> 
         CAUTION,
     );
     let figure = match chart {
+        Chart::Sparkline => {
+            return Ok(sparkline(
+                &measured(spans, gap, false, |s| Some(s.depth_m)),
+                size,
+            ));
+        }
         Chart::DepthTime => Figure {
             title: i18n::text(lang, "chart.depth_time.title"),
             lang,
@@ -210,5 +242,5 @@ fn draw(chart: Chart, data: &ChartData, lang: Lang) -> Result<String, AppError> 
             band: Vec::new(),
         },
     };
-    render(figure).map_err(|e| AppError::Internal(anyhow::anyhow!("drawing a chart: {e}")))
+    render(figure, size).map_err(|e| AppError::Internal(anyhow::anyhow!("drawing a chart: {e}")))
 }
