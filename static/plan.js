@@ -20,7 +20,7 @@ const FULL_AT_M = 0.5;
 const HOLD_BELOW_M3 = 0.5;
 
 /** The chambers' shapes in plan metres (y north), and the outline's. */
-export function layout(config) {
+function layout(config) {
   const { chambers, caisson } = config;
   const r = caisson.outer_diameter_m / 2;
   const ring = chambers.filter((c) => c.blade_length_m > 0);
@@ -68,8 +68,9 @@ function roundLayout(config, r) {
 function gridLayout(chambers) {
   const xs = clusters(chambers.map((c) => c.x_m));
   const ys = clusters(chambers.map((c) => c.y_m));
-  const widthOf = (values, sizes) => values.map((v, i) => {
-    if (values.length === 1) return sizes;
+  // Each column as wide as halfway to its neighbours on both sides (`alone` if none).
+  const widthOf = (values, alone) => values.map((v, i) => {
+    if (values.length === 1) return alone;
     const left = i > 0 ? v - values[i - 1] : values[i + 1] - v;
     const right = i < values.length - 1 ? values[i + 1] - v : v - values[i - 1];
     return (left + right) / 2;
@@ -98,8 +99,8 @@ function gridLayout(chambers) {
   return { shapes, outline: rect(...extent), extent, round: false };
 }
 
-/** The distinct values among `values`, those closer than a tenth of the smallest
- * typical spacing taken as one (a survey's centroids are not exact). */
+/** The distinct values among `values`, those within 5 % of their mean spacing
+ * taken as one (a survey's centroids are not exact). */
 function clusters(values) {
   const sorted = [...values].sort((a, b) => a - b);
   const span = sorted[sorted.length - 1] - sorted[0];
@@ -141,7 +142,7 @@ function sector(r0, r1, from, to) {
 
 /** Each chamber's soil level against the mean of them all (m, positive when dug
  * deeper than the others): V/A, since chambers differ in area. */
-export function aheadOf(config, excavated) {
+function aheadOf(config, excavated) {
   const level = new Map(config.chambers.map((c) => [c.id, (excavated?.[c.id] ?? 0) / c.plan_area_m2]));
   const mean = [...level.values()].reduce((a, b) => a + b, 0) / level.size;
   return new Map([...level].map(([id, v]) => [id, v - mean]));
@@ -160,15 +161,15 @@ function signed(v, digits) {
   return Number(text.replace(',', '.')) === 0 ? text : `${v > 0 ? '+' : '−'}${text}`;
 }
 
-/** The plan of `site` at `prediction`'s state into `box` (a figure), `width` pixels
- * wide (else as wide as the box); `onTap(id, advice_m3)` when a chamber is tapped. */
-export function drawPlan(box, site, prediction, { width, onTap } = {}) {
+/** The plan of `site` at `prediction`'s state into `box` (a figure), as wide as the
+ * box (up to `MAX_WIDTH_PX`); `onTap(id, advice_m3)` when a chamber is tapped. */
+export function drawPlan(box, site, prediction, { onTap } = {}) {
   const config = site.config;
   const plan = layout(config);
   const [x0, y0, x1, y1] = plan.extent;
   const style = getComputedStyle(box);
   const inside = box.clientWidth - parseFloat(style.paddingLeft) - parseFloat(style.paddingRight);
-  const w = Math.max(240, Math.min(MAX_WIDTH_PX, Math.round(width ?? inside)));
+  const w = Math.max(240, Math.min(MAX_WIDTH_PX, Math.round(inside)));
   const scale = (w - 2 * MARGIN_PX) / (x1 - x0);
   const h = Math.round((y1 - y0) * scale + 2 * MARGIN_PX);
   // Plan metres to pixels, north up.
@@ -185,7 +186,7 @@ export function drawPlan(box, site, prediction, { width, onTap } = {}) {
     const [lx, ly] = px(...shape.label);
     // Ahead or behind in figures only where it is (colour is never the only sign).
     const level = signed(d, 2);
-    const lines = [[c.id, 'id'], [fixed(v, 0), 'volume'], [/\d*[1-9]/.test(level) ? level : '', 'ahead'], [advice, 'advice']]
+    const lines = [[c.id, 'id'], [fixed(v, 0), 'volume'], [/[1-9]/.test(level) ? level : '', 'ahead'], [advice, 'advice']]
       .filter(([text]) => text);
     const top = ly - ((lines.length - 1) * LINE_PX) / 2;
     const label = lines.map(([text, kind], i) => `<text x="${lx}" y="${top + i * LINE_PX}" class="${kind}">${escape(text)}</text>`).join('');

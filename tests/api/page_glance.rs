@@ -7,6 +7,7 @@ use caisson_watch::domain::access::Role;
 use caisson_watch::domain::reading::{ChamberVolume, NewReading};
 use caisson_watch::model::SiteConfig;
 use caisson_watch::model::config::Chamber;
+use caisson_watch::service::DEMO_SITE_ID;
 use fantoccini::{Client, Locator};
 use reqwest::StatusCode;
 use serde::Deserialize;
@@ -125,6 +126,13 @@ async fn the_plan_draws_the_demo_s_16_chambers_round_its_centre_and_a_tap_puts_a
             .await
             .unwrap();
         assert_eq!(focused, json!("f-C5"), "typing replaces it");
+
+        // The shift report draws it too, where the config puts each chamber.
+        browser
+            .goto(&app.url(&format!("/sites/{DEMO_SITE_ID}/report")))
+            .await
+            .unwrap();
+        assert_placed_as(&config, &drawn_chambers(&browser, 16).await);
     })
     .await;
 }
