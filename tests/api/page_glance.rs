@@ -293,6 +293,36 @@ async fn the_charts_fill_their_column_at_1024_px_with_labels_of_12_px_or_more_an
     .await;
 }
 
+#[tokio::test]
+async fn a_chart_is_drawn_at_the_width_asked_for_and_a_width_no_screen_has_is_refused_naming_it() {
+    let app = TestApp::start_with_demo().await;
+    let charts = format!("/api/v1/sites/{DEMO_SITE_ID}/charts");
+    let drawn = app
+        .get(ADMIN, &format!("{charts}/ks-time.svg?width=430"))
+        .await;
+    assert_eq!(drawn.status, StatusCode::OK, "{}", drawn.body);
+    assert!(
+        drawn.body.contains(r#"width="430" height="240""#),
+        "{}",
+        &drawn.body[..300]
+    );
+    let spark = app
+        .get(ADMIN, &format!("{charts}/sparkline.svg?width=240"))
+        .await;
+    assert!(
+        spark.body.contains(r#"width="240" height="48""#),
+        "{}",
+        spark.body
+    );
+    for width in ["100", "2401", "430.5", "-430"] {
+        let refused = app
+            .get(ADMIN, &format!("{charts}/depth-time.svg?width={width}"))
+            .await;
+        let error = refused.error(StatusCode::UNPROCESSABLE_ENTITY);
+        assert_eq!(error.field.as_deref(), Some("width"), "{width}");
+    }
+}
+
 // --- Every site at once ------------------------------------------------------------------
 
 /// A reading taken now at 5 m, nothing dug, whose level difference across the
