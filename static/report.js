@@ -3,9 +3,11 @@
 // the token the way the site page does, and prints on A4 from the browser.
 
 import {
-  alertText, api, ApiError, chartPath, el, escape, explain, fixed, kindName, ksLevel, levelName, recordText, showSignIn,
+  alertText, api, ApiError, el, escape, explain, fixed, kindName, ksLevel, levelName, recordText, showSignIn,
   startPage, t, token, when, wireSignOut,
 } from './common.js';
+import { showChart } from './chart.js';
+import { drawPlan } from './plan.js';
 
 const siteId = decodeURIComponent(location.pathname.split('/')[2] ?? '');
 const sitePath = `/sites/${encodeURIComponent(siteId)}`;
@@ -113,7 +115,7 @@ async function loadCharts(report) {
   await Promise.all([...document.querySelectorAll('.charts figure')].map(async (fig) => {
     const query = 'timed' in fig.dataset ? { hours } : {};
     try {
-      fig.innerHTML = await api(chartPath(sitePath, fig.dataset.chart, query), { accept: 'image/svg+xml' });
+      await showChart(fig, sitePath, query);
     } catch (e) {
       fig.textContent = t('charts.unavailable', { why: explain(e) });
     }
@@ -131,6 +133,8 @@ async function load() {
     const report = await api(`${sitePath}/report?shift=${encodeURIComponent(start)}`);
     render(site, report);
     $('report').hidden = false;
+    // Once shown, so that it is drawn at the width it has.
+    drawPlan($('plan'), site, report.prediction);
     status('');
     await loadCharts(report);
     // For automated checks (and printing): everything is drawn.

@@ -2,9 +2,11 @@
 // and the reading form with its outbox for readings made while offline.
 
 import {
-  age, alertText, api, ApiError, chartPath, el, escape, explain, fixed, kindName, ksLevel, levelName,
+  age, alertText, api, ApiError, el, escape, explain, fixed, kindName, ksLevel, levelName, levelText,
   Offline, poll, recordText, showSignIn, startPage, t, token, when, wireSignOut,
 } from './common.js';
+import { showChart } from './chart.js';
+import { drawPlan } from './plan.js';
 import { buildReading, cumulativeBase, formField, formFieldsOf, Outbox } from './reading.js';
 
 const POLL_MS = 15000;
@@ -64,13 +66,6 @@ function buildCards() {
     `<div class="card advice"><h3>${escape(t('now.advice_title'))}</h3>
       <p class="mid" id="advice-total"></p><p class="sub" id="advice-detail"></p></div>`,
   ].join('');
-}
-
-/** "N−S 12 mm, N deeper" for a level difference (m) positive when `deeper` is. */
-function levelText(axis, diffM, deeper, other) {
-  const mm = Math.round(diffM * 1000);
-  return mm === 0 ? t('now.level_zero', { axis })
-    : t('now.level_diff', { axis, mm: fixed(Math.abs(mm), 0), side: t(`now.side.${mm > 0 ? deeper : other}`) });
 }
 
 function freeingVolume(m3) {
@@ -246,6 +241,22 @@ async function loadRecord() {
   $('forecast-record-text').textContent = recordText(record.windows[1]);
 }
 
+// --- The caisson's plan ------------------------------------------------------------
+
+function renderPlan() {
+  drawPlan($('plan'), site, prediction, { onTap: putAdvice });
+}
+
+/** A chamber tapped on the plan: its advised volume (to the m³ the plan shows) into
+ * its field, selected so that typing replaces it. */
+function putAdvice(id, adviceM3) {
+  const input = $(`f-${id}`);
+  if (!input) return;
+  if (adviceM3 !== null) input.value = fixed(adviceM3, 0);
+  input.focus();
+  input.select();
+}
+
 // The time charts' span: the last few days show the shift; all shows the sinking.
 let chartHours = '72';
 
@@ -253,8 +264,7 @@ async function loadCharts() {
   await Promise.all([...document.querySelectorAll('#charts figure')].map(async (fig) => {
     const query = 'timed' in fig.dataset && chartHours ? { hours: chartHours } : {};
     try {
-      // Drawn by the service; inlined so the text scales with the page.
-      fig.innerHTML = await api(chartPath(sitePath, fig.dataset.chart, query), { accept: 'image/svg+xml' });
+      await showChart(fig, sitePath, query);
     } catch (e) {
       if (!(e instanceof Offline)) fig.textContent = t('charts.unavailable', { why: explain(e) });
     }
@@ -276,6 +286,7 @@ async function refresh() {
     prediction = next;
     renderNow();
     renderTotals();
+    if (changed) renderPlan();
     if (changed) {
       loadCharts();
       loadRecord().catch((e) => { if (!(e instanceof Offline)) $('forecast-record-text').textContent = explain(e); });
@@ -299,6 +310,7 @@ async function loadSite() {
   buildCards();
   // A new config revision keeps what is being typed unless the chambers changed.
   if (site.config.chambers.map((c) => c.id).join() !== chambersBefore) buildForm();
+  renderPlan();
 }
 
 // --- The reading form ----------------------------------------------------------
@@ -546,5 +558,19 @@ if (!token()) {
   setInterval(refresh, POLL_MS);
   setInterval(() => outbox.items().length && flush(), RETRY_MS);
   setInterval(renderAge, 30000);
+  // The plan and the charts are drawn to the width shown: again when that changes
+  // (a tablet turned).
+  const redrawn = (id, draw) => {
+    let drawnWidth = $(id).clientWidth;
+    new ResizeObserver(() => {
+      const width = $(id).clientWidth;
+      if (site && Math.abs(width - drawnWidth) > 8) {
+        drawnWidth = width;
+        draw();
+      }
+    }).observe($(id));
+  };
+  redrawn('plan', renderPlan);
+  redrawn('charts', loadCharts);
   addEventListener('online', flush);
 }

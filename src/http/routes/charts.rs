@@ -1,9 +1,9 @@
 //! A site's charts as SVG (drawn by `http::chart`): depth against time, depth
 //! against cumulative excavation (the paper's Fig. 8) and K_s against time, each
 //! with the stored prediction's shift drawn on as a dashed line, and on the depth
-//! chart its band (p10–p90, once the site has one) shaded; and the record of its
-//! forecasts, each scored shift's forecast penetration against what the readings
-//! showed.
+//! chart its band (p10–p90, once the site has one) shaded; a sparkline; and the
+//! record of the forecasts, each scored shift's forecast penetration against what
+//! the readings showed.
 
 use axum::extract::{Path, Query, State};
 use axum::http::header;
@@ -19,7 +19,7 @@ use crate::domain::history::{Span, line};
 use crate::domain::prediction::Prediction;
 use crate::domain::site::SiteId;
 use crate::http::AppState;
-use crate::http::chart::{CAUTION, Figure, LIMIT, XAxis, render};
+use crate::http::chart::{CAUTION, Figure, LIMIT, Size, XAxis, render, sparkline};
 use crate::http::error::{AppError, ErrorBody};
 use crate::http::extract::{Authorized, Viewer};
 use crate::http::i18n::{self, Lang};
@@ -35,6 +35,9 @@ pub enum Chart {
     DepthTime,
     DepthExcavation,
     KsTime,
+    /// The depth of the last 72 h as a line alone, for the site list.
+    Sparkline,
+    /// The record of the forecasts: each scored shift's forecast and outcome.
     ForecastShifts,
 }
 
@@ -46,6 +49,7 @@ impl std::str::FromStr for Chart {
             "depth-time.svg" => Ok(Chart::DepthTime),
             "depth-excavation.svg" => Ok(Chart::DepthExcavation),
             "ks-time.svg" => Ok(Chart::KsTime),
+            "sparkline.svg" => Ok(Chart::Sparkline),
             "forecast-shifts.svg" => Ok(Chart::ForecastShifts),
             _ => Err(AppError::not_found(format!("chart {name:?}"))),
         }
@@ -57,20 +61,23 @@ impl std::str::FromStr for Chart {
 pub struct ChartParams {
     /// Only the readings of this many hours up to the latest (all when absent).
     pub hours: Option<f64>,
+    /// The width it is shown at (CSS pixels, 240–2400; 800 when absent): it is
+    /// drawn at that size, so its text is 15 px there.
+    pub width: Option<f64>,
 }
 
 /// A chart of the site's readings and of its stored prediction, as SVG.
 #[utoipa::path(get, path = "/sites/{site}/charts/{chart}", tag = "charts",
     params(("site" = String, Path, description = "Site id"),
            ("chart" = String, Path,
-            description = "`depth-time.svg`, `depth-excavation.svg`, `ks-time.svg` or `forecast-shifts.svg` (the latest 100 scored shifts; `hours` does not apply)"),
+            description = "`depth-time.svg`, `depth-excavation.svg`, `ks-time.svg`, `sparkline.svg` (the depth of the last 72 h, a line alone) or `forecast-shifts.svg` (the latest 100 scored shifts' forecast and outcome; `hours` does not apply)"),
            ChartParams,
            ("lang" = Option<String>, Query,
             description = "`en` or `zh-CN` (else the request's `Accept-Language`, else English)")),
     responses(
         (status = 200, content_type = "image/svg+xml", body = String),
         (status = 404, description = "No such site or chart, or no reading yet", body = ErrorBody),
-        (status = 422, description = "`hours` is not a positive number, or `lang` no known language", body = ErrorBody),
+        (status = 422, description = "`hours` is not a positive number, `width` no whole number of pixels from 240 to 2400, or `lang` no known language", body = ErrorBody),
     ))]
 async fn get_chart(
     State(app): State<AppState>,
@@ -86,15 +93,35 @@ async fn get_chart(
             "must be a positive number of hours",
         ));
     }
+    let size = match params.width {
+        None => Size::default(),
+        Some(w) => (w.fract() == 0.0 && w >= 0.0 && w <= f64::from(u32::MAX))
+            .then(|| Size::new(w as u32))
+            .flatten()
+            .ok_or_else(|| {
+                let (least, most) = Size::WIDTHS.into_inner();
+                AppError::invalid(
+                    "width",
+                    format!("must be a whole number of pixels from {least} to {most}"),
+                )
+            })?,
+    };
+    let hours = match chart {
+        Chart::Sparkline => Some(SPARKLINE_H),
+        _ => params.hours,
+    };
     let svg = if chart == Chart::ForecastShifts {
         let (record, offset) = app.service.forecast_chart(&site).await?;
-        draw_record(&record, offset, lang)?
+        draw_record(&record, offset, lang, size)?
     } else {
-        let data = app.service.chart_data(&site, params.hours).await?;
-        draw(chart, &data, lang)?
+        let data = app.service.chart_data(&site, hours).await?;
+        draw(chart, &data, lang, size)?
     };
     Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg))
 }
+
+/// The span of a sparkline, whatever `hours` says.
+const SPARKLINE_H: f64 = 72.0;
 
 /// One point of a chart's data, measured or predicted.
 struct Point {
@@ -154,7 +181,7 @@ fn unix_s(t: &DateTime<FixedOffset>) -> f64 {
     t.timestamp_millis() as f64 / 1000.0
 }
 
-fn draw(chart: Chart, data: &ChartData, lang: Lang) -> Result<String, AppError> {
+fn draw(chart: Chart, data: &ChartData, lang: Lang, size: Size) -> Result<String, AppError> {
     let (site, prediction, start) = (&data.site.config, &data.prediction, data.start);
     let gap = gap_us(site);
     let predicted = predicted(prediction, &start);
@@ -174,6 +201,12 @@ fn draw(chart: Chart, data: &ChartData, lang: Lang) -> Result<String, AppError> 
             return Err(AppError::Internal(anyhow::anyhow!(
                 "the record's chart is drawn from the record, not the readings"
             )));
+        }
+        Chart::Sparkline => {
+            return Ok(sparkline(
+                &measured(spans, gap, false, |s| Some(s.depth_m)),
+                size,
+            ));
         }
         Chart::DepthTime => Figure {
             title: i18n::text(lang, "chart.depth_time.title"),
@@ -225,19 +258,24 @@ fn draw(chart: Chart, data: &ChartData, lang: Lang) -> Result<String, AppError> 
             band: Vec::new(),
         },
     };
-    rendered(figure)
+    rendered(figure, size)
 }
 
-fn rendered(figure: Figure) -> Result<String, AppError> {
-    render(figure).map_err(|e| AppError::Internal(anyhow::anyhow!("drawing a chart: {e}")))
+fn rendered(figure: Figure, size: Size) -> Result<String, AppError> {
+    render(figure, size).map_err(|e| AppError::Internal(anyhow::anyhow!("drawing a chart: {e}")))
 }
 
 /// Each scored shift's penetration at its end: what the readings showed, solid;
 /// its forecast, dashed; the forecast's band, shaded.
-fn draw_record(record: &ForecastSkill, offset: FixedOffset, lang: Lang) -> Result<String, AppError> {
+fn draw_record(
+    record: &ForecastSkill,
+    offset: FixedOffset,
+    lang: Lang,
+    size: Size,
+) -> Result<String, AppError> {
     let oldest_first = || record.shifts.iter().rev();
     let end = |s: &ScoredShift| unix_s(&s.end);
-    rendered(Figure {
+    let figure = Figure {
         title: i18n::text(lang, "chart.forecast_shifts.title"),
         lang,
         x_axis: XAxis::Time(offset),
@@ -249,5 +287,6 @@ fn draw_record(record: &ForecastSkill, offset: FixedOffset, lang: Lang) -> Resul
         band: oldest_first()
             .filter_map(|s| Some((end(s), s.p10_m?, s.p90_m?)))
             .collect(),
-    })
+    };
+    rendered(figure, size)
 }
