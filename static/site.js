@@ -235,10 +235,12 @@ async function loadAlerts() {
   renderHistory(alerts, audit);
 }
 
-/** The record of the site's forecasts, in words: its latest 30 scored shifts. */
+/** The record of the site's forecasts: its latest 30 scored shifts in words, and
+ * the chart of its latest 100. */
 async function loadRecord() {
   const record = await api(`${sitePath}/forecast-skill`);
   $('forecast-record-text').textContent = recordText(record.windows[1]);
+  await showChart(document.querySelector('#record figure'), sitePath, {});
 }
 
 // --- The caisson's plan ------------------------------------------------------------
@@ -255,6 +257,10 @@ function putAdvice(id, adviceM3) {
   if (adviceM3 !== null) input.value = fixed(adviceM3, 0);
   input.focus();
   input.select();
+}
+
+function showRecord() {
+  loadRecord().catch((e) => { if (!(e instanceof Offline)) $('forecast-record-text').textContent = explain(e); });
 }
 
 // The time charts' span: the last few days show the shift; all shows the sinking.
@@ -289,7 +295,7 @@ async function refresh() {
     if (changed) renderPlan();
     if (changed) {
       loadCharts();
-      loadRecord().catch((e) => { if (!(e instanceof Offline)) $('forecast-record-text').textContent = explain(e); });
+      showRecord();
       loadLatest();
     }
     await loadAlerts();
@@ -572,5 +578,6 @@ if (!token()) {
   };
   redrawn('plan', renderPlan);
   redrawn('charts', loadCharts);
+  redrawn('record', showRecord);
   addEventListener('online', flush);
 }
