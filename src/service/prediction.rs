@@ -138,11 +138,21 @@ pub(super) async fn model_input(
         None => {
             let lookback = TimeDelta::milliseconds((site.config.plan_lookback_h * 3.6e6) as i64);
             let since = latest.taken_at - lookback;
-            let recent = observed(conn, site, latest.taken_at, pending).await?;
-            let with_volumes = recent
+            // Volumes within the lookback: the model digs the default plan. Else the
+            // trend, of the longer record it reads.
+            let with_volumes = observed(conn, site, since, pending)
+                .await?
                 .iter()
-                .any(|o| o.has_volumes && o.taken_at_us >= since.timestamp_micros());
-            let trend = (!with_volumes).then(|| Trend::of(&recent, site.config.shift_hours));
+                .any(|o| o.has_volumes);
+            let trend = match with_volumes {
+                true => None,
+                false => {
+                    let reach_h = TREND_SHIFTS * site.config.shift_hours;
+                    let from = latest.taken_at - TimeDelta::milliseconds((reach_h * 3.6e6) as i64);
+                    let recent = observed(conn, site, from, pending).await?;
+                    Some(Trend::of(&recent, site.config.shift_hours))
+                }
+            };
             let stored_first = conn.first_reading_since(&site.id, since).await?;
             let first = stored_first
                 .iter()
@@ -195,16 +205,14 @@ pub(super) async fn model_input(
     }))
 }
 
-/// The counted readings of the depth trend's reach before `latest`, with
-/// `pending` counted as stored, oldest first.
+/// The counted readings taken from `from` on, with `pending` counted as stored,
+/// oldest first.
 async fn observed(
     conn: &mut dyn Reads,
     site: &Site,
-    latest: DateTime<FixedOffset>,
+    from: DateTime<FixedOffset>,
     pending: &[&NewReading],
 ) -> ServiceResult<Vec<Observed>> {
-    let reach_h = (TREND_SHIFTS * site.config.shift_hours).max(site.config.plan_lookback_h);
-    let from = latest - TimeDelta::milliseconds((reach_h * 3.6e6) as i64);
     let mut recent = conn
         .observed_since(&site.id, from.timestamp_micros())
         .await?;
