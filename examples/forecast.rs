@@ -90,7 +90,9 @@ fn read_record(path: &PathBuf) -> Vec<Row> {
 
 /// The depth at `at`, interpolated (the record is every 10 minutes, with no gap).
 fn depth_at(rows: &[Row], at: DateTime<FixedOffset>) -> f64 {
-    let i = rows.partition_point(|r| r.taken_at <= at).clamp(1, rows.len() - 1);
+    let i = rows
+        .partition_point(|r| r.taken_at <= at)
+        .clamp(1, rows.len() - 1);
     let (a, b) = (&rows[i - 1], &rows[i]);
     let f = (at - a.taken_at).as_seconds_f64() / (b.taken_at - a.taken_at).as_seconds_f64();
     a.depth_m + (b.depth_m - a.depth_m) * f.clamp(0.0, 1.0)
@@ -106,7 +108,9 @@ fn site_config(shift_h: f64) -> Value {
     site
 }
 
-async fn replay(client: &reqwest::Client, base: &str, id: &str, rows: &[Row]) -> Value {
+/// Posts `rows` one by one; the record read back, and each post's time (ms).
+async fn replay(client: &reqwest::Client, base: &str, id: &str, rows: &[Row]) -> (Value, Vec<f64>) {
+    let mut posts_ms = Vec::with_capacity(rows.len());
     for (k, row) in rows.iter().enumerate() {
         let reading = json!({
             "taken_at": row.taken_at.to_rfc3339(),
@@ -115,6 +119,7 @@ async fn replay(client: &reqwest::Client, base: &str, id: &str, rows: &[Row]) ->
             "tilt_ew_deg": row.tilt_ew_deg,
             "client_id": format!("replay-{k}"),
         });
+        let t = Instant::now();
         let res = client
             .post(format!("{base}/sites/{id}/readings"))
             .bearer_auth(ADMIN)
@@ -122,9 +127,14 @@ async fn replay(client: &reqwest::Client, base: &str, id: &str, rows: &[Row]) ->
             .send()
             .await
             .unwrap();
-        assert!(res.status().is_success(), "row {k}: {}", res.text().await.unwrap());
+        assert!(
+            res.status().is_success(),
+            "row {k}: {}",
+            res.text().await.unwrap()
+        );
+        posts_ms.push(t.elapsed().as_secs_f64() * 1e3);
     }
-    client
+    let record = client
         .get(format!("{base}/sites/{id}/forecast-skill"))
         .bearer_auth(ADMIN)
         .send()
@@ -132,7 +142,15 @@ async fn replay(client: &reqwest::Client, base: &str, id: &str, rows: &[Row]) ->
         .unwrap()
         .json()
         .await
-        .unwrap()
+        .unwrap();
+    (record, posts_ms)
+}
+
+/// The median of `times` (not empty).
+fn median(times: &[f64]) -> f64 {
+    let mut sorted = times.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    sorted[sorted.len() / 2]
 }
 
 fn number(v: &Value) -> f64 {
@@ -149,7 +167,11 @@ async fn main() {
             .unwrap()
             .join("caisson-watch")
     });
-    assert!(bin.exists(), "{} is not built: cargo build --release", bin.display());
+    assert!(
+        bin.exists(),
+        "{} is not built: cargo build --release",
+        bin.display()
+    );
     let dir = tempfile::tempdir().unwrap();
     let server = Server::start(&bin, &dir.path().join("forecast.db"), "127.0.0.1:0", ADMIN);
     let base = format!("http://{}/api/v1", server.addr);
@@ -174,7 +196,7 @@ async fn main() {
                 .unwrap();
             assert!(res.status().is_success(), "{}", res.text().await.unwrap());
             let t = Instant::now();
-            let skill = replay(&client, &base, &id, &rows).await;
+            let (skill, posts_ms) = replay(&client, &base, &id, &rows).await;
             let all = &skill["windows"][2];
             // On the listed shifts with three before them: the service, persistence
             // and the mean of the last three shifts, from the readings.
@@ -188,9 +210,14 @@ async fn main() {
                     let start = DateTime::parse_from_rfc3339(s["start"].as_str()?).ok()?;
                     (start - shift * 3 >= first).then(|| {
                         let actual = number(&s["actual_m"]);
-                        let mean3 = (depth_at(&rows, start) - depth_at(&rows, start - shift * 3)) / 3.0;
-                        [number(&s["predicted_m"]), number(&s["persistence_m"]), mean3]
-                            .map(|f| (f - actual).abs())
+                        let mean3 =
+                            (depth_at(&rows, start) - depth_at(&rows, start - shift * 3)) / 3.0;
+                        [
+                            number(&s["predicted_m"]),
+                            number(&s["persistence_m"]),
+                            mean3,
+                        ]
+                        .map(|f| (f - actual).abs())
                     })
                 })
                 .collect();
@@ -211,7 +238,15 @@ async fn main() {
                 mae(1),
                 mae(2),
             );
-            eprintln!("{id}: {} readings in {:.1} s", rows.len(), t.elapsed().as_secs_f64());
+            // What a post costs as the record grows: its first and its last 500.
+            let n = posts_ms.len().min(500);
+            eprintln!(
+                "{id}: {} readings in {:.1} s; a post's median {:.2} ms over the first {n}, {:.2} ms over the last {n}",
+                rows.len(),
+                t.elapsed().as_secs_f64(),
+                median(&posts_ms[..n]),
+                median(&posts_ms[posts_ms.len() - n..]),
+            );
         }
     }
 }

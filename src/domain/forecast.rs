@@ -95,7 +95,9 @@ impl Trend {
             let known = &history[..history.partition_point(|o| o.taken_at_us <= start)];
             let actual = depth_along(history, start + shift_us) - depth_along(history, start);
             for (error, shifts) in errors.iter_mut().zip(HALF_LIVES) {
-                *error += (Self::weighted(known, shifts * shift_h).depth_m_per_h * shift_h - actual).abs();
+                *error += (Self::weighted(known, shifts * shift_h).depth_m_per_h * shift_h
+                    - actual)
+                    .abs();
             }
             judged += 1;
         }
@@ -222,9 +224,7 @@ impl Shifts {
     /// `shift_origin`, else the first reading's time (`first_us`).
     pub fn of(site: &SiteConfig, first_us: i64) -> Self {
         Self {
-            origin_us: site
-                .shift_origin
-                .map_or(first_us, |o| o.timestamp_micros()),
+            origin_us: site.shift_origin.map_or(first_us, |o| o.timestamp_micros()),
             length_us: ((site.shift_hours * 3.6e9).round() as i64).max(1),
         }
     }
@@ -465,12 +465,19 @@ pub fn record_band(
         .collect::<Vec<_>>();
     let end = central.final_point.depth_m;
     let (p10, p90) = (end + lo * width, end + hi * width);
-    let ks_max = points.iter().map(|p| p.ks).fold(f64::NEG_INFINITY, f64::max);
+    let ks_max = points
+        .iter()
+        .map(|p| p.ks)
+        .fold(f64::NEG_INFINITY, f64::max);
     Some(Band {
         p10_m: p10,
         p50_m: end.clamp(p10, p90),
         p90_m: p90,
-        p_ks_high: if ks_max >= site.alerts.ks_high { 1.0 } else { 0.0 },
+        p_ks_high: if ks_max >= site.alerts.ks_high {
+            1.0
+        } else {
+            0.0
+        },
         over_shift,
         source: BandSource::Record,
         scored_shifts: Some(n as u32),
@@ -513,7 +520,9 @@ mod tests {
 
     #[test]
     fn a_steady_sinking_is_its_own_trend_whatever_the_weights() {
-        let history: Vec<_> = (0..=48).map(|h| observed(h as f64, 5.0 + 0.02 * h as f64)).collect();
+        let history: Vec<_> = (0..=48)
+            .map(|h| observed(h as f64, 5.0 + 0.02 * h as f64))
+            .collect();
         let trend = Trend::of(&history, 8.0);
         assert!((trend.depth_m_per_h - 0.02).abs() < 1e-12, "{trend:?}");
         let one = Trend::weighted(&history, 8.0);
@@ -523,7 +532,9 @@ mod tests {
     #[test]
     fn the_latest_shift_weighs_most_in_the_trend() {
         // 0.01 m/h for a day, then 0.03 m/h for the last 8 h.
-        let mut history: Vec<_> = (0..=24).map(|h| observed(h as f64, 5.0 + 0.01 * h as f64)).collect();
+        let mut history: Vec<_> = (0..=24)
+            .map(|h| observed(h as f64, 5.0 + 0.01 * h as f64))
+            .collect();
         history.extend((25..=32).map(|h| observed(h as f64, 5.24 + 0.03 * (h - 24) as f64)));
         let rate = Trend::weighted(&history, 8.0).depth_m_per_h;
         assert!(rate > 0.02 && rate < 0.03, "{rate}");
@@ -549,7 +560,9 @@ mod tests {
     #[test]
     fn a_pace_that_grows_is_followed_and_one_that_swings_is_forecast_nearer_its_mean() {
         let growing: Vec<f64> = (0..12).map(|k| 0.005 + 0.002 * k as f64).collect();
-        let swinging: Vec<f64> = (0..12).map(|k| if k % 2 == 0 { 0.01 } else { 0.03 }).collect();
+        let swinging: Vec<f64> = (0..12)
+            .map(|k| if k % 2 == 0 { 0.01 } else { 0.03 })
+            .collect();
         let grows = Trend::of(&dug_at(&growing), 8.0).depth_m_per_h;
         let swings = Trend::of(&dug_at(&swinging), 8.0).depth_m_per_h;
         // The last shift went at 0.027 and 0.03 m/h; the means are 0.016 and 0.02.
@@ -583,8 +596,14 @@ mod tests {
             origin_us: 2 * HOUR,
             length_us: 8 * HOUR,
         };
-        assert_eq!(shifts.ends_near(0, 30 * HOUR, i64::MAX / 4), vec![2 * HOUR, 10 * HOUR, 18 * HOUR, 26 * HOUR]);
-        assert_eq!(shifts.ends_near(10 * HOUR, 18 * HOUR, i64::MAX / 4), vec![18 * HOUR]);
+        assert_eq!(
+            shifts.ends_near(0, 30 * HOUR, i64::MAX / 4),
+            vec![2 * HOUR, 10 * HOUR, 18 * HOUR, 26 * HOUR]
+        );
+        assert_eq!(
+            shifts.ends_near(10 * HOUR, 18 * HOUR, i64::MAX / 4),
+            vec![18 * HOUR]
+        );
         // A gap of ten days: only the ends within 9 h of either side.
         assert_eq!(
             shifts.ends_near(0, 240 * HOUR, 9 * HOUR),
@@ -618,7 +637,10 @@ mod tests {
         let first = SkillWindow::of(&shifts, Some(1));
         assert_eq!(first.scored, 1);
         let none = SkillWindow::of(&[], None);
-        assert_eq!((none.scored, none.mae_m, none.skill, none.band_coverage), (0, None, None, None));
+        assert_eq!(
+            (none.scored, none.mae_m, none.skill, none.band_coverage),
+            (0, None, None, None)
+        );
     }
 
     #[test]
@@ -636,15 +658,23 @@ mod tests {
             tilt_ew_deg_per_h: 0.0,
         };
         let central = trend_simulation(&site, &state, &trend, 10.0);
-        let errors = [-0.05, 0.04, -0.02, 0.01, 0.03, -0.01, 0.02, -0.04, 0.0, 0.05, 0.015];
+        let errors = [
+            -0.05, 0.04, -0.02, 0.01, 0.03, -0.01, 0.02, -0.04, 0.0, 0.05, 0.015,
+        ];
         let record: Vec<_> = errors.iter().map(|e| shift(0.1, 0.1 + e, None)).collect();
         assert_eq!(record_band(&site, &state, &central, &record[..9]), None);
         let band = record_band(&site, &state, &central, &record[..10]).unwrap();
         // Ten shifts: the band reaches the widest errors seen.
         let width = 0.01 * site.shift_hours + BAND_SCALE_FLOOR_M;
         let end = central.final_point.depth_m;
-        assert!((band.p10_m - (end - 0.05 / 0.13 * width)).abs() < 1e-9, "{band:?}");
-        assert!((band.p90_m - (end + 0.05 / 0.13 * width)).abs() < 1e-9, "{band:?}");
+        assert!(
+            (band.p10_m - (end - 0.05 / 0.13 * width)).abs() < 1e-9,
+            "{band:?}"
+        );
+        assert!(
+            (band.p90_m - (end + 0.05 / 0.13 * width)).abs() < 1e-9,
+            "{band:?}"
+        );
         assert_eq!(band.source, BandSource::Record);
         assert_eq!(band.scored_shifts, Some(10));
         assert_eq!(band.over_shift.last().unwrap().p90_m, band.p90_m);

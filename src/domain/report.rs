@@ -7,8 +7,8 @@ use chrono::{DateTime, FixedOffset, TimeDelta};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use super::forecast::SkillWindow;
 use super::alert::Alert;
+use super::forecast::SkillWindow;
 use super::prediction::Prediction;
 use super::reading::{Reading, VolumeLedger};
 use super::site::Site;

@@ -98,7 +98,15 @@ impl Service {
         let ledger = VolumeLedger::new(posted);
         self.model_runs
             .run(move |_| {
-                shift_report(&site, (start, end), ledger, readings, &alerts, prediction, record)
+                shift_report(
+                    &site,
+                    (start, end),
+                    ledger,
+                    readings,
+                    &alerts,
+                    prediction,
+                    record,
+                )
             })
             .await
     }

@@ -67,7 +67,9 @@ impl Service {
     ) -> ServiceResult<(ForecastSkill, FixedOffset)> {
         let mut conn = self.store.read().await?;
         let site = load(&mut *conn, site_id).await?;
-        let shifts = conn.scored_shifts(&site.id, Some(SHIFTS_SHOWN as u32)).await?;
+        let shifts = conn
+            .scored_shifts(&site.id, Some(SHIFTS_SHOWN as u32))
+            .await?;
         let offset = conn
             .latest_taken_at(&site.id)
             .await?

@@ -180,7 +180,9 @@ pub(super) async fn model_input(
     // band is from the site's record of them.
     let (fit, scored) = match trend {
         Some(_) => {
-            let scored = conn.scored_shifts(&site.id, Some(RECORD_BAND_SHIFTS as u32)).await?;
+            let scored = conn
+                .scored_shifts(&site.id, Some(RECORD_BAND_SHIFTS as u32))
+                .await?;
             (None, scored)
         }
         None => (fit, Vec::new()),
@@ -216,13 +218,16 @@ async fn observed(
     let mut recent = conn
         .observed_since(&site.id, from.timestamp_micros())
         .await?;
-    let pending = pending.iter().filter(|p| p.taken_at >= from).map(|p| Observed {
-        taken_at_us: p.taken_at.timestamp_micros(),
-        depth_m: p.depth_m,
-        tilt_ns_deg: p.tilt_ns_deg,
-        tilt_ew_deg: p.tilt_ew_deg,
-        has_volumes: !p.chambers.is_empty(),
-    });
+    let pending = pending
+        .iter()
+        .filter(|p| p.taken_at >= from)
+        .map(|p| Observed {
+            taken_at_us: p.taken_at.timestamp_micros(),
+            depth_m: p.depth_m,
+            tilt_ns_deg: p.tilt_ns_deg,
+            tilt_ew_deg: p.tilt_ew_deg,
+            has_volumes: !p.chambers.is_empty(),
+        });
     recent.extend(pending);
     // Stable: a pending reading taken with a stored one comes after it, as stored.
     recent.sort_by_key(|o| o.taken_at_us);

@@ -826,7 +826,8 @@ pub trait ForecastReads: Send {
     async fn observed_since(&mut self, site_id: &str, from_us: i64) -> StoreResult<Vec<Observed>>;
     /// The forecast of the latest counted reading at or before `at_us`: `None`
     /// where there is none, or its prediction was never stored (an imported row).
-    async fn forecast_in_force(&mut self, site_id: &str, at_us: i64) -> StoreResult<Option<Issued>>;
+    async fn forecast_in_force(&mut self, site_id: &str, at_us: i64)
+    -> StoreResult<Option<Issued>>;
     /// The latest counted reading at or before `at_us` and the first at or after
     /// it: `(taken_at_us, depth_m)`.
     async fn depths_around(

@@ -13,9 +13,11 @@ use reqwest::StatusCode;
 use serde_json::Value;
 
 use crate::helpers::browser::{wait_for, wait_for_text, with_browser};
-use fantoccini::Locator;
 use crate::helpers::histories::post_all;
-use crate::helpers::{ADMIN, SITE, TestApp, all_chambers, hours_ago, reading, sb_case, site_config};
+use crate::helpers::{
+    ADMIN, SITE, TestApp, all_chambers, hours_ago, reading, sb_case, site_config,
+};
+use fantoccini::Locator;
 
 const SKILL: &str = "/api/v1/sites/test-site/forecast-skill";
 
@@ -66,7 +68,10 @@ fn dug_at_random(seed: u64, hours: f64) -> Vec<NewReading> {
         .map(|p| NewReading {
             tilt_ns_deg: p.tilt_ns_deg + tilt_noise.sample(&mut rng),
             tilt_ew_deg: p.tilt_ew_deg + tilt_noise.sample(&mut rng),
-            ..reading(hours_ago(hours + 1.0 - p.t_h), p.depth_m + depth_noise.sample(&mut rng))
+            ..reading(
+                hours_ago(hours + 1.0 - p.t_h),
+                p.depth_m + depth_noise.sample(&mut rng),
+            )
         })
         .collect()
 }
@@ -131,7 +136,16 @@ async fn a_shift_whose_outcome_is_known_is_scored_exactly() {
     app.create_site_with(&site_with_shifts(8.0)).await;
     let t0 = hours_ago(30.0);
     // Off the shifts' boundaries (0, 8, 16, 24 h), within `stale_after_h` of each.
-    let readings = [(0.0, 5.0), (3.0, 5.06), (7.0, 5.1), (9.5, 5.2), (14.0, 5.26), (18.0, 5.31), (23.0, 5.4), (26.0, 5.45)];
+    let readings = [
+        (0.0, 5.0),
+        (3.0, 5.06),
+        (7.0, 5.1),
+        (9.5, 5.2),
+        (14.0, 5.26),
+        (18.0, 5.31),
+        (23.0, 5.4),
+        (26.0, 5.45),
+    ];
     let mut in_force_at_8 = None;
     for (hour, depth) in readings {
         let recorded = app.record(&at(t0, hour, depth)).await;
@@ -150,8 +164,14 @@ async fn a_shift_whose_outcome_is_known_is_scored_exactly() {
     let start: DateTime<FixedOffset> = second["start"].as_str().unwrap().parse().unwrap();
     assert_eq!(start, t0 + TimeDelta::hours(8));
     assert!((f(&second["predicted_m"]) - in_force_at_8.unwrap()).abs() < 1e-12);
-    assert!((f(&second["actual_m"]) - (depth(16.0) - depth(8.0))).abs() < 1e-9, "{second}");
-    assert!((f(&second["persistence_m"]) - (depth(8.0) - 5.0)).abs() < 1e-9, "{second}");
+    assert!(
+        (f(&second["actual_m"]) - (depth(16.0) - depth(8.0))).abs() < 1e-9,
+        "{second}"
+    );
+    assert!(
+        (f(&second["persistence_m"]) - (depth(8.0) - 5.0)).abs() < 1e-9,
+        "{second}"
+    );
     let window = all(&record);
     let errors: Vec<f64> = shifts
         .iter()
@@ -170,7 +190,8 @@ async fn a_shift_whose_outcome_is_known_is_scored_exactly() {
 }
 
 #[tokio::test]
-async fn from_the_tenth_scored_shift_the_band_is_from_the_record_and_its_coverage_counts_as_defined() {
+async fn from_the_tenth_scored_shift_the_band_is_from_the_record_and_its_coverage_counts_as_defined()
+ {
     let app = TestApp::start().await;
     app.create_site_with(&site_with_shifts(4.0)).await;
     let feed = dug_at_random(3, 80.0);
@@ -236,11 +257,23 @@ async fn the_record_answers_every_field_of_the_contract_and_metrics_show_it() {
     app.create_site_with(&site_with_shifts(8.0)).await;
     let empty = skill(&app).await;
     assert_eq!(empty["shift_hours"], 8.0);
-    let lasts: Vec<&Value> = empty["windows"].as_array().unwrap().iter().map(|w| &w["last"]).collect();
+    let lasts: Vec<&Value> = empty["windows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|w| &w["last"])
+        .collect();
     assert_eq!(lasts, [&Value::from(10), &Value::from(30), &Value::Null]);
     for w in empty["windows"].as_array().unwrap() {
         assert_eq!(w["scored"], 0);
-        for key in ["mae_m", "bias_m", "rmse_m", "persistence_mae_m", "skill", "band_coverage"] {
+        for key in [
+            "mae_m",
+            "bias_m",
+            "rmse_m",
+            "persistence_mae_m",
+            "skill",
+            "band_coverage",
+        ] {
             assert_eq!(w[key], Value::Null, "{key} of an empty window");
         }
         assert_eq!(w["banded"], 0);
@@ -250,7 +283,9 @@ async fn the_record_answers_every_field_of_the_contract_and_metrics_show_it() {
     let t0 = hours_ago(40.0);
     // Sinking faster and faster, so that no forecast is exact.
     let depth = |h: f64| 5.0 + 0.012 * h + 0.0002 * h * h;
-    let feed: Vec<_> = (0..=39).map(|h| at(t0, f64::from(h), depth(f64::from(h)))).collect();
+    let feed: Vec<_> = (0..=39)
+        .map(|h| at(t0, f64::from(h), depth(f64::from(h))))
+        .collect();
     post_all(&app, &feed).await;
     let record = skill(&app).await;
     let shift = &record["shifts"][0];
@@ -268,8 +303,13 @@ async fn the_record_answers_every_field_of_the_contract_and_metrics_show_it() {
         .find(|l| l.starts_with(&mae_line))
         .unwrap_or_else(|| panic!("no {mae_line} in {metrics}"));
     let served: f64 = line[mae_line.len()..].parse().unwrap();
-    assert!((served - f(&record["windows"][2]["mae_m"])).abs() < 1e-9, "{line}");
-    assert!(metrics.contains(&format!("caisson_forecast_skill{{site=\"{SITE}\",last=\"10\"}}")));
+    assert!(
+        (served - f(&record["windows"][2]["mae_m"])).abs() < 1e-9,
+        "{line}"
+    );
+    assert!(metrics.contains(&format!(
+        "caisson_forecast_skill{{site=\"{SITE}\",last=\"10\"}}"
+    )));
 }
 
 #[tokio::test]
@@ -300,7 +340,6 @@ async fn a_site_whose_readings_carry_volumes_keeps_the_model_s_forecast() {
     assert_eq!(put.forecast_source, ForecastSource::Plan);
 }
 
-
 #[tokio::test]
 async fn shifts_follow_the_configured_origin_and_an_origin_that_is_no_time_is_refused_by_name() {
     let app = TestApp::start().await;
@@ -308,7 +347,9 @@ async fn shifts_follow_the_configured_origin_and_an_origin_that_is_no_time_is_re
     let mut config = site_with_shifts(8.0);
     config.shift_origin = Some(t0 + TimeDelta::hours(2));
     app.create_site_with(&config).await;
-    let feed: Vec<_> = (0..30).map(|h| at(t0, f64::from(h), 5.0 + 0.01 * f64::from(h))).collect();
+    let feed: Vec<_> = (0..30)
+        .map(|h| at(t0, f64::from(h), 5.0 + 0.01 * f64::from(h)))
+        .collect();
     post_all(&app, &feed).await;
     let record = skill(&app).await;
     let starts: Vec<DateTime<FixedOffset>> = record["shifts"]
@@ -318,7 +359,10 @@ async fn shifts_follow_the_configured_origin_and_an_origin_that_is_no_time_is_re
         .map(|s| s["start"].as_str().unwrap().parse().unwrap())
         .collect();
     // Shifts from 2 h on: 10–18 and 18–26 scored; 2–10 has no shift before it.
-    assert_eq!(starts, [t0 + TimeDelta::hours(18), t0 + TimeDelta::hours(10)]);
+    assert_eq!(
+        starts,
+        [t0 + TimeDelta::hours(18), t0 + TimeDelta::hours(10)]
+    );
 
     let mut bad = serde_json::to_value(site_with_shifts(8.0)).unwrap();
     bad["shift_origin"] = "tomorrow morning".into();
@@ -335,7 +379,9 @@ async fn the_site_page_shows_the_forecast_record_and_its_chart() {
     app.create_site_with(&site_with_shifts(8.0)).await;
     let t0 = hours_ago(40.0);
     let depth = |h: f64| 5.0 + 0.012 * h + 0.0002 * h * h;
-    let feed: Vec<_> = (0..=39).map(|h| at(t0, f64::from(h), depth(f64::from(h)))).collect();
+    let feed: Vec<_> = (0..=39)
+        .map(|h| at(t0, f64::from(h), depth(f64::from(h))))
+        .collect();
     post_all(&app, &feed).await;
     let w = skill(&app).await["windows"][1].clone();
     let summary = format!(

@@ -30,28 +30,33 @@ impl<S: Sql> ForecastReads for S {
         .await?;
         Ok(rows
             .into_iter()
-            .map(|(taken_at_us, depth_m, tilt_ns_deg, tilt_ew_deg, has_volumes)| Observed {
-                taken_at_us,
-                depth_m,
-                tilt_ns_deg,
-                tilt_ew_deg,
-                has_volumes,
-            })
+            .map(
+                |(taken_at_us, depth_m, tilt_ns_deg, tilt_ew_deg, has_volumes)| Observed {
+                    taken_at_us,
+                    depth_m,
+                    tilt_ns_deg,
+                    tilt_ew_deg,
+                    has_volumes,
+                },
+            )
             .collect())
     }
 
-    async fn forecast_in_force(&mut self, site_id: &str, at_us: i64) -> StoreResult<Option<Issued>> {
-        let row: Option<(Option<f64>, Option<f64>, Option<f64>)> = sql(
-            "SELECT f.predicted_m, f.p10_m, f.p90_m
+    async fn forecast_in_force(
+        &mut self,
+        site_id: &str,
+        at_us: i64,
+    ) -> StoreResult<Option<Issued>> {
+        let row: Option<(Option<f64>, Option<f64>, Option<f64>)> =
+            sql("SELECT f.predicted_m, f.p10_m, f.p90_m
              FROM (SELECT id FROM readings
                    WHERE site_id = $1 AND void_at IS NULL AND taken_at_us <= $2
                    ORDER BY taken_at_us DESC, id DESC LIMIT 1) r
-             LEFT JOIN forecasts f ON f.reading_id = r.id",
-        )
-        .bind(site_id)
-        .bind(at_us)
-        .fetch_optional(self.conn())
-        .await?;
+             LEFT JOIN forecasts f ON f.reading_id = r.id")
+            .bind(site_id)
+            .bind(at_us)
+            .fetch_optional(self.conn())
+            .await?;
         Ok(row.and_then(|(predicted_m, p10_m, p90_m)| {
             Some(Issued {
                 predicted_m: predicted_m?,
@@ -66,20 +71,16 @@ impl<S: Sql> ForecastReads for S {
         site_id: &str,
         at_us: i64,
     ) -> StoreResult<[Option<(i64, f64)>; 2]> {
-        let before = sql(
-            "SELECT taken_at_us, depth_m FROM readings
+        let before = sql("SELECT taken_at_us, depth_m FROM readings
              WHERE site_id = $1 AND void_at IS NULL AND taken_at_us <= $2
-             ORDER BY taken_at_us DESC, id DESC LIMIT 1",
-        )
+             ORDER BY taken_at_us DESC, id DESC LIMIT 1")
         .bind(site_id)
         .bind(at_us)
         .fetch_optional(self.conn())
         .await?;
-        let after = sql(
-            "SELECT taken_at_us, depth_m FROM readings
+        let after = sql("SELECT taken_at_us, depth_m FROM readings
              WHERE site_id = $1 AND void_at IS NULL AND taken_at_us >= $2
-             ORDER BY taken_at_us, id LIMIT 1",
-        )
+             ORDER BY taken_at_us, id LIMIT 1")
         .bind(site_id)
         .bind(at_us)
         .fetch_optional(self.conn())
@@ -102,17 +103,19 @@ impl<S: Sql> ForecastReads for S {
         .await?;
         Ok(rows
             .into_iter()
-            .map(|(start_us, end_us, predicted_m, actual_m, persistence_m, p10_m, p90_m)| {
-                ScoredShift {
-                    start: from_micros(start_us),
-                    end: from_micros(end_us),
-                    predicted_m,
-                    actual_m,
-                    persistence_m,
-                    p10_m,
-                    p90_m,
-                }
-            })
+            .map(
+                |(start_us, end_us, predicted_m, actual_m, persistence_m, p10_m, p90_m)| {
+                    ScoredShift {
+                        start: from_micros(start_us),
+                        end: from_micros(end_us),
+                        predicted_m,
+                        actual_m,
+                        persistence_m,
+                        p10_m,
+                        p90_m,
+                    }
+                },
+            )
             .collect())
     }
 }
@@ -135,12 +138,10 @@ impl<S: SqlWrite> ForecastWrites for S {
     }
 
     async fn record_shift(&mut self, site_id: &str, shift: &ScoredShift) -> StoreResult<()> {
-        sql(
-            "INSERT INTO forecast_shifts
+        sql("INSERT INTO forecast_shifts
                  (site_id, start_us, end_us, predicted_m, actual_m, persistence_m, p10_m, p90_m)
              VALUES ($1, $2, $3, $4, $5, $6, $7, $8)
-             ON CONFLICT (site_id, start_us) DO NOTHING",
-        )
+             ON CONFLICT (site_id, start_us) DO NOTHING")
         .bind(site_id)
         .bind(shift.start.timestamp_micros())
         .bind(shift.end.timestamp_micros())
