@@ -230,13 +230,22 @@ export function kindName(kind) {
 }
 
 // Decimals of an alert's value and limit, as the server writes them in its messages.
-const ALERT_DIGITS = { ks_high: [3, 2], sudden_sinking: [2, 2], tilt: [3, 2], stale: [1, 1] };
+const ALERT_DIGITS = {
+  ks_high: [3, 2], sudden_sinking: [2, 2], tilt: [3, 2], stale: [1, 1],
+  sinking_rate: [2, 2], tilt_rate: [1, 1], stuck: [1, 1], overshoot: [2, 2],
+};
 
 /** An open alert in words: its kind, where it stands and its level's limit. */
 export function alertText(a) {
   const [valueDigits, limitDigits] = ALERT_DIGITS[a.kind] ?? [3, 2];
-  return t(`alert.text.${a.kind}`, {
-    kind: kindName(a.kind), value: num(a.level_value, valueDigits), limit: num(a.limit, limitDigits),
+  let [key, value, limit] = [a.kind, a.level_value, a.limit];
+  // overshoot's value is the depth past the design depth (below 0: short of it),
+  // its limit minus the margin: in words, how far short (or past) and the margin.
+  if (a.kind === 'overshoot') {
+    [key, value, limit] = [value >= 0 ? 'overshoot_past' : 'overshoot', Math.abs(value), -limit];
+  }
+  return t(`alert.text.${key}`, {
+    kind: kindName(a.kind), value: num(value, valueDigits), limit: num(limit, limitDigits),
   });
 }
 

@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use crate::domain::time::hours_since;
-use crate::model::config::AlertLimits;
+use crate::model::config::{AlertLimits, SiteConfig};
 use crate::model::request::{TrajectoryPoint, Warning, WarningKind};
 use crate::model::{Assessment, SimulationResponse};
 
@@ -34,35 +34,55 @@ pub enum AlertKind {
     Tilt,
     /// No reading taken for longer than `alerts.stale_after_h`.
     Stale,
+    /// The depth gained over `alerts.rate_window_h`, per day, reaches
+    /// `alerts.sinking_rate_m_per_day`: the caisson runs away.
+    SinkingRate,
+    /// The larger change of a level difference over `alerts.rate_window_h`, per
+    /// day, reaches `alerts.tilt_rate_mm_per_day`.
+    TiltRate,
+    /// `K_s` below 1 for `alerts.stuck_h` while the volumes grow: the caisson
+    /// hangs, building a sudden drop.
+    Stuck,
+    /// The forecast shift end within `alerts.overshoot_margin_m` of
+    /// `caisson.design_depth_m`, or past it. Its value is the depth past the design
+    /// depth (negative: short of it), its limit minus the margin.
+    Overshoot,
 }
 
 impl AlertKind {
-    pub const ALL: [AlertKind; 4] = [
+    pub const ALL: [AlertKind; 8] = [
         AlertKind::KsHigh,
         AlertKind::SuddenSinking,
         AlertKind::Tilt,
         AlertKind::Stale,
+        AlertKind::SinkingRate,
+        AlertKind::TiltRate,
+        AlertKind::Stuck,
+        AlertKind::Overshoot,
     ];
 
     fn unit(self) -> &'static str {
         match self {
             AlertKind::KsHigh => "",
-            AlertKind::SuddenSinking | AlertKind::Tilt => " m",
-            AlertKind::Stale => " h",
+            AlertKind::SuddenSinking | AlertKind::Tilt | AlertKind::Overshoot => " m",
+            AlertKind::Stale | AlertKind::Stuck => " h",
+            AlertKind::SinkingRate => " m/d",
+            AlertKind::TiltRate => " mm/d",
         }
     }
 
-    /// `value` of this kind against the site's levels.
-    pub fn measure(self, value: f64, limits: &AlertLimits) -> Measure {
-        Measure {
+    /// `value` of this kind against the site's levels; `None` when the site has
+    /// the kind off.
+    pub fn measure(self, value: f64, limits: &AlertLimits) -> Option<Measure> {
+        Some(Measure {
             kind: self,
             value,
-            levels: self.levels(limits),
-        }
+            levels: self.levels(limits)?,
+        })
     }
 
-    /// The site's levels of this kind.
-    pub fn levels(self, limits: &AlertLimits) -> Levels {
+    /// The site's levels of this kind; `None` when the site has it off.
+    pub fn levels(self, limits: &AlertLimits) -> Option<Levels> {
         let (amber, red, band) = match self {
             AlertKind::KsHigh => (
                 limits.amber.ks_high,
@@ -81,17 +101,38 @@ impl AlertKind {
             ),
             // A reading resets the age to nothing: no noise to ride out.
             AlertKind::Stale => (None, limits.stale_after_h, Some(0.0)),
+            AlertKind::SinkingRate => (
+                limits.amber.sinking_rate,
+                limits.sinking_rate_m_per_day?,
+                limits.deadband.sinking_rate,
+            ),
+            AlertKind::TiltRate => (
+                limits.amber.tilt_rate,
+                limits.tilt_rate_mm_per_day?,
+                limits.deadband.tilt_rate,
+            ),
+            AlertKind::Stuck => (limits.amber.stuck, limits.stuck_h?, limits.deadband.stuck),
+            AlertKind::Overshoot => {
+                // Levels below zero, where a fraction of each would widen upwards:
+                // the deadband is a tenth of the (red) margin, in metres.
+                let margin = limits.overshoot_margin_m?;
+                let band = limits
+                    .deadband
+                    .overshoot
+                    .unwrap_or(margin * DEADBAND_FRACTION);
+                (limits.amber.overshoot.map(|m| -m), -margin, Some(band))
+            }
         };
         let deadband = match (band, self) {
             (Some(band), _) => Deadband::Absolute(band),
             (None, AlertKind::KsHigh) => Deadband::Absolute(KS_DEADBAND),
             (None, _) => Deadband::Fraction(DEADBAND_FRACTION),
         };
-        Levels {
+        Some(Levels {
             amber,
             red,
             deadband,
-        }
+        })
     }
 }
 
@@ -266,6 +307,31 @@ impl Transition {
             (Change::Raised | Change::Escalated, AlertKind::Stale) => {
                 format!("{now}no reading for {value:.1} h (limit {limit:.1} h)")
             }
+            (Change::Raised | Change::Escalated, AlertKind::SinkingRate) => {
+                format!("{now}sinking at {value:.2} m/d (limit {limit:.2} m/d)")
+            }
+            (Change::Raised | Change::Escalated, AlertKind::TiltRate) => format!(
+                "{now}a level difference changes by {value:.1} mm/d (limit {limit:.1} mm/d)"
+            ),
+            (Change::Raised | Change::Escalated, AlertKind::Stuck) => format!(
+                "{now}K_s below 1 for {value:.1} h while digging goes on (limit {limit:.1} h): \
+                 a sudden drop builds up"
+            ),
+            (Change::Raised | Change::Escalated, AlertKind::Overshoot) => {
+                let margin = -limit;
+                if value >= 0.0 {
+                    format!(
+                        "{now}the shift is forecast to end {value:.2} m past the design depth \
+                         (margin {margin:.2} m): dig slowly"
+                    )
+                } else {
+                    let short = -value;
+                    format!(
+                        "{now}the shift is forecast to end {short:.2} m short of the design \
+                         depth (margin {margin:.2} m): dig slowly"
+                    )
+                }
+            }
             (Change::Deescalated, _) => {
                 format!("{kind} back to amber at {value:.3}{unit} (amber limit {limit:.2}{unit})")
             }
@@ -308,13 +374,13 @@ pub fn remind_after(limits: &AlertLimits) -> Option<TimeDelta> {
 }
 
 /// What a reading and its prediction say about `ks_high`, `sudden_sinking` and
-/// `tilt`.
+/// `tilt`, in that order.
 pub fn prediction_measures(
     limits: &AlertLimits,
     current: &Assessment,
     trajectory: &[TrajectoryPoint],
     warnings: &[Warning],
-) -> [Measure; 3] {
+) -> Vec<Measure> {
     let ks = trajectory.iter().map(|p| p.ks).fold(current.ks, f64::max);
     // The model finds sudden sinkings on its fine track; the samples only value a
     // shift that has none, so that a clear still says how close it came.
@@ -333,6 +399,9 @@ pub fn prediction_measures(
         AlertKind::SuddenSinking.measure(sudden, limits),
         AlertKind::Tilt.measure(level_diff, limits),
     ]
+    .into_iter()
+    .flatten()
+    .collect()
 }
 
 /// The largest depth gained between two samples at most `window_h` apart.
@@ -350,28 +419,163 @@ fn largest_gain_within(trajectory: &[TrajectoryPoint], window_h: f64) -> f64 {
 }
 
 /// `stale` for a site whose latest reading was taken `age_h` hours ago.
-pub fn stale_measure(limits: &AlertLimits, age_h: f64) -> Measure {
+pub fn stale_measure(limits: &AlertLimits, age_h: f64) -> Option<Measure> {
     AlertKind::Stale.measure(age_h, limits)
 }
 
-/// The raises and clears a new prediction calls for, every kind evaluated against
-/// it and the age of the reading it starts from (taken at `taken_at`).
-pub fn after_prediction(
+/// Where a reading put the caisson, as the rates compare two readings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Surveyed {
+    pub taken_at_us: i64,
+    pub depth_m: f64,
+    /// Across the outer diameter, as [`Assessment`]'s (m).
+    pub level_diff_ns_m: f64,
+    pub level_diff_ew_m: f64,
+}
+
+impl Surveyed {
+    /// A reading's survey on a caisson of `outer_diameter_m`.
+    pub fn of(
+        taken_at_us: i64,
+        depth_m: f64,
+        tilts_deg: (f64, f64),
+        outer_diameter_m: f64,
+    ) -> Self {
+        let across = |deg: f64| outer_diameter_m * deg.to_radians().tan();
+        Self {
+            taken_at_us,
+            depth_m,
+            level_diff_ns_m: across(tilts_deg.0),
+            level_diff_ew_m: across(tilts_deg.1),
+        }
+    }
+}
+
+/// `K_s` and the volume dug at a reading, as `stuck` looks back at them (`None`
+/// where not derived yet).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Dug {
+    pub taken_at_us: i64,
+    pub ks: Option<f64>,
+    pub excavated_m3: Option<f64>,
+}
+
+/// What the rates and `stuck` look back at before the latest reading.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Lookback {
+    /// The latest reading at or before `alerts.rate_window_h` before the latest;
+    /// `None` while the history is shorter: the rates are not measured yet.
+    pub rate_from: Option<Surveyed>,
+    /// The readings of the [`stuck_window_us`] before the latest, oldest first.
+    pub dug: Vec<Dug>,
+}
+
+/// How far before the latest reading `stuck` looks (µs): twice its red level,
+/// so that its value rides through its deadband; nothing when it is off.
+pub fn stuck_window_us(limits: &AlertLimits) -> Option<i64> {
+    limits.stuck_h.map(|h| (2.0 * h * 3.6e9) as i64)
+}
+
+/// `sinking_rate` (m/d) and `tilt_rate` (mm/d) from `from` to `latest`, each where
+/// the site has it on; not measured (NaN, which keeps their state) without a
+/// reading as old as the window.
+pub fn rate_measures(
     limits: &AlertLimits,
+    from: Option<&Surveyed>,
+    latest: &Surveyed,
+) -> Vec<Measure> {
+    let days = from.map_or(0.0, |f| {
+        (latest.taken_at_us - f.taken_at_us) as f64 / 86.4e9
+    });
+    let (sinking, tilt) = match from {
+        Some(f) if days > 0.0 => {
+            // Either axis may be the one that moves; a caisson righted fast is
+            // pushed as hard as one that leans.
+            let change = (latest.level_diff_ns_m - f.level_diff_ns_m)
+                .abs()
+                .max((latest.level_diff_ew_m - f.level_diff_ew_m).abs());
+            ((latest.depth_m - f.depth_m) / days, change * 1e3 / days)
+        }
+        _ => (f64::NAN, f64::NAN),
+    };
+    [
+        AlertKind::SinkingRate.measure(sinking, limits),
+        AlertKind::TiltRate.measure(tilt, limits),
+    ]
+    .into_iter()
+    .flatten()
+    .collect()
+}
+
+/// How long (h) `K_s` has been below 1 up to `latest` while the volume grew: from
+/// the first of the readings since the latest one at or above 1 (those not
+/// derived are passed over), when the volume at `latest` is above the volume
+/// there; 0 otherwise.
+pub fn stuck_hours(dug: &[Dug], latest: &Dug) -> f64 {
+    let below = |d: &Dug| d.ks.is_some_and(|ks| ks < 1.0);
+    if !below(latest) {
+        return 0.0;
+    }
+    let start = dug
+        .iter()
+        .rev()
+        .filter(|d| d.ks.is_some())
+        .take_while(|d| below(d))
+        .last()
+        .unwrap_or(latest);
+    let grew = match (start.excavated_m3, latest.excavated_m3) {
+        (Some(then), Some(now)) => now > then,
+        _ => false,
+    };
+    if grew {
+        (latest.taken_at_us - start.taken_at_us) as f64 / 3.6e9
+    } else {
+        0.0
+    }
+}
+
+/// `overshoot` for a forecast shift end at `forecast_depth_m`: the depth past the
+/// design depth (negative: short of it).
+pub fn overshoot_measure(site: &SiteConfig, forecast_depth_m: f64) -> Option<Measure> {
+    AlertKind::Overshoot.measure(forecast_depth_m - site.caisson.design_depth_m, &site.alerts)
+}
+
+/// The latest reading as the alerts judge it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Latest {
+    pub taken_at: DateTime<FixedOffset>,
+    pub surveyed: Surveyed,
+    pub dug: Dug,
+}
+
+/// The raises and clears a new prediction calls for, every kind evaluated against
+/// it, the latest reading it starts from and what the history before it says.
+pub fn after_prediction(
+    site: &SiteConfig,
     open: &[(AlertKind, Level)],
     current: &Assessment,
     simulation: &SimulationResponse,
-    taken_at: DateTime<FixedOffset>,
+    latest: &Latest,
+    lookback: &Lookback,
     now: DateTime<FixedOffset>,
 ) -> Vec<Transition> {
-    let [ks, sudden, tilt] = prediction_measures(
+    let limits = &site.alerts;
+    let mut measures = prediction_measures(
         limits,
         current,
         &simulation.trajectory,
         &simulation.warnings,
     );
-    let stale = stale_measure(limits, hours_since(taken_at, now));
-    transitions(open, &[ks, sudden, tilt, stale])
+    measures.extend(stale_measure(limits, hours_since(latest.taken_at, now)));
+    measures.extend(rate_measures(
+        limits,
+        lookback.rate_from.as_ref(),
+        &latest.surveyed,
+    ));
+    let stuck = stuck_hours(&lookback.dug, &latest.dug);
+    measures.extend(AlertKind::Stuck.measure(stuck, limits));
+    measures.extend(overshoot_measure(site, simulation.final_point.depth_m));
+    transitions(open, &measures)
 }
 
 /// One stay of a site in an alert state, from its raise to its clear, at one
@@ -544,7 +748,9 @@ mod tests {
     }
 
     fn ks(value: f64) -> Measure {
-        AlertKind::KsHigh.measure(value, &AlertLimits::default())
+        AlertKind::KsHigh
+            .measure(value, &AlertLimits::default())
+            .unwrap()
     }
 
     fn changes(open: &[(AlertKind, Level)], m: Measure) -> Vec<(Change, Level)> {
@@ -587,7 +793,7 @@ mod tests {
 
     #[test]
     fn tilt_is_left_only_ten_percent_below_each_level() {
-        let tilt = |v| AlertKind::Tilt.measure(v, &limits());
+        let tilt = |v| AlertKind::Tilt.measure(v, &limits()).unwrap();
         let red = [(AlertKind::Tilt, Red)];
         assert_eq!(changes(&red, tilt(0.0901)), []);
         assert_eq!(changes(&red, tilt(0.0899)), [(Change::Deescalated, Amber)]);
@@ -600,7 +806,7 @@ mod tests {
     fn a_given_deadband_is_in_the_unit_of_its_levels() {
         let mut limits = limits();
         limits.deadband.tilt = Some(0.002);
-        let levels = AlertKind::Tilt.levels(&limits);
+        let levels = AlertKind::Tilt.levels(&limits).unwrap();
         assert_eq!(levels.level(Some(Red), 0.0981), Some(Red));
         assert_eq!(levels.level(Some(Red), 0.0979), Some(Amber));
         assert_eq!(levels.level(Some(Amber), 0.0479), None);
@@ -609,7 +815,7 @@ mod tests {
     #[test]
     fn a_level_difference_hovering_about_a_level_enters_it_once() {
         // GNSS scatter of ±8 mm about the red 0.10 m, then about the amber 0.05 m.
-        let levels = AlertKind::Tilt.levels(&limits());
+        let levels = AlertKind::Tilt.levels(&limits()).unwrap();
         let hover_red = [0.095, 0.101, 0.094, 0.108, 0.093, 0.100, 0.092];
         assert_eq!(
             walk(&levels, &hover_red),
@@ -630,7 +836,7 @@ mod tests {
             let mut open = vec![];
             let mut raised = 0;
             for &v in values {
-                let m = AlertKind::Tilt.measure(v, &limits());
+                let m = AlertKind::Tilt.measure(v, &limits()).unwrap();
                 for t in transitions(&open, &[m]) {
                     raised += usize::from(t.change == Change::Raised);
                     open = match t.change {
@@ -646,7 +852,7 @@ mod tests {
 
     #[test]
     fn an_alert_goes_up_and_down_the_levels_while_it_is_open() {
-        let m = |v| AlertKind::KsHigh.measure(v, &limits());
+        let m = |v| AlertKind::KsHigh.measure(v, &limits()).unwrap();
         assert_eq!(changes(&[], m(1.16)), [(Change::Raised, Amber)]);
         assert_eq!(changes(&[], m(1.30)), [(Change::Raised, Red)]);
         let amber = [(AlertKind::KsHigh, Amber)];
@@ -669,7 +875,7 @@ mod tests {
 
     #[test]
     fn kinds_are_judged_each_on_its_own() {
-        let stale = stale_measure(&AlertLimits::default(), 5.0);
+        let stale = stale_measure(&AlertLimits::default(), 5.0).unwrap();
         let out = transitions(&[(AlertKind::KsHigh, Red)], &[ks(1.0), stale]);
         assert_eq!(
             out.iter().map(|t| (t.kind, t.change)).collect::<Vec<_>>(),
@@ -719,23 +925,23 @@ mod tests {
             point(6.0, 5.2, 1.3),
             point(12.0, 5.3, 1.1),
         ];
-        let [ks, ..] = prediction_measures(
+        let ks = &prediction_measures(
             &AlertLimits::default(),
             &assessment(1.0, 0.0, 0.0),
             &trajectory,
             &[],
-        );
+        )[0];
         assert_eq!(ks.value, 1.3);
     }
 
     #[test]
     fn tilt_is_the_level_difference_across_the_steepest_diameter() {
-        let [_, _, tilt] = prediction_measures(
+        let tilt = &prediction_measures(
             &AlertLimits::default(),
             &assessment(1.0, 0.06, -0.08),
             &[point(0.0, 5.0, 1.0)],
             &[],
-        );
+        )[2];
         assert!((tilt.value - 0.10).abs() < 1e-12);
         assert_eq!(tilt.levels.red, 0.10);
     }
@@ -751,7 +957,7 @@ mod tests {
         ];
         let a = assessment(1.0, 0.0, 0.0);
         let limits = AlertLimits::default();
-        let [_, quiet, _] = prediction_measures(&limits, &a, &trajectory, &[]);
+        let quiet = &prediction_measures(&limits, &a, &trajectory, &[])[1];
         assert!((quiet.value - 0.04).abs() < 1e-12, "{quiet:?}");
         let warning = Warning {
             kind: WarningKind::SuddenSinking,
@@ -759,15 +965,125 @@ mod tests {
             message: String::new(),
             value: 0.12,
         };
-        let [_, sudden, _] = prediction_measures(&limits, &a, &trajectory, &[warning]);
+        let sudden = prediction_measures(&limits, &a, &trajectory, &[warning])[1];
         assert_eq!(sudden.value, 0.12);
         assert_eq!(changes(&[], sudden), [(Change::Raised, Red)]);
     }
 
+    const DAY_US: i64 = 86_400_000_000;
+
+    fn surveyed(day: f64, depth_m: f64, ns_m: f64, ew_m: f64) -> Surveyed {
+        Surveyed {
+            taken_at_us: (day * DAY_US as f64) as i64,
+            depth_m,
+            level_diff_ns_m: ns_m,
+            level_diff_ew_m: ew_m,
+        }
+    }
+
+    fn rates() -> AlertLimits {
+        let mut limits = AlertLimits {
+            sinking_rate_m_per_day: Some(1.0),
+            tilt_rate_mm_per_day: Some(20.0),
+            ..AlertLimits::default()
+        };
+        limits.amber.sinking_rate = Some(0.6);
+        limits
+    }
+
+    #[test]
+    fn the_rates_are_per_day_over_the_span_back_to_the_reading_taken_before_the_window() {
+        let from = surveyed(0.0, 10.0, 0.010, -0.020);
+        // 1.5 days later: 1.2 m deeper, the east-west difference 45 mm larger.
+        let latest = surveyed(1.5, 11.2, 0.016, -0.065);
+        let [sinking, tilt] = &rate_measures(&rates(), Some(&from), &latest)[..] else {
+            panic!()
+        };
+        assert_eq!(sinking.kind, AlertKind::SinkingRate);
+        assert!((sinking.value - 0.8).abs() < 1e-9, "{sinking:?}");
+        assert_eq!(changes(&[], *sinking), [(Change::Raised, Amber)]);
+        assert!((tilt.value - 30.0).abs() < 1e-9, "{tilt:?}");
+        assert_eq!(changes(&[], *tilt), [(Change::Raised, Red)]);
+    }
+
+    #[test]
+    fn rates_are_off_when_absent_and_unmeasured_without_a_reading_as_old_as_the_window() {
+        let latest = surveyed(1.0, 11.0, 0.0, 0.0);
+        assert_eq!(rate_measures(&AlertLimits::default(), None, &latest), []);
+        let unmeasured = rate_measures(&rates(), None, &latest);
+        assert_eq!(unmeasured.len(), 2);
+        assert!(unmeasured.iter().all(|m| m.value.is_nan()));
+        // Unmeasured keeps an open alert where it is.
+        assert_eq!(changes(&[(AlertKind::SinkingRate, Red)], unmeasured[0]), []);
+    }
+
+    #[test]
+    fn a_rate_is_left_only_ten_percent_below_its_level() {
+        let levels = AlertKind::SinkingRate.levels(&rates()).unwrap();
+        assert_eq!(levels.level(Some(Red), 0.91), Some(Red));
+        assert_eq!(levels.level(Some(Red), 0.89), Some(Amber));
+        assert_eq!(levels.level(Some(Amber), 0.55), Some(Amber));
+        assert_eq!(levels.level(Some(Amber), 0.53), None);
+    }
+
+    fn dug(h: f64, ks: Option<f64>, excavated_m3: f64) -> Dug {
+        Dug {
+            taken_at_us: (h * 3.6e9) as i64,
+            ks,
+            excavated_m3: Some(excavated_m3),
+        }
+    }
+
+    #[test]
+    fn stuck_counts_from_the_first_reading_below_one_while_the_volume_grows() {
+        let before = [
+            dug(0.0, Some(1.02), 100.0),
+            dug(2.0, Some(0.97), 120.0),
+            dug(4.0, None, 130.0),
+            dug(6.0, Some(0.95), 140.0),
+        ];
+        assert_eq!(stuck_hours(&before, &dug(9.0, Some(0.96), 170.0)), 7.0);
+        // Not digging: resting, not hanging.
+        assert_eq!(stuck_hours(&before, &dug(9.0, Some(0.96), 120.0)), 0.0);
+        // Free again.
+        assert_eq!(stuck_hours(&before, &dug(9.0, Some(1.01), 170.0)), 0.0);
+        assert_eq!(stuck_hours(&[], &dug(9.0, Some(0.9), 170.0)), 0.0);
+    }
+
+    #[test]
+    fn overshoot_measures_the_forecast_end_against_the_design_depth_less_its_margins() {
+        let mut site: SiteConfig =
+            serde_json::from_str(include_str!("../../cases/sb-pump-station.json"))
+                .map(|case: serde_json::Value| serde_json::from_value(case["site"].clone()))
+                .unwrap()
+                .unwrap();
+        assert_eq!(overshoot_measure(&site, 16.8), None);
+        // The SB caisson's design depth is 16.9 m.
+        site.alerts.overshoot_margin_m = Some(0.3);
+        site.alerts.amber.overshoot = Some(1.0);
+        let at = |depth| changes(&[], overshoot_measure(&site, depth).unwrap());
+        assert_eq!(at(15.8), []);
+        assert_eq!(at(16.0), [(Change::Raised, Amber)]);
+        assert_eq!(at(16.7), [(Change::Raised, Red)]);
+        assert_eq!(at(17.2), [(Change::Raised, Red)]);
+        // A tenth of the red margin, 3 cm, keeps red.
+        let m = overshoot_measure(&site, 16.58).unwrap();
+        assert_eq!(m.levels.level(Some(Red), m.value), Some(Red));
+        let m = overshoot_measure(&site, 16.56).unwrap();
+        assert_eq!(m.levels.level(Some(Red), m.value), Some(Amber));
+        let [t] = &transitions(&[], &[overshoot_measure(&site, 16.7).unwrap()])[..] else {
+            panic!()
+        };
+        assert!(
+            t.message().contains("0.20 m short of the design depth"),
+            "{}",
+            t.message()
+        );
+    }
+
     #[test]
     fn kinds_and_changes_are_stored_as_they_are_served() {
-        use AlertKind::*;
-        for kind in [KsHigh, SuddenSinking, Tilt, Stale] {
+        for kind in AlertKind::ALL {
             assert_eq!(serde_json::json!(kind.as_ref()), serde_json::json!(kind));
             assert_eq!(kind.as_ref().parse::<AlertKind>(), Ok(kind));
         }

@@ -179,6 +179,25 @@ pub struct AlertLimits {
     /// acknowledged; 0: never.
     #[serde(default = "default_remind_after")]
     pub remind_after_min: f64,
+    /// `sinking_rate`: the depth gained over `rate_window_h`, per day (m/d); off
+    /// when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sinking_rate_m_per_day: Option<f64>,
+    /// `tilt_rate`: the change of the larger level difference over
+    /// `rate_window_h`, per day (mm/d); off when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tilt_rate_mm_per_day: Option<f64>,
+    /// The span both rates are taken over (h): from the latest reading at or before
+    /// this long before the latest one.
+    #[serde(default = "default_rate_window")]
+    pub rate_window_h: f64,
+    /// `stuck`: `K_s` below 1 this long (h) while the volumes grow; off when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stuck_h: Option<f64>,
+    /// `overshoot`: the forecast depth at the shift's end within this of
+    /// `caisson.design_depth_m`, or past it (m); off when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub overshoot_margin_m: Option<f64>,
 }
 
 /// A number for some of the kinds that have levels (`alerts.amber`, `alerts.deadband`).
@@ -191,6 +210,15 @@ pub struct PerKind {
     pub tilt: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sudden_sinking: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sinking_rate: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tilt_rate: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stuck: Option<f64>,
+    /// Amber: a margin (m) above `overshoot_margin_m`, so that amber comes first.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub overshoot: Option<f64>,
 }
 
 impl Default for AlertLimits {
@@ -204,6 +232,11 @@ impl Default for AlertLimits {
             amber: PerKind::default(),
             deadband: PerKind::default(),
             remind_after_min: default_remind_after(),
+            sinking_rate_m_per_day: None,
+            tilt_rate_mm_per_day: None,
+            rate_window_h: default_rate_window(),
+            stuck_h: None,
+            overshoot_margin_m: None,
         }
     }
 }
@@ -253,4 +286,8 @@ fn default_stale_after() -> f64 {
 }
 fn default_remind_after() -> f64 {
     30.0
+}
+fn default_rate_window() -> f64 {
+    // GB 50497-2019 states its rate alarm values per day.
+    24.0
 }

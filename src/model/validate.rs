@@ -22,6 +22,11 @@ pub const MAX_PLAN_STEPS: usize = 1000;
 const MAX_ID_CHARS: usize = 32;
 /// A week: a reminder further apart than that is none.
 const MAX_REMIND_AFTER_MIN: f64 = 7.0 * 24.0 * 60.0;
+/// Longest span a rate is taken over (h): a month's mean is no alarm any more.
+const MAX_RATE_WINDOW_H: f64 = 30.0 * 24.0;
+/// Longest `alerts.stuck_h`: each reading looks back over twice it (a 10-minute
+/// feed's 864 readings at most).
+const MAX_STUCK_H: f64 = 72.0;
 /// Largest tilt accepted in a state (degrees): beyond this the small-angle model is meaningless.
 pub const MAX_TILT_DEG: f64 = 10.0;
 /// Deepest state accepted (m).
@@ -321,15 +326,65 @@ pub fn validate_site(site: &SiteConfig) -> Result {
     )?;
     positive("alerts.max_level_diff_m", a.max_level_diff_m)?;
     positive("alerts.stale_after_h", a.stale_after_h)?;
+    positive("alerts.rate_window_h", a.rate_window_h)?;
+    within(
+        "alerts.rate_window_h",
+        a.rate_window_h,
+        0.0,
+        MAX_RATE_WINDOW_H,
+    )?;
+    let optional = [
+        ("alerts.sinking_rate_m_per_day", a.sinking_rate_m_per_day),
+        ("alerts.tilt_rate_mm_per_day", a.tilt_rate_mm_per_day),
+        ("alerts.stuck_h", a.stuck_h),
+    ];
+    for (field, limit) in optional {
+        if let Some(limit) = limit {
+            positive(field, limit)?;
+        }
+    }
+    if let Some(stuck_h) = a.stuck_h {
+        within("alerts.stuck_h", stuck_h, 0.0, MAX_STUCK_H)?;
+    }
+    if let Some(margin) = a.overshoot_margin_m {
+        non_negative("alerts.overshoot_margin_m", margin)?;
+        // Amber is the wider margin: it comes first as the blade nears the design depth.
+        if let Some(amber) = a.amber.overshoot
+            && amber <= margin
+        {
+            return Err(ValidationError::new(
+                "alerts.amber.overshoot",
+                format!("must be above its red margin {margin} (got {amber})"),
+            ));
+        }
+    }
     for (name, amber, red) in [
-        ("ks_high", a.amber.ks_high, a.ks_high),
-        ("tilt", a.amber.tilt, a.max_level_diff_m),
-        ("sudden_sinking", a.amber.sudden_sinking, a.sudden_sinking_m),
+        ("ks_high", a.amber.ks_high, Some(a.ks_high)),
+        ("tilt", a.amber.tilt, Some(a.max_level_diff_m)),
+        (
+            "sudden_sinking",
+            a.amber.sudden_sinking,
+            Some(a.sudden_sinking_m),
+        ),
+        (
+            "sinking_rate",
+            a.amber.sinking_rate,
+            a.sinking_rate_m_per_day,
+        ),
+        ("tilt_rate", a.amber.tilt_rate, a.tilt_rate_mm_per_day),
+        ("stuck", a.amber.stuck, a.stuck_h),
+        ("overshoot", a.amber.overshoot, a.overshoot_margin_m),
     ] {
         if let Some(amber) = amber {
+            let Some(red) = red else {
+                return Err(ValidationError::new(
+                    format!("alerts.amber.{name}"),
+                    "needs its red limit (the kind is off without it)",
+                ));
+            };
             let field = format!("alerts.amber.{name}");
             positive(field.as_str(), amber)?;
-            if amber >= red {
+            if name != "overshoot" && amber >= red {
                 return Err(ValidationError::new(
                     field,
                     format!("must be below its red limit {red} (got {amber})"),
@@ -341,6 +396,10 @@ pub fn validate_site(site: &SiteConfig) -> Result {
         ("ks_high", a.deadband.ks_high),
         ("tilt", a.deadband.tilt),
         ("sudden_sinking", a.deadband.sudden_sinking),
+        ("sinking_rate", a.deadband.sinking_rate),
+        ("tilt_rate", a.deadband.tilt_rate),
+        ("stuck", a.deadband.stuck),
+        ("overshoot", a.deadband.overshoot),
     ] {
         if let Some(band) = band {
             non_negative(format!("alerts.deadband.{name}").as_str(), band)?;

@@ -7,7 +7,10 @@ use chrono::{DateTime, FixedOffset, TimeDelta};
 use super::cache::{Lookup, Polled};
 use super::compute::ModelRuns;
 use super::{Service, ServiceError, ServiceResult, load};
-use crate::domain::alert::{AlertKind, Level, Transition, after_prediction, remind_after};
+use crate::domain::alert::{
+    AlertKind, Dug, Latest, Level, Lookback, Surveyed, Transition, after_prediction, remind_after,
+    stuck_window_us,
+};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::history::Derived;
 use crate::domain::prediction::{PlanSource, Prediction, default_plan};
@@ -81,6 +84,7 @@ pub(super) struct ModelInput {
     request: SimulationRequest,
     fit: Option<FitUncertainty>,
     open: Vec<(AlertKind, Level)>,
+    lookback: Lookback,
 }
 
 /// What [`predict`] reads before the model runs: the queries, without the CPU
@@ -135,6 +139,7 @@ pub(super) async fn model_input(
         }
     };
     let open = conn.open_alert_levels(&site.id).await?;
+    let lookback = lookback(conn, site, &latest, pending).await?;
     Ok(Some(ModelInput {
         site: site.clone(),
         latest: (latest.reading, latest.taken_at),
@@ -147,7 +152,60 @@ pub(super) async fn model_input(
         },
         fit,
         open,
+        lookback,
     }))
+}
+
+/// What the rates and `stuck` read of the history before `latest`, for the kinds
+/// the site has on: one reading, and the readings of `stuck`'s window.
+async fn lookback(
+    conn: &mut dyn Reads,
+    site: &Site,
+    latest: &Entry<'_>,
+    pending: &[&NewReading],
+) -> ServiceResult<Lookback> {
+    let alerts = &site.config.alerts;
+    let latest_us = latest.taken_at.timestamp_micros();
+    let mut lookback = Lookback::default();
+    if alerts.sinking_rate_m_per_day.is_some() || alerts.tilt_rate_mm_per_day.is_some() {
+        let until_us = latest_us - (alerts.rate_window_h * 3.6e9) as i64;
+        let stored = conn.last_before(&site.id, until_us + 1).await?;
+        let from = stored
+            .iter()
+            .map(Reading::entry)
+            .chain(
+                pending
+                    .iter()
+                    .map(|p| p.pending())
+                    .filter(|p| p.taken_at.timestamp_micros() <= until_us),
+            )
+            .max_by_key(Entry::position);
+        let diameter = site.config.caisson.outer_diameter_m;
+        lookback.rate_from = from.map(|e| {
+            Surveyed::of(
+                e.taken_at.timestamp_micros(),
+                e.depth_m,
+                (e.tilt_ns_deg, e.tilt_ew_deg),
+                diameter,
+            )
+        });
+    }
+    if let Some(window_us) = stuck_window_us(alerts) {
+        // Readings still pending (an import's) are not derived yet: passed over, as
+        // stored ones not derived are.
+        let spans = conn
+            .spans(&site.id, latest_us - window_us, latest_us - 1, 1)
+            .await?;
+        lookback.dug = spans
+            .iter()
+            .map(|s| Dug {
+                taken_at_us: s.first_us,
+                ks: s.ks.map(|(lo, _)| lo),
+                excavated_m3: s.excavated_m3.map(|(lo, _)| lo),
+            })
+            .collect();
+    }
+    Ok(lookback)
 }
 
 impl ModelInput {
@@ -159,15 +217,33 @@ impl ModelInput {
             request,
             fit,
             open,
+            lookback,
         } = self;
         let run = run_model(runs, request, fit).await?;
         let computed_at = time::now();
+        let (current, state) = (&run.current, &run.request.state);
+        let taken_at_us = latest.1.timestamp_micros();
+        let judged = Latest {
+            taken_at: latest.1,
+            surveyed: Surveyed {
+                taken_at_us,
+                depth_m: state.depth_m,
+                level_diff_ns_m: current.level_diff_ns_m,
+                level_diff_ew_m: current.level_diff_ew_m,
+            },
+            dug: Dug {
+                taken_at_us,
+                ks: current.ks.is_finite().then_some(current.ks),
+                excavated_m3: Some(state.excavated_m3.values().sum()),
+            },
+        };
         let transitions = after_prediction(
-            &site.config.alerts,
+            &site.config,
             &open,
-            &run.current,
+            current,
             &run.simulation,
-            latest.1,
+            &judged,
+            &lookback,
             computed_at,
         );
         Ok(Predicted {

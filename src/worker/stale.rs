@@ -31,7 +31,7 @@ pub async fn check(store: Store, observer: Arc<dyn Observer>) -> StoreResult<usi
         let open = write.reads().open_alert_levels(&id).await?;
         let now = time::now();
         let stale = stale_measure(&site.config.alerts, hours_since(taken_at, now));
-        let changes = transitions(&open, &[stale]);
+        let changes = transitions(&open, stale.as_slice());
         if changes.is_empty() {
             continue;
         }

@@ -6,6 +6,7 @@
 mod helpers;
 
 mod advice;
+mod alarm_kinds;
 mod alarms;
 mod alerts;
 mod alerts_restart;
