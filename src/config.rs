@@ -135,6 +135,10 @@ pub struct AlertSettings {
     #[arg(long, env = "CAISSON_WATCH_STALE_CHECK_S", value_parser = positive_seconds,
           default_value_t = DEFAULT_STALE_CHECK_S)]
     pub stale_check_s: f64,
+    /// The service's address as users reach it (`https://watch.example.com`), for
+    /// the links in alert messages.
+    #[arg(long, env = "CAISSON_WATCH_PUBLIC_URL")]
+    pub public_url: Option<String>,
 }
 
 impl Default for AlertSettings {
@@ -145,6 +149,7 @@ impl Default for AlertSettings {
             webhook_allow_private: false,
             secret_key: None,
             stale_check_s: DEFAULT_STALE_CHECK_S,
+            public_url: None,
         }
     }
 }

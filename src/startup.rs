@@ -76,6 +76,7 @@ impl App {
                 retry_s: settings.webhook_retry_s.clone(),
                 timeout: settings.webhook_timeout(),
                 policy: settings.webhook_policy()?,
+                public_url: settings.public_url.clone(),
             },
         )?;
         tasks.spawn(worker.run(self.outbox.clone(), cancel.clone()));

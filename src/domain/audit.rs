@@ -52,6 +52,12 @@ pub enum Action {
     #[serde(rename = "webhook.deleted")]
     #[strum(serialize = "webhook.deleted")]
     WebhookDeleted,
+    #[serde(rename = "channel.created")]
+    #[strum(serialize = "channel.created")]
+    ChannelCreated,
+    #[serde(rename = "channel.deleted")]
+    #[strum(serialize = "channel.deleted")]
+    ChannelDeleted,
     #[serde(rename = "token.created")]
     #[strum(serialize = "token.created")]
     TokenCreated,

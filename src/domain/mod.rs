@@ -5,6 +5,7 @@
 pub mod access;
 pub mod alert;
 pub mod audit;
+pub mod channel;
 pub mod dashboard;
 pub mod history;
 pub mod json;

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::alert::{AlertKind, Change};
+use super::channel::ChannelSettings;
 use super::secret::{KEY_BYTES, SealKey, SigningSecret, StoredSecret};
 use super::text::check_plain;
 use crate::model::ValidationError;
@@ -128,62 +129,70 @@ fn is_loopback_name(name: &str) -> bool {
         )
 }
 
+/// A receiver's URL as webhooks and channels take it: `http(s)`, a host, no
+/// credentials, and (without `allow_private`) no literal address or name of the
+/// kinds alerts are not sent to.
+pub fn check_url(raw: &str, allow_private: bool) -> Result<(), ValidationError> {
+    check_plain("url", raw)?;
+    if raw.chars().count() > MAX_URL_CHARS {
+        return Err(ValidationError::new(
+            "url",
+            format!("must be at most {MAX_URL_CHARS} characters"),
+        ));
+    }
+    let url = url::Url::parse(raw)
+        .map_err(|e| ValidationError::new("url", format!("is not a URL: {e}")))?;
+    if !matches!(url.scheme(), "http" | "https") {
+        return Err(ValidationError::new(
+            "url",
+            format!("must be http or https, not {}", url.scheme()),
+        ));
+    }
+    if url.host().is_none() {
+        return Err(ValidationError::new("url", "must name a host"));
+    }
+    // Credentials in a URL end up in logs and proxies; the signature is the credential.
+    if !url.username().is_empty() || url.password().is_some() {
+        return Err(ValidationError::new(
+            "url",
+            "must not carry a user name or password",
+        ));
+    }
+    if !allow_private {
+        let literal = match url.host() {
+            Some(url::Host::Ipv4(v4)) => Some(IpAddr::V4(v4)),
+            Some(url::Host::Ipv6(v6)) => Some(IpAddr::V6(v6)),
+            _ => None,
+        };
+        if let Some(url::Host::Domain(name)) = url.host()
+            && is_loopback_name(name)
+        {
+            return Err(ValidationError::new(
+                "url",
+                format!(
+                    "{name} names this machine (loopback), where alerts are not sent \
+                     (--webhook-allow-private allows it)"
+                ),
+            ));
+        }
+        if let Some((ip, why)) = literal.and_then(|ip| Some((ip, blocked_address(ip)?))) {
+            return Err(ValidationError::new(
+                "url",
+                format!(
+                    "{ip} is a {why} address, where alerts are not sent \
+                     (--webhook-allow-private allows it)"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 impl NewWebhook {
     /// `allow_private`: `--webhook-allow-private`, for receivers on the site's own
     /// network (and tests).
     pub fn validate(&self, allow_private: bool) -> Result<(), ValidationError> {
-        check_plain("url", &self.url)?;
-        if self.url.chars().count() > MAX_URL_CHARS {
-            return Err(ValidationError::new(
-                "url",
-                format!("must be at most {MAX_URL_CHARS} characters"),
-            ));
-        }
-        let url = url::Url::parse(&self.url)
-            .map_err(|e| ValidationError::new("url", format!("is not a URL: {e}")))?;
-        if !matches!(url.scheme(), "http" | "https") {
-            return Err(ValidationError::new(
-                "url",
-                format!("must be http or https, not {}", url.scheme()),
-            ));
-        }
-        if url.host().is_none() {
-            return Err(ValidationError::new("url", "must name a host"));
-        }
-        // Credentials in a URL end up in logs and proxies; the signature is the credential.
-        if !url.username().is_empty() || url.password().is_some() {
-            return Err(ValidationError::new(
-                "url",
-                "must not carry a user name or password",
-            ));
-        }
-        if !allow_private {
-            let literal = match url.host() {
-                Some(url::Host::Ipv4(v4)) => Some(IpAddr::V4(v4)),
-                Some(url::Host::Ipv6(v6)) => Some(IpAddr::V6(v6)),
-                _ => None,
-            };
-            if let Some(url::Host::Domain(name)) = url.host()
-                && is_loopback_name(name)
-            {
-                return Err(ValidationError::new(
-                    "url",
-                    format!(
-                        "{name} names this machine (loopback), where alerts are not sent \
-                         (--webhook-allow-private allows it)"
-                    ),
-                ));
-            }
-            if let Some((ip, why)) = literal.and_then(|ip| Some((ip, blocked_address(ip)?))) {
-                return Err(ValidationError::new(
-                    "url",
-                    format!(
-                        "{ip} is a {why} address, where alerts are not sent \
-                         (--webhook-allow-private allows it)"
-                    ),
-                ));
-            }
-        }
+        check_url(&self.url, allow_private)?;
         if let Some(secret) = &self.secret
             && !secret.is_standard()
         {
@@ -292,6 +301,8 @@ pub struct DueDelivery {
     pub url: String,
     /// As stored: sealed when the service has a secret key.
     pub secret: StoredSecret,
+    /// A channel's settings (`None`: a webhook), or why they do not read.
+    pub channel: Option<Result<ChannelSettings, String>>,
 }
 
 /// A try of a delivery and what follows from it.

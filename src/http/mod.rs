@@ -47,8 +47,8 @@ use error::json_error_bodies;
 pub use error::{ErrorBody, ErrorDetail};
 pub use metrics::HttpMetrics;
 use routes::{
-    alerts, audit, calibrate, charts, health, prediction, readings, report, silences, simulate,
-    sites, tokens, webhooks,
+    alerts, audit, calibrate, channels, charts, health, prediction, readings, report, silences,
+    simulate, sites, tokens, webhooks,
 };
 pub use throttle::FailedAuth;
 
@@ -107,6 +107,7 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
                 .merge(alerts::router())
                 .merge(silences::router())
                 .merge(webhooks::router())
+                .merge(channels::router())
                 .merge(report::router())
                 .merge(audit::router()),
         )

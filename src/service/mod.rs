@@ -6,6 +6,7 @@ mod access;
 mod alerts;
 mod cache;
 mod calibration;
+mod channels;
 mod compute;
 mod dashboard;
 mod error;

@@ -65,7 +65,9 @@ impl Service {
             let mut tx = service.store.write().await?;
             let site = load(&mut *tx, &site_id).await?;
             let now = time::now();
-            if !tx.delete_webhook(&site.id, &id, now).await? {
+            // A channel is deleted as a channel.
+            let known = tx.webhooks(&site.id).await?.iter().any(|w| w.id == id);
+            if !known || !tx.delete_webhook(&site.id, &id, now).await? {
                 return Err(ServiceError::not_found(format!("webhook {id:?}")));
             }
             let entry = AuditEntry::new(now, &by, Action::WebhookDeleted, &id, "");

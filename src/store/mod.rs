@@ -31,6 +31,7 @@ use sqlx::error::DatabaseError as _;
 use crate::domain::access::{StoredToken, TokenInfo};
 use crate::domain::alert::{Acknowledgement, Alert, AlertKind, Level, Transition};
 use crate::domain::audit::AuditEntry;
+use crate::domain::channel::Channel;
 use crate::domain::history::{Derived, Span};
 use crate::domain::prediction::Prediction;
 use crate::domain::reading::{NewReading, Position, Reading, ReadingsPage, Void, VolumeNeighbours};
@@ -664,11 +665,16 @@ pub trait SilenceWrites: Send {
 pub trait WebhookReads: Send {
     /// The site's webhooks not deleted, oldest first.
     async fn webhooks(&mut self, site_id: &str) -> StoreResult<Vec<Webhook>>;
+    /// The site's channels not deleted, oldest first.
+    async fn channels(&mut self, site_id: &str) -> StoreResult<Vec<Channel>>;
 }
 
 #[async_trait]
 pub trait WebhookWrites: Send {
     async fn insert_webhook(&mut self, webhook: &Webhook, secret: &StoredSecret)
+    -> StoreResult<()>;
+    /// A channel, a receiver of the outbox as a webhook is (`secret`: empty for none).
+    async fn insert_channel(&mut self, channel: &Channel, secret: &StoredSecret)
     -> StoreResult<()>;
     /// Deletes it and cancels what was still to be delivered to it; `false` when
     /// the site has no such webhook.

@@ -216,6 +216,7 @@ pub(super) struct PendingRow {
     body: String,
     url: String,
     secret: String,
+    channel_settings: Option<String>,
 }
 
 /// Deliveries joined with their tries (newest delivery first, tries in order),
@@ -268,6 +269,10 @@ impl From<PendingRow> for DueDelivery {
             body: r.body,
             url: r.url,
             secret: StoredSecret::new(r.secret),
+            // A channel's settings that do not read back fail its tries, not the outbox.
+            channel: r
+                .channel_settings
+                .map(|s| serde_json::from_str(&s).map_err(|e| e.to_string())),
         }
     }
 }

@@ -17,6 +17,10 @@ use tokio_util::sync::CancellationToken;
 
 use super::schedule::{Schedule, parse_retry_after};
 use super::signing;
+use crate::domain::alert::AlertEvent;
+use crate::domain::channel::{self, ChannelKind, ChannelSettings, Context};
+use crate::domain::prediction::Prediction;
+use crate::domain::secret::SigningSecret;
 use crate::domain::time;
 use crate::domain::webhook::{
     DeliveryStatus, DueDelivery, Tried, WebhookPolicy, accepted, blocked_address,
@@ -53,6 +57,8 @@ pub struct Settings {
     /// A receiver that has not answered within this has failed that try.
     pub timeout: Duration,
     pub policy: WebhookPolicy,
+    /// `--public-url`, for the links in channels' messages.
+    pub public_url: Option<String>,
 }
 
 /// What a try came to.
@@ -60,11 +66,22 @@ struct Outcome {
     status_code: Option<u16>,
     error: Option<String>,
     retry_after: Option<Duration>,
+    /// Not for this receiver (a channel's levels): finished without a try sent.
+    skipped: bool,
 }
 
 impl Outcome {
     fn delivered(&self) -> bool {
-        accepted(self.status_code)
+        self.skipped || (accepted(self.status_code) && self.error.is_none())
+    }
+
+    fn failed(error: String) -> Self {
+        Outcome {
+            status_code: None,
+            error: Some(error),
+            retry_after: None,
+            skipped: false,
+        }
     }
 }
 
@@ -76,6 +93,7 @@ pub struct Worker {
     schedule: Schedule,
     timeout: Duration,
     policy: WebhookPolicy,
+    public_url: Option<String>,
 }
 
 /// A name's addresses without those alerts may not go to: what the client
@@ -137,6 +155,7 @@ impl Worker {
             schedule: Schedule::new(&settings.retry_s),
             timeout,
             policy: settings.policy.clone(),
+            public_url: settings.public_url.clone(),
         })
     }
 
@@ -338,59 +357,172 @@ impl Worker {
     }
 
     async fn send(&self, p: &DueDelivery) -> Outcome {
-        let failed = |error: String| Outcome {
-            status_code: None,
-            error: Some(error),
-            retry_after: None,
-        };
         let secret = match p.secret.open(self.policy.seal_key.as_ref()) {
             Ok(secret) => secret,
-            Err(e) => return failed(e.to_string()),
+            Err(e) => return Outcome::failed(e.to_string()),
         };
-        // A name is checked by the resolver; an address in the URL is not resolved.
-        if !self.policy.allow_private
-            && let Some(ip) = literal_ip(&p.url)
-            && let Err(blocked) = Blocked::check(ip)
-        {
-            return failed(blocked.to_string());
+        if let Some(channel) = &p.channel {
+            return match channel {
+                Ok(settings) => self.send_to_channel(p, settings, secret).await,
+                Err(e) => Outcome::failed(format!("the channel's settings do not read: {e}")),
+            };
         }
         // Signed anew for each try: receivers reject old timestamps.
         let timestamp = Utc::now().timestamp();
         let signature = signing::sign(&secret, &p.event_id, timestamp, &p.body);
-        let sent = self
+        let request = self
             .client
             .post(&p.url)
+            .header("webhook-id", &p.event_id)
+            .header("webhook-timestamp", timestamp.to_string())
+            .header("webhook-signature", signature)
+            .body(p.body.clone());
+        self.post(&p.url, request, false).await
+    }
+
+    /// A channel's message of the event `p` carries: the robot's card, or the
+    /// gateway's body; signed as the robot's documentation says.
+    async fn send_to_channel(
+        &self,
+        p: &DueDelivery,
+        settings: &ChannelSettings,
+        secret: SigningSecret,
+    ) -> Outcome {
+        let event: AlertEvent = match serde_json::from_str(&p.body) {
+            Ok(event) => event,
+            Err(e) => return Outcome::failed(format!("the event does not read: {e}")),
+        };
+        if !channel::wants(settings, &event) {
+            return Outcome {
+                skipped: true,
+                ..Outcome::failed(format!("not sent: {} is not among its levels", event.level))
+            };
+        }
+        // The secret's text is what the robots' signatures are keyed by.
+        let secret = Some(secret.reveal()).filter(|s| !s.is_empty());
+        let context = self.context(&event).await;
+        let mut url = p.url.clone();
+        let body = match settings.kind {
+            ChannelKind::Sms => {
+                let template = settings.template.as_deref().unwrap_or("{}");
+                let filled = channel::fill(
+                    template,
+                    &settings.to.join(","),
+                    &channel::short_text(&event),
+                );
+                return self
+                    .post(&url, self.client.post(&url).body(filled), false)
+                    .await;
+            }
+            ChannelKind::Dingtalk => {
+                let body = channel::robot_body(settings.kind, &event, &context);
+                if let Some(secret) = &secret {
+                    let ms = Utc::now().timestamp_millis();
+                    let sign = channel::dingtalk_sign(secret, ms);
+                    if let Ok(mut signed) = reqwest::Url::parse(&url) {
+                        signed
+                            .query_pairs_mut()
+                            .append_pair("timestamp", &ms.to_string())
+                            .append_pair("sign", &sign);
+                        url = signed.into();
+                    }
+                }
+                body
+            }
+            ChannelKind::Feishu => {
+                let mut body = channel::robot_body(settings.kind, &event, &context);
+                if let Some(secret) = &secret {
+                    let s = Utc::now().timestamp();
+                    body["timestamp"] = s.to_string().into();
+                    body["sign"] = channel::feishu_sign(secret, s).into();
+                }
+                body
+            }
+            ChannelKind::Wecom => channel::robot_body(settings.kind, &event, &context),
+        };
+        let request = self.client.post(&url).body(body.to_string());
+        self.post(&url, request, true).await
+    }
+
+    /// The site's state now, for a message: its stored prediction (none when it
+    /// cannot be read: the message goes without it).
+    async fn context(&self, event: &AlertEvent) -> Context {
+        let page = self
+            .public_url
+            .as_ref()
+            .map(|base| format!("{}/sites/{}", base.trim_end_matches('/'), event.site));
+        let stored = async {
+            let json = self
+                .store
+                .read()
+                .await?
+                .prediction_json(&event.site)
+                .await?;
+            StoreResult::Ok(json)
+        };
+        let prediction = match stored.await {
+            Ok(Some(json)) => serde_json::from_str::<Prediction>(&json).ok(),
+            _ => None,
+        };
+        Context {
+            depth_m: prediction.as_ref().map(|p| p.state.depth_m),
+            ks: prediction.as_ref().map(|p| p.current.ks),
+            forecast_depth_m: prediction
+                .as_ref()
+                .map(|p| p.simulation.final_point.depth_m),
+            page,
+        }
+    }
+
+    /// Sends `request` (JSON) to `url`, which it is for; a robot's answer must also
+    /// say it took the message.
+    async fn post(&self, url: &str, request: reqwest::RequestBuilder, robot: bool) -> Outcome {
+        // A name is checked by the resolver; an address in the URL is not resolved.
+        if !self.policy.allow_private
+            && let Some(ip) = literal_ip(url)
+            && let Err(blocked) = Blocked::check(ip)
+        {
+            return Outcome::failed(blocked.to_string());
+        }
+        let sent = request
             .header(CONTENT_TYPE, "application/json")
             .header(
                 USER_AGENT,
                 concat!("caisson-watch/", env!("CARGO_PKG_VERSION")),
             )
-            .header("webhook-id", &p.event_id)
-            .header("webhook-timestamp", timestamp.to_string())
-            .header("webhook-signature", signature)
-            .body(p.body.clone())
             .send()
             .await;
         match sent {
-            Ok(response) => Outcome {
-                status_code: Some(response.status().as_u16()),
-                error: None,
-                retry_after: response
+            Ok(response) => {
+                let status_code = Some(response.status().as_u16());
+                let retry_after = response
                     .headers()
                     .get(RETRY_AFTER)
                     .and_then(|v| v.to_str().ok())
-                    .and_then(|v| parse_retry_after(v, Utc::now())),
-            },
-            Err(e) if e.is_timeout() => failed(format!(
+                    .and_then(|v| parse_retry_after(v, Utc::now()));
+                let error = match robot && response.status().is_success() {
+                    true => {
+                        channel::robot_accepted(&response.text().await.unwrap_or_default()).err()
+                    }
+                    false => None,
+                };
+                Outcome {
+                    status_code,
+                    error,
+                    retry_after,
+                    skipped: false,
+                }
+            }
+            Err(e) if e.is_timeout() => Outcome::failed(format!(
                 "no answer within {:.1} s",
                 self.timeout.as_secs_f64()
             )),
             Err(e) => {
                 let e = anyhow::Error::new(e.without_url());
                 match e.chain().find_map(|c| c.downcast_ref::<Blocked>()) {
-                    Some(blocked) => failed(blocked.to_string()),
+                    Some(blocked) => Outcome::failed(blocked.to_string()),
                     // Without the URL: a URL may carry a secret, and viewers see this.
-                    None => failed(format!("{e:#}")),
+                    None => Outcome::failed(format!("{e:#}")),
                 }
             }
         }

@@ -14,6 +14,7 @@ mod backup;
 mod bands;
 mod caching;
 mod calibration;
+mod channels;
 mod cli_simulate;
 mod copy;
 mod corrections;

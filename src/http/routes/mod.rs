@@ -4,6 +4,7 @@
 pub mod alerts;
 pub mod audit;
 pub mod calibrate;
+pub mod channels;
 pub mod charts;
 pub mod health;
 pub mod prediction;

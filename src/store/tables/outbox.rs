@@ -104,7 +104,7 @@ impl<S: Sql> OutboxReads for S {
     ) -> StoreResult<Vec<DueDelivery>> {
         let rows: Vec<PendingRow> = sql(
             "SELECT d.id, d.webhook_id, d.attempts, d.next_attempt_us, e.id AS event_id, e.body,
-                    w.url, w.secret
+                    w.url, w.secret, w.channel_settings
              FROM (SELECT d.*, ROW_NUMBER() OVER (PARTITION BY d.webhook_id
                                                   ORDER BY d.next_attempt_us, d.id) AS nth
                    FROM deliveries d WHERE d.status = 'pending') d

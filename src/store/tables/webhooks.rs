@@ -4,6 +4,7 @@ use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 
 use super::outbox;
+use crate::domain::channel::Channel;
 use crate::domain::secret::StoredSecret;
 use crate::domain::time::time_text;
 use crate::domain::webhook::Webhook;
@@ -15,11 +16,42 @@ use crate::store::{StoreResult, WebhookReads, WebhookWrites};
 impl<S: Sql> WebhookReads for S {
     async fn webhooks(&mut self, site_id: &str) -> StoreResult<Vec<Webhook>> {
         let rows: Vec<WebhookRow> = sql("SELECT id, site_id, url, kinds, created_at FROM webhooks
-             WHERE site_id = $1 AND deleted_at IS NULL ORDER BY created_at, id")
+             WHERE site_id = $1 AND deleted_at IS NULL AND channel IS NULL
+             ORDER BY created_at, id")
         .bind(site_id)
         .fetch_all(self.conn())
         .await?;
         rows.into_iter().map(webhook_from_row).collect()
+    }
+
+    async fn channels(&mut self, site_id: &str) -> StoreResult<Vec<Channel>> {
+        let rows: Vec<(String, String, String, Option<String>, String, String)> = sql(
+            "SELECT id, site_id, url, kinds, created_at, channel_settings FROM webhooks
+             WHERE site_id = $1 AND deleted_at IS NULL AND channel IS NOT NULL
+             ORDER BY created_at, id",
+        )
+        .bind(site_id)
+        .fetch_all(self.conn())
+        .await?;
+        rows.into_iter()
+            .map(|(id, site, url, kinds, created_at, settings)| {
+                let Webhook {
+                    id,
+                    site,
+                    url,
+                    kinds,
+                    created_at,
+                } = webhook_from_row((id, site, url, kinds, created_at))?;
+                Ok(Channel {
+                    id,
+                    site,
+                    url,
+                    kinds,
+                    settings: serde_json::from_str(&settings)?,
+                    created_at,
+                })
+            })
+            .collect()
     }
 }
 
@@ -46,6 +78,35 @@ impl<S: SqlWrite> WebhookWrites for S {
                 .transpose()?,
         )
         .bind(time_text(&webhook.created_at))
+        .execute(self.conn())
+        .await?;
+        Ok(())
+    }
+
+    async fn insert_channel(
+        &mut self,
+        channel: &Channel,
+        secret: &StoredSecret,
+    ) -> StoreResult<()> {
+        let kinds = channel
+            .kinds
+            .as_ref()
+            .map(serde_json::to_string)
+            .transpose()?;
+        let kind = serde_json::to_value(channel.settings.kind)?;
+        sql(
+            "INSERT INTO webhooks (id, site_id, url, secret, kinds, created_at, channel,
+                                   channel_settings)
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
+        )
+        .bind(&channel.id)
+        .bind(&channel.site)
+        .bind(&channel.url)
+        .bind(secret.as_str())
+        .bind(kinds)
+        .bind(time_text(&channel.created_at))
+        .bind(kind.as_str().unwrap_or_default().to_string())
+        .bind(serde_json::to_string(&channel.settings)?)
         .execute(self.conn())
         .await?;
         Ok(())

@@ -1,0 +1,66 @@
+//! Alert channels per site (admin): chat robots and an SMS gateway beside webhooks.
+
+use axum::Json;
+use axum::extract::{Path, State};
+use axum::http::StatusCode;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+use crate::domain::channel::{Channel, NewChannel};
+use crate::domain::site::SiteId;
+use crate::http::AppState;
+use crate::http::error::{AppError, ErrorBody};
+use crate::http::extract::{Admin, Authorized, JsonBody};
+
+pub fn router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
+        .routes(routes!(create_channel, list_channels))
+        .routes(routes!(delete_channel))
+}
+
+/// Registers a channel: from now on it gets the site's alert events (of its
+/// `kinds` and `levels`) through the outbox, as a webhook does; its deliveries are
+/// in `…/deliveries`. Its secret is never answered.
+#[utoipa::path(post, path = "/sites/{site}/channels", tag = "webhooks",
+    params(("site" = String, Path, description = "Site id")),
+    request_body = NewChannel,
+    responses(
+        (status = 201, description = "Registered", body = Channel),
+        (status = 400, description = "Malformed JSON", body = ErrorBody),
+        (status = 404, body = ErrorBody),
+        (status = 422, description = "A bad URL, template, number or kind; `field` names it", body = ErrorBody),
+    ))]
+async fn create_channel(
+    State(app): State<AppState>,
+    auth: Authorized<Admin>,
+    Path(site): Path<SiteId>,
+    JsonBody(input): JsonBody<NewChannel>,
+) -> Result<(StatusCode, Json<Channel>), AppError> {
+    let channel = app.service.create_channel(&site, input, auth.by()).await?;
+    Ok((StatusCode::CREATED, Json(channel)))
+}
+
+#[utoipa::path(get, path = "/sites/{site}/channels", tag = "webhooks",
+    params(("site" = String, Path, description = "Site id")),
+    responses((status = 200, body = Vec<Channel>), (status = 404, body = ErrorBody)))]
+async fn list_channels(
+    State(app): State<AppState>,
+    _: Authorized<Admin>,
+    Path(site): Path<SiteId>,
+) -> Result<Json<Vec<Channel>>, AppError> {
+    Ok(Json(app.service.channels(&site).await?))
+}
+
+/// Deletes a channel; what was still to be delivered to it is cancelled.
+#[utoipa::path(delete, path = "/sites/{site}/channels/{id}", tag = "webhooks",
+    params(("site" = String, Path, description = "Site id"),
+           ("id" = String, Path, description = "Channel id")),
+    responses((status = 204, description = "Deleted"), (status = 404, body = ErrorBody)))]
+async fn delete_channel(
+    State(app): State<AppState>,
+    auth: Authorized<Admin>,
+    Path((site, id)): Path<(SiteId, String)>,
+) -> Result<StatusCode, AppError> {
+    app.service.delete_channel(&site, &id, auth.by()).await?;
+    Ok(StatusCode::NO_CONTENT)
+}

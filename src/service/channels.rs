@@ -1,0 +1,73 @@
+//! Alert channels per site (issue 31): chat robots and an SMS gateway, receivers
+//! of the outbox beside webhooks.
+
+use super::{Service, ServiceError, ServiceResult, load};
+use crate::domain::audit::{Action, AuditEntry};
+use crate::domain::channel::{Channel, NewChannel};
+use crate::domain::secret::StoredSecret;
+use crate::domain::site::SiteId;
+use crate::domain::time;
+
+impl Service {
+    /// Registers a channel: from now on it gets the site's events (of its `kinds`
+    /// and `levels`), its secret sealed as a webhook's and never answered.
+    pub async fn create_channel(
+        &self,
+        site_id: &SiteId,
+        input: NewChannel,
+        by: &str,
+    ) -> ServiceResult<Channel> {
+        input.validate(self.webhook_policy.allow_private)?;
+        let seal_key = self.webhook_policy.seal_key.clone();
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.to_string());
+        self.detached(async move {
+            let mut tx = service.store.write().await?;
+            let site = load(&mut *tx, &site_id).await?;
+            let now = time::now();
+            let (channel, secret) = input.register(&site.id, now);
+            let stored = match secret {
+                Some(secret) => secret.stored(seal_key.as_ref()),
+                None => StoredSecret::new(String::new()),
+            };
+            tx.insert_channel(&channel, &stored).await?;
+            let detail = format!("{:?} {}", channel.settings.kind, channel.settings.name);
+            let entry = AuditEntry::new(now, &by, Action::ChannelCreated, &channel.id, detail);
+            tx.record_audit(Some(&site.id), &entry).await?;
+            tx.commit().await?;
+            tracing::info!(site = %channel.site, channel = %channel.id, "channel registered");
+            Ok(channel)
+        })
+        .await
+    }
+
+    pub async fn channels(&self, site_id: &SiteId) -> ServiceResult<Vec<Channel>> {
+        let mut conn = self.store.read().await?;
+        let site = load(&mut *conn, site_id).await?;
+        Ok(conn.channels(&site.id).await?)
+    }
+
+    /// Deletes a channel; what was still to be delivered to it is cancelled.
+    pub async fn delete_channel(&self, site_id: &SiteId, id: &str, by: &str) -> ServiceResult<()> {
+        let (service, site_id, id, by) = (
+            self.clone(),
+            site_id.clone(),
+            id.to_string(),
+            by.to_string(),
+        );
+        self.detached(async move {
+            let mut tx = service.store.write().await?;
+            let site = load(&mut *tx, &site_id).await?;
+            let now = time::now();
+            let known = tx.channels(&site.id).await?.iter().any(|c| c.id == id);
+            if !known || !tx.delete_webhook(&site.id, &id, now).await? {
+                return Err(ServiceError::not_found(format!("channel {id:?}")));
+            }
+            let entry = AuditEntry::new(now, &by, Action::ChannelDeleted, &id, "");
+            tx.record_audit(Some(&site.id), &entry).await?;
+            tx.commit().await?;
+            tracing::info!(site = %site.id, channel = %id, "channel deleted");
+            Ok(())
+        })
+        .await
+    }
+}

@@ -1,0 +1,364 @@
+//! Channels (issue 31): the DingTalk, Feishu and WeCom robots and an SMS gateway as
+//! receivers of the outbox, each a loopback server that checks the robot's
+//! documented signature and message shape, and answers as the robot does.
+
+use std::collections::HashMap;
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use axum::Router;
+use axum::body::Bytes;
+use axum::extract::{Query, State};
+use axum::routing::post;
+use base64::Engine;
+use base64::engine::general_purpose::STANDARD;
+use hmac::{Hmac, Mac};
+use reqwest::StatusCode;
+use serde_json::{Value, json};
+use sha2::Sha256;
+
+use crate::helpers::*;
+use caisson_watch::domain::channel::Channel;
+use caisson_watch::domain::reading::NewReading;
+use caisson_watch::domain::webhook::{Delivery, DeliveryStatus};
+
+const WAIT: Duration = Duration::from_secs(20);
+const PUBLIC_URL: &str = "https://watch.example.com";
+
+#[derive(Clone, Copy, PartialEq)]
+enum Robot {
+    Dingtalk,
+    Feishu,
+    Wecom,
+    Sms,
+}
+
+/// What a loopback robot got: the query, the body, and whether the signature held.
+#[derive(Debug, Clone)]
+struct Got {
+    query: HashMap<String, String>,
+    body: Value,
+    signed_right: bool,
+}
+
+#[derive(Clone)]
+struct Robots {
+    robot: Robot,
+    /// The secret the robot was set up with (`None`: it does not check one).
+    secret: Option<String>,
+    got: Arc<Mutex<Vec<Got>>>,
+}
+
+fn hmac_base64(key: &[u8], message: &[u8]) -> String {
+    let mut mac = Hmac::<Sha256>::new_from_slice(key).unwrap();
+    mac.update(message);
+    STANDARD.encode(mac.finalize().into_bytes())
+}
+
+fn within_an_hour(t_s: i64) -> bool {
+    (chrono::Utc::now().timestamp() - t_s).abs() < 3600
+}
+
+/// Checks what came as the robot's documentation says, and answers as it does:
+/// 200 with an error code when the signature is wrong.
+async fn answer(
+    State(robots): State<Robots>,
+    Query(query): Query<HashMap<String, String>>,
+    body: Bytes,
+) -> axum::Json<Value> {
+    let body: Value = serde_json::from_slice(&body).unwrap_or(Value::Null);
+    let signed_right = match (&robots.secret, robots.robot) {
+        (None, _) => true,
+        // DingTalk: `timestamp` (ms) and `sign` in the URL: base64(HMAC-SHA256,
+        // key the secret, over "timestamp\nsecret"), URL-encoded.
+        (Some(secret), Robot::Dingtalk) => match (query.get("timestamp"), query.get("sign")) {
+            (Some(ts), Some(sign)) => {
+                let ms: i64 = ts.parse().unwrap_or(0);
+                within_an_hour(ms / 1000)
+                    && *sign == hmac_base64(secret.as_bytes(), format!("{ts}\n{secret}").as_bytes())
+            }
+            _ => false,
+        },
+        // Feishu: `timestamp` (s, a string) and `sign` in the body: base64(HMAC-SHA256,
+        // key "timestamp\nsecret", over nothing).
+        (Some(secret), Robot::Feishu) => {
+            match (body["timestamp"].as_str(), body["sign"].as_str()) {
+                (Some(ts), Some(sign)) => {
+                    within_an_hour(ts.parse().unwrap_or(0))
+                        && sign == hmac_base64(format!("{ts}\n{secret}").as_bytes(), b"")
+                }
+                _ => false,
+            }
+        }
+        (Some(_), _) => false,
+    };
+    robots.got.lock().unwrap().push(Got {
+        query,
+        body,
+        signed_right,
+    });
+    axum::Json(match (robots.robot, signed_right) {
+        (Robot::Feishu, true) => json!({"code": 0, "msg": "success", "data": {}}),
+        (Robot::Feishu, false) => json!({"code": 19021, "msg": "sign match fail"}),
+        (_, true) => json!({"errcode": 0, "errmsg": "ok"}),
+        (_, false) => json!({"errcode": 310000, "errmsg": "sign not match"}),
+    })
+}
+
+impl Robots {
+    async fn start(robot: Robot, secret: Option<&str>) -> (Self, SocketAddr) {
+        let robots = Robots {
+            robot,
+            secret: secret.map(String::from),
+            got: Arc::default(),
+        };
+        let app = Router::new()
+            .route("/{*path}", post(answer))
+            .with_state(robots.clone());
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        tokio::spawn(async move { axum::serve(listener, app).await });
+        (robots, addr)
+    }
+
+    async fn at_least(&self, n: usize) -> Vec<Got> {
+        eventually(WAIT, "the robot's messages", || async {
+            let got = self.got.lock().unwrap().clone();
+            (got.len() >= n).then_some(got)
+        })
+        .await
+    }
+}
+
+fn channels_path() -> String {
+    format!("/api/v1/sites/{SITE}/channels")
+}
+
+async fn register(app: &TestApp, body: Value) -> Channel {
+    let reply = app.post(ADMIN, &channels_path(), &body).await;
+    assert_eq!(reply.status, StatusCode::CREATED, "{}", reply.body);
+    reply.expect(StatusCode::CREATED)
+}
+
+/// A reading now at 5 m whose level difference is 0.12 m: a red tilt.
+fn tilted() -> NewReading {
+    let diameter = site_config().caisson.outer_diameter_m;
+    NewReading {
+        tilt_ns_deg: (0.12 / diameter).asin().to_degrees(),
+        tilt_ew_deg: 0.0,
+        chambers: all_chambers(0.0),
+        ..reading(hours_ago(0.0), 5.0)
+    }
+}
+
+async fn deliveries(app: &TestApp) -> Vec<Delivery> {
+    app.get(ADMIN, &format!("/api/v1/sites/{SITE}/deliveries"))
+        .await
+        .expect(StatusCode::OK)
+}
+
+#[tokio::test]
+async fn a_red_tilt_reaches_each_robot_signed_as_its_documentation_says_and_the_gateway() {
+    let app = TestApp::start_with(|c| c.alerts.public_url = Some(PUBLIC_URL.into())).await;
+    app.create_site().await;
+    let (ding, ding_at) = Robots::start(Robot::Dingtalk, Some("SEC0123456789abcdef")).await;
+    let (feishu, feishu_at) = Robots::start(Robot::Feishu, Some("feishu-secret")).await;
+    let (wecom, wecom_at) = Robots::start(Robot::Wecom, None).await;
+    let (sms, sms_at) = Robots::start(Robot::Sms, None).await;
+    let ding_channel = register(
+        &app,
+        json!({"kind": "dingtalk", "name": "site group", "secret": "SEC0123456789abcdef",
+               "url": format!("http://{ding_at}/robot/send?access_token=abc")}),
+    )
+    .await;
+    register(
+        &app,
+        json!({"kind": "feishu", "name": "飞书群", "secret": "feishu-secret",
+               "url": format!("http://{feishu_at}/open-apis/bot/v2/hook/xyz")}),
+    )
+    .await;
+    register(
+        &app,
+        json!({"kind": "wecom", "name": "企业微信群", "kinds": ["tilt"],
+               "url": format!("http://{wecom_at}/cgi-bin/webhook/send?key=k")}),
+    )
+    .await;
+    register(
+        &app,
+        json!({"kind": "sms", "name": "gateway", "to": ["+8613800000001", "13900000002"],
+               "template": r#"{"PhoneNumbers": "{to}", "Text": "{text}"}"#,
+               "url": format!("http://{sms_at}/sms")}),
+    )
+    .await;
+    // No secret is ever answered.
+    let listed = app.get(ADMIN, &channels_path()).await;
+    assert_eq!(listed.status, StatusCode::OK);
+    assert!(!listed.body.contains("SEC0123") && !listed.body.contains("feishu-secret"));
+    let listed: Vec<Channel> = listed.expect(StatusCode::OK);
+    assert_eq!(listed.len(), 4);
+    assert!(listed[0].settings.signed && !listed[2].settings.signed);
+    assert_eq!(listed[0].id, ding_channel.id);
+
+    app.record(&tilted()).await;
+
+    let [got] = &ding.at_least(1).await[..] else {
+        panic!()
+    };
+    assert!(got.signed_right, "{got:?}");
+    assert_eq!(got.query["access_token"], "abc");
+    assert_eq!(got.body["msgtype"], "markdown");
+    let title = got.body["markdown"]["title"].as_str().unwrap();
+    assert!(
+        title.contains(SITE) && title.contains("tilt") && title.contains("red"),
+        "{title}"
+    );
+    let text = got.body["markdown"]["text"].as_str().unwrap();
+    for part in [
+        "K_s",
+        "forecast",
+        "0.120",
+        &format!("{PUBLIC_URL}/sites/{SITE}"),
+    ] {
+        assert!(text.contains(part), "no {part:?} in {text}");
+    }
+
+    let [got] = &feishu.at_least(1).await[..] else {
+        panic!()
+    };
+    assert!(got.signed_right, "{got:?}");
+    assert_eq!(got.body["msg_type"], "interactive");
+    assert_eq!(got.body["card"]["header"]["template"], "red");
+    assert_eq!(got.body["card"]["elements"][0]["tag"], "markdown");
+
+    let [got] = &wecom.at_least(1).await[..] else {
+        panic!()
+    };
+    assert_eq!(got.body["msgtype"], "markdown");
+    assert!(
+        got.body["markdown"]["content"]
+            .as_str()
+            .unwrap()
+            .contains("K_s")
+    );
+
+    let [got] = &sms.at_least(1).await[..] else {
+        panic!()
+    };
+    assert_eq!(got.body["PhoneNumbers"], "+8613800000001,13900000002");
+    assert!(got.body["Text"].as_str().unwrap().contains("tilt"));
+
+    eventually(WAIT, "four deliveries delivered", || async {
+        let all = deliveries(&app).await;
+        (all.len() == 4 && all.iter().all(|d| d.status == DeliveryStatus::Delivered)).then_some(())
+    })
+    .await;
+}
+
+#[tokio::test]
+async fn a_robot_that_refuses_the_signature_is_retried_and_then_a_dead_letter() {
+    let app = TestApp::start_with(|c| c.alerts.webhook_retry_s = vec![0.05, 0.05]).await;
+    app.create_site().await;
+    let (ding, at) = Robots::start(Robot::Dingtalk, Some("SECthe-robots-own")).await;
+    register(
+        &app,
+        json!({"kind": "dingtalk", "name": "mistyped", "secret": "SECmistyped",
+               "url": format!("http://{at}/robot/send?access_token=abc")}),
+    )
+    .await;
+    app.record(&tilted()).await;
+    let failed = eventually(WAIT, "the delivery failed for good", || async {
+        deliveries(&app)
+            .await
+            .into_iter()
+            .find(|d| d.status == DeliveryStatus::Failed)
+    })
+    .await;
+    assert_eq!(failed.attempts.len(), 3);
+    let error = failed.attempts[0].error.as_deref().unwrap_or_default();
+    assert!(error.contains("310000"), "{error}");
+    assert_eq!(ding.at_least(3).await.len(), 3);
+}
+
+#[tokio::test]
+async fn a_channel_at_other_levels_is_passed_over_and_a_deleted_one_gets_nothing() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    let (wecom, at) = Robots::start(Robot::Wecom, None).await;
+    let url = format!("http://{at}/cgi-bin/webhook/send?key=k");
+    register(
+        &app,
+        json!({"kind": "wecom", "name": "amber only", "levels": ["amber"], "url": url}),
+    )
+    .await;
+    let gone = register(&app, json!({"kind": "wecom", "name": "gone", "url": url})).await;
+    let path = format!("{}/{}", channels_path(), gone.id);
+    assert_eq!(
+        app.delete(ADMIN, &path).await.status,
+        StatusCode::NO_CONTENT
+    );
+    assert_eq!(app.delete(ADMIN, &path).await.status, StatusCode::NOT_FOUND);
+    // A channel is not a webhook.
+    let as_webhook = format!("/api/v1/sites/{SITE}/webhooks/{}", gone.id);
+    assert_eq!(
+        app.delete(ADMIN, &as_webhook).await.status,
+        StatusCode::NOT_FOUND
+    );
+
+    app.record(&tilted()).await;
+    let done = eventually(WAIT, "the red event finished", || async {
+        let all = deliveries(&app).await;
+        all.into_iter()
+            .find(|d| d.status == DeliveryStatus::Delivered)
+    })
+    .await;
+    assert_eq!(done.attempts[0].status_code, None);
+    assert!(wecom.got.lock().unwrap().is_empty());
+}
+
+#[tokio::test]
+async fn a_channel_that_makes_no_sense_is_refused_naming_its_field() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    let url = "https://oapi.dingtalk.com/robot/send?access_token=abc";
+    for (body, field) in [
+        (
+            json!({"kind": "wecom", "name": "x", "url": url, "secret": "s"}),
+            "secret",
+        ),
+        (
+            json!({"kind": "sms", "name": "x", "url": url, "to": ["+861"]}),
+            "template",
+        ),
+        (
+            json!({"kind": "sms", "name": "x", "url": url, "to": ["+861"], "template": "{to} {text}"}),
+            "template",
+        ),
+        (
+            json!({"kind": "sms", "name": "x", "url": url, "to": ["12a"], "template": "{\"t\": \"{to}\"}"}),
+            "to[0]",
+        ),
+        (json!({"kind": "dingtalk", "name": "", "url": url}), "name"),
+        (
+            json!({"kind": "dingtalk", "name": "x", "url": "ftp://x"}),
+            "url",
+        ),
+    ] {
+        let reply = app.post(ADMIN, &channels_path(), &body).await;
+        let error = reply.error(StatusCode::UNPROCESSABLE_ENTITY);
+        assert_eq!(error.field.as_deref(), Some(field), "{body}: {error:?}");
+    }
+    let engineer = app
+        .token(caisson_watch::domain::access::Role::Engineer)
+        .await;
+    let body = json!({"kind": "wecom", "name": "x", "url": url});
+    assert_eq!(
+        app.post(&engineer, &channels_path(), &body).await.status,
+        StatusCode::FORBIDDEN
+    );
+    let listed: Vec<Channel> = app
+        .get(ADMIN, &channels_path())
+        .await
+        .expect(StatusCode::OK);
+    assert!(listed.is_empty());
+}
