@@ -139,6 +139,18 @@ pub struct AlertSettings {
     /// the links in alert messages.
     #[arg(long, env = "CAISSON_WATCH_PUBLIC_URL")]
     pub public_url: Option<String>,
+    /// The SMTP server alert email goes through: `smtp://[user:pass@]host[:port]`
+    /// (STARTTLS when offered) or `smtps://…` (TLS).
+    #[arg(
+        long,
+        env = "CAISSON_WATCH_SMTP_URL",
+        requires = "smtp_from",
+        hide_env_values = true
+    )]
+    pub smtp_url: Option<String>,
+    /// The address alert email is from.
+    #[arg(long, env = "CAISSON_WATCH_SMTP_FROM")]
+    pub smtp_from: Option<String>,
 }
 
 impl Default for AlertSettings {
@@ -150,6 +162,8 @@ impl Default for AlertSettings {
             secret_key: None,
             stale_check_s: DEFAULT_STALE_CHECK_S,
             public_url: None,
+            smtp_url: None,
+            smtp_from: None,
         }
     }
 }

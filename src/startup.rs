@@ -77,6 +77,7 @@ impl App {
                 timeout: settings.webhook_timeout(),
                 policy: settings.webhook_policy()?,
                 public_url: settings.public_url.clone(),
+                smtp: settings.smtp_url.clone().zip(settings.smtp_from.clone()),
             },
         )?;
         tasks.spawn(worker.run(self.outbox.clone(), cancel.clone()));

@@ -25,6 +25,8 @@ use crate::model::ValidationError;
 #[serde(rename_all = "snake_case")]
 #[strum(serialize_all = "snake_case")]
 pub enum ChannelKind {
+    /// Email to `to`, through `--smtp-url` from `--smtp-from`.
+    Email,
     /// A DingTalk group's custom robot, signed when it has a secret.
     Dingtalk,
     /// A WeCom (企业微信) group robot: its key is in its URL.
@@ -42,8 +44,9 @@ pub struct NewChannel {
     pub kind: ChannelKind,
     /// 1 to 100 characters, for people.
     pub name: String,
-    /// The robot's or the gateway's address.
-    pub url: String,
+    /// The robot's or the gateway's address (none for email).
+    #[serde(default)]
+    pub url: Option<String>,
     /// DingTalk's `SEC…` or Feishu's signing secret; never answered.
     #[serde(default)]
     #[schema(value_type = Option<String>)]
@@ -51,7 +54,8 @@ pub struct NewChannel {
     /// `sms`: the gateway's JSON body, with `{to}` and `{text}` placeholders.
     #[serde(default)]
     pub template: Option<String>,
-    /// `sms`: the numbers it goes to (until a duty roster names them).
+    /// `email`: the addresses it goes to; `sms`: the numbers (until a duty roster
+    /// names them).
     #[serde(default)]
     pub to: Vec<String>,
     /// Only these kinds are sent; all of them when absent.
@@ -82,7 +86,8 @@ pub struct ChannelSettings {
 pub struct Channel {
     pub id: String,
     pub site: String,
-    pub url: String,
+    /// `null` for email.
+    pub url: Option<String>,
     /// `null`: every kind.
     pub kinds: Option<Vec<AlertKind>>,
     #[serde(flatten)]
@@ -101,7 +106,14 @@ impl NewChannel {
         if name.trim().is_empty() || name.chars().count() > MAX_NAME {
             return Err(ValidationError::new("name", "1 to 100 characters"));
         }
-        check_url(&self.url, allow_private)?;
+        match (&self.url, self.kind) {
+            (Some(_), ChannelKind::Email) => {
+                return Err(ValidationError::new("url", "email goes through --smtp-url"));
+            }
+            (None, ChannelKind::Email) => {}
+            (Some(url), _) => check_url(url, allow_private)?,
+            (None, _) => return Err(ValidationError::new("url", "is needed")),
+        }
         let signs = matches!(self.kind, ChannelKind::Dingtalk | ChannelKind::Feishu);
         if self.secret.is_some() && !signs {
             return Err(ValidationError::new(
@@ -135,6 +147,27 @@ impl NewChannel {
                 ));
             }
             (_, None) => {}
+        }
+        if self.kind == ChannelKind::Email {
+            if self.to.is_empty() {
+                return Err(ValidationError::new(
+                    "to",
+                    "an email channel needs an address",
+                ));
+            }
+            for (i, to) in self.to.iter().enumerate() {
+                let ok = to.len() <= 254
+                    && to.split_once('@').is_some_and(|(user, host)| {
+                        !user.is_empty() && host.contains('.') && !host.contains('@')
+                    })
+                    && !to
+                        .chars()
+                        .any(|c| c.is_whitespace() || c.is_control() || "<>,;\"".contains(c));
+                if !ok {
+                    return Err(ValidationError::new(format!("to[{i}]"), "an email address"));
+                }
+            }
+            return Ok(());
         }
         for (i, to) in self.to.iter().enumerate() {
             let ok = !to.is_empty()
@@ -226,6 +259,40 @@ pub fn markdown(event: &AlertEvent, context: &Context) -> String {
     text
 }
 
+/// An email's HTML part: the markdown's lines, escaped, with the page linked.
+pub fn html(event: &AlertEvent, context: &Context) -> String {
+    let escape = |s: &str| {
+        s.replace('&', "&amp;")
+            .replace('<', "&lt;")
+            .replace('>', "&gt;")
+            .replace('"', "&quot;")
+    };
+    let colour = match event.level {
+        Level::Red => "#c62828",
+        Level::Amber => "#ef8f00",
+    };
+    let mut out = format!(
+        "<!doctype html><html><body><h2 style=\"color:{colour}\">{}</h2><p>{}</p><ul>",
+        escape(&title(event)),
+        escape(&event.message)
+    );
+    for line in markdown(event, context)
+        .lines()
+        .filter_map(|l| l.strip_prefix("- "))
+    {
+        out.push_str(&format!("<li>{}</li>", escape(line)));
+    }
+    out.push_str("</ul>");
+    if let Some(page) = &context.page {
+        out.push_str(&format!(
+            "<p><a href=\"{}\">Open the site page</a></p>",
+            escape(page)
+        ));
+    }
+    out.push_str("</body></html>");
+    out
+}
+
 /// The plain text an SMS carries.
 pub fn short_text(event: &AlertEvent) -> String {
     format!("{}: {}", title(event), event.message)
@@ -286,7 +353,7 @@ pub fn robot_body(kind: ChannelKind, event: &AlertEvent, context: &Context) -> s
             "msgtype": "markdown",
             "markdown": {"content": text},
         }),
-        ChannelKind::Feishu | ChannelKind::Sms => serde_json::json!({
+        ChannelKind::Feishu | ChannelKind::Sms | ChannelKind::Email => serde_json::json!({
             "msg_type": "interactive",
             "card": {
                 "header": {

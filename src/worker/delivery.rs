@@ -8,8 +8,14 @@ use std::net::{IpAddr, SocketAddr};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use anyhow::Context as _;
 use backon::{ExponentialBuilder, Retryable};
 use chrono::{DateTime, FixedOffset, Utc};
+use lettre::message::{Mailbox, MultiPart};
+use lettre::transport::smtp::authentication::Credentials;
+use lettre::transport::smtp::client::{Tls, TlsParameters};
+use lettre::{AsyncSmtpTransport, AsyncTransport, Message, Tokio1Executor};
+use percent_encoding::percent_decode_str;
 use reqwest::header::{CONTENT_TYPE, RETRY_AFTER, USER_AGENT};
 use tokio::sync::Notify;
 use tokio::task::{Id, JoinSet};
@@ -59,6 +65,8 @@ pub struct Settings {
     pub policy: WebhookPolicy,
     /// `--public-url`, for the links in channels' messages.
     pub public_url: Option<String>,
+    /// `--smtp-url` and `--smtp-from`, for email channels.
+    pub smtp: Option<(String, String)>,
 }
 
 /// What a try came to.
@@ -66,13 +74,23 @@ struct Outcome {
     status_code: Option<u16>,
     error: Option<String>,
     retry_after: Option<Duration>,
-    /// Not for this receiver (a channel's levels): finished without a try sent.
-    skipped: bool,
+    /// Done without an HTTP answer: an email the SMTP server took, or an event
+    /// not for this receiver (a channel's levels).
+    finished: bool,
 }
 
 impl Outcome {
     fn delivered(&self) -> bool {
-        self.skipped || (accepted(self.status_code) && self.error.is_none())
+        self.finished || (accepted(self.status_code) && self.error.is_none())
+    }
+
+    fn finished() -> Self {
+        Outcome {
+            status_code: None,
+            error: None,
+            retry_after: None,
+            finished: true,
+        }
     }
 
     fn failed(error: String) -> Self {
@@ -80,7 +98,7 @@ impl Outcome {
             status_code: None,
             error: Some(error),
             retry_after: None,
-            skipped: false,
+            finished: false,
         }
     }
 }
@@ -94,6 +112,43 @@ pub struct Worker {
     timeout: Duration,
     policy: WebhookPolicy,
     public_url: Option<String>,
+    smtp: Option<Smtp>,
+}
+
+/// The SMTP server email channels go through, and who they are from.
+struct Smtp {
+    transport: AsyncSmtpTransport<Tokio1Executor>,
+    from: Mailbox,
+}
+
+impl Smtp {
+    /// `smtp://[user:pass@]host[:port]` (STARTTLS when the server offers it, port
+    /// 25 unless given) or `smtps://…` (TLS from the start, port 465).
+    fn new(url: &str, from: &str, timeout: Duration) -> anyhow::Result<Self> {
+        let parsed = reqwest::Url::parse(url).context("--smtp-url is not a URL")?;
+        let host = parsed.host_str().context("--smtp-url names no host")?;
+        let tls = TlsParameters::new(host.to_string())?;
+        let (tls, port) = match parsed.scheme() {
+            "smtp" => (Tls::Opportunistic(tls), 25),
+            "smtps" => (Tls::Wrapper(tls), 465),
+            other => anyhow::bail!("--smtp-url must be smtp:// or smtps://, not {other}://"),
+        };
+        let mut transport = AsyncSmtpTransport::<Tokio1Executor>::builder_dangerous(host)
+            .port(parsed.port().unwrap_or(port))
+            .tls(tls)
+            .timeout(Some(timeout));
+        if !parsed.username().is_empty() {
+            let decode = |s: &str| percent_decode_str(s).decode_utf8_lossy().into_owned();
+            transport = transport.credentials(Credentials::new(
+                decode(parsed.username()),
+                decode(parsed.password().unwrap_or_default()),
+            ));
+        }
+        Ok(Self {
+            transport: transport.build(),
+            from: from.parse().context("--smtp-from is not an address")?,
+        })
+    }
 }
 
 /// A name's addresses without those alerts may not go to: what the client
@@ -156,6 +211,11 @@ impl Worker {
             timeout,
             policy: settings.policy.clone(),
             public_url: settings.public_url.clone(),
+            smtp: settings
+                .smtp
+                .as_ref()
+                .map(|(url, from)| Smtp::new(url, from, timeout))
+                .transpose()?,
         })
     }
 
@@ -394,9 +454,12 @@ impl Worker {
         };
         if !channel::wants(settings, &event) {
             return Outcome {
-                skipped: true,
-                ..Outcome::failed(format!("not sent: {} is not among its levels", event.level))
+                error: Some(format!("not sent: {} is not among its levels", event.level)),
+                ..Outcome::finished()
             };
+        }
+        if settings.kind == ChannelKind::Email {
+            return self.send_email(settings, &event).await;
         }
         // The secret's text is what the robots' signatures are keyed by.
         let secret = Some(secret.reveal()).filter(|s| !s.is_empty());
@@ -438,10 +501,42 @@ impl Worker {
                 }
                 body
             }
-            ChannelKind::Wecom => channel::robot_body(settings.kind, &event, &context),
+            ChannelKind::Wecom | ChannelKind::Email => {
+                channel::robot_body(settings.kind, &event, &context)
+            }
         };
         let request = self.client.post(&url).body(body.to_string());
         self.post(&url, request, true).await
+    }
+
+    /// An email of the event to the channel's addresses: its subject the site,
+    /// kind and level, its body plain and HTML.
+    async fn send_email(&self, settings: &ChannelSettings, event: &AlertEvent) -> Outcome {
+        let Some(smtp) = &self.smtp else {
+            return Outcome::failed("no --smtp-url: email cannot be sent".into());
+        };
+        let context = self.context(event).await;
+        let mut message = Message::builder()
+            .from(smtp.from.clone())
+            .subject(channel::title(event));
+        for to in &settings.to {
+            match to.parse::<Mailbox>() {
+                Ok(to) => message = message.to(to),
+                Err(e) => return Outcome::failed(format!("{to:?} is not an address: {e}")),
+            }
+        }
+        let body = MultiPart::alternative_plain_html(
+            channel::markdown(event, &context),
+            channel::html(event, &context),
+        );
+        let message = match message.multipart(body) {
+            Ok(message) => message,
+            Err(e) => return Outcome::failed(format!("the email cannot be made: {e}")),
+        };
+        match smtp.transport.send(message).await {
+            Ok(_) => Outcome::finished(),
+            Err(e) => Outcome::failed(format!("SMTP: {e}")),
+        }
     }
 
     /// The site's state now, for a message: its stored prediction (none when it
@@ -510,7 +605,7 @@ impl Worker {
                     status_code,
                     error,
                     retry_after,
-                    skipped: false,
+                    finished: false,
                 }
             }
             Err(e) if e.is_timeout() => Outcome::failed(format!(

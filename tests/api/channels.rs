@@ -18,6 +18,7 @@ use reqwest::StatusCode;
 use serde_json::{Value, json};
 use sha2::Sha256;
 
+use crate::helpers::python::python_with;
 use crate::helpers::*;
 use caisson_watch::domain::channel::Channel;
 use caisson_watch::domain::reading::NewReading;
@@ -361,4 +362,141 @@ async fn a_channel_that_makes_no_sense_is_refused_naming_its_field() {
         .await
         .expect(StatusCode::OK);
     assert!(listed.is_empty());
+}
+
+/// A real SMTP server on loopback (PyPI's `aiosmtpd`), keeping what it gets in a
+/// maildir; stopped when dropped.
+struct SmtpServer {
+    child: std::process::Child,
+    port: u16,
+    maildir: tempfile::TempDir,
+}
+
+impl Drop for SmtpServer {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl SmtpServer {
+    async fn start() -> Self {
+        let python = python_with("aiosmtpd", "aiosmtpd");
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let maildir = tempfile::tempdir().unwrap();
+        let child = std::process::Command::new(python)
+            .args(["-m", "aiosmtpd", "-n", "-l", &format!("127.0.0.1:{port}")])
+            .args(["-c", "aiosmtpd.handlers.Mailbox"])
+            .arg(maildir.path().join("mail"))
+            .spawn()
+            .expect("aiosmtpd starts");
+        eventually(WAIT, "aiosmtpd listening", || async {
+            tokio::net::TcpStream::connect(("127.0.0.1", port))
+                .await
+                .ok()
+        })
+        .await;
+        Self {
+            child,
+            port,
+            maildir,
+        }
+    }
+
+    /// Every message it got, as Python's `email` package reads it: subject, to,
+    /// and each part's type and text.
+    async fn messages(&self, n: usize) -> Vec<Value> {
+        let python = python_with("aiosmtpd", "aiosmtpd");
+        let script = r#"
+import json, mailbox, sys
+out = []
+for m in mailbox.Maildir(sys.argv[1], create=False):
+    parts = [{"type": p.get_content_type(), "text": p.get_payload(decode=True).decode()}
+             for p in m.walk() if not p.is_multipart()]
+    out.append({"subject": str(m["subject"]), "to": str(m["to"]), "from": str(m["from"]),
+                "type": m.get_content_type(), "parts": parts})
+print(json.dumps(out))
+"#;
+        let dir = self.maildir.path().join("mail");
+        eventually(WAIT, "the emails", || async {
+            let read = std::process::Command::new(&python)
+                .args(["-c", script])
+                .arg(&dir)
+                .output()
+                .ok()?;
+            let all: Vec<Value> = serde_json::from_slice(&read.stdout).ok()?;
+            (all.len() >= n).then_some(all)
+        })
+        .await
+    }
+}
+
+#[tokio::test]
+async fn a_red_tilt_is_emailed_through_a_real_smtp_server_plain_and_html() {
+    let smtp = SmtpServer::start().await;
+    let url = format!("smtp://127.0.0.1:{}", smtp.port);
+    let app = TestApp::start_with(|c| {
+        c.alerts.smtp_url = Some(url);
+        c.alerts.smtp_from = Some("Caisson Watch <watch@example.com>".into());
+        c.alerts.public_url = Some(PUBLIC_URL.into());
+    })
+    .await;
+    app.create_site().await;
+    register(
+        &app,
+        json!({"kind": "email", "name": "site engineers",
+               "to": ["duty@example.com", "chief@example.com"]}),
+    )
+    .await;
+    app.record(&tilted()).await;
+    let [mail] = &smtp.messages(1).await[..] else {
+        panic!()
+    };
+    let subject = mail["subject"].as_str().unwrap();
+    assert!(
+        subject.contains(SITE) && subject.contains("tilt") && subject.contains("red"),
+        "{subject}"
+    );
+    assert_eq!(mail["to"], "duty@example.com, chief@example.com");
+    assert!(mail["from"].as_str().unwrap().contains("watch@example.com"));
+    assert_eq!(mail["type"], "multipart/alternative");
+    let parts = mail["parts"].as_array().unwrap();
+    assert_eq!(parts[0]["type"], "text/plain");
+    assert_eq!(parts[1]["type"], "text/html");
+    assert!(parts[0]["text"].as_str().unwrap().contains("K_s"));
+    let html = parts[1]["text"].as_str().unwrap();
+    assert!(
+        html.contains(&format!("href=\"{PUBLIC_URL}/sites/{SITE}\"")),
+        "{html}"
+    );
+    eventually(WAIT, "the email delivered", || async {
+        let all = deliveries(&app).await;
+        (all.len() == 1 && all[0].status == DeliveryStatus::Delivered).then_some(())
+    })
+    .await;
+}
+
+#[tokio::test]
+async fn email_without_an_smtp_server_is_a_failed_delivery_that_says_why() {
+    let app = TestApp::start_with(|c| c.alerts.webhook_retry_s = vec![0.05]).await;
+    app.create_site().await;
+    register(
+        &app,
+        json!({"kind": "email", "name": "nobody", "to": ["duty@example.com"]}),
+    )
+    .await;
+    app.record(&tilted()).await;
+    let failed = eventually(WAIT, "the delivery failed", || async {
+        deliveries(&app)
+            .await
+            .into_iter()
+            .find(|d| d.status == DeliveryStatus::Failed)
+    })
+    .await;
+    let error = failed.attempts[0].error.as_deref().unwrap_or_default();
+    assert!(error.contains("--smtp-url"), "{error}");
 }

@@ -9,6 +9,7 @@ pub mod demo;
 pub mod histories;
 pub mod pg_cluster;
 pub mod processes;
+pub mod python;
 pub mod receiver;
 pub mod small_disk;
 

@@ -15,6 +15,7 @@ use reqwest::StatusCode;
 use serde_json::json;
 use std::io::Write;
 
+use crate::helpers::python::python_with;
 use crate::helpers::receiver::{Receiver, Reply};
 use crate::helpers::{
     ADMIN, SITE, TestApp, all_chambers, eventually, hours_ago, reading, site_config,
@@ -53,37 +54,9 @@ async fn deliveries(app: &TestApp) -> Vec<Delivery> {
         .expect(StatusCode::OK)
 }
 
-/// A Python with the official `standardwebhooks` package from PyPI, in a venv
-/// under the target dir, made on first use.
+/// A Python with the official `standardwebhooks` package from PyPI.
 fn python_with_standardwebhooks() -> PathBuf {
-    let venv = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("standardwebhooks-venv");
-    let python = venv.join("bin/python");
-    let has_it = |python: &PathBuf| {
-        Command::new(python)
-            .args(["-c", "import standardwebhooks"])
-            .status()
-            .is_ok_and(|s| s.success())
-    };
-    if !has_it(&python) {
-        let made = Command::new("python3")
-            .arg("-m")
-            .arg("venv")
-            .arg(&venv)
-            .status()
-            .expect("python3 runs");
-        assert!(made.success(), "python3 -m venv {}", venv.display());
-        let installed = Command::new(venv.join("bin/pip"))
-            .args([
-                "install",
-                "--quiet",
-                "--disable-pip-version-check",
-                "standardwebhooks",
-            ])
-            .status()
-            .expect("pip runs");
-        assert!(installed.success(), "pip install standardwebhooks");
-    }
-    python
+    python_with("standardwebhooks", "standardwebhooks")
 }
 
 /// Whether the official Python library verifies what `receiver` got, with `secret`.

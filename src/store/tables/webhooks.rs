@@ -45,7 +45,8 @@ impl<S: Sql> WebhookReads for S {
                 Ok(Channel {
                     id,
                     site,
-                    url,
+                    // Email has none, stored as an empty text.
+                    url: Some(url).filter(|u| !u.is_empty()),
                     kinds,
                     settings: serde_json::from_str(&settings)?,
                     created_at,
@@ -101,7 +102,7 @@ impl<S: SqlWrite> WebhookWrites for S {
         )
         .bind(&channel.id)
         .bind(&channel.site)
-        .bind(&channel.url)
+        .bind(channel.url.as_deref().unwrap_or_default())
         .bind(secret.as_str())
         .bind(kinds)
         .bind(time_text(&channel.created_at))
