@@ -1,7 +1,8 @@
 //! Alert channels per site (issue 31): chat robots and an SMS gateway, receivers
 //! of the outbox beside webhooks.
 
-use super::{Service, ServiceError, ServiceResult, load};
+use super::webhooks::Receiver;
+use super::{Service, ServiceResult, load};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::channel::{Channel, NewChannel};
 use crate::domain::secret::StoredSecret;
@@ -48,26 +49,7 @@ impl Service {
 
     /// Deletes a channel; what was still to be delivered to it is cancelled.
     pub async fn delete_channel(&self, site_id: &SiteId, id: &str, by: &str) -> ServiceResult<()> {
-        let (service, site_id, id, by) = (
-            self.clone(),
-            site_id.clone(),
-            id.to_string(),
-            by.to_string(),
-        );
-        self.detached(async move {
-            let mut tx = service.store.write().await?;
-            let site = load(&mut *tx, &site_id).await?;
-            let now = time::now();
-            let known = tx.channels(&site.id).await?.iter().any(|c| c.id == id);
-            if !known || !tx.delete_webhook(&site.id, &id, now).await? {
-                return Err(ServiceError::not_found(format!("channel {id:?}")));
-            }
-            let entry = AuditEntry::new(now, &by, Action::ChannelDeleted, &id, "");
-            tx.record_audit(Some(&site.id), &entry).await?;
-            tx.commit().await?;
-            tracing::info!(site = %site.id, channel = %id, "channel deleted");
-            Ok(())
-        })
-        .await
+        self.delete_receiver(site_id, id, by, Receiver::Channel)
+            .await
     }
 }

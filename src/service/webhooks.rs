@@ -7,6 +7,13 @@ use crate::domain::site::SiteId;
 use crate::domain::time;
 use crate::domain::webhook::{CreatedWebhook, Delivery, NewWebhook, Webhook};
 
+/// What the outbox delivers to.
+#[derive(Debug, Clone, Copy)]
+pub(super) enum Receiver {
+    Webhook,
+    Channel,
+}
+
 const DEFAULT_DELIVERIES: u32 = 100;
 const MAX_DELIVERIES: u32 = 1000;
 
@@ -55,25 +62,44 @@ impl Service {
 
     /// Deletes a webhook; what was still to be delivered to it is cancelled.
     pub async fn delete_webhook(&self, site_id: &SiteId, id: &str, by: &str) -> ServiceResult<()> {
+        self.delete_receiver(site_id, id, by, Receiver::Webhook)
+            .await
+    }
+
+    /// Deletes a webhook or a channel (each only as what it is), cancelling what
+    /// was still to be delivered to it.
+    pub(super) async fn delete_receiver(
+        &self,
+        site_id: &SiteId,
+        id: &str,
+        by: &str,
+        receiver: Receiver,
+    ) -> ServiceResult<()> {
         let (service, site_id, id, by) = (
             self.clone(),
             site_id.clone(),
             id.to_string(),
             by.to_string(),
         );
+        let (what, action) = match receiver {
+            Receiver::Webhook => ("webhook", Action::WebhookDeleted),
+            Receiver::Channel => ("channel", Action::ChannelDeleted),
+        };
         self.detached(async move {
             let mut tx = service.store.write().await?;
             let site = load(&mut *tx, &site_id).await?;
             let now = time::now();
-            // A channel is deleted as a channel.
-            let known = tx.webhooks(&site.id).await?.iter().any(|w| w.id == id);
+            let known = match receiver {
+                Receiver::Webhook => tx.webhooks(&site.id).await?.iter().any(|w| w.id == id),
+                Receiver::Channel => tx.channels(&site.id).await?.iter().any(|c| c.id == id),
+            };
             if !known || !tx.delete_webhook(&site.id, &id, now).await? {
-                return Err(ServiceError::not_found(format!("webhook {id:?}")));
+                return Err(ServiceError::not_found(format!("{what} {id:?}")));
             }
-            let entry = AuditEntry::new(now, &by, Action::WebhookDeleted, &id, "");
+            let entry = AuditEntry::new(now, &by, action, &id, "");
             tx.record_audit(Some(&site.id), &entry).await?;
             tx.commit().await?;
-            tracing::info!(site = %site.id, webhook = %id, "webhook deleted");
+            tracing::info!(site = %site.id, receiver = %id, "{what} deleted");
             Ok(())
         })
         .await

@@ -31,6 +31,20 @@ async fn of_kind(app: &TestApp, kind: AlertKind) -> Vec<Alert> {
         .collect()
 }
 
+/// A reading `hours_ago` of `state`, level.
+fn surveyed(state: &State, hours_ago_h: f64) -> NewReading {
+    NewReading {
+        tilt_ns_deg: 0.0,
+        tilt_ew_deg: 0.0,
+        chambers: state
+            .excavated_m3
+            .iter()
+            .map(|(id, v)| chamber(id, *v))
+            .collect(),
+        ..reading(hours_ago(hours_ago_h), state.depth_m)
+    }
+}
+
 /// The next `hours` from `state`, digging the northern chambers a tenth faster
 /// than the southern ones (so that the caisson leans north), as readings every
 /// `every_h` up to now.
@@ -134,19 +148,7 @@ async fn a_caisson_that_hangs_while_digging_goes_on_is_stuck_amber_then_red_and_
     app.create_site_with(&site).await;
     // At 9 m, K_s climbing from 0.90 as the plug is dug down, a reading every
     // 2 h over 12 h, and then free.
-    let hung = |h: f64, ks: f64| {
-        let state = state_at_ks(&site, 9.0, ks, 0.0);
-        NewReading {
-            tilt_ns_deg: 0.0,
-            tilt_ew_deg: 0.0,
-            chambers: state
-                .excavated_m3
-                .iter()
-                .map(|(id, v)| chamber(id, *v))
-                .collect(),
-            ..reading(hours_ago(12.0 - h), 9.0)
-        }
-    };
+    let hung = |h: f64, ks: f64| surveyed(&state_at_ks(&site, 9.0, ks, 0.0), 12.0 - h);
     let mut levels = vec![];
     for (k, ks) in [0.90, 0.915, 0.93, 0.945, 0.96, 0.975, 0.99]
         .iter()
@@ -193,16 +195,7 @@ async fn a_forecast_shift_end_near_the_design_depth_is_an_overshoot_by_its_margi
     app.create_site_with(&site).await;
     let design = site.caisson.design_depth_m;
     let state = state_at_ks(&site, design - 1.2, 0.99, 0.0);
-    let at_rest = NewReading {
-        tilt_ns_deg: 0.0,
-        tilt_ew_deg: 0.0,
-        chambers: state
-            .excavated_m3
-            .iter()
-            .map(|(id, v)| chamber(id, *v))
-            .collect(),
-        ..reading(hours_ago(0.0), state.depth_m)
-    };
+    let at_rest = surveyed(&state, 0.0);
     app.record(&at_rest).await;
     // A single reading: the default plan digs nothing, the caisson stays short.
     assert_eq!(open(&app, AlertKind::Overshoot).await, None);
