@@ -58,6 +58,9 @@ pub enum Action {
     #[serde(rename = "channel.deleted")]
     #[strum(serialize = "channel.deleted")]
     ChannelDeleted,
+    #[serde(rename = "duty.set")]
+    #[strum(serialize = "duty.set")]
+    DutySet,
     #[serde(rename = "token.created")]
     #[strum(serialize = "token.created")]
     TokenCreated,

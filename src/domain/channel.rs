@@ -54,8 +54,8 @@ pub struct NewChannel {
     /// `sms`: the gateway's JSON body, with `{to}` and `{text}` placeholders.
     #[serde(default)]
     pub template: Option<String>,
-    /// `email`: the addresses it goes to; `sms`: the numbers (until a duty roster
-    /// names them).
+    /// `email`: addresses it always goes to; `sms`: numbers; besides the people on
+    /// duty (`PUT …/duty`).
     #[serde(default)]
     pub to: Vec<String>,
     /// Only these kinds are sent; all of them when absent.
@@ -136,9 +136,6 @@ impl NewChannel {
                         "a JSON body of at most 4000 bytes, with {to} and {text} inside strings",
                     ));
                 }
-                if self.to.is_empty() {
-                    return Err(ValidationError::new("to", "an sms channel needs a number"));
-                }
             }
             (_, Some(_)) => {
                 return Err(ValidationError::new(
@@ -149,12 +146,6 @@ impl NewChannel {
             (_, None) => {}
         }
         if self.kind == ChannelKind::Email {
-            if self.to.is_empty() {
-                return Err(ValidationError::new(
-                    "to",
-                    "an email channel needs an address",
-                ));
-            }
             for (i, to) in self.to.iter().enumerate() {
                 let ok = to.len() <= 254
                     && to.split_once('@').is_some_and(|(user, host)| {
@@ -221,6 +212,8 @@ pub struct Context {
     pub forecast_depth_m: Option<f64>,
     /// The site's page, from `--public-url`.
     pub page: Option<String>,
+    /// The chat ids of the people on duty it goes to, for @mentions.
+    pub mentions: Vec<String>,
 }
 
 fn metres(v: Option<f64>) -> String {
@@ -343,11 +336,22 @@ pub fn feishu_sign(secret: &str, timestamp_s: i64) -> String {
 
 /// The robot's JSON body for `event` (`dingtalk`, `wecom`, `feishu`).
 pub fn robot_body(kind: ChannelKind, event: &AlertEvent, context: &Context) -> serde_json::Value {
-    let text = markdown(event, context);
+    let mut text = markdown(event, context);
+    // Each robot's own mention syntax, as its markdown documents it.
+    let mention = |id: &String| match kind {
+        ChannelKind::Dingtalk => format!("@{id}"),
+        ChannelKind::Wecom => format!("<@{id}>"),
+        _ => format!("<at id={id}></at>"),
+    };
+    if !context.mentions.is_empty() {
+        let all: Vec<String> = context.mentions.iter().map(mention).collect();
+        text.push_str(&format!("\n\n{}", all.join(" ")));
+    }
     match kind {
         ChannelKind::Dingtalk => serde_json::json!({
             "msgtype": "markdown",
             "markdown": {"title": title(event), "text": text},
+            "at": {"atUserIds": context.mentions, "isAtAll": false},
         }),
         ChannelKind::Wecom => serde_json::json!({
             "msgtype": "markdown",

@@ -7,6 +7,7 @@ pub mod alert;
 pub mod audit;
 pub mod channel;
 pub mod dashboard;
+pub mod duty;
 pub mod history;
 pub mod json;
 pub mod prediction;

@@ -2,9 +2,10 @@
 //! of the outbox beside webhooks.
 
 use super::webhooks::Receiver;
-use super::{Service, ServiceResult, load};
+use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::channel::{Channel, NewChannel};
+use crate::domain::duty::Duty;
 use crate::domain::secret::StoredSecret;
 use crate::domain::site::SiteId;
 use crate::domain::time;
@@ -45,6 +46,33 @@ impl Service {
         let mut conn = self.store.read().await?;
         let site = load(&mut *conn, site_id).await?;
         Ok(conn.channels(&site.id).await?)
+    }
+
+    /// Replaces who is on duty at the site: from now on events go to the people
+    /// of the shift in force.
+    pub async fn put_duty(&self, site_id: &SiteId, duty: Duty, by: &str) -> ServiceResult<Duty> {
+        duty.validate()?;
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.to_string());
+        self.detached(async move {
+            let mut tx = service.store.write().await?;
+            let site = load(&mut *tx, &site_id).await?;
+            let now = time::now();
+            tx.put_duty(&site.id, &duty, now).await?;
+            let detail = format!("{} shifts", duty.shifts.len());
+            let entry = AuditEntry::new(now, &by, Action::DutySet, &site.id, detail);
+            tx.record_audit(Some(&site.id), &entry).await?;
+            tx.commit().await?;
+            Ok(duty)
+        })
+        .await
+    }
+
+    pub async fn duty(&self, site_id: &SiteId) -> ServiceResult<Duty> {
+        let mut conn = self.store.read().await?;
+        let site = load(&mut *conn, site_id).await?;
+        conn.duty(&site.id)
+            .await?
+            .ok_or_else(|| ServiceError::not_found(format!("duty of {:?}", site.id)))
     }
 
     /// Deletes a channel; what was still to be delivered to it is cancelled.

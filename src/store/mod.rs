@@ -32,6 +32,7 @@ use crate::domain::access::{StoredToken, TokenInfo};
 use crate::domain::alert::{Acknowledgement, Alert, AlertKind, Level, Transition};
 use crate::domain::audit::AuditEntry;
 use crate::domain::channel::Channel;
+use crate::domain::duty::Duty;
 use crate::domain::history::{Derived, Span};
 use crate::domain::prediction::Prediction;
 use crate::domain::reading::{NewReading, Position, Reading, ReadingsPage, Void, VolumeNeighbours};
@@ -308,6 +309,7 @@ pub const TABLES: &[&str] = &[
     "audit",
     "silences",
     "refits",
+    "duties",
 ];
 
 /// One value of a row, in the types both backends store.
@@ -443,9 +445,11 @@ impl Effects {
     }
 }
 
-/// `sites` and `site_revisions`.
+/// `sites`, `site_revisions` and `duties`.
 #[async_trait]
 pub trait SiteReads: Send {
+    /// Who is on duty at the site, if it says.
+    async fn duty(&mut self, site_id: &str) -> StoreResult<Option<Duty>>;
     /// The site with its current config.
     async fn site(&mut self, id: &str) -> StoreResult<Option<Site>>;
     /// Every site, oldest first.
@@ -461,6 +465,13 @@ pub trait SiteWrites: Send {
     async fn insert_site(&mut self, site: &Site) -> StoreResult<()>;
     /// `site.revision` with `site.config` becomes the site's current revision.
     async fn revise_site(&mut self, site: &Site) -> StoreResult<()>;
+    /// Replaces who is on duty at the site.
+    async fn put_duty(
+        &mut self,
+        site_id: &str,
+        duty: &Duty,
+        at: DateTime<FixedOffset>,
+    ) -> StoreResult<()>;
 }
 
 /// `readings` and `reading_volumes`. A void reading is found by its id or

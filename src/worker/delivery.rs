@@ -23,8 +23,9 @@ use tokio_util::sync::CancellationToken;
 
 use super::schedule::{Schedule, parse_retry_after};
 use super::signing;
-use crate::domain::alert::AlertEvent;
+use crate::domain::alert::{AlertEvent, Change, Level};
 use crate::domain::channel::{self, ChannelKind, ChannelSettings, Context};
+use crate::domain::duty::Person;
 use crate::domain::prediction::Prediction;
 use crate::domain::secret::SigningSecret;
 use crate::domain::time;
@@ -458,21 +459,30 @@ impl Worker {
                 ..Outcome::finished()
             };
         }
+        let people = self.on_duty(&event).await;
+        let reach = |of: fn(&Person) -> &Option<String>| {
+            let mut all = settings.to.clone();
+            all.extend(people.iter().filter_map(|p| of(p).clone()));
+            all.dedup();
+            all
+        };
         if settings.kind == ChannelKind::Email {
-            return self.send_email(settings, &event).await;
+            return self.send_email(&reach(|p| &p.email), &event).await;
         }
         // The secret's text is what the robots' signatures are keyed by.
         let secret = Some(secret.reveal()).filter(|s| !s.is_empty());
-        let context = self.context(&event).await;
+        let mut context = self.context(&event).await;
+        context.mentions = people.iter().filter_map(|p| p.mention.clone()).collect();
         let mut url = p.url.clone();
         let body = match settings.kind {
             ChannelKind::Sms => {
                 let template = settings.template.as_deref().unwrap_or("{}");
-                let filled = channel::fill(
-                    template,
-                    &settings.to.join(","),
-                    &channel::short_text(&event),
-                );
+                let numbers = reach(|p| &p.phone);
+                if numbers.is_empty() {
+                    return Outcome::failed("nobody to send to: no number, no one on duty".into());
+                }
+                let filled =
+                    channel::fill(template, &numbers.join(","), &channel::short_text(&event));
                 return self
                     .post(&url, self.client.post(&url).body(filled), false)
                     .await;
@@ -511,15 +521,18 @@ impl Worker {
 
     /// An email of the event to the channel's addresses: its subject the site,
     /// kind and level, its body plain and HTML.
-    async fn send_email(&self, settings: &ChannelSettings, event: &AlertEvent) -> Outcome {
+    async fn send_email(&self, to: &[String], event: &AlertEvent) -> Outcome {
         let Some(smtp) = &self.smtp else {
             return Outcome::failed("no --smtp-url: email cannot be sent".into());
         };
+        if to.is_empty() {
+            return Outcome::failed("nobody to send to: no address, no one on duty".into());
+        }
         let context = self.context(event).await;
         let mut message = Message::builder()
             .from(smtp.from.clone())
             .subject(channel::title(event));
-        for to in &settings.to {
+        for to in to {
             match to.parse::<Mailbox>() {
                 Ok(to) => message = message.to(to),
                 Err(e) => return Outcome::failed(format!("{to:?} is not an address: {e}")),
@@ -541,6 +554,37 @@ impl Worker {
 
     /// The site's state now, for a message: its stored prediction (none when it
     /// cannot be read: the message goes without it).
+    /// Who on duty `event` goes to: the shift in force at it, and the next one's
+    /// people too for a reminder of a red alert left unacknowledged for the
+    /// duty's `escalate_after_min` (none without a duty, or when it cannot be read).
+    async fn on_duty(&self, event: &AlertEvent) -> Vec<Person> {
+        let read = async {
+            let mut conn = self.store.read().await?;
+            let Some(duty) = conn.duty(&event.site).await? else {
+                return StoreResult::Ok(Vec::new());
+            };
+            let escalated = match event.change {
+                Change::Reminder if event.level == Level::Red => conn
+                    .alert(&event.site, event.alert_id)
+                    .await?
+                    .is_some_and(|a| {
+                        let red_min = (event.at - a.level_since).as_seconds_f64() / 60.0;
+                        a.acknowledged.is_none() && red_min >= duty.escalate_after_min
+                    }),
+                _ => false,
+            };
+            Ok(duty
+                .people_at(event.at, escalated)
+                .into_iter()
+                .cloned()
+                .collect())
+        };
+        read.await.unwrap_or_else(|e| {
+            tracing::warn!(error = %e, "cannot read the duty; sending without it");
+            Vec::new()
+        })
+    }
+
     async fn context(&self, event: &AlertEvent) -> Context {
         let page = self
             .public_url
@@ -566,6 +610,7 @@ impl Worker {
                 .as_ref()
                 .map(|p| p.simulation.final_point.depth_m),
             page,
+            mentions: Vec::new(),
         }
     }
 

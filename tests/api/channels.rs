@@ -500,3 +500,75 @@ async fn email_without_an_smtp_server_is_a_failed_delivery_that_says_why() {
     let error = failed.attempts[0].error.as_deref().unwrap_or_default();
     assert!(error.contains("--smtp-url"), "{error}");
 }
+
+/// `HH:MM` on the +08:00 clock, `hours` from now.
+fn clock_in(hours: f64) -> String {
+    hours_ago(-hours).format("%H:%M").to_string()
+}
+
+#[tokio::test]
+async fn the_shift_on_duty_is_emailed_and_mentioned_and_an_unacknowledged_red_reaches_the_next() {
+    let smtp = SmtpServer::start().await;
+    let url = format!("smtp://127.0.0.1:{}", smtp.port);
+    let app = TestApp::start_with(|c| {
+        c.alerts.smtp_url = Some(url);
+        c.alerts.smtp_from = Some("watch@example.com".into());
+    })
+    .await;
+    let mut site = site_config();
+    // A reminder 3 s after the tilt turns red, and escalation by then.
+    site.alerts.remind_after_min = 0.05;
+    app.create_site_with(&site).await;
+    let duty = json!({
+        "utc_offset": "+08:00",
+        "escalate_after_min": 0.04,
+        "shifts": [
+            {"name": "on now", "starts": clock_in(-1.0),
+             "people": [{"name": "Wang", "email": "wang@example.com", "mention": "wang01"}]},
+            {"name": "next", "starts": clock_in(6.0),
+             "people": [{"name": "Li", "email": "li@example.com", "mention": "li02"}]},
+        ],
+    });
+    let engineer = app
+        .token(caisson_watch::domain::access::Role::Engineer)
+        .await;
+    let path = format!("/api/v1/sites/{SITE}/duty");
+    let put = app.put(&engineer, &path, &duty).await;
+    assert_eq!(put.status, StatusCode::OK, "{}", put.body);
+    let stored: Value = app.get(ADMIN, &path).await.expect(StatusCode::OK);
+    assert_eq!(stored["shifts"][1]["people"][0]["mention"], "li02");
+    let mut bad = duty.clone();
+    bad["shifts"][0]["starts"] = json!("25:00");
+    let refused = app.put(&engineer, &path, &bad).await;
+    assert_eq!(
+        refused
+            .error(StatusCode::UNPROCESSABLE_ENTITY)
+            .field
+            .as_deref(),
+        Some("shifts[0].starts")
+    );
+
+    let (ding, at) = Robots::start(Robot::Dingtalk, None).await;
+    register(
+        &app,
+        json!({"kind": "dingtalk", "name": "group", "url": format!("http://{at}/robot/send")}),
+    )
+    .await;
+    register(&app, json!({"kind": "email", "name": "on duty"})).await;
+    app.record(&tilted()).await;
+
+    let got = ding.at_least(2).await;
+    assert_eq!(got[0].body["at"]["atUserIds"], json!(["wang01"]));
+    assert!(
+        got[0].body["markdown"]["text"]
+            .as_str()
+            .unwrap()
+            .contains("@wang01")
+    );
+    // The reminder, red and not acknowledged past `escalate_after_min`.
+    assert_eq!(got[1].body["at"]["atUserIds"], json!(["wang01", "li02"]));
+    let mails = smtp.messages(2).await;
+    let to: Vec<&str> = mails.iter().map(|m| m["to"].as_str().unwrap()).collect();
+    assert!(to.contains(&"wang@example.com"), "{to:?}");
+    assert!(to.contains(&"wang@example.com, li@example.com"), "{to:?}");
+}

@@ -7,15 +7,48 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use crate::domain::channel::{Channel, NewChannel};
+use crate::domain::duty::Duty;
 use crate::domain::site::SiteId;
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
-use crate::http::extract::{Admin, Authorized, JsonBody};
+use crate::http::extract::{Admin, Authorized, Engineer, JsonBody, Viewer};
 
 pub fn router() -> OpenApiRouter<AppState> {
     OpenApiRouter::new()
         .routes(routes!(create_channel, list_channels))
         .routes(routes!(delete_channel))
+        .routes(routes!(put_duty, get_duty))
+}
+
+/// Who is on each shift: events and reminders go to the people of the shift in
+/// force, and a red alert left unacknowledged also to the next shift's.
+#[utoipa::path(put, path = "/sites/{site}/duty", tag = "webhooks",
+    params(("site" = String, Path, description = "Site id")),
+    request_body = Duty,
+    responses(
+        (status = 200, description = "Stored", body = Duty),
+        (status = 400, description = "Malformed JSON", body = ErrorBody),
+        (status = 404, body = ErrorBody),
+        (status = 422, description = "A bad shift, time or offset; `field` names it", body = ErrorBody),
+    ))]
+async fn put_duty(
+    State(app): State<AppState>,
+    auth: Authorized<Engineer>,
+    Path(site): Path<SiteId>,
+    JsonBody(duty): JsonBody<Duty>,
+) -> Result<Json<Duty>, AppError> {
+    Ok(Json(app.service.put_duty(&site, duty, auth.by()).await?))
+}
+
+#[utoipa::path(get, path = "/sites/{site}/duty", tag = "webhooks",
+    params(("site" = String, Path, description = "Site id")),
+    responses((status = 200, body = Duty), (status = 404, description = "No such site, or no duty set", body = ErrorBody)))]
+async fn get_duty(
+    State(app): State<AppState>,
+    _: Authorized<Viewer>,
+    Path(site): Path<SiteId>,
+) -> Result<Json<Duty>, AppError> {
+    Ok(Json(app.service.duty(&site).await?))
 }
 
 /// Registers a channel: from now on it gets the site's alert events (of its

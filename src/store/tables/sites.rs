@@ -1,7 +1,10 @@
-//! `sites` and `site_revisions`.
+//! `sites`, `site_revisions` and `duties`.
 
 use async_trait::async_trait;
 
+use chrono::{DateTime, FixedOffset};
+
+use crate::domain::duty::Duty;
 use crate::domain::site::{Revision, Site};
 use crate::domain::time::time_text;
 use crate::store::parse_time;
@@ -11,6 +14,14 @@ use crate::store::{SiteReads, SiteWrites, StoreResult};
 
 #[async_trait]
 impl<S: Sql> SiteReads for S {
+    async fn duty(&mut self, site_id: &str) -> StoreResult<Option<Duty>> {
+        let json: Option<String> = sql("SELECT duty FROM duties WHERE site_id = $1")
+            .bind(site_id)
+            .optional_scalar(self.conn())
+            .await?;
+        Ok(json.as_deref().map(serde_json::from_str).transpose()?)
+    }
+
     async fn site(&mut self, id: &str) -> StoreResult<Option<Site>> {
         let row: Option<SiteRow> = sql(select_sites!("WHERE s.id = $1"))
             .bind(id)
@@ -55,6 +66,25 @@ impl<S: Sql> SiteReads for S {
 
 #[async_trait]
 impl<S: SqlWrite> SiteWrites for S {
+    async fn put_duty(
+        &mut self,
+        site_id: &str,
+        duty: &Duty,
+        at: DateTime<FixedOffset>,
+    ) -> StoreResult<()> {
+        sql(
+            "INSERT INTO duties (site_id, duty, updated_at) VALUES ($1, $2, $3)
+             ON CONFLICT (site_id) DO UPDATE SET duty = excluded.duty,
+                 updated_at = excluded.updated_at",
+        )
+        .bind(site_id)
+        .bind(serde_json::to_string(duty)?)
+        .bind(time_text(&at))
+        .execute(self.conn())
+        .await?;
+        Ok(())
+    }
+
     async fn insert_site(&mut self, site: &Site) -> StoreResult<()> {
         sql("INSERT INTO sites (id, revision, created_at, updated_at) VALUES ($1, $2, $3, $4)")
             .bind(site.id.as_str())
