@@ -6,6 +6,7 @@ pub mod access;
 pub mod alert;
 pub mod audit;
 pub mod channel;
+pub mod daily;
 pub mod dashboard;
 pub mod duty;
 pub mod history;

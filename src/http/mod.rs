@@ -3,6 +3,7 @@
 //! model, never the store.
 
 mod chart;
+mod daily;
 mod error;
 mod export;
 mod extract;

@@ -1,16 +1,19 @@
 //! What dashboards read besides the prediction: every site's gauges for
 //! `/metrics`, and a shift's report.
 
-use chrono::{DateTime, FixedOffset};
+use chrono::{DateTime, FixedOffset, NaiveDate, NaiveTime, TimeDelta};
 
 use super::prediction::stored;
 use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::access::Caller;
+use crate::domain::alert::Alert;
+use crate::domain::daily::{DailyReport, daily_report};
 use crate::domain::dashboard::{Dashboard, DeliveryTries, LatestGauges, SiteGauges};
 use crate::domain::reading::{Reading, VolumeLedger};
 use crate::domain::report::{ShiftReport, shift_end, shift_report};
 use crate::domain::site::SiteId;
 use crate::domain::time;
+use crate::model::SiteConfig;
 
 impl Service {
     /// Every site's gauges as stored now, and the webhook delivery tries so far: a
@@ -55,15 +58,56 @@ impl Service {
         site_id: &SiteId,
         start: DateTime<FixedOffset>,
     ) -> ServiceResult<ShiftReport> {
+        Ok(self.report(site_id, start, None).await?.0)
+    }
+
+    /// The daily report of `date`: the day of the duty's `utc_offset`, UTC without
+    /// a duty.
+    pub async fn daily_report(
+        &self,
+        site_id: &SiteId,
+        date: NaiveDate,
+    ) -> ServiceResult<DailyReport> {
+        let offset = {
+            let mut conn = self.store.read().await?;
+            let site = load(&mut *conn, site_id).await?;
+            conn.duty(&site.id)
+                .await?
+                .and_then(|d| d.utc_offset.parse::<FixedOffset>().ok())
+                .unwrap_or_else(|| FixedOffset::east_opt(0).expect("UTC is an offset"))
+        };
+        let start = date
+            .and_time(NaiveTime::MIN)
+            .and_local_timezone(offset)
+            .single()
+            .ok_or_else(|| ServiceError::Invalid {
+                field: Some("date".into()),
+                message: "is not a day of the calendar".into(),
+            })?;
+        let end = start + TimeDelta::days(1);
+        let (day, config, alerts) = self.report(site_id, start, Some(end)).await?;
+        Ok(daily_report(&config, date, offset, day, &alerts))
+    }
+
+    /// The report from `start` to `end` (a shift's end when `None`), with the
+    /// site's config and every alert it had.
+    async fn report(
+        &self,
+        site_id: &SiteId,
+        start: DateTime<FixedOffset>,
+        end: Option<DateTime<FixedOffset>>,
+    ) -> ServiceResult<(ShiftReport, SiteConfig, Vec<Alert>)> {
         // Read in a block of its own: its connection goes back to the pool before the
         // model work, which waits its turn.
         let (site, end, posted, readings, alerts, prediction) = {
             let mut conn = self.store.read().await?;
             let site = load(&mut *conn, site_id).await?;
-            let end = shift_end(&site.config, start).ok_or_else(|| ServiceError::Invalid {
-                field: Some("shift".into()),
-                message: "is too far in the future for a shift to end".into(),
-            })?;
+            let end = end
+                .or_else(|| shift_end(&site.config, start))
+                .ok_or_else(|| ServiceError::Invalid {
+                    field: Some("shift".into()),
+                    message: "is too far in the future for a shift to end".into(),
+                })?;
             // The shift's readings and the one before (a void one counts for nothing,
             // in the hand-over too), with each chamber's volume up to the first.
             let (start_us, end_us) = (start.timestamp_micros(), end.timestamp_micros());
@@ -90,8 +134,14 @@ impl Service {
         };
         // K_s at each of the shift's readings is model work: in turn with the rest.
         let ledger = VolumeLedger::new(posted);
-        self.model_runs
-            .run(move |_| shift_report(&site, start, end, ledger, readings, &alerts, prediction))
-            .await
+        let config = site.config.clone();
+        let (report, alerts) = self
+            .model_runs
+            .run(move |_| {
+                let report = shift_report(&site, start, end, ledger, readings, &alerts, prediction);
+                (report, alerts)
+            })
+            .await?;
+        Ok((report, config, alerts))
     }
 }

@@ -19,6 +19,7 @@ mod cli_simulate;
 mod copy;
 mod corrections;
 mod crash;
+mod daily_report;
 mod dashboards;
 mod full_disk;
 mod fuzz;
