@@ -135,6 +135,22 @@ pub struct AlertSettings {
     #[arg(long, env = "CAISSON_WATCH_STALE_CHECK_S", value_parser = positive_seconds,
           default_value_t = DEFAULT_STALE_CHECK_S)]
     pub stale_check_s: f64,
+    /// The service's address as users reach it (`https://watch.example.com`), for
+    /// the links in alert messages.
+    #[arg(long, env = "CAISSON_WATCH_PUBLIC_URL")]
+    pub public_url: Option<String>,
+    /// The SMTP server alert email goes through: `smtp://[user:pass@]host[:port]`
+    /// (STARTTLS when offered) or `smtps://…` (TLS).
+    #[arg(
+        long,
+        env = "CAISSON_WATCH_SMTP_URL",
+        requires = "smtp_from",
+        hide_env_values = true
+    )]
+    pub smtp_url: Option<String>,
+    /// The address alert email is from.
+    #[arg(long, env = "CAISSON_WATCH_SMTP_FROM")]
+    pub smtp_from: Option<String>,
 }
 
 impl Default for AlertSettings {
@@ -145,6 +161,9 @@ impl Default for AlertSettings {
             webhook_allow_private: false,
             secret_key: None,
             stale_check_s: DEFAULT_STALE_CHECK_S,
+            public_url: None,
+            smtp_url: None,
+            smtp_from: None,
         }
     }
 }

@@ -85,6 +85,8 @@ impl App {
                 retry_s: settings.webhook_retry_s.clone(),
                 timeout: settings.webhook_timeout(),
                 policy: settings.webhook_policy()?,
+                public_url: settings.public_url.clone(),
+                smtp: settings.smtp_url.clone().zip(settings.smtp_from.clone()),
             },
         )?;
         tasks.spawn(worker.run(self.outbox.clone(), cancel.clone()));

@@ -5,7 +5,10 @@
 pub mod access;
 pub mod alert;
 pub mod audit;
+pub mod channel;
+pub mod daily;
 pub mod dashboard;
+pub mod duty;
 pub mod forecast;
 pub mod history;
 pub mod json;

@@ -3,6 +3,7 @@
 //! model, never the store.
 
 mod chart;
+mod daily;
 mod error;
 mod export;
 mod extract;
@@ -48,8 +49,8 @@ pub use error::{ErrorBody, ErrorDetail};
 pub use metrics::HttpMetrics;
 pub use redact::Redact;
 use routes::{
-    alerts, audit, calibrate, charts, health, prediction, readings, report, silences, simulate,
-    sites, tokens, webhooks,
+    alerts, audit, calibrate, channels, charts, health, prediction, readings, report, silences,
+    simulate, sites, tokens, webhooks,
 };
 pub use throttle::FailedAuth;
 
@@ -110,6 +111,7 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
                 .merge(alerts::router())
                 .merge(silences::router())
                 .merge(webhooks::router())
+                .merge(channels::router())
                 .merge(report::router())
                 .merge(audit::router()),
         )

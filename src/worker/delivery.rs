@@ -8,8 +8,14 @@ use std::net::{IpAddr, SocketAddr};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use anyhow::Context as _;
 use backon::{ExponentialBuilder, Retryable};
 use chrono::{DateTime, FixedOffset, Utc};
+use lettre::message::{Mailbox, MultiPart};
+use lettre::transport::smtp::authentication::Credentials;
+use lettre::transport::smtp::client::{Tls, TlsParameters};
+use lettre::{AsyncSmtpTransport, AsyncTransport, Message, Tokio1Executor};
+use percent_encoding::percent_decode_str;
 use reqwest::header::{CONTENT_TYPE, RETRY_AFTER, USER_AGENT};
 use tokio::sync::Notify;
 use tokio::task::{Id, JoinSet};
@@ -17,6 +23,11 @@ use tokio_util::sync::CancellationToken;
 
 use super::schedule::{Schedule, parse_retry_after};
 use super::signing;
+use crate::domain::alert::{AlertEvent, Change, Level};
+use crate::domain::channel::{self, ChannelKind, ChannelSettings, Context};
+use crate::domain::duty::Person;
+use crate::domain::prediction::Prediction;
+use crate::domain::secret::SigningSecret;
 use crate::domain::time;
 use crate::domain::webhook::{
     DeliveryStatus, DueDelivery, Tried, WebhookPolicy, accepted, blocked_address,
@@ -53,6 +64,10 @@ pub struct Settings {
     /// A receiver that has not answered within this has failed that try.
     pub timeout: Duration,
     pub policy: WebhookPolicy,
+    /// `--public-url`, for the links in channels' messages.
+    pub public_url: Option<String>,
+    /// `--smtp-url` and `--smtp-from`, for email channels.
+    pub smtp: Option<(String, String)>,
 }
 
 /// What a try came to.
@@ -60,11 +75,32 @@ struct Outcome {
     status_code: Option<u16>,
     error: Option<String>,
     retry_after: Option<Duration>,
+    /// Done without an HTTP answer: an email the SMTP server took, or an event
+    /// not for this receiver (a channel's levels).
+    finished: bool,
 }
 
 impl Outcome {
     fn delivered(&self) -> bool {
-        accepted(self.status_code)
+        self.finished || (accepted(self.status_code) && self.error.is_none())
+    }
+
+    fn finished() -> Self {
+        Outcome {
+            status_code: None,
+            error: None,
+            retry_after: None,
+            finished: true,
+        }
+    }
+
+    fn failed(error: String) -> Self {
+        Outcome {
+            status_code: None,
+            error: Some(error),
+            retry_after: None,
+            finished: false,
+        }
     }
 }
 
@@ -76,6 +112,44 @@ pub struct Worker {
     schedule: Schedule,
     timeout: Duration,
     policy: WebhookPolicy,
+    public_url: Option<String>,
+    smtp: Option<Smtp>,
+}
+
+/// The SMTP server email channels go through, and who they are from.
+struct Smtp {
+    transport: AsyncSmtpTransport<Tokio1Executor>,
+    from: Mailbox,
+}
+
+impl Smtp {
+    /// `smtp://[user:pass@]host[:port]` (STARTTLS when the server offers it, port
+    /// 25 unless given) or `smtps://…` (TLS from the start, port 465).
+    fn new(url: &str, from: &str, timeout: Duration) -> anyhow::Result<Self> {
+        let parsed = reqwest::Url::parse(url).context("--smtp-url is not a URL")?;
+        let host = parsed.host_str().context("--smtp-url names no host")?;
+        let tls = TlsParameters::new(host.to_string())?;
+        let (tls, port) = match parsed.scheme() {
+            "smtp" => (Tls::Opportunistic(tls), 25),
+            "smtps" => (Tls::Wrapper(tls), 465),
+            other => anyhow::bail!("--smtp-url must be smtp:// or smtps://, not {other}://"),
+        };
+        let mut transport = AsyncSmtpTransport::<Tokio1Executor>::builder_dangerous(host)
+            .port(parsed.port().unwrap_or(port))
+            .tls(tls)
+            .timeout(Some(timeout));
+        if !parsed.username().is_empty() {
+            let decode = |s: &str| percent_decode_str(s).decode_utf8_lossy().into_owned();
+            transport = transport.credentials(Credentials::new(
+                decode(parsed.username()),
+                decode(parsed.password().unwrap_or_default()),
+            ));
+        }
+        Ok(Self {
+            transport: transport.build(),
+            from: from.parse().context("--smtp-from is not an address")?,
+        })
+    }
 }
 
 /// A name's addresses without those alerts may not go to: what the client
@@ -137,6 +211,12 @@ impl Worker {
             schedule: Schedule::new(&settings.retry_s),
             timeout,
             policy: settings.policy.clone(),
+            public_url: settings.public_url.clone(),
+            smtp: settings
+                .smtp
+                .as_ref()
+                .map(|(url, from)| Smtp::new(url, from, timeout))
+                .transpose()?,
         })
     }
 
@@ -338,59 +418,251 @@ impl Worker {
     }
 
     async fn send(&self, p: &DueDelivery) -> Outcome {
-        let failed = |error: String| Outcome {
-            status_code: None,
-            error: Some(error),
-            retry_after: None,
-        };
         let secret = match p.secret.open(self.policy.seal_key.as_ref()) {
             Ok(secret) => secret,
-            Err(e) => return failed(e.to_string()),
+            Err(e) => return Outcome::failed(e.to_string()),
         };
-        // A name is checked by the resolver; an address in the URL is not resolved.
-        if !self.policy.allow_private
-            && let Some(ip) = literal_ip(&p.url)
-            && let Err(blocked) = Blocked::check(ip)
-        {
-            return failed(blocked.to_string());
+        if let Some(channel) = &p.channel {
+            return match channel {
+                Ok(settings) => self.send_to_channel(p, settings, secret).await,
+                Err(e) => Outcome::failed(format!("the channel's settings do not read: {e}")),
+            };
         }
         // Signed anew for each try: receivers reject old timestamps.
         let timestamp = Utc::now().timestamp();
         let signature = signing::sign(&secret, &p.event_id, timestamp, &p.body);
-        let sent = self
+        let request = self
             .client
             .post(&p.url)
+            .header("webhook-id", &p.event_id)
+            .header("webhook-timestamp", timestamp.to_string())
+            .header("webhook-signature", signature)
+            .body(p.body.clone());
+        self.post(&p.url, request, false).await
+    }
+
+    /// A channel's message of the event `p` carries: the robot's card, or the
+    /// gateway's body; signed as the robot's documentation says.
+    async fn send_to_channel(
+        &self,
+        p: &DueDelivery,
+        settings: &ChannelSettings,
+        secret: SigningSecret,
+    ) -> Outcome {
+        let event: AlertEvent = match serde_json::from_str(&p.body) {
+            Ok(event) => event,
+            Err(e) => return Outcome::failed(format!("the event does not read: {e}")),
+        };
+        if !channel::wants(settings, &event) {
+            return Outcome {
+                error: Some(format!("not sent: {} is not among its levels", event.level)),
+                ..Outcome::finished()
+            };
+        }
+        let people = self.on_duty(&event).await;
+        let reach = |of: fn(&Person) -> &Option<String>| {
+            let mut all = settings.to.clone();
+            all.extend(people.iter().filter_map(|p| of(p).clone()));
+            all.dedup();
+            all
+        };
+        if settings.kind == ChannelKind::Email {
+            return self.send_email(&reach(|p| &p.email), &event).await;
+        }
+        // The secret's text is what the robots' signatures are keyed by.
+        let secret = Some(secret.reveal()).filter(|s| !s.is_empty());
+        let mut context = self.context(&event).await;
+        context.mentions = people.iter().filter_map(|p| p.mention.clone()).collect();
+        let mut url = p.url.clone();
+        let body = match settings.kind {
+            ChannelKind::Sms => {
+                let template = settings.template.as_deref().unwrap_or("{}");
+                let numbers = reach(|p| &p.phone);
+                if numbers.is_empty() {
+                    return Outcome::failed("nobody to send to: no number, no one on duty".into());
+                }
+                let filled =
+                    channel::fill(template, &numbers.join(","), &channel::short_text(&event));
+                return self
+                    .post(&url, self.client.post(&url).body(filled), false)
+                    .await;
+            }
+            ChannelKind::Dingtalk => {
+                let body = channel::robot_body(settings.kind, &event, &context);
+                if let Some(secret) = &secret {
+                    let ms = Utc::now().timestamp_millis();
+                    let sign = channel::dingtalk_sign(secret, ms);
+                    if let Ok(mut signed) = reqwest::Url::parse(&url) {
+                        signed
+                            .query_pairs_mut()
+                            .append_pair("timestamp", &ms.to_string())
+                            .append_pair("sign", &sign);
+                        url = signed.into();
+                    }
+                }
+                body
+            }
+            ChannelKind::Feishu => {
+                let mut body = channel::robot_body(settings.kind, &event, &context);
+                if let Some(secret) = &secret {
+                    let s = Utc::now().timestamp();
+                    body["timestamp"] = s.to_string().into();
+                    body["sign"] = channel::feishu_sign(secret, s).into();
+                }
+                body
+            }
+            ChannelKind::Wecom | ChannelKind::Email => {
+                channel::robot_body(settings.kind, &event, &context)
+            }
+        };
+        let request = self.client.post(&url).body(body.to_string());
+        self.post(&url, request, true).await
+    }
+
+    /// An email of the event to the channel's addresses: its subject the site,
+    /// kind and level, its body plain and HTML.
+    async fn send_email(&self, to: &[String], event: &AlertEvent) -> Outcome {
+        let Some(smtp) = &self.smtp else {
+            return Outcome::failed("no --smtp-url: email cannot be sent".into());
+        };
+        if to.is_empty() {
+            return Outcome::failed("nobody to send to: no address, no one on duty".into());
+        }
+        let context = self.context(event).await;
+        let mut message = Message::builder()
+            .from(smtp.from.clone())
+            .subject(channel::title(event));
+        for to in to {
+            match to.parse::<Mailbox>() {
+                Ok(to) => message = message.to(to),
+                Err(e) => return Outcome::failed(format!("{to:?} is not an address: {e}")),
+            }
+        }
+        let body = MultiPart::alternative_plain_html(
+            channel::markdown(event, &context),
+            channel::html(event, &context),
+        );
+        let message = match message.multipart(body) {
+            Ok(message) => message,
+            Err(e) => return Outcome::failed(format!("the email cannot be made: {e}")),
+        };
+        match smtp.transport.send(message).await {
+            Ok(_) => Outcome::finished(),
+            Err(e) => Outcome::failed(format!("SMTP: {e}")),
+        }
+    }
+
+    /// The site's state now, for a message: its stored prediction (none when it
+    /// cannot be read: the message goes without it).
+    /// Who on duty `event` goes to: the shift in force at it, and the next one's
+    /// people too for a reminder of a red alert left unacknowledged for the
+    /// duty's `escalate_after_min` (none without a duty, or when it cannot be read).
+    async fn on_duty(&self, event: &AlertEvent) -> Vec<Person> {
+        let read = async {
+            let mut conn = self.store.read().await?;
+            let Some(duty) = conn.duty(&event.site).await? else {
+                return StoreResult::Ok(Vec::new());
+            };
+            let escalated = match event.change {
+                Change::Reminder if event.level == Level::Red => conn
+                    .alert(&event.site, event.alert_id)
+                    .await?
+                    .is_some_and(|a| {
+                        let red_min = (event.at - a.level_since).as_seconds_f64() / 60.0;
+                        a.acknowledged.is_none() && red_min >= duty.escalate_after_min
+                    }),
+                _ => false,
+            };
+            Ok(duty
+                .people_at(event.at, escalated)
+                .into_iter()
+                .cloned()
+                .collect())
+        };
+        read.await.unwrap_or_else(|e| {
+            tracing::warn!(error = %e, "cannot read the duty; sending without it");
+            Vec::new()
+        })
+    }
+
+    async fn context(&self, event: &AlertEvent) -> Context {
+        let page = self
+            .public_url
+            .as_ref()
+            .map(|base| format!("{}/sites/{}", base.trim_end_matches('/'), event.site));
+        let stored = async {
+            let json = self
+                .store
+                .read()
+                .await?
+                .prediction_json(&event.site)
+                .await?;
+            StoreResult::Ok(json)
+        };
+        let prediction = match stored.await {
+            Ok(Some(json)) => serde_json::from_str::<Prediction>(&json).ok(),
+            _ => None,
+        };
+        Context {
+            depth_m: prediction.as_ref().map(|p| p.state.depth_m),
+            ks: prediction.as_ref().map(|p| p.current.ks),
+            forecast_depth_m: prediction
+                .as_ref()
+                .map(|p| p.simulation.final_point.depth_m),
+            page,
+            mentions: Vec::new(),
+        }
+    }
+
+    /// Sends `request` (JSON) to `url`, which it is for; a robot's answer must also
+    /// say it took the message.
+    async fn post(&self, url: &str, request: reqwest::RequestBuilder, robot: bool) -> Outcome {
+        // A name is checked by the resolver; an address in the URL is not resolved.
+        if !self.policy.allow_private
+            && let Some(ip) = literal_ip(url)
+            && let Err(blocked) = Blocked::check(ip)
+        {
+            return Outcome::failed(blocked.to_string());
+        }
+        let sent = request
             .header(CONTENT_TYPE, "application/json")
             .header(
                 USER_AGENT,
                 concat!("caisson-watch/", env!("CARGO_PKG_VERSION")),
             )
-            .header("webhook-id", &p.event_id)
-            .header("webhook-timestamp", timestamp.to_string())
-            .header("webhook-signature", signature)
-            .body(p.body.clone())
             .send()
             .await;
         match sent {
-            Ok(response) => Outcome {
-                status_code: Some(response.status().as_u16()),
-                error: None,
-                retry_after: response
+            Ok(response) => {
+                let status_code = Some(response.status().as_u16());
+                let retry_after = response
                     .headers()
                     .get(RETRY_AFTER)
                     .and_then(|v| v.to_str().ok())
-                    .and_then(|v| parse_retry_after(v, Utc::now())),
-            },
-            Err(e) if e.is_timeout() => failed(format!(
+                    .and_then(|v| parse_retry_after(v, Utc::now()));
+                let error = match robot && response.status().is_success() {
+                    true => {
+                        channel::robot_accepted(&response.text().await.unwrap_or_default()).err()
+                    }
+                    false => None,
+                };
+                Outcome {
+                    status_code,
+                    error,
+                    retry_after,
+                    finished: false,
+                }
+            }
+            Err(e) if e.is_timeout() => Outcome::failed(format!(
                 "no answer within {:.1} s",
                 self.timeout.as_secs_f64()
             )),
             Err(e) => {
                 let e = anyhow::Error::new(e.without_url());
                 match e.chain().find_map(|c| c.downcast_ref::<Blocked>()) {
-                    Some(blocked) => failed(blocked.to_string()),
+                    Some(blocked) => Outcome::failed(blocked.to_string()),
                     // Without the URL: a URL may carry a secret, and viewers see this.
-                    None => failed(format!("{e:#}")),
+                    None => Outcome::failed(format!("{e:#}")),
                 }
             }
         }

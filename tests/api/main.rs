@@ -6,6 +6,7 @@
 mod helpers;
 
 mod advice;
+mod alarm_kinds;
 mod alarms;
 mod alerts;
 mod alerts_restart;
@@ -13,10 +14,12 @@ mod backup;
 mod bands;
 mod caching;
 mod calibration;
+mod channels;
 mod cli_simulate;
 mod copy;
 mod corrections;
 mod crash;
+mod daily_report;
 mod dashboards;
 mod forecast;
 mod full_disk;
