@@ -183,6 +183,9 @@ async fn main() {
         "| file | shift | scored | service MAE | same as last shift | skill | bias | band held | listed shifts with 3 before: service / last shift / mean of 3 |"
     );
     println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    // Per shift length: the sums over every file of scored shifts, absolute errors
+    // of the service and of persistence, banded shifts and those the band held.
+    let mut pooled = vec![[0.0; 5]; args.shifts.len()];
     for (f, path) in args.files.iter().enumerate() {
         let rows = read_record(path);
         for (s, &shift_h) in args.shifts.iter().enumerate() {
@@ -198,6 +201,17 @@ async fn main() {
             let t = Instant::now();
             let (skill, posts_ms) = replay(&client, &base, &id, &rows).await;
             let all = &skill["windows"][2];
+            let scored = number(&all["scored"]);
+            let banded = number(&all["banded"]);
+            for (sum, value) in pooled[s].iter_mut().zip([
+                scored,
+                number(&all["mae_m"]) * scored,
+                number(&all["persistence_mae_m"]) * scored,
+                banded,
+                number(&all["band_coverage"]) * banded,
+            ]) {
+                *sum += value;
+            }
             // On the listed shifts with three before them: the service, persistence
             // and the mean of the last three shifts, from the readings.
             let shift = chrono::TimeDelta::milliseconds((shift_h * 3.6e6) as i64);
@@ -248,5 +262,14 @@ async fn main() {
                 median(&posts_ms[posts_ms.len() - n..]),
             );
         }
+    }
+    for (&shift_h, [scored, errors, persistence, banded, held]) in args.shifts.iter().zip(&pooled) {
+        println!(
+            "| pooled | {shift_h} h | {scored} | {:.4} m | {:.4} m | {:+.3} | | {held:.0} of {banded} ({:.0} %) | |",
+            errors / scored,
+            persistence / scored,
+            1.0 - errors / persistence,
+            held / banded * 100.0,
+        );
     }
 }
