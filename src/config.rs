@@ -14,6 +14,8 @@ use crate::worker::schedule::DEFAULT_RETRY_S;
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
 pub const DEFAULT_DB: &str = "caisson-watch.db";
 const DEFAULT_BODY_LIMIT_BYTES: usize = 1 << 20;
+/// A year of 10-minute readings of 16 chambers is about 10 MB of CSV.
+const DEFAULT_IMPORT_LIMIT_BYTES: usize = 64 << 20;
 const DEFAULT_REQUEST_TIMEOUT_S: u64 = 30;
 const DEFAULT_HEADER_TIMEOUT_S: f64 = 10.0;
 const DEFAULT_MAX_CONNECTIONS: usize = 4096;
@@ -47,6 +49,10 @@ pub struct Config {
     /// Largest request body accepted (bytes).
     #[arg(long, env = "CAISSON_WATCH_BODY_LIMIT_BYTES", default_value_t = DEFAULT_BODY_LIMIT_BYTES)]
     pub body_limit_bytes: usize,
+    /// Largest CSV import accepted (bytes), read as it arrives; other bodies keep
+    /// `--body-limit-bytes`.
+    #[arg(long, env = "CAISSON_WATCH_IMPORT_LIMIT_BYTES", default_value_t = DEFAULT_IMPORT_LIMIT_BYTES)]
+    pub import_limit_bytes: usize,
     /// A request still unanswered after this many seconds gets a 503.
     #[arg(long, env = "CAISSON_WATCH_REQUEST_TIMEOUT_S", default_value_t = DEFAULT_REQUEST_TIMEOUT_S)]
     pub request_timeout_s: u64,
@@ -203,6 +209,7 @@ impl Config {
             admin_token: None,
             no_demo: false,
             body_limit_bytes: DEFAULT_BODY_LIMIT_BYTES,
+            import_limit_bytes: DEFAULT_IMPORT_LIMIT_BYTES,
             request_timeout_s: DEFAULT_REQUEST_TIMEOUT_S,
             header_timeout_s: DEFAULT_HEADER_TIMEOUT_S,
             max_connections: DEFAULT_MAX_CONNECTIONS,

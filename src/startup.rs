@@ -47,6 +47,7 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
     let state = AppState {
         service,
         body_limit_bytes: config.body_limit_bytes,
+        import_limit_bytes: config.import_limit_bytes,
         request_timeout: config.request_timeout(),
         static_dir: config.static_dir.clone(),
         metrics: Arc::default(),

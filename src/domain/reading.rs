@@ -6,7 +6,7 @@
 //! out "keeps its previous value", also when an earlier reading arrives late: the
 //! `VolumeLedger` is that rule, and the only place it is written.
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::{BTreeMap, HashMap, HashSet};
 
 use chrono::{DateTime, FixedOffset, TimeDelta};
 use serde::{Deserialize, Serialize};
@@ -515,6 +515,76 @@ pub fn check_volume_order(
         }
     }
     Ok(())
+}
+
+/// A chamber's stored volume, as the volume-order check of a batch reads it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoredVolume {
+    pub chamber_id: String,
+    pub taken_at_us: i64,
+    /// Its reading's id: of two readings of one instant, the later arrival counts.
+    pub reading_id: i64,
+    pub excavated_m3: f64,
+    /// Its reading's `taken_at` as stored.
+    pub taken_at: String,
+}
+
+/// Where a volume stands among a chamber's: by `taken_at`, then stored ones (by
+/// id) before a batch's rows (in their order), which are stored after them all.
+type VolumeKey = (i64, bool, i64);
+
+/// The volume-order check of a batch of readings (an import, a feed's message) in
+/// memory: against the stored volumes around the batch's span, read once, and the
+/// rows checked before, as `check_volume_order` does for one reading against its
+/// stored neighbours.
+#[derive(Debug, Default)]
+pub struct VolumeOrder {
+    chambers: HashMap<String, BTreeMap<VolumeKey, (f64, String)>>,
+    added: i64,
+}
+
+impl VolumeOrder {
+    /// `stored`: every counted volume taken within the batch's span, and each
+    /// chamber's latest before it and first after it.
+    pub fn new(stored: Vec<StoredVolume>) -> Self {
+        let mut order = Self::default();
+        for v in stored {
+            order.chambers.entry(v.chamber_id).or_default().insert(
+                (v.taken_at_us, false, v.reading_id),
+                (v.excavated_m3, v.taken_at),
+            );
+        }
+        order
+    }
+
+    /// Checks `r` against the volumes stored and added so far, then adds it.
+    pub fn check_and_add(&mut self, r: &NewReading) -> Result<(), ValidationError> {
+        let t = r.taken_at.timestamp_micros();
+        let neighbours: Vec<VolumeNeighbours> = r
+            .chambers
+            .iter()
+            .enumerate()
+            .filter_map(|(index, c)| {
+                let volumes = self.chambers.get(&c.id)?;
+                let near = |(_, (v, at)): (&VolumeKey, &(f64, String))| (*v, at.clone());
+                Some(VolumeNeighbours {
+                    index,
+                    before: volumes.range(..=(t, true, i64::MAX)).next_back().map(near),
+                    after: volumes.range((t + 1, false, i64::MIN)..).next().map(near),
+                })
+            })
+            .collect();
+        check_volume_order(r, &neighbours)?;
+        self.added += 1;
+        let at = time_text(&r.taken_at);
+        for c in &r.chambers {
+            self.chambers
+                .entry(c.id.clone())
+                .or_default()
+                .insert((t, true, self.added), (c.excavated_m3, at.clone()));
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]

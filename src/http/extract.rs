@@ -4,7 +4,7 @@
 use std::marker::PhantomData;
 use std::net::SocketAddr;
 
-use axum::body::Bytes;
+use axum::body::{Body, Bytes};
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{ConnectInfo, FromRequest, FromRequestParts, RawPathParams, Request};
 use axum::http::StatusCode;
@@ -35,11 +35,12 @@ impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for JsonBody<T> {
     }
 }
 
-/// A body that is a CSV file (`Content-Type: text/csv`) or else JSON, read as
-/// `JsonBody` reads it.
+/// A body that is a CSV file (`Content-Type: text/csv`), left unread to be read
+/// as it arrives under the import's own limit, or else JSON, read as `JsonBody`
+/// reads it.
 pub enum JsonOrCsv<T> {
     Json(T),
-    Csv(Bytes),
+    Csv(Body),
 }
 
 impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for JsonOrCsv<T> {
@@ -51,12 +52,11 @@ impl<T: DeserializeOwned, S: Send + Sync> FromRequest<S> for JsonOrCsv<T> {
             .get(CONTENT_TYPE)
             .and_then(|v| v.to_str().ok())
             .is_some_and(|v| v.trim_start().starts_with("text/csv"));
+        if is_csv {
+            return Ok(Self::Csv(req.into_body()));
+        }
         let bytes = Bytes::from_request(req, state).await?;
-        Ok(if is_csv {
-            Self::Csv(bytes)
-        } else {
-            Self::Json(json::parse(&bytes)?)
-        })
+        Ok(Self::Json(json::parse(&bytes)?))
     }
 }
 

@@ -59,6 +59,8 @@ use crate::service::Service;
 pub struct AppState {
     pub service: Service,
     pub body_limit_bytes: usize,
+    /// Of a CSV import, read as it arrives.
+    pub import_limit_bytes: usize,
     pub request_timeout: Duration,
     pub static_dir: PathBuf,
     /// The requests answered, for `/metrics`.

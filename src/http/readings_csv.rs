@@ -2,8 +2,13 @@
 //! export a spreadsheet opens safely, and the import of the same format.
 
 use std::collections::BTreeMap;
+use std::io::Read;
 
+use axum::body::{Body, Bytes};
+use axum::http::StatusCode;
 use chrono::DateTime;
+use futures_util::StreamExt;
+use tokio::sync::mpsc;
 
 use super::error::AppError;
 use crate::domain::reading::{ChamberVolume, ImportRow, NewReading, Reading};
@@ -209,9 +214,83 @@ impl Cells<'_> {
     }
 }
 
+/// Chunks of a body on their way to the parser.
+const CHUNKS_IN_FLIGHT: usize = 16;
+
+/// The rows of a CSV body of at most `limit` bytes, parsed as it arrives (on a
+/// blocking thread fed chunk by chunk), so that a large import holds its rows
+/// and not its text as well; a body over the limit is a 413.
+pub async fn import_rows(body: Body, limit: usize) -> Result<Vec<ImportRow>, AppError> {
+    let (chunks, arriving) = mpsc::channel::<Bytes>(CHUNKS_IN_FLIGHT);
+    let parser = tokio::task::spawn_blocking(move || from_csv(Arriving::new(arriving)));
+    let mut stream = body.into_data_stream();
+    let mut read = 0;
+    let mut refused = None;
+    while let Some(chunk) = stream.next().await {
+        let chunk = match chunk {
+            Ok(chunk) => chunk,
+            Err(e) => {
+                refused = Some(AppError::Http {
+                    status: StatusCode::BAD_REQUEST,
+                    message: format!("the body could not be read: {e}"),
+                });
+                break;
+            }
+        };
+        read += chunk.len();
+        if read > limit {
+            refused = Some(AppError::Http {
+                status: StatusCode::PAYLOAD_TOO_LARGE,
+                message: format!("a CSV import is at most {limit} bytes (--import-limit-bytes)"),
+            });
+            break;
+        }
+        // A parser gone has refused a row: its error is the answer.
+        if chunks.send(chunk).await.is_err() {
+            break;
+        }
+    }
+    // The parser sees the end of the body, or of what was read of it.
+    drop(chunks);
+    let parsed = parser.await.map_err(anyhow::Error::from)?;
+    match refused {
+        Some(refused) => Err(refused),
+        None => parsed,
+    }
+}
+
+/// The chunks of a body as a `Read`, blocking until each arrives.
+struct Arriving {
+    chunks: mpsc::Receiver<Bytes>,
+    current: Bytes,
+}
+
+impl Arriving {
+    fn new(chunks: mpsc::Receiver<Bytes>) -> Self {
+        Self {
+            chunks,
+            current: Bytes::new(),
+        }
+    }
+}
+
+impl Read for Arriving {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        while self.current.is_empty() {
+            match self.chunks.blocking_recv() {
+                Some(chunk) => self.current = chunk,
+                None => return Ok(0),
+            }
+        }
+        let n = buf.len().min(self.current.len());
+        buf[..n].copy_from_slice(&self.current.split_to(n));
+        Ok(n)
+    }
+}
+
 /// The rows of a file in the export's format; a cell that cannot be read is a 422
 /// naming it (`row 17: depth_m`), rows numbered as a spreadsheet does (header 1).
-pub fn from_csv(body: &[u8]) -> Result<Vec<ImportRow>, AppError> {
+pub fn from_csv(body: impl Read) -> Result<Vec<ImportRow>, AppError> {
     let mut reader = csv::ReaderBuilder::new().flexible(false).from_reader(body);
     let header = reader
         .headers()

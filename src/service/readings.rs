@@ -10,7 +10,7 @@ use crate::domain::alert::{Change, Transition};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::reading::{
     ImportRow, Imported, NewReading, Position, Reading, ReadingRef, ReadingsPage, Recorded, Void,
-    VoidRequest, Voided, check_volume_order,
+    VoidRequest, Voided, VolumeOrder, check_volume_order,
 };
 use crate::domain::site::{Site, SiteId};
 use crate::domain::time;
@@ -192,10 +192,12 @@ impl Service {
     }
 
     /// Imports the rows of a spreadsheet, all or nothing: each is checked as a posted
-    /// reading is, against the stored readings and the rows stored before it, and a
+    /// reading is, against the stored readings and the rows before it, and a
     /// refusal names its row; a row whose `client_id` is stored already is skipped,
-    /// one with a void reason is stored void. The prediction is run once, after them,
-    /// in the same transaction.
+    /// one with a void reason is stored void. The rows are checked in memory
+    /// against the stored volumes around them, read once, and stored with
+    /// multi-row statements; the prediction is run once, for the latest of them,
+    /// and stored in the same transaction.
     pub async fn import_readings(
         &self,
         site_id: &SiteId,
@@ -209,29 +211,41 @@ impl Service {
         self.detached(async move {
             let (site, mut write) = service.begin(&site_id).await?;
             let now = time::now();
+            let batch = checked_rows(write.reads(), &site, &rows, now, &by).await?;
             // The model must not run in a write transaction (see `void_reading`): it
             // runs first, with the rows that will count as pending readings.
-            let fresh = fresh_rows(write.reads(), &site, &rows, now).await?;
-            let counted: Vec<&NewReading> = rows
+            let counted: Vec<&NewReading> = batch
                 .iter()
-                .zip(&fresh)
-                .filter(|(row, fresh)| **fresh && row.void_reason.is_none())
+                .filter(|(_, void)| void.is_none())
                 .map(|(row, _)| &row.reading)
                 .collect();
-            let predicted = match fresh.contains(&true) {
-                true => {
+            let predicted = match batch.is_empty() {
+                false => {
                     let with = With {
                         pending: &counted,
                         ..With::default()
                     };
                     predict(&service.model_runs, write.reads(), &site, with).await?
                 }
-                false => None,
+                true => None,
             };
             let mut tx = write.transaction().await?;
-            let ids = insert_rows(&mut *tx, &site, &rows, &fresh, &by, now).await?;
-            let imported = ids.iter().flatten().count();
-            let skipped = ids.len() - imported;
+            let rows_in: Vec<(&NewReading, Option<&Void>)> = batch
+                .iter()
+                .map(|(row, void)| (&row.reading, void.as_ref()))
+                .collect();
+            let ids = tx.insert_readings(&site, &rows_in, now, &by).await?;
+            let audit: Vec<AuditEntry> = batch
+                .iter()
+                .zip(&ids)
+                .flat_map(|((row, void), &id)| {
+                    let reading = Reading::stored(id, &row.reading, now, site.revision, &by);
+                    std::iter::once(recorded(&reading))
+                        .chain(void.iter().map(move |v| voided(id, v)))
+                })
+                .collect();
+            tx.record_audits(Some(&site.id), &audit).await?;
+            let (imported, skipped) = (ids.len(), rows.len() - ids.len());
             // The rows are derived in the background, and so are the readings
             // after the earliest of them.
             if let Some(first) = rows.iter().map(|r| r.reading.taken_at).min() {
@@ -243,7 +257,7 @@ impl Service {
             }
             let prediction = match predicted {
                 Some(predicted) => {
-                    let latest = latest_counted(&rows, &ids);
+                    let latest = latest_counted(&batch, &ids);
                     Some(predicted.store(&mut *tx, latest).await?)
                 }
                 None => stored(&mut *tx, &site.id).await?,
@@ -337,62 +351,32 @@ impl ImportRow {
     }
 }
 
-/// Which rows of an import will be stored: not those whose `client_id` is stored
-/// already or comes earlier in the file. Each row's own rules are checked here,
-/// before the model sees it; its order against its neighbours, in `insert_rows`.
-async fn fresh_rows(
+/// The rows of an import that will be stored, each with its void when it has a
+/// void reason: not those whose `client_id` is stored already or comes earlier in
+/// the file. Each is checked as a posted reading is: its own rules, then (when it
+/// counts) its volumes' order against the stored readings and the rows before it,
+/// in memory against the stored volumes around the rows, read once.
+async fn checked_rows<'r>(
     conn: &mut dyn Reads,
     site: &Site,
-    rows: &[ImportRow],
+    rows: &'r [ImportRow],
     now: DateTime<FixedOffset>,
-) -> ServiceResult<Vec<bool>> {
+    by: &str,
+) -> ServiceResult<Vec<(&'r ImportRow, Option<Void>)>> {
     let client_ids: Vec<&str> = rows
         .iter()
         .filter_map(|r| r.reading.client_id.as_deref())
         .collect();
     let stored = conn.stored_client_ids(&site.id, &client_ids).await?;
     let mut seen: HashSet<&str> = stored.iter().map(String::as_str).collect();
-    let mut fresh = Vec::with_capacity(rows.len());
+    let mut batch = Vec::with_capacity(rows.len());
     for row in rows {
         let r = &row.reading;
-        let new = r.client_id.as_deref().is_none_or(|id| seen.insert(id));
-        if new {
-            r.validate(&site.config, now)
-                .map_err(|e| row.invalid(e.into()))?;
-        }
-        fresh.push(new);
-    }
-    Ok(fresh)
-}
-
-/// The id of the row the prediction counted as the latest pending reading: the
-/// last of the latest counted rows, as `model_input` picks it.
-fn latest_counted(rows: &[ImportRow], ids: &[Option<i64>]) -> Option<i64> {
-    rows.iter()
-        .zip(ids)
-        .filter_map(|(row, id)| id.filter(|_| row.void_reason.is_none()).map(|id| (row, id)))
-        .max_by_key(|(row, _)| row.reading.taken_at)
-        .map(|(_, id)| id)
-}
-
-/// Stores the `fresh` rows of an import (see `fresh_rows`), each checked against
-/// those before it; answers each row's new id (`None`: skipped). The whole
-/// import is one transaction, so a bad row stores nothing.
-async fn insert_rows(
-    tx: &mut dyn Writes,
-    site: &Site,
-    rows: &[ImportRow],
-    fresh: &[bool],
-    by: &str,
-    now: DateTime<FixedOffset>,
-) -> ServiceResult<Vec<Option<i64>>> {
-    let mut ids = Vec::with_capacity(rows.len());
-    for (row, &fresh) in rows.iter().zip(fresh) {
-        let r = &row.reading;
-        if !fresh {
-            ids.push(None);
+        if r.client_id.as_deref().is_some_and(|id| !seen.insert(id)) {
             continue;
         }
+        r.validate(&site.config, now)
+            .map_err(|e| row.invalid(e.into()))?;
         let void = match &row.void_reason {
             Some(reason) => Some(Void {
                 at: now,
@@ -406,22 +390,41 @@ async fn insert_rows(
             }),
             None => None,
         };
-        // A void row counts for nothing, so no neighbour holds it to order.
-        let checked = match void {
-            Some(_) => r.validate(&site.config, now).map_err(ServiceError::from),
-            None => check(&mut *tx, site, r, now).await,
-        };
-        checked.map_err(|e| row.invalid(e))?;
-        let reading = tx.insert_reading(site, r, now, by).await?;
-        tx.record_audit(Some(&site.id), &recorded(&reading)).await?;
-        if let Some(void) = &void {
-            tx.void_reading(&site.id, reading.id, void).await?;
-            tx.record_audit(Some(&site.id), &voided(reading.id, void))
-                .await?;
-        }
-        ids.push(Some(reading.id));
+        batch.push((row, void));
     }
-    Ok(ids)
+    // A void row counts for nothing, so no neighbour holds it to order.
+    let counted = || {
+        batch
+            .iter()
+            .filter(|(_, void)| void.is_none())
+            .map(|(row, _)| row)
+    };
+    let span = counted().map(|row| row.reading.taken_at.timestamp_micros());
+    let (Some(from_us), Some(to_us)) = (span.clone().min(), span.max()) else {
+        return Ok(batch);
+    };
+    let chambers: Vec<&str> = site.config.chambers.iter().map(|c| c.id.as_str()).collect();
+    let stored = conn
+        .volumes_around(&site.id, &chambers, from_us, to_us)
+        .await?;
+    let mut order = VolumeOrder::new(stored);
+    for row in counted() {
+        order
+            .check_and_add(&row.reading)
+            .map_err(|e| row.invalid(e.into()))?;
+    }
+    Ok(batch)
+}
+
+/// The id of the row the prediction counted as the latest pending reading: the
+/// last of the latest counted rows, as `model_input` picks it.
+fn latest_counted(batch: &[(&ImportRow, Option<Void>)], ids: &[i64]) -> Option<i64> {
+    batch
+        .iter()
+        .zip(ids)
+        .filter(|((_, void), _)| void.is_none())
+        .max_by_key(|((row, _), _)| row.reading.taken_at)
+        .map(|(_, &id)| id)
 }
 
 /// Voids a reading found not void under the site's lock.

@@ -33,7 +33,9 @@ use crate::domain::alert::{Acknowledgement, Alert, AlertKind, Level, Transition}
 use crate::domain::audit::AuditEntry;
 use crate::domain::history::{Derived, Span};
 use crate::domain::prediction::Prediction;
-use crate::domain::reading::{NewReading, Position, Reading, ReadingsPage, Void, VolumeNeighbours};
+use crate::domain::reading::{
+    NewReading, Position, Reading, ReadingsPage, StoredVolume, Void, VolumeNeighbours,
+};
 use crate::domain::secret::StoredSecret;
 use crate::domain::silence::Silence;
 use crate::domain::site::{CalibrationResult, Revision, Site};
@@ -502,6 +504,17 @@ pub trait ReadingReads: Send {
         site_id: &str,
         r: &NewReading,
     ) -> StoreResult<Vec<VolumeNeighbours>>;
+    /// The counted volumes of `chambers` that a batch of readings taken from
+    /// `from_us` to `to_us` (UTC µs) is checked against: those taken within the
+    /// span, and each chamber's latest at or before it and first after it, in one
+    /// read (`domain::reading::VolumeOrder`).
+    async fn volumes_around(
+        &mut self,
+        site_id: &str,
+        chambers: &[&str],
+        from_us: i64,
+        to_us: i64,
+    ) -> StoreResult<Vec<StoredVolume>>;
     /// At each position, each of `chambers`' latest stored volume up to there
     /// (absent when it was never posted); in one query.
     async fn posted_volumes(
@@ -523,6 +536,15 @@ pub trait ReadingWrites: Send {
         received_at: DateTime<FixedOffset>,
         recorded_by: &str,
     ) -> StoreResult<Reading>;
+    /// Stores a batch of readings (already checked), each void when it has a
+    /// `Void`, in a statement per thousand rows; answers their ids in order.
+    async fn insert_readings(
+        &mut self,
+        site: &Site,
+        rows: &[(&NewReading, Option<&Void>)],
+        received_at: DateTime<FixedOffset>,
+        recorded_by: &str,
+    ) -> StoreResult<Vec<i64>>;
     /// Voids a reading not void yet; `false` when there is none such.
     async fn void_reading(&mut self, site_id: &str, id: i64, void: &Void) -> StoreResult<bool>;
 }
@@ -751,6 +773,12 @@ pub trait AuditReads: Send {
 pub trait AuditWrites: Send {
     /// `site_id`: `None` for what is not of one site (tokens).
     async fn record_audit(&mut self, site_id: Option<&str>, entry: &AuditEntry) -> StoreResult<()>;
+    /// Entries of one site (or of none) in their order, a statement per thousand.
+    async fn record_audits(
+        &mut self,
+        site_id: Option<&str>,
+        entries: &[AuditEntry],
+    ) -> StoreResult<()>;
 }
 
 /// What the charts and the back-analysis read of a long history without reading

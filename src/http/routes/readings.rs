@@ -17,7 +17,7 @@ use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
 use crate::http::export::{Encoding, json_rows, paged};
 use crate::http::extract::{Authorized, Engineer, JsonBody, JsonOrCsv, Viewer};
-use crate::http::readings_csv::{csv_header, csv_rows, from_csv};
+use crate::http::readings_csv::{csv_header, csv_rows, import_rows};
 use crate::service::PAGE;
 
 pub fn router() -> OpenApiRouter<AppState> {
@@ -85,7 +85,7 @@ async fn post_reading(
             Ok((status, Json(Posted::Recorded(Box::new(recorded)))))
         }
         JsonOrCsv::Csv(file) => {
-            let rows = from_csv(&file)?;
+            let rows = import_rows(file, app.import_limit_bytes).await?;
             let imported = app.service.import_readings(&site, rows, auth.by()).await?;
             Ok((
                 StatusCode::CREATED,

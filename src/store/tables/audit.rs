@@ -52,19 +52,42 @@ impl<S: Sql> AuditReads for S {
     }
 }
 
+/// Entries per INSERT: 6 values each, within what a statement may bind.
+const ENTRIES_PER_INSERT: usize = 1_000;
+
 #[async_trait]
 impl<S: SqlWrite> AuditWrites for S {
     async fn record_audit(&mut self, site_id: Option<&str>, entry: &AuditEntry) -> StoreResult<()> {
-        sql("INSERT INTO audit (site_id, at, by, action, target, detail)
-             VALUES ($1, $2, $3, $4, $5, $6)")
-        .bind(site_id)
-        .bind(time_text(&entry.at))
-        .bind(&entry.by)
-        .bind(entry.action.as_ref())
-        .bind(&entry.target)
-        .bind(&entry.detail)
-        .execute(self.conn())
-        .await?;
+        self.record_audits(site_id, std::slice::from_ref(entry))
+            .await
+    }
+
+    async fn record_audits(
+        &mut self,
+        site_id: Option<&str>,
+        entries: &[AuditEntry],
+    ) -> StoreResult<()> {
+        for chunk in entries.chunks(ENTRIES_PER_INSERT) {
+            let mut insert = sql("INSERT INTO audit (site_id, at, by, action, target, detail)
+                 VALUES ");
+            for (i, entry) in chunk.iter().enumerate() {
+                insert
+                    .push(if i == 0 { "(" } else { ", (" })
+                    .push_bind(site_id)
+                    .push(", ")
+                    .push_bind(time_text(&entry.at))
+                    .push(", ")
+                    .push_bind(entry.by.as_str())
+                    .push(", ")
+                    .push_bind(entry.action.as_ref())
+                    .push(", ")
+                    .push_bind(entry.target.as_str())
+                    .push(", ")
+                    .push_bind(entry.detail.as_str())
+                    .push(")");
+            }
+            insert.execute(self.conn()).await?;
+        }
         Ok(())
     }
 }

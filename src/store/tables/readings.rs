@@ -2,28 +2,32 @@
 
 use std::collections::BTreeMap;
 
-use crate::domain::reading::{NewReading, Position, Reading, ReadingsPage, Void, VolumeNeighbours};
+use crate::domain::reading::{
+    NewReading, Position, Reading, ReadingsPage, StoredVolume, Void, VolumeNeighbours,
+};
 use crate::domain::site::Site;
 use crate::domain::time::time_text;
 use crate::store::parse_time;
 use crate::store::rows::{Filter, ReadingRow, order_key, readings_of};
 use crate::store::sql::{Conn, Dialect, Elements, Query, Sql, SqlWrite, sql};
-use crate::store::{ReadingReads, ReadingWrites, StoreResult};
+use crate::store::{ReadingReads, ReadingWrites, StoreError, StoreResult};
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 
 /// The chamber `c.value`'s latest counted volume taken at or before `$2` on the
-/// site `$1`, and its first after.
+/// site `$1`, and its first after `$3`.
 const VOLUME_BEFORE: &str = "FROM reading_volumes v
      WHERE v.site_id = $1 AND v.chamber_id = c.value AND v.taken_at_us <= $2 AND v.void = 0
      ORDER BY v.taken_at_us DESC, v.reading_id DESC LIMIT 1";
 const VOLUME_AFTER: &str = "FROM reading_volumes v
-     WHERE v.site_id = $1 AND v.chamber_id = c.value AND v.taken_at_us > $2 AND v.void = 0
+     WHERE v.site_id = $1 AND v.chamber_id = c.value AND v.taken_at_us > $3 AND v.void = 0
      ORDER BY v.taken_at_us, v.reading_id LIMIT 1";
 
-/// Rows of `reading_volumes` per INSERT, well within the parameters of a statement
-/// (32766 on SQLite, 65535 on PostgreSQL).
-const VOLUMES_PER_INSERT: usize = 500;
+/// Rows per INSERT of `readings` (14 values each) and of `reading_volumes` (7),
+/// within the values a statement may bind (32766 on SQLite, 65535 on PostgreSQL):
+/// a year of 10-minute readings with 16 chambers in about 270 statements.
+const READINGS_PER_INSERT: usize = 1_000;
+const VOLUMES_PER_INSERT: usize = 4_000;
 
 /// Each reading's volumes as one JSON array of three (their positions, chamber
 /// ids and volumes), each backend's aggregate: one row a reading, where a join
@@ -187,9 +191,11 @@ impl<S: Sql> ReadingReads for S {
         // Each a scalar subquery, so each is an index seek on both backends: joined
         // on a subquery's result, PostgreSQL hashed every reading of every site
         // (4–8 ms a row of an import of a few thousand).
+        let at_us = r.taken_at.timestamp_micros();
         let mut q = sql("SELECT CAST(c.key AS BIGINT), (SELECT v.excavated_m3 ")
             .bind(site_id)
-            .bind(r.taken_at.timestamp_micros());
+            .bind(at_us)
+            .bind(at_us);
         q.push(VOLUME_BEFORE)
             .push("), (SELECT b.taken_at FROM readings b WHERE b.id = (SELECT v.reading_id ")
             .push(VOLUME_BEFORE)
@@ -208,6 +214,53 @@ impl<S: Sql> ReadingReads for S {
                     index: index as usize,
                     before: before.zip(before_at),
                     after: after.zip(after_at),
+                },
+            )
+            .collect())
+    }
+
+    async fn volumes_around(
+        &mut self,
+        site_id: &str,
+        chambers: &[&str],
+        from_us: i64,
+        to_us: i64,
+    ) -> StoreResult<Vec<StoredVolume>> {
+        // The volumes of the readings within the span, an index range, and of
+        // the readings of each chamber's neighbours outside it (their other
+        // chambers' volumes lie outside the span too, so they change no check).
+        let mut q = sql(
+            "SELECT v.chamber_id, v.taken_at_us, v.reading_id, v.excavated_m3, r.taken_at
+             FROM readings r JOIN reading_volumes v ON v.reading_id = r.id
+             WHERE r.site_id = $1 AND r.void_at IS NULL
+               AND r.taken_at_us > $2 AND r.taken_at_us <= $3
+             UNION ALL
+             SELECT v.chamber_id, v.taken_at_us, v.reading_id, v.excavated_m3, r.taken_at
+             FROM readings r JOIN reading_volumes v ON v.reading_id = r.id
+             WHERE r.id IN (SELECT (SELECT v.reading_id ",
+        )
+        .bind(site_id)
+        .bind(from_us)
+        .bind(to_us);
+        let chambers = serde_json::to_string(chambers)?;
+        q.push(VOLUME_BEFORE)
+            .push(") FROM ")
+            .push_json_rows(Elements::Texts, chambers.clone())
+            .push(" c UNION SELECT (SELECT v.reading_id ")
+            .push(VOLUME_AFTER)
+            .push(") FROM ")
+            .push_json_rows(Elements::Texts, chambers)
+            .push(" c)");
+        let rows: Vec<(String, i64, i64, f64, String)> = q.fetch_all(self.conn()).await?;
+        Ok(rows
+            .into_iter()
+            .map(
+                |(chamber_id, taken_at_us, reading_id, excavated_m3, taken_at)| StoredVolume {
+                    chamber_id,
+                    taken_at_us,
+                    reading_id,
+                    excavated_m3,
+                    taken_at,
                 },
             )
             .collect())
@@ -267,48 +320,14 @@ impl<S: SqlWrite> ReadingWrites for S {
         received_at: DateTime<FixedOffset>,
         recorded_by: &str,
     ) -> StoreResult<Reading> {
-        let id: i64 = sql(
-            "INSERT INTO readings (site_id, site_revision, client_id, taken_at, taken_at_us,
-                                   received_at, depth_m, tilt_ns_deg, tilt_ew_deg, note,
-                                   recorded_by)
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11) RETURNING id",
-        )
-        .bind(site.id.as_str())
-        .bind(site.revision)
-        .bind(&r.client_id)
-        .bind(time_text(&r.taken_at))
-        .bind(r.taken_at.timestamp_micros())
-        .bind(time_text(&received_at))
-        .bind(r.depth_m)
-        .bind(r.tilt_ns_deg)
-        .bind(r.tilt_ew_deg)
-        .bind(&r.note)
-        .bind(recorded_by)
-        .scalar(self.conn())
-        .await?;
-        for (chunk_index, chunk) in r.chambers.chunks(VOLUMES_PER_INSERT).enumerate() {
-            let mut insert = sql("INSERT INTO reading_volumes
-                     (reading_id, position, chamber_id, excavated_m3, site_id, taken_at_us)
-                 VALUES ");
-            for (i, c) in chunk.iter().enumerate() {
-                insert
-                    .push(if i == 0 { "(" } else { ", (" })
-                    .push_bind(id)
-                    .push(", ")
-                    .push_bind((chunk_index * VOLUMES_PER_INSERT + i) as i64)
-                    .push(", ")
-                    .push_bind(c.id.as_str())
-                    .push(", ")
-                    .push_bind(c.excavated_m3)
-                    .push(", ")
-                    .push_bind(site.id.as_str())
-                    .push(", ")
-                    .push_bind(r.taken_at.timestamp_micros())
-                    .push(")");
-            }
-            insert.execute(self.conn()).await?;
-        }
-        count(self, site.id.as_str(), 1).await?;
+        let [id] = self
+            .insert_readings(site, &[(r, None)], received_at, recorded_by)
+            .await?[..]
+        else {
+            return Err(StoreError::Database(
+                "one reading inserted, not one id".into(),
+            ));
+        };
         // As `fetch` would read it back: times are stored exactly, volumes in order.
         Ok(Reading::stored(
             id,
@@ -317,6 +336,107 @@ impl<S: SqlWrite> ReadingWrites for S {
             site.revision,
             recorded_by,
         ))
+    }
+
+    async fn insert_readings(
+        &mut self,
+        site: &Site,
+        rows: &[(&NewReading, Option<&Void>)],
+        received_at: DateTime<FixedOffset>,
+        recorded_by: &str,
+    ) -> StoreResult<Vec<i64>> {
+        let received_at = time_text(&received_at);
+        let mut ids = Vec::with_capacity(rows.len());
+        for chunk in rows.chunks(READINGS_PER_INSERT) {
+            let mut insert = sql(
+                "INSERT INTO readings (site_id, site_revision, client_id, taken_at, taken_at_us,
+                                       received_at, depth_m, tilt_ns_deg, tilt_ew_deg, note,
+                                       recorded_by, void_at, void_by, void_reason)
+                 VALUES ",
+            );
+            for (i, (r, void)) in chunk.iter().enumerate() {
+                insert
+                    .push(if i == 0 { "(" } else { ", (" })
+                    .push_bind(site.id.as_str())
+                    .push(", ")
+                    .push_bind(site.revision)
+                    .push(", ")
+                    .push_bind(r.client_id.as_deref())
+                    .push(", ")
+                    .push_bind(time_text(&r.taken_at))
+                    .push(", ")
+                    .push_bind(r.taken_at.timestamp_micros())
+                    .push(", ")
+                    .push_bind(received_at.clone())
+                    .push(", ")
+                    .push_bind(r.depth_m)
+                    .push(", ")
+                    .push_bind(r.tilt_ns_deg)
+                    .push(", ")
+                    .push_bind(r.tilt_ew_deg)
+                    .push(", ")
+                    .push_bind(r.note.as_deref())
+                    .push(", ")
+                    .push_bind(recorded_by)
+                    .push(", ")
+                    .push_bind(void.map(|v| time_text(&v.at)))
+                    .push(", ")
+                    .push_bind(void.map(|v| v.by.as_str()))
+                    .push(", ")
+                    .push_bind(void.map(|v| v.reason.as_str()))
+                    .push(")");
+            }
+            insert.push(" RETURNING id");
+            // Neither backend promises RETURNING's order, but both number the
+            // rows as they insert them, in the order of VALUES.
+            let mut chunk_ids: Vec<i64> = insert.scalars(self.conn()).await?;
+            chunk_ids.sort_unstable();
+            ids.extend(chunk_ids);
+        }
+        let volumes: Vec<(i64, i64, &str, f64, i64, i64)> = rows
+            .iter()
+            .zip(&ids)
+            .flat_map(|((r, void), &id)| {
+                r.chambers.iter().enumerate().map(move |(position, c)| {
+                    let at_us = r.taken_at.timestamp_micros();
+                    (
+                        id,
+                        position as i64,
+                        c.id.as_str(),
+                        c.excavated_m3,
+                        at_us,
+                        i64::from(void.is_some()),
+                    )
+                })
+            })
+            .collect();
+        for chunk in volumes.chunks(VOLUMES_PER_INSERT) {
+            let mut insert = sql("INSERT INTO reading_volumes
+                     (reading_id, position, chamber_id, excavated_m3, site_id, taken_at_us, void)
+                 VALUES ");
+            for (i, &(id, position, chamber, volume, at_us, void)) in chunk.iter().enumerate() {
+                insert
+                    .push(if i == 0 { "(" } else { ", (" })
+                    .push_bind(id)
+                    .push(", ")
+                    .push_bind(position)
+                    .push(", ")
+                    .push_bind(chamber)
+                    .push(", ")
+                    .push_bind(volume)
+                    .push(", ")
+                    .push_bind(site.id.as_str())
+                    .push(", ")
+                    .push_bind(at_us)
+                    .push(", ")
+                    .push_bind(void)
+                    .push(")");
+            }
+            insert.execute(self.conn()).await?;
+        }
+        let counted = rows.iter().filter(|(_, void)| void.is_none()).count();
+        count(self, site.id.as_str(), counted as i64).await?;
+        Ok(ids)
     }
 
     async fn void_reading(&mut self, site_id: &str, id: i64, void: &Void) -> StoreResult<bool> {
