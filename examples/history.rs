@@ -32,9 +32,6 @@ use tokio::net::{TcpListener, TcpStream};
 use binary::Server;
 
 const ADMIN: &str = "history-admin-token";
-/// Rows of one import file: well inside an import's write deadline on a loaded
-/// PostgreSQL (one row costs it about 4 statements).
-const ROWS_PER_FILE: usize = 1_000;
 
 #[derive(Parser, Debug)]
 #[command(about = "Long-history benchmark of caisson-watch on loopback (issue 21)")]
@@ -52,6 +49,13 @@ struct Args {
     /// Times each request is made; the median is printed.
     #[arg(long, default_value_t = 5)]
     repeat: usize,
+    /// Rows of each import file (default: the whole history in one file, as a
+    /// site moving onto the service imports its backlog).
+    #[arg(long)]
+    rows_per_file: Option<usize>,
+    /// Only import the histories and print how fast (readings/s), no requests.
+    #[arg(long)]
+    import_only: bool,
     /// The binary to start (default: caisson-watch beside this example's directory).
     #[arg(long)]
     bin: Option<PathBuf>,
@@ -111,8 +115,9 @@ async fn succeeds(request: reqwest::RequestBuilder) {
     assert!(res.status().is_success(), "{}", res.text().await.unwrap());
 }
 
-/// The site's readings as import files: every 10 minutes up to now.
-fn feed(site: &Value, readings: usize) -> Vec<String> {
+/// The site's readings as import files of `rows_per_file` rows: every 10 minutes
+/// up to now.
+fn feed(site: &Value, readings: usize, rows_per_file: usize) -> Vec<String> {
     let chambers: Vec<&str> = site["chambers"]
         .as_array()
         .unwrap()
@@ -144,7 +149,7 @@ fn feed(site: &Value, readings: usize) -> Vec<String> {
             )
         })
         .collect();
-    rows.chunks(ROWS_PER_FILE)
+    rows.chunks(rows_per_file.max(1))
         .map(|chunk| format!("{header}{}", chunk.concat()))
         .collect()
 }
@@ -342,8 +347,9 @@ async fn page_visits(
     }
 }
 
-/// Makes the site `id` of `size` readings, imported, and waits until the
-/// background job has derived every reading's chart values.
+/// Makes the site `id` of `size` readings, imported in files of `rows_per_file`,
+/// and waits until the background job has derived every reading's chart values;
+/// answers how long the import took (s).
 async fn make_site(
     client: &reqwest::Client,
     server: &Server,
@@ -351,12 +357,14 @@ async fn make_site(
     site: &Value,
     id: &str,
     size: usize,
-) {
+    rows_per_file: usize,
+) -> f64 {
     succeeds(client.post(format!("{base}/sites?id={id}")).json(site)).await;
+    let files = feed(site, size, rows_per_file);
     let t = Instant::now();
     // Each file's time, to show whether a file costs more as the history grows.
     let mut files_ms = Vec::new();
-    for file in feed(site, size) {
+    for file in files {
         let import = client
             .post(format!("{base}/sites/{id}/readings"))
             .header("content-type", "text/csv")
@@ -389,12 +397,14 @@ async fn make_site(
     }
     let derived_s = t.elapsed().as_secs_f64();
     eprintln!(
-        "{id}: imported in {imported_s:.1} s ({} files of up to {ROWS_PER_FILE} rows: \
-         the first {first_ms:.0} ms, the median {:.0} ms, the last {last_ms:.0} ms), \
-         derived in {derived_s:.1} s",
+        "{id}: imported in {imported_s:.1} s, {:.0} readings/s ({} files of up to \
+         {rows_per_file} rows: the first {first_ms:.0} ms, the median {:.0} ms, the last \
+         {last_ms:.0} ms), derived in {derived_s:.1} s",
+        size as f64 / imported_s,
         files_ms.len(),
         median(&mut files_ms)
     );
+    imported_s
 }
 
 #[tokio::main]
@@ -437,9 +447,18 @@ async fn main() {
     let mut columns: Vec<Vec<String>> = Vec::new();
     for &size in &args.sizes {
         let mut id = String::new();
+        let rows_per_file = args.rows_per_file.unwrap_or(size);
+        let mut imported_s = 0.0;
         for copy in 1..=args.copies.max(1) {
             id = format!("history-{size}-{copy}");
-            make_site(&client, &server, &base, &site, &id, size).await;
+            imported_s = make_site(&client, &server, &base, &site, &id, size, rows_per_file).await;
+        }
+        if args.import_only {
+            println!(
+                "| {size} readings | {imported_s:.2} s | {:.0} readings/s |",
+                size as f64 / imported_s
+            );
+            continue;
         }
 
         let site_url = format!("{base}/sites/{id}");
@@ -564,9 +583,15 @@ async fn main() {
         ]);
         let rows: Vec<(&str, Timed)> = rows.collect();
         let memory = server.memory_kib().unwrap();
-        let mut column: Vec<String> = rows
-            .iter()
-            .map(|(_, t)| format!("{:.1} ms, {} KB", t.ms, t.bytes / 1000))
+        let import = format!(
+            "{imported_s:.2} s, {:.0} readings/s",
+            size as f64 / imported_s
+        );
+        let mut column: Vec<String> = std::iter::once(import)
+            .chain(
+                rows.iter()
+                    .map(|(_, t)| format!("{:.1} ms, {} KB", t.ms, t.bytes / 1000)),
+            )
             .collect();
         column.push(format!(
             "{} MB (peak {} MB)",
@@ -575,13 +600,16 @@ async fn main() {
         ));
         if columns.is_empty() {
             columns.push(
-                rows.iter()
-                    .map(|(name, _)| name.to_string())
+                std::iter::once("CSV import of the history".to_string())
+                    .chain(rows.iter().map(|(name, _)| name.to_string()))
                     .chain(["server RSS after these".to_string()])
                     .collect(),
             );
         }
         columns.push(column);
+    }
+    if args.import_only {
+        return;
     }
     let header: Vec<String> = std::iter::once("request".to_string())
         .chain(args.sizes.iter().map(|s| format!("{s} readings")))

@@ -18,6 +18,7 @@ mod copy;
 mod corrections;
 mod crash;
 mod dashboards;
+mod feeds;
 mod full_disk;
 mod fuzz;
 mod headers;
