@@ -7,6 +7,7 @@ pub mod alert;
 pub mod audit;
 pub mod dashboard;
 pub mod history;
+pub mod import;
 pub mod json;
 pub mod prediction;
 pub mod reading;

@@ -3,6 +3,8 @@
 //! Field names and defaults are the contract; `validate` checks the rules
 //! (contiguous layers, positive sizes, angle ranges) that serde cannot.
 
+use std::collections::BTreeMap;
+
 use serde::{Deserialize, Serialize};
 
 /// A whole site: the caisson, its soil and its chambers.
@@ -28,6 +30,38 @@ pub struct SiteConfig {
     /// Re-fit `blade_factor` and `friction_factor` after every this many readings.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub recalibrate_every_readings: Option<u32>,
+    /// How the site's automated feeds are read.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feeds: Option<Feeds>,
+}
+
+/// How a site's automated feeds are read (API.md, "Feeds").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Feeds {
+    /// The columns of the Campbell Scientific TOA5 files dropped for the site.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub toa5: Option<Toa5Mapping>,
+}
+
+/// Which column of a TOA5 file (by its name in the file's second line) holds
+/// each value of a reading; a tilt without a column is 0.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Toa5Mapping {
+    /// The logger's time, `YYYY-MM-DD hh:mm:ss[.f]`, at `utc_offset`.
+    pub taken_at: String,
+    pub depth_m: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tilt_ns_deg: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tilt_ew_deg: Option<String>,
+    /// Chamber id to column.
+    #[serde(default)]
+    pub chambers: BTreeMap<String, String>,
+    /// The logger clock's offset from UTC, `+08:00` (default `+00:00`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub utc_offset: Option<String>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
