@@ -111,6 +111,10 @@ pub struct Config {
         requires = "tls_cert"
     )]
     pub tls_key: Option<PathBuf>,
+    /// A folder whose `{site}/` folders take files of readings (`*.csv` in the
+    /// import's format, `*.dat` Campbell TOA5), imported once complete.
+    #[arg(long, env = "CAISSON_WATCH_DROP_DIR", value_name = "DIR")]
+    pub drop_dir: Option<PathBuf>,
     #[command(flatten)]
     pub alerts: AlertSettings,
 }
@@ -222,6 +226,7 @@ impl Config {
             trusted_proxies: Vec::new(),
             tls_cert: None,
             tls_key: None,
+            drop_dir: None,
             alerts: AlertSettings::default(),
         }
     }

@@ -20,6 +20,8 @@ pub struct App {
     pub store: Store,
     pub state: AppState,
     outbox: Arc<Notify>,
+    /// `--drop-dir`, watched beside the server.
+    drop_dir: Option<std::path::PathBuf>,
     /// After a first start on an empty database: the new admin token.
     pub seeded_token: Option<String>,
 }
@@ -57,6 +59,7 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
         store,
         state,
         outbox,
+        drop_dir: config.drop_dir.clone(),
         seeded_token,
     })
 }
@@ -103,6 +106,14 @@ impl App {
                 .clone()
                 .run_jobs(claimant, cancel.clone()),
         );
+        if let Some(dir) = &self.drop_dir {
+            tasks.spawn(
+                self.state
+                    .service
+                    .clone()
+                    .watch_drop_dir(dir.clone(), cancel.clone()),
+            );
+        }
         Ok(tasks)
     }
 }

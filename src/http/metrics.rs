@@ -68,6 +68,12 @@ struct OutcomeLabels {
     outcome: &'static str,
 }
 
+#[derive(Clone, Debug, Hash, PartialEq, Eq, EncodeLabelSet)]
+struct FeedLabels {
+    feed: &'static str,
+    outcome: &'static str,
+}
+
 /// The requests answered since the start, by route.
 #[derive(Debug)]
 pub struct HttpMetrics {
@@ -161,6 +167,17 @@ async fn get_metrics(
         "caisson_webhook_unrecorded_tries",
         "Webhook tries sent whose outcome could not be recorded after retries (each is sent again)",
         unrecorded,
+    );
+    let feed_messages = Family::<FeedLabels, Counter>::default();
+    for (feed, outcome, n) in app.service.feed_status().messages() {
+        feed_messages
+            .get_or_create(&FeedLabels { feed, outcome })
+            .inc_by(n);
+    }
+    registry.register(
+        "caisson_feed_messages",
+        "Messages and files of the feeds (feed: mqtt, file), by outcome (stored, rejected)",
+        feed_messages,
     );
     registry.register(
         "http_requests",

@@ -9,6 +9,7 @@ mod calibration;
 mod compute;
 mod dashboard;
 mod error;
+mod feeds;
 mod history;
 mod prediction;
 mod readings;
@@ -26,6 +27,7 @@ use tokio::sync::mpsc::UnboundedReceiver;
 pub use cache::Polled;
 pub use compute::ModelLoad;
 pub use error::{ServiceError, ServiceResult};
+pub use feeds::FeedStatus;
 pub use history::{ChartData, PAGE};
 pub use seed::DEMO_SITE_ID;
 
@@ -55,6 +57,8 @@ pub struct Service {
     /// A write (of a site, a token, a webhook) not committed within this is
     /// rolled back (`detached`).
     write_timeout: Duration,
+    /// What the feeds did.
+    feeds: Arc<FeedStatus>,
 }
 
 /// How long a write's answer waits, past its deadline, for a commit that was
@@ -165,6 +169,7 @@ impl Service {
             webhook_policy,
             model_runs: Arc::new(compute::ModelRuns::new(model_runs)),
             write_timeout,
+            feeds: Arc::default(),
         };
         if let Some(changes) = changes {
             tokio::spawn(forget_changed(
@@ -180,6 +185,11 @@ impl Service {
     /// cache and the wake-ups of the outbox and the background jobs.
     pub fn observer(&self) -> Arc<dyn Observer> {
         self.beside.clone()
+    }
+
+    /// What the feeds did, and what waits in the drop folder.
+    pub fn feed_status(&self) -> &FeedStatus {
+        &self.feeds
     }
 
     /// How busy the model is now.

@@ -241,3 +241,152 @@ async fn a_csv_import_over_the_import_limit_is_a_413_and_one_under_it_may_exceed
     assert!(refused.message.contains("40000"), "{}", refused.message);
     assert_eq!(app.readings().await.len(), 80, "nothing more is stored");
 }
+
+/// The SB site with its TOA5 columns mapped as a CR1000X program names them.
+fn site_with_toa5() -> caisson_watch::model::SiteConfig {
+    let mut config = site_config();
+    let chambers: serde_json::Map<String, serde_json::Value> = config
+        .chambers
+        .iter()
+        .map(|c| (c.id.clone(), format!("Vol_{}", c.id).into()))
+        .collect();
+    config.feeds = Some(
+        serde_json::from_value(serde_json::json!({"toa5": {
+            "taken_at": "TIMESTAMP", "depth_m": "Depth_m", "tilt_ns_deg": "TiltNS_deg",
+            "tilt_ew_deg": "TiltEW_deg", "chambers": chambers, "utc_offset": "+08:00"
+        }}))
+        .unwrap(),
+    );
+    config
+}
+
+/// `readings` as a CR1000X writes a table (TOA5): the environment line, field
+/// names, units and processing, every text quoted, CRLF line ends, the logger's
+/// local time (+08:00) without an offset, `"NAN"` where a sensor gave nothing.
+fn toa5_of(readings: &[NewReading]) -> String {
+    let chambers: Vec<String> = site_config()
+        .chambers
+        .iter()
+        .map(|c| c.id.clone())
+        .collect();
+    let quoted = |cells: Vec<String>| {
+        cells
+            .iter()
+            .map(|c| format!("\"{c}\""))
+            .collect::<Vec<_>>()
+            .join(",")
+    };
+    let mut names = vec!["TIMESTAMP", "RECORD", "Depth_m", "TiltNS_deg", "TiltEW_deg"]
+        .into_iter()
+        .map(String::from)
+        .collect::<Vec<_>>();
+    names.extend(chambers.iter().map(|c| format!("Vol_{c}")));
+    let mut units = vec!["TS", "RN", "m", "deg", "deg"]
+        .into_iter()
+        .map(String::from)
+        .collect::<Vec<_>>();
+    units.extend(chambers.iter().map(|_| "m3".to_string()));
+    let mut processing = vec![String::new(), String::new()];
+    processing.extend(names[2..].iter().map(|_| "Smp".to_string()));
+    let mut text = format!(
+        "\"TOA5\",\"SB-caisson\",\"CR1000X\",\"48213\",\"CR1000X.Std.07.02\",\"CPU:caisson.CR1X\",\"52311\",\"Survey\"\r\n{}\r\n{}\r\n{}\r\n",
+        quoted(names),
+        quoted(units),
+        quoted(processing)
+    );
+    let local = chrono::FixedOffset::east_opt(8 * 3600).unwrap();
+    for (record, r) in readings.iter().enumerate() {
+        let mut cells = vec![
+            format!(
+                "\"{}\"",
+                r.taken_at.with_timezone(&local).format("%Y-%m-%d %H:%M:%S")
+            ),
+            record.to_string(),
+            r.depth_m.to_string(),
+            r.tilt_ns_deg.to_string(),
+            r.tilt_ew_deg.to_string(),
+        ];
+        cells.extend(chambers.iter().map(|id| {
+            r.chambers
+                .iter()
+                .find(|c| &c.id == id)
+                .map_or_else(|| "\"NAN\"".to_string(), |c| c.excavated_m3.to_string())
+        }));
+        text.push_str(&cells.join(","));
+        text.push_str("\r\n");
+    }
+    text
+}
+
+/// The file named `name` in `folder`, once there.
+async fn arrives(folder: &std::path::Path, name: &str) {
+    let path = folder.join(name);
+    eventually(
+        Duration::from_secs(30),
+        &format!("{}", path.display()),
+        || async { path.exists().then_some(()) },
+    )
+    .await;
+}
+
+#[tokio::test]
+async fn files_dropped_for_a_site_are_imported_once_complete_and_moved_with_their_reason() {
+    let drop = tempfile::tempdir().unwrap();
+    let dir = drop.path().to_path_buf();
+    let app = TestApp::start_with(|c| c.drop_dir = Some(dir.clone())).await;
+    app.create_site_with(&site_with_toa5()).await;
+    let site_dir = dir.join(SITE);
+    std::fs::create_dir(&site_dir).unwrap();
+    let readings = stream();
+
+    // Written as `.part`, then renamed: taken at once.
+    let toa5 = toa5_of(&readings[..30]);
+    std::fs::write(site_dir.join("Survey_1.dat.part"), &toa5).unwrap();
+    tokio::time::sleep(Duration::from_millis(700)).await;
+    std::fs::rename(
+        site_dir.join("Survey_1.dat.part"),
+        site_dir.join("Survey_1.dat"),
+    )
+    .unwrap();
+    arrives(&site_dir.join("done"), "Survey_1.dat").await;
+    let stored = app.readings().await;
+    assert_eq!(stored.len(), 30);
+    assert_eq!(stored[0].recorded_by, "feed:file");
+    let left_out = readings[3].chambers.len();
+    assert_eq!(
+        stored[3].chambers.len(),
+        left_out,
+        "the NAN volume is left out"
+    );
+
+    // The same content again, written in place: taken once it stopped growing,
+    // and nothing new is stored.
+    std::fs::write(site_dir.join("Survey_1_again.dat"), &toa5).unwrap();
+    arrives(&site_dir.join("done"), "Survey_1_again.dat").await;
+    assert_eq!(app.readings().await.len(), 30, "the same content twice");
+
+    // A CSV file with a bad row fails with the answer a POST would have had.
+    let mut bad = readings[30..].to_vec();
+    bad[1].depth_m = 99.0;
+    std::fs::write(site_dir.join("late.csv"), csv_of(&bad)).unwrap();
+    arrives(&site_dir.join("failed"), "late.csv.reason.json").await;
+    assert!(site_dir.join("failed/late.csv").exists());
+    let reason: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(site_dir.join("failed/late.csv.reason.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(reason["error"]["field"], "row 3: depth_m", "{reason}");
+    assert_eq!(app.readings().await.len(), 30, "nothing of the failed file");
+
+    let health: serde_json::Value = app
+        .get(ADMIN, "/api/v1/health")
+        .await
+        .expect(StatusCode::OK);
+    assert_eq!(health["feeds"]["drop_dir"]["pending"], 0, "{health}");
+    let metrics = app.get(ADMIN, "/metrics").await.body;
+    for (outcome, n) in [("stored", 2), ("rejected", 1)] {
+        let line =
+            format!("caisson_feed_messages_total{{feed=\"file\",outcome=\"{outcome}\"}} {n}");
+        assert!(metrics.lines().any(|l| l == line), "{line} in:\n{metrics}");
+    }
+}

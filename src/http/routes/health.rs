@@ -20,6 +20,22 @@ pub struct Health {
     /// `ok`
     pub status: String,
     pub version: String,
+    /// The feeds configured (absent when none is).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub feeds: Option<FeedsHealth>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct FeedsHealth {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drop_dir: Option<DropDirHealth>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct DropDirHealth {
+    /// Files in the sites' folders not imported yet (still growing, or waiting
+    /// for the database).
+    pub pending: usize,
 }
 
 /// Answers 200 once the database answers a query, within 2 s; 503
@@ -39,8 +55,14 @@ async fn health(State(app): State<AppState>) -> Result<Json<Health>, AppError> {
             },
         }
     })?;
+    let drop_dir = app
+        .service
+        .feed_status()
+        .drop_dir_pending()
+        .map(|pending| DropDirHealth { pending });
     Ok(Json(Health {
         status: "ok".into(),
         version: env!("CARGO_PKG_VERSION").into(),
+        feeds: drop_dir.map(|d| FeedsHealth { drop_dir: Some(d) }),
     }))
 }

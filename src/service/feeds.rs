@@ -1,0 +1,272 @@
+//! The drop folder (API.md, "Feeds"): files put in `DIR/{site}/` are imported
+//! once complete (unchanged for 2 s, or renamed from `NAME.part`), then moved to
+//! `done/`, or to `failed/` beside `NAME.reason.json`; what a feed did is counted
+//! for `/metrics` and `/health`.
+
+use std::collections::{BTreeMap, HashMap, HashSet};
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::{Duration, Instant, SystemTime};
+
+use tokio_util::sync::CancellationToken;
+
+use super::{Service, ServiceError};
+use crate::domain::import::{from_csv, from_toa5};
+use crate::domain::reading::ImportRow;
+use crate::domain::site::SiteId;
+use crate::domain::time::time_text;
+use crate::model::ValidationError;
+
+/// A file unchanged this long is complete.
+const SETTLED: Duration = Duration::from_secs(2);
+/// How often the folder is looked at.
+const SCAN: Duration = Duration::from_millis(500);
+/// Who the audit trail says imported a dropped file.
+const BY_FILE: &str = "feed:file";
+const PART: &str = "part";
+
+/// What the feeds did, for `/metrics` and `/health`.
+#[derive(Debug, Default)]
+pub struct FeedStatus {
+    inner: Mutex<Counts>,
+}
+
+#[derive(Debug, Default, Clone)]
+struct Counts {
+    /// Files waiting in the drop folder; `None` without one.
+    drop_dir_pending: Option<usize>,
+    /// Messages and files by feed and outcome.
+    messages: BTreeMap<(&'static str, &'static str), u64>,
+}
+
+impl FeedStatus {
+    fn counted(&self, feed: &'static str, outcome: &'static str) {
+        let mut counts = self.inner.lock().expect("not poisoned");
+        *counts.messages.entry((feed, outcome)).or_default() += 1;
+    }
+
+    fn pending(&self, pending: usize) {
+        self.inner.lock().expect("not poisoned").drop_dir_pending = Some(pending);
+    }
+
+    /// Files waiting in the drop folder, when there is one.
+    pub fn drop_dir_pending(&self) -> Option<usize> {
+        self.inner.lock().expect("not poisoned").drop_dir_pending
+    }
+
+    /// `(feed, outcome, count)` of every message and file counted so far.
+    pub fn messages(&self) -> Vec<(&'static str, &'static str, u64)> {
+        let counts = self.inner.lock().expect("not poisoned");
+        counts
+            .messages
+            .iter()
+            .map(|(&(feed, outcome), &n)| (feed, outcome, n))
+            .collect()
+    }
+}
+
+/// A file as last seen: its size and time, and since when it has not changed.
+struct Seen {
+    size: u64,
+    modified: Option<SystemTime>,
+    since: Instant,
+}
+
+impl Service {
+    /// Watches `dir` until `cancel`: every complete file of a site's folder is
+    /// imported as one CSV import (`*.csv`) or TOA5 file (`*.dat`). A file that
+    /// cannot be imported for good is moved to `failed/` with its reason; one
+    /// refused for a passing reason (the database) is tried again.
+    pub async fn watch_drop_dir(self, dir: PathBuf, cancel: CancellationToken) {
+        tracing::info!(dir = %dir.display(), "watching the drop folder");
+        self.feeds.pending(0);
+        let mut seen: HashMap<PathBuf, Seen> = HashMap::new();
+        let mut parts: HashSet<PathBuf> = HashSet::new();
+        loop {
+            let now = Instant::now();
+            let files = match complete_files(&dir, &mut seen, &mut parts, now) {
+                Ok(files) => files,
+                Err(e) => {
+                    tracing::warn!(dir = %dir.display(), error = %e, "the drop folder cannot be read");
+                    Vec::new()
+                }
+            };
+            for (site, path) in files {
+                if cancel.is_cancelled() {
+                    return;
+                }
+                if self.take_file(&site, &path).await {
+                    seen.remove(&path);
+                }
+            }
+            self.feeds.pending(seen.len());
+            tokio::select! {
+                () = cancel.cancelled() => return,
+                () = tokio::time::sleep(SCAN) => {}
+            }
+        }
+    }
+
+    /// Imports one complete file and moves it; `false` when it stays to be tried
+    /// again.
+    async fn take_file(&self, site: &str, path: &Path) -> bool {
+        let outcome = self.import_file(site, path).await;
+        let (folder, reason) = match outcome {
+            Ok(()) => ("done", None),
+            Err(
+                e @ (ServiceError::Unavailable(_)
+                | ServiceError::StorageFull
+                | ServiceError::OutcomeUnknown),
+            ) => {
+                tracing::warn!(file = %path.display(), error = %e, "a dropped file waits for the database");
+                return false;
+            }
+            Err(e) => ("failed", Some(e)),
+        };
+        let moved = move_to(path, folder, reason.as_ref().map(refusal));
+        match (&reason, moved) {
+            (_, Err(e)) => {
+                tracing::error!(file = %path.display(), error = %e, "a dropped file cannot be moved");
+            }
+            (None, Ok(())) => tracing::info!(file = %path.display(), "dropped file imported"),
+            (Some(e), Ok(())) => {
+                tracing::warn!(file = %path.display(), error = %e, "dropped file refused");
+            }
+        }
+        self.feeds.counted(
+            "file",
+            if reason.is_none() {
+                "stored"
+            } else {
+                "rejected"
+            },
+        );
+        true
+    }
+
+    async fn import_file(&self, site: &str, path: &Path) -> Result<(), ServiceError> {
+        let site_id: SiteId = site.to_string().into();
+        let config = self.site(&site_id).await?.config;
+        let text = tokio::fs::read(path)
+            .await
+            .map_err(|e| ServiceError::Internal(e.into()))?;
+        let toa5 = path.extension().is_some_and(|e| e == "dat");
+        let parsed: Result<Vec<ImportRow>, ValidationError> = if toa5 {
+            let mapping = config
+                .feeds
+                .as_ref()
+                .and_then(|f| f.toa5.as_ref())
+                .ok_or_else(|| {
+                    ValidationError::new("feeds.toa5", "the site config maps no TOA5 columns")
+                })?;
+            from_toa5(&text[..], mapping)
+        } else {
+            from_csv(&text[..])
+        };
+        let mut rows = parsed?;
+        // The same content dropped again stores nothing new: a row without a
+        // client_id is known by its site and time.
+        for row in &mut rows {
+            let r = &mut row.reading;
+            if r.client_id.is_none() {
+                let utc = r.taken_at.with_timezone(&chrono::Utc).fixed_offset();
+                r.client_id = Some(format!("file:{}", time_text(&utc)));
+            }
+        }
+        self.import_readings(&site_id, rows, BY_FILE).await?;
+        Ok(())
+    }
+}
+
+/// The error answer a POST would have had.
+fn refusal(e: &ServiceError) -> serde_json::Value {
+    let (code, field) = match e {
+        ServiceError::Invalid { field, .. } => ("invalid", field.clone()),
+        ServiceError::NotFound(_) => ("not_found", None),
+        ServiceError::ClientIdReused(_) => ("client_id_reused", None),
+        ServiceError::Conflict(_) | ServiceError::Stale(_) => ("conflict", None),
+        _ => ("internal", None),
+    };
+    let mut error = serde_json::json!({"code": code, "message": e.to_string()});
+    if let Some(field) = field {
+        error["field"] = field.into();
+    }
+    serde_json::json!({ "error": error })
+}
+
+/// Moves `path` into `folder` beside it (made when absent), with its reason.
+fn move_to(path: &Path, folder: &str, reason: Option<serde_json::Value>) -> std::io::Result<()> {
+    let parent = path.parent().unwrap_or(Path::new("."));
+    let name = path.file_name().unwrap_or_default();
+    let into = parent.join(folder);
+    std::fs::create_dir_all(&into)?;
+    if let Some(reason) = reason {
+        let mut reason_name = name.to_os_string();
+        reason_name.push(".reason.json");
+        std::fs::write(into.join(reason_name), serde_json::to_vec_pretty(&reason)?)?;
+    }
+    std::fs::rename(path, into.join(name))
+}
+
+/// The files of each site's folder that are complete now: unchanged for
+/// [`SETTLED`], or renamed from `NAME.part` since the last look. `seen` keeps
+/// the files still growing.
+fn complete_files(
+    dir: &Path,
+    seen: &mut HashMap<PathBuf, Seen>,
+    parts: &mut HashSet<PathBuf>,
+    now: Instant,
+) -> std::io::Result<Vec<(String, PathBuf)>> {
+    let mut complete = Vec::new();
+    let mut present = HashSet::new();
+    let mut parts_now = HashSet::new();
+    for site in std::fs::read_dir(dir)? {
+        let site = site?;
+        if !site.file_type()?.is_dir() {
+            continue;
+        }
+        let Some(site_id) = site.file_name().to_str().map(String::from) else {
+            continue;
+        };
+        for file in std::fs::read_dir(site.path())? {
+            let file = file?;
+            let path = file.path();
+            let meta = file.metadata()?;
+            if !meta.is_file() {
+                continue;
+            }
+            let ext = path
+                .extension()
+                .and_then(|e| e.to_str())
+                .unwrap_or_default();
+            if ext == PART {
+                parts_now.insert(path.with_extension(""));
+                continue;
+            }
+            if ext != "csv" && ext != "dat" {
+                continue;
+            }
+            present.insert(path.clone());
+            let (size, modified) = (meta.len(), meta.modified().ok());
+            let renamed = parts.contains(&path);
+            let entry = seen.entry(path.clone()).or_insert(Seen {
+                size,
+                modified,
+                since: now,
+            });
+            if (entry.size, entry.modified) != (size, modified) {
+                *entry = Seen {
+                    size,
+                    modified,
+                    since: now,
+                };
+            }
+            if renamed || now.duration_since(entry.since) >= SETTLED {
+                complete.push((site_id.clone(), path));
+            }
+        }
+    }
+    seen.retain(|path, _| present.contains(path));
+    *parts = parts_now;
+    Ok(complete)
+}
