@@ -4,7 +4,7 @@ use async_trait::async_trait;
 
 use crate::domain::audit::AuditEntry;
 use crate::domain::time::time_text;
-use crate::store::sql::{Sql, SqlWrite, sql};
+use crate::store::sql::{Elements, Sql, SqlWrite, sql};
 use crate::store::{AuditReads, AuditWrites, StoreResult};
 use crate::store::{parse_text, parse_time};
 
@@ -52,8 +52,8 @@ impl<S: Sql> AuditReads for S {
     }
 }
 
-/// Entries per INSERT: 6 values each, within what a statement may bind.
-const ENTRIES_PER_INSERT: usize = 1_000;
+/// Entries per INSERT, as one JSON array bound (see `tables::readings`).
+const ENTRIES_PER_INSERT: usize = 5_000;
 
 #[async_trait]
 impl<S: SqlWrite> AuditWrites for S {
@@ -68,24 +68,26 @@ impl<S: SqlWrite> AuditWrites for S {
         entries: &[AuditEntry],
     ) -> StoreResult<()> {
         for chunk in entries.chunks(ENTRIES_PER_INSERT) {
+            let values: Vec<serde_json::Value> = chunk
+                .iter()
+                .map(|e| {
+                    serde_json::json!([
+                        time_text(&e.at),
+                        e.by,
+                        e.action.as_ref(),
+                        e.target,
+                        e.detail
+                    ])
+                })
+                .collect();
             let mut insert = sql("INSERT INTO audit (site_id, at, by, action, target, detail)
-                 VALUES ");
-            for (i, entry) in chunk.iter().enumerate() {
-                insert
-                    .push(if i == 0 { "(" } else { ", (" })
-                    .push_bind(site_id)
-                    .push(", ")
-                    .push_bind(time_text(&entry.at))
-                    .push(", ")
-                    .push_bind(entry.by.as_str())
-                    .push(", ")
-                    .push_bind(entry.action.as_ref())
-                    .push(", ")
-                    .push_bind(entry.target.as_str())
-                    .push(", ")
-                    .push_bind(entry.detail.as_str())
-                    .push(")");
-            }
+                 SELECT $1, a.value ->> 0, a.value ->> 1, a.value ->> 2, a.value ->> 3,
+                        a.value ->> 4
+                 FROM ")
+            .bind(site_id);
+            insert
+                .push_json_rows(Elements::Values, serde_json::to_string(&values)?)
+                .push(" a ORDER BY a.key");
             insert.execute(self.conn()).await?;
         }
         Ok(())

@@ -23,11 +23,13 @@ const VOLUME_AFTER: &str = "FROM reading_volumes v
      WHERE v.site_id = $1 AND v.chamber_id = c.value AND v.taken_at_us > $3 AND v.void = 0
      ORDER BY v.taken_at_us, v.reading_id LIMIT 1";
 
-/// Rows per INSERT of `readings` (14 values each) and of `reading_volumes` (7),
-/// within the values a statement may bind (32766 on SQLite, 65535 on PostgreSQL):
-/// a year of 10-minute readings with 16 chambers in about 270 statements.
-const READINGS_PER_INSERT: usize = 1_000;
-const VOLUMES_PER_INSERT: usize = 4_000;
+/// Rows per INSERT of `readings` and of `reading_volumes`, each a JSON array of
+/// rows bound as one value: SQLite looks each `$N` of a statement up by name
+/// among those before it, so that a statement of thousands of bound values cost
+/// the square of them (7 s for 4,000 volumes in a debug build). A year of
+/// 10-minute readings with 16 chambers is about 60 statements.
+const READINGS_PER_INSERT: usize = 5_000;
+const VOLUMES_PER_INSERT: usize = 20_000;
 
 /// Each reading's volumes as one JSON array of three (their positions, chamber
 /// ids and volumes), each backend's aggregate: one row a reading, where a join
@@ -348,90 +350,75 @@ impl<S: SqlWrite> ReadingWrites for S {
         let received_at = time_text(&received_at);
         let mut ids = Vec::with_capacity(rows.len());
         for chunk in rows.chunks(READINGS_PER_INSERT) {
+            let values: Vec<serde_json::Value> = chunk
+                .iter()
+                .map(|(r, void)| {
+                    serde_json::json!([
+                        r.client_id,
+                        time_text(&r.taken_at),
+                        r.taken_at.timestamp_micros(),
+                        r.depth_m,
+                        r.tilt_ns_deg,
+                        r.tilt_ew_deg,
+                        r.note,
+                        void.map(|v| time_text(&v.at)),
+                        void.map(|v| v.by.as_str()),
+                        void.map(|v| v.reason.as_str()),
+                    ])
+                })
+                .collect();
             let mut insert = sql(
                 "INSERT INTO readings (site_id, site_revision, client_id, taken_at, taken_at_us,
                                        received_at, depth_m, tilt_ns_deg, tilt_ew_deg, note,
                                        recorded_by, void_at, void_by, void_reason)
-                 VALUES ",
-            );
-            for (i, (r, void)) in chunk.iter().enumerate() {
-                insert
-                    .push(if i == 0 { "(" } else { ", (" })
-                    .push_bind(site.id.as_str())
-                    .push(", ")
-                    .push_bind(site.revision)
-                    .push(", ")
-                    .push_bind(r.client_id.as_deref())
-                    .push(", ")
-                    .push_bind(time_text(&r.taken_at))
-                    .push(", ")
-                    .push_bind(r.taken_at.timestamp_micros())
-                    .push(", ")
-                    .push_bind(received_at.clone())
-                    .push(", ")
-                    .push_bind(r.depth_m)
-                    .push(", ")
-                    .push_bind(r.tilt_ns_deg)
-                    .push(", ")
-                    .push_bind(r.tilt_ew_deg)
-                    .push(", ")
-                    .push_bind(r.note.as_deref())
-                    .push(", ")
-                    .push_bind(recorded_by)
-                    .push(", ")
-                    .push_bind(void.map(|v| time_text(&v.at)))
-                    .push(", ")
-                    .push_bind(void.map(|v| v.by.as_str()))
-                    .push(", ")
-                    .push_bind(void.map(|v| v.reason.as_str()))
-                    .push(")");
-            }
-            insert.push(" RETURNING id");
-            // Neither backend promises RETURNING's order, but both number the
-            // rows as they insert them, in the order of VALUES.
+                 SELECT $1, $2, r.value ->> 0, r.value ->> 1, CAST(r.value ->> 2 AS BIGINT), $3,
+                        CAST(r.value ->> 3 AS DOUBLE PRECISION),
+                        CAST(r.value ->> 4 AS DOUBLE PRECISION),
+                        CAST(r.value ->> 5 AS DOUBLE PRECISION), r.value ->> 6, $4,
+                        r.value ->> 7, r.value ->> 8, r.value ->> 9
+                 FROM ",
+            )
+            .bind(site.id.as_str())
+            .bind(site.revision)
+            .bind(received_at.as_str())
+            .bind(recorded_by);
+            insert
+                .push_json_rows(Elements::Values, serde_json::to_string(&values)?)
+                .push(" r ORDER BY r.key RETURNING id");
+            // Both backends number the rows as they insert them, in the order
+            // selected; RETURNING's own order is not promised.
             let mut chunk_ids: Vec<i64> = insert.scalars(self.conn()).await?;
             chunk_ids.sort_unstable();
             ids.extend(chunk_ids);
         }
-        let volumes: Vec<(i64, i64, &str, f64, i64, i64)> = rows
+        let volumes: Vec<serde_json::Value> = rows
             .iter()
             .zip(&ids)
             .flat_map(|((r, void), &id)| {
                 r.chambers.iter().enumerate().map(move |(position, c)| {
                     let at_us = r.taken_at.timestamp_micros();
-                    (
+                    serde_json::json!([
                         id,
-                        position as i64,
-                        c.id.as_str(),
+                        position,
+                        c.id,
                         c.excavated_m3,
                         at_us,
-                        i64::from(void.is_some()),
-                    )
+                        i64::from(void.is_some())
+                    ])
                 })
             })
             .collect();
         for chunk in volumes.chunks(VOLUMES_PER_INSERT) {
             let mut insert = sql("INSERT INTO reading_volumes
                      (reading_id, position, chamber_id, excavated_m3, site_id, taken_at_us, void)
-                 VALUES ");
-            for (i, &(id, position, chamber, volume, at_us, void)) in chunk.iter().enumerate() {
-                insert
-                    .push(if i == 0 { "(" } else { ", (" })
-                    .push_bind(id)
-                    .push(", ")
-                    .push_bind(position)
-                    .push(", ")
-                    .push_bind(chamber)
-                    .push(", ")
-                    .push_bind(volume)
-                    .push(", ")
-                    .push_bind(site.id.as_str())
-                    .push(", ")
-                    .push_bind(at_us)
-                    .push(", ")
-                    .push_bind(void)
-                    .push(")");
-            }
+                 SELECT CAST(v.value ->> 0 AS BIGINT), CAST(v.value ->> 1 AS BIGINT), v.value ->> 2,
+                        CAST(v.value ->> 3 AS DOUBLE PRECISION), $1, CAST(v.value ->> 4 AS BIGINT),
+                        CAST(v.value ->> 5 AS BIGINT)
+                 FROM ")
+            .bind(site.id.as_str());
+            insert
+                .push_json_rows(Elements::Values, serde_json::to_string(chunk)?)
+                .push(" v");
             insert.execute(self.conn()).await?;
         }
         let counted = rows.iter().filter(|(_, void)| void.is_none()).count();
