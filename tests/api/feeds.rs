@@ -31,14 +31,18 @@ fn stream() -> Vec<NewReading> {
     readings
 }
 
-/// The readings as one CSV file in the export's format (a chamber left out is an
-/// empty cell).
-fn csv_of(readings: &[NewReading]) -> String {
-    let chambers: Vec<String> = site_config()
+fn chamber_ids() -> Vec<String> {
+    site_config()
         .chambers
         .iter()
         .map(|c| c.id.clone())
-        .collect();
+        .collect()
+}
+
+/// The readings as one CSV file in the export's format (a chamber left out is an
+/// empty cell).
+fn csv_of(readings: &[NewReading]) -> String {
+    let chambers = chamber_ids();
     let mut csv = format!(
         "taken_at,depth_m,tilt_ns_deg,tilt_ew_deg,{},client_id\n",
         chambers
@@ -264,11 +268,7 @@ fn site_with_toa5() -> caisson_watch::model::SiteConfig {
 /// names, units and processing, every text quoted, CRLF line ends, the logger's
 /// local time (+08:00) without an offset, `"NAN"` where a sensor gave nothing.
 fn toa5_of(readings: &[NewReading]) -> String {
-    let chambers: Vec<String> = site_config()
-        .chambers
-        .iter()
-        .map(|c| c.id.clone())
-        .collect();
+    let chambers = chamber_ids();
     let quoted = |cells: Vec<String>| {
         cells
             .iter()
