@@ -82,7 +82,7 @@ pub enum Elements {
 
 impl Elements {
     /// The start of the rows of a JSON array, `key` counted from 0; the array's
-    /// expression and [`JSON_ROWS_END`] follow.
+    /// expression and [`Elements::end`] follow.
     fn start(self) -> Dialect {
         Dialect {
             sqlite: "json_each(",
@@ -90,16 +90,24 @@ impl Elements {
                 Elements::Texts => {
                     "(SELECT value, nth - 1 AS key FROM json_array_elements_text(CAST("
                 }
-                Elements::Values => "(SELECT value, nth - 1 AS key FROM json_array_elements(CAST(",
+                // `jsonb`: parsed once, where each `->>` of a `json` value
+                // parses its text again (a bulk insert takes six from each row).
+                Elements::Values => "(SELECT value, nth - 1 AS key FROM jsonb_array_elements(CAST(",
+            },
+        }
+    }
+
+    /// The end of [`Elements::start`], after the array's expression.
+    fn end(self) -> Dialect {
+        Dialect {
+            sqlite: ")",
+            postgres: match self {
+                Elements::Texts => " AS json)) WITH ORDINALITY AS e (value, nth))",
+                Elements::Values => " AS jsonb)) WITH ORDINALITY AS e (value, nth))",
             },
         }
     }
 }
-
-const JSON_ROWS_END: Dialect = Dialect {
-    sqlite: ")",
-    postgres: " AS json)) WITH ORDINALITY AS e (value, nth))",
-};
 
 /// A piece of a statement: the same on both backends, or not.
 enum Piece {
@@ -158,14 +166,14 @@ impl<'q> Query<'q> {
     pub fn push_json_rows(&mut self, elements: Elements, json: String) -> &mut Self {
         self.push_dialect(elements.start())
             .push_bind(json)
-            .push_dialect(JSON_ROWS_END)
+            .push_dialect(elements.end())
     }
 
     /// Appends the rows of the JSON array held as text in `column`.
     pub fn push_json_rows_of(&mut self, elements: Elements, column: &'static str) -> &mut Self {
         self.push_dialect(elements.start())
             .push(column)
-            .push_dialect(JSON_ROWS_END)
+            .push_dialect(elements.end())
     }
 
     /// Appends the placeholder of `value`, bound after those before it.
