@@ -11,6 +11,7 @@ pub mod dashboard;
 pub mod duty;
 pub mod forecast;
 pub mod history;
+pub mod import;
 pub mod json;
 pub mod prediction;
 pub mod reading;

@@ -21,6 +21,7 @@ mod corrections;
 mod crash;
 mod daily_report;
 mod dashboards;
+mod feeds;
 mod forecast;
 mod full_disk;
 mod fuzz;

@@ -4,7 +4,7 @@ use async_trait::async_trait;
 
 use crate::domain::audit::AuditEntry;
 use crate::domain::time::time_text;
-use crate::store::sql::{Sql, SqlWrite, sql};
+use crate::store::sql::{Elements, Sql, SqlWrite, sql};
 use crate::store::{AuditReads, AuditWrites, StoreResult};
 use crate::store::{parse_text, parse_time};
 
@@ -52,19 +52,44 @@ impl<S: Sql> AuditReads for S {
     }
 }
 
+/// Entries per INSERT, as one JSON array bound (see `tables::readings`).
+const ENTRIES_PER_INSERT: usize = 5_000;
+
 #[async_trait]
 impl<S: SqlWrite> AuditWrites for S {
     async fn record_audit(&mut self, site_id: Option<&str>, entry: &AuditEntry) -> StoreResult<()> {
-        sql("INSERT INTO audit (site_id, at, by, action, target, detail)
-             VALUES ($1, $2, $3, $4, $5, $6)")
-        .bind(site_id)
-        .bind(time_text(&entry.at))
-        .bind(&entry.by)
-        .bind(entry.action.as_ref())
-        .bind(&entry.target)
-        .bind(&entry.detail)
-        .execute(self.conn())
-        .await?;
+        self.record_audits(site_id, std::slice::from_ref(entry))
+            .await
+    }
+
+    async fn record_audits(
+        &mut self,
+        site_id: Option<&str>,
+        entries: &[AuditEntry],
+    ) -> StoreResult<()> {
+        for chunk in entries.chunks(ENTRIES_PER_INSERT) {
+            let values: Vec<serde_json::Value> = chunk
+                .iter()
+                .map(|e| {
+                    serde_json::json!([
+                        time_text(&e.at),
+                        e.by,
+                        e.action.as_ref(),
+                        e.target,
+                        e.detail
+                    ])
+                })
+                .collect();
+            let mut insert = sql("INSERT INTO audit (site_id, at, by, action, target, detail)
+                 SELECT $1, a.value ->> 0, a.value ->> 1, a.value ->> 2, a.value ->> 3,
+                        a.value ->> 4
+                 FROM ")
+            .bind(site_id);
+            insert
+                .push_json_rows(Elements::Values, serde_json::to_string(&values)?)
+                .push(" a ORDER BY a.key");
+            insert.execute(self.conn()).await?;
+        }
         Ok(())
     }
 }

@@ -2,28 +2,34 @@
 
 use std::collections::BTreeMap;
 
-use crate::domain::reading::{NewReading, Position, Reading, ReadingsPage, Void, VolumeNeighbours};
+use crate::domain::reading::{
+    NewReading, Position, Reading, ReadingsPage, StoredVolume, Void, VolumeNeighbours,
+};
 use crate::domain::site::Site;
 use crate::domain::time::time_text;
 use crate::store::parse_time;
 use crate::store::rows::{Filter, ReadingRow, order_key, readings_of};
 use crate::store::sql::{Conn, Dialect, Elements, Query, Sql, SqlWrite, sql};
-use crate::store::{ReadingReads, ReadingWrites, StoreResult};
+use crate::store::{ReadingReads, ReadingWrites, StoreError, StoreResult};
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 
 /// The chamber `c.value`'s latest counted volume taken at or before `$2` on the
-/// site `$1`, and its first after.
+/// site `$1`, and its first after `$3`.
 const VOLUME_BEFORE: &str = "FROM reading_volumes v
      WHERE v.site_id = $1 AND v.chamber_id = c.value AND v.taken_at_us <= $2 AND v.void = 0
      ORDER BY v.taken_at_us DESC, v.reading_id DESC LIMIT 1";
 const VOLUME_AFTER: &str = "FROM reading_volumes v
-     WHERE v.site_id = $1 AND v.chamber_id = c.value AND v.taken_at_us > $2 AND v.void = 0
+     WHERE v.site_id = $1 AND v.chamber_id = c.value AND v.taken_at_us > $3 AND v.void = 0
      ORDER BY v.taken_at_us, v.reading_id LIMIT 1";
 
-/// Rows of `reading_volumes` per INSERT, well within the parameters of a statement
-/// (32766 on SQLite, 65535 on PostgreSQL).
-const VOLUMES_PER_INSERT: usize = 500;
+/// Rows per INSERT of `readings` and of `reading_volumes`, each a JSON array of
+/// rows bound as one value: SQLite looks each `$N` of a statement up by name
+/// among those before it, so that a statement of thousands of bound values cost
+/// the square of them (7 s for 4,000 volumes in a debug build). A year of
+/// 10-minute readings with 16 chambers is about 60 statements.
+const READINGS_PER_INSERT: usize = 5_000;
+const VOLUMES_PER_INSERT: usize = 20_000;
 
 /// Each reading's volumes as one JSON array of three (their positions, chamber
 /// ids and volumes), each backend's aggregate: one row a reading, where a join
@@ -187,9 +193,11 @@ impl<S: Sql> ReadingReads for S {
         // Each a scalar subquery, so each is an index seek on both backends: joined
         // on a subquery's result, PostgreSQL hashed every reading of every site
         // (4–8 ms a row of an import of a few thousand).
+        let at_us = r.taken_at.timestamp_micros();
         let mut q = sql("SELECT CAST(c.key AS BIGINT), (SELECT v.excavated_m3 ")
             .bind(site_id)
-            .bind(r.taken_at.timestamp_micros());
+            .bind(at_us)
+            .bind(at_us);
         q.push(VOLUME_BEFORE)
             .push("), (SELECT b.taken_at FROM readings b WHERE b.id = (SELECT v.reading_id ")
             .push(VOLUME_BEFORE)
@@ -208,6 +216,53 @@ impl<S: Sql> ReadingReads for S {
                     index: index as usize,
                     before: before.zip(before_at),
                     after: after.zip(after_at),
+                },
+            )
+            .collect())
+    }
+
+    async fn volumes_around(
+        &mut self,
+        site_id: &str,
+        chambers: &[&str],
+        from_us: i64,
+        to_us: i64,
+    ) -> StoreResult<Vec<StoredVolume>> {
+        // The volumes of the readings within the span, an index range, and of
+        // the readings of each chamber's neighbours outside it (their other
+        // chambers' volumes lie outside the span too, so they change no check).
+        let mut q = sql(
+            "SELECT v.chamber_id, v.taken_at_us, v.reading_id, v.excavated_m3, r.taken_at
+             FROM readings r JOIN reading_volumes v ON v.reading_id = r.id
+             WHERE r.site_id = $1 AND r.void_at IS NULL
+               AND r.taken_at_us > $2 AND r.taken_at_us <= $3
+             UNION ALL
+             SELECT v.chamber_id, v.taken_at_us, v.reading_id, v.excavated_m3, r.taken_at
+             FROM readings r JOIN reading_volumes v ON v.reading_id = r.id
+             WHERE r.id IN (SELECT (SELECT v.reading_id ",
+        )
+        .bind(site_id)
+        .bind(from_us)
+        .bind(to_us);
+        let chambers = serde_json::to_string(chambers)?;
+        q.push(VOLUME_BEFORE)
+            .push(") FROM ")
+            .push_json_rows(Elements::Texts, chambers.clone())
+            .push(" c UNION SELECT (SELECT v.reading_id ")
+            .push(VOLUME_AFTER)
+            .push(") FROM ")
+            .push_json_rows(Elements::Texts, chambers)
+            .push(" c)");
+        let rows: Vec<(String, i64, i64, f64, String)> = q.fetch_all(self.conn()).await?;
+        Ok(rows
+            .into_iter()
+            .map(
+                |(chamber_id, taken_at_us, reading_id, excavated_m3, taken_at)| StoredVolume {
+                    chamber_id,
+                    taken_at_us,
+                    reading_id,
+                    excavated_m3,
+                    taken_at,
                 },
             )
             .collect())
@@ -267,48 +322,14 @@ impl<S: SqlWrite> ReadingWrites for S {
         received_at: DateTime<FixedOffset>,
         recorded_by: &str,
     ) -> StoreResult<Reading> {
-        let id: i64 = sql(
-            "INSERT INTO readings (site_id, site_revision, client_id, taken_at, taken_at_us,
-                                   received_at, depth_m, tilt_ns_deg, tilt_ew_deg, note,
-                                   recorded_by)
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11) RETURNING id",
-        )
-        .bind(site.id.as_str())
-        .bind(site.revision)
-        .bind(&r.client_id)
-        .bind(time_text(&r.taken_at))
-        .bind(r.taken_at.timestamp_micros())
-        .bind(time_text(&received_at))
-        .bind(r.depth_m)
-        .bind(r.tilt_ns_deg)
-        .bind(r.tilt_ew_deg)
-        .bind(&r.note)
-        .bind(recorded_by)
-        .scalar(self.conn())
-        .await?;
-        for (chunk_index, chunk) in r.chambers.chunks(VOLUMES_PER_INSERT).enumerate() {
-            let mut insert = sql("INSERT INTO reading_volumes
-                     (reading_id, position, chamber_id, excavated_m3, site_id, taken_at_us)
-                 VALUES ");
-            for (i, c) in chunk.iter().enumerate() {
-                insert
-                    .push(if i == 0 { "(" } else { ", (" })
-                    .push_bind(id)
-                    .push(", ")
-                    .push_bind((chunk_index * VOLUMES_PER_INSERT + i) as i64)
-                    .push(", ")
-                    .push_bind(c.id.as_str())
-                    .push(", ")
-                    .push_bind(c.excavated_m3)
-                    .push(", ")
-                    .push_bind(site.id.as_str())
-                    .push(", ")
-                    .push_bind(r.taken_at.timestamp_micros())
-                    .push(")");
-            }
-            insert.execute(self.conn()).await?;
-        }
-        count(self, site.id.as_str(), 1).await?;
+        let [id] = self
+            .insert_readings(site, &[(r, None)], received_at, recorded_by)
+            .await?[..]
+        else {
+            return Err(StoreError::Database(
+                "one reading inserted, not one id".into(),
+            ));
+        };
         // As `fetch` would read it back: times are stored exactly, volumes in order.
         Ok(Reading::stored(
             id,
@@ -317,6 +338,92 @@ impl<S: SqlWrite> ReadingWrites for S {
             site.revision,
             recorded_by,
         ))
+    }
+
+    async fn insert_readings(
+        &mut self,
+        site: &Site,
+        rows: &[(&NewReading, Option<&Void>)],
+        received_at: DateTime<FixedOffset>,
+        recorded_by: &str,
+    ) -> StoreResult<Vec<i64>> {
+        let received_at = time_text(&received_at);
+        let mut ids = Vec::with_capacity(rows.len());
+        for chunk in rows.chunks(READINGS_PER_INSERT) {
+            let values: Vec<serde_json::Value> = chunk
+                .iter()
+                .map(|(r, void)| {
+                    serde_json::json!([
+                        r.client_id,
+                        time_text(&r.taken_at),
+                        r.taken_at.timestamp_micros(),
+                        r.depth_m,
+                        r.tilt_ns_deg,
+                        r.tilt_ew_deg,
+                        r.note,
+                        void.map(|v| time_text(&v.at)),
+                        void.map(|v| v.by.as_str()),
+                        void.map(|v| v.reason.as_str()),
+                    ])
+                })
+                .collect();
+            let mut insert = sql(
+                "INSERT INTO readings (site_id, site_revision, client_id, taken_at, taken_at_us,
+                                       received_at, depth_m, tilt_ns_deg, tilt_ew_deg, note,
+                                       recorded_by, void_at, void_by, void_reason)
+                 SELECT $1, $2, r.value ->> 0, r.value ->> 1, CAST(r.value ->> 2 AS BIGINT), $3,
+                        CAST(r.value ->> 3 AS DOUBLE PRECISION),
+                        CAST(r.value ->> 4 AS DOUBLE PRECISION),
+                        CAST(r.value ->> 5 AS DOUBLE PRECISION), r.value ->> 6, $4,
+                        r.value ->> 7, r.value ->> 8, r.value ->> 9
+                 FROM ",
+            )
+            .bind(site.id.as_str())
+            .bind(site.revision)
+            .bind(received_at.as_str())
+            .bind(recorded_by);
+            insert
+                .push_json_rows(Elements::Values, serde_json::to_string(&values)?)
+                .push(" r ORDER BY r.key RETURNING id");
+            // Both backends number the rows as they insert them, in the order
+            // selected; RETURNING's own order is not promised.
+            let mut chunk_ids: Vec<i64> = insert.scalars(self.conn()).await?;
+            chunk_ids.sort_unstable();
+            ids.extend(chunk_ids);
+        }
+        let volumes: Vec<serde_json::Value> = rows
+            .iter()
+            .zip(&ids)
+            .flat_map(|((r, void), &id)| {
+                r.chambers.iter().enumerate().map(move |(position, c)| {
+                    let at_us = r.taken_at.timestamp_micros();
+                    serde_json::json!([
+                        id,
+                        position,
+                        c.id,
+                        c.excavated_m3,
+                        at_us,
+                        i64::from(void.is_some())
+                    ])
+                })
+            })
+            .collect();
+        for chunk in volumes.chunks(VOLUMES_PER_INSERT) {
+            let mut insert = sql("INSERT INTO reading_volumes
+                     (reading_id, position, chamber_id, excavated_m3, site_id, taken_at_us, void)
+                 SELECT CAST(v.value ->> 0 AS BIGINT), CAST(v.value ->> 1 AS BIGINT), v.value ->> 2,
+                        CAST(v.value ->> 3 AS DOUBLE PRECISION), $1, CAST(v.value ->> 4 AS BIGINT),
+                        CAST(v.value ->> 5 AS BIGINT)
+                 FROM ")
+            .bind(site.id.as_str());
+            insert
+                .push_json_rows(Elements::Values, serde_json::to_string(chunk)?)
+                .push(" v");
+            insert.execute(self.conn()).await?;
+        }
+        let counted = rows.iter().filter(|(_, void)| void.is_none()).count();
+        count(self, site.id.as_str(), counted as i64).await?;
+        Ok(ids)
     }
 
     async fn void_reading(&mut self, site_id: &str, id: i64, void: &Void) -> StoreResult<bool> {
