@@ -160,18 +160,7 @@ fn number(v: &Value) -> f64 {
 #[tokio::main]
 async fn main() {
     let args = Args::parse();
-    let bin = args.bin.clone().unwrap_or_else(|| {
-        let exe = std::env::current_exe().unwrap();
-        exe.parent()
-            .and_then(|examples| examples.parent())
-            .unwrap()
-            .join("caisson-watch")
-    });
-    assert!(
-        bin.exists(),
-        "{} is not built: cargo build --release",
-        bin.display()
-    );
+    let bin = binary::release_binary(args.bin.clone());
     let dir = tempfile::tempdir().unwrap();
     let server = Server::start(&bin, &dir.path().join("forecast.db"), "127.0.0.1:0", ADMIN);
     let base = format!("http://{}/api/v1", server.addr);

@@ -410,18 +410,7 @@ async fn make_site(
 #[tokio::main]
 async fn main() {
     let args = Args::parse();
-    let bin = args.bin.clone().unwrap_or_else(|| {
-        let exe = std::env::current_exe().unwrap();
-        exe.parent()
-            .and_then(|examples| examples.parent())
-            .unwrap()
-            .join("caisson-watch")
-    });
-    assert!(
-        bin.exists(),
-        "{} is not built: cargo build --release",
-        bin.display()
-    );
+    let bin = binary::release_binary(args.bin.clone());
     let dir = tempfile::tempdir().unwrap();
     let db = match &args.db {
         Some(db) => PathBuf::from(db),

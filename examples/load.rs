@@ -190,18 +190,7 @@ fn start(args: &Args) -> Target {
             _dir: None,
         };
     }
-    let bin = args.bin.clone().unwrap_or_else(|| {
-        let exe = std::env::current_exe().unwrap();
-        exe.parent()
-            .and_then(|examples| examples.parent())
-            .unwrap()
-            .join("caisson-watch")
-    });
-    assert!(
-        bin.exists(),
-        "{} is not built: run `cargo build --release` first",
-        bin.display()
-    );
+    let bin = binary::release_binary(args.bin.clone());
     let dir = tempfile::tempdir().unwrap();
     let db = match &args.db {
         Some(db) => PathBuf::from(db),

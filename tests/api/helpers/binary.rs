@@ -6,7 +6,7 @@
 
 use std::io::{BufRead, BufReader};
 use std::net::SocketAddr;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
@@ -164,4 +164,22 @@ pub fn free_port() -> u16 {
         .and_then(|l| l.local_addr())
         .map(|a| a.port())
         .expect("a free port")
+}
+
+/// `given`, else the release `caisson-watch` beside the running example's folder
+/// (`target/release/examples/..`); refused when it is not built.
+pub fn release_binary(given: Option<PathBuf>) -> PathBuf {
+    let bin = given.unwrap_or_else(|| {
+        let exe = std::env::current_exe().unwrap();
+        exe.parent()
+            .and_then(|examples| examples.parent())
+            .unwrap()
+            .join("caisson-watch")
+    });
+    assert!(
+        bin.exists(),
+        "{} is not built: run `cargo build --release` first",
+        bin.display()
+    );
+    bin
 }
