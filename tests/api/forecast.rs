@@ -124,6 +124,16 @@ fn at(t0: DateTime<FixedOffset>, hours: f64, depth_m: f64) -> NewReading {
     reading(t0 + TimeDelta::minutes((hours * 60.0) as i64), depth_m)
 }
 
+/// Hourly readings over the last 40 h of a caisson sinking faster and faster, so
+/// that no forecast is exact.
+fn sinking_faster_and_faster() -> Vec<NewReading> {
+    let t0 = hours_ago(40.0);
+    let depth = |h: f64| 5.0 + 0.012 * h + 0.0002 * h * h;
+    (0..=39)
+        .map(|h| at(t0, f64::from(h), depth(f64::from(h))))
+        .collect()
+}
+
 fn interpolate(readings: &[(f64, f64)], hour: f64) -> f64 {
     let i = readings.iter().position(|(h, _)| *h >= hour).unwrap();
     let ((h0, d0), (h1, d1)) = (readings[i - 1], readings[i]);
@@ -280,13 +290,7 @@ async fn the_record_answers_every_field_of_the_contract_and_metrics_show_it() {
     }
     assert_eq!(empty["shifts"], Value::Array(vec![]));
 
-    let t0 = hours_ago(40.0);
-    // Sinking faster and faster, so that no forecast is exact.
-    let depth = |h: f64| 5.0 + 0.012 * h + 0.0002 * h * h;
-    let feed: Vec<_> = (0..=39)
-        .map(|h| at(t0, f64::from(h), depth(f64::from(h))))
-        .collect();
-    post_all(&app, &feed).await;
+    post_all(&app, &sinking_faster_and_faster()).await;
     let record = skill(&app).await;
     let shift = &record["shifts"][0];
     for key in ["start", "end", "predicted_m", "actual_m", "persistence_m"] {
@@ -377,12 +381,7 @@ async fn shifts_follow_the_configured_origin_and_an_origin_that_is_no_time_is_re
 async fn the_site_page_shows_the_forecast_record_and_its_chart() {
     let app = TestApp::start().await;
     app.create_site_with(&site_with_shifts(8.0)).await;
-    let t0 = hours_ago(40.0);
-    let depth = |h: f64| 5.0 + 0.012 * h + 0.0002 * h * h;
-    let feed: Vec<_> = (0..=39)
-        .map(|h| at(t0, f64::from(h), depth(f64::from(h))))
-        .collect();
-    post_all(&app, &feed).await;
+    post_all(&app, &sinking_faster_and_faster()).await;
     let w = skill(&app).await["windows"][1].clone();
     let summary = format!(
         "Last {} shifts: ±{:.1} cm; same as last shift ±{:.1} cm",
