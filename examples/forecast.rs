@@ -28,7 +28,7 @@ use chrono::{DateTime, FixedOffset, NaiveDateTime};
 use clap::Parser;
 use serde_json::{Value, json};
 
-use binary::Server;
+use binary::{Server, median};
 
 const ADMIN: &str = "forecast-admin-token";
 
@@ -146,13 +146,6 @@ async fn replay(client: &reqwest::Client, base: &str, id: &str, rows: &[Row]) ->
     (record, posts_ms)
 }
 
-/// The median of `times` (not empty).
-fn median(times: &[f64]) -> f64 {
-    let mut sorted = times.to_vec();
-    sorted.sort_by(f64::total_cmp);
-    sorted[sorted.len() / 2]
-}
-
 fn number(v: &Value) -> f64 {
     v.as_f64().unwrap_or(f64::NAN)
 }
@@ -247,8 +240,8 @@ async fn main() {
                 "{id}: {} readings in {:.1} s; a post's median {:.2} ms over the first {n}, {:.2} ms over the last {n}",
                 rows.len(),
                 t.elapsed().as_secs_f64(),
-                median(&posts_ms[..n]),
-                median(&posts_ms[posts_ms.len() - n..]),
+                median(&mut posts_ms[..n].to_vec()),
+                median(&mut posts_ms[posts_ms.len() - n..].to_vec()),
             );
         }
     }

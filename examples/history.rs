@@ -29,7 +29,7 @@ use serde_json::{Value, json};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};
 
-use binary::Server;
+use binary::{Server, median};
 
 const ADMIN: &str = "history-admin-token";
 
@@ -73,12 +73,6 @@ struct Timed {
 
 async fn timed(repeat: usize, send: impl AsyncFnMut(usize) -> reqwest::Response) -> Timed {
     timed_after(repeat, async || {}, send).await
-}
-
-/// The median of `times` (not empty).
-fn median(times: &mut [f64]) -> f64 {
-    times.sort_by(f64::total_cmp);
-    times[times.len() / 2]
 }
 
 /// [`timed`], each time after `before` (not timed).

@@ -183,3 +183,9 @@ pub fn release_binary(given: Option<PathBuf>) -> PathBuf {
     );
     bin
 }
+
+/// The median of `times` (not empty), sorting them.
+pub fn median(times: &mut [f64]) -> f64 {
+    times.sort_by(f64::total_cmp);
+    times[times.len() / 2]
+}
