@@ -5,14 +5,15 @@
 //! the model no digging to run, and the default plan then says the caisson stays
 //! where it is. Without volumes the next shift is the sinking rate of the recent
 //! record carried forward, up to the design depth. The rate is a blend of
-//! exponentially weighted mean rates with half-lives from half a shift to sixteen
-//! ([`HALF_LIVES`]), each weighted by how well it would have forecast the site's own
-//! last ten shifts (the inverse of its mean absolute error, plus a millimetre): a
-//! crew that keeps its pace is followed closely, one whose pace changes at random
-//! is forecast nearer its mean. Chosen by measured skill (docs/MODEL.md,
-//! "Forecasts"): on a real caisson's record and on the model's own streams it beat
-//! the last shift repeated, the mean of three shifts, fixed windows and each single
-//! half-life.
+//! [`CANDIDATES`]: exponentially weighted mean rates with half-lives from half a
+//! shift to sixteen, and the median of the last five shifts' sinking (which a stop
+//! or a sudden drop in one shift does not move), each weighted by how well it would
+//! have forecast the site's own last ten shifts (the inverse of its mean absolute
+//! error, plus a millimetre): a crew that keeps its pace is followed closely, one
+//! whose pace changes at random is forecast nearer its mean. Chosen by measured
+//! skill (docs/MODEL.md, "Forecasts"): on a real caisson's record and on the
+//! model's own streams it beat the last shift repeated, the mean of three shifts,
+//! fixed windows and each single candidate.
 //!
 //! **The record.** Shifts begin every `shift_hours` from `shift_origin` (the first
 //! reading's time when absent). A shift's forecast is the one in force at its
@@ -48,13 +49,30 @@ pub enum ForecastSource {
 
 /// How many shifts of the record the depth trend reads.
 pub const TREND_SHIFTS: f64 = 20.0;
-/// The half-lives blended, in shifts: from the last half shift to a long-run mean.
-pub const HALF_LIVES: [f64; 5] = [0.5, 1.0, 2.0, 4.0, 16.0];
-/// How many past shifts each half-life is judged on.
+/// One rate the depth trend blends.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Candidate {
+    /// The exponentially weighted mean rate, its half-life in shifts.
+    HalfLife(f64),
+    /// The median of the last shifts' changes, per hour.
+    MedianOfShifts(usize),
+}
+
+/// The rates blended: half-lives from the last half shift to a long-run mean, and
+/// the median of five shifts, robust to one shift's stop or drop.
+const CANDIDATES: [Candidate; 6] = [
+    Candidate::HalfLife(0.5),
+    Candidate::HalfLife(1.0),
+    Candidate::HalfLife(2.0),
+    Candidate::HalfLife(4.0),
+    Candidate::HalfLife(16.0),
+    Candidate::MedianOfShifts(5),
+];
+/// How many past shifts each candidate is judged on.
 const JUDGED_SHIFTS: usize = 10;
 /// Fewer past shifts than this judge nothing: one shift's half-life alone.
 const JUDGED_AT_LEAST: usize = 3;
-/// Added to each half-life's mean error (m): a perfect record is not infinitely sure.
+/// Added to each candidate's mean error (m): a perfect record is not infinitely sure.
 const ERROR_FLOOR_M: f64 = 0.001;
 
 /// A counted reading as the forecast reads it.
@@ -78,14 +96,14 @@ pub struct Trend {
 
 impl Trend {
     /// The rates of `history` (oldest first) for the next `shift_h`: the blend of
-    /// [`HALF_LIVES`] by each one's record over the last [`JUDGED_SHIFTS`] shifts
+    /// [`CANDIDATES`] by each one's record over the last [`JUDGED_SHIFTS`] shifts
     /// of `shift_h` before the latest reading.
     pub fn of(history: &[Observed], shift_h: f64) -> Self {
         let (Some(first), Some(latest)) = (history.first(), history.last()) else {
             return Self::still();
         };
         let shift_us = (shift_h * 3.6e9) as i64;
-        let mut errors = [0.0; HALF_LIVES.len()];
+        let mut errors = [0.0; CANDIDATES.len()];
         let mut judged = 0;
         for k in 1..=JUDGED_SHIFTS as i64 {
             let start = latest.taken_at_us - k * shift_us;
@@ -93,11 +111,9 @@ impl Trend {
                 break;
             }
             let known = &history[..history.partition_point(|o| o.taken_at_us <= start)];
-            let actual = depth_along(history, start + shift_us) - depth_along(history, start);
-            for (error, shifts) in errors.iter_mut().zip(HALF_LIVES) {
-                *error += (Self::weighted(known, shifts * shift_h).depth_m_per_h * shift_h
-                    - actual)
-                    .abs();
+            let actual = change_along(history, start, start + shift_us).depth_m_per_h;
+            for (error, candidate) in errors.iter_mut().zip(CANDIDATES) {
+                *error += (candidate.rates(known, shift_h).depth_m_per_h - actual).abs() * shift_h;
             }
             judged += 1;
         }
@@ -106,15 +122,44 @@ impl Trend {
         }
         let weights = errors.map(|e| 1.0 / (e / judged as f64 + ERROR_FLOOR_M));
         let total: f64 = weights.iter().sum();
-        HALF_LIVES
+        CANDIDATES
             .iter()
             .zip(weights)
-            .map(|(shifts, w)| (Self::weighted(history, shifts * shift_h), w / total))
+            .map(|(candidate, w)| (candidate.rates(history, shift_h), w / total))
             .fold(Self::still(), |sum, (t, w)| Self {
                 depth_m_per_h: sum.depth_m_per_h + w * t.depth_m_per_h,
                 tilt_ns_deg_per_h: sum.tilt_ns_deg_per_h + w * t.tilt_ns_deg_per_h,
                 tilt_ew_deg_per_h: sum.tilt_ew_deg_per_h + w * t.tilt_ew_deg_per_h,
             })
+    }
+
+    /// The median of the changes over the last `shifts` shifts of `shift_h` that
+    /// `history` (oldest first) covers, per hour; the last shift's weighted rates
+    /// where it covers none. A caisson does not rise.
+    fn median_of_shifts(history: &[Observed], shifts: usize, shift_h: f64) -> Self {
+        let (Some(first), Some(latest)) = (history.first(), history.last()) else {
+            return Self::still();
+        };
+        let shift_us = (shift_h * 3.6e9) as i64;
+        let changes: Vec<Self> = (0..shifts as i64)
+            .map(|i| latest.taken_at_us - i * shift_us)
+            .take_while(|end| end - shift_us >= first.taken_at_us)
+            .map(|end| change_along(history, end - shift_us, end))
+            .collect();
+        if changes.is_empty() {
+            return Self::weighted(history, shift_h);
+        }
+        let median = |pick: fn(&Self) -> f64| {
+            let mut values: Vec<f64> = changes.iter().map(pick).collect();
+            values.sort_by(f64::total_cmp);
+            let n = values.len();
+            (values[(n - 1) / 2] + values[n / 2]) / 2.0
+        };
+        Self {
+            depth_m_per_h: median(|c| c.depth_m_per_h).max(0.0),
+            tilt_ns_deg_per_h: median(|c| c.tilt_ns_deg_per_h),
+            tilt_ew_deg_per_h: median(|c| c.tilt_ew_deg_per_h),
+        }
     }
 
     /// The weighted mean rates of `history` (oldest first), each interval weighted
@@ -154,20 +199,39 @@ impl Trend {
     }
 }
 
-/// The depth at `at_us` along `history` (oldest first, not empty), interpolated
-/// between the readings around it; the nearest one's outside them.
-fn depth_along(history: &[Observed], at_us: i64) -> f64 {
-    let i = history.partition_point(|o| o.taken_at_us <= at_us);
-    match (i.checked_sub(1).map(|j| history[j]), history.get(i)) {
-        (Some(a), Some(b)) => depth_at(
-            Some((a.taken_at_us, a.depth_m)),
-            Some((b.taken_at_us, b.depth_m)),
-            at_us,
-            i64::MAX,
-        )
-        .unwrap_or(a.depth_m),
-        (Some(a), None) => a.depth_m,
-        (None, b) => b.map_or(0.0, |b| b.depth_m),
+impl Candidate {
+    fn rates(self, history: &[Observed], shift_h: f64) -> Trend {
+        match self {
+            Self::HalfLife(shifts) => Trend::weighted(history, shifts * shift_h),
+            Self::MedianOfShifts(shifts) => Trend::median_of_shifts(history, shifts, shift_h),
+        }
+    }
+}
+
+/// The change along `history` (oldest first, not empty) from `from_us` to `to_us`,
+/// per hour: each end interpolated between the readings around it, the nearest
+/// one's outside them.
+fn change_along(history: &[Observed], from_us: i64, to_us: i64) -> Trend {
+    let along = |at_us: i64, pick: fn(&Observed) -> f64| {
+        let i = history.partition_point(|o| o.taken_at_us <= at_us);
+        match (i.checked_sub(1).map(|j| &history[j]), history.get(i)) {
+            (Some(a), Some(b)) => depth_at(
+                Some((a.taken_at_us, pick(a))),
+                Some((b.taken_at_us, pick(b))),
+                at_us,
+                i64::MAX,
+            )
+            .unwrap_or(pick(a)),
+            (Some(a), None) => pick(a),
+            (None, b) => b.map_or(0.0, pick),
+        }
+    };
+    let hours = (to_us - from_us) as f64 / 3.6e9;
+    let per_h = |pick: fn(&Observed) -> f64| (along(to_us, pick) - along(from_us, pick)) / hours;
+    Trend {
+        depth_m_per_h: per_h(|o| o.depth_m),
+        tilt_ns_deg_per_h: per_h(|o| o.tilt_ns_deg),
+        tilt_ew_deg_per_h: per_h(|o| o.tilt_ew_deg),
     }
 }
 
@@ -568,6 +632,16 @@ mod tests {
         // The last shift went at 0.027 and 0.03 m/h; the means are 0.016 and 0.02.
         assert!(grows > 0.022, "{grows}");
         assert!((0.015..0.025).contains(&swings), "{swings}");
+    }
+
+    #[test]
+    fn a_shift_that_stopped_does_not_move_the_median_of_five() {
+        let paces = [0.02, 0.02, 0.0, 0.02, 0.02];
+        let median = Trend::median_of_shifts(&dug_at(&paces), 5, 8.0);
+        assert!((median.depth_m_per_h - 0.02).abs() < 1e-12, "{median:?}");
+        // Fewer shifts than five: the median of those there are.
+        let two = Trend::median_of_shifts(&dug_at(&[0.01, 0.03]), 5, 8.0);
+        assert!((two.depth_m_per_h - 0.02).abs() < 1e-12, "{two:?}");
     }
 
     #[test]
