@@ -1,5 +1,5 @@
 //! Lists the catalogs of `static/i18n/` (one `<tag>.json` per language) for
-//! `src/http/i18n.rs` to embed, so that adding a language is adding its file; and
+//! `src/domain/i18n.rs` to embed, so that adding a language is adding its file; and
 //! copies the model's wire types for `src/http/model_schemas.rs` to derive their
 //! OpenAPI schemas from, so that the model names no web crate.
 

@@ -61,7 +61,7 @@ impl AlertKind {
         AlertKind::Overshoot,
     ];
 
-    fn unit(self) -> &'static str {
+    pub fn unit(self) -> &'static str {
         match self {
             AlertKind::KsHigh => "",
             AlertKind::SuddenSinking | AlertKind::Tilt | AlertKind::Overshoot => " m",

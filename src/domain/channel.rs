@@ -12,9 +12,11 @@ use serde::{Deserialize, Serialize};
 use sha2::Sha256;
 use utoipa::ToSchema;
 
-use super::alert::{AlertEvent, AlertKind, Level};
+use super::alert::{AlertEvent, AlertKind, Change, Level};
+use super::i18n::{self, Lang};
 use super::reading::checked_text;
 use super::secret::SigningSecret;
+use super::time;
 use super::webhook::check_url;
 use crate::model::ValidationError;
 
@@ -202,8 +204,8 @@ impl NewChannel {
     }
 }
 
-/// What a message says beside its event: the site's latest state, and where its
-/// page is.
+/// What a message says beside its event: the site's latest state, where its
+/// page is, and the language it is written in.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Context {
     pub depth_m: Option<f64>,
@@ -214,46 +216,131 @@ pub struct Context {
     pub page: Option<String>,
     /// The chat ids of the people on duty it goes to, for @mentions.
     pub mentions: Vec<String>,
+    /// The site's (its duty's `lang`).
+    pub lang: Lang,
 }
 
 fn metres(v: Option<f64>) -> String {
     v.map_or("–".into(), |v| format!("{v:.3} m"))
 }
 
-/// The title: site, kind and level, as a subject line reads.
-pub fn title(event: &AlertEvent) -> String {
-    format!(
-        "[{}] {} {} · {}",
-        event.level,
-        event.site,
-        event.kind,
-        event.change.as_ref()
+/// The decimals of a kind's value and limit, as the page shows them.
+fn digits(kind: AlertKind) -> (usize, usize) {
+    match kind {
+        AlertKind::KsHigh | AlertKind::Tilt => (3, 2),
+        AlertKind::Stale | AlertKind::TiltRate | AlertKind::Stuck => (1, 1),
+        AlertKind::SuddenSinking | AlertKind::SinkingRate | AlertKind::Overshoot => (2, 2),
+    }
+}
+
+/// The event in words of `lang`: where the alert stands against its level's
+/// limit, or that it went back to amber or cleared, as the page words an alert.
+fn event_text(event: &AlertEvent, lang: Lang) -> String {
+    let (dv, dl) = digits(event.kind);
+    let kind = i18n::kind_name(lang, event.kind);
+    let (mut key, mut value, mut limit) = (
+        format!("alert.text.{}", event.kind),
+        event.value,
+        event.limit,
+    );
+    match event.change {
+        Change::Deescalated => key = "message.deescalated".into(),
+        Change::Cleared => key = "message.cleared".into(),
+        // Overshoot's value is the depth past the design depth (below 0: short of
+        // it), its limit minus the margin: in words, how far short or past, and the margin.
+        _ if event.kind == AlertKind::Overshoot => {
+            if value >= 0.0 {
+                key = "alert.text.overshoot_past".into();
+            }
+            (value, limit) = (value.abs(), -limit);
+        }
+        _ => {}
+    }
+    let unit = match event.change {
+        Change::Deescalated | Change::Cleared => event.kind.unit(),
+        _ => "",
+    };
+    let value = format!("{value:.dv$}{unit}");
+    let limit = format!("{limit:.dl$}{unit}");
+    let mut text = i18n::format(
+        lang,
+        &key,
+        &[("kind", &kind), ("value", &value), ("limit", &limit)],
+    );
+    if let (Change::Acknowledged, Some(by)) = (event.change, &event.by) {
+        let at = time::time_text(&event.at);
+        let comment = event.comment.as_deref().unwrap_or("");
+        text.push_str(&format!(
+            "\n\n{}",
+            i18n::format(
+                lang,
+                "alert.acknowledged_by",
+                &[("by", by), ("at", &at), ("comment", &comment)]
+            )
+        ));
+    }
+    text
+}
+
+/// The title: level, site, kind and what happened, as a subject line reads.
+pub fn title(event: &AlertEvent, lang: Lang) -> String {
+    i18n::format(
+        lang,
+        "message.title",
+        &[
+            ("level", &i18n::level_name(lang, event.level)),
+            ("site", &event.site),
+            ("kind", &i18n::kind_name(lang, event.kind)),
+            (
+                "change",
+                &i18n::text(lang, &format!("message.{}", event.change.as_ref())).to_string(),
+            ),
+        ],
     )
 }
 
 /// The markdown body every robot gets: the event, the reading, `K_s`, the
 /// forecast and a link to the page.
 pub fn markdown(event: &AlertEvent, context: &Context) -> String {
+    let lang = context.lang;
+    let reading = event
+        .reading_id
+        .map_or("–".to_string(), |id| format!("#{id}"));
+    let ks = context.ks.map_or("–".into(), |ks| format!("{ks:.3}"));
+    let lines = [
+        i18n::format(
+            lang,
+            "message.reading",
+            &[("reading", &reading), ("depth", &metres(context.depth_m))],
+        ),
+        i18n::format(lang, "message.ks", &[("ks", &ks)]),
+        i18n::format(
+            lang,
+            "message.forecast",
+            &[("depth", &metres(context.forecast_depth_m))],
+        ),
+        i18n::format(lang, "message.at", &[("at", &time::time_text(&event.at))]),
+    ];
     let mut text = format!(
-        "### {}\n\n{}\n\n- reading {}: depth {}\n- K_s {}\n- forecast at the shift's end {}\n- at {}",
-        title(event),
-        event.message,
-        event
-            .reading_id
-            .map_or("–".to_string(), |id| format!("#{id}")),
-        metres(context.depth_m),
-        context.ks.map_or("–".into(), |ks| format!("{ks:.3}")),
-        metres(context.forecast_depth_m),
-        super::time::time_text(&event.at),
+        "### {}\n\n{}\n",
+        title(event, lang),
+        event_text(event, lang)
     );
+    for line in lines {
+        text.push_str(&format!("\n- {line}"));
+    }
     if let Some(page) = &context.page {
-        text.push_str(&format!("\n\n[Open the site page]({page})"));
+        text.push_str(&format!(
+            "\n\n[{}]({page})",
+            i18n::text(lang, "message.open_page")
+        ));
     }
     text
 }
 
 /// An email's HTML part: the markdown's lines, escaped, with the page linked.
 pub fn html(event: &AlertEvent, context: &Context) -> String {
+    let lang = context.lang;
     let escape = |s: &str| {
         s.replace('&', "&amp;")
             .replace('<', "&lt;")
@@ -265,9 +352,11 @@ pub fn html(event: &AlertEvent, context: &Context) -> String {
         Level::Amber => "#ef8f00",
     };
     let mut out = format!(
-        "<!doctype html><html><body><h2 style=\"color:{colour}\">{}</h2><p>{}</p><ul>",
-        escape(&title(event)),
-        escape(&event.message)
+        "<!doctype html><html lang=\"{}\"><head><meta charset=\"utf-8\"></head><body>\
+         <h2 style=\"color:{colour}\">{}</h2><p>{}</p><ul>",
+        lang.tag(),
+        escape(&title(event, lang)),
+        escape(&event_text(event, lang))
     );
     for line in markdown(event, context)
         .lines()
@@ -278,8 +367,9 @@ pub fn html(event: &AlertEvent, context: &Context) -> String {
     out.push_str("</ul>");
     if let Some(page) = &context.page {
         out.push_str(&format!(
-            "<p><a href=\"{}\">Open the site page</a></p>",
-            escape(page)
+            "<p><a href=\"{}\">{}</a></p>",
+            escape(page),
+            escape(i18n::text(lang, "message.open_page"))
         ));
     }
     out.push_str("</body></html>");
@@ -287,8 +377,8 @@ pub fn html(event: &AlertEvent, context: &Context) -> String {
 }
 
 /// The plain text an SMS carries.
-pub fn short_text(event: &AlertEvent) -> String {
-    format!("{}: {}", title(event), event.message)
+pub fn short_text(event: &AlertEvent, lang: Lang) -> String {
+    format!("{}: {}", title(event, lang), event_text(event, lang))
 }
 
 /// Whether `event` goes to a channel of `settings` (its kinds are the outbox's
@@ -337,6 +427,7 @@ pub fn feishu_sign(secret: &str, timestamp_s: i64) -> String {
 /// The robot's JSON body for `event` (`dingtalk`, `wecom`, `feishu`).
 pub fn robot_body(kind: ChannelKind, event: &AlertEvent, context: &Context) -> serde_json::Value {
     let mut text = markdown(event, context);
+    let title = title(event, context.lang);
     // Each robot's own mention syntax, as its markdown documents it.
     let mention = |id: &String| match kind {
         ChannelKind::Dingtalk => format!("@{id}"),
@@ -350,7 +441,7 @@ pub fn robot_body(kind: ChannelKind, event: &AlertEvent, context: &Context) -> s
     match kind {
         ChannelKind::Dingtalk => serde_json::json!({
             "msgtype": "markdown",
-            "markdown": {"title": title(event), "text": text},
+            "markdown": {"title": title, "text": text},
             "at": {"atUserIds": context.mentions, "isAtAll": false},
         }),
         ChannelKind::Wecom => serde_json::json!({
@@ -361,7 +452,7 @@ pub fn robot_body(kind: ChannelKind, event: &AlertEvent, context: &Context) -> s
             "msg_type": "interactive",
             "card": {
                 "header": {
-                    "title": {"tag": "plain_text", "content": title(event)},
+                    "title": {"tag": "plain_text", "content": title},
                     "template": match event.level { Level::Red => "red", Level::Amber => "orange" },
                 },
                 "elements": [{"tag": "markdown", "content": text}],

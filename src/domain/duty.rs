@@ -6,6 +6,7 @@ use chrono::{DateTime, FixedOffset, NaiveTime, Timelike};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use super::i18n::Lang;
 use super::reading::checked_text;
 use crate::model::ValidationError;
 
@@ -21,6 +22,11 @@ pub struct Duty {
     /// next shift's people as well (with its reminders).
     #[serde(default = "default_escalate")]
     pub escalate_after_min: f64,
+    /// The language of the site's messages (email, the robots' cards, SMS): a
+    /// catalog of the page's, `en` (the default) or `zh-CN`.
+    #[serde(default)]
+    #[schema(value_type = String, example = "zh-CN")]
+    pub lang: Lang,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -182,6 +188,7 @@ mod tests {
             ],
             utc_offset: "+08:00".into(),
             escalate_after_min: 30.0,
+            lang: Lang::default(),
         }
     }
 

@@ -11,6 +11,7 @@ pub mod dashboard;
 pub mod duty;
 pub mod forecast;
 pub mod history;
+pub mod i18n;
 pub mod import;
 pub mod json;
 pub mod prediction;

@@ -3,8 +3,8 @@
 
 use rust_xlsxwriter::{Format, Workbook, XlsxError};
 
-use super::i18n::{self, Lang};
 use crate::domain::daily::DailyReport;
+use crate::domain::i18n::{self, Lang};
 
 /// The readings table's columns: each one's catalog key and its cells' text.
 fn columns() -> [&'static str; 9] {
@@ -37,7 +37,7 @@ fn numbers(r: &crate::domain::daily::DailyRow) -> [f64; 8] {
 
 fn state_text(lang: Lang, state: Option<crate::domain::alert::Level>) -> String {
     match state {
-        Some(level) => i18n::text(lang, &format!("alert.level.{level}")).to_string(),
+        Some(level) => i18n::level_name(lang, level),
         None => i18n::text(lang, "daily.normal").to_string(),
     }
 }
@@ -47,10 +47,6 @@ fn escape(s: &str) -> String {
         .replace('<', "&lt;")
         .replace('>', "&gt;")
         .replace('"', "&quot;")
-}
-
-fn kind_name(lang: Lang, kind: crate::domain::alert::AlertKind) -> String {
-    i18n::text(lang, &format!("alert.kind.{kind}")).to_string()
 }
 
 /// The printable page.
@@ -99,7 +95,7 @@ pub fn html(report: &DailyReport, lang: Lang) -> String {
     for a in &report.alarms {
         out.push_str(&format!(
             "<tr><td>{}</td><td>{}</td><td>{}</td><td data-kind=\"{}\">{}</td></tr>",
-            escape(&kind_name(lang, a.kind)),
+            escape(&i18n::kind_name(lang, a.kind)),
             a.amber.map_or("–".into(), |v| v.to_string()),
             a.red,
             a.kind,
@@ -116,7 +112,7 @@ pub fn html(report: &DailyReport, lang: Lang) -> String {
             a.raised_at
                 .with_timezone(&report.utc_offset)
                 .format("%H:%M"),
-            escape(&kind_name(lang, a.kind)),
+            escape(&i18n::kind_name(lang, a.kind)),
             escape(&a.message)
         ));
     }
@@ -174,7 +170,7 @@ pub fn xlsx(report: &DailyReport, lang: Lang) -> Result<Vec<u8>, XlsxError> {
     }
     for a in &report.alarms {
         row += 1;
-        sheet.write_string(row, 0, kind_name(lang, a.kind))?;
+        sheet.write_string(row, 0, i18n::kind_name(lang, a.kind))?;
         if let Some(amber) = a.amber {
             sheet.write_number(row, 1, amber)?;
         }

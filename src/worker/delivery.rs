@@ -26,6 +26,7 @@ use super::signing;
 use crate::domain::alert::{AlertEvent, Change, Level};
 use crate::domain::channel::{self, ChannelKind, ChannelSettings, Context};
 use crate::domain::duty::Person;
+use crate::domain::i18n::Lang;
 use crate::domain::prediction::Prediction;
 use crate::domain::secret::SigningSecret;
 use crate::domain::time;
@@ -459,7 +460,7 @@ impl Worker {
                 ..Outcome::finished()
             };
         }
-        let people = self.on_duty(&event).await;
+        let (people, lang) = self.on_duty(&event).await;
         let reach = |of: fn(&Person) -> &Option<String>| {
             let mut all = settings.to.clone();
             all.extend(people.iter().filter_map(|p| of(p).clone()));
@@ -467,11 +468,11 @@ impl Worker {
             all
         };
         if settings.kind == ChannelKind::Email {
-            return self.send_email(&reach(|p| &p.email), &event).await;
+            return self.send_email(&reach(|p| &p.email), &event, lang).await;
         }
         // The secret's text is what the robots' signatures are keyed by.
         let secret = Some(secret.reveal()).filter(|s| !s.is_empty());
-        let mut context = self.context(&event).await;
+        let mut context = self.context(&event, lang).await;
         context.mentions = people.iter().filter_map(|p| p.mention.clone()).collect();
         let mut url = p.url.clone();
         let body = match settings.kind {
@@ -481,8 +482,11 @@ impl Worker {
                 if numbers.is_empty() {
                     return Outcome::failed("nobody to send to: no number, no one on duty".into());
                 }
-                let filled =
-                    channel::fill(template, &numbers.join(","), &channel::short_text(&event));
+                let filled = channel::fill(
+                    template,
+                    &numbers.join(","),
+                    &channel::short_text(&event, lang),
+                );
                 return self
                     .post(&url, self.client.post(&url).body(filled), false)
                     .await;
@@ -521,17 +525,17 @@ impl Worker {
 
     /// An email of the event to the channel's addresses: its subject the site,
     /// kind and level, its body plain and HTML.
-    async fn send_email(&self, to: &[String], event: &AlertEvent) -> Outcome {
+    async fn send_email(&self, to: &[String], event: &AlertEvent, lang: Lang) -> Outcome {
         let Some(smtp) = &self.smtp else {
             return Outcome::failed("no --smtp-url: email cannot be sent".into());
         };
         if to.is_empty() {
             return Outcome::failed("nobody to send to: no address, no one on duty".into());
         }
-        let context = self.context(event).await;
+        let context = self.context(event, lang).await;
         let mut message = Message::builder()
             .from(smtp.from.clone())
-            .subject(channel::title(event));
+            .subject(channel::title(event, lang));
         for to in to {
             match to.parse::<Mailbox>() {
                 Ok(to) => message = message.to(to),
@@ -552,16 +556,15 @@ impl Worker {
         }
     }
 
-    /// The site's state now, for a message: its stored prediction (none when it
-    /// cannot be read: the message goes without it).
     /// Who on duty `event` goes to: the shift in force at it, and the next one's
     /// people too for a reminder of a red alert left unacknowledged for the
-    /// duty's `escalate_after_min` (none without a duty, or when it cannot be read).
-    async fn on_duty(&self, event: &AlertEvent) -> Vec<Person> {
+    /// duty's `escalate_after_min` (none without a duty, or when it cannot be
+    /// read); and the language of the site's messages (English without a duty).
+    async fn on_duty(&self, event: &AlertEvent) -> (Vec<Person>, Lang) {
         let read = async {
             let mut conn = self.store.read().await?;
             let Some(duty) = conn.duty(&event.site).await? else {
-                return StoreResult::Ok(Vec::new());
+                return StoreResult::Ok((Vec::new(), Lang::default()));
             };
             let escalated = match event.change {
                 Change::Reminder if event.level == Level::Red => conn
@@ -573,19 +576,18 @@ impl Worker {
                     }),
                 _ => false,
             };
-            Ok(duty
-                .people_at(event.at, escalated)
-                .into_iter()
-                .cloned()
-                .collect())
+            let people = duty.people_at(event.at, escalated);
+            Ok((people.into_iter().cloned().collect(), duty.lang))
         };
         read.await.unwrap_or_else(|e| {
             tracing::warn!(error = %e, "cannot read the duty; sending without it");
-            Vec::new()
+            (Vec::new(), Lang::default())
         })
     }
 
-    async fn context(&self, event: &AlertEvent) -> Context {
+    /// The site's state now, for a message: its stored prediction (none when it
+    /// cannot be read: the message goes without it).
+    async fn context(&self, event: &AlertEvent, lang: Lang) -> Context {
         let page = self
             .public_url
             .as_ref()
@@ -611,6 +613,7 @@ impl Worker {
                 .map(|p| p.simulation.final_point.depth_m),
             page,
             mentions: Vec::new(),
+            lang,
         }
     }
 

@@ -210,10 +210,7 @@ async fn a_red_tilt_reaches_each_robot_signed_as_its_documentation_says_and_the_
     assert_eq!(got.query["access_token"], "abc");
     assert_eq!(got.body["msgtype"], "markdown");
     let title = got.body["markdown"]["title"].as_str().unwrap();
-    assert!(
-        title.contains(SITE) && title.contains("tilt") && title.contains("red"),
-        "{title}"
-    );
+    assert_eq!(title, format!("[RED] {SITE} Tilt · raised"));
     let text = got.body["markdown"]["text"].as_str().unwrap();
     for part in [
         "K_s",
@@ -247,7 +244,10 @@ async fn a_red_tilt_reaches_each_robot_signed_as_its_documentation_says_and_the_
         panic!()
     };
     assert_eq!(got.body["PhoneNumbers"], "+8613800000001,13900000002");
-    assert!(got.body["Text"].as_str().unwrap().contains("tilt"));
+    let text = got.body["Text"].as_str().unwrap();
+    let said =
+        format!("[RED] {SITE} Tilt · raised: Tilt: level difference across the diameter 0.120 m");
+    assert!(text.starts_with(&said), "{text}");
 
     eventually(WAIT, "four deliveries delivered", || async {
         let all = deliveries(&app).await;
@@ -413,11 +413,12 @@ impl SmtpServer {
         let python = python_with("aiosmtpd", "aiosmtpd");
         let script = r#"
 import json, mailbox, sys
+from email.header import decode_header, make_header
 out = []
 for m in mailbox.Maildir(sys.argv[1], create=False):
     parts = [{"type": p.get_content_type(), "text": p.get_payload(decode=True).decode()}
              for p in m.walk() if not p.is_multipart()]
-    out.append({"subject": str(m["subject"]), "to": str(m["to"]), "from": str(m["from"]),
+    out.append({"subject": str(make_header(decode_header(m["subject"]))), "to": str(m["to"]), "from": str(m["from"]),
                 "type": m.get_content_type(), "parts": parts})
 print(json.dumps(out))
 "#;
@@ -457,10 +458,7 @@ async fn a_red_tilt_is_emailed_through_a_real_smtp_server_plain_and_html() {
         panic!()
     };
     let subject = mail["subject"].as_str().unwrap();
-    assert!(
-        subject.contains(SITE) && subject.contains("tilt") && subject.contains("red"),
-        "{subject}"
-    );
+    assert_eq!(subject, format!("[RED] {SITE} Tilt · raised"));
     assert_eq!(mail["to"], "duty@example.com, chief@example.com");
     assert!(mail["from"].as_str().unwrap().contains("watch@example.com"));
     assert_eq!(mail["type"], "multipart/alternative");
@@ -571,4 +569,66 @@ async fn the_shift_on_duty_is_emailed_and_mentioned_and_an_unacknowledged_red_re
     let to: Vec<&str> = mails.iter().map(|m| m["to"].as_str().unwrap()).collect();
     assert!(to.contains(&"wang@example.com"), "{to:?}");
     assert!(to.contains(&"wang@example.com, li@example.com"), "{to:?}");
+}
+
+#[tokio::test]
+async fn a_chinese_site_s_email_and_dingtalk_card_arrive_in_chinese() {
+    let smtp = SmtpServer::start().await;
+    let url = format!("smtp://127.0.0.1:{}", smtp.port);
+    let app = TestApp::start_with(|c| {
+        c.alerts.smtp_url = Some(url);
+        c.alerts.smtp_from = Some("watch@example.com".into());
+        c.alerts.public_url = Some(PUBLIC_URL.into());
+    })
+    .await;
+    app.create_site().await;
+    let path = format!("/api/v1/sites/{SITE}/duty");
+    let mut duty = json!({
+        "utc_offset": "+08:00", "lang": "fr",
+        "shifts": [{"name": "白班", "starts": "08:00", "people": []}],
+    });
+    let refused = app.put(ADMIN, &path, &duty).await;
+    let error = refused.error(StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(error.field.as_deref(), Some("lang"), "{error:?}");
+    duty["lang"] = json!("zh-CN");
+    let stored: Value = app.put(ADMIN, &path, &duty).await.expect(StatusCode::OK);
+    assert_eq!(stored["lang"], "zh-CN");
+    let (ding, at) = Robots::start(Robot::Dingtalk, None).await;
+    register(
+        &app,
+        json!({"kind": "dingtalk", "name": "工地群", "url": format!("http://{at}/robot/send")}),
+    )
+    .await;
+    register(
+        &app,
+        json!({"kind": "email", "name": "技术组", "to": ["duty@example.com"]}),
+    )
+    .await;
+    app.record(&tilted()).await;
+
+    let title = format!("【红色报警】{SITE} 倾斜 · 发出报警");
+    let [got] = &ding.at_least(1).await[..] else {
+        panic!()
+    };
+    assert_eq!(got.body["markdown"]["title"], title);
+    let text = got.body["markdown"]["text"].as_str().unwrap();
+    for part in [
+        "倾斜：直径方向高差 0.120 m（限值",
+        "下沉系数 K_s",
+        "班末预测深度",
+        "[打开工点页面](",
+    ] {
+        assert!(text.contains(part), "no {part:?} in {text}");
+    }
+    let [mail] = &smtp.messages(1).await[..] else {
+        panic!()
+    };
+    assert_eq!(mail["subject"], title);
+    let plain = mail["parts"][0]["text"].as_str().unwrap();
+    assert!(plain.contains("直径方向高差 0.120 m"), "{plain}");
+    let html = mail["parts"][1]["text"].as_str().unwrap();
+    assert!(
+        html.contains("lang=\"zh-CN\"") && html.contains(">打开工点页面</a>"),
+        "{html}"
+    );
 }
