@@ -272,6 +272,10 @@ pub struct Delivery {
     pub next_attempt_at: Option<DateTime<FixedOffset>>,
     /// When it was delivered, failed for good, cancelled or silenced.
     pub finished_at: Option<DateTime<FixedOffset>>,
+    /// The one number an SMS channel's delivery is for (absent: the webhook's, or
+    /// the channel's whole list).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recipient: Option<String>,
     pub attempts: Vec<Attempt>,
 }
 
@@ -303,6 +307,8 @@ pub struct DueDelivery {
     pub secret: StoredSecret,
     /// A channel's settings (`None`: a webhook), or why they do not read.
     pub channel: Option<Result<ChannelSettings, String>>,
+    /// The one number it is for (see [`Delivery::recipient`]).
+    pub recipient: Option<String>,
 }
 
 /// A try of a delivery and what follows from it.

@@ -747,6 +747,15 @@ pub trait OutboxWrites: Send {
     /// Records a try, and the delivery's state after it if it is still pending
     /// (a webhook deleted meanwhile has cancelled it); its claim is released.
     async fn record_try(&mut self, tried: &Tried) -> StoreResult<()>;
+    /// Queues a delivered delivery's event for each of `recipients` (an SMS
+    /// channel's numbers) in a pending delivery of its own, due at `at`; nothing
+    /// when it is not delivered (cancelled meanwhile).
+    async fn fan_out(
+        &mut self,
+        delivery_id: i64,
+        recipients: &[String],
+        at: DateTime<FixedOffset>,
+    ) -> StoreResult<()>;
     /// Claims for `claimant` until `until_us` (UTC µs) those of `ids` that are
     /// pending, due at `now_us` and not held by another claimant's claim that has
     /// not expired; answers the ids it now holds. Several processes may serve one

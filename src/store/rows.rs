@@ -199,6 +199,7 @@ pub(super) struct DeliveryRow {
     created_at: String,
     next_attempt_us: i64,
     finished_at: Option<String>,
+    recipient: String,
     attempt: Option<i64>,
     started_at: Option<String>,
     duration_ms: Option<i64>,
@@ -217,6 +218,7 @@ pub(super) struct PendingRow {
     url: String,
     secret: String,
     channel_settings: Option<String>,
+    recipient: String,
 }
 
 /// Deliveries joined with their tries (newest delivery first, tries in order),
@@ -240,6 +242,7 @@ pub(super) fn delivered(rows: Vec<DeliveryRow>) -> StoreResult<Vec<Delivery>> {
                     .flatten()
                     .map(|t| t.fixed_offset()),
                 finished_at: row.finished_at.as_deref().map(parse_time).transpose()?,
+                recipient: Some(row.recipient).filter(|r| !r.is_empty()),
                 attempts: Vec::new(),
             });
         }
@@ -273,6 +276,7 @@ impl From<PendingRow> for DueDelivery {
             channel: r
                 .channel_settings
                 .map(|s| serde_json::from_str(&s).map_err(|e| e.to_string())),
+            recipient: Some(r.recipient).filter(|r| !r.is_empty()),
         }
     }
 }

@@ -76,9 +76,12 @@ struct Outcome {
     status_code: Option<u16>,
     error: Option<String>,
     retry_after: Option<Duration>,
-    /// Done without an HTTP answer: an email the SMTP server took, or an event
-    /// not for this receiver (a channel's levels).
+    /// Done without an HTTP answer: an email the SMTP server took, an event not
+    /// for this receiver (a channel's levels), or an SMS channel's list made into
+    /// `fan_out`.
     finished: bool,
+    /// The numbers to queue a delivery of the event each for, once this is recorded.
+    fan_out: Vec<String>,
 }
 
 impl Outcome {
@@ -92,6 +95,7 @@ impl Outcome {
             error: None,
             retry_after: None,
             finished: true,
+            fan_out: Vec::new(),
         }
     }
 
@@ -101,6 +105,7 @@ impl Outcome {
             error: Some(error),
             retry_after: None,
             finished: false,
+            fan_out: Vec::new(),
         }
     }
 }
@@ -462,9 +467,13 @@ impl Worker {
         }
         let (people, lang) = self.on_duty(&event).await;
         let reach = |of: fn(&Person) -> &Option<String>| {
-            let mut all = settings.to.clone();
-            all.extend(people.iter().filter_map(|p| of(p).clone()));
-            all.dedup();
+            let mut all: Vec<String> = Vec::new();
+            let theirs = people.iter().filter_map(|p| of(p).clone());
+            for to in settings.to.iter().cloned().chain(theirs) {
+                if !all.contains(&to) {
+                    all.push(to);
+                }
+            }
             all
         };
         if settings.kind == ChannelKind::Email {
@@ -477,16 +486,23 @@ impl Worker {
         let mut url = p.url.clone();
         let body = match settings.kind {
             ChannelKind::Sms => {
+                // The gateway's `{to}` is one number: the list (its own and the
+                // shift's) becomes a delivery for each, tried and retried apart.
+                let Some(number) = &p.recipient else {
+                    let numbers = reach(|p| &p.phone);
+                    if numbers.is_empty() {
+                        return Outcome::failed(
+                            "nobody to send to: no number, no one on duty".into(),
+                        );
+                    }
+                    return Outcome {
+                        error: Some(format!("queued for each of {} numbers", numbers.len())),
+                        fan_out: numbers,
+                        ..Outcome::finished()
+                    };
+                };
                 let template = settings.template.as_deref().unwrap_or("{}");
-                let numbers = reach(|p| &p.phone);
-                if numbers.is_empty() {
-                    return Outcome::failed("nobody to send to: no number, no one on duty".into());
-                }
-                let filled = channel::fill(
-                    template,
-                    &numbers.join(","),
-                    &channel::short_text(&event, lang),
-                );
+                let filled = channel::fill(template, number, &channel::short_text(&event, lang));
                 return self
                     .post(&url, self.client.post(&url).body(filled), false)
                     .await;
@@ -654,6 +670,7 @@ impl Worker {
                     error,
                     retry_after,
                     finished: false,
+                    fan_out: Vec::new(),
                 }
             }
             Err(e) if e.is_timeout() => Outcome::failed(format!(
@@ -706,6 +723,9 @@ impl Worker {
             finished_at: now,
         })
         .await?;
+        if status == DeliveryStatus::Delivered && !outcome.fan_out.is_empty() {
+            tx.fan_out(p.id, &outcome.fan_out, now).await?;
+        }
         tx.commit().await?;
         let (event, code, error) = (&p.event_id, outcome.status_code, outcome.error.as_deref());
         match status {

@@ -240,18 +240,23 @@ async fn a_red_tilt_reaches_each_robot_signed_as_its_documentation_says_and_the_
             .contains("K_s")
     );
 
-    let [got] = &sms.at_least(1).await[..] else {
-        panic!()
-    };
-    assert_eq!(got.body["PhoneNumbers"], "+8613800000001,13900000002");
-    let text = got.body["Text"].as_str().unwrap();
+    // One request for each number.
+    let got = sms.at_least(2).await;
+    let mut numbers: Vec<&str> = got
+        .iter()
+        .map(|g| g.body["PhoneNumbers"].as_str().unwrap())
+        .collect();
+    numbers.sort_unstable();
+    assert_eq!(numbers, ["+8613800000001", "13900000002"]);
+    let text = got[0].body["Text"].as_str().unwrap();
     let said =
         format!("[RED] {SITE} Tilt · raised: Tilt: level difference across the diameter 0.120 m");
     assert!(text.starts_with(&said), "{text}");
 
-    eventually(WAIT, "four deliveries delivered", || async {
+    // Three robots' and the gateway's list, made into one of each number.
+    eventually(WAIT, "six deliveries delivered", || async {
         let all = deliveries(&app).await;
-        (all.len() == 4 && all.iter().all(|d| d.status == DeliveryStatus::Delivered)).then_some(())
+        (all.len() == 6 && all.iter().all(|d| d.status == DeliveryStatus::Delivered)).then_some(())
     })
     .await;
 }
@@ -630,5 +635,86 @@ async fn a_chinese_site_s_email_and_dingtalk_card_arrive_in_chinese() {
     assert!(
         html.contains("lang=\"zh-CN\"") && html.contains(">打开工点页面</a>"),
         "{html}"
+    );
+}
+
+/// An SMS gateway on loopback that takes one number a request, and refuses the
+/// first request for `refuse_once` (503).
+async fn gateway(refuse_once: &'static str) -> (Arc<Mutex<Vec<Value>>>, SocketAddr) {
+    let got: Arc<Mutex<Vec<Value>>> = Arc::default();
+    let handler = move |State(got): State<Arc<Mutex<Vec<Value>>>>, body: Bytes| async move {
+        let body: Value = serde_json::from_slice(&body).unwrap_or(Value::Null);
+        let mut got = got.lock().unwrap();
+        let to = body["to"].as_str().unwrap_or_default().to_string();
+        let seen = got.iter().any(|g| g["to"] == to.as_str());
+        got.push(body);
+        match (to == refuse_once && !seen, to.contains(',')) {
+            (_, true) => StatusCode::BAD_REQUEST,
+            (true, _) => StatusCode::SERVICE_UNAVAILABLE,
+            _ => StatusCode::OK,
+        }
+    };
+    let app = Router::new()
+        .route("/sms", post(handler))
+        .with_state(got.clone());
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    tokio::spawn(async move { axum::serve(listener, app).await });
+    (got, addr)
+}
+
+#[tokio::test]
+async fn each_number_on_the_list_and_on_duty_gets_its_own_sms_retried_apart() {
+    let app = TestApp::start_with(|c| c.alerts.webhook_retry_s = vec![0.05, 0.05]).await;
+    app.create_site().await;
+    let duty = json!({
+        "utc_offset": "+08:00", "lang": "zh-CN",
+        "shifts": [{"name": "白班", "starts": "00:00",
+                    "people": [{"name": "王工", "phone": "+8613900000003"},
+                               {"name": "李工", "phone": "+8613800000001"},
+                               {"name": "赵工"}]}],
+    });
+    let put = app
+        .put(ADMIN, &format!("/api/v1/sites/{SITE}/duty"), &duty)
+        .await;
+    assert_eq!(put.status, StatusCode::OK, "{}", put.body);
+    let (got, at) = gateway("+8613900000003").await;
+    register(
+        &app,
+        json!({"kind": "sms", "name": "短信", "to": ["+8613800000001"],
+               "template": r#"{"to": "{to}", "text": "{text}"}"#,
+               "url": format!("http://{at}/sms")}),
+    )
+    .await;
+    app.record(&tilted()).await;
+
+    let all = eventually(WAIT, "each number's delivery delivered", || async {
+        let all = deliveries(&app).await;
+        (all.len() == 3 && all.iter().all(|d| d.status == DeliveryStatus::Delivered)).then_some(all)
+    })
+    .await;
+    let of = |to: Option<&str>| {
+        all.iter()
+            .find(|d| d.recipient.as_deref() == to)
+            .unwrap_or_else(|| panic!("no delivery for {to:?}: {all:?}"))
+    };
+    // The list's own delivery was made into one for each number (the list's and
+    // the shift's, each once): its one try sent nothing.
+    assert_eq!(of(None).attempts.len(), 1);
+    assert_eq!(of(None).attempts[0].status_code, None);
+    assert_eq!(of(Some("+8613800000001")).attempts.len(), 1);
+    let refused_once = of(Some("+8613900000003"));
+    let codes: Vec<Option<u16>> = refused_once
+        .attempts
+        .iter()
+        .map(|a| a.status_code)
+        .collect();
+    assert_eq!(codes, [Some(503), Some(200)]);
+    let got = got.lock().unwrap().clone();
+    assert_eq!(got.len(), 3, "{got:?}");
+    let text = got[0]["text"].as_str().unwrap();
+    assert!(
+        text.starts_with(&format!("【红色报警】{SITE} 倾斜")),
+        "{text}"
     );
 }

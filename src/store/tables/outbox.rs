@@ -82,7 +82,7 @@ impl<S: Sql> OutboxReads for S {
     async fn deliveries(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Delivery>> {
         let rows: Vec<DeliveryRow> = sql(
             "SELECT d.id, d.event_id, d.webhook_id, e.type AS change, e.kind, e.alert_id, d.status,
-                    d.created_at, d.next_attempt_us, d.finished_at,
+                    d.created_at, d.next_attempt_us, d.finished_at, d.recipient,
                     a.attempt, a.started_at, a.duration_ms, a.status_code, a.error
              FROM (SELECT d.* FROM deliveries d JOIN events e ON e.id = d.event_id
                    WHERE e.site_id = $1 ORDER BY d.id DESC LIMIT $2) d
@@ -104,7 +104,7 @@ impl<S: Sql> OutboxReads for S {
     ) -> StoreResult<Vec<DueDelivery>> {
         let rows: Vec<PendingRow> = sql(
             "SELECT d.id, d.webhook_id, d.attempts, d.next_attempt_us, e.id AS event_id, e.body,
-                    w.url, w.secret, w.channel_settings
+                    w.url, w.secret, w.channel_settings, d.recipient
              FROM (SELECT d.*, ROW_NUMBER() OVER (PARTITION BY d.webhook_id
                                                   ORDER BY d.next_attempt_us, d.id) AS nth
                    FROM deliveries d WHERE d.status = 'pending') d
@@ -165,6 +165,29 @@ impl<S: SqlWrite> OutboxWrites for S {
         .bind(tried.delivery_id)
         .execute(self.conn())
         .await?;
+        Ok(())
+    }
+
+    async fn fan_out(
+        &mut self,
+        delivery_id: i64,
+        recipients: &[String],
+        at: DateTime<FixedOffset>,
+    ) -> StoreResult<()> {
+        // Only once it is delivered: a channel deleted meanwhile has cancelled it.
+        let mut q = sql(
+            "INSERT INTO deliveries (event_id, webhook_id, status, next_attempt_us, created_at,
+                                     recipient)
+             SELECT d.event_id, d.webhook_id, 'pending', $1, $2, r.value
+             FROM deliveries d, ",
+        )
+        .bind(at.timestamp_micros())
+        .bind(time_text(&at));
+        q.push_json_rows(Elements::Texts, serde_json::to_string(recipients)?)
+            .push(" r WHERE d.id = ")
+            .push_bind(delivery_id)
+            .push(" AND d.status = 'delivered'");
+        q.execute(self.conn()).await?;
         Ok(())
     }
 
