@@ -14,6 +14,10 @@ use crate::service::Service;
 use crate::store::{Store, StoreError, postgres, sqlite};
 use crate::worker::{self, delivery, stale, timers};
 
+/// How often the email channels' daily reports are looked at: the first look is
+/// at the start, so one due while the service was down goes out then.
+const DAILY_REPORT_CHECK: std::time::Duration = std::time::Duration::from_secs(30);
+
 /// A service ready to serve: its store, its state for the handlers, and the
 /// wake-up its writes give the webhook worker.
 pub struct App {
@@ -108,6 +112,17 @@ impl App {
             timers::POLL,
             cancel.clone(),
             move || timers::fire(store.clone(), observer.clone()),
+        ));
+        // Each email channel's daily report, once its hour has come.
+        let service = self.state.service.clone();
+        tasks.spawn(worker::every(
+            "daily reports",
+            DAILY_REPORT_CHECK,
+            cancel.clone(),
+            move || {
+                let service = service.clone();
+                async move { service.queue_daily_reports().await }
+            },
         ));
         // What the charts draw of readings not derived yet, and automatic re-fits.
         let claimant = uuid::Uuid::new_v4().to_string();

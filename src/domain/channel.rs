@@ -13,6 +13,7 @@ use sha2::Sha256;
 use utoipa::ToSchema;
 
 use super::alert::{AlertEvent, AlertKind, Change, Level};
+use super::duty::minutes_of;
 use super::i18n::{self, Lang};
 use super::reading::checked_text;
 use super::secret::SigningSecret;
@@ -66,6 +67,10 @@ pub struct NewChannel {
     /// Only events at these levels are sent; both when absent.
     #[serde(default)]
     pub levels: Option<Vec<Level>>,
+    /// `email`: the previous day's report is emailed to `to` each day at this
+    /// `HH:MM` on the duty's clock (UTC without a duty).
+    #[serde(default)]
+    pub daily_report_at: Option<String>,
 }
 
 /// What is stored of a channel besides its URL and secret, and answered.
@@ -79,6 +84,8 @@ pub struct ChannelSettings {
     pub to: Vec<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub levels: Option<Vec<Level>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub daily_report_at: Option<String>,
     /// Whether it signs (its secret is never answered).
     pub signed: bool,
 }
@@ -147,6 +154,21 @@ impl NewChannel {
             }
             (_, None) => {}
         }
+        match (self.kind, &self.daily_report_at) {
+            (ChannelKind::Email, Some(at)) if minutes_of(at).is_none() => {
+                return Err(ValidationError::new(
+                    "daily_report_at",
+                    "HH:MM, 00:00 to 23:59",
+                ));
+            }
+            (ChannelKind::Email, _) | (_, None) => {}
+            (_, Some(_)) => {
+                return Err(ValidationError::new(
+                    "daily_report_at",
+                    "only an email channel sends the daily report",
+                ));
+            }
+        }
         if self.kind == ChannelKind::Email {
             for (i, to) in self.to.iter().enumerate() {
                 let ok = to.len() <= 254
@@ -196,6 +218,7 @@ impl NewChannel {
                 template: self.template,
                 to: self.to,
                 levels: self.levels,
+                daily_report_at: self.daily_report_at,
                 signed: self.secret.is_some(),
             },
             created_at: at,

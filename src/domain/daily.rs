@@ -3,9 +3,11 @@
 //! alarm values and the state of each kind at the day's end, the day's alerts,
 //! the forecast, and who observed.
 
-use chrono::{DateTime, FixedOffset, NaiveDate};
+use chrono::{DateTime, FixedOffset, NaiveDate, Timelike};
+use serde::{Deserialize, Serialize};
 
 use super::alert::{Alert, AlertKind, Level};
+use super::duty::minutes_of;
 use super::report::ShiftReport;
 use crate::model::SiteConfig;
 
@@ -139,5 +141,63 @@ pub fn daily_report(
         alerts,
         forecast_depth_m: day.prediction.map(|p| p.simulation.final_point.depth_m),
         observers,
+    }
+}
+
+/// The outbox event type of a daily report emailed to a channel.
+pub const DAILY_REPORT_EVENT: &str = "report.daily";
+
+/// The day whose report an email channel sending it at `at` (`HH:MM` on the
+/// `offset` clock) is due to send at `now`: the day before today, once today's
+/// `at` has come.
+pub fn report_due(now: DateTime<FixedOffset>, offset: FixedOffset, at: &str) -> Option<NaiveDate> {
+    let local = now.with_timezone(&offset);
+    let minute = local.hour() * 60 + local.minute();
+    (minute >= minutes_of(at)?).then(|| local.date_naive().pred_opt())?
+}
+
+/// A daily report emailed to a channel: an event of the outbox, its id the
+/// channel's and the day's, so that each day's is queued once whatever restarts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DailyMail {
+    pub id: String,
+    pub site: String,
+    pub date: NaiveDate,
+    pub subject: String,
+    /// The printable page, the email's body.
+    pub html: String,
+    /// The workbook, attached: base64.
+    pub xlsx: String,
+}
+
+impl DailyMail {
+    pub fn id_of(channel_id: &str, date: NaiveDate) -> String {
+        format!("daily_{channel_id}_{date}")
+    }
+
+    /// The attachment's file name.
+    pub fn file_name(&self) -> String {
+        format!("{}-{}.xlsx", self.site, self.date)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_report_of_the_day_before_is_due_once_the_hour_has_come_on_the_site_s_clock() {
+        let offset: FixedOffset = "+08:00".parse().unwrap();
+        let at = |t: &str| DateTime::parse_from_rfc3339(t).unwrap();
+        // 06:59 and 07:00 on 2 December in Shanghai.
+        assert_eq!(
+            report_due(at("2026-12-01T22:59:00Z"), offset, "07:00"),
+            None
+        );
+        assert_eq!(
+            report_due(at("2026-12-01T23:00:00Z"), offset, "07:00"),
+            NaiveDate::from_ymd_opt(2026, 12, 1)
+        );
+        assert_eq!(report_due(at("2026-12-01T23:00:00Z"), offset, "7h"), None);
     }
 }

@@ -77,7 +77,7 @@ impl Duty {
             if name.trim().is_empty() || name.chars().count() > 100 {
                 return Err(ValidationError::new(at("name"), "1 to 100 characters"));
             }
-            let start = starts_at(&shift.starts)
+            let start = minutes_of(&shift.starts)
                 .ok_or_else(|| ValidationError::new(at("starts"), "HH:MM, 00:00 to 23:59"))?;
             if starts.contains(&start) {
                 return Err(ValidationError::new(at("starts"), "two shifts start then"));
@@ -120,7 +120,7 @@ impl Duty {
         let mut shifts: Vec<(u32, &Shift)> = self
             .shifts
             .iter()
-            .filter_map(|s| Some((starts_at(&s.starts)?, s)))
+            .filter_map(|s| Some((minutes_of(&s.starts)?, s)))
             .collect();
         shifts.sort_by_key(|(start, _)| *start);
         shifts
@@ -154,7 +154,7 @@ impl Duty {
 }
 
 /// Minutes after midnight of `HH:MM`.
-fn starts_at(text: &str) -> Option<u32> {
+pub fn minutes_of(text: &str) -> Option<u32> {
     let t = NaiveTime::parse_from_str(text, "%H:%M").ok()?;
     (text.len() == 5).then(|| t.hour() * 60 + t.minute())
 }

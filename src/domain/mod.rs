@@ -7,6 +7,7 @@ pub mod alert;
 pub mod audit;
 pub mod channel;
 pub mod daily;
+pub mod daily_sheet;
 pub mod dashboard;
 pub mod duty;
 pub mod forecast;

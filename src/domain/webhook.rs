@@ -300,6 +300,8 @@ pub struct DueDelivery {
     /// UTC microseconds.
     pub next_attempt_us: i64,
     pub event_id: String,
+    /// `alert.raised`, …, or `report.daily`.
+    pub event_type: String,
     /// The exact bytes that are signed and sent.
     pub body: String,
     pub url: String,

@@ -3,7 +3,6 @@
 //! model, never the store.
 
 mod chart;
-mod daily;
 mod error;
 mod export;
 mod extract;

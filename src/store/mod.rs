@@ -32,6 +32,7 @@ use crate::domain::access::{StoredToken, TokenInfo};
 use crate::domain::alert::{Acknowledgement, Alert, AlertKind, Level, Transition};
 use crate::domain::audit::AuditEntry;
 use crate::domain::channel::Channel;
+use crate::domain::daily::DailyMail;
 use crate::domain::duty::Duty;
 use crate::domain::forecast::{Issued, Observed, ScoredShift};
 use crate::domain::history::{Derived, Span};
@@ -740,6 +741,7 @@ pub trait OutboxReads: Send {
     /// How many tries of deliveries there have been, of every site, by the
     /// receiver's status code (`None`: no answer).
     async fn tries_by_status(&mut self) -> StoreResult<Vec<(Option<u16>, i64)>>;
+    async fn event_exists(&mut self, id: &str) -> StoreResult<bool>;
 }
 
 #[async_trait]
@@ -750,6 +752,14 @@ pub trait OutboxWrites: Send {
     /// Queues a delivered delivery's event for each of `recipients` (an SMS
     /// channel's numbers) in a pending delivery of its own, due at `at`; nothing
     /// when it is not delivered (cancelled meanwhile).
+    /// Queues `mail` for the channel `channel_id`, due at `at`, unless an event of
+    /// its id is queued already (`false`).
+    async fn queue_daily_mail(
+        &mut self,
+        mail: &DailyMail,
+        channel_id: &str,
+        at: DateTime<FixedOffset>,
+    ) -> StoreResult<bool>;
     async fn fan_out(
         &mut self,
         delivery_id: i64,

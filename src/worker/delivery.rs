@@ -10,8 +10,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use backon::{ExponentialBuilder, Retryable};
+use base64::Engine;
+use base64::engine::general_purpose::STANDARD;
 use chrono::{DateTime, FixedOffset, Utc};
-use lettre::message::{Mailbox, MultiPart};
+use lettre::message::header::ContentType;
+use lettre::message::{Attachment, Mailbox, MultiPart, SinglePart};
 use lettre::transport::smtp::authentication::Credentials;
 use lettre::transport::smtp::client::{Tls, TlsParameters};
 use lettre::{AsyncSmtpTransport, AsyncTransport, Message, Tokio1Executor};
@@ -25,6 +28,7 @@ use super::schedule::{Schedule, parse_retry_after};
 use super::signing;
 use crate::domain::alert::{AlertEvent, Change, Level};
 use crate::domain::channel::{self, ChannelKind, ChannelSettings, Context};
+use crate::domain::daily::{DAILY_REPORT_EVENT, DailyMail};
 use crate::domain::duty::Person;
 use crate::domain::i18n::Lang;
 use crate::domain::prediction::Prediction;
@@ -455,6 +459,15 @@ impl Worker {
         settings: &ChannelSettings,
         secret: SigningSecret,
     ) -> Outcome {
+        if p.event_type == DAILY_REPORT_EVENT {
+            return match serde_json::from_str::<DailyMail>(&p.body) {
+                Ok(mail) if settings.kind == ChannelKind::Email => {
+                    self.send_daily_mail(&settings.to, mail).await
+                }
+                Ok(_) => Outcome::failed("only an email channel sends the daily report".into()),
+                Err(e) => Outcome::failed(format!("the daily report does not read: {e}")),
+            };
+        }
         let event: AlertEvent = match serde_json::from_str(&p.body) {
             Ok(event) => event,
             Err(e) => return Outcome::failed(format!("the event does not read: {e}")),
@@ -542,26 +555,44 @@ impl Worker {
     /// An email of the event to the channel's addresses: its subject the site,
     /// kind and level, its body plain and HTML.
     async fn send_email(&self, to: &[String], event: &AlertEvent, lang: Lang) -> Outcome {
+        let context = self.context(event, lang).await;
+        let body = MultiPart::alternative_plain_html(
+            channel::markdown(event, &context),
+            channel::html(event, &context),
+        );
+        self.mail(to, channel::title(event, lang), body).await
+    }
+
+    /// The daily report to the channel's addresses: the printable page, with its
+    /// workbook attached.
+    async fn send_daily_mail(&self, to: &[String], mail: DailyMail) -> Outcome {
+        let xlsx = match STANDARD.decode(&mail.xlsx) {
+            Ok(xlsx) => xlsx,
+            Err(e) => return Outcome::failed(format!("the workbook does not read: {e}")),
+        };
+        let xlsx_type =
+            ContentType::parse("application/vnd.openxmlformats-officedocument.spreadsheetml.sheet")
+                .expect("a content type");
+        let body = MultiPart::mixed()
+            .singlepart(SinglePart::html(mail.html.clone()))
+            .singlepart(Attachment::new(mail.file_name()).body(xlsx, xlsx_type));
+        self.mail(to, mail.subject, body).await
+    }
+
+    async fn mail(&self, to: &[String], subject: String, body: MultiPart) -> Outcome {
         let Some(smtp) = &self.smtp else {
             return Outcome::failed("no --smtp-url: email cannot be sent".into());
         };
         if to.is_empty() {
             return Outcome::failed("nobody to send to: no address, no one on duty".into());
         }
-        let context = self.context(event, lang).await;
-        let mut message = Message::builder()
-            .from(smtp.from.clone())
-            .subject(channel::title(event, lang));
+        let mut message = Message::builder().from(smtp.from.clone()).subject(subject);
         for to in to {
             match to.parse::<Mailbox>() {
                 Ok(to) => message = message.to(to),
                 Err(e) => return Outcome::failed(format!("{to:?} is not an address: {e}")),
             }
         }
-        let body = MultiPart::alternative_plain_html(
-            channel::markdown(event, &context),
-            channel::html(event, &context),
-        );
         let message = match message.multipart(body) {
             Ok(message) => message,
             Err(e) => return Outcome::failed(format!("the email cannot be made: {e}")),

@@ -418,12 +418,16 @@ impl SmtpServer {
         let python = python_with("aiosmtpd", "aiosmtpd");
         let script = r#"
 import json, mailbox, sys
-from email.header import decode_header, make_header
+import email, email.policy
 out = []
 for m in mailbox.Maildir(sys.argv[1], create=False):
-    parts = [{"type": p.get_content_type(), "text": p.get_payload(decode=True).decode()}
+    parts = [{"type": p.get_content_type(), "file": p.get_filename(),
+              "text": p.get_payload(decode=True).decode()
+                      if p.get_content_maintype() == "text" else None,
+              "head": p.get_payload(decode=True)[:2].decode("latin-1")}
              for p in m.walk() if not p.is_multipart()]
-    out.append({"subject": str(make_header(decode_header(m["subject"]))), "to": str(m["to"]), "from": str(m["from"]),
+    subject = email.message_from_bytes(m.as_bytes(), policy=email.policy.default)["subject"]
+    out.append({"subject": str(subject), "to": str(m["to"]), "from": str(m["from"]),
                 "type": m.get_content_type(), "parts": parts})
 print(json.dumps(out))
 "#;
@@ -717,4 +721,82 @@ async fn each_number_on_the_list_and_on_duty_gets_its_own_sms_retried_apart() {
         text.starts_with(&format!("【红色报警】{SITE} 倾斜")),
         "{text}"
     );
+}
+
+#[tokio::test]
+async fn the_day_before_s_report_is_emailed_once_its_hour_has_come_and_not_again_after_a_restart() {
+    let smtp = SmtpServer::start().await;
+    let url = format!("smtp://127.0.0.1:{}", smtp.port);
+    let app = TestApp::start_with(|c| {
+        c.alerts.smtp_url = Some(url);
+        c.alerts.smtp_from = Some("watch@example.com".into());
+    })
+    .await;
+    app.create_site().await;
+    // Yesterday on any clock.
+    app.record(&reading(hours_ago(24.0), 1.0)).await;
+    let duty = json!({
+        "utc_offset": "+08:00", "lang": "zh-CN",
+        "shifts": [{"name": "白班", "starts": "08:00", "people": []}],
+    });
+    let put = app
+        .put(ADMIN, &format!("/api/v1/sites/{SITE}/duty"), &duty)
+        .await;
+    assert_eq!(put.status, StatusCode::OK, "{}", put.body);
+    let bad = json!({"kind": "email", "name": "日报", "daily_report_at": "7:00"});
+    let refused = app.post(ADMIN, &channels_path(), &bad).await;
+    let error = refused.error(StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(error.field.as_deref(), Some("daily_report_at"));
+    // 00:00 has come today: yesterday's report is due at once. No alert goes to it.
+    let channel = register(
+        &app,
+        json!({"kind": "email", "name": "日报", "to": ["chief@example.com"], "kinds": [],
+               "daily_report_at": "00:00"}),
+    )
+    .await;
+    assert_eq!(channel.settings.daily_report_at.as_deref(), Some("00:00"));
+
+    let yesterday = (chrono::Utc::now() + chrono::TimeDelta::hours(8))
+        .date_naive()
+        .pred_opt()
+        .unwrap();
+    let [mail] = &smtp.messages(1).await[..] else {
+        panic!()
+    };
+    assert_eq!(
+        mail["subject"],
+        format!("{} 监测日报 {yesterday}", site_config().name)
+    );
+    assert_eq!(mail["to"], "chief@example.com");
+    assert_eq!(mail["type"], "multipart/mixed");
+    let parts = mail["parts"].as_array().unwrap();
+    assert_eq!(parts[0]["type"], "text/html");
+    let html = parts[0]["text"].as_str().unwrap();
+    assert!(
+        html.contains("lang=\"zh-CN\"") && html.contains(&yesterday.to_string()),
+        "{html}"
+    );
+    assert_eq!(
+        parts[1]["type"],
+        "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet"
+    );
+    assert_eq!(parts[1]["file"], format!("{SITE}-{yesterday}.xlsx"));
+    // A workbook is a zip file.
+    assert_eq!(parts[1]["head"], "PK");
+
+    // After a restart (which looks at once), another channel's report is due: the
+    // look that queues it finds the first channel's queued already.
+    let app = app.restart().await;
+    register(
+        &app,
+        json!({"kind": "email", "name": "监理", "to": ["supervisor@example.com"], "kinds": [],
+               "daily_report_at": "00:00"}),
+    )
+    .await;
+    let mails = smtp.messages(2).await;
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let mails = smtp.messages(mails.len()).await;
+    let mut to: Vec<&str> = mails.iter().map(|m| m["to"].as_str().unwrap()).collect();
+    to.sort_unstable();
+    assert_eq!(to, ["chief@example.com", "supervisor@example.com"]);
 }

@@ -12,10 +12,10 @@ use utoipa::IntoParams;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
+use crate::domain::daily_sheet as daily;
 use crate::domain::report::ShiftReport;
 use crate::domain::site::SiteId;
 use crate::http::AppState;
-use crate::http::daily;
 use crate::http::error::{AppError, ErrorBody};
 use crate::http::extract::{Authorized, Viewer};
 use crate::http::i18n::Lang;

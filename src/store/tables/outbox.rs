@@ -4,6 +4,7 @@
 
 use super::silences;
 use crate::domain::alert::AlertEvent;
+use crate::domain::daily::{DAILY_REPORT_EVENT, DailyMail};
 use crate::domain::time::time_text;
 use crate::domain::webhook::{Delivery, DeliveryStatus, DueDelivery, Tried};
 use crate::store::rows::{DeliveryRow, PendingRow, delivered};
@@ -85,7 +86,8 @@ impl<S: Sql> OutboxReads for S {
                     d.created_at, d.next_attempt_us, d.finished_at, d.recipient,
                     a.attempt, a.started_at, a.duration_ms, a.status_code, a.error
              FROM (SELECT d.* FROM deliveries d JOIN events e ON e.id = d.event_id
-                   WHERE e.site_id = $1 ORDER BY d.id DESC LIMIT $2) d
+                   WHERE e.site_id = $1 AND e.alert_id IS NOT NULL
+                   ORDER BY d.id DESC LIMIT $2) d
              JOIN events e ON e.id = d.event_id
              LEFT JOIN delivery_attempts a ON a.delivery_id = d.id
              ORDER BY d.id DESC, a.attempt",
@@ -103,7 +105,8 @@ impl<S: Sql> OutboxReads for S {
         per_webhook: usize,
     ) -> StoreResult<Vec<DueDelivery>> {
         let rows: Vec<PendingRow> = sql(
-            "SELECT d.id, d.webhook_id, d.attempts, d.next_attempt_us, e.id AS event_id, e.body,
+            "SELECT d.id, d.webhook_id, d.attempts, d.next_attempt_us, e.id AS event_id,
+                    e.type AS event_type, e.body,
                     w.url, w.secret, w.channel_settings, d.recipient
              FROM (SELECT d.*, ROW_NUMBER() OVER (PARTITION BY d.webhook_id
                                                   ORDER BY d.next_attempt_us, d.id) AS nth
@@ -118,6 +121,13 @@ impl<S: Sql> OutboxReads for S {
         .fetch_all(self.conn())
         .await?;
         Ok(rows.into_iter().map(DueDelivery::from).collect())
+    }
+
+    async fn event_exists(&mut self, id: &str) -> StoreResult<bool> {
+        Ok(sql("SELECT EXISTS (SELECT 1 FROM events WHERE id = $1)")
+            .bind(id)
+            .scalar(self.conn())
+            .await?)
     }
 
     async fn tries_by_status(&mut self) -> StoreResult<Vec<(Option<u16>, i64)>> {
@@ -166,6 +176,40 @@ impl<S: SqlWrite> OutboxWrites for S {
         .execute(self.conn())
         .await?;
         Ok(())
+    }
+
+    async fn queue_daily_mail(
+        &mut self,
+        mail: &DailyMail,
+        channel_id: &str,
+        at: DateTime<FixedOffset>,
+    ) -> StoreResult<bool> {
+        let at_text = time_text(&at);
+        let queued = sql(
+            "INSERT INTO events (id, site_id, alert_id, type, kind, body, created_at)
+             VALUES ($1, $2, NULL, $3, 'daily_report', $4, $5) ON CONFLICT (id) DO NOTHING",
+        )
+        .bind(&mail.id)
+        .bind(&mail.site)
+        .bind(DAILY_REPORT_EVENT)
+        .bind(serde_json::to_string(mail)?)
+        .bind(&at_text)
+        .execute(self.conn())
+        .await?;
+        if queued == 0 {
+            return Ok(false);
+        }
+        sql(
+            "INSERT INTO deliveries (event_id, webhook_id, status, next_attempt_us, created_at)
+             VALUES ($1, $2, 'pending', $3, $4)",
+        )
+        .bind(&mail.id)
+        .bind(channel_id)
+        .bind(at.timestamp_micros())
+        .bind(&at_text)
+        .execute(self.conn())
+        .await?;
+        Ok(true)
     }
 
     async fn fan_out(

@@ -1,10 +1,11 @@
-//! The daily report as a printable page and as an XLSX workbook, in the request's
-//! language: the layout of a site's record sheet.
+//! The daily report as a printable page and as an XLSX workbook, in a language of
+//! the catalogs: the layout of a site's record sheet. Pure, so that the page
+//! answers it and the morning's email carries it alike.
 
 use rust_xlsxwriter::{Format, Workbook, XlsxError};
 
-use crate::domain::daily::DailyReport;
-use crate::domain::i18n::{self, Lang};
+use super::daily::DailyReport;
+use super::i18n::{self, Lang};
 
 /// The readings table's columns: each one's catalog key and its cells' text.
 fn columns() -> [&'static str; 9] {
