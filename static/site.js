@@ -7,6 +7,7 @@ import {
 } from './common.js';
 import { showChart } from './chart.js';
 import { drawPlan } from './plan.js';
+import { loadPractice } from './practice.js';
 import { buildReading, cumulativeBase, formField, formFieldsOf, Outbox } from './reading.js';
 
 const POLL_MS = 15000;
@@ -561,6 +562,8 @@ if (!token()) {
     });
   }
   refresh().then(flush);
+  // Offline or refused, the section stays hidden: it is for managing, not watching.
+  loadPractice(sitePath).catch(() => {});
   setInterval(refresh, POLL_MS);
   setInterval(() => outbox.items().length && flush(), RETRY_MS);
   setInterval(renderAge, 30000);
