@@ -59,13 +59,14 @@ function addForm(sitePath) {
     input('to', t('practice.field.to')),
     input('secret', t('practice.field.secret'), { type: 'password', autocomplete: 'off' }),
     input('template', t('practice.field.template')),
+    input('daily_report_at', t('practice.field.daily_report_at'), { placeholder: 'HH:MM' }),
     el('button', { type: 'submit' }, t('practice.add')),
     el('span', { class: 'why', id: 'channel-why' }));
   form.addEventListener('submit', async (ev) => {
     ev.preventDefault();
     const value = (n) => form.elements[n].value.trim();
     const body = { kind: value('kind'), name: value('name') };
-    for (const n of ['url', 'secret', 'template']) if (value(n)) body[n] = value(n);
+    for (const n of ['url', 'secret', 'template', 'daily_report_at']) if (value(n)) body[n] = value(n);
     if (value('to')) body.to = value('to').split(',').map((s) => s.trim()).filter(Boolean);
     try {
       await api(`${sitePath}/channels`, { method: 'POST', body });
