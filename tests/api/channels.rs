@@ -412,6 +412,17 @@ impl SmtpServer {
         }
     }
 
+    /// The service sending email through it, its links to `PUBLIC_URL`.
+    async fn app(&self) -> TestApp {
+        let url = format!("smtp://127.0.0.1:{}", self.port);
+        TestApp::start_with(|c| {
+            c.alerts.smtp_url = Some(url);
+            c.alerts.smtp_from = Some("Caisson Watch <watch@example.com>".into());
+            c.alerts.public_url = Some(PUBLIC_URL.into());
+        })
+        .await
+    }
+
     /// Every message it got, as Python's `email` package reads it: subject, to,
     /// and each part's type and text.
     async fn messages(&self, n: usize) -> Vec<Value> {
@@ -448,13 +459,7 @@ print(json.dumps(out))
 #[tokio::test]
 async fn a_red_tilt_is_emailed_through_a_real_smtp_server_plain_and_html() {
     let smtp = SmtpServer::start().await;
-    let url = format!("smtp://127.0.0.1:{}", smtp.port);
-    let app = TestApp::start_with(|c| {
-        c.alerts.smtp_url = Some(url);
-        c.alerts.smtp_from = Some("Caisson Watch <watch@example.com>".into());
-        c.alerts.public_url = Some(PUBLIC_URL.into());
-    })
-    .await;
+    let app = smtp.app().await;
     app.create_site().await;
     register(
         &app,
@@ -516,12 +521,7 @@ fn clock_in(hours: f64) -> String {
 #[tokio::test]
 async fn the_shift_on_duty_is_emailed_and_mentioned_and_an_unacknowledged_red_reaches_the_next() {
     let smtp = SmtpServer::start().await;
-    let url = format!("smtp://127.0.0.1:{}", smtp.port);
-    let app = TestApp::start_with(|c| {
-        c.alerts.smtp_url = Some(url);
-        c.alerts.smtp_from = Some("watch@example.com".into());
-    })
-    .await;
+    let app = smtp.app().await;
     let mut site = site_config();
     // A reminder 3 s after the tilt turns red, and escalation by then.
     site.alerts.remind_after_min = 0.05;
@@ -583,13 +583,7 @@ async fn the_shift_on_duty_is_emailed_and_mentioned_and_an_unacknowledged_red_re
 #[tokio::test]
 async fn a_chinese_site_s_email_and_dingtalk_card_arrive_in_chinese() {
     let smtp = SmtpServer::start().await;
-    let url = format!("smtp://127.0.0.1:{}", smtp.port);
-    let app = TestApp::start_with(|c| {
-        c.alerts.smtp_url = Some(url);
-        c.alerts.smtp_from = Some("watch@example.com".into());
-        c.alerts.public_url = Some(PUBLIC_URL.into());
-    })
-    .await;
+    let app = smtp.app().await;
     app.create_site().await;
     let path = format!("/api/v1/sites/{SITE}/duty");
     let mut duty = json!({
@@ -726,12 +720,7 @@ async fn each_number_on_the_list_and_on_duty_gets_its_own_sms_retried_apart() {
 #[tokio::test]
 async fn the_day_before_s_report_is_emailed_once_its_hour_has_come_and_not_again_after_a_restart() {
     let smtp = SmtpServer::start().await;
-    let url = format!("smtp://127.0.0.1:{}", smtp.port);
-    let app = TestApp::start_with(|c| {
-        c.alerts.smtp_url = Some(url);
-        c.alerts.smtp_from = Some("watch@example.com".into());
-    })
-    .await;
+    let app = smtp.app().await;
     app.create_site().await;
     // Yesterday on any clock.
     app.record(&reading(hours_ago(24.0), 1.0)).await;
