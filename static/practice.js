@@ -4,6 +4,7 @@
 // added or removed, and the roster's shifts and people edited.
 
 import { api, ApiError, el, explain, kindName, levelName, t } from './common.js';
+import { languages } from './i18n.js';
 
 const KINDS = ['email', 'dingtalk', 'wecom', 'feishu', 'sms'];
 const $ = (id) => document.getElementById(id);
@@ -93,8 +94,9 @@ function shiftRow(shift = { name: '', starts: '', people: [] }) {
 
 function dutyForm(sitePath, duty) {
   const shifts = el('div', { id: 'shifts' }, ...(duty?.shifts ?? [undefined]).map(shiftRow));
-  const lang = el('select', { name: 'lang' }, ...['en', 'zh-CN'].map((l) =>
-    el('option', { value: l, selected: (duty?.lang ?? 'en') === l }, t(`practice.lang.${l}`))));
+  // The languages by their own names, as the page's switch offers them.
+  const lang = el('select', { name: 'lang' }, ...Object.entries(languages).map(([tag, name]) =>
+    el('option', { value: tag, selected: (duty?.lang ?? 'en') === tag }, name)));
   const more = el('button', { type: 'button' }, t('practice.add_shift'));
   more.addEventListener('click', () => shifts.append(shiftRow()));
   const form = el('form', { id: 'duty-form', class: 'practice-form' },

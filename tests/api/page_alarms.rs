@@ -111,6 +111,7 @@ async fn an_engineer_acknowledges_a_red_alert_on_the_page_and_sees_who_did() {
             .await
             .unwrap();
         browser.refresh().await.unwrap();
+        click(&browser, "#practice:not([hidden]) summary").await;
         manage_channels_and_duty(&app, &browser, &channels).await;
     })
     .await;
