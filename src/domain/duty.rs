@@ -6,6 +6,7 @@ use chrono::{DateTime, FixedOffset, NaiveTime, Timelike};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use super::i18n::Lang;
 use super::reading::checked_text;
 use crate::model::ValidationError;
 
@@ -21,6 +22,11 @@ pub struct Duty {
     /// next shift's people as well (with its reminders).
     #[serde(default = "default_escalate")]
     pub escalate_after_min: f64,
+    /// The language of the site's messages (email, the robots' cards, SMS): a
+    /// catalog of the page's, `en` (the default) or `zh-CN`.
+    #[serde(default)]
+    #[schema(value_type = String, example = "zh-CN")]
+    pub lang: Lang,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -71,7 +77,7 @@ impl Duty {
             if name.trim().is_empty() || name.chars().count() > 100 {
                 return Err(ValidationError::new(at("name"), "1 to 100 characters"));
             }
-            let start = starts_at(&shift.starts)
+            let start = minutes_of(&shift.starts)
                 .ok_or_else(|| ValidationError::new(at("starts"), "HH:MM, 00:00 to 23:59"))?;
             if starts.contains(&start) {
                 return Err(ValidationError::new(at("starts"), "two shifts start then"));
@@ -114,7 +120,7 @@ impl Duty {
         let mut shifts: Vec<(u32, &Shift)> = self
             .shifts
             .iter()
-            .filter_map(|s| Some((starts_at(&s.starts)?, s)))
+            .filter_map(|s| Some((minutes_of(&s.starts)?, s)))
             .collect();
         shifts.sort_by_key(|(start, _)| *start);
         shifts
@@ -148,7 +154,7 @@ impl Duty {
 }
 
 /// Minutes after midnight of `HH:MM`.
-fn starts_at(text: &str) -> Option<u32> {
+pub fn minutes_of(text: &str) -> Option<u32> {
     let t = NaiveTime::parse_from_str(text, "%H:%M").ok()?;
     (text.len() == 5).then(|| t.hour() * 60 + t.minute())
 }
@@ -182,6 +188,7 @@ mod tests {
             ],
             utc_offset: "+08:00".into(),
             escalate_after_min: 30.0,
+            lang: Lang::default(),
         }
     }
 

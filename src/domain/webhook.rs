@@ -272,6 +272,10 @@ pub struct Delivery {
     pub next_attempt_at: Option<DateTime<FixedOffset>>,
     /// When it was delivered, failed for good, cancelled or silenced.
     pub finished_at: Option<DateTime<FixedOffset>>,
+    /// The one number an SMS channel's delivery is for (absent: the webhook's, or
+    /// the channel's whole list).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recipient: Option<String>,
     pub attempts: Vec<Attempt>,
 }
 
@@ -296,6 +300,8 @@ pub struct DueDelivery {
     /// UTC microseconds.
     pub next_attempt_us: i64,
     pub event_id: String,
+    /// `alert.raised`, …, or `report.daily`.
+    pub event_type: String,
     /// The exact bytes that are signed and sent.
     pub body: String,
     pub url: String,
@@ -303,6 +309,8 @@ pub struct DueDelivery {
     pub secret: StoredSecret,
     /// A channel's settings (`None`: a webhook), or why they do not read.
     pub channel: Option<Result<ChannelSettings, String>>,
+    /// The one number it is for (see [`Delivery::recipient`]).
+    pub recipient: Option<String>,
 }
 
 /// A try of a delivery and what follows from it.

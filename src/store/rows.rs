@@ -199,6 +199,7 @@ pub(super) struct DeliveryRow {
     created_at: String,
     next_attempt_us: i64,
     finished_at: Option<String>,
+    recipient: String,
     attempt: Option<i64>,
     started_at: Option<String>,
     duration_ms: Option<i64>,
@@ -213,10 +214,12 @@ pub(super) struct PendingRow {
     attempts: i64,
     next_attempt_us: i64,
     event_id: String,
+    event_type: String,
     body: String,
     url: String,
     secret: String,
     channel_settings: Option<String>,
+    recipient: String,
 }
 
 /// Deliveries joined with their tries (newest delivery first, tries in order),
@@ -240,6 +243,7 @@ pub(super) fn delivered(rows: Vec<DeliveryRow>) -> StoreResult<Vec<Delivery>> {
                     .flatten()
                     .map(|t| t.fixed_offset()),
                 finished_at: row.finished_at.as_deref().map(parse_time).transpose()?,
+                recipient: Some(row.recipient).filter(|r| !r.is_empty()),
                 attempts: Vec::new(),
             });
         }
@@ -266,6 +270,7 @@ impl From<PendingRow> for DueDelivery {
             attempts: r.attempts,
             next_attempt_us: r.next_attempt_us,
             event_id: r.event_id,
+            event_type: r.event_type,
             body: r.body,
             url: r.url,
             secret: StoredSecret::new(r.secret),
@@ -273,6 +278,7 @@ impl From<PendingRow> for DueDelivery {
             channel: r
                 .channel_settings
                 .map(|s| serde_json::from_str(&s).map_err(|e| e.to_string())),
+            recipient: Some(r.recipient).filter(|r| !r.is_empty()),
         }
     }
 }

@@ -10,8 +10,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use backon::{ExponentialBuilder, Retryable};
+use base64::Engine;
+use base64::engine::general_purpose::STANDARD;
 use chrono::{DateTime, FixedOffset, Utc};
-use lettre::message::{Mailbox, MultiPart};
+use lettre::message::header::ContentType;
+use lettre::message::{Attachment, Mailbox, MultiPart, SinglePart};
 use lettre::transport::smtp::authentication::Credentials;
 use lettre::transport::smtp::client::{Tls, TlsParameters};
 use lettre::{AsyncSmtpTransport, AsyncTransport, Message, Tokio1Executor};
@@ -25,7 +28,9 @@ use super::schedule::{Schedule, parse_retry_after};
 use super::signing;
 use crate::domain::alert::{AlertEvent, Change, Level};
 use crate::domain::channel::{self, ChannelKind, ChannelSettings, Context};
+use crate::domain::daily::{DAILY_REPORT_EVENT, DailyMail};
 use crate::domain::duty::Person;
+use crate::domain::i18n::Lang;
 use crate::domain::prediction::Prediction;
 use crate::domain::secret::SigningSecret;
 use crate::domain::time;
@@ -75,9 +80,12 @@ struct Outcome {
     status_code: Option<u16>,
     error: Option<String>,
     retry_after: Option<Duration>,
-    /// Done without an HTTP answer: an email the SMTP server took, or an event
-    /// not for this receiver (a channel's levels).
+    /// Done without an HTTP answer: an email the SMTP server took, an event not
+    /// for this receiver (a channel's levels), or an SMS channel's list made into
+    /// `fan_out`.
     finished: bool,
+    /// The numbers to queue a delivery of the event each for, once this is recorded.
+    fan_out: Vec<String>,
 }
 
 impl Outcome {
@@ -91,6 +99,7 @@ impl Outcome {
             error: None,
             retry_after: None,
             finished: true,
+            fan_out: Vec::new(),
         }
     }
 
@@ -100,6 +109,7 @@ impl Outcome {
             error: Some(error),
             retry_after: None,
             finished: false,
+            fan_out: Vec::new(),
         }
     }
 }
@@ -449,6 +459,15 @@ impl Worker {
         settings: &ChannelSettings,
         secret: SigningSecret,
     ) -> Outcome {
+        if p.event_type == DAILY_REPORT_EVENT {
+            return match serde_json::from_str::<DailyMail>(&p.body) {
+                Ok(mail) if settings.kind == ChannelKind::Email => {
+                    self.send_daily_mail(&settings.to, mail).await
+                }
+                Ok(_) => Outcome::failed("only an email channel sends the daily report".into()),
+                Err(e) => Outcome::failed(format!("the daily report does not read: {e}")),
+            };
+        }
         let event: AlertEvent = match serde_json::from_str(&p.body) {
             Ok(event) => event,
             Err(e) => return Outcome::failed(format!("the event does not read: {e}")),
@@ -459,30 +478,44 @@ impl Worker {
                 ..Outcome::finished()
             };
         }
-        let people = self.on_duty(&event).await;
+        let (people, lang) = self.on_duty(&event).await;
         let reach = |of: fn(&Person) -> &Option<String>| {
-            let mut all = settings.to.clone();
-            all.extend(people.iter().filter_map(|p| of(p).clone()));
-            all.dedup();
+            let mut all: Vec<String> = Vec::new();
+            let theirs = people.iter().filter_map(|p| of(p).clone());
+            for to in settings.to.iter().cloned().chain(theirs) {
+                if !all.contains(&to) {
+                    all.push(to);
+                }
+            }
             all
         };
         if settings.kind == ChannelKind::Email {
-            return self.send_email(&reach(|p| &p.email), &event).await;
+            return self.send_email(&reach(|p| &p.email), &event, lang).await;
         }
         // The secret's text is what the robots' signatures are keyed by.
         let secret = Some(secret.reveal()).filter(|s| !s.is_empty());
-        let mut context = self.context(&event).await;
+        let mut context = self.context(&event, lang).await;
         context.mentions = people.iter().filter_map(|p| p.mention.clone()).collect();
         let mut url = p.url.clone();
         let body = match settings.kind {
             ChannelKind::Sms => {
+                // The gateway's `{to}` is one number: the list (its own and the
+                // shift's) becomes a delivery for each, tried and retried apart.
+                let Some(number) = &p.recipient else {
+                    let numbers = reach(|p| &p.phone);
+                    if numbers.is_empty() {
+                        return Outcome::failed(
+                            "nobody to send to: no number, no one on duty".into(),
+                        );
+                    }
+                    return Outcome {
+                        error: Some(format!("queued for each of {} numbers", numbers.len())),
+                        fan_out: numbers,
+                        ..Outcome::finished()
+                    };
+                };
                 let template = settings.template.as_deref().unwrap_or("{}");
-                let numbers = reach(|p| &p.phone);
-                if numbers.is_empty() {
-                    return Outcome::failed("nobody to send to: no number, no one on duty".into());
-                }
-                let filled =
-                    channel::fill(template, &numbers.join(","), &channel::short_text(&event));
+                let filled = channel::fill(template, number, &channel::short_text(&event, lang));
                 return self
                     .post(&url, self.client.post(&url).body(filled), false)
                     .await;
@@ -521,27 +554,45 @@ impl Worker {
 
     /// An email of the event to the channel's addresses: its subject the site,
     /// kind and level, its body plain and HTML.
-    async fn send_email(&self, to: &[String], event: &AlertEvent) -> Outcome {
+    async fn send_email(&self, to: &[String], event: &AlertEvent, lang: Lang) -> Outcome {
+        let context = self.context(event, lang).await;
+        let body = MultiPart::alternative_plain_html(
+            channel::markdown(event, &context),
+            channel::html(event, &context),
+        );
+        self.mail(to, channel::title(event, lang), body).await
+    }
+
+    /// The daily report to the channel's addresses: the printable page, with its
+    /// workbook attached.
+    async fn send_daily_mail(&self, to: &[String], mail: DailyMail) -> Outcome {
+        let xlsx = match STANDARD.decode(&mail.xlsx) {
+            Ok(xlsx) => xlsx,
+            Err(e) => return Outcome::failed(format!("the workbook does not read: {e}")),
+        };
+        let xlsx_type =
+            ContentType::parse("application/vnd.openxmlformats-officedocument.spreadsheetml.sheet")
+                .expect("a content type");
+        let body = MultiPart::mixed()
+            .singlepart(SinglePart::html(mail.html.clone()))
+            .singlepart(Attachment::new(mail.file_name()).body(xlsx, xlsx_type));
+        self.mail(to, mail.subject, body).await
+    }
+
+    async fn mail(&self, to: &[String], subject: String, body: MultiPart) -> Outcome {
         let Some(smtp) = &self.smtp else {
             return Outcome::failed("no --smtp-url: email cannot be sent".into());
         };
         if to.is_empty() {
             return Outcome::failed("nobody to send to: no address, no one on duty".into());
         }
-        let context = self.context(event).await;
-        let mut message = Message::builder()
-            .from(smtp.from.clone())
-            .subject(channel::title(event));
+        let mut message = Message::builder().from(smtp.from.clone()).subject(subject);
         for to in to {
             match to.parse::<Mailbox>() {
                 Ok(to) => message = message.to(to),
                 Err(e) => return Outcome::failed(format!("{to:?} is not an address: {e}")),
             }
         }
-        let body = MultiPart::alternative_plain_html(
-            channel::markdown(event, &context),
-            channel::html(event, &context),
-        );
         let message = match message.multipart(body) {
             Ok(message) => message,
             Err(e) => return Outcome::failed(format!("the email cannot be made: {e}")),
@@ -552,16 +603,15 @@ impl Worker {
         }
     }
 
-    /// The site's state now, for a message: its stored prediction (none when it
-    /// cannot be read: the message goes without it).
     /// Who on duty `event` goes to: the shift in force at it, and the next one's
     /// people too for a reminder of a red alert left unacknowledged for the
-    /// duty's `escalate_after_min` (none without a duty, or when it cannot be read).
-    async fn on_duty(&self, event: &AlertEvent) -> Vec<Person> {
+    /// duty's `escalate_after_min` (none without a duty, or when it cannot be
+    /// read); and the language of the site's messages (English without a duty).
+    async fn on_duty(&self, event: &AlertEvent) -> (Vec<Person>, Lang) {
         let read = async {
             let mut conn = self.store.read().await?;
             let Some(duty) = conn.duty(&event.site).await? else {
-                return StoreResult::Ok(Vec::new());
+                return StoreResult::Ok((Vec::new(), Lang::default()));
             };
             let escalated = match event.change {
                 Change::Reminder if event.level == Level::Red => conn
@@ -573,19 +623,18 @@ impl Worker {
                     }),
                 _ => false,
             };
-            Ok(duty
-                .people_at(event.at, escalated)
-                .into_iter()
-                .cloned()
-                .collect())
+            let people = duty.people_at(event.at, escalated);
+            Ok((people.into_iter().cloned().collect(), duty.lang))
         };
         read.await.unwrap_or_else(|e| {
             tracing::warn!(error = %e, "cannot read the duty; sending without it");
-            Vec::new()
+            (Vec::new(), Lang::default())
         })
     }
 
-    async fn context(&self, event: &AlertEvent) -> Context {
+    /// The site's state now, for a message: its stored prediction (none when it
+    /// cannot be read: the message goes without it).
+    async fn context(&self, event: &AlertEvent, lang: Lang) -> Context {
         let page = self
             .public_url
             .as_ref()
@@ -611,6 +660,7 @@ impl Worker {
                 .map(|p| p.simulation.final_point.depth_m),
             page,
             mentions: Vec::new(),
+            lang,
         }
     }
 
@@ -651,6 +701,7 @@ impl Worker {
                     error,
                     retry_after,
                     finished: false,
+                    fan_out: Vec::new(),
                 }
             }
             Err(e) if e.is_timeout() => Outcome::failed(format!(
@@ -703,6 +754,9 @@ impl Worker {
             finished_at: now,
         })
         .await?;
+        if status == DeliveryStatus::Delivered && !outcome.fan_out.is_empty() {
+            tx.fan_out(p.id, &outcome.fan_out, now).await?;
+        }
         tx.commit().await?;
         let (event, code, error) = (&p.event_id, outcome.status_code, outcome.error.as_deref());
         match status {

@@ -210,10 +210,7 @@ async fn a_red_tilt_reaches_each_robot_signed_as_its_documentation_says_and_the_
     assert_eq!(got.query["access_token"], "abc");
     assert_eq!(got.body["msgtype"], "markdown");
     let title = got.body["markdown"]["title"].as_str().unwrap();
-    assert!(
-        title.contains(SITE) && title.contains("tilt") && title.contains("red"),
-        "{title}"
-    );
+    assert_eq!(title, format!("[RED] {SITE} Tilt · raised"));
     let text = got.body["markdown"]["text"].as_str().unwrap();
     for part in [
         "K_s",
@@ -243,15 +240,23 @@ async fn a_red_tilt_reaches_each_robot_signed_as_its_documentation_says_and_the_
             .contains("K_s")
     );
 
-    let [got] = &sms.at_least(1).await[..] else {
-        panic!()
-    };
-    assert_eq!(got.body["PhoneNumbers"], "+8613800000001,13900000002");
-    assert!(got.body["Text"].as_str().unwrap().contains("tilt"));
+    // One request for each number.
+    let got = sms.at_least(2).await;
+    let mut numbers: Vec<&str> = got
+        .iter()
+        .map(|g| g.body["PhoneNumbers"].as_str().unwrap())
+        .collect();
+    numbers.sort_unstable();
+    assert_eq!(numbers, ["+8613800000001", "13900000002"]);
+    let text = got[0].body["Text"].as_str().unwrap();
+    let said =
+        format!("[RED] {SITE} Tilt · raised: Tilt: level difference across the diameter 0.120 m");
+    assert!(text.starts_with(&said), "{text}");
 
-    eventually(WAIT, "four deliveries delivered", || async {
+    // Three robots' and the gateway's list, made into one of each number.
+    eventually(WAIT, "six deliveries delivered", || async {
         let all = deliveries(&app).await;
-        (all.len() == 4 && all.iter().all(|d| d.status == DeliveryStatus::Delivered)).then_some(())
+        (all.len() == 6 && all.iter().all(|d| d.status == DeliveryStatus::Delivered)).then_some(())
     })
     .await;
 }
@@ -407,17 +412,33 @@ impl SmtpServer {
         }
     }
 
+    /// The service sending email through it, its links to `PUBLIC_URL`.
+    async fn app(&self) -> TestApp {
+        let url = format!("smtp://127.0.0.1:{}", self.port);
+        TestApp::start_with(|c| {
+            c.alerts.smtp_url = Some(url);
+            c.alerts.smtp_from = Some("Caisson Watch <watch@example.com>".into());
+            c.alerts.public_url = Some(PUBLIC_URL.into());
+        })
+        .await
+    }
+
     /// Every message it got, as Python's `email` package reads it: subject, to,
     /// and each part's type and text.
     async fn messages(&self, n: usize) -> Vec<Value> {
         let python = python_with("aiosmtpd", "aiosmtpd");
         let script = r#"
 import json, mailbox, sys
+import email, email.policy
 out = []
 for m in mailbox.Maildir(sys.argv[1], create=False):
-    parts = [{"type": p.get_content_type(), "text": p.get_payload(decode=True).decode()}
+    parts = [{"type": p.get_content_type(), "file": p.get_filename(),
+              "text": p.get_payload(decode=True).decode()
+                      if p.get_content_maintype() == "text" else None,
+              "head": p.get_payload(decode=True)[:2].decode("latin-1")}
              for p in m.walk() if not p.is_multipart()]
-    out.append({"subject": str(m["subject"]), "to": str(m["to"]), "from": str(m["from"]),
+    subject = email.message_from_bytes(m.as_bytes(), policy=email.policy.default)["subject"]
+    out.append({"subject": str(subject), "to": str(m["to"]), "from": str(m["from"]),
                 "type": m.get_content_type(), "parts": parts})
 print(json.dumps(out))
 "#;
@@ -438,13 +459,7 @@ print(json.dumps(out))
 #[tokio::test]
 async fn a_red_tilt_is_emailed_through_a_real_smtp_server_plain_and_html() {
     let smtp = SmtpServer::start().await;
-    let url = format!("smtp://127.0.0.1:{}", smtp.port);
-    let app = TestApp::start_with(|c| {
-        c.alerts.smtp_url = Some(url);
-        c.alerts.smtp_from = Some("Caisson Watch <watch@example.com>".into());
-        c.alerts.public_url = Some(PUBLIC_URL.into());
-    })
-    .await;
+    let app = smtp.app().await;
     app.create_site().await;
     register(
         &app,
@@ -457,10 +472,7 @@ async fn a_red_tilt_is_emailed_through_a_real_smtp_server_plain_and_html() {
         panic!()
     };
     let subject = mail["subject"].as_str().unwrap();
-    assert!(
-        subject.contains(SITE) && subject.contains("tilt") && subject.contains("red"),
-        "{subject}"
-    );
+    assert_eq!(subject, format!("[RED] {SITE} Tilt · raised"));
     assert_eq!(mail["to"], "duty@example.com, chief@example.com");
     assert!(mail["from"].as_str().unwrap().contains("watch@example.com"));
     assert_eq!(mail["type"], "multipart/alternative");
@@ -509,12 +521,7 @@ fn clock_in(hours: f64) -> String {
 #[tokio::test]
 async fn the_shift_on_duty_is_emailed_and_mentioned_and_an_unacknowledged_red_reaches_the_next() {
     let smtp = SmtpServer::start().await;
-    let url = format!("smtp://127.0.0.1:{}", smtp.port);
-    let app = TestApp::start_with(|c| {
-        c.alerts.smtp_url = Some(url);
-        c.alerts.smtp_from = Some("watch@example.com".into());
-    })
-    .await;
+    let app = smtp.app().await;
     let mut site = site_config();
     // A reminder 3 s after the tilt turns red, and escalation by then.
     site.alerts.remind_after_min = 0.05;
@@ -571,4 +578,214 @@ async fn the_shift_on_duty_is_emailed_and_mentioned_and_an_unacknowledged_red_re
     let to: Vec<&str> = mails.iter().map(|m| m["to"].as_str().unwrap()).collect();
     assert!(to.contains(&"wang@example.com"), "{to:?}");
     assert!(to.contains(&"wang@example.com, li@example.com"), "{to:?}");
+}
+
+#[tokio::test]
+async fn a_chinese_site_s_email_and_dingtalk_card_arrive_in_chinese() {
+    let smtp = SmtpServer::start().await;
+    let app = smtp.app().await;
+    app.create_site().await;
+    let path = format!("/api/v1/sites/{SITE}/duty");
+    let mut duty = json!({
+        "utc_offset": "+08:00", "lang": "fr",
+        "shifts": [{"name": "白班", "starts": "08:00", "people": []}],
+    });
+    let refused = app.put(ADMIN, &path, &duty).await;
+    let error = refused.error(StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(error.field.as_deref(), Some("lang"), "{error:?}");
+    duty["lang"] = json!("zh-CN");
+    let stored: Value = app.put(ADMIN, &path, &duty).await.expect(StatusCode::OK);
+    assert_eq!(stored["lang"], "zh-CN");
+    let (ding, at) = Robots::start(Robot::Dingtalk, None).await;
+    register(
+        &app,
+        json!({"kind": "dingtalk", "name": "工地群", "url": format!("http://{at}/robot/send")}),
+    )
+    .await;
+    register(
+        &app,
+        json!({"kind": "email", "name": "技术组", "to": ["duty@example.com"]}),
+    )
+    .await;
+    app.record(&tilted()).await;
+
+    let title = format!("【红色报警】{SITE} 倾斜 · 发出报警");
+    let [got] = &ding.at_least(1).await[..] else {
+        panic!()
+    };
+    assert_eq!(got.body["markdown"]["title"], title);
+    let text = got.body["markdown"]["text"].as_str().unwrap();
+    for part in [
+        "倾斜：直径方向高差 0.120 m（限值",
+        "下沉系数 K_s",
+        "班末预测深度",
+        "[打开工点页面](",
+    ] {
+        assert!(text.contains(part), "no {part:?} in {text}");
+    }
+    let [mail] = &smtp.messages(1).await[..] else {
+        panic!()
+    };
+    assert_eq!(mail["subject"], title);
+    let plain = mail["parts"][0]["text"].as_str().unwrap();
+    assert!(plain.contains("直径方向高差 0.120 m"), "{plain}");
+    let html = mail["parts"][1]["text"].as_str().unwrap();
+    assert!(
+        html.contains("lang=\"zh-CN\"") && html.contains(">打开工点页面</a>"),
+        "{html}"
+    );
+}
+
+/// An SMS gateway on loopback that takes one number a request, and refuses the
+/// first request for `refuse_once` (503).
+async fn gateway(refuse_once: &'static str) -> (Arc<Mutex<Vec<Value>>>, SocketAddr) {
+    let got: Arc<Mutex<Vec<Value>>> = Arc::default();
+    let handler = move |State(got): State<Arc<Mutex<Vec<Value>>>>, body: Bytes| async move {
+        let body: Value = serde_json::from_slice(&body).unwrap_or(Value::Null);
+        let mut got = got.lock().unwrap();
+        let to = body["to"].as_str().unwrap_or_default().to_string();
+        let seen = got.iter().any(|g| g["to"] == to.as_str());
+        got.push(body);
+        match (to == refuse_once && !seen, to.contains(',')) {
+            (_, true) => StatusCode::BAD_REQUEST,
+            (true, _) => StatusCode::SERVICE_UNAVAILABLE,
+            _ => StatusCode::OK,
+        }
+    };
+    let app = Router::new()
+        .route("/sms", post(handler))
+        .with_state(got.clone());
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    tokio::spawn(async move { axum::serve(listener, app).await });
+    (got, addr)
+}
+
+#[tokio::test]
+async fn each_number_on_the_list_and_on_duty_gets_its_own_sms_retried_apart() {
+    let app = TestApp::start_with(|c| c.alerts.webhook_retry_s = vec![0.05, 0.05]).await;
+    app.create_site().await;
+    let duty = json!({
+        "utc_offset": "+08:00", "lang": "zh-CN",
+        "shifts": [{"name": "白班", "starts": "00:00",
+                    "people": [{"name": "王工", "phone": "+8613900000003"},
+                               {"name": "李工", "phone": "+8613800000001"},
+                               {"name": "赵工"}]}],
+    });
+    let put = app
+        .put(ADMIN, &format!("/api/v1/sites/{SITE}/duty"), &duty)
+        .await;
+    assert_eq!(put.status, StatusCode::OK, "{}", put.body);
+    let (got, at) = gateway("+8613900000003").await;
+    register(
+        &app,
+        json!({"kind": "sms", "name": "短信", "to": ["+8613800000001"],
+               "template": r#"{"to": "{to}", "text": "{text}"}"#,
+               "url": format!("http://{at}/sms")}),
+    )
+    .await;
+    app.record(&tilted()).await;
+
+    let all = eventually(WAIT, "each number's delivery delivered", || async {
+        let all = deliveries(&app).await;
+        (all.len() == 3 && all.iter().all(|d| d.status == DeliveryStatus::Delivered)).then_some(all)
+    })
+    .await;
+    let of = |to: Option<&str>| {
+        all.iter()
+            .find(|d| d.recipient.as_deref() == to)
+            .unwrap_or_else(|| panic!("no delivery for {to:?}: {all:?}"))
+    };
+    // The list's own delivery was made into one for each number (the list's and
+    // the shift's, each once): its one try sent nothing.
+    assert_eq!(of(None).attempts.len(), 1);
+    assert_eq!(of(None).attempts[0].status_code, None);
+    assert_eq!(of(Some("+8613800000001")).attempts.len(), 1);
+    let refused_once = of(Some("+8613900000003"));
+    let codes: Vec<Option<u16>> = refused_once
+        .attempts
+        .iter()
+        .map(|a| a.status_code)
+        .collect();
+    assert_eq!(codes, [Some(503), Some(200)]);
+    let got = got.lock().unwrap().clone();
+    assert_eq!(got.len(), 3, "{got:?}");
+    let text = got[0]["text"].as_str().unwrap();
+    assert!(
+        text.starts_with(&format!("【红色报警】{SITE} 倾斜")),
+        "{text}"
+    );
+}
+
+#[tokio::test]
+async fn the_day_before_s_report_is_emailed_once_its_hour_has_come_and_not_again_after_a_restart() {
+    let smtp = SmtpServer::start().await;
+    let app = smtp.app().await;
+    app.create_site().await;
+    // Yesterday on any clock.
+    app.record(&reading(hours_ago(24.0), 1.0)).await;
+    let duty = json!({
+        "utc_offset": "+08:00", "lang": "zh-CN",
+        "shifts": [{"name": "白班", "starts": "08:00", "people": []}],
+    });
+    let put = app
+        .put(ADMIN, &format!("/api/v1/sites/{SITE}/duty"), &duty)
+        .await;
+    assert_eq!(put.status, StatusCode::OK, "{}", put.body);
+    let bad = json!({"kind": "email", "name": "日报", "daily_report_at": "7:00"});
+    let refused = app.post(ADMIN, &channels_path(), &bad).await;
+    let error = refused.error(StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(error.field.as_deref(), Some("daily_report_at"));
+    // 00:00 has come today: yesterday's report is due at once. No alert goes to it.
+    let channel = register(
+        &app,
+        json!({"kind": "email", "name": "日报", "to": ["chief@example.com"], "kinds": [],
+               "daily_report_at": "00:00"}),
+    )
+    .await;
+    assert_eq!(channel.settings.daily_report_at.as_deref(), Some("00:00"));
+
+    let yesterday = (chrono::Utc::now() + chrono::TimeDelta::hours(8))
+        .date_naive()
+        .pred_opt()
+        .unwrap();
+    let [mail] = &smtp.messages(1).await[..] else {
+        panic!()
+    };
+    assert_eq!(
+        mail["subject"],
+        format!("{} 监测日报 {yesterday}", site_config().name)
+    );
+    assert_eq!(mail["to"], "chief@example.com");
+    assert_eq!(mail["type"], "multipart/mixed");
+    let parts = mail["parts"].as_array().unwrap();
+    assert_eq!(parts[0]["type"], "text/html");
+    let html = parts[0]["text"].as_str().unwrap();
+    assert!(
+        html.contains("lang=\"zh-CN\"") && html.contains(&yesterday.to_string()),
+        "{html}"
+    );
+    assert_eq!(
+        parts[1]["type"],
+        "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet"
+    );
+    assert_eq!(parts[1]["file"], format!("{SITE}-{yesterday}.xlsx"));
+    // A workbook is a zip file.
+    assert_eq!(parts[1]["head"], "PK");
+
+    // After a restart (which looks at once), another channel's report is due: the
+    // look that queues it finds the first channel's queued already.
+    let app = app.restart().await;
+    register(
+        &app,
+        json!({"kind": "email", "name": "监理", "to": ["supervisor@example.com"], "kinds": [],
+               "daily_report_at": "00:00"}),
+    )
+    .await;
+    let mails = smtp.messages(2).await;
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let mails = smtp.messages(mails.len()).await;
+    let mut to: Vec<&str> = mails.iter().map(|m| m["to"].as_str().unwrap()).collect();
+    to.sort_unstable();
+    assert_eq!(to, ["chief@example.com", "supervisor@example.com"]);
 }
