@@ -6,6 +6,7 @@ use std::time::Duration;
 use ipnet::IpNet;
 use tokio_rustls::TlsAcceptor;
 
+use crate::domain::people::PasswordCost;
 use crate::domain::secret::{SealError, SealKey};
 use crate::domain::webhook::WebhookPolicy;
 use crate::http::{Limits, tls};
@@ -115,6 +116,10 @@ pub struct Config {
     /// import's format, `*.dat` Campbell TOA5), imported once complete.
     #[arg(long, env = "CAISSON_WATCH_DROP_DIR", value_name = "DIR")]
     pub drop_dir: Option<PathBuf>,
+    /// Hash passwords with a cheap argon2id setting (1 MiB, one pass) instead of
+    /// the crate's defaults: for tests only, never for a service people use.
+    #[arg(long, env = "CAISSON_WATCH_LOW_PASSWORD_COST")]
+    pub low_password_cost: bool,
     #[command(flatten)]
     pub alerts: AlertSettings,
 }
@@ -246,7 +251,16 @@ impl Config {
             tls_cert: None,
             tls_key: None,
             drop_dir: None,
+            low_password_cost: false,
             alerts: AlertSettings::default(),
+        }
+    }
+
+    pub fn password_cost(&self) -> PasswordCost {
+        if self.low_password_cost {
+            PasswordCost::Low
+        } else {
+            PasswordCost::Default
         }
     }
 

@@ -10,7 +10,7 @@ use tokio_util::sync::CancellationToken;
 
 use crate::config::{AlertSettings, Config};
 use crate::http::{self, AppState};
-use crate::service::Service;
+use crate::service::{Seeded, Service};
 use crate::store::{Store, StoreError, postgres, sqlite};
 use crate::worker::{self, delivery, stale, timers};
 
@@ -22,8 +22,8 @@ pub struct App {
     outbox: Arc<Notify>,
     /// `--drop-dir`, watched beside the server.
     drop_dir: Option<std::path::PathBuf>,
-    /// After a first start on an empty database: the new admin token.
-    pub seeded_token: Option<String>,
+    /// After a first start on an empty database: the new admin token and user.
+    pub seeded: Option<Seeded>,
 }
 
 /// Opens the database, seeding it on first start (without the demo site under
@@ -39,13 +39,14 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
         policy,
         config.model_runs(),
         config.write_timeout(),
+        config.password_cost(),
     );
     // A start on a full disk says so; it serves what can be read meanwhile.
     if let Err(e @ StoreError::Full(_)) = store.probe_write().await {
         tracing::error!(error = %e, "the disk under the database is full: writes are answered \
             503 storage_full until there is room");
     }
-    let seeded_token = service.seed_if_empty(!config.no_demo).await?;
+    let seeded = service.seed_if_empty(!config.no_demo).await?;
     let state = AppState {
         service,
         body_limit_bytes: config.body_limit_bytes,
@@ -55,13 +56,14 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
         metrics: Arc::default(),
         failed_auth: Arc::new(http::FailedAuth::new(config.trusted_proxies.clone())),
         redact: http::Redact::new(secrets_of(config)),
+        secure_cookies: config.tls_cert.is_some(),
     };
     Ok(App {
         store,
         state,
         outbox,
         drop_dir: config.drop_dir.clone(),
-        seeded_token,
+        seeded,
     })
 }
 
@@ -181,7 +183,12 @@ pub async fn run(config: Config) -> anyhow::Result<()> {
     let listener = TcpListener::bind(&config.addr).await?;
     let addr = listener.local_addr()?;
     tracing::info!(%addr, %scheme, db = %postgres::without_password(&config.db), "listening");
-    if let Some(token) = &app.seeded_token {
+    if let Some(Seeded {
+        token,
+        user,
+        password,
+    }) = &app.seeded
+    {
         // The one time this token is shown: stdout, not the logs.
         let seeded = if config.no_demo {
             "first start"
@@ -189,6 +196,7 @@ pub async fn run(config: Config) -> anyhow::Result<()> {
             "demo site seeded"
         };
         println!("caisson-watch: {seeded}; log in at {scheme}://{addr}/#token={token}");
+        println!("caisson-watch: admin user {user:?}, password {password} (shown only now)");
     }
     let cancel = CancellationToken::new();
     let background = app.start_background(&config.alerts, &cancel)?;

@@ -12,6 +12,7 @@ use sha2::{Digest, Sha256};
 use subtle::ConstantTimeEq;
 use utoipa::ToSchema;
 
+use super::people::{EVERY_SITE, Roles, UserRef};
 use super::text::check_plain;
 use crate::model::ValidationError;
 
@@ -22,6 +23,8 @@ use crate::model::ValidationError;
 #[strum(serialize_all = "snake_case")]
 pub enum Role {
     Viewer,
+    /// Posts and corrects readings (a field crew).
+    Surveyor,
     Engineer,
     Admin,
 }
@@ -32,27 +35,60 @@ pub type TokenHash = [u8; 32];
 /// that token is never stored, so it has no id.
 pub const ADMIN_ENV: &str = "admin-env";
 
-/// Who made a request: the id of the token presented (or `ADMIN_ENV`), its role
-/// and the sites it is limited to (`None`: every site).
+/// Who made a request: `by` as `recorded_by` and the audit trail name them (the
+/// token's id, `ADMIN_ENV`, or `user:<name>` for a session), the person behind
+/// it if any, and their roles per site.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Caller {
     pub id: String,
-    pub role: Role,
-    pub sites: Option<Vec<String>>,
+    pub user: Option<UserRef>,
+    pub roles: Roles,
 }
 
 impl Caller {
-    /// Whether the token reaches `site_id`'s paths.
+    /// A token's roles: `role` on its sites, or on every site.
+    pub fn of_token(
+        id: String,
+        user: Option<UserRef>,
+        role: Role,
+        sites: Option<Vec<String>>,
+    ) -> Self {
+        let roles = match sites {
+            Some(sites) => sites.into_iter().map(|s| (s, role)).collect(),
+            None => Roles::from([(EVERY_SITE.to_string(), role)]),
+        };
+        Self { id, user, roles }
+    }
+
+    /// The role on `site_id`: the better of its own and that of every site.
+    pub fn role_on(&self, site_id: &str) -> Option<Role> {
+        self.roles
+            .get(site_id)
+            .max(self.roles.get(EVERY_SITE))
+            .copied()
+    }
+
+    /// Whether the caller reaches `site_id`'s paths.
     pub fn reaches(&self, site_id: &str) -> bool {
-        self.sites
-            .as_ref()
-            .is_none_or(|sites| sites.iter().any(|s| s == site_id))
+        self.role_on(site_id).is_some()
+    }
+
+    /// The role on every site, which the paths of no one site that need the admin
+    /// role ask for.
+    pub fn everywhere(&self) -> Option<Role> {
+        self.roles.get(EVERY_SITE).copied()
+    }
+
+    /// The best role on any site, which the other paths of no one site ask for.
+    pub fn best(&self) -> Option<Role> {
+        self.roles.values().max().copied()
     }
 }
 
 /// A stored token as the caller check needs it.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct StoredToken {
+    pub owner: Option<UserRef>,
     pub role: Role,
     pub sites: Option<Vec<String>>,
     /// The SHA-256 of the whole token.
@@ -107,6 +143,10 @@ pub struct NewToken {
     /// one site that need the admin role (tokens, new sites).
     #[serde(default)]
     pub sites: Option<Vec<String>>,
+    /// The id of the user it acts for; by default whoever creates it. It dies
+    /// with its owner.
+    #[serde(default)]
+    pub owner: Option<String>,
 }
 
 impl NewToken {
@@ -146,6 +186,7 @@ pub struct CreatedToken {
     /// The only sites it reaches; `null`: every site.
     pub sites: Option<Vec<String>>,
     pub created_at: DateTime<FixedOffset>,
+    pub owner: Option<UserRef>,
     /// The bearer token; shown only in this answer.
     pub token: String,
 }
@@ -159,6 +200,11 @@ pub struct TokenInfo {
     pub sites: Option<Vec<String>>,
     pub created_at: DateTime<FixedOffset>,
     pub revoked_at: Option<DateTime<FixedOffset>>,
+    /// The user it acts for; `null` for one made before users or by the
+    /// environment's admin token.
+    pub owner: Option<UserRef>,
+    /// Its latest use, to the minute; `null` if never used.
+    pub last_used_at: Option<DateTime<FixedOffset>>,
 }
 
 #[cfg(test)]
@@ -167,7 +213,7 @@ mod tests {
 
     #[test]
     fn a_role_reads_back_from_its_text() {
-        for role in [Role::Viewer, Role::Engineer, Role::Admin] {
+        for role in [Role::Viewer, Role::Surveyor, Role::Engineer, Role::Admin] {
             assert_eq!(role.as_ref().parse::<Role>(), Ok(role));
         }
         assert_eq!(

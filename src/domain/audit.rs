@@ -4,6 +4,8 @@ use chrono::{DateTime, FixedOffset};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use super::people::UserRef;
+
 /// What a write did (API.md, "Readings that can be corrected, and who did what").
 #[derive(
     Debug,
@@ -67,6 +69,20 @@ pub enum Action {
     #[serde(rename = "token.revoked")]
     #[strum(serialize = "token.revoked")]
     TokenRevoked,
+    #[serde(rename = "user.created")]
+    #[strum(serialize = "user.created")]
+    UserCreated,
+    /// Their email, roles or password (the detail names which).
+    #[serde(rename = "user.changed")]
+    #[strum(serialize = "user.changed")]
+    UserChanged,
+    #[serde(rename = "user.removed")]
+    #[strum(serialize = "user.removed")]
+    UserRemoved,
+    /// An admin signed the user out everywhere.
+    #[serde(rename = "user.signed_out")]
+    #[strum(serialize = "user.signed_out")]
+    SessionsEnded,
 }
 
 /// One write: when, by whom (a token id or `"admin-env"`), what, on what (a
@@ -78,6 +94,9 @@ pub struct AuditEntry {
     pub action: Action,
     pub target: String,
     pub detail: String,
+    /// The person who acted, directly or through a token they own; `null` for a
+    /// feed, the service itself or a token without an owner.
+    pub user: Option<UserRef>,
 }
 
 impl AuditEntry {
@@ -94,7 +113,14 @@ impl AuditEntry {
             action,
             target: target.to_string(),
             detail: detail.into(),
+            user: None,
         }
+    }
+
+    /// The entry, naming the person who acted.
+    pub fn by_user(mut self, user: Option<UserRef>) -> Self {
+        self.user = user;
+        self
     }
 }
 

@@ -13,6 +13,7 @@ pub mod forecast;
 pub mod history;
 pub mod import;
 pub mod json;
+pub mod people;
 pub mod prediction;
 pub mod reading;
 pub mod report;

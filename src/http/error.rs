@@ -25,7 +25,8 @@ pub enum AppError {
     Unauthorized,
     #[error("this needs the {0} role")]
     Forbidden(Role),
-    /// The token is limited to sites, and this is not one of theirs.
+    /// The token is limited to sites, and this is not one of theirs; or a cookie's
+    /// write lacks its CSRF token.
     #[error("{0}")]
     OutOfScope(String),
     #[error("{0} not found")]

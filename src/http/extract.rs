@@ -7,12 +7,13 @@ use std::net::SocketAddr;
 use axum::body::{Body, Bytes};
 use axum::extract::rejection::BytesRejection;
 use axum::extract::{ConnectInfo, FromRequest, FromRequestParts, RawPathParams, Request};
-use axum::http::StatusCode;
-use axum::http::header::{AUTHORIZATION, CONTENT_TYPE};
+use axum::http::header::{AUTHORIZATION, CONTENT_TYPE, COOKIE};
 use axum::http::request::Parts;
+use axum::http::{HeaderMap, HeaderValue, Method, StatusCode};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 use serde::de::DeserializeOwned;
+use subtle::ConstantTimeEq;
 
 use super::AppState;
 use super::error::AppError;
@@ -89,10 +90,14 @@ pub trait Needs {
     const ROLE: Role;
 }
 pub struct Viewer;
+pub struct Surveyor;
 pub struct Engineer;
 pub struct Admin;
 impl Needs for Viewer {
     const ROLE: Role = Role::Viewer;
+}
+impl Needs for Surveyor {
+    const ROLE: Role = Role::Surveyor;
 }
 impl Needs for Engineer {
     const ROLE: Role = Role::Engineer;
@@ -101,8 +106,9 @@ impl Needs for Admin {
     const ROLE: Role = Role::Admin;
 }
 
-/// A caller holding at least role `R`; extracted before the body, so a caller who
-/// may not gets 401/403 whatever they sent.
+/// A caller holding at least role `R` (on the path's site, if it has one);
+/// extracted before the body, so a caller who may not gets 401/403 whatever they
+/// sent.
 pub struct Authorized<R: Needs> {
     caller: Caller,
     _needs: PhantomData<R>,
@@ -119,10 +125,55 @@ impl<R: Needs> Authorized<R> {
     }
 }
 
-/// A token limited to sites reaches only the paths of its sites, and of no one
-/// site only what is not the admin's: tokens and new sites are of every site, so a
-/// site's admin could otherwise widen its own reach.
-async fn check_scope(
+/// The cookie of a session (API.md, "People").
+pub const SESSION_COOKIE: &str = "cw_session";
+/// The header a cookie-authenticated write carries its CSRF token in.
+pub const CSRF_HEADER: &str = "x-csrf-token";
+
+/// The secret of the request's session cookie, if it has one.
+pub fn session_secret(headers: &HeaderMap) -> Option<&str> {
+    headers
+        .get_all(COOKIE)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(';'))
+        .filter_map(|pair| pair.trim().split_once('='))
+        .find(|(name, _)| *name == SESSION_COOKIE)
+        .map(|(_, value)| value)
+        .filter(|v| !v.is_empty())
+}
+
+/// Whether a request changes something, and so needs the CSRF token when its
+/// cookie is what authenticates it.
+fn is_write(method: &Method) -> bool {
+    !matches!(*method, Method::GET | Method::HEAD | Method::OPTIONS)
+}
+
+/// A cookie-authenticated write carries the session's CSRF token: another site's
+/// page can make the browser send the cookie, never read the token.
+fn check_csrf(parts: &Parts, csrf: &str) -> Result<(), AppError> {
+    if !is_write(&parts.method) {
+        return Ok(());
+    }
+    check_csrf_header(&parts.headers, csrf)
+}
+
+/// The request's `X-CSRF-Token` is the session's, compared in constant time.
+pub fn check_csrf_header(headers: &HeaderMap, csrf: &str) -> Result<(), AppError> {
+    let sent = headers.get(CSRF_HEADER).map(HeaderValue::as_bytes);
+    if sent.is_some_and(|sent| bool::from(sent.ct_eq(csrf.as_bytes()))) {
+        return Ok(());
+    }
+    Err(AppError::OutOfScope(
+        "a write signed in with the session cookie needs its X-CSRF-Token header".into(),
+    ))
+}
+
+/// Whether `caller` may use a route needing `needs`: on a site's paths, their
+/// role there; on the paths of no one site, for the admin role their role on
+/// every site (tokens, users and new sites are of every site, so a site's admin
+/// could otherwise widen their own reach), else their best role anywhere.
+async fn check_role(
     parts: &mut Parts,
     state: &AppState,
     caller: &Caller,
@@ -134,14 +185,58 @@ async fn check_scope(
             status: e.status(),
             message: e.body_text(),
         })?;
-    match params.iter().find(|(name, _)| *name == "site") {
-        Some((_, site)) if !caller.reaches(site) => Err(AppError::OutOfScope(format!(
-            "this token is limited to other sites than {site:?}"
-        ))),
-        None if needs == Role::Admin => Err(AppError::OutOfScope(
-            "this token is limited to sites; this needs an admin token of every site".into(),
-        )),
-        _ => Ok(()),
+    let site = params
+        .iter()
+        .find(|(name, _)| *name == "site")
+        .map(|(_, site)| site);
+    let role = match site {
+        Some(site) => match caller.role_on(site) {
+            Some(role) => role,
+            None => {
+                return Err(AppError::OutOfScope(format!(
+                    "this token is limited to other sites than {site:?}"
+                )));
+            }
+        },
+        None if needs == Role::Admin => match caller.everywhere() {
+            Some(role) => role,
+            None if caller.best() == Some(Role::Admin) => {
+                return Err(AppError::OutOfScope(
+                    "this token is limited to sites; this needs an admin token of every site"
+                        .into(),
+                ));
+            }
+            None => return Err(AppError::Forbidden(needs)),
+        },
+        None => caller.best().ok_or(AppError::Forbidden(needs))?,
+    };
+    if role < needs {
+        return Err(AppError::Forbidden(needs));
+    }
+    Ok(())
+}
+
+/// The client's address as the failure limits count it (`X-Forwarded-For` from a
+/// trusted proxy).
+fn address_key(parts: &Parts, state: &AppState) -> Option<Key> {
+    let peer = parts.extensions.get::<ConnectInfo<SocketAddr>>()?;
+    let forwarded = parts
+        .headers
+        .get("x-forwarded-for")
+        .and_then(|v| v.to_str().ok());
+    Some(Key::Address(
+        state.failed_auth.client(peer.0.ip(), forwarded),
+    ))
+}
+
+/// The request's address key, for a handler that counts failures itself.
+pub struct ClientAddress(pub Option<Key>);
+
+impl FromRequestParts<AppState> for ClientAddress {
+    type Rejection = AppError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &AppState) -> Result<Self, AppError> {
+        Ok(Self(address_key(parts, state)))
     }
 }
 
@@ -149,15 +244,7 @@ async fn check_scope(
 /// token id it names) is locked out, else counted and 401.
 fn failed_authentication(parts: &Parts, state: &AppState, token: Option<&str>) -> AppError {
     let mut keys = Vec::with_capacity(2);
-    if let Some(peer) = parts.extensions.get::<ConnectInfo<SocketAddr>>() {
-        let forwarded = parts
-            .headers
-            .get("x-forwarded-for")
-            .and_then(|v| v.to_str().ok());
-        keys.push(Key::Address(
-            state.failed_auth.client(peer.0.ip(), forwarded),
-        ));
-    }
+    keys.extend(address_key(parts, state));
     if let Some(id) = token.and_then(token_id) {
         keys.push(Key::TokenId(id.to_string()));
     }
@@ -182,20 +269,22 @@ impl<R: Needs> FromRequestParts<AppState> for Authorized<R> {
             .and_then(|v| v.strip_prefix("Bearer "))
             .map(str::trim)
             .filter(|t| !t.is_empty());
-        let caller = match token {
-            Some(token) => state.service.caller(token).await?,
-            None => None,
+        let caller = match (token, session_secret(&parts.headers)) {
+            (Some(token), _) => state.service.caller(token).await?,
+            (None, Some(secret)) => match state.service.session_caller(secret).await? {
+                Some(session) => {
+                    check_csrf(parts, &session.csrf)?;
+                    Some(session.caller)
+                }
+                None => None,
+            },
+            (None, None) => None,
         };
         // The token first: a good one is never refused for others' failures.
         let Some(caller) = caller else {
             return Err(failed_authentication(parts, state, token));
         };
-        if caller.role < R::ROLE {
-            return Err(AppError::Forbidden(R::ROLE));
-        }
-        if caller.sites.is_some() {
-            check_scope(parts, state, &caller, R::ROLE).await?;
-        }
+        check_role(parts, state, &caller, R::ROLE).await?;
         Ok(Self {
             caller,
             _needs: PhantomData,

@@ -49,8 +49,8 @@ pub use error::{ErrorBody, ErrorDetail};
 pub use metrics::HttpMetrics;
 pub use redact::Redact;
 use routes::{
-    alerts, audit, calibrate, channels, charts, health, prediction, readings, report, silences,
-    simulate, sites, tokens, webhooks,
+    alerts, audit, calibrate, channels, charts, health, prediction, readings, report, session,
+    silences, simulate, sites, tokens, users, webhooks,
 };
 pub use throttle::FailedAuth;
 
@@ -71,6 +71,8 @@ pub struct AppState {
     pub failed_auth: Arc<FailedAuth>,
     /// What the request log masks.
     pub redact: Redact,
+    /// Session cookies are `Secure` (served over TLS).
+    pub secure_cookies: bool,
 }
 
 #[derive(OpenApi)]
@@ -109,6 +111,8 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
                 .merge(charts::router())
                 .merge(simulate::router())
                 .merge(tokens::router())
+                .merge(users::router())
+                .merge(session::router())
                 .merge(calibrate::router())
                 .merge(alerts::router())
                 .merge(silences::router())

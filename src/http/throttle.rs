@@ -27,6 +27,8 @@ pub enum Key {
     Address(IpAddr),
     /// The id part of a `cw_<id>_<secret>` token that did not match.
     TokenId(String),
+    /// A name signed in with a wrong password.
+    Account(String),
 }
 
 #[derive(Default)]

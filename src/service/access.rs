@@ -9,6 +9,7 @@ use crate::domain::access::{
     token_id,
 };
 use crate::domain::audit::{Action, AuditEntry};
+use crate::domain::people::{SESSION_TOUCH, UserRef};
 use crate::domain::time;
 use crate::model::ValidationError;
 use crate::store::Writes;
@@ -19,6 +20,7 @@ pub(super) async fn issue(
     name: &str,
     role: Role,
     sites: Option<Vec<String>>,
+    owner: Option<UserRef>,
     now: DateTime<FixedOffset>,
 ) -> ServiceResult<Issued> {
     let issued = Issued::new(now);
@@ -29,6 +31,8 @@ pub(super) async fn issue(
         sites,
         created_at: issued.created_at,
         revoked_at: None,
+        owner,
+        last_used_at: None,
     };
     tx.insert_token(&info, &hash(&issued.token)).await?;
     Ok(issued)
@@ -41,14 +45,18 @@ impl Service {
         if let Some(admin) = &self.admin_token_hash
             && hash_matches(admin, &presented)
         {
-            return Ok(Some(Caller {
-                id: ADMIN_ENV.into(),
-                role: Role::Admin,
-                sites: None,
-            }));
+            return Ok(Some(Caller::of_token(
+                ADMIN_ENV.into(),
+                None,
+                Role::Admin,
+                None,
+            )));
         }
         let seen = match self.tokens.get(&presented) {
-            Lookup::Hit(caller) => return Ok(Some(caller)),
+            Lookup::Hit(caller) => {
+                self.note_token_use(&caller.id);
+                return Ok(Some(caller));
+            }
             Lookup::Miss(seen) => seen,
         };
         let Some(id) = token_id(token) else {
@@ -57,21 +65,49 @@ impl Service {
         let row = self.store.read().await?.token(id).await?;
         let caller = row
             .filter(|stored| hash_matches(&stored.hash, &presented))
-            .map(|stored| Caller {
-                id: id.to_string(),
-                role: stored.role,
-                sites: stored.sites,
+            .map(|stored| {
+                Caller::of_token(id.to_string(), stored.owner, stored.role, stored.sites)
             });
         if let Some(caller) = &caller {
             self.tokens.fill(presented, caller.clone(), seen);
+            self.note_token_use(id);
         }
         Ok(caller)
     }
 
-    pub async fn create_token(&self, new: NewToken, by: &str) -> ServiceResult<CreatedToken> {
+    /// Writes a token's last use, at most once a `SESSION_TOUCH` per token and in
+    /// the background: a request never waits for it, nor fails with it.
+    fn note_token_use(&self, id: &str) {
+        let now = time::now();
+        {
+            let mut uses = self.token_uses.lock().unwrap_or_else(|p| p.into_inner());
+            if uses.get(id).is_some_and(|at| now - *at < SESSION_TOUCH) {
+                return;
+            }
+            // Bounded: the tokens in use, forgotten when the map grows past them.
+            if uses.len() > 10_000 {
+                uses.clear();
+            }
+            uses.insert(id.to_string(), now);
+        }
+        let (store, id) = (self.store.clone(), id.to_string());
+        tokio::spawn(async move {
+            let touched = async {
+                let mut tx = store.write().await?;
+                tx.touch_token(&id, now).await?;
+                tx.commit().await?;
+                Ok::<_, crate::store::StoreError>(())
+            };
+            if let Err(e) = touched.await {
+                tracing::warn!(token = %id, error = %e, "a token's last use is not noted");
+            }
+        });
+    }
+
+    pub async fn create_token(&self, new: NewToken, by: &Caller) -> ServiceResult<CreatedToken> {
         let name = new.checked_name()?.to_string();
         let sites = new.checked_sites()?;
-        let (service, by) = (self.clone(), by.to_string());
+        let (service, by) = (self.clone(), by.clone());
         self.detached(async move {
             let mut tx = service.store.write().await?;
             for site in sites.iter().flatten() {
@@ -79,19 +115,30 @@ impl Service {
                     return Err(ValidationError::new("sites", format!("no site {site:?}")).into());
                 }
             }
+            let owner = match &new.owner {
+                Some(id) => Some(
+                    tx.user(id)
+                        .await?
+                        .ok_or_else(|| ValidationError::new("owner", format!("no user {id:?}")))?
+                        .as_ref(),
+                ),
+                None => by.user.clone(),
+            };
             let now = time::now();
-            let issued = issue(&mut *tx, &name, new.role, sites.clone(), now).await?;
+            let issued =
+                issue(&mut *tx, &name, new.role, sites.clone(), owner.clone(), now).await?;
             let scope = match &sites {
                 Some(sites) => format!(", sites {}", sites.join(" ")),
                 None => String::new(),
             };
             let entry = AuditEntry::new(
                 now,
-                &by,
+                &by.id,
                 Action::TokenCreated,
                 &issued.id,
                 format!("{name} ({}{scope})", new.role),
-            );
+            )
+            .by_user(by.user.clone());
             tx.record_audit(None, &entry).await?;
             tx.commit().await?;
             tracing::info!(token = %issued.id, role = %new.role, "token created");
@@ -101,6 +148,7 @@ impl Service {
                 role: new.role,
                 sites,
                 created_at: issued.created_at,
+                owner,
                 token: issued.token,
             })
         })
@@ -113,14 +161,15 @@ impl Service {
     }
 
     /// A revoked token is refused from then on.
-    pub async fn revoke_token(&self, id: &str, by: &str) -> ServiceResult<()> {
-        let (service, token_id, by) = (self.clone(), id.to_string(), by.to_string());
+    pub async fn revoke_token(&self, id: &str, by: &Caller) -> ServiceResult<()> {
+        let (service, token_id, by) = (self.clone(), id.to_string(), by.clone());
         let revoked = self
             .detached(async move {
                 let mut tx = service.store.write().await?;
                 let now = time::now();
                 let revoked = tx.revoke_token(&token_id, now).await?;
-                let entry = AuditEntry::new(now, &by, Action::TokenRevoked, &token_id, "");
+                let entry = AuditEntry::new(now, &by.id, Action::TokenRevoked, &token_id, "")
+                    .by_user(by.user.clone());
                 tx.record_audit(None, &entry).await?;
                 tx.commit().await?;
                 Ok(revoked)

@@ -13,16 +13,19 @@ mod error;
 mod feeds;
 mod forecast;
 mod history;
+mod people;
 mod prediction;
 mod readings;
 mod seed;
 mod sites;
 mod webhooks;
 
+use std::collections::HashMap;
 use std::future::Future;
-use std::sync::{Arc, Weak};
+use std::sync::{Arc, Mutex, Weak};
 use std::time::Duration;
 
+use chrono::{DateTime, FixedOffset};
 use tokio::sync::Notify;
 use tokio::sync::mpsc::UnboundedReceiver;
 
@@ -31,9 +34,11 @@ pub use compute::ModelLoad;
 pub use error::{ServiceError, ServiceResult};
 pub use feeds::FeedStatus;
 pub use history::{ChartData, PAGE};
-pub use seed::DEMO_SITE_ID;
+pub use people::SessionCaller;
+pub use seed::{DEMO_SITE_ID, Seeded};
 
 use crate::domain::access::{TokenHash, hash};
+use crate::domain::people::{PasswordCost, Passwords};
 use crate::domain::site::Site;
 use crate::domain::webhook::WebhookPolicy;
 use crate::model::{SimulationRequest, SimulationResponse, simulate_until};
@@ -61,6 +66,10 @@ pub struct Service {
     write_timeout: Duration,
     /// What the feeds did.
     feeds: Arc<FeedStatus>,
+    /// How passwords are hashed and checked.
+    passwords: Arc<Passwords>,
+    /// When each token's last use was written (`note_token_use`).
+    token_uses: Arc<Mutex<HashMap<String, DateTime<FixedOffset>>>>,
 }
 
 /// How long a write's answer waits, past its deadline, for a commit that was
@@ -149,6 +158,7 @@ impl Service {
         webhook_policy: WebhookPolicy,
         model_runs: usize,
         write_timeout: Duration,
+        password_cost: PasswordCost,
     ) -> Self {
         let changes = store.changes();
         // Other processes' changes are heard within milliseconds; should one go
@@ -172,6 +182,8 @@ impl Service {
             model_runs: Arc::new(compute::ModelRuns::new(model_runs)),
             write_timeout,
             feeds: Arc::default(),
+            passwords: Arc::new(Passwords::new(password_cost)),
+            token_uses: Arc::default(),
         };
         if let Some(changes) = changes {
             tokio::spawn(forget_changed(

@@ -2,6 +2,8 @@
 //! the demo site (the SB pump station case) with a history of readings replayed
 //! from the model.
 
+use base64::Engine;
+use base64::engine::general_purpose::URL_SAFE_NO_PAD;
 use chrono::{DateTime, DurationRound, FixedOffset, TimeDelta, Utc};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
@@ -9,8 +11,9 @@ use rand_distr::{Distribution, Normal};
 use serde::Deserialize;
 
 use super::prediction::{With, predict, store};
-use super::{Service, access, readings, sites};
-use crate::domain::access::Role;
+use super::{Service, access, people, readings, sites};
+use crate::domain::access::{Caller, Role};
+use crate::domain::people::{EVERY_SITE, Roles, User};
 use crate::domain::reading::{ChamberVolume, NewReading};
 use crate::domain::site::SiteId;
 use crate::domain::time;
@@ -44,13 +47,23 @@ struct Case {
 
 /// Who the demo site and its readings are by, in `recorded_by` and the audit trail.
 const SEEDER: &str = "seed";
+/// The name of the admin user the first start makes.
+const FIRST_ADMIN: &str = "admin";
+
+/// What a first start made, shown once: the admin token, and the admin user's
+/// name and password.
+pub struct Seeded {
+    pub token: String,
+    pub user: String,
+    pub password: String,
+}
 
 impl Service {
     /// Seeds an empty database, with the demo site when `demo`, and answers the new
     /// admin token; `None` when the database already had sites or tokens. All or
     /// nothing: one transaction.
-    pub async fn seed_if_empty(&self, demo: bool) -> anyhow::Result<Option<String>> {
-        let Some(token) = self.seed(demo).await? else {
+    pub async fn seed_if_empty(&self, demo: bool) -> anyhow::Result<Option<Seeded>> {
+        let Some(seeded) = self.seed(demo).await? else {
             return Ok(None);
         };
         if demo {
@@ -66,12 +79,14 @@ impl Service {
             // (which takes the site's turn too).
             while self.derive_batch(&demo).await? > 0 {}
         }
-        Ok(Some(token))
+        Ok(Some(seeded))
     }
 
-    /// An admin token, and the demo site with its replayed history when `demo`, in
+    /// An admin user and their token, and the demo site with its replayed history when `demo`, in
     /// one transaction; `None` when the database already had sites or tokens.
-    async fn seed(&self, demo: bool) -> anyhow::Result<Option<String>> {
+    async fn seed(&self, demo: bool) -> anyhow::Result<Option<Seeded>> {
+        let password = URL_SAFE_NO_PAD.encode(rand::random::<[u8; 16]>());
+        let password_hash = self.hash_password(password.clone()).await?;
         // Processes starting together on one database take turns: the second one
         // finds the first one's seed.
         let mut tx = self
@@ -85,9 +100,34 @@ impl Service {
         if demo {
             self.insert_demo(&mut *tx, now).await?;
         }
-        let admin = access::issue(&mut *tx, "admin (first start)", Role::Admin, None, now).await?;
+        let user = User {
+            id: uuid::Uuid::new_v4().simple().to_string(),
+            name: FIRST_ADMIN.into(),
+            email: None,
+            roles: Roles::from([(EVERY_SITE.to_string(), Role::Admin)]),
+            created_at: now,
+        };
+        let seeder = Caller {
+            id: SEEDER.into(),
+            user: None,
+            roles: Roles::new(),
+        };
+        people::insert_user(&mut *tx, &user, Some(&password_hash), &seeder).await?;
+        let admin = access::issue(
+            &mut *tx,
+            "admin (first start)",
+            Role::Admin,
+            None,
+            Some(user.as_ref()),
+            now,
+        )
+        .await?;
         tx.commit().await?;
-        Ok(Some(admin.token))
+        Ok(Some(Seeded {
+            token: admin.token,
+            user: FIRST_ADMIN.into(),
+            password,
+        }))
     }
 
     /// The demo site, its history replayed from the model, and its prediction.

@@ -35,6 +35,7 @@ use crate::domain::channel::Channel;
 use crate::domain::duty::Duty;
 use crate::domain::forecast::{Issued, Observed, ScoredShift};
 use crate::domain::history::{Derived, Span};
+use crate::domain::people::{StoredSession, User};
 use crate::domain::prediction::Prediction;
 use crate::domain::reading::{
     NewReading, Position, Reading, ReadingsPage, StoredVolume, Void, VolumeNeighbours,
@@ -298,6 +299,7 @@ pub trait Backend: Send + Sync + 'static {
 pub const TABLES: &[&str] = &[
     "sites",
     "site_revisions",
+    "users",
     "tokens",
     "readings",
     "reading_volumes",
@@ -316,6 +318,10 @@ pub const TABLES: &[&str] = &[
     "refits",
     "duties",
 ];
+
+/// Tables a copy leaves behind: sessions are of the database they were signed in
+/// to (API.md, "People").
+pub const NOT_COPIED: &[&str] = &["sessions"];
 
 /// One value of a row, in the types both backends store.
 #[derive(Debug, Clone, PartialEq)]
@@ -382,6 +388,7 @@ pub trait Reads:
     + WebhookReads
     + OutboxReads
     + TokenReads
+    + UserReads
     + AuditReads
     + HistoryReads
     + ForecastReads
@@ -399,6 +406,7 @@ impl<T> Reads for T where
         + WebhookReads
         + OutboxReads
         + TokenReads
+        + UserReads
         + AuditReads
         + ForecastReads
 {
@@ -417,6 +425,7 @@ pub trait Writes:
     + WebhookWrites
     + OutboxWrites
     + TokenWrites
+    + UserWrites
     + AuditWrites
     + HistoryWrites
     + ForecastWrites
@@ -775,8 +784,50 @@ pub trait TokenReads: Send {
 #[async_trait]
 pub trait TokenWrites: Send {
     async fn insert_token(&mut self, token: &TokenInfo, hash: &[u8]) -> StoreResult<()>;
+    /// Notes the token's latest use.
+    async fn touch_token(&mut self, id: &str, at: DateTime<FixedOffset>) -> StoreResult<()>;
     /// `false` when there is no such token not revoked.
     async fn revoke_token(&mut self, id: &str, at: DateTime<FixedOffset>) -> StoreResult<bool>;
+}
+
+/// `users` and `sessions`.
+#[async_trait]
+pub trait UserReads: Send {
+    /// Every user, by name.
+    async fn users(&mut self) -> StoreResult<Vec<User>>;
+    async fn user(&mut self, id: &str) -> StoreResult<Option<User>>;
+    /// A user by the name they sign in with, and their password's hash.
+    async fn user_by_name(&mut self, name: &str) -> StoreResult<Option<(User, Option<String>)>>;
+    /// The session whose secret has this hash, with its user.
+    async fn session(&mut self, hash: &[u8]) -> StoreResult<Option<StoredSession>>;
+}
+
+#[async_trait]
+pub trait UserWrites: Send {
+    async fn insert_user(&mut self, user: &User, password_hash: Option<&str>) -> StoreResult<()>;
+    /// Email and roles as `user` has them; the password only when one is given.
+    async fn update_user(&mut self, user: &User, password_hash: Option<&str>) -> StoreResult<()>;
+    /// Removes the user, their sessions, and revokes their tokens; `false` when
+    /// there is no such user.
+    async fn delete_user(&mut self, id: &str, at: DateTime<FixedOffset>) -> StoreResult<bool>;
+    async fn insert_session(
+        &mut self,
+        hash: &[u8],
+        user_id: &str,
+        csrf: &str,
+        at: DateTime<FixedOffset>,
+    ) -> StoreResult<()>;
+    /// Notes the session's latest use.
+    async fn touch_session(&mut self, hash: &[u8], at: DateTime<FixedOffset>) -> StoreResult<()>;
+    async fn delete_session(&mut self, hash: &[u8]) -> StoreResult<()>;
+    /// Drops the sessions idle since `seen_before` or begun before `created_before`.
+    async fn purge_sessions(
+        &mut self,
+        seen_before: DateTime<FixedOffset>,
+        created_before: DateTime<FixedOffset>,
+    ) -> StoreResult<()>;
+    /// Signs the user out everywhere; how many sessions ended.
+    async fn delete_sessions_of(&mut self, user_id: &str) -> StoreResult<u64>;
 }
 
 /// `audit`.

@@ -6,6 +6,7 @@ use chrono::{DateTime, FixedOffset};
 use super::{StoreResult, parse_text, parse_time};
 use crate::domain::access::{StoredToken, TokenInfo};
 use crate::domain::alert::{Acknowledgement, Alert};
+use crate::domain::people::UserRef;
 use crate::domain::reading::{ChamberVolume, Position, Reading, ReadingRef, ReadingsPage, Void};
 use crate::domain::secret::StoredSecret;
 use crate::domain::silence::Silence;
@@ -284,10 +285,21 @@ pub(super) type TokenRow = (
     Option<String>,
     String,
     Option<String>,
+    Option<String>,
+    Option<String>,
+    Option<String>,
 );
 
+/// A token's owner as joined: its id and, while the user exists, their name.
+fn owner_of(id: Option<String>, name: Option<String>) -> Option<UserRef> {
+    Some(UserRef {
+        id: id?,
+        name: name?,
+    })
+}
+
 pub(super) fn token_from_row(
-    (id, name, role, sites, created_at, revoked_at): TokenRow,
+    (id, name, role, sites, created_at, revoked_at, owner, owner_name, last_used_at): TokenRow,
 ) -> StoreResult<TokenInfo> {
     Ok(TokenInfo {
         id,
@@ -296,15 +308,24 @@ pub(super) fn token_from_row(
         sites: parse_sites(sites)?,
         created_at: parse_time(&created_at)?,
         revoked_at: revoked_at.as_deref().map(parse_time).transpose()?,
+        owner: owner_of(owner, owner_name),
+        last_used_at: last_used_at.as_deref().map(parse_time).transpose()?,
     })
 }
 
-pub(super) type StoredTokenRow = (String, Option<String>, Vec<u8>);
+pub(super) type StoredTokenRow = (
+    String,
+    Option<String>,
+    Vec<u8>,
+    Option<String>,
+    Option<String>,
+);
 
 pub(super) fn stored_token_from_row(
-    (role, sites, hash): StoredTokenRow,
+    (role, sites, hash, owner, owner_name): StoredTokenRow,
 ) -> StoreResult<StoredToken> {
     Ok(StoredToken {
+        owner: owner_of(owner, owner_name),
         role: parse_text(&role)?,
         sites: parse_sites(sites)?,
         hash,

@@ -13,4 +13,5 @@ mod readings;
 mod silences;
 mod sites;
 mod tokens;
+mod users;
 mod webhooks;

@@ -120,6 +120,8 @@ impl TestApp {
         config.no_demo = true;
         // The test receivers are on loopback.
         config.alerts.webhook_allow_private = true;
+        // Sign-ins by the hundred; the production cost is the binary's default.
+        config.low_password_cost = true;
         config.addr = "127.0.0.1:0".into();
         configure(&mut config);
         Self::run(None, config).await

@@ -38,6 +38,7 @@ mod page_alarms;
 mod page_corrections;
 mod page_field;
 mod page_glance;
+mod people;
 mod postgres;
 mod serve_binary;
 mod service_access;

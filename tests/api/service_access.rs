@@ -15,7 +15,7 @@ fn a_reading() -> NewReading {
     }
 }
 
-fn a_plan() -> Plan {
+pub(crate) fn a_plan() -> Plan {
     Plan {
         steps: vec![PlanStep {
             hours: 6.0,
@@ -98,7 +98,7 @@ async fn a_viewer_may_read_but_cannot_post_a_reading_or_a_plan() {
         .await
         .error(StatusCode::FORBIDDEN);
     assert_eq!(refused.code, "forbidden");
-    assert!(refused.message.contains("engineer"), "{}", refused.message);
+    assert!(refused.message.contains("surveyor"), "{}", refused.message);
     app.put(&viewer, &format!("/api/v1/sites/{SITE}/plan"), &a_plan())
         .await
         .error(StatusCode::FORBIDDEN);

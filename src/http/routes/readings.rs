@@ -16,7 +16,7 @@ use crate::domain::site::SiteId;
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
 use crate::http::export::{Encoding, json_rows, paged};
-use crate::http::extract::{Authorized, Engineer, JsonBody, JsonOrCsv, Viewer};
+use crate::http::extract::{Authorized, JsonBody, JsonOrCsv, Surveyor, Viewer};
 use crate::http::readings_csv::{csv_header, csv_rows, import_rows};
 use crate::service::PAGE;
 
@@ -70,7 +70,7 @@ pub enum Posted {
     ))]
 async fn post_reading(
     State(app): State<AppState>,
-    auth: Authorized<Engineer>,
+    auth: Authorized<Surveyor>,
     Path(site): Path<SiteId>,
     body: JsonOrCsv<NewReading>,
 ) -> Result<(StatusCode, Json<Posted>), AppError> {
@@ -191,7 +191,7 @@ async fn get_reading(
     ))]
 async fn void_reading(
     State(app): State<AppState>,
-    auth: Authorized<Engineer>,
+    auth: Authorized<Surveyor>,
     Path((site, id)): Path<(SiteId, i64)>,
     JsonBody(input): JsonBody<VoidRequest>,
 ) -> Result<Json<Voided>, AppError> {

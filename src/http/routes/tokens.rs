@@ -26,7 +26,7 @@ async fn create_token(
     auth: Authorized<Admin>,
     JsonBody(new): JsonBody<NewToken>,
 ) -> Result<(StatusCode, Json<CreatedToken>), AppError> {
-    let created = app.service.create_token(new, auth.by()).await?;
+    let created = app.service.create_token(new, auth.caller()).await?;
     Ok((StatusCode::CREATED, Json(created)))
 }
 
@@ -48,6 +48,6 @@ async fn revoke_token(
     auth: Authorized<Admin>,
     Path(id): Path<String>,
 ) -> Result<StatusCode, AppError> {
-    app.service.revoke_token(&id, auth.by()).await?;
+    app.service.revoke_token(&id, auth.caller()).await?;
     Ok(StatusCode::NO_CONTENT)
 }

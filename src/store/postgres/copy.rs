@@ -4,7 +4,7 @@
 use sqlx::{AssertSqlSafe, PgConnection, Row};
 
 use super::PgStore;
-use crate::store::{Cell, StoreError, StoreResult, TABLES, Table};
+use crate::store::{Cell, NOT_COPIED, StoreError, StoreResult, TABLES, Table};
 
 impl PgStore {
     pub(super) async fn export_tables(&self) -> StoreResult<Vec<Table>> {
@@ -20,7 +20,10 @@ impl PgStore {
         )
         .fetch_all(&mut *tx)
         .await?;
-        if let Some(unknown) = present.iter().find(|t| !TABLES.contains(&t.as_str())) {
+        if let Some(unknown) = present
+            .iter()
+            .find(|t| !TABLES.contains(&t.as_str()) && !NOT_COPIED.contains(&t.as_str()))
+        {
             return Err(StoreError::Corrupt(format!(
                 "table {unknown} is not one the copy knows"
             )));

@@ -4,7 +4,7 @@
 use sqlx::{AssertSqlSafe, Row, SqliteConnection, TypeInfo, ValueRef};
 
 use super::{SqliteStore, begin_write};
-use crate::store::{Cell, StoreError, StoreResult, TABLES, Table};
+use crate::store::{Cell, NOT_COPIED, StoreError, StoreResult, TABLES, Table};
 
 impl SqliteStore {
     pub(super) async fn export_tables(&self) -> StoreResult<Vec<Table>> {
@@ -15,7 +15,10 @@ impl SqliteStore {
         )
         .fetch_all(&mut *tx)
         .await?;
-        if let Some(unknown) = present.iter().find(|t| !TABLES.contains(&t.as_str())) {
+        if let Some(unknown) = present
+            .iter()
+            .find(|t| !TABLES.contains(&t.as_str()) && !NOT_COPIED.contains(&t.as_str()))
+        {
             return Err(StoreError::Corrupt(format!(
                 "table {unknown} is not one the copy knows"
             )));

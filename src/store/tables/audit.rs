@@ -3,6 +3,7 @@
 use async_trait::async_trait;
 
 use crate::domain::audit::AuditEntry;
+use crate::domain::people::UserRef;
 use crate::domain::time::time_text;
 use crate::store::sql::{Elements, Sql, SqlWrite, sql};
 use crate::store::{AuditReads, AuditWrites, StoreResult};
@@ -20,23 +21,25 @@ impl<S: Sql> AuditReads for S {
         // the site's entries and those of no site each read as one range of it,
         // then merged: under `site_id = $1 OR site_id IS NULL` SQLite read every
         // entry of the site to keep the latest `$3` (a third of a second at a year).
-        let mut q = sql("SELECT id, at, by, action, target, detail FROM (
+        let mut q = sql(
+            "SELECT id, at, by, action, target, detail, user_id, user_name FROM (
                  SELECT * FROM (SELECT * FROM audit WHERE site_id = $1 AND id < $2
                                 ORDER BY id DESC LIMIT $3) site
                  UNION ALL
                  SELECT * FROM (SELECT * FROM audit WHERE site_id IS NULL AND id < $2
                                 ORDER BY id DESC LIMIT $3) other
-             ) a ORDER BY id DESC LIMIT $3");
+             ) a ORDER BY id DESC LIMIT $3",
+        );
         // A page's `LIMIT` decides between walking the index and sorting the rest.
         q.planned_for_its_values();
-        let rows: Vec<(i64, String, String, String, String, String)> = q
+        let rows: Vec<AuditRow> = q
             .bind(site_id)
             .bind(before.unwrap_or(i64::MAX))
             .bind(i64::from(limit))
             .fetch_all(self.conn())
             .await?;
         rows.into_iter()
-            .map(|(id, at, by, action, target, detail)| {
+            .map(|(id, at, by, action, target, detail, user_id, user_name)| {
                 Ok((
                     id,
                     AuditEntry {
@@ -45,12 +48,26 @@ impl<S: Sql> AuditReads for S {
                         action: parse_text(&action)?,
                         target,
                         detail,
+                        user: user_id
+                            .zip(user_name)
+                            .map(|(id, name)| UserRef { id, name }),
                     },
                 ))
             })
             .collect()
     }
 }
+
+type AuditRow = (
+    i64,
+    String,
+    String,
+    String,
+    String,
+    String,
+    Option<String>,
+    Option<String>,
+);
 
 /// Entries per INSERT, as one JSON array bound (see `tables::readings`).
 const ENTRIES_PER_INSERT: usize = 5_000;
@@ -76,14 +93,18 @@ impl<S: SqlWrite> AuditWrites for S {
                         e.by,
                         e.action.as_ref(),
                         e.target,
-                        e.detail
+                        e.detail,
+                        e.user.as_ref().map(|u| &u.id),
+                        e.user.as_ref().map(|u| &u.name)
                     ])
                 })
                 .collect();
-            let mut insert = sql("INSERT INTO audit (site_id, at, by, action, target, detail)
+            let mut insert = sql(
+                "INSERT INTO audit (site_id, at, by, action, target, detail, user_id, user_name)
                  SELECT $1, a.value ->> 0, a.value ->> 1, a.value ->> 2, a.value ->> 3,
-                        a.value ->> 4
-                 FROM ")
+                        a.value ->> 4, a.value ->> 5, a.value ->> 6
+                 FROM ",
+            )
             .bind(site_id);
             insert
                 .push_json_rows(Elements::Values, serde_json::to_string(&values)?)

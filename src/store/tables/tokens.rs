@@ -15,17 +15,23 @@ use crate::store::{StoreResult, TokenReads, TokenWrites};
 impl<S: Sql> TokenReads for S {
     async fn token(&mut self, id: &str) -> StoreResult<Option<StoredToken>> {
         let row: Option<StoredTokenRow> =
-            sql("SELECT role, sites, hash FROM tokens WHERE id = $1 AND revoked_at IS NULL")
-                .bind(id)
-                .fetch_optional(self.conn())
-                .await?;
+            // One whose owner was removed is dead, revoked or not.
+            sql("SELECT t.role, t.sites, t.hash, t.owner, u.name
+                 FROM tokens t LEFT JOIN users u ON u.id = t.owner
+                 WHERE t.id = $1 AND t.revoked_at IS NULL
+                   AND (t.owner IS NULL OR u.id IS NOT NULL)")
+            .bind(id)
+            .fetch_optional(self.conn())
+            .await?;
         row.map(stored_token_from_row).transpose()
     }
 
     async fn tokens(&mut self) -> StoreResult<Vec<TokenInfo>> {
         let rows: Vec<TokenRow> = sql(
-            "SELECT id, name, role, sites, created_at, revoked_at FROM tokens
-             ORDER BY created_at, id",
+            "SELECT t.id, t.name, t.role, t.sites, t.created_at, t.revoked_at, t.owner, u.name,
+                    t.last_used_at
+             FROM tokens t LEFT JOIN users u ON u.id = t.owner
+             ORDER BY t.created_at, t.id",
         )
         .fetch_all(self.conn())
         .await?;
@@ -43,8 +49,8 @@ impl<S: Sql> TokenReads for S {
 impl<S: SqlWrite> TokenWrites for S {
     async fn insert_token(&mut self, token: &TokenInfo, hash: &[u8]) -> StoreResult<()> {
         sql(
-            "INSERT INTO tokens (id, name, role, sites, hash, created_at)
-             VALUES ($1, $2, $3, $4, $5, $6)",
+            "INSERT INTO tokens (id, name, role, sites, hash, created_at, owner)
+             VALUES ($1, $2, $3, $4, $5, $6, $7)",
         )
         .bind(&token.id)
         .bind(&token.name)
@@ -52,8 +58,18 @@ impl<S: SqlWrite> TokenWrites for S {
         .bind(sites_text(token)?)
         .bind(hash)
         .bind(time_text(&token.created_at))
+        .bind(token.owner.as_ref().map(|o| o.id.clone()))
         .execute(self.conn())
         .await?;
+        Ok(())
+    }
+
+    async fn touch_token(&mut self, id: &str, at: DateTime<FixedOffset>) -> StoreResult<()> {
+        sql("UPDATE tokens SET last_used_at = $1 WHERE id = $2")
+            .bind(time_text(&at))
+            .bind(id)
+            .execute(self.conn())
+            .await?;
         Ok(())
     }
 

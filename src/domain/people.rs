@@ -1,0 +1,264 @@
+//! People (API.md, "People"): users with argon2id passwords and roles per site,
+//! and the sessions they sign in to.
+//!
+//! A session id is 256 random bits kept as its SHA-256, as a token's secret is;
+//! a password is a person's choice, so it gets argon2id's cost.
+
+use std::collections::BTreeMap;
+
+use argon2::password_hash::rand_core::OsRng;
+use argon2::password_hash::{PasswordHash, PasswordHasher, PasswordVerifier, SaltString};
+use argon2::{Algorithm, Argon2, Params, Version};
+use base64::Engine;
+use base64::engine::general_purpose::URL_SAFE_NO_PAD;
+use chrono::{DateTime, FixedOffset, TimeDelta};
+use serde::{Deserialize, Serialize};
+use utoipa::ToSchema;
+
+use super::access::Role;
+use super::site::check_id;
+use super::text::check_plain;
+use crate::model::ValidationError;
+
+/// The key of `Roles` that stands for every site.
+pub const EVERY_SITE: &str = "*";
+
+/// Roles per site: a site id, or `"*"` for every site, to a role.
+pub type Roles = BTreeMap<String, Role>;
+
+/// A session ends after this long without a request…
+pub const SESSION_IDLE: TimeDelta = TimeDelta::hours(12);
+/// …and this long after its sign-in, whatever.
+pub const SESSION_MAX: TimeDelta = TimeDelta::days(7);
+/// A session's last use is written at most this often.
+pub const SESSION_TOUCH: TimeDelta = TimeDelta::minutes(1);
+
+/// Who acted, as an audit entry and the records of alarms and readings name them.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+pub struct UserRef {
+    pub id: String,
+    pub name: String,
+}
+
+/// A user as the API shows them (never their password).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct User {
+    pub id: String,
+    pub name: String,
+    pub email: Option<String>,
+    /// Site id (or `"*"`: every site) to role.
+    #[schema(value_type = BTreeMap<String, Role>)]
+    pub roles: Roles,
+    pub created_at: DateTime<FixedOffset>,
+}
+
+impl User {
+    pub fn as_ref(&self) -> UserRef {
+        UserRef {
+            id: self.id.clone(),
+            name: self.name.clone(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct NewUser {
+    /// What they sign in with: 1 to 100 characters, no spaces at its ends.
+    pub name: String,
+    #[serde(default)]
+    pub email: Option<String>,
+    /// At least 8 characters; without one the user cannot sign in with a password.
+    #[serde(default)]
+    pub password: Option<String>,
+    #[serde(default)]
+    #[schema(value_type = BTreeMap<String, Role>)]
+    pub roles: Roles,
+}
+
+/// What `PATCH /users/{id}` changes: each field given replaces the stored one.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct UserPatch {
+    #[serde(default)]
+    pub email: Option<String>,
+    #[serde(default)]
+    pub password: Option<String>,
+    #[serde(default)]
+    #[schema(value_type = Option<BTreeMap<String, Role>>)]
+    pub roles: Option<Roles>,
+}
+
+pub fn checked_name(name: &str) -> Result<&str, ValidationError> {
+    let name = name.trim();
+    check_plain("name", name)?;
+    if name.is_empty() || name.chars().count() > 100 {
+        return Err(ValidationError::new("name", "must be 1 to 100 characters"));
+    }
+    Ok(name)
+}
+
+pub fn check_email(email: &str) -> Result<(), ValidationError> {
+    check_plain("email", email)?;
+    if email.chars().count() > 254 || !email.contains('@') {
+        return Err(ValidationError::new(
+            "email",
+            "must be an address with an @",
+        ));
+    }
+    Ok(())
+}
+
+pub fn check_password(password: &str) -> Result<(), ValidationError> {
+    let n = password.chars().count();
+    if !(8..=1024).contains(&n) {
+        return Err(ValidationError::new(
+            "password",
+            "must be 8 to 1024 characters",
+        ));
+    }
+    Ok(())
+}
+
+/// Each key `"*"` or a well-formed site id (whether the site exists is the
+/// service's to check).
+pub fn check_roles(roles: &Roles) -> Result<(), ValidationError> {
+    for site in roles.keys().filter(|k| *k != EVERY_SITE) {
+        check_id(site)
+            .map_err(|e| ValidationError::new("roles", format!("{site:?}: {}", e.message)))?;
+    }
+    Ok(())
+}
+
+/// The argon2id cost passwords are hashed with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PasswordCost {
+    /// The crate's defaults (19 MiB, two passes): production.
+    Default,
+    /// 1 MiB, one pass: for tests only, where hundreds of sign-ins run.
+    Low,
+}
+
+#[derive(Clone)]
+pub struct Passwords {
+    argon2: Argon2<'static>,
+    /// Verified against when no user has the name, so that a name's existence
+    /// does not show in the time of an answer.
+    decoy: String,
+}
+
+impl Passwords {
+    pub fn new(cost: PasswordCost) -> Self {
+        let params = match cost {
+            PasswordCost::Default => Params::default(),
+            PasswordCost::Low => Params::new(1024, 1, 1, None).unwrap_or_default(),
+        };
+        let argon2 = Argon2::new(Algorithm::Argon2id, Version::V0x13, params);
+        let mut passwords = Self {
+            argon2,
+            decoy: String::new(),
+        };
+        passwords.decoy = passwords.hash("decoy password");
+        passwords
+    }
+
+    /// The PHC string of `password` with a new salt.
+    pub fn hash(&self, password: &str) -> String {
+        let salt = SaltString::generate(&mut OsRng);
+        self.argon2
+            .hash_password(password.as_bytes(), &salt)
+            .map(|h| h.to_string())
+            // Only an output or salt of a length argon2 refuses fails; ours are fixed.
+            .unwrap_or_default()
+    }
+
+    /// Whether `password` is the one `stored` was made of; `None`: no user, or one
+    /// without a password (checked against the decoy all the same).
+    pub fn verify(&self, stored: Option<&str>, password: &str) -> bool {
+        let stored_hash = stored.unwrap_or(&self.decoy);
+        let matches = PasswordHash::new(stored_hash)
+            .is_ok_and(|h| self.argon2.verify_password(password.as_bytes(), &h).is_ok());
+        matches && stored.is_some()
+    }
+}
+
+/// A new session: `secret` goes into the cookie and the CSRF token is read back
+/// by the page; only the secret's hash is stored.
+pub struct NewSession {
+    pub secret: String,
+    pub csrf: String,
+}
+
+fn random_text() -> String {
+    URL_SAFE_NO_PAD.encode(rand::random::<[u8; 32]>())
+}
+
+impl NewSession {
+    pub fn new() -> Self {
+        Self {
+            secret: random_text(),
+            csrf: random_text(),
+        }
+    }
+}
+
+impl Default for NewSession {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// A stored session, as a request's check needs it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoredSession {
+    pub user: User,
+    pub csrf: String,
+    pub created_at: DateTime<FixedOffset>,
+    pub last_seen_at: DateTime<FixedOffset>,
+}
+
+impl StoredSession {
+    pub fn live_at(&self, now: DateTime<FixedOffset>) -> bool {
+        now - self.last_seen_at < SESSION_IDLE && now - self.created_at < SESSION_MAX
+    }
+}
+
+/// `GET /session`: who is signed in, and the token their writes carry.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct SessionInfo {
+    pub user: User,
+    /// Send as `X-CSRF-Token` with every write made with the session's cookie.
+    pub csrf_token: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SignIn {
+    pub name: String,
+    pub password: String,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_password_verifies_and_another_does_not() {
+        let passwords = Passwords::new(PasswordCost::Low);
+        let stored = passwords.hash("correct horse");
+        assert!(stored.starts_with("$argon2id$"));
+        assert!(passwords.verify(Some(&stored), "correct horse"));
+        assert!(!passwords.verify(Some(&stored), "wrong horse"));
+        assert!(!passwords.verify(None, "decoy password"));
+    }
+
+    #[test]
+    fn roles_name_every_site_or_a_site_id() {
+        let mut roles = Roles::new();
+        roles.insert("*".into(), Role::Viewer);
+        roles.insert("site-a".into(), Role::Surveyor);
+        assert_eq!(check_roles(&roles), Ok(()));
+        roles.insert("Bad Site".into(), Role::Admin);
+        assert_eq!(check_roles(&roles).unwrap_err().field, "roles");
+    }
+}

@@ -1,0 +1,345 @@
+//! People (API.md, "People"): users with roles per site, sessions with their
+//! cookie and CSRF token, tokens owned by a user, and the limits of sign-in.
+
+use caisson_watch::domain::access::{Role, TokenInfo};
+use caisson_watch::domain::people::{SessionInfo, User};
+use reqwest::{Method, StatusCode};
+use serde_json::{Value, json};
+
+use crate::helpers::{ADMIN, Reply, SITE, TestApp, hours_ago, reading};
+use crate::service_access::a_plan;
+
+const PASSWORD: &str = "correct horse battery";
+
+/// A user made by the admin, with `roles`.
+async fn user(app: &TestApp, name: &str, roles: Value) -> User {
+    let body = json!({"name": name, "password": PASSWORD, "roles": roles});
+    app.post(ADMIN, "/api/v1/users", &body)
+        .await
+        .expect(StatusCode::CREATED)
+}
+
+/// A browser's session: its cookie, and the CSRF token `GET /session` answers.
+struct Session {
+    cookie: String,
+    csrf: String,
+}
+
+async fn send(
+    app: &TestApp,
+    method: Method,
+    path: &str,
+    headers: &[(&str, &str)],
+    body: Option<Value>,
+) -> Reply {
+    let mut req = reqwest::Client::new().request(method, app.url(path));
+    for (name, value) in headers {
+        req = req.header(*name, *value);
+    }
+    if let Some(body) = body {
+        req = req.json(&body);
+    }
+    let res = req.send().await.unwrap();
+    Reply {
+        status: res.status(),
+        headers: res.headers().clone(),
+        body: res.text().await.unwrap(),
+    }
+}
+
+async fn try_sign_in(app: &TestApp, name: &str, password: &str) -> Reply {
+    let body = json!({"name": name, "password": password});
+    send(app, Method::POST, "/api/v1/session", &[], Some(body)).await
+}
+
+async fn sign_in(app: &TestApp, name: &str) -> Session {
+    let reply = try_sign_in(app, name, PASSWORD).await;
+    assert_eq!(reply.status, StatusCode::NO_CONTENT, "{}", reply.body);
+    let set = reply.headers["set-cookie"].to_str().unwrap().to_string();
+    for attribute in ["HttpOnly", "SameSite=Lax", "Path=/"] {
+        assert!(set.contains(attribute), "{set}");
+    }
+    assert!(!set.contains("Secure"), "plain HTTP: {set}");
+    let cookie = set.split(';').next().unwrap().to_string();
+    let info: SessionInfo = send(
+        app,
+        Method::GET,
+        "/api/v1/session",
+        &[("cookie", &cookie)],
+        None,
+    )
+    .await
+    .expect(StatusCode::OK);
+    assert_eq!(info.user.name, name);
+    Session {
+        cookie,
+        csrf: info.csrf_token,
+    }
+}
+
+impl Session {
+    async fn send(&self, app: &TestApp, method: Method, path: &str, body: Option<Value>) -> Reply {
+        let headers = [
+            ("cookie", self.cookie.as_str()),
+            ("x-csrf-token", &self.csrf),
+        ];
+        send(app, method, path, &headers, body).await
+    }
+}
+
+#[tokio::test]
+async fn the_first_start_makes_an_admin_user_beside_the_admin_token() {
+    let app = TestApp::start().await;
+    let users: Vec<User> = app.get(ADMIN, "/api/v1/users").await.expect(StatusCode::OK);
+    assert_eq!(users.len(), 1);
+    assert_eq!(users[0].name, "admin");
+    assert_eq!(users[0].roles["*"], Role::Admin);
+    let tokens: Vec<TokenInfo> = app
+        .get(ADMIN, "/api/v1/tokens")
+        .await
+        .expect(StatusCode::OK);
+    assert_eq!(
+        tokens[0].owner.as_ref().map(|o| &o.name),
+        Some(&users[0].name)
+    );
+}
+
+#[tokio::test]
+async fn a_user_is_engineer_on_one_site_and_viewer_on_another() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    app.post(
+        ADMIN,
+        "/api/v1/sites?id=other-site",
+        &crate::helpers::site_config(),
+    )
+    .await
+    .expect::<Value>(StatusCode::CREATED);
+    // A plan is of a site with readings.
+    app.record(&reading(hours_ago(1.0), 4.0)).await;
+    let made = user(
+        &app,
+        "wang",
+        json!({SITE: "engineer", "other-site": "viewer"}),
+    )
+    .await;
+    assert_eq!(
+        app.get(ADMIN, &format!("/api/v1/users/{}", made.id))
+            .await
+            .expect::<User>(StatusCode::OK),
+        made
+    );
+    let wang = sign_in(&app, "wang").await;
+    let plan = serde_json::to_value(a_plan()).unwrap();
+    let put = |site: &'static str| {
+        let (wang, plan) = (&wang, plan.clone());
+        let app = &app;
+        async move {
+            wang.send(
+                app,
+                Method::PUT,
+                &format!("/api/v1/sites/{site}/plan"),
+                Some(plan),
+            )
+            .await
+            .status
+        }
+    };
+    assert_eq!(put(SITE).await, StatusCode::OK);
+    assert_eq!(put("other-site").await, StatusCode::FORBIDDEN);
+    let sites: Vec<Value> = wang
+        .send(&app, Method::GET, "/api/v1/sites", None)
+        .await
+        .expect(StatusCode::OK);
+    assert_eq!(sites.len(), 2);
+    // An admin's change of roles holds from the next request.
+    app.send(
+        Method::PATCH,
+        &format!("/api/v1/users/{}", made.id),
+        Some(ADMIN),
+        Some(json!({"roles": {"other-site": "viewer"}}).to_string()),
+        None,
+    )
+    .await
+    .expect::<User>(StatusCode::OK);
+    assert_eq!(put(SITE).await, StatusCode::FORBIDDEN);
+    let unknown = app
+        .post(
+            ADMIN,
+            "/api/v1/users",
+            &json!({"name": "li", "roles": {"no-such-site": "viewer"}}),
+        )
+        .await
+        .error(StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(unknown.field.as_deref(), Some("roles"));
+    app.post(
+        ADMIN,
+        "/api/v1/users",
+        &json!({"name": "wang", "roles": {}}),
+    )
+    .await
+    .error(StatusCode::CONFLICT);
+}
+
+#[tokio::test]
+async fn a_surveyor_posts_readings_but_does_not_plan() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    user(&app, "zhao", json!({"*": "surveyor"})).await;
+    let zhao = sign_in(&app, "zhao").await;
+    let posted = zhao
+        .send(
+            &app,
+            Method::POST,
+            &format!("/api/v1/sites/{SITE}/readings"),
+            Some(serde_json::to_value(reading(hours_ago(1.0), 4.0)).unwrap()),
+        )
+        .await;
+    assert_eq!(posted.status, StatusCode::CREATED, "{}", posted.body);
+    let plan = serde_json::to_value(a_plan()).unwrap();
+    let refused = zhao
+        .send(
+            &app,
+            Method::PUT,
+            &format!("/api/v1/sites/{SITE}/plan"),
+            Some(plan),
+        )
+        .await
+        .error(StatusCode::FORBIDDEN);
+    assert!(refused.message.contains("engineer"), "{}", refused.message);
+}
+
+#[tokio::test]
+async fn a_cookie_write_needs_the_csrf_token_and_a_read_does_not() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    user(&app, "qian", json!({"*": "engineer"})).await;
+    let qian = sign_in(&app, "qian").await;
+    let cookie = [("cookie", qian.cookie.as_str())];
+    let path = format!("/api/v1/sites/{SITE}/readings");
+    let body = serde_json::to_value(reading(hours_ago(1.0), 4.0)).unwrap();
+    let refused = send(&app, Method::POST, &path, &cookie, Some(body.clone()))
+        .await
+        .error(StatusCode::FORBIDDEN);
+    assert!(
+        refused.message.contains("X-CSRF-Token"),
+        "{}",
+        refused.message
+    );
+    let wrong = [("cookie", qian.cookie.as_str()), ("x-csrf-token", "guess")];
+    send(&app, Method::POST, &path, &wrong, Some(body))
+        .await
+        .error(StatusCode::FORBIDDEN);
+    assert!(app.readings().await.is_empty());
+    send(&app, Method::GET, &path, &cookie, None)
+        .await
+        .expect::<Value>(StatusCode::OK);
+}
+
+#[tokio::test]
+async fn signing_out_ends_the_session_and_an_admin_signs_a_user_out_everywhere() {
+    let app = TestApp::start().await;
+    let made = user(&app, "sun", json!({"*": "viewer"})).await;
+    let (tablet, office) = (sign_in(&app, "sun").await, sign_in(&app, "sun").await);
+    assert_ne!(tablet.cookie, office.cookie, "a new id at each sign-in");
+    let reply = tablet
+        .send(&app, Method::DELETE, "/api/v1/session", None)
+        .await;
+    assert_eq!(reply.status, StatusCode::NO_CONTENT, "{}", reply.body);
+    assert!(
+        reply.headers["set-cookie"]
+            .to_str()
+            .unwrap()
+            .contains("Max-Age=0")
+    );
+    let sites = |s: &Session| {
+        let cookie = s.cookie.clone();
+        let app = &app;
+        async move {
+            send(
+                app,
+                Method::GET,
+                "/api/v1/sites",
+                &[("cookie", &cookie)],
+                None,
+            )
+            .await
+            .status
+        }
+    };
+    assert_eq!(sites(&tablet).await, StatusCode::UNAUTHORIZED);
+    assert_eq!(sites(&office).await, StatusCode::OK);
+    let ended = app
+        .delete(ADMIN, &format!("/api/v1/users/{}/sessions", made.id))
+        .await;
+    assert_eq!(ended.status, StatusCode::NO_CONTENT, "{}", ended.body);
+    assert_eq!(sites(&office).await, StatusCode::UNAUTHORIZED);
+}
+
+#[tokio::test]
+async fn a_token_owned_by_a_user_is_listed_with_its_last_use_and_dies_with_them() {
+    let app = TestApp::start().await;
+    let made = user(&app, "zhou", json!({"*": "engineer"})).await;
+    let created: Value = app
+        .post(
+            ADMIN,
+            "/api/v1/tokens",
+            &json!({"name": "zhou's logger", "role": "surveyor", "owner": made.id}),
+        )
+        .await
+        .expect(StatusCode::CREATED);
+    let token = created["token"].as_str().unwrap();
+    app.get(token, "/api/v1/sites")
+        .await
+        .expect::<Value>(StatusCode::OK);
+    let listed = crate::helpers::eventually(
+        std::time::Duration::from_secs(5),
+        "the token's last use is listed",
+        || async {
+            let tokens: Vec<TokenInfo> = app
+                .get(ADMIN, "/api/v1/tokens")
+                .await
+                .expect(StatusCode::OK);
+            tokens
+                .into_iter()
+                .find(|t| t.last_used_at.is_some() && t.name == "zhou's logger")
+        },
+    )
+    .await;
+    assert_eq!(listed.owner.map(|o| o.id), Some(made.id.clone()));
+    let removed = app
+        .delete(ADMIN, &format!("/api/v1/users/{}", made.id))
+        .await;
+    assert_eq!(removed.status, StatusCode::NO_CONTENT, "{}", removed.body);
+    app.get(token, "/api/v1/sites")
+        .await
+        .error(StatusCode::UNAUTHORIZED);
+    app.get(ADMIN, &format!("/api/v1/users/{}", made.id))
+        .await
+        .error(StatusCode::NOT_FOUND);
+}
+
+#[tokio::test]
+async fn failed_sign_ins_lock_their_account_and_never_another_accounts_right_password() {
+    let app = TestApp::start().await;
+    user(&app, "wu", json!({"*": "viewer"})).await;
+    user(&app, "zheng", json!({"*": "viewer"})).await;
+    for _ in 0..20 {
+        try_sign_in(&app, "wu", "a wrong guess")
+            .await
+            .error(StatusCode::UNAUTHORIZED);
+    }
+    // The account is limited, whatever the password, and so is this address's
+    // wrong guess at another account…
+    try_sign_in(&app, "wu", PASSWORD)
+        .await
+        .error(StatusCode::TOO_MANY_REQUESTS);
+    try_sign_in(&app, "zheng", "another guess")
+        .await
+        .error(StatusCode::TOO_MANY_REQUESTS);
+    // …but a right password for another account is accepted, as a valid token is.
+    sign_in(&app, "zheng").await;
+    app.get(ADMIN, "/api/v1/sites")
+        .await
+        .expect::<Value>(StatusCode::OK);
+}
