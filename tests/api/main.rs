@@ -40,6 +40,7 @@ mod page_field;
 mod page_glance;
 mod people;
 mod postgres;
+mod route_roles;
 mod serve_binary;
 mod service_access;
 mod service_back_analysis;
