@@ -95,7 +95,8 @@ pub struct AuditEntry {
     pub target: String,
     pub detail: String,
     /// The person who acted, directly or through a token they own; `null` for a
-    /// feed, the service itself or a token without an owner.
+    /// feed, the service itself or a token without an owner. Written by the store
+    /// from `by`.
     pub user: Option<UserRef>,
 }
 
@@ -115,12 +116,6 @@ impl AuditEntry {
             detail: detail.into(),
             user: None,
         }
-    }
-
-    /// The entry, naming the person who acted.
-    pub fn by_user(mut self, user: Option<UserRef>) -> Self {
-        self.user = user;
-        self
     }
 }
 

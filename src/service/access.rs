@@ -137,8 +137,7 @@ impl Service {
                 Action::TokenCreated,
                 &issued.id,
                 format!("{name} ({}{scope})", new.role),
-            )
-            .by_user(by.user.clone());
+            );
             tx.record_audit(None, &entry).await?;
             tx.commit().await?;
             tracing::info!(token = %issued.id, role = %new.role, "token created");
@@ -168,8 +167,7 @@ impl Service {
                 let mut tx = service.store.write().await?;
                 let now = time::now();
                 let revoked = tx.revoke_token(&token_id, now).await?;
-                let entry = AuditEntry::new(now, &by.id, Action::TokenRevoked, &token_id, "")
-                    .by_user(by.user.clone());
+                let entry = AuditEntry::new(now, &by.id, Action::TokenRevoked, &token_id, "");
                 tx.record_audit(None, &entry).await?;
                 tx.commit().await?;
                 Ok(revoked)

@@ -51,7 +51,6 @@ pub(super) async fn insert_user(
     tx: &mut dyn Writes,
     user: &User,
     password_hash: Option<&str>,
-    by: &Caller,
 ) -> ServiceResult<()> {
     if tx.user_by_name(&user.name).await?.is_some() {
         return Err(ServiceError::Conflict(format!(
@@ -60,16 +59,6 @@ pub(super) async fn insert_user(
         )));
     }
     tx.insert_user(user, password_hash).await?;
-    let roles = serde_json::to_string(&user.roles).map_err(anyhow::Error::from)?;
-    let entry = AuditEntry::new(
-        user.created_at,
-        &by.id,
-        Action::UserCreated,
-        &user.id,
-        format!("{} {roles}", user.name),
-    )
-    .by_user(by.user.clone());
-    tx.record_audit(None, &entry).await?;
     Ok(())
 }
 
@@ -107,7 +96,17 @@ impl Service {
         self.detached(async move {
             let mut tx = service.store.write().await?;
             check_sites(&mut *tx, &created.roles).await?;
-            insert_user(&mut *tx, &created, password_hash.as_deref(), &by).await?;
+            insert_user(&mut *tx, &created, password_hash.as_deref()).await?;
+            let roles = serde_json::to_string(&created.roles).map_err(anyhow::Error::from)?;
+            let detail = format!("{} {roles}", created.name);
+            let entry = AuditEntry::new(
+                created.created_at,
+                &by.id,
+                Action::UserCreated,
+                &created.id,
+                detail,
+            );
+            tx.record_audit(None, &entry).await?;
             tx.commit().await?;
             Ok(())
         })
@@ -175,8 +174,7 @@ impl Service {
                 Action::UserChanged,
                 &user.id,
                 changed.join(" "),
-            )
-            .by_user(by.user.clone());
+            );
             tx.record_audit(None, &entry).await?;
             tx.commit().await?;
             Ok(user)
@@ -192,8 +190,7 @@ impl Service {
                 let mut tx = service.store.write().await?;
                 let now = time::now();
                 let removed = tx.delete_user(&user_id, now).await?;
-                let entry = AuditEntry::new(now, &by.id, Action::UserRemoved, &user_id, "")
-                    .by_user(by.user.clone());
+                let entry = AuditEntry::new(now, &by.id, Action::UserRemoved, &user_id, "");
                 tx.record_audit(None, &entry).await?;
                 tx.commit().await?;
                 Ok(removed)
@@ -223,8 +220,7 @@ impl Service {
                 Action::SessionsEnded,
                 &user_id,
                 format!("{ended} sessions"),
-            )
-            .by_user(by.user.clone());
+            );
             tx.record_audit(None, &entry).await?;
             tx.commit().await?;
             Ok(())

@@ -12,7 +12,7 @@ use serde::Deserialize;
 
 use super::prediction::{With, predict, store};
 use super::{Service, access, people, readings, sites};
-use crate::domain::access::{Caller, Role};
+use crate::domain::access::Role;
 use crate::domain::people::{EVERY_SITE, Roles, User};
 use crate::domain::reading::{ChamberVolume, NewReading};
 use crate::domain::site::SiteId;
@@ -107,12 +107,7 @@ impl Service {
             roles: Roles::from([(EVERY_SITE.to_string(), Role::Admin)]),
             created_at: now,
         };
-        let seeder = Caller {
-            id: SEEDER.into(),
-            user: None,
-            roles: Roles::new(),
-        };
-        people::insert_user(&mut *tx, &user, Some(&password_hash), &seeder).await?;
+        people::insert_user(&mut *tx, &user, Some(&password_hash)).await?;
         let admin = access::issue(
             &mut *tx,
             "admin (first start)",

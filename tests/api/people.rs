@@ -207,6 +207,23 @@ async fn a_surveyor_posts_readings_but_does_not_plan() {
         .await
         .error(StatusCode::FORBIDDEN);
     assert!(refused.message.contains("engineer"), "{}", refused.message);
+    // The trail names the person, and `by` says what it said: the session here,
+    // the admin's token (of no one) for the site.
+    let audit: Vec<Value> = app
+        .get(ADMIN, &format!("/api/v1/sites/{SITE}/audit"))
+        .await
+        .expect(StatusCode::OK);
+    let recorded = audit
+        .iter()
+        .find(|e| e["action"] == "reading.recorded")
+        .unwrap();
+    assert_eq!(recorded["user"]["name"], "zhao");
+    assert_eq!(recorded["by"], "user:zhao");
+    let created = audit
+        .iter()
+        .find(|e| e["action"] == "site.created")
+        .unwrap();
+    assert_eq!(created["user"], Value::Null);
 }
 
 #[tokio::test]
@@ -307,6 +324,10 @@ async fn a_token_owned_by_a_user_is_listed_with_its_last_use_and_dies_with_them(
     )
     .await;
     assert_eq!(listed.owner.map(|o| o.id), Some(made.id.clone()));
+    app.create_site().await;
+    app.post_reading(token, &reading(hours_ago(1.0), 4.0))
+        .await
+        .expect::<Value>(StatusCode::CREATED);
     let removed = app
         .delete(ADMIN, &format!("/api/v1/users/{}", made.id))
         .await;
@@ -317,6 +338,26 @@ async fn a_token_owned_by_a_user_is_listed_with_its_last_use_and_dies_with_them(
     app.get(ADMIN, &format!("/api/v1/users/{}", made.id))
         .await
         .error(StatusCode::NOT_FOUND);
+    // What they did through it still names them.
+    let audit: Vec<Value> = app
+        .get(ADMIN, &format!("/api/v1/sites/{SITE}/audit"))
+        .await
+        .expect(StatusCode::OK);
+    let recorded = audit
+        .iter()
+        .find(|e| e["action"] == "reading.recorded")
+        .unwrap();
+    assert_eq!(recorded["user"]["name"], "zhou");
+    assert_eq!(recorded["by"], listed.id);
+    let removed = audit
+        .iter()
+        .find(|e| e["action"] == "user.removed")
+        .unwrap();
+    assert_eq!(
+        removed["user"],
+        Value::Null,
+        "the environment's admin token"
+    );
 }
 
 #[tokio::test]

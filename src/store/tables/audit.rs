@@ -93,22 +93,27 @@ impl<S: SqlWrite> AuditWrites for S {
                         e.by,
                         e.action.as_ref(),
                         e.target,
-                        e.detail,
-                        e.user.as_ref().map(|u| &u.id),
-                        e.user.as_ref().map(|u| &u.name)
+                        e.detail
                     ])
                 })
                 .collect();
             let mut insert = sql(
                 "INSERT INTO audit (site_id, at, by, action, target, detail, user_id, user_name)
                  SELECT $1, a.value ->> 0, a.value ->> 1, a.value ->> 2, a.value ->> 3,
-                        a.value ->> 4, a.value ->> 5, a.value ->> 6
+                        a.value ->> 4, u.id, u.name
                  FROM ",
             )
             .bind(site_id);
             insert
                 .push_json_rows(Elements::Values, serde_json::to_string(&values)?)
-                .push(" a ORDER BY a.key");
+                // Who acted, as `by` names them now: the owner of its token, or the
+                // user of its session (`user:<name>`); kept should they be removed.
+                .push(
+                    " a LEFT JOIN users u
+                       ON u.id = (SELECT t.owner FROM tokens t WHERE t.id = a.value ->> 1)
+                       OR 'user:' || u.name = a.value ->> 1
+                     ORDER BY a.key",
+                );
             insert.execute(self.conn()).await?;
         }
         Ok(())
