@@ -7,11 +7,15 @@ import { clock, dateTime, has, lang, num, t, translatePage } from './i18n.js';
 export { dateTime as when, lang, num as fixed, t };
 
 const TOKEN_KEY = 'caisson-watch.token';
+// Who is signed in with a session cookie (their name), and the CSRF token their
+// writes carry (API.md, "People").
+const USER_KEY = 'caisson-watch.user';
+const CSRF_KEY = 'caisson-watch.csrf';
 // When the page last lost the server (ISO), kept across reloads while offline.
 const OFFLINE_KEY = 'caisson-watch.offline-since';
 // Everything the tablet keeps for the signed-in user starts with this (the
 // language choice does not, and survives a sign-out).
-const USER_PREFIXES = [TOKEN_KEY, OFFLINE_KEY, 'caisson-watch.outbox.'];
+const USER_PREFIXES = [TOKEN_KEY, USER_KEY, CSRF_KEY, OFFLINE_KEY, 'caisson-watch.outbox.'];
 // Of the service worker (sw.js): cached API answers.
 const API_CACHE = 'caisson-watch-api';
 
@@ -25,6 +29,16 @@ export function token() {
     history.replaceState(null, '', location.pathname + location.search);
   }
   return localStorage.getItem(TOKEN_KEY);
+}
+
+/** The name of the person signed in with a session, or null (a token, or no one). */
+export function currentUser() {
+  return token() ? null : localStorage.getItem(USER_KEY);
+}
+
+/** Whether the tablet holds a token or a session to ask the server with. */
+export function signedIn() {
+  return Boolean(token() || localStorage.getItem(USER_KEY));
 }
 
 /** The server answered with an error: `{status, code, message, field}`. */
@@ -94,7 +108,11 @@ export function poll(path) {
 }
 
 export async function api(path, { method = 'GET', body, accept = 'application/json', conditional = false } = {}) {
-  const headers = { Authorization: `Bearer ${token()}`, Accept: accept };
+  const headers = { Accept: accept };
+  // A token when one is kept; else the session's cookie goes by itself, and a
+  // write carries the session's CSRF token.
+  if (token()) headers.Authorization = `Bearer ${token()}`;
+  else if (method !== 'GET') headers['X-CSRF-Token'] = localStorage.getItem(CSRF_KEY) ?? '';
   if (body !== undefined) headers['Content-Type'] = 'application/json';
   const kept = conditional ? polled.get(path) : undefined;
   if (kept) headers['If-None-Match'] = kept.etag;
@@ -151,28 +169,78 @@ export async function startPage() {
   });
 }
 
-// The sign-in form, shown when there is no token or the server refuses it.
+// The sign-in form, shown when no one is signed in, the server refuses who is, or
+// someone else takes the tablet over: a name and a password, or else a token.
+// Signing in as someone else keeps the readings waiting to be sent, each with
+// who typed it.
 export function showSignIn(message) {
   const box = document.getElementById('sign-in');
+  // Shown already (a poll or a retry refused again): what is being typed stays.
+  if (!box.hidden && box.querySelector('form')) {
+    box.querySelector('form p').textContent = message;
+    return;
+  }
   box.hidden = false;
   box.innerHTML = `
     <form class="panel">
       <h2>${escape(t('sign_in.title'))}</h2>
       <p>${escape(message)}</p>
       <div class="field">
-        <label for="token-input">${escape(t('sign_in.token'))}</label>
-        <input id="token-input" name="token" type="password" autocomplete="off" required>
+        <label for="name-input">${escape(t('sign_in.name'))}</label>
+        <input id="name-input" name="name" autocomplete="username">
       </div>
+      <div class="field">
+        <label for="password-input">${escape(t('sign_in.password'))}</label>
+        <input id="password-input" name="password" type="password" autocomplete="current-password">
+      </div>
+      <div class="field">
+        <label for="token-input">${escape(t('sign_in.token'))}</label>
+        <input id="token-input" name="token" type="password" autocomplete="off">
+      </div>
+      <p class="sign-in-error" role="alert"></p>
       <button type="submit" class="primary">${escape(t('sign_in.submit'))}</button>
     </form>`;
-  box.querySelector('form').addEventListener('submit', (ev) => {
+  box.querySelector('form').addEventListener('submit', async (ev) => {
     ev.preventDefault();
-    const value = box.querySelector('input').value.trim();
-    if (value) {
-      localStorage.setItem(TOKEN_KEY, value);
+    const value = (name) => box.querySelector(`[name=${name}]`).value.trim();
+    try {
+      if (value('name')) await signInAs(value('name'), box.querySelector('[name=password]').value);
+      else if (value('token')) localStorage.setItem(TOKEN_KEY, value('token'));
+      else return;
       location.reload();
+    } catch (e) {
+      box.querySelector('.sign-in-error').textContent = explain(e);
     }
   });
+}
+
+/** Signs in to a session and keeps who it is and its CSRF token; a kept token
+ * gives way to the person. */
+async function signInAs(name, password) {
+  const res = await fetch('/api/v1/session', {
+    method: 'POST',
+    headers: { 'Content-Type': 'application/json', Accept: 'application/json' },
+    body: JSON.stringify({ name, password }),
+    cache: 'no-store',
+  });
+  if (!res.ok) {
+    const detail = await res.json().then((b) => b.error ?? {}, () => ({}));
+    throw new ApiError(res.status, detail);
+  }
+  localStorage.removeItem(TOKEN_KEY);
+  const session = await api('/session');
+  localStorage.setItem(USER_KEY, session.user.name);
+  localStorage.setItem(CSRF_KEY, session.csrf_token);
+}
+
+/** "Change user": another person signs in on this tablet; nothing it keeps is lost. */
+export function wireSwitchUser() {
+  const button = document.getElementById('switch-user');
+  if (!button) return;
+  const who = currentUser();
+  button.hidden = !signedIn();
+  button.textContent = who ? t('sign_in.switch_from', { name: who }) : t('sign_in.switch');
+  button.addEventListener('click', () => showSignIn(t('sign_in.switch_hint')));
 }
 
 /** Readings kept on this tablet and never stored by the server, over all sites:
@@ -194,11 +262,14 @@ function unsentReadings() {
  * not sent (after a confirmation naming how many), the answers kept for offline
  * use. The page's own files and the language choice stay. */
 export function wireSignOut() {
+  wireSwitchUser();
   const button = document.getElementById('sign-out');
-  button.hidden = !localStorage.getItem(TOKEN_KEY);
+  button.hidden = !signedIn();
   button.addEventListener('click', async () => {
     const n = unsentReadings();
     if (n > 0 && !confirm(t('sign_out.confirm_unsent', { n }))) return;
+    // The session ends on the server too; offline, its cookie is cleared by expiry.
+    if (currentUser()) await api('/session', { method: 'DELETE' }).catch(() => {});
     for (const key of Object.keys(localStorage)) {
       if (USER_PREFIXES.some((prefix) => key.startsWith(prefix))) localStorage.removeItem(key);
     }

@@ -3,7 +3,7 @@
 
 import {
   age, alertText, api, ApiError, chartPath, escape, explain, fixed, ksLevel, openAlerts, poll, showSignIn,
-  startPage, t, token, wireSignOut,
+  startPage, t, signedIn, wireSignOut,
 } from './common.js';
 
 const POLL_MS = 30000;
@@ -67,7 +67,7 @@ async function refresh() {
 }
 
 await startPage();
-if (!token()) {
+if (!signedIn()) {
   showSignIn(t('sign_in.hint'));
   document.getElementById('page-status').textContent = '';
 } else {

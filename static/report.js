@@ -4,7 +4,7 @@
 
 import {
   alertText, api, ApiError, el, escape, explain, fixed, kindName, ksLevel, levelName, recordText, showSignIn,
-  startPage, t, token, when, wireSignOut,
+  startPage, t, signedIn, when, wireSignOut,
 } from './common.js';
 import { showChart } from './chart.js';
 import { drawPlan } from './plan.js';
@@ -146,7 +146,7 @@ async function load() {
 }
 
 await startPage();
-if (!token()) {
+if (!signedIn()) {
   showSignIn(t('sign_in.hint'));
   status('');
 } else {

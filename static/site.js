@@ -3,7 +3,7 @@
 
 import {
   age, alertText, api, ApiError, el, escape, explain, fixed, kindName, ksLevel, levelName, levelText,
-  Offline, poll, recordText, showSignIn, startPage, t, token, when, wireSignOut,
+  Offline, poll, recordText, showSignIn, signedIn, startPage, t, when, wireSignOut, currentUser,
 } from './common.js';
 import { showChart } from './chart.js';
 import { drawPlan } from './plan.js';
@@ -34,10 +34,13 @@ function status(text) {
 }
 
 function renderOutbox() {
-  const n = outbox.items().length;
+  const items = outbox.items();
+  const n = items.length;
   const pill = $('outbox-count');
   pill.hidden = n === 0;
-  pill.textContent = t('outbox.waiting', { n });
+  // Whose readings wait for them to sign in again.
+  const others = [...new Set(items.map((i) => i.user).filter((u) => u && u !== currentUser()))];
+  pill.textContent = [t('outbox.waiting', { n }), ...others.map((name) => t('outbox.typed_by', { name }))].join(' · ');
   if (site) renderTotals();
 }
 
@@ -398,7 +401,7 @@ function submit(form) {
     return;
   }
   // Kept on the tablet before anything is sent: a dropped connection loses nothing.
-  outbox.add({ reading: built, fields });
+  outbox.add({ reading: built, fields, user: currentUser() });
   correcting = null;
   form.reset();
   formStatus(t('form.saved_sending'));
@@ -415,13 +418,17 @@ async function flush() {
   let refused = 0;
   try {
     for (const item of outbox.items()) {
+      // Sent as the one who typed it: another person's reading waits for them.
+      if (item.user && item.user !== currentUser()) continue;
       try {
         await api(`${sitePath}/readings`, { method: 'POST', body: item.reading });
         outbox.remove(item.reading.client_id);
         sent += 1;
       } catch (e) {
-        // Kept for later: no answer, a server fault, or a token that may not post yet.
-        if (e instanceof Offline || !(e instanceof ApiError) || e.status >= 500 || [401, 403, 408, 429].includes(e.status)) {
+        // Kept for later: no answer, a server fault, or a token that may not post
+        // yet. A person's rights gone (403) refuse their reading, visibly.
+        const forbiddenToToken = e.status === 403 && !item.user;
+        if (e instanceof Offline || !(e instanceof ApiError) || e.status >= 500 || forbiddenToToken || [401, 408, 429].includes(e.status)) {
           formStatus(t('form.not_sent_yet', { why: explain(e) }), 'caution');
           if (e.status === 401) showSignIn(explain(e));
           break;
@@ -477,7 +484,7 @@ function renderRefused() {
   const refused = outbox.refused();
   $('refused').hidden = refused.length === 0;
   $('refused-list').innerHTML = refused.map((item) => `<li data-client-id="${escape(item.reading.client_id)}">
-      <span class="what">${escape(readingText(item.reading))}</span>
+      <span class="what">${escape(readingText(item.reading))}${item.user ? ` (${escape(item.user)})` : ''}</span>
       <button type="button" data-act="fix">${escape(t('refused.fix'))}</button>
       <button type="button" data-act="discard">${escape(t('refused.discard'))}</button>
       <span class="why">${escape(explainRefusal(item.error))}</span></li>`).join('');
@@ -546,7 +553,7 @@ function askWhy(li, r) {
 // --- Start -----------------------------------------------------------------------
 
 await startPage();
-if (!token()) {
+if (!signedIn()) {
   showSignIn(t('sign_in.hint'));
   status('');
 } else {

@@ -6,6 +6,9 @@ use caisson_watch::domain::people::{SessionInfo, User};
 use reqwest::{Method, StatusCode};
 use serde_json::{Value, json};
 
+use crate::helpers::browser::{
+    click, displayed, text, type_into, wait_for, wait_for_text, with_browser,
+};
 use crate::helpers::{ADMIN, Reply, SITE, TestApp, hours_ago, reading};
 use crate::service_access::a_plan;
 
@@ -383,4 +386,85 @@ async fn failed_sign_ins_lock_their_account_and_never_another_accounts_right_pas
     app.get(ADMIN, "/api/v1/sites")
         .await
         .expect::<Value>(StatusCode::OK);
+}
+
+/// Waits until the text of `css` holds `part`.
+async fn wait_for_part(browser: &fantoccini::Client, css: &str, part: &str) {
+    wait_for(&format!("{css} to hold {part:?}"), async || {
+        text(browser, css).await.contains(part).then_some(())
+    })
+    .await;
+}
+
+/// Fills the page's sign-in form with a name and the password, and sends it.
+async fn sign_in_on_the_page(browser: &fantoccini::Client, name: &str) {
+    use fantoccini::Locator;
+    let field = wait_for("the sign-in form", async || {
+        browser
+            .find(Locator::Css("#sign-in [name=name]"))
+            .await
+            .ok()
+    })
+    .await;
+    field.send_keys(name).await.unwrap();
+    let password = browser
+        .find(Locator::Css("#sign-in [name=password]"))
+        .await
+        .unwrap();
+    password.send_keys(PASSWORD).await.unwrap();
+    click(browser, "#sign-in button[type=submit]").await;
+}
+
+#[tokio::test]
+async fn a_crew_hands_the_tablet_over_and_each_queued_reading_goes_as_who_typed_it() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    app.record(&reading(hours_ago(1.0), 4.0)).await;
+    let li = user(&app, "li", json!({"*": "surveyor"})).await;
+    user(&app, "chen", json!({"*": "surveyor"})).await;
+    let page = app.url(&format!("/sites/{SITE}"));
+    with_browser(|browser| async move {
+        browser.goto(&page).await.unwrap();
+        sign_in_on_the_page(&browser, "li").await;
+        wait_for_text(&browser, "#current-depth", "4.00 m").await;
+        wait_for_text(&browser, "#switch-user", "Change user (li)").await;
+
+        // Li's session ends (an admin's sign-out); what she types then waits.
+        app.delete(ADMIN, &format!("/api/v1/users/{}/sessions", li.id))
+            .await;
+        type_into(&browser, "depth_m", "14.5").await;
+        type_into(&browser, "level_ns_mm", "0").await;
+        type_into(&browser, "level_ew_mm", "0").await;
+        type_into(&browser, "note", "typed by li").await;
+        click(&browser, "#reading-form button[type=submit]").await;
+        wait_for_text(&browser, "#outbox-count", "Waiting to send: 1").await;
+
+        // Chen takes the tablet over: li's reading stays, not sent as his.
+        sign_in_on_the_page(&browser, "chen").await;
+        wait_for_text(&browser, "#switch-user", "Change user (chen)").await;
+        wait_for_part(&browser, "#outbox-count", "typed by li").await;
+
+        // Li is a viewer now: back on the tablet, her reading is refused, visibly.
+        app.send(
+            Method::PATCH,
+            &format!("/api/v1/users/{}", li.id),
+            Some(ADMIN),
+            Some(json!({"roles": {"*": "viewer"}}).to_string()),
+            None,
+        )
+        .await
+        .expect::<User>(StatusCode::OK);
+        click(&browser, "#switch-user").await;
+        sign_in_on_the_page(&browser, "li").await;
+        wait_for_part(&browser, "#refused-list", "(li)").await;
+        wait_for_part(&browser, "#refused-list", "surveyor").await;
+        assert!(!displayed(&browser, "#outbox-count").await);
+        let stored = app.readings().await;
+        assert!(
+            stored
+                .iter()
+                .all(|r| r.note.as_deref() != Some("typed by li"))
+        );
+    })
+    .await;
 }
