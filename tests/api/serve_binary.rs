@@ -48,7 +48,7 @@ async fn the_binary_without_a_command_serves_the_demo_and_prints_the_login_url()
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let (said, base, token) = login_of(&mut child);
+    let (said, base, token, password) = login_of(&mut child);
     assert!(
         said.starts_with("caisson-watch: demo site seeded;"),
         "{said}"
@@ -65,6 +65,14 @@ async fn the_binary_without_a_command_serves_the_demo_and_prints_the_login_url()
     };
     let health = get("/api/v1/health").await.unwrap();
     assert_eq!(health.status(), 200);
+    // The admin user's password, shown once, signs in (hashed at the real cost).
+    let signed_in = client
+        .post(format!("{base}/api/v1/session"))
+        .json(&serde_json::json!({"name": "admin", "password": password}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(signed_in.status(), 204);
     let sites: Value = get("/api/v1/sites").await.unwrap().json().await.unwrap();
     assert_eq!(sites[0]["id"], "sb-pump-station");
     let prediction = get("/api/v1/sites/sb-pump-station/prediction")
@@ -85,18 +93,27 @@ async fn the_binary_without_a_command_serves_the_demo_and_prints_the_login_url()
 }
 
 /// The first line `serve` prints on a first start, and the base URL and token of
-/// the login URL in it.
-fn login_of(child: &mut Child) -> (String, String, String) {
-    let mut line = String::new();
-    BufReader::new(child.stdout.as_mut().unwrap())
-        .read_line(&mut line)
-        .unwrap();
+/// the login URL in it; and the admin user's password, from the line after.
+fn login_of(child: &mut Child) -> (String, String, String, String) {
+    let (mut line, mut user_line) = (String::new(), String::new());
+    let mut out = BufReader::new(child.stdout.as_mut().unwrap());
+    out.read_line(&mut line).unwrap();
+    out.read_line(&mut user_line).unwrap();
+    let password = user_line
+        .split_once(", password ")
+        .and_then(|(_, rest)| rest.split_whitespace().next())
+        .unwrap_or_else(|| panic!("no admin password in {user_line:?}"));
     let url = line
         .split_whitespace()
         .find(|w| w.starts_with("http://"))
         .unwrap_or_else(|| panic!("no login URL in {line:?}"));
     let (base, token) = url.split_once("/#token=").unwrap();
-    (line.clone(), base.to_string(), token.to_string())
+    (
+        line.clone(),
+        base.to_string(),
+        token.to_string(),
+        password.to_string(),
+    )
 }
 
 #[tokio::test]
@@ -110,7 +127,7 @@ async fn under_no_demo_the_first_start_makes_the_admin_token_and_no_site() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let (said, base, token) = login_of(&mut child);
+    let (said, base, token, _) = login_of(&mut child);
     assert!(said.starts_with("caisson-watch: first start;"), "{said}");
     let client = reqwest::Client::new();
     let sites: Vec<Value> = processes::get(&client, format!("{base}/api/v1/sites"), &token).await;
