@@ -22,6 +22,15 @@ async fn user(app: &TestApp, name: &str, roles: Value) -> User {
         .expect(StatusCode::CREATED)
 }
 
+/// The admin's change of `user`'s roles.
+async fn set_roles(app: &TestApp, user: &User, roles: Value) {
+    let body = json!({ "roles": roles }).to_string();
+    let path = format!("/api/v1/users/{}", user.id);
+    app.send(Method::PATCH, &path, Some(ADMIN), Some(body), None)
+        .await
+        .expect::<User>(StatusCode::OK);
+}
+
 /// A browser's session: its cookie, and the CSRF token `GET /session` answers.
 struct Session {
     cookie: String,
@@ -156,15 +165,7 @@ async fn a_user_is_engineer_on_one_site_and_viewer_on_another() {
         .expect(StatusCode::OK);
     assert_eq!(sites.len(), 2);
     // An admin's change of roles holds from the next request.
-    app.send(
-        Method::PATCH,
-        &format!("/api/v1/users/{}", made.id),
-        Some(ADMIN),
-        Some(json!({"roles": {"other-site": "viewer"}}).to_string()),
-        None,
-    )
-    .await
-    .expect::<User>(StatusCode::OK);
+    set_roles(&app, &made, json!({"other-site": "viewer"})).await;
     assert_eq!(put(SITE).await, StatusCode::FORBIDDEN);
     let unknown = app
         .post(
@@ -445,15 +446,7 @@ async fn a_crew_hands_the_tablet_over_and_each_queued_reading_goes_as_who_typed_
         wait_for_part(&browser, "#outbox-count", "typed by li").await;
 
         // Li is a viewer now: back on the tablet, her reading is refused, visibly.
-        app.send(
-            Method::PATCH,
-            &format!("/api/v1/users/{}", li.id),
-            Some(ADMIN),
-            Some(json!({"roles": {"*": "viewer"}}).to_string()),
-            None,
-        )
-        .await
-        .expect::<User>(StatusCode::OK);
+        set_roles(&app, &li, json!({"*": "viewer"})).await;
         click(&browser, "#switch-user").await;
         sign_in_on_the_page(&browser, "li").await;
         wait_for_part(&browser, "#refused-list", "(li)").await;
