@@ -158,18 +158,19 @@ impl Passwords {
             argon2,
             decoy: String::new(),
         };
-        passwords.decoy = passwords.hash("decoy password");
+        // Should it fail (it does not for these fixed lengths), a check without a
+        // user is merely quicker.
+        passwords.decoy = passwords.hash("decoy password").unwrap_or_default();
         passwords
     }
 
     /// The PHC string of `password` with a new salt.
-    pub fn hash(&self, password: &str) -> String {
+    pub fn hash(&self, password: &str) -> Result<String, argon2::password_hash::Error> {
         let salt = SaltString::generate(&mut OsRng);
-        self.argon2
-            .hash_password(password.as_bytes(), &salt)
-            .map(|h| h.to_string())
-            // Only an output or salt of a length argon2 refuses fails; ours are fixed.
-            .unwrap_or_default()
+        Ok(self
+            .argon2
+            .hash_password(password.as_bytes(), &salt)?
+            .to_string())
     }
 
     /// Whether `password` is the one `stored` was made of; `None`: no user, or one
@@ -245,7 +246,7 @@ mod tests {
     #[test]
     fn a_password_verifies_and_another_does_not() {
         let passwords = Passwords::new(PasswordCost::Low);
-        let stored = passwords.hash("correct horse");
+        let stored = passwords.hash("correct horse").unwrap();
         assert!(stored.starts_with("$argon2id$"));
         assert!(passwords.verify(Some(&stored), "correct horse"));
         assert!(!passwords.verify(Some(&stored), "wrong horse"));

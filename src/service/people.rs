@@ -69,7 +69,9 @@ impl Service {
 
     pub(super) async fn hash_password(&self, password: String) -> ServiceResult<String> {
         let passwords = self.passwords();
-        blocking(move || passwords.hash(&password)).await
+        blocking(move || passwords.hash(&password))
+            .await?
+            .map_err(|e| ServiceError::Internal(anyhow::anyhow!("a password hash failed: {e}")))
     }
 
     pub async fn create_user(&self, new: NewUser, by: &Caller) -> ServiceResult<User> {

@@ -6,9 +6,7 @@ use caisson_watch::domain::people::{SessionInfo, User};
 use reqwest::{Method, StatusCode};
 use serde_json::{Value, json};
 
-use crate::helpers::browser::{
-    click, displayed, text, type_into, wait_for, wait_for_text, with_browser,
-};
+use crate::helpers::browser::{click, displayed, type_into, wait_for, wait_for_text, with_browser};
 use crate::helpers::{ADMIN, Reply, SITE, TestApp, hours_ago, reading};
 use crate::service_access::a_plan;
 
@@ -391,8 +389,10 @@ async fn failed_sign_ins_lock_their_account_and_never_another_accounts_right_pas
 
 /// Waits until the text of `css` holds `part`.
 async fn wait_for_part(browser: &fantoccini::Client, css: &str, part: &str) {
+    // Found anew at each look: the page redraws it, and reloads at a sign-in.
     wait_for(&format!("{css} to hold {part:?}"), async || {
-        text(browser, css).await.contains(part).then_some(())
+        let el = browser.find(fantoccini::Locator::Css(css)).await.ok()?;
+        el.text().await.ok()?.contains(part).then_some(())
     })
     .await;
 }
