@@ -15,6 +15,7 @@ pub mod history;
 pub mod i18n;
 pub mod import;
 pub mod json;
+pub mod people;
 pub mod prediction;
 pub mod reading;
 pub mod report;
