@@ -14,9 +14,14 @@
 //! page in headless Chromium at a tablet's size (`chromedriver`: until its charts
 //! show, and the bytes sent for it, through a counting proxy), and prints one
 //! markdown table: a column per size, with the server's RSS after it all.
+//!
+//! With `--db-latency-ms D` (and `--db postgres://…`) it prints instead what a
+//! database D ms away costs each request (see [`latency`]).
 
 #[path = "../tests/api/helpers/binary.rs"]
 mod binary;
+#[path = "../tests/api/helpers/db_proxy.rs"]
+mod db_proxy;
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -30,6 +35,7 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};
 
 use binary::{Server, median};
+use db_proxy::DbProxy;
 
 const ADMIN: &str = "history-admin-token";
 
@@ -56,6 +62,12 @@ struct Args {
     /// Only import the histories and print how fast (readings/s), no requests.
     #[arg(long)]
     import_only: bool,
+    /// Puts the `--db` PostgreSQL database D ms away (a proxy of its own that
+    /// holds each packet D ms each way) and times only what crosses to it: a
+    /// post, a poll, a calibration, the shift report and an import of the first
+    /// size, at 0 and at D ms, with the round trips each waited for.
+    #[arg(long, value_name = "D")]
+    db_latency_ms: Option<f64>,
     /// The binary to start (default: caisson-watch beside this example's directory).
     #[arg(long)]
     bin: Option<PathBuf>,
@@ -370,6 +382,21 @@ async fn make_site(
     let imported_s = t.elapsed().as_secs_f64();
     let (first_ms, last_ms) = (files_ms[0], files_ms[files_ms.len() - 1]);
     let t = Instant::now();
+    derived(client, server, id).await;
+    let derived_s = t.elapsed().as_secs_f64();
+    eprintln!(
+        "{id}: imported in {imported_s:.1} s, {:.0} readings/s ({} files of up to \
+         {rows_per_file} rows: the first {first_ms:.0} ms, the median {:.0} ms, the last \
+         {last_ms:.0} ms), derived in {derived_s:.1} s",
+        size as f64 / imported_s,
+        files_ms.len(),
+        median(&mut files_ms)
+    );
+    imported_s
+}
+
+/// Waits until the background job has derived every reading of the site `id`.
+async fn derived(client: &reqwest::Client, server: &Server, id: &str) {
     loop {
         let metrics = client
             .get(format!("http://{}/metrics", server.addr))
@@ -389,16 +416,149 @@ async fn make_site(
         }
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
-    let derived_s = t.elapsed().as_secs_f64();
-    eprintln!(
-        "{id}: imported in {imported_s:.1} s, {:.0} readings/s ({} files of up to \
-         {rows_per_file} rows: the first {first_ms:.0} ms, the median {:.0} ms, the last \
-         {last_ms:.0} ms), derived in {derived_s:.1} s",
-        size as f64 / imported_s,
-        files_ms.len(),
-        median(&mut files_ms)
+}
+
+/// `n` posts of a reading each a second later than the one before, the latest,
+/// with every chamber dug on.
+async fn posts(client: &reqwest::Client, site: &Value, site_url: &str, n: usize) -> Timed {
+    let mut next_depth = site["caisson"]["design_depth_m"].as_f64().unwrap() * 0.95 + 0.1;
+    timed(n, async |i| {
+        next_depth += 0.001;
+        let taken_at = Utc::now().with_timezone(&FixedOffset::east_opt(8 * 3600).unwrap())
+            - TimeDelta::seconds(30 - i as i64);
+        let chambers: Vec<Value> = site["chambers"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| json!({"id": c["id"], "excavated_m3": 2_001.0 + i as f64}))
+            .collect();
+        client
+            .post(format!("{site_url}/readings"))
+            .bearer_auth(ADMIN)
+            .json(
+                &json!({"taken_at": taken_at.to_rfc3339(), "depth_m": next_depth,
+                          "tilt_ns_deg": 0.01, "tilt_ew_deg": -0.02, "chambers": chambers}),
+            )
+            .send()
+            .await
+            .unwrap()
+    })
+    .await
+}
+
+/// `n` back-analyses, each from the case's own factors, as the first one: a fit
+/// starts from the site's, so one right after another has little to do.
+async fn calibrations(client: &reqwest::Client, site: &Value, site_url: &str, n: usize) -> Timed {
+    timed_after(
+        n,
+        async || succeeds(client.put(site_url).json(site)).await,
+        async |_| {
+            client
+                .post(format!("{site_url}/calibrate"))
+                .bearer_auth(ADMIN)
+                .json(&json!({}))
+                .send()
+                .await
+                .unwrap()
+        },
+    )
+    .await
+}
+
+/// The report of the shift that began 12 hours ago.
+fn shift_report(site_url: &str) -> String {
+    let shift =
+        (Utc::now() - TimeDelta::hours(12)).to_rfc3339_opts(chrono::SecondsFormat::Secs, true);
+    format!("{site_url}/report?shift={shift}")
+}
+
+/// What a database `delay_ms` away costs each request, through `proxy`: the same
+/// requests with the proxy holding no packet and then each `delay_ms` each way, on
+/// a fresh site of `size` readings each time (its import timed too). The round
+/// trips a request waited for are its time over the time at 0 ms, over 2·D; the
+/// turns are what the proxy counted, the pool's checks after a request included.
+async fn latency(args: &Args, server: &Server, proxy: &DbProxy, delay_ms: f64) {
+    let client = reqwest::Client::builder()
+        .timeout(Duration::from_secs(600))
+        .build()
+        .unwrap();
+    let base = format!("http://{}/api/v1", server.addr);
+    let site = sb_case()["site"].clone();
+    let size = args.sizes[0];
+    let (r, mut runs) = (args.repeat, Vec::new());
+    for (k, delay) in [0.0, delay_ms].into_iter().enumerate() {
+        let id = format!("latency-{k}");
+        succeeds(client.post(format!("{base}/sites?id={id}")).json(&site)).await;
+        let site_url = format!("{base}/sites/{id}");
+        proxy.set_delay(Duration::from_secs_f64(delay / 1e3));
+        let turns = proxy.turns();
+        let file = feed(&site, size, size).remove(0);
+        let import = timed(1, async |_| {
+            client
+                .post(format!("{site_url}/readings"))
+                .bearer_auth(ADMIN)
+                .header("content-type", "text/csv")
+                .body(file.clone())
+                .send()
+                .await
+                .unwrap()
+        })
+        .await;
+        let import_turns = proxy.turns() - turns;
+        derived(&client, server, &id).await;
+        let mut row = vec![(import, import_turns as f64)];
+        let turns = proxy.turns();
+        let post = posts(&client, &site, &site_url, r * 4).await;
+        row.push((post, (proxy.turns() - turns) as f64 / (r * 4) as f64));
+        let get = async |path: &str| {
+            let turns = proxy.turns();
+            let t = timed(r, async |_| {
+                client.get(path).bearer_auth(ADMIN).send().await.unwrap()
+            })
+            .await;
+            (t, (proxy.turns() - turns) as f64 / r as f64)
+        };
+        row.push(get(&format!("{site_url}/prediction")).await);
+        let turns = proxy.turns();
+        let calibrate = calibrations(&client, &site, &site_url, r).await;
+        // The site's PUT before each is counted too.
+        row.push((calibrate, (proxy.turns() - turns) as f64 / r as f64));
+        row.push(get(&shift_report(&site_url)).await);
+        runs.push(row);
+    }
+    proxy.set_delay(Duration::ZERO);
+    println!(
+        "| request | database on loopback | {delay_ms} ms away | round trips (time over 2·D) | turns counted by the proxy |"
     );
-    imported_s
+    println!("| --- | --- | --- | --- | --- |");
+    let names = [
+        format!("CSV import of {size} rows"),
+        "POST a reading".into(),
+        "GET the prediction (poll)".into(),
+        "POST calibrate (after a PUT of the site)".into(),
+        "shift report".into(),
+    ];
+    for (i, name) in names.iter().enumerate() {
+        let ((at_0, _), (at_d, turns)) = (&runs[0][i], &runs[1][i]);
+        let trips = (at_d.ms - at_0.ms) / (2.0 * delay_ms);
+        let (trips, turns) = match i {
+            0 => (
+                format!(
+                    "{trips:.0} ({:.2} per 100 rows)",
+                    trips * 100.0 / size as f64
+                ),
+                format!(
+                    "{turns:.0} ({:.2} per 100 rows)",
+                    turns * 100.0 / size as f64
+                ),
+            ),
+            _ => (format!("{trips:.1}"), format!("{turns:.1}")),
+        };
+        println!(
+            "| {name} | {:.1} ms | {:.1} ms | {trips} | {turns} |",
+            at_0.ms, at_d.ms
+        );
+    }
 }
 
 #[tokio::main]
@@ -412,6 +572,18 @@ async fn main() {
     };
     // The page's files of this checkout, wherever the binary was built.
     let static_dir = concat!(env!("CARGO_MANIFEST_DIR"), "/static");
+    if let Some(delay_ms) = args.db_latency_ms {
+        let db = args
+            .db
+            .as_deref()
+            .filter(|db| db.starts_with("postgres"))
+            .expect("--db-latency-ms needs --db postgres://…");
+        let proxy = DbProxy::start(db).await;
+        let far = PathBuf::from(proxy.url(db));
+        let server = Server::start(&bin, &far, "127.0.0.1:0", ADMIN);
+        latency(&args, &server, &proxy, delay_ms).await;
+        return;
+    }
     let server = Server::start_with(
         &bin,
         &db,
@@ -457,32 +629,8 @@ async fn main() {
                     .unwrap()
             }
         };
-        let mut next_depth = site["caisson"]["design_depth_m"].as_f64().unwrap() * 0.95 + 0.1;
-        let post = timed(args.repeat * 4, async |i| {
-            next_depth += 0.001;
-            let taken_at = Utc::now().with_timezone(&FixedOffset::east_opt(8 * 3600).unwrap())
-                - TimeDelta::seconds(30 - i as i64);
-            let chambers: Vec<Value> = site["chambers"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|c| json!({"id": c["id"], "excavated_m3": 2_001.0 + i as f64}))
-                .collect();
-            client
-                .post(format!("{site_url}/readings"))
-                .bearer_auth(ADMIN)
-                .json(
-                    &json!({"taken_at": taken_at.to_rfc3339(), "depth_m": next_depth,
-                              "tilt_ns_deg": 0.01, "tilt_ew_deg": -0.02, "chambers": chambers}),
-                )
-                .send()
-                .await
-                .unwrap()
-        })
-        .await;
+        let post = posts(&client, &site, &site_url, args.repeat * 4).await;
         let r = args.repeat;
-        let shift =
-            (Utc::now() - TimeDelta::hours(12)).to_rfc3339_opts(chrono::SecondsFormat::Secs, true);
         let rows = [
             ("POST a reading", post),
             (
@@ -536,26 +684,11 @@ async fn main() {
             ),
             (
                 "shift report",
-                timed(r, get(format!("{site_url}/report?shift={shift}"), "*/*")).await,
+                timed(r, get(shift_report(&site_url), "*/*")).await,
             ),
             (
                 "POST calibrate",
-                // Each from the case's own factors, as the first one: a fit starts
-                // from the site's, so one right after another has little to do.
-                timed_after(
-                    r,
-                    async || succeeds(client.put(&site_url).json(&site)).await,
-                    async |_| {
-                        client
-                            .post(format!("{site_url}/calibrate"))
-                            .bearer_auth(ADMIN)
-                            .json(&json!({}))
-                            .send()
-                            .await
-                            .unwrap()
-                    },
-                )
-                .await,
+                calibrations(&client, &site, &site_url, r).await,
             ),
         ];
         let page = format!("http://{}/sites/{id}", proxy.addr);

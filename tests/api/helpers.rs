@@ -5,6 +5,7 @@
 
 pub mod binary;
 pub mod browser;
+pub mod db_proxy;
 pub mod demo;
 pub mod histories;
 pub mod pg_cluster;
