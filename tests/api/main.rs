@@ -39,6 +39,7 @@ mod page_corrections;
 mod page_field;
 mod page_glance;
 mod postgres;
+mod round_trips;
 mod serve_binary;
 mod service_access;
 mod service_back_analysis;

@@ -1,0 +1,49 @@
+//! What a post of a reading costs when PostgreSQL is on another machine: each
+//! round trip to it is then a network's (issue 36). A proxy in front of the
+//! database counts the service's turns (what it sends after the database has
+//! answered: statements sent together are one) while a post is answered, so
+//! that the count cannot creep back up one statement at a time.
+
+use reqwest::StatusCode;
+
+use crate::helpers::db_proxy::DbProxy;
+use crate::helpers::{
+    ADMIN, TEST_PG, TestApp, all_chambers, fresh_pg_database, hours_ago, reading, test_pg,
+};
+
+/// What a post may wait for: read what it needs, write it, commit, and a little.
+const AT_MOST: u64 = 6;
+
+#[tokio::test]
+#[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
+async fn a_post_of_a_reading_takes_a_handful_of_round_trips_to_postgresql() {
+    let cluster = test_pg().unwrap_or_else(|| panic!("{TEST_PG} names no PostgreSQL cluster"));
+    let db = fresh_pg_database(&cluster).await;
+    let proxy = DbProxy::start(&db).await;
+    let app = TestApp::start_on(&proxy.url(&db), |_| {}).await;
+    app.create_site().await;
+    // A history first, so that a post has neighbours, a prediction and a record.
+    for k in 0..3 {
+        app.record(&reading(hours_ago(10.0 - k as f64), 5.0 + 0.1 * k as f64))
+            .await;
+    }
+    // The fewest of a few posts: a timer's or the outage watch's statement may
+    // fall within one of them.
+    let mut fewest = u64::MAX;
+    for k in 0..5 {
+        let post = reading(hours_ago(4.0 - 0.5 * k as f64), 5.5 + 0.1 * k as f64);
+        let post = caisson_watch::domain::reading::NewReading {
+            chambers: all_chambers(100.0 + k as f64),
+            client_id: Some(format!("tablet-{k}")),
+            ..post
+        };
+        let before = proxy.turns();
+        let answer = app.post_reading(ADMIN, &post).await;
+        fewest = fewest.min(proxy.turns() - before);
+        assert_eq!(answer.status, StatusCode::CREATED, "{}", answer.body);
+    }
+    assert!(
+        fewest <= AT_MOST,
+        "a post of a reading took {fewest} round trips to the database (at most {AT_MOST})"
+    );
+}
