@@ -269,6 +269,18 @@ pub trait Backend: Send + Sync + 'static {
     /// Waits for `site_id`'s turn. Any id gets one, so no query is needed before.
     /// Fails only when the database cannot be reached (PostgreSQL).
     async fn lock_site(&self, site_id: &str) -> StoreResult<SiteLock>;
+    /// Waits for `site_id`'s turn as `lock_site` does, with a write transaction
+    /// that holds it, for a site write to read in and then write in: one
+    /// connection and one transaction (PostgreSQL, whose lock is a transaction's;
+    /// a round trip saved is a network's). `None` where the lock stands apart
+    /// (SQLite, whose write transaction holds every site's writes, so it begins
+    /// only once the model has run).
+    async fn lock_site_in_write(
+        &self,
+        _site_id: &str,
+    ) -> StoreResult<Option<(SiteLock, Box<dyn Writes>)>> {
+        Ok(None)
+    }
     /// A session that sees every commit before it began.
     async fn read(&self) -> StoreResult<Box<dyn Reads>>;
     /// A write transaction that sees every commit before it. SQLite: writers of the

@@ -36,6 +36,10 @@ pub trait SqlWrite: Sql {
     /// `what` changed (`site <id>` or `tokens`); a SQLite file is served by one
     /// process, which knows its own writes.
     async fn notify(&mut self, what: &str) -> StoreResult<()>;
+
+    /// The channel and payload of `notify(what)`, for a statement to send itself
+    /// (`pg_notify`), at no round trip of its own; `None` where nobody listens.
+    fn notice(&self, what: &str) -> Option<(&'static str, String)>;
 }
 
 /// A value either backend can bind, borrowed for `'q`.

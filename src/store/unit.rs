@@ -30,8 +30,18 @@ struct Held {
 
 /// A site write begun: the site's lock and a read session.
 pub struct SiteWrite {
-    reads: Box<dyn Reads>,
+    /// Boxed: a use case's answer holds a site write or a stored reading, as big.
+    session: Box<Session>,
     held: Held,
+}
+
+/// What a site write reads in until its transaction.
+enum Session {
+    /// A session of its own, ended when the transaction begins (SQLite).
+    Apart(Box<dyn Reads>),
+    /// The transaction that holds the lock, read in and then written in
+    /// (PostgreSQL: see `Backend::lock_site_in_write`).
+    Locked(Box<dyn Writes>),
 }
 
 /// The write transaction of a site write; rolled back when dropped uncommitted.
@@ -48,9 +58,14 @@ impl Store {
         site_id: &str,
         observer: Arc<dyn Observer>,
     ) -> StoreResult<Option<(Site, SiteWrite)>> {
-        let lock = self.lock_site(site_id).await?;
-        let mut reads = self.read().await?;
-        let Some(site) = reads.site(site_id).await? else {
+        let (lock, mut session) = match self.lock_site_in_write(site_id).await? {
+            Some((lock, tx)) => (lock, Session::Locked(tx)),
+            None => (
+                self.lock_site(site_id).await?,
+                Session::Apart(self.read().await?),
+            ),
+        };
+        let Some(site) = session.reads().site(site_id).await? else {
             return Ok(None);
         };
         let held = Held {
@@ -59,7 +74,13 @@ impl Store {
             observer,
             _lock: lock,
         };
-        Ok(Some((site, SiteWrite { reads, held })))
+        Ok(Some((
+            site,
+            SiteWrite {
+                session: Box::new(session),
+                held,
+            },
+        )))
     }
 
     /// Begins the write that creates the site `site_id`: its lock, so that two
@@ -69,9 +90,12 @@ impl Store {
         site_id: &str,
         observer: Arc<dyn Observer>,
     ) -> StoreResult<SiteTx> {
-        let lock = self.lock_site(site_id).await?;
+        let (lock, writes) = match self.lock_site_in_write(site_id).await? {
+            Some(locked) => locked,
+            None => (self.lock_site(site_id).await?, self.write().await?),
+        };
         Ok(SiteTx {
-            writes: self.write().await?,
+            writes,
             held: Held {
                 store: self.clone(),
                 site_id: site_id.to_string(),
@@ -86,7 +110,7 @@ impl SiteWrite {
     /// The read session the site was loaded with: the site's lock keeps what it
     /// reads as it is until the commit.
     pub fn reads(&mut self) -> &mut dyn Reads {
-        &mut *self.reads
+        self.session.reads()
     }
 
     /// A write transaction that cannot commit, beside the read session: what the
@@ -99,13 +123,26 @@ impl SiteWrite {
 
     /// Ends the read session and begins the write transaction.
     pub async fn transaction(self) -> StoreResult<SiteTx> {
-        let Self { reads, held } = self;
-        // Its connection goes back to the pool before the transaction takes one.
-        drop(reads);
-        Ok(SiteTx {
-            writes: held.store.write().await?,
-            held,
-        })
+        let Self { session, held } = self;
+        let writes = match *session {
+            Session::Apart(reads) => {
+                // Its connection goes back to the pool before the transaction
+                // takes one.
+                drop(reads);
+                held.store.write().await?
+            }
+            Session::Locked(tx) => tx,
+        };
+        Ok(SiteTx { writes, held })
+    }
+}
+
+impl Session {
+    fn reads(&mut self) -> &mut dyn Reads {
+        match self {
+            Self::Apart(reads) => &mut **reads,
+            Self::Locked(tx) => &mut **tx,
+        }
     }
 }
 

@@ -21,7 +21,7 @@ use sqlx::pool::PoolConnection;
 use sqlx::postgres::{PgConnectOptions, PgListener, PgPoolOptions};
 use sqlx::{Connection as _, PgConnection, PgPool, Postgres, Transaction};
 
-use tokio::sync::mpsc;
+use tokio::sync::{OwnedMutexGuard, mpsc};
 use tokio_util::sync::CancellationToken;
 
 use super::sql::{Conn, Sql, SqlWrite};
@@ -62,10 +62,22 @@ pub async fn open(url: &str, timeout: Duration) -> anyhow::Result<Store> {
         })?
         .with_context(|| format!("cannot connect to {name}"))?;
     first.close().await.ok();
+    let stop = CancellationToken::new();
+    // Stopped again should the start fail.
+    let stopping = stop.clone().drop_guard();
+    let outage = Outage::watch(options.clone(), stop.clone());
     let pool_of = |size| {
+        let lost = outage.lost();
         PgPoolOptions::new()
             .max_connections(size)
             .acquire_timeout(timeout)
+            // No ping before each use, a round trip each: a connection a restart
+            // may have ended is dropped by what the outage watch saw instead.
+            .test_before_acquire(false)
+            .before_acquire(move |_, made| {
+                let fresh = !lost.outlived(made.age);
+                Box::pin(async move { Ok(fresh) })
+            })
     };
     let pool = pool_of(MAX_CONNECTIONS)
         .connect_with(options.clone())
@@ -78,13 +90,13 @@ pub async fn open(url: &str, timeout: Duration) -> anyhow::Result<Store> {
     let locks = pool_of(MAX_LOCK_CONNECTIONS)
         .connect_with(options.clone())
         .await?;
-    let stop = CancellationToken::new();
+    stopping.disarm();
     Ok(Store::new(PgStore {
         name,
         pool,
         locks,
         origin: uuid::Uuid::new_v4().to_string().into(),
-        outage: Outage::watch(options, stop.clone()),
+        outage,
         stop,
         health: Arc::default(),
     }))
@@ -119,21 +131,28 @@ struct PgStore {
 #[async_trait]
 impl Backend for PgStore {
     async fn lock_site(&self, site_id: &str) -> StoreResult<SiteLock> {
-        // This process's writers of the site queue here first, holding no
-        // connection; the one whose turn it is waits for the other processes'.
-        // Neither wait outlasts the database: in an outage, writers queued for a
-        // site would each wait a pool timeout after the one before them.
-        let turn = self
-            .outage
-            .unless_down(turns::site_turn(&self.name, site_id))
-            .await?;
-        let held = self
-            .outage
-            .unless_down(site_lock(&self.locks, site_id))
-            .await??;
+        let (turn, held) = self.held(site_id).await?;
         // Dropped in this order: the transaction ends (releasing the lock) before
         // this process's next writer goes.
         Ok(SiteLock::new((held, turn)))
+    }
+
+    async fn lock_site_in_write(
+        &self,
+        site_id: &str,
+    ) -> StoreResult<Option<(SiteLock, Box<dyn Writes>)>> {
+        let (turn, tx) = self.held(site_id).await?;
+        let write = Session {
+            conn: WriteTx {
+                tx,
+                effects: Effects::default(),
+            },
+            origin: self.origin.clone(),
+            health: self.health.clone(),
+        };
+        // The site write ends its transaction (committed or dropped) before it
+        // lets the turn go.
+        Ok(Some((SiteLock::new(turn), Box::new(write))))
     }
 
     fn changes(&self) -> Option<mpsc::UnboundedReceiver<Heard>> {
@@ -204,17 +223,51 @@ impl Backend for PgStore {
     }
 }
 
+impl PgStore {
+    /// This process's turn of the site and the transaction holding its lock.
+    async fn held(
+        &self,
+        site_id: &str,
+    ) -> StoreResult<(OwnedMutexGuard<()>, Transaction<'static, Postgres>)> {
+        // This process's writers of the site queue here first, holding no
+        // connection; the one whose turn it is waits for the other processes'.
+        // Neither wait outlasts the database: in an outage, writers queued for a
+        // site would each wait a pool timeout after the one before them.
+        let turn = self
+            .outage
+            .unless_down(turns::site_turn(&self.name, site_id))
+            .await?;
+        let held = self
+            .outage
+            .unless_down(site_lock(&self.locks, site_id))
+            .await??;
+        Ok((turn, held))
+    }
+}
+
 /// A transaction holding the advisory lock of `site_id` until it ends: committed
 /// or dropped (sqlx rolls a dropped one back as its connection returns to the
-/// pool), or the connection lost, so a killed process holds no site.
+/// pool), or the connection lost, so a killed process holds no site. One round
+/// trip: the lock is taken in the statement that begins the transaction (a
+/// simple query, which may hold two but binds nothing: the id is a literal).
 async fn site_lock(locks: &PgPool, site_id: &str) -> sqlx::Result<Transaction<'static, Postgres>> {
-    let mut tx = locks.begin().await?;
     // Two ids with one hash share a lock: they take turns, nothing worse.
-    sqlx::query("SELECT pg_advisory_xact_lock(hashtextextended($1, 0))")
-        .bind(site_id)
-        .execute(&mut *tx)
-        .await?;
-    Ok(tx)
+    let begin = format!(
+        "BEGIN; SELECT pg_advisory_xact_lock(hashtextextended({}, 0))",
+        literal(site_id)
+    );
+    locks.begin_with(sqlx::AssertSqlSafe(begin)).await
+}
+
+/// `text` as a string literal, whatever `standard_conforming_strings` says:
+/// `E'…'` with its backslashes and quotes doubled, and without NUL, which no text
+/// of PostgreSQL holds.
+fn literal(text: &str) -> String {
+    let escaped = text
+        .replace('\\', "\\\\")
+        .replace('\'', "''")
+        .replace('\0', "");
+    format!("E'{escaped}'")
 }
 
 /// The channel of the notifications below.
@@ -320,12 +373,17 @@ impl SqlWrite for Session<WriteTx> {
     }
 
     async fn notify(&mut self, what: &str) -> StoreResult<()> {
+        let (channel, payload) = self.notice(what).unwrap_or_default();
         sqlx::query("SELECT pg_notify($1, $2)")
-            .bind(CHANGES)
-            .bind(format!("{} {what}", self.origin))
+            .bind(channel)
+            .bind(payload)
             .execute(&mut *self.conn)
             .await?;
         Ok(())
+    }
+
+    fn notice(&self, what: &str) -> Option<(&'static str, String)> {
+        Some((CHANGES, format!("{} {what}", self.origin)))
     }
 }
 
@@ -351,6 +409,13 @@ impl Writes for Session<WriteTx> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_site_id_is_written_as_a_literal_that_ends_where_it_does() {
+        assert_eq!(literal("sb-1"), "E'sb-1'");
+        assert_eq!(literal(r"a'b\'c"), r"E'a''b\\''c'");
+        assert_eq!(literal("a\0b"), "E'ab'");
+    }
 
     #[test]
     fn a_change_is_heard_from_other_stores_only() {

@@ -3,8 +3,14 @@
 //! connection of the pools) is answered `Unavailable` at once. Without it each
 //! write queued behind a site's turn waited its own pool timeout after the one
 //! before it had waited its, and posts were answered 29 s into an outage.
+//!
+//! It also stands in for the pool's ping before each use of a connection (a round
+//! trip each, to a database on another machine): whenever it finds its own
+//! connection lost, the pools' connections made before then are dropped when
+//! next asked for (`Outage::outlived`), as a restarted database ended them too.
 
-use std::time::Duration;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
 use sqlx::postgres::PgConnectOptions;
 use sqlx::{Connection as _, PgConnection};
@@ -24,20 +30,46 @@ const ANSWER_WITHIN: Duration = Duration::from_secs(2);
 /// What the watcher last saw.
 pub(super) struct Outage {
     down: watch::Receiver<bool>,
+    lost: Lost,
+}
+
+/// When the watcher last found its connection lost (or none answering).
+#[derive(Clone, Default)]
+pub(super) struct Lost(Arc<Mutex<Option<Instant>>>);
+
+impl Lost {
+    fn now(&self) {
+        *self.0.lock().unwrap_or_else(|e| e.into_inner()) = Some(Instant::now());
+    }
+
+    /// Whether a connection `age` old was made before the last loss.
+    pub(super) fn outlived(&self, age: Duration) -> bool {
+        let lost = *self.0.lock().unwrap_or_else(|e| e.into_inner());
+        lost.is_some_and(|at| {
+            Instant::now()
+                .checked_sub(age)
+                .is_none_or(|made| made <= at)
+        })
+    }
 }
 
 impl Outage {
     /// Watches the database at `options` until `stop`.
     pub(super) fn watch(options: PgConnectOptions, stop: CancellationToken) -> Self {
         let (seen, down) = watch::channel(false);
+        let lost = Lost::default();
+        let losses = lost.clone();
         tokio::spawn(async move {
             let mut conn = None;
             loop {
                 let answered = tokio::select! {
                     () = stop.cancelled() => break,
-                    answered = tokio::time::timeout(ANSWER_WITHIN, ask(&options, &mut conn)) => answered,
+                    answered = tokio::time::timeout(ANSWER_WITHIN, ask(&options, &mut conn, &losses)) => answered,
                 };
                 let is_down = !matches!(answered, Ok(Ok(())));
+                if is_down {
+                    losses.now();
+                }
                 seen.send_if_modified(|was| {
                     if *was == is_down {
                         return false;
@@ -63,7 +95,12 @@ impl Outage {
                 conn.close().await.ok();
             }
         });
-        Self { down }
+        Self { down, lost }
+    }
+
+    /// The watcher's losses, for the pools' check of a connection before its use.
+    pub(super) fn lost(&self) -> Lost {
+        self.lost.clone()
     }
 
     /// Waits for the watcher to end after its `stop`, its connection closed.
@@ -95,13 +132,18 @@ impl Outage {
 
 /// Asks the database `SELECT 1` on the watcher's connection, and on a new one
 /// when that fails or there is none: a connection lost by itself (a restart
-/// between two checks) does not make the database down.
-async fn ask(options: &PgConnectOptions, conn: &mut Option<PgConnection>) -> sqlx::Result<()> {
-    if let Some(mut held) = conn.take()
-        && select_1(&mut held).await.is_ok()
-    {
-        *conn = Some(held);
-        return Ok(());
+/// between two checks) does not make the database down, but is a loss.
+async fn ask(
+    options: &PgConnectOptions,
+    conn: &mut Option<PgConnection>,
+    lost: &Lost,
+) -> sqlx::Result<()> {
+    if let Some(mut held) = conn.take() {
+        if select_1(&mut held).await.is_ok() {
+            *conn = Some(held);
+            return Ok(());
+        }
+        lost.now();
     }
     let mut fresh = PgConnection::connect_with(options).await?;
     select_1(&mut fresh).await?;

@@ -122,6 +122,10 @@ impl SqlWrite for Session<WriteTx> {
     async fn notify(&mut self, _what: &str) -> StoreResult<()> {
         Ok(())
     }
+
+    fn notice(&self, _what: &str) -> Option<(&'static str, String)> {
+        None
+    }
 }
 
 #[async_trait]

@@ -8,7 +8,7 @@ use super::readings::whole_readings;
 use crate::domain::history::{Derived, Span};
 use crate::domain::reading::{Position, Reading};
 use crate::store::rows::{ReadingRow, order_key, readings_of};
-use crate::store::sql::{Dialect, Query, Sql, SqlWrite, sql};
+use crate::store::sql::{Dialect, Elements, Query, Sql, SqlWrite, sql};
 use crate::store::{HistoryReads, HistoryWrites, StoreResult, Survey};
 
 /// Whole readings (with their volumes) of the site `$1` that are counted and meet
@@ -250,14 +250,22 @@ impl<S: Sql> HistoryReads for S {
 #[async_trait]
 impl<S: SqlWrite> HistoryWrites for S {
     async fn set_derived(&mut self, derived: &[Derived]) -> StoreResult<()> {
-        for d in derived {
-            sql("UPDATE readings SET derived = 1, ks = $1, excavated_total_m3 = $2 WHERE id = $3")
-                .bind(d.ks)
-                .bind(d.excavated_total_m3)
-                .bind(d.reading_id)
-                .execute(self.conn())
-                .await?;
+        if derived.is_empty() {
+            return Ok(());
         }
+        // One statement for a batch (a round trip each is a network's, where the
+        // database is on another machine), its rows bound as one JSON array.
+        let rows: Vec<(i64, Option<f64>, f64)> = derived
+            .iter()
+            .map(|d| (d.reading_id, d.ks, d.excavated_total_m3))
+            .collect();
+        let mut q = sql("UPDATE readings SET derived = 1,
+                 ks = CAST(d.value ->> 1 AS DOUBLE PRECISION),
+                 excavated_total_m3 = CAST(d.value ->> 2 AS DOUBLE PRECISION)
+             FROM ");
+        q.push_json_rows(Elements::Values, serde_json::to_string(&rows)?)
+            .push(" d WHERE readings.id = CAST(d.value ->> 0 AS BIGINT)");
+        q.execute(self.conn()).await?;
         Ok(())
     }
 

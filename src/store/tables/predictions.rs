@@ -25,22 +25,34 @@ impl<S: SqlWrite> PredictionWrites for S {
         prediction: &Prediction,
         json: &str,
     ) -> StoreResult<()> {
-        sql(
+        // The other processes' word is sent by the same statement (`notice`).
+        let mut upsert = sql(
             "INSERT INTO predictions (site_id, reading_id, site_revision, body, computed_at)
-             VALUES ($1, $2, $3, $4, $5)
-             ON CONFLICT (site_id) DO UPDATE SET reading_id = excluded.reading_id,
-                 site_revision = excluded.site_revision, body = excluded.body,
-                 computed_at = excluded.computed_at",
+             SELECT $1, $2, $3, $4, $5",
         )
         .bind(site_id)
         .bind(prediction.reading_id)
         .bind(prediction.site_revision)
         .bind(json)
-        .bind(time_text(&prediction.computed_at))
-        .execute(self.conn())
-        .await?;
+        .bind(time_text(&prediction.computed_at));
+        if let Some((channel, payload)) = self.notice(&format!("site {site_id}")) {
+            upsert
+                .push(" FROM (SELECT pg_notify(")
+                .push_bind(channel)
+                .push(", ")
+                .push_bind(payload)
+                .push(")) notified");
+        }
+        // `WHERE true`: SQLite reads an `ON` after a `SELECT` as a join's without it.
+        upsert.push(
+            " WHERE true
+             ON CONFLICT (site_id) DO UPDATE SET reading_id = excluded.reading_id,
+                 site_revision = excluded.site_revision, body = excluded.body,
+                 computed_at = excluded.computed_at",
+        );
+        upsert.execute(self.conn()).await?;
         self.effects().prediction(site_id, Some(json));
-        self.notify(&format!("site {site_id}")).await
+        Ok(())
     }
 
     async fn delete_prediction(&mut self, site_id: &str) -> StoreResult<()> {
