@@ -371,10 +371,7 @@ async fn make_site(
     // Each file's time, to show whether a file costs more as the history grows.
     let mut files_ms = Vec::new();
     for file in files {
-        let import = client
-            .post(format!("{base}/sites/{id}/readings"))
-            .header("content-type", "text/csv")
-            .body(file);
+        let import = csv_import(client, &format!("{base}/sites/{id}"), file);
         let f = Instant::now();
         succeeds(import).await;
         files_ms.push(f.elapsed().as_secs_f64() * 1e3);
@@ -393,6 +390,14 @@ async fn make_site(
         median(&mut files_ms)
     );
     imported_s
+}
+
+/// The import of the CSV file `file` into the site at `site_url`.
+fn csv_import(client: &reqwest::Client, site_url: &str, file: String) -> reqwest::RequestBuilder {
+    client
+        .post(format!("{site_url}/readings"))
+        .header("content-type", "text/csv")
+        .body(file)
 }
 
 /// Waits until the background job has derived every reading of the site `id`.
@@ -494,14 +499,8 @@ async fn latency(args: &Args, server: &Server, proxy: &DbProxy, delay_ms: f64) {
         let turns = proxy.turns();
         let file = feed(&site, size, size).remove(0);
         let import = timed(1, async |_| {
-            client
-                .post(format!("{site_url}/readings"))
-                .bearer_auth(ADMIN)
-                .header("content-type", "text/csv")
-                .body(file.clone())
-                .send()
-                .await
-                .unwrap()
+            let import = csv_import(&client, &site_url, file.clone());
+            import.bearer_auth(ADMIN).send().await.unwrap()
         })
         .await;
         let import_turns = proxy.turns() - turns;
