@@ -250,22 +250,33 @@ impl<S: Sql> HistoryReads for S {
 #[async_trait]
 impl<S: SqlWrite> HistoryWrites for S {
     async fn set_derived(&mut self, derived: &[Derived]) -> StoreResult<()> {
-        if derived.is_empty() {
-            return Ok(());
-        }
         // One statement for a batch (a round trip each is a network's, where the
-        // database is on another machine), its rows bound as one JSON array.
-        let rows: Vec<(i64, Option<f64>, f64)> = derived
+        // database is on another machine), its rows bound as one JSON array; JSON
+        // holds no infinity (a sum of hostile volumes), so such rows go alone.
+        let (batch, alone): (Vec<&Derived>, Vec<&Derived>) = derived
             .iter()
-            .map(|d| (d.reading_id, d.ks, d.excavated_total_m3))
-            .collect();
-        let mut q = sql("UPDATE readings SET derived = 1,
-                 ks = CAST(d.value ->> 1 AS DOUBLE PRECISION),
-                 excavated_total_m3 = CAST(d.value ->> 2 AS DOUBLE PRECISION)
-             FROM ");
-        q.push_json_rows(Elements::Values, serde_json::to_string(&rows)?)
-            .push(" d WHERE readings.id = CAST(d.value ->> 0 AS BIGINT)");
-        q.execute(self.conn()).await?;
+            .partition(|d| d.excavated_total_m3.is_finite() && d.ks.is_none_or(f64::is_finite));
+        if !batch.is_empty() {
+            let rows: Vec<(i64, Option<f64>, f64)> = batch
+                .iter()
+                .map(|d| (d.reading_id, d.ks, d.excavated_total_m3))
+                .collect();
+            let mut q = sql("UPDATE readings SET derived = 1,
+                     ks = CAST(d.value ->> 1 AS DOUBLE PRECISION),
+                     excavated_total_m3 = CAST(d.value ->> 2 AS DOUBLE PRECISION)
+                 FROM ");
+            q.push_json_rows(Elements::Values, serde_json::to_string(&rows)?)
+                .push(" d WHERE readings.id = CAST(d.value ->> 0 AS BIGINT)");
+            q.execute(self.conn()).await?;
+        }
+        for d in alone {
+            sql("UPDATE readings SET derived = 1, ks = $1, excavated_total_m3 = $2 WHERE id = $3")
+                .bind(d.ks)
+                .bind(d.excavated_total_m3)
+                .bind(d.reading_id)
+                .execute(self.conn())
+                .await?;
+        }
         Ok(())
     }
 
