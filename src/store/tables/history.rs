@@ -252,10 +252,11 @@ impl<S: SqlWrite> HistoryWrites for S {
     async fn set_derived(&mut self, derived: &[Derived]) -> StoreResult<()> {
         // One statement for a batch (a round trip each is a network's, where the
         // database is on another machine), its rows bound as one JSON array; JSON
-        // holds no infinity (a sum of hostile volumes), so such rows go alone.
-        let (batch, alone): (Vec<&Derived>, Vec<&Derived>) = derived
-            .iter()
-            .partition(|d| d.excavated_total_m3.is_finite() && d.ks.is_none_or(f64::is_finite));
+        // holds no infinity (a sum of hostile volumes), so such rows go alone, and
+        // so does a post's one row, by its key.
+        let (batch, alone): (Vec<&Derived>, Vec<&Derived>) = derived.iter().partition(|d| {
+            derived.len() > 1 && d.excavated_total_m3.is_finite() && d.ks.is_none_or(f64::is_finite)
+        });
         if !batch.is_empty() {
             let rows: Vec<(i64, Option<f64>, f64)> = batch
                 .iter()
