@@ -40,6 +40,7 @@ mod page_field;
 mod page_glance;
 mod people;
 mod postgres;
+mod round_trips;
 mod route_roles;
 mod serve_binary;
 mod service_access;
