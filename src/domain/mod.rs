@@ -9,6 +9,7 @@ pub mod channel;
 pub mod daily;
 pub mod dashboard;
 pub mod duty;
+pub mod feed;
 pub mod forecast;
 pub mod history;
 pub mod import;

@@ -49,8 +49,8 @@ pub use error::{ErrorBody, ErrorDetail};
 pub use metrics::HttpMetrics;
 pub use redact::Redact;
 use routes::{
-    alerts, audit, calibrate, channels, charts, health, prediction, readings, report, silences,
-    simulate, sites, tokens, webhooks,
+    alerts, audit, calibrate, channels, charts, health, prediction, readings, rejected, report,
+    silences, simulate, sites, tokens, webhooks,
 };
 pub use throttle::FailedAuth;
 
@@ -115,7 +115,8 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
                 .merge(webhooks::router())
                 .merge(channels::router())
                 .merge(report::router())
-                .merge(audit::router()),
+                .merge(audit::router())
+                .merge(rejected::router()),
         )
         .merge(metrics::router())
         .split_for_parts();

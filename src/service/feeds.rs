@@ -1,7 +1,7 @@
 //! The drop folder (API.md, "Feeds"): files put in `DIR/{site}/` are imported
 //! once complete (unchanged for 2 s, or renamed from `NAME.part`), then moved to
-//! `done/`, or to `failed/` beside `NAME.reason.json`; what a feed did is counted
-//! for `/metrics` and `/health`.
+//! `done/`, or to `failed/` beside `NAME.reason.json` and kept as rejected; what
+//! a feed did is counted for `/metrics` and `/health`.
 
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
@@ -10,11 +10,12 @@ use std::time::{Duration, Instant, SystemTime};
 
 use tokio_util::sync::CancellationToken;
 
-use super::{Service, ServiceError};
+use super::{Service, ServiceError, ServiceResult, load};
+use crate::domain::feed::{FeedSource, PAYLOAD_KEPT, Rejected};
 use crate::domain::import::{from_csv, from_toa5};
 use crate::domain::reading::ImportRow;
 use crate::domain::site::SiteId;
-use crate::domain::time::time_text;
+use crate::domain::time::{self, time_text};
 use crate::model::ValidationError;
 
 /// A file unchanged this long is complete.
@@ -111,37 +112,70 @@ impl Service {
     /// again.
     async fn take_file(&self, site: &str, path: &Path) -> bool {
         let outcome = self.import_file(site, path).await;
-        let (folder, reason) = match outcome {
-            Ok(()) => ("done", None),
-            Err(
-                e @ (ServiceError::Unavailable(_)
-                | ServiceError::StorageFull
-                | ServiceError::OutcomeUnknown),
-            ) => {
+        let name = path.file_name().unwrap_or_default().to_string_lossy();
+        let head = head_of(path).await;
+        let reason = match self
+            .settle(FeedSource::File, site, &name, &head, outcome)
+            .await
+        {
+            Ok(reason) => reason,
+            Err(e) => {
                 tracing::warn!(file = %path.display(), error = %e, "a dropped file waits for the database");
                 return false;
             }
-            Err(e) => ("failed", Some(e)),
         };
-        let moved = move_to(path, folder, reason.as_ref().map(refusal));
-        match (&reason, moved) {
+        let folder = if reason.is_none() { "done" } else { "failed" };
+        match (&reason, move_to(path, folder, reason.as_ref())) {
             (_, Err(e)) => {
                 tracing::error!(file = %path.display(), error = %e, "a dropped file cannot be moved");
             }
             (None, Ok(())) => tracing::info!(file = %path.display(), "dropped file imported"),
-            (Some(e), Ok(())) => {
-                tracing::warn!(file = %path.display(), error = %e, "dropped file refused");
+            (Some(_), Ok(())) => {
+                tracing::info!(file = %path.display(), "dropped file moved to failed/")
             }
         }
-        self.feeds.counted(
-            "file",
-            if reason.is_none() {
-                "stored"
-            } else {
-                "rejected"
-            },
-        );
         true
+    }
+
+    /// Ends a feed's try at a message or file (`payload`, from `origin`):
+    /// `Ok(None)` stored; `Ok(Some(error))` refused for good, kept as rejected
+    /// (when its site exists) and counted; `Err` refused for a passing reason
+    /// (the database), to be tried again.
+    pub(super) async fn settle(
+        &self,
+        source: FeedSource,
+        site: &str,
+        origin: &str,
+        payload: &[u8],
+        outcome: ServiceResult<()>,
+    ) -> ServiceResult<Option<serde_json::Value>> {
+        let feed: &'static str = source.into();
+        let e = match outcome {
+            Ok(()) => {
+                self.feeds.counted(feed, "stored");
+                return Ok(None);
+            }
+            Err(e) if passing(&e) => return Err(e),
+            Err(e) => e,
+        };
+        let error = refusal(&e);
+        let rejected = Rejected::new(time::now(), source, origin, error.clone(), payload);
+        let mut tx = self.store.write().await?;
+        // A folder or topic of no site has nowhere to be listed: the log has it.
+        if tx.site_exists(site).await? {
+            tx.record_rejected(site, &rejected).await?;
+            tx.commit().await?;
+        }
+        tracing::warn!(site, origin, error = %e, "a feed's {feed} is rejected");
+        self.feeds.counted(feed, "rejected");
+        Ok(Some(error))
+    }
+
+    /// The site's latest `limit` rejected messages and files, newest first.
+    pub async fn rejected(&self, site_id: &SiteId, limit: u32) -> ServiceResult<Vec<Rejected>> {
+        let mut conn = self.store.read().await?;
+        let site = load(&mut *conn, site_id).await?;
+        Ok(conn.rejected(&site.id, limit).await?)
     }
 
     async fn import_file(&self, site: &str, path: &Path) -> Result<(), ServiceError> {
@@ -178,7 +212,26 @@ impl Service {
     }
 }
 
-/// The error answer a POST would have had.
+/// Whether a refusal passes: the database is unavailable or full, or a commit's
+/// outcome is unknown (a retry stores nothing twice).
+pub(super) fn passing(e: &ServiceError) -> bool {
+    matches!(
+        e,
+        ServiceError::Unavailable(_) | ServiceError::StorageFull | ServiceError::OutcomeUnknown
+    )
+}
+
+/// The first [`PAYLOAD_KEPT`] bytes of a file (none when it cannot be read).
+async fn head_of(path: &Path) -> Vec<u8> {
+    use tokio::io::AsyncReadExt;
+    let mut head = Vec::new();
+    if let Ok(file) = tokio::fs::File::open(path).await {
+        let _ = file.take(PAYLOAD_KEPT as u64).read_to_end(&mut head).await;
+    }
+    head
+}
+
+/// The error a POST would have had: `{"code", "message", "field"?}`.
 fn refusal(e: &ServiceError) -> serde_json::Value {
     let (code, field) = match e {
         ServiceError::Invalid { field, .. } => ("invalid", field.clone()),
@@ -191,18 +244,19 @@ fn refusal(e: &ServiceError) -> serde_json::Value {
     if let Some(field) = field {
         error["field"] = field.into();
     }
-    serde_json::json!({ "error": error })
+    error
 }
 
 /// Moves `path` into `folder` beside it (made when absent), with its reason.
-fn move_to(path: &Path, folder: &str, reason: Option<serde_json::Value>) -> std::io::Result<()> {
+fn move_to(path: &Path, folder: &str, error: Option<&serde_json::Value>) -> std::io::Result<()> {
     let parent = path.parent().unwrap_or(Path::new("."));
     let name = path.file_name().unwrap_or_default();
     let into = parent.join(folder);
     std::fs::create_dir_all(&into)?;
-    if let Some(reason) = reason {
+    if let Some(error) = error {
         let mut reason_name = name.to_os_string();
         reason_name.push(".reason.json");
+        let reason = serde_json::json!({ "error": error });
         std::fs::write(into.join(reason_name), serde_json::to_vec_pretty(&reason)?)?;
     }
     std::fs::rename(path, into.join(name))

@@ -33,6 +33,7 @@ use crate::domain::alert::{Acknowledgement, Alert, AlertKind, Level, Transition}
 use crate::domain::audit::AuditEntry;
 use crate::domain::channel::Channel;
 use crate::domain::duty::Duty;
+use crate::domain::feed::Rejected;
 use crate::domain::forecast::{Issued, Observed, ScoredShift};
 use crate::domain::history::{Derived, Span};
 use crate::domain::prediction::Prediction;
@@ -315,6 +316,7 @@ pub const TABLES: &[&str] = &[
     "silences",
     "refits",
     "duties",
+    "rejected",
 ];
 
 /// One value of a row, in the types both backends store.
@@ -385,6 +387,7 @@ pub trait Reads:
     + AuditReads
     + HistoryReads
     + ForecastReads
+    + RejectedReads
 {
 }
 
@@ -401,6 +404,7 @@ impl<T> Reads for T where
         + TokenReads
         + AuditReads
         + ForecastReads
+        + RejectedReads
 {
 }
 
@@ -420,6 +424,7 @@ pub trait Writes:
     + AuditWrites
     + HistoryWrites
     + ForecastWrites
+    + RejectedWrites
 {
     /// Commits, and answers what the transaction changed besides its rows.
     async fn commit(self: Box<Self>) -> StoreResult<Effects>;
@@ -802,6 +807,18 @@ pub trait AuditWrites: Send {
         site_id: Option<&str>,
         entries: &[AuditEntry],
     ) -> StoreResult<()>;
+}
+
+/// `rejected`: what a feed could not store for good.
+#[async_trait]
+pub trait RejectedReads: Send {
+    /// The site's latest `limit`, newest first.
+    async fn rejected(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Rejected>>;
+}
+
+#[async_trait]
+pub trait RejectedWrites: Send {
+    async fn record_rejected(&mut self, site_id: &str, rejected: &Rejected) -> StoreResult<()>;
 }
 
 /// What the charts and the back-analysis read of a long history without reading

@@ -10,6 +10,7 @@ mod history;
 mod outbox;
 mod predictions;
 mod readings;
+mod rejected;
 mod silences;
 mod sites;
 mod tokens;

@@ -6,6 +6,7 @@ use std::time::Duration;
 use crate::helpers::histories;
 use crate::helpers::*;
 use caisson_watch::domain::alert::{AlertKind, Alerts, Level};
+use caisson_watch::domain::feed::{FeedSource, PAYLOAD_KEPT, Rejected};
 use caisson_watch::domain::prediction::Prediction;
 use caisson_watch::domain::reading::{Imported, NewReading, Reading};
 use reqwest::StatusCode;
@@ -377,6 +378,18 @@ async fn files_dropped_for_a_site_are_imported_once_complete_and_moved_with_thei
     .unwrap();
     assert_eq!(reason["error"]["field"], "row 3: depth_m", "{reason}");
     assert_eq!(app.readings().await.len(), 30, "nothing of the failed file");
+    let rejected: Vec<Rejected> = app
+        .get(ADMIN, &format!("/api/v1/sites/{SITE}/rejected"))
+        .await
+        .expect(StatusCode::OK);
+    assert_eq!(rejected.len(), 1, "{rejected:?}");
+    let (kept, csv) = (&rejected[0], csv_of(&bad));
+    assert_eq!(
+        (kept.source, kept.origin.as_str()),
+        (FeedSource::File, "late.csv")
+    );
+    assert_eq!(kept.error, reason["error"]);
+    assert_eq!(kept.payload, csv[..csv.len().min(PAYLOAD_KEPT)]);
 
     let health: serde_json::Value = app
         .get(ADMIN, "/api/v1/health")

@@ -9,6 +9,7 @@ pub mod charts;
 pub mod health;
 pub mod prediction;
 pub mod readings;
+pub mod rejected;
 pub mod report;
 pub mod silences;
 pub mod simulate;
