@@ -5,10 +5,12 @@ use std::time::Duration;
 
 use ipnet::IpNet;
 use tokio_rustls::TlsAcceptor;
+use tokio_rustls::rustls::ClientConfig;
 
 use crate::domain::secret::{SealError, SealKey};
 use crate::domain::webhook::WebhookPolicy;
 use crate::http::{Limits, tls};
+use crate::service::MqttFeed;
 use crate::worker::schedule::DEFAULT_RETRY_S;
 
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
@@ -116,7 +118,101 @@ pub struct Config {
     #[arg(long, env = "CAISSON_WATCH_DROP_DIR", value_name = "DIR")]
     pub drop_dir: Option<PathBuf>,
     #[command(flatten)]
+    pub mqtt: MqttSettings,
+    #[command(flatten)]
     pub alerts: AlertSettings,
+}
+
+/// The MQTT feed (API.md, "Feeds"); none without `--mqtt-url`.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct MqttSettings {
+    /// The broker: `mqtt://[user:password@]host[:port]` (1883), or `mqtts://…`
+    /// (8883) for TLS.
+    #[arg(
+        long = "mqtt-url",
+        env = "CAISSON_WATCH_MQTT_URL",
+        value_name = "URL",
+        hide_env_values = true
+    )]
+    pub url: Option<url::Url>,
+    /// PEM certificates of the CA that signed the broker's (`mqtts://`); the
+    /// system's roots without it.
+    #[arg(long = "mqtt-ca", env = "CAISSON_WATCH_MQTT_CA", value_name = "FILE")]
+    pub ca: Option<PathBuf>,
+    /// Topics are `{prefix}/{site}/readings`.
+    #[arg(
+        long = "mqtt-prefix",
+        env = "CAISSON_WATCH_MQTT_PREFIX",
+        default_value = "caisson"
+    )]
+    pub prefix: String,
+    /// The persistent session's client id: one per process.
+    #[arg(
+        long = "mqtt-client-id",
+        env = "CAISSON_WATCH_MQTT_CLIENT_ID",
+        default_value = "caisson-watch"
+    )]
+    pub client_id: String,
+    /// Processes serving one PostgreSQL database share the subscription under
+    /// this group (`$share/GROUP/…`), so that each message is stored once.
+    #[arg(
+        long = "mqtt-share",
+        env = "CAISSON_WATCH_MQTT_SHARE",
+        value_name = "GROUP"
+    )]
+    pub share: Option<String>,
+}
+
+impl MqttSettings {
+    /// The feed `--mqtt-url` names, `None` without it; a URL or CA file that
+    /// will not do is an error naming its flag.
+    pub fn feed(&self, max_bytes: usize) -> anyhow::Result<Option<MqttFeed>> {
+        let Some(url) = &self.url else {
+            return Ok(None);
+        };
+        let (tls, default_port) = match url.scheme() {
+            "mqtt" => (false, 1883),
+            "mqtts" => (true, 8883),
+            other => anyhow::bail!("--mqtt-url: {other}:// is neither mqtt:// nor mqtts://"),
+        };
+        let host = url
+            .host_str()
+            .filter(|h| !h.is_empty())
+            .ok_or_else(|| anyhow::anyhow!("--mqtt-url names no host"))?;
+        let decoded = |text: &str| {
+            percent_encoding::percent_decode_str(text)
+                .decode_utf8()
+                .map(|t| t.into_owned())
+                .map_err(|_| anyhow::anyhow!("--mqtt-url: its user or password is not UTF-8"))
+        };
+        let credentials = match (url.username(), url.password()) {
+            ("", None) => None,
+            (user, password) => Some((decoded(user)?, decoded(password.unwrap_or(""))?)),
+        };
+        if !tls && self.ca.is_some() {
+            anyhow::bail!("--mqtt-ca needs an mqtts:// --mqtt-url");
+        }
+        if self.prefix.is_empty() || self.prefix.contains(['+', '#']) {
+            anyhow::bail!(
+                "--mqtt-prefix {:?}: a topic prefix without + or #",
+                self.prefix
+            );
+        }
+        Ok(Some(MqttFeed {
+            host: host.trim_matches(['[', ']']).to_string(),
+            port: url.port().unwrap_or(default_port),
+            tls: if tls {
+                Some(mqtt_tls(self.ca.as_deref())?)
+            } else {
+                None
+            },
+            credentials,
+            prefix: self.prefix.clone(),
+            client_id: self.client_id.clone(),
+            share: self.share.clone(),
+            max_bytes,
+        }))
+    }
 }
 
 /// How alert webhooks are delivered and how often silence is checked.
@@ -201,6 +297,36 @@ impl AlertSettings {
     }
 }
 
+/// The TLS of `mqtts://`: the broker's certificate signed by the CA in `ca`,
+/// or one the system trusts.
+fn mqtt_tls(ca: Option<&std::path::Path>) -> anyhow::Result<std::sync::Arc<ClientConfig>> {
+    use tokio_rustls::rustls::pki_types::CertificateDer;
+    use tokio_rustls::rustls::pki_types::pem::PemObject;
+    use tokio_rustls::rustls::{RootCertStore, crypto};
+    let builder = ClientConfig::builder_with_provider(std::sync::Arc::new(
+        crypto::aws_lc_rs::default_provider(),
+    ))
+    .with_safe_default_protocol_versions()?;
+    let config = match ca {
+        Some(ca) => {
+            let mut roots = RootCertStore::empty();
+            let certs = CertificateDer::pem_file_iter(ca)
+                .and_then(Iterator::collect::<Result<Vec<_>, _>>)
+                .map_err(|e| anyhow::anyhow!("--mqtt-ca {}: {e}", ca.display()))?;
+            let (added, _) = roots.add_parsable_certificates(certs);
+            if added == 0 {
+                anyhow::bail!("--mqtt-ca {}: no certificate in it", ca.display());
+            }
+            builder.with_root_certificates(roots).with_no_client_auth()
+        }
+        None => {
+            use rustls_platform_verifier::BuilderVerifierExt;
+            builder.with_platform_verifier()?.with_no_client_auth()
+        }
+    };
+    Ok(std::sync::Arc::new(config))
+}
+
 /// Seconds that a `Duration` can hold and a timer can wait.
 fn positive_seconds(text: &str) -> Result<f64, String> {
     match text.trim().parse::<f64>() {
@@ -246,6 +372,11 @@ impl Config {
             tls_cert: None,
             tls_key: None,
             drop_dir: None,
+            mqtt: MqttSettings {
+                prefix: "caisson".into(),
+                client_id: "caisson-watch".into(),
+                ..MqttSettings::default()
+            },
             alerts: AlertSettings::default(),
         }
     }

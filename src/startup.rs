@@ -10,7 +10,7 @@ use tokio_util::sync::CancellationToken;
 
 use crate::config::{AlertSettings, Config};
 use crate::http::{self, AppState};
-use crate::service::Service;
+use crate::service::{MqttFeed, Service};
 use crate::store::{Store, StoreError, postgres, sqlite};
 use crate::worker::{self, delivery, stale, timers};
 
@@ -22,6 +22,8 @@ pub struct App {
     outbox: Arc<Notify>,
     /// `--drop-dir`, watched beside the server.
     drop_dir: Option<std::path::PathBuf>,
+    /// `--mqtt-url`, followed beside the server.
+    mqtt: Option<MqttFeed>,
     /// After a first start on an empty database: the new admin token.
     pub seeded_token: Option<String>,
 }
@@ -30,6 +32,7 @@ pub struct App {
 /// `--no-demo`).
 pub async fn prepare(config: &Config) -> anyhow::Result<App> {
     let policy = config.alerts.webhook_policy()?;
+    let mqtt = config.mqtt.feed(config.import_limit_bytes)?;
     let store = open_store(&config.db, config.db_timeout()).await?;
     let outbox = Arc::new(Notify::new());
     let service = Service::new(
@@ -61,6 +64,7 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
         state,
         outbox,
         drop_dir: config.drop_dir.clone(),
+        mqtt,
         seeded_token,
     })
 }
@@ -123,6 +127,14 @@ impl App {
                     .service
                     .clone()
                     .watch_drop_dir(dir.clone(), cancel.clone()),
+            );
+        }
+        if let Some(feed) = &self.mqtt {
+            tasks.spawn(
+                self.state
+                    .service
+                    .clone()
+                    .follow_mqtt(feed.clone(), cancel.clone()),
             );
         }
         Ok(tasks)

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::time::{Duration, Instant, SystemTime};
 
+use chrono::{DateTime, FixedOffset};
 use tokio_util::sync::CancellationToken;
 
 use super::{Service, ServiceError, ServiceResult, load};
@@ -36,6 +37,8 @@ pub struct FeedStatus {
 struct Counts {
     /// Files waiting in the drop folder; `None` without one.
     drop_dir_pending: Option<usize>,
+    /// Whether the MQTT feed is connected, and since when; `None` without one.
+    mqtt: Option<(bool, DateTime<FixedOffset>)>,
     /// Messages and files by feed and outcome.
     messages: BTreeMap<(&'static str, &'static str), u64>,
 }
@@ -48,6 +51,15 @@ impl FeedStatus {
 
     fn pending(&self, pending: usize) {
         self.inner.lock().expect("not poisoned").drop_dir_pending = Some(pending);
+    }
+
+    pub(super) fn mqtt(&self, connected: bool, since: DateTime<FixedOffset>) {
+        self.inner.lock().expect("not poisoned").mqtt = Some((connected, since));
+    }
+
+    /// Whether the MQTT feed is connected and since when, when there is one.
+    pub fn mqtt_connected(&self) -> Option<(bool, DateTime<FixedOffset>)> {
+        self.inner.lock().expect("not poisoned").mqtt
     }
 
     /// Files waiting in the drop folder, when there is one.

@@ -13,6 +13,7 @@ mod error;
 mod feeds;
 mod forecast;
 mod history;
+mod mqtt;
 mod prediction;
 mod readings;
 mod seed;
@@ -31,6 +32,7 @@ pub use compute::ModelLoad;
 pub use error::{ServiceError, ServiceResult};
 pub use feeds::FeedStatus;
 pub use history::{ChartData, PAGE};
+pub use mqtt::MqttFeed;
 pub use seed::DEMO_SITE_ID;
 
 use crate::domain::access::{TokenHash, hash};

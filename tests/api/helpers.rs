@@ -4,6 +4,7 @@
 //! unless a test asks for the demo site (`TestApp::start_with_demo`).
 
 pub mod binary;
+pub mod broker;
 pub mod browser;
 pub mod demo;
 pub mod histories;

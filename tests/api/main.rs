@@ -30,6 +30,7 @@ mod history;
 mod layers;
 mod model;
 mod model_runs;
+mod mqtt;
 mod multiprocess;
 mod openapi_refusals;
 mod outage;

@@ -2,6 +2,7 @@
 
 use axum::Json;
 use axum::extract::State;
+use chrono::{DateTime, FixedOffset};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 use utoipa_axum::router::OpenApiRouter;
@@ -28,7 +29,17 @@ pub struct Health {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct FeedsHealth {
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mqtt: Option<MqttHealth>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub drop_dir: Option<DropDirHealth>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct MqttHealth {
+    /// Connected to the broker now.
+    pub connected: bool,
+    /// Since when it is connected, or not.
+    pub since: DateTime<FixedOffset>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -55,14 +66,17 @@ async fn health(State(app): State<AppState>) -> Result<Json<Health>, AppError> {
             },
         }
     })?;
-    let drop_dir = app
-        .service
-        .feed_status()
+    let status = app.service.feed_status();
+    let drop_dir = status
         .drop_dir_pending()
         .map(|pending| DropDirHealth { pending });
+    let mqtt = status
+        .mqtt_connected()
+        .map(|(connected, since)| MqttHealth { connected, since });
+    let feeds = (drop_dir.is_some() || mqtt.is_some()).then_some(FeedsHealth { mqtt, drop_dir });
     Ok(Json(Health {
         status: "ok".into(),
         version: env!("CARGO_PKG_VERSION").into(),
-        feeds: drop_dir.map(|d| FeedsHealth { drop_dir: Some(d) }),
+        feeds,
     }))
 }

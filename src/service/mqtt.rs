@@ -1,0 +1,328 @@
+//! The MQTT feed (API.md, "Feeds"): `{prefix}/{site}/readings` subscribed with
+//! QoS 1 in a persistent session; a message is the JSON of `POST …/readings`,
+//! one reading or an array of them. A message is acknowledged only once its
+//! readings are committed or it is refused for good (kept as rejected); one the
+//! database could not take is tried again, unacknowledged, so that a restart of
+//! the broker or of the service loses nothing. A message delivered again stores
+//! nothing new: its readings' `client_id`s, or `mqtt:<taken_at in UTC>`.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use rumqttc::{
+    AsyncClient, ConnectionError, Event, EventLoop, MqttOptions, Packet, Publish, QoS,
+    TlsConfiguration, Transport,
+};
+use tokio::sync::mpsc;
+use tokio_rustls::rustls::ClientConfig;
+use tokio_util::sync::CancellationToken;
+
+use super::{Service, ServiceError, ServiceResult};
+use crate::domain::feed::FeedSource;
+use crate::domain::json::{self, JsonError};
+use crate::domain::reading::{ImportRow, NewReading};
+use crate::domain::site::SiteId;
+use crate::domain::time::{self, time_text};
+
+/// Who the audit trail says recorded a reading of the feed.
+const BY_MQTT: &str = "feed:mqtt";
+/// The waits before reconnecting, and before retrying a message the database
+/// did not take: doubled from the first to the last.
+const BACKOFF: (Duration, Duration) = (Duration::from_millis(250), Duration::from_secs(10));
+const KEEP_ALIVE: Duration = Duration::from_secs(30);
+
+/// Where the feed subscribes, and as whom.
+#[derive(Clone)]
+pub struct MqttFeed {
+    pub host: String,
+    pub port: u16,
+    /// `mqtts://`: the TLS configuration to reach the broker with.
+    pub tls: Option<Arc<ClientConfig>>,
+    pub credentials: Option<(String, String)>,
+    pub prefix: String,
+    pub client_id: String,
+    /// Several processes share the subscription under this group
+    /// (`$share/{group}/…`): the broker gives each message to one of them.
+    pub share: Option<String>,
+    /// The largest message taken (the CSV import's limit).
+    pub max_bytes: usize,
+}
+
+impl MqttFeed {
+    /// What is subscribed to.
+    pub fn filter(&self) -> String {
+        let topics = format!("{}/+/readings", self.prefix);
+        match &self.share {
+            Some(group) => format!("$share/{group}/{topics}"),
+            None => topics,
+        }
+    }
+
+    /// The site a message's topic is of: `{prefix}/{site}/readings`.
+    fn site_of<'t>(&self, topic: &'t str) -> Option<&'t str> {
+        topic
+            .strip_prefix(self.prefix.as_str())?
+            .strip_prefix('/')?
+            .strip_suffix("/readings")
+            .filter(|site| !site.is_empty() && !site.contains('/'))
+    }
+}
+
+/// Doubling waits from `BACKOFF.0` up to `BACKOFF.1`, from the first again
+/// after `reset`.
+struct Backoff(Duration);
+
+impl Backoff {
+    fn new() -> Self {
+        Self(BACKOFF.0)
+    }
+
+    fn next(&mut self) -> Duration {
+        let wait = self.0;
+        self.0 = (self.0 * 2).min(BACKOFF.1);
+        wait
+    }
+
+    fn reset(&mut self) {
+        self.0 = BACKOFF.0;
+    }
+}
+
+impl Service {
+    /// Follows the broker of `feed` until `cancel`: connects (again after each
+    /// loss, with backoff), subscribes, and hands each message to one task that
+    /// stores them in their order and acknowledges each when it is done.
+    pub async fn follow_mqtt(self, feed: MqttFeed, cancel: CancellationToken) {
+        self.feeds.mqtt(false, time::now());
+        let mut options = MqttOptions::new(&feed.client_id, &feed.host, feed.port);
+        options
+            .set_clean_session(false)
+            .set_manual_acks(true)
+            .set_keep_alive(KEEP_ALIVE)
+            .set_max_packet_size(feed.max_bytes, 64 << 10);
+        if let Some((user, password)) = &feed.credentials {
+            options.set_credentials(user, password);
+        }
+        if let Some(tls) = &feed.tls {
+            options.set_transport(Transport::tls_with_config(TlsConfiguration::Rustls(
+                tls.clone(),
+            )));
+        }
+        let (client, events) = AsyncClient::new(options, 64);
+        // Unbounded, yet bounded by the broker: it sends no more than its in-flight
+        // window of messages unacknowledged.
+        let (messages, mut received) = mpsc::unbounded_channel::<Publish>();
+        let taker = {
+            let (service, feed, client, cancel) =
+                (self.clone(), feed.clone(), client.clone(), cancel.clone());
+            tokio::spawn(async move {
+                while let Some(message) = tokio::select! {
+                    () = cancel.cancelled() => None,
+                    m = received.recv() => m,
+                } {
+                    if !service.take_message(&feed, &message, &cancel).await {
+                        return;
+                    }
+                    if let Err(e) = client.ack(&message).await {
+                        tracing::warn!(error = %e, "an MQTT acknowledgement could not be queued");
+                    }
+                }
+            })
+        };
+        tokio::select! {
+            () = cancel.cancelled() => {}
+            () = self.poll_broker(&feed, &client, events, messages) => {}
+        }
+        self.feeds.mqtt(false, time::now());
+        taker.abort();
+    }
+
+    /// The connection's events, forever: each message to `messages`, a
+    /// subscription at every connection, a wait after each loss.
+    async fn poll_broker(
+        &self,
+        feed: &MqttFeed,
+        client: &AsyncClient,
+        mut events: EventLoop,
+        messages: mpsc::UnboundedSender<Publish>,
+    ) {
+        let mut backoff = Backoff::new();
+        let mut connected = false;
+        loop {
+            match events.poll().await {
+                Ok(Event::Incoming(Packet::ConnAck(ack))) => {
+                    tracing::info!(host = %feed.host, port = feed.port, session_present = ack.session_present, "connected to the MQTT broker");
+                    backoff.reset();
+                    // Kept by a persistent session, yet asked each time: the
+                    // broker's session may have been lost with it.
+                    if let Err(e) = client.try_subscribe(feed.filter(), QoS::AtLeastOnce) {
+                        tracing::error!(error = %e, "the MQTT subscription could not be queued");
+                    }
+                }
+                // Connected once subscribed: what is published from then on is
+                // kept for the session.
+                Ok(Event::Incoming(Packet::SubAck(_))) => {
+                    connected = true;
+                    self.feeds.mqtt(true, time::now());
+                }
+                Ok(Event::Incoming(Packet::Publish(message))) => {
+                    if messages.send(message).is_err() {
+                        return;
+                    }
+                }
+                Ok(_) => {}
+                Err(e) => {
+                    if connected {
+                        self.feeds.mqtt(false, time::now());
+                        connected = false;
+                    }
+                    let wait = backoff.next();
+                    if let ConnectionError::ConnectionRefused(code) = e {
+                        tracing::error!(?code, "the MQTT broker refused the connection");
+                    } else {
+                        tracing::warn!(error = %e, retry_in_s = wait.as_secs_f64(), "the MQTT connection is lost");
+                    }
+                    tokio::time::sleep(wait).await;
+                }
+            }
+        }
+    }
+
+    /// Stores one message, or keeps it as rejected, trying again while the
+    /// database cannot take it; `false` when cancelled before it was done.
+    async fn take_message(
+        &self,
+        feed: &MqttFeed,
+        message: &Publish,
+        cancel: &CancellationToken,
+    ) -> bool {
+        let mut backoff = Backoff::new();
+        let topic = &message.topic;
+        let site = feed.site_of(topic).unwrap_or_default();
+        loop {
+            let outcome = self.store_message(site, &message.payload).await;
+            let settled = self
+                .settle(FeedSource::Mqtt, site, topic, &message.payload, outcome)
+                .await;
+            match settled {
+                Ok(_) => return true,
+                Err(e) => {
+                    let wait = backoff.next();
+                    tracing::warn!(topic = %topic, error = %e, retry_in_s = wait.as_secs_f64(), "an MQTT message waits for the database");
+                    tokio::select! {
+                        () = cancel.cancelled() => return false,
+                        () = tokio::time::sleep(wait) => {}
+                    }
+                }
+            }
+        }
+    }
+
+    /// A message's readings stored: one as a post is, an array as an import.
+    async fn store_message(&self, site: &str, payload: &[u8]) -> ServiceResult<()> {
+        if site.is_empty() {
+            return Err(ServiceError::Invalid {
+                field: Some("topic".into()),
+                message: "the topic is not {prefix}/{site}/readings".into(),
+            });
+        }
+        let site_id: SiteId = site.to_string().into();
+        let array = payload
+            .iter()
+            .find(|b| !b.is_ascii_whitespace())
+            .is_some_and(|&b| b == b'[');
+        if array {
+            let readings: Vec<NewReading> = json::parse(payload).map_err(invalid)?;
+            let rows = readings
+                .into_iter()
+                .enumerate()
+                .map(|(i, reading)| ImportRow {
+                    row: i + 1,
+                    reading: known(reading),
+                    void_reason: None,
+                })
+                .collect();
+            self.import_readings(&site_id, rows, BY_MQTT).await?;
+        } else {
+            let reading: NewReading = json::parse(payload).map_err(invalid)?;
+            self.record_reading(&site_id, known(reading), BY_MQTT)
+                .await?;
+        }
+        Ok(())
+    }
+}
+
+/// A reading with its `client_id`, derived from its time when it has none, so
+/// that a message delivered again stores nothing new.
+fn known(mut reading: NewReading) -> NewReading {
+    if reading.client_id.is_none() {
+        let utc = reading.taken_at.with_timezone(&chrono::Utc).fixed_offset();
+        reading.client_id = Some(format!("mqtt:{}", time_text(&utc)));
+    }
+    reading
+}
+
+fn invalid(e: JsonError) -> ServiceError {
+    match e {
+        JsonError::Syntax(_) => ServiceError::Invalid {
+            field: None,
+            message: e.to_string(),
+        },
+        JsonError::Data { field, message } => ServiceError::Invalid {
+            field: Some(field),
+            message,
+        },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn feed(share: Option<&str>) -> MqttFeed {
+        MqttFeed {
+            host: "localhost".into(),
+            port: 1883,
+            tls: None,
+            credentials: None,
+            prefix: "caisson".into(),
+            client_id: "caisson-watch".into(),
+            share: share.map(String::from),
+            max_bytes: 1 << 20,
+        }
+    }
+
+    #[test]
+    fn a_topic_names_its_site_between_the_prefix_and_readings() {
+        let feed = feed(None);
+        assert_eq!(feed.site_of("caisson/SB-1/readings"), Some("SB-1"));
+        for other in [
+            "caisson//readings",
+            "caisson/a/b/readings",
+            "caissonX/a/readings",
+            "caisson/a/alerts",
+        ] {
+            assert_eq!(feed.site_of(other), None, "{other}");
+        }
+        assert_eq!(feed.filter(), "caisson/+/readings");
+    }
+
+    #[test]
+    fn a_shared_subscription_names_its_group() {
+        assert_eq!(
+            feed(Some("caisson-watch")).filter(),
+            "$share/caisson-watch/caisson/+/readings"
+        );
+    }
+
+    #[test]
+    fn backoff_doubles_to_its_ceiling_and_starts_over_when_reset() {
+        let mut backoff = Backoff::new();
+        let waits: Vec<Duration> = (0..8).map(|_| backoff.next()).collect();
+        assert_eq!(waits[0], BACKOFF.0);
+        assert_eq!(waits[1], BACKOFF.0 * 2);
+        assert_eq!(waits[7], BACKOFF.1);
+        backoff.reset();
+        assert_eq!(backoff.next(), BACKOFF.0);
+    }
+}

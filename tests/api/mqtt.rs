@@ -1,0 +1,195 @@
+//! Issue 30: the MQTT feed (API.md, "Feeds") with Debian's mosquitto and its
+//! `mosquitto_pub`: every publish the broker acknowledged stored once, through a
+//! restart of the broker and a SIGKILL of the service; what cannot be stored
+//! kept as rejected.
+
+use std::path::Path;
+use std::time::Duration;
+
+use crate::helpers::binary::Server;
+use crate::helpers::broker::Broker;
+use crate::helpers::processes::{BIN, NO_DEMO, get};
+use crate::helpers::*;
+use caisson_watch::domain::feed::{FeedSource, Rejected};
+use caisson_watch::domain::reading::{NewReading, Reading};
+use reqwest::StatusCode;
+
+const TOPIC: &str = "caisson/test-site/readings";
+
+/// Publishes from a blocking thread (`mosquitto_pub` waits for its PUBACK),
+/// again while the broker is away: `true` once acknowledged.
+async fn published(broker: &Broker, payload: String) -> bool {
+    let port = broker.port;
+    tokio::task::spawn_blocking(move || {
+        (0..50).any(|_| {
+            let acked = Broker::publish_to(port, TOPIC, &payload);
+            if !acked {
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            acked
+        })
+    })
+    .await
+    .unwrap()
+}
+
+fn json(value: &impl serde::Serialize) -> String {
+    serde_json::to_string(value).unwrap()
+}
+
+/// The SB replay, 20 minutes apart, every other reading without a `client_id`.
+fn stream(n: usize) -> Vec<NewReading> {
+    let mut readings = histories::history_every(1.3, 0.8, n, 1.0 / 3.0);
+    for (k, r) in readings.iter_mut().enumerate() {
+        r.client_id = (k % 2 == 0).then(|| format!("logger-{k}"));
+    }
+    readings
+}
+
+#[tokio::test]
+async fn messages_over_tls_with_a_password_are_stored_once_and_those_refused_are_kept_as_rejected()
+{
+    let broker = Broker::start();
+    let app = TestApp::start_with(|c| {
+        c.mqtt.url = Some(broker.tls_url().parse().unwrap());
+        c.mqtt.ca = Some(broker.ca());
+    })
+    .await;
+    app.create_site().await;
+    let health = || async { app.get(ADMIN, "/api/v1/health").await.body };
+    subscribed(health).await;
+    let readings = stream(12);
+
+    // One reading, an array, the first again (a redelivery), then two refused.
+    let mut bad = readings[11].clone();
+    bad.depth_m = 99.0;
+    let mut first = readings[0].clone();
+    first.client_id = None;
+    for payload in [
+        json(&first),
+        json(&readings[1..11].to_vec()),
+        json(&first),
+        "{\"taken_at\": ".to_string(),
+        json(&bad),
+    ] {
+        assert!(published(&broker, payload).await, "{}", broker.log());
+    }
+    let rejected: Vec<Rejected> = eventually(Duration::from_secs(20), "two rejected", || async {
+        let rejected: Vec<Rejected> = app
+            .get(ADMIN, &format!("/api/v1/sites/{SITE}/rejected"))
+            .await
+            .expect(StatusCode::OK);
+        (rejected.len() == 2).then_some(rejected)
+    })
+    .await;
+
+    let stored = app.readings().await;
+    assert_eq!(stored.len(), 11, "each reading once");
+    assert_eq!(stored[0].recorded_by, "feed:mqtt");
+    let utc = first.taken_at.with_timezone(&chrono::Utc);
+    assert_eq!(
+        stored[0].client_id.as_deref(),
+        Some(format!("mqtt:{}", utc.format("%Y-%m-%dT%H:%M:%S%.f+00:00")).as_str()),
+        "a reading without a client_id is known by its time"
+    );
+    let (newest, malformed) = (&rejected[0], &rejected[1]);
+    assert_eq!(
+        (newest.source, newest.origin.as_str()),
+        (FeedSource::Mqtt, TOPIC)
+    );
+    assert_eq!(newest.error["field"], "depth_m", "{:?}", newest.error);
+    assert_eq!(newest.payload, json(&bad));
+    assert_eq!(malformed.error["code"], "invalid", "{:?}", malformed.error);
+    assert_eq!(malformed.payload, "{\"taken_at\": ");
+
+    let health: serde_json::Value = app
+        .get(ADMIN, "/api/v1/health")
+        .await
+        .expect(StatusCode::OK);
+    assert_eq!(health["feeds"]["mqtt"]["connected"], true, "{health}");
+    let metrics = app.get(ADMIN, "/metrics").await.body;
+    for (outcome, n) in [("stored", 3), ("rejected", 2)] {
+        let line =
+            format!("caisson_feed_messages_total{{feed=\"mqtt\",outcome=\"{outcome}\"}} {n}");
+        assert!(metrics.lines().any(|l| l == line), "{line} in:\n{metrics}");
+    }
+}
+
+/// Waits until `/health` (read by `health`) says the feed is subscribed: what is
+/// published before the first subscription is not kept for it.
+async fn subscribed<F, Fut>(health: F)
+where
+    F: Fn() -> Fut,
+    Fut: Future<Output = String>,
+{
+    eventually(Duration::from_secs(10), "the feed subscribed", || async {
+        let health: serde_json::Value = serde_json::from_str(&health().await).ok()?;
+        (health["feeds"]["mqtt"]["connected"] == true).then_some(())
+    })
+    .await;
+}
+
+/// How many readings the server at `server` has stored of the test site.
+async fn stored(client: &reqwest::Client, server: &Server) -> Vec<Reading> {
+    get(
+        client,
+        server.url(&format!("/api/v1/sites/{SITE}/readings")),
+        ADMIN,
+    )
+    .await
+}
+
+#[tokio::test]
+async fn every_acknowledged_publish_is_stored_once_through_a_broker_restart_and_a_killed_service() {
+    let mut broker = Broker::start();
+    let dir = tempfile::tempdir().unwrap();
+    let db = match test_pg() {
+        Some(cluster) => fresh_pg_database(&cluster).await,
+        None => dir.path().join("mqtt.db").display().to_string(),
+    };
+    let url = broker.url();
+    let env = [NO_DEMO, ("CAISSON_WATCH_MQTT_URL", url.as_str())];
+    let serve = || Server::start_with(Path::new(BIN), Path::new(&db), "127.0.0.1:0", ADMIN, &env);
+    let mut server = serve();
+    let client = reqwest::Client::new();
+    let created = client
+        .post(server.url(&format!("/api/v1/sites?id={SITE}")))
+        .bearer_auth(ADMIN)
+        .json(&site_config())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(created.status(), StatusCode::CREATED);
+    let health = || async {
+        let reply = client.get(server.url("/api/v1/health")).send().await;
+        reply.unwrap().text().await.unwrap()
+    };
+    subscribed(health).await;
+    let readings = stream(24);
+
+    for (k, reading) in readings.iter().enumerate() {
+        match k {
+            8 => broker.restart(),
+            // Some of those before are still being stored, unacknowledged.
+            14 => server.kill(),
+            // Queued by the broker for the service's session meanwhile.
+            19 => server = serve(),
+            _ => {}
+        }
+        assert!(
+            published(&broker, json(reading)).await,
+            "publish {k}: {}",
+            broker.log()
+        );
+    }
+
+    let all = eventually(Duration::from_secs(30), "every reading stored", || async {
+        let all = stored(&client, &server).await;
+        (all.len() >= readings.len()).then_some(all)
+    })
+    .await;
+    let mut times: Vec<_> = all.iter().map(|r| r.taken_at).collect();
+    times.dedup();
+    assert_eq!(times.len(), readings.len(), "each stored once");
+    assert_eq!(all.len(), readings.len(), "each stored once");
+}
