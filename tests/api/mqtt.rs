@@ -193,3 +193,77 @@ async fn every_acknowledged_publish_is_stored_once_through_a_broker_restart_and_
     assert_eq!(times.len(), readings.len(), "each stored once");
     assert_eq!(all.len(), readings.len(), "each stored once");
 }
+
+/// `caisson_feed_messages_total{feed="mqtt",outcome="stored"}` of a server.
+async fn messages_stored(client: &reqwest::Client, server: &Server) -> u64 {
+    let metrics = client
+        .get(server.url("/metrics"))
+        .bearer_auth(ADMIN)
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let line = "caisson_feed_messages_total{feed=\"mqtt\",outcome=\"stored\"} ";
+    metrics
+        .lines()
+        .find_map(|l| l.strip_prefix(line)?.parse().ok())
+        .unwrap_or(0)
+}
+
+#[tokio::test]
+#[ignore = "needs PostgreSQL (CAISSON_WATCH_TEST_PG): several processes on one database"]
+async fn processes_sharing_the_subscription_take_each_message_once() {
+    let cluster = test_pg().unwrap_or_else(|| panic!("{TEST_PG} names no PostgreSQL cluster"));
+    let db = fresh_pg_database(&cluster).await;
+    let broker = Broker::start();
+    let url = broker.url();
+    let servers: Vec<Server> = ["one", "two"]
+        .iter()
+        .map(|id| {
+            let env = [
+                NO_DEMO,
+                ("CAISSON_WATCH_MQTT_URL", url.as_str()),
+                ("CAISSON_WATCH_MQTT_SHARE", "caisson-watch"),
+                ("CAISSON_WATCH_MQTT_CLIENT_ID", id),
+            ];
+            Server::start_with(Path::new(BIN), Path::new(&db), "127.0.0.1:0", ADMIN, &env)
+        })
+        .collect();
+    let client = reqwest::Client::new();
+    let created = client
+        .post(servers[0].url(&format!("/api/v1/sites?id={SITE}")))
+        .bearer_auth(ADMIN)
+        .json(&site_config())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(created.status(), StatusCode::CREATED);
+    for server in &servers {
+        let health = || async {
+            let reply = client.get(server.url("/api/v1/health")).send().await;
+            reply.unwrap().text().await.unwrap()
+        };
+        subscribed(health).await;
+    }
+    let readings = stream(16);
+    for reading in &readings {
+        assert!(published(&broker, json(reading)).await, "{}", broker.log());
+    }
+    let all = eventually(Duration::from_secs(30), "every reading stored", || async {
+        let all = stored(&client, &servers[0]).await;
+        (all.len() >= readings.len()).then_some(all)
+    })
+    .await;
+    assert_eq!(all.len(), readings.len());
+    let mut taken = Vec::new();
+    for server in &servers {
+        taken.push(messages_stored(&client, server).await);
+    }
+    assert_eq!(
+        taken.iter().sum::<u64>(),
+        readings.len() as u64,
+        "each message taken by one of them: {taken:?}"
+    );
+}
