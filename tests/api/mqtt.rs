@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use crate::helpers::binary::Server;
 use crate::helpers::broker::Broker;
+use crate::helpers::pg_cluster::OwnCluster;
 use crate::helpers::processes::{BIN, NO_DEMO, get};
 use crate::helpers::*;
 use caisson_watch::domain::feed::{FeedSource, Rejected};
@@ -115,6 +116,18 @@ async fn messages_over_tls_with_a_password_are_stored_once_and_those_refused_are
     }
 }
 
+/// The test site on the server at `server`.
+async fn create_site_on(client: &reqwest::Client, server: &Server) {
+    let created = client
+        .post(server.url(&format!("/api/v1/sites?id={SITE}")))
+        .bearer_auth(ADMIN)
+        .json(&site_config())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(created.status(), StatusCode::CREATED);
+}
+
 /// Waits until `/health` (read by `health`) says the feed is subscribed: what is
 /// published before the first subscription is not kept for it.
 async fn subscribed<F, Fut>(health: F)
@@ -152,14 +165,7 @@ async fn every_acknowledged_publish_is_stored_once_through_a_broker_restart_and_
     let serve = || Server::start_with(Path::new(BIN), Path::new(&db), "127.0.0.1:0", ADMIN, &env);
     let mut server = serve();
     let client = reqwest::Client::new();
-    let created = client
-        .post(server.url(&format!("/api/v1/sites?id={SITE}")))
-        .bearer_auth(ADMIN)
-        .json(&site_config())
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(created.status(), StatusCode::CREATED);
+    create_site_on(&client, &server).await;
     let health = || async {
         let reply = client.get(server.url("/api/v1/health")).send().await;
         reply.unwrap().text().await.unwrap()
@@ -194,24 +200,6 @@ async fn every_acknowledged_publish_is_stored_once_through_a_broker_restart_and_
     assert_eq!(all.len(), readings.len(), "each stored once");
 }
 
-/// `caisson_feed_messages_total{feed="mqtt",outcome="stored"}` of a server.
-async fn messages_stored(client: &reqwest::Client, server: &Server) -> u64 {
-    let metrics = client
-        .get(server.url("/metrics"))
-        .bearer_auth(ADMIN)
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
-    let line = "caisson_feed_messages_total{feed=\"mqtt\",outcome=\"stored\"} ";
-    metrics
-        .lines()
-        .find_map(|l| l.strip_prefix(line)?.parse().ok())
-        .unwrap_or(0)
-}
-
 #[tokio::test]
 #[ignore = "needs PostgreSQL (CAISSON_WATCH_TEST_PG): several processes on one database"]
 async fn processes_sharing_the_subscription_take_each_message_once() {
@@ -232,14 +220,7 @@ async fn processes_sharing_the_subscription_take_each_message_once() {
         })
         .collect();
     let client = reqwest::Client::new();
-    let created = client
-        .post(servers[0].url(&format!("/api/v1/sites?id={SITE}")))
-        .bearer_auth(ADMIN)
-        .json(&site_config())
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(created.status(), StatusCode::CREATED);
+    create_site_on(&client, &servers[0]).await;
     for server in &servers {
         let health = || async {
             let reply = client.get(server.url("/api/v1/health")).send().await;
@@ -259,11 +240,58 @@ async fn processes_sharing_the_subscription_take_each_message_once() {
     assert_eq!(all.len(), readings.len());
     let mut taken = Vec::new();
     for server in &servers {
-        taken.push(messages_stored(&client, server).await);
+        taken.push(server.feed_messages(&client, ADMIN, "mqtt", "stored").await);
     }
     assert_eq!(
         taken.iter().sum::<u64>(),
         readings.len() as u64,
         "each message taken by one of them: {taken:?}"
     );
+}
+
+#[tokio::test]
+#[ignore = "needs PostgreSQL (CAISSON_WATCH_TEST_PG): a cluster of its own, stopped and started"]
+async fn a_message_that_arrives_while_the_database_is_down_is_stored_once_it_is_back() {
+    let cluster = std::sync::Arc::new(OwnCluster::start());
+    let broker = Broker::start();
+    let app = TestApp::start_on(&cluster.url(), |c| {
+        c.mqtt.url = Some(broker.url().parse().unwrap());
+        c.db_timeout_s = 1.0;
+    })
+    .await;
+    app.create_site().await;
+    subscribed(|| async { app.get(ADMIN, "/api/v1/health").await.body }).await;
+    let readings = stream(4);
+    assert!(published(&broker, json(&readings[0])).await);
+    eventually(Duration::from_secs(10), "the first stored", || async {
+        (app.readings().await.len() == 1).then_some(())
+    })
+    .await;
+
+    let down = cluster.clone();
+    tokio::task::spawn_blocking(move || down.stop())
+        .await
+        .unwrap();
+    assert!(published(&broker, json(&readings[1..].to_vec())).await);
+    // Tried while the database is down (its retries are logged), not rejected.
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let up = cluster.clone();
+    tokio::task::spawn_blocking(move || up.start_again())
+        .await
+        .unwrap();
+
+    eventually(Duration::from_secs(20), "the array stored", || async {
+        // 503 until the service sees the database back.
+        let reply = app
+            .get(ADMIN, &format!("/api/v1/sites/{SITE}/readings"))
+            .await;
+        let stored: Vec<Reading> = serde_json::from_str(&reply.body).ok()?;
+        (stored.len() == readings.len()).then_some(())
+    })
+    .await;
+    let rejected: Vec<Rejected> = app
+        .get(ADMIN, &format!("/api/v1/sites/{SITE}/rejected"))
+        .await
+        .expect(StatusCode::OK);
+    assert!(rejected.is_empty(), "{rejected:?}");
 }

@@ -109,6 +109,28 @@ impl Server {
         Memory::of(self.child.id())
     }
 
+    /// `/metrics` read with `token`.
+    pub async fn metrics(&self, client: &reqwest::Client, token: &str) -> String {
+        let reply = client.get(self.url("/metrics")).bearer_auth(token).send();
+        reply.await.unwrap().text().await.unwrap()
+    }
+
+    /// `caisson_feed_messages_total{feed, outcome}` (0 before the first).
+    pub async fn feed_messages(
+        &self,
+        client: &reqwest::Client,
+        token: &str,
+        feed: &str,
+        outcome: &str,
+    ) -> u64 {
+        let line = format!("caisson_feed_messages_total{{feed=\"{feed}\",outcome=\"{outcome}\"}} ");
+        self.metrics(client, token)
+            .await
+            .lines()
+            .find_map(|l| l.strip_prefix(&line)?.parse().ok())
+            .unwrap_or(0)
+    }
+
     pub fn log_text(&self) -> String {
         self.logs.lock().unwrap().join("\n")
     }

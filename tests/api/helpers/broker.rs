@@ -1,8 +1,12 @@
 //! Debian's mosquitto as the MQTT broker of a test: a throwaway config in a temp
 //! dir, a password file made by `mosquitto_passwd`, a plain listener and a TLS
 //! one (a test CA made by `rcgen`), persistence so that a restart keeps the
-//! sessions; and `mosquitto_pub -q 1` as the publishing client.
+//! sessions; and `mosquitto_pub -q 1` as the publishing client. Also the history
+//! benchmark's broker (`examples/history.rs` includes this file by path).
 
+#![allow(dead_code)] // the benchmark uses what the tests do not, and the reverse
+
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -129,19 +133,25 @@ impl Broker {
         )
     }
 
-    /// Publishes `payload` to `topic` with QoS 1 on the plain listener at `port`:
-    /// `true` once the broker has acknowledged it (`mosquitto_pub` exits 0 after
-    /// its PUBACK).
+    /// Publishes `payload` to `topic` with QoS 1 on the plain listener at `port`
+    /// (through its stdin, whatever its size): `true` once the broker has
+    /// acknowledged it (`mosquitto_pub` exits 0 after its PUBACK).
     pub fn publish_to(port: u16, topic: &str, payload: &str) -> bool {
-        Command::new("mosquitto_pub")
+        let child = Command::new("mosquitto_pub")
             .args(["-h", "127.0.0.1", "-p", &port.to_string()])
-            .args([
-                "-u", USER, "-P", PASSWORD, "-q", "1", "-t", topic, "-m", payload,
-            ])
+            .args(["-u", USER, "-P", PASSWORD, "-q", "1", "-t", topic, "-s"])
+            .stdin(Stdio::piped())
             .stdout(Stdio::null())
             .stderr(Stdio::null())
-            .status()
-            .is_ok_and(|s| s.success())
+            .spawn();
+        let Ok(mut child) = child else {
+            return false;
+        };
+        let written = child
+            .stdin
+            .take()
+            .is_some_and(|mut stdin| stdin.write_all(payload.as_bytes()).is_ok());
+        child.wait().is_ok_and(|s| s.success()) && written
     }
 
     pub fn log(&self) -> String {
