@@ -389,37 +389,33 @@ impl<S: SqlWrite> ReadingWrites for S {
             // selected; RETURNING's own order is not promised.
             let mut chunk_ids: Vec<i64> = insert.scalars(self.conn()).await?;
             chunk_ids.sort_unstable();
-            ids.extend(chunk_ids);
-        }
-        let volumes: Vec<serde_json::Value> = rows
-            .iter()
-            .zip(&ids)
-            .flat_map(|((r, void), &id)| {
-                r.chambers.iter().enumerate().map(move |(position, c)| {
+            // The chunk's volumes, as tuples (JSON arrays) rather than a tree of
+            // values: an import's whole year of them is never held at once.
+            let volumes: Vec<(i64, usize, &str, f64, i64, i64)> = chunk
+                .iter()
+                .zip(&chunk_ids)
+                .flat_map(|((r, void), &id)| {
                     let at_us = r.taken_at.timestamp_micros();
-                    serde_json::json!([
-                        id,
-                        position,
-                        c.id,
-                        c.excavated_m3,
-                        at_us,
-                        i64::from(void.is_some())
-                    ])
+                    r.chambers.iter().enumerate().map(move |(position, c)| {
+                        let void = i64::from(void.is_some());
+                        (id, position, c.id.as_str(), c.excavated_m3, at_us, void)
+                    })
                 })
-            })
-            .collect();
-        for chunk in volumes.chunks(VOLUMES_PER_INSERT) {
-            let mut insert = sql("INSERT INTO reading_volumes
-                     (reading_id, position, chamber_id, excavated_m3, site_id, taken_at_us, void)
-                 SELECT CAST(v.value ->> 0 AS BIGINT), CAST(v.value ->> 1 AS BIGINT), v.value ->> 2,
-                        CAST(v.value ->> 3 AS DOUBLE PRECISION), $1, CAST(v.value ->> 4 AS BIGINT),
-                        CAST(v.value ->> 5 AS BIGINT)
-                 FROM ")
-            .bind(site.id.as_str());
-            insert
-                .push_json_rows(Elements::Values, serde_json::to_string(chunk)?)
-                .push(" v");
-            insert.execute(self.conn()).await?;
+                .collect();
+            ids.extend(chunk_ids);
+            for part in volumes.chunks(VOLUMES_PER_INSERT) {
+                let mut insert = sql("INSERT INTO reading_volumes
+                         (reading_id, position, chamber_id, excavated_m3, site_id, taken_at_us, void)
+                     SELECT CAST(v.value ->> 0 AS BIGINT), CAST(v.value ->> 1 AS BIGINT),
+                            v.value ->> 2, CAST(v.value ->> 3 AS DOUBLE PRECISION), $1,
+                            CAST(v.value ->> 4 AS BIGINT), CAST(v.value ->> 5 AS BIGINT)
+                     FROM ")
+                .bind(site.id.as_str());
+                insert
+                    .push_json_rows(Elements::Values, serde_json::to_string(part)?)
+                    .push(" v");
+                insert.execute(self.conn()).await?;
+            }
         }
         let counted = rows.iter().filter(|(_, void)| void.is_none()).count();
         count(self, site.id.as_str(), counted as i64).await?;
