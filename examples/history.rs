@@ -17,8 +17,10 @@
 
 #[path = "../tests/api/helpers/binary.rs"]
 mod binary;
+#[path = "../tests/api/helpers/broker.rs"]
+mod broker;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -30,6 +32,7 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};
 
 use binary::{Server, median};
+use broker::Broker;
 
 const ADMIN: &str = "history-admin-token";
 
@@ -53,9 +56,18 @@ struct Args {
     /// site moving onto the service imports its backlog).
     #[arg(long)]
     rows_per_file: Option<usize>,
-    /// Only import the histories and print how fast (readings/s), no requests.
+    /// Only import the histories and print how fast (readings/s) and the server's
+    /// memory after each, no requests: each size by every one of `--paths`, each
+    /// into a site of its own.
     #[arg(long)]
     import_only: bool,
+    /// With `--import-only`: `csv` (one file posted), `file` (one file put in the
+    /// drop folder), `mqtt` (arrays published to mosquitto, which it starts).
+    #[arg(long, value_delimiter = ',', default_value = "csv,file,mqtt")]
+    paths: Vec<String>,
+    /// With `--import-only`: readings in each MQTT message.
+    #[arg(long, default_value_t = 5_000)]
+    readings_per_message: usize,
     /// The binary to start (default: caisson-watch beside this example's directory).
     #[arg(long)]
     bin: Option<PathBuf>,
@@ -371,16 +383,9 @@ async fn make_site(
     let (first_ms, last_ms) = (files_ms[0], files_ms[files_ms.len() - 1]);
     let t = Instant::now();
     loop {
-        let metrics = client
-            .get(format!("http://{}/metrics", server.addr))
-            .bearer_auth(ADMIN)
-            .send()
+        let pending = server
+            .metrics(client, ADMIN)
             .await
-            .unwrap()
-            .text()
-            .await
-            .unwrap();
-        let pending = metrics
             .lines()
             .find(|l| l.starts_with(&format!("caisson_readings_underived{{site=\"{id}\"}}")))
             .and_then(|l| l.split_whitespace().last()?.parse::<f64>().ok());
@@ -401,6 +406,131 @@ async fn make_site(
     imported_s
 }
 
+/// The readings of an import file of [`feed`] as the JSON of `POST …/readings`.
+fn readings_json(file: &str) -> Vec<Value> {
+    let mut lines = file.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let chambers: Vec<&str> = header[4..header.len() - 1]
+        .iter()
+        .map(|c| c.strip_suffix("_excavated_m3").unwrap())
+        .collect();
+    lines
+        .map(|line| {
+            let cells: Vec<&str> = line.split(',').collect();
+            let number = |i: usize| cells[i].parse::<f64>().unwrap();
+            let volumes: Vec<Value> = chambers
+                .iter()
+                .enumerate()
+                .map(|(i, id)| json!({"id": id, "excavated_m3": number(4 + i)}))
+                .collect();
+            json!({
+                "taken_at": cells[0], "depth_m": number(1), "tilt_ns_deg": number(2),
+                "tilt_ew_deg": number(3), "chambers": volumes, "client_id": cells[cells.len() - 1],
+            })
+        })
+        .collect()
+}
+
+/// Polls until `done` answers true.
+async fn until(mut done: impl AsyncFnMut() -> bool) {
+    while !done().await {
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// `--import-only`: each size by every path of `--paths`, into a site of its
+/// own, on a server with a drop folder and an MQTT feed (mosquitto started
+/// here); a table row per path, with the server's memory after it.
+async fn imports(args: &Args, bin: &Path, db: &Path) {
+    let broker = Broker::start();
+    let drop = tempfile::tempdir().unwrap();
+    let (url, drop_dir) = (broker.url(), drop.path().display().to_string());
+    let env = [
+        ("CAISSON_WATCH_DROP_DIR", drop_dir.as_str()),
+        ("CAISSON_WATCH_MQTT_URL", url.as_str()),
+    ];
+    let server = Server::start_with(bin, db, "127.0.0.1:0", ADMIN, &env);
+    let base = format!("http://{}/api/v1", server.addr);
+    let client = reqwest::Client::builder()
+        .timeout(Duration::from_secs(300))
+        .build()
+        .unwrap();
+    let site = sb_case()["site"].clone();
+    let memory = server.memory_kib().unwrap();
+    println!(
+        "server RSS at start: {} MB\n\n| readings | path | stored in | readings/s | server RSS after (peak) |\n| --- | --- | --- | --- | --- |",
+        memory.now_kib / 1024
+    );
+    for &size in &args.sizes {
+        let file = feed(&site, size, size).remove(0);
+        let readings = readings_json(&file);
+        for path in &args.paths {
+            let id = format!("history-{size}-{path}");
+            succeeds(client.post(format!("{base}/sites?id={id}")).json(&site)).await;
+            let t = Instant::now();
+            let how = match path.as_str() {
+                "csv" => {
+                    let post = client
+                        .post(format!("{base}/sites/{id}/readings"))
+                        .header("content-type", "text/csv")
+                        .body(file.clone());
+                    succeeds(post).await;
+                    "CSV POST, one file".to_string()
+                }
+                "file" => {
+                    // Written as `.part` and renamed: taken at once, not after 2 s.
+                    let folder = drop.path().join(&id);
+                    std::fs::create_dir_all(&folder).unwrap();
+                    std::fs::write(folder.join("year.csv.part"), &file).unwrap();
+                    std::fs::rename(folder.join("year.csv.part"), folder.join("year.csv")).unwrap();
+                    let done = folder.join("done/year.csv");
+                    until(async || {
+                        assert!(!folder.join("failed").exists(), "the dropped file failed");
+                        done.exists()
+                    })
+                    .await;
+                    "drop folder, one file".to_string()
+                }
+                "mqtt" => {
+                    let before = server.feed_messages(&client, ADMIN, "mqtt", "stored").await;
+                    let topic = format!("caisson/{id}/readings");
+                    let messages = readings.chunks(args.readings_per_message.max(1));
+                    let n = messages.len() as u64;
+                    for message in messages {
+                        let payload = serde_json::to_string(message).unwrap();
+                        let port = broker.port;
+                        let topic = topic.clone();
+                        let acked = tokio::task::spawn_blocking(move || {
+                            Broker::publish_to(port, &topic, &payload)
+                        });
+                        assert!(acked.await.unwrap(), "{}", broker.log());
+                    }
+                    until(async || {
+                        server.feed_messages(&client, ADMIN, "mqtt", "stored").await >= before + n
+                    })
+                    .await;
+                    assert_eq!(
+                        server
+                            .feed_messages(&client, ADMIN, "mqtt", "rejected")
+                            .await,
+                        0
+                    );
+                    format!("MQTT, {n} arrays")
+                }
+                other => panic!("--paths: {other} is none of csv, file, mqtt"),
+            };
+            let s = t.elapsed().as_secs_f64();
+            let memory = server.memory_kib().unwrap();
+            println!(
+                "| {size} | {how} | {s:.2} s | {:.0} | {} MB ({} MB) |",
+                size as f64 / s,
+                memory.now_kib / 1024,
+                memory.peak_kib / 1024
+            );
+        }
+    }
+}
+
 #[tokio::main]
 async fn main() {
     let args = Args::parse();
@@ -410,6 +540,10 @@ async fn main() {
         Some(db) => PathBuf::from(db),
         None => dir.path().join("history.db"),
     };
+    if args.import_only {
+        imports(&args, &bin, &db).await;
+        return;
+    }
     // The page's files of this checkout, wherever the binary was built.
     let static_dir = concat!(env!("CARGO_MANIFEST_DIR"), "/static");
     let server = Server::start_with(
@@ -435,13 +569,6 @@ async fn main() {
         for copy in 1..=args.copies.max(1) {
             id = format!("history-{size}-{copy}");
             imported_s = make_site(&client, &server, &base, &site, &id, size, rows_per_file).await;
-        }
-        if args.import_only {
-            println!(
-                "| {size} readings | {imported_s:.2} s | {:.0} readings/s |",
-                size as f64 / imported_s
-            );
-            continue;
         }
 
         let site_url = format!("{base}/sites/{id}");
@@ -590,9 +717,6 @@ async fn main() {
             );
         }
         columns.push(column);
-    }
-    if args.import_only {
-        return;
     }
     let header: Vec<String> = std::iter::once("request".to_string())
         .chain(args.sizes.iter().map(|s| format!("{s} readings")))
