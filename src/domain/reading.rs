@@ -7,6 +7,7 @@
 //! `VolumeLedger` is that rule, and the only place it is written.
 
 use std::collections::{BTreeMap, HashMap, HashSet};
+use std::sync::Arc;
 
 use chrono::{DateTime, FixedOffset, TimeDelta};
 use serde::{Deserialize, Serialize};
@@ -539,7 +540,9 @@ type VolumeKey = (i64, bool, i64);
 /// stored neighbours.
 #[derive(Debug, Default)]
 pub struct VolumeOrder {
-    chambers: HashMap<String, BTreeMap<VolumeKey, (f64, String)>>,
+    /// Each volume with its reading's time as text, one text a reading: a
+    /// year's import holds 16 volumes of each of 52,560 readings here.
+    chambers: HashMap<String, BTreeMap<VolumeKey, (f64, Arc<str>)>>,
     added: i64,
 }
 
@@ -551,7 +554,7 @@ impl VolumeOrder {
         for v in stored {
             order.chambers.entry(v.chamber_id).or_default().insert(
                 (v.taken_at_us, false, v.reading_id),
-                (v.excavated_m3, v.taken_at),
+                (v.excavated_m3, Arc::from(v.taken_at)),
             );
         }
         order
@@ -566,7 +569,7 @@ impl VolumeOrder {
             .enumerate()
             .filter_map(|(index, c)| {
                 let volumes = self.chambers.get(&c.id)?;
-                let near = |(_, (v, at)): (&VolumeKey, &(f64, String))| (*v, at.clone());
+                let near = |(_, (v, at)): (&VolumeKey, &(f64, Arc<str>))| (*v, at.to_string());
                 Some(VolumeNeighbours {
                     index,
                     before: volumes.range(..=(t, true, i64::MAX)).next_back().map(near),
@@ -576,7 +579,7 @@ impl VolumeOrder {
             .collect();
         check_volume_order(r, &neighbours)?;
         self.added += 1;
-        let at = time_text(&r.taken_at);
+        let at: Arc<str> = Arc::from(time_text(&r.taken_at));
         for c in &r.chambers {
             self.chambers
                 .entry(c.id.clone())
