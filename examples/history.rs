@@ -463,7 +463,11 @@ async fn imports(args: &Args, bin: &Path, db: &Path) {
     );
     for &size in &args.sizes {
         let file = feed(&site, size, size).remove(0);
-        let readings = readings_json(&file);
+        // Made before the clock starts: what is timed is the server's work.
+        let messages: Vec<String> = readings_json(&file)
+            .chunks(args.readings_per_message.max(1))
+            .map(|message| serde_json::to_string(message).unwrap())
+            .collect();
         for path in &args.paths {
             let id = format!("history-{size}-{path}");
             succeeds(client.post(format!("{base}/sites?id={id}")).json(&site)).await;
@@ -494,10 +498,8 @@ async fn imports(args: &Args, bin: &Path, db: &Path) {
                 "mqtt" => {
                     let before = server.feed_messages(&client, ADMIN, "mqtt", "stored").await;
                     let topic = format!("caisson/{id}/readings");
-                    let messages = readings.chunks(args.readings_per_message.max(1));
                     let n = messages.len() as u64;
-                    for message in messages {
-                        let payload = serde_json::to_string(message).unwrap();
+                    for payload in messages.iter().cloned() {
                         let port = broker.port;
                         let topic = topic.clone();
                         let acked = tokio::task::spawn_blocking(move || {
