@@ -448,6 +448,8 @@ async fn imports(args: &Args, bin: &Path, db: &Path) {
     let env = [
         ("CAISSON_WATCH_DROP_DIR", drop_dir.as_str()),
         ("CAISSON_WATCH_MQTT_URL", url.as_str()),
+        // What is measured is the import's time, however long: not refused at 30 s.
+        ("CAISSON_WATCH_REQUEST_TIMEOUT_S", "600"),
     ];
     let server = Server::start_with(bin, db, "127.0.0.1:0", ADMIN, &env);
     let base = format!("http://{}/api/v1", server.addr);
