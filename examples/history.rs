@@ -501,9 +501,8 @@ async fn imports(args: &Args, bin: &Path, db: &Path) {
                     let before = server.feed_messages(&client, ADMIN, "mqtt", "stored").await;
                     let topic = format!("caisson/{id}/readings");
                     let n = messages.len() as u64;
-                    for payload in messages.iter().cloned() {
-                        let port = broker.port;
-                        let topic = topic.clone();
+                    for payload in &messages {
+                        let (port, topic, payload) = (broker.port, topic.clone(), payload.clone());
                         let acked = tokio::task::spawn_blocking(move || {
                             Broker::publish_to(port, &topic, &payload)
                         });
