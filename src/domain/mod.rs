@@ -10,6 +10,7 @@ pub mod daily;
 pub mod daily_sheet;
 pub mod dashboard;
 pub mod duty;
+pub mod feed;
 pub mod forecast;
 pub mod history;
 pub mod i18n;

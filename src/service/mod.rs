@@ -13,6 +13,7 @@ mod error;
 mod feeds;
 mod forecast;
 mod history;
+mod mqtt;
 mod people;
 mod prediction;
 mod readings;
@@ -34,6 +35,7 @@ pub use compute::ModelLoad;
 pub use error::{ServiceError, ServiceResult};
 pub use feeds::FeedStatus;
 pub use history::{ChartData, PAGE};
+pub use mqtt::MqttFeed;
 pub use people::SessionCaller;
 pub use seed::{DEMO_SITE_ID, Seeded};
 

@@ -34,6 +34,7 @@ use crate::domain::audit::AuditEntry;
 use crate::domain::channel::Channel;
 use crate::domain::daily::DailyMail;
 use crate::domain::duty::Duty;
+use crate::domain::feed::Rejected;
 use crate::domain::forecast::{Issued, Observed, ScoredShift};
 use crate::domain::history::{Derived, Span};
 use crate::domain::people::{StoredSession, User};
@@ -330,6 +331,7 @@ pub const TABLES: &[&str] = &[
     "silences",
     "refits",
     "duties",
+    "rejected",
 ];
 
 /// Tables a copy leaves behind: sessions are of the database they were signed in
@@ -405,6 +407,7 @@ pub trait Reads:
     + AuditReads
     + HistoryReads
     + ForecastReads
+    + RejectedReads
 {
 }
 
@@ -422,6 +425,7 @@ impl<T> Reads for T where
         + UserReads
         + AuditReads
         + ForecastReads
+        + RejectedReads
 {
 }
 
@@ -442,6 +446,7 @@ pub trait Writes:
     + AuditWrites
     + HistoryWrites
     + ForecastWrites
+    + RejectedWrites
 {
     /// Commits, and answers what the transaction changed besides its rows.
     async fn commit(self: Box<Self>) -> StoreResult<Effects>;
@@ -884,6 +889,18 @@ pub trait AuditWrites: Send {
         site_id: Option<&str>,
         entries: &[AuditEntry],
     ) -> StoreResult<()>;
+}
+
+/// `rejected`: what a feed could not store for good.
+#[async_trait]
+pub trait RejectedReads: Send {
+    /// The site's latest `limit`, newest first.
+    async fn rejected(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Rejected>>;
+}
+
+#[async_trait]
+pub trait RejectedWrites: Send {
+    async fn record_rejected(&mut self, site_id: &str, rejected: &Rejected) -> StoreResult<()>;
 }
 
 /// What the charts and the back-analysis read of a long history without reading
