@@ -57,6 +57,7 @@ const TABLE: &[(&str, &str, Needs)] = &[
     ("get", "/api/v1/sites/{site}/readings", VIEWER),
     ("post", "/api/v1/sites/{site}/readings", SURVEYOR),
     ("get", "/api/v1/sites/{site}/readings/{id}", VIEWER),
+    ("get", "/api/v1/sites/{site}/rejected", ENGINEER),
     ("post", "/api/v1/sites/{site}/readings/{id}/void", SURVEYOR),
     ("get", "/api/v1/sites/{site}/daily-report", VIEWER),
     ("get", "/api/v1/sites/{site}/report", VIEWER),
