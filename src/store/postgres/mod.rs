@@ -36,6 +36,8 @@ const MAX_CONNECTIONS: u32 = 16;
 /// Connections that hold site locks: apart from the others, so that writers
 /// waiting for sites can never take the connections the holders need to finish.
 const MAX_LOCK_CONNECTIONS: u32 = 8;
+/// A pooled connection idle this long is pinged before it is lent.
+const PING_AFTER_IDLE: Duration = Duration::from_secs(1);
 
 /// Whether `db` names a PostgreSQL database rather than a SQLite file.
 pub fn is_url(db: &str) -> bool {
@@ -72,11 +74,14 @@ pub async fn open(url: &str, timeout: Duration) -> anyhow::Result<Store> {
             .max_connections(size)
             .acquire_timeout(timeout)
             // No ping before each use, a round trip each: a connection a restart
-            // may have ended is dropped by what the outage watch saw instead.
+            // may have ended is dropped by what the outage watch saw, and one idle
+            // for longer than a busy site's posts leave it (as through an outage)
+            // is pinged first.
             .test_before_acquire(false)
-            .before_acquire(move |_, made| {
-                let fresh = !lost.outlived(made.age);
-                Box::pin(async move { Ok(fresh) })
+            .before_acquire(move |conn, made| {
+                let outlived = lost.outlived(made.age);
+                let idle = made.idle_for > PING_AFTER_IDLE;
+                Box::pin(async move { Ok(!outlived && (!idle || conn.ping().await.is_ok())) })
             })
     };
     let pool = pool_of(MAX_CONNECTIONS)
