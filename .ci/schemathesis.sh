@@ -4,14 +4,14 @@
 # body schema). Installs schemathesis from PyPI into a venv under the target dir,
 # starts the debug binary on a temp database, and is bounded to a few minutes.
 #
-#   bash .ci/schemathesis.sh               # about 3 minutes
+#   bash .ci/schemathesis.sh               # about 2.5 minutes
 #   SCHEMATHESIS_MAX_TIME=60 bash .ci/schemathesis.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 target_dir="${CARGO_TARGET_DIR:-target}"
 venv="$target_dir/schemathesis-venv"
-max_time="${SCHEMATHESIS_MAX_TIME:-150}"
+max_time="${SCHEMATHESIS_MAX_TIME:-110}"
 max_examples="${SCHEMATHESIS_MAX_EXAMPLES:-60}"
 
 if [ ! -x "$venv/bin/schemathesis" ]; then

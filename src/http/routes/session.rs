@@ -42,6 +42,7 @@ fn no_session() -> AppError {
     request_body = SignIn,
     responses((status = 204, description = "Signed in: `Set-Cookie` holds the session"),
               (status = 401, description = "The name or the password is wrong", body = ErrorBody),
+              (status = 422, description = "The body is no sign-in (the field named)", body = ErrorBody),
               (status = 429, description = "Too many failed sign-ins (Retry-After)", body = ErrorBody)))]
 async fn sign_in(
     State(app): State<AppState>,
