@@ -6,6 +6,7 @@
 #
 #   bash .ci/schemathesis.sh               # about 2.5 minutes
 #   SCHEMATHESIS_MAX_TIME=60 bash .ci/schemathesis.sh
+#   bash .ci/schemathesis.sh install       # only the venv (CI does it beside clippy)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -19,6 +20,9 @@ if [ ! -x "$venv/bin/schemathesis" ]; then
     "$venv/bin/pip" install --quiet --disable-pip-version-check 'schemathesis>=4.30,<5'
 fi
 "$venv/bin/schemathesis" --version
+if [ "${1:-}" = install ]; then
+    exit 0
+fi
 
 cargo build --quiet --bin caisson-watch
 bin="$target_dir/debug/caisson-watch"
