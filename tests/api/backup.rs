@@ -42,7 +42,21 @@ async fn a_backup_taken_while_readings_are_posted_holds_every_reading_acknowledg
             n
         })
     };
-    tokio::time::sleep(Duration::from_millis(800)).await;
+    // Counted, not timed: a loaded machine posts slower.
+    let acknowledged_at_least = |n: usize| {
+        let acknowledged = acknowledged.clone();
+        async move {
+            let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+            while acknowledged.lock().unwrap().len() < n {
+                assert!(
+                    tokio::time::Instant::now() < deadline,
+                    "fewer than {n} posts in 30 s"
+                );
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+        }
+    };
+    acknowledged_at_least(3).await;
     let before: HashSet<String> = acknowledged.lock().unwrap().clone();
     let dir = tempfile::tempdir().unwrap();
     let copy = dir.path().join("copy.db");
@@ -61,18 +75,13 @@ async fn a_backup_taken_while_readings_are_posted_holds_every_reading_acknowledg
         .await
         .unwrap()
     };
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    acknowledged_at_least(before.len() + 2).await;
     posting.store(false, std::sync::atomic::Ordering::Relaxed);
     let posted = poster.await.unwrap();
     assert!(
         backed_up.status.success(),
         "{}",
         String::from_utf8_lossy(&backed_up.stderr)
-    );
-    assert!(
-        before.len() >= 3,
-        "only {} readings before the backup",
-        before.len()
     );
     assert!(
         posted > before.len(),
