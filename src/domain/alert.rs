@@ -6,6 +6,7 @@ use chrono::{DateTime, FixedOffset, TimeDelta};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use crate::domain::people::UserRef;
 use crate::domain::time::hours_since;
 use crate::model::config::{AlertLimits, SiteConfig};
 use crate::model::request::{TrajectoryPoint, Warning, WarningKind};
@@ -613,9 +614,13 @@ pub struct Alert {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Acknowledgement {
     pub at: DateTime<FixedOffset>,
-    /// The token's id (`admin-env` for `CAISSON_WATCH_ADMIN_TOKEN`).
+    /// The token's id (`admin-env` for `CAISSON_WATCH_ADMIN_TOKEN`), or
+    /// `user:<name>` for a session.
     pub by: String,
     pub comment: String,
+    /// The person who acknowledged it (directly or through a token they own);
+    /// `null` for a token of no one.
+    pub user: Option<UserRef>,
 }
 
 /// What acknowledges an alert.

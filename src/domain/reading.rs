@@ -13,6 +13,7 @@ use chrono::{DateTime, FixedOffset, TimeDelta};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use super::people::UserRef;
 use super::prediction::Prediction;
 use super::text::check_plain;
 use super::time::time_text;
@@ -88,6 +89,9 @@ pub struct Void {
     pub at: DateTime<FixedOffset>,
     pub by: String,
     pub reason: String,
+    /// The person who voided it (directly or through a token they own); `null`
+    /// for a feed or a token of no one.
+    pub user: Option<UserRef>,
 }
 
 /// What voids a reading.

@@ -6,7 +6,9 @@ use chrono::{DateTime, FixedOffset, TimeDelta};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use super::access::Caller;
 use super::alert::AlertKind;
+use super::people::UserRef;
 use super::reading::checked_text;
 use crate::model::ValidationError;
 
@@ -34,6 +36,9 @@ pub struct Silence {
     pub reason: String,
     /// Who set it.
     pub by: String,
+    /// The person who set it (directly or through a token they own); `null` for
+    /// a token of no one.
+    pub user: Option<UserRef>,
     /// When it was set.
     pub at: DateTime<FixedOffset>,
     /// When it was ended early (`DELETE`), and by whom; `null` otherwise.
@@ -44,7 +49,7 @@ pub struct Silence {
 impl NewSilence {
     /// The silence this sets on `site` now, by `by`, with a new id; refused with the
     /// field named when it would not end within a week, or names no kind.
-    pub fn set(&self, by: &str, now: DateTime<FixedOffset>) -> Result<Silence, ValidationError> {
+    pub fn set(&self, by: &Caller, now: DateTime<FixedOffset>) -> Result<Silence, ValidationError> {
         if self.until <= now || self.until - now > MAX_SILENCE {
             return Err(ValidationError::new(
                 "until",
@@ -68,7 +73,8 @@ impl NewSilence {
             until: self.until,
             kinds,
             reason: reason.to_string(),
-            by: by.to_string(),
+            by: by.id.clone(),
+            user: by.user.clone(),
             at: now,
             ended_at: None,
             ended_by: None,
@@ -91,7 +97,12 @@ impl Silence {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::domain::access::Role;
     use crate::domain::time;
+
+    fn engineer() -> Caller {
+        Caller::of_token("tok_1".into(), None, Role::Engineer, None)
+    }
 
     fn asked(until: DateTime<FixedOffset>) -> NewSilence {
         NewSilence {
@@ -104,17 +115,22 @@ mod tests {
     #[test]
     fn a_silence_ends_within_a_week_and_names_what_it_holds_back() {
         let now = time::now();
-        let set = asked(now + TimeDelta::hours(2)).set("tok_1", now).unwrap();
+        let set = asked(now + TimeDelta::hours(2))
+            .set(&engineer(), now)
+            .unwrap();
         assert_eq!(set.kinds, Some(vec![AlertKind::Tilt]));
         assert_eq!(set.reason, "jacking the north side");
         assert!(set.covers(AlertKind::Tilt) && !set.covers(AlertKind::KsHigh));
         for until in [now, now + TimeDelta::days(7) + TimeDelta::seconds(1)] {
-            assert_eq!(asked(until).set("tok_1", now).unwrap_err().field, "until");
+            assert_eq!(
+                asked(until).set(&engineer(), now).unwrap_err().field,
+                "until"
+            );
         }
         let none = NewSilence {
             kinds: Some(vec![]),
             ..asked(now + TimeDelta::hours(1))
         };
-        assert_eq!(none.set("tok_1", now).unwrap_err().field, "kinds");
+        assert_eq!(none.set(&engineer(), now).unwrap_err().field, "kinds");
     }
 }

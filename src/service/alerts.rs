@@ -2,6 +2,7 @@
 //! silenced for planned work.
 
 use super::{Service, ServiceError, ServiceResult, load};
+use crate::domain::access::Caller;
 use crate::domain::alert::{AckRequest, Acknowledgement, Alert, AlertKind, Alerts};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::reading::checked_text;
@@ -31,12 +32,13 @@ impl Service {
         site_id: &SiteId,
         alert_id: i64,
         input: AckRequest,
-        by: &str,
+        by: &Caller,
     ) -> ServiceResult<Alert> {
         let ack = Acknowledgement {
             at: time::now(),
-            by: by.to_string(),
+            by: by.id.clone(),
             comment: checked_text("comment", &input.comment)?.to_string(),
+            user: by.user.clone(),
         };
         let (service, site_id) = (self.clone(), site_id.to_string());
         self.detached(async move {
@@ -74,7 +76,7 @@ impl Service {
         &self,
         site_id: &SiteId,
         input: NewSilence,
-        by: &str,
+        by: &Caller,
     ) -> ServiceResult<Silence> {
         let silence = input.set(by, time::now())?;
         let (service, site_id) = (self.clone(), site_id.to_string());

@@ -6,6 +6,7 @@ use chrono::{DateTime, FixedOffset};
 
 use super::prediction::{With, model_input, predict, stored};
 use super::{Service, ServiceError, ServiceResult, load};
+use crate::domain::access::Caller;
 use crate::domain::alert::{Change, Transition};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::reading::{
@@ -131,12 +132,13 @@ impl Service {
         site_id: &SiteId,
         id: i64,
         input: VoidRequest,
-        by: &str,
+        by: &Caller,
     ) -> ServiceResult<Voided> {
         let void = Void {
             at: time::now(),
-            by: by.to_string(),
+            by: by.id.clone(),
             reason: input.checked_reason()?.to_string(),
+            user: by.user.clone(),
         };
         let (service, site_id) = (self.clone(), site_id.to_string());
         self.detached(async move {
@@ -387,6 +389,8 @@ async fn checked_rows<'r>(
                 .checked_reason()
                 .map_err(|e| row.invalid(e.into()))?
                 .to_string(),
+                // The file's void is the importer's; its audit entry names them.
+                user: None,
             }),
             None => None,
         };

@@ -29,6 +29,8 @@ pub(super) struct ReadingRow {
     void_at: Option<String>,
     void_by: Option<String>,
     void_reason: Option<String>,
+    void_user_id: Option<String>,
+    void_user_name: Option<String>,
     /// NULL where the reading posted no volume (on PostgreSQL).
     volumes: Option<String>,
 }
@@ -61,6 +63,7 @@ impl ReadingRow {
                     at: parse_time(&at)?,
                     by,
                     reason,
+                    user: owner_of(self.void_user_id, self.void_user_name),
                 }),
                 _ => None,
             },
@@ -297,6 +300,7 @@ pub(super) type TokenRow = (
 );
 
 /// A token's owner as joined: its id and, while the user exists, their name.
+/// A user as a row names them, by their id and name (both, or none).
 fn owner_of(id: Option<String>, name: Option<String>) -> Option<UserRef> {
     Some(UserRef {
         id: id?,
@@ -382,6 +386,8 @@ pub(super) struct AlertRow {
     acknowledged_at: Option<String>,
     acknowledged_by: Option<String>,
     acknowledged_comment: Option<String>,
+    acknowledged_user_id: Option<String>,
+    acknowledged_user_name: Option<String>,
     next_reminder_us: Option<i64>,
     cleared_at: Option<String>,
     cleared_value: Option<f64>,
@@ -394,7 +400,8 @@ macro_rules! select_alerts {
         concat!(
             "SELECT id, kind, level, alert_limit, raised_at, raised_value, raised_reading_id,
                     message, level_since, level_value, level_reading_id, acknowledged_at,
-                    acknowledged_by, acknowledged_comment, next_reminder_us,
+                    acknowledged_by, acknowledged_comment, acknowledged_user_id,
+                    acknowledged_user_name, next_reminder_us,
                     cleared_at, cleared_value, cleared_reading_id
              FROM alerts WHERE site_id = $1 AND ",
             $tail
@@ -410,6 +417,7 @@ impl AlertRow {
                 at: parse_time(&at)?,
                 by,
                 comment: self.acknowledged_comment.unwrap_or_default(),
+                user: owner_of(self.acknowledged_user_id, self.acknowledged_user_name),
             }),
             _ => None,
         };
@@ -448,13 +456,16 @@ pub(super) struct SilenceRow {
     until: String,
     ended_at: Option<String>,
     ended_by: Option<String>,
+    created_user_id: Option<String>,
+    created_user_name: Option<String>,
 }
 
 /// A site's silences (bound as `$1`), then `$tail`.
 macro_rules! select_silences {
     ($tail:literal) => {
         concat!(
-            "SELECT id, kinds, reason, created_by, created_at, until, ended_at, ended_by
+            "SELECT id, kinds, reason, created_by, created_at, until, ended_at, ended_by,
+                    created_user_id, created_user_name
              FROM silences WHERE site_id = $1 AND ",
             $tail
         )
@@ -474,6 +485,7 @@ impl SilenceRow {
                 .transpose()?,
             reason: self.reason,
             by: self.created_by,
+            user: owner_of(self.created_user_id, self.created_user_name),
             at: parse_time(&self.created_at)?,
             ended_at: self.ended_at.as_deref().map(parse_time).transpose()?,
             ended_by: self.ended_by,

@@ -24,7 +24,7 @@ const WAIT: Duration = Duration::from_secs(20);
 
 /// A reading taken now at 5 m with nothing dug (no other kind is near a level
 /// there) whose level difference across the diameter is `level_diff_m`.
-fn tilted(level_diff_m: f64) -> NewReading {
+pub(crate) fn tilted(level_diff_m: f64) -> NewReading {
     let diameter = site_config().caisson.outer_diameter_m;
     NewReading {
         tilt_ns_deg: (level_diff_m / diameter).asin().to_degrees(),

@@ -43,6 +43,7 @@ async fn every_list(app: &TestApp) -> Vec<(String, Value)> {
             "/webhooks",
             "/deliveries",
             "/audit",
+            "/silences",
         ] {
             paths.push(format!("/api/v1/sites/{id}{tail}"));
         }
@@ -91,11 +92,27 @@ async fn a_copy_of_the_demo_and_a_site_with_a_pending_delivery_answers_every_lis
     )
     .await
     .expect::<Value>(StatusCode::CREATED);
+    // Set through a token of a user: the copy names them as the original does.
+    let wang = crate::people::user(&app, "wang", json!({"*": "engineer"})).await;
+    let owned: Value = app
+        .post(
+            ADMIN,
+            "/api/v1/tokens",
+            &json!({"name": "wang's", "role": "engineer", "owner": wang.id}),
+        )
+        .await
+        .expect(StatusCode::CREATED);
     let until = (chrono::Utc::now() + chrono::TimeDelta::days(1)).to_rfc3339();
     let silence = json!({"until": until, "kinds": ["tilt"], "reason": "jacking the east side"});
-    app.post(ADMIN, &format!("/api/v1/sites/{SITE}/silences"), &silence)
+    let set: Value = app
+        .post(
+            owned["token"].as_str().unwrap(),
+            &format!("/api/v1/sites/{SITE}/silences"),
+            &silence,
+        )
         .await
-        .expect::<Value>(StatusCode::CREATED);
+        .expect(StatusCode::CREATED);
+    assert_eq!(set["user"]["name"], "wang");
     app.post(ADMIN, "/api/v1/sites/sb-pump-station/calibrate", &json!({}))
         .await
         .expect::<Value>(StatusCode::OK);

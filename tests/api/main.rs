@@ -50,3 +50,4 @@ mod service_flow;
 mod service_validation;
 mod shutdown;
 mod webhook_security;
+mod who;

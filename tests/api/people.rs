@@ -10,10 +10,10 @@ use crate::helpers::browser::{click, displayed, type_into, wait_for, wait_for_te
 use crate::helpers::{ADMIN, Reply, SITE, TestApp, hours_ago, reading};
 use crate::service_access::a_plan;
 
-const PASSWORD: &str = "correct horse battery";
+pub(crate) const PASSWORD: &str = "correct horse battery";
 
 /// A user made by the admin, with `roles`.
-async fn user(app: &TestApp, name: &str, roles: Value) -> User {
+pub(crate) async fn user(app: &TestApp, name: &str, roles: Value) -> User {
     let body = json!({"name": name, "password": PASSWORD, "roles": roles});
     app.post(ADMIN, "/api/v1/users", &body)
         .await
@@ -21,7 +21,7 @@ async fn user(app: &TestApp, name: &str, roles: Value) -> User {
 }
 
 /// The admin's change of `user`'s roles.
-async fn set_roles(app: &TestApp, user: &User, roles: Value) {
+pub(crate) async fn set_roles(app: &TestApp, user: &User, roles: Value) {
     let body = json!({ "roles": roles }).to_string();
     let path = format!("/api/v1/users/{}", user.id);
     app.send(Method::PATCH, &path, Some(ADMIN), Some(body), None)
@@ -30,7 +30,7 @@ async fn set_roles(app: &TestApp, user: &User, roles: Value) {
 }
 
 /// A browser's session: its cookie, and the CSRF token `GET /session` answers.
-struct Session {
+pub(crate) struct Session {
     cookie: String,
     csrf: String,
 }
@@ -62,7 +62,7 @@ async fn try_sign_in(app: &TestApp, name: &str, password: &str) -> Reply {
     send(app, Method::POST, "/api/v1/session", &[], Some(body)).await
 }
 
-async fn sign_in(app: &TestApp, name: &str) -> Session {
+pub(crate) async fn sign_in(app: &TestApp, name: &str) -> Session {
     let reply = try_sign_in(app, name, PASSWORD).await;
     assert_eq!(reply.status, StatusCode::NO_CONTENT, "{}", reply.body);
     let set = reply.headers["set-cookie"].to_str().unwrap().to_string();
@@ -88,7 +88,13 @@ async fn sign_in(app: &TestApp, name: &str) -> Session {
 }
 
 impl Session {
-    async fn send(&self, app: &TestApp, method: Method, path: &str, body: Option<Value>) -> Reply {
+    pub(crate) async fn send(
+        &self,
+        app: &TestApp,
+        method: Method,
+        path: &str,
+        body: Option<Value>,
+    ) -> Reply {
         let headers = [
             ("cookie", self.cookie.as_str()),
             ("x-csrf-token", &self.csrf),

@@ -62,7 +62,7 @@ async fn acknowledge(
 ) -> Result<Json<Alert>, AppError> {
     Ok(Json(
         app.service
-            .acknowledge(&site, alert_id, input, auth.by())
+            .acknowledge(&site, alert_id, input, auth.caller())
             .await?,
     ))
 }

@@ -197,7 +197,7 @@ async fn void_reading(
 ) -> Result<Json<Voided>, AppError> {
     Ok(Json(
         app.service
-            .void_reading(&site, id, input, auth.by())
+            .void_reading(&site, id, input, auth.caller())
             .await?,
     ))
 }

@@ -36,7 +36,10 @@ async fn create_silence(
     Path(site): Path<SiteId>,
     JsonBody(input): JsonBody<NewSilence>,
 ) -> Result<(StatusCode, Json<Silence>), AppError> {
-    let silence = app.service.create_silence(&site, input, auth.by()).await?;
+    let silence = app
+        .service
+        .create_silence(&site, input, auth.caller())
+        .await?;
     Ok((StatusCode::CREATED, Json(silence)))
 }
 

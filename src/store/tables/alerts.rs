@@ -150,7 +150,11 @@ impl<S: SqlWrite> AlertWrites for S {
                              acknowledged_at = CASE WHEN $7 THEN NULL ELSE acknowledged_at END,
                              acknowledged_by = CASE WHEN $8 THEN NULL ELSE acknowledged_by END,
                              acknowledged_comment =
-                                 CASE WHEN $9 THEN NULL ELSE acknowledged_comment END
+                                 CASE WHEN $9 THEN NULL ELSE acknowledged_comment END,
+                             acknowledged_user_id =
+                                 CASE WHEN $7 THEN NULL ELSE acknowledged_user_id END,
+                             acknowledged_user_name =
+                                 CASE WHEN $7 THEN NULL ELSE acknowledged_user_name END
                          WHERE site_id = $10 AND kind = $11 AND cleared_at IS NULL RETURNING id",
                     )
                     .bind(t.level.as_ref())
@@ -193,7 +197,8 @@ impl<S: SqlWrite> AlertWrites for S {
     ) -> StoreResult<Option<Alert>> {
         let done = sql(
             "UPDATE alerts SET acknowledged_at = $1, acknowledged_by = $2,
-                 acknowledged_comment = $3, next_reminder_us = NULL
+                 acknowledged_comment = $3, next_reminder_us = NULL,
+                 acknowledged_user_id = $6, acknowledged_user_name = $7
              WHERE site_id = $4 AND id = $5 AND cleared_at IS NULL",
         )
         .bind(time_text(&ack.at))
@@ -201,6 +206,8 @@ impl<S: SqlWrite> AlertWrites for S {
         .bind(&ack.comment)
         .bind(site_id)
         .bind(alert_id)
+        .bind(ack.user.as_ref().map(|u| u.id.as_str()))
+        .bind(ack.user.as_ref().map(|u| u.name.as_str()))
         .execute(self.conn())
         .await?;
         if done == 0 {

@@ -55,7 +55,7 @@ pub(super) fn whole_readings<'q>() -> Query<'q> {
     let mut q = sql(
         "SELECT r.id, r.site_revision, r.client_id, r.taken_at, r.received_at, r.depth_m,
                 r.tilt_ns_deg, r.tilt_ew_deg, r.note, r.recorded_by, r.void_at, r.void_by,
-                r.void_reason, ",
+                r.void_reason, r.void_user_id, r.void_user_name, ",
     );
     q.push_dialect(VOLUMES)
         .push(" AS volumes FROM (SELECT * FROM readings WHERE site_id = $1");
@@ -424,7 +424,8 @@ impl<S: SqlWrite> ReadingWrites for S {
 
     async fn void_reading(&mut self, site_id: &str, id: i64, void: &Void) -> StoreResult<bool> {
         let voided = sql(
-            "UPDATE readings SET void_at = $1, void_by = $2, void_reason = $3
+            "UPDATE readings SET void_at = $1, void_by = $2, void_reason = $3,
+                                 void_user_id = $6, void_user_name = $7
              WHERE site_id = $4 AND id = $5 AND void_at IS NULL",
         )
         .bind(time_text(&void.at))
@@ -432,6 +433,8 @@ impl<S: SqlWrite> ReadingWrites for S {
         .bind(&void.reason)
         .bind(site_id)
         .bind(id)
+        .bind(void.user.as_ref().map(|u| u.id.as_str()))
+        .bind(void.user.as_ref().map(|u| u.name.as_str()))
         .execute(self.conn())
         .await?
             == 1;

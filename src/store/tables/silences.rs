@@ -80,8 +80,8 @@ impl<S: SqlWrite> SilenceWrites for S {
     async fn insert_silence(&mut self, site_id: &str, silence: &Silence) -> StoreResult<()> {
         sql(
             "INSERT INTO silences (id, site_id, kinds, reason, created_by, created_at, until,
-                                   ends_us)
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
+                                   ends_us, created_user_id, created_user_name)
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10)",
         )
         .bind(&silence.id)
         .bind(site_id)
@@ -97,6 +97,8 @@ impl<S: SqlWrite> SilenceWrites for S {
         .bind(time_text(&silence.at))
         .bind(time_text(&silence.until))
         .bind(silence.ends().timestamp_micros())
+        .bind(silence.user.as_ref().map(|u| u.id.as_str()))
+        .bind(silence.user.as_ref().map(|u| u.name.as_str()))
         .execute(self.conn())
         .await?;
         Ok(())
