@@ -623,6 +623,13 @@ pub struct Acknowledgement {
     pub user: Option<UserRef>,
 }
 
+impl Acknowledgement {
+    /// Who, as people read it: their name, else `by`.
+    pub fn who(&self) -> &str {
+        UserRef::who(&self.by, self.user.as_ref())
+    }
+}
+
 /// What acknowledges an alert.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -668,6 +675,9 @@ pub struct AlertEvent {
     /// Of `alert.acknowledged`: what they said.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub comment: Option<String>,
+    /// Of `alert.acknowledged`: the person, when a person acted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub user: Option<UserRef>,
 }
 
 fn event_id() -> String {
@@ -697,6 +707,7 @@ impl AlertEvent {
             message: transition.message(),
             by: None,
             comment: None,
+            user: None,
         }
     }
 
@@ -709,7 +720,10 @@ impl AlertEvent {
         let message = match ack {
             Some(ack) => format!(
                 "{} {} acknowledged by {}: {}",
-                alert.level, alert.kind, ack.by, ack.comment
+                alert.level,
+                alert.kind,
+                ack.who(),
+                ack.comment
             ),
             None => format!(
                 "{} {} still open since {}, not acknowledged: {}",
@@ -733,7 +747,13 @@ impl AlertEvent {
             message,
             by: ack.map(|a| a.by.clone()),
             comment: ack.map(|a| a.comment.clone()),
+            user: ack.and_then(|a| a.user.clone()),
         }
+    }
+
+    /// Of `alert.acknowledged`: who, as people read it (their name, else `by`).
+    pub fn acknowledged_by(&self) -> Option<&str> {
+        Some(UserRef::who(self.by.as_deref()?, self.user.as_ref()))
     }
 }
 

@@ -290,7 +290,7 @@ fn event_text(event: &AlertEvent, lang: Lang) -> String {
         &key,
         &[("kind", &kind), ("value", &value), ("limit", &limit)],
     );
-    if let (Change::Acknowledged, Some(by)) = (event.change, &event.by) {
+    if let (Change::Acknowledged, Some(by)) = (event.change, event.acknowledged_by()) {
         let at = time::time_text(&event.at);
         let comment = event.comment.as_deref().unwrap_or("");
         text.push_str(&format!(
@@ -298,7 +298,7 @@ fn event_text(event: &AlertEvent, lang: Lang) -> String {
             i18n::format(
                 lang,
                 "alert.acknowledged_by",
-                &[("by", by), ("at", &at), ("comment", &comment)]
+                &[("by", &by), ("at", &at), ("comment", &comment)]
             )
         ));
     }

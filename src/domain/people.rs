@@ -52,6 +52,14 @@ pub struct User {
     pub created_at: DateTime<FixedOffset>,
 }
 
+impl UserRef {
+    /// Who acted, as people read it: the person's name, else `by` (a token's id,
+    /// a feed).
+    pub fn who<'a>(by: &'a str, user: Option<&'a UserRef>) -> &'a str {
+        user.map_or(by, |u| &u.name)
+    }
+}
+
 impl User {
     pub fn as_ref(&self) -> UserRef {
         UserRef {

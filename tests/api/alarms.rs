@@ -35,7 +35,10 @@ pub(crate) fn tilted(level_diff_m: f64) -> NewReading {
 }
 
 /// `SITE` with its alert settings changed by `alerts`, and a receiver of every kind.
-async fn site_and_receiver(app: &TestApp, alerts: impl FnOnce(&mut SiteConfig)) -> Receiver {
+pub(crate) async fn site_and_receiver(
+    app: &TestApp,
+    alerts: impl FnOnce(&mut SiteConfig),
+) -> Receiver {
     let mut config = site_config();
     alerts(&mut config);
     app.create_site_with(&config).await;
@@ -58,7 +61,7 @@ fn amber_tilt(remind_after_min: f64) -> impl FnOnce(&mut SiteConfig) {
 
 /// Waits for the `n`th event and answers them all, each checked signed (the
 /// receiver refuses a bad signature) and of the contract's shape.
-async fn received(receiver: &Receiver, n: usize) -> Vec<AlertEvent> {
+pub(crate) async fn received(receiver: &Receiver, n: usize) -> Vec<AlertEvent> {
     let bodies = receiver.accepted_at_least(n, WAIT).await;
     for body in &bodies {
         for field in [

@@ -8,7 +8,7 @@ use caisson_watch::domain::silence::Silence;
 use reqwest::{Method, StatusCode};
 use serde_json::{Value, json};
 
-use crate::alarms::tilted;
+use crate::alarms::{received, site_and_receiver, tilted};
 use crate::helpers::{ADMIN, SITE, TestApp, hours_ago};
 use crate::people::{sign_in, user};
 
@@ -23,7 +23,7 @@ fn named(user: &Option<caisson_watch::domain::people::UserRef>) -> Option<&str> 
 #[tokio::test]
 async fn each_act_names_the_person_signed_in_or_owning_the_token_and_by_says_how() {
     let app = TestApp::start().await;
-    app.create_site().await;
+    let receiver = site_and_receiver(&app, |_| {}).await;
     let wang = user(&app, "wang", json!({"*": "engineer"})).await;
     let session = sign_in(&app, "wang").await;
     let created: Value = app
@@ -69,6 +69,14 @@ async fn each_act_names_the_person_signed_in_or_owning_the_token_and_by_says_how
     assert_eq!(
         (ack.by.as_str(), named(&ack.user)),
         ("user:wang", Some("wang"))
+    );
+    // The webhook's event names them, and its message by their name.
+    let sent = &received(&receiver, 2).await[1];
+    assert_eq!(named(&sent.user), Some("wang"));
+    assert!(
+        sent.message.contains("acknowledged by wang"),
+        "{}",
+        sent.message
     );
     let voided: Voided = session
         .send(
