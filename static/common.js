@@ -305,6 +305,12 @@ export function recordText(w) {
   return t('record.summary', { n: w.scored, mae: cm(w.mae_m), persistence: cm(w.persistence_mae_m) }) + held;
 }
 
+/** Who did an act (an acknowledgement, a silence, a void, an audit entry): the
+ * person's name, else its `by` (a token of no one, a feed). */
+export function who(act) {
+  return act.user ? act.user.name : act.by;
+}
+
 export function kindName(kind) {
   return has(`alert.kind.${kind}`) ? t(`alert.kind.${kind}`) : kind;
 }

@@ -4,7 +4,7 @@
 
 import {
   alertText, api, ApiError, el, escape, explain, fixed, kindName, ksLevel, levelName, recordText, showSignIn,
-  startPage, t, signedIn, when, wireSignOut,
+  startPage, t, signedIn, when, who, wireSignOut,
 } from './common.js';
 import { showChart } from './chart.js';
 import { drawPlan } from './plan.js';
@@ -63,7 +63,7 @@ function render(site, report) {
     ...report.alerts_acknowledged.map((a) => ({
       at: a.acknowledged.at,
       text: t('report.alert_acknowledged', {
-        kind: kindName(a.kind), level: levelName(a.level), by: a.acknowledged.by, comment: a.acknowledged.comment,
+        kind: kindName(a.kind), level: levelName(a.level), by: who(a.acknowledged), comment: a.acknowledged.comment,
       }),
     })),
   ].sort((a, b) => Date.parse(a.at) - Date.parse(b.at));

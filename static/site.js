@@ -3,7 +3,7 @@
 
 import {
   age, alertText, api, ApiError, el, escape, explain, fixed, kindName, ksLevel, levelName, levelText,
-  Offline, poll, recordText, showSignIn, signedIn, startPage, t, when, wireSignOut, currentUser,
+  Offline, poll, recordText, showSignIn, signedIn, startPage, t, when, who, wireSignOut, currentUser,
 } from './common.js';
 import { showChart } from './chart.js';
 import { drawPlan } from './plan.js';
@@ -173,8 +173,8 @@ function renderAlerts(alerts, silences) {
     const li = el('li', { 'data-level': a.level, 'data-alert-id': a.id },
       el('span', { class: 'what' }, `${levelName(a.level)} · ${alertText(a)}`));
     if (a.acknowledged) {
-      const { by, at, comment } = a.acknowledged;
-      li.append(el('span', { class: 'ack' }, t('alert.acknowledged_by', { by, at: when(at), comment })));
+      const { at, comment } = a.acknowledged;
+      li.append(el('span', { class: 'ack' }, t('alert.acknowledged_by', { by: who(a.acknowledged), at: when(at), comment })));
     } else {
       const button = el('button', { type: 'button', class: 'acknowledge' }, t('alert.acknowledge'));
       button.addEventListener('click', () => askComment(li, a));
@@ -183,7 +183,7 @@ function renderAlerts(alerts, silences) {
     return li;
   });
   const held = silences.map((s) => el('li', { class: 'silence' },
-    t('alert.silenced', { until: when(s.until), kinds: s.kinds ? s.kinds.map(kindName).join(t('app.list_separator')) : t('alert.every_kind'), reason: s.reason })));
+    t('alert.silenced', { until: when(s.until), by: who(s), kinds: s.kinds ? s.kinds.map(kindName).join(t('app.list_separator')) : t('alert.every_kind'), reason: s.reason })));
   box.replaceChildren(...(items.length ? [el('ul', {}, ...items)] : []),
     ...(held.length ? [el('ul', { class: 'silences' }, ...held)] : []));
   box.hidden = items.length + held.length === 0;
@@ -224,7 +224,7 @@ function renderHistory(alerts, audit) {
     { at: a.raised_at, text: t('history.raised', { kind: kindName(a.kind), value: fixed(a.raised_value, 3) }) },
     ...(a.cleared_at ? [{ at: a.cleared_at, text: t('history.cleared', { kind: kindName(a.kind), level: levelName(a.level) }) }] : []),
   ]).concat(audit.filter((e) => HISTORY_ACTIONS.has(e.action))
-    .map((e) => ({ at: e.at, text: t('history.audit', { action: e.action, by: e.by, detail: e.detail }) })));
+    .map((e) => ({ at: e.at, text: t('history.audit', { action: e.action, by: who(e), detail: e.detail }) })));
   events.sort((a, b) => Date.parse(b.at) - Date.parse(a.at));
   const shown = events.slice(0, HISTORY)
     .map((e) => el('li', {}, el('span', { class: 'when' }, when(e.at)), ' ', e.text));
@@ -518,7 +518,7 @@ async function loadLatest() {
 function renderLatest(latest) {
   $('latest-readings').innerHTML = latest.map((r) => `<li data-reading-id="${r.id}" class="${r.void ? 'void' : ''}">
       <span class="what">${escape(readingText(r))}</span>
-      ${r.void ? `<span class="why">${escape(t('latest.void', { reason: r.void.reason, by: r.void.by }))}</span>`
+      ${r.void ? `<span class="why">${escape(t('latest.void', { reason: r.void.reason, by: who(r.void) }))}</span>`
     : `<button type="button" class="correct">${escape(t('latest.correct'))}</button>`}</li>`).join('');
   for (const li of $('latest-readings').children) {
     li.querySelector('.correct')?.addEventListener('click', () => askWhy(li, latest.find((r) => String(r.id) === li.dataset.readingId)));

@@ -94,19 +94,12 @@ async fn a_copy_of_the_demo_and_a_site_with_a_pending_delivery_answers_every_lis
     .expect::<Value>(StatusCode::CREATED);
     // Set through a token of a user: the copy names them as the original does.
     let wang = crate::people::user(&app, "wang", json!({"*": "engineer"})).await;
-    let owned: Value = app
-        .post(
-            ADMIN,
-            "/api/v1/tokens",
-            &json!({"name": "wang's", "role": "engineer", "owner": wang.id}),
-        )
-        .await
-        .expect(StatusCode::CREATED);
+    let owned = crate::people::owned_token(&app, &wang, "engineer").await;
     let until = (chrono::Utc::now() + chrono::TimeDelta::days(1)).to_rfc3339();
     let silence = json!({"until": until, "kinds": ["tilt"], "reason": "jacking the east side"});
     let set: Value = app
         .post(
-            owned["token"].as_str().unwrap(),
+            &owned.token,
             &format!("/api/v1/sites/{SITE}/silences"),
             &silence,
         )

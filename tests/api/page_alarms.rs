@@ -5,7 +5,7 @@
 
 use crate::helpers::browser::{attr, click, displayed, text, wait_for, with_browser};
 use crate::helpers::{ADMIN, SITE, TestApp, all_chambers, hours_ago, reading, site_config};
-use caisson_watch::domain::access::Role;
+use crate::people::{owned_token, user};
 use caisson_watch::domain::alert::{Alerts, Level};
 use caisson_watch::domain::channel::{Channel, ChannelKind};
 use caisson_watch::domain::duty::Duty;
@@ -33,12 +33,18 @@ async fn an_engineer_acknowledges_a_red_alert_on_the_page_and_sees_who_did() {
         .expect(StatusCode::CREATED);
     // A caisson held by the soil: below 1, its normal state, not a warning.
     assert!(recorded.prediction.current.ks < 1.0);
+    // The engineer's token is theirs: the page names them, not it.
+    let wang = user(&app, "wang", json!({"*": "engineer"})).await;
+    let engineer = owned_token(&app, &wang, "engineer").await;
     let body = json!({"until": hours_ago(-3.0), "kinds": ["stale"], "reason": "night shift off"});
     let reply = app
-        .post(ADMIN, &format!("/api/v1/sites/{SITE}/silences"), &body)
+        .post(
+            &engineer.token,
+            &format!("/api/v1/sites/{SITE}/silences"),
+            &body,
+        )
         .await;
     assert_eq!(reply.status, StatusCode::CREATED, "{}", reply.body);
-    let engineer = app.created_token(Role::Engineer).await;
     let page = app.url(&format!("/sites/{SITE}#token={}", engineer.token));
     let channels = format!("/api/v1/sites/{SITE}/channels");
     // Of a kind not open: nothing is sent to it while the page is looked at.
@@ -57,6 +63,7 @@ async fn an_engineer_acknowledges_a_red_alert_on_the_page_and_sees_who_did() {
         assert!(text(&browser, red).await.contains("Tilt"));
         let silence = text(&browser, "#alerts li.silence").await;
         assert!(silence.starts_with("Silenced until"), "{silence}");
+        assert!(silence.contains("by wang"), "{silence}");
         assert!(silence.contains("No reading") && silence.contains("night shift off"));
         assert_eq!(
             attr(&browser, "#current-ks", "data-level").await.as_deref(),
@@ -81,10 +88,7 @@ async fn an_engineer_acknowledges_a_red_alert_on_the_page_and_sees_who_did() {
             el.text().await.ok()
         })
         .await;
-        assert!(
-            shown.starts_with(&format!("Acknowledged by {}", engineer.id)),
-            "{shown}"
-        );
+        assert!(shown.starts_with("Acknowledged by wang"), "{shown}");
         assert!(shown.ends_with("jacks set on the south side"), "{shown}");
         let alerts: Alerts = app
             .get(ADMIN, &format!("/api/v1/sites/{SITE}/alerts"))
@@ -101,7 +105,8 @@ async fn an_engineer_acknowledges_a_red_alert_on_the_page_and_sees_who_did() {
             text.contains("alert.acknowledged").then_some(text)
         })
         .await;
-        assert!(history.contains(&engineer.id), "{history}");
+        assert!(history.contains("by wang"), "{history}");
+        assert!(!history.contains(&engineer.id), "{history}");
         assert!(history.contains("silence.created"), "{history}");
         // Channels and duty are an admin's to manage: not on an engineer's page.
         assert!(!displayed(&browser, "#practice").await);

@@ -16,6 +16,7 @@ use reqwest::StatusCode;
 use serde_json::json;
 
 use crate::helpers::TestApp;
+use crate::people::{owned_token, user};
 
 async fn value_of(browser: &Client, name: &str) -> String {
     let css = format!("#reading-form [name={name:?}]");
@@ -26,7 +27,9 @@ async fn value_of(browser: &Client, name: &str) -> String {
 #[tokio::test]
 async fn a_reading_voided_through_the_page_gives_back_the_prediction_of_the_reading_before_it() {
     let app = TestApp::start_with_demo().await;
-    let engineer = app.token(Role::Engineer).await;
+    // A surveyor's own token: the page names her.
+    let li = user(&app, "li", json!({"*": "surveyor"})).await;
+    let engineer = owned_token(&app, &li, "surveyor").await.token;
     let before = prediction(&app).await;
     let latest = readings(&app).await.pop().unwrap();
     // Typed 1.5 m too deep.
@@ -89,7 +92,7 @@ async fn a_reading_voided_through_the_page_gives_back_the_prediction_of_the_read
         wait_for_text(
             &browser,
             &format!("{item} .why"),
-            &format!("void: typed 1.5 m too deep ({})", engineer_id(&engineer)),
+            "voided by li: typed 1.5 m too deep",
         )
         .await;
         // The form holds its values, to correct.
@@ -122,16 +125,6 @@ async fn a_reading_voided_through_the_page_gives_back_the_prediction_of_the_read
         .await;
     })
     .await;
-}
-
-/// The id part of a `cw_<id>_<secret>` token.
-fn engineer_id(token: &str) -> &str {
-    token
-        .strip_prefix("cw_")
-        .unwrap()
-        .split_once('_')
-        .unwrap()
-        .0
 }
 
 #[tokio::test]

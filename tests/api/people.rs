@@ -1,7 +1,7 @@
 //! People (API.md, "People"): users with roles per site, sessions with their
 //! cookie and CSRF token, tokens owned by a user, and the limits of sign-in.
 
-use caisson_watch::domain::access::{Role, TokenInfo};
+use caisson_watch::domain::access::{CreatedToken, Role, TokenInfo};
 use caisson_watch::domain::people::{SessionInfo, User};
 use reqwest::{Method, StatusCode};
 use serde_json::{Value, json};
@@ -16,6 +16,15 @@ pub(crate) const PASSWORD: &str = "correct horse battery";
 pub(crate) async fn user(app: &TestApp, name: &str, roles: Value) -> User {
     let body = json!({"name": name, "password": PASSWORD, "roles": roles});
     app.post(ADMIN, "/api/v1/users", &body)
+        .await
+        .expect(StatusCode::CREATED)
+}
+
+/// A token of `role` the admin makes for `owner`.
+pub(crate) async fn owned_token(app: &TestApp, owner: &User, role: &str) -> CreatedToken {
+    let name = format!("{}'s tablet", owner.name);
+    let body = json!({"name": name, "role": role, "owner": owner.id});
+    app.post(ADMIN, "/api/v1/tokens", &body)
         .await
         .expect(StatusCode::CREATED)
 }

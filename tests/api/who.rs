@@ -6,11 +6,11 @@ use caisson_watch::domain::reading::{Reading, Voided};
 use caisson_watch::domain::report::ShiftReport;
 use caisson_watch::domain::silence::Silence;
 use reqwest::{Method, StatusCode};
-use serde_json::{Value, json};
+use serde_json::json;
 
 use crate::alarms::{received, site_and_receiver, tilted};
 use crate::helpers::{ADMIN, SITE, TestApp, hours_ago};
-use crate::people::{sign_in, user};
+use crate::people::{owned_token, sign_in, user};
 
 fn site_path(tail: &str) -> String {
     format!("/api/v1/sites/{SITE}{tail}")
@@ -26,18 +26,8 @@ async fn each_act_names_the_person_signed_in_or_owning_the_token_and_by_says_how
     let receiver = site_and_receiver(&app, |_| {}).await;
     let wang = user(&app, "wang", json!({"*": "engineer"})).await;
     let session = sign_in(&app, "wang").await;
-    let created: Value = app
-        .post(
-            ADMIN,
-            "/api/v1/tokens",
-            &json!({"name": "wang's tablet", "role": "engineer", "owner": wang.id}),
-        )
-        .await
-        .expect(StatusCode::CREATED);
-    let (token, token_id) = (
-        created["token"].as_str().unwrap(),
-        created["id"].as_str().unwrap(),
-    );
+    let owned = owned_token(&app, &wang, "engineer").await;
+    let (token, token_id) = (owned.token.as_str(), owned.id.as_str());
     // Two readings to void, then one tilted past its red limit.
     let mut earlier = Vec::new();
     for h in [3.0, 2.0] {
