@@ -4,6 +4,8 @@
 //! of the whole token is kept, compared in constant time. The secret is 256 random
 //! bits, so a fast hash is enough (nothing to brute-force, unlike a password).
 
+use std::collections::BTreeSet;
+
 use base64::Engine;
 use base64::engine::general_purpose::URL_SAFE_NO_PAD;
 use chrono::{DateTime, FixedOffset};
@@ -12,7 +14,7 @@ use sha2::{Digest, Sha256};
 use subtle::ConstantTimeEq;
 use utoipa::ToSchema;
 
-use super::people::{EVERY_SITE, Roles, UserRef};
+use super::people::{EVERY_SITE, Roles, User, UserRef};
 use super::text::check_plain;
 use crate::model::ValidationError;
 
@@ -53,19 +55,27 @@ impl Caller {
         role: Role,
         sites: Option<Vec<String>>,
     ) -> Self {
-        let roles = match sites {
-            Some(sites) => sites.into_iter().map(|s| (s, role)).collect(),
-            None => Roles::from([(EVERY_SITE.to_string(), role)]),
-        };
+        let roles = token_roles(role, sites);
         Self { id, user, roles }
+    }
+
+    /// A token's roles no stronger than its owner's roles now: on each site the
+    /// lesser of the two, so a token outlives no lowering of its owner's.
+    pub fn capped_by(self, owner: &Roles) -> Self {
+        let sites: BTreeSet<&String> = self.roles.keys().chain(owner.keys()).collect();
+        let roles = sites
+            .into_iter()
+            .filter_map(|site| {
+                let role = role_on(&self.roles, site)?.min(role_on(owner, site)?);
+                Some((site.clone(), role))
+            })
+            .collect();
+        Self { roles, ..self }
     }
 
     /// The role on `site_id`: the better of its own and that of every site.
     pub fn role_on(&self, site_id: &str) -> Option<Role> {
-        self.roles
-            .get(site_id)
-            .max(self.roles.get(EVERY_SITE))
-            .copied()
+        role_on(&self.roles, site_id)
     }
 
     /// Whether the caller reaches `site_id`'s paths.
@@ -85,10 +95,26 @@ impl Caller {
     }
 }
 
+/// A token's roles: `role` on its sites, or on every site.
+fn token_roles(role: Role, sites: Option<Vec<String>>) -> Roles {
+    match sites {
+        Some(sites) => sites.into_iter().map(|s| (s, role)).collect(),
+        None => Roles::from([(EVERY_SITE.to_string(), role)]),
+    }
+}
+
+/// The role `roles` give on `site_id` (or on every site for `EVERY_SITE`): the
+/// better of the site's own and that of every site.
+fn role_on(roles: &Roles, site_id: &str) -> Option<Role> {
+    roles.get(site_id).max(roles.get(EVERY_SITE)).copied()
+}
+
 /// A stored token as the caller check needs it.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct StoredToken {
     pub owner: Option<UserRef>,
+    /// The owner's roles now, which cap the token's.
+    pub owner_roles: Option<Roles>,
     pub role: Role,
     pub sites: Option<Vec<String>>,
     /// The SHA-256 of the whole token.
@@ -160,6 +186,41 @@ impl NewToken {
         Ok(name)
     }
 
+    /// Refused (422 `role`) when it would be stronger than `owner` on any site it
+    /// reaches: an admin cannot mint through a viewer's name what the viewer
+    /// could not do.
+    pub fn check_within(
+        &self,
+        sites: &Option<Vec<String>>,
+        owner: &User,
+    ) -> Result<(), ValidationError> {
+        for site in token_roles(self.role, sites.clone()).keys() {
+            let place = match site.as_str() {
+                EVERY_SITE => "every site".to_string(),
+                site => format!("site {site:?}"),
+            };
+            match role_on(&owner.roles, site) {
+                Some(theirs) if theirs >= self.role => {}
+                Some(theirs) => {
+                    return Err(ValidationError::new(
+                        "role",
+                        format!(
+                            "{} is above its owner {:?}'s role on {place}, {theirs}",
+                            self.role, owner.name
+                        ),
+                    ));
+                }
+                None => {
+                    return Err(ValidationError::new(
+                        "role",
+                        format!("its owner {:?} has no role on {place}", owner.name),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// The sites as they are kept: sorted, each once, at least one when given.
     pub fn checked_sites(&self) -> Result<Option<Vec<String>>, ValidationError> {
         let Some(sites) = &self.sites else {
@@ -219,6 +280,56 @@ mod tests {
         assert_eq!(
             "root".parse::<Role>(),
             Err(strum::ParseError::VariantNotFound)
+        );
+    }
+
+    fn roles(pairs: &[(&str, Role)]) -> Roles {
+        pairs.iter().map(|(s, r)| (s.to_string(), *r)).collect()
+    }
+
+    #[test]
+    fn a_token_is_no_stronger_on_any_site_than_its_owner() {
+        use Role::*;
+        let owner = roles(&[("*", Viewer), ("a", Engineer)]);
+        let everywhere = Caller::of_token("t".into(), None, Admin, None).capped_by(&owner);
+        assert_eq!(everywhere.role_on("a"), Some(Engineer));
+        assert_eq!(everywhere.role_on("b"), Some(Viewer));
+        assert_eq!(everywhere.everywhere(), Some(Viewer));
+        // A token of some sites stays of them, at the lesser role there.
+        let of_b = Caller::of_token("t".into(), None, Surveyor, Some(vec!["b".into()]));
+        let of_b = of_b.capped_by(&owner);
+        assert_eq!((of_b.role_on("b"), of_b.role_on("a")), (Some(Viewer), None));
+        // An owner of one site only: the token reaches that site alone.
+        let capped = Caller::of_token("t".into(), None, Engineer, None)
+            .capped_by(&roles(&[("a", Surveyor)]));
+        assert_eq!(capped.roles, roles(&[("a", Surveyor)]));
+    }
+
+    #[test]
+    fn a_token_above_its_owner_is_refused_naming_its_role() {
+        let owner = User {
+            id: "u".into(),
+            name: "wang".into(),
+            email: None,
+            roles: roles(&[("*", Role::Viewer), ("a", Role::Engineer)]),
+            created_at: crate::domain::time::now(),
+        };
+        let asked = |role, sites: Option<&[&str]>| NewToken {
+            name: "tablet".into(),
+            role,
+            sites: sites.map(|s| s.iter().map(|s| s.to_string()).collect()),
+            owner: None,
+        };
+        let within = |role, sites: Option<&[&str]>| {
+            let new = asked(role, sites);
+            new.check_within(&new.sites, &owner).map_err(|e| e.field)
+        };
+        assert_eq!(within(Role::Engineer, Some(&["a"])), Ok(()));
+        assert_eq!(within(Role::Viewer, None), Ok(()));
+        assert_eq!(within(Role::Engineer, None), Err("role".into()));
+        assert_eq!(
+            within(Role::Surveyor, Some(&["a", "b"])),
+            Err("role".into())
         );
     }
 

@@ -66,7 +66,12 @@ impl Service {
         let caller = row
             .filter(|stored| hash_matches(&stored.hash, &presented))
             .map(|stored| {
-                Caller::of_token(id.to_string(), stored.owner, stored.role, stored.sites)
+                let caller =
+                    Caller::of_token(id.to_string(), stored.owner, stored.role, stored.sites);
+                match &stored.owner_roles {
+                    Some(roles) => caller.capped_by(roles),
+                    None => caller,
+                }
             });
         if let Some(caller) = &caller {
             self.tokens.fill(presented, caller.clone(), seen);
@@ -115,14 +120,17 @@ impl Service {
                     return Err(ValidationError::new("sites", format!("no site {site:?}")).into());
                 }
             }
-            let owner = match &new.owner {
-                Some(id) => Some(
-                    tx.user(id)
+            // By default whoever makes it; never stronger than them.
+            let owner = match new.owner.as_ref().or(by.user.as_ref().map(|u| &u.id)) {
+                Some(id) => {
+                    let owner = tx
+                        .user(id)
                         .await?
-                        .ok_or_else(|| ValidationError::new("owner", format!("no user {id:?}")))?
-                        .as_ref(),
-                ),
-                None => by.user.clone(),
+                        .ok_or_else(|| ValidationError::new("owner", format!("no user {id:?}")))?;
+                    new.check_within(&sites, &owner)?;
+                    Some(owner.as_ref())
+                }
+                None => None,
             };
             let now = time::now();
             let issued =

@@ -329,13 +329,18 @@ pub(super) type StoredTokenRow = (
     Vec<u8>,
     Option<String>,
     Option<String>,
+    Option<String>,
 );
 
 pub(super) fn stored_token_from_row(
-    (role, sites, hash, owner, owner_name): StoredTokenRow,
+    (role, sites, hash, owner, owner_name, owner_roles): StoredTokenRow,
 ) -> StoreResult<StoredToken> {
     Ok(StoredToken {
         owner: owner_of(owner, owner_name),
+        owner_roles: owner_roles
+            .as_deref()
+            .map(serde_json::from_str)
+            .transpose()?,
         role: parse_text(&role)?,
         sites: parse_sites(sites)?,
         hash,

@@ -378,6 +378,52 @@ async fn a_token_owned_by_a_user_is_listed_with_its_last_use_and_dies_with_them(
 }
 
 #[tokio::test]
+async fn a_token_is_no_stronger_than_its_owner_and_falls_with_their_role_at_once() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    let wu = user(&app, "wu", json!({"*": "viewer"})).await;
+    let refused = app
+        .post(
+            ADMIN,
+            "/api/v1/tokens",
+            &json!({"name": "wu's", "role": "engineer", "owner": wu.id}),
+        )
+        .await
+        .error(StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(refused.field.as_deref(), Some("role"));
+    assert!(refused.message.contains("viewer"), "{}", refused.message);
+    let tokens: Vec<TokenInfo> = app
+        .get(ADMIN, "/api/v1/tokens")
+        .await
+        .expect(StatusCode::OK);
+    assert!(
+        tokens
+            .iter()
+            .all(|t| t.owner.as_ref().is_none_or(|o| o.id != wu.id)),
+        "none stored"
+    );
+
+    let ma = user(&app, "ma", json!({"*": "engineer"})).await;
+    let token = owned_token(&app, &ma, "engineer").await.token;
+    let until = (chrono::Utc::now() + chrono::TimeDelta::hours(1)).to_rfc3339();
+    let silence = json!({"until": until, "reason": "lifting the pump"});
+    let silences = format!("/api/v1/sites/{SITE}/silences");
+    let silence_status = || async { app.post(&token, &silences, &silence).await.status };
+    assert_eq!(silence_status().await, StatusCode::CREATED);
+    // Ma is a surveyor now: so is her token, from the next request.
+    set_roles(&app, &ma, json!({"*": "surveyor"})).await;
+    assert_eq!(silence_status().await, StatusCode::FORBIDDEN);
+    app.post_reading(&token, &reading(hours_ago(1.0), 4.0))
+        .await
+        .expect::<Value>(StatusCode::CREATED);
+    // On no site at all: it reaches none.
+    set_roles(&app, &ma, json!({})).await;
+    app.get(&token, &format!("/api/v1/sites/{SITE}"))
+        .await
+        .error(StatusCode::FORBIDDEN);
+}
+
+#[tokio::test]
 async fn failed_sign_ins_lock_their_account_and_never_another_accounts_right_password() {
     let app = TestApp::start().await;
     user(&app, "wu", json!({"*": "viewer"})).await;

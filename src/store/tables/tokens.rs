@@ -16,7 +16,7 @@ impl<S: Sql> TokenReads for S {
     async fn token(&mut self, id: &str) -> StoreResult<Option<StoredToken>> {
         let row: Option<StoredTokenRow> =
             // One whose owner was removed is dead, revoked or not.
-            sql("SELECT t.role, t.sites, t.hash, t.owner, u.name
+            sql("SELECT t.role, t.sites, t.hash, t.owner, u.name, u.roles
                  FROM tokens t LEFT JOIN users u ON u.id = t.owner
                  WHERE t.id = $1 AND t.revoked_at IS NULL
                    AND (t.owner IS NULL OR u.id IS NOT NULL)")

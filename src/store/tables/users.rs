@@ -118,6 +118,8 @@ impl<S: SqlWrite> UserWrites for S {
         .bind(password_hash)
         .execute(self.conn())
         .await?;
+        // Their roles cap their tokens': other processes read them again.
+        self.notify("tokens").await?;
         Ok(())
     }
 
