@@ -20,11 +20,16 @@ pub(crate) async fn user(app: &TestApp, name: &str, roles: Value) -> User {
         .expect(StatusCode::CREATED)
 }
 
-/// A token of `role` the admin makes for `owner`.
-pub(crate) async fn owned_token(app: &TestApp, owner: &User, role: &str) -> CreatedToken {
+/// The admin's ask for a token of `role` for `owner`, named "<their name>'s tablet".
+async fn ask_token(app: &TestApp, owner: &User, role: &str) -> Reply {
     let name = format!("{}'s tablet", owner.name);
     let body = json!({"name": name, "role": role, "owner": owner.id});
-    app.post(ADMIN, "/api/v1/tokens", &body)
+    app.post(ADMIN, "/api/v1/tokens", &body).await
+}
+
+/// A token of `role` the admin makes for `owner`.
+pub(crate) async fn owned_token(app: &TestApp, owner: &User, role: &str) -> CreatedToken {
+    ask_token(app, owner, role)
         .await
         .expect(StatusCode::CREATED)
 }
@@ -314,15 +319,8 @@ async fn signing_out_ends_the_session_and_an_admin_signs_a_user_out_everywhere()
 async fn a_token_owned_by_a_user_is_listed_with_its_last_use_and_dies_with_them() {
     let app = TestApp::start().await;
     let made = user(&app, "zhou", json!({"*": "engineer"})).await;
-    let created: Value = app
-        .post(
-            ADMIN,
-            "/api/v1/tokens",
-            &json!({"name": "zhou's logger", "role": "surveyor", "owner": made.id}),
-        )
-        .await
-        .expect(StatusCode::CREATED);
-    let token = created["token"].as_str().unwrap();
+    let created = owned_token(&app, &made, "surveyor").await;
+    let token = created.token.as_str();
     app.get(token, "/api/v1/sites")
         .await
         .expect::<Value>(StatusCode::OK);
@@ -336,7 +334,7 @@ async fn a_token_owned_by_a_user_is_listed_with_its_last_use_and_dies_with_them(
                 .expect(StatusCode::OK);
             tokens
                 .into_iter()
-                .find(|t| t.last_used_at.is_some() && t.name == "zhou's logger")
+                .find(|t| t.last_used_at.is_some() && t.name == "zhou's tablet")
         },
     )
     .await;
@@ -382,12 +380,7 @@ async fn a_token_is_no_stronger_than_its_owner_and_falls_with_their_role_at_once
     let app = TestApp::start().await;
     app.create_site().await;
     let wu = user(&app, "wu", json!({"*": "viewer"})).await;
-    let refused = app
-        .post(
-            ADMIN,
-            "/api/v1/tokens",
-            &json!({"name": "wu's", "role": "engineer", "owner": wu.id}),
-        )
+    let refused = ask_token(&app, &wu, "engineer")
         .await
         .error(StatusCode::UNPROCESSABLE_ENTITY);
     assert_eq!(refused.field.as_deref(), Some("role"));
