@@ -150,43 +150,40 @@ impl Service {
             None => None,
         };
         let (service, id, by) = (self.clone(), id.to_string(), by.clone());
-        let updated = self
-            .detached(async move {
-                let mut tx = service.store.write().await?;
-                let mut user = tx
-                    .user(&id)
-                    .await?
-                    .ok_or_else(|| ServiceError::not_found(format!("user {id:?}")))?;
-                let mut changed = Vec::new();
-                if let Some(email) = patch.email {
-                    user.email = Some(email);
-                    changed.push("email");
-                }
-                if let Some(roles) = patch.roles {
-                    check_sites(&mut *tx, &roles).await?;
-                    user.roles = roles;
-                    changed.push("roles");
-                }
-                if password_hash.is_some() {
-                    changed.push("password");
-                }
-                tx.update_user(&user, password_hash.as_deref()).await?;
-                let entry = AuditEntry::new(
-                    time::now(),
-                    &by.id,
-                    Action::UserChanged,
-                    &user.id,
-                    changed.join(" "),
-                );
-                tx.record_audit(None, &entry).await?;
-                tx.commit().await?;
-                Ok(user)
-            })
-            .await;
-        // Whatever the outcome: their tokens' roles, capped by theirs, read before
-        // the change are never kept.
-        self.tokens.clear();
-        updated
+        self.detached(async move {
+            let mut tx = service.store.write().await?;
+            let mut user = tx
+                .user(&id)
+                .await?
+                .ok_or_else(|| ServiceError::not_found(format!("user {id:?}")))?;
+            let mut changed = Vec::new();
+            if let Some(email) = patch.email {
+                user.email = Some(email);
+                changed.push("email");
+            }
+            if let Some(roles) = patch.roles {
+                check_sites(&mut *tx, &roles).await?;
+                user.roles = roles;
+                changed.push("roles");
+            }
+            if password_hash.is_some() {
+                changed.push("password");
+            }
+            tx.update_user(&user, password_hash.as_deref()).await?;
+            let entry = AuditEntry::new(
+                time::now(),
+                &by.id,
+                Action::UserChanged,
+                &user.id,
+                changed.join(" "),
+            );
+            tx.record_audit(None, &entry).await?;
+            tx.commit().await?;
+            // Their roles cap their tokens': none read before the change is kept.
+            service.tokens.clear();
+            Ok(user)
+        })
+        .await
     }
 
     /// Removes the user: their sessions end and their tokens die.
