@@ -172,4 +172,16 @@ async fn each_act_names_the_person_signed_in_or_owning_the_token_and_by_says_how
         .expect(StatusCode::OK);
     let acknowledged = report.alerts_acknowledged[0].acknowledged.as_ref().unwrap();
     assert_eq!(named(&acknowledged.user), Some("wang"));
+
+    // Removed, they are still named on what they did.
+    let removed = app
+        .delete(ADMIN, &format!("/api/v1/users/{}", wang.id))
+        .await;
+    assert_eq!(removed.status, StatusCode::NO_CONTENT, "{}", removed.body);
+    let readings: Vec<Reading> = app
+        .get(ADMIN, &site_path("/readings"))
+        .await
+        .expect(StatusCode::OK);
+    let void = readings.iter().find_map(|r| r.void.as_ref()).unwrap();
+    assert_eq!(named(&void.user), Some("wang"));
 }
