@@ -6,6 +6,7 @@ use chrono::{DateTime, FixedOffset, TimeDelta};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use crate::domain::people::UserRef;
 use crate::domain::time::hours_since;
 use crate::model::config::{AlertLimits, SiteConfig};
 use crate::model::request::{TrajectoryPoint, Warning, WarningKind};
@@ -613,9 +614,20 @@ pub struct Alert {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct Acknowledgement {
     pub at: DateTime<FixedOffset>,
-    /// The token's id (`admin-env` for `CAISSON_WATCH_ADMIN_TOKEN`).
+    /// The token's id (`admin-env` for `CAISSON_WATCH_ADMIN_TOKEN`), or
+    /// `user:<name>` for a session.
     pub by: String,
     pub comment: String,
+    /// The person who acknowledged it (directly or through a token they own);
+    /// `null` for a token of no one.
+    pub user: Option<UserRef>,
+}
+
+impl Acknowledgement {
+    /// Who, as people read it: their name, else `by`.
+    pub fn who(&self) -> &str {
+        UserRef::who(&self.by, self.user.as_ref())
+    }
 }
 
 /// What acknowledges an alert.
@@ -663,6 +675,9 @@ pub struct AlertEvent {
     /// Of `alert.acknowledged`: what they said.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub comment: Option<String>,
+    /// Of `alert.acknowledged`: the person, when a person acted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub user: Option<UserRef>,
 }
 
 fn event_id() -> String {
@@ -692,6 +707,7 @@ impl AlertEvent {
             message: transition.message(),
             by: None,
             comment: None,
+            user: None,
         }
     }
 
@@ -704,7 +720,10 @@ impl AlertEvent {
         let message = match ack {
             Some(ack) => format!(
                 "{} {} acknowledged by {}: {}",
-                alert.level, alert.kind, ack.by, ack.comment
+                alert.level,
+                alert.kind,
+                ack.who(),
+                ack.comment
             ),
             None => format!(
                 "{} {} still open since {}, not acknowledged: {}",
@@ -728,7 +747,13 @@ impl AlertEvent {
             message,
             by: ack.map(|a| a.by.clone()),
             comment: ack.map(|a| a.comment.clone()),
+            user: ack.and_then(|a| a.user.clone()),
         }
+    }
+
+    /// Of `alert.acknowledged`: who, as people read it (their name, else `by`).
+    pub fn acknowledged_by(&self) -> Option<&str> {
+        Some(UserRef::who(self.by.as_deref()?, self.user.as_ref()))
     }
 }
 

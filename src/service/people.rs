@@ -179,6 +179,8 @@ impl Service {
             );
             tx.record_audit(None, &entry).await?;
             tx.commit().await?;
+            // Their roles cap their tokens': none read before the change is kept.
+            service.tokens.clear();
             Ok(user)
         })
         .await

@@ -1,7 +1,7 @@
 //! People (API.md, "People"): users with roles per site, sessions with their
 //! cookie and CSRF token, tokens owned by a user, and the limits of sign-in.
 
-use caisson_watch::domain::access::{Role, TokenInfo};
+use caisson_watch::domain::access::{CreatedToken, Role, TokenInfo};
 use caisson_watch::domain::people::{SessionInfo, User};
 use reqwest::{Method, StatusCode};
 use serde_json::{Value, json};
@@ -10,18 +10,32 @@ use crate::helpers::browser::{click, displayed, type_into, wait_for, wait_for_te
 use crate::helpers::{ADMIN, Reply, SITE, TestApp, hours_ago, reading};
 use crate::service_access::a_plan;
 
-const PASSWORD: &str = "correct horse battery";
+pub(crate) const PASSWORD: &str = "correct horse battery";
 
 /// A user made by the admin, with `roles`.
-async fn user(app: &TestApp, name: &str, roles: Value) -> User {
+pub(crate) async fn user(app: &TestApp, name: &str, roles: Value) -> User {
     let body = json!({"name": name, "password": PASSWORD, "roles": roles});
     app.post(ADMIN, "/api/v1/users", &body)
         .await
         .expect(StatusCode::CREATED)
 }
 
+/// The admin's ask for a token of `role` for `owner`, named "<their name>'s tablet".
+async fn ask_token(app: &TestApp, owner: &User, role: &str) -> Reply {
+    let name = format!("{}'s tablet", owner.name);
+    let body = json!({"name": name, "role": role, "owner": owner.id});
+    app.post(ADMIN, "/api/v1/tokens", &body).await
+}
+
+/// A token of `role` the admin makes for `owner`.
+pub(crate) async fn owned_token(app: &TestApp, owner: &User, role: &str) -> CreatedToken {
+    ask_token(app, owner, role)
+        .await
+        .expect(StatusCode::CREATED)
+}
+
 /// The admin's change of `user`'s roles.
-async fn set_roles(app: &TestApp, user: &User, roles: Value) {
+pub(crate) async fn set_roles(app: &TestApp, user: &User, roles: Value) {
     let body = json!({ "roles": roles }).to_string();
     let path = format!("/api/v1/users/{}", user.id);
     app.send(Method::PATCH, &path, Some(ADMIN), Some(body), None)
@@ -30,7 +44,7 @@ async fn set_roles(app: &TestApp, user: &User, roles: Value) {
 }
 
 /// A browser's session: its cookie, and the CSRF token `GET /session` answers.
-struct Session {
+pub(crate) struct Session {
     cookie: String,
     csrf: String,
 }
@@ -62,7 +76,7 @@ async fn try_sign_in(app: &TestApp, name: &str, password: &str) -> Reply {
     send(app, Method::POST, "/api/v1/session", &[], Some(body)).await
 }
 
-async fn sign_in(app: &TestApp, name: &str) -> Session {
+pub(crate) async fn sign_in(app: &TestApp, name: &str) -> Session {
     let reply = try_sign_in(app, name, PASSWORD).await;
     assert_eq!(reply.status, StatusCode::NO_CONTENT, "{}", reply.body);
     let set = reply.headers["set-cookie"].to_str().unwrap().to_string();
@@ -88,7 +102,13 @@ async fn sign_in(app: &TestApp, name: &str) -> Session {
 }
 
 impl Session {
-    async fn send(&self, app: &TestApp, method: Method, path: &str, body: Option<Value>) -> Reply {
+    pub(crate) async fn send(
+        &self,
+        app: &TestApp,
+        method: Method,
+        path: &str,
+        body: Option<Value>,
+    ) -> Reply {
         let headers = [
             ("cookie", self.cookie.as_str()),
             ("x-csrf-token", &self.csrf),
@@ -299,15 +319,8 @@ async fn signing_out_ends_the_session_and_an_admin_signs_a_user_out_everywhere()
 async fn a_token_owned_by_a_user_is_listed_with_its_last_use_and_dies_with_them() {
     let app = TestApp::start().await;
     let made = user(&app, "zhou", json!({"*": "engineer"})).await;
-    let created: Value = app
-        .post(
-            ADMIN,
-            "/api/v1/tokens",
-            &json!({"name": "zhou's logger", "role": "surveyor", "owner": made.id}),
-        )
-        .await
-        .expect(StatusCode::CREATED);
-    let token = created["token"].as_str().unwrap();
+    let created = owned_token(&app, &made, "surveyor").await;
+    let token = created.token.as_str();
     app.get(token, "/api/v1/sites")
         .await
         .expect::<Value>(StatusCode::OK);
@@ -321,7 +334,7 @@ async fn a_token_owned_by_a_user_is_listed_with_its_last_use_and_dies_with_them(
                 .expect(StatusCode::OK);
             tokens
                 .into_iter()
-                .find(|t| t.last_used_at.is_some() && t.name == "zhou's logger")
+                .find(|t| t.last_used_at.is_some() && t.name == "zhou's tablet")
         },
     )
     .await;
@@ -360,6 +373,47 @@ async fn a_token_owned_by_a_user_is_listed_with_its_last_use_and_dies_with_them(
         Value::Null,
         "the environment's admin token"
     );
+}
+
+#[tokio::test]
+async fn a_token_is_no_stronger_than_its_owner_and_falls_with_their_role_at_once() {
+    let app = TestApp::start().await;
+    app.create_site().await;
+    let wu = user(&app, "wu", json!({"*": "viewer"})).await;
+    let refused = ask_token(&app, &wu, "engineer")
+        .await
+        .error(StatusCode::UNPROCESSABLE_ENTITY);
+    assert_eq!(refused.field.as_deref(), Some("role"));
+    assert!(refused.message.contains("viewer"), "{}", refused.message);
+    let tokens: Vec<TokenInfo> = app
+        .get(ADMIN, "/api/v1/tokens")
+        .await
+        .expect(StatusCode::OK);
+    assert!(
+        tokens
+            .iter()
+            .all(|t| t.owner.as_ref().is_none_or(|o| o.id != wu.id)),
+        "none stored"
+    );
+
+    let ma = user(&app, "ma", json!({"*": "engineer"})).await;
+    let token = owned_token(&app, &ma, "engineer").await.token;
+    let until = (chrono::Utc::now() + chrono::TimeDelta::hours(1)).to_rfc3339();
+    let silence = json!({"until": until, "reason": "lifting the pump"});
+    let silences = format!("/api/v1/sites/{SITE}/silences");
+    let silence_status = || async { app.post(&token, &silences, &silence).await.status };
+    assert_eq!(silence_status().await, StatusCode::CREATED);
+    // Ma is a surveyor now: so is her token, from the next request.
+    set_roles(&app, &ma, json!({"*": "surveyor"})).await;
+    assert_eq!(silence_status().await, StatusCode::FORBIDDEN);
+    app.post_reading(&token, &reading(hours_ago(1.0), 4.0))
+        .await
+        .expect::<Value>(StatusCode::CREATED);
+    // On no site at all: it reaches none.
+    set_roles(&app, &ma, json!({})).await;
+    app.get(&token, &format!("/api/v1/sites/{SITE}"))
+        .await
+        .error(StatusCode::FORBIDDEN);
 }
 
 #[tokio::test]
