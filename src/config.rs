@@ -4,6 +4,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use ipnet::IpNet;
+use openidconnect::{IssuerUrl, RedirectUrl};
 use tokio_rustls::TlsAcceptor;
 use tokio_rustls::rustls::ClientConfig;
 
@@ -11,7 +12,7 @@ use crate::domain::people::PasswordCost;
 use crate::domain::secret::{SealError, SealKey};
 use crate::domain::webhook::WebhookPolicy;
 use crate::http::{Limits, tls};
-use crate::service::MqttFeed;
+use crate::service::{MqttFeed, OidcSettings};
 use crate::worker::schedule::DEFAULT_RETRY_S;
 
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8080";
@@ -126,6 +127,118 @@ pub struct Config {
     pub mqtt: MqttSettings,
     #[command(flatten)]
     pub alerts: AlertSettings,
+    #[command(flatten)]
+    pub oidc: OidcArgs,
+}
+
+/// The environment variable of the sign-on client's secret: never a flag, which
+/// `ps` would show.
+pub const OIDC_CLIENT_SECRET_ENV: &str = "CAISSON_WATCH_OIDC_CLIENT_SECRET";
+
+/// Single sign-on with OpenID Connect (API.md, "People"); none without `--oidc-issuer`.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct OidcArgs {
+    /// The OpenID provider's issuer URL, whose `/.well-known/openid-configuration`
+    /// is read at the start (and again until it answers).
+    #[arg(
+        long = "oidc-issuer",
+        env = "CAISSON_WATCH_OIDC_ISSUER",
+        value_name = "URL",
+        requires = "client_id"
+    )]
+    pub issuer: Option<String>,
+    /// Our client id at the provider; ID tokens for any other audience are refused.
+    /// Its secret, if it has one, is in CAISSON_WATCH_OIDC_CLIENT_SECRET.
+    #[arg(
+        long = "oidc-client-id",
+        env = "CAISSON_WATCH_OIDC_CLIENT_ID",
+        value_name = "ID",
+        requires = "issuer"
+    )]
+    pub client_id: Option<String>,
+    /// Where the provider sends the browser back, as registered there. Default:
+    /// `{--public-url}/login/oidc/callback`, else that path on the request's host.
+    #[arg(
+        long = "oidc-redirect-url",
+        env = "CAISSON_WATCH_OIDC_REDIRECT_URL",
+        value_name = "URL"
+    )]
+    pub redirect_url: Option<String>,
+    /// A domain (repeat, or separate with commas) whose people, by an address the
+    /// provider has verified, are made users with no role on their first sign-on.
+    /// Without one, only users an admin gave an `oidc_subject` sign on.
+    #[arg(
+        long = "oidc-email-domain",
+        env = "CAISSON_WATCH_OIDC_EMAIL_DOMAIN",
+        value_delimiter = ',',
+        value_name = "DOMAIN"
+    )]
+    pub email_domains: Vec<String>,
+    /// The provider's name on the page's "Sign in with …" button (default: the
+    /// issuer's host).
+    #[arg(
+        long = "oidc-provider-name",
+        env = "CAISSON_WATCH_OIDC_PROVIDER_NAME",
+        value_name = "NAME"
+    )]
+    pub provider_name: Option<String>,
+    /// The client's secret: `OIDC_CLIENT_SECRET_ENV` when this is `None` (never a
+    /// flag; a test sets it here).
+    #[arg(skip)]
+    pub client_secret: Option<String>,
+}
+
+impl OidcArgs {
+    /// The client's secret, if it has one.
+    pub fn client_secret(&self) -> Option<String> {
+        self.client_secret
+            .clone()
+            .or_else(|| std::env::var(OIDC_CLIENT_SECRET_ENV).ok())
+            .filter(|s| !s.is_empty())
+    }
+
+    /// The sign-on settings, `None` without `--oidc-issuer`; a URL that will not
+    /// do is an error naming its flag.
+    pub fn settings(&self, public_url: Option<&str>) -> anyhow::Result<Option<OidcSettings>> {
+        let (Some(issuer), Some(client_id)) = (&self.issuer, &self.client_id) else {
+            return Ok(None);
+        };
+        let issuer = IssuerUrl::new(issuer.clone())
+            .map_err(|e| anyhow::anyhow!("--oidc-issuer {issuer:?}: {e}"))?;
+        let redirect = match (&self.redirect_url, public_url) {
+            (Some(url), _) => Some(url.clone()),
+            (None, Some(public)) => Some(format!(
+                "{}{}",
+                public.trim_end_matches('/'),
+                crate::http::OIDC_CALLBACK
+            )),
+            (None, None) => None,
+        };
+        let redirect_url = redirect
+            .map(|url| {
+                RedirectUrl::new(url.clone())
+                    .map_err(|e| anyhow::anyhow!("--oidc-redirect-url {url:?}: {e}"))
+            })
+            .transpose()?;
+        let provider_name = self
+            .provider_name
+            .clone()
+            .or_else(|| issuer.url().host_str().map(str::to_string))
+            .unwrap_or_else(|| issuer.to_string());
+        Ok(Some(OidcSettings {
+            issuer,
+            client_id: client_id.clone(),
+            client_secret: self.client_secret(),
+            redirect_url,
+            email_domains: self
+                .email_domains
+                .iter()
+                .map(|d| d.trim().trim_start_matches('@').to_string())
+                .filter(|d| !d.is_empty())
+                .collect(),
+            provider_name,
+        }))
+    }
 }
 
 /// The MQTT feed (API.md, "Feeds"); none without `--mqtt-url`.
@@ -384,6 +497,7 @@ impl Config {
                 ..MqttSettings::default()
             },
             alerts: AlertSettings::default(),
+            oidc: OidcArgs::default(),
         }
     }
 

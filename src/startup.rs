@@ -10,7 +10,7 @@ use tokio_util::sync::CancellationToken;
 
 use crate::config::{AlertSettings, Config};
 use crate::http::{self, AppState};
-use crate::service::{MqttFeed, Seeded, Service};
+use crate::service::{MqttFeed, Oidc, Seeded, Service};
 use crate::store::{Store, StoreError, postgres, sqlite};
 use crate::worker::{self, delivery, stale, timers};
 
@@ -30,6 +30,8 @@ pub struct App {
     mqtt: Option<MqttFeed>,
     /// After a first start on an empty database: the new admin token and user.
     pub seeded: Option<Seeded>,
+    /// `--oidc-issuer`, discovered beside the server.
+    oidc: Option<Arc<Oidc>>,
 }
 
 /// Opens the database, seeding it on first start (without the demo site under
@@ -39,7 +41,7 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
     let mqtt = config.mqtt.feed(config.import_limit_bytes)?;
     let store = open_store(&config.db, config.db_timeout()).await?;
     let outbox = Arc::new(Notify::new());
-    let service = Service::new(
+    let mut service = Service::new(
         store.clone(),
         config.admin_token.as_deref(),
         outbox.clone(),
@@ -48,6 +50,15 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
         config.write_timeout(),
         config.password_cost(),
     );
+    let oidc = config
+        .oidc
+        .settings(config.alerts.public_url.as_deref())?
+        .map(Oidc::new)
+        .transpose()?
+        .map(Arc::new);
+    if let Some(oidc) = &oidc {
+        service = service.with_oidc(oidc.clone());
+    }
     // A start on a full disk says so; it serves what can be read meanwhile.
     if let Err(e @ StoreError::Full(_)) = store.probe_write().await {
         tracing::error!(error = %e, "the disk under the database is full: writes are answered \
@@ -72,15 +83,20 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
         drop_dir: config.drop_dir.clone(),
         mqtt,
         seeded,
+        oidc,
     })
 }
 
 /// What is configured that a client might send and the log must not show: the
-/// admin token and the key of webhook secrets.
+/// admin token, the key of webhook secrets and the sign-on client's secret.
 fn secrets_of(config: &Config) -> impl Iterator<Item = String> {
-    [config.admin_token.clone(), config.alerts.secret_key.clone()]
-        .into_iter()
-        .flatten()
+    [
+        config.admin_token.clone(),
+        config.alerts.secret_key.clone(),
+        config.oidc.client_secret(),
+    ]
+    .into_iter()
+    .flatten()
 }
 
 impl App {
@@ -145,6 +161,9 @@ impl App {
                     .clone()
                     .watch_drop_dir(dir.clone(), cancel.clone()),
             );
+        }
+        if let Some(oidc) = &self.oidc {
+            tasks.spawn(oidc.clone().discover_in_background(cancel.clone()));
         }
         if let Some(feed) = &self.mqtt {
             tasks.spawn(

@@ -43,7 +43,8 @@ fn state_text(lang: Lang, state: Option<crate::domain::alert::Level>) -> String 
     }
 }
 
-fn escape(s: &str) -> String {
+/// Text as HTML shows it, also inside a quoted attribute.
+pub fn escape(s: &str) -> String {
     s.replace('&', "&amp;")
         .replace('<', "&lt;")
         .replace('>', "&gt;")

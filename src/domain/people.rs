@@ -50,6 +50,16 @@ pub struct User {
     #[schema(value_type = BTreeMap<String, Role>)]
     pub roles: Roles,
     pub created_at: DateTime<FixedOffset>,
+    /// Who the user is at the sign-on provider; `null`: no single sign-on.
+    #[serde(default)]
+    pub oidc: Option<OidcLink>,
+}
+
+/// A user as an OpenID provider knows them: its subject, unique per issuer.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+pub struct OidcLink {
+    pub issuer: String,
+    pub subject: String,
 }
 
 impl User {
@@ -74,6 +84,10 @@ pub struct NewUser {
     #[serde(default)]
     #[schema(value_type = BTreeMap<String, Role>)]
     pub roles: Roles,
+    /// Their subject (`sub`) at the configured sign-on provider, with which they
+    /// sign on (`--oidc-issuer`).
+    #[serde(default)]
+    pub oidc_subject: Option<String>,
 }
 
 /// What `PATCH /users/{id}` changes: each field given replaces the stored one.
@@ -87,6 +101,8 @@ pub struct UserPatch {
     #[serde(default)]
     #[schema(value_type = Option<BTreeMap<String, Role>>)]
     pub roles: Option<Roles>,
+    #[serde(default)]
+    pub oidc_subject: Option<String>,
 }
 
 pub fn checked_name(name: &str) -> Result<&str, ValidationError> {
@@ -107,6 +123,40 @@ pub fn check_email(email: &str) -> Result<(), ValidationError> {
         ));
     }
     Ok(())
+}
+
+/// A provider's subject: 1 to 255 characters (OpenID Connect Core, 2).
+pub fn check_subject(subject: &str) -> Result<(), ValidationError> {
+    check_plain("oidc_subject", subject)?;
+    if subject.is_empty() || subject.len() > 255 {
+        return Err(ValidationError::new(
+            "oidc_subject",
+            "must be 1 to 255 bytes",
+        ));
+    }
+    Ok(())
+}
+
+/// Who the sign-on provider vouches for, from an ID token it signed.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SignedOn {
+    pub link: OidcLink,
+    pub email: Option<String>,
+    pub email_verified: bool,
+}
+
+impl SignedOn {
+    /// The name of a user made on their first sign-on: their address, when the
+    /// provider vouches for it and its domain is one of `domains`; `None`: no user
+    /// is made for them.
+    pub fn joins_as(&self, domains: &[String]) -> Option<&str> {
+        let email = self.email.as_deref().filter(|_| self.email_verified)?;
+        let (_, domain) = email.rsplit_once('@')?;
+        domains
+            .iter()
+            .any(|d| d.eq_ignore_ascii_case(domain))
+            .then_some(email)
+    }
 }
 
 pub fn check_password(password: &str) -> Result<(), ValidationError> {
@@ -251,6 +301,26 @@ mod tests {
         assert!(passwords.verify(Some(&stored), "correct horse"));
         assert!(!passwords.verify(Some(&stored), "wrong horse"));
         assert!(!passwords.verify(None, "decoy password"));
+    }
+
+    #[test]
+    fn only_a_vouched_address_of_an_allowed_domain_joins() {
+        let signed_on = |email: &str, email_verified| SignedOn {
+            link: OidcLink {
+                issuer: "https://id.example.com".into(),
+                subject: "s1".into(),
+            },
+            email: Some(email.into()),
+            email_verified,
+        };
+        let domains = ["example.com".to_string()];
+        assert_eq!(
+            signed_on("ann@Example.com", true).joins_as(&domains),
+            Some("ann@Example.com")
+        );
+        assert_eq!(signed_on("ann@example.com", false).joins_as(&domains), None);
+        assert_eq!(signed_on("ann@example.org", true).joins_as(&domains), None);
+        assert_eq!(signed_on("ann@example.com", true).joins_as(&[]), None);
     }
 
     #[test]

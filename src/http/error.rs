@@ -217,11 +217,14 @@ impl From<tokio::task::JoinError> for AppError {
 /// their text as the message, so every error is JSON.
 pub async fn json_error_bodies(response: Response) -> Response {
     let status = response.status();
-    let is_json = response
+    // A page a browser was sent to (a sign-on's refusal) stays a page.
+    let shaped = response
         .headers()
         .get(header::CONTENT_TYPE)
-        .is_some_and(|v| v.as_bytes().starts_with(b"application/json"));
-    if !(status.is_client_error() || status.is_server_error()) || is_json {
+        .is_some_and(|v| {
+            v.as_bytes().starts_with(b"application/json") || v.as_bytes().starts_with(b"text/html")
+        });
+    if !(status.is_client_error() || status.is_server_error()) || shaped {
         return response;
     }
     // These bodies are one short line; past 4 KiB the status's reason stands in.

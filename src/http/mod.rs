@@ -47,9 +47,10 @@ use error::json_error_bodies;
 pub use error::{ErrorBody, ErrorDetail};
 pub use metrics::HttpMetrics;
 pub use redact::Redact;
+pub use routes::login::OIDC_CALLBACK;
 use routes::{
-    alerts, audit, calibrate, channels, charts, health, prediction, readings, rejected, report,
-    session, silences, simulate, sites, tokens, users, webhooks,
+    alerts, audit, calibrate, channels, charts, health, login, prediction, readings, rejected,
+    report, session, silences, simulate, sites, tokens, users, webhooks,
 };
 pub use throttle::FailedAuth;
 
@@ -112,6 +113,7 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
                 .merge(tokens::router())
                 .merge(users::router())
                 .merge(session::router())
+                .merge(login::api_router())
                 .merge(calibrate::router())
                 .merge(alerts::router())
                 .merge(silences::router())
@@ -122,6 +124,7 @@ fn api() -> (Router<AppState>, utoipa::openapi::OpenApi) {
                 .merge(rejected::router()),
         )
         .merge(metrics::router())
+        .merge(login::router())
         .split_for_parts();
     document_refusals(&mut doc);
     (router, doc)

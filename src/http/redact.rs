@@ -10,7 +10,7 @@ use tower_http::trace::MakeSpan;
 use tracing::Span;
 
 /// Query parameters whose values are masked, whatever they hold.
-const SECRET_PARAMS: [&str; 9] = [
+const SECRET_PARAMS: [&str; 11] = [
     "token",
     "access_token",
     "api_key",
@@ -20,6 +20,9 @@ const SECRET_PARAMS: [&str; 9] = [
     "auth",
     "authorization",
     "password",
+    // A sign-on's return (`/login/oidc/callback`): its code is worth a session.
+    "code",
+    "state",
 ];
 
 /// Makes the span of each request, at debug, with its URI masked: the values of

@@ -14,6 +14,7 @@ mod feeds;
 mod forecast;
 mod history;
 mod mqtt;
+mod oidc;
 mod people;
 mod prediction;
 mod readings;
@@ -36,6 +37,7 @@ pub use error::{ServiceError, ServiceResult};
 pub use feeds::FeedStatus;
 pub use history::{ChartData, PAGE};
 pub use mqtt::MqttFeed;
+pub use oidc::{Oidc, OidcSettings, SignOnError};
 pub use people::SessionCaller;
 pub use seed::{DEMO_SITE_ID, Seeded};
 
@@ -72,6 +74,8 @@ pub struct Service {
     passwords: Arc<Passwords>,
     /// When each token's last use was written (`note_token_use`).
     token_uses: Arc<Mutex<HashMap<String, DateTime<FixedOffset>>>>,
+    /// The single sign-on provider, when `--oidc-issuer` names one.
+    oidc: Option<Arc<Oidc>>,
 }
 
 /// How long a write's answer waits, past its deadline, for a commit that was
@@ -186,6 +190,7 @@ impl Service {
             feeds: Arc::default(),
             passwords: Arc::new(Passwords::new(password_cost)),
             token_uses: Arc::default(),
+            oidc: None,
         };
         if let Some(changes) = changes {
             tokio::spawn(forget_changed(

@@ -8,8 +8,9 @@ use super::{Service, ServiceError, ServiceResult};
 use crate::domain::access::{Caller, hash};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::people::{
-    EVERY_SITE, NewSession, NewUser, Passwords, Roles, SESSION_IDLE, SESSION_MAX, SESSION_TOUCH,
-    SessionInfo, SignIn, User, UserPatch, check_email, check_password, check_roles, checked_name,
+    EVERY_SITE, NewSession, NewUser, OidcLink, Passwords, Roles, SESSION_IDLE, SESSION_MAX,
+    SESSION_TOUCH, SessionInfo, SignIn, User, UserPatch, check_email, check_password, check_roles,
+    check_subject, checked_name,
 };
 use crate::domain::time;
 use crate::model::ValidationError;
@@ -46,6 +47,20 @@ async fn check_sites(tx: &mut dyn Writes, roles: &Roles) -> ServiceResult<()> {
     Ok(())
 }
 
+/// Whether another user than `user` signs on as its subject.
+async fn check_link_free(tx: &mut dyn Writes, user: &User) -> ServiceResult<()> {
+    let Some(link) = &user.oidc else {
+        return Ok(());
+    };
+    match tx.user_by_subject(link).await? {
+        Some(other) if other.id != user.id => Err(ServiceError::Conflict(format!(
+            "{} signs on as {:?} already",
+            other.name, link.subject
+        ))),
+        _ => Ok(()),
+    }
+}
+
 /// Stores a new user (the caller checked the fields).
 pub(super) async fn insert_user(
     tx: &mut dyn Writes,
@@ -58,6 +73,7 @@ pub(super) async fn insert_user(
             user.name
         )));
     }
+    check_link_free(tx, user).await?;
     tx.insert_user(user, password_hash).await?;
     Ok(())
 }
@@ -65,6 +81,21 @@ pub(super) async fn insert_user(
 impl Service {
     fn passwords(&self) -> Arc<Passwords> {
         self.passwords.clone()
+    }
+
+    /// The sign-on link of `oidc_subject` at the configured provider.
+    fn oidc_link(&self, subject: Option<String>) -> ServiceResult<Option<OidcLink>> {
+        let Some(subject) = subject else {
+            return Ok(None);
+        };
+        check_subject(&subject)?;
+        let oidc = self.oidc.as_ref().ok_or_else(|| {
+            ValidationError::new("oidc_subject", "single sign-on is not configured here")
+        })?;
+        Ok(Some(OidcLink {
+            issuer: oidc.issuer().to_string(),
+            subject,
+        }))
     }
 
     pub(super) async fn hash_password(&self, password: String) -> ServiceResult<String> {
@@ -83,6 +114,7 @@ impl Service {
             check_password(password)?;
         }
         check_roles(&new.roles)?;
+        let oidc = self.oidc_link(new.oidc_subject)?;
         let password_hash = match new.password {
             Some(password) => Some(self.hash_password(password).await?),
             None => None,
@@ -93,6 +125,7 @@ impl Service {
             email: new.email,
             roles: new.roles,
             created_at: time::now(),
+            oidc,
         };
         let (service, by, created) = (self.clone(), by.clone(), user.clone());
         self.detached(async move {
@@ -145,6 +178,7 @@ impl Service {
         if let Some(roles) = &patch.roles {
             check_roles(roles)?;
         }
+        let oidc = self.oidc_link(patch.oidc_subject)?;
         let password_hash = match patch.password {
             Some(password) => Some(self.hash_password(password).await?),
             None => None,
@@ -168,6 +202,11 @@ impl Service {
             }
             if password_hash.is_some() {
                 changed.push("password");
+            }
+            if oidc.is_some() {
+                user.oidc = oidc;
+                check_link_free(&mut *tx, &user).await?;
+                changed.push("oidc_subject");
             }
             tx.update_user(&user, password_hash.as_deref()).await?;
             let entry = AuditEntry::new(
@@ -249,10 +288,18 @@ impl Service {
         let Some(user) = user.filter(|_| matches) else {
             return Ok(None);
         };
+        let session = self.open_session(&user.id).await?;
+        tracing::info!(user = %user.id, "signed in");
+        Ok(Some((session, user)))
+    }
+
+    /// A new session of the user, whose secret goes in the cookie (a new one at
+    /// each sign-in).
+    pub(super) async fn open_session(&self, user_id: &str) -> ServiceResult<NewSession> {
         let session = NewSession::new();
         let (service, user_id, secret_hash, csrf) = (
             self.clone(),
-            user.id.clone(),
+            user_id.to_string(),
             hash(&session.secret),
             session.csrf.clone(),
         );
@@ -267,8 +314,7 @@ impl Service {
             Ok(())
         })
         .await?;
-        tracing::info!(user = %user.id, "signed in");
-        Ok(Some((session, user)))
+        Ok(session)
     }
 
     /// Who holds the session of this cookie secret, while it lives.

@@ -106,6 +106,7 @@ impl Service {
             email: None,
             roles: Roles::from([(EVERY_SITE.to_string(), Role::Admin)]),
             created_at: now,
+            oidc: None,
         };
         people::insert_user(&mut *tx, &user, Some(&password_hash)).await?;
         let admin = access::issue(

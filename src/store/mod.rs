@@ -37,7 +37,7 @@ use crate::domain::duty::Duty;
 use crate::domain::feed::Rejected;
 use crate::domain::forecast::{Issued, Observed, ScoredShift};
 use crate::domain::history::{Derived, Span};
-use crate::domain::people::{StoredSession, User};
+use crate::domain::people::{OidcLink, StoredSession, User};
 use crate::domain::prediction::Prediction;
 use crate::domain::reading::{
     NewReading, Position, Reading, ReadingsPage, StoredVolume, Void, VolumeNeighbours,
@@ -834,6 +834,8 @@ pub trait UserReads: Send {
     async fn user(&mut self, id: &str) -> StoreResult<Option<User>>;
     /// A user by the name they sign in with, and their password's hash.
     async fn user_by_name(&mut self, name: &str) -> StoreResult<Option<(User, Option<String>)>>;
+    /// The user who signs on as this subject of this issuer.
+    async fn user_by_subject(&mut self, link: &OidcLink) -> StoreResult<Option<User>>;
     /// The session whose secret has this hash, with its user.
     async fn session(&mut self, hash: &[u8]) -> StoreResult<Option<StoredSession>>;
 }

@@ -9,6 +9,7 @@ pub mod browser;
 pub mod db_proxy;
 pub mod demo;
 pub mod histories;
+pub mod oidc;
 pub mod pg_cluster;
 pub mod processes;
 pub mod python;

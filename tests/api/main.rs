@@ -49,4 +49,5 @@ mod service_back_analysis;
 mod service_flow;
 mod service_validation;
 mod shutdown;
+mod sign_on;
 mod webhook_security;

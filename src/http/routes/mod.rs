@@ -7,6 +7,7 @@ pub mod calibrate;
 pub mod channels;
 pub mod charts;
 pub mod health;
+pub mod login;
 pub mod prediction;
 pub mod readings;
 pub mod rejected;

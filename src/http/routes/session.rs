@@ -20,7 +20,8 @@ pub fn router() -> OpenApiRouter<AppState> {
     OpenApiRouter::new().routes(routes!(sign_in, session, sign_out))
 }
 
-fn cookie(app: &AppState, value: &str, max_age_s: i64) -> Result<HeaderValue, AppError> {
+/// The session's cookie (`value` empty and `max_age_s` 0: cleared).
+pub(super) fn cookie(app: &AppState, value: &str, max_age_s: i64) -> Result<HeaderValue, AppError> {
     let secure = if app.secure_cookies { "; Secure" } else { "" };
     HeaderValue::from_str(&format!(
         "{SESSION_COOKIE}={value}; Path=/; HttpOnly; SameSite=Lax; Max-Age={max_age_s}{secure}"

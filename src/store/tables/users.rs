@@ -4,82 +4,133 @@
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 
-use crate::domain::people::{StoredSession, User};
+use crate::domain::people::{OidcLink, StoredSession, User};
 use crate::domain::time::time_text;
 use crate::store::sql::{Sql, SqlWrite, sql};
 use crate::store::{StoreResult, UserReads, UserWrites, parse_time};
 
-type UserRow = (String, String, Option<String>, String, String);
+type UserRow = (
+    String,
+    String,
+    Option<String>,
+    String,
+    String,
+    Option<String>,
+    Option<String>,
+);
 
-fn user_from_row((id, name, email, roles, created_at): UserRow) -> StoreResult<User> {
+/// The columns of a `UserRow`, of `users` as `u`.
+macro_rules! user_columns {
+    () => {
+        "u.id, u.name, u.email, u.roles, u.created_at, u.oidc_issuer, u.oidc_subject"
+    };
+}
+
+fn user_from_row(
+    (id, name, email, roles, created_at, issuer, subject): UserRow,
+) -> StoreResult<User> {
     Ok(User {
         id,
         name,
         email,
         roles: serde_json::from_str(&roles)?,
         created_at: parse_time(&created_at)?,
+        oidc: issuer
+            .zip(subject)
+            .map(|(issuer, subject)| OidcLink { issuer, subject }),
     })
 }
 
 #[async_trait]
 impl<S: Sql> UserReads for S {
     async fn users(&mut self) -> StoreResult<Vec<User>> {
-        let rows: Vec<UserRow> =
-            sql("SELECT id, name, email, roles, created_at FROM users ORDER BY name")
-                .fetch_all(self.conn())
-                .await?;
+        let rows: Vec<UserRow> = sql(concat!(
+            "SELECT ",
+            user_columns!(),
+            " FROM users u ORDER BY u.name"
+        ))
+        .fetch_all(self.conn())
+        .await?;
         rows.into_iter().map(user_from_row).collect()
     }
 
     async fn user(&mut self, id: &str) -> StoreResult<Option<User>> {
-        let row: Option<UserRow> =
-            sql("SELECT id, name, email, roles, created_at FROM users WHERE id = $1")
-                .bind(id)
-                .fetch_optional(self.conn())
-                .await?;
+        let row: Option<UserRow> = sql(concat!(
+            "SELECT ",
+            user_columns!(),
+            " FROM users u WHERE u.id = $1"
+        ))
+        .bind(id)
+        .fetch_optional(self.conn())
+        .await?;
+        row.map(user_from_row).transpose()
+    }
+
+    async fn user_by_subject(&mut self, link: &OidcLink) -> StoreResult<Option<User>> {
+        let row: Option<UserRow> = sql(concat!(
+            "SELECT ",
+            user_columns!(),
+            " FROM users u WHERE u.oidc_issuer = $1 AND u.oidc_subject = $2"
+        ))
+        .bind(&link.issuer)
+        .bind(&link.subject)
+        .fetch_optional(self.conn())
+        .await?;
         row.map(user_from_row).transpose()
     }
 
     async fn user_by_name(&mut self, name: &str) -> StoreResult<Option<(User, Option<String>)>> {
-        let row: Option<(
+        type Row = (
             String,
             String,
             Option<String>,
             String,
             String,
             Option<String>,
-        )> = sql(
-            "SELECT id, name, email, roles, created_at, password_hash FROM users WHERE name = $1",
-        )
+            Option<String>,
+            Option<String>,
+        );
+        let row: Option<Row> = sql(concat!(
+            "SELECT ",
+            user_columns!(),
+            ", u.password_hash FROM users u WHERE u.name = $1"
+        ))
         .bind(name)
         .fetch_optional(self.conn())
         .await?;
-        row.map(|(id, name, email, roles, created_at, hash)| {
-            Ok((user_from_row((id, name, email, roles, created_at))?, hash))
+        row.map(|(id, name, email, roles, created, issuer, subject, hash)| {
+            let user = (id, name, email, roles, created, issuer, subject);
+            Ok((user_from_row(user)?, hash))
         })
         .transpose()
     }
 
     async fn session(&mut self, hash: &[u8]) -> StoreResult<Option<StoredSession>> {
-        let row: Option<(
+        type Row = (
             String,
             String,
             Option<String>,
             String,
             String,
+            Option<String>,
+            Option<String>,
             String,
             String,
             String,
-        )> = sql("SELECT u.id, u.name, u.email, u.roles, u.created_at,
-                        s.csrf, s.created_at, s.last_seen_at
-                 FROM sessions s JOIN users u ON u.id = s.user_id WHERE s.hash = $1")
+        );
+        let row: Option<Row> = sql(concat!(
+            "SELECT ",
+            user_columns!(),
+            ", s.csrf, s.created_at, s.last_seen_at
+             FROM sessions s JOIN users u ON u.id = s.user_id WHERE s.hash = $1"
+        ))
         .bind(hash)
         .fetch_optional(self.conn())
         .await?;
         row.map(
-            |(id, name, email, roles, user_created, csrf, created_at, last_seen_at)| {
+            |(id, name, email, roles, created, issuer, subject, csrf, created_at, last_seen_at)| {
                 Ok(StoredSession {
-                    user: user_from_row((id, name, email, roles, user_created))?,
+                    user: user_from_row((id, name, email, roles, created, issuer, subject))?,
                     csrf,
                     created_at: parse_time(&created_at)?,
                     last_seen_at: parse_time(&last_seen_at)?,
@@ -94,8 +145,9 @@ impl<S: Sql> UserReads for S {
 impl<S: SqlWrite> UserWrites for S {
     async fn insert_user(&mut self, user: &User, password_hash: Option<&str>) -> StoreResult<()> {
         sql(
-            "INSERT INTO users (id, name, email, password_hash, roles, created_at)
-             VALUES ($1, $2, $3, $4, $5, $6)",
+            "INSERT INTO users (id, name, email, password_hash, roles, created_at,
+                                oidc_issuer, oidc_subject)
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8)",
         )
         .bind(&user.id)
         .bind(&user.name)
@@ -103,6 +155,8 @@ impl<S: SqlWrite> UserWrites for S {
         .bind(password_hash)
         .bind(serde_json::to_string(&user.roles)?)
         .bind(time_text(&user.created_at))
+        .bind(user.oidc.as_ref().map(|l| l.issuer.as_str()))
+        .bind(user.oidc.as_ref().map(|l| l.subject.as_str()))
         .execute(self.conn())
         .await?;
         Ok(())
@@ -110,12 +164,15 @@ impl<S: SqlWrite> UserWrites for S {
 
     async fn update_user(&mut self, user: &User, password_hash: Option<&str>) -> StoreResult<()> {
         sql("UPDATE users SET email = $2, roles = $3,
-                    password_hash = COALESCE($4, password_hash)
+                    password_hash = COALESCE($4, password_hash),
+                    oidc_issuer = $5, oidc_subject = $6
              WHERE id = $1")
         .bind(&user.id)
         .bind(user.email.as_deref())
         .bind(serde_json::to_string(&user.roles)?)
         .bind(password_hash)
+        .bind(user.oidc.as_ref().map(|l| l.issuer.as_str()))
+        .bind(user.oidc.as_ref().map(|l| l.subject.as_str()))
         .execute(self.conn())
         .await?;
         Ok(())
