@@ -150,6 +150,7 @@ export async function api(path, { method = 'GET', body, accept = 'application/js
 export async function startPage() {
   translatePage();
   renderConnection();
+  await adoptSignOn();
   if (!('serviceWorker' in navigator)) return;
   const hadController = Boolean(navigator.serviceWorker.controller);
   // A new release's worker takes over: the page reloads onto its files.
@@ -199,7 +200,9 @@ export function showSignIn(message) {
       </div>
       <p class="sign-in-error" role="alert"></p>
       <button type="submit" class="primary">${escape(t('sign_in.submit'))}</button>
+      <p class="sign-on" hidden><a class="button" id="sign-on"></a></p>
     </form>`;
+  offerSignOn(box);
   box.querySelector('form').addEventListener('submit', async (ev) => {
     ev.preventDefault();
     const value = (name) => box.querySelector(`[name=${name}]`).value.trim();
@@ -212,6 +215,34 @@ export function showSignIn(message) {
       box.querySelector('.sign-in-error').textContent = explain(e);
     }
   });
+}
+
+/** "Sign in with <provider>" beside the name and password, when the server has
+ * single sign-on (API.md, "People"). */
+async function offerSignOn(box) {
+  let options;
+  try {
+    options = await api('/session/sign-on');
+  } catch {
+    return;
+  }
+  if (!options.oidc) return;
+  const link = box.querySelector('#sign-on');
+  link.href = options.oidc.url;
+  link.textContent = t('sign_in.with_provider', { name: options.oidc.name });
+  link.parentElement.hidden = false;
+}
+
+/** Back from the sign-on provider (`/#signed-on`): the session's cookie is set,
+ * and who it is and its CSRF token are kept as after a password. */
+async function adoptSignOn() {
+  if (!/(?:^#|&)signed-on\b/.test(location.hash)) return;
+  history.replaceState(null, '', location.pathname + location.search);
+  try {
+    await keepSession();
+  } catch (e) {
+    console.warn('no session after the sign-on:', e);
+  }
 }
 
 /** Signs in to a session and keeps who it is and its CSRF token; a kept token
@@ -227,6 +258,12 @@ async function signInAs(name, password) {
     const detail = await res.json().then((b) => b.error ?? {}, () => ({}));
     throw new ApiError(res.status, detail);
   }
+  await keepSession();
+}
+
+/** Keeps who the session's cookie signs in and its CSRF token; a kept token
+ * gives way to the person. */
+async function keepSession() {
   localStorage.removeItem(TOKEN_KEY);
   const session = await api('/session');
   localStorage.setItem(USER_KEY, session.user.name);

@@ -6,7 +6,11 @@ use caisson_watch::domain::people::{SessionInfo, User};
 use reqwest::{Method, StatusCode};
 use serde_json::{Value, json};
 
+use caisson_watch::http::OIDC_CALLBACK;
+use fantoccini::Locator;
+
 use crate::helpers::browser::{click, displayed, type_into, wait_for, wait_for_text, with_browser};
+use crate::helpers::oidc::Provider;
 use crate::helpers::{ADMIN, Reply, SITE, TestApp, hours_ago, reading};
 use crate::service_access::a_plan;
 
@@ -399,7 +403,6 @@ async fn wait_for_part(browser: &fantoccini::Client, css: &str, part: &str) {
 
 /// Fills the page's sign-in form with a name and the password, and sends it.
 async fn sign_in_on_the_page(browser: &fantoccini::Client, name: &str) {
-    use fantoccini::Locator;
     let field = wait_for("the sign-in form", async || {
         browser
             .find(Locator::Css("#sign-in [name=name]"))
@@ -418,11 +421,17 @@ async fn sign_in_on_the_page(browser: &fantoccini::Client, name: &str) {
 
 #[tokio::test]
 async fn a_crew_hands_the_tablet_over_and_each_queued_reading_goes_as_who_typed_it() {
-    let app = TestApp::start().await;
+    let provider = Provider::start();
+    let app = TestApp::start_with(|c| provider.configure(c)).await;
+    provider.register_redirect(&app.url(OIDC_CALLBACK)).await;
     app.create_site().await;
     app.record(&reading(hours_ago(1.0), 4.0)).await;
     let li = user(&app, "li", json!({"*": "surveyor"})).await;
     user(&app, "chen", json!({"*": "surveyor"})).await;
+    let wu = json!({"name": "wu", "roles": {"*": "surveyor"}, "oidc_subject": "wu-123"});
+    app.post(ADMIN, "/api/v1/users", &wu)
+        .await
+        .expect::<User>(StatusCode::CREATED);
     let page = app.url(&format!("/sites/{SITE}"));
     with_browser(|browser| async move {
         browser.goto(&page).await.unwrap();
@@ -458,6 +467,26 @@ async fn a_crew_hands_the_tablet_over_and_each_queued_reading_goes_as_who_typed_
                 .iter()
                 .all(|r| r.note.as_deref() != Some("typed by li"))
         );
+
+        // Wu signs on with the company's provider instead of a password.
+        click(&browser, "#switch-user").await;
+        wait_for_text(&browser, "#sign-on", "Sign in with Test provider").await;
+        click(&browser, "#sign-on").await;
+        let subject = wait_for("the provider's sign-in", async || {
+            browser.find(Locator::Css("[name=subject]")).await.ok()
+        })
+        .await;
+        subject.send_keys("wu-123").await.unwrap();
+        click(&browser, "#approve").await;
+        // Back on the site list, signed in as wu.
+        wait_for_text(&browser, "#switch-user", "Change user (wu)").await;
+        wait_for(&format!("{SITE} in the list"), async || {
+            browser
+                .find(Locator::Css(&format!("[data-site={SITE:?}]")))
+                .await
+                .ok()
+        })
+        .await;
     })
     .await;
 }
