@@ -141,24 +141,27 @@ pub struct OidcArgs {
     /// The OpenID provider's issuer URL, whose `/.well-known/openid-configuration`
     /// is read at the start (and again until it answers).
     #[arg(
+        id = "oidc_issuer",
         long = "oidc-issuer",
         env = "CAISSON_WATCH_OIDC_ISSUER",
         value_name = "URL",
-        requires = "client_id"
+        requires = "oidc_client_id"
     )]
     pub issuer: Option<String>,
     /// Our client id at the provider; ID tokens for any other audience are refused.
     /// Its secret, if it has one, is in CAISSON_WATCH_OIDC_CLIENT_SECRET.
     #[arg(
+        id = "oidc_client_id",
         long = "oidc-client-id",
         env = "CAISSON_WATCH_OIDC_CLIENT_ID",
         value_name = "ID",
-        requires = "issuer"
+        requires = "oidc_issuer"
     )]
     pub client_id: Option<String>,
     /// Where the provider sends the browser back, as registered there. Default:
     /// `{--public-url}/login/oidc/callback`, else that path on the request's host.
     #[arg(
+        id = "oidc_redirect_url",
         long = "oidc-redirect-url",
         env = "CAISSON_WATCH_OIDC_REDIRECT_URL",
         value_name = "URL"
@@ -168,6 +171,7 @@ pub struct OidcArgs {
     /// provider has verified, are made users with no role on their first sign-on.
     /// Without one, only users an admin gave an `oidc_subject` sign on.
     #[arg(
+        id = "oidc_email_domains",
         long = "oidc-email-domain",
         env = "CAISSON_WATCH_OIDC_EMAIL_DOMAIN",
         value_delimiter = ',',
@@ -177,6 +181,7 @@ pub struct OidcArgs {
     /// The provider's name on the page's "Sign in with …" button (default: the
     /// issuer's host).
     #[arg(
+        id = "oidc_provider_name",
         long = "oidc-provider-name",
         env = "CAISSON_WATCH_OIDC_PROVIDER_NAME",
         value_name = "NAME"
