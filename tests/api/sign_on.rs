@@ -144,6 +144,17 @@ async fn refused(res: reqwest::Response) -> (StatusCode, String) {
     (status, res.text().await.unwrap())
 }
 
+/// The refusal of a sign-on as `subject` (with `email`), come back to the
+/// browser that began it.
+async fn sign_on_refused(
+    app: &TestApp,
+    subject: &str,
+    email: Option<&str>,
+) -> (StatusCode, String) {
+    let (callback, state_cookie) = to_the_callback(app, subject, email).await;
+    refused(come_back(&callback, &state_cookie).await).await
+}
+
 #[tokio::test]
 async fn a_person_signs_on_with_the_provider_and_their_session_reads_and_writes() {
     let provider = Provider::start();
@@ -213,8 +224,7 @@ async fn an_id_token_for_another_audience_is_refused() {
     let app = app_with(&provider, |_| {}).await;
     user_of_subject(&app, "wu", "wu-123", json!({"*": "viewer"})).await;
     provider.set_audience(Some("another-client")).await;
-    let (callback, state_cookie) = to_the_callback(&app, "wu-123", None).await;
-    let (status, page) = refused(come_back(&callback, &state_cookie).await).await;
+    let (status, page) = sign_on_refused(&app, "wu-123", None).await;
     assert_eq!(status, StatusCode::FORBIDDEN);
     assert!(page.contains("audience"), "{page}");
 }
@@ -223,8 +233,7 @@ async fn an_id_token_for_another_audience_is_refused() {
 async fn an_unknown_subject_a_removed_user_and_a_state_from_another_browser_are_refused() {
     let provider = Provider::start();
     let app = app_with(&provider, |_| {}).await;
-    let (callback, state_cookie) = to_the_callback(&app, "stranger", None).await;
-    let (status, page) = refused(come_back(&callback, &state_cookie).await).await;
+    let (status, page) = sign_on_refused(&app, "stranger", None).await;
     assert_eq!(status, StatusCode::FORBIDDEN);
     assert!(
         page.contains("no user here signs on as &quot;stranger&quot;"),
@@ -241,8 +250,7 @@ async fn an_unknown_subject_a_removed_user_and_a_state_from_another_browser_are_
         .await
         .unwrap();
     assert_eq!(res.status(), StatusCode::UNAUTHORIZED);
-    let (callback, state_cookie) = to_the_callback(&app, "wu-123", None).await;
-    let (status, _) = refused(come_back(&callback, &state_cookie).await).await;
+    let (status, _) = sign_on_refused(&app, "wu-123", None).await;
     assert_eq!(status, StatusCode::FORBIDDEN);
 
     // Another browser brings the return (a link to sign its victim in).
@@ -266,9 +274,19 @@ async fn with_an_allowed_domain_a_newcomer_is_made_a_user_with_no_role() {
     assert_eq!(info.user.name, "ann@example.com");
     assert!(info.user.roles.is_empty());
 
-    let (callback, state_cookie) = to_the_callback(&app, "new-2", Some("bob@example.org")).await;
-    let (status, _) = refused(come_back(&callback, &state_cookie).await).await;
+    let (status, _) = sign_on_refused(&app, "new-2", Some("bob@example.org")).await;
     assert_eq!(status, StatusCode::FORBIDDEN);
+
+    // Someone of that name has a password already: not taken over by a newcomer.
+    app.post(ADMIN, "/api/v1/users", &json!({"name": "cai@example.com"}))
+        .await
+        .expect::<User>(StatusCode::CREATED);
+    let (status, page) = sign_on_refused(&app, "new-3", Some("cai@example.com")).await;
+    assert_eq!(status, StatusCode::CONFLICT);
+    assert!(
+        page.contains("is named &quot;cai@example.com&quot; already"),
+        "{page}"
+    );
 }
 
 #[tokio::test]

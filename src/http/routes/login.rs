@@ -5,7 +5,7 @@
 use axum::Json;
 use axum::extract::{Query, State};
 use axum::http::header::{CONTENT_TYPE, HOST, LOCATION, SET_COOKIE};
-use axum::http::{HeaderMap, HeaderValue, StatusCode};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, Uri};
 use axum::response::{IntoResponse, Response};
 use openidconnect::RedirectUrl;
 use serde::{Deserialize, Serialize};
@@ -19,7 +19,7 @@ use crate::domain::people::SESSION_MAX;
 use crate::http::AppState;
 use crate::http::error::{AppError, ErrorBody};
 use crate::http::extract::cookie_value;
-use crate::service::SignOnError;
+use crate::service::{ServiceError, SignOnError};
 
 /// Where the provider sends the browser back, under `--public-url`.
 pub const OIDC_CALLBACK: &str = "/login/oidc/callback";
@@ -91,6 +91,8 @@ fn refusal(status: StatusCode, why: &str) -> Response {
 impl IntoResponse for SignOnError {
     fn into_response(self) -> Response {
         let status = match &self {
+            // A newcomer named as a user is already: the admin links them.
+            Self::Service(ServiceError::Conflict(_)) => StatusCode::CONFLICT,
             // The database's own answer (503 database_unavailable, …).
             Self::Service(_) => StatusCode::INTERNAL_SERVER_ERROR,
             Self::NotConfigured => StatusCode::NOT_FOUND,
@@ -98,20 +100,28 @@ impl IntoResponse for SignOnError {
             Self::Bad(_) => StatusCode::BAD_REQUEST,
             Self::Refused(_) => StatusCode::FORBIDDEN,
         };
-        if let Self::Service(e) = self {
-            return AppError::from(e).into_response();
+        match self {
+            Self::Service(e) if status != StatusCode::CONFLICT => AppError::from(e).into_response(),
+            refused => {
+                tracing::info!(error = %refused, "sign-on refused");
+                refusal(status, &refused.to_string())
+            }
         }
-        tracing::info!(error = %self, "sign-on refused");
-        refusal(status, &self.to_string())
     }
 }
 
 /// `{scheme}://{host}/login/oidc/callback` of the request, for a service with
 /// no `--public-url`: the provider checks it against the ones registered.
-fn request_redirect(app: &AppState, headers: &HeaderMap) -> Result<RedirectUrl, SignOnError> {
-    let host = headers
-        .get(HOST)
-        .and_then(|h| h.to_str().ok())
+fn request_redirect(
+    app: &AppState,
+    uri: &Uri,
+    headers: &HeaderMap,
+) -> Result<RedirectUrl, SignOnError> {
+    // HTTP/2 names it in the URI (`:authority`), HTTP/1.1 in `Host`.
+    let host = uri
+        .authority()
+        .map(|a| a.as_str())
+        .or_else(|| headers.get(HOST).and_then(|h| h.to_str().ok()))
         .filter(|h| !h.is_empty())
         .ok_or_else(|| SignOnError::Bad("the request names no host".into()))?;
     let scheme = if app.secure_cookies { "https" } else { "http" };
@@ -133,9 +143,13 @@ fn state_cookie(app: &AppState, value: &str, max_age_s: u32) -> HeaderValue {
     responses((status = 302, description = "To the provider: `Location` and the state's cookie"),
               (status = 404, description = "Single sign-on is not configured", content_type = "text/html", body = String),
               (status = 503, description = "The provider cannot be reached", content_type = "text/html", body = String)))]
-async fn begin(State(app): State<AppState>, headers: HeaderMap) -> Result<Response, SignOnError> {
+async fn begin(
+    State(app): State<AppState>,
+    uri: Uri,
+    headers: HeaderMap,
+) -> Result<Response, SignOnError> {
     let oidc = app.service.oidc()?;
-    let (url, state) = oidc.begin(request_redirect(&app, &headers)?).await?;
+    let (url, state) = oidc.begin(request_redirect(&app, &uri, &headers)?).await?;
     let location = HeaderValue::from_str(url.as_str())
         .map_err(|e| SignOnError::Unreachable(format!("the provider's address: {e}")))?;
     Ok((
@@ -172,6 +186,7 @@ fn sent_state(headers: &HeaderMap) -> Option<&str> {
               (status = 400, description = "Not a sign-on begun here (unknown, used or expired state), or the provider said no: a page; a query that cannot be read: JSON",
                 content((String = "text/html"), (ErrorBody = "application/json"))),
               (status = 403, description = "The ID token is refused, or no user signs on as its subject", content_type = "text/html", body = String),
+              (status = 409, description = "A newcomer's name (their address) is another user's", content_type = "text/html", body = String),
               (status = 404, description = "Single sign-on is not configured", content_type = "text/html", body = String),
               (status = 503, description = "The provider cannot be reached", content_type = "text/html", body = String)))]
 async fn callback(

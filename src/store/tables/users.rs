@@ -6,7 +6,7 @@ use chrono::{DateTime, FixedOffset};
 
 use crate::domain::people::{OidcLink, StoredSession, User};
 use crate::domain::time::time_text;
-use crate::store::sql::{Sql, SqlWrite, sql};
+use crate::store::sql::{Query, Sql, SqlWrite, sql};
 use crate::store::{StoreResult, UserReads, UserWrites, parse_time};
 
 type UserRow = (
@@ -41,6 +41,12 @@ fn user_from_row(
     })
 }
 
+/// The user `query` (of `user_columns!`) finds, if any.
+async fn one_user(s: &mut impl Sql, query: Query<'_>) -> StoreResult<Option<User>> {
+    let row: Option<UserRow> = query.fetch_optional(s.conn()).await?;
+    row.map(user_from_row).transpose()
+}
+
 #[async_trait]
 impl<S: Sql> UserReads for S {
     async fn users(&mut self) -> StoreResult<Vec<User>> {
@@ -55,28 +61,21 @@ impl<S: Sql> UserReads for S {
     }
 
     async fn user(&mut self, id: &str) -> StoreResult<Option<User>> {
-        let row: Option<UserRow> = sql(concat!(
+        let query = sql(concat!(
             "SELECT ",
             user_columns!(),
             " FROM users u WHERE u.id = $1"
-        ))
-        .bind(id)
-        .fetch_optional(self.conn())
-        .await?;
-        row.map(user_from_row).transpose()
+        ));
+        one_user(self, query.bind(id)).await
     }
 
     async fn user_by_subject(&mut self, link: &OidcLink) -> StoreResult<Option<User>> {
-        let row: Option<UserRow> = sql(concat!(
+        let query = sql(concat!(
             "SELECT ",
             user_columns!(),
             " FROM users u WHERE u.oidc_issuer = $1 AND u.oidc_subject = $2"
-        ))
-        .bind(&link.issuer)
-        .bind(&link.subject)
-        .fetch_optional(self.conn())
-        .await?;
-        row.map(user_from_row).transpose()
+        ));
+        one_user(self, query.bind(&link.issuer).bind(&link.subject)).await
     }
 
     async fn user_by_name(&mut self, name: &str) -> StoreResult<Option<(User, Option<String>)>> {
