@@ -79,29 +79,19 @@ impl<S: Sql> UserReads for S {
     }
 
     async fn user_by_name(&mut self, name: &str) -> StoreResult<Option<(User, Option<String>)>> {
-        type Row = (
-            String,
-            String,
-            Option<String>,
-            String,
-            String,
-            Option<String>,
-            Option<String>,
-            Option<String>,
-        );
-        let row: Option<Row> = sql(concat!(
+        let query = sql(concat!(
             "SELECT ",
             user_columns!(),
-            ", u.password_hash FROM users u WHERE u.name = $1"
-        ))
-        .bind(name)
-        .fetch_optional(self.conn())
-        .await?;
-        row.map(|(id, name, email, roles, created, issuer, subject, hash)| {
-            let user = (id, name, email, roles, created, issuer, subject);
-            Ok((user_from_row(user)?, hash))
-        })
-        .transpose()
+            " FROM users u WHERE u.name = $1"
+        ));
+        let Some(user) = one_user(self, query.bind(name)).await? else {
+            return Ok(None);
+        };
+        let hash: Option<(Option<String>,)> = sql("SELECT password_hash FROM users WHERE id = $1")
+            .bind(&user.id)
+            .fetch_optional(self.conn())
+            .await?;
+        Ok(Some((user, hash.and_then(|(hash,)| hash))))
     }
 
     async fn session(&mut self, hash: &[u8]) -> StoreResult<Option<StoredSession>> {
