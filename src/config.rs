@@ -187,6 +187,16 @@ pub struct OidcArgs {
         value_name = "NAME"
     )]
     pub provider_name: Option<String>,
+    /// An ID token claim that gives a user made on first sign-on their roles: a
+    /// role on every site (`"engineer"`) or an object of site id (or `"*"`) to
+    /// role. With it, the provider giving a newcomer a role is enough to make them.
+    #[arg(
+        id = "oidc_roles_claim",
+        long = "oidc-roles-claim",
+        env = "CAISSON_WATCH_OIDC_ROLES_CLAIM",
+        value_name = "CLAIM"
+    )]
+    pub roles_claim: Option<String>,
     /// The client's secret: `OIDC_CLIENT_SECRET_ENV` when this is `None` (never a
     /// flag; a test sets it here).
     #[arg(skip)]
@@ -242,6 +252,7 @@ impl OidcArgs {
                 .filter(|d| !d.is_empty())
                 .collect(),
             provider_name,
+            roles_claim: self.roles_claim.clone().filter(|c| !c.is_empty()),
         }))
     }
 }

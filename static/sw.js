@@ -37,6 +37,9 @@ self.addEventListener('fetch', (event) => {
   const { request } = event;
   const url = new URL(request.url);
   if (request.method !== 'GET' || url.origin !== self.location.origin) return;
+  // Who is signed in and how (a CSRF token, the sign-on button) is never kept:
+  // a sign-out leaves nothing of it behind.
+  if (url.pathname.startsWith('/api/v1/session')) return;
   if (url.pathname.startsWith('/api/')) {
     event.respondWith(networkFirst(request));
     return;

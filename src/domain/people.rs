@@ -143,20 +143,53 @@ pub struct SignedOn {
     pub link: OidcLink,
     pub email: Option<String>,
     pub email_verified: bool,
+    /// What `--oidc-roles-claim` gives them; `None` without that claim.
+    pub roles: Option<Roles>,
 }
 
 impl SignedOn {
     /// The name of a user made on their first sign-on: their address, when the
-    /// provider vouches for it and its domain is one of `domains`; `None`: no user
-    /// is made for them.
+    /// provider vouches for it and its domain is one of `domains`, or when the
+    /// provider gives them roles (their subject if it names no address); `None`:
+    /// no user is made for them.
     pub fn joins_as(&self, domains: &[String]) -> Option<&str> {
-        let email = self.email.as_deref().filter(|_| self.email_verified)?;
-        let (_, domain) = email.rsplit_once('@')?;
-        domains
-            .iter()
-            .any(|d| d.eq_ignore_ascii_case(domain))
-            .then_some(email)
+        let vouched = self.email.as_deref().filter(|_| self.email_verified);
+        let of_domain = vouched.filter(|email| {
+            email
+                .rsplit_once('@')
+                .is_some_and(|(_, domain)| domains.iter().any(|d| d.eq_ignore_ascii_case(domain)))
+        });
+        match (&self.roles, of_domain) {
+            (_, Some(email)) => Some(email),
+            (Some(roles), None) if !roles.is_empty() => {
+                Some(self.email.as_deref().unwrap_or(&self.link.subject))
+            }
+            _ => None,
+        }
     }
+}
+
+/// The roles a provider's claim gives: a role on every site (`"engineer"`), or
+/// site id (or `"*"`) to role (`{"sb-pump-station": "surveyor"}`).
+pub fn roles_of_claim(claim: &serde_json::Value) -> Result<Roles, ValidationError> {
+    let refused = || {
+        ValidationError::new(
+            "roles_claim",
+            "must be a role, or an object of site id (or \"*\") to role",
+        )
+    };
+    let roles = match claim {
+        serde_json::Value::String(_) => Roles::from([(
+            EVERY_SITE.to_string(),
+            serde_json::from_value(claim.clone()).map_err(|_| refused())?,
+        )]),
+        serde_json::Value::Object(_) => {
+            serde_json::from_value(claim.clone()).map_err(|_| refused())?
+        }
+        _ => return Err(refused()),
+    };
+    check_roles(&roles)?;
+    Ok(roles)
 }
 
 pub fn check_password(password: &str) -> Result<(), ValidationError> {
@@ -312,6 +345,7 @@ mod tests {
             },
             email: Some(email.into()),
             email_verified,
+            roles: None,
         };
         let domains = ["example.com".to_string()];
         assert_eq!(
@@ -321,6 +355,31 @@ mod tests {
         assert_eq!(signed_on("ann@example.com", false).joins_as(&domains), None);
         assert_eq!(signed_on("ann@example.org", true).joins_as(&domains), None);
         assert_eq!(signed_on("ann@example.com", true).joins_as(&[]), None);
+        let given = SignedOn {
+            roles: Some(roles_of_claim(&serde_json::json!("engineer")).unwrap()),
+            ..signed_on("bob@example.org", false)
+        };
+        assert_eq!(given.joins_as(&domains), Some("bob@example.org"));
+    }
+
+    #[test]
+    fn a_roles_claim_is_a_role_everywhere_or_roles_per_site() {
+        use serde_json::json;
+        assert_eq!(
+            roles_of_claim(&json!("viewer")).unwrap(),
+            Roles::from([("*".to_string(), Role::Viewer)])
+        );
+        assert_eq!(
+            roles_of_claim(&json!({"site-a": "surveyor"})).unwrap(),
+            Roles::from([("site-a".to_string(), Role::Surveyor)])
+        );
+        for wrong in [
+            json!("root"),
+            json!(["viewer"]),
+            json!({"bad id!": "viewer"}),
+        ] {
+            assert!(roles_of_claim(&wrong).is_err(), "{wrong}");
+        }
     }
 
     #[test]

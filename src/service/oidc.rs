@@ -23,7 +23,7 @@ use tokio_util::sync::CancellationToken;
 
 use super::{Service, ServiceError};
 use crate::domain::audit::{Action, AuditEntry};
-use crate::domain::people::{NewSession, OidcLink, Roles, SignedOn, User};
+use crate::domain::people::{NewSession, OidcLink, Roles, SignedOn, User, roles_of_claim};
 use crate::domain::time;
 
 /// How long a sign-on begun may take to come back from the provider.
@@ -51,6 +51,8 @@ pub struct OidcSettings {
     pub email_domains: Vec<String>,
     /// The provider as the page's button names it.
     pub provider_name: String,
+    /// The ID token's claim whose roles a user made on first sign-on gets.
+    pub roles_claim: Option<String>,
 }
 
 /// Why a sign-on did not sign anyone in; each says what to do.
@@ -128,6 +130,19 @@ fn chain(e: &dyn std::error::Error) -> String {
         source = cause.source();
     }
     text
+}
+
+/// The claim `name` of an ID token already verified: its payload read as JSON,
+/// for a claim the crate's standard claims do not hold.
+fn claim_of(id_token: &str, name: &str) -> Option<serde_json::Value> {
+    use base64::Engine;
+    let payload = id_token.split('.').nth(1)?;
+    let json = base64::engine::general_purpose::URL_SAFE_NO_PAD
+        .decode(payload.trim_end_matches('='))
+        .ok()?;
+    let mut claims: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_slice(&json).ok()?;
+    claims.remove(name)
 }
 
 /// The sign-on provider: its discovered metadata and keys, and the sign-ons begun.
@@ -326,7 +341,16 @@ impl Oidc {
         .map_err(|e| {
             SignOnError::Refused(format!("the provider's ID token is refused: {}", chain(&e)))
         })?;
-        Ok(self.signed_on(&claims))
+        let roles = match &self.settings.roles_claim {
+            Some(name) => claim_of(&id_token.to_string(), name)
+                .map(|claim| roles_of_claim(&claim))
+                .transpose()
+                .map_err(|e| {
+                    SignOnError::Refused(format!("the provider's claim {name:?}: {}", e.message))
+                })?,
+            None => None,
+        };
+        Ok(self.signed_on(&claims, roles))
     }
 
     /// The provider's keys fetched again, as a key id not known yet asks.
@@ -343,7 +367,7 @@ impl Oidc {
         Ok(metadata)
     }
 
-    fn signed_on(&self, claims: &CoreIdTokenClaims) -> SignedOn {
+    fn signed_on(&self, claims: &CoreIdTokenClaims, roles: Option<Roles>) -> SignedOn {
         SignedOn {
             link: OidcLink {
                 issuer: claims.issuer().as_str().to_string(),
@@ -351,6 +375,7 @@ impl Oidc {
             },
             email: claims.email().map(|e| e.as_str().to_string()),
             email_verified: claims.email_verified() == Some(true),
+            roles,
         }
     }
 }
@@ -366,7 +391,8 @@ impl Service {
     }
 
     /// A session for the user the provider vouches for, made on their first
-    /// sign-on if their verified address is of an allowed domain.
+    /// sign-on if their verified address is of an allowed domain or the
+    /// provider's roles claim gives them a role.
     pub async fn sign_on(&self, signed_on: SignedOn) -> Result<(NewSession, User), SignOnError> {
         let oidc = self.oidc()?;
         let found = self
@@ -393,26 +419,29 @@ impl Service {
         Ok((session, user))
     }
 
-    /// A user with no role, made on their first sign-on.
+    /// A user made on their first sign-on, with the roles the provider's claim
+    /// gives them (none without it).
     async fn join(&self, name: &str, signed_on: &SignedOn) -> Result<User, SignOnError> {
         let user = User {
             id: uuid::Uuid::new_v4().simple().to_string(),
             name: name.to_string(),
             email: signed_on.email.clone(),
-            roles: Roles::new(),
+            roles: signed_on.roles.clone().unwrap_or_default(),
             created_at: time::now(),
             oidc: Some(signed_on.link.clone()),
         };
         let (service, made) = (self.clone(), user.clone());
         self.detached(async move {
             let mut tx = service.store.write().await?;
+            super::people::check_sites(&mut *tx, &made.roles).await?;
             super::people::insert_user(&mut *tx, &made, None).await?;
+            let roles = serde_json::to_string(&made.roles).map_err(anyhow::Error::from)?;
             let entry = AuditEntry::new(
                 made.created_at,
                 SIGN_ON_BY,
                 Action::UserCreated,
                 &made.id,
-                format!("{} {{}} on first sign-on", made.name),
+                format!("{} {roles} on first sign-on", made.name),
             );
             tx.record_audit(None, &entry).await?;
             tx.commit().await?;

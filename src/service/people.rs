@@ -38,7 +38,7 @@ async fn blocking<T: Send + 'static>(
 }
 
 /// Whether every site `roles` names exists.
-async fn check_sites(tx: &mut dyn Writes, roles: &Roles) -> ServiceResult<()> {
+pub(super) async fn check_sites(tx: &mut dyn Writes, roles: &Roles) -> ServiceResult<()> {
     for site in roles.keys().filter(|k| *k != EVERY_SITE) {
         if !tx.site_exists(site).await? {
             return Err(ValidationError::new("roles", format!("no site {site:?}")).into());

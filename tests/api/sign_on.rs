@@ -58,6 +58,16 @@ fn location(res: &reqwest::Response) -> String {
 /// Where the provider sends the browser back once `subject` has signed in there,
 /// and the state cookie our service set at the start.
 async fn to_the_callback(app: &TestApp, subject: &str, email: Option<&str>) -> (String, String) {
+    to_the_callback_with(app, subject, email, None).await
+}
+
+/// As `to_the_callback`, the provider's `caisson_roles` claim `roles` if given.
+async fn to_the_callback_with(
+    app: &TestApp,
+    subject: &str,
+    email: Option<&str>,
+    roles: Option<Value>,
+) -> (String, String) {
     let browser = browser();
     let start = browser.get(app.url("/login/oidc")).send().await.unwrap();
     assert_eq!(
@@ -92,6 +102,7 @@ async fn to_the_callback(app: &TestApp, subject: &str, email: Option<&str>) -> (
             url::form_urlencoded::Serializer::new(String::new())
                 .append_pair("subject", subject)
                 .append_pair("email", email.unwrap_or(""))
+                .append_pair("roles", &roles.map(|r| r.to_string()).unwrap_or_default())
                 .finish(),
         )
         .send()
@@ -261,10 +272,11 @@ async fn an_unknown_subject_a_removed_user_and_a_state_from_another_browser_are_
 }
 
 #[tokio::test]
-async fn with_an_allowed_domain_a_newcomer_is_made_a_user_with_no_role() {
+async fn a_newcomer_is_made_a_user_by_an_allowed_domain_without_a_role_or_by_the_roles_claim() {
     let provider = Provider::start();
     let app = app_with(&provider, |c| {
-        c.oidc.email_domains = vec!["example.com".into()]
+        c.oidc.email_domains = vec!["example.com".into()];
+        c.oidc.roles_claim = Some("caisson_roles".into());
     })
     .await;
     let (callback, state_cookie) = to_the_callback(&app, "new-1", Some("ann@example.com")).await;
@@ -276,6 +288,26 @@ async fn with_an_allowed_domain_a_newcomer_is_made_a_user_with_no_role() {
 
     let (status, _) = sign_on_refused(&app, "new-2", Some("bob@example.org")).await;
     assert_eq!(status, StatusCode::FORBIDDEN);
+
+    // The provider gives this one a role: enough, whatever the domain.
+    let roles = json!({"*": "engineer"});
+    let (callback, state_cookie) =
+        to_the_callback_with(&app, "new-4", Some("dan@example.org"), Some(roles)).await;
+    let back = come_back(&callback, &state_cookie).await;
+    assert_eq!(back.status(), StatusCode::SEE_OTHER);
+    let info = session(&app, &set_cookie(&back, "cw_session")).await;
+    assert_eq!(info.user.name, "dan@example.org");
+    assert_eq!(json!(info.user.roles), json!({"*": "engineer"}));
+    let (callback, state_cookie) =
+        to_the_callback_with(&app, "new-5", None, Some(json!("root"))).await;
+    let (status, page) = refused(come_back(&callback, &state_cookie).await).await;
+    assert_eq!(status, StatusCode::FORBIDDEN);
+    assert!(page.contains("caisson_roles"), "{page}");
+    let (callback, state_cookie) =
+        to_the_callback_with(&app, "new-6", None, Some(json!({"no-such-site": "viewer"}))).await;
+    let (status, page) = refused(come_back(&callback, &state_cookie).await).await;
+    assert_eq!(status, StatusCode::FORBIDDEN);
+    assert!(page.contains("no-such-site"), "{page}");
 
     // Someone of that name has a password already: not taken over by a newcomer.
     app.post(ADMIN, "/api/v1/users", &json!({"name": "cai@example.com"}))

@@ -88,22 +88,30 @@ fn refusal(status: StatusCode, why: &str) -> Response {
         .into_response()
 }
 
-impl IntoResponse for SignOnError {
-    fn into_response(self) -> Response {
-        let status = match &self {
-            // A newcomer named as a user is already: the admin links them.
-            Self::Service(ServiceError::Conflict(_)) => StatusCode::CONFLICT,
-            // The database's own answer (503 database_unavailable, …).
-            Self::Service(_) => StatusCode::INTERNAL_SERVER_ERROR,
+impl SignOnError {
+    /// The status of the page saying why; `None` for the database's own answer
+    /// (503 `database_unavailable`, …).
+    fn page_status(&self) -> Option<StatusCode> {
+        Some(match self {
             Self::NotConfigured => StatusCode::NOT_FOUND,
             Self::Unreachable(_) => StatusCode::SERVICE_UNAVAILABLE,
             Self::Bad(_) => StatusCode::BAD_REQUEST,
-            Self::Refused(_) => StatusCode::FORBIDDEN,
-        };
-        match self {
-            Self::Service(e) if status != StatusCode::CONFLICT => AppError::from(e).into_response(),
-            refused => {
+            // The provider's roles name a site that does not exist.
+            Self::Refused(_) | Self::Service(ServiceError::Invalid { .. }) => StatusCode::FORBIDDEN,
+            // A newcomer named as a user is already: the admin links them.
+            Self::Service(ServiceError::Conflict(_)) => StatusCode::CONFLICT,
+            Self::Service(_) => return None,
+        })
+    }
+}
+
+impl IntoResponse for SignOnError {
+    fn into_response(self) -> Response {
+        match (self.page_status(), self) {
+            (None, Self::Service(e)) => AppError::from(e).into_response(),
+            (status, refused) => {
                 tracing::info!(error = %refused, "sign-on refused");
+                let status = status.unwrap_or(StatusCode::INTERNAL_SERVER_ERROR);
                 refusal(status, &refused.to_string())
             }
         }
@@ -185,7 +193,7 @@ fn sent_state(headers: &HeaderMap) -> Option<&str> {
     responses((status = 303, description = "Signed in: `Set-Cookie` holds the session; `Location` is the page"),
               (status = 400, description = "Not a sign-on begun here (unknown, used or expired state), or the provider said no: a page; a query that cannot be read: JSON",
                 content((String = "text/html"), (ErrorBody = "application/json"))),
-              (status = 403, description = "The ID token is refused, or no user signs on as its subject", content_type = "text/html", body = String),
+              (status = 403, description = "The ID token or its roles claim is refused, or no user signs on as its subject", content_type = "text/html", body = String),
               (status = 409, description = "A newcomer's name (their address) is another user's", content_type = "text/html", body = String),
               (status = 404, description = "Single sign-on is not configured", content_type = "text/html", body = String),
               (status = 503, description = "The provider cannot be reached", content_type = "text/html", body = String)))]

@@ -1,6 +1,7 @@
 """A small OpenID provider on loopback for the sign-on tests (helpers/oidc.rs
 starts it): discovery, a JWKS, the authorization code flow with PKCE (S256),
-ID tokens signed RS256 with joserfc (Authlib's JOSE), and admin endpoints that rotate the
+ID tokens signed RS256 with joserfc (Authlib's JOSE) with a roles claim when
+asked, and admin endpoints that rotate the
 signing key and give the next ID tokens another audience.
 
 Run as: python oidc_provider.py CLIENT_ID CLIENT_SECRET
@@ -133,6 +134,8 @@ class Provider(BaseHTTPRequestHandler):
                 state["codes"][code] = {
                     "subject": form["subject"],
                     "email": form.get("email") or None,
+                    # JSON: what the `caisson_roles` claim says of them.
+                    "roles": json.loads(form["roles"]) if form.get("roles") else None,
                     "nonce": query.get("nonce"),
                     "challenge": query["code_challenge"],
                     "redirect_uri": query["redirect_uri"],
@@ -189,6 +192,8 @@ class Provider(BaseHTTPRequestHandler):
         }
         if issued["email"]:
             claims.update({"email": issued["email"], "email_verified": True})
+        if issued["roles"] is not None:
+            claims["caisson_roles"] = issued["roles"]
         id_token = jwt.encode({"alg": "RS256", "kid": key.kid}, claims, key)
         self.answer(200, {
             "access_token": secrets.token_urlsafe(24),
