@@ -50,6 +50,16 @@ pub struct User {
     #[schema(value_type = BTreeMap<String, Role>)]
     pub roles: Roles,
     pub created_at: DateTime<FixedOffset>,
+    /// Who the user is at the sign-on provider; `null`: no single sign-on.
+    #[serde(default)]
+    pub oidc: Option<OidcLink>,
+}
+
+/// A user as an OpenID provider knows them: its subject, unique per issuer.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+pub struct OidcLink {
+    pub issuer: String,
+    pub subject: String,
 }
 
 impl UserRef {
@@ -82,6 +92,10 @@ pub struct NewUser {
     #[serde(default)]
     #[schema(value_type = BTreeMap<String, Role>)]
     pub roles: Roles,
+    /// Their subject (`sub`) at the configured sign-on provider, with which they
+    /// sign on (`--oidc-issuer`).
+    #[serde(default)]
+    pub oidc_subject: Option<String>,
 }
 
 /// What `PATCH /users/{id}` changes: each field given replaces the stored one.
@@ -95,6 +109,8 @@ pub struct UserPatch {
     #[serde(default)]
     #[schema(value_type = Option<BTreeMap<String, Role>>)]
     pub roles: Option<Roles>,
+    #[serde(default)]
+    pub oidc_subject: Option<String>,
 }
 
 pub fn checked_name(name: &str) -> Result<&str, ValidationError> {
@@ -115,6 +131,73 @@ pub fn check_email(email: &str) -> Result<(), ValidationError> {
         ));
     }
     Ok(())
+}
+
+/// A provider's subject: 1 to 255 characters (OpenID Connect Core, 2).
+pub fn check_subject(subject: &str) -> Result<(), ValidationError> {
+    check_plain("oidc_subject", subject)?;
+    if subject.is_empty() || subject.len() > 255 {
+        return Err(ValidationError::new(
+            "oidc_subject",
+            "must be 1 to 255 bytes",
+        ));
+    }
+    Ok(())
+}
+
+/// Who the sign-on provider vouches for, from an ID token it signed.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SignedOn {
+    pub link: OidcLink,
+    pub email: Option<String>,
+    pub email_verified: bool,
+    /// What `--oidc-roles-claim` gives them; `None` without that claim.
+    pub roles: Option<Roles>,
+}
+
+impl SignedOn {
+    /// The name of a user made on their first sign-on: their address, when the
+    /// provider vouches for it and its domain is one of `domains`, or when the
+    /// provider gives them roles (their subject if it names no address); `None`:
+    /// no user is made for them.
+    pub fn joins_as(&self, domains: &[String]) -> Option<&str> {
+        let vouched = self.email.as_deref().filter(|_| self.email_verified);
+        let of_domain = vouched.filter(|email| {
+            email
+                .rsplit_once('@')
+                .is_some_and(|(_, domain)| domains.iter().any(|d| d.eq_ignore_ascii_case(domain)))
+        });
+        match (&self.roles, of_domain) {
+            (_, Some(email)) => Some(email),
+            (Some(roles), None) if !roles.is_empty() => {
+                Some(self.email.as_deref().unwrap_or(&self.link.subject))
+            }
+            _ => None,
+        }
+    }
+}
+
+/// The roles a provider's claim gives: a role on every site (`"engineer"`), or
+/// site id (or `"*"`) to role (`{"sb-pump-station": "surveyor"}`).
+pub fn roles_of_claim(claim: &serde_json::Value) -> Result<Roles, ValidationError> {
+    let refused = || {
+        ValidationError::new(
+            "roles_claim",
+            "must be a role, or an object of site id (or \"*\") to role",
+        )
+    };
+    let roles = match claim {
+        serde_json::Value::String(_) => Roles::from([(
+            EVERY_SITE.to_string(),
+            serde_json::from_value(claim.clone()).map_err(|_| refused())?,
+        )]),
+        serde_json::Value::Object(_) => {
+            serde_json::from_value(claim.clone()).map_err(|_| refused())?
+        }
+        _ => return Err(refused()),
+    };
+    check_roles(&roles)?;
+    Ok(roles)
 }
 
 pub fn check_password(password: &str) -> Result<(), ValidationError> {
@@ -259,6 +342,52 @@ mod tests {
         assert!(passwords.verify(Some(&stored), "correct horse"));
         assert!(!passwords.verify(Some(&stored), "wrong horse"));
         assert!(!passwords.verify(None, "decoy password"));
+    }
+
+    #[test]
+    fn only_a_vouched_address_of_an_allowed_domain_joins() {
+        let signed_on = |email: &str, email_verified| SignedOn {
+            link: OidcLink {
+                issuer: "https://id.example.com".into(),
+                subject: "s1".into(),
+            },
+            email: Some(email.into()),
+            email_verified,
+            roles: None,
+        };
+        let domains = ["example.com".to_string()];
+        assert_eq!(
+            signed_on("ann@Example.com", true).joins_as(&domains),
+            Some("ann@Example.com")
+        );
+        assert_eq!(signed_on("ann@example.com", false).joins_as(&domains), None);
+        assert_eq!(signed_on("ann@example.org", true).joins_as(&domains), None);
+        assert_eq!(signed_on("ann@example.com", true).joins_as(&[]), None);
+        let given = SignedOn {
+            roles: Some(roles_of_claim(&serde_json::json!("engineer")).unwrap()),
+            ..signed_on("bob@example.org", false)
+        };
+        assert_eq!(given.joins_as(&domains), Some("bob@example.org"));
+    }
+
+    #[test]
+    fn a_roles_claim_is_a_role_everywhere_or_roles_per_site() {
+        use serde_json::json;
+        assert_eq!(
+            roles_of_claim(&json!("viewer")).unwrap(),
+            Roles::from([("*".to_string(), Role::Viewer)])
+        );
+        assert_eq!(
+            roles_of_claim(&json!({"site-a": "surveyor"})).unwrap(),
+            Roles::from([("site-a".to_string(), Role::Surveyor)])
+        );
+        for wrong in [
+            json!("root"),
+            json!(["viewer"]),
+            json!({"bad id!": "viewer"}),
+        ] {
+            assert!(roles_of_claim(&wrong).is_err(), "{wrong}");
+        }
     }
 
     #[test]

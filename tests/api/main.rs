@@ -49,5 +49,6 @@ mod service_back_analysis;
 mod service_flow;
 mod service_validation;
 mod shutdown;
+mod sign_on;
 mod webhook_security;
 mod who;
