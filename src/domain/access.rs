@@ -312,6 +312,7 @@ mod tests {
             name: "wang".into(),
             email: None,
             roles: roles(&[("*", Role::Viewer), ("a", Role::Engineer)]),
+            oidc: None,
             created_at: crate::domain::time::now(),
         };
         let asked = |role, sites: Option<&[&str]>| NewToken {
