@@ -12,6 +12,8 @@ use crate::store::Writes;
 /// between them are scored.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct RecordUpTo {
+    /// When the first counted reading was taken, once the new ones are stored.
+    pub first_us: Option<i64>,
     pub after_us: i64,
     pub to_us: i64,
 }
@@ -25,7 +27,7 @@ pub(super) async fn score_shifts(
     site: &Site,
     record: RecordUpTo,
 ) -> ServiceResult<()> {
-    let Some((first_us, _)) = tx.extent(&site.id, 1).await?.1 else {
+    let Some(first_us) = record.first_us else {
         return Ok(());
     };
     let shifts = Shifts::of(&site.config, first_us);

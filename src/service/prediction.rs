@@ -126,12 +126,18 @@ pub(super) async fn model_input(
     else {
         return Ok(None);
     };
-    // A new latest reading passes the shifts that ended since the one before it.
+    // A new latest reading passes the shifts that ended since the one before it,
+    // shifts counted from the first reading (read now, with the model's input).
     let record = match (latest.reading, stored.as_ref()) {
-        (ReadingRef::Pending, Some(before)) => Some(RecordUpTo {
-            after_us: before.taken_at.timestamp_micros(),
-            to_us: latest.taken_at.timestamp_micros(),
-        }),
+        (ReadingRef::Pending, Some(before)) => {
+            let stored_first = conn.extent(&site.id, 1).await?.1.map(|(first, _)| first);
+            let pending_first = pending.iter().map(|p| p.taken_at.timestamp_micros()).min();
+            Some(RecordUpTo {
+                first_us: stored_first.into_iter().chain(pending_first).min(),
+                after_us: before.taken_at.timestamp_micros(),
+                to_us: latest.taken_at.timestamp_micros(),
+            })
+        }
         _ => None,
     };
     let (state, plan, plan_source, trend) = match plan {
@@ -413,11 +419,11 @@ async fn run_model(
 }
 
 impl Predicted {
-    /// What the charts draw of `reading`, when the prediction is from its state
-    /// (it was the pending reading, now stored as `reading`).
-    pub(super) fn derived(&self, reading: &Reading) -> Option<Derived> {
+    /// What the charts draw of the reading `reading_id`, when the prediction is
+    /// from its state (it was the pending reading, stored as `reading_id`).
+    pub(super) fn derived(&self, reading_id: i64) -> Option<Derived> {
         (self.latest == ReadingRef::Pending)
-            .then(|| Derived::with_ks(reading.id, self.run.current.ks, &self.run.request.state))
+            .then(|| Derived::with_ks(reading_id, self.run.current.ks, &self.run.request.state))
     }
 
     /// Stores it as the site's prediction with the alert transitions it calls for;

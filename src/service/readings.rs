@@ -66,16 +66,14 @@ impl Service {
                 .ok_or_else(|| ServiceError::internal("no prediction with a reading"))?;
             let refit_due = refit_due(write.reads(), &site).await?;
             let mut tx = write.transaction().await?;
-            let reading = tx.insert_reading(&site, &input, now, &by).await?;
             // What the charts draw of it: the prediction has it when the reading is
             // the latest; one taken earlier changes what the readings after it
             // hold, and those are derived again in the background.
-            match predicted.derived(&reading) {
-                Some(derived) => tx.set_derived(&[derived]).await?,
-                None => {
-                    tx.underive_after(&site.id, &reading.entry().position())
-                        .await?
-                }
+            let derived = |id| predicted.derived(id);
+            let reading = tx.insert_reading(&site, &input, now, &by, &derived).await?;
+            if derived(reading.id).is_none() {
+                tx.underive_after(&site.id, &reading.entry().position())
+                    .await?
             }
             if refit_due {
                 tx.request_refit(&site.id, now.timestamp_micros(), &by)
@@ -101,6 +99,7 @@ impl Service {
     /// retry of a post whose answer was lost.
     async fn begin_reading(&self, site_id: &str, input: &NewReading) -> ServiceResult<Begin> {
         let (site, mut write) = self.begin(site_id).await?;
+        read_ahead(write.reads(), &site, input).await?;
         let Some(client_id) = input.client_id.as_deref() else {
             return Ok(Begin::Proceed(site, write));
         };
@@ -306,6 +305,34 @@ impl Service {
         let readings = conn.readings(&site.id, page).await?;
         Ok((site, readings))
     }
+}
+
+/// Asks at once, where reads are gathered ([`crate::store::ReadAhead`]: on
+/// PostgreSQL, whose every statement is a round trip), what a post of `input`
+/// reads next, as if it were the site's latest reading (as most are): a reading
+/// stored with its `client_id`, the volume-order check's neighbours, the model's
+/// input, the re-fit's count and the id it will be stored under. Whatever the
+/// post asks otherwise is asked when it does; nothing else changes.
+async fn read_ahead(conn: &mut dyn Reads, site: &Site, input: &NewReading) -> ServiceResult<()> {
+    // A value out of bounds is refused by the check as before: no statement with
+    // it may fail the transaction first.
+    if input.validate(&site.config, time::now()).is_err() || !conn.gather() {
+        return Ok(());
+    }
+    // Each answers nothing now: what it asked is noted.
+    if let Some(client_id) = &input.client_id {
+        conn.reading_by_client_id(&site.id, client_id).await.ok();
+    }
+    conn.volume_neighbours(&site.id, input).await.ok();
+    let with = With {
+        pending: &[input],
+        ..With::default()
+    };
+    model_input(conn, site, with).await.ok();
+    conn.extent(&site.id, 1).await.ok();
+    refit_due(conn, site).await.ok();
+    conn.reserve_reading_id().await.ok();
+    Ok(conn.send_gathered().await?)
 }
 
 /// Whether the site asks for a re-fit with the reading being recorded

@@ -164,7 +164,8 @@ impl Service {
                 note: Some("replayed from the model".into()),
             };
             readings::check(tx, &site, &reading, now).await?;
-            tx.insert_reading(&site, &reading, now, SEEDER).await?;
+            tx.insert_reading(&site, &reading, now, SEEDER, &|_| None)
+                .await?;
         }
         let predicted = predict(&self.model_runs, tx, &site, With::default()).await?;
         store(tx, predicted).await?;

@@ -9,6 +9,7 @@
 //! uncommitted. Two backends: the embedded SQLite file (`sqlite`), served by one
 //! process, and PostgreSQL (`postgres`), which several processes may serve at once.
 
+mod batch;
 pub mod postgres;
 mod rows;
 mod sql;
@@ -47,6 +48,7 @@ use crate::domain::silence::Silence;
 use crate::domain::site::{CalibrationResult, Revision, Site};
 use crate::domain::webhook::{Delivery, DueDelivery, Tried, Webhook};
 
+pub use batch::ReadAhead;
 pub use unit::{Observer, Rehearsal, SiteTx, SiteWrite};
 
 #[derive(Debug, thiserror::Error)]
@@ -394,7 +396,8 @@ impl Deref for Store {
 
 /// Everything a session can read.
 pub trait Reads:
-    SiteReads
+    ReadAhead
+    + SiteReads
     + ReadingReads
     + PredictionReads
     + CalibrationReads
@@ -412,7 +415,8 @@ pub trait Reads:
 }
 
 impl<T> Reads for T where
-    T: SiteReads
+    T: ReadAhead
+        + SiteReads
         + ReadingReads
         + HistoryReads
         + CalibrationReads
@@ -528,6 +532,10 @@ pub trait ReadingReads: Send {
     ) -> StoreResult<Vec<String>>;
     /// In `taken_at` order, then arrival; void ones too.
     async fn readings(&mut self, site_id: &str, page: ReadingsPage) -> StoreResult<Vec<Reading>>;
+    /// Asks, among the reads gathered ahead ([`ReadAhead`]), for the id of the
+    /// next reading inserted (PostgreSQL's sequence), so that its insert waits
+    /// for no answer; nothing elsewhere.
+    async fn reserve_reading_id(&mut self) -> StoreResult<()>;
     /// The latest by `taken_at` (the last to arrive among equal ones).
     async fn latest_reading(&mut self, site_id: &str) -> StoreResult<Option<Reading>>;
     /// The latest reading's id and `taken_at`, without its volumes.
@@ -573,13 +581,15 @@ pub trait ReadingReads: Send {
 #[async_trait]
 pub trait ReadingWrites: Send {
     /// Stores `r` (already checked) with the site's current revision, as posted by
-    /// `recorded_by`.
+    /// `recorded_by`, with what the charts draw of it when `derived` of its id
+    /// says (else it is derived later).
     async fn insert_reading(
         &mut self,
         site: &Site,
         r: &NewReading,
         received_at: DateTime<FixedOffset>,
         recorded_by: &str,
+        derived: &(dyn Fn(i64) -> Option<Derived> + Sync),
     ) -> StoreResult<Reading>;
     /// Stores a batch of readings (already checked), each void when it has a
     /// `Void`, in a statement per thousand rows; answers their ids in order.

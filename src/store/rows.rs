@@ -14,7 +14,7 @@ use crate::domain::site::{CalibrationResult, Site};
 use crate::domain::webhook::{Attempt, Delivery, DeliveryStatus, DueDelivery, Webhook};
 use crate::model::band::FitUncertainty;
 
-#[derive(sqlx::FromRow)]
+#[derive(sqlx::FromRow, serde::Deserialize)]
 pub(super) struct ReadingRow {
     id: i64,
     site_revision: i64,
@@ -188,7 +188,7 @@ pub(super) fn calibration_from_row(
     })
 }
 
-#[derive(sqlx::FromRow)]
+#[derive(sqlx::FromRow, serde::Deserialize)]
 pub(super) struct DeliveryRow {
     id: i64,
     event_id: String,
@@ -208,7 +208,7 @@ pub(super) struct DeliveryRow {
     error: Option<String>,
 }
 
-#[derive(sqlx::FromRow)]
+#[derive(sqlx::FromRow, serde::Deserialize)]
 pub(super) struct PendingRow {
     id: i64,
     webhook_id: String,
@@ -366,7 +366,7 @@ pub(super) fn webhook_from_row(
     })
 }
 
-#[derive(sqlx::FromRow)]
+#[derive(sqlx::FromRow, serde::Deserialize)]
 pub(super) struct AlertRow {
     id: i64,
     kind: String,
@@ -438,7 +438,7 @@ impl AlertRow {
     }
 }
 
-#[derive(sqlx::FromRow)]
+#[derive(sqlx::FromRow, serde::Deserialize)]
 pub(super) struct SilenceRow {
     id: String,
     kinds: Option<String>,

@@ -7,18 +7,21 @@
 use std::borrow::Cow;
 use std::fmt::Write as _;
 
+use serde::de::DeserializeOwned;
 use sqlx::error::BoxDynError;
 use sqlx::postgres::{PgArguments, PgRow};
 use sqlx::sqlite::{SqliteArguments, SqliteRow};
 use sqlx::{Arguments as _, AssertSqlSafe, Encode, FromRow, PgConnection, Postgres, Sqlite};
 use sqlx::{SqliteConnection, Type};
 
+use super::batch::Batch;
 use super::{Effects, StoreError, StoreResult};
 
-/// A connection of either backend, for one statement.
+/// A connection of either backend, for one statement; a PostgreSQL write
+/// transaction's with what it sends together (`store::batch`).
 pub enum Conn<'c> {
     Sqlite(&'c mut SqliteConnection),
-    Postgres(&'c mut PgConnection),
+    Postgres(&'c mut PgConnection, Option<&'c mut Batch>),
 }
 
 /// What a backend's session gives the shared statements: its connection.
@@ -46,11 +49,13 @@ pub trait SqlWrite: Sql {
 pub trait Arg<'q>: Send + Sync {
     fn add_sqlite(&self, args: &mut SqliteArguments) -> Result<(), BoxDynError>;
     fn add_postgres(&self, args: &mut PgArguments) -> Result<(), BoxDynError>;
+    /// Writes the value as a read's key has it (`store::batch`).
+    fn key(&self, out: &mut String);
 }
 
 impl<'q, T> Arg<'q> for T
 where
-    T: Encode<'q, Sqlite> + Type<Sqlite> + Send + Sync,
+    T: Encode<'q, Sqlite> + Type<Sqlite> + Send + Sync + std::fmt::Debug,
     T: Encode<'q, Postgres> + Type<Postgres>,
 {
     fn add_sqlite(&self, args: &mut SqliteArguments) -> Result<(), BoxDynError> {
@@ -60,13 +65,27 @@ where
     fn add_postgres(&self, args: &mut PgArguments) -> Result<(), BoxDynError> {
         args.add(self)
     }
+
+    fn key(&self, out: &mut String) {
+        let _ = write!(out, "\u{1f}{self:?}");
+    }
 }
 
-/// A row either backend can read.
-pub trait Row: for<'r> FromRow<'r, SqliteRow> + for<'r> FromRow<'r, PgRow> + Send + Unpin {}
+/// A row either backend can read, and a read gathered ahead as JSON
+/// (`store::batch`): its columns in order.
+pub trait Row:
+    for<'r> FromRow<'r, SqliteRow> + for<'r> FromRow<'r, PgRow> + DeserializeOwned + Send + Unpin
+{
+}
 
-impl<T> Row for T where T: for<'r> FromRow<'r, SqliteRow> + for<'r> FromRow<'r, PgRow> + Send + Unpin
-{}
+impl<T> Row for T where
+    T: for<'r> FromRow<'r, SqliteRow>
+        + for<'r> FromRow<'r, PgRow>
+        + DeserializeOwned
+        + Send
+        + Unpin
+{
+}
 
 /// A piece of SQL the backends say differently.
 #[derive(Debug, Clone, Copy)]
@@ -189,22 +208,27 @@ impl<'q> Query<'q> {
 
     /// The statement's text on `conn`'s backend.
     fn text(&self, conn: &Conn<'_>) -> AssertSqlSafe<Cow<'static, str>> {
+        AssertSqlSafe(self.text_of(matches!(conn, Conn::Postgres(..))))
+    }
+
+    /// The statement's text on PostgreSQL (`postgres`) or SQLite.
+    fn text_of(&self, postgres: bool) -> Cow<'static, str> {
         if let [Piece::Both(text)] = self.pieces[..] {
-            return AssertSqlSafe(Cow::Borrowed(text));
+            return Cow::Borrowed(text);
         }
         let mut text = String::new();
         for piece in &self.pieces {
-            match (piece, conn) {
+            match (piece, postgres) {
                 (Piece::Both(t), _) => text.push_str(t),
-                (Piece::Dialect(d), Conn::Sqlite(_)) => text.push_str(d.sqlite),
-                (Piece::Dialect(d), Conn::Postgres(_)) => text.push_str(d.postgres),
+                (Piece::Dialect(d), false) => text.push_str(d.sqlite),
+                (Piece::Dialect(d), true) => text.push_str(d.postgres),
                 (Piece::Placeholder(n), _) => {
                     let _ = write!(text, "${n}");
                 }
             }
         }
         // Made of the literals of this crate and placeholders only.
-        AssertSqlSafe(Cow::Owned(text))
+        Cow::Owned(text)
     }
 
     fn sqlite_args(&self) -> StoreResult<SqliteArguments> {
@@ -217,10 +241,76 @@ impl<'q> Query<'q> {
 
     fn postgres_args(&self) -> StoreResult<PgArguments> {
         let mut args = PgArguments::default();
-        for arg in &self.args {
-            arg.add_postgres(&mut args).map_err(StoreError::Database)?;
-        }
+        self.add_postgres(&mut args)?;
         Ok(args)
+    }
+
+    fn add_postgres(&self, args: &mut PgArguments) -> StoreResult<()> {
+        for arg in &self.args {
+            arg.add_postgres(args).map_err(StoreError::Database)?;
+        }
+        Ok(())
+    }
+
+    /// What a read is known by among those gathered: its text and values.
+    fn key(&self, text: &str) -> String {
+        let mut key = text.to_string();
+        for arg in &self.args {
+            arg.key(&mut key);
+        }
+        key
+    }
+
+    /// A statement on a PostgreSQL write transaction: a read is noted and
+    /// answered with no rows while reads are gathered (a write is not made then),
+    /// else answered with its rows if it was read ahead, after the writes held
+    /// are sent; `None`: to be asked.
+    async fn in_batch<R: Row>(
+        &self,
+        text: &str,
+        conn: &mut PgConnection,
+        batch: &mut Batch,
+    ) -> StoreResult<Option<Vec<R>>> {
+        // A statement that writes (`INSERT … RETURNING`) is not gathered, and
+        // what was read ahead may be stale after it.
+        let reads = text.trim_start().starts_with("SELECT");
+        if batch.gathering() {
+            if reads {
+                let key = self.key(text);
+                batch.add_read(key, text, self.args.len(), |args| self.add_postgres(args))?;
+            }
+            return Ok(Some(Vec::new()));
+        }
+        batch.send_held(conn).await?;
+        if !reads {
+            batch.forget_answers();
+            return Ok(None);
+        }
+        Ok(batch.answer_to(|| self.key(text)))
+    }
+
+    /// Noted while reads are gathered (no rows, `Some`); else its rows if it was
+    /// read ahead, never asked now (`None`).
+    pub async fn ahead<R: Row>(self, conn: Conn<'_>) -> StoreResult<Option<Vec<R>>> {
+        match conn {
+            Conn::Postgres(c, Some(batch)) => self.in_batch(&self.text_of(true), c, batch).await,
+            _ => Ok(None),
+        }
+    }
+
+    /// Runs a write now, or on PostgreSQL's write transaction holds it to be
+    /// sent with the next statement (an INSERT, UPDATE or DELETE only; its
+    /// count of rows is not known then, and an error is the next statement's).
+    pub async fn later(self, conn: Conn<'_>) -> StoreResult<()> {
+        match conn {
+            Conn::Postgres(_, Some(batch)) => {
+                let text = self.text_of(true);
+                batch.hold(&text, self.args.len(), self.prepared, |args| {
+                    self.add_postgres(args)
+                })
+            }
+            conn => self.execute(conn).await.map(|_| ()),
+        }
     }
 
     /// Runs it; answers the rows it changed.
@@ -232,11 +322,16 @@ impl<'q> Query<'q> {
                 .execute(c)
                 .await?
                 .rows_affected(),
-            Conn::Postgres(c) => sqlx::query_with(text, self.postgres_args()?)
-                .persistent(self.prepared)
-                .execute(c)
-                .await?
-                .rows_affected(),
+            Conn::Postgres(c, batch) => {
+                if let Some(batch) = batch {
+                    batch.before_write(c).await?;
+                }
+                sqlx::query_with(text, self.postgres_args()?)
+                    .persistent(self.prepared)
+                    .execute(c)
+                    .await?
+                    .rows_affected()
+            }
         })
     }
 
@@ -249,7 +344,12 @@ impl<'q> Query<'q> {
                     .fetch_all(c)
                     .await?
             }
-            Conn::Postgres(c) => {
+            Conn::Postgres(c, batch) => {
+                if let Some(batch) = batch
+                    && let Some(rows) = self.in_batch(&text.0, c, batch).await?
+                {
+                    return Ok(rows);
+                }
                 sqlx::query_as_with(text, self.postgres_args()?)
                     .persistent(self.prepared)
                     .fetch_all(c)
@@ -267,7 +367,12 @@ impl<'q> Query<'q> {
                     .fetch_optional(c)
                     .await?
             }
-            Conn::Postgres(c) => {
+            Conn::Postgres(c, batch) => {
+                if let Some(batch) = batch
+                    && let Some(rows) = self.in_batch(&text.0, c, batch).await?
+                {
+                    return Ok(rows.into_iter().next());
+                }
                 sqlx::query_as_with(text, self.postgres_args()?)
                     .persistent(self.prepared)
                     .fetch_optional(c)

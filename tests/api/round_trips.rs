@@ -11,10 +11,12 @@ use crate::helpers::{
     ADMIN, TEST_PG, TestApp, all_chambers, fresh_pg_database, hours_ago, reading, test_pg,
 };
 
-/// What a post takes now (28 before issue 36): the lock with its transaction's
-/// beginning, each read and write a statement, the commit. Issue 36 aims at 6:
-/// the reads as one statement and the writes as another.
-const AT_MOST: u64 = 20;
+/// What a post takes now (28 before issue 36, then 20): the lock with its
+/// transaction's beginning, the site, the reads gathered ahead as one statement,
+/// the volumes at the lookback's first reading (not known ahead), the writes as
+/// one statement, the commit, and the pool's check of the connection it takes
+/// back, which the answer does not wait for.
+const AT_MOST: u64 = 7;
 
 #[tokio::test]
 #[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]

@@ -24,7 +24,8 @@ use sqlx::{Connection as _, PgConnection, PgPool, Postgres, Transaction};
 use tokio::sync::{OwnedMutexGuard, mpsc};
 use tokio_util::sync::CancellationToken;
 
-use super::sql::{Conn, Sql, SqlWrite};
+use super::batch::Batch;
+use super::sql::{Conn, Sql, SqlWrite, sql};
 use super::{
     Backend, Effects, Health, Heard, Reads, SiteLock, Store, StoreError, StoreResult, Table,
     Writes, before_deadline, turns,
@@ -151,6 +152,7 @@ impl Backend for PgStore {
             conn: WriteTx {
                 tx,
                 effects: Effects::default(),
+                batch: Batch::default(),
             },
             origin: self.origin.clone(),
             health: self.health.clone(),
@@ -185,6 +187,7 @@ impl Backend for PgStore {
             conn: WriteTx {
                 tx: self.outage.unless_down(self.pool.begin()).await??,
                 effects: Effects::default(),
+                batch: Batch::default(),
             },
             origin: self.origin.clone(),
             health: self.health.clone(),
@@ -340,10 +343,12 @@ struct Session<C> {
     health: Arc<Health>,
 }
 
-/// A transaction, with what it changed so far for its commit to answer.
+/// A transaction, with what it changed so far for its commit to answer, and
+/// what it sends together.
 struct WriteTx {
     tx: Transaction<'static, Postgres>,
     effects: Effects,
+    batch: Batch,
 }
 
 impl Deref for WriteTx {
@@ -360,14 +365,27 @@ impl DerefMut for WriteTx {
     }
 }
 
-/// What a session runs its statements on.
-trait Connection: DerefMut<Target = PgConnection> + Send {}
-impl Connection for PoolConnection<Postgres> {}
-impl Connection for WriteTx {}
+/// What a session runs its statements on: a connection, and a write
+/// transaction's statements sent together.
+trait Connection: DerefMut<Target = PgConnection> + Send {
+    fn conn(&mut self) -> Conn<'_>;
+}
+
+impl Connection for PoolConnection<Postgres> {
+    fn conn(&mut self) -> Conn<'_> {
+        Conn::Postgres(self, None)
+    }
+}
+
+impl Connection for WriteTx {
+    fn conn(&mut self) -> Conn<'_> {
+        Conn::Postgres(&mut self.tx, Some(&mut self.batch))
+    }
+}
 
 impl<C: Connection> Sql for Session<C> {
     fn conn(&mut self) -> Conn<'_> {
-        Conn::Postgres(&mut self.conn)
+        self.conn.conn()
     }
 }
 
@@ -379,10 +397,10 @@ impl SqlWrite for Session<WriteTx> {
 
     async fn notify(&mut self, what: &str) -> StoreResult<()> {
         let (channel, payload) = self.notice(what).unwrap_or_default();
-        sqlx::query("SELECT pg_notify($1, $2)")
+        sql("SELECT pg_notify($1, $2)")
             .bind(channel)
             .bind(payload)
-            .execute(&mut *self.conn)
+            .execute(self.conn())
             .await?;
         Ok(())
     }
@@ -394,11 +412,13 @@ impl SqlWrite for Session<WriteTx> {
 
 #[async_trait]
 impl Writes for Session<WriteTx> {
-    async fn commit(self: Box<Self>) -> StoreResult<Effects> {
+    async fn commit(mut self: Box<Self>) -> StoreResult<Effects> {
+        let WriteTx { tx, batch, .. } = &mut self.conn;
+        batch.send_held(tx).await?;
         // Past its deadline the write is dropped here, so rolled back.
         before_deadline()?;
         let Session {
-            conn: WriteTx { tx, effects },
+            conn: WriteTx { tx, effects, .. },
             health,
             ..
         } = *self;

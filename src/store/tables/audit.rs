@@ -114,7 +114,7 @@ impl<S: SqlWrite> AuditWrites for S {
                        OR 'user:' || u.name = a.value ->> 1
                      ORDER BY a.key",
                 );
-            insert.execute(self.conn()).await?;
+            insert.later(self.conn()).await?;
         }
         Ok(())
     }

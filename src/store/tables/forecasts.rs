@@ -132,9 +132,8 @@ impl<S: SqlWrite> ForecastWrites for S {
         .bind(issued.predicted_m)
         .bind(issued.p10_m)
         .bind(issued.p90_m)
-        .execute(self.conn())
-        .await?;
-        Ok(())
+        .later(self.conn())
+        .await
     }
 
     async fn record_shift(&mut self, site_id: &str, shift: &ScoredShift) -> StoreResult<()> {

@@ -289,7 +289,7 @@ impl<S: SqlWrite> HistoryWrites for S {
         .bind(site_id)
         .bind(taken_at_us)
         .bind(id)
-        .execute(self.conn())
+        .later(self.conn())
         .await?;
         self.effects().jobs = true;
         Ok(())
@@ -303,7 +303,7 @@ impl<S: SqlWrite> HistoryWrites for S {
         .bind(site_id)
         .bind(due_us)
         .bind(by)
-        .execute(self.conn())
+        .later(self.conn())
         .await?;
         self.effects().jobs = true;
         Ok(())

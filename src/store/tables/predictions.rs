@@ -50,7 +50,7 @@ impl<S: SqlWrite> PredictionWrites for S {
                  site_revision = excluded.site_revision, body = excluded.body,
                  computed_at = excluded.computed_at",
         );
-        upsert.execute(self.conn()).await?;
+        upsert.later(self.conn()).await?;
         self.effects().prediction(site_id, Some(json));
         Ok(())
     }

@@ -2,6 +2,7 @@
 
 use std::collections::BTreeMap;
 
+use crate::domain::history::Derived;
 use crate::domain::reading::{
     NewReading, Position, Reading, ReadingsPage, StoredVolume, Void, VolumeNeighbours,
 };
@@ -10,7 +11,7 @@ use crate::domain::time::time_text;
 use crate::store::parse_time;
 use crate::store::rows::{Filter, ReadingRow, order_key, readings_of};
 use crate::store::sql::{Conn, Dialect, Elements, Query, Sql, SqlWrite, sql};
-use crate::store::{ReadingReads, ReadingWrites, StoreError, StoreResult};
+use crate::store::{HistoryWrites, ReadingReads, ReadingWrites, StoreError, StoreResult};
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 
@@ -22,6 +23,9 @@ const VOLUME_BEFORE: &str = "FROM reading_volumes v
 const VOLUME_AFTER: &str = "FROM reading_volumes v
      WHERE v.site_id = $1 AND v.chamber_id = c.value AND v.taken_at_us > $3 AND v.void = 0
      ORDER BY v.taken_at_us, v.reading_id LIMIT 1";
+
+/// The id the next reading inserted is to have, asked ahead (PostgreSQL).
+const NEXT_READING_ID: &str = "SELECT nextval(pg_get_serial_sequence('readings', 'id'))";
 
 /// Rows per INSERT of `readings` and of `reading_volumes`, each a JSON array of
 /// rows bound as one value: SQLite looks each `$N` of a statement up by name
@@ -136,6 +140,11 @@ impl<S: Sql> ReadingReads for S {
 
     async fn readings(&mut self, site_id: &str, page: ReadingsPage) -> StoreResult<Vec<Reading>> {
         fetch(self.conn(), site_id, Filter::page(page)).await
+    }
+
+    async fn reserve_reading_id(&mut self) -> StoreResult<()> {
+        sql(NEXT_READING_ID).ahead::<(i64,)>(self.conn()).await?;
+        Ok(())
     }
 
     async fn latest_reading(&mut self, site_id: &str) -> StoreResult<Option<Reading>> {
@@ -308,9 +317,66 @@ async fn count<S: SqlWrite>(tx: &mut S, site_id: &str, by: i64) -> StoreResult<(
     )
     .bind(site_id)
     .bind(by)
-    .execute(tx.conn())
+    .later(tx.conn())
+    .await
+}
+
+/// Holds the reading `r` under its reserved `id`, derived already when `derived`
+/// is given, its volumes and its count, to go with the write's next statement:
+/// a post's insert waits for no answer.
+async fn hold_reading<S: SqlWrite>(
+    tx: &mut S,
+    site: &Site,
+    r: &NewReading,
+    id: i64,
+    received_at: DateTime<FixedOffset>,
+    recorded_by: &str,
+    derived: Option<Derived>,
+) -> StoreResult<()> {
+    let at_us = r.taken_at.timestamp_micros();
+    sql(
+        "INSERT INTO readings (id, site_id, site_revision, client_id, taken_at, taken_at_us,
+                               received_at, depth_m, tilt_ns_deg, tilt_ew_deg, note,
+                               recorded_by, derived, ks, excavated_total_m3)
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15)",
+    )
+    .bind(id)
+    .bind(site.id.as_str())
+    .bind(site.revision)
+    .bind(r.client_id.as_deref())
+    .bind(time_text(&r.taken_at))
+    .bind(at_us)
+    .bind(time_text(&received_at))
+    .bind(r.depth_m)
+    .bind(r.tilt_ns_deg)
+    .bind(r.tilt_ew_deg)
+    .bind(r.note.as_deref())
+    .bind(recorded_by)
+    .bind(i64::from(derived.is_some()))
+    .bind(derived.and_then(|d| d.ks))
+    .bind(derived.map(|d| d.excavated_total_m3))
+    .later(tx.conn())
     .await?;
-    Ok(())
+    if !r.chambers.is_empty() {
+        let volumes: Vec<(&str, f64)> = r
+            .chambers
+            .iter()
+            .map(|c| (c.id.as_str(), c.excavated_m3))
+            .collect();
+        let mut insert = sql("INSERT INTO reading_volumes
+                 (reading_id, position, chamber_id, excavated_m3, site_id, taken_at_us, void)
+             SELECT $1, CAST(v.key AS BIGINT), v.value ->> 0,
+                    CAST(v.value ->> 1 AS DOUBLE PRECISION), $2, $3, 0
+             FROM ")
+        .bind(id)
+        .bind(site.id.as_str())
+        .bind(at_us);
+        insert
+            .push_json_rows(Elements::Values, serde_json::to_string(&volumes)?)
+            .push(" v");
+        insert.later(tx.conn()).await?;
+    }
+    count(tx, site.id.as_str(), 1).await
 }
 
 #[async_trait]
@@ -321,14 +387,28 @@ impl<S: SqlWrite> ReadingWrites for S {
         r: &NewReading,
         received_at: DateTime<FixedOffset>,
         recorded_by: &str,
+        derived: &(dyn Fn(i64) -> Option<Derived> + Sync),
     ) -> StoreResult<Reading> {
-        let [id] = self
-            .insert_readings(site, &[(r, None)], received_at, recorded_by)
-            .await?[..]
-        else {
-            return Err(StoreError::Database(
-                "one reading inserted, not one id".into(),
-            ));
+        let reserved = sql(NEXT_READING_ID).ahead::<(i64,)>(self.conn()).await?;
+        let id = match reserved.as_deref() {
+            Some(&[(id,)]) => {
+                hold_reading(self, site, r, id, received_at, recorded_by, derived(id)).await?;
+                id
+            }
+            _ => {
+                let [id] = self
+                    .insert_readings(site, &[(r, None)], received_at, recorded_by)
+                    .await?[..]
+                else {
+                    return Err(StoreError::Database(
+                        "one reading inserted, not one id".into(),
+                    ));
+                };
+                if let Some(derived) = derived(id) {
+                    self.set_derived(&[derived]).await?;
+                }
+                id
+            }
         };
         // As `fetch` would read it back: times are stored exactly, volumes in order.
         Ok(Reading::stored(
