@@ -68,6 +68,10 @@ pub struct Service {
     write_timeout: Duration,
     /// What the feeds did.
     feeds: Arc<FeedStatus>,
+    /// Each site as this process's last post to it loaded it: what the next
+    /// post's reads gathered ahead are guessed from (a wrong guess costs only
+    /// those reads).
+    sites_seen: Arc<std::sync::Mutex<std::collections::HashMap<String, Site>>>,
     /// How passwords are hashed and checked.
     passwords: Arc<Passwords>,
     /// When each token's last use was written (`note_token_use`).
@@ -184,6 +188,7 @@ impl Service {
             model_runs: Arc::new(compute::ModelRuns::new(model_runs)),
             write_timeout,
             feeds: Arc::default(),
+            sites_seen: Arc::default(),
             passwords: Arc::new(Passwords::new(password_cost)),
             token_uses: Arc::default(),
         };

@@ -98,8 +98,7 @@ impl Service {
     /// Begins the write of `input`, unless its `client_id` is stored already: a
     /// retry of a post whose answer was lost.
     async fn begin_reading(&self, site_id: &str, input: &NewReading) -> ServiceResult<Begin> {
-        let (site, mut write) = self.begin(site_id).await?;
-        read_ahead(write.reads(), &site, input).await?;
+        let (site, mut write) = self.begin_post(site_id, input).await?;
         let Some(client_id) = input.client_id.as_deref() else {
             return Ok(Begin::Proceed(site, write));
         };
@@ -120,6 +119,39 @@ impl Service {
             reading,
             prediction,
         }))
+    }
+
+    /// Begins the write of a post of `input` as [`Service::begin`] does, with what
+    /// it reads next read ahead (where reads are gathered): with the site, as
+    /// the site was last seen, and again once it is loaded if it has changed.
+    async fn begin_post(
+        &self,
+        site_id: &str,
+        input: &NewReading,
+    ) -> ServiceResult<(Site, SiteWrite)> {
+        let mut unloaded = self
+            .store
+            .lock_for_write(site_id, self.beside.clone())
+            .await?;
+        let seen = self
+            .sites_seen
+            .lock()
+            .ok()
+            .and_then(|s| s.get(site_id).cloned());
+        if let Some(seen) = &seen {
+            read_ahead(unloaded.reads(), seen, input, true).await?;
+        }
+        let (site, mut write) = unloaded
+            .site()
+            .await?
+            .ok_or_else(|| ServiceError::not_found(format!("site {site_id:?}")))?;
+        if seen.as_ref() != Some(&site) {
+            read_ahead(write.reads(), &site, input, false).await?;
+            if let Ok(mut seen) = self.sites_seen.lock() {
+                seen.insert(site_id.to_string(), site.clone());
+            }
+        }
+        Ok((site, write))
     }
 
     /// Voids a reading: it stays listed with who, when and why, and the site's
@@ -309,17 +341,26 @@ impl Service {
 
 /// Asks at once, where reads are gathered ([`crate::store::ReadAhead`]: on
 /// PostgreSQL, whose every statement is a round trip), what a post of `input`
-/// reads next, as if it were the site's latest reading (as most are): a reading
-/// stored with its `client_id`, the volume-order check's neighbours, the model's
-/// input, the re-fit's count and the id it will be stored under. Whatever the
-/// post asks otherwise is asked when it does; nothing else changes.
-async fn read_ahead(conn: &mut dyn Reads, site: &Site, input: &NewReading) -> ServiceResult<()> {
+/// to `site` reads next (the site itself too with `with_site`), as if it were
+/// the site's latest reading (as most are): a reading stored with its
+/// `client_id`, the volume-order check's neighbours, the model's input, the
+/// re-fit's count and the id it will be stored under. Whatever the post asks
+/// otherwise is asked when it does; nothing else changes.
+async fn read_ahead(
+    conn: &mut dyn Reads,
+    site: &Site,
+    input: &NewReading,
+    with_site: bool,
+) -> ServiceResult<()> {
     // A value out of bounds is refused by the check as before: no statement with
     // it may fail the transaction first.
     if input.validate(&site.config, time::now()).is_err() || !conn.gather() {
         return Ok(());
     }
     // Each answers nothing now: what it asked is noted.
+    if with_site {
+        conn.site(&site.id).await.ok();
+    }
     if let Some(client_id) = &input.client_id {
         conn.reading_by_client_id(&site.id, client_id).await.ok();
     }

@@ -49,7 +49,7 @@ use crate::domain::site::{CalibrationResult, Revision, Site};
 use crate::domain::webhook::{Delivery, DueDelivery, Tried, Webhook};
 
 pub use batch::ReadAhead;
-pub use unit::{Observer, Rehearsal, SiteTx, SiteWrite};
+pub use unit::{Observer, Rehearsal, SiteTx, SiteWrite, Unloaded};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {

@@ -58,29 +58,32 @@ impl Store {
         site_id: &str,
         observer: Arc<dyn Observer>,
     ) -> StoreResult<Option<(Site, SiteWrite)>> {
-        let (lock, mut session) = match self.lock_site_in_write(site_id).await? {
+        self.lock_for_write(site_id, observer).await?.site().await
+    }
+
+    /// Begins a write of the site as [`Store::begin_site`] does, up to loading
+    /// it: what the write reads next may be read with the site (gathered ahead).
+    pub async fn lock_for_write(
+        &self,
+        site_id: &str,
+        observer: Arc<dyn Observer>,
+    ) -> StoreResult<Unloaded> {
+        let (lock, session) = match self.lock_site_in_write(site_id).await? {
             Some((lock, tx)) => (lock, Session::Locked(tx)),
             None => (
                 self.lock_site(site_id).await?,
                 Session::Apart(self.read().await?),
             ),
         };
-        let Some(site) = session.reads().site(site_id).await? else {
-            return Ok(None);
-        };
-        let held = Held {
-            store: self.clone(),
-            site_id: site.id.to_string(),
-            observer,
-            _lock: lock,
-        };
-        Ok(Some((
-            site,
-            SiteWrite {
-                session: Box::new(session),
-                held,
+        Ok(Unloaded(SiteWrite {
+            session: Box::new(session),
+            held: Held {
+                store: self.clone(),
+                site_id: site_id.to_string(),
+                observer,
+                _lock: lock,
             },
-        )))
+        }))
     }
 
     /// Begins the write that creates the site `site_id`: its lock, so that two
@@ -103,6 +106,25 @@ impl Store {
                 _lock: lock,
             },
         })
+    }
+}
+
+/// A site write begun, its site not loaded yet.
+pub struct Unloaded(SiteWrite);
+
+impl Unloaded {
+    pub fn reads(&mut self) -> &mut dyn Reads {
+        self.0.reads()
+    }
+
+    /// Loads the site; `None` when there is no such site.
+    pub async fn site(mut self) -> StoreResult<Option<(Site, SiteWrite)>> {
+        let site_id = self.0.held.site_id.clone();
+        Ok(self
+            .reads()
+            .site(&site_id)
+            .await?
+            .map(|site| (site, self.0)))
     }
 }
 

@@ -12,11 +12,11 @@ use crate::helpers::{
 };
 
 /// What a post takes now (28 before issue 36, then 20): the lock with its
-/// transaction's beginning, the site, the reads gathered ahead as one statement,
-/// the volumes at the lookback's first reading (not known ahead), the writes as
-/// one statement, the commit, and the pool's check of the connection it takes
-/// back, which the answer does not wait for.
-const AT_MOST: u64 = 7;
+/// transaction's beginning, the site and the reads gathered ahead as one
+/// statement, the volumes at the lookback's first reading (not known ahead), the
+/// writes as one statement, the commit, and the pool's check of the connection
+/// it takes back, which the answer does not wait for.
+const AT_MOST: u64 = 6;
 
 #[tokio::test]
 #[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
