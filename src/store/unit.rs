@@ -77,13 +77,17 @@ impl Store {
         };
         Ok(Unloaded(SiteWrite {
             session: Box::new(session),
-            held: Held {
-                store: self.clone(),
-                site_id: site_id.to_string(),
-                observer,
-                _lock: lock,
-            },
+            held: self.held(site_id, observer, lock),
         }))
+    }
+
+    fn held(&self, site_id: &str, observer: Arc<dyn Observer>, lock: SiteLock) -> Held {
+        Held {
+            store: self.clone(),
+            site_id: site_id.to_string(),
+            observer,
+            _lock: lock,
+        }
     }
 
     /// Begins the write that creates the site `site_id`: its lock, so that two
@@ -99,12 +103,7 @@ impl Store {
         };
         Ok(SiteTx {
             writes,
-            held: Held {
-                store: self.clone(),
-                site_id: site_id.to_string(),
-                observer,
-                _lock: lock,
-            },
+            held: self.held(site_id, observer, lock),
         })
     }
 }
