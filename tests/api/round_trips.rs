@@ -1,8 +1,11 @@
 //! What a post of a reading costs when PostgreSQL is on another machine: each
 //! round trip to it is then a network's (issue 36). A proxy in front of the
-//! database counts the service's turns (what it sends after the database has
-//! answered: statements sent together are one) while a post is answered, so
-//! that the count cannot creep back up one statement at a time.
+//! database counts the service's turns that send statements (what it sends
+//! after the database has answered: statements sent together are one) while a
+//! post is answered, so that the count cannot creep back up one statement at a
+//! time. The pool's checks of a connection (before lending one idle over a
+//! second, as under a loaded machine's slow posts, and on taking one back) and
+//! the preparing of a statement new to its connection are not counted.
 
 use reqwest::StatusCode;
 
@@ -11,12 +14,11 @@ use crate::helpers::{
     ADMIN, TEST_PG, TestApp, all_chambers, fresh_pg_database, hours_ago, reading, test_pg,
 };
 
-/// What a post takes now (28 before issue 36, then 20): the lock with its
+/// What a post takes now (about 28 before issue 36, then 19): the lock with its
 /// transaction's beginning, the site and the reads gathered ahead as one
 /// statement, the volumes at the lookback's first reading (not known ahead), the
-/// writes as one statement, the commit, and the pool's check of the connection
-/// it takes back, which the answer does not wait for.
-const AT_MOST: u64 = 6;
+/// writes as one statement, the commit.
+const AT_MOST: u64 = 5;
 
 #[tokio::test]
 #[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
@@ -41,9 +43,9 @@ async fn a_post_of_a_reading_takes_a_handful_of_round_trips_to_postgresql() {
             client_id: Some(format!("tablet-{k}")),
             ..post
         };
-        let before = proxy.turns();
+        let before = proxy.statements();
         let answer = app.post_reading(ADMIN, &post).await;
-        fewest = fewest.min(proxy.turns() - before);
+        fewest = fewest.min(proxy.statements() - before);
         assert_eq!(answer.status, StatusCode::CREATED, "{}", answer.body);
     }
     assert!(

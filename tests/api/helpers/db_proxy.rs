@@ -2,8 +2,11 @@
 //! another machine: each packet is held `delay` each way (pipelined, as a network
 //! does, not one at a time), and the client's turns are counted: a turn is what
 //! the client sends after the database has answered, so a round trip that it
-//! waits for is one turn, and statements sent together are one. The history
-//! benchmark (`examples/history.rs`, by path) and the round-trip test use it.
+//! waits for is one turn, and statements sent together are one. A turn that
+//! sends a statement to run is counted apart too: not the pool's checks of a
+//! connection (a bare `Sync`) nor the preparing of a statement new to its
+//! connection (a `Parse`, once a connection). The history benchmark
+//! (`examples/history.rs`, by path) and the round-trip test use it.
 
 #![allow(dead_code)] // the benchmark uses what the tests do not, and back
 
@@ -22,6 +25,7 @@ pub struct DbProxy {
     pub addr: SocketAddr,
     delay_us: Arc<AtomicU64>,
     turns: Arc<AtomicU64>,
+    statements: Arc<AtomicU64>,
 }
 
 impl DbProxy {
@@ -38,10 +42,11 @@ impl DbProxy {
         let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
         let (delay_us, turns) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
-        let (delay, counted) = (delay_us.clone(), turns.clone());
+        let statements = Arc::new(AtomicU64::new(0));
+        let (delay, counted, run) = (delay_us.clone(), turns.clone(), statements.clone());
         tokio::spawn(async move {
             while let Ok((client, _)) = listener.accept().await {
-                let (delay, counted) = (delay.clone(), counted.clone());
+                let (delay, counted, run) = (delay.clone(), counted.clone(), run.clone());
                 tokio::spawn(async move {
                     let Ok(server) = TcpStream::connect(upstream).await else {
                         return;
@@ -54,13 +59,17 @@ impl DbProxy {
                     let answered = Arc::new(AtomicBool::new(true));
                     let asked = {
                         let (answered, counted) = (answered.clone(), counted.clone());
-                        pass(from_client, to_server, delay.clone(), move || {
+                        pass(from_client, to_server, delay.clone(), move |packet| {
                             if answered.swap(false, Ordering::Relaxed) {
                                 counted.fetch_add(1, Ordering::Relaxed);
+                                // A simple query, or the binding of a prepared one.
+                                if matches!(packet.first(), Some(b'Q' | b'B')) {
+                                    run.fetch_add(1, Ordering::Relaxed);
+                                }
                             }
                         })
                     };
-                    let answers = pass(from_server, to_client, delay, move || {
+                    let answers = pass(from_server, to_client, delay, move |_| {
                         answered.store(true, Ordering::Relaxed)
                     });
                     tokio::select! {
@@ -74,6 +83,7 @@ impl DbProxy {
             addr,
             delay_us,
             turns,
+            statements,
         }
     }
 
@@ -95,21 +105,26 @@ impl DbProxy {
     pub fn turns(&self) -> u64 {
         self.turns.load(Ordering::Relaxed)
     }
+
+    /// The turns so far that sent a statement to run, on every connection.
+    pub fn statements(&self) -> u64 {
+        self.statements.load(Ordering::Relaxed)
+    }
 }
 
 /// Copies `from` to `to`, each packet `delay` after it arrived; `seen` is called
-/// as one arrives.
+/// with each as it arrives.
 async fn pass(
     mut from: OwnedReadHalf,
     mut to: OwnedWriteHalf,
     delay_us: Arc<AtomicU64>,
-    seen: impl Fn(),
+    seen: impl Fn(&[u8]),
 ) {
     let (held, mut due) = mpsc::unbounded_channel::<(Instant, Vec<u8>)>();
     let read = async move {
         let mut buf = vec![0; 64 * 1024];
         while let Ok(n @ 1..) = from.read(&mut buf).await {
-            seen();
+            seen(&buf[..n]);
             let at = Instant::now() + Duration::from_micros(delay_us.load(Ordering::Relaxed));
             if held.send((at, buf[..n].to_vec())).is_err() {
                 break;
