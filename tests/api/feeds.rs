@@ -42,7 +42,7 @@ fn chamber_ids() -> Vec<String> {
 
 /// The readings as one CSV file in the export's format (a chamber left out is an
 /// empty cell).
-fn csv_of(readings: &[NewReading]) -> String {
+pub(crate) fn csv_of(readings: &[NewReading]) -> String {
     let chambers = chamber_ids();
     let mut csv = format!(
         "taken_at,depth_m,tilt_ns_deg,tilt_ew_deg,{},client_id\n",

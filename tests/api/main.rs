@@ -27,6 +27,7 @@ mod full_disk;
 mod fuzz;
 mod headers;
 mod history;
+mod import_round_trips;
 mod layers;
 mod model;
 mod model_runs;

@@ -8,6 +8,7 @@
 //! process on the database sees, and everything else a write touches is either
 //! the site's own rows or rows keyed by fresh ids.
 
+pub(super) mod bulk;
 mod copy;
 mod outage;
 

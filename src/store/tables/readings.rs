@@ -7,10 +7,10 @@ use crate::domain::reading::{
 };
 use crate::domain::site::Site;
 use crate::domain::time::time_text;
-use crate::store::parse_time;
 use crate::store::rows::{Filter, ReadingRow, order_key, readings_of};
 use crate::store::sql::{Conn, Dialect, Elements, Query, Sql, SqlWrite, sql};
 use crate::store::{ReadingReads, ReadingWrites, StoreError, StoreResult};
+use crate::store::{parse_time, postgres};
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 
@@ -23,8 +23,9 @@ const VOLUME_AFTER: &str = "FROM reading_volumes v
      WHERE v.site_id = $1 AND v.chamber_id = c.value AND v.taken_at_us > $3 AND v.void = 0
      ORDER BY v.taken_at_us, v.reading_id LIMIT 1";
 
-/// Rows per INSERT of `readings` and of `reading_volumes`, each a JSON array of
-/// rows bound as one value: SQLite looks each `$N` of a statement up by name
+/// Rows per INSERT of `readings` and of `reading_volumes` on SQLite (PostgreSQL
+/// has a bulk path of its own, `postgres::bulk`), each a JSON array of rows
+/// bound as one value: SQLite looks each `$N` of a statement up by name
 /// among those before it, so that a statement of thousands of bound values cost
 /// the square of them (7 s for 4,000 volumes in a debug build). A year of
 /// 10-minute readings with 16 chambers is about 60 statements.
@@ -347,6 +348,14 @@ impl<S: SqlWrite> ReadingWrites for S {
         received_at: DateTime<FixedOffset>,
         recorded_by: &str,
     ) -> StoreResult<Vec<i64>> {
+        let counted = rows.iter().filter(|(_, void)| void.is_none()).count();
+        // A post's one reading stays two statements: a `COPY` is two round trips.
+        if let (Conn::Postgres(conn), 2..) = (self.conn(), rows.len()) {
+            let ids =
+                postgres::bulk::insert_readings(conn, site, rows, received_at, recorded_by).await?;
+            count(self, site.id.as_str(), counted as i64).await?;
+            return Ok(ids);
+        }
         let received_at = time_text(&received_at);
         let mut ids = Vec::with_capacity(rows.len());
         for chunk in rows.chunks(READINGS_PER_INSERT) {
@@ -417,7 +426,6 @@ impl<S: SqlWrite> ReadingWrites for S {
                 insert.execute(self.conn()).await?;
             }
         }
-        let counted = rows.iter().filter(|(_, void)| void.is_none()).count();
         count(self, site.id.as_str(), counted as i64).await?;
         Ok(ids)
     }

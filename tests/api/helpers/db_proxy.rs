@@ -8,8 +8,8 @@
 #![allow(dead_code)] // the benchmark uses what the tests do not, and back
 
 use std::net::SocketAddr;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -22,6 +22,8 @@ pub struct DbProxy {
     pub addr: SocketAddr,
     delay_us: Arc<AtomicU64>,
     turns: Arc<AtomicU64>,
+    /// Each connection's turns, in the order they were made.
+    connections: Arc<Mutex<Vec<Arc<AtomicU64>>>>,
 }
 
 impl DbProxy {
@@ -38,10 +40,13 @@ impl DbProxy {
         let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
         let (delay_us, turns) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
-        let (delay, counted) = (delay_us.clone(), turns.clone());
+        let connections = Arc::new(Mutex::new(Vec::new()));
+        let (delay, counted, made) = (delay_us.clone(), turns.clone(), connections.clone());
         tokio::spawn(async move {
             while let Ok((client, _)) = listener.accept().await {
                 let (delay, counted) = (delay.clone(), counted.clone());
+                let its_own = Arc::new(AtomicU64::new(0));
+                made.lock().unwrap().push(its_own.clone());
                 tokio::spawn(async move {
                     let Ok(server) = TcpStream::connect(upstream).await else {
                         return;
@@ -57,6 +62,7 @@ impl DbProxy {
                         pass(from_client, to_server, delay.clone(), move || {
                             if answered.swap(false, Ordering::Relaxed) {
                                 counted.fetch_add(1, Ordering::Relaxed);
+                                its_own.fetch_add(1, Ordering::Relaxed);
                             }
                         })
                     };
@@ -74,6 +80,7 @@ impl DbProxy {
             addr,
             delay_us,
             turns,
+            connections,
         }
     }
 
@@ -94,6 +101,15 @@ impl DbProxy {
     /// The clients' turns so far, on every connection.
     pub fn turns(&self) -> u64 {
         self.turns.load(Ordering::Relaxed)
+    }
+
+    /// Each connection's turns so far, in the order the connections were made.
+    pub fn turns_by_connection(&self) -> Vec<u64> {
+        let connections = self.connections.lock().unwrap();
+        connections
+            .iter()
+            .map(|c| c.load(Ordering::Relaxed))
+            .collect()
     }
 }
 

@@ -1,0 +1,149 @@
+//! An import's readings and volumes on PostgreSQL, in a few round trips
+//! whatever its size (issue 36): the readings as arrays bound in binary
+//! (`UNNEST`), [`READINGS_PER_INSERT`] a statement, and every volume of the
+//! import in one `COPY`, streamed as it is written. The JSON rows the shared
+//! statement binds cost PostgreSQL a parse of each row's text and six `->>`
+//! a volume (most of a year's import).
+
+use std::fmt::Write as _;
+
+use chrono::{DateTime, FixedOffset};
+use sqlx::PgConnection;
+
+use crate::domain::reading::{NewReading, Void};
+use crate::domain::site::Site;
+use crate::domain::time::time_text;
+use crate::store::StoreResult;
+
+/// Readings a statement: ten arrays of them bound, their ids answered.
+const READINGS_PER_INSERT: usize = 10_000;
+/// Bytes of `COPY` text sent at a time (about 20,000 volumes).
+const COPY_SEND: usize = 1 << 20;
+
+/// Inserts `rows` (each with its void, if void) as readings of `site`, and their
+/// volumes; answers their ids in the order of `rows`.
+pub(in crate::store) async fn insert_readings(
+    conn: &mut PgConnection,
+    site: &Site,
+    rows: &[(&NewReading, Option<&Void>)],
+    received_at: DateTime<FixedOffset>,
+    recorded_by: &str,
+) -> StoreResult<Vec<i64>> {
+    let received_at = time_text(&received_at);
+    let mut ids = Vec::with_capacity(rows.len());
+    for chunk in rows.chunks(READINGS_PER_INSERT) {
+        let text = |f: fn(&NewReading) -> Option<&str>| -> Vec<Option<String>> {
+            chunk.iter().map(|(r, _)| f(r).map(String::from)).collect()
+        };
+        let void = |f: fn(&Void) -> String| -> Vec<Option<String>> {
+            chunk.iter().map(|(_, v)| v.map(f)).collect()
+        };
+        let number =
+            |f: fn(&NewReading) -> f64| -> Vec<f64> { chunk.iter().map(|(r, _)| f(r)).collect() };
+        let taken_at: Vec<String> = chunk.iter().map(|(r, _)| time_text(&r.taken_at)).collect();
+        let taken_at_us: Vec<i64> = chunk
+            .iter()
+            .map(|(r, _)| r.taken_at.timestamp_micros())
+            .collect();
+        // Numbered as they are selected, in the order of `rows`; RETURNING's
+        // own order is not promised.
+        let mut chunk_ids: Vec<i64> = sqlx::query_scalar(
+            "INSERT INTO readings (site_id, site_revision, client_id, taken_at, taken_at_us,
+                                   received_at, depth_m, tilt_ns_deg, tilt_ew_deg, note,
+                                   recorded_by, void_at, void_by, void_reason)
+             SELECT $1, $2, u.client_id, u.taken_at, u.taken_at_us, $3, u.depth_m,
+                    u.tilt_ns_deg, u.tilt_ew_deg, u.note, $4, u.void_at, u.void_by, u.void_reason
+             FROM UNNEST($5::text[], $6::text[], $7::int8[], $8::float8[], $9::float8[],
+                         $10::float8[], $11::text[], $12::text[], $13::text[], $14::text[])
+                  WITH ORDINALITY AS u (client_id, taken_at, taken_at_us, depth_m, tilt_ns_deg,
+                                        tilt_ew_deg, note, void_at, void_by, void_reason, n)
+             ORDER BY u.n RETURNING id",
+        )
+        .bind(site.id.as_str())
+        .bind(site.revision)
+        .bind(received_at.as_str())
+        .bind(recorded_by)
+        .bind(text(|r| r.client_id.as_deref()))
+        .bind(taken_at)
+        .bind(taken_at_us)
+        .bind(number(|r| r.depth_m))
+        .bind(number(|r| r.tilt_ns_deg))
+        .bind(number(|r| r.tilt_ew_deg))
+        .bind(text(|r| r.note.as_deref()))
+        .bind(void(|v| time_text(&v.at)))
+        .bind(void(|v| v.by.clone()))
+        .bind(void(|v| v.reason.clone()))
+        .fetch_all(&mut *conn)
+        .await?;
+        chunk_ids.sort_unstable();
+        ids.extend(chunk_ids);
+    }
+    copy_volumes(conn, site, rows, &ids).await?;
+    Ok(ids)
+}
+
+/// Every volume of `rows` (stored as `ids`) in one `COPY`.
+async fn copy_volumes(
+    conn: &mut PgConnection,
+    site: &Site,
+    rows: &[(&NewReading, Option<&Void>)],
+    ids: &[i64],
+) -> StoreResult<()> {
+    if rows.iter().all(|(r, _)| r.chambers.is_empty()) {
+        return Ok(());
+    }
+    let site_id = copy_text(site.id.as_str());
+    let mut copy = conn
+        .copy_in_raw(
+            "COPY reading_volumes
+                 (reading_id, position, chamber_id, excavated_m3, site_id, taken_at_us, void)
+             FROM STDIN",
+        )
+        .await?;
+    let mut text = String::with_capacity(COPY_SEND + 4096);
+    for ((r, void), id) in rows.iter().zip(ids) {
+        let (at_us, void) = (r.taken_at.timestamp_micros(), i64::from(void.is_some()));
+        for (position, c) in r.chambers.iter().enumerate() {
+            // A float's `Display` is the shortest text that reads back as it.
+            let _ = writeln!(
+                text,
+                "{id}\t{position}\t{}\t{}\t{site_id}\t{at_us}\t{void}",
+                copy_text(&c.id),
+                c.excavated_m3
+            );
+        }
+        if text.len() >= COPY_SEND {
+            copy.send(text.as_bytes()).await?;
+            text.clear();
+        }
+    }
+    if !text.is_empty() {
+        copy.send(text.as_bytes()).await?;
+    }
+    copy.finish().await?;
+    Ok(())
+}
+
+/// `text` as a value of `COPY`'s text format: its backslashes, tabs and line
+/// ends escaped.
+fn copy_text(text: &str) -> std::borrow::Cow<'_, str> {
+    if !text.contains(['\\', '\t', '\n', '\r']) {
+        return text.into();
+    }
+    text.replace('\\', "\\\\")
+        .replace('\t', "\\t")
+        .replace('\n', "\\n")
+        .replace('\r', "\\r")
+        .into()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::copy_text;
+
+    #[test]
+    fn a_copy_value_escapes_what_would_end_it() {
+        assert_eq!(copy_text("C1"), "C1");
+        assert_eq!(copy_text("a\\b\tc\nd\re"), "a\\\\b\\tc\\nd\\re");
+    }
+}
