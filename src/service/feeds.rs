@@ -193,23 +193,26 @@ impl Service {
     async fn import_file(&self, site: &str, path: &Path) -> Result<(), ServiceError> {
         let site_id: SiteId = site.to_string().into();
         let config = self.site(&site_id).await?.config;
-        let text = tokio::fs::read(path)
-            .await
-            .map_err(|e| ServiceError::Internal(e.into()))?;
         let toa5 = path.extension().is_some_and(|e| e == "dat");
-        let parsed: Result<Vec<ImportRow>, ValidationError> = if toa5 {
-            let mapping = config
-                .feeds
-                .as_ref()
-                .and_then(|f| f.toa5.as_ref())
-                .ok_or_else(|| {
-                    ValidationError::new("feeds.toa5", "the site config maps no TOA5 columns")
-                })?;
-            from_toa5(&text[..], mapping)
-        } else {
-            from_csv(&text[..])
+        let mapping = match toa5 {
+            true => Some(config.feeds.and_then(|f| f.toa5).ok_or_else(|| {
+                ValidationError::new("feeds.toa5", "the site config maps no TOA5 columns")
+            })?),
+            false => None,
         };
-        let mut rows = parsed?;
+        // Parsed as it is read, on a thread that may block: the file's text is
+        // never held whole beside its rows, and the async threads go on.
+        let file = std::fs::File::open(path).map_err(|e| ServiceError::Internal(e.into()))?;
+        let parsed = tokio::task::spawn_blocking(move || {
+            let text = std::io::BufReader::with_capacity(1 << 16, file);
+            match &mapping {
+                Some(mapping) => from_toa5(text, mapping),
+                None => from_csv(text),
+            }
+        })
+        .await
+        .map_err(|e| ServiceError::Internal(e.into()))?;
+        let mut rows: Vec<ImportRow> = parsed?;
         // The same content dropped again stores nothing new: a row without a
         // client_id is known by its site and time.
         for row in &mut rows {
