@@ -4,7 +4,9 @@
 //! readings are committed or it is refused for good (kept as rejected); one the
 //! database could not take is tried again, unacknowledged, so that a restart of
 //! the broker or of the service loses nothing. A message delivered again stores
-//! nothing new: its readings' `client_id`s, or `mqtt:<taken_at in UTC>`.
+//! nothing new: its readings' `client_id`s, or `mqtt:<taken_at in UTC>`. Arrays
+//! of one topic waiting behind each other (a backlog published as arrays) are
+//! stored as one import.
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -17,7 +19,7 @@ use tokio::sync::mpsc;
 use tokio_rustls::rustls::ClientConfig;
 use tokio_util::sync::CancellationToken;
 
-use super::{Service, ServiceError, ServiceResult};
+use super::{Service, ServiceError, ServiceResult, feeds};
 use crate::domain::feed::FeedSource;
 use crate::domain::json::{self, JsonError};
 use crate::domain::reading::{ImportRow, NewReading};
@@ -30,6 +32,9 @@ const BY_MQTT: &str = "feed:mqtt";
 /// did not take: doubled from the first to the last.
 const BACKOFF: (Duration, Duration) = (Duration::from_millis(250), Duration::from_secs(10));
 const KEEP_ALIVE: Duration = Duration::from_secs(30);
+/// Arrays waiting on one topic stored as one import, at most (each at most
+/// `max_bytes`): a bound on the import's memory.
+const ARRAYS_TOGETHER: usize = 16;
 
 /// Where the feed subscribes, and as whom.
 #[derive(Clone)]
@@ -116,15 +121,37 @@ impl Service {
             let (service, feed, client, cancel) =
                 (self.clone(), feed.clone(), client.clone(), cancel.clone());
             tokio::spawn(async move {
-                while let Some(message) = tokio::select! {
-                    () = cancel.cancelled() => None,
-                    m = received.recv() => m,
+                let mut next = None;
+                while let Some(first) = match next.take() {
+                    Some(message) => Some(message),
+                    None => tokio::select! {
+                        () = cancel.cancelled() => None,
+                        m = received.recv() => m,
+                    },
                 } {
-                    if !service.take_message(&feed, &message, &cancel).await {
+                    // The arrays of one topic waiting behind it are stored with
+                    // it, as one import: a backlog published as many arrays costs
+                    // one transaction and one model run, not one each.
+                    let mut messages = vec![first];
+                    while is_array(&messages[0].payload) && messages.len() < ARRAYS_TOGETHER {
+                        match received.try_recv() {
+                            Ok(m) if m.topic == messages[0].topic && is_array(&m.payload) => {
+                                messages.push(m)
+                            }
+                            Ok(other) => {
+                                next = Some(other);
+                                break;
+                            }
+                            Err(_) => break,
+                        }
+                    }
+                    if !service.take_messages(&feed, &messages, &cancel).await {
                         return;
                     }
-                    if let Err(e) = client.ack(&message).await {
-                        tracing::warn!(error = %e, "an MQTT acknowledgement could not be queued");
+                    for message in &messages {
+                        if let Err(e) = client.ack(message).await {
+                            tracing::warn!(error = %e, "an MQTT acknowledgement could not be queued");
+                        }
                     }
                 }
             })
@@ -188,6 +215,71 @@ impl Service {
         }
     }
 
+    /// Stores arrays of one topic as one import, trying again while the
+    /// database cannot take them; should one be refused for good, each is
+    /// taken alone, so that only that one is rejected. `false` when cancelled
+    /// before they were done.
+    async fn take_messages(
+        &self,
+        feed: &MqttFeed,
+        messages: &[Publish],
+        cancel: &CancellationToken,
+    ) -> bool {
+        let [first, _, ..] = messages else {
+            return match messages.first() {
+                Some(message) => self.take_message(feed, message, cancel).await,
+                None => true,
+            };
+        };
+        let site = feed.site_of(&first.topic).unwrap_or_default();
+        let mut backoff = Backoff::new();
+        loop {
+            match self.store_arrays(site, messages).await {
+                Ok(()) => break,
+                Err(e) if feeds::passing(&e) => {
+                    let wait = backoff.next();
+                    tracing::warn!(topic = %first.topic, error = %e, retry_in_s = wait.as_secs_f64(), "MQTT messages wait for the database");
+                    tokio::select! {
+                        () = cancel.cancelled() => return false,
+                        () = tokio::time::sleep(wait) => {}
+                    }
+                }
+                Err(_) => {
+                    for message in messages {
+                        if !self.take_message(feed, message, cancel).await {
+                            return false;
+                        }
+                    }
+                    return true;
+                }
+            }
+        }
+        for message in messages {
+            // Counted as stored, as each would be alone.
+            let _ = self
+                .settle(
+                    FeedSource::Mqtt,
+                    site,
+                    &message.topic,
+                    &message.payload,
+                    Ok(()),
+                )
+                .await;
+        }
+        true
+    }
+
+    /// The readings of several arrays of the site's topic, in their order, as
+    /// one import.
+    async fn store_arrays(&self, site: &str, messages: &[Publish]) -> ServiceResult<()> {
+        let mut readings = Vec::new();
+        for message in messages {
+            let array: Vec<NewReading> = json::parse(&message.payload).map_err(invalid)?;
+            readings.extend(array);
+        }
+        self.import_array(site, readings).await
+    }
+
     /// Stores one message, or keeps it as rejected, trying again while the
     /// database cannot take it; `false` when cancelled before it was done.
     async fn take_message(
@@ -226,30 +318,41 @@ impl Service {
                 message: "the topic is not {prefix}/{site}/readings".into(),
             });
         }
-        let site_id: SiteId = site.to_string().into();
-        let array = payload
-            .iter()
-            .find(|b| !b.is_ascii_whitespace())
-            .is_some_and(|&b| b == b'[');
-        if array {
+        if is_array(payload) {
             let readings: Vec<NewReading> = json::parse(payload).map_err(invalid)?;
-            let rows = readings
-                .into_iter()
-                .enumerate()
-                .map(|(i, reading)| ImportRow {
-                    row: i + 1,
-                    reading: known(reading),
-                    void_reason: None,
-                })
-                .collect();
-            self.import_readings(&site_id, rows, BY_MQTT).await?;
+            self.import_array(site, readings).await
         } else {
+            let site_id: SiteId = site.to_string().into();
             let reading: NewReading = json::parse(payload).map_err(invalid)?;
             self.record_reading(&site_id, known(reading), BY_MQTT)
                 .await?;
+            Ok(())
         }
+    }
+
+    /// Readings of the site's topic as an import, numbered from 1.
+    async fn import_array(&self, site: &str, readings: Vec<NewReading>) -> ServiceResult<()> {
+        let site_id: SiteId = site.to_string().into();
+        let rows = readings
+            .into_iter()
+            .enumerate()
+            .map(|(i, reading)| ImportRow {
+                row: i + 1,
+                reading: known(reading),
+                void_reason: None,
+            })
+            .collect();
+        self.import_readings(&site_id, rows, BY_MQTT).await?;
         Ok(())
     }
+}
+
+/// Whether a message is an array of readings (else one reading).
+fn is_array(payload: &[u8]) -> bool {
+    payload
+        .iter()
+        .find(|b| !b.is_ascii_whitespace())
+        .is_some_and(|&b| b == b'[')
 }
 
 /// A reading with its `client_id`, derived from its time when it has none, so

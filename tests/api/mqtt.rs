@@ -295,3 +295,48 @@ async fn a_message_that_arrives_while_the_database_is_down_is_stored_once_it_is_
         .expect(StatusCode::OK);
     assert!(rejected.is_empty(), "{rejected:?}");
 }
+
+#[tokio::test]
+async fn arrays_kept_while_the_service_was_down_are_stored_and_a_refused_one_is_kept_alone() {
+    let broker = Broker::start();
+    let app = TestApp::start_with(|c| c.mqtt.url = Some(broker.url().parse().unwrap())).await;
+    app.create_site().await;
+    subscribed(|| async { app.get(ADMIN, "/api/v1/health").await.body }).await;
+    let stopped = app.stop().await;
+    // Kept by the broker for the service's session, then sent at once when it is
+    // back: the arrays arrive together, and are stored as one import.
+    let readings = stream(30);
+    let mut refused = readings[10..20].to_vec();
+    refused[5].depth_m = 99.0;
+    let arrays = [readings[..10].to_vec(), refused, readings[20..].to_vec()];
+    for array in &arrays {
+        assert!(published(&broker, json(array)).await, "{}", broker.log());
+    }
+    let app = stopped.start_again().await;
+    let rejected: Vec<Rejected> = eventually(Duration::from_secs(20), "one rejected", || async {
+        let rejected: Vec<Rejected> = app
+            .get(ADMIN, &format!("/api/v1/sites/{SITE}/rejected"))
+            .await
+            .expect(StatusCode::OK);
+        (rejected.len() == 1).then_some(rejected)
+    })
+    .await;
+    assert_eq!(
+        rejected[0].error["code"], "invalid",
+        "{:?}",
+        rejected[0].error
+    );
+    assert!(json(&arrays[1]).starts_with(&rejected[0].payload));
+    let stored = eventually(Duration::from_secs(20), "20 readings", || async {
+        let stored = app.readings().await;
+        (stored.len() == 20).then_some(stored)
+    })
+    .await;
+    let taken: Vec<_> = stored.iter().map(|r| r.taken_at).collect();
+    let sent: Vec<_> = readings[..10]
+        .iter()
+        .chain(&readings[20..])
+        .map(|r| r.taken_at)
+        .collect();
+    assert_eq!(taken, sent, "the arrays either side of the refused one");
+}
