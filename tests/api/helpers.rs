@@ -366,6 +366,17 @@ pub async fn fresh_pg_database(cluster: &str) -> String {
     url.to_string()
 }
 
+/// A server on a fresh database of the `CAISSON_WATCH_TEST_PG` cluster, behind
+/// a proxy that counts its round trips, with the test site made.
+pub async fn behind_a_db_proxy() -> (db_proxy::DbProxy, TestApp) {
+    let cluster = test_pg().unwrap_or_else(|| panic!("{TEST_PG} names no PostgreSQL cluster"));
+    let db = fresh_pg_database(&cluster).await;
+    let proxy = db_proxy::DbProxy::start(&db).await;
+    let app = TestApp::start_on(&proxy.url(&db), |_| {}).await;
+    app.create_site().await;
+    (proxy, app)
+}
+
 /// The `sqlite://` URL of the database file at `path`.
 pub fn sqlite_url(path: &Path) -> String {
     format!("sqlite://{}", path.to_str().unwrap())

@@ -9,10 +9,7 @@
 use reqwest::StatusCode;
 
 use crate::feeds::csv_of;
-use crate::helpers::db_proxy::DbProxy;
-use crate::helpers::{
-    ADMIN, SITE, TEST_PG, TestApp, all_chambers, fresh_pg_database, hours_ago, reading, test_pg,
-};
+use crate::helpers::{ADMIN, SITE, all_chambers, behind_a_db_proxy, hours_ago, reading};
 use caisson_watch::domain::reading::{Imported, NewReading};
 
 /// Rows imported: 500 hours of 10-minute readings, which pass 41 shift ends.
@@ -25,11 +22,7 @@ const BESIDES_THE_ROWS: u64 = 30;
 #[tokio::test]
 #[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
 async fn an_import_takes_at_most_a_round_trip_per_hundred_rows_to_postgresql() {
-    let cluster = test_pg().unwrap_or_else(|| panic!("{TEST_PG} names no PostgreSQL cluster"));
-    let db = fresh_pg_database(&cluster).await;
-    let proxy = DbProxy::start(&db).await;
-    let app = TestApp::start_on(&proxy.url(&db), |_| {}).await;
-    app.create_site().await;
+    let (proxy, app) = behind_a_db_proxy().await;
     // Posts first, so that the import has neighbours, a prediction and a record
     // of forecasts to score the shifts it passes against.
     for k in 0..3 {

@@ -6,10 +6,7 @@
 
 use reqwest::StatusCode;
 
-use crate::helpers::db_proxy::DbProxy;
-use crate::helpers::{
-    ADMIN, TEST_PG, TestApp, all_chambers, fresh_pg_database, hours_ago, reading, test_pg,
-};
+use crate::helpers::{ADMIN, all_chambers, behind_a_db_proxy, hours_ago, reading};
 
 /// What a post takes now (28 before issue 36): the lock with its transaction's
 /// beginning, each read and write a statement, the commit. Issue 36 aims at 6:
@@ -19,11 +16,7 @@ const AT_MOST: u64 = 20;
 #[tokio::test]
 #[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
 async fn a_post_of_a_reading_takes_a_handful_of_round_trips_to_postgresql() {
-    let cluster = test_pg().unwrap_or_else(|| panic!("{TEST_PG} names no PostgreSQL cluster"));
-    let db = fresh_pg_database(&cluster).await;
-    let proxy = DbProxy::start(&db).await;
-    let app = TestApp::start_on(&proxy.url(&db), |_| {}).await;
-    app.create_site().await;
+    let (proxy, app) = behind_a_db_proxy().await;
     // A history first, so that a post has neighbours, a prediction and a record.
     for k in 0..3 {
         app.record(&reading(hours_ago(10.0 - k as f64), 5.0 + 0.1 * k as f64))
