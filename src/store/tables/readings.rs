@@ -8,10 +8,10 @@ use crate::domain::reading::{
 };
 use crate::domain::site::Site;
 use crate::domain::time::time_text;
-use crate::store::parse_time;
 use crate::store::rows::{Filter, ReadingRow, order_key, readings_of};
 use crate::store::sql::{Conn, Dialect, Elements, Query, Sql, SqlWrite, sql};
 use crate::store::{HistoryWrites, ReadingReads, ReadingWrites, StoreError, StoreResult};
+use crate::store::{parse_time, postgres};
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 
@@ -27,8 +27,9 @@ const VOLUME_AFTER: &str = "FROM reading_volumes v
 /// The id the next reading inserted is to have, asked ahead (PostgreSQL).
 const NEXT_READING_ID: &str = "SELECT nextval(pg_get_serial_sequence('readings', 'id'))";
 
-/// Rows per INSERT of `readings` and of `reading_volumes`, each a JSON array of
-/// rows bound as one value: SQLite looks each `$N` of a statement up by name
+/// Rows per INSERT of `readings` and of `reading_volumes` on SQLite (PostgreSQL
+/// has a bulk path of its own, `postgres::bulk`), each a JSON array of rows
+/// bound as one value: SQLite looks each `$N` of a statement up by name
 /// among those before it, so that a statement of thousands of bound values cost
 /// the square of them (7 s for 4,000 volumes in a debug build). A year of
 /// 10-minute readings with 16 chambers is about 60 statements.
@@ -427,6 +428,18 @@ impl<S: SqlWrite> ReadingWrites for S {
         received_at: DateTime<FixedOffset>,
         recorded_by: &str,
     ) -> StoreResult<Vec<i64>> {
+        let counted = rows.iter().filter(|(_, void)| void.is_none()).count();
+        // A post's one reading stays two statements: a `COPY` is two round trips.
+        if let (Conn::Postgres(conn, batch), 2..) = (self.conn(), rows.len()) {
+            // What the transaction holds goes first (`store::batch`).
+            if let Some(batch) = batch {
+                batch.before_write(conn).await?;
+            }
+            let ids =
+                postgres::bulk::insert_readings(conn, site, rows, received_at, recorded_by).await?;
+            count(self, site.id.as_str(), counted as i64).await?;
+            return Ok(ids);
+        }
         let received_at = time_text(&received_at);
         let mut ids = Vec::with_capacity(rows.len());
         for chunk in rows.chunks(READINGS_PER_INSERT) {
@@ -497,7 +510,6 @@ impl<S: SqlWrite> ReadingWrites for S {
                 insert.execute(self.conn()).await?;
             }
         }
-        let counted = rows.iter().filter(|(_, void)| void.is_none()).count();
         count(self, site.id.as_str(), counted as i64).await?;
         Ok(ids)
     }

@@ -11,8 +11,8 @@
 #![allow(dead_code)] // the benchmark uses what the tests do not, and back
 
 use std::net::SocketAddr;
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -26,6 +26,8 @@ pub struct DbProxy {
     delay_us: Arc<AtomicU64>,
     turns: Arc<AtomicU64>,
     statements: Arc<AtomicU64>,
+    /// Each connection's turns, in the order they were made.
+    connections: Arc<Mutex<Vec<Arc<AtomicU64>>>>,
 }
 
 impl DbProxy {
@@ -43,10 +45,18 @@ impl DbProxy {
         let addr = listener.local_addr().unwrap();
         let (delay_us, turns) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
         let statements = Arc::new(AtomicU64::new(0));
-        let (delay, counted, run) = (delay_us.clone(), turns.clone(), statements.clone());
+        let connections = Arc::new(Mutex::new(Vec::new()));
+        let (delay, counted, run, made) = (
+            delay_us.clone(),
+            turns.clone(),
+            statements.clone(),
+            connections.clone(),
+        );
         tokio::spawn(async move {
             while let Ok((client, _)) = listener.accept().await {
                 let (delay, counted, run) = (delay.clone(), counted.clone(), run.clone());
+                let its_own = Arc::new(AtomicU64::new(0));
+                made.lock().unwrap().push(its_own.clone());
                 tokio::spawn(async move {
                     let Ok(server) = TcpStream::connect(upstream).await else {
                         return;
@@ -66,6 +76,7 @@ impl DbProxy {
                                 if matches!(packet.first(), Some(b'Q' | b'B')) {
                                     run.fetch_add(1, Ordering::Relaxed);
                                 }
+                                its_own.fetch_add(1, Ordering::Relaxed);
                             }
                         })
                     };
@@ -84,6 +95,7 @@ impl DbProxy {
             delay_us,
             turns,
             statements,
+            connections,
         }
     }
 
@@ -109,6 +121,15 @@ impl DbProxy {
     /// The turns so far that sent a statement to run, on every connection.
     pub fn statements(&self) -> u64 {
         self.statements.load(Ordering::Relaxed)
+    }
+
+    /// Each connection's turns so far, in the order the connections were made.
+    pub fn turns_by_connection(&self) -> Vec<u64> {
+        let connections = self.connections.lock().unwrap();
+        connections
+            .iter()
+            .map(|c| c.load(Ordering::Relaxed))
+            .collect()
     }
 }
 
