@@ -222,7 +222,14 @@ export function showSignIn(message) {
 async function offerSignOn(box) {
   let options;
   try {
-    options = await api('/session/sign-on');
+    // Not through `api`: whether the server has sign-on is no data to mark the
+    // tablet offline by (a sign-out offline leaves nothing kept behind).
+    const res = await fetch('/api/v1/session/sign-on', {
+      headers: { Accept: 'application/json' },
+      cache: 'no-store',
+    });
+    if (!res.ok) return;
+    options = await res.json();
   } catch {
     return;
   }
