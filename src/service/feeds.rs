@@ -222,7 +222,7 @@ impl Service {
                 r.client_id = Some(format!("file:{}", time_text(&utc)));
             }
         }
-        self.import_readings(&site_id, rows, BY_FILE).await?;
+        self.import_readings(&site_id, rows, BY_FILE, None).await?;
         Ok(())
     }
 }

@@ -342,7 +342,7 @@ impl Service {
                 void_reason: None,
             })
             .collect();
-        self.import_readings(&site_id, rows, BY_MQTT).await?;
+        self.import_readings(&site_id, rows, BY_MQTT, None).await?;
         Ok(())
     }
 }

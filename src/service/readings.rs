@@ -9,6 +9,7 @@ use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::access::Caller;
 use crate::domain::alert::{Change, Transition};
 use crate::domain::audit::{Action, AuditEntry};
+use crate::domain::people::UserRef;
 use crate::domain::reading::{
     ImportRow, Imported, NewReading, Position, Reading, ReadingRef, ReadingsPage, Recorded, Void,
     VoidRequest, Voided, VolumeOrder, check_volume_order,
@@ -227,7 +228,8 @@ impl Service {
     /// Imports the rows of a spreadsheet, all or nothing: each is checked as a posted
     /// reading is, against the stored readings and the rows before it, and a
     /// refusal names its row; a row whose `client_id` is stored already is skipped,
-    /// one with a void reason is stored void. The rows are checked in memory
+    /// one with a void reason is stored void, by `by` and the person behind it
+    /// (`user`, `None` for a feed). The rows are checked in memory
     /// against the stored volumes around them, read once, and stored with
     /// multi-row statements; the prediction is run once, for the latest of them,
     /// and stored in the same transaction.
@@ -236,15 +238,17 @@ impl Service {
         site_id: &SiteId,
         rows: Vec<ImportRow>,
         by: &str,
+        user: Option<&UserRef>,
     ) -> ServiceResult<Imported> {
         for row in &rows {
             row.check_texts()?;
         }
         let (service, site_id, by) = (self.clone(), site_id.clone(), by.to_string());
+        let user = user.cloned();
         self.detached(async move {
             let (site, mut write) = service.begin(&site_id).await?;
             let now = time::now();
-            let batch = checked_rows(write.reads(), &site, &rows, now, &by).await?;
+            let batch = checked_rows(write.reads(), &site, &rows, now, (&by, &user)).await?;
             // The model must not run in a write transaction (see `void_reading`): it
             // runs first, with the rows that will count as pending readings.
             let counted: Vec<&NewReading> = batch
@@ -431,7 +435,7 @@ async fn checked_rows<'r>(
     site: &Site,
     rows: &'r [ImportRow],
     now: DateTime<FixedOffset>,
-    by: &str,
+    (by, user): (&str, &Option<UserRef>),
 ) -> ServiceResult<Vec<(&'r ImportRow, Option<Void>)>> {
     let client_ids: Vec<&str> = rows
         .iter()
@@ -457,8 +461,7 @@ async fn checked_rows<'r>(
                 .checked_reason()
                 .map_err(|e| row.invalid(e.into()))?
                 .to_string(),
-                // The file's void is the importer's; its audit entry names them.
-                user: None,
+                user: user.clone(),
             }),
             None => None,
         };

@@ -153,6 +153,27 @@ async fn each_act_names_the_person_signed_in_or_owning_the_token_and_by_says_how
         voiders,
         [("user:wang", Some("wang")), (token_id, Some("wang"))]
     );
+    // Rows imported void are their importer's voids too (two: PostgreSQL's bulk
+    // path takes more than one).
+    let csv = format!(
+        "taken_at,depth_m,tilt_ns_deg,tilt_ew_deg,void_reason\n\
+         {},4.0,0,0,typed twice\n{},4.0,0,0,typed twice\n",
+        hours_ago(0.3).to_rfc3339(),
+        hours_ago(0.2).to_rfc3339()
+    );
+    let imported = app.post_csv(token, &site_path("/readings"), &csv).await;
+    assert_eq!(imported.status, StatusCode::CREATED, "{}", imported.body);
+    let readings: Vec<Reading> = app
+        .get(ADMIN, &site_path("/readings"))
+        .await
+        .expect(StatusCode::OK);
+    let imported_voids: Vec<_> = readings
+        .iter()
+        .filter_map(|r| r.void.as_ref())
+        .filter(|v| v.reason == "typed twice")
+        .map(|v| (v.by.as_str(), named(&v.user)))
+        .collect();
+    assert_eq!(imported_voids, [(token_id, Some("wang")); 2]);
     app.record(&tilted(0.0)).await;
     let alerts: Alerts = app
         .get(ADMIN, &site_path("/alerts"))

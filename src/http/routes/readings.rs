@@ -86,7 +86,10 @@ async fn post_reading(
         }
         JsonOrCsv::Csv(file) => {
             let rows = import_rows(file, app.import_limit_bytes).await?;
-            let imported = app.service.import_readings(&site, rows, auth.by()).await?;
+            let imported = app
+                .service
+                .import_readings(&site, rows, auth.by(), auth.caller().user.as_ref())
+                .await?;
             Ok((
                 StatusCode::CREATED,
                 Json(Posted::Imported(Box::new(imported))),

@@ -35,8 +35,8 @@ pub(in crate::store) async fn insert_readings(
         let text = |f: fn(&NewReading) -> Option<&str>| -> Vec<Option<String>> {
             chunk.iter().map(|(r, _)| f(r).map(String::from)).collect()
         };
-        let void = |f: fn(&Void) -> String| -> Vec<Option<String>> {
-            chunk.iter().map(|(_, v)| v.map(f)).collect()
+        let void = |f: fn(&Void) -> Option<String>| -> Vec<Option<String>> {
+            chunk.iter().map(|(_, v)| v.and_then(f)).collect()
         };
         let number =
             |f: fn(&NewReading) -> f64| -> Vec<f64> { chunk.iter().map(|(r, _)| f(r)).collect() };
@@ -50,13 +50,17 @@ pub(in crate::store) async fn insert_readings(
         let mut chunk_ids: Vec<i64> = sqlx::query_scalar(
             "INSERT INTO readings (site_id, site_revision, client_id, taken_at, taken_at_us,
                                    received_at, depth_m, tilt_ns_deg, tilt_ew_deg, note,
-                                   recorded_by, void_at, void_by, void_reason)
+                                   recorded_by, void_at, void_by, void_reason, void_user_id,
+                                   void_user_name)
              SELECT $1, $2, u.client_id, u.taken_at, u.taken_at_us, $3, u.depth_m,
-                    u.tilt_ns_deg, u.tilt_ew_deg, u.note, $4, u.void_at, u.void_by, u.void_reason
+                    u.tilt_ns_deg, u.tilt_ew_deg, u.note, $4, u.void_at, u.void_by, u.void_reason,
+                    u.void_user_id, u.void_user_name
              FROM UNNEST($5::text[], $6::text[], $7::int8[], $8::float8[], $9::float8[],
-                         $10::float8[], $11::text[], $12::text[], $13::text[], $14::text[])
+                         $10::float8[], $11::text[], $12::text[], $13::text[], $14::text[],
+                         $15::text[], $16::text[])
                   WITH ORDINALITY AS u (client_id, taken_at, taken_at_us, depth_m, tilt_ns_deg,
-                                        tilt_ew_deg, note, void_at, void_by, void_reason, n)
+                                        tilt_ew_deg, note, void_at, void_by, void_reason,
+                                        void_user_id, void_user_name, n)
              ORDER BY u.n RETURNING id",
         )
         .bind(site.id.as_str())
@@ -70,9 +74,11 @@ pub(in crate::store) async fn insert_readings(
         .bind(number(|r| r.tilt_ns_deg))
         .bind(number(|r| r.tilt_ew_deg))
         .bind(text(|r| r.note.as_deref()))
-        .bind(void(|v| time_text(&v.at)))
-        .bind(void(|v| v.by.clone()))
-        .bind(void(|v| v.reason.clone()))
+        .bind(void(|v| Some(time_text(&v.at))))
+        .bind(void(|v| Some(v.by.clone())))
+        .bind(void(|v| Some(v.reason.clone())))
+        .bind(void(|v| v.user.as_ref().map(|u| u.id.clone())))
+        .bind(void(|v| v.user.as_ref().map(|u| u.name.clone())))
         .fetch_all(&mut *conn)
         .await?;
         chunk_ids.sort_unstable();

@@ -457,18 +457,22 @@ impl<S: SqlWrite> ReadingWrites for S {
                         void.map(|v| time_text(&v.at)),
                         void.map(|v| v.by.as_str()),
                         void.map(|v| v.reason.as_str()),
+                        void.and_then(|v| v.user.as_ref()).map(|u| u.id.as_str()),
+                        void.and_then(|v| v.user.as_ref()).map(|u| u.name.as_str()),
                     ])
                 })
                 .collect();
             let mut insert = sql(
                 "INSERT INTO readings (site_id, site_revision, client_id, taken_at, taken_at_us,
                                        received_at, depth_m, tilt_ns_deg, tilt_ew_deg, note,
-                                       recorded_by, void_at, void_by, void_reason)
+                                       recorded_by, void_at, void_by, void_reason,
+                                       void_user_id, void_user_name)
                  SELECT $1, $2, r.value ->> 0, r.value ->> 1, CAST(r.value ->> 2 AS BIGINT), $3,
                         CAST(r.value ->> 3 AS DOUBLE PRECISION),
                         CAST(r.value ->> 4 AS DOUBLE PRECISION),
                         CAST(r.value ->> 5 AS DOUBLE PRECISION), r.value ->> 6, $4,
-                        r.value ->> 7, r.value ->> 8, r.value ->> 9
+                        r.value ->> 7, r.value ->> 8, r.value ->> 9, r.value ->> 10,
+                        r.value ->> 11
                  FROM ",
             )
             .bind(site.id.as_str())
