@@ -24,7 +24,10 @@ if [ "${1:-}" = install ]; then
     exit 0
 fi
 
-cargo build --quiet --bin caisson-watch
+# The binary as `cargo test` builds it (its dependencies' features unified with
+# the tests'): after CI's test passes nothing is built again, where a plain
+# `cargo build` would build it anew with other features (2.5 minutes).
+cargo test --quiet --no-run --test api
 bin="$target_dir/debug/caisson-watch"
 
 work="$(mktemp -d)"
