@@ -5,15 +5,17 @@
 //! the model no digging to run, and the default plan then says the caisson stays
 //! where it is. Without volumes the next shift is the sinking rate of the recent
 //! record carried forward, up to the design depth. The rate is a blend of
-//! [`CANDIDATES`]: exponentially weighted mean rates with half-lives from half a
-//! shift to sixteen, and the median of the last five shifts' sinking (which a stop
-//! or a sudden drop in one shift does not move), each weighted by how well it would
-//! have forecast the site's own last ten shifts (the inverse of its mean absolute
-//! error, plus a millimetre): a crew that keeps its pace is followed closely, one
-//! whose pace changes at random is forecast nearer its mean. Chosen by measured
-//! skill (docs/MODEL.md, "Forecasts"): on a real caisson's record and on the
-//! model's own streams it beat the last shift repeated, the mean of three shifts,
-//! fixed windows and each single candidate.
+//! [`CANDIDATES`]: exponentially weighted mean rates with half-lives from an eighth
+//! of a shift to sixteen, the medians of the last five and nine shifts' sinking
+//! (which a stop or a sudden drop in one shift does not move) and a Theil–Sen line
+//! through the last eight, each weighted by how well it would have forecast the
+//! site's own last ten shifts (the inverse of its mean absolute error, the latest
+//! shifts counting most, plus a millimetre): a crew that keeps its pace is followed
+//! closely, one whose pace changes at random is forecast nearer its mean. Chosen by
+//! measured skill (docs/MODEL.md, "Forecasts"): on a real caisson's record and on
+//! the model's own streams it beat the last shift repeated, the mean of three
+//! shifts, fixed windows, each single candidate, and state-space and stacked
+//! forecasts.
 //!
 //! **The record.** Shifts begin every `shift_hours` from `shift_origin` (the first
 //! reading's time when absent). A shift's forecast is the one in force at its
@@ -56,20 +58,30 @@ enum Candidate {
     HalfLife(f64),
     /// The median of the last shifts' changes, per hour.
     MedianOfShifts(usize),
+    /// The Theil–Sen line through the last shifts' changes, half a step on.
+    TheilSenOfShifts(usize),
 }
 
-/// The rates blended: half-lives from the last half shift to a long-run mean, and
-/// the median of five shifts, robust to one shift's stop or drop.
-const CANDIDATES: [Candidate; 6] = [
+/// The rates blended: half-lives from the last eighth of a shift (a caisson that
+/// sinks smoothly keeps its latest pace) to a long-run mean, the medians of five
+/// and nine shifts (robust to one shift's stop or drop), and a robust line through
+/// eight shifts (a pace that changes steadily).
+const CANDIDATES: [Candidate; 9] = [
+    Candidate::HalfLife(0.125),
     Candidate::HalfLife(0.5),
     Candidate::HalfLife(1.0),
     Candidate::HalfLife(2.0),
     Candidate::HalfLife(4.0),
     Candidate::HalfLife(16.0),
     Candidate::MedianOfShifts(5),
+    Candidate::MedianOfShifts(9),
+    Candidate::TheilSenOfShifts(8),
 ];
 /// How many past shifts each candidate is judged on.
 const JUDGED_SHIFTS: usize = 10;
+/// A judged shift's error counts half as much every this many shifts back: a
+/// crew's pace changes, and the candidate that fits it with it.
+const JUDGED_HALF_LIFE: f64 = 3.0;
 /// Fewer past shifts than this judge nothing: one shift's half-life alone.
 const JUDGED_AT_LEAST: usize = 3;
 /// Added to each candidate's mean error (m): a perfect record is not infinitely sure.
@@ -104,7 +116,7 @@ impl Trend {
         };
         let shift_us = (shift_h * 3.6e9) as i64;
         let mut errors = [0.0; CANDIDATES.len()];
-        let mut judged = 0;
+        let (mut judged, mut weight) = (0, 0.0);
         for k in 1..=JUDGED_SHIFTS as i64 {
             let start = latest.taken_at_us - k * shift_us;
             if start - shift_us < first.taken_at_us {
@@ -112,15 +124,18 @@ impl Trend {
             }
             let known = &history[..history.partition_point(|o| o.taken_at_us <= start)];
             let actual = change_along(history, start, start + shift_us).depth_m_per_h;
+            let w = 0.5_f64.powf((k - 1) as f64 / JUDGED_HALF_LIFE);
             for (error, candidate) in errors.iter_mut().zip(CANDIDATES) {
-                *error += (candidate.rates(known, shift_h).depth_m_per_h - actual).abs() * shift_h;
+                *error +=
+                    w * (candidate.rates(known, shift_h).depth_m_per_h - actual).abs() * shift_h;
             }
             judged += 1;
+            weight += w;
         }
         if judged < JUDGED_AT_LEAST {
             return Self::weighted(history, shift_h);
         }
-        let weights = errors.map(|e| 1.0 / (e / judged as f64 + ERROR_FLOOR_M));
+        let weights = errors.map(|e| 1.0 / (e / weight + ERROR_FLOOR_M));
         let total: f64 = weights.iter().sum();
         CANDIDATES
             .iter()
@@ -137,11 +152,48 @@ impl Trend {
     /// `history` (oldest first) covers, per hour; the last shift's weighted rates
     /// where it covers none. A caisson does not rise.
     fn median_of_shifts(history: &[Observed], shifts: usize, shift_h: f64) -> Self {
+        Self::of_shifts(history, shifts, shift_h, median)
+    }
+
+    /// The Theil–Sen line (the median of the pairwise slopes, the median
+    /// intercept) through the changes over the last `shifts` shifts of `shift_h`
+    /// that `history` covers, per hour, half a shift past the latest: a steady
+    /// change of pace is followed, damped, and no one shift tilts the line. Their
+    /// median below three shifts.
+    fn theil_sen_of_shifts(history: &[Observed], shifts: usize, shift_h: f64) -> Self {
+        Self::of_shifts(history, shifts, shift_h, |rates| {
+            let n = rates.len();
+            if n < 3 {
+                return median(rates);
+            }
+            let slopes: Vec<f64> = (0..n)
+                .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+                .map(|(i, j)| (rates[j] - rates[i]) / (j - i) as f64)
+                .collect();
+            let slope = median(&slopes);
+            let offsets: Vec<f64> = rates
+                .iter()
+                .enumerate()
+                .map(|(i, r)| r - slope * i as f64)
+                .collect();
+            median(&offsets) + slope * (n as f64 - 0.5)
+        })
+    }
+
+    /// `fit` of each rate's series over the last `shifts` shifts of `shift_h`
+    /// that `history` (oldest first) covers, oldest first; the last shift's
+    /// weighted rates where it covers none. A caisson does not rise.
+    fn of_shifts(
+        history: &[Observed],
+        shifts: usize,
+        shift_h: f64,
+        fit: fn(&[f64]) -> f64,
+    ) -> Self {
         let (Some(first), Some(latest)) = (history.first(), history.last()) else {
             return Self::still();
         };
         let shift_us = (shift_h * 3.6e9) as i64;
-        let changes: Vec<Self> = (0..shifts as i64)
+        let mut changes: Vec<Self> = (0..shifts as i64)
             .map(|i| latest.taken_at_us - i * shift_us)
             .take_while(|end| end - shift_us >= first.taken_at_us)
             .map(|end| change_along(history, end - shift_us, end))
@@ -149,16 +201,12 @@ impl Trend {
         if changes.is_empty() {
             return Self::weighted(history, shift_h);
         }
-        let median = |pick: fn(&Self) -> f64| {
-            let mut values: Vec<f64> = changes.iter().map(pick).collect();
-            values.sort_by(f64::total_cmp);
-            let n = values.len();
-            (values[(n - 1) / 2] + values[n / 2]) / 2.0
-        };
+        changes.reverse();
+        let along = |pick: fn(&Self) -> f64| fit(&changes.iter().map(pick).collect::<Vec<_>>());
         Self {
-            depth_m_per_h: median(|c| c.depth_m_per_h).max(0.0),
-            tilt_ns_deg_per_h: median(|c| c.tilt_ns_deg_per_h),
-            tilt_ew_deg_per_h: median(|c| c.tilt_ew_deg_per_h),
+            depth_m_per_h: along(|c| c.depth_m_per_h).max(0.0),
+            tilt_ns_deg_per_h: along(|c| c.tilt_ns_deg_per_h),
+            tilt_ew_deg_per_h: along(|c| c.tilt_ew_deg_per_h),
         }
     }
 
@@ -204,8 +252,17 @@ impl Candidate {
         match self {
             Self::HalfLife(shifts) => Trend::weighted(history, shifts * shift_h),
             Self::MedianOfShifts(shifts) => Trend::median_of_shifts(history, shifts, shift_h),
+            Self::TheilSenOfShifts(shifts) => Trend::theil_sen_of_shifts(history, shifts, shift_h),
         }
     }
+}
+
+/// The median of `values` (not empty).
+fn median(values: &[f64]) -> f64 {
+    let mut values = values.to_vec();
+    values.sort_by(f64::total_cmp);
+    let n = values.len();
+    (values[(n - 1) / 2] + values[n / 2]) / 2.0
 }
 
 /// The change along `history` (oldest first, not empty) from `from_us` to `to_us`,
@@ -641,6 +698,20 @@ mod tests {
         assert!((median.depth_m_per_h - 0.02).abs() < 1e-12, "{median:?}");
         // Fewer shifts than five: the median of those there are.
         let two = Trend::median_of_shifts(&dug_at(&[0.01, 0.03]), 5, 8.0);
+        assert!((two.depth_m_per_h - 0.02).abs() < 1e-12, "{two:?}");
+    }
+
+    #[test]
+    fn a_robust_line_follows_a_steady_change_of_pace_whatever_one_shift_did() {
+        let mut paces: Vec<f64> = (0..8).map(|k| 0.005 + 0.002 * k as f64).collect();
+        let line = Trend::theil_sen_of_shifts(&dug_at(&paces), 8, 8.0);
+        // Half a shift past the last: 0.019 + 0.001.
+        assert!((line.depth_m_per_h - 0.02).abs() < 1e-12, "{line:?}");
+        paces[5] = 0.0;
+        let stopped = Trend::theil_sen_of_shifts(&dug_at(&paces), 8, 8.0);
+        assert!((stopped.depth_m_per_h - 0.02).abs() < 0.002, "{stopped:?}");
+        // Two shifts: their median.
+        let two = Trend::theil_sen_of_shifts(&dug_at(&[0.01, 0.03]), 8, 8.0);
         assert!((two.depth_m_per_h - 0.02).abs() < 1e-12, "{two:?}");
     }
 
