@@ -121,10 +121,13 @@ impl Cells<'_> {
         for (id, i) in &self.columns.chambers {
             let cell = self.record.get(*i).unwrap_or_default().trim();
             if !cell.is_empty() {
-                let column = format!("{id}{CHAMBER_SUFFIX}");
+                // The column's name is made only for a refusal.
+                let excavated_m3 = cell
+                    .parse()
+                    .or_else(|_| self.number_in(&format!("{id}{CHAMBER_SUFFIX}"), cell))?;
                 chambers.push(ChamberVolume {
                     id: id.clone(),
-                    excavated_m3: self.number_in(&column, cell)?,
+                    excavated_m3,
                 });
             }
         }

@@ -6,8 +6,7 @@
 //! out "keeps its previous value", also when an earlier reading arrives late: the
 //! `VolumeLedger` is that rule, and the only place it is written.
 
-use std::collections::{BTreeMap, HashMap, HashSet};
-use std::sync::Arc;
+use std::collections::{BTreeMap, HashMap};
 
 use chrono::{DateTime, FixedOffset, TimeDelta};
 use serde::{Deserialize, Serialize};
@@ -243,7 +242,6 @@ impl NewReading {
                 format!("must be at most {reach_m} m (the design depth plus the caisson's height)"),
             ));
         }
-        let mut seen = HashSet::new();
         for (i, c) in self.chambers.iter().enumerate() {
             let Some(config) = site.chambers.iter().find(|known| known.id == c.id) else {
                 let known: Vec<&str> = site.chambers.iter().map(|k| k.id.as_str()).collect();
@@ -256,19 +254,20 @@ impl NewReading {
                     ),
                 ));
             };
-            if !seen.insert(c.id.as_str()) {
+            // A few chambers a reading: no set made for each of an import's rows.
+            if self.chambers[..i].iter().any(|earlier| earlier.id == c.id) {
                 return Err(ValidationError::new(
                     format!("chambers[{i}].id"),
                     format!("chamber {:?} is given twice", c.id),
                 ));
             }
-            let field = format!("chambers[{i}].excavated_m3");
+            let field = || format!("chambers[{i}].excavated_m3");
             if !c.excavated_m3.is_finite() {
-                return Err(ValidationError::new(field, "must be a finite number"));
+                return Err(ValidationError::new(field(), "must be a finite number"));
             }
             if c.excavated_m3 < 0.0 {
                 return Err(ValidationError::new(
-                    field,
+                    field(),
                     format!("must be ≥ 0 (got {})", c.excavated_m3),
                 ));
             }
@@ -276,7 +275,7 @@ impl NewReading {
             let capacity = config.plan_area_m2 * reach_m;
             if c.excavated_m3 > capacity {
                 return Err(ValidationError::new(
-                    field,
+                    field(),
                     format!(
                         "{} m³ is more than chamber {} holds down to {reach_m} m ({capacity} m³)",
                         c.excavated_m3, c.id
@@ -538,16 +537,35 @@ pub struct StoredVolume {
 /// id) before a batch's rows (in their order), which are stored after them all.
 type VolumeKey = (i64, bool, i64);
 
+/// The time of the reading a volume is of, as a refusal names it: a stored
+/// reading's `taken_at` as stored, a row's as it was read.
+#[derive(Debug)]
+enum Taken {
+    Stored(String),
+    Added(DateTime<FixedOffset>),
+}
+
+/// A chamber's volume where it stands, and its reading (in `VolumeOrder::taken`).
+#[derive(Debug, Clone, Copy)]
+struct Placed {
+    key: VolumeKey,
+    excavated_m3: f64,
+    reading: usize,
+}
+
 /// The volume-order check of a batch of readings (an import, a feed's message) in
 /// memory: against the stored volumes around the batch's span, read once, and the
 /// rows checked before, as `check_volume_order` does for one reading against its
-/// stored neighbours.
+/// stored neighbours. Each chamber's volumes are a vector in order, so a batch
+/// in time order (most are) is checked and added at a constant cost a volume,
+/// and a neighbour's text is made only for a refusal.
 #[derive(Debug, Default)]
 pub struct VolumeOrder {
-    /// Each volume with its reading's time as text, one text a reading: a
-    /// year's import holds 16 volumes of each of 52,560 readings here.
-    chambers: HashMap<String, BTreeMap<VolumeKey, (f64, Arc<str>)>>,
-    added: i64,
+    /// Each chamber's volumes in key order; a site has a few chambers, found by
+    /// their id among them.
+    chambers: Vec<(String, Vec<Placed>)>,
+    /// One time a reading, stored or added.
+    taken: Vec<Taken>,
 }
 
 impl VolumeOrder {
@@ -555,40 +573,92 @@ impl VolumeOrder {
     /// chamber's latest before it and first after it.
     pub fn new(stored: Vec<StoredVolume>) -> Self {
         let mut order = Self::default();
+        let mut readings: HashMap<i64, usize> = HashMap::new();
         for v in stored {
-            order.chambers.entry(v.chamber_id).or_default().insert(
-                (v.taken_at_us, false, v.reading_id),
-                (v.excavated_m3, Arc::from(v.taken_at)),
-            );
+            let reading = *readings.entry(v.reading_id).or_insert_with(|| {
+                order.taken.push(Taken::Stored(v.taken_at));
+                order.taken.len() - 1
+            });
+            let placed = Placed {
+                key: (v.taken_at_us, false, v.reading_id),
+                excavated_m3: v.excavated_m3,
+                reading,
+            };
+            order.volumes_of(&v.chamber_id).push(placed);
+        }
+        // Read in no order: sorted once, rather than each put in its place.
+        for (_, volumes) in &mut order.chambers {
+            volumes.sort_by_key(|v| v.key);
         }
         order
+    }
+
+    fn volumes_of(&mut self, chamber_id: &str) -> &mut Vec<Placed> {
+        let i = match self.chambers.iter().position(|(c, _)| c == chamber_id) {
+            Some(i) => i,
+            None => {
+                self.chambers.push((chamber_id.to_string(), Vec::new()));
+                self.chambers.len() - 1
+            }
+        };
+        &mut self.chambers[i].1
+    }
+
+    /// The refusal's view of a neighbour: its volume and its reading's time.
+    fn near(&self, placed: Option<&Placed>) -> Option<(f64, String)> {
+        placed.map(|p| {
+            let at = match &self.taken[p.reading] {
+                Taken::Stored(text) => text.clone(),
+                Taken::Added(at) => time_text(at),
+            };
+            (p.excavated_m3, at)
+        })
     }
 
     /// Checks `r` against the volumes stored and added so far, then adds it.
     pub fn check_and_add(&mut self, r: &NewReading) -> Result<(), ValidationError> {
         let t = r.taken_at.timestamp_micros();
-        let neighbours: Vec<VolumeNeighbours> = r
-            .chambers
-            .iter()
-            .enumerate()
-            .filter_map(|(index, c)| {
-                let volumes = self.chambers.get(&c.id)?;
-                let near = |(_, (v, at)): (&VolumeKey, &(f64, Arc<str>))| (*v, at.to_string());
-                Some(VolumeNeighbours {
+        for (index, c) in r.chambers.iter().enumerate() {
+            let Some((_, volumes)) = self.chambers.iter().find(|(id, _)| *id == c.id) else {
+                continue;
+            };
+            // The latest taken at or before `t` (rows of `t` added before it
+            // too), and the first taken after.
+            let (before, after) = match volumes.last() {
+                Some(last) if last.key.0 <= t => (Some(last), None),
+                _ => {
+                    let i = volumes.partition_point(|v| v.key.0 <= t);
+                    (i.checked_sub(1).map(|b| &volumes[b]), volumes.get(i))
+                }
+            };
+            let falls = before.is_some_and(|b| c.excavated_m3 < b.excavated_m3);
+            let rises = after.is_some_and(|a| c.excavated_m3 > a.excavated_m3);
+            if falls || rises {
+                let neighbours = VolumeNeighbours {
                     index,
-                    before: volumes.range(..=(t, true, i64::MAX)).next_back().map(near),
-                    after: volumes.range((t + 1, false, i64::MIN)..).next().map(near),
-                })
-            })
-            .collect();
-        check_volume_order(r, &neighbours)?;
-        self.added += 1;
-        let at: Arc<str> = Arc::from(time_text(&r.taken_at));
+                    before: self.near(before),
+                    after: self.near(after),
+                };
+                check_volume_order(r, &[neighbours])?;
+            }
+        }
+        let reading = self.taken.len();
+        self.taken.push(Taken::Added(r.taken_at));
         for c in &r.chambers {
-            self.chambers
-                .entry(c.id.clone())
-                .or_default()
-                .insert((t, true, self.added), (c.excavated_m3, at.clone()));
+            let placed = Placed {
+                key: (t, true, reading as i64),
+                excavated_m3: c.excavated_m3,
+                reading,
+            };
+            let volumes = self.volumes_of(&c.id);
+            // At the end for a batch in time order; else where its time puts it.
+            let i = match volumes.last() {
+                Some(last) if last.key > placed.key => {
+                    volumes.partition_point(|v| v.key < placed.key)
+                }
+                _ => volumes.len(),
+            };
+            volumes.insert(i, placed);
         }
         Ok(())
     }
@@ -618,6 +688,59 @@ mod tests {
             reading: ReadingRef::Stored(1),
         };
         assert!(stored < pending && pending < later);
+    }
+
+    #[test]
+    fn a_batch_out_of_time_order_is_checked_against_stored_volumes_and_its_own_rows() {
+        let t0 = at("2026-12-01T08:00:00+08:00");
+        let reading = |minutes: i64, excavated_m3: f64| NewReading {
+            taken_at: t0 + TimeDelta::minutes(minutes),
+            depth_m: 1.0,
+            tilt_ns_deg: 0.0,
+            tilt_ew_deg: 0.0,
+            chambers: vec![ChamberVolume {
+                id: "C1".into(),
+                excavated_m3,
+            }],
+            client_id: None,
+            note: None,
+        };
+        let stored = |id: i64, minutes: i64, excavated_m3: f64| {
+            let taken_at = t0 + TimeDelta::minutes(minutes);
+            StoredVolume {
+                chamber_id: "C1".into(),
+                taken_at_us: taken_at.timestamp_micros(),
+                reading_id: id,
+                excavated_m3,
+                taken_at: time_text(&taken_at),
+            }
+        };
+        // Read in no order, as the database answers.
+        let mut order = VolumeOrder::new(vec![stored(2, 30, 9.0), stored(1, 10, 5.0)]);
+        order.check_and_add(&reading(20, 7.0)).unwrap();
+        order.check_and_add(&reading(40, 9.5)).unwrap();
+        let refused = |order: &mut VolumeOrder, minutes, v| {
+            order
+                .check_and_add(&reading(minutes, v))
+                .unwrap_err()
+                .message
+        };
+        let below_a_row = refused(&mut order, 25, 6.0);
+        assert!(
+            below_a_row.contains(&format!(
+                "7 m³ at {}",
+                time_text(&(t0 + TimeDelta::minutes(20)))
+            )),
+            "{below_a_row}"
+        );
+        let above_stored = refused(&mut order, 5, 6.0);
+        assert!(above_stored.contains("above C1's 5 m³"), "{above_stored}");
+        let below_stored = refused(&mut order, 35, 8.0);
+        assert!(below_stored.contains("below C1's 9 m³"), "{below_stored}");
+        // Between its neighbours, a late row fits, and the next rows see it.
+        order.check_and_add(&reading(25, 8.0)).unwrap();
+        let below_late = refused(&mut order, 27, 7.5);
+        assert!(below_late.contains("below C1's 8 m³"), "{below_late}");
     }
 
     #[test]

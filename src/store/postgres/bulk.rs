@@ -3,13 +3,15 @@
 //! (`UNNEST`), [`READINGS_PER_INSERT`] a statement, and every volume of the
 //! import in one `COPY`, streamed as it is written. The JSON rows the shared
 //! statement binds cost PostgreSQL a parse of each row's text and six `->>`
-//! a volume (most of a year's import).
+//! a volume (most of a year's import). An import's audit entries likewise, as
+//! arrays, with the user behind each importer found once, not once an entry.
 
 use std::fmt::Write as _;
 
 use chrono::{DateTime, FixedOffset};
 use sqlx::PgConnection;
 
+use crate::domain::audit::AuditEntry;
 use crate::domain::reading::{NewReading, Void};
 use crate::domain::site::Site;
 use crate::domain::time::time_text;
@@ -29,6 +31,7 @@ pub(in crate::store) async fn insert_readings(
     received_at: DateTime<FixedOffset>,
     recorded_by: &str,
 ) -> StoreResult<Vec<i64>> {
+    no_jit(conn).await?;
     let received_at = time_text(&received_at);
     let mut ids = Vec::with_capacity(rows.len());
     for chunk in rows.chunks(READINGS_PER_INSERT) {
@@ -86,6 +89,51 @@ pub(in crate::store) async fn insert_readings(
     }
     copy_volumes(conn, site, rows, &ids).await?;
     Ok(ids)
+}
+
+/// No JIT compilation for the rest of the transaction: the planner cannot tell
+/// how long a bound array is, and a year's statements were compiled by LLVM
+/// for 2.5 s of the backend's CPU (a fifth of its import) to run once each.
+async fn no_jit(conn: &mut PgConnection) -> StoreResult<()> {
+    sqlx::query("SET LOCAL jit = off")
+        .execute(&mut *conn)
+        .await?;
+    Ok(())
+}
+
+/// Inserts `entries` as audit entries of `site_id` (of no site: `None`), in
+/// their order, each with the user its `by` names now (as
+/// `tables::audit` finds them): each `by` looked up once.
+pub(in crate::store) async fn insert_audits(
+    conn: &mut PgConnection,
+    site_id: Option<&str>,
+    entries: &[AuditEntry],
+) -> StoreResult<()> {
+    no_jit(conn).await?;
+    let text = |f: fn(&AuditEntry) -> &str| -> Vec<&str> { entries.iter().map(f).collect() };
+    let at: Vec<String> = entries.iter().map(|e| time_text(&e.at)).collect();
+    sqlx::query(
+        "INSERT INTO audit (site_id, at, by, action, target, detail, user_id, user_name)
+         SELECT $1, e.at, e.by, e.action, e.target, e.detail, w.id, w.name
+         FROM UNNEST($2::text[], $3::text[], $4::text[], $5::text[], $6::text[])
+              WITH ORDINALITY AS e (at, by, action, target, detail, n)
+         LEFT JOIN (SELECT b.by, u.id, u.name
+                    FROM (SELECT DISTINCT by FROM UNNEST($3::text[]) AS b (by)) b
+                    JOIN users u
+                      ON u.id = (SELECT t.owner FROM tokens t WHERE t.id = b.by)
+                      OR 'user:' || u.name = b.by) w
+           ON w.by = e.by
+         ORDER BY e.n",
+    )
+    .bind(site_id)
+    .bind(at)
+    .bind(text(|e| &e.by))
+    .bind(text(|e| e.action.as_ref()))
+    .bind(text(|e| &e.target))
+    .bind(text(|e| &e.detail))
+    .execute(&mut *conn)
+    .await?;
+    Ok(())
 }
 
 /// Every volume of `rows` (stored as `ids`) in one `COPY`.

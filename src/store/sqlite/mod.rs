@@ -1,6 +1,7 @@
 //! The embedded SQLite backend: opened, tuned and migrated at start; one module per
 //! table group, each the only writer of its tables.
 
+pub(super) mod bulk;
 mod copy;
 
 use std::collections::HashMap;

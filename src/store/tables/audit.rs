@@ -5,7 +5,8 @@ use async_trait::async_trait;
 use crate::domain::audit::AuditEntry;
 use crate::domain::people::UserRef;
 use crate::domain::time::time_text;
-use crate::store::sql::{Elements, Sql, SqlWrite, sql};
+use crate::store::postgres;
+use crate::store::sql::{Conn, Elements, Sql, SqlWrite, sql};
 use crate::store::{AuditReads, AuditWrites, StoreResult};
 use crate::store::{parse_text, parse_time};
 
@@ -69,7 +70,8 @@ type AuditRow = (
     Option<String>,
 );
 
-/// Entries per INSERT, as one JSON array bound (see `tables::readings`).
+/// Entries per INSERT on SQLite, as one JSON array bound (see `tables::readings`);
+/// PostgreSQL has a bulk path of its own (`postgres::bulk`).
 const ENTRIES_PER_INSERT: usize = 5_000;
 
 #[async_trait]
@@ -84,6 +86,13 @@ impl<S: SqlWrite> AuditWrites for S {
         site_id: Option<&str>,
         entries: &[AuditEntry],
     ) -> StoreResult<()> {
+        // A write's one entry goes with its next statement (`store::batch`).
+        if let (Conn::Postgres(conn, batch), 2..) = (self.conn(), entries.len()) {
+            if let Some(batch) = batch {
+                batch.before_write(conn).await?;
+            }
+            return postgres::bulk::insert_audits(conn, site_id, entries).await;
+        }
         for chunk in entries.chunks(ENTRIES_PER_INSERT) {
             let values: Vec<serde_json::Value> = chunk
                 .iter()

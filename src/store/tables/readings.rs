@@ -10,8 +10,9 @@ use crate::domain::site::Site;
 use crate::domain::time::time_text;
 use crate::store::rows::{Filter, ReadingRow, order_key, readings_of};
 use crate::store::sql::{Conn, Dialect, Elements, Query, Sql, SqlWrite, sql};
+use crate::store::sqlite::bulk::VolumeRow;
 use crate::store::{HistoryWrites, ReadingReads, ReadingWrites, StoreError, StoreResult};
-use crate::store::{parse_time, postgres};
+use crate::store::{parse_time, postgres, sqlite};
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 
@@ -27,14 +28,12 @@ const VOLUME_AFTER: &str = "FROM reading_volumes v
 /// The id the next reading inserted is to have, asked ahead (PostgreSQL).
 const NEXT_READING_ID: &str = "SELECT nextval(pg_get_serial_sequence('readings', 'id'))";
 
-/// Rows per INSERT of `readings` and of `reading_volumes` on SQLite (PostgreSQL
-/// has a bulk path of its own, `postgres::bulk`), each a JSON array of rows
+/// Rows per INSERT of `readings` on SQLite (PostgreSQL has a bulk path of its
+/// own, `postgres::bulk`, and the volumes one on each), a JSON array of rows
 /// bound as one value: SQLite looks each `$N` of a statement up by name
 /// among those before it, so that a statement of thousands of bound values cost
-/// the square of them (7 s for 4,000 volumes in a debug build). A year of
-/// 10-minute readings with 16 chambers is about 60 statements.
+/// the square of them (7 s for 4,000 volumes in a debug build).
 const READINGS_PER_INSERT: usize = 5_000;
-const VOLUMES_PER_INSERT: usize = 20_000;
 
 /// Each reading's volumes as one JSON array of three (their positions, chamber
 /// ids and volumes), each backend's aggregate: one row a reading, where a join
@@ -488,7 +487,7 @@ impl<S: SqlWrite> ReadingWrites for S {
             chunk_ids.sort_unstable();
             // The chunk's volumes, as tuples (JSON arrays) rather than a tree of
             // values: an import's whole year of them is never held at once.
-            let volumes: Vec<(i64, usize, &str, f64, i64, i64)> = chunk
+            let volumes: Vec<VolumeRow> = chunk
                 .iter()
                 .zip(&chunk_ids)
                 .flat_map(|((r, void), &id)| {
@@ -500,18 +499,24 @@ impl<S: SqlWrite> ReadingWrites for S {
                 })
                 .collect();
             ids.extend(chunk_ids);
-            for part in volumes.chunks(VOLUMES_PER_INSERT) {
-                let mut insert = sql("INSERT INTO reading_volumes
-                         (reading_id, position, chamber_id, excavated_m3, site_id, taken_at_us, void)
-                     SELECT CAST(v.value ->> 0 AS BIGINT), CAST(v.value ->> 1 AS BIGINT),
-                            v.value ->> 2, CAST(v.value ->> 3 AS DOUBLE PRECISION), $1,
-                            CAST(v.value ->> 4 AS BIGINT), CAST(v.value ->> 5 AS BIGINT)
-                     FROM ")
-                .bind(site.id.as_str());
-                insert
-                    .push_json_rows(Elements::Values, serde_json::to_string(part)?)
-                    .push(" v");
-                insert.execute(self.conn()).await?;
+            match self.conn() {
+                Conn::Sqlite(conn) => {
+                    sqlite::bulk::insert_volumes(conn, site.id.as_str(), &volumes).await?
+                }
+                // A PostgreSQL post's one reading, whose volumes are a few.
+                conn => {
+                    let mut insert = sql("INSERT INTO reading_volumes
+                             (reading_id, position, chamber_id, excavated_m3, site_id, taken_at_us, void)
+                         SELECT CAST(v.value ->> 0 AS BIGINT), CAST(v.value ->> 1 AS BIGINT),
+                                v.value ->> 2, CAST(v.value ->> 3 AS DOUBLE PRECISION), $1,
+                                CAST(v.value ->> 4 AS BIGINT), CAST(v.value ->> 5 AS BIGINT)
+                         FROM ")
+                    .bind(site.id.as_str());
+                    insert
+                        .push_json_rows(Elements::Values, serde_json::to_string(&volumes)?)
+                        .push(" v");
+                    insert.execute(conn).await?;
+                }
             }
         }
         count(self, site.id.as_str(), counted as i64).await?;
