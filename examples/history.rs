@@ -64,7 +64,8 @@ struct Args {
     rows_per_file: Option<usize>,
     /// Only import the histories and print how fast (readings/s) and the server's
     /// memory after each, no requests: each size by every one of `--paths`, each
-    /// into a site of its own.
+    /// on a server and database of its own (with `--db postgres://…`, a new
+    /// database of that cluster each).
     #[arg(long)]
     import_only: bool,
     /// Puts the `--db` PostgreSQL database D ms away (a proxy of its own that
@@ -597,10 +598,12 @@ async fn until(mut done: impl AsyncFnMut() -> bool) {
     }
 }
 
-/// `--import-only`: each size by every path of `--paths`, into a site of its
-/// own, on a server with a drop folder and an MQTT feed (mosquitto started
-/// here); a table row per path, with the server's memory after it.
-async fn imports(args: &Args, bin: &Path, db: &Path) {
+/// `--import-only`: each size by every path of `--paths`, each on a server of
+/// its own with a drop folder and an MQTT feed (mosquitto started here), on a
+/// database of its own (a SQLite file, or a new database of the `--db`
+/// PostgreSQL cluster): no import runs beside the background K_s job of one
+/// before it. A table row per path, with the server's memory after it.
+async fn imports(args: &Args, bin: &Path, dir: &Path) {
     let broker = Broker::start();
     let drop = tempfile::tempdir().unwrap();
     let (url, drop_dir) = (broker.url(), drop.path().display().to_string());
@@ -610,17 +613,13 @@ async fn imports(args: &Args, bin: &Path, db: &Path) {
         // What is measured is the import's time, however long: not refused at 30 s.
         ("CAISSON_WATCH_REQUEST_TIMEOUT_S", "600"),
     ];
-    let server = Server::start_with(bin, db, "127.0.0.1:0", ADMIN, &env);
-    let base = format!("http://{}/api/v1", server.addr);
     let client = reqwest::Client::builder()
         .timeout(Duration::from_secs(300))
         .build()
         .unwrap();
     let site = sb_case()["site"].clone();
-    let memory = server.memory_kib().unwrap();
     println!(
-        "server RSS at start: {} MB\n\n| readings | path | stored in | readings/s | server RSS after (peak) |\n| --- | --- | --- | --- | --- |",
-        memory.now_kib / 1024
+        "| readings | path | stored in | readings/s | server RSS at start, after (peak) |\n| --- | --- | --- | --- | --- |"
     );
     for &size in &args.sizes {
         let file = feed(&site, size, size).remove(0);
@@ -631,7 +630,38 @@ async fn imports(args: &Args, bin: &Path, db: &Path) {
             .collect();
         for path in &args.paths {
             let id = format!("history-{size}-{path}");
+            let db = match &args.db {
+                Some(cluster) if cluster.starts_with("postgres") => {
+                    PathBuf::from(binary::fresh_pg_database(cluster).await)
+                }
+                _ => dir.join(format!("{id}.db")),
+            };
+            let server = Server::start_with(bin, &db, "127.0.0.1:0", ADMIN, &env);
+            let base = format!("http://{}/api/v1", server.addr);
+            let at_start = server.memory_kib().unwrap().now_kib / 1024;
             succeeds(client.post(format!("{base}/sites?id={id}")).json(&site)).await;
+            // What is published before the feed subscribes is not kept for it.
+            until(async || {
+                let health = client
+                    .get(format!("{base}/health"))
+                    .bearer_auth(ADMIN)
+                    .send()
+                    .await;
+                let health: Value = match health {
+                    Ok(health) => health.json().await.unwrap_or_default(),
+                    Err(_) => Value::Null,
+                };
+                health["feeds"]["mqtt"]["connected"] == true
+            })
+            .await;
+            let folder = drop.path().join(&id);
+            if path == "file" {
+                // Written as `.part`, and renamed once the folder's scan (every
+                // 0.5 s) has seen it: taken at once, not after 2 s unchanged.
+                std::fs::create_dir_all(&folder).unwrap();
+                std::fs::write(folder.join("year.csv.part"), &file).unwrap();
+                tokio::time::sleep(Duration::from_secs(1)).await;
+            }
             let t = Instant::now();
             let how = match path.as_str() {
                 "csv" => {
@@ -643,10 +673,6 @@ async fn imports(args: &Args, bin: &Path, db: &Path) {
                     "CSV POST, one file".to_string()
                 }
                 "file" => {
-                    // Written as `.part` and renamed: taken at once, not after 2 s.
-                    let folder = drop.path().join(&id);
-                    std::fs::create_dir_all(&folder).unwrap();
-                    std::fs::write(folder.join("year.csv.part"), &file).unwrap();
                     std::fs::rename(folder.join("year.csv.part"), folder.join("year.csv")).unwrap();
                     let done = folder.join("done/year.csv");
                     until(async || {
@@ -657,7 +683,6 @@ async fn imports(args: &Args, bin: &Path, db: &Path) {
                     "drop folder, one file".to_string()
                 }
                 "mqtt" => {
-                    let before = server.feed_messages(&client, ADMIN, "mqtt", "stored").await;
                     let topic = format!("caisson/{id}/readings");
                     let n = messages.len() as u64;
                     for payload in &messages {
@@ -668,7 +693,7 @@ async fn imports(args: &Args, bin: &Path, db: &Path) {
                         assert!(acked.await.unwrap(), "{}", broker.log());
                     }
                     until(async || {
-                        server.feed_messages(&client, ADMIN, "mqtt", "stored").await >= before + n
+                        server.feed_messages(&client, ADMIN, "mqtt", "stored").await >= n
                     })
                     .await;
                     assert_eq!(
@@ -684,7 +709,7 @@ async fn imports(args: &Args, bin: &Path, db: &Path) {
             let s = t.elapsed().as_secs_f64();
             let memory = server.memory_kib().unwrap();
             println!(
-                "| {size} | {how} | {s:.2} s | {:.0} | {} MB ({} MB) |",
+                "| {size} | {how} | {s:.2} s | {:.0} | {at_start}, {} MB ({} MB) |",
                 size as f64 / s,
                 memory.now_kib / 1024,
                 memory.peak_kib / 1024
@@ -703,7 +728,7 @@ async fn main() {
         None => dir.path().join("history.db"),
     };
     if args.import_only {
-        imports(&args, &bin, &db).await;
+        imports(&args, &bin, dir.path()).await;
         return;
     }
     // The page's files of this checkout, wherever the binary was built.

@@ -16,6 +16,8 @@ pub mod python;
 pub mod receiver;
 pub mod small_disk;
 
+pub use binary::fresh_pg_database;
+
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -347,24 +349,6 @@ pub const TEST_PG: &str = "CAISSON_WATCH_TEST_PG";
 /// The PostgreSQL cluster of this run, if it has one.
 pub fn test_pg() -> Option<String> {
     std::env::var(TEST_PG).ok().filter(|url| !url.is_empty())
-}
-
-/// A new, empty database of the cluster at `cluster`, as a URL; it is left behind
-/// with the throwaway cluster.
-pub async fn fresh_pg_database(cluster: &str) -> String {
-    use sqlx::Connection;
-    let name = format!("cw_test_{}", uuid::Uuid::new_v4().simple());
-    let mut admin = sqlx::PgConnection::connect(cluster)
-        .await
-        .unwrap_or_else(|e| panic!("cannot connect to {TEST_PG}={cluster}: {e}"));
-    sqlx::raw_sql(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}")))
-        .execute(&mut admin)
-        .await
-        .unwrap();
-    admin.close().await.ok();
-    let mut url = url::Url::parse(cluster).unwrap();
-    url.set_path(&name);
-    url.to_string()
 }
 
 /// A server on a fresh database of the `CAISSON_WATCH_TEST_PG` cluster, behind

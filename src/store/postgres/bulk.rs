@@ -31,7 +31,6 @@ pub(in crate::store) async fn insert_readings(
     received_at: DateTime<FixedOffset>,
     recorded_by: &str,
 ) -> StoreResult<Vec<i64>> {
-    no_jit(conn).await?;
     let received_at = time_text(&received_at);
     let mut ids = Vec::with_capacity(rows.len());
     for chunk in rows.chunks(READINGS_PER_INSERT) {
@@ -91,16 +90,6 @@ pub(in crate::store) async fn insert_readings(
     Ok(ids)
 }
 
-/// No JIT compilation for the rest of the transaction: the planner cannot tell
-/// how long a bound array is, and a year's statements were compiled by LLVM
-/// for 2.5 s of the backend's CPU (a fifth of its import) to run once each.
-async fn no_jit(conn: &mut PgConnection) -> StoreResult<()> {
-    sqlx::query("SET LOCAL jit = off")
-        .execute(&mut *conn)
-        .await?;
-    Ok(())
-}
-
 /// Inserts `entries` as audit entries of `site_id` (of no site: `None`), in
 /// their order, each with the user its `by` names now (as
 /// `tables::audit` finds them): each `by` looked up once.
@@ -109,7 +98,6 @@ pub(in crate::store) async fn insert_audits(
     site_id: Option<&str>,
     entries: &[AuditEntry],
 ) -> StoreResult<()> {
-    no_jit(conn).await?;
     let text = |f: fn(&AuditEntry) -> &str| -> Vec<&str> { entries.iter().map(f).collect() };
     let at: Vec<String> = entries.iter().map(|e| time_text(&e.at)).collect();
     sqlx::query(

@@ -10,7 +10,6 @@ use crate::domain::site::Site;
 use crate::domain::time::time_text;
 use crate::store::rows::{Filter, ReadingRow, order_key, readings_of};
 use crate::store::sql::{Conn, Dialect, Elements, Query, Sql, SqlWrite, sql};
-use crate::store::sqlite::bulk::VolumeRow;
 use crate::store::{HistoryWrites, ReadingReads, ReadingWrites, StoreError, StoreResult};
 use crate::store::{parse_time, postgres, sqlite};
 use async_trait::async_trait;
@@ -28,11 +27,9 @@ const VOLUME_AFTER: &str = "FROM reading_volumes v
 /// The id the next reading inserted is to have, asked ahead (PostgreSQL).
 const NEXT_READING_ID: &str = "SELECT nextval(pg_get_serial_sequence('readings', 'id'))";
 
-/// Rows per INSERT of `readings` on SQLite (PostgreSQL has a bulk path of its
-/// own, `postgres::bulk`, and the volumes one on each), a JSON array of rows
-/// bound as one value: SQLite looks each `$N` of a statement up by name
-/// among those before it, so that a statement of thousands of bound values cost
-/// the square of them (7 s for 4,000 volumes in a debug build).
+/// Rows per INSERT of JSON rows, each a JSON array of rows bound as one value
+/// (`insert_as_json`); an import's are inserted by each backend's bulk path
+/// (`sqlite::bulk`, `postgres::bulk`).
 const READINGS_PER_INSERT: usize = 5_000;
 
 /// Each reading's volumes as one JSON array of three (their positions, chamber
@@ -379,6 +376,91 @@ async fn hold_reading<S: SqlWrite>(
     count(tx, site.id.as_str(), 1).await
 }
 
+/// Inserts `rows` as readings of `site` with their volumes, as JSON rows bound
+/// (a PostgreSQL post's one reading: each backend's import has a bulk path of
+/// its own); answers their ids in the order of `rows`.
+async fn insert_as_json<S: SqlWrite>(
+    tx: &mut S,
+    site: &Site,
+    rows: &[(&NewReading, Option<&Void>)],
+    received_at: DateTime<FixedOffset>,
+    recorded_by: &str,
+) -> StoreResult<Vec<i64>> {
+    let received_at = time_text(&received_at);
+    let mut ids = Vec::with_capacity(rows.len());
+    for chunk in rows.chunks(READINGS_PER_INSERT) {
+        let values: Vec<serde_json::Value> = chunk
+            .iter()
+            .map(|(r, void)| {
+                serde_json::json!([
+                    r.client_id,
+                    time_text(&r.taken_at),
+                    r.taken_at.timestamp_micros(),
+                    r.depth_m,
+                    r.tilt_ns_deg,
+                    r.tilt_ew_deg,
+                    r.note,
+                    void.map(|v| time_text(&v.at)),
+                    void.map(|v| v.by.as_str()),
+                    void.map(|v| v.reason.as_str()),
+                    void.and_then(|v| v.user.as_ref()).map(|u| u.id.as_str()),
+                    void.and_then(|v| v.user.as_ref()).map(|u| u.name.as_str()),
+                ])
+            })
+            .collect();
+        let mut insert = sql(
+            "INSERT INTO readings (site_id, site_revision, client_id, taken_at, taken_at_us,
+                                       received_at, depth_m, tilt_ns_deg, tilt_ew_deg, note,
+                                       recorded_by, void_at, void_by, void_reason,
+                                       void_user_id, void_user_name)
+                 SELECT $1, $2, r.value ->> 0, r.value ->> 1, CAST(r.value ->> 2 AS BIGINT), $3,
+                        CAST(r.value ->> 3 AS DOUBLE PRECISION),
+                        CAST(r.value ->> 4 AS DOUBLE PRECISION),
+                        CAST(r.value ->> 5 AS DOUBLE PRECISION), r.value ->> 6, $4,
+                        r.value ->> 7, r.value ->> 8, r.value ->> 9, r.value ->> 10,
+                        r.value ->> 11
+                 FROM ",
+        )
+        .bind(site.id.as_str())
+        .bind(site.revision)
+        .bind(received_at.as_str())
+        .bind(recorded_by);
+        insert
+            .push_json_rows(Elements::Values, serde_json::to_string(&values)?)
+            .push(" r ORDER BY r.key RETURNING id");
+        // Both backends number the rows as they insert them, in the order
+        // selected; RETURNING's own order is not promised.
+        let mut chunk_ids: Vec<i64> = insert.scalars(tx.conn()).await?;
+        chunk_ids.sort_unstable();
+        // The chunk's volumes, as tuples (JSON arrays) rather than a tree of
+        // values: an import's whole year of them is never held at once.
+        let volumes: Vec<(i64, usize, &str, f64, i64, i64)> = chunk
+            .iter()
+            .zip(&chunk_ids)
+            .flat_map(|((r, void), &id)| {
+                let at_us = r.taken_at.timestamp_micros();
+                r.chambers.iter().enumerate().map(move |(position, c)| {
+                    let void = i64::from(void.is_some());
+                    (id, position, c.id.as_str(), c.excavated_m3, at_us, void)
+                })
+            })
+            .collect();
+        ids.extend(chunk_ids);
+        let mut insert = sql("INSERT INTO reading_volumes
+                     (reading_id, position, chamber_id, excavated_m3, site_id, taken_at_us, void)
+                 SELECT CAST(v.value ->> 0 AS BIGINT), CAST(v.value ->> 1 AS BIGINT),
+                        v.value ->> 2, CAST(v.value ->> 3 AS DOUBLE PRECISION), $1,
+                        CAST(v.value ->> 4 AS BIGINT), CAST(v.value ->> 5 AS BIGINT)
+                 FROM ")
+        .bind(site.id.as_str());
+        insert
+            .push_json_rows(Elements::Values, serde_json::to_string(&volumes)?)
+            .push(" v");
+        insert.execute(tx.conn()).await?;
+    }
+    Ok(ids)
+}
+
 #[async_trait]
 impl<S: SqlWrite> ReadingWrites for S {
     async fn insert_reading(
@@ -428,97 +510,23 @@ impl<S: SqlWrite> ReadingWrites for S {
         recorded_by: &str,
     ) -> StoreResult<Vec<i64>> {
         let counted = rows.iter().filter(|(_, void)| void.is_none()).count();
-        // A post's one reading stays two statements: a `COPY` is two round trips.
-        if let (Conn::Postgres(conn, batch), 2..) = (self.conn(), rows.len()) {
-            // What the transaction holds goes first (`store::batch`).
-            if let Some(batch) = batch {
-                batch.before_write(conn).await?;
+        let ids = match (self.conn(), rows.len()) {
+            (Conn::Sqlite(conn), _) => {
+                sqlite::bulk::insert_readings(conn, site, rows, received_at, recorded_by).await?
             }
-            let ids =
-                postgres::bulk::insert_readings(conn, site, rows, received_at, recorded_by).await?;
-            count(self, site.id.as_str(), counted as i64).await?;
-            return Ok(ids);
-        }
-        let received_at = time_text(&received_at);
-        let mut ids = Vec::with_capacity(rows.len());
-        for chunk in rows.chunks(READINGS_PER_INSERT) {
-            let values: Vec<serde_json::Value> = chunk
-                .iter()
-                .map(|(r, void)| {
-                    serde_json::json!([
-                        r.client_id,
-                        time_text(&r.taken_at),
-                        r.taken_at.timestamp_micros(),
-                        r.depth_m,
-                        r.tilt_ns_deg,
-                        r.tilt_ew_deg,
-                        r.note,
-                        void.map(|v| time_text(&v.at)),
-                        void.map(|v| v.by.as_str()),
-                        void.map(|v| v.reason.as_str()),
-                        void.and_then(|v| v.user.as_ref()).map(|u| u.id.as_str()),
-                        void.and_then(|v| v.user.as_ref()).map(|u| u.name.as_str()),
-                    ])
-                })
-                .collect();
-            let mut insert = sql(
-                "INSERT INTO readings (site_id, site_revision, client_id, taken_at, taken_at_us,
-                                       received_at, depth_m, tilt_ns_deg, tilt_ew_deg, note,
-                                       recorded_by, void_at, void_by, void_reason,
-                                       void_user_id, void_user_name)
-                 SELECT $1, $2, r.value ->> 0, r.value ->> 1, CAST(r.value ->> 2 AS BIGINT), $3,
-                        CAST(r.value ->> 3 AS DOUBLE PRECISION),
-                        CAST(r.value ->> 4 AS DOUBLE PRECISION),
-                        CAST(r.value ->> 5 AS DOUBLE PRECISION), r.value ->> 6, $4,
-                        r.value ->> 7, r.value ->> 8, r.value ->> 9, r.value ->> 10,
-                        r.value ->> 11
-                 FROM ",
-            )
-            .bind(site.id.as_str())
-            .bind(site.revision)
-            .bind(received_at.as_str())
-            .bind(recorded_by);
-            insert
-                .push_json_rows(Elements::Values, serde_json::to_string(&values)?)
-                .push(" r ORDER BY r.key RETURNING id");
-            // Both backends number the rows as they insert them, in the order
-            // selected; RETURNING's own order is not promised.
-            let mut chunk_ids: Vec<i64> = insert.scalars(self.conn()).await?;
-            chunk_ids.sort_unstable();
-            // The chunk's volumes, as tuples (JSON arrays) rather than a tree of
-            // values: an import's whole year of them is never held at once.
-            let volumes: Vec<VolumeRow> = chunk
-                .iter()
-                .zip(&chunk_ids)
-                .flat_map(|((r, void), &id)| {
-                    let at_us = r.taken_at.timestamp_micros();
-                    r.chambers.iter().enumerate().map(move |(position, c)| {
-                        let void = i64::from(void.is_some());
-                        (id, position, c.id.as_str(), c.excavated_m3, at_us, void)
-                    })
-                })
-                .collect();
-            ids.extend(chunk_ids);
-            match self.conn() {
-                Conn::Sqlite(conn) => {
-                    sqlite::bulk::insert_volumes(conn, site.id.as_str(), &volumes).await?
+            // A post's one reading stays two statements: a `COPY` is two round
+            // trips (the JSON rows below).
+            (Conn::Postgres(conn, batch), 2..) => {
+                // What the transaction holds goes first (`store::batch`).
+                if let Some(batch) = batch {
+                    batch.before_write(conn).await?;
                 }
-                // A PostgreSQL post's one reading, whose volumes are a few.
-                conn => {
-                    let mut insert = sql("INSERT INTO reading_volumes
-                             (reading_id, position, chamber_id, excavated_m3, site_id, taken_at_us, void)
-                         SELECT CAST(v.value ->> 0 AS BIGINT), CAST(v.value ->> 1 AS BIGINT),
-                                v.value ->> 2, CAST(v.value ->> 3 AS DOUBLE PRECISION), $1,
-                                CAST(v.value ->> 4 AS BIGINT), CAST(v.value ->> 5 AS BIGINT)
-                         FROM ")
-                    .bind(site.id.as_str());
-                    insert
-                        .push_json_rows(Elements::Values, serde_json::to_string(&volumes)?)
-                        .push(" v");
-                    insert.execute(conn).await?;
-                }
+                postgres::bulk::insert_readings(conn, site, rows, received_at, recorded_by).await?
             }
-        }
+            (Conn::Postgres(..), _) => {
+                insert_as_json(self, site, rows, received_at, recorded_by).await?
+            }
+        };
         count(self, site.id.as_str(), counted as i64).await?;
         Ok(ids)
     }

@@ -206,6 +206,25 @@ pub fn release_binary(given: Option<PathBuf>) -> PathBuf {
     bin
 }
 
+/// A new, empty database of the PostgreSQL cluster at `cluster` (a URL of a
+/// user that may create databases), as a URL; it is left behind with the
+/// throwaway cluster.
+pub async fn fresh_pg_database(cluster: &str) -> String {
+    use sqlx::Connection;
+    let name = format!("cw_test_{}", uuid::Uuid::new_v4().simple());
+    let mut admin = sqlx::PgConnection::connect(cluster)
+        .await
+        .unwrap_or_else(|e| panic!("cannot connect to {cluster}: {e}"));
+    sqlx::raw_sql(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}")))
+        .execute(&mut admin)
+        .await
+        .unwrap();
+    admin.close().await.ok();
+    let mut url = url::Url::parse(cluster).unwrap();
+    url.set_path(&name);
+    url.to_string()
+}
+
 /// The median of `times` (not empty), sorting them.
 pub fn median(times: &mut [f64]) -> f64 {
     times.sort_by(f64::total_cmp);
