@@ -7,12 +7,24 @@ use super::{StoreResult, parse_text, parse_time};
 use crate::domain::access::{StoredToken, TokenInfo};
 use crate::domain::alert::{Acknowledgement, Alert};
 use crate::domain::people::UserRef;
-use crate::domain::reading::{ChamberVolume, Position, Reading, ReadingRef, ReadingsPage, Void};
+use crate::domain::reading::{
+    ChamberVolume, NewReading, Position, Reading, ReadingRef, ReadingsPage, Void,
+};
 use crate::domain::secret::StoredSecret;
 use crate::domain::silence::Silence;
 use crate::domain::site::{CalibrationResult, Site};
 use crate::domain::webhook::{Attempt, Delivery, DeliveryStatus, DueDelivery, Webhook};
 use crate::model::band::FitUncertainty;
+
+/// Readings to insert as one batch (`ReadingWrites::insert_readings`), as each
+/// backend's insert takes them: each with its void, if void.
+pub(super) struct NewRows<'a> {
+    pub site: &'a Site,
+    pub rows: &'a [(&'a NewReading, Option<&'a Void>)],
+    /// As stored: its time text.
+    pub received_at: String,
+    pub recorded_by: &'a str,
+}
 
 #[derive(sqlx::FromRow, serde::Deserialize)]
 pub(super) struct ReadingRow {

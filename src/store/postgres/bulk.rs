@@ -8,7 +8,6 @@
 
 use std::fmt::Write as _;
 
-use chrono::{DateTime, FixedOffset};
 use sqlx::PgConnection;
 
 use crate::domain::audit::AuditEntry;
@@ -16,6 +15,7 @@ use crate::domain::reading::{NewReading, Void};
 use crate::domain::site::Site;
 use crate::domain::time::time_text;
 use crate::store::StoreResult;
+use crate::store::rows::NewRows;
 
 /// Readings a statement: ten arrays of them bound, their ids answered.
 const READINGS_PER_INSERT: usize = 10_000;
@@ -26,14 +26,11 @@ const COPY_SEND: usize = 1 << 20;
 /// volumes; answers their ids in the order of `rows`.
 pub(in crate::store) async fn insert_readings(
     conn: &mut PgConnection,
-    site: &Site,
-    rows: &[(&NewReading, Option<&Void>)],
-    received_at: DateTime<FixedOffset>,
-    recorded_by: &str,
+    new: &NewRows<'_>,
 ) -> StoreResult<Vec<i64>> {
-    let received_at = time_text(&received_at);
-    let mut ids = Vec::with_capacity(rows.len());
-    for chunk in rows.chunks(READINGS_PER_INSERT) {
+    let (site, received_at, recorded_by) = (new.site, &new.received_at, new.recorded_by);
+    let mut ids = Vec::with_capacity(new.rows.len());
+    for chunk in new.rows.chunks(READINGS_PER_INSERT) {
         let text = |f: fn(&NewReading) -> Option<&str>| -> Vec<Option<String>> {
             chunk.iter().map(|(r, _)| f(r).map(String::from)).collect()
         };
@@ -86,7 +83,7 @@ pub(in crate::store) async fn insert_readings(
         chunk_ids.sort_unstable();
         ids.extend(chunk_ids);
     }
-    copy_volumes(conn, site, rows, &ids).await?;
+    copy_volumes(conn, site, new.rows, &ids).await?;
     Ok(ids)
 }
 

@@ -4,13 +4,12 @@
 //! shared statement binds cost SQLite a parse of each chunk and six `->>` a
 //! volume: a third of a year's volumes.
 
-use chrono::{DateTime, FixedOffset};
 use sqlx::{AssertSqlSafe, SqliteConnection};
 
 use crate::domain::reading::{NewReading, Void};
-use crate::domain::site::Site;
 use crate::domain::time::time_text;
 use crate::store::StoreResult;
+use crate::store::rows::NewRows;
 
 /// Rows a statement: 16,000 and 7,000 values bound (SQLite takes 32,766).
 const READINGS_PER_INSERT: usize = 1_000;
@@ -30,14 +29,11 @@ fn insert_of(into: &str, columns: usize, rows: usize) -> AssertSqlSafe<String> {
 /// volumes; answers their ids in the order of `rows`.
 pub(in crate::store) async fn insert_readings(
     conn: &mut SqliteConnection,
-    site: &Site,
-    rows: &[(&NewReading, Option<&Void>)],
-    received_at: DateTime<FixedOffset>,
-    recorded_by: &str,
+    new: &NewRows<'_>,
 ) -> StoreResult<Vec<i64>> {
-    let received_at = time_text(&received_at);
-    let mut ids = Vec::with_capacity(rows.len());
-    for chunk in rows.chunks(READINGS_PER_INSERT) {
+    let (site, received_at, recorded_by) = (new.site, &new.received_at, new.recorded_by);
+    let mut ids = Vec::with_capacity(new.rows.len());
+    for chunk in new.rows.chunks(READINGS_PER_INSERT) {
         let AssertSqlSafe(mut text) = insert_of(
             "readings (site_id, site_revision, client_id, taken_at, taken_at_us, received_at,
                        depth_m, tilt_ns_deg, tilt_ew_deg, note, recorded_by, void_at, void_by,

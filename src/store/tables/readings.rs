@@ -8,7 +8,7 @@ use crate::domain::reading::{
 };
 use crate::domain::site::Site;
 use crate::domain::time::time_text;
-use crate::store::rows::{Filter, ReadingRow, order_key, readings_of};
+use crate::store::rows::{Filter, NewRows, ReadingRow, order_key, readings_of};
 use crate::store::sql::{Conn, Dialect, Elements, Query, Sql, SqlWrite, sql};
 use crate::store::{HistoryWrites, ReadingReads, ReadingWrites, StoreError, StoreResult};
 use crate::store::{parse_time, postgres, sqlite};
@@ -379,16 +379,10 @@ async fn hold_reading<S: SqlWrite>(
 /// Inserts `rows` as readings of `site` with their volumes, as JSON rows bound
 /// (a PostgreSQL post's one reading: each backend's import has a bulk path of
 /// its own); answers their ids in the order of `rows`.
-async fn insert_as_json<S: SqlWrite>(
-    tx: &mut S,
-    site: &Site,
-    rows: &[(&NewReading, Option<&Void>)],
-    received_at: DateTime<FixedOffset>,
-    recorded_by: &str,
-) -> StoreResult<Vec<i64>> {
-    let received_at = time_text(&received_at);
-    let mut ids = Vec::with_capacity(rows.len());
-    for chunk in rows.chunks(READINGS_PER_INSERT) {
+async fn insert_as_json<S: SqlWrite>(tx: &mut S, new: &NewRows<'_>) -> StoreResult<Vec<i64>> {
+    let (site, received_at, recorded_by) = (new.site, &new.received_at, new.recorded_by);
+    let mut ids = Vec::with_capacity(new.rows.len());
+    for chunk in new.rows.chunks(READINGS_PER_INSERT) {
         let values: Vec<serde_json::Value> = chunk
             .iter()
             .map(|(r, void)| {
@@ -510,10 +504,14 @@ impl<S: SqlWrite> ReadingWrites for S {
         recorded_by: &str,
     ) -> StoreResult<Vec<i64>> {
         let counted = rows.iter().filter(|(_, void)| void.is_none()).count();
+        let new = NewRows {
+            site,
+            rows,
+            received_at: time_text(&received_at),
+            recorded_by,
+        };
         let ids = match (self.conn(), rows.len()) {
-            (Conn::Sqlite(conn), _) => {
-                sqlite::bulk::insert_readings(conn, site, rows, received_at, recorded_by).await?
-            }
+            (Conn::Sqlite(conn), _) => sqlite::bulk::insert_readings(conn, &new).await?,
             // A post's one reading stays two statements: a `COPY` is two round
             // trips (the JSON rows below).
             (Conn::Postgres(conn, batch), 2..) => {
@@ -521,11 +519,9 @@ impl<S: SqlWrite> ReadingWrites for S {
                 if let Some(batch) = batch {
                     batch.before_write(conn).await?;
                 }
-                postgres::bulk::insert_readings(conn, site, rows, received_at, recorded_by).await?
+                postgres::bulk::insert_readings(conn, &new).await?
             }
-            (Conn::Postgres(..), _) => {
-                insert_as_json(self, site, rows, received_at, recorded_by).await?
-            }
+            (Conn::Postgres(..), _) => insert_as_json(self, &new).await?,
         };
         count(self, site.id.as_str(), counted as i64).await?;
         Ok(ids)
