@@ -3,17 +3,19 @@
 //! (`UNNEST`), [`READINGS_PER_INSERT`] a statement, and every volume of the
 //! import in one `COPY`, streamed as it is written. The JSON rows the shared
 //! statement binds cost PostgreSQL a parse of each row's text and six `->>`
-//! a volume (most of a year's import).
+//! a volume (most of a year's import). An import's audit entries likewise, as
+//! arrays, with the user behind each importer found once, not once an entry.
 
 use std::fmt::Write as _;
 
-use chrono::{DateTime, FixedOffset};
 use sqlx::PgConnection;
 
+use crate::domain::audit::AuditEntry;
 use crate::domain::reading::{NewReading, Void};
 use crate::domain::site::Site;
 use crate::domain::time::time_text;
 use crate::store::StoreResult;
+use crate::store::rows::NewRows;
 
 /// Readings a statement: ten arrays of them bound, their ids answered.
 const READINGS_PER_INSERT: usize = 10_000;
@@ -24,14 +26,11 @@ const COPY_SEND: usize = 1 << 20;
 /// volumes; answers their ids in the order of `rows`.
 pub(in crate::store) async fn insert_readings(
     conn: &mut PgConnection,
-    site: &Site,
-    rows: &[(&NewReading, Option<&Void>)],
-    received_at: DateTime<FixedOffset>,
-    recorded_by: &str,
+    new: &NewRows<'_>,
 ) -> StoreResult<Vec<i64>> {
-    let received_at = time_text(&received_at);
-    let mut ids = Vec::with_capacity(rows.len());
-    for chunk in rows.chunks(READINGS_PER_INSERT) {
+    let (site, received_at, recorded_by) = (new.site, &new.received_at, new.recorded_by);
+    let mut ids = Vec::with_capacity(new.rows.len());
+    for chunk in new.rows.chunks(READINGS_PER_INSERT) {
         let text = |f: fn(&NewReading) -> Option<&str>| -> Vec<Option<String>> {
             chunk.iter().map(|(r, _)| f(r).map(String::from)).collect()
         };
@@ -84,8 +83,42 @@ pub(in crate::store) async fn insert_readings(
         chunk_ids.sort_unstable();
         ids.extend(chunk_ids);
     }
-    copy_volumes(conn, site, rows, &ids).await?;
+    copy_volumes(conn, site, new.rows, &ids).await?;
     Ok(ids)
+}
+
+/// Inserts `entries` as audit entries of `site_id` (of no site: `None`), in
+/// their order, each with the user its `by` names now (as
+/// `tables::audit` finds them): each `by` looked up once.
+pub(in crate::store) async fn insert_audits(
+    conn: &mut PgConnection,
+    site_id: Option<&str>,
+    entries: &[AuditEntry],
+) -> StoreResult<()> {
+    let text = |f: fn(&AuditEntry) -> &str| -> Vec<&str> { entries.iter().map(f).collect() };
+    let at: Vec<String> = entries.iter().map(|e| time_text(&e.at)).collect();
+    sqlx::query(
+        "INSERT INTO audit (site_id, at, by, action, target, detail, user_id, user_name)
+         SELECT $1, e.at, e.by, e.action, e.target, e.detail, w.id, w.name
+         FROM UNNEST($2::text[], $3::text[], $4::text[], $5::text[], $6::text[])
+              WITH ORDINALITY AS e (at, by, action, target, detail, n)
+         LEFT JOIN (SELECT b.by, u.id, u.name
+                    FROM (SELECT DISTINCT by FROM UNNEST($3::text[]) AS b (by)) b
+                    JOIN users u
+                      ON u.id = (SELECT t.owner FROM tokens t WHERE t.id = b.by)
+                      OR 'user:' || u.name = b.by) w
+           ON w.by = e.by
+         ORDER BY e.n",
+    )
+    .bind(site_id)
+    .bind(at)
+    .bind(text(|e| &e.by))
+    .bind(text(|e| e.action.as_ref()))
+    .bind(text(|e| &e.target))
+    .bind(text(|e| &e.detail))
+    .execute(&mut *conn)
+    .await?;
+    Ok(())
 }
 
 /// Every volume of `rows` (stored as `ids`) in one `COPY`.
