@@ -9,8 +9,9 @@ use tokio::task::JoinSet;
 use tokio_util::sync::CancellationToken;
 
 use crate::config::{AlertSettings, Config};
+use crate::domain::time::SharedClock;
 use crate::http::{self, AppState};
-use crate::service::{MqttFeed, Oidc, Seeded, Service};
+use crate::service::{MqttFeed, Oidc, Seeded, Service, SystemClock};
 use crate::store::{Store, StoreError, postgres, sqlite};
 use crate::worker::{self, delivery, stale, timers};
 
@@ -37,12 +38,19 @@ pub struct App {
 /// Opens the database, seeding it on first start (without the demo site under
 /// `--no-demo`).
 pub async fn prepare(config: &Config) -> anyhow::Result<App> {
+    prepare_on(config, SystemClock::shared()).await
+}
+
+/// As `prepare`, every time of the service and its tasks read on `clock`: for
+/// the tests, which turn a clock of their own.
+pub async fn prepare_on(config: &Config, clock: SharedClock) -> anyhow::Result<App> {
     let policy = config.alerts.webhook_policy()?;
     let mqtt = config.mqtt.feed(config.import_limit_bytes)?;
     let store = open_store(&config.db, config.db_timeout()).await?;
     let outbox = Arc::new(Notify::new());
     let mut service = Service::new(
         store.clone(),
+        clock.clone(),
         config.admin_token.as_deref(),
         outbox.clone(),
         policy,
@@ -53,7 +61,7 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
     let oidc = config
         .oidc
         .settings(config.alerts.public_url.as_deref())?
-        .map(Oidc::new)
+        .map(|settings| Oidc::new(settings, clock.clone()))
         .transpose()?
         .map(Arc::new);
     if let Some(oidc) = &oidc {
@@ -71,8 +79,11 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
         import_limit_bytes: config.import_limit_bytes,
         request_timeout: config.request_timeout(),
         static_dir: config.static_dir.clone(),
-        metrics: Arc::default(),
-        failed_auth: Arc::new(http::FailedAuth::new(config.trusted_proxies.clone())),
+        metrics: Arc::new(http::HttpMetrics::new(clock.clone())),
+        failed_auth: Arc::new(http::FailedAuth::new(
+            config.trusted_proxies.clone(),
+            clock.clone(),
+        )),
         redact: http::Redact::new(secrets_of(config)),
         secure_cookies: config.tls_cert.is_some(),
     };
@@ -109,8 +120,10 @@ impl App {
         cancel: &CancellationToken,
     ) -> anyhow::Result<JoinSet<()>> {
         let mut tasks = JoinSet::new();
+        let clock = self.state.service.clock();
         let worker = delivery::Worker::new(
             self.store.clone(),
+            clock.clone(),
             &delivery::Settings {
                 retry_s: settings.webhook_retry_s.clone(),
                 timeout: settings.webhook_timeout(),
@@ -122,24 +135,29 @@ impl App {
         tasks.spawn(worker.run(self.outbox.clone(), cancel.clone()));
         // Their writes tell the service's caches and the outbox, as its own do.
         let (store, observer) = (self.store.clone(), self.state.service.observer());
+        let checked = clock.clone();
         tasks.spawn(worker::every(
             "stale check",
             settings.stale_check(),
+            clock.clone(),
             cancel.clone(),
-            move || stale::check(store.clone(), observer.clone()),
+            move || stale::check(store.clone(), observer.clone(), checked.clone()),
         ));
         let (store, observer) = (self.store.clone(), self.state.service.observer());
+        let fired = clock.clone();
         tasks.spawn(worker::every(
             "reminders and silences",
             timers::POLL,
+            clock.clone(),
             cancel.clone(),
-            move || timers::fire(store.clone(), observer.clone()),
+            move || timers::fire(store.clone(), observer.clone(), fired.clone()),
         ));
         // Each email channel's daily report, once its hour has come.
         let service = self.state.service.clone();
         tasks.spawn(worker::every(
             "daily reports",
             DAILY_REPORT_CHECK,
+            clock.clone(),
             cancel.clone(),
             move || {
                 let service = service.clone();

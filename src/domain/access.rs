@@ -313,7 +313,7 @@ mod tests {
             email: None,
             roles: roles(&[("*", Role::Viewer), ("a", Role::Engineer)]),
             oidc: None,
-            created_at: crate::domain::time::now(),
+            created_at: chrono::Utc::now().fixed_offset(),
         };
         let asked = |role, sites: Option<&[&str]>| NewToken {
             name: "tablet".into(),
@@ -336,7 +336,7 @@ mod tests {
 
     #[test]
     fn a_token_is_found_by_its_id_and_matched_by_its_hash() {
-        let issued = Issued::new(crate::domain::time::now());
+        let issued = Issued::new(chrono::Utc::now().fixed_offset());
         assert_eq!(token_id(&issued.token), Some(issued.id.as_str()));
         let stored = hash(&issued.token);
         assert!(hash_matches(&stored, &hash(&issued.token)));

@@ -98,7 +98,6 @@ impl Silence {
 mod tests {
     use super::*;
     use crate::domain::access::Role;
-    use crate::domain::time;
 
     fn engineer() -> Caller {
         Caller::of_token("tok_1".into(), None, Role::Engineer, None)
@@ -114,7 +113,7 @@ mod tests {
 
     #[test]
     fn a_silence_ends_within_a_week_and_names_what_it_holds_back() {
-        let now = time::now();
+        let now = chrono::Utc::now().fixed_offset();
         let set = asked(now + TimeDelta::hours(2))
             .set(&engineer(), now)
             .unwrap();

@@ -4,7 +4,6 @@
 //! counted here, by a middleware around every route.
 
 use std::sync::Arc;
-use std::time::Instant;
 
 use axum::extract::{MatchedPath, Request, State};
 use axum::http::header;
@@ -24,6 +23,7 @@ use super::error::AppError;
 use super::extract::{Authorized, Viewer};
 use crate::domain::alert::{AlertKind, Level};
 use crate::domain::dashboard::Dashboard;
+use crate::domain::time::SharedClock;
 
 pub fn router() -> OpenApiRouter<AppState> {
     OpenApiRouter::new().routes(routes!(get_metrics))
@@ -86,6 +86,8 @@ struct FeedLabels {
 pub struct HttpMetrics {
     requests: Family<RequestLabels, Counter>,
     duration: Family<RouteLabels, Histogram>,
+    /// What a request's time is read on.
+    clock: SharedClock,
 }
 
 /// 0.5 ms to about 16 s: a poll from memory to a request at its timeout.
@@ -93,11 +95,12 @@ fn duration_histogram() -> Histogram {
     Histogram::new(exponential_buckets(0.0005, 2.0, 16))
 }
 
-impl Default for HttpMetrics {
-    fn default() -> Self {
+impl HttpMetrics {
+    pub fn new(clock: SharedClock) -> Self {
         Self {
             requests: Family::default(),
             duration: Family::new_with_constructor(duration_histogram),
+            clock,
         }
     }
 }
@@ -115,14 +118,14 @@ pub async fn count_requests(
         .get::<MatchedPath>()
         .map_or("unmatched", MatchedPath::as_str)
         .to_string();
-    let started = Instant::now();
+    let started = metrics.clock.instant();
     let response = next.run(request).await;
     metrics
         .duration
         .get_or_create(&RouteLabels {
             route: route.clone(),
         })
-        .observe(started.elapsed().as_secs_f64());
+        .observe((metrics.clock.instant() - started).as_secs_f64());
     metrics
         .requests
         .get_or_create(&RequestLabels {

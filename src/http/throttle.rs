@@ -15,6 +15,8 @@ use std::time::{Duration, Instant};
 
 use ipnet::IpNet;
 
+use crate::domain::time::SharedClock;
+
 const MAX_FAILURES: u32 = 20;
 const WINDOW: Duration = Duration::from_secs(60);
 /// Keys kept at most before the old ones are forgotten, so a scan from many
@@ -31,11 +33,12 @@ pub enum Key {
     Account(String),
 }
 
-#[derive(Default)]
 pub struct FailedAuth {
     by_key: Mutex<HashMap<Key, Failures>>,
     /// Proxies whose `X-Forwarded-For` is believed.
     trusted_proxies: Vec<IpNet>,
+    /// What the minutes are read on.
+    clock: SharedClock,
 }
 
 struct Failures {
@@ -45,10 +48,11 @@ struct Failures {
 }
 
 impl FailedAuth {
-    pub fn new(trusted_proxies: Vec<IpNet>) -> Self {
+    pub fn new(trusted_proxies: Vec<IpNet>, clock: SharedClock) -> Self {
         Self {
+            by_key: Mutex::default(),
             trusted_proxies,
-            ..Self::default()
+            clock,
         }
     }
 
@@ -75,7 +79,7 @@ impl FailedAuth {
 
     /// How long a failed attempt under any of `keys` is still refused, if it is.
     pub fn blocked(&self, keys: &[Key]) -> Option<Duration> {
-        let now = Instant::now();
+        let now = self.clock.instant();
         let map = self.by_key.lock().unwrap_or_else(|p| p.into_inner());
         keys.iter()
             .filter_map(|key| map.get(key)?.blocked_until)
@@ -86,7 +90,7 @@ impl FailedAuth {
 
     /// Counts a presented token that grants nothing, under each of `keys`.
     pub fn failed(&self, keys: &[Key]) {
-        let now = Instant::now();
+        let now = self.clock.instant();
         let mut map = self.by_key.lock().unwrap_or_else(|p| p.into_inner());
         if map.len() + keys.len() > MAX_KEYS {
             map.retain(|_, f| now - f.since < WINDOW || f.blocked_until.is_some_and(|u| u > now));
@@ -111,6 +115,7 @@ impl FailedAuth {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::service::SystemClock;
 
     fn ip(text: &str) -> IpAddr {
         text.parse().unwrap()
@@ -118,7 +123,7 @@ mod tests {
 
     #[test]
     fn the_twentieth_failure_in_a_minute_blocks_the_key_and_no_other() {
-        let throttle = FailedAuth::default();
+        let throttle = FailedAuth::new(Vec::new(), SystemClock::shared());
         let (a, b) = (Key::Address(ip("192.0.2.1")), Key::Address(ip("192.0.2.2")));
         let id = Key::TokenId("abc".into());
         for _ in 0..19 {
@@ -137,7 +142,7 @@ mod tests {
 
     #[test]
     fn forwarded_for_is_believed_from_trusted_proxies_only() {
-        let throttle = FailedAuth::new(vec!["10.0.0.0/8".parse().unwrap()]);
+        let throttle = FailedAuth::new(vec!["10.0.0.0/8".parse().unwrap()], SystemClock::shared());
         let header = Some("198.51.100.9, 203.0.113.7, 10.1.1.1");
         // The nearest hop the trusted proxies did not add.
         assert_eq!(throttle.client(ip("10.0.0.2"), header), ip("203.0.113.7"));

@@ -10,7 +10,6 @@ use crate::domain::access::{
 };
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::people::{SESSION_TOUCH, UserRef};
-use crate::domain::time;
 use crate::model::ValidationError;
 use crate::store::Writes;
 
@@ -83,7 +82,7 @@ impl Service {
     /// Writes a token's last use, at most once a `SESSION_TOUCH` per token and in
     /// the background: a request never waits for it, nor fails with it.
     fn note_token_use(&self, id: &str) {
-        let now = time::now();
+        let now = self.clock.now();
         {
             let mut uses = self.token_uses.lock().unwrap_or_else(|p| p.into_inner());
             if uses.get(id).is_some_and(|at| now - *at < SESSION_TOUCH) {
@@ -132,7 +131,7 @@ impl Service {
                 }
                 None => None,
             };
-            let now = time::now();
+            let now = service.clock.now();
             let issued =
                 issue(&mut *tx, &name, new.role, sites.clone(), owner.clone(), now).await?;
             let scope = match &sites {
@@ -173,7 +172,7 @@ impl Service {
         let revoked = self
             .detached(async move {
                 let mut tx = service.store.write().await?;
-                let now = time::now();
+                let now = service.clock.now();
                 let revoked = tx.revoke_token(&token_id, now).await?;
                 let entry = AuditEntry::new(now, &by.id, Action::TokenRevoked, &token_id, "");
                 tx.record_audit(None, &entry).await?;

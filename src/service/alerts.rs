@@ -8,7 +8,7 @@ use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::reading::checked_text;
 use crate::domain::silence::{NewSilence, Silence};
 use crate::domain::site::SiteId;
-use crate::domain::time::{self, time_text};
+use crate::domain::time::time_text;
 
 const DEFAULT_RECENT: u32 = 50;
 const MAX_RECENT: u32 = 1000;
@@ -35,7 +35,7 @@ impl Service {
         by: &Caller,
     ) -> ServiceResult<Alert> {
         let ack = Acknowledgement {
-            at: time::now(),
+            at: self.clock.now(),
             by: by.id.clone(),
             comment: checked_text("comment", &input.comment)?.to_string(),
             user: by.user.clone(),
@@ -78,7 +78,7 @@ impl Service {
         input: NewSilence,
         by: &Caller,
     ) -> ServiceResult<Silence> {
-        let silence = input.set(by, time::now())?;
+        let silence = input.set(by, self.clock.now())?;
         let (service, site_id) = (self.clone(), site_id.to_string());
         self.detached(async move {
             let (site, write) = service.begin(&site_id).await?;
@@ -116,7 +116,7 @@ impl Service {
     pub async fn silences(&self, site_id: &SiteId) -> ServiceResult<Vec<Silence>> {
         let mut conn = self.store.read().await?;
         let site = load(&mut *conn, site_id).await?;
-        Ok(conn.silences(&site.id, time::now()).await?)
+        Ok(conn.silences(&site.id, self.clock.now()).await?)
     }
 
     /// Ends a silence early; each alert of its kinds still open is sent once, as
@@ -131,7 +131,7 @@ impl Service {
                 .silence(&site.id, &id)
                 .await?
                 .ok_or_else(|| ServiceError::not_found(format!("silence {id:?}")))?;
-            let now = time::now();
+            let now = service.clock.now();
             let mut tx = write.transaction().await?;
             if !tx.end_silence(&site.id, &id, now, &by).await? {
                 return Err(ServiceError::Conflict(format!(

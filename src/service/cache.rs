@@ -17,12 +17,15 @@ use bytes::Bytes;
 use sha2::{Digest, Sha256};
 
 use crate::domain::access::{Caller, TokenHash};
+use crate::domain::time::SharedClock;
 
 pub struct Cache<K, V> {
     inner: RwLock<Inner<K, V>>,
     /// How long an entry is believed without reading the database again; `None`:
     /// until a change of this process says otherwise.
     ttl: Option<Duration>,
+    /// What an entry's age is read on.
+    clock: SharedClock,
 }
 
 struct Inner<K, V> {
@@ -46,7 +49,7 @@ pub enum Lookup<V> {
 impl<K: Eq + Hash, V: Clone> Cache<K, V> {
     /// With `ttl`: for a database that other processes change too, whose
     /// notifications could be lost, so what is kept is at most `ttl` old.
-    pub fn with_ttl(ttl: Option<Duration>) -> Self {
+    pub fn with_ttl(ttl: Option<Duration>, clock: SharedClock) -> Self {
         Self {
             inner: RwLock::new(Inner {
                 generation: 0,
@@ -54,6 +57,7 @@ impl<K: Eq + Hash, V: Clone> Cache<K, V> {
                 entries: HashMap::new(),
             }),
             ttl,
+            clock,
         }
     }
 
@@ -63,7 +67,11 @@ impl<K: Eq + Hash, V: Clone> Cache<K, V> {
     {
         let inner = self.inner.read().unwrap_or_else(|p| p.into_inner());
         match inner.entries.get(key) {
-            Some((_, Some((v, at)))) if self.ttl.is_none_or(|ttl| at.elapsed() < ttl) => {
+            Some((_, Some((v, at))))
+                if self
+                    .ttl
+                    .is_none_or(|ttl| self.clock.instant().duration_since(*at) < ttl) =>
+            {
                 Lookup::Hit(v.clone())
             }
             _ => Lookup::Miss(inner.generation),
@@ -78,7 +86,7 @@ impl<K: Eq + Hash, V: Clone> Cache<K, V> {
         if inner.cleared <= seen && changed <= seen {
             inner
                 .entries
-                .insert(key, (changed, Some((value, Instant::now()))));
+                .insert(key, (changed, Some((value, self.clock.instant()))));
         }
     }
 
@@ -98,7 +106,7 @@ impl<K: Eq + Hash, V: Clone> Cache<K, V> {
         let generation = inner.generation;
         inner
             .entries
-            .insert(key, (generation, Some((value, Instant::now()))));
+            .insert(key, (generation, Some((value, self.clock.instant()))));
     }
 
     /// After a commit that may have changed any value.
@@ -142,6 +150,7 @@ pub type Tokens = Cache<TokenHash, Caller>;
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::service::SystemClock;
 
     #[test]
     fn a_polled_body_is_tagged_by_its_bytes() {
@@ -156,7 +165,7 @@ mod tests {
 
     #[test]
     fn a_value_read_before_a_change_is_not_kept_after_it() {
-        let cache: Cache<&str, u32> = Cache::with_ttl(None);
+        let cache: Cache<&str, u32> = Cache::with_ttl(None, SystemClock::shared());
         let Lookup::Miss(seen) = cache.get(&"a") else {
             panic!("an empty cache has nothing")
         };
@@ -167,7 +176,7 @@ mod tests {
 
     #[test]
     fn a_value_read_before_a_replacement_does_not_overwrite_it() {
-        let cache: Cache<&str, u32> = Cache::with_ttl(None);
+        let cache: Cache<&str, u32> = Cache::with_ttl(None, SystemClock::shared());
         let Lookup::Miss(seen) = cache.get(&"a") else {
             panic!("an empty cache has nothing")
         };
@@ -178,7 +187,8 @@ mod tests {
 
     #[test]
     fn a_value_is_read_again_once_its_time_to_live_has_passed() {
-        let cache: Cache<&str, u32> = Cache::with_ttl(Some(Duration::from_millis(30)));
+        let cache: Cache<&str, u32> =
+            Cache::with_ttl(Some(Duration::from_millis(30)), SystemClock::shared());
         cache.replaced("a", 1);
         assert!(matches!(cache.get(&"a"), Lookup::Hit(1)));
         std::thread::sleep(Duration::from_millis(40));
@@ -187,7 +197,7 @@ mod tests {
 
     #[test]
     fn a_value_read_with_nothing_changed_is_kept_until_the_next_change() {
-        let cache: Cache<&str, u32> = Cache::with_ttl(None);
+        let cache: Cache<&str, u32> = Cache::with_ttl(None, SystemClock::shared());
         let Lookup::Miss(seen) = cache.get(&"a") else {
             panic!("an empty cache has nothing")
         };
@@ -199,7 +209,7 @@ mod tests {
 
     #[test]
     fn a_change_of_another_key_does_not_turn_away_a_fill() {
-        let cache: Cache<&str, u32> = Cache::with_ttl(None);
+        let cache: Cache<&str, u32> = Cache::with_ttl(None, SystemClock::shared());
         let Lookup::Miss(seen) = cache.get(&"a") else {
             panic!("an empty cache has nothing")
         };
@@ -211,7 +221,7 @@ mod tests {
 
     #[test]
     fn a_value_read_before_a_clear_is_not_kept_after_it() {
-        let cache: Cache<&str, u32> = Cache::with_ttl(None);
+        let cache: Cache<&str, u32> = Cache::with_ttl(None, SystemClock::shared());
         let Lookup::Miss(seen) = cache.get(&"a") else {
             panic!("an empty cache has nothing")
         };

@@ -9,7 +9,7 @@ use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::history::{FITTED_AT_MOST, sampled_apart_us};
 use crate::domain::reading::{Entry, Position, ReadingRef, VolumeLedger};
 use crate::domain::site::{CalibrationResult, Site, SiteId};
-use crate::domain::time;
+use crate::domain::time::Clock;
 use crate::model::State;
 use crate::model::calibrate::{Observation, calibrate};
 use crate::model::validate::volumes_in_order;
@@ -78,11 +78,13 @@ impl Fitted {
     async fn predict(
         &self,
         runs: &ModelRuns,
+        clock: &dyn Clock,
         conn: &mut dyn Reads,
     ) -> ServiceResult<Option<Predicted>> {
         let fit = Some(self.result.uncertainty);
         predict(
             runs,
+            clock,
             conn,
             &self.site,
             With {
@@ -190,7 +192,7 @@ impl Service {
             let history = sample(&mut *conn, &site).await?;
             (site, history)
         };
-        let fitted = fit(&self.model_runs, &site, history, time::now()).await?;
+        let fitted = fit(&self.model_runs, &site, history, self.clock.now()).await?;
         let (service, site_id, by) = (self.clone(), site_id.to_string(), by.to_string());
         self.detached(async move {
             let (now, mut write) = service.begin(&site_id).await?;
@@ -200,7 +202,9 @@ impl Service {
                     now.revision
                 )));
             }
-            let predicted = fitted.predict(&service.model_runs, write.reads()).await?;
+            let predicted = fitted
+                .predict(&service.model_runs, &*service.clock, write.reads())
+                .await?;
             let mut tx = write.transaction().await?;
             fitted.store(&mut *tx).await?;
             store(&mut *tx, predicted).await?;

@@ -15,7 +15,6 @@ use crate::domain::duty::Duty;
 use crate::domain::i18n::{self, Lang};
 use crate::domain::secret::StoredSecret;
 use crate::domain::site::SiteId;
-use crate::domain::time;
 
 impl Service {
     /// Registers a channel: from now on it gets the site's events (of its `kinds`
@@ -34,7 +33,7 @@ impl Service {
             .detached(async move {
                 let mut tx = service.store.write().await?;
                 let site = load(&mut *tx, &site_id).await?;
-                let now = time::now();
+                let now = service.clock.now();
                 let (channel, secret) = input.register(&site.id, now);
                 let stored = match secret {
                     Some(secret) => secret.stored(seal_key.as_ref()),
@@ -72,7 +71,7 @@ impl Service {
         self.detached(async move {
             let mut tx = service.store.write().await?;
             let site = load(&mut *tx, &site_id).await?;
-            let now = time::now();
+            let now = service.clock.now();
             tx.put_duty(&site.id, &duty, now).await?;
             let detail = format!("{} shifts", duty.shifts.len());
             let entry = AuditEntry::new(now, &by, Action::DutySet, &site.id, detail);
@@ -101,7 +100,7 @@ impl Service {
     /// `daily_report_at` that has come today on the duty's clock (UTC without a
     /// duty), once a channel and day: answers how many it queued.
     pub async fn queue_daily_reports(&self) -> ServiceResult<usize> {
-        let now = time::now();
+        let now = self.clock.now();
         let mut due = Vec::new();
         {
             let mut conn = self.store.read().await?;

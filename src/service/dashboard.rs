@@ -13,7 +13,6 @@ use crate::domain::forecast::{SkillWindow, WINDOWS};
 use crate::domain::reading::{Reading, VolumeLedger};
 use crate::domain::report::{ShiftReport, shift_end, shift_report};
 use crate::domain::site::SiteId;
-use crate::domain::time;
 use crate::model::SiteConfig;
 
 impl Service {
@@ -23,7 +22,7 @@ impl Service {
     /// Only the sites `caller` reaches have gauges.
     pub async fn dashboard(&self, caller: &Caller) -> ServiceResult<Dashboard> {
         let mut conn = self.store.read().await?;
-        let now = time::now();
+        let now = self.clock.now();
         let mut gauges = Vec::new();
         for site in conn.sites().await? {
             if !caller.reaches(&site.id) {

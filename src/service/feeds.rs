@@ -16,7 +16,7 @@ use crate::domain::feed::{FeedSource, PAYLOAD_KEPT, Rejected};
 use crate::domain::import::{from_csv, from_toa5};
 use crate::domain::reading::ImportRow;
 use crate::domain::site::SiteId;
-use crate::domain::time::{self, time_text};
+use crate::domain::time::time_text;
 use crate::model::ValidationError;
 
 /// A file unchanged this long is complete.
@@ -96,7 +96,7 @@ impl Service {
         let mut seen: HashMap<PathBuf, Seen> = HashMap::new();
         let mut parts: HashSet<PathBuf> = HashSet::new();
         loop {
-            let now = Instant::now();
+            let now = self.clock.instant();
             let files = match complete_files(&dir, &mut seen, &mut parts, now) {
                 Ok(files) => files,
                 Err(e) => {
@@ -115,7 +115,7 @@ impl Service {
             self.feeds.pending(seen.len());
             tokio::select! {
                 () = cancel.cancelled() => return,
-                () = tokio::time::sleep(SCAN) => {}
+                () = self.clock.sleep(SCAN) => {}
             }
         }
     }
@@ -171,7 +171,7 @@ impl Service {
             Err(e) => e,
         };
         let error = refusal(&e);
-        let rejected = Rejected::new(time::now(), source, origin, error.clone(), payload);
+        let rejected = Rejected::new(self.clock.now(), source, origin, error.clone(), payload);
         let mut tx = self.store.write().await?;
         // A folder or topic of no site has nowhere to be listed: the log has it.
         if tx.site_exists(site).await? {

@@ -15,7 +15,6 @@ use crate::domain::history::{Derived, Span, span_us};
 use crate::domain::prediction::Prediction;
 use crate::domain::reading::{Reading, ReadingsPage, VolumeLedger};
 use crate::domain::site::{Site, SiteId};
-use crate::domain::time;
 use crate::model::SiteConfig;
 
 /// Rows an export reads at a time: its memory, whatever the history.
@@ -145,7 +144,7 @@ impl Service {
             tokio::select! {
                 () = cancel.cancelled() => return,
                 () = self.jobs.notified() => {}
-                () = tokio::time::sleep(JOBS_POLL) => {}
+                () = self.clock.sleep(JOBS_POLL) => {}
             }
         }
     }
@@ -218,7 +217,7 @@ impl Service {
     /// Claims the re-fit due first, if any, and runs it (its store ends the
     /// claim); answers whether there was one.
     async fn refit_due(&self, claimant: &str) -> ServiceResult<bool> {
-        let now = time::now();
+        let now = self.clock.now();
         let claimed = {
             let mut tx = self.store.write().await?;
             let until = now + REFIT_CLAIM;

@@ -7,6 +7,7 @@ mod alerts;
 mod cache;
 mod calibration;
 mod channels;
+mod clock;
 mod compute;
 mod dashboard;
 mod error;
@@ -32,6 +33,7 @@ use tokio::sync::Notify;
 use tokio::sync::mpsc::UnboundedReceiver;
 
 pub use cache::Polled;
+pub use clock::SystemClock;
 pub use compute::ModelLoad;
 pub use error::{ServiceError, ServiceResult};
 pub use feeds::FeedStatus;
@@ -44,6 +46,7 @@ pub use seed::{DEMO_SITE_ID, Seeded};
 use crate::domain::access::{TokenHash, hash};
 use crate::domain::people::{PasswordCost, Passwords};
 use crate::domain::site::Site;
+use crate::domain::time::SharedClock;
 use crate::domain::webhook::WebhookPolicy;
 use crate::model::{SimulationRequest, SimulationResponse, simulate_until};
 use crate::store::{Deadline, Effects, Heard, Observer, Reads, SiteWrite, Store, within_deadline};
@@ -52,6 +55,8 @@ use crate::store::{Deadline, Effects, Heard, Observer, Reads, SiteWrite, Store, 
 #[derive(Clone)]
 pub struct Service {
     store: Store,
+    /// What every time the service reads or waits for is read on.
+    clock: SharedClock,
     /// Of `CAISSON_WATCH_ADMIN_TOKEN`, which is never stored.
     admin_token_hash: Option<TokenHash>,
     /// Stored predictions as polled; a site write replaces or drops its entry.
@@ -160,9 +165,12 @@ impl Service {
     /// `admin_token`: accepted as admin besides the stored tokens; an empty one (an
     /// unset variable in a compose file) grants nothing. `outbox` is notified when
     /// alert events are queued. `model_runs`: runs of the model at once.
-    /// `write_timeout`: a write not committed within it is rolled back.
+    /// `write_timeout`: a write not committed within it is rolled back. `clock`:
+    /// what its times are read on (`SystemClock` but in the tests).
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         store: Store,
+        clock: SharedClock,
         admin_token: Option<&str>,
         outbox: Arc<Notify>,
         webhook_policy: WebhookPolicy,
@@ -174,7 +182,8 @@ impl Service {
         // Other processes' changes are heard within milliseconds; should one go
         // unheard, nothing older than this is served.
         let ttl = changes.as_ref().map(|_| SHARED_STALENESS);
-        let predictions = Arc::new(cache::Cache::with_ttl(ttl));
+        let predictions = Arc::new(cache::Cache::with_ttl(ttl, clock.clone()));
+        let tokens = Arc::new(cache::Cache::with_ttl(ttl, clock.clone()));
         let jobs = Arc::new(Notify::new());
         let beside = Arc::new(Beside {
             predictions: predictions.clone(),
@@ -183,10 +192,11 @@ impl Service {
         });
         let service = Self {
             store,
+            clock,
             admin_token_hash: admin_token.filter(|t| !t.is_empty()).map(hash),
             predictions,
             beside,
-            tokens: Arc::new(cache::Cache::with_ttl(ttl)),
+            tokens,
             jobs,
             webhook_policy,
             model_runs: Arc::new(compute::ModelRuns::new(model_runs)),
@@ -211,6 +221,11 @@ impl Service {
     /// cache and the wake-ups of the outbox and the background jobs.
     pub fn observer(&self) -> Arc<dyn Observer> {
         self.beside.clone()
+    }
+
+    /// What the service's times are read on, for the parts beside it.
+    pub fn clock(&self) -> &SharedClock {
+        &self.clock
     }
 
     /// What the feeds did, and what waits in the drop folder.
@@ -283,12 +298,17 @@ impl Service {
         &self,
         write: impl Future<Output = ServiceResult<T>> + Send + 'static,
     ) -> ServiceResult<T> {
-        let deadline = Deadline::new(tokio::time::Instant::now() + self.write_timeout);
+        let at = self.clock.instant() + self.write_timeout;
+        let deadline = Deadline::new(self.clock.clone(), at);
         let written = tokio::spawn(within_deadline(deadline.clone(), write));
-        match tokio::time::timeout_at(deadline.at() + COMMIT_GRACE, written).await {
-            Ok(joined) => joined?,
-            Err(_) if deadline.commit_sent() => Err(ServiceError::OutcomeUnknown),
-            Err(_) => Err(ServiceError::Unavailable(format!(
+        let answered = tokio::select! {
+            joined = written => Some(joined),
+            () = self.clock.sleep_until(at + COMMIT_GRACE) => None,
+        };
+        match answered {
+            Some(joined) => joined?,
+            None if deadline.commit_sent() => Err(ServiceError::OutcomeUnknown),
+            None => Err(ServiceError::Unavailable(format!(
                 "the write did not finish within {:.1} s; nothing was stored",
                 self.write_timeout.as_secs_f64()
             ))),

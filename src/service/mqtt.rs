@@ -24,7 +24,7 @@ use crate::domain::feed::FeedSource;
 use crate::domain::json::{self, JsonError};
 use crate::domain::reading::{ImportRow, NewReading};
 use crate::domain::site::SiteId;
-use crate::domain::time::{self, time_text};
+use crate::domain::time::time_text;
 
 /// Who the audit trail says recorded a reading of the feed.
 const BY_MQTT: &str = "feed:mqtt";
@@ -98,7 +98,7 @@ impl Service {
     /// loss, with backoff), subscribes, and hands each message to one task that
     /// stores them in their order and acknowledges each when it is done.
     pub async fn follow_mqtt(self, feed: MqttFeed, cancel: CancellationToken) {
-        self.feeds.mqtt(false, time::now());
+        self.feeds.mqtt(false, self.clock.now());
         let mut options = MqttOptions::new(&feed.client_id, &feed.host, feed.port);
         options
             .set_clean_session(false)
@@ -160,7 +160,7 @@ impl Service {
             () = cancel.cancelled() => {}
             () = self.poll_broker(&feed, &client, events, messages) => {}
         }
-        self.feeds.mqtt(false, time::now());
+        self.feeds.mqtt(false, self.clock.now());
         taker.abort();
     }
 
@@ -190,7 +190,7 @@ impl Service {
                 // kept for the session.
                 Ok(Event::Incoming(Packet::SubAck(_))) => {
                     connected = true;
-                    self.feeds.mqtt(true, time::now());
+                    self.feeds.mqtt(true, self.clock.now());
                 }
                 Ok(Event::Incoming(Packet::Publish(message))) => {
                     if messages.send(message).is_err() {
@@ -200,7 +200,7 @@ impl Service {
                 Ok(_) => {}
                 Err(e) => {
                     if connected {
-                        self.feeds.mqtt(false, time::now());
+                        self.feeds.mqtt(false, self.clock.now());
                         connected = false;
                     }
                     let wait = backoff.next();
@@ -209,7 +209,7 @@ impl Service {
                     } else {
                         tracing::warn!(error = %e, retry_in_s = wait.as_secs_f64(), "the MQTT connection is lost");
                     }
-                    tokio::time::sleep(wait).await;
+                    self.clock.sleep(wait).await;
                 }
             }
         }
@@ -241,7 +241,7 @@ impl Service {
                     tracing::warn!(topic = %first.topic, error = %e, retry_in_s = wait.as_secs_f64(), "MQTT messages wait for the database");
                     tokio::select! {
                         () = cancel.cancelled() => return false,
-                        () = tokio::time::sleep(wait) => {}
+                        () = self.clock.sleep(wait) => {}
                     }
                 }
                 Err(_) => {
@@ -303,7 +303,7 @@ impl Service {
                     tracing::warn!(topic = %topic, error = %e, retry_in_s = wait.as_secs_f64(), "an MQTT message waits for the database");
                     tokio::select! {
                         () = cancel.cancelled() => return false,
-                        () = tokio::time::sleep(wait) => {}
+                        () = self.clock.sleep(wait) => {}
                     }
                 }
             }

@@ -24,7 +24,7 @@ use tokio_util::sync::CancellationToken;
 use super::{Service, ServiceError};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::people::{NewSession, OidcLink, Roles, SignedOn, User, roles_of_claim};
-use crate::domain::time;
+use crate::domain::time::SharedClock;
 
 /// How long a sign-on begun may take to come back from the provider.
 const PENDING_FOR: Duration = Duration::from_secs(600);
@@ -151,10 +151,12 @@ pub struct Oidc {
     http: ProviderHttp,
     provider: RwLock<Option<CoreProviderMetadata>>,
     pending: Mutex<HashMap<String, Pending>>,
+    /// What a sign-on's age and the waits between discoveries are read on.
+    clock: SharedClock,
 }
 
 impl Oidc {
-    pub fn new(settings: OidcSettings) -> anyhow::Result<Self> {
+    pub fn new(settings: OidcSettings, clock: SharedClock) -> anyhow::Result<Self> {
         let http = reqwest::Client::builder()
             .redirect(reqwest::redirect::Policy::none())
             .timeout(PROVIDER_TIMEOUT)
@@ -164,6 +166,7 @@ impl Oidc {
             http: ProviderHttp(http),
             provider: RwLock::new(None),
             pending: Mutex::default(),
+            clock,
         })
     }
 
@@ -211,7 +214,7 @@ impl Oidc {
                     "sign-on provider not discovered"),
             }
             tokio::select! {
-                () = tokio::time::sleep(wait) => {}
+                () = self.clock.sleep(wait) => {}
                 () = cancel.cancelled() => return,
             }
             wait = (wait * 2).min(DISCOVERY_BACKOFF_MOST);
@@ -262,7 +265,8 @@ impl Oidc {
             .set_redirect_uri(Cow::Owned(redirect.clone()))
             .url();
         let mut pending = self.pending.lock().unwrap_or_else(|p| p.into_inner());
-        pending.retain(|_, p| p.at.elapsed() < PENDING_FOR);
+        let now = self.clock.instant();
+        pending.retain(|_, p| now.duration_since(p.at) < PENDING_FOR);
         if pending.len() >= PENDING_MOST
             && let Some(oldest) = pending
                 .iter()
@@ -277,7 +281,7 @@ impl Oidc {
                 nonce,
                 verifier,
                 redirect,
-                at: Instant::now(),
+                at: now,
             },
         );
         Ok((url, state.secret().clone()))
@@ -291,7 +295,7 @@ impl Oidc {
             .unwrap_or_else(|p| p.into_inner())
             .remove(state);
         taken
-            .filter(|p| p.at.elapsed() < PENDING_FOR)
+            .filter(|p| self.clock.instant().duration_since(p.at) < PENDING_FOR)
             .ok_or_else(|| {
                 SignOnError::Bad(
                     "this sign-on is not one begun here, or it has been used or has expired: \
@@ -427,7 +431,7 @@ impl Service {
             name: name.to_string(),
             email: signed_on.email.clone(),
             roles: signed_on.roles.clone().unwrap_or_default(),
-            created_at: time::now(),
+            created_at: self.clock.now(),
             oidc: Some(signed_on.link.clone()),
         };
         let (service, made) = (self.clone(), user.clone());

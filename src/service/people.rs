@@ -12,7 +12,6 @@ use crate::domain::people::{
     SESSION_TOUCH, SessionInfo, SignIn, User, UserPatch, check_email, check_password, check_roles,
     check_subject, checked_name,
 };
-use crate::domain::time;
 use crate::model::ValidationError;
 use crate::store::Writes;
 
@@ -124,7 +123,7 @@ impl Service {
             name,
             email: new.email,
             roles: new.roles,
-            created_at: time::now(),
+            created_at: self.clock.now(),
             oidc,
         };
         let (service, by, created) = (self.clone(), by.clone(), user.clone());
@@ -210,7 +209,7 @@ impl Service {
             }
             tx.update_user(&user, password_hash.as_deref()).await?;
             let entry = AuditEntry::new(
-                time::now(),
+                service.clock.now(),
                 &by.id,
                 Action::UserChanged,
                 &user.id,
@@ -231,7 +230,7 @@ impl Service {
         let removed = self
             .detached(async move {
                 let mut tx = service.store.write().await?;
-                let now = time::now();
+                let now = service.clock.now();
                 let removed = tx.delete_user(&user_id, now).await?;
                 let entry = AuditEntry::new(now, &by.id, Action::UserRemoved, &user_id, "");
                 tx.record_audit(None, &entry).await?;
@@ -258,7 +257,7 @@ impl Service {
             }
             let ended = tx.delete_sessions_of(&user_id).await?;
             let entry = AuditEntry::new(
-                time::now(),
+                service.clock.now(),
                 &by.id,
                 Action::SessionsEnded,
                 &user_id,
@@ -307,7 +306,7 @@ impl Service {
         );
         self.detached(async move {
             let mut tx = service.store.write().await?;
-            let now = time::now();
+            let now = service.clock.now();
             tx.purge_sessions(now - SESSION_IDLE, now - SESSION_MAX)
                 .await?;
             tx.insert_session(&secret_hash, &user_id, &csrf, now)
@@ -325,7 +324,7 @@ impl Service {
         let Some(session) = self.store.read().await?.session(&secret_hash).await? else {
             return Ok(None);
         };
-        let now = time::now();
+        let now = self.clock.now();
         if !session.live_at(now) {
             return Ok(None);
         }

@@ -21,7 +21,7 @@ use crate::domain::history::Derived;
 use crate::domain::prediction::{PlanSource, Prediction, default_plan};
 use crate::domain::reading::{Entry, NewReading, Reading, ReadingRef, VolumeLedger};
 use crate::domain::site::{Site, SiteId};
-use crate::domain::time;
+use crate::domain::time::Clock;
 use crate::model::advice::{Advice, advise_shift};
 use crate::model::band::{Band, FitUncertainty, band};
 use crate::model::request::default_interval;
@@ -72,12 +72,13 @@ pub(super) struct With<'a> {
 /// without readings.
 pub(super) async fn predict(
     runs: &ModelRuns,
+    clock: &dyn Clock,
     conn: &mut dyn Reads,
     site: &Site,
     with: With<'_>,
 ) -> ServiceResult<Option<Predicted>> {
     match model_input(conn, site, with).await? {
-        Some(input) => Ok(Some(input.run(runs).await?)),
+        Some(input) => Ok(Some(input.run(runs, clock).await?)),
         None => Ok(None),
     }
 }
@@ -299,7 +300,7 @@ async fn lookback(
 }
 
 impl ModelInput {
-    pub(super) async fn run(self, runs: &ModelRuns) -> ServiceResult<Predicted> {
+    pub(super) async fn run(self, runs: &ModelRuns, clock: &dyn Clock) -> ServiceResult<Predicted> {
         let Self {
             site,
             latest,
@@ -314,7 +315,7 @@ impl ModelInput {
             lookback,
         } = self;
         let run = run_model(runs, request, trend, fit, scored).await?;
-        let computed_at = time::now();
+        let computed_at = clock.now();
         let (current, state) = (&run.current, &run.request.state);
         let taken_at_us = latest.1.timestamp_micros();
         let judged = Latest {
@@ -547,9 +548,15 @@ impl Service {
                 plan: Some(plan),
                 ..With::default()
             };
-            let predicted = predict(&service.model_runs, write.reads(), &site, with)
-                .await?
-                .ok_or_else(|| ServiceError::Conflict("no reading to predict from yet".into()))?;
+            let predicted = predict(
+                &service.model_runs,
+                &*service.clock,
+                write.reads(),
+                &site,
+                with,
+            )
+            .await?
+            .ok_or_else(|| ServiceError::Conflict("no reading to predict from yet".into()))?;
             let mut tx = write.transaction().await?;
             let p = predicted.store(&mut *tx, None).await?;
             let detail = format!("{} steps over {} h", p.plan.steps.len(), p.plan.horizon_h());

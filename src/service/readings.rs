@@ -55,7 +55,7 @@ impl Service {
                 Begin::Replay(recorded) => return Ok((recorded, false)),
                 Begin::Proceed(site, write) => (site, write),
             };
-            let now = time::now();
+            let now = service.clock.now();
             check(write.reads(), &site, &input, now).await?;
             // The model runs on the site as read, with the reading counted in: the
             // site's lock keeps both as they are until the commit.
@@ -63,9 +63,15 @@ impl Service {
                 pending: &[&input],
                 ..With::default()
             };
-            let predicted = predict(&service.model_runs, write.reads(), &site, with)
-                .await?
-                .ok_or_else(|| ServiceError::internal("no prediction with a reading"))?;
+            let predicted = predict(
+                &service.model_runs,
+                &*service.clock,
+                write.reads(),
+                &site,
+                with,
+            )
+            .await?
+            .ok_or_else(|| ServiceError::internal("no prediction with a reading"))?;
             let refit_due = refit_due(write.reads(), &site).await?;
             let mut tx = write.transaction().await?;
             // What the charts draw of it: the prediction has it when the reading is
@@ -141,14 +147,14 @@ impl Service {
             .ok()
             .and_then(|s| s.get(site_id).cloned());
         if let Some(seen) = &seen {
-            read_ahead(unloaded.reads(), seen, input, true).await?;
+            read_ahead(unloaded.reads(), seen, input, true, self.clock.now()).await?;
         }
         let (site, mut write) = unloaded
             .site()
             .await?
             .ok_or_else(|| ServiceError::not_found(format!("site {site_id:?}")))?;
         if seen.as_ref() != Some(&site) {
-            read_ahead(write.reads(), &site, input, false).await?;
+            read_ahead(write.reads(), &site, input, false, self.clock.now()).await?;
             if let Ok(mut seen) = self.sites_seen.lock() {
                 seen.insert(site_id.to_string(), site.clone());
             }
@@ -167,7 +173,7 @@ impl Service {
         by: &Caller,
     ) -> ServiceResult<Voided> {
         let void = Void {
-            at: time::now(),
+            at: self.clock.now(),
             by: by.id.clone(),
             reason: input.checked_reason()?.to_string(),
             user: by.user.clone(),
@@ -199,7 +205,7 @@ impl Service {
                 input
             };
             let predicted = match input {
-                Some(input) => Some(input.run(&service.model_runs).await?),
+                Some(input) => Some(input.run(&service.model_runs, &*service.clock).await?),
                 None => None,
             };
             let mut tx = write.transaction().await?;
@@ -247,7 +253,7 @@ impl Service {
         let user = user.cloned();
         self.detached(async move {
             let (site, mut write) = service.begin(&site_id).await?;
-            let now = time::now();
+            let now = service.clock.now();
             let batch = checked_rows(write.reads(), &site, &rows, now, (&by, &user)).await?;
             // The model must not run in a write transaction (see `void_reading`): it
             // runs first, with the rows that will count as pending readings.
@@ -262,7 +268,14 @@ impl Service {
                         pending: &counted,
                         ..With::default()
                     };
-                    predict(&service.model_runs, write.reads(), &site, with).await?
+                    predict(
+                        &service.model_runs,
+                        &*service.clock,
+                        write.reads(),
+                        &site,
+                        with,
+                    )
+                    .await?
                 }
                 true => None,
             };
@@ -357,10 +370,11 @@ async fn read_ahead(
     site: &Site,
     input: &NewReading,
     with_site: bool,
+    now: DateTime<FixedOffset>,
 ) -> ServiceResult<()> {
     // A value out of bounds is refused by the check as before: no statement with
     // it may fail the transaction first.
-    if input.validate(&site.config, time::now()).is_err() || !conn.gather() {
+    if input.validate(&site.config, now).is_err() || !conn.gather() {
         return Ok(());
     }
     // Each answers nothing now: what it asked is noted.

@@ -4,7 +4,7 @@
 
 use base64::Engine;
 use base64::engine::general_purpose::URL_SAFE_NO_PAD;
-use chrono::{DateTime, DurationRound, FixedOffset, TimeDelta, Utc};
+use chrono::{DateTime, DurationRound, FixedOffset, TimeDelta};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, Normal};
@@ -16,7 +16,6 @@ use crate::domain::access::Role;
 use crate::domain::people::{EVERY_SITE, Roles, User};
 use crate::domain::reading::{ChamberVolume, NewReading};
 use crate::domain::site::SiteId;
-use crate::domain::time;
 use crate::model::{Plan, PlanStep, SimulationRequest, SiteConfig, State, simulate};
 use crate::store::Writes;
 
@@ -96,7 +95,7 @@ impl Service {
         if !tx.sites().await?.is_empty() || tx.has_tokens().await? {
             return Ok(None);
         }
-        let now = time::now();
+        let now = self.clock.now();
         if demo {
             self.insert_demo(&mut *tx, now).await?;
         }
@@ -149,7 +148,9 @@ impl Service {
             })
             .await?;
         let offset = FixedOffset::east_opt(SHANGHAI_OFFSET_S).expect("a valid offset");
-        let end = Utc::now()
+        let end = self
+            .clock
+            .now()
             .duration_trunc(TimeDelta::hours(1))?
             .with_timezone(&offset);
         let mut survey = Survey::new();
@@ -168,7 +169,7 @@ impl Service {
             tx.insert_reading(&site, &reading, now, SEEDER, &|_| None)
                 .await?;
         }
-        let predicted = predict(&self.model_runs, tx, &site, With::default()).await?;
+        let predicted = predict(&self.model_runs, &*self.clock, tx, &site, With::default()).await?;
         store(tx, predicted).await?;
         Ok(())
     }

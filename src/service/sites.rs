@@ -7,7 +7,6 @@ use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::access::Caller;
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::site::{Revision, Site, SiteId, check_id, check_texts, slug};
-use crate::domain::time;
 use crate::model::SiteConfig;
 use crate::model::validate::validate_site;
 use crate::store::{Reads, Writes};
@@ -67,7 +66,7 @@ impl Service {
             .store
             .begin_new_site(&wanted, self.beside.clone())
             .await?;
-        let site = insert(&mut *tx, id, config, time::now(), by).await?;
+        let site = insert(&mut *tx, id, config, self.clock.now(), by).await?;
         tx.commit().await?;
         tracing::info!(site = %site.id, "site created");
         Ok(site)
@@ -117,9 +116,10 @@ impl Service {
                         site.revision
                     )));
                 }
-                let revised = site.revised(config, time::now());
+                let revised = site.revised(config, service.clock.now());
                 let predicted = predict(
                     &service.model_runs,
+                    &*service.clock,
                     write.reads(),
                     &revised,
                     With::default(),

@@ -4,7 +4,6 @@ use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::secret::SigningSecret;
 use crate::domain::site::SiteId;
-use crate::domain::time;
 use crate::domain::webhook::{CreatedWebhook, Delivery, NewWebhook, Webhook};
 
 /// What the outbox delivers to.
@@ -33,7 +32,7 @@ impl Service {
         self.detached(async move {
             let mut tx = service.store.write().await?;
             let site = load(&mut *tx, &site_id).await?;
-            let now = time::now();
+            let now = service.clock.now();
             let webhook = input.register(&site.id, now);
             tx.insert_webhook(&webhook, &stored).await?;
             let entry = AuditEntry::new(
@@ -88,7 +87,7 @@ impl Service {
         self.detached(async move {
             let mut tx = service.store.write().await?;
             let site = load(&mut *tx, &site_id).await?;
-            let now = time::now();
+            let now = service.clock.now();
             let known = match receiver {
                 Receiver::Webhook => tx.webhooks(&site.id).await?.iter().any(|w| w.id == id),
                 Receiver::Channel => tx.channels(&site.id).await?.iter().any(|c| c.id == id),

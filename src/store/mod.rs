@@ -46,6 +46,7 @@ use crate::domain::reading::{
 use crate::domain::secret::StoredSecret;
 use crate::domain::silence::Silence;
 use crate::domain::site::{CalibrationResult, Revision, Site};
+use crate::domain::time::SharedClock;
 use crate::domain::webhook::{Delivery, DueDelivery, Tried, Webhook};
 
 pub use batch::ReadAhead;
@@ -142,19 +143,22 @@ impl From<serde_json::Error> for StoreError {
 /// (`within_deadline`), and whether its commit was sent.
 #[derive(Debug)]
 pub struct Deadline {
-    at: tokio::time::Instant,
+    at: std::time::Instant,
+    /// What `at` is read on.
+    clock: SharedClock,
     commit_sent: AtomicBool,
 }
 
 impl Deadline {
-    pub fn new(at: tokio::time::Instant) -> Arc<Self> {
+    pub fn new(clock: SharedClock, at: std::time::Instant) -> Arc<Self> {
         Arc::new(Self {
             at,
+            clock,
             commit_sent: AtomicBool::new(false),
         })
     }
 
-    pub fn at(&self) -> tokio::time::Instant {
+    pub fn at(&self) -> std::time::Instant {
         self.at
     }
 
@@ -182,7 +186,7 @@ fn before_deadline() -> StoreResult<()> {
     DEADLINE
         .try_with(|d| {
             // Checked and noted as one step, so the answer and the commit agree.
-            if tokio::time::Instant::now() >= d.at {
+            if d.clock.instant() >= d.at {
                 return Err(StoreError::DeadlinePassed);
             }
             d.commit_sent.store(true, Ordering::SeqCst);

@@ -12,7 +12,7 @@ use anyhow::Context as _;
 use backon::{ExponentialBuilder, Retryable};
 use base64::Engine;
 use base64::engine::general_purpose::STANDARD;
-use chrono::{DateTime, FixedOffset, Utc};
+use chrono::{DateTime, FixedOffset};
 use lettre::message::header::ContentType;
 use lettre::message::{Attachment, Mailbox, MultiPart, SinglePart};
 use lettre::transport::smtp::authentication::Credentials;
@@ -33,7 +33,7 @@ use crate::domain::duty::Person;
 use crate::domain::i18n::Lang;
 use crate::domain::prediction::Prediction;
 use crate::domain::secret::SigningSecret;
-use crate::domain::time;
+use crate::domain::time::SharedClock;
 use crate::domain::webhook::{
     DeliveryStatus, DueDelivery, Tried, WebhookPolicy, accepted, blocked_address,
 };
@@ -118,6 +118,8 @@ pub struct Worker {
     store: Store,
     /// This worker's name on its claims.
     claimant: String,
+    /// What the outbox's times, the leases and the waits are read on.
+    clock: SharedClock,
     client: reqwest::Client,
     schedule: Schedule,
     timeout: Duration,
@@ -202,7 +204,7 @@ impl reqwest::dns::Resolve for PublicOnly {
 }
 
 impl Worker {
-    pub fn new(store: Store, settings: &Settings) -> anyhow::Result<Self> {
+    pub fn new(store: Store, clock: SharedClock, settings: &Settings) -> anyhow::Result<Self> {
         let timeout = settings.timeout;
         let mut client = reqwest::Client::builder()
             .timeout(timeout)
@@ -217,6 +219,7 @@ impl Worker {
         Ok(Self {
             store,
             claimant: uuid::Uuid::new_v4().to_string(),
+            clock,
             client: client.build()?,
             schedule: Schedule::new(&settings.retry_s),
             timeout,
@@ -239,7 +242,8 @@ impl Worker {
         // Which delivery (and webhook) each task is trying, so it is not picked up
         // twice, and since when.
         let mut busy: HashMap<Id, Busy> = HashMap::new();
-        let mut renewed = Instant::now();
+        let clock = worker.clock.clone();
+        let mut renewed = clock.instant();
         loop {
             while let Some(done) = in_flight.try_join_next_with_id() {
                 forget(&mut busy, done);
@@ -249,11 +253,11 @@ impl Worker {
             let limit = 2 * MAX_IN_FLIGHT_PER_WEBHOOK * (busy.len() + MAX_IN_FLIGHT);
             let wait = match worker.pending(limit).await {
                 Ok(pending) => {
-                    let now = Utc::now().timestamp_micros();
+                    let now = clock.now().timestamp_micros();
                     let mut wait = POLL;
                     let mut fresh = 0;
                     for b in busy.values() {
-                        if let Some(left) = SLOW.checked_sub(b.since.elapsed()) {
+                        if let Some(left) = SLOW.checked_sub(clock.instant() - b.since) {
                             fresh += 1;
                             // Looked at again when it turns slow and frees its slot.
                             wait = wait.min(left);
@@ -285,7 +289,7 @@ impl Worker {
                         let tried = Busy {
                             delivery_id: p.id,
                             webhook_id: p.webhook_id.clone(),
-                            since: Instant::now(),
+                            since: clock.instant(),
                         };
                         let worker = worker.clone();
                         let task = in_flight.spawn(async move { worker.attempt(p).await });
@@ -298,14 +302,14 @@ impl Worker {
                     POLL
                 }
             };
-            if !busy.is_empty() && renewed.elapsed() >= LEASE / 3 {
+            if !busy.is_empty() && clock.instant() - renewed >= LEASE / 3 {
                 worker.renew().await;
-                renewed = Instant::now();
+                renewed = clock.instant();
             }
             tokio::select! {
                 () = cancel.cancelled() => break,
                 () = outbox.notified() => {}
-                () = tokio::time::sleep(wait) => {}
+                () = clock.sleep(wait) => {}
                 Some(done) = in_flight.join_next_with_id(), if !in_flight.is_empty() => {
                     forget(&mut busy, done);
                 }
@@ -369,7 +373,7 @@ impl Worker {
             return due;
         }
         let ids: Vec<i64> = due.iter().map(|p| p.id).collect();
-        let now = Utc::now().timestamp_micros();
+        let now = self.clock.now().timestamp_micros();
         let until = now + LEASE.as_micros() as i64;
         let claimed = async {
             let mut tx = self.store.write().await?;
@@ -393,7 +397,7 @@ impl Worker {
 
     /// The heartbeat of this worker's claims while it tries them.
     async fn renew(&self) {
-        let until = Utc::now().timestamp_micros() + LEASE.as_micros() as i64;
+        let until = self.clock.now().timestamp_micros() + LEASE.as_micros() as i64;
         let renewed = async {
             let mut tx = self.store.write().await?;
             tx.renew_claims(&self.claimant, until).await?;
@@ -405,10 +409,10 @@ impl Worker {
     }
 
     async fn attempt(&self, p: DueDelivery) {
-        let started_at = time::now();
-        let clock = Instant::now();
+        let started_at = self.clock.now();
+        let started = self.clock.instant();
         let outcome = self.send(&p).await;
-        let took = clock.elapsed();
+        let took = self.clock.instant() - started;
         // The try was sent: unrecorded, it would be sent again, so its record is
         // retried through a short outage (the claim is renewed meanwhile).
         let recorded = (|| self.finish(&p, &outcome, started_at, took))
@@ -439,7 +443,7 @@ impl Worker {
             };
         }
         // Signed anew for each try: receivers reject old timestamps.
-        let timestamp = Utc::now().timestamp();
+        let timestamp = self.clock.now().timestamp();
         let signature = signing::sign(&secret, &p.event_id, timestamp, &p.body);
         let request = self
             .client
@@ -523,7 +527,7 @@ impl Worker {
             ChannelKind::Dingtalk => {
                 let body = channel::robot_body(settings.kind, &event, &context);
                 if let Some(secret) = &secret {
-                    let ms = Utc::now().timestamp_millis();
+                    let ms = self.clock.now().timestamp_millis();
                     let sign = channel::dingtalk_sign(secret, ms);
                     if let Ok(mut signed) = reqwest::Url::parse(&url) {
                         signed
@@ -538,7 +542,7 @@ impl Worker {
             ChannelKind::Feishu => {
                 let mut body = channel::robot_body(settings.kind, &event, &context);
                 if let Some(secret) = &secret {
-                    let s = Utc::now().timestamp();
+                    let s = self.clock.now().timestamp();
                     body["timestamp"] = s.to_string().into();
                     body["sign"] = channel::feishu_sign(secret, s).into();
                 }
@@ -689,7 +693,7 @@ impl Worker {
                     .headers()
                     .get(RETRY_AFTER)
                     .and_then(|v| v.to_str().ok())
-                    .and_then(|v| parse_retry_after(v, Utc::now()));
+                    .and_then(|v| parse_retry_after(v, self.clock.now().to_utc()));
                 let error = match robot && response.status().is_success() {
                     true => {
                         channel::robot_accepted(&response.text().await.unwrap_or_default()).err()
@@ -737,7 +741,7 @@ impl Worker {
             (false, Some(_)) => DeliveryStatus::Pending,
             (false, None) => DeliveryStatus::Failed,
         };
-        let now = time::now();
+        let now = self.clock.now();
         let next_attempt_us = retry.map_or(now.timestamp_micros(), |wait| {
             now.timestamp_micros() + wait.as_micros() as i64
         });

@@ -15,11 +15,16 @@ use std::time::Duration;
 
 use tokio_util::sync::CancellationToken;
 
-/// Runs `check` (`what`, for the log) every `every` until cancelled; it answers
-/// how many events it queued (its writes' commits wake the outbox).
+use crate::domain::time::SharedClock;
+
+/// Runs `check` (`what`, for the log) every `every` on `clock`, the first at
+/// once, until cancelled; it answers how many events it queued (its writes'
+/// commits wake the outbox). A check that ends late (or a clock turned past
+/// several) is followed by the next `every` after it, not by the ones missed.
 pub async fn every<F, Fut, E>(
     what: &'static str,
     every: Duration,
+    clock: SharedClock,
     cancel: CancellationToken,
     check: F,
 ) where
@@ -27,12 +32,16 @@ pub async fn every<F, Fut, E>(
     Fut: Future<Output = Result<usize, E>>,
     E: std::fmt::Display,
 {
-    let mut tick = tokio::time::interval(every);
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut next = clock.instant();
     loop {
         tokio::select! {
             () = cancel.cancelled() => return,
-            _ = tick.tick() => {}
+            () = clock.sleep_until(next) => {}
+        }
+        next += every;
+        let woke = clock.instant();
+        if next <= woke {
+            next = woke + every;
         }
         match check().await {
             Ok(0) => {}

@@ -2,14 +2,18 @@
 //! evaluate it, so the clock must.
 
 use crate::domain::alert::{remind_after, stale_measure, transitions};
-use crate::domain::time::{self, hours_since};
+use crate::domain::time::{SharedClock, hours_since};
 use std::sync::Arc;
 
 use crate::store::{Observer, Store, StoreResult};
 
 /// Checks every site once, each in a write of its site told to `observer`;
 /// answers how many events it queued.
-pub async fn check(store: Store, observer: Arc<dyn Observer>) -> StoreResult<usize> {
+pub async fn check(
+    store: Store,
+    observer: Arc<dyn Observer>,
+    clock: SharedClock,
+) -> StoreResult<usize> {
     let ids: Vec<String> = store
         .read()
         .await?
@@ -29,7 +33,7 @@ pub async fn check(store: Store, observer: Arc<dyn Observer>) -> StoreResult<usi
             continue;
         };
         let open = write.reads().open_alert_levels(&id).await?;
-        let now = time::now();
+        let now = clock.now();
         let stale = stale_measure(&site.config.alerts, hours_since(taken_at, now));
         let changes = transitions(&open, stale.as_slice());
         if changes.is_empty() {

@@ -8,7 +8,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use crate::domain::alert::remind_after;
-use crate::domain::time;
+use crate::domain::time::SharedClock;
 use crate::store::{Observer, Store, StoreResult};
 
 /// How often the timers are looked at: reminders come in minutes, so a second late
@@ -17,8 +17,12 @@ pub const POLL: Duration = Duration::from_secs(1);
 
 /// Fires every timer due now, each in a write of its site told to `observer`;
 /// answers how many events it queued.
-pub async fn fire(store: Store, observer: Arc<dyn Observer>) -> StoreResult<usize> {
-    let now = time::now();
+pub async fn fire(
+    store: Store,
+    observer: Arc<dyn Observer>,
+    clock: SharedClock,
+) -> StoreResult<usize> {
+    let now = clock.now();
     let (reminders, silences) = {
         let mut conn = store.read().await?;
         (

@@ -12,8 +12,10 @@ use caisson_watch::domain::audit::{Action, AuditEntry};
 use caisson_watch::domain::reading::NewReading;
 use caisson_watch::domain::report::ShiftReport;
 use caisson_watch::domain::silence::Silence;
+use caisson_watch::domain::time::Clock;
 use caisson_watch::domain::webhook::{Delivery, DeliveryStatus};
 use caisson_watch::model::SiteConfig;
+use caisson_watch::worker::timers;
 use chrono::TimeDelta;
 use reqwest::StatusCode;
 use serde_json::{Value, json};
@@ -198,7 +200,8 @@ async fn amber_red_acknowledged_deescalated_and_cleared_arrive_signed_in_that_or
     );
 
     // Past the reminder's time: nothing, since someone has it in hand.
-    tokio::time::sleep(Duration::from_secs(5)).await;
+    app.clock.turn(Duration::from_secs(5)).await;
+    assert_eq!(deliveries(&app).await.len(), 3);
     assert_eq!(receiver.received().len(), 3);
 
     app.record(&tilted(0.085)).await;
@@ -318,13 +321,17 @@ async fn a_red_alert_nobody_acknowledged_is_reminded_once_across_a_restart() {
     all_delivered(&app).await;
     let stopped = app.stop().await;
     // The reminder falls due while the service is down.
-    tokio::time::sleep(Duration::from_secs(13)).await;
+    stopped.clock.turn(Duration::from_secs(13)).await;
     let app = stopped.start_again().await;
     let got = received(&receiver, 2).await;
     all_delivered(&app).await;
-    // Started again at once: the new process does not send the reminder again.
+    // Started again at once: the new process does not send the reminder again,
+    // however often its timers look before the next is due.
     let app = app.restart().await;
-    tokio::time::sleep(Duration::from_secs(3)).await;
+    for _ in 0..3 {
+        app.clock.turn(timers::POLL).await;
+    }
+    assert_eq!(deliveries(&app).await.len(), 2);
     assert_eq!(
         changes(&got),
         [(Change::Raised, Level::Red), (Change::Reminder, Level::Red)]
@@ -374,12 +381,14 @@ async fn a_silence_holds_back_a_red_alert_and_sends_it_once_when_it_ends() {
     );
     assert!(receiver.received().is_empty());
 
+    // Past its end.
+    app.clock.turn(Duration::from_secs(4)).await;
     let got = received(&receiver, 1).await;
     assert_eq!(changes(&got), [(Change::Reminder, Level::Red)]);
     assert_eq!(got[0].alert_id, alert.id);
-    assert!(hours_ago(0.0) >= until);
+    assert!(app.clock.now() >= until);
     // Once: the end's timer is claimed.
-    tokio::time::sleep(Duration::from_secs(2)).await;
+    app.clock.turn(Duration::from_secs(2)).await;
     assert_eq!(receiver.received().len(), 1);
     let listed: Vec<Silence> = app
         .get(ADMIN, &silences_path())

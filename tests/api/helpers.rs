@@ -6,6 +6,7 @@
 pub mod binary;
 pub mod broker;
 pub mod browser;
+pub mod clock;
 pub mod db_proxy;
 pub mod demo;
 pub mod histories;
@@ -18,6 +19,7 @@ pub mod small_disk;
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use caisson_watch::config::Config;
@@ -32,6 +34,7 @@ use caisson_watch::model::{Model, Pose, SiteConfig, State};
 use caisson_watch::store::{SiteLock, Store};
 use caisson_watch::{http, startup};
 use chrono::{DateTime, FixedOffset, TimeDelta, Timelike, Utc};
+use clock::TurnedClock;
 use reqwest::{Method, StatusCode};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -53,6 +56,8 @@ pub struct TestApp {
     server: JoinHandle<std::io::Result<()>>,
     background: JoinSet<()>,
     store: Store,
+    /// What the service and its tasks read the time on, which the test turns.
+    pub clock: Arc<TurnedClock>,
 }
 
 /// An answer, kept whole so a failed assertion can show it.
@@ -127,11 +132,11 @@ impl TestApp {
         config.low_password_cost = true;
         config.addr = "127.0.0.1:0".into();
         configure(&mut config);
-        Self::run(None, config).await
+        Self::run(None, config, Arc::default()).await
     }
 
-    async fn run(dir: Option<TempDir>, config: Config) -> Self {
-        let app = startup::prepare(&config).await.unwrap();
+    async fn run(dir: Option<TempDir>, config: Config, clock: Arc<TurnedClock>) -> Self {
+        let app = startup::prepare_on(&config, clock.clone()).await.unwrap();
         let store = app.store.clone();
         let stop = CancellationToken::new();
         let background = app.start_background(&config.alerts, &stop).unwrap();
@@ -156,6 +161,7 @@ impl TestApp {
             server,
             background,
             store,
+            clock,
         }
     }
 
@@ -177,6 +183,7 @@ impl TestApp {
         Stopped {
             dir: self.dir,
             config,
+            clock: self.clock,
         }
     }
 
@@ -332,11 +339,13 @@ impl TestApp {
 pub struct Stopped {
     dir: Option<TempDir>,
     config: Config,
+    /// Kept, so that the time the test turned stays turned across the restart.
+    pub clock: Arc<TurnedClock>,
 }
 
 impl Stopped {
     pub async fn start_again(self) -> TestApp {
-        TestApp::run(self.dir, self.config).await
+        TestApp::run(self.dir, self.config, self.clock).await
     }
 }
 
