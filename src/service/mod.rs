@@ -25,6 +25,7 @@ mod webhooks;
 
 use std::collections::HashMap;
 use std::future::Future;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, Weak};
 use std::time::Duration;
 
@@ -73,6 +74,8 @@ pub struct Service {
     /// A write (of a site, a token, a webhook) not committed within this is
     /// rolled back (`detached`).
     write_timeout: Duration,
+    /// Writes of `detached` still running, their requests answered or not.
+    writes_running: Arc<AtomicUsize>,
     /// What the feeds did.
     feeds: Arc<FeedStatus>,
     /// Each site as this process's last post to it loaded it: what the next
@@ -201,6 +204,7 @@ impl Service {
             webhook_policy,
             model_runs: Arc::new(compute::ModelRuns::new(model_runs)),
             write_timeout,
+            writes_running: Arc::default(),
             feeds: Arc::default(),
             sites_seen: Arc::default(),
             passwords: Arc::new(Passwords::new(password_cost)),
@@ -231,6 +235,12 @@ impl Service {
     /// What the feeds did, and what waits in the drop folder.
     pub fn feed_status(&self) -> &FeedStatus {
         &self.feeds
+    }
+
+    /// Writes still running, whether or not their requests have been answered: a
+    /// write answered "unavailable" may run on until its connection's wait ends.
+    pub fn writes_running(&self) -> usize {
+        self.writes_running.load(Ordering::SeqCst)
     }
 
     /// How busy the model is now.
@@ -300,7 +310,11 @@ impl Service {
     ) -> ServiceResult<T> {
         let at = self.clock.instant() + self.write_timeout;
         let deadline = Deadline::new(self.clock.clone(), at);
-        let written = tokio::spawn(within_deadline(deadline.clone(), write));
+        let running = Running::new(self.writes_running.clone());
+        let written = tokio::spawn(within_deadline(deadline.clone(), async move {
+            let _running = running;
+            write.await
+        }));
         let answered = tokio::select! {
             joined = written => Some(joined),
             () = self.clock.sleep_until(at + COMMIT_GRACE) => None,
@@ -313,6 +327,22 @@ impl Service {
                 self.write_timeout.as_secs_f64()
             ))),
         }
+    }
+}
+
+/// A write counted in `writes_running` until it ends.
+struct Running(Arc<AtomicUsize>);
+
+impl Running {
+    fn new(count: Arc<AtomicUsize>) -> Self {
+        count.fetch_add(1, Ordering::SeqCst);
+        Self(count)
+    }
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::SeqCst);
     }
 }
 

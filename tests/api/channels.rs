@@ -783,7 +783,12 @@ async fn the_day_before_s_report_is_emailed_once_its_hour_has_come_and_not_again
     )
     .await;
     let mails = smtp.messages(2).await;
-    tokio::time::sleep(Duration::from_secs(1)).await;
+    // Looked at again: what was queued is not queued twice.
+    let queued = deliveries(&app).await.len();
+    app.clock
+        .turn(caisson_watch::startup::DAILY_REPORT_CHECK)
+        .await;
+    assert_eq!(deliveries(&app).await.len(), queued);
     let mails = smtp.messages(mails.len()).await;
     let mut to: Vec<&str> = mails.iter().map(|m| m["to"].as_str().unwrap()).collect();
     to.sort_unstable();

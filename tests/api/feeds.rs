@@ -330,6 +330,13 @@ async fn arrives(folder: &std::path::Path, name: &str) {
     .await;
 }
 
+/// The drop folder looked at (every 0.5 s) once a file is written, and again
+/// once it has been unchanged for the 2 s that make it complete.
+async fn unchanged_past_settling(app: &TestApp) {
+    app.clock.turn(Duration::from_millis(500)).await;
+    app.clock.turn(Duration::from_secs(2)).await;
+}
+
 #[tokio::test]
 async fn files_dropped_for_a_site_are_imported_once_complete_and_moved_with_their_reason() {
     let drop = tempfile::tempdir().unwrap();
@@ -343,7 +350,8 @@ async fn files_dropped_for_a_site_are_imported_once_complete_and_moved_with_thei
     // Written as `.part`, then renamed: taken at once.
     let toa5 = toa5_of(&readings[..30]);
     std::fs::write(site_dir.join("Survey_1.dat.part"), &toa5).unwrap();
-    tokio::time::sleep(Duration::from_millis(700)).await;
+    // The folder looked at (every 0.5 s) while it is a part.
+    app.clock.turn(Duration::from_millis(500)).await;
     std::fs::rename(
         site_dir.join("Survey_1.dat.part"),
         site_dir.join("Survey_1.dat"),
@@ -363,6 +371,7 @@ async fn files_dropped_for_a_site_are_imported_once_complete_and_moved_with_thei
     // The same content again, written in place: taken once it stopped growing,
     // and nothing new is stored.
     std::fs::write(site_dir.join("Survey_1_again.dat"), &toa5).unwrap();
+    unchanged_past_settling(&app).await;
     arrives(&site_dir.join("done"), "Survey_1_again.dat").await;
     assert_eq!(app.readings().await.len(), 30, "the same content twice");
 
@@ -370,6 +379,7 @@ async fn files_dropped_for_a_site_are_imported_once_complete_and_moved_with_thei
     let mut bad = readings[30..].to_vec();
     bad[1].depth_m = 99.0;
     std::fs::write(site_dir.join("late.csv"), csv_of(&bad)).unwrap();
+    unchanged_past_settling(&app).await;
     arrives(&site_dir.join("failed"), "late.csv.reason.json").await;
     assert!(site_dir.join("failed/late.csv").exists());
     let reason: serde_json::Value = serde_json::from_slice(

@@ -31,6 +31,7 @@ use caisson_watch::domain::site::Site;
 use caisson_watch::http::{ErrorBody, ErrorDetail};
 use caisson_watch::model::validate::volumes_in_order;
 use caisson_watch::model::{Model, Pose, SiteConfig, State};
+use caisson_watch::service::Service;
 use caisson_watch::store::{SiteLock, Store};
 use caisson_watch::{http, startup};
 use chrono::{DateTime, FixedOffset, TimeDelta, Timelike, Utc};
@@ -58,6 +59,7 @@ pub struct TestApp {
     store: Store,
     /// What the service and its tasks read the time on, which the test turns.
     pub clock: Arc<TurnedClock>,
+    service: Service,
 }
 
 /// An answer, kept whole so a failed assertion can show it.
@@ -138,6 +140,7 @@ impl TestApp {
     async fn run(dir: Option<TempDir>, config: Config, clock: Arc<TurnedClock>) -> Self {
         let app = startup::prepare_on(&config, clock.clone()).await.unwrap();
         let store = app.store.clone();
+        let service = app.state.service.clone();
         let stop = CancellationToken::new();
         let background = app.start_background(&config.alerts, &stop).unwrap();
         let listener = tokio::net::TcpListener::bind(&config.addr).await.unwrap();
@@ -162,7 +165,32 @@ impl TestApp {
             background,
             store,
             clock,
+            service,
         }
+    }
+
+    /// Waits until the service has seen its database down: `/health` says so.
+    pub async fn database_seen_down(&self) {
+        eventually(
+            Duration::from_secs(10),
+            "the database seen down",
+            || async {
+                let health = self
+                    .send(Method::GET, "/api/v1/health", None, None, None)
+                    .await;
+                (health.status == StatusCode::SERVICE_UNAVAILABLE).then_some(())
+            },
+        )
+        .await;
+    }
+
+    /// Waits until every write the service began has ended, its request
+    /// answered or not: none can be stored later.
+    pub async fn writes_ended(&self, within: Duration) {
+        eventually(within, "the writes ended", || async {
+            (self.service.writes_running() == 0).then_some(())
+        })
+        .await;
     }
 
     /// Stops the server and its tasks gracefully and starts a new one on the same

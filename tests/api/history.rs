@@ -688,8 +688,33 @@ async fn an_automatic_re_fit_is_made_once_by_two_processes_on_one_database() {
         })
         .await;
     }
-    // Each process's jobs look for work every 2 s: both have looked by now.
-    tokio::time::sleep(Duration::from_secs(6)).await;
+    // No re-fit left to claim (a re-fit's row goes with its fit's commit) and
+    // neither process's model running one: no calibration can come any more.
+    let queue = sqlx::PgPool::connect(&db).await.unwrap();
+    eventually(Duration::from_secs(60), "every re-fit done", || async {
+        let left: i64 = sqlx::query_scalar("SELECT count(*) FROM refits")
+            .fetch_one(&queue)
+            .await
+            .ok()?;
+        for server in &servers {
+            let metrics = client
+                .get(server.url("/metrics"))
+                .bearer_auth(ADMIN)
+                .send()
+                .await
+                .ok()?
+                .text()
+                .await
+                .ok()?;
+            for state in ["running", "waiting"] {
+                let idle = format!("caisson_model_runs{{state=\"{state}\"}} 0");
+                metrics.lines().any(|l| l == idle).then_some(())?;
+            }
+        }
+        (left == 0).then_some(())
+    })
+    .await;
+    queue.close().await;
     for site in &sites {
         assert_eq!(
             calibrations(site).await,

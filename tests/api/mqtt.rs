@@ -273,8 +273,10 @@ async fn a_message_that_arrives_while_the_database_is_down_is_stored_once_it_is_
         .await
         .unwrap();
     assert!(published(&broker, json(&readings[1..].to_vec())).await);
-    // Tried while the database is down (its retries are logged), not rejected.
-    tokio::time::sleep(Duration::from_secs(1)).await;
+    // Tried while the database is down (its retries are logged), not rejected:
+    // the service has seen it down, and its retries have come round.
+    app.database_seen_down().await;
+    app.clock.turn(Duration::from_secs(1)).await;
     let up = cluster.clone();
     tokio::task::spawn_blocking(move || up.start_again())
         .await

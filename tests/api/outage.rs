@@ -223,8 +223,8 @@ async fn a_reading_answered_503_during_an_outage_is_never_stored_when_the_databa
         refused > 0,
         "no write was refused: the outage proved nothing"
     );
-    // Past every write's deadline and their connections' timeouts.
-    tokio::time::sleep(Duration::from_secs(5)).await;
+    // Every write ended, past its deadline or its connection's timeout.
+    app.writes_ended(Duration::from_secs(15)).await;
     let stored = stored_client_ids(&app).await;
     let expected: Vec<String> = answered_201.iter().map(|i| format!("outage-{i}")).collect();
     assert_eq!(
@@ -272,7 +272,7 @@ async fn a_webhook_try_whose_record_fails_in_an_outage_is_recorded_once_the_data
     let stopping = cluster.clone();
     blocking(move || stopping.stop()).await;
     receiver.accepted_at_least(1, Duration::from_secs(5)).await;
-    tokio::time::sleep(Duration::from_secs(2)).await;
+    app.database_seen_down().await;
     let starting = cluster.clone();
     blocking(move || starting.start_again()).await;
     let delivered = eventually(Duration::from_secs(20), "the try recorded", || async {
@@ -288,7 +288,8 @@ async fn a_webhook_try_whose_record_fails_in_an_outage_is_recorded_once_the_data
     })
     .await;
     assert_eq!(delivered.attempts.len(), 1, "{delivered:?}");
-    tokio::time::sleep(Duration::from_secs(2)).await;
+    // The outbox looked at again.
+    app.clock.turn(Duration::from_secs(2)).await;
     assert_eq!(receiver.received().len(), 1, "the event was sent again");
     let metrics = app.get(ADMIN, "/metrics").await;
     assert!(
@@ -331,13 +332,16 @@ async fn a_token_and_a_webhook_written_in_an_outage_answer_503_by_their_deadline
             (path, answer, took)
         }));
     }
-    // Down past every write's deadline and grace, back before their connections'
-    // timeout: each write then gets its connection, after its deadline.
-    tokio::time::sleep(Duration::from_secs(5)).await;
+    // Down past every write's deadline and grace (each is answered by then), back
+    // before their connections' timeout: each write then gets its connection,
+    // after its deadline.
+    let mut answered = Vec::new();
+    for write in sent {
+        answered.push(write.await.unwrap());
+    }
     let starting = cluster.clone();
     blocking(move || starting.start_again()).await;
-    for write in sent {
-        let (path, answer, took) = write.await.unwrap();
+    for (path, answer, took) in answered {
         eprintln!("{path} while down: {} in {took:?}", answer.status);
         assert_eq!(
             answer.error(StatusCode::SERVICE_UNAVAILABLE).code,
@@ -349,8 +353,8 @@ async fn a_token_and_a_webhook_written_in_an_outage_answer_503_by_their_deadline
             "{path} answered after {took:?}"
         );
     }
-    // Past the connections' timeout: the writes still waiting have ended.
-    tokio::time::sleep(Duration::from_secs(7)).await;
+    // The writes still waiting have ended.
+    app.writes_ended(Duration::from_secs(15)).await;
     let tokens = app.get(ADMIN, "/api/v1/tokens").await;
     assert_eq!(tokens.status, StatusCode::OK, "{}", tokens.body);
     assert!(
@@ -386,7 +390,8 @@ async fn on_a_healthy_database_a_post_waits_its_turn_behind_a_long_write_of_its_
                 .send(),
         )
     };
-    tokio::time::sleep(Duration::from_millis(1500)).await;
+    // Twice the connection timeout.
+    tokio::time::sleep(Duration::from_secs(1)).await;
     assert!(!posted.is_finished(), "the post did not wait for its turn");
     drop(turn);
     let posted = posted.await.unwrap().unwrap();

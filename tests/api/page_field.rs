@@ -140,8 +140,17 @@ async fn a_reading_typed_offline_is_kept_across_a_reload_and_stored_once_when_th
             .then_some(())
         })
         .await;
-        // The page goes on retrying and polling; nothing is sent twice.
-        tokio::time::sleep(std::time::Duration::from_secs(6)).await;
+        // Nothing is sent twice: the page's outbox, which it retries every 5 s,
+        // holds nothing more.
+        let key = format!("caisson-watch.outbox.{DEMO_SITE_ID}");
+        let kept = browser
+            .execute(
+                "return localStorage.getItem(arguments[0]);",
+                vec![json!(key)],
+            )
+            .await
+            .unwrap();
+        assert_eq!(kept, json!("[]"), "left in the outbox");
         let stored: Vec<_> = readings(&app)
             .await
             .into_iter()

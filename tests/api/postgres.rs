@@ -210,7 +210,7 @@ async fn the_stale_timers_of_two_processes_raise_a_silent_site_once() {
     let db = database().await;
     let fast = |c: &mut caisson_watch::config::Config| c.alerts.stale_check_s = 0.1;
     let one = TestApp::start_on(&db, fast).await;
-    let _other = TestApp::start_on(&db, fast).await;
+    let other = TestApp::start_on(&db, fast).await;
     let mut config = site_config();
     // Stale after 1.8 s without a reading.
     config.alerts.stale_after_h = 0.0005;
@@ -230,7 +230,10 @@ async fn the_stale_timers_of_two_processes_raise_a_silent_site_once() {
     .await;
     receiver.accepted_at_least(1, Duration::from_secs(20)).await;
     // Many more ticks of both timers.
-    tokio::time::sleep(Duration::from_millis(1500)).await;
+    for _ in 0..15 {
+        one.clock.turn(Duration::from_millis(100)).await;
+        other.clock.turn(Duration::from_millis(100)).await;
+    }
     let alerts: Alerts = one
         .get(ADMIN, &format!("/api/v1/sites/{SITE}/alerts"))
         .await
