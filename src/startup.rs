@@ -17,7 +17,7 @@ use crate::worker::{self, delivery, stale, timers};
 
 /// How often the email channels' daily reports are looked at: the first look is
 /// at the start, so one due while the service was down goes out then.
-pub const DAILY_REPORT_CHECK: std::time::Duration = std::time::Duration::from_secs(30);
+const DAILY_REPORT_CHECK: std::time::Duration = std::time::Duration::from_secs(30);
 
 /// A service ready to serve: its store, its state for the handlers, and the
 /// wake-up its writes give the webhook worker.

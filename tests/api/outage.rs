@@ -353,10 +353,14 @@ async fn a_token_and_a_webhook_written_in_an_outage_answer_503_by_their_deadline
             "{path} answered after {took:?}"
         );
     }
-    // The writes still waiting have ended.
+    // The writes still waiting have ended, and the service has seen the database
+    // back (503 until then).
     app.writes_ended(Duration::from_secs(15)).await;
-    let tokens = app.get(ADMIN, "/api/v1/tokens").await;
-    assert_eq!(tokens.status, StatusCode::OK, "{}", tokens.body);
+    let tokens = eventually(Duration::from_secs(10), "the tokens listed", || async {
+        let tokens = app.get(ADMIN, "/api/v1/tokens").await;
+        (tokens.status == StatusCode::OK).then_some(tokens)
+    })
+    .await;
     assert!(
         !tokens.body.contains("outage-dashboard"),
         "stored later: {}",

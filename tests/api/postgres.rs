@@ -19,7 +19,7 @@ use crate::helpers::binary::Server;
 use crate::helpers::processes::BIN;
 use crate::helpers::receiver::Receiver;
 use crate::helpers::{
-    ADMIN, SITE, TEST_PG, TestApp, all_chambers, fresh_pg_database, hours_ago, reading,
+    ADMIN, SITE, TEST_PG, TestApp, all_chambers, eventually, fresh_pg_database, hours_ago, reading,
     site_config, test_pg,
 };
 
@@ -60,7 +60,24 @@ async fn a_site_held_by_one_process_keeps_the_writers_of_another_waiting() {
             .json(&first)
             .send(),
     );
-    tokio::time::sleep(Duration::from_millis(700)).await;
+    // The other process waits for the site's lock in the database.
+    let locks = sqlx::PgPool::connect(&db).await.unwrap();
+    eventually(
+        Duration::from_secs(10),
+        "the other process waiting",
+        || async {
+            let waiting: i64 = sqlx::query_scalar(
+                "SELECT count(*) FROM pg_locks WHERE locktype = 'advisory' AND NOT granted \
+             AND database = (SELECT oid FROM pg_database WHERE datname = current_database())",
+            )
+            .fetch_one(&locks)
+            .await
+            .ok()?;
+            (waiting > 0).then_some(())
+        },
+    )
+    .await;
+    locks.close().await;
     assert!(!post.is_finished(), "the other process wrote the held site");
     assert!(app.readings().await.is_empty());
     drop(turn);
