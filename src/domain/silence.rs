@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::access::Caller;
-use super::alert::AlertKind;
+use super::alert::{Alert, AlertKind};
 use super::people::UserRef;
 use super::reading::checked_text;
 use crate::model::ValidationError;
@@ -92,6 +92,43 @@ impl Silence {
     pub fn ends(&self) -> DateTime<FixedOffset> {
         self.ended_at.map_or(self.until, |e| e.min(self.until))
     }
+
+    /// Which of the site's open alerts are reminded when it ends: those of the
+    /// kinds it held back, each once.
+    pub fn reminded_at_end(&self, open: &[Alert]) -> Vec<i64> {
+        open.iter()
+            .filter(|a| self.covers(a.kind))
+            .map(|a| a.id)
+            .collect()
+    }
+}
+
+/// What the silences in force hold back: an alert event of one of these kinds
+/// is listed, but never sent. What the store is told when it queues events.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct SilencedKinds {
+    /// A silence of every kind is in force.
+    every: bool,
+    kinds: Vec<AlertKind>,
+}
+
+impl SilencedKinds {
+    /// Of `in_force`, the site's silences that hold at the events' time.
+    pub fn of(in_force: &[Silence]) -> Self {
+        let mut silenced = Self::default();
+        for silence in in_force {
+            match &silence.kinds {
+                None => silenced.every = true,
+                Some(kinds) => silenced.kinds.extend(kinds),
+            }
+        }
+        silenced
+    }
+
+    /// Whether an event of `kind` is held back.
+    pub fn holds(&self, kind: AlertKind) -> bool {
+        self.every || self.kinds.contains(&kind)
+    }
 }
 
 #[cfg(test)]
@@ -131,5 +168,21 @@ mod tests {
             ..asked(now + TimeDelta::hours(1))
         };
         assert_eq!(none.set(&engineer(), now).unwrap_err().field, "kinds");
+    }
+
+    #[test]
+    fn the_silences_in_force_hold_back_their_kinds_and_one_without_kinds_every_kind() {
+        let now = chrono::Utc::now().fixed_offset();
+        let tilt = asked(now + TimeDelta::hours(2))
+            .set(&engineer(), now)
+            .unwrap();
+        let silenced = SilencedKinds::of(std::slice::from_ref(&tilt));
+        assert!(silenced.holds(AlertKind::Tilt) && !silenced.holds(AlertKind::KsHigh));
+        let every = Silence {
+            kinds: None,
+            ..tilt.clone()
+        };
+        assert!(SilencedKinds::of(&[tilt, every]).holds(AlertKind::KsHigh));
+        assert!(!SilencedKinds::of(&[]).holds(AlertKind::Tilt));
     }
 }

@@ -3,12 +3,14 @@
 
 use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::access::Caller;
-use crate::domain::alert::{AckRequest, Acknowledgement, Alert, AlertKind, Alerts};
+use crate::domain::alert::{AckRequest, Acknowledgement, Alert, AlertKind, Alerts, Transition};
 use crate::domain::audit::{Action, AuditEntry};
 use crate::domain::reading::checked_text;
-use crate::domain::silence::{NewSilence, Silence};
+use crate::domain::silence::{NewSilence, Silence, SilencedKinds};
 use crate::domain::site::SiteId;
 use crate::domain::time::time_text;
+use crate::store::Writes;
+use chrono::{DateTime, FixedOffset};
 
 const DEFAULT_RECENT: u32 = 50;
 const MAX_RECENT: u32 = 1000;
@@ -55,8 +57,9 @@ impl Service {
                 )));
             }
             let mut tx = write.transaction().await?;
+            let silenced = SilencedKinds::of(&tx.silences(&site.id, ack.at).await?);
             let alert = tx
-                .acknowledge(&site.id, alert_id, &ack)
+                .acknowledge(&site.id, alert_id, &ack, &silenced)
                 .await?
                 .ok_or_else(|| ServiceError::internal("an open alert could not be acknowledged"))?;
             let detail = format!("{} {}: {}", alert.level, alert.kind, ack.comment);
@@ -139,7 +142,7 @@ impl Service {
                     time_text(&silence.ends())
                 )));
             }
-            let queued = tx.send_silence_end(&site.id, &id, now).await?.unwrap_or(0);
+            let queued = send_silence_end(&mut *tx, &site.id, &id, now).await?;
             let entry = AuditEntry::new(now, &by, Action::SilenceEnded, &id, &silence.reason);
             tx.record_audit(Some(&site.id), &entry).await?;
             tx.commit().await?;
@@ -148,4 +151,34 @@ impl Service {
         })
         .await
     }
+}
+
+/// What the site's silences in force at `at` hold back of the events
+/// `transitions` queue; asked only when they queue some.
+pub(super) async fn silenced_for(
+    tx: &mut dyn Writes,
+    site_id: &str,
+    at: DateTime<FixedOffset>,
+    transitions: &[Transition],
+) -> ServiceResult<SilencedKinds> {
+    if transitions.is_empty() {
+        return Ok(SilencedKinds::default());
+    }
+    Ok(SilencedKinds::of(&tx.silences(site_id, at).await?))
+}
+
+/// Claims the end of the site's silence `id` and reminds each alert still open
+/// that it held back (unless another silence holds it); answers how many.
+async fn send_silence_end(
+    tx: &mut dyn Writes,
+    site_id: &str,
+    id: &str,
+    now: DateTime<FixedOffset>,
+) -> ServiceResult<usize> {
+    let Some(ended) = tx.claim_silence_end(site_id, id, now).await? else {
+        return Ok(0);
+    };
+    let reminded = ended.reminded_at_end(&tx.open_alerts(site_id).await?);
+    let silenced = SilencedKinds::of(&tx.silences(site_id, now).await?);
+    Ok(tx.remind(site_id, &reminded, now, &silenced).await?)
 }

@@ -4,6 +4,7 @@
 use bytes::Bytes;
 use chrono::{DateTime, FixedOffset, TimeDelta};
 
+use super::alerts::silenced_for;
 use super::cache::{Lookup, Polled};
 use super::compute::ModelRuns;
 use super::forecast::{RecordUpTo, score_shifts};
@@ -479,12 +480,14 @@ impl Predicted {
         if let Some(record) = self.record {
             score_shifts(tx, &self.site, record).await?;
         }
+        let silenced = silenced_for(tx, &self.site.id, self.computed_at, &self.transitions).await?;
         tx.record_transitions(
             &self.site.id,
             Some(reading_id),
             &self.transitions,
             self.computed_at,
             self.remind_after,
+            &silenced,
         )
         .await?;
         Ok(prediction)

@@ -4,6 +4,7 @@ use std::collections::HashSet;
 
 use chrono::{DateTime, FixedOffset};
 
+use super::alerts::silenced_for;
 use super::prediction::{With, model_input, predict, stored};
 use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::access::Caller;
@@ -546,7 +547,8 @@ async fn nothing_counts(
             limit: a.limit,
         })
         .collect();
-    tx.record_transitions(site_id, None, &clears, at, None)
+    let silenced = silenced_for(tx, site_id, at, &clears).await?;
+    tx.record_transitions(site_id, None, &clears, at, None, &silenced)
         .await?;
     Ok(())
 }

@@ -44,7 +44,7 @@ use crate::domain::reading::{
     NewReading, Position, Reading, ReadingsPage, StoredVolume, Void, VolumeNeighbours,
 };
 use crate::domain::secret::StoredSecret;
-use crate::domain::silence::Silence;
+use crate::domain::silence::{Silence, SilencedKinds};
 use crate::domain::site::{CalibrationResult, Revision, Site};
 use crate::domain::time::SharedClock;
 use crate::domain::webhook::{Delivery, DueDelivery, Tried, Webhook};
@@ -668,7 +668,8 @@ pub trait AlertReads: Send {
 #[async_trait]
 pub trait AlertWrites: Send {
     /// Raises, moves or clears each alert, and queues its event for every webhook
-    /// of the site that wants its kind; answers how many events were queued. An
+    /// of the site that wants its kind (held back when `silenced` holds it, as
+    /// every queuing write here is told); answers how many events were queued. An
     /// alert that turns red is reminded of `remind_after` later (none: never) and
     /// loses its acknowledgement; one that leaves red has no reminder due.
     async fn record_transitions(
@@ -678,6 +679,7 @@ pub trait AlertWrites: Send {
         transitions: &[Transition],
         at: DateTime<FixedOffset>,
         remind_after: Option<TimeDelta>,
+        silenced: &SilencedKinds,
     ) -> StoreResult<usize>;
     /// Acknowledges an open alert (again, if it was), stops its reminders and
     /// queues `alert.acknowledged`; `None` when the site has no such open alert.
@@ -686,6 +688,7 @@ pub trait AlertWrites: Send {
         site_id: &str,
         alert_id: i64,
         ack: &Acknowledgement,
+        silenced: &SilencedKinds,
     ) -> StoreResult<Option<Alert>>;
     /// Claims the reminder of an alert due at `due_us` (UTC microseconds), if it is
     /// still due then (open, red, not acknowledged, not claimed since), queues
@@ -697,7 +700,17 @@ pub trait AlertWrites: Send {
         due_us: i64,
         next: Option<DateTime<FixedOffset>>,
         at: DateTime<FixedOffset>,
+        silenced: &SilencedKinds,
     ) -> StoreResult<bool>;
+    /// Queues `alert.reminder` of each of the site's alerts `alert_ids` still open,
+    /// as it is now; answers how many were queued.
+    async fn remind(
+        &mut self,
+        site_id: &str,
+        alert_ids: &[i64],
+        at: DateTime<FixedOffset>,
+        silenced: &SilencedKinds,
+    ) -> StoreResult<usize>;
 }
 
 /// `silences`.
@@ -729,15 +742,15 @@ pub trait SilenceWrites: Send {
         at: DateTime<FixedOffset>,
         by: &str,
     ) -> StoreResult<bool>;
-    /// Claims the end of a silence that has ended by `at` and was not sent yet, and
-    /// queues `alert.reminder` for each alert of its kinds still open; answers how
-    /// many were queued (`None`: not claimed, another did it or it has not ended).
-    async fn send_silence_end(
+    /// Claims the end of a silence that has ended by `at` and was not sent yet;
+    /// answers the silence (`None`: not claimed, another did it or it has not
+    /// ended). What its end sends is the caller's to queue (`remind`).
+    async fn claim_silence_end(
         &mut self,
         site_id: &str,
         id: &str,
         at: DateTime<FixedOffset>,
-    ) -> StoreResult<Option<usize>>;
+    ) -> StoreResult<Option<Silence>>;
 }
 
 /// `webhooks`.

@@ -2,6 +2,7 @@
 //! evaluate it, so the clock must.
 
 use crate::domain::alert::{remind_after, stale_measure, transitions};
+use crate::domain::silence::SilencedKinds;
 use crate::domain::time::{SharedClock, hours_since};
 use std::sync::Arc;
 
@@ -40,12 +41,14 @@ pub async fn check(
             continue;
         }
         let mut tx = write.transaction().await?;
+        let silenced = SilencedKinds::of(&tx.silences(&id, now).await?);
         tx.record_transitions(
             &id,
             Some(reading_id),
             &changes,
             now,
             remind_after(&site.config.alerts),
+            &silenced,
         )
         .await?;
         queued += tx.commit().await?.queued;

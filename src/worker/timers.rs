@@ -8,6 +8,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use crate::domain::alert::remind_after;
+use crate::domain::silence::SilencedKinds;
 use crate::domain::time::SharedClock;
 use crate::store::{Observer, Store, StoreResult};
 
@@ -39,7 +40,8 @@ pub async fn fire(
         // From now: a reminder due while the service was down is sent once.
         let next = remind_after(&site.config.alerts).map(|after| now + after);
         let mut tx = write.transaction().await?;
-        tx.send_reminder(&site_id, alert_id, due_us, next, now)
+        let silenced = SilencedKinds::of(&tx.silences(&site_id, now).await?);
+        tx.send_reminder(&site_id, alert_id, due_us, next, now, &silenced)
             .await?;
         queued += tx.commit().await?.queued;
     }
@@ -48,7 +50,13 @@ pub async fn fire(
             continue;
         };
         let mut tx = write.transaction().await?;
-        tx.send_silence_end(&site_id, &silence_id, now).await?;
+        // Each alert still open that it held back is reminded, unless another
+        // silence holds it.
+        if let Some(ended) = tx.claim_silence_end(&site_id, &silence_id, now).await? {
+            let reminded = ended.reminded_at_end(&tx.open_alerts(&site_id).await?);
+            let silenced = SilencedKinds::of(&tx.silences(&site_id, now).await?);
+            tx.remind(&site_id, &reminded, now, &silenced).await?;
+        }
         queued += tx.commit().await?.queued;
     }
     Ok(queued)

@@ -8,6 +8,7 @@ use super::outbox;
 use crate::domain::alert::{
     Acknowledgement, Alert, AlertEvent, AlertKind, Change, Level, Transition,
 };
+use crate::domain::silence::SilencedKinds;
 use crate::domain::time::time_text;
 use crate::store::parse_text;
 use crate::store::rows::{AlertRow, select_alerts};
@@ -24,38 +25,36 @@ async fn alert_of(conn: Conn<'_>, site_id: &str, id: i64) -> StoreResult<Option<
 }
 
 /// Queues `change` (an acknowledgement or a reminder) of alert `id` as it is now.
-pub(super) async fn queue_about(
+async fn queue_about(
     tx: &mut impl SqlWrite,
     site_id: &str,
     id: i64,
     change: Change,
     at: DateTime<FixedOffset>,
+    silenced: &SilencedKinds,
 ) -> StoreResult<Option<Alert>> {
     let Some(alert) = alert_of(tx.conn(), site_id, id).await? else {
         return Ok(None);
     };
-    queue(tx, &AlertEvent::about(site_id, &alert, change, at)).await?;
+    queue(
+        tx,
+        &AlertEvent::about(site_id, &alert, change, at),
+        silenced,
+    )
+    .await?;
     Ok(Some(alert))
 }
 
 /// Stores `event` in the outbox, for the webhooks that want it.
-async fn queue(tx: &mut impl SqlWrite, event: &AlertEvent) -> StoreResult<()> {
-    outbox::enqueue(tx, event).await?;
+async fn queue(
+    tx: &mut impl SqlWrite,
+    event: &AlertEvent,
+    silenced: &SilencedKinds,
+) -> StoreResult<()> {
+    outbox::enqueue(tx, event, silenced.holds(event.kind)).await?;
     tx.effects().queued += 1;
     tracing::info!(site = %event.site, kind = %event.kind, event = %event.id, "{}", event.message);
     Ok(())
-}
-
-/// The ids and kinds of the site's open alerts, oldest first.
-pub(super) async fn open_ids(conn: Conn<'_>, site_id: &str) -> StoreResult<Vec<(i64, AlertKind)>> {
-    let rows: Vec<(i64, String)> =
-        sql("SELECT id, kind FROM alerts WHERE site_id = $1 AND cleared_at IS NULL ORDER BY id")
-            .bind(site_id)
-            .fetch_all(conn)
-            .await?;
-    rows.into_iter()
-        .map(|(id, kind)| Ok((id, parse_text(&kind)?)))
-        .collect()
 }
 
 #[async_trait]
@@ -115,6 +114,7 @@ impl<S: SqlWrite> AlertWrites for S {
         transitions: &[Transition],
         at: DateTime<FixedOffset>,
         remind_after: Option<TimeDelta>,
+        silenced: &SilencedKinds,
     ) -> StoreResult<usize> {
         let at_text = time_text(&at);
         let remind_us = remind_after.map(|after| (at + after).timestamp_micros());
@@ -184,7 +184,8 @@ impl<S: SqlWrite> AlertWrites for S {
                     .await?
                 }
             };
-            queue(self, &AlertEvent::new(site_id, alert_id, reading_id, t, at)).await?;
+            let event = AlertEvent::new(site_id, alert_id, reading_id, t, at);
+            queue(self, &event, silenced).await?;
         }
         Ok(transitions.len())
     }
@@ -194,6 +195,7 @@ impl<S: SqlWrite> AlertWrites for S {
         site_id: &str,
         alert_id: i64,
         ack: &Acknowledgement,
+        silenced: &SilencedKinds,
     ) -> StoreResult<Option<Alert>> {
         let done = sql(
             "UPDATE alerts SET acknowledged_at = $1, acknowledged_by = $2,
@@ -213,7 +215,15 @@ impl<S: SqlWrite> AlertWrites for S {
         if done == 0 {
             return Ok(None);
         }
-        queue_about(self, site_id, alert_id, Change::Acknowledged, ack.at).await
+        queue_about(
+            self,
+            site_id,
+            alert_id,
+            Change::Acknowledged,
+            ack.at,
+            silenced,
+        )
+        .await
     }
 
     async fn send_reminder(
@@ -223,6 +233,7 @@ impl<S: SqlWrite> AlertWrites for S {
         due_us: i64,
         next: Option<DateTime<FixedOffset>>,
         at: DateTime<FixedOffset>,
+        silenced: &SilencedKinds,
     ) -> StoreResult<bool> {
         // The claim: whoever moves `next_reminder_us` off `due_us` sends it.
         let claimed = sql("UPDATE alerts SET next_reminder_us = $1
@@ -237,8 +248,29 @@ impl<S: SqlWrite> AlertWrites for S {
         if claimed == 0 {
             return Ok(false);
         }
-        Ok(queue_about(self, site_id, alert_id, Change::Reminder, at)
-            .await?
-            .is_some())
+        Ok(
+            queue_about(self, site_id, alert_id, Change::Reminder, at, silenced)
+                .await?
+                .is_some(),
+        )
+    }
+
+    async fn remind(
+        &mut self,
+        site_id: &str,
+        alert_ids: &[i64],
+        at: DateTime<FixedOffset>,
+        silenced: &SilencedKinds,
+    ) -> StoreResult<usize> {
+        let mut queued = 0;
+        for &id in alert_ids {
+            if queue_about(self, site_id, id, Change::Reminder, at, silenced)
+                .await?
+                .is_some()
+            {
+                queued += 1;
+            }
+        }
+        Ok(queued)
     }
 }

@@ -2,7 +2,6 @@
 //! exact payload, and gets one pending delivery per webhook of the site that wants
 //! its kind, in the transaction of what caused it.
 
-use super::silences;
 use crate::domain::alert::AlertEvent;
 use crate::domain::daily::{DAILY_REPORT_EVENT, DailyMail};
 use crate::domain::time::time_text;
@@ -20,8 +19,14 @@ const SKIP_LOCKED: Dialect = Dialect {
     postgres: " FOR UPDATE SKIP LOCKED",
 };
 
-/// Stores `event` and queues it for every webhook of its site that wants its kind.
-pub(super) async fn enqueue(tx: &mut impl SqlWrite, event: &AlertEvent) -> StoreResult<()> {
+/// Stores `event` and queues it for every webhook of its site that wants its kind;
+/// `silenced`: held back by a silence, listed, never sent, and finished as it is
+/// stored.
+pub(super) async fn enqueue(
+    tx: &mut impl SqlWrite,
+    event: &AlertEvent,
+    silenced: bool,
+) -> StoreResult<()> {
     let at = time_text(&event.at);
     sql(
         "INSERT INTO events (id, site_id, alert_id, type, kind, body, created_at)
@@ -36,8 +41,6 @@ pub(super) async fn enqueue(tx: &mut impl SqlWrite, event: &AlertEvent) -> Store
     .bind(&at)
     .execute(tx.conn())
     .await?;
-    // Held back by a silence: listed, never sent, and finished as it is stored.
-    let silenced = silences::holds(tx.conn(), &event.site, event.kind, event.at).await?;
     let (status, finished_at) = match silenced {
         true => (DeliveryStatus::Silenced, Some(&at)),
         false => (DeliveryStatus::Pending, None),

@@ -4,8 +4,6 @@
 use async_trait::async_trait;
 use chrono::{DateTime, FixedOffset};
 
-use super::alerts;
-use crate::domain::alert::{AlertKind, Change};
 use crate::domain::silence::Silence;
 use crate::domain::time::time_text;
 use crate::store::rows::{SilenceRow, select_silences};
@@ -23,19 +21,6 @@ async fn holding(
         .fetch_all(conn)
         .await?;
     rows.into_iter().map(SilenceRow::silence).collect()
-}
-
-/// Whether a silence of the site holds `kind` back at `at`.
-pub(super) async fn holds(
-    conn: Conn<'_>,
-    site_id: &str,
-    kind: AlertKind,
-    at: DateTime<FixedOffset>,
-) -> StoreResult<bool> {
-    Ok(holding(conn, site_id, at)
-        .await?
-        .iter()
-        .any(|s| s.covers(kind)))
 }
 
 async fn silence_of(conn: Conn<'_>, site_id: &str, id: &str) -> StoreResult<Option<Silence>> {
@@ -126,12 +111,12 @@ impl<S: SqlWrite> SilenceWrites for S {
         Ok(ended == 1)
     }
 
-    async fn send_silence_end(
+    async fn claim_silence_end(
         &mut self,
         site_id: &str,
         id: &str,
         at: DateTime<FixedOffset>,
-    ) -> StoreResult<Option<usize>> {
+    ) -> StoreResult<Option<Silence>> {
         let claimed = sql("UPDATE silences SET end_sent = 1
              WHERE site_id = $1 AND id = $2 AND end_sent = 0 AND ends_us <= $3")
         .bind(site_id)
@@ -139,19 +124,9 @@ impl<S: SqlWrite> SilenceWrites for S {
         .bind(at.timestamp_micros())
         .execute(self.conn())
         .await?;
-        let Some(silence) = silence_of(self.conn(), site_id, id)
-            .await?
-            .filter(|_| claimed == 1)
-        else {
+        if claimed == 0 {
             return Ok(None);
-        };
-        let mut queued = 0;
-        for (alert_id, kind) in alerts::open_ids(self.conn(), site_id).await? {
-            if silence.covers(kind) {
-                alerts::queue_about(self, site_id, alert_id, Change::Reminder, at).await?;
-                queued += 1;
-            }
         }
-        Ok(Some(queued))
+        silence_of(self.conn(), site_id, id).await
     }
 }
