@@ -84,6 +84,18 @@ pub(super) async fn predict(
     }
 }
 
+impl Service {
+    /// `predict` in this service's model pool, its time read on its clock.
+    pub(super) async fn predict(
+        &self,
+        conn: &mut dyn Reads,
+        site: &Site,
+        with: With<'_>,
+    ) -> ServiceResult<Option<Predicted>> {
+        predict(&self.model_runs, &*self.clock, conn, site, with).await
+    }
+}
+
 /// The model's request from the site's latest state, and what its alerts are
 /// judged against.
 pub(super) struct ModelInput {
@@ -551,15 +563,10 @@ impl Service {
                 plan: Some(plan),
                 ..With::default()
             };
-            let predicted = predict(
-                &service.model_runs,
-                &*service.clock,
-                write.reads(),
-                &site,
-                with,
-            )
-            .await?
-            .ok_or_else(|| ServiceError::Conflict("no reading to predict from yet".into()))?;
+            let predicted = service
+                .predict(write.reads(), &site, with)
+                .await?
+                .ok_or_else(|| ServiceError::Conflict("no reading to predict from yet".into()))?;
             let mut tx = write.transaction().await?;
             let p = predicted.store(&mut *tx, None).await?;
             let detail = format!("{} steps over {} h", p.plan.steps.len(), p.plan.horizon_h());

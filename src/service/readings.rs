@@ -5,7 +5,7 @@ use std::collections::HashSet;
 use chrono::{DateTime, FixedOffset};
 
 use super::alerts::silenced_for;
-use super::prediction::{With, model_input, predict, stored};
+use super::prediction::{With, model_input, stored};
 use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::access::Caller;
 use crate::domain::alert::{Change, Transition};
@@ -64,15 +64,10 @@ impl Service {
                 pending: &[&input],
                 ..With::default()
             };
-            let predicted = predict(
-                &service.model_runs,
-                &*service.clock,
-                write.reads(),
-                &site,
-                with,
-            )
-            .await?
-            .ok_or_else(|| ServiceError::internal("no prediction with a reading"))?;
+            let predicted = service
+                .predict(write.reads(), &site, with)
+                .await?
+                .ok_or_else(|| ServiceError::internal("no prediction with a reading"))?;
             let refit_due = refit_due(write.reads(), &site).await?;
             let mut tx = write.transaction().await?;
             // What the charts draw of it: the prediction has it when the reading is
@@ -269,14 +264,7 @@ impl Service {
                         pending: &counted,
                         ..With::default()
                     };
-                    predict(
-                        &service.model_runs,
-                        &*service.clock,
-                        write.reads(),
-                        &site,
-                        with,
-                    )
-                    .await?
+                    service.predict(write.reads(), &site, with).await?
                 }
                 true => None,
             };

@@ -10,7 +10,7 @@ use rand::rngs::StdRng;
 use rand_distr::{Distribution, Normal};
 use serde::Deserialize;
 
-use super::prediction::{With, predict, store};
+use super::prediction::{With, store};
 use super::{Service, access, people, readings, sites};
 use crate::domain::access::Role;
 use crate::domain::people::{EVERY_SITE, Roles, User};
@@ -169,7 +169,7 @@ impl Service {
             tx.insert_reading(&site, &reading, now, SEEDER, &|_| None)
                 .await?;
         }
-        let predicted = predict(&self.model_runs, &*self.clock, tx, &site, With::default()).await?;
+        let predicted = self.predict(tx, &site, With::default()).await?;
         store(tx, predicted).await?;
         Ok(())
     }

@@ -2,7 +2,7 @@
 
 use chrono::{DateTime, FixedOffset};
 
-use super::prediction::{With, predict, store};
+use super::prediction::{With, store};
 use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::access::Caller;
 use crate::domain::audit::{Action, AuditEntry};
@@ -117,14 +117,9 @@ impl Service {
                     )));
                 }
                 let revised = site.revised(config, service.clock.now());
-                let predicted = predict(
-                    &service.model_runs,
-                    &*service.clock,
-                    write.reads(),
-                    &revised,
-                    With::default(),
-                )
-                .await?;
+                let predicted = service
+                    .predict(write.reads(), &revised, With::default())
+                    .await?;
                 let mut tx = write.transaction().await?;
                 tx.revise_site(&revised).await?;
                 store(&mut *tx, predicted).await?;

@@ -360,15 +360,7 @@ async fn underived_none(client: &reqwest::Client, server: &Server) {
         Duration::from_secs(120),
         "every reading derived",
         || async {
-            let metrics = client
-                .get(server.url("/metrics"))
-                .bearer_auth(ADMIN)
-                .send()
-                .await
-                .ok()?
-                .text()
-                .await
-                .ok()?;
+            let metrics = metrics_of(client, server).await?;
             let pending = metrics.lines().find(|l| {
                 l.starts_with(&format!("caisson_readings_underived{{site=\"{SITE}\"}}"))
             })?;
@@ -453,6 +445,12 @@ async fn an_export_of_a_long_history_keeps_the_servers_memory_bounded() {
         grew_kib[1] * 1024 < exported[1] as u64 * 3 / 4,
         "the peak grew by {grew_kib:?} KiB for exports of {exported:?} bytes"
     );
+}
+
+/// What `server` answers at `/metrics`, if it answers.
+async fn metrics_of(client: &reqwest::Client, server: &Server) -> Option<String> {
+    let reply = client.get(server.url("/metrics")).bearer_auth(ADMIN).send();
+    reply.await.ok()?.text().await.ok()
 }
 
 /// The store of the app's database, opened beside the app's own.
@@ -697,15 +695,7 @@ async fn an_automatic_re_fit_is_made_once_by_two_processes_on_one_database() {
             .await
             .ok()?;
         for server in &servers {
-            let metrics = client
-                .get(server.url("/metrics"))
-                .bearer_auth(ADMIN)
-                .send()
-                .await
-                .ok()?
-                .text()
-                .await
-                .ok()?;
+            let metrics = metrics_of(&client, server).await?;
             for state in ["running", "waiting"] {
                 let idle = format!("caisson_model_runs{{state=\"{state}\"}} 0");
                 metrics.lines().any(|l| l == idle).then_some(())?;
