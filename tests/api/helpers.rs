@@ -171,16 +171,22 @@ impl TestApp {
 
     /// Waits until the service has seen its database down: `/health` says so.
     pub async fn database_seen_down(&self) {
-        eventually(
-            Duration::from_secs(10),
-            "the database seen down",
-            || async {
-                let health = self
-                    .send(Method::GET, "/api/v1/health", None, None, None)
-                    .await;
-                (health.status == StatusCode::SERVICE_UNAVAILABLE).then_some(())
-            },
-        )
+        self.health_answers(StatusCode::SERVICE_UNAVAILABLE).await;
+    }
+
+    /// Waits until the service has seen its database back (503 until then).
+    pub async fn database_seen_back(&self) {
+        self.health_answers(StatusCode::OK).await;
+    }
+
+    async fn health_answers(&self, status: StatusCode) {
+        let what = format!("/health {status}");
+        eventually(Duration::from_secs(10), &what, || async {
+            let health = self
+                .send(Method::GET, "/api/v1/health", None, None, None)
+                .await;
+            (health.status == status).then_some(())
+        })
         .await;
     }
 

@@ -223,8 +223,10 @@ async fn a_reading_answered_503_during_an_outage_is_never_stored_when_the_databa
         refused > 0,
         "no write was refused: the outage proved nothing"
     );
-    // Every write ended, past its deadline or its connection's timeout.
+    // Every write ended, past its deadline or its connection's timeout, and the
+    // service has seen the database back.
     app.writes_ended(Duration::from_secs(15)).await;
+    app.database_seen_back().await;
     let stored = stored_client_ids(&app).await;
     let expected: Vec<String> = answered_201.iter().map(|i| format!("outage-{i}")).collect();
     assert_eq!(
@@ -356,11 +358,9 @@ async fn a_token_and_a_webhook_written_in_an_outage_answer_503_by_their_deadline
     // The writes still waiting have ended, and the service has seen the database
     // back (503 until then).
     app.writes_ended(Duration::from_secs(15)).await;
-    let tokens = eventually(Duration::from_secs(10), "the tokens listed", || async {
-        let tokens = app.get(ADMIN, "/api/v1/tokens").await;
-        (tokens.status == StatusCode::OK).then_some(tokens)
-    })
-    .await;
+    app.database_seen_back().await;
+    let tokens = app.get(ADMIN, "/api/v1/tokens").await;
+    assert_eq!(tokens.status, StatusCode::OK, "{}", tokens.body);
     assert!(
         !tokens.body.contains("outage-dashboard"),
         "stored later: {}",
