@@ -4,6 +4,7 @@
 use bytes::Bytes;
 use chrono::{DateTime, FixedOffset, TimeDelta};
 
+use super::alerts::silenced_for;
 use super::cache::{Lookup, Polled};
 use super::compute::ModelRuns;
 use super::forecast::{RecordUpTo, score_shifts};
@@ -21,7 +22,7 @@ use crate::domain::history::Derived;
 use crate::domain::prediction::{PlanSource, Prediction, default_plan};
 use crate::domain::reading::{Entry, NewReading, Reading, ReadingRef, VolumeLedger};
 use crate::domain::site::{Site, SiteId};
-use crate::domain::time;
+use crate::domain::time::Clock;
 use crate::model::advice::{Advice, advise_shift};
 use crate::model::band::{Band, FitUncertainty, band};
 use crate::model::request::default_interval;
@@ -72,13 +73,26 @@ pub(super) struct With<'a> {
 /// without readings.
 pub(super) async fn predict(
     runs: &ModelRuns,
+    clock: &dyn Clock,
     conn: &mut dyn Reads,
     site: &Site,
     with: With<'_>,
 ) -> ServiceResult<Option<Predicted>> {
     match model_input(conn, site, with).await? {
-        Some(input) => Ok(Some(input.run(runs).await?)),
+        Some(input) => Ok(Some(input.run(runs, clock).await?)),
         None => Ok(None),
+    }
+}
+
+impl Service {
+    /// `predict` in this service's model pool, its time read on its clock.
+    pub(super) async fn predict(
+        &self,
+        conn: &mut dyn Reads,
+        site: &Site,
+        with: With<'_>,
+    ) -> ServiceResult<Option<Predicted>> {
+        predict(&self.model_runs, &*self.clock, conn, site, with).await
     }
 }
 
@@ -299,7 +313,7 @@ async fn lookback(
 }
 
 impl ModelInput {
-    pub(super) async fn run(self, runs: &ModelRuns) -> ServiceResult<Predicted> {
+    pub(super) async fn run(self, runs: &ModelRuns, clock: &dyn Clock) -> ServiceResult<Predicted> {
         let Self {
             site,
             latest,
@@ -314,7 +328,7 @@ impl ModelInput {
             lookback,
         } = self;
         let run = run_model(runs, request, trend, fit, scored).await?;
-        let computed_at = time::now();
+        let computed_at = clock.now();
         let (current, state) = (&run.current, &run.request.state);
         let taken_at_us = latest.1.timestamp_micros();
         let judged = Latest {
@@ -478,12 +492,14 @@ impl Predicted {
         if let Some(record) = self.record {
             score_shifts(tx, &self.site, record).await?;
         }
+        let silenced = silenced_for(tx, &self.site.id, self.computed_at, &self.transitions).await?;
         tx.record_transitions(
             &self.site.id,
             Some(reading_id),
             &self.transitions,
             self.computed_at,
             self.remind_after,
+            &silenced,
         )
         .await?;
         Ok(prediction)
@@ -547,7 +563,8 @@ impl Service {
                 plan: Some(plan),
                 ..With::default()
             };
-            let predicted = predict(&service.model_runs, write.reads(), &site, with)
+            let predicted = service
+                .predict(write.reads(), &site, with)
                 .await?
                 .ok_or_else(|| ServiceError::Conflict("no reading to predict from yet".into()))?;
             let mut tx = write.transaction().await?;

@@ -4,7 +4,8 @@ use std::collections::HashSet;
 
 use chrono::{DateTime, FixedOffset};
 
-use super::prediction::{With, model_input, predict, stored};
+use super::alerts::silenced_for;
+use super::prediction::{With, model_input, stored};
 use super::{Service, ServiceError, ServiceResult, load};
 use crate::domain::access::Caller;
 use crate::domain::alert::{Change, Transition};
@@ -55,7 +56,7 @@ impl Service {
                 Begin::Replay(recorded) => return Ok((recorded, false)),
                 Begin::Proceed(site, write) => (site, write),
             };
-            let now = time::now();
+            let now = service.clock.now();
             check(write.reads(), &site, &input, now).await?;
             // The model runs on the site as read, with the reading counted in: the
             // site's lock keeps both as they are until the commit.
@@ -63,7 +64,8 @@ impl Service {
                 pending: &[&input],
                 ..With::default()
             };
-            let predicted = predict(&service.model_runs, write.reads(), &site, with)
+            let predicted = service
+                .predict(write.reads(), &site, with)
                 .await?
                 .ok_or_else(|| ServiceError::internal("no prediction with a reading"))?;
             let refit_due = refit_due(write.reads(), &site).await?;
@@ -141,14 +143,14 @@ impl Service {
             .ok()
             .and_then(|s| s.get(site_id).cloned());
         if let Some(seen) = &seen {
-            read_ahead(unloaded.reads(), seen, input, true).await?;
+            read_ahead(unloaded.reads(), seen, input, true, self.clock.now()).await?;
         }
         let (site, mut write) = unloaded
             .site()
             .await?
             .ok_or_else(|| ServiceError::not_found(format!("site {site_id:?}")))?;
         if seen.as_ref() != Some(&site) {
-            read_ahead(write.reads(), &site, input, false).await?;
+            read_ahead(write.reads(), &site, input, false, self.clock.now()).await?;
             if let Ok(mut seen) = self.sites_seen.lock() {
                 seen.insert(site_id.to_string(), site.clone());
             }
@@ -167,7 +169,7 @@ impl Service {
         by: &Caller,
     ) -> ServiceResult<Voided> {
         let void = Void {
-            at: time::now(),
+            at: self.clock.now(),
             by: by.id.clone(),
             reason: input.checked_reason()?.to_string(),
             user: by.user.clone(),
@@ -199,7 +201,7 @@ impl Service {
                 input
             };
             let predicted = match input {
-                Some(input) => Some(input.run(&service.model_runs).await?),
+                Some(input) => Some(input.run(&service.model_runs, &*service.clock).await?),
                 None => None,
             };
             let mut tx = write.transaction().await?;
@@ -247,7 +249,7 @@ impl Service {
         let user = user.cloned();
         self.detached(async move {
             let (site, mut write) = service.begin(&site_id).await?;
-            let now = time::now();
+            let now = service.clock.now();
             let batch = checked_rows(write.reads(), &site, &rows, now, (&by, &user)).await?;
             // The model must not run in a write transaction (see `void_reading`): it
             // runs first, with the rows that will count as pending readings.
@@ -262,7 +264,7 @@ impl Service {
                         pending: &counted,
                         ..With::default()
                     };
-                    predict(&service.model_runs, write.reads(), &site, with).await?
+                    service.predict(write.reads(), &site, with).await?
                 }
                 true => None,
             };
@@ -357,10 +359,11 @@ async fn read_ahead(
     site: &Site,
     input: &NewReading,
     with_site: bool,
+    now: DateTime<FixedOffset>,
 ) -> ServiceResult<()> {
     // A value out of bounds is refused by the check as before: no statement with
     // it may fail the transaction first.
-    if input.validate(&site.config, time::now()).is_err() || !conn.gather() {
+    if input.validate(&site.config, now).is_err() || !conn.gather() {
         return Ok(());
     }
     // Each answers nothing now: what it asked is noted.
@@ -532,7 +535,8 @@ async fn nothing_counts(
             limit: a.limit,
         })
         .collect();
-    tx.record_transitions(site_id, None, &clears, at, None)
+    let silenced = silenced_for(tx, site_id, at, &clears).await?;
+    tx.record_transitions(site_id, None, &clears, at, None, &silenced)
         .await?;
     Ok(())
 }

@@ -8,7 +8,8 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use crate::domain::alert::remind_after;
-use crate::domain::time;
+use crate::domain::silence::SilencedKinds;
+use crate::domain::time::SharedClock;
 use crate::store::{Observer, Store, StoreResult};
 
 /// How often the timers are looked at: reminders come in minutes, so a second late
@@ -17,8 +18,12 @@ pub const POLL: Duration = Duration::from_secs(1);
 
 /// Fires every timer due now, each in a write of its site told to `observer`;
 /// answers how many events it queued.
-pub async fn fire(store: Store, observer: Arc<dyn Observer>) -> StoreResult<usize> {
-    let now = time::now();
+pub async fn fire(
+    store: Store,
+    observer: Arc<dyn Observer>,
+    clock: SharedClock,
+) -> StoreResult<usize> {
+    let now = clock.now();
     let (reminders, silences) = {
         let mut conn = store.read().await?;
         (
@@ -35,7 +40,8 @@ pub async fn fire(store: Store, observer: Arc<dyn Observer>) -> StoreResult<usiz
         // From now: a reminder due while the service was down is sent once.
         let next = remind_after(&site.config.alerts).map(|after| now + after);
         let mut tx = write.transaction().await?;
-        tx.send_reminder(&site_id, alert_id, due_us, next, now)
+        let silenced = SilencedKinds::of(&tx.silences(&site_id, now).await?);
+        tx.send_reminder(&site_id, alert_id, due_us, next, now, &silenced)
             .await?;
         queued += tx.commit().await?.queued;
     }
@@ -44,7 +50,13 @@ pub async fn fire(store: Store, observer: Arc<dyn Observer>) -> StoreResult<usiz
             continue;
         };
         let mut tx = write.transaction().await?;
-        tx.send_silence_end(&site_id, &silence_id, now).await?;
+        // Each alert still open that it held back is reminded, unless another
+        // silence holds it.
+        if let Some(ended) = tx.claim_silence_end(&site_id, &silence_id, now).await? {
+            let reminded = ended.reminded_at_end(&tx.open_alerts(&site_id).await?);
+            let silenced = SilencedKinds::of(&tx.silences(&site_id, now).await?);
+            tx.remind(&site_id, &reminded, now, &silenced).await?;
+        }
         queued += tx.commit().await?.queued;
     }
     Ok(queued)

@@ -6,6 +6,7 @@
 pub mod binary;
 pub mod broker;
 pub mod browser;
+pub mod clock;
 pub mod db_proxy;
 pub mod demo;
 pub mod histories;
@@ -20,6 +21,7 @@ pub use binary::fresh_pg_database;
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use caisson_watch::config::Config;
@@ -31,9 +33,11 @@ use caisson_watch::domain::site::Site;
 use caisson_watch::http::{ErrorBody, ErrorDetail};
 use caisson_watch::model::validate::volumes_in_order;
 use caisson_watch::model::{Model, Pose, SiteConfig, State};
+use caisson_watch::service::Service;
 use caisson_watch::store::{SiteLock, Store};
 use caisson_watch::{http, startup};
 use chrono::{DateTime, FixedOffset, TimeDelta, Timelike, Utc};
+use clock::TurnedClock;
 use reqwest::{Method, StatusCode};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -55,6 +59,9 @@ pub struct TestApp {
     server: JoinHandle<std::io::Result<()>>,
     background: JoinSet<()>,
     store: Store,
+    /// What the service and its tasks read the time on, which the test turns.
+    pub clock: Arc<TurnedClock>,
+    service: Service,
 }
 
 /// An answer, kept whole so a failed assertion can show it.
@@ -129,12 +136,13 @@ impl TestApp {
         config.low_password_cost = true;
         config.addr = "127.0.0.1:0".into();
         configure(&mut config);
-        Self::run(None, config).await
+        Self::run(None, config, Arc::default()).await
     }
 
-    async fn run(dir: Option<TempDir>, config: Config) -> Self {
-        let app = startup::prepare(&config).await.unwrap();
+    async fn run(dir: Option<TempDir>, config: Config, clock: Arc<TurnedClock>) -> Self {
+        let app = startup::prepare_on(&config, clock.clone()).await.unwrap();
         let store = app.store.clone();
+        let service = app.state.service.clone();
         let stop = CancellationToken::new();
         let background = app.start_background(&config.alerts, &stop).unwrap();
         let listener = tokio::net::TcpListener::bind(&config.addr).await.unwrap();
@@ -158,7 +166,39 @@ impl TestApp {
             server,
             background,
             store,
+            clock,
+            service,
         }
+    }
+
+    /// Waits until the service has seen its database down: `/health` says so.
+    pub async fn database_seen_down(&self) {
+        self.health_answers(StatusCode::SERVICE_UNAVAILABLE).await;
+    }
+
+    /// Waits until the service has seen its database back (503 until then).
+    pub async fn database_seen_back(&self) {
+        self.health_answers(StatusCode::OK).await;
+    }
+
+    async fn health_answers(&self, status: StatusCode) {
+        let what = format!("/health {status}");
+        eventually(Duration::from_secs(10), &what, || async {
+            let health = self
+                .send(Method::GET, "/api/v1/health", None, None, None)
+                .await;
+            (health.status == status).then_some(())
+        })
+        .await;
+    }
+
+    /// Waits until every write the service began has ended, its request
+    /// answered or not: none can be stored later.
+    pub async fn writes_ended(&self, within: Duration) {
+        eventually(within, "the writes ended", || async {
+            (self.service.writes_running() == 0).then_some(())
+        })
+        .await;
     }
 
     /// Stops the server and its tasks gracefully and starts a new one on the same
@@ -179,6 +219,7 @@ impl TestApp {
         Stopped {
             dir: self.dir,
             config,
+            clock: self.clock,
         }
     }
 
@@ -334,11 +375,13 @@ impl TestApp {
 pub struct Stopped {
     dir: Option<TempDir>,
     config: Config,
+    /// Kept, so that the time the test turned stays turned across the restart.
+    pub clock: Arc<TurnedClock>,
 }
 
 impl Stopped {
     pub async fn start_again(self) -> TestApp {
-        TestApp::run(self.dir, self.config).await
+        TestApp::run(self.dir, self.config, self.clock).await
     }
 }
 

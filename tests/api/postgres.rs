@@ -19,7 +19,7 @@ use crate::helpers::binary::Server;
 use crate::helpers::processes::BIN;
 use crate::helpers::receiver::Receiver;
 use crate::helpers::{
-    ADMIN, SITE, TEST_PG, TestApp, all_chambers, fresh_pg_database, hours_ago, reading,
+    ADMIN, SITE, TEST_PG, TestApp, all_chambers, eventually, fresh_pg_database, hours_ago, reading,
     site_config, test_pg,
 };
 
@@ -60,7 +60,24 @@ async fn a_site_held_by_one_process_keeps_the_writers_of_another_waiting() {
             .json(&first)
             .send(),
     );
-    tokio::time::sleep(Duration::from_millis(700)).await;
+    // The other process waits for the site's lock in the database.
+    let locks = sqlx::PgPool::connect(&db).await.unwrap();
+    eventually(
+        Duration::from_secs(10),
+        "the other process waiting",
+        || async {
+            let waiting: i64 = sqlx::query_scalar(
+                "SELECT count(*) FROM pg_locks WHERE locktype = 'advisory' AND NOT granted \
+             AND database = (SELECT oid FROM pg_database WHERE datname = current_database())",
+            )
+            .fetch_one(&locks)
+            .await
+            .ok()?;
+            (waiting > 0).then_some(())
+        },
+    )
+    .await;
+    locks.close().await;
     assert!(!post.is_finished(), "the other process wrote the held site");
     assert!(app.readings().await.is_empty());
     drop(turn);
@@ -210,7 +227,7 @@ async fn the_stale_timers_of_two_processes_raise_a_silent_site_once() {
     let db = database().await;
     let fast = |c: &mut caisson_watch::config::Config| c.alerts.stale_check_s = 0.1;
     let one = TestApp::start_on(&db, fast).await;
-    let _other = TestApp::start_on(&db, fast).await;
+    let other = TestApp::start_on(&db, fast).await;
     let mut config = site_config();
     // Stale after 1.8 s without a reading.
     config.alerts.stale_after_h = 0.0005;
@@ -230,7 +247,10 @@ async fn the_stale_timers_of_two_processes_raise_a_silent_site_once() {
     .await;
     receiver.accepted_at_least(1, Duration::from_secs(20)).await;
     // Many more ticks of both timers.
-    tokio::time::sleep(Duration::from_millis(1500)).await;
+    for _ in 0..15 {
+        one.clock.turn(Duration::from_millis(100)).await;
+        other.clock.turn(Duration::from_millis(100)).await;
+    }
     let alerts: Alerts = one
         .get(ADMIN, &format!("/api/v1/sites/{SITE}/alerts"))
         .await
