@@ -1,12 +1,15 @@
-//! caisson-watch, in layers that each name only those below them:
-//! `model` ← `domain` ← `store` ← `service` (and `worker` beside it) ← `http`,
-//! with `startup` and `config` on top.
+//! caisson-watch, in layers that each name only those below them, each a crate
+//! of the workspace (`crates/`): `model` ← `domain` ← `store` ← `service` (and
+//! `worker` beside it) ← `http`, with `startup` and `config` on top. They are
+//! named here under their layer's name, as the binary, the tests and the
+//! benchmarks use them.
 
 pub mod config;
-pub mod domain;
-pub mod http;
-pub mod model;
-pub mod service;
 pub mod startup;
-pub mod store;
-pub mod worker;
+
+pub use caisson_domain as domain;
+pub use caisson_http as http;
+pub use caisson_model as model;
+pub use caisson_service as service;
+pub use caisson_service::worker;
+pub use caisson_store as store;
