@@ -12,7 +12,7 @@ use crate::config::{AlertSettings, Config};
 use crate::domain::time::SharedClock;
 use crate::http::{self, AppState};
 use crate::service::{MqttFeed, Oidc, Seeded, Service, SystemClock};
-use crate::store::{Store, StoreError, postgres, sqlite};
+use crate::store::{self, Store, StoreError};
 use crate::worker::{self, delivery, stale, timers};
 
 /// How often the email channels' daily reports are looked at: the first look is
@@ -46,7 +46,7 @@ pub async fn prepare(config: &Config) -> anyhow::Result<App> {
 pub async fn prepare_on(config: &Config, clock: SharedClock) -> anyhow::Result<App> {
     let policy = config.alerts.webhook_policy()?;
     let mqtt = config.mqtt.feed(config.import_limit_bytes)?;
-    let store = open_store(&config.db, config.db_timeout()).await?;
+    let store = store::open(&config.db, config.db_timeout()).await?;
     let outbox = Arc::new(Notify::new());
     let mut service = Service::new(
         store.clone(),
@@ -197,11 +197,7 @@ impl App {
 
 /// `caisson-watch backup DEST`: a consistent copy of `db`, which may be serving.
 pub async fn backup(db: &str, dest: &std::path::Path) -> anyhow::Result<String> {
-    if postgres::is_url(db) {
-        // Its operators' own tools do it, consistently, while it serves.
-        anyhow::bail!("a PostgreSQL database is backed up with pg_dump (or its managed backups)");
-    }
-    sqlite::backup(db, dest).await?;
+    store::backup(db, dest).await?;
     Ok(format!("{db} backed up to {}", dest.display()))
 }
 
@@ -210,8 +206,8 @@ pub async fn backup(db: &str, dest: &std::path::Path) -> anyhow::Result<String> 
 /// transaction, so a source that is serving gives the state of one moment.
 pub async fn copy(from: &str, to: &str) -> anyhow::Result<String> {
     let timeout = std::time::Duration::from_secs_f64(crate::config::DEFAULT_DB_TIMEOUT_S);
-    let source = open_store(from, timeout).await?;
-    let dest = open_store(to, timeout).await?;
+    let source = store::open(from, timeout).await?;
+    let dest = store::open(to, timeout).await?;
     let mut conn = dest.read().await?;
     if !conn.sites().await?.is_empty() || conn.has_tokens().await? {
         anyhow::bail!("{to} is not empty (it has sites or tokens); a copy goes into an empty one");
@@ -228,16 +224,6 @@ pub async fn copy(from: &str, to: &str) -> anyhow::Result<String> {
     ))
 }
 
-/// The store `--db` names, opened and migrated: a `postgres://` (or
-/// `postgresql://`) URL, or else a SQLite file.
-async fn open_store(db: &str, timeout: std::time::Duration) -> anyhow::Result<Store> {
-    if postgres::is_url(db) {
-        postgres::open(db, timeout).await
-    } else {
-        sqlite::open(db).await
-    }
-}
-
 /// `caisson-watch serve`: runs until SIGTERM or Ctrl-C.
 pub async fn run(config: Config) -> anyhow::Result<()> {
     // A bad certificate stops the start before anything else is done.
@@ -246,7 +232,7 @@ pub async fn run(config: Config) -> anyhow::Result<()> {
     let app = prepare(&config).await?;
     let listener = TcpListener::bind(&config.addr).await?;
     let addr = listener.local_addr()?;
-    tracing::info!(%addr, %scheme, db = %postgres::without_password(&config.db), "listening");
+    tracing::info!(%addr, %scheme, db = %store::shown(&config.db), "listening");
     if let Some(Seeded {
         token,
         user,

@@ -1,4 +1,4 @@
-// A chart of the service (src/http/chart.rs) in a figure of the page: asked for at
+// A chart of the service (crates/http/src/chart.rs) in a figure of the page: asked for at
 // the width it is shown at, so its 15 px labels are 15 px on screen, and inlined, so
 // that a finger or a pointer on it shows the value under it.
 

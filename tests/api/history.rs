@@ -455,12 +455,9 @@ async fn metrics_of(client: &reqwest::Client, server: &Server) -> Option<String>
 
 /// The store of the app's database, opened beside the app's own.
 async fn open_store(db: &str) -> Store {
-    let store = if caisson_watch::store::postgres::is_url(db) {
-        caisson_watch::store::postgres::open(db, Duration::from_secs(10)).await
-    } else {
-        caisson_watch::store::sqlite::open(db).await
-    };
-    store.unwrap()
+    caisson_watch::store::open(db, Duration::from_secs(10))
+        .await
+        .unwrap()
 }
 
 #[tokio::test]

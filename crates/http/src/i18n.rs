@@ -12,24 +12,25 @@ use axum::http::request::Parts;
 use super::error::AppError;
 pub use caisson_domain::i18n::{Lang, format, text};
 
-impl Lang {
-    /// `?lang` when given (refused when not a catalog's), else the best match of
-    /// `accept_language`, else English.
-    pub fn negotiate(
-        query_lang: Option<&str>,
-        accept_language: Option<&str>,
-    ) -> Result<Self, AppError> {
-        if let Some(asked) = query_lang {
-            return Self::find(asked).ok_or_else(|| AppError::invalid("lang", Self::known()));
-        }
-        Ok(accept_language
-            .and_then(Self::from_accept_language)
-            .unwrap_or_else(Self::default_lang))
+/// `?lang` when given (refused when not a catalog's), else the best match of
+/// `accept_language`, else English.
+pub fn negotiate(
+    query_lang: Option<&str>,
+    accept_language: Option<&str>,
+) -> Result<Lang, AppError> {
+    if let Some(asked) = query_lang {
+        return Lang::find(asked).ok_or_else(|| AppError::invalid("lang", Lang::known()));
     }
+    Ok(accept_language
+        .and_then(Lang::from_accept_language)
+        .unwrap_or_else(Lang::default_lang))
 }
 
-/// From a request: `?lang`, then `Accept-Language` (see `Lang::negotiate`).
-impl<S: Send + Sync> FromRequestParts<S> for Lang {
+/// The language a request asks for, as an extractor: `?lang`, then
+/// `Accept-Language` (see `negotiate`).
+pub struct Asked(pub Lang);
+
+impl<S: Send + Sync> FromRequestParts<S> for Asked {
     type Rejection = AppError;
 
     async fn from_request_parts(parts: &mut Parts, _: &S) -> Result<Self, Self::Rejection> {
@@ -42,7 +43,7 @@ impl<S: Send + Sync> FromRequestParts<S> for Lang {
             .headers
             .get(ACCEPT_LANGUAGE)
             .and_then(|v| v.to_str().ok());
-        Self::negotiate(query_lang.as_deref(), accept)
+        negotiate(query_lang.as_deref(), accept).map(Asked)
     }
 }
 
@@ -52,7 +53,7 @@ mod tests {
 
     #[test]
     fn the_language_is_the_query_s_then_the_best_accepted_then_english() {
-        let tag = |q: Option<&str>, h: Option<&str>| Lang::negotiate(q, h).map(Lang::tag);
+        let tag = |q: Option<&str>, h: Option<&str>| negotiate(q, h).map(Lang::tag);
         assert_eq!(tag(Some("zh-CN"), Some("en")).unwrap(), "zh-CN");
         assert_eq!(tag(Some("zh-cn"), None).unwrap(), "zh-CN");
         assert_eq!(

@@ -8,7 +8,6 @@ mod export;
 mod extract;
 pub mod i18n;
 mod metrics;
-mod model_schemas;
 mod readings_csv;
 mod redact;
 mod routes;

@@ -69,7 +69,7 @@ pub struct Service {
     after_commit: Arc<AfterCommit>,
     /// Roles of stored tokens; cleared when one is revoked.
     tokens: Arc<cache::Tokens>,
-    /// What the background jobs wait on; `beside` wakes them after a commit that
+    /// What the background jobs wait on; `after_commit` wakes them after a commit that
     /// left them work.
     jobs: Arc<Notify>,
     webhook_policy: WebhookPolicy,

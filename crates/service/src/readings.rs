@@ -415,16 +415,14 @@ fn voided(id: i64, void: &Void) -> AuditEntry {
     AuditEntry::new(void.at, &void.by, Action::ReadingVoided, id, &void.reason)
 }
 
-impl ImportRow {
-    /// A refusal of this row's reading, with the cell at fault named.
-    fn invalid(&self, e: ServiceError) -> ServiceError {
-        match e {
-            ServiceError::Invalid { field, message } => ServiceError::Invalid {
-                field: Some(self.cell(field.as_deref().unwrap_or_default())),
-                message,
-            },
-            other => other,
-        }
+/// A refusal of an import row's reading, with the cell at fault named.
+fn invalid(row: &ImportRow, e: ServiceError) -> ServiceError {
+    match e {
+        ServiceError::Invalid { field, message } => ServiceError::Invalid {
+            field: Some(row.cell(field.as_deref().unwrap_or_default())),
+            message,
+        },
+        other => other,
     }
 }
 
@@ -453,7 +451,7 @@ async fn checked_rows<'r>(
             continue;
         }
         r.validate(&site.config, now)
-            .map_err(|e| row.invalid(e.into()))?;
+            .map_err(|e| invalid(row, e.into()))?;
         let void = match &row.void_reason {
             Some(reason) => Some(Void {
                 at: now,
@@ -462,7 +460,7 @@ async fn checked_rows<'r>(
                     reason: reason.clone(),
                 }
                 .checked_reason()
-                .map_err(|e| row.invalid(e.into()))?
+                .map_err(|e| invalid(row, e.into()))?
                 .to_string(),
                 user: user.clone(),
             }),
@@ -489,7 +487,7 @@ async fn checked_rows<'r>(
     for row in counted() {
         order
             .check_and_add(&row.reading)
-            .map_err(|e| row.invalid(e.into()))?;
+            .map_err(|e| invalid(row, e.into()))?;
     }
     Ok(batch)
 }

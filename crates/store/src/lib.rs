@@ -9,11 +9,16 @@
 //! uncommitted. Two backends: the embedded SQLite file (`sqlite`), served by one
 //! process, and PostgreSQL (`postgres`), which several processes may serve at once.
 
-mod batch;
+#[cfg(not(any(feature = "sqlite", feature = "postgres")))]
+compile_error!("the store needs a backend: its `sqlite` feature, `postgres`, or both");
+
+#[cfg(feature = "postgres")]
 pub mod postgres;
 mod process_locks;
+mod read_ahead;
 mod rows;
 mod sql;
+#[cfg(feature = "sqlite")]
 pub mod sqlite;
 mod tables;
 mod unit;
@@ -27,6 +32,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use async_trait::async_trait;
 use bytes::Bytes;
 use chrono::{DateTime, FixedOffset, TimeDelta};
+#[cfg(feature = "sqlite")]
 use sqlx::error::DatabaseError as _;
 
 use caisson_domain::access::{StoredToken, TokenInfo};
@@ -49,7 +55,7 @@ use caisson_domain::site::{CalibrationResult, Revision, Site};
 use caisson_domain::time::SharedClock;
 use caisson_domain::webhook::{Delivery, DueDelivery, Tried, Webhook};
 
-pub use batch::ReadAhead;
+pub use read_ahead::ReadAhead;
 pub use unit::{Observer, Rehearsal, SiteTx, SiteWrite, Unloaded};
 
 #[derive(Debug, thiserror::Error)]
@@ -98,9 +104,12 @@ impl From<sqlx::Error> for StoreError {
                 StoreError::Unavailable(e.to_string())
             }
             sqlx::Error::Database(db) => {
+                #[cfg(feature = "sqlite")]
                 let sqlite_code = db
                     .try_downcast_ref::<sqlx::sqlite::SqliteError>()
                     .and_then(|e| e.code()?.parse::<i32>().ok());
+                #[cfg(not(feature = "sqlite"))]
+                let sqlite_code: Option<i32> = None;
                 match (sqlite_code, db.code().as_deref()) {
                     // Extended codes carry the primary one in their low byte.
                     (Some(code), _)
@@ -381,6 +390,60 @@ impl Table {
 }
 
 /// The backend the service runs on.
+/// Whether `db` names a PostgreSQL database rather than a SQLite file.
+pub fn is_postgres_url(db: &str) -> bool {
+    db.starts_with("postgres://") || db.starts_with("postgresql://")
+}
+
+/// The store `db` names, opened and migrated: a `postgres://` (or
+/// `postgresql://`) URL, or else a SQLite file. `timeout`: how long a request
+/// waits for a PostgreSQL connection before it is told the database is
+/// unavailable.
+#[cfg_attr(not(feature = "postgres"), allow(unused_variables))]
+pub async fn open(db: &str, timeout: std::time::Duration) -> anyhow::Result<Store> {
+    if is_postgres_url(db) {
+        #[cfg(feature = "postgres")]
+        return postgres::open(db, timeout).await;
+        #[cfg(not(feature = "postgres"))]
+        anyhow::bail!(
+            "{db} is a PostgreSQL database, and this build has no PostgreSQL (its `postgres` feature)"
+        );
+    }
+    #[cfg(feature = "sqlite")]
+    return sqlite::open(db).await;
+    #[cfg(not(feature = "sqlite"))]
+    anyhow::bail!(
+        "{db} is not a postgres:// URL, and this build has no SQLite (its `sqlite` feature)"
+    );
+}
+
+/// A consistent copy of the SQLite file `db`, which may be serving, to the new
+/// file `dest`.
+pub async fn backup(db: &str, dest: &std::path::Path) -> anyhow::Result<()> {
+    if is_postgres_url(db) {
+        // Its operators' own tools do it, consistently, while it serves.
+        anyhow::bail!("a PostgreSQL database is backed up with pg_dump (or its managed backups)");
+    }
+    #[cfg(feature = "sqlite")]
+    return sqlite::backup(db, dest).await;
+    #[cfg(not(feature = "sqlite"))]
+    anyhow::bail!(
+        "this build has no SQLite (its `sqlite` feature) to back {db} up to {}",
+        dest.display()
+    );
+}
+
+/// `db` as it may be logged: a URL's password masked.
+pub fn shown(db: &str) -> String {
+    match url::Url::parse(db) {
+        Ok(mut parsed) if parsed.password().is_some() => {
+            parsed.set_password(Some("***")).ok();
+            parsed.to_string()
+        }
+        _ => db.to_string(),
+    }
+}
+
 #[derive(Clone)]
 pub struct Store(Arc<dyn Backend>);
 

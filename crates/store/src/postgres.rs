@@ -8,6 +8,7 @@
 //! process on the database sees, and everything else a write touches is either
 //! the site's own rows or rows keyed by fresh ids.
 
+pub(crate) mod batch;
 pub(super) mod bulk;
 mod copy;
 mod outage;
@@ -25,12 +26,12 @@ use sqlx::{Connection as _, PgConnection, PgPool, Postgres, Transaction};
 use tokio::sync::{OwnedMutexGuard, mpsc};
 use tokio_util::sync::CancellationToken;
 
-use super::batch::Batch;
 use super::sql::{Conn, Sql, SqlWrite, sql};
 use super::{
     Backend, Effects, Health, Reads, RemoteChange, SiteLock, Store, StoreError, StoreResult, Table,
     Writes, before_deadline, process_locks,
 };
+use batch::Batch;
 use outage::Outage;
 
 /// Connections of the pool for reads and writes.
@@ -41,16 +42,11 @@ const MAX_LOCK_CONNECTIONS: u32 = 8;
 /// A pooled connection idle this long is pinged before it is lent.
 const PING_AFTER_IDLE: Duration = Duration::from_secs(1);
 
-/// Whether `db` names a PostgreSQL database rather than a SQLite file.
-pub fn is_url(db: &str) -> bool {
-    db.starts_with("postgres://") || db.starts_with("postgresql://")
-}
-
 /// Connects to the database at the `postgres://` URL `url` and migrates it.
 /// `timeout`: how long a request waits for a connection (and the start for the
 /// database to answer) before it is told the database is unavailable.
 pub async fn open(url: &str, timeout: Duration) -> anyhow::Result<Store> {
-    let name = without_password(url);
+    let name = crate::shown(url);
     let options: PgConnectOptions = url
         .parse()
         .with_context(|| format!("bad database URL {name}"))?;
@@ -107,17 +103,6 @@ pub async fn open(url: &str, timeout: Duration) -> anyhow::Result<Store> {
         stop,
         health: Arc::default(),
     }))
-}
-
-/// `db` as it may be logged: a URL's password masked.
-pub fn without_password(url: &str) -> String {
-    match url::Url::parse(url) {
-        Ok(mut parsed) if parsed.password().is_some() => {
-            parsed.set_password(Some("***")).ok();
-            parsed.to_string()
-        }
-        _ => url.to_string(),
-    }
 }
 
 struct PgStore {

@@ -9,19 +9,32 @@ use std::fmt::Write as _;
 
 use serde::de::DeserializeOwned;
 use sqlx::error::BoxDynError;
-use sqlx::postgres::{PgArguments, PgRow};
-use sqlx::sqlite::{SqliteArguments, SqliteRow};
-use sqlx::{Arguments as _, AssertSqlSafe, Encode, FromRow, PgConnection, Postgres, Sqlite};
-use sqlx::{SqliteConnection, Type};
+#[cfg(feature = "postgres")]
+use sqlx::postgres::{PgArguments, PgConnection, PgRow, Postgres};
+#[cfg(feature = "sqlite")]
+use sqlx::sqlite::{Sqlite, SqliteArguments, SqliteConnection, SqliteRow};
+use sqlx::{Arguments as _, AssertSqlSafe, Encode, FromRow, Type};
 
-use super::batch::Batch;
+#[cfg(feature = "postgres")]
+use super::postgres::batch::Batch;
 use super::{Effects, StoreError, StoreResult};
 
 /// A connection of either backend, for one statement; a PostgreSQL write
 /// transaction's with what it sends together (`store::batch`).
 pub enum Conn<'c> {
+    #[cfg(feature = "sqlite")]
     Sqlite(&'c mut SqliteConnection),
+    #[cfg(feature = "postgres")]
     Postgres(&'c mut PgConnection, Option<&'c mut Batch>),
+}
+
+impl Conn<'_> {
+    fn is_postgres(&self) -> bool {
+        #[cfg(feature = "postgres")]
+        return matches!(self, Conn::Postgres(..));
+        #[cfg(not(feature = "postgres"))]
+        false
+    }
 }
 
 /// What a backend's session gives the shared statements: its connection.
@@ -47,25 +60,30 @@ pub trait SqlWrite: Sql {
 
 /// A value either backend can bind, borrowed for `'q`.
 pub trait Arg<'q>: Send + Sync {
+    #[cfg(feature = "sqlite")]
     fn add_sqlite(&self, args: &mut SqliteArguments) -> Result<(), BoxDynError>;
+    #[cfg(feature = "postgres")]
     fn add_postgres(&self, args: &mut PgArguments) -> Result<(), BoxDynError>;
     /// Writes the value as a read's key has it (`store::batch`).
+    #[cfg(feature = "postgres")]
     fn key(&self, out: &mut String);
 }
 
 impl<'q, T> Arg<'q> for T
 where
-    T: Encode<'q, Sqlite> + Type<Sqlite> + Send + Sync + std::fmt::Debug,
-    T: Encode<'q, Postgres> + Type<Postgres>,
+    T: on_sqlite::Binds<'q> + on_postgres::Binds<'q> + Send + Sync + std::fmt::Debug,
 {
+    #[cfg(feature = "sqlite")]
     fn add_sqlite(&self, args: &mut SqliteArguments) -> Result<(), BoxDynError> {
         args.add(self)
     }
 
+    #[cfg(feature = "postgres")]
     fn add_postgres(&self, args: &mut PgArguments) -> Result<(), BoxDynError> {
         args.add(self)
     }
 
+    #[cfg(feature = "postgres")]
     fn key(&self, out: &mut String) {
         let _ = write!(out, "\u{1f}{self:?}");
     }
@@ -73,18 +91,56 @@ where
 
 /// A row either backend can read, and a read gathered ahead as JSON
 /// (`store::batch`): its columns in order.
-pub trait Row:
-    for<'r> FromRow<'r, SqliteRow> + for<'r> FromRow<'r, PgRow> + DeserializeOwned + Send + Unpin
-{
+pub trait Row: on_sqlite::Reads + on_postgres::Reads + DeserializeOwned + Send + Unpin {}
+
+impl<T> Row for T where T: on_sqlite::Reads + on_postgres::Reads + DeserializeOwned + Send + Unpin {}
+
+/// What a value and a row must be for the SQLite driver, when it is built in.
+mod on_sqlite {
+    #[cfg(feature = "sqlite")]
+    use super::{Encode, FromRow, Sqlite, SqliteRow, Type};
+
+    #[cfg(feature = "sqlite")]
+    pub trait Binds<'q>: Encode<'q, Sqlite> + Type<Sqlite> {}
+    #[cfg(feature = "sqlite")]
+    impl<'q, T: Encode<'q, Sqlite> + Type<Sqlite>> Binds<'q> for T {}
+    #[cfg(feature = "sqlite")]
+    pub trait Reads: for<'r> FromRow<'r, SqliteRow> {}
+    #[cfg(feature = "sqlite")]
+    impl<T: for<'r> FromRow<'r, SqliteRow>> Reads for T {}
+
+    #[cfg(not(feature = "sqlite"))]
+    pub trait Binds<'q> {}
+    #[cfg(not(feature = "sqlite"))]
+    impl<T> Binds<'_> for T {}
+    #[cfg(not(feature = "sqlite"))]
+    pub trait Reads {}
+    #[cfg(not(feature = "sqlite"))]
+    impl<T> Reads for T {}
 }
 
-impl<T> Row for T where
-    T: for<'r> FromRow<'r, SqliteRow>
-        + for<'r> FromRow<'r, PgRow>
-        + DeserializeOwned
-        + Send
-        + Unpin
-{
+/// The same for the PostgreSQL driver.
+mod on_postgres {
+    #[cfg(feature = "postgres")]
+    use super::{Encode, FromRow, PgRow, Postgres, Type};
+
+    #[cfg(feature = "postgres")]
+    pub trait Binds<'q>: Encode<'q, Postgres> + Type<Postgres> {}
+    #[cfg(feature = "postgres")]
+    impl<'q, T: Encode<'q, Postgres> + Type<Postgres>> Binds<'q> for T {}
+    #[cfg(feature = "postgres")]
+    pub trait Reads: for<'r> FromRow<'r, PgRow> {}
+    #[cfg(feature = "postgres")]
+    impl<T: for<'r> FromRow<'r, PgRow>> Reads for T {}
+
+    #[cfg(not(feature = "postgres"))]
+    pub trait Binds<'q> {}
+    #[cfg(not(feature = "postgres"))]
+    impl<T> Binds<'_> for T {}
+    #[cfg(not(feature = "postgres"))]
+    pub trait Reads {}
+    #[cfg(not(feature = "postgres"))]
+    impl<T> Reads for T {}
 }
 
 /// A piece of SQL the backends say differently.
@@ -208,7 +264,7 @@ impl<'q> Query<'q> {
 
     /// The statement's text on `conn`'s backend.
     fn text(&self, conn: &Conn<'_>) -> AssertSqlSafe<Cow<'static, str>> {
-        AssertSqlSafe(self.text_of(matches!(conn, Conn::Postgres(..))))
+        AssertSqlSafe(self.text_of(conn.is_postgres()))
     }
 
     /// The statement's text on PostgreSQL (`postgres`) or SQLite.
@@ -231,6 +287,7 @@ impl<'q> Query<'q> {
         Cow::Owned(text)
     }
 
+    #[cfg(feature = "sqlite")]
     fn sqlite_args(&self) -> StoreResult<SqliteArguments> {
         let mut args = SqliteArguments::default();
         for arg in &self.args {
@@ -239,12 +296,14 @@ impl<'q> Query<'q> {
         Ok(args)
     }
 
+    #[cfg(feature = "postgres")]
     fn postgres_args(&self) -> StoreResult<PgArguments> {
         let mut args = PgArguments::default();
         self.add_postgres(&mut args)?;
         Ok(args)
     }
 
+    #[cfg(feature = "postgres")]
     fn add_postgres(&self, args: &mut PgArguments) -> StoreResult<()> {
         for arg in &self.args {
             arg.add_postgres(args).map_err(StoreError::Database)?;
@@ -253,6 +312,7 @@ impl<'q> Query<'q> {
     }
 
     /// What a read is known by among those gathered: its text and values.
+    #[cfg(feature = "postgres")]
     fn key(&self, text: &str) -> String {
         let mut key = text.to_string();
         for arg in &self.args {
@@ -265,6 +325,7 @@ impl<'q> Query<'q> {
     /// answered with no rows while reads are gathered (a write is not made then),
     /// else answered with its rows if it was read ahead, after the writes held
     /// are sent; `None`: to be asked.
+    #[cfg(feature = "postgres")]
     async fn in_batch<R: Row>(
         &self,
         text: &str,
@@ -293,6 +354,7 @@ impl<'q> Query<'q> {
     /// read ahead, never asked now (`None`).
     pub async fn ahead<R: Row>(self, conn: Conn<'_>) -> StoreResult<Option<Vec<R>>> {
         match conn {
+            #[cfg(feature = "postgres")]
             Conn::Postgres(c, Some(batch)) => self.in_batch(&self.text_of(true), c, batch).await,
             _ => Ok(None),
         }
@@ -303,6 +365,7 @@ impl<'q> Query<'q> {
     /// count of rows is not known then, and an error is the next statement's).
     pub async fn later(self, conn: Conn<'_>) -> StoreResult<()> {
         match conn {
+            #[cfg(feature = "postgres")]
             Conn::Postgres(_, Some(batch)) => {
                 let text = self.text_of(true);
                 batch.hold(&text, self.args.len(), self.prepared, |args| {
@@ -317,11 +380,13 @@ impl<'q> Query<'q> {
     pub async fn execute(self, conn: Conn<'_>) -> StoreResult<u64> {
         let text = self.text(&conn);
         Ok(match conn {
+            #[cfg(feature = "sqlite")]
             Conn::Sqlite(c) => sqlx::query_with(text, self.sqlite_args()?)
                 .persistent(self.prepared)
                 .execute(c)
                 .await?
                 .rows_affected(),
+            #[cfg(feature = "postgres")]
             Conn::Postgres(c, batch) => {
                 if let Some(batch) = batch {
                     batch.before_write(c).await?;
@@ -338,12 +403,14 @@ impl<'q> Query<'q> {
     pub async fn fetch_all<R: Row>(self, conn: Conn<'_>) -> StoreResult<Vec<R>> {
         let text = self.text(&conn);
         Ok(match conn {
+            #[cfg(feature = "sqlite")]
             Conn::Sqlite(c) => {
                 sqlx::query_as_with(text, self.sqlite_args()?)
                     .persistent(self.prepared)
                     .fetch_all(c)
                     .await?
             }
+            #[cfg(feature = "postgres")]
             Conn::Postgres(c, batch) => {
                 if let Some(batch) = batch
                     && let Some(rows) = self.in_batch(&text.0, c, batch).await?
@@ -361,12 +428,14 @@ impl<'q> Query<'q> {
     pub async fn fetch_optional<R: Row>(self, conn: Conn<'_>) -> StoreResult<Option<R>> {
         let text = self.text(&conn);
         Ok(match conn {
+            #[cfg(feature = "sqlite")]
             Conn::Sqlite(c) => {
                 sqlx::query_as_with(text, self.sqlite_args()?)
                     .persistent(self.prepared)
                     .fetch_optional(c)
                     .await?
             }
+            #[cfg(feature = "postgres")]
             Conn::Postgres(c, batch) => {
                 if let Some(batch) = batch
                     && let Some(rows) = self.in_batch(&text.0, c, batch).await?

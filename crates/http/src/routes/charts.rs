@@ -84,7 +84,7 @@ async fn get_chart(
     _: Authorized<Viewer>,
     Path((site, chart)): Path<(SiteId, String)>,
     Query(params): Query<ChartParams>,
-    lang: Lang,
+    i18n::Asked(lang): i18n::Asked,
 ) -> Result<impl IntoResponse, AppError> {
     let chart: Chart = chart.parse()?;
     if params.hours.is_some_and(|h| !(h.is_finite() && h > 0.0)) {

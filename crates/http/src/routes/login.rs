@@ -88,27 +88,42 @@ fn refusal(status: StatusCode, why: &str) -> Response {
         .into_response()
 }
 
-impl SignOnError {
-    /// The status of the page saying why; `None` for the database's own answer
-    /// (503 `database_unavailable`, …).
-    fn page_status(&self) -> Option<StatusCode> {
-        Some(match self {
-            Self::NotConfigured => StatusCode::NOT_FOUND,
-            Self::Unreachable(_) => StatusCode::SERVICE_UNAVAILABLE,
-            Self::Bad(_) => StatusCode::BAD_REQUEST,
-            // The provider's roles name a site that does not exist.
-            Self::Refused(_) | Self::Service(ServiceError::Invalid { .. }) => StatusCode::FORBIDDEN,
-            // A newcomer named as a user is already: the admin links them.
-            Self::Service(ServiceError::Conflict(_)) => StatusCode::CONFLICT,
-            Self::Service(_) => return None,
-        })
+/// A sign-on refused, answered as a page saying why.
+struct Refusal(SignOnError);
+
+impl Refusal {
+    fn bad(why: String) -> Self {
+        Self(SignOnError::Bad(why))
     }
 }
 
-impl IntoResponse for SignOnError {
+impl<E: Into<SignOnError>> From<E> for Refusal {
+    fn from(e: E) -> Self {
+        Self(e.into())
+    }
+}
+
+/// The status of the page saying why; `None` for the database's own answer
+/// (503 `database_unavailable`, …).
+fn page_status(e: &SignOnError) -> Option<StatusCode> {
+    Some(match e {
+        SignOnError::NotConfigured => StatusCode::NOT_FOUND,
+        SignOnError::Unreachable(_) => StatusCode::SERVICE_UNAVAILABLE,
+        SignOnError::Bad(_) => StatusCode::BAD_REQUEST,
+        // The provider's roles name a site that does not exist.
+        SignOnError::Refused(_) | SignOnError::Service(ServiceError::Invalid { .. }) => {
+            StatusCode::FORBIDDEN
+        }
+        // A newcomer named as a user is already: the admin links them.
+        SignOnError::Service(ServiceError::Conflict(_)) => StatusCode::CONFLICT,
+        SignOnError::Service(_) => return None,
+    })
+}
+
+impl IntoResponse for Refusal {
     fn into_response(self) -> Response {
-        match (self.page_status(), self) {
-            (None, Self::Service(e)) => AppError::from(e).into_response(),
+        match (page_status(&self.0), self.0) {
+            (None, SignOnError::Service(e)) => AppError::from(e).into_response(),
             (status, refused) => {
                 tracing::info!(error = %refused, "sign-on refused");
                 let status = status.unwrap_or(StatusCode::INTERNAL_SERVER_ERROR);
@@ -155,7 +170,7 @@ async fn begin(
     State(app): State<AppState>,
     uri: Uri,
     headers: HeaderMap,
-) -> Result<Response, SignOnError> {
+) -> Result<Response, Refusal> {
     let oidc = app.service.oidc()?;
     let (url, state) = oidc.begin(request_redirect(&app, &uri, &headers)?).await?;
     let location = HeaderValue::from_str(url.as_str())
@@ -201,21 +216,21 @@ async fn callback(
     State(app): State<AppState>,
     headers: HeaderMap,
     Query(back): Query<Callback>,
-) -> Result<Response, SignOnError> {
+) -> Result<Response, Refusal> {
     let oidc = app.service.oidc()?;
     if let Some(error) = back.error {
         let detail = back.error_description.unwrap_or_default();
-        return Err(SignOnError::Bad(format!(
+        return Err(Refusal::bad(format!(
             "the sign-on provider said no: {error} {detail}"
         )));
     }
     let (Some(code), Some(state)) = (back.code, back.state) else {
-        return Err(SignOnError::Bad(
+        return Err(Refusal::bad(
             "the provider's answer has no code and state".into(),
         ));
     };
     if sent_state(&headers) != Some(state.as_str()) {
-        return Err(SignOnError::Bad(
+        return Err(Refusal::bad(
             "this sign-on was begun in another browser (or its cookie has expired): \
              sign on again"
                 .into(),

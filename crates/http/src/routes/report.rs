@@ -15,7 +15,7 @@ use utoipa_axum::routes;
 use crate::AppState;
 use crate::error::{AppError, ErrorBody};
 use crate::extract::{Authorized, Viewer};
-use crate::i18n::Lang;
+use crate::i18n;
 use caisson_domain::daily_sheet as daily;
 use caisson_domain::report::ShiftReport;
 use caisson_domain::site::SiteId;
@@ -66,7 +66,7 @@ async fn get_daily_report(
             .get(name)
             .and_then(|v: &HeaderValue| v.to_str().ok())
     };
-    let lang = Lang::negotiate(params.lang.as_deref(), header(ACCEPT_LANGUAGE))?;
+    let lang = i18n::negotiate(params.lang.as_deref(), header(ACCEPT_LANGUAGE))?;
     let workbook = match params.format.as_deref() {
         Some("xlsx") => true,
         Some("html") => false,

@@ -13,8 +13,7 @@ use serde::{Deserialize, Deserializer};
 use sqlx::postgres::PgArguments;
 use sqlx::{AssertSqlSafe, PgConnection};
 
-use super::StoreResult;
-use super::sql::{Conn, Sql};
+use crate::StoreResult;
 
 /// `json_build_array` takes at most 100 values: reads past them are not gathered.
 const MOST_GATHERED: usize = 100;
@@ -169,39 +168,6 @@ impl Batch {
             .execute(&mut *conn)
             .await?;
         Ok(())
-    }
-}
-
-/// Reads sent together ahead of their asking, where each statement is a round
-/// trip (a PostgreSQL write transaction).
-#[async_trait::async_trait]
-pub trait ReadAhead: Send {
-    /// Starts gathering the reads that follow: each is noted and answers no rows
-    /// until [`ReadAhead::send_gathered`]. `false` where reads are not gathered:
-    /// nothing changes, and reads made to be gathered would be made as they are.
-    fn gather(&mut self) -> bool;
-    /// Sends the reads gathered as one statement: each is answered from it when
-    /// asked again (once, with the same values), until the next write.
-    async fn send_gathered(&mut self) -> StoreResult<()>;
-}
-
-#[async_trait::async_trait]
-impl<S: Sql> ReadAhead for S {
-    fn gather(&mut self) -> bool {
-        match self.conn() {
-            Conn::Postgres(_, Some(batch)) => {
-                batch.gather();
-                true
-            }
-            _ => false,
-        }
-    }
-
-    async fn send_gathered(&mut self) -> StoreResult<()> {
-        match self.conn() {
-            Conn::Postgres(conn, Some(batch)) => batch.send_gathered(conn).await,
-            _ => Ok(()),
-        }
     }
 }
 
