@@ -2,8 +2,11 @@
 
 use async_trait::async_trait;
 
+#[cfg(feature = "postgres")]
 use crate::postgres;
-use crate::sql::{Conn, Elements, Sql, SqlWrite, sql};
+#[cfg(feature = "postgres")]
+use crate::sql::Conn;
+use crate::sql::{Elements, Sql, SqlWrite, sql};
 use crate::{AuditReads, AuditWrites, StoreResult};
 use crate::{parse_text, parse_time};
 use caisson_domain::audit::AuditEntry;
@@ -87,6 +90,7 @@ impl<S: SqlWrite> AuditWrites for S {
         entries: &[AuditEntry],
     ) -> StoreResult<()> {
         // A write's one entry goes with its next statement (`store::batch`).
+        #[cfg(feature = "postgres")]
         if let (Conn::Postgres(conn, batch), 2..) = (self.conn(), entries.len()) {
             if let Some(batch) = batch {
                 batch.before_write(conn).await?;

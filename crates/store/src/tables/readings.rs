@@ -2,10 +2,14 @@
 
 use std::collections::BTreeMap;
 
+use crate::parse_time;
+#[cfg(feature = "postgres")]
+use crate::postgres;
 use crate::rows::{Filter, NewRows, ReadingRow, order_key, readings_of};
 use crate::sql::{Conn, Dialect, Elements, Query, Sql, SqlWrite, sql};
+#[cfg(feature = "sqlite")]
+use crate::sqlite;
 use crate::{HistoryWrites, ReadingReads, ReadingWrites, StoreError, StoreResult};
-use crate::{parse_time, postgres, sqlite};
 use async_trait::async_trait;
 use caisson_domain::history::Derived;
 use caisson_domain::reading::{
@@ -30,6 +34,7 @@ const NEXT_READING_ID: &str = "SELECT nextval(pg_get_serial_sequence('readings',
 /// Rows per INSERT of JSON rows, each a JSON array of rows bound as one value
 /// (`insert_as_json`); an import's are inserted by each backend's bulk path
 /// (`sqlite::bulk`, `postgres::bulk`).
+#[cfg(feature = "postgres")]
 const READINGS_PER_INSERT: usize = 5_000;
 
 /// Each reading's volumes as one JSON array of three (their positions, chamber
@@ -379,6 +384,7 @@ async fn hold_reading<S: SqlWrite>(
 /// Inserts `rows` as readings of `site` with their volumes, as JSON rows bound
 /// (a PostgreSQL post's one reading: each backend's import has a bulk path of
 /// its own); answers their ids in the order of `rows`.
+#[cfg(feature = "postgres")]
 async fn insert_as_json<S: SqlWrite>(tx: &mut S, new: &NewRows<'_>) -> StoreResult<Vec<i64>> {
     let (site, received_at, recorded_by) = (new.site, &new.received_at, new.recorded_by);
     let mut ids = Vec::with_capacity(new.rows.len());
@@ -511,9 +517,11 @@ impl<S: SqlWrite> ReadingWrites for S {
             recorded_by,
         };
         let ids = match (self.conn(), rows.len()) {
+            #[cfg(feature = "sqlite")]
             (Conn::Sqlite(conn), _) => sqlite::bulk::insert_readings(conn, &new).await?,
             // A post's one reading stays two statements: a `COPY` is two round
             // trips (the JSON rows below).
+            #[cfg(feature = "postgres")]
             (Conn::Postgres(conn, batch), 2..) => {
                 // What the transaction holds goes first (`store::batch`).
                 if let Some(batch) = batch {
@@ -521,6 +529,7 @@ impl<S: SqlWrite> ReadingWrites for S {
                 }
                 postgres::bulk::insert_readings(conn, &new).await?
             }
+            #[cfg(feature = "postgres")]
             (Conn::Postgres(..), _) => insert_as_json(self, &new).await?,
         };
         count(self, site.id.as_str(), counted as i64).await?;
