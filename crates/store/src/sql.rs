@@ -95,53 +95,37 @@ pub trait Row: on_sqlite::Reads + on_postgres::Reads + DeserializeOwned + Send +
 
 impl<T> Row for T where T: on_sqlite::Reads + on_postgres::Reads + DeserializeOwned + Send + Unpin {}
 
-/// What a value and a row must be for the SQLite driver, when it is built in.
-mod on_sqlite {
-    #[cfg(feature = "sqlite")]
-    use super::{Encode, FromRow, Sqlite, SqliteRow, Type};
+/// What a value and a row must be for a driver (`$db`, its rows `$row`) when its
+/// feature is built in, and nothing when it is not: `Arg` and `Row` ask it of each.
+macro_rules! driver_bounds {
+    ($module:ident, $feature:tt, $db:ident, $row:ident) => {
+        mod $module {
+            #[cfg(feature = $feature)]
+            use super::{Encode, FromRow, Type, $db, $row};
 
-    #[cfg(feature = "sqlite")]
-    pub trait Binds<'q>: Encode<'q, Sqlite> + Type<Sqlite> {}
-    #[cfg(feature = "sqlite")]
-    impl<'q, T: Encode<'q, Sqlite> + Type<Sqlite>> Binds<'q> for T {}
-    #[cfg(feature = "sqlite")]
-    pub trait Reads: for<'r> FromRow<'r, SqliteRow> {}
-    #[cfg(feature = "sqlite")]
-    impl<T: for<'r> FromRow<'r, SqliteRow>> Reads for T {}
+            #[cfg(feature = $feature)]
+            pub trait Binds<'q>: Encode<'q, $db> + Type<$db> {}
+            #[cfg(feature = $feature)]
+            impl<'q, T: Encode<'q, $db> + Type<$db>> Binds<'q> for T {}
+            #[cfg(feature = $feature)]
+            pub trait Reads: for<'r> FromRow<'r, $row> {}
+            #[cfg(feature = $feature)]
+            impl<T: for<'r> FromRow<'r, $row>> Reads for T {}
 
-    #[cfg(not(feature = "sqlite"))]
-    pub trait Binds<'q> {}
-    #[cfg(not(feature = "sqlite"))]
-    impl<T> Binds<'_> for T {}
-    #[cfg(not(feature = "sqlite"))]
-    pub trait Reads {}
-    #[cfg(not(feature = "sqlite"))]
-    impl<T> Reads for T {}
+            #[cfg(not(feature = $feature))]
+            pub trait Binds<'q> {}
+            #[cfg(not(feature = $feature))]
+            impl<T> Binds<'_> for T {}
+            #[cfg(not(feature = $feature))]
+            pub trait Reads {}
+            #[cfg(not(feature = $feature))]
+            impl<T> Reads for T {}
+        }
+    };
 }
 
-/// The same for the PostgreSQL driver.
-mod on_postgres {
-    #[cfg(feature = "postgres")]
-    use super::{Encode, FromRow, PgRow, Postgres, Type};
-
-    #[cfg(feature = "postgres")]
-    pub trait Binds<'q>: Encode<'q, Postgres> + Type<Postgres> {}
-    #[cfg(feature = "postgres")]
-    impl<'q, T: Encode<'q, Postgres> + Type<Postgres>> Binds<'q> for T {}
-    #[cfg(feature = "postgres")]
-    pub trait Reads: for<'r> FromRow<'r, PgRow> {}
-    #[cfg(feature = "postgres")]
-    impl<T: for<'r> FromRow<'r, PgRow>> Reads for T {}
-
-    #[cfg(not(feature = "postgres"))]
-    pub trait Binds<'q> {}
-    #[cfg(not(feature = "postgres"))]
-    impl<T> Binds<'_> for T {}
-    #[cfg(not(feature = "postgres"))]
-    pub trait Reads {}
-    #[cfg(not(feature = "postgres"))]
-    impl<T> Reads for T {}
-}
+driver_bounds!(on_sqlite, "sqlite", Sqlite, SqliteRow);
+driver_bounds!(on_postgres, "postgres", Postgres, PgRow);
 
 /// A piece of SQL the backends say differently.
 #[derive(Debug, Clone, Copy)]
