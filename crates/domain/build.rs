@@ -9,7 +9,10 @@ fn main() {
 }
 
 fn catalogs() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../static/i18n");
+    // Read when the script runs, not when it is built: a built script is reused
+    // by a checkout elsewhere that shares the target directory.
+    let manifest = std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR");
+    let dir = Path::new(&manifest).join("../../static/i18n");
     println!("cargo::rerun-if-changed={}", dir.display());
     let mut catalogs: Vec<(String, String)> = std::fs::read_dir(&dir)
         .expect("static/i18n is readable")
