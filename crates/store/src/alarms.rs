@@ -1,4 +1,5 @@
-//! The reads and writes of alarms and their ways out: alerts, silences, webhooks and the outbox.
+//! The reads and writes of alarms and their ways out: alerts, silences, webhooks and
+//! the outbox.
 
 use super::*;
 use async_trait::async_trait;

@@ -1,4 +1,5 @@
-//! The seam a backend plugs into: a site's lock, read sessions, write transactions, and what other processes change.
+//! The seam a backend plugs into: a site's lock, read sessions, write transactions, and
+//! what other processes change.
 
 use super::*;
 use async_trait::async_trait;
@@ -80,7 +81,7 @@ pub trait Backend: Send + Sync + 'static {
 
 /// The backend the service runs on.
 /// Whether `db` names a PostgreSQL database rather than a SQLite file.
-pub fn is_postgres_url(db: &str) -> bool {
+fn is_postgres_url(db: &str) -> bool {
     db.starts_with("postgres://") || db.starts_with("postgresql://")
 }
 

@@ -1,4 +1,6 @@
-//! The reads and writes of a site's record: the site, its readings, predictions, back-analyses, forecasts, the values derived for its charts, and what its feeds could not store.
+//! The reads and writes of a site's record: the site, its readings, predictions,
+//! back-analyses, forecasts, the values derived for its charts, and what its feeds
+//! could not store.
 
 use super::*;
 use async_trait::async_trait;

@@ -1,4 +1,5 @@
-//! What a read session and a write transaction offer: every table's reads, and its writes with what they changed.
+//! What a read session and a write transaction offer: every table's reads, and its
+//! writes with what they changed.
 
 use super::*;
 use async_trait::async_trait;
