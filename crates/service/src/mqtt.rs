@@ -11,6 +11,7 @@
 use std::sync::Arc;
 use std::time::Duration;
 
+use backon::{BackoffBuilder, ExponentialBuilder};
 use rumqttc::{
     AsyncClient, ConnectionError, Event, EventLoop, MqttOptions, Packet, Publish, QoS,
     TlsConfiguration, Transport,
@@ -73,24 +74,16 @@ impl MqttFeed {
     }
 }
 
-/// Doubling waits from `BACKOFF.0` up to `BACKOFF.1`, from the first again
-/// after `reset`.
-struct Backoff(Duration);
+/// Doubling waits from `BACKOFF.0` up to `BACKOFF.1`, for as long as it takes;
+/// built anew to start from the first again.
+const RECONNECT: ExponentialBuilder = ExponentialBuilder::new()
+    .with_min_delay(BACKOFF.0)
+    .with_max_delay(BACKOFF.1)
+    .without_max_times();
 
-impl Backoff {
-    fn new() -> Self {
-        Self(BACKOFF.0)
-    }
-
-    fn next(&mut self) -> Duration {
-        let wait = self.0;
-        self.0 = (self.0 * 2).min(BACKOFF.1);
-        wait
-    }
-
-    fn reset(&mut self) {
-        self.0 = BACKOFF.0;
-    }
+/// The next wait of `waits` (never ends: `RECONNECT` has no most tries).
+fn wait_of(waits: &mut impl Iterator<Item = Duration>) -> Duration {
+    waits.next().unwrap_or(BACKOFF.1)
 }
 
 impl Service {
@@ -173,13 +166,13 @@ impl Service {
         mut events: EventLoop,
         messages: mpsc::UnboundedSender<Publish>,
     ) {
-        let mut backoff = Backoff::new();
+        let mut backoff = RECONNECT.build();
         let mut connected = false;
         loop {
             match events.poll().await {
                 Ok(Event::Incoming(Packet::ConnAck(ack))) => {
                     tracing::info!(host = %feed.host, port = feed.port, session_present = ack.session_present, "connected to the MQTT broker");
-                    backoff.reset();
+                    backoff = RECONNECT.build();
                     // Kept by a persistent session, yet asked each time: the
                     // broker's session may have been lost with it.
                     if let Err(e) = client.try_subscribe(feed.filter(), QoS::AtLeastOnce) {
@@ -203,7 +196,7 @@ impl Service {
                         self.feeds.mqtt(false, self.clock.now());
                         connected = false;
                     }
-                    let wait = backoff.next();
+                    let wait = wait_of(&mut backoff);
                     if let ConnectionError::ConnectionRefused(code) = e {
                         tracing::error!(?code, "the MQTT broker refused the connection");
                     } else {
@@ -232,12 +225,12 @@ impl Service {
             };
         };
         let site = feed.site_of(&first.topic).unwrap_or_default();
-        let mut backoff = Backoff::new();
+        let mut backoff = RECONNECT.build();
         loop {
             match self.store_arrays(site, messages).await {
                 Ok(()) => break,
                 Err(e) if feeds::passing(&e) => {
-                    let wait = backoff.next();
+                    let wait = wait_of(&mut backoff);
                     tracing::warn!(topic = %first.topic, error = %e, retry_in_s = wait.as_secs_f64(), "MQTT messages wait for the database");
                     tokio::select! {
                         () = cancel.cancelled() => return false,
@@ -288,7 +281,7 @@ impl Service {
         message: &Publish,
         cancel: &CancellationToken,
     ) -> bool {
-        let mut backoff = Backoff::new();
+        let mut backoff = RECONNECT.build();
         let topic = &message.topic;
         let site = feed.site_of(topic).unwrap_or_default();
         loop {
@@ -299,7 +292,7 @@ impl Service {
             match settled {
                 Ok(_) => return true,
                 Err(e) => {
-                    let wait = backoff.next();
+                    let wait = wait_of(&mut backoff);
                     tracing::warn!(topic = %topic, error = %e, retry_in_s = wait.as_secs_f64(), "an MQTT message waits for the database");
                     tokio::select! {
                         () = cancel.cancelled() => return false,
@@ -419,13 +412,13 @@ mod tests {
     }
 
     #[test]
-    fn backoff_doubles_to_its_ceiling_and_starts_over_when_reset() {
-        let mut backoff = Backoff::new();
-        let waits: Vec<Duration> = (0..8).map(|_| backoff.next()).collect();
+    fn reconnecting_waits_double_to_their_ceiling_and_never_give_up() {
+        let mut backoff = RECONNECT.build();
+        let waits: Vec<Duration> = (0..100).map(|_| wait_of(&mut backoff)).collect();
         assert_eq!(waits[0], BACKOFF.0);
         assert_eq!(waits[1], BACKOFF.0 * 2);
         assert_eq!(waits[7], BACKOFF.1);
-        backoff.reset();
-        assert_eq!(backoff.next(), BACKOFF.0);
+        assert_eq!(waits[99], BACKOFF.1);
+        assert_eq!(wait_of(&mut RECONNECT.build()), BACKOFF.0);
     }
 }

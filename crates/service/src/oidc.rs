@@ -10,6 +10,7 @@ use std::pin::Pin;
 use std::sync::{Arc, Mutex, RwLock};
 use std::time::{Duration, Instant};
 
+use backon::{BackoffBuilder, ExponentialBuilder};
 use openidconnect::core::{
     CoreAuthenticationFlow, CoreClient, CoreIdTokenClaims, CoreProviderMetadata,
 };
@@ -35,6 +36,11 @@ const PENDING_MOST: usize = 10_000;
 const PROVIDER_TIMEOUT: Duration = Duration::from_secs(10);
 /// Discovery retried after a failure, waiting twice as long each time up to this.
 const DISCOVERY_BACKOFF_MOST: Duration = Duration::from_secs(60);
+/// From 1 s, doubling up to `DISCOVERY_BACKOFF_MOST`, for as long as it takes.
+const DISCOVERY_RETRIES: ExponentialBuilder = ExponentialBuilder::new()
+    .with_min_delay(Duration::from_secs(1))
+    .with_max_delay(DISCOVERY_BACKOFF_MOST)
+    .without_max_times();
 /// Who a user made on their first sign-on is made by, in the audit trail.
 const SIGN_ON_BY: &str = "oidc";
 
@@ -203,8 +209,9 @@ impl Oidc {
     /// Discovers the provider at the start, and again after each failure with a
     /// growing wait: a provider down at the start stops nothing else.
     pub async fn discover_in_background(self: Arc<Self>, cancel: CancellationToken) {
-        let mut wait = Duration::from_secs(1);
+        let mut waits = DISCOVERY_RETRIES.build();
         loop {
+            let wait = waits.next().unwrap_or(DISCOVERY_BACKOFF_MOST);
             match self.discover().await {
                 Ok(_) => {
                     tracing::info!(issuer = %self.issuer(), "sign-on provider discovered");
@@ -217,7 +224,6 @@ impl Oidc {
                 () = self.clock.sleep(wait) => {}
                 () = cancel.cancelled() => return,
             }
-            wait = (wait * 2).min(DISCOVERY_BACKOFF_MOST);
         }
     }
 
