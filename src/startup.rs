@@ -11,7 +11,7 @@ use tokio_util::sync::CancellationToken;
 use crate::config::{AlertSettings, Config};
 use crate::domain::time::SharedClock;
 use crate::http::{self, AppState};
-use crate::service::{MqttFeed, Oidc, Seeded, Service, SystemClock};
+use crate::service::{MqttFeed, Oidc, Seeded, Service, Settings, SystemClock};
 use crate::store::{self, Store, StoreError};
 use crate::worker::{self, delivery, stale, timers};
 
@@ -48,16 +48,14 @@ pub async fn prepare_on(config: &Config, clock: SharedClock) -> anyhow::Result<A
     let mqtt = config.mqtt.feed(config.import_limit_bytes)?;
     let store = store::open(&config.db, config.db_timeout()).await?;
     let outbox = Arc::new(Notify::new());
-    let mut service = Service::new(
-        store.clone(),
-        clock.clone(),
-        config.admin_token.as_deref(),
-        outbox.clone(),
-        policy,
-        config.model_runs(),
-        config.write_timeout(),
-        config.password_cost(),
-    );
+    let settings = Settings {
+        admin_token: config.admin_token.as_deref(),
+        webhook_policy: policy,
+        model_runs: config.model_runs(),
+        write_timeout: config.write_timeout(),
+        password_cost: config.password_cost(),
+    };
+    let mut service = Service::new(store.clone(), clock.clone(), outbox.clone(), settings);
     let oidc = config
         .oidc
         .settings(config.alerts.public_url.as_deref())?

@@ -167,23 +167,35 @@ impl Observer for AfterCommit {
     }
 }
 
+/// How a service is set up, from the configuration.
+pub struct Settings<'a> {
+    /// Accepted as admin besides the stored tokens; an empty one (an unset
+    /// variable in a compose file) grants nothing.
+    pub admin_token: Option<&'a str>,
+    pub webhook_policy: WebhookPolicy,
+    /// Runs of the model at once.
+    pub model_runs: usize,
+    /// A write not committed within it is rolled back.
+    pub write_timeout: Duration,
+    pub password_cost: PasswordCost,
+}
+
 impl Service {
-    /// `admin_token`: accepted as admin besides the stored tokens; an empty one (an
-    /// unset variable in a compose file) grants nothing. `outbox` is notified when
-    /// alert events are queued. `model_runs`: runs of the model at once.
-    /// `write_timeout`: a write not committed within it is rolled back. `clock`:
-    /// what its times are read on (`SystemClock` but in the tests).
-    #[allow(clippy::too_many_arguments)]
+    /// `outbox` is notified when alert events are queued; `clock`: what its times
+    /// are read on (`SystemClock` but in the tests).
     pub fn new(
         store: Store,
         clock: SharedClock,
-        admin_token: Option<&str>,
         outbox: Arc<Notify>,
-        webhook_policy: WebhookPolicy,
-        model_runs: usize,
-        write_timeout: Duration,
-        password_cost: PasswordCost,
+        settings: Settings<'_>,
     ) -> Self {
+        let Settings {
+            admin_token,
+            webhook_policy,
+            model_runs,
+            write_timeout,
+            password_cost,
+        } = settings;
         let changes = store.changes();
         // Other processes' changes are heard within milliseconds; should one go
         // unheard, nothing older than this is served.
