@@ -363,7 +363,7 @@ impl TestApp {
     /// `SITE`'s turn to change, as a writer of the server takes it: held, it keeps
     /// the server's writes to the site waiting.
     pub async fn hold_site_turn(&self) -> SiteLock {
-        self.store.lock_site(SITE).await.unwrap()
+        self.store.lock_site(&SITE.into()).await.unwrap()
     }
 
     pub async fn prediction(&self) -> Reply {

@@ -523,7 +523,7 @@ async fn a_sample_of_a_history_is_chosen_in_the_database_as_the_back_analysis_ru
         .read()
         .await
         .unwrap()
-        .surveys_apart(SITE, apart)
+        .surveys_apart(&SITE.into(), apart)
         .await
         .unwrap();
     let got: Vec<(i64, i64, i64)> = sample
@@ -591,7 +591,9 @@ async fn a_claimed_re_fit_is_not_claimed_again_by_a_claim_made_meanwhile() {
     let now_us = chrono::Utc::now().timestamp_micros();
     let until_us = now_us + 300_000_000;
     let mut tx = store.write().await.unwrap();
-    tx.request_refit(SITE, now_us, "test").await.unwrap();
+    tx.request_refit(&SITE.into(), now_us, "test")
+        .await
+        .unwrap();
     tx.commit().await.unwrap();
     let mut first = store.write().await.unwrap();
     let claimed = first.claim_refit("first", now_us, until_us).await.unwrap();

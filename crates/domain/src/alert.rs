@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use crate::people::UserRef;
+use crate::site::SiteId;
 use crate::time::hours_since;
 use caisson_model::config::{AlertLimits, SiteConfig};
 use caisson_model::request::{TrajectoryPoint, Warning, WarningKind};
@@ -654,7 +655,8 @@ pub struct AlertEvent {
     pub id: String,
     #[serde(rename = "type")]
     pub change: Change,
-    pub site: String,
+    #[schema(value_type = String)]
+    pub site: SiteId,
     pub kind: AlertKind,
     /// `K_s`, the gain (m), the level difference (m) or the hours since the latest
     /// reading; `null` when not finite. For an acknowledgement or a reminder, the
@@ -687,7 +689,7 @@ fn event_id() -> String {
 impl AlertEvent {
     /// The event of `transition` of alert `alert_id`, with a new id.
     pub fn new(
-        site: &str,
+        site: &SiteId,
         alert_id: i64,
         reading_id: Option<i64>,
         transition: &Transition,
@@ -696,7 +698,7 @@ impl AlertEvent {
         Self {
             id: event_id(),
             change: transition.change,
-            site: site.to_string(),
+            site: site.clone(),
             kind: transition.kind,
             value: transition.value,
             limit: transition.limit,
@@ -712,7 +714,7 @@ impl AlertEvent {
     }
 
     /// `alert.acknowledged` or `alert.reminder` of `alert` as it is now, with a new id.
-    pub fn about(site: &str, alert: &Alert, change: Change, at: DateTime<FixedOffset>) -> Self {
+    pub fn about(site: &SiteId, alert: &Alert, change: Change, at: DateTime<FixedOffset>) -> Self {
         let ack = alert
             .acknowledged
             .as_ref()
@@ -736,7 +738,7 @@ impl AlertEvent {
         Self {
             id: event_id(),
             change,
-            site: site.to_string(),
+            site: site.clone(),
             kind: alert.kind,
             value: alert.level_value,
             limit: alert.limit,

@@ -82,9 +82,9 @@ pub struct Site {
 
 impl Site {
     /// A new site at revision 1.
-    pub fn new(id: String, config: SiteConfig, now: DateTime<FixedOffset>) -> Self {
+    pub fn new(id: SiteId, config: SiteConfig, now: DateTime<FixedOffset>) -> Self {
         Self {
-            id: id.into(),
+            id,
             revision: 1,
             created_at: now,
             updated_at: now,

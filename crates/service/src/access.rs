@@ -10,6 +10,7 @@ use caisson_domain::access::{
 };
 use caisson_domain::audit::{Action, AuditEntry};
 use caisson_domain::people::{SESSION_TOUCH, UserRef};
+use caisson_domain::site::SiteId;
 use caisson_model::ValidationError;
 use caisson_store::Writes;
 
@@ -115,7 +116,7 @@ impl Service {
         self.detached(async move {
             let mut tx = service.store.write().await?;
             for site in sites.iter().flatten() {
-                if !tx.site_exists(site).await? {
+                if !tx.site_exists(&SiteId::from(site.clone())).await? {
                     return Err(ValidationError::new("sites", format!("no site {site:?}")).into());
                 }
             }

@@ -42,7 +42,7 @@ impl Service {
             comment: checked_text("comment", &input.comment)?.to_string(),
             user: by.user.clone(),
         };
-        let (service, site_id) = (self.clone(), site_id.to_string());
+        let (service, site_id) = (self.clone(), site_id.clone());
         self.detached(async move {
             let (site, mut write) = service.begin(&site_id).await?;
             let alert = write
@@ -82,7 +82,7 @@ impl Service {
         by: &Caller,
     ) -> ServiceResult<Silence> {
         let silence = input.set(by, self.clock.now())?;
-        let (service, site_id) = (self.clone(), site_id.to_string());
+        let (service, site_id) = (self.clone(), site_id.clone());
         self.detached(async move {
             let (site, write) = service.begin(&site_id).await?;
             let mut tx = write.transaction().await?;
@@ -125,7 +125,7 @@ impl Service {
     /// Ends a silence early; each alert of its kinds still open is sent once, as
     /// `alert.reminder`. One that has ended already: 409.
     pub async fn end_silence(&self, site_id: &SiteId, id: &str, by: &str) -> ServiceResult<()> {
-        let (service, site_id) = (self.clone(), site_id.to_string());
+        let (service, site_id) = (self.clone(), site_id.clone());
         let (id, by) = (id.to_string(), by.to_string());
         self.detached(async move {
             let (site, mut write) = service.begin(&site_id).await?;
@@ -157,7 +157,7 @@ impl Service {
 /// `transitions` queue; asked only when they queue some.
 pub(super) async fn silenced_for(
     tx: &mut dyn Writes,
-    site_id: &str,
+    site_id: &SiteId,
     at: DateTime<FixedOffset>,
     transitions: &[Transition],
 ) -> ServiceResult<SilencedKinds> {
@@ -171,7 +171,7 @@ pub(super) async fn silenced_for(
 /// that it held back (unless another silence holds it); answers how many.
 async fn send_silence_end(
     tx: &mut dyn Writes,
-    site_id: &str,
+    site_id: &SiteId,
     id: &str,
     now: DateTime<FixedOffset>,
 ) -> ServiceResult<usize> {

@@ -17,6 +17,7 @@ use bytes::Bytes;
 use sha2::{Digest, Sha256};
 
 use caisson_domain::access::{Caller, TokenHash};
+use caisson_domain::site::SiteId;
 use caisson_domain::time::SharedClock;
 
 pub struct Cache<K, V> {
@@ -141,7 +142,7 @@ impl Polled {
 }
 
 /// Site id → the stored prediction as polled.
-pub type Predictions = Cache<String, Polled>;
+pub type Predictions = Cache<SiteId, Polled>;
 
 /// Hash of a stored token → who holds it; only tokens found valid are kept, and a
 /// revocation clears them all.

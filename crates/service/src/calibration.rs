@@ -181,7 +181,7 @@ impl Service {
     /// revision it was fitted to (else 409: it changed meanwhile).
     pub(super) async fn calibrate_for(
         &self,
-        site_id: &str,
+        site_id: &SiteId,
         by: &str,
         why: &'static str,
         refit: Option<String>,
@@ -193,7 +193,7 @@ impl Service {
             (site, history)
         };
         let fitted = fit(&self.model_runs, &site, history, self.clock.now()).await?;
-        let (service, site_id, by) = (self.clone(), site_id.to_string(), by.to_string());
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.to_string());
         self.detached(async move {
             let (now, mut write) = service.begin(&site_id).await?;
             if now.revision != site.revision {

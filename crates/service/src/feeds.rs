@@ -174,8 +174,9 @@ impl Service {
         let rejected = Rejected::new(self.clock.now(), source, origin, error.clone(), payload);
         let mut tx = self.store.write().await?;
         // A folder or topic of no site has nowhere to be listed: the log has it.
-        if tx.site_exists(site).await? {
-            tx.record_rejected(site, &rejected).await?;
+        let site_id = SiteId::from(site);
+        if tx.site_exists(&site_id).await? {
+            tx.record_rejected(&site_id, &rejected).await?;
             tx.commit().await?;
         }
         tracing::warn!(site, origin, error = %e, "a feed's {feed} is rejected");

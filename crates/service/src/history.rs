@@ -153,7 +153,6 @@ impl Service {
     async fn derive_all(&self) -> ServiceResult<()> {
         let sites = self.store.read().await?.sites_to_derive().await?;
         for site_id in sites {
-            let site_id = SiteId::from(site_id);
             while self.derive_batch(&site_id).await? > 0 {}
         }
         Ok(())

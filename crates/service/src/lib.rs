@@ -47,7 +47,7 @@ pub use seed::{DEMO_SITE_ID, Seeded};
 
 use caisson_domain::access::{TokenHash, hash};
 use caisson_domain::people::{PasswordCost, Passwords};
-use caisson_domain::site::Site;
+use caisson_domain::site::{Site, SiteId};
 use caisson_domain::time::SharedClock;
 use caisson_domain::webhook::WebhookPolicy;
 use caisson_model::{SimulationRequest, SimulationResponse, simulate_until};
@@ -84,7 +84,7 @@ pub struct Service {
     /// Each site as this process's last post to it loaded it: what the next
     /// post's reads gathered ahead are guessed from (a wrong guess costs only
     /// those reads).
-    sites_seen: Arc<std::sync::Mutex<std::collections::HashMap<String, Site>>>,
+    sites_seen: Arc<std::sync::Mutex<std::collections::HashMap<SiteId, Site>>>,
     /// How passwords are hashed and checked.
     passwords: Arc<Passwords>,
     /// When each token's last use was written (`note_token_use`).
@@ -144,9 +144,9 @@ struct AfterCommit {
 }
 
 impl Observer for AfterCommit {
-    fn committed(&self, site_id: &str, effects: Option<&Effects>) {
+    fn committed(&self, site_id: &SiteId, effects: Option<&Effects>) {
         let Some(effects) = effects else {
-            self.predictions.changed(site_id.to_string());
+            self.predictions.changed(site_id.clone());
             return;
         };
         for (site, json) in &effects.predictions {
@@ -290,7 +290,7 @@ impl Service {
     /// Begins a write of the site (see `store::SiteWrite`): its lock, the site
     /// (404 when there is none) and a read session; its commit brings the poll
     /// cache and the workers up to date.
-    async fn begin(&self, site_id: &str) -> ServiceResult<(Site, SiteWrite)> {
+    async fn begin(&self, site_id: &SiteId) -> ServiceResult<(Site, SiteWrite)> {
         self.store
             .begin_site(site_id, self.after_commit.clone())
             .await?
@@ -350,7 +350,7 @@ impl Drop for Running {
 }
 
 /// The site with its current config, or a 404.
-async fn load(conn: &mut dyn Reads, id: &str) -> ServiceResult<Site> {
+async fn load(conn: &mut dyn Reads, id: &SiteId) -> ServiceResult<Site> {
     conn.site(id)
         .await?
         .ok_or_else(|| ServiceError::not_found(format!("site {id:?}")))

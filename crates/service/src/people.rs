@@ -12,6 +12,7 @@ use caisson_domain::people::{
     SESSION_TOUCH, SessionInfo, SignIn, User, UserPatch, check_email, check_password, check_roles,
     check_subject, checked_name,
 };
+use caisson_domain::site::SiteId;
 use caisson_model::ValidationError;
 use caisson_store::Writes;
 
@@ -39,7 +40,7 @@ async fn blocking<T: Send + 'static>(
 /// Whether every site `roles` names exists.
 pub(super) async fn check_sites(tx: &mut dyn Writes, roles: &Roles) -> ServiceResult<()> {
     for site in roles.keys().filter(|k| *k != EVERY_SITE) {
-        if !tx.site_exists(site).await? {
+        if !tx.site_exists(&SiteId::from(site.clone())).await? {
             return Err(ValidationError::new("roles", format!("no site {site:?}")).into());
         }
     }

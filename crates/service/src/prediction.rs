@@ -520,7 +520,7 @@ pub(super) async fn store(
 /// The stored prediction, read back.
 pub(super) async fn stored(
     conn: &mut dyn Reads,
-    site_id: &str,
+    site_id: &SiteId,
 ) -> ServiceResult<Option<Prediction>> {
     match conn.prediction_json(site_id).await? {
         Some(json) => Ok(Some(serde_json::from_str(&json)?)),
@@ -533,7 +533,7 @@ impl Service {
     /// tag: polling computes nothing, and after the first poll of a change reads
     /// nothing either.
     pub async fn prediction_json(&self, site_id: &SiteId) -> ServiceResult<Polled> {
-        let seen = match self.predictions.get(site_id.as_str()) {
+        let seen = match self.predictions.get(site_id) {
             Lookup::Hit(body) => return Ok(body),
             Lookup::Miss(seen) => seen,
         };
@@ -543,7 +543,7 @@ impl Service {
             ServiceError::not_found(format!("prediction for {:?} (no reading yet)", site.id))
         })?);
         let polled = Polled::new(body);
-        self.predictions.fill(site.id.into(), polled.clone(), seen);
+        self.predictions.fill(site.id, polled.clone(), seen);
         Ok(polled)
     }
 
@@ -555,7 +555,7 @@ impl Service {
         plan: Plan,
         by: &str,
     ) -> ServiceResult<Prediction> {
-        let (service, site_id, by) = (self.clone(), site_id.to_string(), by.to_string());
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.to_string());
         self.detached(async move {
             let (site, mut write) = service.begin(&site_id).await?;
             validate_plan(&site.config, &plan)?;

@@ -50,7 +50,7 @@ impl Service {
         by: &str,
     ) -> ServiceResult<(Recorded, bool)> {
         input.check_texts()?;
-        let (service, site_id, by) = (self.clone(), site_id.to_string(), by.to_string());
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.to_string());
         self.detached(async move {
             let (site, mut write) = match service.begin_reading(&site_id, &input).await? {
                 Begin::Replay(recorded) => return Ok((recorded, false)),
@@ -101,7 +101,7 @@ impl Service {
 
     /// Begins the write of `input`, unless its `client_id` is stored already: a
     /// retry of a post whose answer was lost.
-    async fn begin_reading(&self, site_id: &str, input: &NewReading) -> ServiceResult<Begin> {
+    async fn begin_reading(&self, site_id: &SiteId, input: &NewReading) -> ServiceResult<Begin> {
         let (site, mut write) = self.begin_post(site_id, input).await?;
         let Some(client_id) = input.client_id.as_deref() else {
             return Ok(Begin::Proceed(site, write));
@@ -130,7 +130,7 @@ impl Service {
     /// the site was last seen, and again once it is loaded if it has changed.
     async fn begin_post(
         &self,
-        site_id: &str,
+        site_id: &SiteId,
         input: &NewReading,
     ) -> ServiceResult<(Site, SiteWrite)> {
         let mut unloaded = self
@@ -152,7 +152,7 @@ impl Service {
         if seen.as_ref() != Some(&site) {
             read_ahead(write.reads(), &site, input, false, self.clock.now()).await?;
             if let Ok(mut seen) = self.sites_seen.lock() {
-                seen.insert(site_id.to_string(), site.clone());
+                seen.insert(site_id.clone(), site.clone());
             }
         }
         Ok((site, write))
@@ -174,7 +174,7 @@ impl Service {
             reason: input.checked_reason()?.to_string(),
             user: by.user.clone(),
         };
-        let (service, site_id) = (self.clone(), site_id.to_string());
+        let (service, site_id) = (self.clone(), site_id.clone());
         self.detached(async move {
             let (site, mut write) = service.begin(&site_id).await?;
             let mut reading = write
@@ -504,7 +504,7 @@ fn latest_counted(batch: &[(&ImportRow, Option<Void>)], ids: &[i64]) -> Option<i
 }
 
 /// Voids a reading found not void under the site's lock.
-async fn void_in(tx: &mut dyn Writes, site_id: &str, id: i64, void: &Void) -> ServiceResult<()> {
+async fn void_in(tx: &mut dyn Writes, site_id: &SiteId, id: i64, void: &Void) -> ServiceResult<()> {
     if !tx.void_reading(site_id, id, void).await? {
         return Err(ServiceError::internal(
             "a reading found not void could not be voided",
@@ -517,7 +517,7 @@ async fn void_in(tx: &mut dyn Writes, site_id: &str, id: i64, void: &Void) -> Se
 /// hold an alert open: each open one clears (its value 0, as nothing is measured).
 async fn nothing_counts(
     tx: &mut dyn Writes,
-    site_id: &str,
+    site_id: &SiteId,
     at: DateTime<FixedOffset>,
 ) -> ServiceResult<()> {
     tx.delete_prediction(site_id).await?;

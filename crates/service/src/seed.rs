@@ -90,7 +90,7 @@ impl Service {
         // finds the first one's seed.
         let mut tx = self
             .store
-            .begin_new_site(DEMO_SITE_ID, self.after_commit.clone())
+            .begin_new_site(&DEMO_SITE_ID.into(), self.after_commit.clone())
             .await?;
         if !tx.sites().await?.is_empty() || tx.has_tokens().await? {
             return Ok(None);

@@ -25,12 +25,13 @@ pub(super) async fn insert(
     let id = match id {
         Some(id) => {
             check_id(id)?;
-            if tx.site_exists(id).await? {
+            let id = SiteId::from(id);
+            if tx.site_exists(&id).await? {
                 return Err(ServiceError::Conflict(format!(
                     "site {id:?} already exists"
                 )));
             }
-            id.to_string()
+            id
         }
         None => free_id(tx, &slug(&config.name)).await?,
     };
@@ -42,12 +43,12 @@ pub(super) async fn insert(
 }
 
 /// `base`, or `base-2`, `base-3` … whichever is free.
-async fn free_id(conn: &mut dyn Reads, base: &str) -> ServiceResult<String> {
-    let mut candidate = base.to_string();
+async fn free_id(conn: &mut dyn Reads, base: &str) -> ServiceResult<SiteId> {
+    let mut candidate = SiteId::from(base);
     let mut n = 1;
     while conn.site_exists(&candidate).await? {
         n += 1;
-        candidate = format!("{base}-{n}");
+        candidate = format!("{base}-{n}").into();
     }
     Ok(candidate)
 }
@@ -61,7 +62,7 @@ impl Service {
     ) -> ServiceResult<Site> {
         // Two creations of one id take turns, so the second finds the first (on a
         // backend whose writers run at once): 409, not a failed insert.
-        let wanted = id.map_or_else(|| slug(&config.name), str::to_string);
+        let wanted: SiteId = id.map_or_else(|| slug(&config.name), str::to_string).into();
         let mut tx = self
             .store
             .begin_new_site(&wanted, self.after_commit.clone())
@@ -104,7 +105,7 @@ impl Service {
     ) -> ServiceResult<Site> {
         validate_site(&config)?;
         check_texts(&config)?;
-        let (service, id, by) = (self.clone(), id.to_string(), by.to_string());
+        let (service, id, by) = (self.clone(), id.clone(), by.to_string());
         let updated = self
             .detached(async move {
                 let (site, mut write) = service.begin(&id).await?;

@@ -8,6 +8,7 @@ use caisson_domain::channel::Channel;
 use caisson_domain::daily::DailyMail;
 use caisson_domain::secret::StoredSecret;
 use caisson_domain::silence::{Silence, SilencedKinds};
+use caisson_domain::site::SiteId;
 use caisson_domain::webhook::{Delivery, DueDelivery, Tried, Webhook};
 use chrono::{DateTime, FixedOffset, TimeDelta};
 
@@ -15,18 +16,19 @@ use chrono::{DateTime, FixedOffset, TimeDelta};
 #[async_trait]
 pub trait AlertReads: Send {
     /// The kind and level of each open one.
-    async fn open_alert_levels(&mut self, site_id: &str) -> StoreResult<Vec<(AlertKind, Level)>>;
+    async fn open_alert_levels(&mut self, site_id: &SiteId)
+    -> StoreResult<Vec<(AlertKind, Level)>>;
     /// Open ones, oldest first.
-    async fn open_alerts(&mut self, site_id: &str) -> StoreResult<Vec<Alert>>;
+    async fn open_alerts(&mut self, site_id: &SiteId) -> StoreResult<Vec<Alert>>;
     /// The latest `limit` cleared ones, newest first.
-    async fn recent_alerts(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Alert>>;
-    async fn alert(&mut self, site_id: &str, id: i64) -> StoreResult<Option<Alert>>;
+    async fn recent_alerts(&mut self, site_id: &SiteId, limit: u32) -> StoreResult<Vec<Alert>>;
+    async fn alert(&mut self, site_id: &SiteId, id: i64) -> StoreResult<Option<Alert>>;
     /// Every site's alerts whose reminder is due at `now`: (site, alert, when it
     /// was due, UTC microseconds), the earliest first.
     async fn due_reminders(
         &mut self,
         now: DateTime<FixedOffset>,
-    ) -> StoreResult<Vec<(String, i64, i64)>>;
+    ) -> StoreResult<Vec<(SiteId, i64, i64)>>;
 }
 
 #[async_trait]
@@ -38,7 +40,7 @@ pub trait AlertWrites: Send {
     /// loses its acknowledgement; one that leaves red has no reminder due.
     async fn record_transitions(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         reading_id: Option<i64>,
         transitions: &[Transition],
         at: DateTime<FixedOffset>,
@@ -49,7 +51,7 @@ pub trait AlertWrites: Send {
     /// queues `alert.acknowledged`; `None` when the site has no such open alert.
     async fn acknowledge(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         alert_id: i64,
         ack: &Acknowledgement,
         silenced: &SilencedKinds,
@@ -59,7 +61,7 @@ pub trait AlertWrites: Send {
     /// `alert.reminder` and makes `next` the next one; answers whether it did.
     async fn send_reminder(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         alert_id: i64,
         due_us: i64,
         next: Option<DateTime<FixedOffset>>,
@@ -70,7 +72,7 @@ pub trait AlertWrites: Send {
     /// as it is now; answers how many were queued.
     async fn remind(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         alert_ids: &[i64],
         at: DateTime<FixedOffset>,
         silenced: &SilencedKinds,
@@ -83,25 +85,25 @@ pub trait SilenceReads: Send {
     /// The site's silences that hold at `now`, the first to end first.
     async fn silences(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         now: DateTime<FixedOffset>,
     ) -> StoreResult<Vec<Silence>>;
-    async fn silence(&mut self, site_id: &str, id: &str) -> StoreResult<Option<Silence>>;
+    async fn silence(&mut self, site_id: &SiteId, id: &str) -> StoreResult<Option<Silence>>;
     /// Every site's silences that have ended by `now` and whose end was not sent
     /// yet: (site, silence).
     async fn ended_silences(
         &mut self,
         now: DateTime<FixedOffset>,
-    ) -> StoreResult<Vec<(String, String)>>;
+    ) -> StoreResult<Vec<(SiteId, String)>>;
 }
 
 #[async_trait]
 pub trait SilenceWrites: Send {
-    async fn insert_silence(&mut self, site_id: &str, silence: &Silence) -> StoreResult<()>;
+    async fn insert_silence(&mut self, site_id: &SiteId, silence: &Silence) -> StoreResult<()>;
     /// Ends a silence that still holds at `at`; `false` when none such.
     async fn end_silence(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         id: &str,
         at: DateTime<FixedOffset>,
         by: &str,
@@ -111,7 +113,7 @@ pub trait SilenceWrites: Send {
     /// ended). What its end sends is the caller's to queue (`remind`).
     async fn claim_silence_end(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         id: &str,
         at: DateTime<FixedOffset>,
     ) -> StoreResult<Option<Silence>>;
@@ -121,9 +123,9 @@ pub trait SilenceWrites: Send {
 #[async_trait]
 pub trait WebhookReads: Send {
     /// The site's webhooks not deleted, oldest first.
-    async fn webhooks(&mut self, site_id: &str) -> StoreResult<Vec<Webhook>>;
+    async fn webhooks(&mut self, site_id: &SiteId) -> StoreResult<Vec<Webhook>>;
     /// The site's channels not deleted, oldest first.
-    async fn channels(&mut self, site_id: &str) -> StoreResult<Vec<Channel>>;
+    async fn channels(&mut self, site_id: &SiteId) -> StoreResult<Vec<Channel>>;
 }
 
 #[async_trait]
@@ -137,7 +139,7 @@ pub trait WebhookWrites: Send {
     /// the site has no such webhook.
     async fn delete_webhook(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         id: &str,
         at: DateTime<FixedOffset>,
     ) -> StoreResult<bool>;
@@ -147,7 +149,7 @@ pub trait WebhookWrites: Send {
 #[async_trait]
 pub trait OutboxReads: Send {
     /// The site's latest `limit` deliveries with their tries, newest first.
-    async fn deliveries(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Delivery>>;
+    async fn deliveries(&mut self, site_id: &SiteId, limit: u32) -> StoreResult<Vec<Delivery>>;
     /// The `limit` pending deliveries due first, due or not, at most `per_webhook`
     /// of each webhook (so one that never answers cannot fill the list).
     async fn pending_deliveries(

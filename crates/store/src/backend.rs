@@ -3,6 +3,7 @@
 
 use super::*;
 use async_trait::async_trait;
+use caisson_domain::site::SiteId;
 use std::ops::Deref;
 use std::sync::Arc;
 
@@ -25,7 +26,7 @@ impl SiteLock {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum RemoteChange {
     /// What a poll of the site reads (its prediction) changed.
-    Site(String),
+    Site(SiteId),
     /// A token was revoked.
     Tokens,
     /// Changes may have gone unheard (the connection that hears them was lost):
@@ -42,7 +43,7 @@ pub trait Backend: Send + Sync + 'static {
     }
     /// Waits for `site_id`'s turn. Any id gets one, so no query is needed before.
     /// Fails only when the database cannot be reached (PostgreSQL).
-    async fn lock_site(&self, site_id: &str) -> StoreResult<SiteLock>;
+    async fn lock_site(&self, site_id: &SiteId) -> StoreResult<SiteLock>;
     /// Waits for `site_id`'s turn as `lock_site` does, with a write transaction
     /// that holds it, for a site write to read in and then write in: one
     /// connection and one transaction (PostgreSQL, whose lock is a transaction's;
@@ -51,7 +52,7 @@ pub trait Backend: Send + Sync + 'static {
     /// only once the model has run).
     async fn lock_site_in_write(
         &self,
-        _site_id: &str,
+        _site_id: &SiteId,
     ) -> StoreResult<Option<(SiteLock, Box<dyn Writes>)>> {
         Ok(None)
     }

@@ -5,6 +5,7 @@ use async_trait::async_trait;
 use caisson_domain::access::{StoredToken, TokenInfo};
 use caisson_domain::audit::AuditEntry;
 use caisson_domain::people::{OidcLink, StoredSession, User};
+use caisson_domain::site::SiteId;
 use chrono::{DateTime, FixedOffset};
 
 /// `tokens`.
@@ -75,7 +76,7 @@ pub trait AuditReads: Send {
     /// `None`), and those of no one site, newest first, each with its id.
     async fn audit(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         before: Option<i64>,
         limit: u32,
     ) -> StoreResult<Vec<(i64, AuditEntry)>>;
@@ -84,11 +85,15 @@ pub trait AuditReads: Send {
 #[async_trait]
 pub trait AuditWrites: Send {
     /// `site_id`: `None` for what is not of one site (tokens).
-    async fn record_audit(&mut self, site_id: Option<&str>, entry: &AuditEntry) -> StoreResult<()>;
+    async fn record_audit(
+        &mut self,
+        site_id: Option<&SiteId>,
+        entry: &AuditEntry,
+    ) -> StoreResult<()>;
     /// Entries of one site (or of none) in their order, a statement per thousand.
     async fn record_audits(
         &mut self,
-        site_id: Option<&str>,
+        site_id: Option<&SiteId>,
         entries: &[AuditEntry],
     ) -> StoreResult<()>;
 }

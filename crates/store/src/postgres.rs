@@ -13,6 +13,7 @@ pub(super) mod bulk;
 mod copy;
 mod outage;
 
+use caisson_domain::site::SiteId;
 use std::ops::{Deref, DerefMut};
 use std::sync::Arc;
 use std::time::Duration;
@@ -122,7 +123,7 @@ struct PgStore {
 
 #[async_trait]
 impl Backend for PgStore {
-    async fn lock_site(&self, site_id: &str) -> StoreResult<SiteLock> {
+    async fn lock_site(&self, site_id: &SiteId) -> StoreResult<SiteLock> {
         let (turn, held) = self.held(site_id).await?;
         // Dropped in this order: the transaction ends (releasing the lock) before
         // this process's next writer goes.
@@ -131,7 +132,7 @@ impl Backend for PgStore {
 
     async fn lock_site_in_write(
         &self,
-        site_id: &str,
+        site_id: &SiteId,
     ) -> StoreResult<Option<(SiteLock, Box<dyn Writes>)>> {
         let (turn, tx) = self.held(site_id).await?;
         let write = Session {
@@ -221,7 +222,7 @@ impl PgStore {
     /// This process's turn of the site and the transaction holding its lock.
     async fn held(
         &self,
-        site_id: &str,
+        site_id: &SiteId,
     ) -> StoreResult<(OwnedMutexGuard<()>, Transaction<'static, Postgres>)> {
         // This process's writers of the site queue here first, holding no
         // connection; the one whose turn it is waits for the other processes'.
@@ -244,7 +245,10 @@ impl PgStore {
 /// pool), or the connection lost, so a killed process holds no site. One round
 /// trip: the lock is taken in the statement that begins the transaction (a
 /// simple query, which may hold two but binds nothing: the id is a literal).
-async fn site_lock(locks: &PgPool, site_id: &str) -> sqlx::Result<Transaction<'static, Postgres>> {
+async fn site_lock(
+    locks: &PgPool,
+    site_id: &SiteId,
+) -> sqlx::Result<Transaction<'static, Postgres>> {
     // Two ids with one hash share a lock: they take turns, nothing worse.
     let begin = format!(
         "BEGIN; SELECT pg_advisory_xact_lock(hashtextextended({}, 0))",
@@ -313,7 +317,7 @@ fn parse_change(payload: &str, origin: &str) -> Option<RemoteChange> {
         return None;
     }
     match (parts.next()?, parts.next()) {
-        ("site", Some(id)) => Some(RemoteChange::Site(id.to_string())),
+        ("site", Some(id)) => Some(RemoteChange::Site(id.into())),
         ("tokens", None) => Some(RemoteChange::Tokens),
         _ => Some(RemoteChange::Missed),
     }

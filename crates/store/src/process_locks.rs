@@ -2,6 +2,7 @@
 //! holding no connection, so a burst of writes to one site cannot take every
 //! connection of the pool while they queue.
 
+use caisson_domain::site::SiteId;
 use std::collections::HashMap;
 use std::sync::{Arc, LazyLock, Mutex, Weak};
 
@@ -21,7 +22,7 @@ static TURNS: LazyLock<Mutex<SiteTurns>> = LazyLock::new(Mutex::default);
 /// Any id gets a turn, so a caller needs no query before it; the map keeps only
 /// turns someone holds or waits for, so ids of sites that do not exist leave
 /// nothing behind. `db` names the database, so two in one process do not share.
-pub(super) async fn lock_in_process(db: &str, site_id: &str) -> OwnedMutexGuard<()> {
+pub(super) async fn lock_in_process(db: &str, site_id: &SiteId) -> OwnedMutexGuard<()> {
     let key = (db.to_string(), site_id.to_string());
     let turn = {
         let mut turns = TURNS
@@ -61,13 +62,13 @@ mod tests {
     #[tokio::test]
     async fn a_site_turn_waits_for_the_holder_and_is_forgotten_when_nobody_holds_it() {
         let db = "turns-test-db";
-        let held = lock_in_process(db, "a").await;
+        let held = lock_in_process(db, &"a".into()).await;
         let second =
-            tokio::time::timeout(Duration::from_millis(50), lock_in_process(db, "a")).await;
+            tokio::time::timeout(Duration::from_millis(50), lock_in_process(db, &"a".into())).await;
         assert!(second.is_err(), "a second writer waits for the turn");
-        let other = lock_in_process(db, "no-such-site").await;
+        let other = lock_in_process(db, &"no-such-site".into()).await;
         drop((held, other));
-        let _c = lock_in_process(db, "c").await;
+        let _c = lock_in_process(db, &"c".into()).await;
         assert_eq!(turns_of(db), ["c"]);
     }
 }

@@ -4,6 +4,7 @@
 use super::*;
 use async_trait::async_trait;
 use bytes::Bytes;
+use caisson_domain::site::SiteId;
 
 /// Everything a session can read.
 pub trait Reads:
@@ -78,7 +79,7 @@ pub trait Writes:
 pub struct Effects {
     /// The prediction each site now serves, as stored: its JSON, or `None` where
     /// it was deleted.
-    pub predictions: Vec<(String, Option<Bytes>)>,
+    pub predictions: Vec<(SiteId, Option<Bytes>)>,
     /// Alert events queued for the webhooks.
     pub queued: usize,
     /// Work left for the background jobs: readings to derive, a re-fit requested.
@@ -86,10 +87,10 @@ pub struct Effects {
 }
 
 impl Effects {
-    pub(crate) fn prediction(&mut self, site_id: &str, json: Option<&str>) {
+    pub(crate) fn prediction(&mut self, site_id: &SiteId, json: Option<&str>) {
         self.predictions.retain(|(id, _)| id != site_id);
         self.predictions.push((
-            site_id.to_string(),
+            site_id.clone(),
             json.map(|j| Bytes::copy_from_slice(j.as_bytes())),
         ));
     }

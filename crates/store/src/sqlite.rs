@@ -4,6 +4,7 @@
 pub(super) mod bulk;
 mod copy;
 
+use caisson_domain::site::SiteId;
 use std::collections::HashMap;
 use std::ffi::c_int;
 use std::ops::{Deref, DerefMut};
@@ -40,7 +41,7 @@ struct SqliteStore {
 
 #[async_trait]
 impl Backend for SqliteStore {
-    async fn lock_site(&self, site_id: &str) -> StoreResult<SiteLock> {
+    async fn lock_site(&self, site_id: &SiteId) -> StoreResult<SiteLock> {
         Ok(SiteLock::new(
             process_locks::lock_in_process(&file_of(&self.pool), site_id).await,
         ))

@@ -10,20 +10,20 @@ use std::ops::{Deref, DerefMut};
 use std::sync::Arc;
 
 use super::{Effects, Reads, SiteLock, Store, StoreResult, Writes};
-use caisson_domain::site::Site;
+use caisson_domain::site::{Site, SiteId};
 
 /// Told of each commit of a site write, with the site's lock still held.
 pub trait Observer: Send + Sync {
     /// `Some`: what a commit changed. `None`: a commit whose outcome is not known
     /// (it reported an error, yet may have landed), so nothing kept of the site
     /// can be trusted.
-    fn committed(&self, site_id: &str, effects: Option<&Effects>);
+    fn committed(&self, site_id: &SiteId, effects: Option<&Effects>);
 }
 
 /// What a site write holds from its beginning to its commit.
 struct LockedSite {
     store: Store,
-    site_id: String,
+    site_id: SiteId,
     observer: Arc<dyn Observer>,
     _lock: SiteLock,
 }
@@ -55,7 +55,7 @@ impl Store {
     /// fails the write) and loads it; `None` when there is no such site.
     pub async fn begin_site(
         &self,
-        site_id: &str,
+        site_id: &SiteId,
         observer: Arc<dyn Observer>,
     ) -> StoreResult<Option<(Site, SiteWrite)>> {
         self.lock_for_write(site_id, observer).await?.site().await
@@ -65,7 +65,7 @@ impl Store {
     /// it: what the write reads next may be read with the site (gathered ahead).
     pub async fn lock_for_write(
         &self,
-        site_id: &str,
+        site_id: &SiteId,
         observer: Arc<dyn Observer>,
     ) -> StoreResult<Unloaded> {
         let (lock, session) = match self.lock_site_in_write(site_id).await? {
@@ -81,10 +81,10 @@ impl Store {
         }))
     }
 
-    fn held(&self, site_id: &str, observer: Arc<dyn Observer>, lock: SiteLock) -> LockedSite {
+    fn held(&self, site_id: &SiteId, observer: Arc<dyn Observer>, lock: SiteLock) -> LockedSite {
         LockedSite {
             store: self.clone(),
-            site_id: site_id.to_string(),
+            site_id: site_id.clone(),
             observer,
             _lock: lock,
         }
@@ -94,7 +94,7 @@ impl Store {
     /// creations of one id take turns, and the transaction at once.
     pub async fn begin_new_site(
         &self,
-        site_id: &str,
+        site_id: &SiteId,
         observer: Arc<dyn Observer>,
     ) -> StoreResult<SiteTx> {
         let (lock, writes) = match self.lock_site_in_write(site_id).await? {

@@ -3,6 +3,7 @@
 
 use caisson_domain::alert::{remind_after, stale_measure, transitions};
 use caisson_domain::silence::SilencedKinds;
+use caisson_domain::site::SiteId;
 use caisson_domain::time::{SharedClock, hours_since};
 use std::sync::Arc;
 
@@ -15,13 +16,13 @@ pub async fn check(
     observer: Arc<dyn Observer>,
     clock: SharedClock,
 ) -> StoreResult<usize> {
-    let ids: Vec<String> = store
+    let ids: Vec<SiteId> = store
         .read()
         .await?
         .sites()
         .await?
         .into_iter()
-        .map(|s| s.id.into())
+        .map(|s| s.id)
         .collect();
     let mut queued = 0;
     for id in ids {

@@ -14,7 +14,7 @@ use crate::StoreResult;
 use crate::rows::NewRows;
 use caisson_domain::audit::AuditEntry;
 use caisson_domain::reading::{NewReading, Void};
-use caisson_domain::site::Site;
+use caisson_domain::site::{Site, SiteId};
 use caisson_domain::time::time_text;
 
 /// Readings a statement: ten arrays of them bound, their ids answered.
@@ -92,7 +92,7 @@ pub(crate) async fn insert_readings(
 /// `tables::audit` finds them): each `by` looked up once.
 pub(crate) async fn insert_audits(
     conn: &mut PgConnection,
-    site_id: Option<&str>,
+    site_id: Option<&SiteId>,
     entries: &[AuditEntry],
 ) -> StoreResult<()> {
     let text = |f: fn(&AuditEntry) -> &str| -> Vec<&str> { entries.iter().map(f).collect() };
@@ -110,7 +110,7 @@ pub(crate) async fn insert_audits(
            ON w.by = e.by
          ORDER BY e.n",
     )
-    .bind(site_id)
+    .bind(site_id.map(SiteId::as_str))
     .bind(at)
     .bind(text(|e| &e.by))
     .bind(text(|e| e.action.as_ref()))

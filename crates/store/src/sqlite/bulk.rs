@@ -4,6 +4,7 @@
 //! shared statement binds cost SQLite a parse of each chunk and six `->>` a
 //! volume: a third of a year's volumes.
 
+use caisson_domain::site::SiteId;
 use sqlx::{AssertSqlSafe, SqliteConnection};
 
 use crate::StoreResult;
@@ -67,7 +68,7 @@ pub(crate) async fn insert_readings(
         // own order is not promised.
         let mut chunk_ids: Vec<i64> = insert.fetch_all(&mut *conn).await?;
         chunk_ids.sort_unstable();
-        insert_volumes(conn, site.id.as_str(), chunk, &chunk_ids).await?;
+        insert_volumes(conn, &site.id, chunk, &chunk_ids).await?;
         ids.extend(chunk_ids);
     }
     Ok(ids)
@@ -76,7 +77,7 @@ pub(crate) async fn insert_readings(
 /// The volumes of `rows`, stored as `ids`.
 async fn insert_volumes(
     conn: &mut SqliteConnection,
-    site_id: &str,
+    site_id: &SiteId,
     rows: &[(&NewReading, Option<&Void>)],
     ids: &[i64],
 ) -> StoreResult<()> {
@@ -103,7 +104,7 @@ async fn insert_volumes(
                 .bind(position as i64)
                 .bind(chamber_id)
                 .bind(excavated_m3)
-                .bind(site_id)
+                .bind(site_id.as_str())
                 .bind(at_us)
                 .bind(void);
         }

@@ -2,6 +2,7 @@
 //! with its level, acknowledgement and the time its next reminder is due.
 
 use async_trait::async_trait;
+use caisson_domain::site::SiteId;
 use chrono::{DateTime, FixedOffset, TimeDelta};
 
 use super::outbox;
@@ -15,9 +16,9 @@ use caisson_domain::alert::{
 use caisson_domain::silence::SilencedKinds;
 use caisson_domain::time::time_text;
 
-async fn alert_of(conn: Conn<'_>, site_id: &str, id: i64) -> StoreResult<Option<Alert>> {
+async fn alert_of(conn: Conn<'_>, site_id: &SiteId, id: i64) -> StoreResult<Option<Alert>> {
     let row: Option<AlertRow> = sql(select_alerts!("id = $2"))
-        .bind(site_id)
+        .bind(site_id.as_str())
         .bind(id)
         .fetch_optional(conn)
         .await?;
@@ -27,7 +28,7 @@ async fn alert_of(conn: Conn<'_>, site_id: &str, id: i64) -> StoreResult<Option<
 /// Queues `change` (an acknowledgement or a reminder) of alert `id` as it is now.
 async fn queue_about(
     tx: &mut impl SqlWrite,
-    site_id: &str,
+    site_id: &SiteId,
     id: i64,
     change: Change,
     at: DateTime<FixedOffset>,
@@ -59,10 +60,13 @@ async fn queue(
 
 #[async_trait]
 impl<S: Sql> AlertReads for S {
-    async fn open_alert_levels(&mut self, site_id: &str) -> StoreResult<Vec<(AlertKind, Level)>> {
+    async fn open_alert_levels(
+        &mut self,
+        site_id: &SiteId,
+    ) -> StoreResult<Vec<(AlertKind, Level)>> {
         let open: Vec<(String, String)> =
             sql("SELECT kind, level FROM alerts WHERE site_id = $1 AND cleared_at IS NULL")
-                .bind(site_id)
+                .bind(site_id.as_str())
                 .fetch_all(self.conn())
                 .await?;
         open.iter()
@@ -70,38 +74,42 @@ impl<S: Sql> AlertReads for S {
             .collect()
     }
 
-    async fn open_alerts(&mut self, site_id: &str) -> StoreResult<Vec<Alert>> {
+    async fn open_alerts(&mut self, site_id: &SiteId) -> StoreResult<Vec<Alert>> {
         let rows: Vec<AlertRow> = sql(select_alerts!("cleared_at IS NULL ORDER BY id"))
-            .bind(site_id)
+            .bind(site_id.as_str())
             .fetch_all(self.conn())
             .await?;
         rows.into_iter().map(AlertRow::alert).collect()
     }
 
-    async fn recent_alerts(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Alert>> {
+    async fn recent_alerts(&mut self, site_id: &SiteId, limit: u32) -> StoreResult<Vec<Alert>> {
         let rows: Vec<AlertRow> = sql(select_alerts!(
             "cleared_at IS NOT NULL ORDER BY id DESC LIMIT $2"
         ))
-        .bind(site_id)
+        .bind(site_id.as_str())
         .bind(i64::from(limit))
         .fetch_all(self.conn())
         .await?;
         rows.into_iter().map(AlertRow::alert).collect()
     }
 
-    async fn alert(&mut self, site_id: &str, id: i64) -> StoreResult<Option<Alert>> {
+    async fn alert(&mut self, site_id: &SiteId, id: i64) -> StoreResult<Option<Alert>> {
         alert_of(self.conn(), site_id, id).await
     }
 
     async fn due_reminders(
         &mut self,
         now: DateTime<FixedOffset>,
-    ) -> StoreResult<Vec<(String, i64, i64)>> {
-        Ok(sql("SELECT site_id, id, next_reminder_us FROM alerts
+    ) -> StoreResult<Vec<(SiteId, i64, i64)>> {
+        let due: Vec<(String, i64, i64)> = sql("SELECT site_id, id, next_reminder_us FROM alerts
              WHERE next_reminder_us <= $1 ORDER BY next_reminder_us")
         .bind(now.timestamp_micros())
         .fetch_all(self.conn())
-        .await?)
+        .await?;
+        Ok(due
+            .into_iter()
+            .map(|(site, id, due_us)| (site.into(), id, due_us))
+            .collect())
     }
 }
 
@@ -109,7 +117,7 @@ impl<S: Sql> AlertReads for S {
 impl<S: SqlWrite> AlertWrites for S {
     async fn record_transitions(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         reading_id: Option<i64>,
         transitions: &[Transition],
         at: DateTime<FixedOffset>,
@@ -130,7 +138,7 @@ impl<S: SqlWrite> AlertWrites for S {
                                              next_reminder_us)
                          VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $5, $6, $7, $9) RETURNING id",
                     )
-                    .bind(site_id)
+                    .bind(site_id.as_str())
                     .bind(t.kind.as_ref())
                     .bind(t.level.as_ref())
                     .bind(t.limit)
@@ -166,7 +174,7 @@ impl<S: SqlWrite> AlertWrites for S {
                     .bind(t.change == Change::Escalated)
                     .bind(t.change == Change::Escalated)
                     .bind(t.change == Change::Escalated)
-                    .bind(site_id)
+                    .bind(site_id.as_str())
                     .bind(t.kind.as_ref())
                     .scalar(self.conn())
                     .await?
@@ -178,7 +186,7 @@ impl<S: SqlWrite> AlertWrites for S {
                     .bind(&at_text)
                     .bind(t.value)
                     .bind(reading_id)
-                    .bind(site_id)
+                    .bind(site_id.as_str())
                     .bind(t.kind.as_ref())
                     .scalar(self.conn())
                     .await?
@@ -192,7 +200,7 @@ impl<S: SqlWrite> AlertWrites for S {
 
     async fn acknowledge(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         alert_id: i64,
         ack: &Acknowledgement,
         silenced: &SilencedKinds,
@@ -206,7 +214,7 @@ impl<S: SqlWrite> AlertWrites for S {
         .bind(time_text(&ack.at))
         .bind(&ack.by)
         .bind(&ack.comment)
-        .bind(site_id)
+        .bind(site_id.as_str())
         .bind(alert_id)
         .bind(ack.user.as_ref().map(|u| u.id.as_str()))
         .bind(ack.user.as_ref().map(|u| u.name.as_str()))
@@ -228,7 +236,7 @@ impl<S: SqlWrite> AlertWrites for S {
 
     async fn send_reminder(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         alert_id: i64,
         due_us: i64,
         next: Option<DateTime<FixedOffset>>,
@@ -240,7 +248,7 @@ impl<S: SqlWrite> AlertWrites for S {
              WHERE site_id = $2 AND id = $3 AND next_reminder_us = $4 AND cleared_at IS NULL
                AND level = 'red' AND acknowledged_at IS NULL")
         .bind(next.map(|t| t.timestamp_micros()))
-        .bind(site_id)
+        .bind(site_id.as_str())
         .bind(alert_id)
         .bind(due_us)
         .execute(self.conn())
@@ -257,7 +265,7 @@ impl<S: SqlWrite> AlertWrites for S {
 
     async fn remind(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         alert_ids: &[i64],
         at: DateTime<FixedOffset>,
         silenced: &SilencedKinds,

@@ -1,6 +1,7 @@
 //! `audit`: one row per write, in the write's transaction.
 
 use async_trait::async_trait;
+use caisson_domain::site::SiteId;
 
 #[cfg(feature = "postgres")]
 use crate::postgres;
@@ -17,7 +18,7 @@ use caisson_domain::time::time_text;
 impl<S: Sql> AuditReads for S {
     async fn audit(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         before: Option<i64>,
         limit: u32,
     ) -> StoreResult<Vec<(i64, AuditEntry)>> {
@@ -37,7 +38,7 @@ impl<S: Sql> AuditReads for S {
         // A page's `LIMIT` decides between walking the index and sorting the rest.
         q.planned_for_its_values();
         let rows: Vec<AuditRow> = q
-            .bind(site_id)
+            .bind(site_id.as_str())
             .bind(before.unwrap_or(i64::MAX))
             .bind(i64::from(limit))
             .fetch_all(self.conn())
@@ -79,14 +80,18 @@ const ENTRIES_PER_INSERT: usize = 5_000;
 
 #[async_trait]
 impl<S: SqlWrite> AuditWrites for S {
-    async fn record_audit(&mut self, site_id: Option<&str>, entry: &AuditEntry) -> StoreResult<()> {
+    async fn record_audit(
+        &mut self,
+        site_id: Option<&SiteId>,
+        entry: &AuditEntry,
+    ) -> StoreResult<()> {
         self.record_audits(site_id, std::slice::from_ref(entry))
             .await
     }
 
     async fn record_audits(
         &mut self,
-        site_id: Option<&str>,
+        site_id: Option<&SiteId>,
         entries: &[AuditEntry],
     ) -> StoreResult<()> {
         // A write's one entry goes with its next statement (`store::batch`).
@@ -116,7 +121,7 @@ impl<S: SqlWrite> AuditWrites for S {
                         a.value ->> 4, u.id, u.name
                  FROM ",
             )
-            .bind(site_id);
+            .bind(site_id.map(SiteId::as_str));
             insert
                 .push_json_rows(Elements::Values, serde_json::to_string(&values)?)
                 // Who acted, as `by` names them now: the owner of its token, or the

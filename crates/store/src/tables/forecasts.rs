@@ -2,6 +2,7 @@
 //! the next shift, and the shifts scored against what the caisson did.
 
 use async_trait::async_trait;
+use caisson_domain::site::SiteId;
 
 use crate::sql::{Sql, SqlWrite, sql};
 use crate::{ForecastReads, ForecastWrites, StoreResult};
@@ -16,7 +17,11 @@ type ShiftRow = (i64, i64, f64, f64, f64, Option<f64>, Option<f64>);
 
 #[async_trait]
 impl<S: Sql> ForecastReads for S {
-    async fn observed_since(&mut self, site_id: &str, from_us: i64) -> StoreResult<Vec<Observed>> {
+    async fn observed_since(
+        &mut self,
+        site_id: &SiteId,
+        from_us: i64,
+    ) -> StoreResult<Vec<Observed>> {
         let rows: Vec<ObservedRow> = sql(
             "SELECT r.taken_at_us, r.depth_m, r.tilt_ns_deg, r.tilt_ew_deg,
                     EXISTS (SELECT 1 FROM reading_volumes v WHERE v.reading_id = r.id)
@@ -24,7 +29,7 @@ impl<S: Sql> ForecastReads for S {
              WHERE r.site_id = $1 AND r.void_at IS NULL AND r.taken_at_us >= $2
              ORDER BY r.taken_at_us, r.id",
         )
-        .bind(site_id)
+        .bind(site_id.as_str())
         .bind(from_us)
         .fetch_all(self.conn())
         .await?;
@@ -44,7 +49,7 @@ impl<S: Sql> ForecastReads for S {
 
     async fn forecast_in_force(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         at_us: i64,
     ) -> StoreResult<Option<Issued>> {
         let row: Option<(Option<f64>, Option<f64>, Option<f64>)> =
@@ -53,7 +58,7 @@ impl<S: Sql> ForecastReads for S {
                    WHERE site_id = $1 AND void_at IS NULL AND taken_at_us <= $2
                    ORDER BY taken_at_us DESC, id DESC LIMIT 1) r
              LEFT JOIN forecasts f ON f.reading_id = r.id")
-            .bind(site_id)
+            .bind(site_id.as_str())
             .bind(at_us)
             .fetch_optional(self.conn())
             .await?;
@@ -68,20 +73,20 @@ impl<S: Sql> ForecastReads for S {
 
     async fn depths_around(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         at_us: i64,
     ) -> StoreResult<[Option<(i64, f64)>; 2]> {
         let before = sql("SELECT taken_at_us, depth_m FROM readings
              WHERE site_id = $1 AND void_at IS NULL AND taken_at_us <= $2
              ORDER BY taken_at_us DESC, id DESC LIMIT 1")
-        .bind(site_id)
+        .bind(site_id.as_str())
         .bind(at_us)
         .fetch_optional(self.conn())
         .await?;
         let after = sql("SELECT taken_at_us, depth_m FROM readings
              WHERE site_id = $1 AND void_at IS NULL AND taken_at_us >= $2
              ORDER BY taken_at_us, id LIMIT 1")
-        .bind(site_id)
+        .bind(site_id.as_str())
         .bind(at_us)
         .fetch_optional(self.conn())
         .await?;
@@ -90,14 +95,14 @@ impl<S: Sql> ForecastReads for S {
 
     async fn scored_shifts(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         limit: Option<u32>,
     ) -> StoreResult<Vec<ScoredShift>> {
         let rows: Vec<ShiftRow> = sql(
             "SELECT start_us, end_us, predicted_m, actual_m, persistence_m, p10_m, p90_m
              FROM forecast_shifts WHERE site_id = $1 ORDER BY start_us DESC LIMIT $2",
         )
-        .bind(site_id)
+        .bind(site_id.as_str())
         .bind(limit.map_or(i64::MAX, i64::from))
         .fetch_all(self.conn())
         .await?;
@@ -136,12 +141,12 @@ impl<S: SqlWrite> ForecastWrites for S {
         .await
     }
 
-    async fn record_shift(&mut self, site_id: &str, shift: &ScoredShift) -> StoreResult<()> {
+    async fn record_shift(&mut self, site_id: &SiteId, shift: &ScoredShift) -> StoreResult<()> {
         sql("INSERT INTO forecast_shifts
                  (site_id, start_us, end_us, predicted_m, actual_m, persistence_m, p10_m, p90_m)
              VALUES ($1, $2, $3, $4, $5, $6, $7, $8)
              ON CONFLICT (site_id, start_us) DO NOTHING")
-        .bind(site_id)
+        .bind(site_id.as_str())
         .bind(shift.start.timestamp_micros())
         .bind(shift.end.timestamp_micros())
         .bind(shift.predicted_m)

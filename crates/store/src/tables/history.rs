@@ -3,6 +3,7 @@
 //! `refits`.
 
 use async_trait::async_trait;
+use caisson_domain::site::SiteId;
 
 use super::readings::whole_readings;
 use crate::rows::{ReadingRow, order_key, readings_of};
@@ -53,7 +54,7 @@ type SpanRow = (
 impl<S: Sql> HistoryReads for S {
     async fn spans(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         from_us: i64,
         to_us: i64,
         span_us: i64,
@@ -65,7 +66,7 @@ impl<S: Sql> HistoryReads for S {
              WHERE site_id = $1 AND void_at IS NULL AND taken_at_us >= $2 AND taken_at_us <= $3
              GROUP BY (taken_at_us - $2) / $4 ORDER BY 1",
         )
-        .bind(site_id)
+        .bind(site_id.as_str())
         .bind(from_us)
         .bind(to_us)
         .bind(span_us.max(1))
@@ -88,13 +89,13 @@ impl<S: Sql> HistoryReads for S {
 
     async fn readings_between(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         from_us: i64,
         to_us: i64,
     ) -> StoreResult<(i64, Option<i64>)> {
         Ok(sql("SELECT COUNT(*), MIN(taken_at_us) FROM readings
              WHERE site_id = $1 AND void_at IS NULL AND taken_at_us >= $2 AND taken_at_us <= $3")
-        .bind(site_id)
+        .bind(site_id.as_str())
         .bind(from_us)
         .bind(to_us)
         .fetch_one(self.conn())
@@ -103,7 +104,7 @@ impl<S: Sql> HistoryReads for S {
 
     async fn extent(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         at_most: i64,
     ) -> StoreResult<(i64, Option<(i64, i64)>)> {
         // Each an end of the counted readings' index; the count stops at `$2`.
@@ -113,19 +114,19 @@ impl<S: Sql> HistoryReads for S {
                     (SELECT MIN(taken_at_us) FROM readings WHERE site_id = $1 AND void_at IS NULL),
                     (SELECT MAX(taken_at_us) FROM readings WHERE site_id = $1 AND void_at IS NULL)",
         )
-        .bind(site_id)
+        .bind(site_id.as_str())
         .bind(at_most)
         .fetch_one(self.conn())
         .await?;
         Ok((readings, first_us.zip(last_us)))
     }
 
-    async fn surveys(&mut self, site_id: &str) -> StoreResult<Vec<Survey>> {
+    async fn surveys(&mut self, site_id: &SiteId) -> StoreResult<Vec<Survey>> {
         let rows: Vec<SurveyRow> = sql(
             "SELECT id, taken_at_us, depth_m, tilt_ns_deg, tilt_ew_deg FROM readings
              WHERE site_id = $1 AND void_at IS NULL ORDER BY taken_at_us, id",
         )
-        .bind(site_id)
+        .bind(site_id.as_str())
         .fetch_all(self.conn())
         .await?;
         Ok(rows.into_iter().map(survey).collect())
@@ -133,7 +134,7 @@ impl<S: Sql> HistoryReads for S {
 
     async fn surveys_apart(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         apart_us: i64,
     ) -> StoreResult<Vec<(Survey, i64)>> {
         // Each next reading one index step from the one before, and each count one
@@ -172,7 +173,7 @@ impl<S: Sql> HistoryReads for S {
                            AND (x.taken_at_us, x.id) < (b.next_us, b.next_id)) END
              FROM bounded b JOIN readings r ON r.id = b.id
              ORDER BY b.taken_at_us, b.id")
-            .bind(site_id)
+            .bind(site_id.as_str())
             .bind(apart_us)
             .fetch_all(self.conn())
             .await?;
@@ -186,13 +187,13 @@ impl<S: Sql> HistoryReads for S {
 
     async fn counted_between(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         from_us: i64,
         to_us: i64,
     ) -> StoreResult<Vec<Reading>> {
         let rows: Vec<ReadingRow> =
             with_volumes("taken_at_us >= $3 AND taken_at_us < $4", "taken_at_us, id")
-                .bind(site_id)
+                .bind(site_id.as_str())
                 .bind(i64::MAX)
                 .bind(from_us)
                 .bind(to_us)
@@ -201,9 +202,9 @@ impl<S: Sql> HistoryReads for S {
         readings_of(rows)
     }
 
-    async fn last_before(&mut self, site_id: &str, to_us: i64) -> StoreResult<Option<Reading>> {
+    async fn last_before(&mut self, site_id: &SiteId, to_us: i64) -> StoreResult<Option<Reading>> {
         let rows: Vec<ReadingRow> = with_volumes("taken_at_us < $3", "taken_at_us DESC, id DESC")
-            .bind(site_id)
+            .bind(site_id.as_str())
             .bind(1_i64)
             .bind(to_us)
             .fetch_all(self.conn())
@@ -211,30 +212,31 @@ impl<S: Sql> HistoryReads for S {
         Ok(readings_of(rows)?.pop())
     }
 
-    async fn sites_to_derive(&mut self) -> StoreResult<Vec<String>> {
-        Ok(sql(
+    async fn sites_to_derive(&mut self) -> StoreResult<Vec<SiteId>> {
+        let sites: Vec<String> = sql(
             "SELECT DISTINCT site_id FROM readings WHERE derived = 0 AND void_at IS NULL
              ORDER BY site_id",
         )
         .scalars(self.conn())
-        .await?)
+        .await?;
+        Ok(sites.into_iter().map(SiteId::from).collect())
     }
 
-    async fn to_derive(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Reading>> {
+    async fn to_derive(&mut self, site_id: &SiteId, limit: u32) -> StoreResult<Vec<Reading>> {
         let rows: Vec<ReadingRow> = with_volumes(
             "(taken_at_us, id) >= (SELECT taken_at_us, id FROM readings
                                    WHERE site_id = $1 AND derived = 0 AND void_at IS NULL
                                    ORDER BY taken_at_us, id LIMIT 1)",
             "taken_at_us, id",
         )
-        .bind(site_id)
+        .bind(site_id.as_str())
         .bind(i64::from(limit))
         .fetch_all(self.conn())
         .await?;
         readings_of(rows)
     }
 
-    async fn underived(&mut self, site_id: &str) -> StoreResult<i64> {
+    async fn underived(&mut self, site_id: &SiteId) -> StoreResult<i64> {
         // SQLite, without statistics, chose the chart's index and read every
         // reading of the site (30 ms a year, each scrape of /metrics).
         let mut q = sql("SELECT COUNT(*) FROM readings ");
@@ -243,7 +245,7 @@ impl<S: Sql> HistoryReads for S {
             postgres: "",
         })
         .push("WHERE site_id = $1 AND derived = 0 AND void_at IS NULL");
-        Ok(q.bind(site_id).scalar(self.conn()).await?)
+        Ok(q.bind(site_id.as_str()).scalar(self.conn()).await?)
     }
 }
 
@@ -281,12 +283,12 @@ impl<S: SqlWrite> HistoryWrites for S {
         Ok(())
     }
 
-    async fn underive_after(&mut self, site_id: &str, at: &Position) -> StoreResult<()> {
+    async fn underive_after(&mut self, site_id: &SiteId, at: &Position) -> StoreResult<()> {
         let (taken_at_us, id) = order_key(at);
         sql("UPDATE readings SET derived = 0
              WHERE site_id = $1 AND void_at IS NULL AND derived = 1
                AND (taken_at_us, id) > ($2, $3)")
-        .bind(site_id)
+        .bind(site_id.as_str())
         .bind(taken_at_us)
         .bind(id)
         .later(self.conn())
@@ -295,12 +297,12 @@ impl<S: SqlWrite> HistoryWrites for S {
         Ok(())
     }
 
-    async fn request_refit(&mut self, site_id: &str, due_us: i64, by: &str) -> StoreResult<()> {
+    async fn request_refit(&mut self, site_id: &SiteId, due_us: i64, by: &str) -> StoreResult<()> {
         sql(
             "INSERT INTO refits (site_id, due_us, requested_by) VALUES ($1, $2, $3)
              ON CONFLICT (site_id) DO NOTHING",
         )
-        .bind(site_id)
+        .bind(site_id.as_str())
         .bind(due_us)
         .bind(by)
         .later(self.conn())
@@ -314,23 +316,25 @@ impl<S: SqlWrite> HistoryWrites for S {
         claimant: &str,
         now_us: i64,
         until_us: i64,
-    ) -> StoreResult<Option<(String, String)>> {
+    ) -> StoreResult<Option<(SiteId, String)>> {
         // The condition is checked again on the row itself, so of two processes
         // that picked the same re-fit, one claims it.
-        Ok(sql("UPDATE refits SET claim_id = $1, claim_until_us = $3
+        let claimed: Option<(String, String)> =
+            sql("UPDATE refits SET claim_id = $1, claim_until_us = $3
              WHERE site_id = (SELECT site_id FROM refits
                               WHERE claim_until_us IS NULL OR claim_until_us < $2
                               ORDER BY due_us, site_id LIMIT 1)
                AND (claim_until_us IS NULL OR claim_until_us < $2)
              RETURNING site_id, requested_by")
-        .bind(claimant)
-        .bind(now_us)
-        .bind(until_us)
-        .fetch_optional(self.conn())
-        .await?)
+            .bind(claimant)
+            .bind(now_us)
+            .bind(until_us)
+            .fetch_optional(self.conn())
+            .await?;
+        Ok(claimed.map(|(site, by)| (site.into(), by)))
     }
 
-    async fn end_refit(&mut self, site_id: &str, claimant: &str, done: bool) -> StoreResult<()> {
+    async fn end_refit(&mut self, site_id: &SiteId, claimant: &str, done: bool) -> StoreResult<()> {
         let statement = if done {
             "DELETE FROM refits WHERE site_id = $1 AND claim_id = $2"
         } else {
@@ -338,7 +342,7 @@ impl<S: SqlWrite> HistoryWrites for S {
              WHERE site_id = $1 AND claim_id = $2"
         };
         sql(statement)
-            .bind(site_id)
+            .bind(site_id.as_str())
             .bind(claimant)
             .execute(self.conn())
             .await?;

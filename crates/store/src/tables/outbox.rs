@@ -8,6 +8,7 @@ use crate::{OutboxReads, OutboxWrites, StoreResult};
 use async_trait::async_trait;
 use caisson_domain::alert::AlertEvent;
 use caisson_domain::daily::{DAILY_REPORT_EVENT, DailyMail};
+use caisson_domain::site::SiteId;
 use caisson_domain::time::time_text;
 use caisson_domain::webhook::{Delivery, DeliveryStatus, DueDelivery, Tried};
 use chrono::{DateTime, FixedOffset};
@@ -33,7 +34,7 @@ pub(super) async fn enqueue(
          VALUES ($1, $2, $3, $4, $5, $6, $7)",
     )
     .bind(&event.id)
-    .bind(&event.site)
+    .bind(event.site.as_str())
     .bind(event.alert_id)
     .bind(event.change.as_ref())
     .bind(event.kind.as_ref())
@@ -55,7 +56,7 @@ pub(super) async fn enqueue(
     .bind(&event.id)
     .bind(event.at.timestamp_micros())
     .bind(&at)
-    .bind(&event.site)
+    .bind(event.site.as_str())
     .bind(event.kind.as_ref())
     .bind(status.as_ref())
     .bind(finished_at);
@@ -83,7 +84,7 @@ pub(super) async fn cancel_for_webhook(
 
 #[async_trait]
 impl<S: Sql> OutboxReads for S {
-    async fn deliveries(&mut self, site_id: &str, limit: u32) -> StoreResult<Vec<Delivery>> {
+    async fn deliveries(&mut self, site_id: &SiteId, limit: u32) -> StoreResult<Vec<Delivery>> {
         let rows: Vec<DeliveryRow> = sql(
             "SELECT d.id, d.event_id, d.webhook_id, e.type AS change, e.kind, e.alert_id, d.status,
                     d.created_at, d.next_attempt_us, d.finished_at, d.recipient,
@@ -95,7 +96,7 @@ impl<S: Sql> OutboxReads for S {
              LEFT JOIN delivery_attempts a ON a.delivery_id = d.id
              ORDER BY d.id DESC, a.attempt",
         )
-        .bind(site_id)
+        .bind(site_id.as_str())
         .bind(i64::from(limit))
         .fetch_all(self.conn())
         .await?;

@@ -1,6 +1,7 @@
 //! `predictions`: the one prediction a site serves.
 
 use async_trait::async_trait;
+use caisson_domain::site::SiteId;
 
 use crate::sql::{Sql, SqlWrite, sql};
 use crate::{PredictionReads, PredictionWrites, StoreResult};
@@ -9,9 +10,9 @@ use caisson_domain::time::time_text;
 
 #[async_trait]
 impl<S: Sql> PredictionReads for S {
-    async fn prediction_json(&mut self, site_id: &str) -> StoreResult<Option<String>> {
+    async fn prediction_json(&mut self, site_id: &SiteId) -> StoreResult<Option<String>> {
         Ok(sql("SELECT body FROM predictions WHERE site_id = $1")
-            .bind(site_id)
+            .bind(site_id.as_str())
             .optional_scalar(self.conn())
             .await?)
     }
@@ -21,7 +22,7 @@ impl<S: Sql> PredictionReads for S {
 impl<S: SqlWrite> PredictionWrites for S {
     async fn put_prediction(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         prediction: &Prediction,
         json: &str,
     ) -> StoreResult<()> {
@@ -30,7 +31,7 @@ impl<S: SqlWrite> PredictionWrites for S {
             "INSERT INTO predictions (site_id, reading_id, site_revision, body, computed_at)
              SELECT $1, $2, $3, $4, $5",
         )
-        .bind(site_id)
+        .bind(site_id.as_str())
         .bind(prediction.reading_id)
         .bind(prediction.site_revision)
         .bind(json)
@@ -55,9 +56,9 @@ impl<S: SqlWrite> PredictionWrites for S {
         Ok(())
     }
 
-    async fn delete_prediction(&mut self, site_id: &str) -> StoreResult<()> {
+    async fn delete_prediction(&mut self, site_id: &SiteId) -> StoreResult<()> {
         sql("DELETE FROM predictions WHERE site_id = $1")
-            .bind(site_id)
+            .bind(site_id.as_str())
             .execute(self.conn())
             .await?;
         self.effects().prediction(site_id, None);

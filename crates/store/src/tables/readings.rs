@@ -15,7 +15,7 @@ use caisson_domain::history::Derived;
 use caisson_domain::reading::{
     NewReading, Position, Reading, ReadingsPage, StoredVolume, Void, VolumeNeighbours,
 };
-use caisson_domain::site::Site;
+use caisson_domain::site::{Site, SiteId};
 use caisson_domain::time::time_text;
 use chrono::{DateTime, FixedOffset};
 
@@ -68,12 +68,12 @@ pub(super) fn whole_readings<'q>() -> Query<'q> {
     q
 }
 
-async fn fetch(conn: Conn<'_>, site_id: &str, filter: Filter<'_>) -> StoreResult<Vec<Reading>> {
+async fn fetch(conn: Conn<'_>, site_id: &SiteId, filter: Filter<'_>) -> StoreResult<Vec<Reading>> {
     // Only the conditions this filter has, so an id or a client_id is an index
     // lookup: a `$2 IS NULL OR id = $2` cannot use an index, and read every
     // reading of the site for each one fetched (PostgreSQL also refuses a bound
     // value the statement does not use).
-    let mut q = whole_readings().bind(site_id);
+    let mut q = whole_readings().bind(site_id.as_str());
     if let Some(id) = filter.id {
         q.push(" AND id = ").push_bind(id);
     }
@@ -106,19 +106,19 @@ async fn fetch(conn: Conn<'_>, site_id: &str, filter: Filter<'_>) -> StoreResult
     readings_of(rows)
 }
 
-async fn one(conn: Conn<'_>, site_id: &str, filter: Filter<'_>) -> StoreResult<Option<Reading>> {
+async fn one(conn: Conn<'_>, site_id: &SiteId, filter: Filter<'_>) -> StoreResult<Option<Reading>> {
     Ok(fetch(conn, site_id, filter).await?.pop())
 }
 
 #[async_trait]
 impl<S: Sql> ReadingReads for S {
-    async fn reading(&mut self, site_id: &str, id: i64) -> StoreResult<Option<Reading>> {
+    async fn reading(&mut self, site_id: &SiteId, id: i64) -> StoreResult<Option<Reading>> {
         one(self.conn(), site_id, Filter::id(id)).await
     }
 
     async fn reading_by_client_id(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         client_id: &str,
     ) -> StoreResult<Option<Reading>> {
         one(self.conn(), site_id, Filter::client_id(client_id)).await
@@ -126,7 +126,7 @@ impl<S: Sql> ReadingReads for S {
 
     async fn stored_client_ids(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         client_ids: &[&str],
     ) -> StoreResult<Vec<String>> {
         if client_ids.is_empty() {
@@ -134,13 +134,17 @@ impl<S: Sql> ReadingReads for S {
         }
         let mut q = sql("SELECT client_id FROM readings WHERE site_id = $1
              AND client_id IN (SELECT value FROM ")
-        .bind(site_id);
+        .bind(site_id.as_str());
         q.push_json_rows(Elements::Texts, serde_json::to_string(client_ids)?)
             .push(" c)");
         q.scalars(self.conn()).await
     }
 
-    async fn readings(&mut self, site_id: &str, page: ReadingsPage) -> StoreResult<Vec<Reading>> {
+    async fn readings(
+        &mut self,
+        site_id: &SiteId,
+        page: ReadingsPage,
+    ) -> StoreResult<Vec<Reading>> {
         fetch(self.conn(), site_id, Filter::page(page)).await
     }
 
@@ -149,19 +153,19 @@ impl<S: Sql> ReadingReads for S {
         Ok(())
     }
 
-    async fn latest_reading(&mut self, site_id: &str) -> StoreResult<Option<Reading>> {
+    async fn latest_reading(&mut self, site_id: &SiteId) -> StoreResult<Option<Reading>> {
         one(self.conn(), site_id, Filter::latest()).await
     }
 
     async fn latest_taken_at(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
     ) -> StoreResult<Option<(i64, DateTime<FixedOffset>)>> {
         let row: Option<(i64, String)> = sql(
             "SELECT id, taken_at FROM readings WHERE site_id = $1 AND void_at IS NULL
              ORDER BY taken_at_us DESC, id DESC LIMIT 1",
         )
-        .bind(site_id)
+        .bind(site_id.as_str())
         .fetch_optional(self.conn())
         .await?;
         row.map(|(id, taken_at)| Ok((id, parse_time(&taken_at)?)))
@@ -170,15 +174,15 @@ impl<S: Sql> ReadingReads for S {
 
     async fn first_reading_since(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         since: DateTime<FixedOffset>,
     ) -> StoreResult<Option<Reading>> {
         one(self.conn(), site_id, Filter::first_since(since)).await
     }
 
-    async fn reading_count(&mut self, site_id: &str) -> StoreResult<i64> {
+    async fn reading_count(&mut self, site_id: &SiteId) -> StoreResult<i64> {
         let counted = sql("SELECT counted FROM reading_counts WHERE site_id = $1")
-            .bind(site_id)
+            .bind(site_id.as_str())
             .optional_scalar(self.conn())
             .await?;
         Ok(counted.unwrap_or(0))
@@ -186,7 +190,7 @@ impl<S: Sql> ReadingReads for S {
 
     async fn volume_neighbours(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         r: &NewReading,
     ) -> StoreResult<Vec<VolumeNeighbours>> {
         if r.chambers.is_empty() {
@@ -206,7 +210,7 @@ impl<S: Sql> ReadingReads for S {
         // (4–8 ms a row of an import of a few thousand).
         let at_us = r.taken_at.timestamp_micros();
         let mut q = sql("SELECT CAST(c.key AS BIGINT), (SELECT v.excavated_m3 ")
-            .bind(site_id)
+            .bind(site_id.as_str())
             .bind(at_us)
             .bind(at_us);
         q.push(VOLUME_BEFORE)
@@ -234,7 +238,7 @@ impl<S: Sql> ReadingReads for S {
 
     async fn volumes_around(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         chambers: &[&str],
         from_us: i64,
         to_us: i64,
@@ -252,7 +256,7 @@ impl<S: Sql> ReadingReads for S {
              FROM readings r JOIN reading_volumes v ON v.reading_id = r.id
              WHERE r.id IN (SELECT (SELECT v.reading_id ",
         )
-        .bind(site_id)
+        .bind(site_id.as_str())
         .bind(from_us)
         .bind(to_us);
         let chambers = serde_json::to_string(chambers)?;
@@ -281,7 +285,7 @@ impl<S: Sql> ReadingReads for S {
 
     async fn posted_volumes(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         chambers: &[&str],
         at: &[Position],
     ) -> StoreResult<Vec<BTreeMap<String, f64>>> {
@@ -295,7 +299,7 @@ impl<S: Sql> ReadingReads for S {
                    AND v.void = 0
                  ORDER BY v.taken_at_us DESC, v.reading_id DESC LIMIT 1)
              FROM ")
-        .bind(site_id);
+        .bind(site_id.as_str());
         q.push_json_rows(Elements::Values, serde_json::to_string(&keys)?)
             .push(" k, ")
             .push_json_rows(Elements::Texts, serde_json::to_string(chambers)?)
@@ -312,12 +316,12 @@ impl<S: Sql> ReadingReads for S {
 }
 
 /// Adds `by` to the site's count of counted readings.
-async fn count<S: SqlWrite>(tx: &mut S, site_id: &str, by: i64) -> StoreResult<()> {
+async fn count<S: SqlWrite>(tx: &mut S, site_id: &SiteId, by: i64) -> StoreResult<()> {
     sql(
         "INSERT INTO reading_counts (site_id, counted) VALUES ($1, $2)
          ON CONFLICT (site_id) DO UPDATE SET counted = reading_counts.counted + $2",
     )
-    .bind(site_id)
+    .bind(site_id.as_str())
     .bind(by)
     .later(tx.conn())
     .await
@@ -378,7 +382,7 @@ async fn hold_reading<S: SqlWrite>(
             .push(" v");
         insert.later(tx.conn()).await?;
     }
-    count(tx, site.id.as_str(), 1).await
+    count(tx, &site.id, 1).await
 }
 
 /// Inserts `rows` as readings of `site` with their volumes, as JSON rows bound
@@ -532,11 +536,11 @@ impl<S: SqlWrite> ReadingWrites for S {
             #[cfg(feature = "postgres")]
             (Conn::Postgres(..), _) => insert_as_json(self, &new).await?,
         };
-        count(self, site.id.as_str(), counted as i64).await?;
+        count(self, &site.id, counted as i64).await?;
         Ok(ids)
     }
 
-    async fn void_reading(&mut self, site_id: &str, id: i64, void: &Void) -> StoreResult<bool> {
+    async fn void_reading(&mut self, site_id: &SiteId, id: i64, void: &Void) -> StoreResult<bool> {
         let voided = sql(
             "UPDATE readings SET void_at = $1, void_by = $2, void_reason = $3,
                                  void_user_id = $6, void_user_name = $7
@@ -545,7 +549,7 @@ impl<S: SqlWrite> ReadingWrites for S {
         .bind(time_text(&void.at))
         .bind(&void.by)
         .bind(&void.reason)
-        .bind(site_id)
+        .bind(site_id.as_str())
         .bind(id)
         .bind(void.user.as_ref().map(|u| u.id.as_str()))
         .bind(void.user.as_ref().map(|u| u.name.as_str()))

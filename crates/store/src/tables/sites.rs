@@ -9,22 +9,22 @@ use crate::rows::{SiteRow, select_sites, site_from_row};
 use crate::sql::{Sql, SqlWrite, sql};
 use crate::{SiteReads, SiteWrites, StoreResult};
 use caisson_domain::duty::Duty;
-use caisson_domain::site::{Revision, Site};
+use caisson_domain::site::{Revision, Site, SiteId};
 use caisson_domain::time::time_text;
 
 #[async_trait]
 impl<S: Sql> SiteReads for S {
-    async fn duty(&mut self, site_id: &str) -> StoreResult<Option<Duty>> {
+    async fn duty(&mut self, site_id: &SiteId) -> StoreResult<Option<Duty>> {
         let json: Option<String> = sql("SELECT duty FROM duties WHERE site_id = $1")
-            .bind(site_id)
+            .bind(site_id.as_str())
             .optional_scalar(self.conn())
             .await?;
         Ok(json.as_deref().map(serde_json::from_str).transpose()?)
     }
 
-    async fn site(&mut self, id: &str) -> StoreResult<Option<Site>> {
+    async fn site(&mut self, id: &SiteId) -> StoreResult<Option<Site>> {
         let row: Option<SiteRow> = sql(select_sites!("WHERE s.id = $1"))
-            .bind(id)
+            .bind(id.as_str())
             .fetch_optional(self.conn())
             .await?;
         row.map(site_from_row).transpose()
@@ -37,19 +37,19 @@ impl<S: Sql> SiteReads for S {
         rows.into_iter().map(site_from_row).collect()
     }
 
-    async fn site_exists(&mut self, id: &str) -> StoreResult<bool> {
+    async fn site_exists(&mut self, id: &SiteId) -> StoreResult<bool> {
         Ok(sql("SELECT EXISTS (SELECT 1 FROM sites WHERE id = $1)")
-            .bind(id)
+            .bind(id.as_str())
             .scalar(self.conn())
             .await?)
     }
 
-    async fn revisions(&mut self, site_id: &str) -> StoreResult<Vec<Revision>> {
+    async fn revisions(&mut self, site_id: &SiteId) -> StoreResult<Vec<Revision>> {
         let rows: Vec<(i64, String, String)> = sql(
             "SELECT revision, created_at, config FROM site_revisions WHERE site_id = $1
              ORDER BY revision",
         )
-        .bind(site_id)
+        .bind(site_id.as_str())
         .fetch_all(self.conn())
         .await?;
         rows.into_iter()
@@ -68,7 +68,7 @@ impl<S: Sql> SiteReads for S {
 impl<S: SqlWrite> SiteWrites for S {
     async fn put_duty(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         duty: &Duty,
         at: DateTime<FixedOffset>,
     ) -> StoreResult<()> {
@@ -77,7 +77,7 @@ impl<S: SqlWrite> SiteWrites for S {
              ON CONFLICT (site_id) DO UPDATE SET duty = excluded.duty,
                  updated_at = excluded.updated_at",
         )
-        .bind(site_id)
+        .bind(site_id.as_str())
         .bind(serde_json::to_string(duty)?)
         .bind(time_text(&at))
         .execute(self.conn())

@@ -1,6 +1,7 @@
 //! `webhooks`: kept after deletion, so that past deliveries still name them.
 
 use async_trait::async_trait;
+use caisson_domain::site::SiteId;
 use chrono::{DateTime, FixedOffset};
 
 use super::outbox;
@@ -14,23 +15,23 @@ use caisson_domain::webhook::Webhook;
 
 #[async_trait]
 impl<S: Sql> WebhookReads for S {
-    async fn webhooks(&mut self, site_id: &str) -> StoreResult<Vec<Webhook>> {
+    async fn webhooks(&mut self, site_id: &SiteId) -> StoreResult<Vec<Webhook>> {
         let rows: Vec<WebhookRow> = sql("SELECT id, site_id, url, kinds, created_at FROM webhooks
              WHERE site_id = $1 AND deleted_at IS NULL AND channel IS NULL
              ORDER BY created_at, id")
-        .bind(site_id)
+        .bind(site_id.as_str())
         .fetch_all(self.conn())
         .await?;
         rows.into_iter().map(webhook_from_row).collect()
     }
 
-    async fn channels(&mut self, site_id: &str) -> StoreResult<Vec<Channel>> {
+    async fn channels(&mut self, site_id: &SiteId) -> StoreResult<Vec<Channel>> {
         let rows: Vec<(String, String, String, Option<String>, String, String)> = sql(
             "SELECT id, site_id, url, kinds, created_at, channel_settings FROM webhooks
              WHERE site_id = $1 AND deleted_at IS NULL AND channel IS NOT NULL
              ORDER BY created_at, id",
         )
-        .bind(site_id)
+        .bind(site_id.as_str())
         .fetch_all(self.conn())
         .await?;
         rows.into_iter()
@@ -115,7 +116,7 @@ impl<S: SqlWrite> WebhookWrites for S {
 
     async fn delete_webhook(
         &mut self,
-        site_id: &str,
+        site_id: &SiteId,
         id: &str,
         at: DateTime<FixedOffset>,
     ) -> StoreResult<bool> {
@@ -124,7 +125,7 @@ impl<S: SqlWrite> WebhookWrites for S {
         )
         .bind(time_text(&at))
         .bind(id)
-        .bind(site_id)
+        .bind(site_id.as_str())
         .execute(self.conn())
         .await?;
         if deleted == 0 {
