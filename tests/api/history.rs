@@ -591,9 +591,13 @@ async fn a_claimed_re_fit_is_not_claimed_again_by_a_claim_made_meanwhile() {
     let now_us = chrono::Utc::now().timestamp_micros();
     let until_us = now_us + 300_000_000;
     let mut tx = store.write().await.unwrap();
-    tx.request_refit(&SITE.into(), now_us, "test")
-        .await
-        .unwrap();
+    tx.request_refit(
+        &SITE.into(),
+        now_us,
+        &caisson_watch::domain::actor::Actor::service("test"),
+    )
+    .await
+    .unwrap();
     tx.commit().await.unwrap();
     let mut first = store.write().await.unwrap();
     let claimed = first.claim_refit("first", now_us, until_us).await.unwrap();

@@ -14,6 +14,7 @@ use sha2::{Digest, Sha256};
 use subtle::ConstantTimeEq;
 use utoipa::ToSchema;
 
+use super::actor::Actor;
 use super::people::{EVERY_SITE, Roles, User, UserRef};
 use super::text::check_plain;
 use caisson_model::ValidationError;
@@ -33,16 +34,12 @@ pub enum Role {
 
 pub type TokenHash = [u8; 32];
 
-/// Who `CAISSON_WATCH_ADMIN_TOKEN`'s holder is in `recorded_by` and the audit trail:
-/// that token is never stored, so it has no id.
-pub const ADMIN_ENV: &str = "admin-env";
-
-/// Who made a request: `by` as `recorded_by` and the audit trail name them (the
-/// token's id, `ADMIN_ENV`, or `user:<name>` for a session), the person behind
-/// it if any, and their roles per site.
+/// Who made a request: `by`, who acts in its writes (the token's holder, the
+/// environment's admin token, or a session's person), the person behind it if
+/// any, and their roles per site.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Caller {
-    pub id: String,
+    pub by: Actor,
     pub user: Option<UserRef>,
     pub roles: Roles,
 }
@@ -50,13 +47,13 @@ pub struct Caller {
 impl Caller {
     /// A token's roles: `role` on its sites, or on every site.
     pub fn of_token(
-        id: String,
+        by: Actor,
         user: Option<UserRef>,
         role: Role,
         sites: Option<Vec<String>>,
     ) -> Self {
         let roles = token_roles(role, sites);
-        Self { id, user, roles }
+        Self { by, user, roles }
     }
 
     /// A token's roles no stronger than its owner's roles now: on each site the
@@ -291,16 +288,16 @@ mod tests {
     fn a_token_is_no_stronger_on_any_site_than_its_owner() {
         use Role::*;
         let owner = roles(&[("*", Viewer), ("a", Engineer)]);
-        let everywhere = Caller::of_token("t".into(), None, Admin, None).capped_by(&owner);
+        let everywhere = Caller::of_token(Actor::token("t"), None, Admin, None).capped_by(&owner);
         assert_eq!(everywhere.role_on("a"), Some(Engineer));
         assert_eq!(everywhere.role_on("b"), Some(Viewer));
         assert_eq!(everywhere.everywhere(), Some(Viewer));
         // A token of some sites stays of them, at the lesser role there.
-        let of_b = Caller::of_token("t".into(), None, Surveyor, Some(vec!["b".into()]));
+        let of_b = Caller::of_token(Actor::token("t"), None, Surveyor, Some(vec!["b".into()]));
         let of_b = of_b.capped_by(&owner);
         assert_eq!((of_b.role_on("b"), of_b.role_on("a")), (Some(Viewer), None));
         // An owner of one site only: the token reaches that site alone.
-        let capped = Caller::of_token("t".into(), None, Engineer, None)
+        let capped = Caller::of_token(Actor::token("t"), None, Engineer, None)
             .capped_by(&roles(&[("a", Surveyor)]));
         assert_eq!(capped.roles, roles(&[("a", Surveyor)]));
     }

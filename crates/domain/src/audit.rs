@@ -4,6 +4,7 @@ use chrono::{DateTime, FixedOffset};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use super::actor::Actor;
 use super::people::UserRef;
 
 /// What a write did (API.md, "Readings that can be corrected, and who did what").
@@ -85,7 +86,7 @@ pub enum Action {
     SessionsEnded,
 }
 
-/// One write: when, by whom (a token id or `"admin-env"`), what, on what (a
+/// One write: when, by whom (an [`Actor`] as it is recorded), what, on what (a
 /// reading id, a revision, a webhook or token id), and a line for people.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct AuditEntry {
@@ -103,7 +104,7 @@ pub struct AuditEntry {
 impl AuditEntry {
     pub fn new(
         at: DateTime<FixedOffset>,
-        by: &str,
+        by: &Actor,
         action: Action,
         target: impl ToString,
         detail: impl Into<String>,

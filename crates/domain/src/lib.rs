@@ -3,6 +3,7 @@
 //! nothing above it; nothing here does I/O.
 
 pub mod access;
+pub mod actor;
 pub mod alert;
 pub mod audit;
 pub mod channel;

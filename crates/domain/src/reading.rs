@@ -12,6 +12,7 @@ use chrono::{DateTime, FixedOffset, TimeDelta};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use super::actor::Actor;
 use super::people::UserRef;
 use super::prediction::Prediction;
 use super::text::check_plain;
@@ -357,7 +358,7 @@ impl Reading {
         posted: &NewReading,
         received_at: DateTime<FixedOffset>,
         site_revision: i64,
-        recorded_by: &str,
+        recorded_by: &Actor,
     ) -> Self {
         Self {
             id,

@@ -73,7 +73,7 @@ impl NewSilence {
             until: self.until,
             kinds,
             reason: reason.to_string(),
-            by: by.id.clone(),
+            by: by.by.to_string(),
             user: by.user.clone(),
             at: now,
             ended_at: None,
@@ -135,9 +135,10 @@ impl SilencedKinds {
 mod tests {
     use super::*;
     use crate::access::Role;
+    use crate::actor::Actor;
 
     fn engineer() -> Caller {
-        Caller::of_token("tok_1".into(), None, Role::Engineer, None)
+        Caller::of_token(Actor::token("tok_1"), None, Role::Engineer, None)
     }
 
     fn asked(until: DateTime<FixedOffset>) -> NewSilence {

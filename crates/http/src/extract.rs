@@ -19,6 +19,7 @@ use super::AppState;
 use super::error::AppError;
 use super::throttle::Key;
 use caisson_domain::access::{Caller, Role, token_id};
+use caisson_domain::actor::Actor;
 use caisson_domain::json;
 use caisson_domain::text::path_has_control;
 
@@ -115,9 +116,9 @@ pub struct Authorized<R: Needs> {
 }
 
 impl<R: Needs> Authorized<R> {
-    /// Who it is, as `recorded_by` and the audit trail name them.
-    pub fn by(&self) -> &str {
-        &self.caller.id
+    /// Who acts in the request's writes.
+    pub fn by(&self) -> &Actor {
+        &self.caller.by
     }
 
     pub fn caller(&self) -> &Caller {

@@ -5,9 +5,9 @@ use chrono::{DateTime, FixedOffset};
 use super::cache::Lookup;
 use super::{Service, ServiceError, ServiceResult};
 use caisson_domain::access::{
-    ADMIN_ENV, Caller, CreatedToken, Issued, NewToken, Role, TokenInfo, hash, hash_matches,
-    token_id,
+    Caller, CreatedToken, Issued, NewToken, Role, TokenInfo, hash, hash_matches, token_id,
 };
+use caisson_domain::actor::Actor;
 use caisson_domain::audit::{Action, AuditEntry};
 use caisson_domain::people::{SESSION_TOUCH, UserRef};
 use caisson_domain::site::SiteId;
@@ -46,7 +46,7 @@ impl Service {
             && hash_matches(admin, &presented)
         {
             return Ok(Some(Caller::of_token(
-                ADMIN_ENV.into(),
+                Actor::ADMIN_ENV,
                 None,
                 Role::Admin,
                 None,
@@ -54,7 +54,8 @@ impl Service {
         }
         let seen = match self.tokens.get(&presented) {
             Lookup::Hit(caller) => {
-                self.note_token_use(&caller.id);
+                // A token's holder acts by the token's id.
+                self.note_token_use(caller.by.as_str());
                 return Ok(Some(caller));
             }
             Lookup::Miss(seen) => seen,
@@ -67,7 +68,7 @@ impl Service {
             .filter(|stored| hash_matches(&stored.hash, &presented))
             .map(|stored| {
                 let caller =
-                    Caller::of_token(id.to_string(), stored.owner, stored.role, stored.sites);
+                    Caller::of_token(Actor::token(id), stored.owner, stored.role, stored.sites);
                 match &stored.owner_roles {
                     Some(roles) => caller.capped_by(roles),
                     None => caller,
@@ -141,7 +142,7 @@ impl Service {
             };
             let entry = AuditEntry::new(
                 now,
-                &by.id,
+                &by.by,
                 Action::TokenCreated,
                 &issued.id,
                 format!("{name} ({}{scope})", new.role),
@@ -175,7 +176,7 @@ impl Service {
                 let mut tx = service.store.write().await?;
                 let now = service.clock.now();
                 let revoked = tx.revoke_token(&token_id, now).await?;
-                let entry = AuditEntry::new(now, &by.id, Action::TokenRevoked, &token_id, "");
+                let entry = AuditEntry::new(now, &by.by, Action::TokenRevoked, &token_id, "");
                 tx.record_audit(None, &entry).await?;
                 tx.commit().await?;
                 Ok(revoked)

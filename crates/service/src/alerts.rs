@@ -3,6 +3,7 @@
 
 use super::{Service, ServiceError, ServiceResult, load};
 use caisson_domain::access::Caller;
+use caisson_domain::actor::Actor;
 use caisson_domain::alert::{AckRequest, Acknowledgement, Alert, AlertKind, Alerts, Transition};
 use caisson_domain::audit::{Action, AuditEntry};
 use caisson_domain::reading::checked_text;
@@ -38,11 +39,11 @@ impl Service {
     ) -> ServiceResult<Alert> {
         let ack = Acknowledgement {
             at: self.clock.now(),
-            by: by.id.clone(),
+            by: by.by.to_string(),
             comment: checked_text("comment", &input.comment)?.to_string(),
             user: by.user.clone(),
         };
-        let (service, site_id) = (self.clone(), site_id.clone());
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.by.clone());
         self.detached(async move {
             let (site, mut write) = service.begin(&site_id).await?;
             let alert = write
@@ -63,8 +64,7 @@ impl Service {
                 .await?
                 .ok_or_else(|| ServiceError::internal("an open alert could not be acknowledged"))?;
             let detail = format!("{} {}: {}", alert.level, alert.kind, ack.comment);
-            let entry =
-                AuditEntry::new(ack.at, &ack.by, Action::AlertAcknowledged, alert_id, detail);
+            let entry = AuditEntry::new(ack.at, &by, Action::AlertAcknowledged, alert_id, detail);
             tx.record_audit(Some(&site.id), &entry).await?;
             tx.commit().await?;
             tracing::info!(site = %site.id, alert = alert_id, by = %ack.by, "alert acknowledged");
@@ -82,7 +82,7 @@ impl Service {
         by: &Caller,
     ) -> ServiceResult<Silence> {
         let silence = input.set(by, self.clock.now())?;
-        let (service, site_id) = (self.clone(), site_id.clone());
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.by.clone());
         self.detached(async move {
             let (site, write) = service.begin(&site_id).await?;
             let mut tx = write.transaction().await?;
@@ -100,13 +100,8 @@ impl Service {
                 time_text(&silence.until),
                 silence.reason
             );
-            let entry = AuditEntry::new(
-                silence.at,
-                &silence.by,
-                Action::SilenceCreated,
-                &silence.id,
-                detail,
-            );
+            let entry =
+                AuditEntry::new(silence.at, &by, Action::SilenceCreated, &silence.id, detail);
             tx.record_audit(Some(&site.id), &entry).await?;
             tx.commit().await?;
             tracing::info!(site = %site.id, silence = %silence.id, "silence set");
@@ -124,9 +119,9 @@ impl Service {
 
     /// Ends a silence early; each alert of its kinds still open is sent once, as
     /// `alert.reminder`. One that has ended already: 409.
-    pub async fn end_silence(&self, site_id: &SiteId, id: &str, by: &str) -> ServiceResult<()> {
+    pub async fn end_silence(&self, site_id: &SiteId, id: &str, by: &Actor) -> ServiceResult<()> {
         let (service, site_id) = (self.clone(), site_id.clone());
-        let (id, by) = (id.to_string(), by.to_string());
+        let (id, by) = (id.to_string(), by.clone());
         self.detached(async move {
             let (site, mut write) = service.begin(&site_id).await?;
             let silence = write

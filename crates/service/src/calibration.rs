@@ -5,6 +5,7 @@ use chrono::{DateTime, FixedOffset};
 use super::compute::ModelRuns;
 use super::prediction::{Predicted, RunInputs, predict, store};
 use super::{Service, ServiceError, ServiceResult, load};
+use caisson_domain::actor::Actor;
 use caisson_domain::audit::{Action, AuditEntry};
 use caisson_domain::history::{FITTED_AT_MOST, sampled_apart_us};
 use caisson_domain::reading::{Entry, Position, ReadingRef, VolumeLedger};
@@ -152,7 +153,7 @@ async fn fit(
 }
 
 /// The audit entry of `fitted`, the revision a calibration made.
-pub(super) fn calibrated(fitted: &Site, by: &str, why: &str) -> AuditEntry {
+pub(super) fn calibrated(fitted: &Site, by: &Actor, why: &str) -> AuditEntry {
     let c = &fitted.config.coefficients;
     AuditEntry::new(
         fitted.updated_at,
@@ -170,7 +171,11 @@ impl Service {
     /// Fits the factors to the site's readings (a bounded sample of a long
     /// history), stores them as a new config revision and recomputes the
     /// prediction with them.
-    pub async fn calibrate(&self, site_id: &SiteId, by: &str) -> ServiceResult<CalibrationResult> {
+    pub async fn calibrate(
+        &self,
+        site_id: &SiteId,
+        by: &Actor,
+    ) -> ServiceResult<CalibrationResult> {
         self.calibrate_for(site_id, by, "asked for", None).await
     }
 
@@ -182,7 +187,7 @@ impl Service {
     pub(super) async fn calibrate_for(
         &self,
         site_id: &SiteId,
-        by: &str,
+        by: &Actor,
         why: &'static str,
         refit: Option<String>,
     ) -> ServiceResult<CalibrationResult> {
@@ -193,7 +198,7 @@ impl Service {
             (site, history)
         };
         let fitted = fit(&self.model_runs, &site, history, self.clock.now()).await?;
-        let (service, site_id, by) = (self.clone(), site_id.clone(), by.to_string());
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.clone());
         self.detached(async move {
             let (now, mut write) = service.begin(&site_id).await?;
             if now.revision != site.revision {

@@ -7,6 +7,7 @@ use chrono::FixedOffset;
 
 use super::webhooks::Receiver;
 use super::{Service, ServiceError, ServiceResult, load};
+use caisson_domain::actor::Actor;
 use caisson_domain::audit::{Action, AuditEntry};
 use caisson_domain::channel::{Channel, NewChannel};
 use caisson_domain::daily::{DailyMail, report_due};
@@ -24,11 +25,11 @@ impl Service {
         &self,
         site_id: &SiteId,
         input: NewChannel,
-        by: &str,
+        by: &Actor,
     ) -> ServiceResult<Channel> {
         input.validate(self.webhook_policy.allow_private)?;
         let seal_key = self.webhook_policy.seal_key.clone();
-        let (service, site_id, by) = (self.clone(), site_id.clone(), by.to_string());
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.clone());
         let channel = self
             .detached(async move {
                 let mut tx = service.store.write().await?;
@@ -65,9 +66,9 @@ impl Service {
 
     /// Replaces who is on duty at the site: from now on events go to the people
     /// of the shift in force.
-    pub async fn put_duty(&self, site_id: &SiteId, duty: Duty, by: &str) -> ServiceResult<Duty> {
+    pub async fn put_duty(&self, site_id: &SiteId, duty: Duty, by: &Actor) -> ServiceResult<Duty> {
         duty.validate()?;
-        let (service, site_id, by) = (self.clone(), site_id.clone(), by.to_string());
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.clone());
         self.detached(async move {
             let mut tx = service.store.write().await?;
             let site = load(&mut *tx, &site_id).await?;
@@ -91,7 +92,12 @@ impl Service {
     }
 
     /// Deletes a channel; what was still to be delivered to it is cancelled.
-    pub async fn delete_channel(&self, site_id: &SiteId, id: &str, by: &str) -> ServiceResult<()> {
+    pub async fn delete_channel(
+        &self,
+        site_id: &SiteId,
+        id: &str,
+        by: &Actor,
+    ) -> ServiceResult<()> {
         self.delete_receiver(site_id, id, by, Receiver::Channel)
             .await
     }

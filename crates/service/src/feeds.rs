@@ -12,6 +12,7 @@ use chrono::{DateTime, FixedOffset};
 use tokio_util::sync::CancellationToken;
 
 use super::{Service, ServiceError, ServiceResult, load};
+use caisson_domain::actor::Actor;
 use caisson_domain::feed::{FeedSource, PAYLOAD_KEPT, Rejected};
 use caisson_domain::import::{from_csv, from_toa5};
 use caisson_domain::reading::ImportRow;
@@ -24,7 +25,7 @@ const SETTLED: Duration = Duration::from_secs(2);
 /// How often the folder is looked at.
 const SCAN: Duration = Duration::from_millis(500);
 /// Who the audit trail says imported a dropped file.
-const BY_FILE: &str = "feed:file";
+const BY_FILE: &Actor = &Actor::service("feed:file");
 const PART: &str = "part";
 
 /// What the feeds did, for `/metrics` and `/health`.

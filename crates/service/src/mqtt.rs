@@ -20,6 +20,7 @@ use tokio_rustls::rustls::ClientConfig;
 use tokio_util::sync::CancellationToken;
 
 use super::{Service, ServiceError, ServiceResult, feeds};
+use caisson_domain::actor::Actor;
 use caisson_domain::feed::FeedSource;
 use caisson_domain::json::{self, JsonError};
 use caisson_domain::reading::{ImportRow, NewReading};
@@ -27,7 +28,7 @@ use caisson_domain::site::SiteId;
 use caisson_domain::time::time_text;
 
 /// Who the audit trail says recorded a reading of the feed.
-const BY_MQTT: &str = "feed:mqtt";
+const BY_MQTT: &Actor = &Actor::service("feed:mqtt");
 /// The waits before reconnecting, and before retrying a message the database
 /// did not take: doubled from the first to the last.
 const BACKOFF: (Duration, Duration) = (Duration::from_millis(250), Duration::from_secs(10));

@@ -22,6 +22,7 @@ use openidconnect::{
 use tokio_util::sync::CancellationToken;
 
 use super::{Service, ServiceError};
+use caisson_domain::actor::Actor;
 use caisson_domain::audit::{Action, AuditEntry};
 use caisson_domain::people::{NewSession, OidcLink, Roles, SignedOn, User, roles_of_claim};
 use caisson_domain::time::SharedClock;
@@ -36,7 +37,7 @@ const PROVIDER_TIMEOUT: Duration = Duration::from_secs(10);
 /// Discovery retried after a failure, waiting twice as long each time up to this.
 const DISCOVERY_BACKOFF_MOST: Duration = Duration::from_secs(60);
 /// Who a user made on their first sign-on is made by, in the audit trail.
-const SIGN_ON_BY: &str = "oidc";
+const SIGN_ON_BY: &Actor = &Actor::service("oidc");
 
 /// `--oidc-*`, as the service needs them.
 #[derive(Debug, Clone)]

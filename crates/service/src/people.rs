@@ -6,6 +6,7 @@ use chrono::{DateTime, FixedOffset};
 
 use super::{Service, ServiceError, ServiceResult};
 use caisson_domain::access::{Caller, hash};
+use caisson_domain::actor::Actor;
 use caisson_domain::audit::{Action, AuditEntry};
 use caisson_domain::people::{
     EVERY_SITE, NewSession, NewUser, OidcLink, Passwords, Roles, SESSION_IDLE, SESSION_MAX,
@@ -15,11 +16,6 @@ use caisson_domain::people::{
 use caisson_domain::site::SiteId;
 use caisson_model::ValidationError;
 use caisson_store::Writes;
-
-/// Who a session's requests are by in `recorded_by` and the audit trail.
-pub fn session_by(user: &User) -> String {
-    format!("user:{}", user.name)
-}
 
 /// A caller signed in with a session, and the CSRF token its writes must carry.
 pub struct SessionCaller {
@@ -136,7 +132,7 @@ impl Service {
             let detail = format!("{} {roles}", created.name);
             let entry = AuditEntry::new(
                 created.created_at,
-                &by.id,
+                &by.by,
                 Action::UserCreated,
                 &created.id,
                 detail,
@@ -211,7 +207,7 @@ impl Service {
             tx.update_user(&user, password_hash.as_deref()).await?;
             let entry = AuditEntry::new(
                 service.clock.now(),
-                &by.id,
+                &by.by,
                 Action::UserChanged,
                 &user.id,
                 changed.join(" "),
@@ -233,7 +229,7 @@ impl Service {
                 let mut tx = service.store.write().await?;
                 let now = service.clock.now();
                 let removed = tx.delete_user(&user_id, now).await?;
-                let entry = AuditEntry::new(now, &by.id, Action::UserRemoved, &user_id, "");
+                let entry = AuditEntry::new(now, &by.by, Action::UserRemoved, &user_id, "");
                 tx.record_audit(None, &entry).await?;
                 tx.commit().await?;
                 Ok(removed)
@@ -259,7 +255,7 @@ impl Service {
             let ended = tx.delete_sessions_of(&user_id).await?;
             let entry = AuditEntry::new(
                 service.clock.now(),
-                &by.id,
+                &by.by,
                 Action::SessionsEnded,
                 &user_id,
                 format!("{ended} sessions"),
@@ -335,7 +331,7 @@ impl Service {
         let user = session.user;
         Ok(Some(SessionCaller {
             caller: Caller {
-                id: session_by(&user),
+                by: Actor::session(&user),
                 user: Some(user.as_ref()),
                 roles: user.roles.clone(),
             },

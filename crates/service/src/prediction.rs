@@ -9,6 +9,7 @@ use super::cache::{Lookup, Polled};
 use super::compute::ModelRuns;
 use super::forecast::{RecordUpTo, score_shifts};
 use super::{Service, ServiceError, ServiceResult, load};
+use caisson_domain::actor::Actor;
 use caisson_domain::alert::{
     AlertKind, Dug, Latest, Level, Lookback, Surveyed, Transition, after_prediction, remind_after,
     stuck_window_us,
@@ -553,9 +554,9 @@ impl Service {
         &self,
         site_id: &SiteId,
         plan: Plan,
-        by: &str,
+        by: &Actor,
     ) -> ServiceResult<Prediction> {
-        let (service, site_id, by) = (self.clone(), site_id.clone(), by.to_string());
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.clone());
         self.detached(async move {
             let (site, mut write) = service.begin(&site_id).await?;
             validate_plan(&site.config, &plan)?;

@@ -8,6 +8,7 @@ use super::alerts::silenced_for;
 use super::prediction::{RunInputs, model_input, stored};
 use super::{Service, ServiceError, ServiceResult, load};
 use caisson_domain::access::Caller;
+use caisson_domain::actor::Actor;
 use caisson_domain::alert::{Change, Transition};
 use caisson_domain::audit::{Action, AuditEntry};
 use caisson_domain::people::UserRef;
@@ -47,10 +48,10 @@ impl Service {
         &self,
         site_id: &SiteId,
         input: NewReading,
-        by: &str,
+        by: &Actor,
     ) -> ServiceResult<(Recorded, bool)> {
         input.check_texts()?;
-        let (service, site_id, by) = (self.clone(), site_id.clone(), by.to_string());
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.clone());
         self.detached(async move {
             let (site, mut write) = match service.begin_reading(&site_id, &input).await? {
                 Begin::Replay(recorded) => return Ok((recorded, false)),
@@ -84,7 +85,8 @@ impl Service {
                     .await?;
             }
             let prediction = predicted.store(&mut *tx, Some(reading.id)).await?;
-            tx.record_audit(Some(&site.id), &recorded(&reading)).await?;
+            tx.record_audit(Some(&site.id), &recorded(&reading, &by))
+                .await?;
             tx.commit().await?;
             tracing::info!(site = %site.id, reading = reading.id, ks = prediction.current.ks,
                 "reading stored");
@@ -170,11 +172,11 @@ impl Service {
     ) -> ServiceResult<Voided> {
         let void = Void {
             at: self.clock.now(),
-            by: by.id.clone(),
+            by: by.by.to_string(),
             reason: input.checked_reason()?.to_string(),
             user: by.user.clone(),
         };
-        let (service, site_id) = (self.clone(), site_id.clone());
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.by.clone());
         self.detached(async move {
             let (site, mut write) = service.begin(&site_id).await?;
             let mut reading = write
@@ -215,7 +217,8 @@ impl Service {
                     None
                 }
             };
-            tx.record_audit(Some(&site.id), &voided(id, &void)).await?;
+            tx.record_audit(Some(&site.id), &voided(id, &void, &by))
+                .await?;
             tx.commit().await?;
             tracing::info!(site = %site.id, reading = id, reason = %void.reason, "reading voided");
             reading.void = Some(void);
@@ -239,13 +242,13 @@ impl Service {
         &self,
         site_id: &SiteId,
         rows: Vec<ImportRow>,
-        by: &str,
+        by: &Actor,
         user: Option<&UserRef>,
     ) -> ServiceResult<Imported> {
         for row in &rows {
             row.check_texts()?;
         }
-        let (service, site_id, by) = (self.clone(), site_id.clone(), by.to_string());
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.clone());
         let user = user.cloned();
         self.detached(async move {
             let (site, mut write) = service.begin(&site_id).await?;
@@ -274,13 +277,14 @@ impl Service {
                 .map(|(row, void)| (&row.reading, void.as_ref()))
                 .collect();
             let ids = tx.insert_readings(&site, &rows_in, now, &by).await?;
+            let by = &by;
             let audit: Vec<AuditEntry> = batch
                 .iter()
                 .zip(&ids)
                 .flat_map(|((row, void), &id)| {
-                    let reading = Reading::stored(id, &row.reading, now, site.revision, &by);
-                    std::iter::once(recorded(&reading))
-                        .chain(void.iter().map(move |v| voided(id, v)))
+                    let reading = Reading::stored(id, &row.reading, now, site.revision, by);
+                    std::iter::once(recorded(&reading, by))
+                        .chain(void.iter().map(move |v| voided(id, v, by)))
                 })
                 .collect();
             tx.record_audits(Some(&site.id), &audit).await?;
@@ -396,11 +400,11 @@ async fn refit_due(conn: &mut dyn Reads, site: &Site) -> ServiceResult<bool> {
     Ok(count >= MIN_READINGS as i64 && count % i64::from(every) == 0)
 }
 
-/// The audit entry of a reading just stored.
-fn recorded(reading: &Reading) -> AuditEntry {
+/// The audit entry of a reading just stored by `by`.
+fn recorded(reading: &Reading, by: &Actor) -> AuditEntry {
     AuditEntry::new(
         reading.received_at,
-        &reading.recorded_by,
+        by,
         Action::ReadingRecorded,
         reading.id,
         format!(
@@ -411,8 +415,8 @@ fn recorded(reading: &Reading) -> AuditEntry {
     )
 }
 
-fn voided(id: i64, void: &Void) -> AuditEntry {
-    AuditEntry::new(void.at, &void.by, Action::ReadingVoided, id, &void.reason)
+fn voided(id: i64, void: &Void, by: &Actor) -> AuditEntry {
+    AuditEntry::new(void.at, by, Action::ReadingVoided, id, &void.reason)
 }
 
 /// A refusal of an import row's reading, with the cell at fault named.
@@ -436,7 +440,7 @@ async fn checked_rows<'r>(
     site: &Site,
     rows: &'r [ImportRow],
     now: DateTime<FixedOffset>,
-    (by, user): (&str, &Option<UserRef>),
+    (by, user): (&Actor, &Option<UserRef>),
 ) -> ServiceResult<Vec<(&'r ImportRow, Option<Void>)>> {
     let client_ids: Vec<&str> = rows
         .iter()

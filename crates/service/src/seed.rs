@@ -13,6 +13,7 @@ use serde::Deserialize;
 use super::prediction::{RunInputs, store};
 use super::{Service, access, people, readings, sites};
 use caisson_domain::access::Role;
+use caisson_domain::actor::Actor;
 use caisson_domain::people::{EVERY_SITE, Roles, User};
 use caisson_domain::reading::{ChamberVolume, NewReading};
 use caisson_domain::site::SiteId;
@@ -45,7 +46,7 @@ struct Case {
 }
 
 /// Who the demo site and its readings are by, in `recorded_by` and the audit trail.
-const SEEDER: &str = "seed";
+const SEEDER: &Actor = &Actor::service("seed");
 /// The name of the admin user the first start makes.
 const FIRST_ADMIN: &str = "admin";
 

@@ -5,6 +5,7 @@ use chrono::{DateTime, FixedOffset};
 use super::prediction::{RunInputs, store};
 use super::{Service, ServiceError, ServiceResult, load};
 use caisson_domain::access::Caller;
+use caisson_domain::actor::Actor;
 use caisson_domain::audit::{Action, AuditEntry};
 use caisson_domain::site::{Revision, Site, SiteId, check_id, check_texts, slug};
 use caisson_model::SiteConfig;
@@ -18,7 +19,7 @@ pub(super) async fn insert(
     id: Option<&str>,
     config: SiteConfig,
     now: DateTime<FixedOffset>,
-    by: &str,
+    by: &Actor,
 ) -> ServiceResult<Site> {
     validate_site(&config)?;
     check_texts(&config)?;
@@ -58,7 +59,7 @@ impl Service {
         &self,
         id: Option<&str>,
         config: SiteConfig,
-        by: &str,
+        by: &Actor,
     ) -> ServiceResult<Site> {
         // Two creations of one id take turns, so the second finds the first (on a
         // backend whose writers run at once): 409, not a failed insert.
@@ -100,12 +101,12 @@ impl Service {
         &self,
         id: &SiteId,
         config: SiteConfig,
-        by: &str,
+        by: &Actor,
         expected_revision: Option<i64>,
     ) -> ServiceResult<Site> {
         validate_site(&config)?;
         check_texts(&config)?;
-        let (service, id, by) = (self.clone(), id.clone(), by.to_string());
+        let (service, id, by) = (self.clone(), id.clone(), by.clone());
         let updated = self
             .detached(async move {
                 let (site, mut write) = service.begin(&id).await?;

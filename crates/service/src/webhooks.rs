@@ -1,6 +1,7 @@
 //! Alert webhooks per site, and what was delivered to them.
 
 use super::{Service, ServiceError, ServiceResult, load};
+use caisson_domain::actor::Actor;
 use caisson_domain::audit::{Action, AuditEntry};
 use caisson_domain::secret::SigningSecret;
 use caisson_domain::site::SiteId;
@@ -23,12 +24,12 @@ impl Service {
         &self,
         site_id: &SiteId,
         input: NewWebhook,
-        by: &str,
+        by: &Actor,
     ) -> ServiceResult<CreatedWebhook> {
         input.validate(self.webhook_policy.allow_private)?;
         let secret = input.secret.clone().unwrap_or_else(SigningSecret::generate);
         let stored = secret.stored(self.webhook_policy.seal_key.as_ref());
-        let (service, site_id, by) = (self.clone(), site_id.clone(), by.to_string());
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.clone());
         self.detached(async move {
             let mut tx = service.store.write().await?;
             let site = load(&mut *tx, &site_id).await?;
@@ -60,7 +61,12 @@ impl Service {
     }
 
     /// Deletes a webhook; what was still to be delivered to it is cancelled.
-    pub async fn delete_webhook(&self, site_id: &SiteId, id: &str, by: &str) -> ServiceResult<()> {
+    pub async fn delete_webhook(
+        &self,
+        site_id: &SiteId,
+        id: &str,
+        by: &Actor,
+    ) -> ServiceResult<()> {
         self.delete_receiver(site_id, id, by, Receiver::Webhook)
             .await
     }
@@ -71,15 +77,11 @@ impl Service {
         &self,
         site_id: &SiteId,
         id: &str,
-        by: &str,
+        by: &Actor,
         receiver: Receiver,
     ) -> ServiceResult<()> {
-        let (service, site_id, id, by) = (
-            self.clone(),
-            site_id.clone(),
-            id.to_string(),
-            by.to_string(),
-        );
+        let (service, site_id, id, by) =
+            (self.clone(), site_id.clone(), id.to_string(), by.clone());
         let (what, action) = match receiver {
             Receiver::Webhook => ("webhook", Action::WebhookDeleted),
             Receiver::Channel => ("channel", Action::ChannelDeleted),

@@ -3,6 +3,7 @@
 
 use super::*;
 use async_trait::async_trait;
+use caisson_domain::actor::Actor;
 use caisson_domain::alert::{Acknowledgement, Alert, AlertKind, Level, Transition};
 use caisson_domain::channel::Channel;
 use caisson_domain::daily::DailyMail;
@@ -106,7 +107,7 @@ pub trait SilenceWrites: Send {
         site_id: &SiteId,
         id: &str,
         at: DateTime<FixedOffset>,
-        by: &str,
+        by: &Actor,
     ) -> StoreResult<bool>;
     /// Claims the end of a silence that has ended by `at` and was not sent yet;
     /// answers the silence (`None`: not claimed, another did it or it has not

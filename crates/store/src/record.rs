@@ -4,6 +4,7 @@
 
 use super::*;
 use async_trait::async_trait;
+use caisson_domain::actor::Actor;
 use caisson_domain::duty::Duty;
 use caisson_domain::feed::Rejected;
 use caisson_domain::forecast::{Issued, Observed, ScoredShift};
@@ -121,7 +122,7 @@ pub trait ReadingWrites: Send {
         site: &Site,
         r: &NewReading,
         received_at: DateTime<FixedOffset>,
-        recorded_by: &str,
+        recorded_by: &Actor,
         derived: &(dyn Fn(i64) -> Option<Derived> + Sync),
     ) -> StoreResult<Reading>;
     /// Stores a batch of readings (already checked), each void when it has a
@@ -131,7 +132,7 @@ pub trait ReadingWrites: Send {
         site: &Site,
         rows: &[(&NewReading, Option<&Void>)],
         received_at: DateTime<FixedOffset>,
-        recorded_by: &str,
+        recorded_by: &Actor,
     ) -> StoreResult<Vec<i64>>;
     /// Voids a reading not void yet; `false` when there is none such.
     async fn void_reading(&mut self, site_id: &SiteId, id: i64, void: &Void) -> StoreResult<bool>;
@@ -308,7 +309,8 @@ pub trait HistoryWrites: Send {
     /// them was stored late or voided, which changes the volumes they hold).
     async fn underive_after(&mut self, site_id: &SiteId, at: &Position) -> StoreResult<()>;
     /// The site's automatic re-fit is due (once, however often asked before it runs).
-    async fn request_refit(&mut self, site_id: &SiteId, due_us: i64, by: &str) -> StoreResult<()>;
+    async fn request_refit(&mut self, site_id: &SiteId, due_us: i64, by: &Actor)
+    -> StoreResult<()>;
     /// Claims for `claimant` until `until_us` the re-fit due first that no live
     /// claim holds at `now_us`: its site and who asked for it.
     async fn claim_refit(
@@ -316,7 +318,7 @@ pub trait HistoryWrites: Send {
         claimant: &str,
         now_us: i64,
         until_us: i64,
-    ) -> StoreResult<Option<(SiteId, String)>>;
+    ) -> StoreResult<Option<(SiteId, Actor)>>;
     /// The re-fit `claimant` holds is done (`done`) or given back to be tried again.
     async fn end_refit(&mut self, site_id: &SiteId, claimant: &str, done: bool) -> StoreResult<()>;
 }

@@ -23,6 +23,7 @@ pub(super) struct NewRows<'a> {
     pub rows: &'a [(&'a NewReading, Option<&'a Void>)],
     /// As stored: its time text.
     pub received_at: String,
+    /// As stored: the actor's text.
     pub recorded_by: &'a str,
 }
 

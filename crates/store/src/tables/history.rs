@@ -9,6 +9,7 @@ use super::readings::whole_readings;
 use crate::rows::{ReadingRow, order_key, readings_of};
 use crate::sql::{Dialect, Elements, Query, Sql, SqlWrite, sql};
 use crate::{HistoryReads, HistoryWrites, StoreResult, Survey};
+use caisson_domain::actor::Actor;
 use caisson_domain::history::{Derived, Span};
 use caisson_domain::reading::{Position, Reading};
 
@@ -297,14 +298,19 @@ impl<S: SqlWrite> HistoryWrites for S {
         Ok(())
     }
 
-    async fn request_refit(&mut self, site_id: &SiteId, due_us: i64, by: &str) -> StoreResult<()> {
+    async fn request_refit(
+        &mut self,
+        site_id: &SiteId,
+        due_us: i64,
+        by: &Actor,
+    ) -> StoreResult<()> {
         sql(
             "INSERT INTO refits (site_id, due_us, requested_by) VALUES ($1, $2, $3)
              ON CONFLICT (site_id) DO NOTHING",
         )
         .bind(site_id.as_str())
         .bind(due_us)
-        .bind(by)
+        .bind(by.as_str())
         .later(self.conn())
         .await?;
         self.effects().jobs = true;
@@ -316,7 +322,7 @@ impl<S: SqlWrite> HistoryWrites for S {
         claimant: &str,
         now_us: i64,
         until_us: i64,
-    ) -> StoreResult<Option<(SiteId, String)>> {
+    ) -> StoreResult<Option<(SiteId, Actor)>> {
         // The condition is checked again on the row itself, so of two processes
         // that picked the same re-fit, one claims it.
         let claimed: Option<(String, String)> =
@@ -331,7 +337,7 @@ impl<S: SqlWrite> HistoryWrites for S {
             .bind(until_us)
             .fetch_optional(self.conn())
             .await?;
-        Ok(claimed.map(|(site, by)| (site.into(), by)))
+        Ok(claimed.map(|(site, by)| (site.into(), Actor::recorded(by))))
     }
 
     async fn end_refit(&mut self, site_id: &SiteId, claimant: &str, done: bool) -> StoreResult<()> {

@@ -11,6 +11,7 @@ use crate::sql::{Conn, Dialect, Elements, Query, Sql, SqlWrite, sql};
 use crate::sqlite;
 use crate::{HistoryWrites, ReadingReads, ReadingWrites, StoreError, StoreResult};
 use async_trait::async_trait;
+use caisson_domain::actor::Actor;
 use caisson_domain::history::Derived;
 use caisson_domain::reading::{
     NewReading, Position, Reading, ReadingsPage, StoredVolume, Void, VolumeNeighbours,
@@ -336,7 +337,7 @@ async fn hold_reading<S: SqlWrite>(
     r: &NewReading,
     id: i64,
     received_at: DateTime<FixedOffset>,
-    recorded_by: &str,
+    recorded_by: &Actor,
     derived: Option<Derived>,
 ) -> StoreResult<()> {
     let at_us = r.taken_at.timestamp_micros();
@@ -357,7 +358,7 @@ async fn hold_reading<S: SqlWrite>(
     .bind(r.tilt_ns_deg)
     .bind(r.tilt_ew_deg)
     .bind(r.note.as_deref())
-    .bind(recorded_by)
+    .bind(recorded_by.as_str())
     .bind(i64::from(derived.is_some()))
     .bind(derived.and_then(|d| d.ks))
     .bind(derived.map(|d| d.excavated_total_m3))
@@ -472,7 +473,7 @@ impl<S: SqlWrite> ReadingWrites for S {
         site: &Site,
         r: &NewReading,
         received_at: DateTime<FixedOffset>,
-        recorded_by: &str,
+        recorded_by: &Actor,
         derived: &(dyn Fn(i64) -> Option<Derived> + Sync),
     ) -> StoreResult<Reading> {
         let reserved = sql(NEXT_READING_ID).ahead::<(i64,)>(self.conn()).await?;
@@ -511,14 +512,14 @@ impl<S: SqlWrite> ReadingWrites for S {
         site: &Site,
         rows: &[(&NewReading, Option<&Void>)],
         received_at: DateTime<FixedOffset>,
-        recorded_by: &str,
+        recorded_by: &Actor,
     ) -> StoreResult<Vec<i64>> {
         let counted = rows.iter().filter(|(_, void)| void.is_none()).count();
         let new = NewRows {
             site,
             rows,
             received_at: time_text(&received_at),
-            recorded_by,
+            recorded_by: recorded_by.as_str(),
         };
         let ids = match (self.conn(), rows.len()) {
             #[cfg(feature = "sqlite")]

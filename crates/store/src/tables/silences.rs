@@ -8,6 +8,7 @@ use chrono::{DateTime, FixedOffset};
 use crate::rows::{SilenceRow, select_silences};
 use crate::sql::{Conn, Sql, SqlWrite, sql};
 use crate::{SilenceReads, SilenceWrites, StoreResult};
+use caisson_domain::actor::Actor;
 use caisson_domain::silence::Silence;
 use caisson_domain::time::time_text;
 
@@ -99,14 +100,14 @@ impl<S: SqlWrite> SilenceWrites for S {
         site_id: &SiteId,
         id: &str,
         at: DateTime<FixedOffset>,
-        by: &str,
+        by: &Actor,
     ) -> StoreResult<bool> {
         let ended = sql(
             "UPDATE silences SET ended_at = $1, ended_by = $2, ends_us = $3
              WHERE site_id = $4 AND id = $5 AND ends_us > $6",
         )
         .bind(time_text(&at))
-        .bind(by)
+        .bind(by.as_str())
         .bind(at.timestamp_micros())
         .bind(site_id.as_str())
         .bind(id)
