@@ -23,6 +23,7 @@ use openidconnect::{
 use tokio_util::sync::CancellationToken;
 
 use super::{Service, ServiceError};
+use caisson_domain::actor::Actor;
 use caisson_domain::audit::{Action, AuditEntry};
 use caisson_domain::people::{NewSession, OidcLink, Roles, SignedOn, User, roles_of_claim};
 use caisson_domain::time::SharedClock;
@@ -42,7 +43,7 @@ const DISCOVERY_RETRIES: ExponentialBuilder = ExponentialBuilder::new()
     .with_max_delay(DISCOVERY_BACKOFF_MOST)
     .without_max_times();
 /// Who a user made on their first sign-on is made by, in the audit trail.
-const SIGN_ON_BY: &str = "oidc";
+const SIGN_ON_BY: &Actor = &Actor::service("oidc");
 
 /// `--oidc-*`, as the service needs them.
 #[derive(Debug, Clone)]

@@ -9,6 +9,7 @@ use super::cache::{Lookup, Polled};
 use super::compute::ModelRuns;
 use super::forecast::{RecordUpTo, score_shifts};
 use super::{Service, ServiceError, ServiceResult, load};
+use caisson_domain::actor::Actor;
 use caisson_domain::alert::{
     AlertKind, Dug, Latest, Level, Lookback, Surveyed, Transition, after_prediction, remind_after,
     stuck_window_us,
@@ -520,7 +521,7 @@ pub(super) async fn store(
 /// The stored prediction, read back.
 pub(super) async fn stored(
     conn: &mut dyn Reads,
-    site_id: &str,
+    site_id: &SiteId,
 ) -> ServiceResult<Option<Prediction>> {
     match conn.prediction_json(site_id).await? {
         Some(json) => Ok(Some(serde_json::from_str(&json)?)),
@@ -533,7 +534,7 @@ impl Service {
     /// tag: polling computes nothing, and after the first poll of a change reads
     /// nothing either.
     pub async fn prediction_json(&self, site_id: &SiteId) -> ServiceResult<Polled> {
-        let seen = match self.predictions.get(site_id.as_str()) {
+        let seen = match self.predictions.get(site_id) {
             Lookup::Hit(body) => return Ok(body),
             Lookup::Miss(seen) => seen,
         };
@@ -543,7 +544,7 @@ impl Service {
             ServiceError::not_found(format!("prediction for {:?} (no reading yet)", site.id))
         })?);
         let polled = Polled::new(body);
-        self.predictions.fill(site.id.into(), polled.clone(), seen);
+        self.predictions.fill(site.id, polled.clone(), seen);
         Ok(polled)
     }
 
@@ -553,9 +554,9 @@ impl Service {
         &self,
         site_id: &SiteId,
         plan: Plan,
-        by: &str,
+        by: &Actor,
     ) -> ServiceResult<Prediction> {
-        let (service, site_id, by) = (self.clone(), site_id.to_string(), by.to_string());
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.clone());
         self.detached(async move {
             let (site, mut write) = service.begin(&site_id).await?;
             validate_plan(&site.config, &plan)?;

@@ -8,6 +8,7 @@ use super::alerts::silenced_for;
 use super::prediction::{RunInputs, model_input, stored};
 use super::{Service, ServiceError, ServiceResult, load};
 use caisson_domain::access::Caller;
+use caisson_domain::actor::Actor;
 use caisson_domain::alert::{Change, Transition};
 use caisson_domain::audit::{Action, AuditEntry};
 use caisson_domain::people::UserRef;
@@ -47,10 +48,10 @@ impl Service {
         &self,
         site_id: &SiteId,
         input: NewReading,
-        by: &str,
+        by: &Actor,
     ) -> ServiceResult<(Recorded, bool)> {
         input.check_texts()?;
-        let (service, site_id, by) = (self.clone(), site_id.to_string(), by.to_string());
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.clone());
         self.detached(async move {
             let (site, mut write) = match service.begin_reading(&site_id, &input).await? {
                 Begin::Replay(recorded) => return Ok((recorded, false)),
@@ -84,7 +85,8 @@ impl Service {
                     .await?;
             }
             let prediction = predicted.store(&mut *tx, Some(reading.id)).await?;
-            tx.record_audit(Some(&site.id), &recorded(&reading)).await?;
+            tx.record_audit(Some(&site.id), &recorded(&reading, &by))
+                .await?;
             tx.commit().await?;
             tracing::info!(site = %site.id, reading = reading.id, ks = prediction.current.ks,
                 "reading stored");
@@ -101,7 +103,7 @@ impl Service {
 
     /// Begins the write of `input`, unless its `client_id` is stored already: a
     /// retry of a post whose answer was lost.
-    async fn begin_reading(&self, site_id: &str, input: &NewReading) -> ServiceResult<Begin> {
+    async fn begin_reading(&self, site_id: &SiteId, input: &NewReading) -> ServiceResult<Begin> {
         let (site, mut write) = self.begin_post(site_id, input).await?;
         let Some(client_id) = input.client_id.as_deref() else {
             return Ok(Begin::Proceed(site, write));
@@ -130,7 +132,7 @@ impl Service {
     /// the site was last seen, and again once it is loaded if it has changed.
     async fn begin_post(
         &self,
-        site_id: &str,
+        site_id: &SiteId,
         input: &NewReading,
     ) -> ServiceResult<(Site, SiteWrite)> {
         let mut unloaded = self
@@ -152,7 +154,7 @@ impl Service {
         if seen.as_ref() != Some(&site) {
             read_ahead(write.reads(), &site, input, false, self.clock.now()).await?;
             if let Ok(mut seen) = self.sites_seen.lock() {
-                seen.insert(site_id.to_string(), site.clone());
+                seen.insert(site_id.clone(), site.clone());
             }
         }
         Ok((site, write))
@@ -170,11 +172,11 @@ impl Service {
     ) -> ServiceResult<Voided> {
         let void = Void {
             at: self.clock.now(),
-            by: by.id.clone(),
+            by: by.by.to_string(),
             reason: input.checked_reason()?.to_string(),
             user: by.user.clone(),
         };
-        let (service, site_id) = (self.clone(), site_id.to_string());
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.by.clone());
         self.detached(async move {
             let (site, mut write) = service.begin(&site_id).await?;
             let mut reading = write
@@ -215,7 +217,8 @@ impl Service {
                     None
                 }
             };
-            tx.record_audit(Some(&site.id), &voided(id, &void)).await?;
+            tx.record_audit(Some(&site.id), &voided(id, &void, &by))
+                .await?;
             tx.commit().await?;
             tracing::info!(site = %site.id, reading = id, reason = %void.reason, "reading voided");
             reading.void = Some(void);
@@ -239,13 +242,13 @@ impl Service {
         &self,
         site_id: &SiteId,
         rows: Vec<ImportRow>,
-        by: &str,
+        by: &Actor,
         user: Option<&UserRef>,
     ) -> ServiceResult<Imported> {
         for row in &rows {
             row.check_texts()?;
         }
-        let (service, site_id, by) = (self.clone(), site_id.clone(), by.to_string());
+        let (service, site_id, by) = (self.clone(), site_id.clone(), by.clone());
         let user = user.cloned();
         self.detached(async move {
             let (site, mut write) = service.begin(&site_id).await?;
@@ -274,13 +277,14 @@ impl Service {
                 .map(|(row, void)| (&row.reading, void.as_ref()))
                 .collect();
             let ids = tx.insert_readings(&site, &rows_in, now, &by).await?;
+            let by = &by;
             let audit: Vec<AuditEntry> = batch
                 .iter()
                 .zip(&ids)
                 .flat_map(|((row, void), &id)| {
-                    let reading = Reading::stored(id, &row.reading, now, site.revision, &by);
-                    std::iter::once(recorded(&reading))
-                        .chain(void.iter().map(move |v| voided(id, v)))
+                    let reading = Reading::stored(id, &row.reading, now, site.revision, by);
+                    std::iter::once(recorded(&reading, by))
+                        .chain(void.iter().map(move |v| voided(id, v, by)))
                 })
                 .collect();
             tx.record_audits(Some(&site.id), &audit).await?;
@@ -396,11 +400,11 @@ async fn refit_due(conn: &mut dyn Reads, site: &Site) -> ServiceResult<bool> {
     Ok(count >= MIN_READINGS as i64 && count % i64::from(every) == 0)
 }
 
-/// The audit entry of a reading just stored.
-fn recorded(reading: &Reading) -> AuditEntry {
+/// The audit entry of a reading just stored by `by`.
+fn recorded(reading: &Reading, by: &Actor) -> AuditEntry {
     AuditEntry::new(
         reading.received_at,
-        &reading.recorded_by,
+        by,
         Action::ReadingRecorded,
         reading.id,
         format!(
@@ -411,8 +415,8 @@ fn recorded(reading: &Reading) -> AuditEntry {
     )
 }
 
-fn voided(id: i64, void: &Void) -> AuditEntry {
-    AuditEntry::new(void.at, &void.by, Action::ReadingVoided, id, &void.reason)
+fn voided(id: i64, void: &Void, by: &Actor) -> AuditEntry {
+    AuditEntry::new(void.at, by, Action::ReadingVoided, id, &void.reason)
 }
 
 /// A refusal of an import row's reading, with the cell at fault named.
@@ -436,7 +440,7 @@ async fn checked_rows<'r>(
     site: &Site,
     rows: &'r [ImportRow],
     now: DateTime<FixedOffset>,
-    (by, user): (&str, &Option<UserRef>),
+    (by, user): (&Actor, &Option<UserRef>),
 ) -> ServiceResult<Vec<(&'r ImportRow, Option<Void>)>> {
     let client_ids: Vec<&str> = rows
         .iter()
@@ -504,7 +508,7 @@ fn latest_counted(batch: &[(&ImportRow, Option<Void>)], ids: &[i64]) -> Option<i
 }
 
 /// Voids a reading found not void under the site's lock.
-async fn void_in(tx: &mut dyn Writes, site_id: &str, id: i64, void: &Void) -> ServiceResult<()> {
+async fn void_in(tx: &mut dyn Writes, site_id: &SiteId, id: i64, void: &Void) -> ServiceResult<()> {
     if !tx.void_reading(site_id, id, void).await? {
         return Err(ServiceError::internal(
             "a reading found not void could not be voided",
@@ -517,7 +521,7 @@ async fn void_in(tx: &mut dyn Writes, site_id: &str, id: i64, void: &Void) -> Se
 /// hold an alert open: each open one clears (its value 0, as nothing is measured).
 async fn nothing_counts(
     tx: &mut dyn Writes,
-    site_id: &str,
+    site_id: &SiteId,
     at: DateTime<FixedOffset>,
 ) -> ServiceResult<()> {
     tx.delete_prediction(site_id).await?;

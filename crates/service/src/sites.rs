@@ -5,6 +5,7 @@ use chrono::{DateTime, FixedOffset};
 use super::prediction::{RunInputs, store};
 use super::{Service, ServiceError, ServiceResult, load};
 use caisson_domain::access::Caller;
+use caisson_domain::actor::Actor;
 use caisson_domain::audit::{Action, AuditEntry};
 use caisson_domain::site::{Revision, Site, SiteId, check_id, check_texts, slug};
 use caisson_model::SiteConfig;
@@ -18,19 +19,20 @@ pub(super) async fn insert(
     id: Option<&str>,
     config: SiteConfig,
     now: DateTime<FixedOffset>,
-    by: &str,
+    by: &Actor,
 ) -> ServiceResult<Site> {
     validate_site(&config)?;
     check_texts(&config)?;
     let id = match id {
         Some(id) => {
             check_id(id)?;
-            if tx.site_exists(id).await? {
+            let id = SiteId::from(id);
+            if tx.site_exists(&id).await? {
                 return Err(ServiceError::Conflict(format!(
                     "site {id:?} already exists"
                 )));
             }
-            id.to_string()
+            id
         }
         None => free_id(tx, &slug(&config.name)).await?,
     };
@@ -42,12 +44,12 @@ pub(super) async fn insert(
 }
 
 /// `base`, or `base-2`, `base-3` … whichever is free.
-async fn free_id(conn: &mut dyn Reads, base: &str) -> ServiceResult<String> {
-    let mut candidate = base.to_string();
+async fn free_id(conn: &mut dyn Reads, base: &str) -> ServiceResult<SiteId> {
+    let mut candidate = SiteId::from(base);
     let mut n = 1;
     while conn.site_exists(&candidate).await? {
         n += 1;
-        candidate = format!("{base}-{n}");
+        candidate = format!("{base}-{n}").into();
     }
     Ok(candidate)
 }
@@ -57,11 +59,11 @@ impl Service {
         &self,
         id: Option<&str>,
         config: SiteConfig,
-        by: &str,
+        by: &Actor,
     ) -> ServiceResult<Site> {
         // Two creations of one id take turns, so the second finds the first (on a
         // backend whose writers run at once): 409, not a failed insert.
-        let wanted = id.map_or_else(|| slug(&config.name), str::to_string);
+        let wanted: SiteId = id.map_or_else(|| slug(&config.name), str::to_string).into();
         let mut tx = self
             .store
             .begin_new_site(&wanted, self.after_commit.clone())
@@ -99,12 +101,12 @@ impl Service {
         &self,
         id: &SiteId,
         config: SiteConfig,
-        by: &str,
+        by: &Actor,
         expected_revision: Option<i64>,
     ) -> ServiceResult<Site> {
         validate_site(&config)?;
         check_texts(&config)?;
-        let (service, id, by) = (self.clone(), id.to_string(), by.to_string());
+        let (service, id, by) = (self.clone(), id.clone(), by.clone());
         let updated = self
             .detached(async move {
                 let (site, mut write) = service.begin(&id).await?;
