@@ -1,17 +1,16 @@
 //! An import's readings and volumes on PostgreSQL, in a few round trips
 //! whatever its size (issue 36): the readings as arrays bound in binary
 //! (`UNNEST`), [`READINGS_PER_INSERT`] a statement, and every volume of the
-//! import in one `COPY`, streamed as it is written. The JSON rows the shared
+//! import in one binary `COPY`, streamed as it is written. The JSON rows the shared
 //! statement binds cost PostgreSQL a parse of each row's text and six `->>`
 //! a volume (most of a year's import). An import's audit entries likewise, as
 //! arrays, with the user behind each importer found once, not once an entry.
 
-use std::fmt::Write as _;
-
+use bytes::BufMut;
 use sqlx::PgConnection;
 
-use crate::StoreResult;
 use crate::rows::NewRows;
+use crate::{StoreError, StoreResult};
 use caisson_domain::audit::AuditEntry;
 use caisson_domain::reading::{NewReading, Void};
 use caisson_domain::site::Site;
@@ -19,7 +18,7 @@ use caisson_domain::time::time_text;
 
 /// Readings a statement: ten arrays of them bound, their ids answered.
 const READINGS_PER_INSERT: usize = 10_000;
-/// Bytes of `COPY` text sent at a time (about 20,000 volumes).
+/// Bytes of `COPY` data sent at a time (about 12,000 volumes).
 const COPY_SEND: usize = 1 << 20;
 
 /// Inserts `rows` (each with its void, if void) as readings of `site`, and their
@@ -121,6 +120,17 @@ pub(crate) async fn insert_audits(
     Ok(())
 }
 
+/// `COPY`'s binary format (PostgreSQL's docs, "COPY", "Binary Format"): the
+/// signature, no flags, no header extension; then each row as its field count
+/// and each field's length and bytes (integers and floats big-endian, text as
+/// UTF-8), and -1 at the end. PostgreSQL reads it without parsing each value's
+/// text (a seventh of the backend's work in a year's `COPY`, measured), and the
+/// service writes no float's text.
+const COPY_SIGNATURE: &[u8] = b"PGCOPY\n\xff\r\n\0\0\0\0\0\0\0\0\0";
+const COPY_END: i16 = -1;
+/// The fields of a row of `reading_volumes` as copied.
+const VOLUME_FIELDS: i16 = 7;
+
 /// Every volume of `rows` (stored as `ids`) in one `COPY`.
 async fn copy_volumes(
     conn: &mut PgConnection,
@@ -131,58 +141,70 @@ async fn copy_volumes(
     if rows.iter().all(|(r, _)| r.chambers.is_empty()) {
         return Ok(());
     }
-    let site_id = copy_text(site.id.as_str());
     let mut copy = conn
         .copy_in_raw(
             "COPY reading_volumes
                  (reading_id, position, chamber_id, excavated_m3, site_id, taken_at_us, void)
-             FROM STDIN",
+             FROM STDIN (FORMAT binary)",
         )
         .await?;
-    let mut text = String::with_capacity(COPY_SEND + 4096);
-    for ((r, void), id) in rows.iter().zip(ids) {
+    let mut data = Vec::with_capacity(COPY_SEND + 4096);
+    data.put_slice(COPY_SIGNATURE);
+    for ((r, void), &id) in rows.iter().zip(ids) {
         let (at_us, void) = (r.taken_at.timestamp_micros(), i64::from(void.is_some()));
         for (position, c) in r.chambers.iter().enumerate() {
-            // A float's `Display` is the shortest text that reads back as it.
-            let _ = writeln!(
-                text,
-                "{id}\t{position}\t{}\t{}\t{site_id}\t{at_us}\t{void}",
-                copy_text(&c.id),
-                c.excavated_m3
-            );
+            data.put_i16(VOLUME_FIELDS);
+            put_int8(&mut data, id);
+            put_int8(&mut data, position as i64);
+            put_text(&mut data, &c.id)?;
+            data.put_i32(8);
+            data.put_f64(c.excavated_m3);
+            put_text(&mut data, site.id.as_str())?;
+            put_int8(&mut data, at_us);
+            put_int8(&mut data, void);
         }
-        if text.len() >= COPY_SEND {
-            copy.send(text.as_bytes()).await?;
-            text.clear();
+        if data.len() >= COPY_SEND {
+            copy.send(data.as_slice()).await?;
+            data.clear();
         }
     }
-    if !text.is_empty() {
-        copy.send(text.as_bytes()).await?;
-    }
+    data.put_i16(COPY_END);
+    copy.send(data.as_slice()).await?;
     copy.finish().await?;
     Ok(())
 }
 
-/// `text` as a value of `COPY`'s text format: its backslashes, tabs and line
-/// ends escaped.
-fn copy_text(text: &str) -> std::borrow::Cow<'_, str> {
-    if !text.contains(['\\', '\t', '\n', '\r']) {
-        return text.into();
-    }
-    text.replace('\\', "\\\\")
-        .replace('\t', "\\t")
-        .replace('\n', "\\n")
-        .replace('\r', "\\r")
-        .into()
+/// A `bigint` field of a binary `COPY` row.
+fn put_int8(data: &mut Vec<u8>, value: i64) {
+    data.put_i32(8);
+    data.put_i64(value);
+}
+
+/// A `text` field of a binary `COPY` row.
+fn put_text(data: &mut Vec<u8>, text: &str) -> StoreResult<()> {
+    let len = i32::try_from(text.len())
+        .map_err(|_| StoreError::Database(format!("a text of {} bytes", text.len()).into()))?;
+    data.put_i32(len);
+    data.put_slice(text.as_bytes());
+    Ok(())
 }
 
 #[cfg(test)]
 mod tests {
-    use super::copy_text;
+    use super::{put_int8, put_text};
 
     #[test]
-    fn a_copy_value_escapes_what_would_end_it() {
-        assert_eq!(copy_text("C1"), "C1");
-        assert_eq!(copy_text("a\\b\tc\nd\re"), "a\\\\b\\tc\\nd\\re");
+    fn a_copy_field_is_its_length_then_its_bytes_big_endian() {
+        let mut data = Vec::new();
+        put_int8(&mut data, 258);
+        put_text(&mut data, "C1").unwrap();
+        assert_eq!(
+            data,
+            [
+                &[0, 0, 0, 8, 0, 0, 0, 0, 0, 0, 1, 2][..],
+                &[0, 0, 0, 2, b'C', b'1']
+            ]
+            .concat()
+        );
     }
 }
