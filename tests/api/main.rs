@@ -21,6 +21,7 @@ mod corrections;
 mod crash;
 mod daily_report;
 mod dashboards;
+mod drop_processes;
 mod feeds;
 mod forecast;
 mod full_disk;

@@ -1,7 +1,8 @@
 //! The drop folder (API.md, "Feeds"): files put in `DIR/{site}/` are imported
 //! once complete (unchanged for 2 s, or renamed from `NAME.part`), then moved to
 //! `done/`, or to `failed/` beside `NAME.reason.json` and kept as rejected; what
-//! a feed did is counted for `/metrics` and `/health`.
+//! a feed did is counted for `/metrics` and `/health`. Several processes may
+//! watch one folder: each file is claimed by one of them (`Backend::claim`).
 
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
@@ -123,8 +124,22 @@ impl Service {
     /// Imports one complete file and moves it; `false` when it stays to be tried
     /// again.
     async fn take_file(&self, site: &str, path: &Path) -> bool {
-        let outcome = self.import_file(site, path).await;
         let name = path.file_name().unwrap_or_default().to_string_lossy();
+        // Processes watching one folder (on one PostgreSQL database) take turns
+        // at a file: the one holding its claim imports and moves it before it
+        // lets go, so another finds it held, or gone once it is let go.
+        let _claim = match self.store.claim(&format!("drop:{site}/{name}")).await {
+            Ok(Some(claim)) => claim,
+            Ok(None) => return false,
+            Err(e) => {
+                tracing::warn!(file = %path.display(), error = %e, "a dropped file waits for the database");
+                return false;
+            }
+        };
+        if !path.exists() {
+            return true;
+        }
+        let outcome = self.import_file(site, path).await;
         let head = head_of(path).await;
         let reason = match self
             .settle(FeedSource::File, site, &name, &head, outcome)

@@ -20,6 +20,10 @@ impl SiteLock {
     }
 }
 
+/// A claim of a name among the processes serving one database, held as a
+/// site's lock is: released when dropped, or when its process dies.
+pub type Claim = SiteLock;
+
 /// A change another process committed to the database, as far as what this one
 /// keeps beside it (the poll and token caches) is concerned.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -54,6 +58,12 @@ pub trait Backend: Send + Sync + 'static {
         _site_id: &str,
     ) -> StoreResult<Option<(SiteLock, Box<dyn Writes>)>> {
         Ok(None)
+    }
+    /// The claim of `key` (a dropped file) for this process, until it is
+    /// dropped; `None` while another process holds it. Always granted where one
+    /// process serves the database (a SQLite file).
+    async fn claim(&self, _key: &str) -> StoreResult<Option<Claim>> {
+        Ok(Some(Claim::new(())))
     }
     /// A session that sees every commit before it began.
     async fn read(&self) -> StoreResult<Box<dyn Reads>>;

@@ -28,8 +28,8 @@ use tokio_util::sync::CancellationToken;
 
 use super::sql::{Conn, Sql, SqlWrite, sql};
 use super::{
-    Backend, Effects, Health, Reads, RemoteChange, SiteLock, Store, StoreError, StoreResult, Table,
-    Writes, before_deadline, process_locks,
+    Backend, Claim, Effects, Health, Reads, RemoteChange, SiteLock, Store, StoreError, StoreResult,
+    Table, Writes, before_deadline, process_locks,
 };
 use batch::Batch;
 use outage::Outage;
@@ -39,6 +39,10 @@ const MAX_CONNECTIONS: u32 = 16;
 /// Connections that hold site locks: apart from the others, so that writers
 /// waiting for sites can never take the connections the holders need to finish.
 const MAX_LOCK_CONNECTIONS: u32 = 8;
+/// The first key of claims' advisory locks (the second is the claimed name's
+/// hash): locks of two keys are apart from sites' locks, of one (PostgreSQL's
+/// docs), and two names of one hash take turns, nothing worse.
+const CLAIMS: i32 = 1;
 /// A pooled connection idle this long is pinged before it is lent.
 const PING_AFTER_IDLE: Duration = Duration::from_secs(1);
 
@@ -146,6 +150,17 @@ impl Backend for PgStore {
         // The site write ends its transaction (committed or dropped) before it
         // lets the turn go.
         Ok(Some((SiteLock::new(turn), Box::new(write))))
+    }
+
+    async fn claim(&self, key: &str) -> StoreResult<Option<Claim>> {
+        // A transaction's lock, as a site's: a killed process holds none.
+        let mut tx = self.outage.unless_down(self.locks.begin()).await??;
+        let held: bool = sqlx::query_scalar("SELECT pg_try_advisory_xact_lock($1, hashtext($2))")
+            .bind(CLAIMS)
+            .bind(key)
+            .fetch_one(&mut *tx)
+            .await?;
+        Ok(held.then(|| Claim::new(tx)))
     }
 
     fn changes(&self) -> Option<mpsc::UnboundedReceiver<RemoteChange>> {
