@@ -8,9 +8,9 @@ use reqwest::StatusCode;
 use serde_json::{Value, json};
 
 /// The SB simulation, made slow: each chamber split in four (64 in all),
-/// undamped, dug lopsided for 60 days, so that it follows a long oscillating
-/// slide. A debug build takes about 3.3 s here.
-fn slow_simulation() -> Value {
+/// undamped, dug lopsided for `days`, so that it follows a long oscillating
+/// slide. A debug build takes about 3.3 s for 60 days.
+fn slow_simulation(days: usize) -> Value {
     let worked: Value =
         serde_json::from_str(include_str!("../../cases/sb-worked-values.json")).unwrap();
     let mut request = worked["simulation"]["request"].clone();
@@ -39,10 +39,14 @@ fn slow_simulation() -> Value {
     request["site"]["chambers"] = json!(chambers);
     request["state"]["excavated_m3"] = volumes;
     let step = json!({"hours": 12, "rates_m3_per_h": rates});
-    request["plan"] = json!({"steps": vec![step; 120]});
+    request["plan"] = json!({"steps": vec![step; 2 * days]});
     request["output_interval_min"] = json!(60);
     request
 }
+
+/// Long enough that a few requests' turns (the metrics, a waiting write) fall
+/// within one run, even on a loaded machine, where the model slows as much.
+const HOLDING_DAYS: usize = 30;
 
 /// `caisson_model_runs{state}` as scraped now.
 async fn model_runs(app: &TestApp, state: &str) -> i64 {
@@ -65,7 +69,7 @@ async fn simulations_beyond_the_bound_wait_their_turn_and_are_all_answered() {
         c.request_timeout_s = 300;
     })
     .await;
-    let request = slow_simulation();
+    let request = slow_simulation(HOLDING_DAYS);
     let posts = (0..2).map(|_| app.post(ADMIN, "/api/v1/simulate", &request));
     let all = futures_util::future::join_all(posts);
     let watch = async {
@@ -98,7 +102,7 @@ async fn a_simulation_whose_request_timed_out_stops_running() {
     })
     .await;
     let timed_out = app
-        .post(ADMIN, "/api/v1/simulate", &slow_simulation())
+        .post(ADMIN, "/api/v1/simulate", &slow_simulation(60))
         .await;
     assert_eq!(
         timed_out.status,
@@ -117,7 +121,7 @@ async fn a_simulation_whose_request_timed_out_stops_running() {
 /// that a write of the whole database (a new token) is answered while `write`
 /// waits for its turn of the model: so `write` holds no write transaction then.
 async fn waits_for_the_model_alone(app: &TestApp, write: impl Future<Output = Reply>) -> Reply {
-    let slow = slow_simulation();
+    let slow = slow_simulation(HOLDING_DAYS);
     let simulation = app.post(ADMIN, "/api/v1/simulate", &slow);
     let rest = async {
         eventually(

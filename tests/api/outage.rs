@@ -119,21 +119,28 @@ async fn stored_client_ids(app: &TestApp) -> Vec<String> {
     readings.into_iter().filter_map(|r| r.client_id).collect()
 }
 
-/// What the longest wait through an outage may be (issue 35).
-const ANSWERED_WITHIN: Duration = Duration::from_secs(6);
+/// How long the queued posts' server waits for a connection: 5 s by default,
+/// shorter here so the posts that outlast it take seconds fewer.
+const CONNECTION_WAIT_S: f64 = 1.0;
+
+/// What the longest wait through an outage may be: the connection's wait and a
+/// second (issue 35: 6 s with the default 5 s). Posts queued behind each other's
+/// waits would take one wait each, 6 s for the 6 posts below.
+const ANSWERED_WITHIN: Duration = Duration::from_secs(2);
 
 #[tokio::test]
 #[ignore = "needs a PostgreSQL cluster in CAISSON_WATCH_TEST_PG: .ci/run's PostgreSQL pass runs it"]
-async fn through_an_outage_posts_queued_to_one_site_and_reads_beside_them_each_answer_within_6_s_and_writes_come_back_within_5_s()
+async fn through_an_outage_posts_queued_to_one_site_and_reads_beside_them_each_answer_a_second_past_the_connection_wait_and_writes_come_back_within_5_s()
  {
     let cluster = std::sync::Arc::new(own_cluster());
-    // As served by default: 5 s to wait for a connection, 27 s for a write.
-    let app = std::sync::Arc::new(TestApp::start_on(&cluster.url(), |_| {}).await);
+    // 27 s for a write, as served by default.
+    let app = TestApp::start_on(&cluster.url(), |c| c.db_timeout_s = CONNECTION_WAIT_S).await;
+    let app = std::sync::Arc::new(app);
     down_after_a_reading(&app, &cluster).await;
-    // Readings at 5/s for longer than a connection is waited for, so they queue
+    // Readings at about 7 a second for longer than a connection is waited for, so they queue
     // behind the site's turn; the readings and the prediction read beside them.
     let mut asked = Vec::new();
-    for i in 1..=35 {
+    for i in 1..=10 {
         let app = app.clone();
         asked.push(tokio::spawn(async move {
             let (answer, took) = match i % 5 {
@@ -143,7 +150,7 @@ async fn through_an_outage_posts_queued_to_one_site_and_reads_beside_them_each_a
             };
             (i, answer, took)
         }));
-        tokio::time::sleep(Duration::from_millis(200)).await;
+        tokio::time::sleep(Duration::from_millis(150)).await;
     }
     let mut refused = 0;
     for asked in asked {
@@ -169,13 +176,13 @@ async fn through_an_outage_posts_queued_to_one_site_and_reads_beside_them_each_a
             refused += 1;
         }
     }
-    assert_eq!(refused, 28);
+    assert_eq!(refused, 8);
 
     let starting = cluster.clone();
     blocking(move || starting.start_again()).await;
     let back = Instant::now();
     eventually(Duration::from_secs(5), "a reading stored again", || async {
-        let posted = app.post_reading(ADMIN, &nth_reading(36)).await;
+        let posted = app.post_reading(ADMIN, &nth_reading(11)).await;
         (posted.status == StatusCode::CREATED).then_some(())
     })
     .await;
@@ -183,7 +190,7 @@ async fn through_an_outage_posts_queued_to_one_site_and_reads_beside_them_each_a
     eprintln!("a reading stored {took:?} after the database was back");
     assert!(took < Duration::from_secs(5), "stored again after {took:?}");
     let stored = stored_client_ids(&app).await;
-    assert_eq!(stored, ["outage-0", "outage-36"]);
+    assert_eq!(stored, ["outage-0", "outage-11"]);
 }
 
 #[tokio::test]
@@ -201,7 +208,7 @@ async fn a_reading_answered_503_during_an_outage_is_never_stored_when_the_databa
             let answer = app.post_reading(ADMIN, &nth_reading(i)).await;
             (i, answer.status, answer.body)
         }));
-        tokio::time::sleep(Duration::from_millis(250)).await;
+        tokio::time::sleep(Duration::from_millis(100)).await;
     }
     let starting = cluster.clone();
     blocking(move || starting.start_again()).await;
@@ -378,7 +385,7 @@ async fn a_token_and_a_webhook_written_in_an_outage_answer_503_by_their_deadline
 async fn on_a_healthy_database_a_post_waits_its_turn_behind_a_long_write_of_its_site_past_the_connection_timeout()
  {
     // What the outage's short limit must not cut: a long import holds the site.
-    let app = TestApp::start_with(|c| c.db_timeout_s = 0.5).await;
+    let app = TestApp::start_with(|c| c.db_timeout_s = 0.25).await;
     app.create_site().await;
     let turn = app.hold_site_turn().await;
     let posted = {
@@ -395,7 +402,7 @@ async fn on_a_healthy_database_a_post_waits_its_turn_behind_a_long_write_of_its_
         )
     };
     // Twice the connection timeout.
-    tokio::time::sleep(Duration::from_secs(1)).await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
     assert!(!posted.is_finished(), "the post did not wait for its turn");
     drop(turn);
     let posted = posted.await.unwrap().unwrap();

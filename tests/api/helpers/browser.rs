@@ -7,11 +7,14 @@
 //!
 //! Without Chromium the tests that use it fail, never skip: CI installs it (`.ci/run`).
 
+use std::collections::BTreeMap;
 use std::future::Future;
 use std::net::TcpListener;
+use std::os::unix::process::CommandExt;
 use std::panic::AssertUnwindSafe;
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
+use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 use fantoccini::{Client, ClientBuilder, Locator};
@@ -106,11 +109,32 @@ pub fn assert_chosen_by_the_page(client_id: Option<&str>) {
     assert_eq!(uuid.get_version(), Some(uuid::Version::Random), "{id}");
 }
 
-/// One Chromium at a time: two at once on a two-core machine make the waits flaky.
+/// One test in the browser at a time: two at once on a two-core machine make the
+/// waits flaky.
 static ONE_BROWSER: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
-/// Runs `test` against a fresh headless Chromium, which is closed afterwards even
-/// when the test fails (its panic is passed on then).
+/// The run's browsers, one a language, each started by the first test that asks
+/// for it and kept for the rest: a Chromium start costs seconds, a tab nothing.
+/// Each test has a tab of its own on its own server's origin (a port of its own),
+/// and leaves nothing behind there (`forget`).
+static BROWSERS: std::sync::Mutex<BTreeMap<String, Client>> =
+    std::sync::Mutex::new(BTreeMap::new());
+
+/// Where the browsers' WebDriver connections live: a runtime of the run's, since
+/// each test's own runtime ends with it.
+fn sessions_runtime() -> &'static tokio::runtime::Runtime {
+    static RUNTIME: OnceLock<tokio::runtime::Runtime> = OnceLock::new();
+    RUNTIME.get_or_init(|| {
+        tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
+            .enable_all()
+            .build()
+            .unwrap()
+    })
+}
+
+/// Runs `test` in a fresh tab of the run's headless Chromium, which is closed
+/// afterwards even when the test fails (its panic is passed on then).
 pub async fn with_browser<F: Future<Output = ()>>(test: impl FnOnce(Client) -> F) {
     with_browser_speaking("en-US", test).await;
 }
@@ -122,83 +146,121 @@ pub async fn with_browser_speaking<F: Future<Output = ()>>(
     test: impl FnOnce(Client) -> F,
 ) {
     let _one = ONE_BROWSER.lock().await;
-    let browser = Browser::start(lang).await;
-    let outcome = AssertUnwindSafe(test(browser.client.clone()))
-        .catch_unwind()
-        .await;
-    browser.client.clone().close().await.ok();
-    drop(browser);
+    let browser = browser_speaking(lang).await;
+    let first = browser.window().await.unwrap();
+    let tab = browser.new_window(true).await.unwrap().handle;
+    browser.switch_to_window(tab).await.unwrap();
+    browser.set_window_size(WINDOW.0, WINDOW.1).await.unwrap();
+    let outcome = AssertUnwindSafe(test(browser.clone())).catch_unwind().await;
+    forget(&browser).await;
+    browser.close_window().await.ok();
+    browser.switch_to_window(first).await.unwrap();
     if let Err(panic) = outcome {
         std::panic::resume_unwind(panic);
     }
 }
 
-struct Browser {
-    client: Client,
-    driver: Child,
-    _profile: tempfile::TempDir,
+/// The run's Chromium speaking `lang`, started at the first ask.
+async fn browser_speaking(lang: &str) -> Client {
+    if let Some(client) = BROWSERS.lock().unwrap().get(lang) {
+        return client.clone();
+    }
+    // Started on a thread of its own (nothing the test serves is asked meanwhile),
+    // so that its connection is the sessions' runtime's.
+    let started = lang.to_string();
+    let client = std::thread::spawn(move || sessions_runtime().block_on(start_browser(&started)))
+        .join()
+        .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+    BROWSERS
+        .lock()
+        .unwrap()
+        .insert(lang.to_string(), client.clone());
+    client
 }
 
-impl Browser {
-    async fn start(lang: &str) -> Self {
-        assert!(
-            Path::new(CHROMIUM).exists(),
-            "{CHROMIUM} is missing: apt-get install -y chromium chromium-driver"
-        );
-        let port = TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
-        let driver = Command::new(CHROMEDRIVER)
-            .arg(format!("--port={port}"))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap_or_else(|e| {
-                panic!("cannot start {CHROMEDRIVER} ({e}): apt-get install -y chromium-driver")
-            });
-        let profile = tempfile::tempdir().unwrap();
-        let capabilities = json!({
-            "browserName": "chrome",
-            "goog:chromeOptions": {
-                "binary": CHROMIUM,
-                // Without the networking flags Chromium hangs on a closed network,
-                // reaching for Google's services.
-                "args": [
-                    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                    "--no-first-run", "--disable-background-networking",
-                    "--disable-component-update", "--disable-sync",
-                    format!("--user-data-dir={}", profile.path().display()),
-                    format!("--window-size={},{}", WINDOW.0, WINDOW.1),
-                    format!("--lang={lang}"),
-                ],
-                "prefs": { "intl.accept_languages": lang },
-            },
+/// What the test's origin kept (storage, service worker, caches, cookies), so a
+/// later server on the same port finds none of it; a prompt left open is dismissed.
+async fn forget(browser: &Client) {
+    browser.dismiss_alert().await.ok();
+    browser
+        .execute_async(
+            "const done = arguments[arguments.length - 1];
+             (async () => {
+               localStorage.clear();
+               sessionStorage.clear();
+               for (const r of await navigator.serviceWorker.getRegistrations()) await r.unregister();
+               for (const name of await caches.keys()) await caches.delete(name);
+             })().then(() => done(true), (e) => done(String(e)));",
+            vec![],
+        )
+        .await
+        .ok();
+    browser.delete_all_cookies().await.ok();
+}
+
+/// A headless Chromium through a chromedriver of its own, kept until the test
+/// binary ends: a watcher then ends both (nothing drops a static).
+async fn start_browser(lang: &str) -> Client {
+    assert!(
+        Path::new(CHROMIUM).exists(),
+        "{CHROMIUM} is missing: apt-get install -y chromium chromium-driver"
+    );
+    let port = TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    // A process group of its own, Chromium's processes with it, for the watcher.
+    let driver = Command::new(CHROMEDRIVER)
+        .arg(format!("--port={port}"))
+        .process_group(0)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| {
+            panic!("cannot start {CHROMEDRIVER} ({e}): apt-get install -y chromium-driver")
         });
-        let capabilities = capabilities.as_object().unwrap().clone();
-        let url = format!("http://127.0.0.1:{port}");
-        // chromedriver takes a moment to listen.
-        let client = wait_for("chromedriver", async || {
-            ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
-                .capabilities(capabilities.clone())
-                .connect(&url)
-                .await
-                .ok()
-        })
-        .await;
-        client.set_window_size(WINDOW.0, WINDOW.1).await.unwrap();
-        Self {
-            client,
-            driver,
-            _profile: profile,
-        }
-    }
-}
-
-impl Drop for Browser {
-    fn drop(&mut self) {
-        self.driver.kill().ok();
-        self.driver.wait().ok();
-    }
+    let profile = tempfile::tempdir().unwrap().keep();
+    let watch = format!(
+        "while kill -0 {run} 2>/dev/null; do sleep 0.2; done; kill -- -{group}; sleep 1; \
+         kill -9 -- -{group} 2>/dev/null; rm -rf '{profile}'",
+        run = std::process::id(),
+        group = driver.id(),
+        profile = profile.display(),
+    );
+    Command::new("sh")
+        .args(["-c", &watch])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let capabilities = json!({
+        "browserName": "chrome",
+        "goog:chromeOptions": {
+            "binary": CHROMIUM,
+            // Without the networking flags Chromium hangs on a closed network,
+            // reaching for Google's services.
+            "args": [
+                "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                "--no-first-run", "--disable-background-networking",
+                "--disable-component-update", "--disable-sync",
+                format!("--user-data-dir={}", profile.display()),
+                format!("--window-size={},{}", WINDOW.0, WINDOW.1),
+                format!("--lang={lang}"),
+            ],
+            "prefs": { "intl.accept_languages": lang },
+        },
+    });
+    let capabilities = capabilities.as_object().unwrap().clone();
+    let url = format!("http://127.0.0.1:{port}");
+    // chromedriver takes a moment to listen.
+    wait_for("chromedriver", async || {
+        ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
+            .capabilities(capabilities.clone())
+            .connect(&url)
+            .await
+            .ok()
+    })
+    .await
 }
