@@ -116,7 +116,9 @@ impl TestApp {
     /// backend of the run: for what is about SQLite itself (its file, its backup).
     pub async fn start_sqlite_with(configure: impl FnOnce(&mut Config)) -> Self {
         let dir = tempfile::tempdir().unwrap();
-        let db_url = sqlite_url(&dir.path().join("caisson-watch.db"));
+        let db = dir.path().join("caisson-watch.db");
+        std::fs::write(&db, migrated_sqlite()).unwrap();
+        let db_url = sqlite_url(&db);
         let mut app = Self::start_on(&db_url, configure).await;
         app.dir = Some(dir);
         app
@@ -406,6 +408,37 @@ pub async fn behind_a_db_proxy() -> (db_proxy::DbProxy, TestApp) {
 }
 
 /// The `sqlite://` URL of the database file at `path`.
+/// The bytes of a SQLite file with every migration applied and nothing else,
+/// made once a run: each test's fresh file starts as it, not migrated anew (each
+/// migration synced to the disk, about half a second of every start). Migrating
+/// an empty file at a first start is the binary's own tests' (`serve_binary`).
+fn migrated_sqlite() -> &'static [u8] {
+    static MIGRATED: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
+    MIGRATED.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let db = dir.path().join("migrated.db");
+        let url = sqlite_url(&db);
+        // A runtime of its own: the asking test's may be busy blocking here.
+        std::thread::spawn(move || {
+            let runtime = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+                .unwrap();
+            runtime.block_on(async {
+                let store = caisson_watch::store::open(&url, Duration::from_secs(10))
+                    .await
+                    .unwrap();
+                store.close().await;
+            });
+        })
+        .join()
+        .unwrap();
+        // Closed, the last connection has moved the WAL into the file.
+        assert!(!dir.path().join("migrated.db-wal").exists());
+        std::fs::read(&db).unwrap()
+    })
+}
+
 pub fn sqlite_url(path: &Path) -> String {
     format!("sqlite://{}", path.to_str().unwrap())
 }
