@@ -14,8 +14,8 @@ const POLL_MS = 15000;
 // How many of the latest readings are listed, each with "Correct".
 const LATEST = 5;
 // While readings wait, the outbox is retried this often (and when the browser
-// says it is back online).
-const RETRY_MS = 5000;
+// says it is back online); `?retry_ms=` sooner (a test that waits for it).
+const RETRY_MS = Math.max(100, Number(new URLSearchParams(location.search).get('retry_ms')) || 5000);
 
 const siteId = decodeURIComponent(location.pathname.split('/')[2] ?? '');
 const sitePath = `/sites/${encodeURIComponent(siteId)}`;

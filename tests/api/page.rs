@@ -7,7 +7,7 @@ use crate::helpers::browser::{
     assert_chosen_by_the_page, attr, click, displayed, text, type_into, wait_for, wait_for_text,
     with_browser,
 };
-use crate::helpers::demo::{prediction, readings, site_page_url};
+use crate::helpers::demo::{prediction, readings, site_page_url, site_page_url_retrying};
 use crate::helpers::{ADMIN, SITE, TestApp};
 use caisson_watch::domain::access::Role;
 use caisson_watch::domain::reading::Reading;
@@ -225,7 +225,7 @@ async fn a_reading_posted_through_the_form_updates_the_prediction() {
 async fn a_reading_made_offline_waits_on_the_tablet_and_is_sent_when_the_server_returns() {
     let app = TestApp::start_with_demo().await;
     let engineer = app.token(Role::Engineer).await;
-    let page = site_page_url(&app, &engineer);
+    let page = site_page_url_retrying(&app, &engineer);
     with_browser(|browser| async move {
         browser.goto(&page).await.unwrap();
         let depth = format!("{:.2} m", prediction(&app).await.state.depth_m);

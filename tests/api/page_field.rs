@@ -19,7 +19,7 @@ use crate::helpers::browser::{
     assert_chosen_by_the_page, click, displayed, text, type_into, wait_for, wait_for_text,
     with_browser, with_browser_speaking,
 };
-use crate::helpers::demo::{prediction, readings, site_page_url};
+use crate::helpers::demo::{prediction, readings, site_page_url, site_page_url_retrying};
 use crate::helpers::processes::BIN;
 
 type Catalog = BTreeMap<String, String>;
@@ -111,7 +111,7 @@ async fn a_reading_typed_offline_is_kept_across_a_reload_and_stored_once_when_th
     let app = TestApp::start_with_demo().await;
     let engineer = app.token(Role::Engineer).await;
     let depth = format!("{:.2} m", prediction(&app).await.state.depth_m);
-    let page = site_page_url(&app, &engineer);
+    let page = site_page_url_retrying(&app, &engineer);
     with_browser(|browser| async move {
         browser.goto(&page).await.unwrap();
         wait_for_text(&browser, "#current-depth", &depth).await;
@@ -140,8 +140,8 @@ async fn a_reading_typed_offline_is_kept_across_a_reload_and_stored_once_when_th
             .then_some(())
         })
         .await;
-        // Nothing is sent twice: the page's outbox, which it retries every 5 s,
-        // holds nothing more.
+        // Nothing is sent twice: the page's outbox, which it retries every 200 ms
+        // here, holds nothing more.
         let key = format!("caisson-watch.outbox.{DEMO_SITE_ID}");
         let kept = browser
             .execute(
