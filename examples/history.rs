@@ -280,15 +280,10 @@ impl Driver {
             "browserName": "chrome",
             "goog:chromeOptions": {
                 "binary": "/usr/bin/chromium",
-                // As the page tests start it: without these Chromium reaches for
-                // Google's services.
-                "args": [
-                    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                    "--no-first-run", "--disable-background-networking",
-                    "--disable-component-update", "--disable-sync",
+                "args": binary::CHROMIUM_FLAGS.map(String::from).into_iter().chain([
                     format!("--user-data-dir={}", profile.display()),
                     format!("--window-size={},{}", TABLET.0, TABLET.1),
-                ],
+                ]).collect::<Vec<_>>(),
             },
         });
         let capabilities = capabilities.as_object().unwrap().clone();

@@ -21,6 +21,8 @@ use fantoccini::{Client, ClientBuilder, Locator};
 use futures_util::FutureExt;
 use serde_json::json;
 
+use super::binary::CHROMIUM_FLAGS;
+
 const CHROMIUM: &str = "/usr/bin/chromium";
 const CHROMEDRIVER: &str = "chromedriver";
 const WAIT: Duration = Duration::from_secs(30);
@@ -200,6 +202,10 @@ async fn forget(browser: &Client) {
 
 /// A headless Chromium through a chromedriver of its own, kept until the test
 /// binary ends: a watcher then ends both (nothing drops a static).
+#[expect(
+    clippy::zombie_processes,
+    reason = "chromedriver and its watcher outlive the test binary, which never waits for them"
+)]
 async fn start_browser(lang: &str) -> Client {
     assert!(
         Path::new(CHROMIUM).exists(),
@@ -239,16 +245,11 @@ async fn start_browser(lang: &str) -> Client {
         "browserName": "chrome",
         "goog:chromeOptions": {
             "binary": CHROMIUM,
-            // Without the networking flags Chromium hangs on a closed network,
-            // reaching for Google's services.
-            "args": [
-                "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                "--no-first-run", "--disable-background-networking",
-                "--disable-component-update", "--disable-sync",
+            "args": CHROMIUM_FLAGS.map(String::from).into_iter().chain([
                 format!("--user-data-dir={}", profile.display()),
                 format!("--window-size={},{}", WINDOW.0, WINDOW.1),
                 format!("--lang={lang}"),
-            ],
+            ]).collect::<Vec<_>>(),
             "prefs": { "intl.accept_languages": lang },
         },
     });
