@@ -124,7 +124,7 @@ impl Service {
 
     /// Imports one complete file and moves it; `false` when it stays to be tried
     /// again.
-    async fn take_file(&self, site: &str, path: &Path) -> bool {
+    async fn take_file(&self, site: &SiteId, path: &Path) -> bool {
         let name = path.file_name().unwrap_or_default().to_string_lossy();
         // Processes watching one folder (on one PostgreSQL database) take turns
         // at a file: the one holding its claim imports and moves it before it
@@ -143,7 +143,7 @@ impl Service {
         let outcome = self.import_file(site, path).await;
         let head = head_of(path).await;
         let reason = match self
-            .settle(FeedSource::File, site, &name, &head, outcome)
+            .settle(FeedSource::File, Some(site), &name, &head, outcome)
             .await
         {
             Ok(reason) => reason,
@@ -172,7 +172,7 @@ impl Service {
     pub(super) async fn settle(
         &self,
         source: FeedSource,
-        site: &str,
+        site: Option<&SiteId>,
         origin: &str,
         payload: &[u8],
         outcome: ServiceResult<()>,
@@ -190,11 +190,13 @@ impl Service {
         let rejected = Rejected::new(self.clock.now(), source, origin, error.clone(), payload);
         let mut tx = self.store.write().await?;
         // A folder or topic of no site has nowhere to be listed: the log has it.
-        let site_id = SiteId::from(site);
-        if tx.site_exists(&site_id).await? {
-            tx.record_rejected(&site_id, &rejected).await?;
+        if let Some(site_id) = site
+            && tx.site_exists(site_id).await?
+        {
+            tx.record_rejected(site_id, &rejected).await?;
             tx.commit().await?;
         }
+        let site = site.map(SiteId::as_str);
         tracing::warn!(site, origin, error = %e, "a feed's {feed} is rejected");
         self.feeds.counted(feed, "rejected");
         Ok(Some(error))
@@ -207,9 +209,8 @@ impl Service {
         Ok(conn.rejected(&site.id, limit).await?)
     }
 
-    async fn import_file(&self, site: &str, path: &Path) -> Result<(), ServiceError> {
-        let site_id: SiteId = site.to_string().into();
-        let config = self.site(&site_id).await?.config;
+    async fn import_file(&self, site_id: &SiteId, path: &Path) -> Result<(), ServiceError> {
+        let config = self.site(site_id).await?.config;
         let toa5 = path.extension().is_some_and(|e| e == "dat");
         let mapping = match toa5 {
             true => Some(config.feeds.and_then(|f| f.toa5).ok_or_else(|| {
@@ -239,7 +240,7 @@ impl Service {
                 r.client_id = Some(format!("file:{}", time_text(&utc)));
             }
         }
-        self.import_readings(&site_id, rows, BY_FILE, None).await?;
+        self.import_readings(site_id, rows, BY_FILE, None).await?;
         Ok(())
     }
 }
@@ -302,7 +303,7 @@ fn complete_files(
     seen: &mut HashMap<PathBuf, Seen>,
     parts: &mut HashSet<PathBuf>,
     now: Instant,
-) -> std::io::Result<Vec<(String, PathBuf)>> {
+) -> std::io::Result<Vec<(SiteId, PathBuf)>> {
     let mut complete = Vec::new();
     let mut present = HashSet::new();
     let mut parts_now = HashSet::new();
@@ -311,7 +312,7 @@ fn complete_files(
         if !site.file_type()?.is_dir() {
             continue;
         }
-        let Some(site_id) = site.file_name().to_str().map(String::from) else {
+        let Some(site_id) = site.file_name().to_str().map(SiteId::from) else {
             continue;
         };
         for file in std::fs::read_dir(site.path())? {

@@ -66,12 +66,13 @@ impl MqttFeed {
     }
 
     /// The site a message's topic is of: `{prefix}/{site}/readings`.
-    fn site_of<'t>(&self, topic: &'t str) -> Option<&'t str> {
+    fn site_of(&self, topic: &str) -> Option<SiteId> {
         topic
             .strip_prefix(self.prefix.as_str())?
             .strip_prefix('/')?
             .strip_suffix("/readings")
             .filter(|site| !site.is_empty() && !site.contains('/'))
+            .map(SiteId::from)
     }
 }
 
@@ -225,10 +226,12 @@ impl Service {
                 None => true,
             };
         };
-        let site = feed.site_of(&first.topic).unwrap_or_default();
+        let Some(site) = feed.site_of(&first.topic) else {
+            return self.take_each(feed, messages, cancel).await;
+        };
         let mut backoff = RECONNECT.build();
         loop {
-            match self.store_arrays(site, messages).await {
+            match self.store_arrays(&site, messages).await {
                 Ok(()) => break,
                 Err(e) if feeds::passing(&e) => {
                     let wait = wait_of(&mut backoff);
@@ -238,14 +241,7 @@ impl Service {
                         () = self.clock.sleep(wait) => {}
                     }
                 }
-                Err(_) => {
-                    for message in messages {
-                        if !self.take_message(feed, message, cancel).await {
-                            return false;
-                        }
-                    }
-                    return true;
-                }
+                Err(_) => return self.take_each(feed, messages, cancel).await,
             }
         }
         for message in messages {
@@ -253,7 +249,7 @@ impl Service {
             let _ = self
                 .settle(
                     FeedSource::Mqtt,
-                    site,
+                    Some(&site),
                     &message.topic,
                     &message.payload,
                     Ok(()),
@@ -263,9 +259,25 @@ impl Service {
         true
     }
 
+    /// Each message taken alone, so that only one refused is rejected; `false`
+    /// when cancelled before they were done.
+    async fn take_each(
+        &self,
+        feed: &MqttFeed,
+        messages: &[Publish],
+        cancel: &CancellationToken,
+    ) -> bool {
+        for message in messages {
+            if !self.take_message(feed, message, cancel).await {
+                return false;
+            }
+        }
+        true
+    }
+
     /// The readings of several arrays of the site's topic, in their order, as
     /// one import.
-    async fn store_arrays(&self, site: &str, messages: &[Publish]) -> ServiceResult<()> {
+    async fn store_arrays(&self, site: &SiteId, messages: &[Publish]) -> ServiceResult<()> {
         let mut readings = Vec::new();
         for message in messages {
             let array: Vec<NewReading> = json::parse(&message.payload).map_err(invalid)?;
@@ -284,11 +296,17 @@ impl Service {
     ) -> bool {
         let mut backoff = RECONNECT.build();
         let topic = &message.topic;
-        let site = feed.site_of(topic).unwrap_or_default();
+        let site = feed.site_of(topic);
         loop {
-            let outcome = self.store_message(site, &message.payload).await;
+            let outcome = self.store_message(site.as_ref(), &message.payload).await;
             let settled = self
-                .settle(FeedSource::Mqtt, site, topic, &message.payload, outcome)
+                .settle(
+                    FeedSource::Mqtt,
+                    site.as_ref(),
+                    topic,
+                    &message.payload,
+                    outcome,
+                )
                 .await;
             match settled {
                 Ok(_) => return true,
@@ -305,28 +323,26 @@ impl Service {
     }
 
     /// A message's readings stored: one as a post is, an array as an import.
-    async fn store_message(&self, site: &str, payload: &[u8]) -> ServiceResult<()> {
-        if site.is_empty() {
+    async fn store_message(&self, site: Option<&SiteId>, payload: &[u8]) -> ServiceResult<()> {
+        let Some(site_id) = site else {
             return Err(ServiceError::Invalid {
                 field: Some("topic".into()),
                 message: "the topic is not {prefix}/{site}/readings".into(),
             });
-        }
+        };
         if is_array(payload) {
             let readings: Vec<NewReading> = json::parse(payload).map_err(invalid)?;
-            self.import_array(site, readings).await
+            self.import_array(site_id, readings).await
         } else {
-            let site_id: SiteId = site.to_string().into();
             let reading: NewReading = json::parse(payload).map_err(invalid)?;
-            self.record_reading(&site_id, known(reading), BY_MQTT)
+            self.record_reading(site_id, known(reading), BY_MQTT)
                 .await?;
             Ok(())
         }
     }
 
     /// Readings of the site's topic as an import, numbered from 1.
-    async fn import_array(&self, site: &str, readings: Vec<NewReading>) -> ServiceResult<()> {
-        let site_id: SiteId = site.to_string().into();
+    async fn import_array(&self, site_id: &SiteId, readings: Vec<NewReading>) -> ServiceResult<()> {
         let rows = readings
             .into_iter()
             .enumerate()
@@ -336,7 +352,7 @@ impl Service {
                 void_reason: None,
             })
             .collect();
-        self.import_readings(&site_id, rows, BY_MQTT, None).await?;
+        self.import_readings(site_id, rows, BY_MQTT, None).await?;
         Ok(())
     }
 }
@@ -392,7 +408,10 @@ mod tests {
     #[test]
     fn a_topic_names_its_site_between_the_prefix_and_readings() {
         let feed = feed(None);
-        assert_eq!(feed.site_of("caisson/SB-1/readings"), Some("SB-1"));
+        assert_eq!(
+            feed.site_of("caisson/SB-1/readings").as_deref(),
+            Some("SB-1")
+        );
         for other in [
             "caisson//readings",
             "caisson/a/b/readings",
