@@ -364,15 +364,18 @@ async fn main() {
             .map(|c| c["id"].as_str().unwrap().to_string())
             .collect(),
     );
-    // Enough room before now for every reading the run can post to a site.
+    // Enough room before now for every reading the run can post to a site: the
+    // posters take a site each, so with more sites than posters only as many
+    // sites as posters are posted to.
     let offered = if args.post_rate > 0.0 {
         (args.post_rate * args.duration_s * 1.2) as u64
     } else {
         args.max_readings
     };
+    let posted_sites = args.sites.min(args.posters.max(1));
     let pace = Arc::new(Pace::of_case(
         &args,
-        offered.min(args.max_readings) / args.sites as u64 + 2,
+        offered.min(args.max_readings) / posted_sites as u64 + 2,
     ));
     let mut sites = Vec::new();
     for i in 0..args.sites {

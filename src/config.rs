@@ -20,7 +20,7 @@ pub const DEFAULT_DB: &str = "caisson-watch.db";
 const DEFAULT_BODY_LIMIT_BYTES: usize = 1 << 20;
 /// A year of 10-minute readings of 16 chambers is about 10 MB of CSV.
 const DEFAULT_IMPORT_LIMIT_BYTES: usize = 64 << 20;
-const DEFAULT_REQUEST_TIMEOUT_S: u64 = 30;
+const DEFAULT_REQUEST_TIMEOUT_S: f64 = 30.0;
 const DEFAULT_HEADER_TIMEOUT_S: f64 = 10.0;
 const DEFAULT_MAX_CONNECTIONS: usize = 4096;
 pub const DEFAULT_DB_TIMEOUT_S: f64 = 5.0;
@@ -58,8 +58,9 @@ pub struct Config {
     #[arg(long, env = "CAISSON_WATCH_IMPORT_LIMIT_BYTES", default_value_t = DEFAULT_IMPORT_LIMIT_BYTES)]
     pub import_limit_bytes: usize,
     /// A request still unanswered after this many seconds gets a 503.
-    #[arg(long, env = "CAISSON_WATCH_REQUEST_TIMEOUT_S", default_value_t = DEFAULT_REQUEST_TIMEOUT_S)]
-    pub request_timeout_s: u64,
+    #[arg(long, env = "CAISSON_WATCH_REQUEST_TIMEOUT_S", value_parser = positive_seconds,
+          default_value_t = DEFAULT_REQUEST_TIMEOUT_S)]
+    pub request_timeout_s: f64,
     /// A client that has not sent its request headers within this many seconds is dropped.
     #[arg(long, env = "CAISSON_WATCH_HEADER_TIMEOUT_S", value_parser = positive_seconds,
           default_value_t = DEFAULT_HEADER_TIMEOUT_S)]
@@ -532,7 +533,7 @@ impl Config {
     }
 
     pub fn request_timeout(&self) -> Duration {
-        Duration::from_secs(self.request_timeout_s)
+        Duration::from_secs_f64(self.request_timeout_s)
     }
 
     pub fn db_timeout(&self) -> Duration {
@@ -543,7 +544,7 @@ impl Config {
     /// write answers before the request times out (whose 503 could not say
     /// whether it was stored).
     pub fn write_timeout(&self) -> Duration {
-        let most = (self.request_timeout_s as f64 - WRITE_MARGIN_S).max(0.5);
+        let most = (self.request_timeout_s - WRITE_MARGIN_S).max(0.5);
         Duration::from_secs_f64(self.write_timeout_s.map_or(most, |s| s.min(most)))
     }
 

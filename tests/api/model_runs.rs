@@ -66,7 +66,7 @@ async fn simulations_beyond_the_bound_wait_their_turn_and_are_all_answered() {
     // request timeout, which is not what this test is about.
     let app = TestApp::start_with(|c| {
         c.model_runs = Some(1);
-        c.request_timeout_s = 300;
+        c.request_timeout_s = 300.0;
     })
     .await;
     let request = slow_simulation(HOLDING_DAYS);
@@ -98,7 +98,9 @@ async fn simulations_beyond_the_bound_wait_their_turn_and_are_all_answered() {
 async fn a_simulation_whose_request_timed_out_stops_running() {
     let app = TestApp::start_with(|c| {
         c.model_runs = Some(1);
-        c.request_timeout_s = 1;
+        // Well under the run's time: with the model built optimised even in
+        // tests, 60 days take about half a second on this machine.
+        c.request_timeout_s = 0.2;
     })
     .await;
     let timed_out = app
