@@ -10,6 +10,7 @@
 
 pub(crate) mod batch;
 pub(super) mod bulk;
+mod changes;
 mod copy;
 mod outage;
 
@@ -21,7 +22,7 @@ use std::time::Duration;
 use anyhow::Context;
 use async_trait::async_trait;
 use sqlx::pool::PoolConnection;
-use sqlx::postgres::{PgConnectOptions, PgListener, PgPoolOptions};
+use sqlx::postgres::{PgConnectOptions, PgPoolOptions};
 use sqlx::{Connection as _, PgConnection, PgPool, Postgres, Transaction};
 
 use tokio::sync::{OwnedMutexGuard, mpsc};
@@ -33,6 +34,7 @@ use super::{
     Table, Writes, before_deadline, process_locks,
 };
 use batch::Batch;
+use changes::{CHANGES, listen};
 use outage::Outage;
 
 /// Connections of the pool for reads and writes.
@@ -283,61 +285,6 @@ fn literal(text: &str) -> String {
     format!("E'{escaped}'")
 }
 
-/// The channel of the notifications below.
-const CHANGES: &str = "caisson_watch_changes";
-
-/// Hears the changes other processes commit, until `heard` is dropped. A
-/// notification is sent in the transaction of its change, so it is heard after
-/// that commit, and only then; whenever the listening connection is (re)made,
-/// what was committed meanwhile is unknown: `Missed`.
-async fn listen(pool: &PgPool, origin: &str, heard: &mpsc::UnboundedSender<RemoteChange>) {
-    while !heard.is_closed() {
-        let mut listener = match PgListener::connect_with(pool).await {
-            Ok(listener) => listener,
-            Err(e) => {
-                tracing::warn!(error = %e, "cannot listen for changes of other processes");
-                tokio::time::sleep(Duration::from_secs(1)).await;
-                continue;
-            }
-        };
-        if let Err(e) = listener.listen(CHANGES).await {
-            tracing::warn!(error = %e, "cannot listen for changes of other processes");
-            tokio::time::sleep(Duration::from_secs(1)).await;
-            continue;
-        }
-        heard.send(RemoteChange::Missed).ok();
-        loop {
-            let next = match listener.try_recv().await {
-                // Lost and made again (listening again) by the next call.
-                Ok(None) => Some(RemoteChange::Missed),
-                Ok(Some(n)) => parse_change(n.payload(), origin),
-                Err(e) => {
-                    tracing::warn!(error = %e, "lost the changes of other processes");
-                    break;
-                }
-            };
-            if let Some(next) = next
-                && heard.send(next).is_err()
-            {
-                return;
-            }
-        }
-    }
-}
-
-/// `<origin> site <id>` or `<origin> tokens`; `None` for this store's own.
-fn parse_change(payload: &str, origin: &str) -> Option<RemoteChange> {
-    let mut parts = payload.splitn(3, ' ');
-    if parts.next()? == origin {
-        return None;
-    }
-    match (parts.next()?, parts.next()) {
-        ("site", Some(id)) => Some(RemoteChange::Site(id.into())),
-        ("tokens", None) => Some(RemoteChange::Tokens),
-        _ => Some(RemoteChange::Missed),
-    }
-}
-
 /// A connection of the pool (a read session) or a write transaction, on which
 /// the shared statements run (`store::tables`).
 struct Session<C> {
@@ -445,19 +392,5 @@ mod tests {
         assert_eq!(literal("sb-1"), "E'sb-1'");
         assert_eq!(literal(r"a'b\'c"), r"E'a''b\\''c'");
         assert_eq!(literal("a\0b"), "E'ab'");
-    }
-
-    #[test]
-    fn a_change_is_heard_from_other_stores_only() {
-        assert_eq!(parse_change("me site sb-1", "me"), None);
-        assert_eq!(
-            parse_change("other site sb 1", "me"),
-            Some(RemoteChange::Site("sb 1".into()))
-        );
-        assert_eq!(
-            parse_change("other tokens", "me"),
-            Some(RemoteChange::Tokens)
-        );
-        assert_eq!(parse_change("other what", "me"), Some(RemoteChange::Missed));
     }
 }

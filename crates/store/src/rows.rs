@@ -1,20 +1,23 @@
 //! Rows as both backends read them, and the domain values they make: the same
 //! columns, the same decoding (each backend's types decode into these).
 
+mod alarms;
+
 use chrono::{DateTime, FixedOffset};
 
 use super::{StoreResult, parse_text, parse_time};
 use caisson_domain::access::{StoredToken, TokenInfo};
-use caisson_domain::alert::{Acknowledgement, Alert};
 use caisson_domain::people::UserRef;
 use caisson_domain::reading::{
     ChamberVolume, NewReading, Position, Reading, ReadingRef, ReadingsPage, Void,
 };
-use caisson_domain::secret::StoredSecret;
-use caisson_domain::silence::Silence;
 use caisson_domain::site::{CalibrationResult, Site};
-use caisson_domain::webhook::{Attempt, Delivery, DeliveryStatus, DueDelivery, Webhook};
+use caisson_domain::webhook::Webhook;
 use caisson_model::band::FitUncertainty;
+
+pub(super) use alarms::{
+    AlertRow, DeliveryRow, PendingRow, SilenceRow, delivered, select_alerts, select_silences,
+};
 
 /// Readings to insert as one batch (`ReadingWrites::insert_readings`), as each
 /// backend's insert takes them: each with its void, if void.
@@ -204,102 +207,6 @@ pub(super) fn calibration_from_row(
     })
 }
 
-#[derive(sqlx::FromRow, serde::Deserialize)]
-pub(super) struct DeliveryRow {
-    id: i64,
-    event_id: String,
-    webhook_id: String,
-    change: String,
-    kind: String,
-    alert_id: i64,
-    status: String,
-    created_at: String,
-    next_attempt_us: i64,
-    finished_at: Option<String>,
-    recipient: String,
-    attempt: Option<i64>,
-    started_at: Option<String>,
-    duration_ms: Option<i64>,
-    status_code: Option<i64>,
-    error: Option<String>,
-}
-
-#[derive(sqlx::FromRow, serde::Deserialize)]
-pub(super) struct PendingRow {
-    id: i64,
-    webhook_id: String,
-    attempts: i64,
-    next_attempt_us: i64,
-    event_id: String,
-    event_type: String,
-    body: String,
-    url: String,
-    secret: String,
-    channel_settings: Option<String>,
-    recipient: String,
-}
-
-/// Deliveries joined with their tries (newest delivery first, tries in order),
-/// one delivery each.
-pub(super) fn delivered(rows: Vec<DeliveryRow>) -> StoreResult<Vec<Delivery>> {
-    let mut out: Vec<Delivery> = Vec::new();
-    for row in rows {
-        if out.last().is_none_or(|d| d.id != row.id) {
-            let status: DeliveryStatus = parse_text(&row.status)?;
-            out.push(Delivery {
-                id: row.id,
-                event_id: row.event_id,
-                webhook_id: row.webhook_id,
-                change: parse_text(&row.change)?,
-                kind: parse_text(&row.kind)?,
-                alert_id: row.alert_id,
-                status,
-                created_at: parse_time(&row.created_at)?,
-                next_attempt_at: (status == DeliveryStatus::Pending)
-                    .then(|| DateTime::from_timestamp_micros(row.next_attempt_us))
-                    .flatten()
-                    .map(|t| t.fixed_offset()),
-                finished_at: row.finished_at.as_deref().map(parse_time).transpose()?,
-                recipient: Some(row.recipient).filter(|r| !r.is_empty()),
-                attempts: Vec::new(),
-            });
-        }
-        if let (Some(attempt), Some(started_at), Some(delivery)) =
-            (row.attempt, row.started_at, out.last_mut())
-        {
-            delivery.attempts.push(Attempt {
-                attempt,
-                at: parse_time(&started_at)?,
-                duration_ms: row.duration_ms.unwrap_or(0),
-                status_code: row.status_code.and_then(|c| u16::try_from(c).ok()),
-                error: row.error,
-            });
-        }
-    }
-    Ok(out)
-}
-
-impl From<PendingRow> for DueDelivery {
-    fn from(r: PendingRow) -> Self {
-        DueDelivery {
-            id: r.id,
-            webhook_id: r.webhook_id,
-            attempts: r.attempts,
-            next_attempt_us: r.next_attempt_us,
-            event_id: r.event_id,
-            event_type: r.event_type,
-            body: r.body,
-            url: r.url,
-            secret: StoredSecret::new(r.secret),
-            // A channel's settings that do not read back fail its tries, not the outbox.
-            channel: r
-                .channel_settings
-                .map(|s| serde_json::from_str(&s).map_err(|e| e.to_string())),
-            recipient: Some(r.recipient).filter(|r| !r.is_empty()),
-        }
-    }
-}
-
 pub(super) type TokenRow = (
     String,
     String,
@@ -386,127 +293,4 @@ pub(super) fn webhook_from_row(
         kinds: kinds.as_deref().map(serde_json::from_str).transpose()?,
         created_at: parse_time(&created_at)?,
     })
-}
-
-#[derive(sqlx::FromRow, serde::Deserialize)]
-pub(super) struct AlertRow {
-    id: i64,
-    kind: String,
-    level: String,
-    alert_limit: f64,
-    raised_at: String,
-    raised_value: f64,
-    raised_reading_id: Option<i64>,
-    message: String,
-    level_since: String,
-    level_value: f64,
-    level_reading_id: Option<i64>,
-    acknowledged_at: Option<String>,
-    acknowledged_by: Option<String>,
-    acknowledged_comment: Option<String>,
-    acknowledged_user_id: Option<String>,
-    acknowledged_user_name: Option<String>,
-    next_reminder_us: Option<i64>,
-    cleared_at: Option<String>,
-    cleared_value: Option<f64>,
-    cleared_reading_id: Option<i64>,
-}
-
-/// A site's alerts (bound as `$1`, which SQLite reads too), then `$tail`.
-macro_rules! select_alerts {
-    ($tail:literal) => {
-        concat!(
-            "SELECT id, kind, level, alert_limit, raised_at, raised_value, raised_reading_id,
-                    message, level_since, level_value, level_reading_id, acknowledged_at,
-                    acknowledged_by, acknowledged_comment, acknowledged_user_id,
-                    acknowledged_user_name, next_reminder_us,
-                    cleared_at, cleared_value, cleared_reading_id
-             FROM alerts WHERE site_id = $1 AND ",
-            $tail
-        )
-    };
-}
-pub(super) use select_alerts;
-
-impl AlertRow {
-    pub(super) fn alert(self) -> StoreResult<Alert> {
-        let acknowledged = match (self.acknowledged_at, self.acknowledged_by) {
-            (Some(at), Some(by)) => Some(Acknowledgement {
-                at: parse_time(&at)?,
-                by,
-                comment: self.acknowledged_comment.unwrap_or_default(),
-                user: owner_of(self.acknowledged_user_id, self.acknowledged_user_name),
-            }),
-            _ => None,
-        };
-        Ok(Alert {
-            id: self.id,
-            kind: parse_text(&self.kind)?,
-            open: self.cleared_at.is_none(),
-            level: parse_text(&self.level)?,
-            limit: self.alert_limit,
-            raised_at: parse_time(&self.raised_at)?,
-            raised_value: self.raised_value,
-            raised_reading_id: self.raised_reading_id,
-            message: self.message,
-            level_since: parse_time(&self.level_since)?,
-            level_value: self.level_value,
-            level_reading_id: self.level_reading_id,
-            acknowledged,
-            next_reminder_at: self
-                .next_reminder_us
-                .and_then(DateTime::from_timestamp_micros)
-                .map(|t| t.fixed_offset()),
-            cleared_at: self.cleared_at.as_deref().map(parse_time).transpose()?,
-            cleared_value: self.cleared_value,
-            cleared_reading_id: self.cleared_reading_id,
-        })
-    }
-}
-
-#[derive(sqlx::FromRow, serde::Deserialize)]
-pub(super) struct SilenceRow {
-    id: String,
-    kinds: Option<String>,
-    reason: String,
-    created_by: String,
-    created_at: String,
-    until: String,
-    ended_at: Option<String>,
-    ended_by: Option<String>,
-    created_user_id: Option<String>,
-    created_user_name: Option<String>,
-}
-
-/// A site's silences (bound as `$1`), then `$tail`.
-macro_rules! select_silences {
-    ($tail:literal) => {
-        concat!(
-            "SELECT id, kinds, reason, created_by, created_at, until, ended_at, ended_by,
-                    created_user_id, created_user_name
-             FROM silences WHERE site_id = $1 AND ",
-            $tail
-        )
-    };
-}
-pub(super) use select_silences;
-
-impl SilenceRow {
-    pub(super) fn silence(self) -> StoreResult<Silence> {
-        Ok(Silence {
-            id: self.id,
-            until: parse_time(&self.until)?,
-            kinds: self
-                .kinds
-                .as_deref()
-                .map(serde_json::from_str)
-                .transpose()?,
-            reason: self.reason,
-            by: self.created_by,
-            user: owner_of(self.created_user_id, self.created_user_name),
-            at: parse_time(&self.created_at)?,
-            ended_at: self.ended_at.as_deref().map(parse_time).transpose()?,
-            ended_by: self.ended_by,
-        })
-    }
 }

@@ -4,16 +4,20 @@
 //! the few words its SQL says otherwise are [`Dialect`] pieces, each given as both
 //! backends say it.
 
+mod bounds;
+mod dialect;
+
 use std::borrow::Cow;
 use std::fmt::Write as _;
 
-use serde::de::DeserializeOwned;
-use sqlx::error::BoxDynError;
+use sqlx::AssertSqlSafe;
 #[cfg(feature = "postgres")]
-use sqlx::postgres::{PgArguments, PgConnection, PgRow, Postgres};
+use sqlx::postgres::{PgArguments, PgConnection};
 #[cfg(feature = "sqlite")]
-use sqlx::sqlite::{Sqlite, SqliteArguments, SqliteConnection, SqliteRow};
-use sqlx::{Arguments as _, AssertSqlSafe, Encode, FromRow, Type};
+use sqlx::sqlite::{SqliteArguments, SqliteConnection};
+
+pub use bounds::{Arg, Row};
+pub use dialect::{Dialect, Elements};
 
 #[cfg(feature = "postgres")]
 use super::postgres::batch::Batch;
@@ -56,120 +60,6 @@ pub trait SqlWrite: Sql {
     /// The channel and payload of `notify(what)`, for a statement to send itself
     /// (`pg_notify`), at no round trip of its own; `None` where nobody listens.
     fn notice(&self, what: &str) -> Option<(&'static str, String)>;
-}
-
-/// A value either backend can bind, borrowed for `'q`.
-pub trait Arg<'q>: Send + Sync {
-    #[cfg(feature = "sqlite")]
-    fn add_sqlite(&self, args: &mut SqliteArguments) -> Result<(), BoxDynError>;
-    #[cfg(feature = "postgres")]
-    fn add_postgres(&self, args: &mut PgArguments) -> Result<(), BoxDynError>;
-    /// Writes the value as a read's key has it (`store::batch`).
-    #[cfg(feature = "postgres")]
-    fn key(&self, out: &mut String);
-}
-
-impl<'q, T> Arg<'q> for T
-where
-    T: on_sqlite::Binds<'q> + on_postgres::Binds<'q> + Send + Sync + std::fmt::Debug,
-{
-    #[cfg(feature = "sqlite")]
-    fn add_sqlite(&self, args: &mut SqliteArguments) -> Result<(), BoxDynError> {
-        args.add(self)
-    }
-
-    #[cfg(feature = "postgres")]
-    fn add_postgres(&self, args: &mut PgArguments) -> Result<(), BoxDynError> {
-        args.add(self)
-    }
-
-    #[cfg(feature = "postgres")]
-    fn key(&self, out: &mut String) {
-        let _ = write!(out, "\u{1f}{self:?}");
-    }
-}
-
-/// A row either backend can read, and a read gathered ahead as JSON
-/// (`store::batch`): its columns in order.
-pub trait Row: on_sqlite::Reads + on_postgres::Reads + DeserializeOwned + Send + Unpin {}
-
-impl<T> Row for T where T: on_sqlite::Reads + on_postgres::Reads + DeserializeOwned + Send + Unpin {}
-
-/// What a value and a row must be for a driver (`$db`, its rows `$row`) when its
-/// feature is built in, and nothing when it is not: `Arg` and `Row` ask it of each.
-macro_rules! driver_bounds {
-    ($module:ident, $feature:tt, $db:ident, $row:ident) => {
-        mod $module {
-            #[cfg(feature = $feature)]
-            use super::{Encode, FromRow, Type, $db, $row};
-
-            #[cfg(feature = $feature)]
-            pub trait Binds<'q>: Encode<'q, $db> + Type<$db> {}
-            #[cfg(feature = $feature)]
-            impl<'q, T: Encode<'q, $db> + Type<$db>> Binds<'q> for T {}
-            #[cfg(feature = $feature)]
-            pub trait Reads: for<'r> FromRow<'r, $row> {}
-            #[cfg(feature = $feature)]
-            impl<T: for<'r> FromRow<'r, $row>> Reads for T {}
-
-            #[cfg(not(feature = $feature))]
-            pub trait Binds<'q> {}
-            #[cfg(not(feature = $feature))]
-            impl<T> Binds<'_> for T {}
-            #[cfg(not(feature = $feature))]
-            pub trait Reads {}
-            #[cfg(not(feature = $feature))]
-            impl<T> Reads for T {}
-        }
-    };
-}
-
-driver_bounds!(on_sqlite, "sqlite", Sqlite, SqliteRow);
-driver_bounds!(on_postgres, "postgres", Postgres, PgRow);
-
-/// A piece of SQL the backends say differently.
-#[derive(Debug, Clone, Copy)]
-pub struct Dialect {
-    pub sqlite: &'static str,
-    pub postgres: &'static str,
-}
-
-/// What the elements of a JSON array are read as, in its rows (`key`, `value`).
-#[derive(Debug, Clone, Copy)]
-pub enum Elements {
-    /// Strings and numbers, as their text (SQLite: as themselves).
-    Texts,
-    /// JSON values, to be taken apart with `->>`.
-    Values,
-}
-
-impl Elements {
-    /// The start of the rows of a JSON array, `key` counted from 0; the array's
-    /// expression and [`Elements::end`] follow.
-    fn start(self) -> Dialect {
-        Dialect {
-            sqlite: "json_each(",
-            postgres: match self {
-                Elements::Texts => {
-                    "(SELECT value, nth - 1 AS key FROM json_array_elements_text(CAST("
-                }
-                // `jsonb`: parsed once, where each `->>` of a `json` value
-                // parses its text again (a bulk insert takes six from each row).
-                Elements::Values => "(SELECT value, nth - 1 AS key FROM jsonb_array_elements(CAST(",
-            },
-        }
-    }
-
-    /// The end of [`Elements::start`], after the array's expression.
-    fn end(self) -> Dialect {
-        Dialect {
-            sqlite: ")",
-            postgres: match self {
-                Elements::Texts => " AS json)) WITH ORDINALITY AS e (value, nth))",
-                Elements::Values => " AS jsonb)) WITH ORDINALITY AS e (value, nth))",
-            },
-        }
-    }
 }
 
 /// A piece of a statement: the same on both backends, or not.
