@@ -163,12 +163,12 @@ async fn get_metrics(
         "Runs of the model now: running, and waiting for their turn",
         model_runs,
     );
-    let storage = app.service.storage_state();
+    let storage = app.service.storage_state().await;
     let full = Gauge::<i64>::default();
     full.set(i64::from(storage.full));
     registry.register(
         "caisson_storage_full",
-        "1 while the last write failed for a full disk and none has succeeded since",
+        "1 while a write has failed for a full disk and the disk has had no room since (probed when asked)",
         full,
     );
     let unrecorded = Counter::<u64>::default();

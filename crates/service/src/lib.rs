@@ -273,7 +273,7 @@ impl Service {
     }
 
     /// Answers once the database answers a query, within `PING_DEADLINE`; after a
-    /// write failed for a full disk, once a write that needs room commits again.
+    /// write failed for a full disk, once a probe for room on it passes.
     pub async fn ping(&self) -> ServiceResult<()> {
         let full = self.store.health().storage_full();
         let checked = tokio::time::timeout(PING_DEADLINE, async {
@@ -291,8 +291,14 @@ impl Service {
         })
     }
 
-    pub fn storage_state(&self) -> StorageState {
+    /// Whether the disk is full, asked of the disk again while it was (a probe
+    /// for room, within `PING_DEADLINE`), and the webhook tries left unrecorded.
+    pub async fn storage_state(&self) -> StorageState {
         let health = self.store.health();
+        if health.storage_full() {
+            // Its outcome is what the flag now says.
+            let _ = tokio::time::timeout(PING_DEADLINE, self.store.probe_write()).await;
+        }
         StorageState {
             full: health.storage_full(),
             unrecorded_tries: health.unrecorded_tries(),

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 /// commits and by the webhook worker, read by anyone.
 #[derive(Debug, Default)]
 pub struct Health {
-    /// The last commit failed for a full disk, and none has succeeded since.
+    /// A commit failed for a full disk, and no probe for room has passed since.
     full: AtomicBool,
     /// Webhook tries sent whose outcome could not be recorded even after retries.
     unrecorded_tries: AtomicU64,
@@ -26,8 +26,18 @@ impl Health {
         self.unrecorded_tries.fetch_add(1, Ordering::Relaxed);
     }
 
-    /// Notes what a commit came to, and passes it on.
+    /// Notes what a commit came to, and passes it on: failed for a full disk,
+    /// the disk is full until a probe for room passes (`probed`). A commit that
+    /// passes does not say so: a worker's few bytes fit where a reading's do not.
     pub(crate) fn committed(&self, result: StoreResult<()>) -> StoreResult<()> {
+        if let Err(StoreError::Full(_)) = &result {
+            self.full.store(true, Ordering::Relaxed);
+        }
+        result
+    }
+
+    /// Notes what a probe for room on the disk (`Backend::probe_write`) came to.
+    pub(crate) fn probed(&self, result: StoreResult<()>) -> StoreResult<()> {
         match &result {
             Ok(()) => self.full.store(false, Ordering::Relaxed),
             Err(StoreError::Full(_)) => self.full.store(true, Ordering::Relaxed),

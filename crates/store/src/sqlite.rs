@@ -66,7 +66,7 @@ impl Backend for SqliteStore {
         // A commit of a page fits where a reading's does not (64-128 KiB of the
         // WAL on a young site), so the disk is first asked for room for several.
         if let Err(e) = room_beside(&file_of(&self.pool)).await {
-            return self.health.committed(Err(e));
+            return self.health.probed(Err(e));
         }
         // Writing the header's user version (to what it is) dirties a page, which
         // the commit appends to the WAL: room on the disk is needed, nothing changes.
@@ -79,7 +79,8 @@ impl Backend for SqliteStore {
         )))
         .execute(&mut *tx.0)
         .await?;
-        Box::new(tx).commit().await.map(drop)
+        let committed = Box::new(tx).commit().await.map(drop);
+        self.health.probed(committed)
     }
 
     fn health(&self) -> &Health {

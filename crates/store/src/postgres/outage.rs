@@ -38,7 +38,8 @@ pub(super) struct Outage {
 pub(super) struct Lost(Arc<Mutex<Option<Instant>>>);
 
 impl Lost {
-    fn now(&self) {
+    /// A loss now: the pools lend no connection made before it.
+    pub(super) fn now(&self) {
         *self.0.lock().unwrap_or_else(|e| e.into_inner()) = Some(Instant::now());
     }
 
