@@ -17,7 +17,7 @@ pub mod python;
 pub mod receiver;
 pub mod small_disk;
 
-pub use binary::{copied_pg_database, fresh_pg_database};
+pub use binary::fresh_pg_database;
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -107,10 +107,7 @@ impl TestApp {
     /// `CAISSON_WATCH_TEST_PG` names when it is set, else a SQLite file.
     pub async fn start_with(configure: impl FnOnce(&mut Config)) -> Self {
         match test_pg() {
-            Some(cluster) => {
-                let db = copied_pg_database(&cluster, migrated_pg(&cluster)).await;
-                Self::start_on(&db, configure).await
-            }
+            Some(cluster) => Self::start_on(&fresh_pg_database(&cluster).await, configure).await,
             None => Self::start_sqlite_with(configure).await,
         }
     }
@@ -410,6 +407,7 @@ pub async fn behind_a_db_proxy() -> (db_proxy::DbProxy, TestApp) {
     (proxy, app)
 }
 
+/// The `sqlite://` URL of the database file at `path`.
 /// The bytes of a SQLite file with every migration applied and nothing else,
 /// made once a run: each test's fresh file starts as it, not migrated anew (each
 /// migration synced to the disk, about half a second of every start). Migrating
@@ -441,41 +439,6 @@ fn migrated_sqlite() -> &'static [u8] {
     })
 }
 
-/// The name of a database of the run's cluster with every migration applied and
-/// nothing else, made once a run: each test's database is made as a copy of it,
-/// not migrated anew (a start 0.67 → 0.23 s, measured). Migrating an empty
-/// database is the tests' that start on `fresh_pg_database` (several processes,
-/// `copy`, the drop folder's processes).
-fn migrated_pg(cluster: &str) -> &'static str {
-    static MIGRATED: std::sync::OnceLock<String> = std::sync::OnceLock::new();
-    MIGRATED.get_or_init(|| {
-        let cluster = cluster.to_string();
-        // A runtime of its own: the asking test's may be busy blocking here.
-        std::thread::spawn(move || {
-            let runtime = tokio::runtime::Builder::new_current_thread()
-                .enable_all()
-                .build()
-                .unwrap();
-            runtime.block_on(async {
-                let url = fresh_pg_database(&cluster).await;
-                let store = caisson_watch::store::open(&url, Duration::from_secs(10))
-                    .await
-                    .unwrap();
-                // Closed: a copy is refused while anyone is connected to it.
-                store.close().await;
-                url::Url::parse(&url)
-                    .unwrap()
-                    .path()
-                    .trim_start_matches('/')
-                    .to_string()
-            })
-        })
-        .join()
-        .unwrap()
-    })
-}
-
-/// The `sqlite://` URL of the database file at `path`.
 pub fn sqlite_url(path: &Path) -> String {
     format!("sqlite://{}", path.to_str().unwrap())
 }

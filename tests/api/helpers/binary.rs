@@ -210,28 +210,15 @@ pub fn release_binary(given: Option<PathBuf>) -> PathBuf {
 /// user that may create databases), as a URL; it is left behind with the
 /// throwaway cluster.
 pub async fn fresh_pg_database(cluster: &str) -> String {
-    pg_database(cluster, None).await
-}
-
-/// A new database of the cluster as a copy of its database `template`, which
-/// nobody may be connected to meanwhile (PostgreSQL copies its files); its URL.
-pub async fn copied_pg_database(cluster: &str, template: &str) -> String {
-    pg_database(cluster, Some(template)).await
-}
-
-async fn pg_database(cluster: &str, template: Option<&str>) -> String {
     use sqlx::Connection;
     let name = format!("cw_test_{}", uuid::Uuid::new_v4().simple());
     let mut admin = sqlx::PgConnection::connect(cluster)
         .await
         .unwrap_or_else(|e| panic!("cannot connect to {cluster}: {e}"));
-    let template = template.map_or(String::new(), |t| format!(" TEMPLATE {t}"));
-    sqlx::raw_sql(sqlx::AssertSqlSafe(format!(
-        "CREATE DATABASE {name}{template}"
-    )))
-    .execute(&mut admin)
-    .await
-    .unwrap();
+    sqlx::raw_sql(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}")))
+        .execute(&mut admin)
+        .await
+        .unwrap();
     admin.close().await.ok();
     let mut url = url::Url::parse(cluster).unwrap();
     url.set_path(&name);
