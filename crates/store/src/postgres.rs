@@ -157,7 +157,7 @@ impl Backend for PgStore {
 
     async fn claim(&self, key: &str) -> StoreResult<Option<Claim>> {
         // A transaction's lock, as a site's: a killed process holds none.
-        let mut tx = self.begun(|| self.locks.begin()).await?;
+        let mut tx = self.noting_loss(self.outage.unless_down(self.locks.begin()).await?)?;
         let held: bool = sqlx::query_scalar("SELECT pg_try_advisory_xact_lock($1, hashtext($2))")
             .bind(CLAIMS)
             .bind(key)
@@ -189,7 +189,7 @@ impl Backend for PgStore {
     async fn write(&self) -> StoreResult<Box<dyn Writes>> {
         Ok(Box::new(Session {
             conn: WriteTx {
-                tx: self.begun(|| self.pool.begin()).await?,
+                tx: self.noting_loss(self.outage.unless_down(self.pool.begin()).await?)?,
                 effects: Effects::default(),
                 batch: Batch::default(),
             },
@@ -207,10 +207,11 @@ impl Backend for PgStore {
     }
 
     async fn ping(&self) -> StoreResult<()> {
-        self.outage
+        let answered = self
+            .outage
             .unless_down(sqlx::query("SELECT 1").execute(&self.pool))
-            .await??;
-        Ok(())
+            .await?;
+        self.noting_loss(answered).map(drop)
     }
 
     async fn probe_write(&self) -> StoreResult<()> {
@@ -249,38 +250,38 @@ impl PgStore {
             .outage
             .unless_down(process_locks::lock_in_process(&self.name, site_id))
             .await?;
-        let held = self.begun(|| site_lock(&self.locks, site_id)).await?;
-        Ok((turn, held))
+        let held = self
+            .outage
+            .unless_down(site_lock(&self.locks, site_id))
+            .await?;
+        Ok((turn, self.noting_loss(held)?))
     }
 
-    /// The transaction `begin` begins on a connection of a pool, begun once more
-    /// should the database have ended that connection: a restart between two of
-    /// the outage watch's checks (a second apart) leaves the pools' connections
-    /// ended but not yet known to be, and a write just after it would fail for
-    /// nothing. The loss is noted first, so the second try and every later one
-    /// get a connection made since. Nothing was done on the ended connection.
-    async fn begun<F, Fut>(&self, begin: F) -> StoreResult<Transaction<'static, Postgres>>
-    where
-        F: Fn() -> Fut,
-        Fut: Future<Output = sqlx::Result<Transaction<'static, Postgres>>>,
-    {
-        match self.outage.unless_down(begin()).await? {
-            Err(e) if ended_by_the_server(&e) => {
-                tracing::info!(error = %e, "a pooled connection was ended by the database; beginning on a new one");
-                self.outage.lost().now();
-                Ok(self.outage.unless_down(begin()).await??)
-            }
-            begun => Ok(begun?),
+    /// `result` as the store's, noting a loss when it says the connection is gone
+    /// (ended by a restart, or none to be made): the pools then lend no connection
+    /// made before it. Within the second before the outage watch's next check, a
+    /// connection a restart ended would otherwise be lent again, to the write after
+    /// the one that met it.
+    fn noting_loss<T>(&self, result: sqlx::Result<T>) -> StoreResult<T> {
+        if let Err(e) = &result
+            && connection_lost(e)
+        {
+            self.outage.lost().now();
         }
+        Ok(result?)
     }
 }
 
-/// Whether `e` is the database ending a live connection (`admin_shutdown`,
-/// `crash_shutdown`: a restart), not a connection refused or a statement's error.
-fn ended_by_the_server(e: &sqlx::Error) -> bool {
-    e.as_database_error()
-        .and_then(|db| db.code())
-        .is_some_and(|code| code == "57P01" || code == "57P02")
+/// Whether `e` says the connection is gone: its socket failed, or the database
+/// ended it or refused it (`connection_exception`, `admin_shutdown`, …).
+fn connection_lost(e: &sqlx::Error) -> bool {
+    match e {
+        sqlx::Error::Io(_) => true,
+        e => e
+            .as_database_error()
+            .and_then(|db| db.code())
+            .is_some_and(|code| code.starts_with("08") || code.starts_with("57P")),
+    }
 }
 
 /// A transaction holding the advisory lock of `site_id` until it ends: committed
