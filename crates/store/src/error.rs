@@ -68,7 +68,7 @@ impl From<sqlx::Error> for StoreError {
                     (Some(_), _) => StoreError::Database(Box::new(e)),
                     // PostgreSQL: disk_full, and the connection or server going away.
                     (None, Some("53100")) => StoreError::Full(e.to_string()),
-                    (None, Some(code)) if code.starts_with("08") || code.starts_with("57P") => {
+                    (None, Some(code)) if ends_the_connection(code) => {
                         StoreError::Unavailable(e.to_string())
                     }
                     _ => StoreError::Database(Box::new(e)),
@@ -77,6 +77,12 @@ impl From<sqlx::Error> for StoreError {
             _ => StoreError::Database(Box::new(e)),
         }
     }
+}
+
+/// Whether PostgreSQL's error `code` says the connection or the server went away
+/// (`connection_exception`, `admin_shutdown`, `crash_shutdown`, …).
+pub(crate) fn ends_the_connection(code: &str) -> bool {
+    code.starts_with("08") || code.starts_with("57P")
 }
 
 impl StoreError {

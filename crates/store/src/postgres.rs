@@ -28,6 +28,7 @@ use sqlx::{Connection as _, PgConnection, PgPool, Postgres, Transaction};
 use tokio::sync::{OwnedMutexGuard, mpsc};
 use tokio_util::sync::CancellationToken;
 
+use super::error::ends_the_connection;
 use super::sql::{Conn, Sql, SqlWrite, sql};
 use super::{
     Backend, Claim, Effects, Health, Reads, RemoteChange, SiteLock, Store, StoreError, StoreResult,
@@ -157,7 +158,7 @@ impl Backend for PgStore {
 
     async fn claim(&self, key: &str) -> StoreResult<Option<Claim>> {
         // A transaction's lock, as a site's: a killed process holds none.
-        let mut tx = self.noting_loss(self.outage.unless_down(self.locks.begin()).await?)?;
+        let mut tx = self.connected(self.locks.begin()).await?;
         let held: bool = sqlx::query_scalar("SELECT pg_try_advisory_xact_lock($1, hashtext($2))")
             .bind(CLAIMS)
             .bind(key)
@@ -189,7 +190,7 @@ impl Backend for PgStore {
     async fn write(&self) -> StoreResult<Box<dyn Writes>> {
         Ok(Box::new(Session {
             conn: WriteTx {
-                tx: self.noting_loss(self.outage.unless_down(self.pool.begin()).await?)?,
+                tx: self.connected(self.pool.begin()).await?,
                 effects: Effects::default(),
                 batch: Batch::default(),
             },
@@ -207,11 +208,9 @@ impl Backend for PgStore {
     }
 
     async fn ping(&self) -> StoreResult<()> {
-        let answered = self
-            .outage
-            .unless_down(sqlx::query("SELECT 1").execute(&self.pool))
-            .await?;
-        self.noting_loss(answered).map(drop)
+        self.connected(sqlx::query("SELECT 1").execute(&self.pool))
+            .await
+            .map(drop)
     }
 
     async fn probe_write(&self) -> StoreResult<()> {
@@ -250,19 +249,21 @@ impl PgStore {
             .outage
             .unless_down(process_locks::lock_in_process(&self.name, site_id))
             .await?;
-        let held = self
-            .outage
-            .unless_down(site_lock(&self.locks, site_id))
-            .await?;
-        Ok((turn, self.noting_loss(held)?))
+        let held = self.connected(site_lock(&self.locks, site_id)).await?;
+        Ok((turn, held))
     }
 
-    /// `result` as the store's, noting a loss when it says the connection is gone
-    /// (ended by a restart, or none to be made): the pools then lend no connection
-    /// made before it. Within the second before the outage watch's next check, a
+    /// What `connecting` (which takes a connection of a pool) comes to, unless the
+    /// database is down; a loss noted when it says the connection is gone (ended
+    /// by a restart, or none to be made): the pools then lend no connection made
+    /// before it. Within the second before the outage watch's next check, a
     /// connection a restart ended would otherwise be lent again, to the write after
     /// the one that met it.
-    fn noting_loss<T>(&self, result: sqlx::Result<T>) -> StoreResult<T> {
+    async fn connected<T>(
+        &self,
+        connecting: impl Future<Output = sqlx::Result<T>>,
+    ) -> StoreResult<T> {
+        let result = self.outage.unless_down(connecting).await?;
         if let Err(e) = &result
             && connection_lost(e)
         {
@@ -273,14 +274,14 @@ impl PgStore {
 }
 
 /// Whether `e` says the connection is gone: its socket failed, or the database
-/// ended it or refused it (`connection_exception`, `admin_shutdown`, …).
+/// ended it or refused it.
 fn connection_lost(e: &sqlx::Error) -> bool {
     match e {
         sqlx::Error::Io(_) => true,
         e => e
             .as_database_error()
             .and_then(|db| db.code())
-            .is_some_and(|code| code.starts_with("08") || code.starts_with("57P")),
+            .is_some_and(|code| ends_the_connection(&code)),
     }
 }
 
